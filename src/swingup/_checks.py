@@ -1,0 +1,74 @@
+"""Small input-validation helpers shared by all stages (internal)."""
+
+from __future__ import annotations
+
+from typing import Sequence
+
+import numpy as np
+
+from .errors import NumericalError, ShapeError, WeightError
+
+
+def as_vector(value: object, size: int, name: str) -> np.ndarray:
+    """Return ``value`` as a float vector of length ``size`` or raise :class:`ShapeError`."""
+    arr = np.asarray(value, dtype=float)
+    if arr.ndim == 0 and size == 1:
+        arr = arr.reshape(1)
+    if arr.shape != (size,):
+        raise ShapeError(f"{name} must have shape ({size},), got {arr.shape}")
+    if not np.all(np.isfinite(arr)):
+        raise NumericalError(f"{name} contains NaN or Inf: {arr}")
+    return arr
+
+
+def as_matrix(value: object, shape: tuple[int, int], name: str) -> np.ndarray:
+    """Return ``value`` as a float matrix of ``shape``; a scalar is accepted for 1x1, a vector as a diagonal."""
+    arr = np.asarray(value, dtype=float)
+    if arr.ndim == 0 and shape == (1, 1):
+        arr = arr.reshape(1, 1)
+    elif arr.ndim == 1 and shape[0] == shape[1] and arr.shape == (shape[0],):
+        arr = np.diag(arr)
+    if arr.shape != shape:
+        raise ShapeError(f"{name} must have shape {shape} (or be a length-{shape[0]} diagonal), got {arr.shape}")
+    if not np.all(np.isfinite(arr)):
+        raise NumericalError(f"{name} contains NaN or Inf")
+    return arr
+
+
+def check_weights(Q: object, R: object, n: int, m: int) -> tuple[np.ndarray, np.ndarray]:
+    """Validate LQR weights: ``Q`` (n, n) symmetric PSD, ``R`` (m, m) symmetric PD."""
+    Qa = as_matrix(Q, (n, n), "Q")
+    Ra = as_matrix(R, (m, m), "R")
+    scale_q = max(1.0, float(np.max(np.abs(Qa))))
+    if not np.allclose(Qa, Qa.T, atol=1e-12 * scale_q):
+        raise WeightError("Q must be symmetric; pass (Q + Q.T) / 2 if that is what you mean")
+    if np.min(np.linalg.eigvalsh(Qa)) < -1e-12 * scale_q:
+        raise WeightError(
+            f"Q must be positive semi-definite; its smallest eigenvalue is {np.min(np.linalg.eigvalsh(Qa)):.3g}"
+        )
+    scale_r = max(1.0, float(np.max(np.abs(Ra))))
+    if not np.allclose(Ra, Ra.T, atol=1e-12 * scale_r):
+        raise WeightError("R must be symmetric")
+    eig_r = np.linalg.eigvalsh(Ra)
+    if np.min(eig_r) <= 0.0:
+        raise WeightError(f"R must be positive definite (all entries of a diagonal R > 0); smallest eigenvalue {np.min(eig_r):.3g}")
+    return Qa, Ra
+
+
+def check_finite(arr: np.ndarray, what: str) -> None:
+    """Raise :class:`NumericalError` if ``arr`` has NaN/Inf."""
+    if not np.all(np.isfinite(arr)):
+        raise NumericalError(f"{what} contains NaN or Inf")
+
+
+def index_of(names: Sequence[str], name: str, kind: str) -> int:
+    """Index of ``name`` in ``names`` with an error listing the valid names."""
+    try:
+        return list(names).index(name)
+    except ValueError:
+        raise ShapeError(f"unknown {kind} {name!r}; valid names: {', '.join(names)}") from None
+
+
+def wrap_angle(a: np.ndarray | float) -> np.ndarray:
+    """Wrap angles to the interval (-pi, pi]."""
+    return np.pi - np.mod(np.pi - np.asarray(a, dtype=float), 2.0 * np.pi)

@@ -1,0 +1,51 @@
+"""The project's exceptions.
+
+Every check on user input raises one of these, with a message that says what to change.
+All subclass :class:`SwingupError` and a matching built-in (``ValueError``, ``RuntimeError``),
+so ``except ValueError`` keeps working for callers who do not know this module.
+"""
+
+from __future__ import annotations
+
+__all__ = [
+    "SwingupError",
+    "ShapeError",
+    "WeightError",
+    "NotStabilizableError",
+    "TransitionInfeasibleError",
+    "SolverError",
+    "ConfigError",
+    "NumericalError",
+]
+
+
+class SwingupError(Exception):
+    """Base class of every error raised by swingup."""
+
+
+class ShapeError(SwingupError, ValueError):
+    """An array has the wrong shape or size."""
+
+
+class WeightError(SwingupError, ValueError):
+    """LQR weights are invalid: ``Q`` not symmetric positive semi-definite, ``R`` not positive definite."""
+
+
+class NotStabilizableError(SwingupError, ValueError):
+    """The pair ``(A, B)`` is not stabilisable, or ``(A, Q)`` is not detectable."""
+
+
+class TransitionInfeasibleError(SwingupError, ValueError):
+    """The transition problem has no solution (bounds, horizon, boundary conditions)."""
+
+
+class SolverError(SwingupError, RuntimeError):
+    """A numerical solver failed (iteration limit, restoration failure, ...)."""
+
+
+class ConfigError(SwingupError, ValueError):
+    """An experiment configuration is invalid (unknown key, wrong type, bad value)."""
+
+
+class NumericalError(SwingupError, FloatingPointError):
+    """A result contains NaN or Inf, or a computation diverged."""

@@ -1,0 +1,7 @@
+"""Symbolic plant models."""
+
+from .cart_pendulum import Link, cart_pendulum, link_positions, links_from_params
+from .presets import paper_pendulum
+from .system import System
+
+__all__ = ["System", "Link", "cart_pendulum", "link_positions", "links_from_params", "paper_pendulum"]

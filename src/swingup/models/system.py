@@ -1,0 +1,325 @@
+"""The :class:`System`: a symbolic right-hand side ``xdot = f(x, u, p)`` with compiled numerics.
+
+A system holds CasADi SX symbols for its state ``x``, input ``u`` and parameters ``p``, the symbolic
+right-hand side, and compiled functions for ``f`` and its exact Jacobians ``A = df/dx``,
+``B = df/du``. Parameters stay symbolic, so a plant with other parameter values (mismatch, tuning)
+reuses the same compiled functions: :meth:`System.with_params` only swaps the numeric values.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass, field
+from typing import Any, Callable, Mapping, Sequence
+
+import casadi as ca
+import numpy as np
+
+from .._checks import as_vector, index_of
+from ..errors import ShapeError
+
+__all__ = ["System"]
+
+
+@dataclass(frozen=True, eq=False)
+class System:
+    """A continuous-time nonlinear system ``xdot = f(x, u, p)``.
+
+    Build one with :meth:`System.from_expressions` (CasADi SX expressions) or
+    :meth:`System.from_callable` (a Python function of symbols); the cart-pendulum presets live in
+    :mod:`swingup.models.cart_pendulum`.
+
+    Attributes
+    ----------
+    name : str
+        A short name used in reports and output folders.
+    state_names, input_names, param_names : tuple of str
+        Names in the order of the vectors ``x``, ``u`` and ``p``.
+    param_values : ndarray
+        The nominal parameter values, in the order of ``param_names``.
+    angle_states : tuple of bool
+        ``True`` for states that are angles: their tracking errors are wrapped to (-pi, pi].
+    info : dict
+        Free-form description (for the cart-pendulum family: ``{"family": "cart_pendulum", ...}``).
+
+    Examples
+    --------
+    >>> import casadi as ca
+    >>> from swingup.models import System
+    >>> def rhs(x, u, p):
+    ...     return ca.vertcat(x[1], -p["k"] * x[0] + u[0])
+    >>> osc = System.from_callable(rhs, states=["q", "dq"], inputs=["F"], params={"k": 4.0})
+    >>> osc.f([1.0, 0.0], [0.0]).tolist()
+    [0.0, -4.0]
+    """
+
+    name: str
+    state_names: tuple[str, ...]
+    input_names: tuple[str, ...]
+    param_names: tuple[str, ...]
+    param_values: np.ndarray
+    angle_states: tuple[bool, ...]
+    x_sym: ca.SX = field(repr=False)
+    u_sym: ca.SX = field(repr=False)
+    p_sym: ca.SX = field(repr=False)
+    f_expr: ca.SX = field(repr=False)
+    info: Mapping[str, Any] = field(default_factory=dict, repr=False)
+    _fun: ca.Function = field(init=False, repr=False)
+    _jac: ca.Function = field(init=False, repr=False)
+
+    # ------------------------------------------------------------------ construction
+    def __post_init__(self) -> None:
+        n, m, q = self.x_sym.numel(), self.u_sym.numel(), self.p_sym.numel()
+        if len(self.state_names) != n:
+            raise ShapeError(f"{len(self.state_names)} state names for {n} states")
+        if len(self.input_names) != m:
+            raise ShapeError(f"{len(self.input_names)} input names for {m} inputs")
+        if len(self.param_names) != q:
+            raise ShapeError(f"{len(self.param_names)} parameter names for {q} parameters")
+        if len(self.angle_states) != n:
+            raise ShapeError(f"angle_states must have one flag per state ({n}), got {len(self.angle_states)}")
+        if self.f_expr.shape != (n, 1):
+            raise ShapeError(f"the right-hand side must be a column of {n} expressions, got shape {self.f_expr.shape}")
+        for names, kind in ((self.state_names, "state"), (self.input_names, "input"), (self.param_names, "parameter")):
+            if len(set(names)) != len(names):
+                raise ShapeError(f"{kind} names must be unique, got {names}")
+        pv = np.asarray(self.param_values, dtype=float).reshape(-1)
+        if pv.shape != (q,):
+            raise ShapeError(f"param_values must have {q} entries, got {pv.shape}")
+        object.__setattr__(self, "param_values", pv)
+        free = set(ca.symvar(self.f_expr)) if hasattr(ca, "symvar") else set()
+        known = {str(s) for s in ca.symvar(ca.vertcat(self.x_sym, self.u_sym, self.p_sym))}
+        unknown = sorted(str(s) for s in free if str(s) not in known)
+        if unknown:
+            raise ShapeError(f"the right-hand side uses symbols that are not states, inputs or parameters: {unknown}")
+        A = ca.jacobian(self.f_expr, self.x_sym)
+        B = ca.jacobian(self.f_expr, self.u_sym)
+        object.__setattr__(
+            self, "_fun", ca.Function("f", [self.x_sym, self.u_sym, self.p_sym], [self.f_expr], ["x", "u", "p"], ["xdot"])
+        )
+        object.__setattr__(
+            self, "_jac", ca.Function("AB", [self.x_sym, self.u_sym, self.p_sym], [A, B], ["x", "u", "p"], ["A", "B"])
+        )
+
+    @classmethod
+    def from_expressions(
+        cls,
+        x: ca.SX,
+        u: ca.SX,
+        p: ca.SX,
+        f: ca.SX,
+        *,
+        state_names: Sequence[str],
+        input_names: Sequence[str],
+        param_names: Sequence[str],
+        param_values: Sequence[float],
+        angles: Sequence[str] | Sequence[bool] = (),
+        name: str = "system",
+        info: Mapping[str, Any] | None = None,
+    ) -> "System":
+        """Build a system from CasADi SX column vectors ``x, u, p`` and the right-hand side ``f``.
+
+        ``angles`` lists the names (or gives one flag per state) of the states that are angles.
+        """
+        n = x.numel()
+        flags = _angle_flags(angles, tuple(state_names), n)
+        return cls(
+            name=name,
+            state_names=tuple(state_names),
+            input_names=tuple(input_names),
+            param_names=tuple(param_names),
+            param_values=np.asarray(param_values, dtype=float),
+            angle_states=flags,
+            x_sym=x,
+            u_sym=u,
+            p_sym=p,
+            f_expr=ca.vertcat(*[f[i] for i in range(f.numel())]) if f.shape[1] != 1 else f,
+            info=dict(info or {}),
+        )
+
+    @classmethod
+    def from_callable(
+        cls,
+        rhs: Callable[[ca.SX, ca.SX, Mapping[str, ca.SX]], Any],
+        *,
+        states: Sequence[str],
+        inputs: Sequence[str],
+        params: Mapping[str, float] | None = None,
+        angles: Sequence[str] = (),
+        name: str = "system",
+        info: Mapping[str, Any] | None = None,
+    ) -> "System":
+        """Build a system from a Python function ``rhs(x, u, p)``.
+
+        ``x`` and ``u`` are CasADi SX column vectors (index them, ``x[0]``), ``p`` maps each parameter
+        name to its symbol. Use ``casadi.sin``/``casadi.cos`` (or ``numpy.sin``, which dispatches to
+        CasADi) inside. The function returns a list or a column of ``len(states)`` expressions.
+        """
+        params = dict(params or {})
+        x = ca.SX.sym("x", len(states))
+        u = ca.SX.sym("u", len(inputs))
+        psyms = [ca.SX.sym(k) for k in params]
+        p = ca.vertcat(*psyms) if psyms else ca.SX(0, 1)
+        out = rhs(x, u, dict(zip(params.keys(), psyms)))
+        f = _to_column(out, len(states))
+        return cls.from_expressions(
+            x,
+            u,
+            p,
+            f,
+            state_names=states,
+            input_names=inputs,
+            param_names=list(params.keys()),
+            param_values=list(params.values()),
+            angles=angles,
+            name=name,
+            info=info,
+        )
+
+    # ------------------------------------------------------------------ sizes and names
+    @property
+    def n_states(self) -> int:
+        """Number of states ``n``."""
+        return int(self.x_sym.numel())
+
+    @property
+    def n_inputs(self) -> int:
+        """Number of inputs ``m``."""
+        return int(self.u_sym.numel())
+
+    @property
+    def angle_mask(self) -> np.ndarray:
+        """Boolean mask of the angle states."""
+        return np.asarray(self.angle_states, dtype=bool)
+
+    def state_index(self, name: str) -> int:
+        """Index of a state by name."""
+        return index_of(self.state_names, name, "state")
+
+    def input_index(self, name: str) -> int:
+        """Index of an input by name."""
+        return index_of(self.input_names, name, "input")
+
+    @property
+    def params(self) -> dict[str, float]:
+        """The nominal parameters as a name -> value mapping."""
+        return {k: float(v) for k, v in zip(self.param_names, self.param_values)}
+
+    def with_params(self, **values: float) -> "System":
+        """A copy with some parameter values changed (the symbolic model is shared).
+
+        Raises
+        ------
+        ShapeError
+            For a name that is not a parameter of this system.
+        """
+        pv = self.param_values.copy()
+        for k, v in values.items():
+            pv[index_of(self.param_names, k, "parameter")] = float(v)
+        return System(
+            name=self.name,
+            state_names=self.state_names,
+            input_names=self.input_names,
+            param_names=self.param_names,
+            param_values=pv,
+            angle_states=self.angle_states,
+            x_sym=self.x_sym,
+            u_sym=self.u_sym,
+            p_sym=self.p_sym,
+            f_expr=self.f_expr,
+            info=self.info,
+        )
+
+    # ------------------------------------------------------------------ numerics
+    @property
+    def casadi_f(self) -> ca.Function:
+        """The compiled CasADi function ``(x, u, p) -> xdot``."""
+        return self._fun
+
+    @property
+    def casadi_jacobians(self) -> ca.Function:
+        """The compiled CasADi function ``(x, u, p) -> (A, B)``."""
+        return self._jac
+
+    def _p(self, p: object | None) -> np.ndarray:
+        return self.param_values if p is None else as_vector(p, self.p_sym.numel(), "p")
+
+    def f(self, x: object, u: object, p: object | None = None) -> np.ndarray:
+        """Evaluate the right-hand side at one point; returns ``xdot`` of shape (n,)."""
+        xv = as_vector(x, self.n_states, "x")
+        uv = as_vector(u, self.n_inputs, "u")
+        return np.asarray(self._fun(xv, uv, self._p(p))).reshape(-1)
+
+    def linearize(self, x: object, u: object, p: object | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """Exact Jacobians ``A = df/dx`` (n, n) and ``B = df/du`` (n, m) at one point."""
+        xv = as_vector(x, self.n_states, "x")
+        uv = as_vector(u, self.n_inputs, "u")
+        A, B = self._jac(xv, uv, self._p(p))
+        return np.asarray(A), np.asarray(B).reshape(self.n_states, self.n_inputs)
+
+    def f_many(self, X: np.ndarray, U: np.ndarray, p: object | None = None) -> np.ndarray:
+        """Evaluate ``f`` at many points: ``X`` (N, n), ``U`` (N, m) -> (N, n)."""
+        X, U = self._batch(X, U)
+        if X.shape[0] == 0:
+            return np.zeros((0, self.n_states))
+        out = self._fun.map(X.shape[0])(X.T, U.T, self._p(p))
+        return np.asarray(out).T
+
+    def linearize_many(
+        self, X: np.ndarray, U: np.ndarray, p: object | None = None
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """Jacobians at many points: returns ``A`` (N, n, n) and ``B`` (N, n, m)."""
+        X, U = self._batch(X, U)
+        N, n, m = X.shape[0], self.n_states, self.n_inputs
+        A, B = self._jac.map(N)(X.T, U.T, self._p(p))
+        A = np.asarray(A).reshape(n, N, n, order="F").transpose(1, 0, 2)
+        B = np.asarray(B).reshape(n, N, m, order="F").transpose(1, 0, 2)
+        return A, B
+
+    def _batch(self, X: np.ndarray, U: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        X = np.asarray(X, dtype=float)
+        U = np.asarray(U, dtype=float)
+        if X.ndim != 2 or X.shape[1] != self.n_states:
+            raise ShapeError(f"X must have shape (N, {self.n_states}), got {X.shape}")
+        if U.ndim == 1 and self.n_inputs == 1:
+            U = U[:, None]
+        if U.shape != (X.shape[0], self.n_inputs):
+            raise ShapeError(f"U must have shape ({X.shape[0]}, {self.n_inputs}), got {U.shape}")
+        return X, U
+
+    def params_json(self) -> str:
+        """The parameters as JSON (the cart-pendulum family uses ``{"g":..,"links":[..]}``)."""
+        builder = self.info.get("params_json")
+        if callable(builder):
+            return str(builder(self.params))
+        return json.dumps(self.params)
+
+    def __repr__(self) -> str:
+        return (
+            f"System({self.name!r}, states={list(self.state_names)}, inputs={list(self.input_names)}, "
+            f"params={self.params})"
+        )
+
+
+def _angle_flags(angles: Sequence[str] | Sequence[bool], names: tuple[str, ...], n: int) -> tuple[bool, ...]:
+    angles = list(angles)
+    if angles and all(isinstance(a, (bool, np.bool_)) for a in angles):
+        if len(angles) != n:
+            raise ShapeError(f"angle flags must have one entry per state ({n}), got {len(angles)}")
+        return tuple(bool(a) for a in angles)
+    flags = [False] * n
+    for a in angles:
+        flags[index_of(names, str(a), "state")] = True
+    return tuple(flags)
+
+
+def _to_column(out: Any, n: int) -> ca.SX:
+    if isinstance(out, (ca.SX, ca.MX, ca.DM)):
+        col = ca.SX(out)
+    else:
+        col = ca.vertcat(*[ca.SX(e) if not isinstance(e, ca.SX) else e for e in list(out)])
+    if col.shape == (1, n):
+        col = col.T
+    if col.shape != (n, 1):
+        raise ShapeError(f"the right-hand side must return {n} expressions (one per state), got shape {col.shape}")
+    return col
