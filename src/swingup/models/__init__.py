@@ -1,7 +1,16 @@
 """Symbolic plant models."""
 
 from .cart_pendulum import Link, cart_pendulum, link_positions, links_from_params
-from .presets import paper_pendulum
+from .presets import double_pendulum, paper_pendulum, triple_pendulum
 from .system import System
 
-__all__ = ["System", "Link", "cart_pendulum", "link_positions", "links_from_params", "paper_pendulum"]
+__all__ = [
+    "System",
+    "Link",
+    "cart_pendulum",
+    "link_positions",
+    "links_from_params",
+    "paper_pendulum",
+    "double_pendulum",
+    "triple_pendulum",
+]
