@@ -8,6 +8,7 @@ reuses the same compiled functions: :meth:`System.with_params` only swaps the nu
 
 from __future__ import annotations
 
+import hashlib
 import json
 from dataclasses import dataclass, field
 from typing import Any, Callable, Mapping, Sequence
@@ -66,6 +67,7 @@ class System:
     info: Mapping[str, Any] = field(default_factory=dict, repr=False)
     _fun: ca.Function = field(init=False, repr=False)
     _jac: ca.Function = field(init=False, repr=False)
+    _kernels: dict = field(default_factory=dict, repr=False, compare=False)
 
     # ------------------------------------------------------------------ construction
     def __post_init__(self) -> None:
@@ -228,6 +230,7 @@ class System:
             p_sym=self.p_sym,
             f_expr=self.f_expr,
             info=self.info,
+            _kernels=self._kernels,
         )
 
     # ------------------------------------------------------------------ numerics
@@ -262,7 +265,7 @@ class System:
         X, U = self._batch(X, U)
         if X.shape[0] == 0:
             return np.zeros((0, self.n_states))
-        out = self._fun.map(X.shape[0])(X.T, U.T, self._p(p))
+        out = self.kernel(f"f_map_{X.shape[0]}", lambda: self._fun.map(X.shape[0]))(X.T, U.T, self._p(p))
         return np.asarray(out).T
 
     def linearize_many(
@@ -271,9 +274,10 @@ class System:
         """Jacobians at many points: returns ``A`` (N, n, n) and ``B`` (N, n, m)."""
         X, U = self._batch(X, U)
         N, n, m = X.shape[0], self.n_states, self.n_inputs
-        A, B = self._jac.map(N)(X.T, U.T, self._p(p))
-        A = np.asarray(A).reshape(n, N, n, order="F").transpose(1, 0, 2)
-        B = np.asarray(B).reshape(n, N, m, order="F").transpose(1, 0, 2)
+        A, B = self.kernel(f"jac_map_{N}", lambda: self._jac.map(N))(X.T, U.T, self._p(p))
+        # CasADi's map concatenates the per-point matrices horizontally: (n, N * n)
+        A = np.asarray(A).reshape(n, N, n).transpose(1, 0, 2)
+        B = np.asarray(B).reshape(n, N, m).transpose(1, 0, 2)
         return A, B
 
     def _batch(self, X: np.ndarray, U: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -293,6 +297,22 @@ class System:
         if callable(builder):
             return str(builder(self.params))
         return json.dumps(self.params)
+
+    @property
+    def structure_key(self) -> str:
+        """A hash of the symbolic model (the same for copies that differ only in parameter values)."""
+        key = self._kernels.get("__key__")
+        if key is None:
+            text = f"{self.n_states}|{self.n_inputs}|{self.f_expr}"
+            key = hashlib.sha1(text.encode()).hexdigest()[:12]
+            self._kernels["__key__"] = key
+        return str(key)
+
+    def kernel(self, name: str, build: Callable[[], Any]) -> Any:
+        """A compiled helper of this model, built once by ``build()`` and shared by parameter copies."""
+        if name not in self._kernels:
+            self._kernels[name] = build()
+        return self._kernels[name]
 
     def __repr__(self) -> str:
         return (

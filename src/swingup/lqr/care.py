@@ -1,0 +1,145 @@
+"""Infinite-horizon LQR from the continuous algebraic Riccati equation (MATLAB's ``care``)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.linalg as sla
+
+from .._checks import as_matrix, as_vector, check_weights
+from ..errors import NotStabilizableError, NumericalError, ShapeError
+from ..models.system import System
+
+__all__ = ["LQRResult", "lqr", "equilibrium_lqr", "is_stabilizable"]
+
+
+@dataclass(frozen=True, eq=False)
+class LQRResult:
+    """An infinite-horizon LQR design.
+
+    Attributes
+    ----------
+    K : ndarray, shape (m, n)
+        Gain with the paper's sign, ``u = K x`` (``K = -R^-1 B^T S``).
+    S : ndarray, shape (n, n)
+        Stabilising solution of ``A^T S + S A - S B R^-1 B^T S + Q = 0``.
+    eigenvalues : ndarray, shape (n,)
+        Eigenvalues of the closed loop ``A + B K``.
+    A, B, Q, R : ndarray
+        The data of the design.
+    """
+
+    K: np.ndarray
+    S: np.ndarray
+    eigenvalues: np.ndarray
+    A: np.ndarray
+    B: np.ndarray
+    Q: np.ndarray
+    R: np.ndarray
+
+    @property
+    def residual(self) -> float:
+        """Relative residual of the algebraic Riccati equation."""
+        A, B, Q, R, S = self.A, self.B, self.Q, self.R, self.S
+        res = A.T @ S + S @ A - S @ B @ np.linalg.solve(R, B.T @ S) + Q
+        return float(np.linalg.norm(res) / max(1.0, np.linalg.norm(Q), np.linalg.norm(A.T @ S)))
+
+
+def is_stabilizable(A: np.ndarray, B: np.ndarray, tol: float = 1e-9) -> bool:
+    """PBH test: ``rank [A - lambda I, B] = n`` for every eigenvalue with ``Re(lambda) >= 0``."""
+    n = A.shape[0]
+    scale = max(1.0, float(np.linalg.norm(A, 2)), float(np.linalg.norm(B, 2)))
+    for lam in np.linalg.eigvals(A):
+        if lam.real >= -tol * scale:
+            M = np.hstack([A - lam * np.eye(n), B.astype(complex)])
+            sv = np.linalg.svd(M, compute_uv=False)
+            if sv[-1] <= tol * scale * 10:
+                return False
+    return True
+
+
+def lqr(A: object, B: object, Q: object, R: object) -> LQRResult:
+    """Infinite-horizon LQR of ``xdot = A x + B u`` with cost ``int x^T Q x + u^T R u dt``.
+
+    Parameters
+    ----------
+    A : array_like, shape (n, n)
+    B : array_like, shape (n, m)
+    Q : array_like, shape (n, n) or (n,)
+        Symmetric positive semi-definite (a vector is taken as the diagonal).
+    R : array_like, shape (m, m), (m,) or scalar
+        Symmetric positive definite.
+
+    Returns
+    -------
+    LQRResult
+
+    Raises
+    ------
+    WeightError
+        ``Q`` not symmetric PSD or ``R`` not PD.
+    NotStabilizableError
+        ``(A, B)`` not stabilisable or ``(A, Q)`` not detectable (no stabilising solution).
+
+    Examples
+    --------
+    >>> res = lqr([[0.0]], [[1.0]], [[4.0]], [[1.0]])   # scalar: S = sqrt(Q R)
+    >>> round(float(res.S[0, 0]), 12), round(float(res.K[0, 0]), 12)
+    (2.0, -2.0)
+    """
+    A = np.asarray(A, dtype=float)
+    if A.ndim != 2 or A.shape[0] != A.shape[1]:
+        raise ShapeError(f"A must be square, got shape {A.shape}")
+    n = A.shape[0]
+    B = np.asarray(B, dtype=float)
+    if B.ndim == 1:
+        B = B.reshape(n, -1)
+    if B.ndim != 2 or B.shape[0] != n:
+        raise ShapeError(f"B must have shape ({n}, m), got {B.shape}")
+    m = B.shape[1]
+    A = as_matrix(A, (n, n), "A")
+    B = as_matrix(B, (n, m), "B")
+    Qa, Ra = check_weights(Q, R, n, m)
+    if not is_stabilizable(A, B):
+        raise NotStabilizableError(
+            "the pair (A, B) is not stabilisable: an unstable or marginal mode cannot be moved by the input; "
+            "check the linearisation point and the input matrix"
+        )
+    # detectability of (A, Q^(1/2)): PBH on the dual
+    w, V = np.linalg.eigh(Qa)
+    Ch = (V * np.sqrt(np.clip(w, 0.0, None))).T
+    if not is_stabilizable(A.T, Ch.T):
+        raise NotStabilizableError(
+            "the pair (A, Q) is not detectable: an unstable or marginal mode has no weight in Q, so no "
+            "stabilising LQR solution exists; give that state (or a combination) a positive weight"
+        )
+    try:
+        S = sla.solve_continuous_are(A, B, Qa, Ra)
+    except (np.linalg.LinAlgError, ValueError) as exc:
+        raise NotStabilizableError(f"the algebraic Riccati equation has no stabilising solution: {exc}") from exc
+    S = 0.5 * (S + S.T)
+    if not np.all(np.isfinite(S)):
+        raise NumericalError("the algebraic Riccati solution contains NaN or Inf")
+    K = -np.linalg.solve(Ra, B.T @ S)
+    eig = np.linalg.eigvals(A + B @ K)
+    if np.max(eig.real) >= 0:
+        raise NotStabilizableError(f"the LQR closed loop is not stable (eigenvalues {eig}); check (A, B) and Q")
+    return LQRResult(K=K, S=S, eigenvalues=eig, A=A, B=B, Q=Qa, R=Ra)
+
+
+def equilibrium_lqr(system: System, x_eq: object, u_eq: object, Q: object, R: object, p: object | None = None) -> LQRResult:
+    """LQR of ``system`` linearised at ``(x_eq, u_eq)`` (the paper's ``care(A0, B0, Q, R)``).
+
+    Raises
+    ------
+    ShapeError
+        If ``(x_eq, u_eq)`` is not an equilibrium (``|f| > 1e-8``).
+    """
+    x_eq = as_vector(x_eq, system.n_states, "x_eq")
+    u_eq = as_vector(u_eq, system.n_inputs, "u_eq")
+    fx = system.f(x_eq, u_eq, p)
+    if np.max(np.abs(fx)) > 1e-8:
+        raise ShapeError(f"(x_eq, u_eq) is not an equilibrium: f = {fx}; use an end state at rest")
+    A, B = system.linearize(x_eq, u_eq, p)
+    return lqr(A, B, Q, R)

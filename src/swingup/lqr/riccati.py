@@ -1,0 +1,305 @@
+"""Finite-horizon, time-varying LQR: the differential Riccati equation integrated backward.
+
+Along a reference ``x_ref(t), u_ref(t)`` the plant is linearised, ``A(t) = df/dx``, ``B(t) = df/du``
+(exact Jacobians of the symbolic model, as the paper's ``getlinsys``), and the paper's eq. (9)
+
+    ``P'(t) = -P A - A^T P + P B R^-1 B^T P - Q``,   ``P(T) = S``
+
+is integrated from ``T`` back to 0; the gains are ``K(t) = -R^-1 B(t)^T P(t)`` (eq. 11).
+
+The default integrator is the classical 4th-order Runge-Kutta method, run backward over steps whose
+boundaries include every output time and every breakpoint of the reference (where its derivatives
+jump), so it keeps its full order; the Jacobians are evaluated inside the compiled step at the
+stage times. With the default ``max_step = 0.25 ms`` its relative error on the paper's case is about
+1e-10 (tested against a 1e-12-tolerance DOP853 solution). ``method="scipy"`` integrates with
+``scipy.integrate.solve_ivp`` instead (slower; an independent check).
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+from dataclasses import dataclass, field
+from typing import Any
+
+import casadi as ca
+import numpy as np
+from scipy.integrate import solve_ivp
+
+from .._checks import check_weights
+from .._native import StepLoop
+from ..errors import NumericalError, ShapeError
+from ..models.system import System
+from ..trajectory.reference import Reference, uniform_grid
+from .care import LQRResult, equilibrium_lqr
+
+__all__ = ["GainSchedule", "tvlqr", "riccati_rhs"]
+
+log = logging.getLogger(__name__)
+
+_METHODS = ("rk4", "scipy")
+
+
+@dataclass(frozen=True, eq=False)
+class GainSchedule:
+    """Time-varying gains on a grid, with the reference sampled on the same grid.
+
+    Attributes
+    ----------
+    t : ndarray (N,)
+    K : ndarray (N, m, n)
+        ``K(t) = -R^-1 B(t)^T P(t)``, used as ``u = u_ref + K (x - x_ref)``.
+    P : ndarray (N, n, n)
+        Solution of the differential Riccati equation.
+    x_ref : ndarray (N, n)
+    u_ref : ndarray (N, m)
+    Q, R, S : ndarray
+        Weights and terminal cost ``P(T) = S``.
+    state_names, input_names : tuple of str
+    angle_mask : ndarray of bool (n,)
+    terminal : LQRResult or None
+        The CARE design at the end of the reference when ``S`` came from it.
+    compute_time : float
+        Wall time of the integration (s).
+    method : str
+    """
+
+    t: np.ndarray
+    K: np.ndarray
+    P: np.ndarray
+    x_ref: np.ndarray
+    u_ref: np.ndarray
+    Q: np.ndarray
+    R: np.ndarray
+    S: np.ndarray
+    state_names: tuple[str, ...]
+    input_names: tuple[str, ...]
+    angle_mask: np.ndarray
+    terminal: LQRResult | None = None
+    compute_time: float = 0.0
+    method: str = "rk4"
+    info: dict[str, Any] = field(default_factory=dict)
+
+    @property
+    def horizon(self) -> float:
+        """The last grid time."""
+        return float(self.t[-1])
+
+    @property
+    def dt(self) -> float:
+        """Grid spacing (for uniform grids)."""
+        return float((self.t[-1] - self.t[0]) / (self.t.size - 1))
+
+    def gain_at(self, t: float) -> np.ndarray:
+        """``K`` at time ``t`` (linear interpolation on the grid; held outside)."""
+        tq = float(np.clip(t, self.t[0], self.t[-1]))
+        i = int(np.clip(np.searchsorted(self.t, tq, side="right") - 1, 0, self.t.size - 2))
+        w = (tq - self.t[i]) / (self.t[i + 1] - self.t[i])
+        return (1 - w) * self.K[i] + w * self.K[i + 1]
+
+
+def riccati_rhs(P: np.ndarray, A: np.ndarray, B: np.ndarray, Q: np.ndarray, R: np.ndarray) -> np.ndarray:
+    """The right-hand side of eq. (9): ``-(P A + A^T P - P B R^-1 B^T P + Q)``."""
+    PB = P @ B
+    return -(P @ A + A.T @ P - PB @ np.linalg.solve(R, PB.T) + Q)
+
+
+def _rk4_step_function(system: System) -> StepLoop:
+    """Compiled backward RK4 step of the Riccati equation with the Jacobians inside."""
+    n, m, q = system.n_states, system.n_inputs, int(system.p_sym.numel())
+    A_e = ca.jacobian(system.f_expr, system.x_sym)
+    B_e = ca.jacobian(system.f_expr, system.u_sym)
+    AB = ca.Function("AB", [system.x_sym, system.u_sym, system.p_sym], [A_e, B_e])
+    Pv = ca.SX.sym("P", n * n)
+    P = ca.reshape(Pv, n, n)
+    xs = [ca.SX.sym(f"x{i}", n) for i in range(3)]
+    us = [ca.SX.sym(f"u{i}", m) for i in range(3)]
+    p = ca.SX.sym("p", q)
+    Qv = ca.SX.sym("Q", n * n)
+    Rv = ca.SX.sym("Rinv", m * m)
+    h = ca.SX.sym("h")
+    Q = ca.reshape(Qv, n, n)
+    Ri = ca.reshape(Rv, m, m)
+
+    def G(Pm: ca.SX, A: ca.SX, B: ca.SX) -> ca.SX:  # dP/dtau, tau = T - t
+        PB = Pm @ B
+        return Pm @ A + A.T @ Pm - PB @ Ri @ PB.T + Q
+
+    (A1, B1), (A2, B2), (A3, B3) = (AB(xs[i], us[i], p) for i in range(3))
+    k1 = G(P, A1, B1)
+    k2 = G(P + h / 2 * k1, A2, B2)
+    k3 = G(P + h / 2 * k2, A2, B2)
+    k4 = G(P + h * k3, A3, B3)
+    Pn = P + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+    Pn = 0.5 * (Pn + Pn.T)
+    name = f"riccati_rk4_{system.structure_key}"
+    step = ca.Function(name, [Pv, xs[0], us[0], xs[1], us[1], xs[2], us[2], p, Qv, Rv, h], [ca.vec(Pn)])
+    return StepLoop(step)
+
+
+def _integration_nodes(t_out: np.ndarray, breaks: np.ndarray, max_step: float) -> tuple[np.ndarray, np.ndarray]:
+    """Step boundaries containing every output time and breakpoint; index of each output in them."""
+    T = t_out[-1]
+    pts = np.concatenate([t_out, breaks[(breaks > 0) & (breaks < T)]])
+    pts = np.unique(np.round(pts, 12))
+    keep = np.concatenate([[True], np.diff(pts) > 1e-10])
+    pts = pts[keep]
+    seg = np.diff(pts)
+    nsub = np.maximum(1, np.ceil(seg / max_step - 1e-9).astype(int))
+    owner = np.repeat(np.arange(seg.size), nsub)
+    within = np.arange(owner.size) - np.repeat(np.cumsum(nsub) - nsub, nsub) + 1
+    nodes_arr = np.concatenate([pts[:1], pts[owner] + seg[owner] * within / nsub[owner]])
+    nodes_arr[np.cumsum(nsub)] = pts[1:]
+    idx = np.searchsorted(nodes_arr, t_out - 1e-10)
+    idx = np.clip(idx, 0, nodes_arr.size - 1)
+    # exact-ish match of each output time
+    if np.max(np.abs(nodes_arr[idx] - t_out)) > 1e-9:
+        raise NumericalError("internal error: output times are not integration nodes")
+    return nodes_arr, idx
+
+
+def tvlqr(
+    system: System,
+    reference: Reference,
+    Q: object,
+    R: object,
+    S: object | None = None,
+    *,
+    dt: float = 1e-3,
+    t_grid: np.ndarray | None = None,
+    max_step: float = 2.5e-4,
+    method: str = "rk4",
+    rtol: float = 1e-11,
+    p: object | None = None,
+) -> GainSchedule:
+    """Finite-horizon LQR gains along a reference.
+
+    Parameters
+    ----------
+    system : System
+        The model whose Jacobians are evaluated along the reference.
+    reference : Reference
+        A :class:`~swingup.trajectory.Trajectory`'s ``reference`` or a ``SampledReference``.
+    Q : array_like (n, n) or (n,)
+        State weight (symmetric PSD; a vector is the diagonal).
+    R : array_like (m, m), (m,) or scalar
+        Input weight (symmetric PD).
+    S : array_like (n, n), optional
+        Terminal cost ``P(T)``; default: the CARE solution at the end of the reference (which must be
+        an equilibrium), so that ``K(T)`` is the infinite-horizon gain.
+    dt : float
+        Spacing of the output grid (default 1 ms), unless ``t_grid`` is given.
+    t_grid : ndarray, optional
+        Output times from 0 to ``T`` (increasing).
+    max_step : float
+        Largest Runge-Kutta step (``method="rk4"``).
+    method : {"rk4", "scipy"}
+    rtol : float
+        Relative tolerance of ``method="scipy"`` (DOP853).
+    p : array_like, optional
+        Model parameters (default: the system's).
+
+    Returns
+    -------
+    GainSchedule
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from swingup.models import paper_pendulum
+    >>> from swingup.trajectory import SampledReference
+    >>> sys1 = paper_pendulum()
+    >>> up = SampledReference(np.array([0.0, 1.0]), np.zeros((2, 4)), np.zeros((2, 1)))
+    >>> g = tvlqr(sys1, up, np.diag([10, 10, 50, 180]), 1.0)
+    >>> bool(np.allclose(g.K[0], g.terminal.K, rtol=1e-8))   # at an equilibrium P stays at S
+    True
+    """
+    if method not in _METHODS:
+        raise ShapeError(f"unknown Riccati method {method!r}; valid: {', '.join(_METHODS)}")
+    t0 = time.perf_counter()
+    n, m = system.n_states, system.n_inputs
+    Qa, Ra = check_weights(Q, R, n, m)
+    pv = system.param_values if p is None else np.asarray(p, dtype=float).reshape(-1)
+    T = float(reference.horizon)
+    if t_grid is None:
+        t_out = uniform_grid(T, dt)
+    else:
+        t_out = np.asarray(t_grid, dtype=float)
+        if t_out.ndim != 1 or t_out.size < 2 or np.any(np.diff(t_out) <= 0):
+            raise ShapeError("t_grid must be increasing with at least two times")
+        if abs(t_out[0]) > 1e-12 or abs(t_out[-1] - T) > 1e-9 * max(1.0, T):
+            raise ShapeError(f"t_grid must run from 0 to the reference horizon {T}")
+    xT, uT = (np.asarray(v)[-1] for v in reference.evaluate(np.array([T])))
+    terminal: LQRResult | None = None
+    if S is None:
+        terminal = equilibrium_lqr(system, xT, uT, Qa, Ra, pv)
+        Sa = terminal.S
+    else:
+        Sa, _ = check_weights(S, Ra, n, m)
+    if method == "rk4":
+        if not (max_step > 0):
+            raise ShapeError(f"max_step must be positive, got {max_step}")
+        nodes, idx = _integration_nodes(t_out, np.asarray(reference.breakpoints, dtype=float), max_step)
+        mids = 0.5 * (nodes[:-1] + nodes[1:])
+        Xn, Un = reference.evaluate(nodes)
+        Xm, Um = reference.evaluate(mids)
+        loop = system.kernel("riccati_rk4", lambda: _rk4_step_function(system))
+        rev = slice(None, None, -1)
+        h = np.diff(nodes)[rev][:, None]
+        Rinv = np.linalg.inv(Ra)
+        _, states, _ = loop(
+            Sa.reshape(-1, order="F"),
+            [Xn[1:][rev], Un[1:][rev], Xm[rev], Um[rev], Xn[:-1][rev], Un[:-1][rev], pv, Qa.reshape(-1, order="F"), Rinv.reshape(-1, order="F"), h],
+            nodes.size - 1,
+        )
+        P_nodes = np.concatenate([states[rev], Sa.reshape(1, -1, order="F")]).reshape(-1, n, n, order="F")
+        P = P_nodes[idx]
+    else:
+
+        def rhs(t: float, y: np.ndarray) -> np.ndarray:
+            Xr, Ur = reference.evaluate(np.array([t]))
+            A, B = system.linearize(Xr[0], Ur[0], pv)
+            return riccati_rhs(y.reshape(n, n), A, B, Qa, Ra).reshape(-1)
+
+        # integrate piece by piece between the reference's breakpoints (where its derivatives jump)
+        br = np.asarray(reference.breakpoints, dtype=float)
+        cuts = np.unique(np.concatenate([[0.0, T], br[(br > 0) & (br < T)]]))[::-1]
+        atol = rtol * 1e-3 * max(1.0, float(np.max(np.abs(Sa))))
+        y = Sa.reshape(-1)
+        P = np.zeros((t_out.size, n, n))
+        P[-1] = Sa
+        for hi, lo in zip(cuts[:-1], cuts[1:]):
+            sel = np.nonzero((t_out < hi - 1e-12) & (t_out > lo + 1e-12))[0][::-1]
+            t_eval = np.concatenate([t_out[sel], [lo]])
+            sol = solve_ivp(rhs, (hi, lo), y, method="DOP853", t_eval=t_eval, rtol=rtol, atol=atol)
+            if not sol.success:
+                raise NumericalError(f"the Riccati integration failed: {sol.message}")
+            P[sel] = sol.y.T[:-1].reshape(-1, n, n)
+            y = sol.y[:, -1]
+            at_lo = np.nonzero(np.abs(t_out - lo) <= 1e-12)[0]
+            P[at_lo] = y.reshape(n, n)
+        P = 0.5 * (P + P.transpose(0, 2, 1))
+    if not np.all(np.isfinite(P)):
+        raise NumericalError(
+            "the Riccati solution blew up (NaN/Inf): the reference may pass through an uncontrollable "
+            "region with a large Q/R ratio; reduce Q or increase R"
+        )
+    Xr, Ur = reference.evaluate(t_out)
+    _, B = system.linearize_many(Xr, Ur, pv)
+    K = -np.einsum("ij,njk,nkl->nil", np.linalg.inv(Ra), B.transpose(0, 2, 1), P)
+    return GainSchedule(
+        t=t_out,
+        K=K,
+        P=P,
+        x_ref=Xr,
+        u_ref=Ur,
+        Q=Qa,
+        R=Ra,
+        S=Sa,
+        state_names=system.state_names,
+        input_names=system.input_names,
+        angle_mask=system.angle_mask,
+        terminal=terminal,
+        compute_time=time.perf_counter() - t0,
+        method=method,
+    )
