@@ -79,6 +79,10 @@ class TwoDofController:
     u_max: np.ndarray | None = None
     feedback: bool = True
     _dt: float = field(init=False, repr=False)
+    _rows: np.ndarray = field(init=False, repr=False)
+    _t0: float = field(init=False, repr=False)
+    _angle_idx: tuple[int, ...] = field(init=False, repr=False)
+    _nm: tuple[int, int] = field(init=False, repr=False)
 
     def __post_init__(self) -> None:
         t = np.asarray(self.t, dtype=float)
@@ -112,6 +116,12 @@ class TwoDofController:
         for k, v in (("t", t), ("x_ref", xr), ("u_ref", ur), ("K", K), ("angle_mask", mask), ("u_min", umin), ("u_max", umax)):
             object.__setattr__(self, k, v)
         object.__setattr__(self, "_dt", float(dt))
+        # one row per grid time, [x_ref | u_ref | K (row-major)], so that a lookup interpolates all
+        # tables in one operation (elementwise, hence the same numbers as table by table)
+        object.__setattr__(self, "_rows", np.concatenate([xr, ur, K.reshape(N, m * n)], axis=1))
+        object.__setattr__(self, "_t0", float(t[0]))
+        object.__setattr__(self, "_angle_idx", tuple(int(j) for j in np.flatnonzero(mask)))
+        object.__setattr__(self, "_nm", (n, m))
 
     @classmethod
     def from_schedule(cls, gains: "GainSchedule", *, feedback: bool = True, u_min=None, u_max=None) -> "TwoDofController":
@@ -169,8 +179,31 @@ class TwoDofController:
 
     def __call__(self, t: float, x: np.ndarray) -> np.ndarray:
         """The command ``u`` (shape (m,)) for the measured state ``x`` at time ``t``."""
-        xr, ur, K = self.tables_at(t)
-        u = ur.copy() if not self.feedback else ur + K @ self.error(x, xr)
+        # lookup_row and tables_at inlined, on the stacked rows (same arithmetic, fewer calls)
+        rows = self._rows
+        s = (float(t) - self._t0) / self._dt
+        last = rows.shape[0] - 1
+        if not s > 0.0:  # also catches NaN: first row
+            row = rows[0]
+        elif s >= last:
+            row = rows[last]
+        else:
+            i = int(s)
+            w = s - i
+            row = rows[i] if w == 0.0 else (1.0 - w) * rows[i] + w * rows[i + 1]
+        n, m = self._nm
+        ur = row[n : n + m]
+        if not self.feedback:
+            u = ur.copy()
+        else:
+            e = np.asarray(x, dtype=float) - row[:n]
+            if e.shape == (n,):
+                two_pi = 2.0 * np.pi
+                for j in self._angle_idx:  # wrap to (-pi, pi]: np.mod and float % agree exactly
+                    e[j] = np.pi - ((np.pi - float(e[j])) % two_pi)
+            else:  # not a state vector: let error() broadcast or raise as it does
+                e = self.error(x, row[:n])
+            u = ur + row[n + m :].reshape(m, n) @ e
         if self.u_min is not None:
             u = np.maximum(u, self.u_min)
         if self.u_max is not None:

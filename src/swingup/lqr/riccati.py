@@ -137,6 +137,42 @@ def _rk4_step_function(system: System) -> StepLoop:
     return StepLoop(step)
 
 
+def _gain_step_function(system: System) -> StepLoop:
+    """Compiled ``K = -R^-1 B(x, u)^T P`` at many points (the loop's carried state is a dummy)."""
+    n, m, q = system.n_states, system.n_inputs, int(system.p_sym.numel())
+    B_e = ca.jacobian(system.f_expr, system.u_sym)
+    Bf = ca.Function("B", [system.x_sym, system.u_sym, system.p_sym], [B_e])
+    z = ca.SX.sym("z")
+    Pv = ca.SX.sym("P", n * n)
+    x = ca.SX.sym("x", n)
+    u = ca.SX.sym("u", m)
+    p = ca.SX.sym("p", q)
+    Rv = ca.SX.sym("Rinv", m * m)
+    P = ca.reshape(Pv, n, n)
+    Ri = ca.reshape(Rv, m, m)
+    B = Bf(x, u, p)
+    # the sum of products in the order of numpy's einsum("ij,njk,nkl->nil", Rinv, B^T, P)
+    K = ca.SX(m, n)
+    for i in range(m):
+        for l in range(n):
+            acc = ca.SX(0)
+            for j in range(m):
+                for k in range(n):
+                    acc = acc + Ri[i, j] * B[k, j] * P[k, l]
+            K[i, l] = -acc
+    name = f"riccati_gain_{system.structure_key}"
+    return StepLoop(ca.Function(name, [z, Pv, x, u, p, Rv], [z, ca.vec(K)]))
+
+
+def _gains(system: System, P: np.ndarray, X: np.ndarray, U: np.ndarray, pv: np.ndarray, Rinv: np.ndarray) -> np.ndarray:
+    """``K = -R^-1 B^T P`` at every row of ``P`` (N, n, n), ``X`` (N, n), ``U`` (N, m); returns (N, m, n)."""
+    N, n, m = P.shape[0], system.n_states, system.n_inputs
+    loop = system.kernel("riccati_gain", lambda: _gain_step_function(system))
+    Pf = np.ascontiguousarray(P.transpose(0, 2, 1)).reshape(N, n * n)  # column-major rows
+    _, _, (Kf,) = loop(np.zeros(1), [Pf, X, U, pv, Rinv.reshape(-1, order="F")], N, record=False)
+    return Kf.reshape(N, n, m).transpose(0, 2, 1)
+
+
 def _integration_nodes(t_out: np.ndarray, breaks: np.ndarray, max_step: float) -> tuple[np.ndarray, np.ndarray]:
     """Step boundaries containing every output time and breakpoint; index of each output in them."""
     T = t_out[-1]
@@ -236,17 +272,17 @@ def tvlqr(
         Sa = terminal.S
     else:
         Sa, _ = check_weights(S, Ra, n, m)
+    Rinv = np.linalg.inv(Ra)
     if method == "rk4":
         if not (max_step > 0):
             raise ShapeError(f"max_step must be positive, got {max_step}")
         nodes, idx = _integration_nodes(t_out, np.asarray(reference.breakpoints, dtype=float), max_step)
         mids = 0.5 * (nodes[:-1] + nodes[1:])
-        Xn, Un = reference.evaluate(nodes)
-        Xm, Um = reference.evaluate(mids)
+        X_all, U_all = reference.evaluate(np.concatenate([nodes, mids]))  # one call: nodes, then mids
+        Xn, Un, Xm, Um = X_all[: nodes.size], U_all[: nodes.size], X_all[nodes.size :], U_all[nodes.size :]
         loop = system.kernel("riccati_rk4", lambda: _rk4_step_function(system))
         rev = slice(None, None, -1)
         h = np.diff(nodes)[rev][:, None]
-        Rinv = np.linalg.inv(Ra)
         _, states, _ = loop(
             Sa.reshape(-1, order="F"),
             [Xn[1:][rev], Un[1:][rev], Xm[rev], Um[rev], Xn[:-1][rev], Un[:-1][rev], pv, Qa.reshape(-1, order="F"), Rinv.reshape(-1, order="F"), h],
@@ -285,8 +321,7 @@ def tvlqr(
             "region with a large Q/R ratio; reduce Q or increase R"
         )
     Xr, Ur = reference.evaluate(t_out)
-    _, B = system.linearize_many(Xr, Ur, pv)
-    K = -np.einsum("ij,njk,nkl->nil", np.linalg.inv(Ra), B.transpose(0, 2, 1), P)
+    K = _gains(system, P, Xr, Ur, pv, Rinv)
     return GainSchedule(
         t=t_out,
         K=K,
