@@ -1,0 +1,155 @@
+"""The cart-pendulum model augmented with the rig's speed loop (the paper's Figs. 3-4).
+
+On the rig the controller's acceleration ``u`` is integrated to a speed set-point ``v_sp``, and a fast
+PI speed loop makes the cart speed follow it like ``1 / (tau s + 1)``. The augmented model has the
+state ``[..., x, dx, vsp]`` (``vsp`` appended after ``dx``), the input ``u = d vsp / dt`` and the cart
+acceleration ``(vsp - dx) / tau``:
+
+    ``x' = f(x, (vsp - dx) / tau, p)``,   ``vsp' = u``.
+
+``tau`` is the last parameter, so a design on this model (trajectory and TV-LQR) sees the lag, and
+plants with another ``tau`` reuse the same compiled functions (:meth:`System.with_params`).
+"""
+
+from __future__ import annotations
+
+import json
+from typing import Any, Mapping
+
+import casadi as ca
+import numpy as np
+
+from ..errors import ConfigError, ShapeError
+from .system import System
+
+__all__ = ["with_speed_loop", "is_speed_loop_model", "base_model", "actuator_aware_case", "SPEED_STATE"]
+
+SPEED_STATE = "vsp"
+"""Name of the appended state (the speed set-point, the integral of ``u``)."""
+
+
+def is_speed_loop_model(system: System) -> bool:
+    """Whether ``system`` was built by :func:`with_speed_loop`."""
+    return system.info.get("actuator") == "speed_loop"
+
+
+def base_model(system: System) -> System:
+    """The model without the speed loop (``system`` itself when it has none), at its parameter values."""
+    if not is_speed_loop_model(system):
+        return system
+    base: System = system.info["base_system"]
+    values = {k: v for k, v in system.params.items() if k != "tau"}
+    return base.with_params(**values)
+
+
+def with_speed_loop(system: System, tau: float, *, name: str | None = None) -> System:
+    """The model augmented with the speed loop ``1 / (tau s + 1)`` driven by the integral of ``u``.
+
+    Parameters
+    ----------
+    system : System
+        A model whose single input is the cart acceleration and which has the states ``x`` and
+        ``dx`` (the cart-pendulum family).
+    tau : float
+        Time constant of the speed loop (s), the nominal value of the new parameter ``tau``.
+    name : str, optional
+        Name of the new system (default ``"<name>_speed_loop"``).
+
+    Returns
+    -------
+    System
+        States ``system.state_names + ("vsp",)``, input ``u`` (the set-point's rate, m/s^2),
+        parameters ``system.param_names + ("tau",)``.
+
+    Raises
+    ------
+    ShapeError
+        For a model with more than one input, without a ``dx`` state, or already augmented.
+    ConfigError
+        For ``tau <= 0``.
+
+    Examples
+    --------
+    >>> from swingup.models import paper_pendulum
+    >>> from swingup.models.actuator import with_speed_loop
+    >>> aug = with_speed_loop(paper_pendulum(), 0.01)
+    >>> aug.state_names, aug.f([0, 0, 0, 0, 1.0], [0.0]).tolist()[-2:]
+    (('phi1', 'dphi1', 'x', 'dx', 'vsp'), [100.0, 0.0])
+    """
+    if is_speed_loop_model(system):
+        raise ShapeError(f"{system.name!r} already includes the speed loop")
+    if system.n_inputs != 1:
+        raise ShapeError(f"the speed loop drives one input (the cart acceleration); {system.name!r} has {system.n_inputs}")
+    if "dx" not in system.state_names:
+        raise ShapeError(f"the speed loop acts on the cart speed 'dx'; {system.name!r} has states {system.state_names}")
+    if SPEED_STATE in system.state_names or "tau" in system.param_names:
+        raise ShapeError(f"{system.name!r} already has a state {SPEED_STATE!r} or a parameter 'tau'")
+    if not (np.isfinite(tau) and tau > 0):
+        raise ConfigError(f"the speed-loop time constant tau must be positive, got {tau}")
+    vsp = ca.SX.sym(SPEED_STATE)
+    tau_s = ca.SX.sym("tau")
+    u = ca.SX.sym("u_sp", 1)
+    dx = system.x_sym[system.state_index("dx")]
+    accel = (vsp - dx) / tau_s
+    f = ca.substitute(system.f_expr, system.u_sym, ca.vertcat(accel))
+    x_aug = ca.vertcat(system.x_sym, vsp)
+    p_aug = ca.vertcat(system.p_sym, tau_s)
+    base_json = system.info.get("params_json")
+
+    def params_json(params: Mapping[str, float]) -> str:
+        rest = {k: v for k, v in params.items() if k != "tau"}
+        data: Any = json.loads(base_json(rest)) if callable(base_json) else dict(rest)
+        if not isinstance(data, dict):  # pragma: no cover - the family's builder returns an object
+            data = {"model": data}
+        data["tau"] = float(params["tau"])
+        data["actuator"] = "speed_loop"
+        return json.dumps(data)
+
+    info = {k: v for k, v in system.info.items() if k != "params_json"}
+    info.update({"actuator": "speed_loop", "base_system": system, "params_json": params_json})
+    return System.from_expressions(
+        x_aug,
+        u,
+        p_aug,
+        ca.vertcat(f, u),
+        state_names=[*system.state_names, SPEED_STATE],
+        input_names=list(system.input_names),
+        param_names=[*system.param_names, "tau"],
+        param_values=[*system.param_values.tolist(), float(tau)],
+        angles=[*system.angle_states, False],
+        name=name or f"{system.name}_speed_loop",
+        info=info,
+    )
+
+
+def actuator_aware_case(case: Any, tau: float, *, q_vsp: float | None = None, name: str | None = None) -> Any:
+    """The actuator-aware variant of a design case: the same transition on the speed-loop model.
+
+    The start and end states get ``vsp = 0`` (at rest), the weight ``Q`` gets one more diagonal entry
+    for ``vsp`` (default: the weight of ``dx``), everything else (horizon, bounds on ``u`` and ``x``,
+    ``R``, grids) is kept. ``u`` is now the rate of the speed set-point, which is what the rig's
+    controller outputs.
+
+    Parameters
+    ----------
+    case : swingup.design.Case
+    tau : float
+        Speed-loop time constant of the design model (s).
+    q_vsp : float, optional
+        Weight of ``vsp`` in ``Q``.
+    name : str, optional
+        Case name (default ``"<case>_aware"``).
+
+    Returns
+    -------
+    swingup.design.Case
+    """
+    system = case.system
+    aug = with_speed_loop(system, tau)
+    n = system.n_states
+    prob = case.problem
+    new_prob = prob.replace(system=aug, x0=np.append(prob.x0, 0.0), xT=np.append(prob.xT, 0.0))
+    Q = np.zeros((n + 1, n + 1))
+    Q[:n, :n] = case.Q
+    Q[n, n] = float(case.Q[system.state_index("dx"), system.state_index("dx")]) if q_vsp is None else float(q_vsp)
+    return case.replace(name=name or f"{case.name}_aware", problem=new_prob, Q=Q)

@@ -1,0 +1,1072 @@
+"""The real apparatus in the loop: drive model, encoders, velocity estimation, mismatch, disturbances.
+
+The model-in-the-loop simulation (:mod:`swingup.simulation.simulate`) gives the controller the exact
+state and applies its acceleration exactly. The paper's rig (its Figs. 2-5) does neither:
+
+* **drive** (:class:`Drive`): ``ideal`` applies ``u`` as the cart acceleration; ``speed_loop`` integrates
+  ``u`` to the speed set-point ``vsp`` and the cart follows it through ``1 / (tau s + 1)``, i.e. the cart
+  acceleration is ``(vsp - dx) / tau``. Optional limits on the set-point speed and on the cart
+  acceleration; the track ends are hard stops: reaching one ends the run as a failure;
+* **sensors** (:class:`Sensors`): an incremental encoder on every joint (counts per revolution; the
+  joint angle is the link's angle relative to the one below, so absolute angles are sums of readings)
+  and on the cart (metres per count), rounded to the nearest count; optional white noise before the
+  quantiser; a delay of whole samples; the velocities are not measured but estimated from the
+  positions: ``backward`` differences as on the paper's rig, ``filtered``: the backward difference
+  through a first-order low pass of time constant ``filter_tc`` (the usual "filtered derivative"
+  ``s / (T_f s + 1)`` in its exact discretisation, which trades a lag of ``T_f`` for suppressing the
+  quantisation spikes of a backward difference, ``count / dt`` high), or ``exact`` (the true rates);
+* **mismatch** and **disturbances** (:class:`Scenario`): plant parameters relative to the design's,
+  an initial offset, velocity jumps (impulsive pushes) and added accelerations (step disturbances).
+
+The controller sees only what the sensors give (plus its own set-point ``vsp`` when it was designed on
+the speed-loop model, :mod:`swingup.models.actuator`). One control period is one call of a CasADi
+function (:func:`apparatus_step_function`): measure, estimate, control, integrate the plant with RK4
+(``substeps`` steps, ``u`` held); :class:`swingup._native.StepLoop` runs it as a compiled C loop.
+
+Timing within a period ``[t_k, t_k+1)``: the encoders are read at ``t_k``; with ``delay = d`` the
+controller gets the reading of ``t_{k-d}``; the command ``u_k`` is held over the period.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+from typing import Any, Mapping, Sequence
+
+import casadi as ca
+import numpy as np
+
+from .._checks import as_vector, wrap_angle
+from .._native import StepLoop
+from ..control import TwoDofController
+from ..errors import ConfigError, ShapeError
+from ..models.actuator import SPEED_STATE, base_model, is_speed_loop_model
+from ..models.system import System
+from ..trajectory.reference import uniform_grid
+
+__all__ = [
+    "DRIVES",
+    "VELOCITY_ESTIMATORS",
+    "Drive",
+    "Sensors",
+    "Disturbance",
+    "Scenario",
+    "ApparatusCriteria",
+    "ApparatusResult",
+    "Apparatus",
+    "apparatus_step_function",
+    "simulate_apparatus",
+    "apparatus_for",
+    "sensor_step_function",
+    "run_sensors",
+]
+
+DRIVES = ("ideal", "speed_loop")
+"""``ideal``: ``u`` is the cart acceleration; ``speed_loop``: ``u`` integrates to ``vsp``, lag ``tau``."""
+
+VELOCITY_ESTIMATORS = ("exact", "backward", "filtered")
+"""How the controller gets the rates: the true values, backward differences, filtered differences."""
+
+
+def _positive_or_none(value: float | None, what: str) -> float | None:
+    if value is None:
+        return None
+    v = float(value)
+    if not (v > 0 and math.isfinite(v)):
+        raise ConfigError(f"{what} must be a positive number (or omitted), got {value}")
+    return v
+
+
+@dataclass(frozen=True)
+class Drive:
+    """How the controller's command moves the cart.
+
+    Parameters
+    ----------
+    kind : {"ideal", "speed_loop"}
+    tau : float
+        Time constant of the speed loop (s); used by ``speed_loop`` only.
+    v_max : float, optional
+        Limit of the speed set-point ``|vsp|`` (m/s); with ``ideal``, of the cart speed.
+    a_max : float, optional
+        Limit of the cart acceleration (m/s^2).
+    """
+
+    kind: str = "ideal"
+    tau: float = 0.01
+    v_max: float | None = None
+    a_max: float | None = None
+
+    def __post_init__(self) -> None:
+        if self.kind not in DRIVES:
+            raise ConfigError(f"unknown drive {self.kind!r}; valid: {', '.join(DRIVES)}")
+        if not (math.isfinite(self.tau) and self.tau > 0):
+            raise ConfigError(f"the speed-loop time constant tau must be positive, got {self.tau}")
+        object.__setattr__(self, "v_max", _positive_or_none(self.v_max, "v_max"))
+        object.__setattr__(self, "a_max", _positive_or_none(self.a_max, "a_max"))
+
+    @classmethod
+    def speed_loop(cls, tau: float = 0.01, **kw: Any) -> "Drive":
+        """The paper's speed loop with time constant ``tau``."""
+        return cls(kind="speed_loop", tau=tau, **kw)
+
+
+@dataclass(frozen=True)
+class Sensors:
+    """What the controller measures.
+
+    Parameters
+    ----------
+    angle_counts : int, optional
+        Counts per revolution of every joint encoder (``None``: exact angles).
+    cart_resolution : float, optional
+        Metres per count of the cart encoder (``None``: exact position).
+    velocity : {"exact", "backward", "filtered"}
+        Velocity estimator (see the module notes).
+    filter_tc : float
+        Time constant of the ``filtered`` estimator (s).
+    delay : int
+        Measurement delay in samples (control periods).
+    angle_noise, cart_noise : float
+        Standard deviation of white noise added to each joint angle (rad) and the cart position (m)
+        before quantisation.
+    """
+
+    angle_counts: int | None = None
+    cart_resolution: float | None = None
+    velocity: str = "exact"
+    filter_tc: float = 0.005
+    delay: int = 0
+    angle_noise: float = 0.0
+    cart_noise: float = 0.0
+
+    def __post_init__(self) -> None:
+        if self.angle_counts is not None:
+            if int(self.angle_counts) != self.angle_counts or int(self.angle_counts) < 1:
+                raise ConfigError(f"angle_counts must be a positive integer (counts per revolution), got {self.angle_counts}")
+            object.__setattr__(self, "angle_counts", int(self.angle_counts))
+        object.__setattr__(self, "cart_resolution", _positive_or_none(self.cart_resolution, "cart_resolution"))
+        if self.velocity not in VELOCITY_ESTIMATORS:
+            raise ConfigError(f"unknown velocity estimator {self.velocity!r}; valid: {', '.join(VELOCITY_ESTIMATORS)}")
+        if not (math.isfinite(self.filter_tc) and self.filter_tc > 0):
+            raise ConfigError(f"filter_tc must be positive, got {self.filter_tc}")
+        if int(self.delay) != self.delay or self.delay < 0:
+            raise ConfigError(f"delay is a whole number of samples >= 0, got {self.delay}")
+        object.__setattr__(self, "delay", int(self.delay))
+        for k in ("angle_noise", "cart_noise"):
+            v = float(getattr(self, k))
+            if not (math.isfinite(v) and v >= 0):
+                raise ConfigError(f"{k} must be >= 0, got {v}")
+            object.__setattr__(self, k, v)
+
+    @classmethod
+    def paper_rig(cls, **kw: Any) -> "Sensors":
+        """Encoders of 2048 counts per revolution and 10 um per count, backward-difference rates."""
+        base: dict[str, Any] = {"angle_counts": 2048, "cart_resolution": 10e-6, "velocity": "backward"}
+        base.update(kw)
+        return cls(**base)
+
+    @property
+    def angle_resolution(self) -> float:
+        """One count of a joint encoder (rad); 0 for exact angles."""
+        return 0.0 if self.angle_counts is None else 2.0 * math.pi / self.angle_counts
+
+    @property
+    def noisy(self) -> bool:
+        """Whether there is measurement noise."""
+        return self.angle_noise > 0 or self.cart_noise > 0
+
+
+DISTURBANCE_KINDS = ("impulse", "step")
+
+
+@dataclass(frozen=True)
+class Disturbance:
+    """A push on the plant.
+
+    Parameters
+    ----------
+    kind : {"impulse", "step"}
+        ``impulse``: the velocity state ``state`` jumps by ``value`` at ``time`` (an impulsive push);
+        ``step``: ``value`` is added to the derivative of ``state`` from ``time`` on (for
+        ``duration`` seconds, default to the end).
+    time : float
+        When (s); rounded to the control grid.
+    state : str
+        A velocity state, e.g. ``"dphi1"`` (rad/s) or ``"dx"`` (m/s).
+    value : float
+        Jump (state units) or added acceleration (state units per second).
+    duration : float, optional
+        Length of a ``step`` (s).
+    """
+
+    kind: str
+    time: float
+    state: str
+    value: float
+    duration: float | None = None
+
+    def __post_init__(self) -> None:
+        if self.kind not in DISTURBANCE_KINDS:
+            raise ConfigError(f"unknown disturbance kind {self.kind!r}; valid: {', '.join(DISTURBANCE_KINDS)}")
+        if not (math.isfinite(self.time) and self.time >= 0):
+            raise ConfigError(f"the disturbance time must be >= 0, got {self.time}")
+        if not math.isfinite(self.value):
+            raise ConfigError(f"the disturbance value must be finite, got {self.value}")
+        if self.duration is not None and not self.duration > 0:
+            raise ConfigError(f"the disturbance duration must be positive, got {self.duration}")
+
+
+@dataclass(frozen=True)
+class ApparatusCriteria:
+    """When an apparatus run counts as a swing-up.
+
+    The run must not hit a track end nor diverge, and over the last ``window`` seconds the true state
+    must stay within ``angle_tol`` (rad, wrapped) of the reference's end for every angle,
+    ``position_tol`` (m) for the cart position and ``rate_tol`` for every rate. The defaults
+    (0.05 rad, 5 cm, 0.5 per second) mean "upright and balancing"; quantisation keeps a real rig in a
+    small limit cycle, so the exact-model tolerances of :class:`SuccessCriteria` do not apply.
+    """
+
+    angle_tol: float = 0.05
+    position_tol: float = 0.05
+    rate_tol: float = 0.5
+    window: float = 0.5
+
+    def __post_init__(self) -> None:
+        for k in ("angle_tol", "position_tol", "rate_tol", "window"):
+            v = float(getattr(self, k))
+            if not (math.isfinite(v) and v > 0):
+                raise ConfigError(f"{k} must be positive, got {v}")
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """Everything about the apparatus that differs from the design model.
+
+    Parameters
+    ----------
+    drive : Drive
+    sensors : Sensors
+    mismatch : mapping of parameter name -> relative deviation
+        The plant's parameter is ``(1 + rel)`` times the design's (``{"m1": 0.05}``: 5 % heavier).
+    x0_offset : mapping of state name -> offset
+        Added to the reference's start state (``{"phi1": 0.01}``).
+    disturbances : sequence of Disturbance
+    t_end : float, optional
+        Length of the run (default: the case's ``t_end``).
+    substeps : int
+        RK4 steps of the plant per control period (more for a stiff speed loop, ``tau`` < ~3 dt).
+    track : float, optional
+        Half-length of the track (m); default: the case's. ``inf`` disables the hard stops.
+    criteria : ApparatusCriteria
+    """
+
+    drive: Drive = field(default_factory=Drive)
+    sensors: Sensors = field(default_factory=Sensors)
+    mismatch: Mapping[str, float] = field(default_factory=dict)
+    x0_offset: Mapping[str, float] = field(default_factory=dict)
+    disturbances: tuple[Disturbance, ...] = ()
+    t_end: float | None = None
+    substeps: int = 1
+    track: float | None = None
+    criteria: ApparatusCriteria = field(default_factory=ApparatusCriteria)
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "mismatch", {str(k): float(v) for k, v in dict(self.mismatch).items()})
+        object.__setattr__(self, "x0_offset", {str(k): float(v) for k, v in dict(self.x0_offset).items()})
+        object.__setattr__(self, "disturbances", tuple(self.disturbances))
+        for k, v in self.mismatch.items():
+            if not (math.isfinite(v) and v > -1.0):
+                raise ConfigError(f"the relative mismatch of {k!r} must be a number > -1, got {v}")
+        if int(self.substeps) != self.substeps or self.substeps < 1:
+            raise ConfigError(f"substeps must be a positive integer, got {self.substeps}")
+        if self.t_end is not None and not self.t_end > 0:
+            raise ConfigError(f"t_end must be positive, got {self.t_end}")
+        if self.track is not None and not self.track > 0:
+            raise ConfigError(f"track must be positive, got {self.track}")
+
+    def replace(self, **changes: Any) -> "Scenario":
+        """A copy with some fields changed."""
+        from dataclasses import replace
+
+        return replace(self, **changes)
+
+    @classmethod
+    def paper_rig(cls, tau: float = 0.01, **kw: Any) -> "Scenario":
+        """The paper's rig: speed loop ``tau`` and :meth:`Sensors.paper_rig` encoders."""
+        kw.setdefault("drive", Drive.speed_loop(tau))
+        kw.setdefault("sensors", Sensors.paper_rig())
+        return cls(**kw)
+
+
+# ---------------------------------------------------------------------------------------------- layout
+
+
+def _mechanical_layout(plant: System) -> tuple[list[int], list[int]]:
+    """Indices of the positions and of their rates (a rate follows its position)."""
+    if plant.info.get("family") != "cart_pendulum":
+        raise ShapeError(f"the apparatus simulates the cart-pendulum family; {plant.name!r} is not one")
+    names = plant.state_names
+    pos = [i for i, s in enumerate(names) if not s.startswith("d")]
+    vel = [names.index("d" + names[i]) for i in pos]
+    return pos, vel
+
+
+@dataclass(frozen=True)
+class _Layout:
+    n: int  # plant states
+    nq: int  # measured positions
+    pos: tuple[int, ...]
+    vel: tuple[int, ...]
+    n_ctrl: int  # controller states (n or n + 1 with vsp)
+    velocity: str
+    delay: int
+    nb: int  # size of one delay slot
+    nv: int  # estimator memory
+
+    @property
+    def size(self) -> int:
+        # x, vsp, k, failed, ylast, vest, buffer
+        return self.n + 3 + self.nq + self.nv + self.delay * self.nb
+
+    def slices(self) -> dict[str, slice]:
+        n, nq = self.n, self.nq
+        o = {"x": slice(0, n), "vsp": slice(n, n + 1), "k": slice(n + 1, n + 2), "failed": slice(n + 2, n + 3)}
+        s = n + 3
+        o["ylast"] = slice(s, s + nq)
+        s += nq
+        o["vest"] = slice(s, s + self.nv)
+        s += self.nv
+        o["buf"] = slice(s, s + self.delay * self.nb)
+        return o
+
+
+def _layout(plant: System, n_ctrl: int, velocity: str, delay: int) -> _Layout:
+    pos, vel = _mechanical_layout(plant)
+    nq = len(pos)
+    nb = 2 * nq if velocity == "exact" else nq
+    nv = nq if velocity == "filtered" else 0
+    return _Layout(plant.n_states, nq, tuple(pos), tuple(vel), n_ctrl, velocity, int(delay), nb, nv)
+
+
+# ------------------------------------------------------------------------------------- symbolic parts
+
+
+def _quantise(z: ca.SX, res: ca.SX) -> ca.SX:
+    safe = ca.if_else(res > 0, res, 1.0)
+    return ca.if_else(res > 0, safe * ca.floor(z / safe + 0.5), z)
+
+
+def _measure(lay: _Layout, x: ca.SX, noise: ca.SX, res: ca.SX) -> ca.SX:
+    """Encoder readings of the positions: joint angles relative to the link below, summed back."""
+    out = []
+    prev_true = 0.0
+    acc = 0.0
+    for j, i in enumerate(lay.pos):
+        if j < lay.nq - 1:  # a link angle: the encoder is on the joint
+            rel = x[i] - prev_true
+            prev_true = x[i]
+            acc = acc + _quantise(rel + noise[j], res[j])
+            out.append(acc)
+        else:  # the cart
+            out.append(_quantise(x[i] + noise[j], res[j]))
+    return ca.vertcat(*out)
+
+
+def _sensor_side(
+    lay: _Layout,
+    mem: dict[str, ca.SX],
+    x: ca.SX,
+    noise: ca.SX,
+    res: ca.SX,
+    dt: ca.SX,
+    alpha: ca.SX,
+) -> tuple[ca.SX, dict[str, ca.SX]]:
+    """What the controller sees of ``x`` (plant states, estimated) and the next sensor memory."""
+    y_now = _measure(lay, x, noise, res)
+    if lay.velocity == "exact":
+        y_now = ca.vertcat(y_now, ca.vertcat(*[x[i] for i in lay.vel]))
+    if lay.delay > 0:
+        buf = mem["buf"]
+        y_used = buf[0 : lay.nb]
+        buf_next = ca.vertcat(buf[lay.nb :], y_now)
+    else:
+        y_used = y_now
+        buf_next = mem["buf"]
+    q = y_used[0 : lay.nq]
+    if lay.velocity == "exact":
+        v = y_used[lay.nq :]
+        vest_next = mem["vest"]
+    else:
+        diff = (q - mem["ylast"]) / dt
+        if lay.velocity == "backward":
+            v = diff
+            vest_next = mem["vest"]
+        else:
+            v = alpha * mem["vest"] + (1.0 - alpha) * diff
+            vest_next = v
+    xhat = [None] * lay.n
+    for j, (i, iv) in enumerate(zip(lay.pos, lay.vel)):
+        xhat[i] = q[j]
+        xhat[iv] = v[j]
+    return ca.vertcat(*xhat), {"ylast": q, "vest": vest_next, "buf": buf_next}
+
+
+def _control(
+    angle_flags: Sequence[bool], xhat: ca.SX, xr: ca.SX, ur: ca.SX, Kv: ca.SX, fb: ca.SX, umin: ca.SX, umax: ca.SX
+) -> ca.SX:
+    n_ctrl = xr.numel()
+    m = ur.numel()
+    e = xhat - xr
+    two_pi = 2.0 * math.pi
+    e = ca.vertcat(*[e[i] - two_pi * ca.ceil((e[i] - math.pi) / two_pi) if angle_flags[i] else e[i] for i in range(n_ctrl)])
+    u = ur + fb * (ca.reshape(Kv, m, n_ctrl) @ e)
+    return ca.fmin(ca.fmax(u, umin), umax)
+
+
+def _drive_rhs(
+    plant: System, drive_kind: str, xs: ca.SX, vs: ca.SX, u: ca.SX, p: ca.SX, tau: ca.SX, vmax: ca.SX, amax: ca.SX, accd: ca.SX
+) -> tuple[ca.SX, ca.SX, ca.SX]:
+    idx = plant.state_index("dx")
+    dx = xs[idx]
+    if drive_kind == "speed_loop":
+        a = ca.fmin(ca.fmax((vs - dx) / tau, -amax), amax)
+        blocked = ca.logic_or(ca.logic_and(vs >= vmax, u[0] > 0), ca.logic_and(vs <= -vmax, u[0] < 0))
+        dvs = ca.if_else(blocked, 0.0, u[0])
+    else:
+        a = ca.fmin(ca.fmax(u[0], -amax), amax)
+        blocked = ca.logic_or(ca.logic_and(dx >= vmax, a > 0), ca.logic_and(dx <= -vmax, a < 0))
+        a = ca.if_else(blocked, 0.0, a)
+        dvs = a
+    xdot = plant.casadi_f(xs, ca.vertcat(a), p) + accd
+    return xdot, dvs, a
+
+
+def apparatus_step_function(
+    plant: System,
+    *,
+    n_ctrl: int,
+    drive: str,
+    velocity: str,
+    delay: int,
+    substeps: int = 1,
+    controller_angles: Sequence[bool] | None = None,
+) -> ca.Function:
+    """One control period of the apparatus as a CasADi function (for :class:`StepLoop`).
+
+    Parameters
+    ----------
+    plant : System
+        The plant model (cart-pendulum family, input = cart acceleration).
+    n_ctrl : int
+        States of the controller: ``n`` (designed on the plant model) or ``n + 1`` (on the speed-loop
+        model: the controller's own ``vsp`` is appended to the estimate).
+    drive : {"ideal", "speed_loop"}
+    velocity : {"exact", "backward", "filtered"}
+    delay : int
+        Measurement delay in samples.
+    substeps : int
+        RK4 steps per period.
+    controller_angles : sequence of bool, optional
+        Angle flags of the controller's states (default: the plant's, plus ``False`` for ``vsp``).
+
+    Returns
+    -------
+    casadi.Function
+        Inputs: ``S`` (carried state, see :class:`Apparatus`), per step ``x_ref (n_ctrl)``, ``u_ref (1)``,
+        ``K (n_ctrl)``, ``exo (nq + 2 n)`` = noise of each encoder, velocity jumps, added accelerations;
+        constants ``p``, ``dt``, ``tau``, ``v_max``, ``a_max``, ``track``, ``feedback``, ``u_min``,
+        ``u_max``, ``res (nq)``, ``alpha``. Outputs: ``S_next``, ``u``, ``xhat (n_ctrl)``, ``a`` (cart
+        acceleration at the start of the period).
+    """
+    if drive not in DRIVES:
+        raise ConfigError(f"unknown drive {drive!r}; valid: {', '.join(DRIVES)}")
+    if velocity not in VELOCITY_ESTIMATORS:
+        raise ConfigError(f"unknown velocity estimator {velocity!r}")
+    n = plant.n_states
+    if plant.n_inputs != 1:
+        raise ShapeError("the apparatus drives plants with one input (the cart acceleration)")
+    if n_ctrl not in (n, n + 1):
+        raise ShapeError(f"the controller must have {n} or {n + 1} states, got {n_ctrl}")
+    lay = _layout(plant, n_ctrl, velocity, delay)
+    flags = list(controller_angles) if controller_angles is not None else [*plant.angle_states, False][:n_ctrl]
+    S = ca.SX.sym("S", lay.size)
+    sl = lay.slices()
+    x = S[sl["x"]]
+    vsp = S[sl["vsp"]][0]
+    k = S[sl["k"]][0]
+    failed = S[sl["failed"]][0]
+    mem = {"ylast": S[sl["ylast"]], "vest": S[sl["vest"]], "buf": S[sl["buf"]]}
+    xr = ca.SX.sym("xr", n_ctrl)
+    ur = ca.SX.sym("ur", 1)
+    Kv = ca.SX.sym("K", n_ctrl)
+    exo = ca.SX.sym("exo", lay.nq + 2 * n)
+    p = ca.SX.sym("p", int(plant.p_sym.numel()))
+    dt = ca.SX.sym("dt")
+    tau = ca.SX.sym("tau")
+    vmax = ca.SX.sym("vmax")
+    amax = ca.SX.sym("amax")
+    track = ca.SX.sym("track")
+    fb = ca.SX.sym("fb")
+    umin = ca.SX.sym("umin", 1)
+    umax = ca.SX.sym("umax", 1)
+    res = ca.SX.sym("res", lay.nq)
+    alpha = ca.SX.sym("alpha")
+
+    noise = exo[0 : lay.nq]
+    jump = exo[lay.nq : lay.nq + n]
+    accd = exo[lay.nq + n :]
+    xhat, mem_next = _sensor_side(lay, mem, x, noise, res, dt, alpha)
+    xc = ca.vertcat(xhat, vsp) if n_ctrl == n + 1 else xhat
+    u = _control(flags, xc, xr, ur, Kv, fb, umin, umax)
+
+    xs = x + jump
+    vs = vsp
+    h = dt / substeps
+    _, _, a0 = _drive_rhs(plant, drive, xs, vs, u, p, tau, vmax, amax, accd)
+    for _ in range(substeps):
+        k1x, k1v, _ = _drive_rhs(plant, drive, xs, vs, u, p, tau, vmax, amax, accd)
+        k2x, k2v, _ = _drive_rhs(plant, drive, xs + h / 2 * k1x, vs + h / 2 * k1v, u, p, tau, vmax, amax, accd)
+        k3x, k3v, _ = _drive_rhs(plant, drive, xs + h / 2 * k2x, vs + h / 2 * k2v, u, p, tau, vmax, amax, accd)
+        k4x, k4v, _ = _drive_rhs(plant, drive, xs + h * k3x, vs + h * k3v, u, p, tau, vmax, amax, accd)
+        xs = xs + h / 6 * (k1x + 2 * k2x + 2 * k3x + k4x)
+        vs = vs + h / 6 * (k1v + 2 * k2v + 2 * k3v + k4v)
+    if drive == "speed_loop":
+        vs = ca.fmin(ca.fmax(vs, -vmax), vmax)
+    cart = xs[plant.state_index("x")]
+    hit = ca.fabs(cart) > track
+    x_next = ca.if_else(failed > 0, x, xs)
+    vs_next = ca.if_else(failed > 0, vsp, vs)
+    failed_next = ca.if_else(failed > 0, failed, ca.if_else(hit, k + 1.0, 0.0))
+    S_next = ca.vertcat(x_next, vs_next, k + 1.0, failed_next, mem_next["ylast"], mem_next["vest"], mem_next["buf"])
+    name = f"apparatus_{plant.structure_key}_{n_ctrl}_{drive}_{velocity}_{delay}_{substeps}"
+    return ca.Function(
+        name,
+        [S, xr, ur, Kv, exo, p, dt, tau, vmax, amax, track, fb, umin, umax, res, alpha],
+        [S_next, u, xc, a0],
+        ["S", "x_ref", "u_ref", "K", "exo", "p", "dt", "tau", "v_max", "a_max", "track", "feedback", "u_min", "u_max", "res", "alpha"],
+        ["S_next", "u", "xhat", "a"],
+    )
+
+
+def sensor_step_function(plant: System, *, velocity: str, delay: int) -> ca.Function:
+    """The sensor side alone: ``(mem, x_true, noise, res, dt, alpha) -> (mem_next, xhat)``.
+
+    ``mem`` is ``[ylast (nq), vest, buffer]`` as in the apparatus state (used by :func:`run_sensors`
+    and by external plants).
+    """
+    lay = _layout(plant, plant.n_states, velocity, delay)
+    nmem = lay.nq + lay.nv + lay.delay * lay.nb
+    M = ca.SX.sym("mem", nmem)
+    mem = {"ylast": M[0 : lay.nq], "vest": M[lay.nq : lay.nq + lay.nv], "buf": M[lay.nq + lay.nv :]}
+    x = ca.SX.sym("x", lay.n)
+    noise = ca.SX.sym("noise", lay.nq)
+    res = ca.SX.sym("res", lay.nq)
+    dt = ca.SX.sym("dt")
+    alpha = ca.SX.sym("alpha")
+    xhat, nxt = _sensor_side(lay, mem, x, noise, res, dt, alpha)
+    M_next = ca.vertcat(nxt["ylast"], nxt["vest"], nxt["buf"])
+    name = f"sensors_{plant.structure_key}_{velocity}_{delay}"
+    return ca.Function(name, [M, x, noise, res, dt, alpha], [M_next, xhat])
+
+
+# ----------------------------------------------------------------------------------------- results
+
+
+@dataclass(frozen=True, eq=False)
+class ApparatusResult:
+    """One run on the apparatus.
+
+    Attributes
+    ----------
+    t : ndarray (M+1,)
+    x : ndarray (M+1, n)
+        True plant state.
+    vsp : ndarray (M+1,)
+        Speed set-point (with the ``ideal`` drive it follows the cart speed).
+    xhat : ndarray (M+1, n_ctrl)
+        What the controller saw (last row repeated).
+    u : ndarray (M+1,)
+        Command (last row repeated).
+    a : ndarray (M+1,)
+        Cart acceleration at the sample times (last row repeated).
+    x_ref : ndarray (M+1, n_ctrl)
+        Controller reference at the sample times.
+    state_names : tuple of str
+        Names of the plant states.
+    ctrl_names : tuple of str
+        Names of the controller states (``+ ("vsp",)`` for an actuator-aware design).
+    angle_mask : ndarray of bool (n,)
+    track : float
+    failed_at : float or None
+        Time at which the cart hit a track end (the run stopped there).
+    criteria : ApparatusCriteria
+    wall_time : float
+    info : dict
+    """
+
+    t: np.ndarray
+    x: np.ndarray
+    vsp: np.ndarray
+    xhat: np.ndarray
+    u: np.ndarray
+    a: np.ndarray
+    x_ref: np.ndarray
+    state_names: tuple[str, ...]
+    ctrl_names: tuple[str, ...]
+    angle_mask: np.ndarray
+    track: float
+    failed_at: float | None
+    criteria: ApparatusCriteria
+    wall_time: float = 0.0
+    info: dict[str, Any] = field(default_factory=dict)
+
+    @property
+    def error(self) -> np.ndarray:
+        """True tracking error of the plant states (angles wrapped), (M+1, n)."""
+        n = self.x.shape[1]
+        e = self.x - self.x_ref[:, :n]
+        e[:, self.angle_mask] = wrap_angle(e[:, self.angle_mask])
+        return e
+
+    @property
+    def estimate_error(self) -> np.ndarray:
+        """What the controller saw minus the true state (angles wrapped), (M+1, n)."""
+        n = self.x.shape[1]
+        e = self.xhat[:, :n] - self.x
+        e[:, self.angle_mask] = wrap_angle(e[:, self.angle_mask])
+        return e
+
+    @property
+    def diverged(self) -> bool:
+        """Whether the state or the command became NaN/Inf."""
+        return not (np.all(np.isfinite(self.x)) and np.all(np.isfinite(self.u)))
+
+    @property
+    def hit_stop(self) -> bool:
+        """Whether the cart hit a track end."""
+        return self.failed_at is not None
+
+    @property
+    def track_use(self) -> float:
+        """``max |x| / track`` (above 1 when a stop was hit)."""
+        xi = self.state_names.index("x")
+        return float(np.max(np.abs(self.x[:, xi])) / self.track) if math.isfinite(self.track) else 0.0
+
+    def window_error(self) -> np.ndarray:
+        """Per-state maximum of the absolute error over the last ``criteria.window`` seconds."""
+        k0 = max(0, int(np.searchsorted(self.t, self.t[-1] - self.criteria.window - 1e-12)))
+        e = self.error[k0:]
+        return np.max(np.abs(e), axis=0) if np.all(np.isfinite(e)) else np.full(e.shape[1], np.inf)
+
+    @property
+    def success(self) -> bool:
+        """Balancing at the end (:class:`ApparatusCriteria`) without hitting a stop or diverging."""
+        return _success(self.window_error(), self.state_names, self.angle_mask, self.criteria) and not (
+            self.diverged or self.hit_stop
+        )
+
+    def metrics(self) -> dict[str, Any]:
+        """A JSON-friendly summary."""
+        we = self.window_error()
+        return {
+            "success": self.success,
+            "hit_stop": self.hit_stop,
+            "failed_at": self.failed_at,
+            "diverged": self.diverged,
+            "track_use": self.track_use,
+            "final_error": dict(zip(self.state_names, map(float, self.error[-1]))),
+            "window_error": dict(zip(self.state_names, map(float, we))),
+            "estimate_rms": dict(
+                zip(self.state_names, map(float, np.sqrt(np.mean(self.estimate_error[:-1] ** 2, axis=0))))
+            )
+            if not self.diverged
+            else None,
+            "max_abs_u": float(np.max(np.abs(self.u))) if not self.diverged else float("inf"),
+            "max_abs_a": float(np.max(np.abs(self.a))) if not self.diverged else float("inf"),
+            "wall_time_s": self.wall_time,
+        }
+
+
+def _success(window_err: np.ndarray, names: Sequence[str], angle_mask: np.ndarray, crit: ApparatusCriteria) -> bool:
+    tol = np.where(angle_mask, crit.angle_tol, crit.position_tol)
+    rate = np.array([s.startswith("d") for s in names])
+    tol = np.where(rate, crit.rate_tol, tol)
+    return bool(np.all(window_err <= tol))
+
+
+# ---------------------------------------------------------------------------------------- the runner
+
+
+@dataclass(frozen=True)
+class RunInputs:
+    """The per-run inputs of the compiled loop (internal to :mod:`swingup.simulation.batch`)."""
+
+    S0: np.ndarray
+    exo: np.ndarray | None
+    consts: list[Any]
+
+
+class Apparatus:
+    """A design on the apparatus: the compiled loop, the controller tables and the scenario.
+
+    Parameters
+    ----------
+    plant : System
+        The plant model without the speed loop (the cart-pendulum family); its nominal parameters
+        are the design's; a speed-loop design model is accepted and reduced to its base.
+    controller : TwoDofController
+        Designed on ``plant`` (``n`` states) or on its speed-loop model (``n + 1`` states, the last
+        ``vsp``).
+    scenario : Scenario
+    track : float
+        Half-length of the track (overridden by ``scenario.track``).
+    t_end : float
+        Length of the run (overridden by ``scenario.t_end``).
+    dt : float
+        Control period (the tables' grid).
+
+    The carried state of the loop is ``S = [x (n), vsp, k, failed, ylast (nq), vest, buffer]``:
+    ``failed`` holds ``k + 1`` of the step at which a stop was hit (0 while running).
+    """
+
+    def __init__(
+        self,
+        plant: System,
+        controller: TwoDofController,
+        scenario: Scenario,
+        *,
+        track: float | None,
+        t_end: float,
+        dt: float = 1e-3,
+    ) -> None:
+        self.design_plant = base_model(plant)
+        self.plant = self.design_plant
+        n = self.plant.n_states
+        nc = controller.n_states
+        if nc not in (n, n + 1):
+            raise ShapeError(f"the controller has {nc} states; the plant {n} (or {n + 1} with vsp)")
+        if nc == n + 1 and scenario.drive.kind != "speed_loop":
+            raise ConfigError("a design on the speed-loop model (with vsp) needs the speed_loop drive")
+        if controller.n_inputs != 1:
+            raise ShapeError("the apparatus drives one input")
+        self.controller = controller
+        self.scenario = scenario
+        self.dt = float(dt)
+        self.t_end = float(scenario.t_end if scenario.t_end is not None else t_end)
+        tr = scenario.track if scenario.track is not None else track
+        self.track = float("inf") if tr is None else float(tr)
+        self.n_ctrl = nc
+        s = scenario.sensors
+        self.layout = _layout(self.plant, nc, s.velocity, s.delay)
+        self.t = uniform_grid(self.t_end, self.dt)
+        self.n_steps = self.t.size - 1
+        xr, ur, K = controller.sample(self.t)
+        self.x_ref = xr
+        self._tables = [
+            np.ascontiguousarray(xr[:-1]),
+            np.ascontiguousarray(ur[:-1]),
+            np.ascontiguousarray(K[:-1].reshape(self.t.size - 1, -1)),
+        ]
+        key = f"apparatus_{nc}_{scenario.drive.kind}_{s.velocity}_{s.delay}_{scenario.substeps}"
+        self.loop: StepLoop = self.plant.kernel(
+            key,
+            lambda: StepLoop(
+                apparatus_step_function(
+                    self.plant,
+                    n_ctrl=nc,
+                    drive=scenario.drive.kind,
+                    velocity=s.velocity,
+                    delay=s.delay,
+                    substeps=scenario.substeps,
+                    controller_angles=controller.angle_mask.tolist(),
+                )
+            ),
+        )
+        self._exo_size = self.layout.nq + 2 * n
+        self._disturbance_exo = self._disturbances()
+
+    # -------------------------------------------------------------- per-run pieces
+    @property
+    def nominal_params(self) -> np.ndarray:
+        """The design's parameter vector of the plant."""
+        return self.design_plant.param_values
+
+    def params_with(self, mismatch: Mapping[str, float] | None = None) -> np.ndarray:
+        """The plant's parameters with relative deviations ``{name: rel}``."""
+        pv = self.nominal_params.copy()
+        for k, v in dict(self.scenario.mismatch if mismatch is None else mismatch).items():
+            if k not in self.plant.param_names:
+                raise ConfigError(f"unknown parameter {k!r} in the mismatch; valid: {', '.join(self.plant.param_names)}")
+            pv[self.plant.param_names.index(k)] *= 1.0 + float(v)
+        return pv
+
+    def x0_with(self, offset: Mapping[str, float] | np.ndarray | None = None) -> np.ndarray:
+        """The start state: the reference's plus ``offset`` (mapping by state name or an (n,) array)."""
+        n = self.plant.n_states
+        x0 = self.x_ref[0, :n].copy()
+        off = self.scenario.x0_offset if offset is None else offset
+        if isinstance(off, Mapping):
+            for k, v in off.items():
+                if k not in self.plant.state_names:
+                    raise ConfigError(f"unknown state {k!r} in the initial offset; valid: {', '.join(self.plant.state_names)}")
+                x0[self.plant.state_names.index(k)] += float(v)
+        else:
+            x0 = x0 + as_vector(off, n, "x0 offset")
+        return x0
+
+    def _disturbances(self) -> np.ndarray | None:
+        dist = self.scenario.disturbances
+        if not dist:
+            return None
+        n, nq = self.plant.n_states, self.layout.nq
+        exo = np.zeros((self.n_steps, self._exo_size))
+        for d in dist:
+            if d.state not in self.plant.state_names or not d.state.startswith("d"):
+                raise ConfigError(
+                    f"a disturbance acts on a velocity state ({', '.join(self.plant.state_names[i] for i in self.layout.vel)}), got {d.state!r}"
+                )
+            i = self.plant.state_names.index(d.state)
+            k0 = int(round(d.time / self.dt))
+            if k0 >= self.n_steps:
+                continue
+            if d.kind == "impulse":
+                exo[k0, nq + i] += d.value
+            else:
+                k1 = self.n_steps if d.duration is None else min(self.n_steps, k0 + int(round(d.duration / self.dt)))
+                exo[k0:k1, nq + n + i] += d.value
+        return exo
+
+    def noise(self, rng: np.random.Generator) -> np.ndarray:
+        """White measurement noise of every encoder for every step, (n_steps, nq)."""
+        s = self.scenario.sensors
+        sd = np.full(self.layout.nq, s.angle_noise)
+        sd[-1] = s.cart_noise
+        return rng.standard_normal((self.n_steps, self.layout.nq)) * sd
+
+    def resolutions(self) -> np.ndarray:
+        """One count of every encoder (0: exact)."""
+        s = self.scenario.sensors
+        res = np.full(self.layout.nq, s.angle_resolution)
+        res[-1] = s.cart_resolution or 0.0
+        return res
+
+    def initial_state(self, x0: np.ndarray) -> np.ndarray:
+        """The carried state at ``t = 0``: sensors initialised with the noise-free reading of ``x0``."""
+        lay = self.layout
+        S = np.zeros(lay.size)
+        sl = lay.slices()
+        S[sl["x"]] = x0
+        S[sl["vsp"]] = x0[self.plant.state_index("dx")]
+        y0 = _measure_numpy(lay, x0, self.resolutions())
+        S[sl["ylast"]] = y0
+        if lay.delay:
+            slot = np.concatenate([y0, x0[list(lay.vel)]]) if lay.velocity == "exact" else y0
+            S[sl["buf"]] = np.tile(slot, lay.delay)
+        return S
+
+    def run_inputs(
+        self,
+        *,
+        params: np.ndarray | None = None,
+        tau: float | None = None,
+        x0: np.ndarray | None = None,
+        rng: np.random.Generator | None = None,
+        noise: np.ndarray | None = None,
+    ) -> RunInputs:
+        """The inputs of one run (defaults: the scenario's mismatch, ``tau`` and offset)."""
+        pv = self.params_with() if params is None else np.asarray(params, dtype=float)
+        x0v = self.x0_with() if x0 is None else np.asarray(x0, dtype=float)
+        exo = self._disturbance_exo
+        if noise is None and self.scenario.sensors.noisy:
+            noise = self.noise(rng if rng is not None else np.random.default_rng(0))
+        if noise is not None:
+            base = np.zeros((self.n_steps, self._exo_size)) if exo is None else exo.copy()
+            base[:, : self.layout.nq] += noise
+            exo = base
+        drv = self.scenario.drive
+        cu = self.controller
+        inf = float("inf")
+        consts: list[Any] = [
+            pv,
+            self.dt,
+            float(drv.tau if tau is None else tau),
+            drv.v_max if drv.v_max is not None else inf,
+            drv.a_max if drv.a_max is not None else inf,
+            self.track,
+            1.0 if cu.feedback else 0.0,
+            cu.u_min if cu.u_min is not None else np.array([-inf]),
+            cu.u_max if cu.u_max is not None else np.array([inf]),
+            self.resolutions(),
+            math.exp(-self.dt / self.scenario.sensors.filter_tc),
+        ]
+        return RunInputs(self.initial_state(x0v), exo, consts)
+
+    def _exo_array(self, ri: RunInputs) -> np.ndarray:
+        return ri.exo if ri.exo is not None else np.zeros(self._exo_size)
+
+    def execute(self, ri: RunInputs, *, record: bool = True) -> tuple[np.ndarray, np.ndarray | None, list[np.ndarray]]:
+        """Run the compiled loop on prepared inputs: ``(S_final, S_history, [u, xhat, a])``."""
+        return self.loop(ri.S0, [*self._tables, self._exo_array(ri), *ri.consts], self.n_steps, record=record)
+
+    def result(self, ri: RunInputs, states: np.ndarray, outs: list[np.ndarray], wall: float = 0.0, **info: Any) -> ApparatusResult:
+        """Assemble an :class:`ApparatusResult` from a recorded run."""
+        sl = self.layout.slices()
+        S = np.vstack([ri.S0, states])
+        u = np.append(outs[0][:, 0], outs[0][-1, 0])
+        xhat = np.vstack([outs[1], outs[1][-1:]])
+        a = np.append(outs[2][:, 0], outs[2][-1, 0])
+        failed = float(S[-1, sl["failed"]][0])
+        failed_at = None if failed == 0 else float(self.t[int(failed)])
+        names = self.plant.state_names
+        ctrl_names = names + ((SPEED_STATE,) if self.n_ctrl == self.plant.n_states + 1 else ())
+        return ApparatusResult(
+            t=self.t,
+            x=S[:, sl["x"]],
+            vsp=S[:, sl["vsp"]][:, 0],
+            xhat=xhat,
+            u=u,
+            a=a,
+            x_ref=self.x_ref,
+            state_names=names,
+            ctrl_names=ctrl_names,
+            angle_mask=self.plant.angle_mask,
+            track=self.track,
+            failed_at=failed_at,
+            criteria=self.scenario.criteria,
+            wall_time=wall,
+            info=dict(info),
+        )
+
+    def run(
+        self,
+        *,
+        params: np.ndarray | None = None,
+        tau: float | None = None,
+        x0: np.ndarray | None = None,
+        rng: np.random.Generator | None = None,
+        seed: int | None = None,
+    ) -> ApparatusResult:
+        """One run (defaults: the scenario's mismatch, ``tau``, offset; noise from ``seed`` or ``rng``)."""
+        t0 = time.perf_counter()
+        if rng is None:
+            rng = np.random.default_rng(seed)
+        ri = self.run_inputs(params=params, tau=tau, x0=x0, rng=rng)
+        _, states, outs = self.execute(ri)
+        assert states is not None
+        return self.result(ri, states, outs, time.perf_counter() - t0)
+
+
+def _measure_numpy(lay: _Layout, x: np.ndarray, res: np.ndarray) -> np.ndarray:
+    out = np.empty(lay.nq)
+    prev = 0.0
+    acc = 0.0
+    for j, i in enumerate(lay.pos):
+        if j < lay.nq - 1:
+            rel = x[i] - prev
+            prev = x[i]
+            acc += res[j] * np.floor(rel / res[j] + 0.5) if res[j] > 0 else rel
+            out[j] = acc
+        else:
+            out[j] = res[j] * np.floor(x[i] / res[j] + 0.5) if res[j] > 0 else x[i]
+    return out
+
+
+def simulate_apparatus(
+    design: Any,
+    scenario: Scenario | None = None,
+    *,
+    seed: int | None = 0,
+    params: np.ndarray | None = None,
+    x0: np.ndarray | None = None,
+) -> ApparatusResult:
+    """Run a :class:`~swingup.design.Design` on the apparatus.
+
+    Parameters
+    ----------
+    design : swingup.design.Design
+        Designed on a cart-pendulum model or on its speed-loop model (actuator-aware).
+    scenario : Scenario, optional
+        Default: the ideal drive with exact sensors (the model-in-the-loop run).
+    seed : int, optional
+        Seed of the measurement noise.
+    params, x0 : ndarray, optional
+        Override the plant's parameter vector (of the model without the speed loop) and start state.
+
+    Returns
+    -------
+    ApparatusResult
+
+    Examples
+    --------
+    >>> from swingup.design import design
+    >>> from swingup.simulation.apparatus import Scenario, simulate_apparatus
+    >>> res = simulate_apparatus(design("paper"), Scenario.paper_rig(tau=0.01))
+    >>> res.success
+    True
+    """
+    apparatus = apparatus_for(design, scenario or Scenario())
+    return apparatus.run(params=params, x0=x0, seed=seed)
+
+
+def apparatus_for(design: Any, scenario: Scenario) -> Apparatus:
+    """The :class:`Apparatus` of a design and a scenario."""
+    case = design.case
+    return Apparatus(
+        design.system, design.controller(), scenario, track=case.track, t_end=case.t_end, dt=case.dt
+    )
+
+
+def run_sensors(
+    plant: System,
+    sensors: Sensors,
+    X: np.ndarray,
+    dt: float,
+    *,
+    rng: np.random.Generator | None = None,
+) -> np.ndarray:
+    """What the controller would see of a given true state sequence.
+
+    Parameters
+    ----------
+    plant : System
+        A cart-pendulum model (for the state layout).
+    sensors : Sensors
+    X : ndarray (M, n)
+        True states at the samples.
+    dt : float
+        Sample period.
+    rng : numpy.random.Generator, optional
+        For the noise (default: seed 0).
+
+    Returns
+    -------
+    ndarray (M, n)
+        The estimates (row ``k`` is what the controller uses at sample ``k``); the sensors start from
+        the noise-free reading of ``X[0]``.
+    """
+    plant = base_model(plant)
+    X = np.atleast_2d(np.asarray(X, dtype=float))
+    if X.ndim != 2 or X.shape[1] != plant.n_states:
+        raise ShapeError(f"X must have shape (M, {plant.n_states}), got {X.shape}")
+    lay = _layout(plant, plant.n_states, sensors.velocity, sensors.delay)
+    fun = sensor_step_function(plant, velocity=sensors.velocity, delay=sensors.delay)
+    res = np.full(lay.nq, sensors.angle_resolution)
+    res[-1] = sensors.cart_resolution or 0.0
+    sd = np.full(lay.nq, sensors.angle_noise)
+    sd[-1] = sensors.cart_noise
+    rng = rng if rng is not None else np.random.default_rng(0)
+    noise = rng.standard_normal((X.shape[0], lay.nq)) * sd
+    y0 = _measure_numpy(lay, X[0], res)
+    mem = [y0, np.zeros(lay.nv)]
+    if lay.delay:
+        slot = np.concatenate([y0, X[0, list(lay.vel)]]) if lay.velocity == "exact" else y0
+        mem.append(np.tile(slot, lay.delay))
+    M0 = np.concatenate(mem)
+    # the carried state is the sensor memory; the true states are per-step inputs
+    loop = StepLoop(fun, compile=False)
+    alpha = math.exp(-dt / sensors.filter_tc)
+    _, _, outs = loop(M0, [X, noise, res, float(dt), alpha], X.shape[0], record=False)
+    return outs[0]
