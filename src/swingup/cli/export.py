@@ -1,0 +1,58 @@
+"""``swingup export DESIGN.npz --c DIR [--precision double|single] [--prefix NAME]``.
+
+Loads a design file written by ``swingup run`` (``design.npz`` or ``design.mat``) and writes the
+2-DOF controller as a dependency-free C99 module ``DIR/<prefix>_controller.h`` and ``.c``
+(:func:`swingup.export_c.write_c_controller`): the reference and gain tables on the design grid and
+a step function computing exactly what :class:`swingup.control.TwoDofController` computes. Prints
+the files and the memory footprint of the tables.
+"""
+
+from __future__ import annotations
+
+import argparse
+from typing import Any
+
+__all__ = ["register", "export"]
+
+
+def register(subparsers: Any) -> argparse.ArgumentParser:
+    """Add the ``export`` subcommand."""
+    p = subparsers.add_parser(
+        "export",
+        help="export a design file to a C99 controller module",
+        description=__doc__.split("\n\n")[1] if __doc__ else None,
+    )
+    p.add_argument("design", metavar="DESIGN.npz", help="design file (design.npz or design.mat of a run)")
+    p.add_argument("--c", dest="c_dir", metavar="DIR", required=True, help="folder of the generated C module")
+    p.add_argument(
+        "--precision",
+        choices=("double", "single"),
+        default="double",
+        help="C type of the tables and the arithmetic (default double)",
+    )
+    p.add_argument("--prefix", default="swingup", help="prefix of the files and C identifiers (default swingup)")
+    p.set_defaults(func=export)
+    return p
+
+
+def _bytes_text(n: int) -> str:
+    return f"{n} bytes ({n / 1024:.1f} KiB)" if n >= 1024 else f"{n} bytes"
+
+
+def export(args: argparse.Namespace) -> int:
+    """Run the ``export`` subcommand; returns the exit status."""
+    from ..export import load_design
+    from ..export_c import write_c_controller
+
+    tables = load_design(args.design)
+    module = write_c_controller(tables, args.c_dir, precision=args.precision, prefix=args.prefix)
+    print(f"wrote {module.header}")
+    print(f"wrote {module.source}")
+    print(
+        f"tables: {module.n_rows} rows x {module.n_states} states x {module.n_inputs} inputs "
+        f"(t = 0 .. {tables.horizon:g} s, dt = {tables.dt * 1e3:g} ms), {module.precision}: "
+        f"{_bytes_text(module.footprint_bytes)}"
+    )
+    angles = [s for s, a in zip(tables.state_names, tables.angle_mask) if a]
+    print(f"angle states (errors wrapped to (-pi, pi]): {', '.join(angles) if angles else 'none'}")
+    return 0

@@ -1,0 +1,212 @@
+"""``swingup run [CONFIG.toml] [--preset NAME] [--out DIR] [--reference dense|paper] [--no-animation]``.
+
+Runs a case end to end: trajectory, TV-LQR, closed- and open-loop simulation, figures and export.
+Without a configuration file it runs the paper's case into ``out/paper/`` (``out/<case name>/`` in
+general; ``--out DIR`` writes the files directly into ``DIR``). Written files:
+
+* the figures of :func:`swingup.plotting.save_figures` (PNG, and the GIF unless ``--no-animation``);
+* ``design.npz``, ``design.csv``, ``design.mat`` (:func:`swingup.export.write_design`);
+* ``summary.json``: stage timings, trajectory solver statistics, the metrics of both runs and the
+  configuration used;
+* ``config.toml``: the resolved configuration (``swingup run DIR/config.toml`` repeats the run).
+
+Progress goes to stderr (tqdm), the summary to stdout. The exit status is 0 when the closed loop
+succeeds and 1 when it does not (2 for errors).
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import math
+import platform
+import sys
+import time
+from contextlib import contextmanager
+from pathlib import Path
+from typing import Any, Iterator
+
+__all__ = ["register", "run"]
+
+STAGES: tuple[str, ...] = ("trajectory", "TV-LQR", "closed loop", "open loop", "figures", "export")
+"""The stages of a run, in order (the keys of ``summary.json["timings_s"]``)."""
+
+
+def register(subparsers: Any) -> argparse.ArgumentParser:
+    """Add the ``run`` subcommand."""
+    p = subparsers.add_parser(
+        "run",
+        help="design and verify a case end to end (default: the paper's case)",
+        description=__doc__.split("\n\n")[1] if __doc__ else None,
+        epilog="Exit status: 0 if the closed loop succeeds, 1 if it does not, 2 on errors.",
+    )
+    p.add_argument("config", nargs="?", metavar="CONFIG.toml", help="experiment file (see swingup.config)")
+    p.add_argument("--preset", metavar="NAME", help="built-in case: paper (default), double or triple")
+    p.add_argument("--out", metavar="DIR", help="write the files directly into DIR (default out/<case name>/)")
+    p.add_argument("--reference", choices=("dense", "paper"), help="reference tracked by the controller")
+    p.add_argument("--no-animation", action="store_true", help="skip the GIF of the closed loop")
+    p.set_defaults(func=run)
+    return p
+
+
+def _finite(value: Any) -> Any:
+    """JSON-safe copy: NaN and infinities become ``None``, NumPy scalars plain numbers."""
+    if isinstance(value, dict):
+        return {str(k): _finite(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_finite(v) for v in value]
+    if hasattr(value, "item") and not isinstance(value, (str, bytes)):
+        try:
+            value = value.item()
+        except (TypeError, ValueError):
+            value = value.tolist()
+            return _finite(value)
+    if isinstance(value, float) and not math.isfinite(value):
+        return None
+    if isinstance(value, Path):
+        return str(value)
+    return value
+
+
+def _fmt_s(seconds: float) -> str:
+    return f"{seconds * 1e3:8.1f} ms" if seconds < 1.0 else f"{seconds:8.2f} s "
+
+
+def run(args: argparse.Namespace) -> int:
+    """Run the ``run`` subcommand; returns the exit status."""
+    from tqdm import tqdm
+
+    from .. import __version__
+    from ..config import ExperimentConfig, load_config
+    from ..design import design
+    from ..export import write_design
+    from ..plotting import save_figures
+    from ..trajectory import solve_transition
+
+    t_start = time.perf_counter()
+    cfg = load_config(args.config) if args.config else ExperimentConfig(preset=args.preset or "paper")
+    if args.config and args.preset:
+        cfg = dataclasses.replace(cfg, preset=args.preset)
+    if args.reference:
+        cfg = cfg.with_values("problem", reference=args.reference)
+    if args.no_animation:
+        cfg = cfg.with_values("output", animation=False)
+    case = cfg.to_case()
+    if args.out:
+        out_dir = Path(args.out)
+    elif cfg.output.dir:
+        out_dir = Path(cfg.output.dir)
+    else:
+        out_dir = Path("out") / case.name
+    cfg = cfg.with_values("output", dir=str(out_dir))
+    resolved = cfg.resolved(case)
+    out_dir.mkdir(parents=True, exist_ok=True)
+
+    timings: dict[str, float] = {}
+    bar = tqdm(total=len(STAGES), file=sys.stderr, unit="stage", desc=f"{case.name}", leave=False, dynamic_ncols=True)
+
+    @contextmanager
+    def stage(name: str) -> Iterator[None]:
+        bar.set_postfix_str(name)
+        t0 = time.perf_counter()
+        yield
+        timings[name] = time.perf_counter() - t0
+        bar.update(1)
+
+    try:
+        with stage("trajectory"):
+            traj = solve_transition(case.problem, case.collocation)
+        with stage("TV-LQR"):
+            d = design(case, trajectory=traj)
+        with stage("closed loop"):
+            closed = d.simulate()
+        with stage("open loop"):
+            open_ = d.simulate(closed_loop=False)
+        with stage("figures"):
+            figures = save_figures(d, closed, open_, out_dir, animation=cfg.output.animation)
+        with stage("export"):
+            files = write_design(d, out_dir, formats=cfg.output.formats)
+            config_path = resolved.write_toml(
+                out_dir / "config.toml",
+                comment=f"Configuration of `swingup run` (swingup {__version__}); "
+                "run it again with: swingup run <this file>",
+            )
+    finally:
+        bar.close()
+    timings["total"] = time.perf_counter() - t_start
+
+    stats = traj.stats
+    defect = traj.dense_defect(case.dt)
+    summary: dict[str, Any] = {
+        "case": case.name,
+        "preset": cfg.preset,
+        "output_dir": str(out_dir),
+        "timings_s": timings,
+        "trajectory": {
+            **dataclasses.asdict(stats),
+            "n_intervals": int(traj.knots.size - 1),
+            "max_dense_defect": dict(zip(case.system.state_names, map(float, defect))),
+        },
+        "tvlqr": {
+            "n_points": int(d.gains.t.size),
+            "dt": float(d.gains.dt),
+            "method": d.gains.method,
+            "K_inf": d.terminal.K.tolist(),
+            "terminal_eigenvalues": [[float(z.real), float(z.imag)] for z in d.terminal.eigenvalues],
+            "max_abs_K": float(abs(d.gains.K).max()),
+        },
+        "closed_loop": closed.metrics(case.energy_weight),
+        "open_loop": open_.metrics(case.energy_weight),
+        "files": {
+            **{k: p.name for k, p in figures.items()},
+            **{f"design_{k}": p.name for k, p in files.items()},
+            "config": config_path.name,
+            "summary": "summary.json",
+        },
+        "config": resolved.to_dict(),
+        "versions": _versions(__version__),
+    }
+    (out_dir / "summary.json").write_text(
+        json.dumps(_finite(summary), indent=2, allow_nan=False) + "\n", encoding="utf-8"
+    )
+    _print_summary(case, out_dir, timings, d, closed, open_, summary["files"])
+    return 0 if closed.success else 1
+
+
+def _versions(own: str) -> dict[str, str]:
+    import casadi
+    import numpy
+    import scipy
+
+    return {
+        "swingup": own,
+        "python": platform.python_version(),
+        "numpy": numpy.__version__,
+        "scipy": scipy.__version__,
+        "casadi": casadi.__version__,
+    }
+
+
+def _print_summary(
+    case: Any, out_dir: Path, timings: dict[str, float], d: Any, closed: Any, open_: Any, files: dict[str, str]
+) -> None:
+    names = list(case.system.state_names)
+    stats = d.trajectory.stats
+    print(f"swingup run: case {case.name!r}  ({case.problem.describe()}, reference {case.reference})")
+    print("stage timings:")
+    notes = {
+        "trajectory": f"IPOPT {stats.status}, {stats.iterations} iterations, knot defect {stats.max_knot_defect:.1e}",
+        "TV-LQR": f"{d.gains.t.size} gains on a {d.gains.dt * 1e3:g} ms grid",
+        "closed loop": f"{closed.t.size - 1} steps",
+    }
+    for name, sec in timings.items():
+        note = notes.get(name, "")
+        print(f"  {name:<12} {_fmt_s(sec)}" + (f"  {note}" if note else ""))
+    width = max(10, *(len(n) + 2 for n in names))
+    print("final error " + "".join(f"{n:>{width}}" for n in names) + "   result")
+    for label, res in (("closed loop", closed), ("open loop", open_)):
+        err = "".join(f"{v:>{width}.2e}" for v in res.final_error)
+        verdict = "success" if res.success else ("FAILED (left the track)" if res.left_track else "failed")
+        print(f"{label:<12}{err}   {verdict}")
+    print(f"files in {out_dir}/: " + ", ".join(files.values()))
