@@ -25,6 +25,7 @@ import numpy as np
 from matplotlib.axes import Axes
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
+from matplotlib.gridspec import GridSpec
 
 from ..errors import ShapeError
 
@@ -134,9 +135,46 @@ def _panel_letter(i: int) -> str:
 
 # ---------------------------------------------------------------------------------------- helpers
 def _new_figure(width: float, height: float) -> Figure:
-    fig = Figure(figsize=(width, height), dpi=DPI, layout="constrained")
+    # fixed margins (see _grid) rather than a layout engine: a layout engine makes every savefig
+    # render the figure twice
+    fig = Figure(figsize=(width, height), dpi=DPI)
     FigureCanvasAgg(fig)
     return fig
+
+
+def _grid(
+    fig: Figure,
+    nrows: int,
+    ncols: int,
+    *,
+    left: float = 0.8,
+    right: float = 0.25,
+    top: float = 0.6,
+    bottom: float = 0.55,
+    hgap: float = 0.45,
+    wgap: float = 0.9,
+    height_ratios: Sequence[float] | None = None,
+) -> "GridSpec":
+    """A grid of panels with margins and gaps given in inches."""
+    W, H = fig.get_size_inches()
+    ax_w = (W - left - right - (ncols - 1) * wgap) / ncols
+    ax_h = (H - top - bottom - (nrows - 1) * hgap) / nrows
+    return fig.add_gridspec(
+        nrows,
+        ncols,
+        left=left / W,
+        right=1 - right / W,
+        top=1 - top / H,
+        bottom=bottom / H,
+        hspace=hgap / ax_h,
+        wspace=wgap / ax_w,
+        height_ratios=height_ratios,
+    )
+
+
+def _suptitle(fig: Figure, text: str) -> None:
+    H = fig.get_size_inches()[1]
+    fig.text(0.1 / fig.get_size_inches()[0], 1 - 0.1 / H, text, fontsize=_FS + 1, ha="left", va="top")
 
 
 def _style(ax: Axes) -> None:
@@ -234,8 +272,8 @@ def reference_figure(design: "Design", *, dt: float = 1e-3) -> Figure:
     ncols = 1 if n == 1 else 2
     srows = int(np.ceil(n / ncols))
     nrows = srows + m
-    fig = _new_figure(10.0 if ncols == 2 else 7.0, 1.9 * nrows + 0.6)
-    gs = fig.add_gridspec(nrows, ncols)
+    fig = _new_figure(10.0 if ncols == 2 else 7.0, 1.75 * nrows + 1.3)
+    gs = _grid(fig, nrows, ncols, top=0.6, bottom=0.85, wgap=0.95)
     knots = traj.knots
     kx, ku = traj.reference.x, traj.reference.u
     sampled = design.reference if isinstance(design.reference, SampledReference) else None
@@ -293,14 +331,13 @@ def reference_figure(design: "Design", *, dt: float = 1e-3) -> Figure:
 
         handles.append(Line2D([], [], color=_BOUND, linestyle=(0, (4, 3)), linewidth=0.8))
         labels.append("bounds")
-    fig.legend(handles, labels, loc="outside lower center", ncols=len(labels), fontsize=_FS - 1, frameon=False)
+    fig.legend(handles, labels, loc="lower center", bbox_to_anchor=(0.5, 0.01), ncols=len(labels), fontsize=_FS - 1,
+               frameon=False)
     st = traj.stats
-    fig.suptitle(
+    _suptitle(
+        fig,
         f"Reference trajectories and control signal ({system.name}, T = {traj.horizon:g} s; "
         f"IPOPT: {st.status}, {st.iterations} it.)",
-        fontsize=_FS + 1,
-        x=0.01,
-        ha="left",
     )
     return fig
 
@@ -344,7 +381,7 @@ def open_closed_figure(closed: "SimulationResult", open_: "SimulationResult", *,
     lab = _state_labels(closed.state_names, closed.input_names)[j]
     T = infer_horizon(closed) if horizon is None else float(horizon)
     fig = _new_figure(8.0, 3.8)
-    ax = fig.add_subplot()
+    ax = fig.add_subplot(_grid(fig, 1, 1, top=0.4, left=0.7)[0])
     _style(ax)
     ax.plot(closed.t, closed.x_ref[:, j], color=_REF, linestyle="--", linewidth=1.0, zorder=4, gid="reference",
             label=_ref_symbol(lab.symbol) + " (reference)")
@@ -356,7 +393,7 @@ def open_closed_figure(closed: "SimulationResult", open_: "SimulationResult", *,
     ax.set_xlim(closed.t[0], max(closed.t[-1], open_.t[-1]))
     ax.set_xlabel("time t (s)", fontsize=_FS)
     ax.set_ylabel(lab.axis, fontsize=_FS)
-    ax.legend(fontsize=_FS - 1, frameon=False, loc="best")
+    ax.legend(fontsize=_FS - 1, loc="best", frameon=True, framealpha=0.9, edgecolor="none")
     ax.set_title(f"Comparison of the {lab.description} from the open- and closed-loop model", fontsize=_FS + 1, loc="left")
     return fig
 
@@ -394,7 +431,7 @@ def tracking_figure(closed: "SimulationResult", *, horizon: float | None = None)
     angles = _angle_indices(closed)
     T = infer_horizon(closed) if horizon is None else float(horizon)
     fig = _new_figure(8.0, 6.6)
-    gs = fig.add_gridspec(3, 1, height_ratios=[3.0, 2.4, 1.5])
+    gs = _grid(fig, 3, 1, left=0.85, top=0.6, hgap=0.4, height_ratios=[3.0, 2.4, 1.5])
     axa = fig.add_subplot(gs[0])
     axb = fig.add_subplot(gs[1], sharex=axa)
     axc = fig.add_subplot(gs[2], sharex=axa)
@@ -441,8 +478,7 @@ def tracking_figure(closed: "SimulationResult", *, horizon: float | None = None)
         ax.tick_params(labelbottom=False)
     axc.set_xlabel("time t (s)", fontsize=_FS)
     axa.set_xlim(t[0], t[-1])
-    fig.suptitle("Comparison of reference and simulated signals (closed loop)" + (f", horizon T = {T:g} s" if T else ""),
-                 fontsize=_FS + 1, x=0.01, ha="left")
+    _suptitle(fig, "Comparison of reference and simulated signals (closed loop)" + (f", horizon T = {T:g} s" if T else ""))
     return fig
 
 
@@ -514,8 +550,9 @@ def gains_figure(gains: "GainSchedule") -> Figure:
     else:
         ncols = min(n, 4)
     nrows = int(np.ceil(total / ncols))
-    fig = _new_figure(min(3.4 * ncols, 13.0) + 0.4, 2.2 * nrows + 0.7)
-    gs = fig.add_gridspec(nrows, ncols)
+    fig = _new_figure(min(3.4 * ncols, 13.6) + 0.4, 2.0 * nrows + 1.1)
+    ragged = total % ncols != 0
+    gs = _grid(fig, nrows, ncols, left=0.65, top=0.65, wgap=0.75, hgap=0.75 if ragged else 0.45)
     first: Axes | None = None
     axes: list[Axes] = []
     t = np.asarray(gains.t)
@@ -540,12 +577,10 @@ def gains_figure(gains: "GainSchedule") -> Figure:
             ax.tick_params(labelbottom=False)
         else:
             ax.set_xlabel("time t (s)", fontsize=_FS)
-    fig.suptitle(
+    _suptitle(
+        fig,
         r"Finite-horizon LQR gains $K(t) = -R^{-1} B(t)^T P(t)$,  $u = u_{\mathrm{ref}} + K\,(x - x_{\mathrm{ref}})$;  "
         + _weights_text(gains.Q, gains.R),
-        fontsize=_FS + 1,
-        x=0.01,
-        ha="left",
     )
     return fig
 
