@@ -1,0 +1,175 @@
+"""The ``swingup`` command: run, model and export through ``swingup.cli.main``."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from swingup.cli import SUBCOMMANDS, build_parser, main
+from swingup.config import load_config
+from swingup.design import design
+from swingup.export import NPZ_KEYS, load_design, write_design
+
+FIGURES = ("fig7_8_reference.png", "fig9_open_vs_closed.png", "fig10_tracking.png", "gains.png")
+
+
+@pytest.fixture(scope="module")
+def paper_run(tmp_path_factory):
+    """One default run of the paper's case (no animation), from a fresh working directory."""
+    cwd = tmp_path_factory.mktemp("cwd")
+    mp = pytest.MonkeyPatch()
+    mp.chdir(cwd)
+    try:
+        import io
+        from contextlib import redirect_stderr, redirect_stdout
+
+        out, err = io.StringIO(), io.StringIO()
+        with redirect_stdout(out), redirect_stderr(err):
+            code = main(["run", "--no-animation"])
+    finally:
+        mp.undo()
+    return code, cwd / "out" / "paper", out.getvalue(), err.getvalue()
+
+
+def test_subcommands_are_registered():
+    parser = build_parser()
+    for name in ("run", "model", "export"):
+        assert name in SUBCOMMANDS
+        args = parser.parse_args([name, "x.npz", "--c", "d"] if name == "export" else [name])
+        assert callable(args.func)
+
+
+def test_run_default_writes_everything_into_out_paper(paper_run):
+    code, out, stdout, _ = paper_run
+    assert code == 0
+    names = {p.name for p in out.iterdir()}
+    assert set(FIGURES) <= names
+    assert {"design.npz", "design.csv", "design.mat", "summary.json", "config.toml"} <= names
+    assert "swingup.gif" not in names  # --no-animation
+    with np.load(out / "design.npz") as z:
+        assert set(z.files) == set(NPZ_KEYS)
+
+
+def test_run_prints_a_summary(paper_run):
+    _, _, stdout, stderr = paper_run
+    for stage in ("trajectory", "TV-LQR", "closed loop", "open loop", "figures", "export", "total"):
+        assert stage in stdout
+    lines = stdout.splitlines()
+    assert any(line.startswith("closed loop") and line.rstrip().endswith("success") for line in lines)
+    assert any(line.startswith("open loop") and "failed" in line for line in lines)
+    assert "final error" in stdout
+
+
+def test_summary_json(paper_run):
+    _, out, _, _ = paper_run
+    summary = json.loads((out / "summary.json").read_text())
+    assert set(summary["timings_s"]) == {"trajectory", "TV-LQR", "closed loop", "open loop", "figures", "export", "total"}
+    assert all(v >= 0 for v in summary["timings_s"].values())
+    assert summary["trajectory"]["success"] is True and summary["trajectory"]["iterations"] > 0
+    assert summary["closed_loop"]["success"] is True and summary["closed_loop"]["closed_loop"] is True
+    assert summary["open_loop"]["success"] is False and summary["open_loop"]["closed_loop"] is False
+    assert abs(summary["closed_loop"]["final_error"]["phi1"]) < 1e-3
+    assert summary["config"]["preset"] == "paper"
+    assert summary["config"]["lqr"]["Q"] == [10.0, 10.0, 50.0, 180.0]
+
+
+def test_design_file_of_the_run_equals_the_design(paper_run):
+    _, out, _, _ = paper_run
+    tables = load_design(out / "design.npz")
+    d = design("paper")
+    np.testing.assert_allclose(tables.K, d.gains.K, rtol=1e-9, atol=1e-9)
+    np.testing.assert_allclose(tables.x_ref, d.gains.x_ref, rtol=1e-9, atol=1e-12)
+
+
+def test_saved_config_reproduces_the_run(paper_run, tmp_path):
+    _, out, _, _ = paper_run
+    cfg = load_config(out / "config.toml")
+    assert cfg.resolved() == cfg
+    assert cfg.problem.T == 2.0 and cfg.output.animation is False
+    assert main(["run", str(out / "config.toml"), "--out", str(tmp_path), "--no-animation"]) == 0
+    with np.load(out / "design.npz") as a, np.load(tmp_path / "design.npz") as b:
+        for key in NPZ_KEYS:
+            np.testing.assert_array_equal(a[key], b[key])
+
+
+def test_run_with_a_config_file(tmp_path, monkeypatch, capsys):
+    monkeypatch.chdir(tmp_path)
+    path = tmp_path / "light.toml"
+    path.write_text('[lqr]\nQ = [10, 10, 50, 100]\n[output]\nformats = ["npz"]\nanimation = false\n')
+    assert main(["run", str(path), "--reference", "paper"]) == 0
+    out = tmp_path / "out" / "light"
+    assert (out / "design.npz").is_file() and not (out / "design.csv").exists()
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["case"] == "light"
+    assert summary["config"]["problem"]["reference"] == "paper"
+    assert summary["config"]["lqr"]["Q"] == [10.0, 10.0, 50.0, 100.0]
+    assert "reference paper" in capsys.readouterr().out
+
+
+def test_run_rejects_a_bad_config(tmp_path, capsys):
+    path = tmp_path / "bad.toml"
+    path.write_text("[problem]\nhorizon = 2\n")
+    assert main(["run", str(path), "--out", str(tmp_path / "o")]) == 2
+    err = capsys.readouterr().err
+    assert "unknown key 'horizon' in [problem]; valid keys: T, track" in err
+    assert not (tmp_path / "o").exists()
+
+
+def test_run_rejects_an_unknown_preset(capsys):
+    assert main(["run", "--preset", "quad"]) == 2
+    assert "valid presets: paper, double, triple" in capsys.readouterr().err
+
+
+def test_model_summary(capsys):
+    assert main(["model"]) == 0
+    out = capsys.readouterr().out
+    assert "states (n = 4): phi1 (angle), dphi1, x, dx" in out
+    assert "inputs (m = 1): u" in out
+    assert "g = 9.81" in out and "0.15" in out and "0.00021" in out
+    assert main(["model", "--preset", "double"]) == 0
+    assert "phi2 (angle)" in capsys.readouterr().out
+
+
+def test_model_latex_triple(capsys):
+    assert main(["model", "--preset", "triple", "--latex"]) == 0
+    out = capsys.readouterr().out
+    assert r"\begin{align}" in out and r"\ddot{\phi}_{3}" in out and "M_{33}" in out
+    assert main(["model", "--latex", "--numeric"]) == 0
+    assert "9.81" in capsys.readouterr().out
+
+
+@pytest.mark.parametrize("precision, real", [("double", 8), ("single", 4)])
+def test_export_c(tmp_path, capsys, precision, real):
+    npz = write_design(design("paper"), tmp_path, formats=["npz"])["npz"]
+    cdir = tmp_path / "c"
+    assert main(["export", str(npz), "--c", str(cdir), "--precision", precision, "--prefix", "pend"]) == 0
+    out = capsys.readouterr().out
+    header, source = cdir / "pend_controller.h", cdir / "pend_controller.c"
+    assert header.is_file() and source.is_file()
+    assert str(header) in out and str(source) in out
+    N = 2001
+    footprint = real * (N * 4 + N + N * 4) + 4
+    assert f"{footprint} bytes" in out
+    ctype = "double" if precision == "double" else "float"
+    assert f"typedef {ctype} pend_real;" in header.read_text()
+
+
+def test_export_errors(tmp_path, capsys):
+    assert main(["export", str(tmp_path / "none.npz"), "--c", str(tmp_path)]) == 2
+    assert "not found" in capsys.readouterr().err
+    with pytest.raises(SystemExit):
+        main(["export", "x.npz", "--c", str(tmp_path), "--precision", "half"])
+    npz = write_design(design("paper"), tmp_path, formats=["npz"])["npz"]
+    assert main(["export", str(npz), "--c", str(tmp_path), "--prefix", "9bad"]) == 2
+    assert "prefix must be a C identifier" in capsys.readouterr().err
+
+
+def test_help_lists_the_subcommands(capsys):
+    with pytest.raises(SystemExit):
+        main(["--help"])
+    out = capsys.readouterr().out
+    for name in ("run", "model", "export"):
+        assert name in out
