@@ -1,0 +1,418 @@
+"""Monte Carlo robustness of a design on the apparatus.
+
+A run draws, independently and uniformly (:class:`Uncertainty`):
+
+* every varied plant parameter ``p_i = p_i,design (1 + r_i)``, ``r_i ~ U[-param_rel, param_rel]``
+  (default: every link parameter ``L, a, m, J, d`` of every link; ``g`` is not varied);
+* the speed-loop time constant ``tau ~ U[tau_range]`` (with the speed-loop drive);
+* an initial offset of every link angle ``~ U[-angle_offset, angle_offset]`` (and of the cart
+  position ``~ U[-cart_offset, cart_offset]``);
+* the measurement noise of the scenario's sensors (white, from its own stream).
+
+Run ``i`` of a batch with seed ``s`` uses ``numpy.random.default_rng([s, i, 0])`` for its draws and
+``default_rng([s, i, 1])`` for its noise, so any run is replayed from ``(s, i)`` alone
+(:func:`replay`) and the results do not depend on the number of workers.
+
+The success rate comes with the Wilson score interval (:func:`wilson_interval`), which keeps its
+coverage near 0 % and 100 %, where the normal approximation collapses to a zero-width interval.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import time
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any, Callable, Sequence
+
+import numpy as np
+
+from ..errors import ConfigError
+from ..simulation.apparatus import Apparatus, ApparatusResult, Scenario, apparatus_for
+from ..simulation.batch import RunSpec, RunSummary, noise_rng, run_batch, run_batch_dask
+
+__all__ = [
+    "Uncertainty",
+    "RobustResult",
+    "wilson_interval",
+    "draw_specs",
+    "draw_run",
+    "monte_carlo",
+    "replay",
+    "STANDARD_UNCERTAINTY",
+]
+
+_LINK_PARAM_PREFIXES = ("L", "a", "m", "J", "d")
+
+
+def wilson_interval(successes: int, n: int, confidence: float = 0.95) -> tuple[float, float]:
+    """Wilson score interval of a binomial proportion.
+
+    Parameters
+    ----------
+    successes, n : int
+        Successes out of ``n`` trials (``n >= 1``).
+    confidence : float
+        Two-sided confidence level.
+
+    Returns
+    -------
+    (float, float)
+        Lower and upper bound.
+
+    Examples
+    --------
+    >>> lo, hi = wilson_interval(1000, 1000)
+    >>> round(lo, 4), hi
+    (0.9962, 1.0)
+    """
+    if n < 1:
+        raise ConfigError("the Wilson interval needs at least one trial")
+    if not 0 <= successes <= n:
+        raise ConfigError(f"successes must be within [0, {n}], got {successes}")
+    if not 0 < confidence < 1:
+        raise ConfigError(f"confidence must be in (0, 1), got {confidence}")
+    from scipy.stats import norm
+
+    z = float(norm.ppf(0.5 + confidence / 2.0))
+    p = successes / n
+    denom = 1.0 + z * z / n
+    centre = (p + z * z / (2 * n)) / denom
+    half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / denom
+    return max(0.0, centre - half), min(1.0, centre + half)
+
+
+@dataclass(frozen=True)
+class Uncertainty:
+    """The distributions a Monte Carlo run draws from (all uniform and independent).
+
+    Parameters
+    ----------
+    param_rel : float
+        Half-width of the relative deviation of every varied parameter (0.05: +/-5 %).
+    params : tuple of str, optional
+        Names of the varied parameters (default: every link parameter, not ``g``).
+    tau_range : (float, float), optional
+        Range of the speed-loop time constant (s); ``None`` keeps the scenario's ``tau``.
+    angle_offset : float
+        Half-width of the initial offset of every link angle (rad).
+    cart_offset : float
+        Half-width of the initial offset of the cart position (m).
+    """
+
+    param_rel: float = 0.05
+    params: tuple[str, ...] | None = None
+    tau_range: tuple[float, float] | None = (0.005, 0.02)
+    angle_offset: float = 0.01
+    cart_offset: float = 0.0
+
+    def __post_init__(self) -> None:
+        if not (math.isfinite(self.param_rel) and 0 <= self.param_rel < 1):
+            raise ConfigError(f"param_rel must be in [0, 1), got {self.param_rel}")
+        if self.tau_range is not None:
+            lo, hi = (float(v) for v in self.tau_range)
+            if not (0 < lo <= hi and math.isfinite(hi)):
+                raise ConfigError(f"tau_range must be (low, high) with 0 < low <= high, got {self.tau_range}")
+            object.__setattr__(self, "tau_range", (lo, hi))
+        if self.params is not None:
+            object.__setattr__(self, "params", tuple(str(p) for p in self.params))
+        for k in ("angle_offset", "cart_offset"):
+            v = float(getattr(self, k))
+            if not (math.isfinite(v) and v >= 0):
+                raise ConfigError(f"{k} must be >= 0, got {v}")
+
+    def varied(self, param_names: Sequence[str]) -> list[str]:
+        """The parameter names that are drawn."""
+        if self.params is None:
+            return [p for p in param_names if p[:1] in _LINK_PARAM_PREFIXES and p[1:].isdigit()]
+        for p in self.params:
+            if p not in param_names:
+                raise ConfigError(f"unknown parameter {p!r} to vary; valid: {', '.join(param_names)}")
+        return list(self.params)
+
+    def describe(self) -> str:
+        """One line for reports."""
+        parts = [f"parameters +/-{100 * self.param_rel:g} % (uniform)"]
+        if self.tau_range is not None:
+            parts.append(f"tau in [{1e3 * self.tau_range[0]:g}, {1e3 * self.tau_range[1]:g}] ms")
+        parts.append(f"initial angle offsets within +/-{self.angle_offset:g} rad")
+        if self.cart_offset:
+            parts.append(f"cart offset within +/-{self.cart_offset:g} m")
+        return ", ".join(parts)
+
+
+STANDARD_UNCERTAINTY = Uncertainty()
+"""+/-5 % on every link parameter, ``tau`` in [5, 20] ms, 0.01 rad on every initial angle."""
+
+
+def draw_run(apparatus: Apparatus, uncertainty: Uncertainty, seed: int, index: int) -> RunSpec:
+    """The draws of run ``index`` of a batch with ``seed``."""
+    rng = np.random.default_rng([int(seed), int(index), 0])
+    plant = apparatus.plant
+    names = uncertainty.varied(plant.param_names)
+    rel = rng.uniform(-uncertainty.param_rel, uncertainty.param_rel, size=len(names))
+    mismatch = dict(apparatus.scenario.mismatch)
+    for k, r in zip(names, rel):
+        mismatch[k] = (1.0 + mismatch.get(k, 0.0)) * (1.0 + r) - 1.0
+    params = apparatus.params_with(mismatch)
+    if uncertainty.tau_range is not None:
+        tau = float(rng.uniform(*uncertainty.tau_range))
+    else:
+        tau = apparatus.scenario.drive.tau
+    n = plant.n_states
+    off = np.zeros(n)
+    ang = rng.uniform(-uncertainty.angle_offset, uncertainty.angle_offset, size=int(plant.angle_mask.sum()))
+    off[plant.angle_mask] = ang
+    off[plant.state_index("x")] = rng.uniform(-uncertainty.cart_offset, uncertainty.cart_offset)
+    x0 = apparatus.x0_with() + off
+    return RunSpec(index=int(index), seed=int(seed), params=params, tau=tau, x0=x0)
+
+
+def draw_specs(apparatus: Apparatus, uncertainty: Uncertainty, runs: int, seed: int) -> list[RunSpec]:
+    """The draws of every run of a batch."""
+    if int(runs) < 1:
+        raise ConfigError(f"runs must be at least 1, got {runs}")
+    return [draw_run(apparatus, uncertainty, seed, i) for i in range(int(runs))]
+
+
+@dataclass(frozen=True, eq=False)
+class RobustResult:
+    """The outcome of a Monte Carlo batch.
+
+    Attributes
+    ----------
+    summaries : list of RunSummary
+    specs : list of RunSpec
+    apparatus : Apparatus
+    uncertainty : Uncertainty
+    seed : int
+    wall_time : float
+    confidence : float
+    """
+
+    summaries: list[RunSummary]
+    specs: list[RunSpec]
+    apparatus: Apparatus
+    uncertainty: Uncertainty
+    seed: int
+    wall_time: float
+    confidence: float = 0.95
+    info: dict[str, Any] = field(default_factory=dict)
+
+    @property
+    def runs(self) -> int:
+        """Number of runs."""
+        return len(self.summaries)
+
+    @property
+    def successes(self) -> int:
+        """Number of successful runs."""
+        return int(sum(s.success for s in self.summaries))
+
+    @property
+    def success_rate(self) -> float:
+        """Fraction of successful runs."""
+        return self.successes / self.runs
+
+    @property
+    def interval(self) -> tuple[float, float]:
+        """Wilson interval of the success rate at ``confidence``."""
+        return wilson_interval(self.successes, self.runs, self.confidence)
+
+    @property
+    def state_names(self) -> tuple[str, ...]:
+        """Plant state names."""
+        return self.apparatus.plant.state_names
+
+    def array(self, name: str) -> np.ndarray:
+        """A per-run field of the summaries as an array (``final_error``: (R, n), ...)."""
+        return np.array([getattr(s, name) for s in self.summaries])
+
+    @property
+    def envelope_t(self) -> np.ndarray:
+        """Times of the envelope samples."""
+        every = int(self.info.get("envelope_every", 10))
+        return self.apparatus.t[::every]
+
+    def envelope(self, quantiles: Sequence[float] = (0.0, 0.05, 0.5, 0.95, 1.0)) -> np.ndarray:
+        """Quantiles over the runs of every link angle: (len(quantiles), E, n_links)."""
+        A = np.stack([s.angles for s in self.summaries]).astype(float)
+        return np.nanquantile(A, quantiles, axis=0)
+
+    def worst(self, k: int = 5) -> list[RunSummary]:
+        """The ``k`` runs with the highest score (failures first)."""
+        order = sorted(self.summaries, key=lambda s: (-s.score if math.isfinite(s.score) else -math.inf, s.index))
+        return order[: int(k)]
+
+    def report(self, k_worst: int = 5) -> dict[str, Any]:
+        """A JSON-friendly summary."""
+        lo, hi = self.interval
+        names = self.state_names
+        fe = np.abs(self.array("final_error"))
+        tu = self.array("track_use")
+        ok = self.array("success").astype(bool)
+        ang = self.apparatus.plant.angle_mask
+
+        def q(a: np.ndarray) -> dict[str, float]:
+            a = a[np.isfinite(a)]
+            if a.size == 0:
+                return {}
+            return {f"p{int(100 * p)}": float(np.quantile(a, p)) for p in (0.0, 0.05, 0.5, 0.95, 1.0)}
+
+        worst = []
+        for s in self.worst(k_worst):
+            spec = self.specs[s.index]
+            worst.append(
+                {
+                    "index": s.index,
+                    "seed": s.seed,
+                    "success": s.success,
+                    "score": s.score if math.isfinite(s.score) else "inf",
+                    "hit_stop": s.hit_stop,
+                    "failed_at": None if math.isnan(s.failed_at) else s.failed_at,
+                    "track_use": s.track_use,
+                    "tau": spec.tau,
+                    "x0_offset": dict(zip(names, map(float, spec.x0 - self.apparatus.x0_with()))),
+                    "params": dict(zip(self.apparatus.plant.param_names, map(float, spec.params))),
+                    "replay": f"--seed {s.seed} --replay {s.index}",
+                }
+            )
+        return {
+            "runs": self.runs,
+            "successes": self.successes,
+            "success_rate": self.success_rate,
+            "confidence": self.confidence,
+            "wilson_interval": [lo, hi],
+            "hit_stop": int(self.array("hit_stop").sum()),
+            "diverged": int(self.array("diverged").sum()),
+            "seed": self.seed,
+            "uncertainty": {**asdict(self.uncertainty), "description": self.uncertainty.describe()},
+            "final_error_abs": {k: q(fe[:, i]) for i, k in enumerate(names)},
+            "final_angle_error_abs_successful": q(np.max(fe[ok][:, ang], axis=1)) if ok.any() else {},
+            "track_use": q(tu),
+            "worst": worst,
+            "wall_time_s": self.wall_time,
+            **{k: v for k, v in self.info.items() if isinstance(v, (int, float, str, bool))},
+        }
+
+    def write(self, out_dir: str | Path, *, figures: bool = True, k_worst: int = 5) -> dict[str, Path]:
+        """Write ``summary.json``, ``runs.csv`` and (optionally) the figures into ``out_dir``."""
+        out = Path(out_dir)
+        out.mkdir(parents=True, exist_ok=True)
+        files: dict[str, Path] = {}
+        path = out / "summary.json"
+        path.write_text(json.dumps(self.report(k_worst), indent=2, default=_json_default) + "\n")
+        files["summary"] = path
+        path = out / "runs.csv"
+        names = self.state_names
+        pnames = self.apparatus.plant.param_names
+        with path.open("w") as fh:
+            head = ["index", "seed", "success", "hit_stop", "failed_at", "diverged", "track_use", "score", "tau"]
+            head += [f"final_{k}" for k in names] + [f"window_{k}" for k in names] + [f"x0_{k}" for k in names]
+            head += [f"p_{k}" for k in pnames]
+            fh.write(",".join(head) + "\n")
+            for s, spec in zip(self.summaries, self.specs):
+                row: list[Any] = [s.index, s.seed, int(s.success), int(s.hit_stop), s.failed_at, int(s.diverged)]
+                row += [s.track_use, s.score, spec.tau, *s.final_error, *s.window_error, *spec.x0, *spec.params]
+                fh.write(",".join(_fmt(v) for v in row) + "\n")
+        files["runs"] = path
+        if figures:
+            from .plots import plot_distributions, plot_envelope
+
+            files["envelope"] = plot_envelope(self, out / "envelope.png", k_worst=min(k_worst, 3))
+            files["distributions"] = plot_distributions(self, out / "distributions.png")
+        return files
+
+
+def _fmt(v: Any) -> str:
+    if isinstance(v, (bool, np.bool_)):
+        return str(int(v))
+    if isinstance(v, (int, np.integer)):
+        return str(int(v))
+    return f"{float(v):.10g}"
+
+
+def _json_default(o: Any) -> Any:
+    if isinstance(o, np.ndarray):
+        return o.tolist()
+    if isinstance(o, (np.floating, np.integer)):
+        return o.item()
+    return str(o)
+
+
+def monte_carlo(
+    design: Any,
+    scenario: Scenario,
+    uncertainty: Uncertainty = STANDARD_UNCERTAINTY,
+    *,
+    runs: int = 1000,
+    seed: int = 0,
+    workers: int = 1,
+    scheduler: str | None = None,
+    progress: Callable[[int], None] | None = None,
+    envelope_every: int = 10,
+    confidence: float = 0.95,
+) -> RobustResult:
+    """Run a design ``runs`` times on the apparatus under random draws.
+
+    Parameters
+    ----------
+    design : swingup.design.Design
+    scenario : Scenario
+        The apparatus (drive, sensors, fixed mismatch and disturbances); the draws come on top.
+    uncertainty : Uncertainty
+    runs : int
+    seed : int
+    workers : int
+        Local threads (0: one per CPU).
+    scheduler : str, optional
+        Dask scheduler address (``"local"`` for an in-process cluster); runs the batch on Dask.
+    progress : callable, optional
+        Called with the number of finished runs.
+    envelope_every : int
+        Samples between the kept angle values.
+    confidence : float
+        Level of the Wilson interval.
+
+    Returns
+    -------
+    RobustResult
+
+    Examples
+    --------
+    >>> from swingup.design import design
+    >>> from swingup.analysis.robust import monte_carlo
+    >>> from swingup.simulation.apparatus import Scenario
+    >>> mc = monte_carlo(design("paper"), Scenario.paper_rig(), runs=20, seed=1)
+    >>> mc.success_rate
+    1.0
+    """
+    t0 = time.perf_counter()
+    app = apparatus_for(design, scenario)
+    if uncertainty.tau_range is not None and scenario.drive.kind != "speed_loop":
+        uncertainty = Uncertainty(**{**asdict(uncertainty), "tau_range": None})
+    specs = draw_specs(app, uncertainty, runs, seed)
+    if scheduler:
+        summaries = run_batch_dask(app, specs, scheduler, progress=progress, envelope_every=envelope_every)
+    else:
+        summaries = run_batch(app, specs, workers=workers, progress=progress, envelope_every=envelope_every)
+    return RobustResult(
+        summaries=summaries,
+        specs=specs,
+        apparatus=app,
+        uncertainty=uncertainty,
+        seed=int(seed),
+        wall_time=time.perf_counter() - t0,
+        confidence=confidence,
+        info={"envelope_every": int(envelope_every), "case": design.case.name, "drive": scenario.drive.kind},
+    )
+
+
+def replay(design: Any, scenario: Scenario, uncertainty: Uncertainty, seed: int, index: int) -> ApparatusResult:
+    """The full history of run ``index`` of the batch seeded with ``seed``."""
+    app = apparatus_for(design, scenario)
+    if uncertainty.tau_range is not None and scenario.drive.kind != "speed_loop":
+        uncertainty = Uncertainty(**{**asdict(uncertainty), "tau_range": None})
+    spec = draw_run(app, uncertainty, seed, index)
+    return app.run(params=spec.params, tau=spec.tau, x0=spec.x0, rng=noise_rng(seed, index))

@@ -1,0 +1,353 @@
+"""Batches of apparatus runs: the same design and scenario under many draws, compiled and in parallel.
+
+Every run of a batch shares the controller tables and the compiled loop of one
+:class:`~swingup.simulation.apparatus.Apparatus`; a run differs only in its :class:`RunSpec` (plant
+parameters, ``tau``, start state, noise seed). A run is one call of the compiled C loop (no Python per
+step); the loop releases the GIL, so ``workers > 1`` runs in threads of one process. With a Dask
+scheduler address the batch is cut into chunks that run on the cluster's workers
+(:func:`run_batch_dask`); each worker rebuilds the apparatus from plain data (the controller tables,
+the scenario and the plant parameters) and compiles the loop once (cached on disk).
+
+Each run is reduced to a :class:`RunSummary` right away (the full history is not kept), with the
+link angles every ``envelope_every`` samples for the envelope figure.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+from concurrent.futures import ThreadPoolExecutor
+from dataclasses import dataclass
+from typing import Any, Callable, Iterable, Sequence
+
+import numpy as np
+
+from .._checks import wrap_angle
+from ..errors import ConfigError
+from .apparatus import Apparatus, ApparatusResult, _success
+
+__all__ = ["RunSpec", "RunSummary", "run_batch", "run_batch_dask", "summarise", "noise_rng"]
+
+
+def noise_rng(seed: int, index: int) -> np.random.Generator:
+    """The generator of the measurement noise of run ``index`` of a batch seeded with ``seed``."""
+    return np.random.default_rng([int(seed), int(index), 1])
+
+
+@dataclass(frozen=True)
+class RunSpec:
+    """What one run of a batch draws.
+
+    Attributes
+    ----------
+    index : int
+        Position in the batch.
+    seed : int
+        The batch seed; ``(seed, index)`` replays the run.
+    params : ndarray (q,)
+        Plant parameters.
+    tau : float
+        Speed-loop time constant.
+    x0 : ndarray (n,)
+        Start state.
+    """
+
+    index: int
+    seed: int
+    params: np.ndarray
+    tau: float
+    x0: np.ndarray
+
+
+@dataclass(frozen=True)
+class RunSummary:
+    """The reduced outcome of one run.
+
+    Attributes
+    ----------
+    index, seed : int
+    success : bool
+    hit_stop : bool
+    failed_at : float
+        Time of hitting a track end (NaN if none).
+    diverged : bool
+    track_use : float
+        ``max |x| / track``.
+    final_error : ndarray (n,)
+        True error at the end (angles wrapped).
+    window_error : ndarray (n,)
+        Largest absolute error over the criteria's final window.
+    score : float
+        Largest ``window_error / tolerance`` (``inf`` for a stop or divergence): higher is worse.
+    angles : ndarray (E, n_links)
+        Link angles every ``envelope_every`` samples.
+    max_abs_u : float
+    """
+
+    index: int
+    seed: int
+    success: bool
+    hit_stop: bool
+    failed_at: float
+    diverged: bool
+    track_use: float
+    final_error: np.ndarray
+    window_error: np.ndarray
+    score: float
+    angles: np.ndarray
+    max_abs_u: float
+
+
+def summarise(apparatus: Apparatus, spec: RunSpec, result: ApparatusResult, envelope_every: int = 10) -> RunSummary:
+    """Reduce a full :class:`ApparatusResult` to a :class:`RunSummary`."""
+    crit = result.criteria
+    we = result.window_error()
+    names = result.state_names
+    tol = np.where(result.angle_mask, crit.angle_tol, crit.position_tol)
+    tol = np.where(np.array([s.startswith("d") for s in names]), crit.rate_tol, tol)
+    bad = result.diverged or result.hit_stop
+    score = float("inf") if bad or not np.all(np.isfinite(we)) else float(np.max(we / tol))
+    ok = (not bad) and _success(we, names, result.angle_mask, crit)
+    ang = result.x[::envelope_every][:, result.angle_mask]
+    return RunSummary(
+        index=spec.index,
+        seed=spec.seed,
+        success=bool(ok),
+        hit_stop=result.hit_stop,
+        failed_at=float("nan") if result.failed_at is None else float(result.failed_at),
+        diverged=result.diverged,
+        track_use=result.track_use,
+        final_error=result.error[-1].copy(),
+        window_error=we,
+        score=score,
+        angles=ang.astype(np.float32),
+        max_abs_u=float(np.max(np.abs(result.u))) if not result.diverged else float("inf"),
+    )
+
+
+def _run_one(apparatus: Apparatus, spec: RunSpec, envelope_every: int) -> RunSummary:
+    ri = apparatus.run_inputs(params=spec.params, tau=spec.tau, x0=spec.x0, rng=noise_rng(spec.seed, spec.index))
+    _, states, outs = apparatus.execute(ri)
+    assert states is not None
+    return _fast_summary(apparatus, spec, ri.S0, states, outs[0][:, 0], envelope_every)
+
+
+def _fast_summary(
+    app: Apparatus, spec: RunSpec, S0: np.ndarray, states: np.ndarray, u: np.ndarray, envelope_every: int
+) -> RunSummary:
+    """:func:`summarise` without assembling the full result (same numbers)."""
+    sl = app.layout.slices()
+    plant = app.plant
+    n = plant.n_states
+    crit = app.scenario.criteria
+    t = app.t
+    x_end = states[:, sl["x"]]
+    k0 = max(0, int(np.searchsorted(t, t[-1] - crit.window - 1e-12)))
+    # rows of the full history [S0; states]: row r is states[r - 1]
+    xw = x_end[k0 - 1 :] if k0 >= 1 else np.vstack([S0[sl["x"]], x_end])
+    mask = plant.angle_mask
+    e = xw - app.x_ref[k0:, :n]
+    e[:, mask] = wrap_angle(e[:, mask])
+    finite = bool(np.all(np.isfinite(e)) and np.all(np.isfinite(u)))
+    we = np.max(np.abs(e), axis=0) if finite else np.full(n, np.inf)
+    failed = float(states[-1, sl["failed"]][0])
+    hit = failed != 0
+    names = plant.state_names
+    tol = np.where(mask, crit.angle_tol, crit.position_tol)
+    tol = np.where(np.array([s.startswith("d") for s in names]), crit.rate_tol, tol)
+    bad = hit or not finite
+    score = float("inf") if bad else float(np.max(we / tol))
+    xi = plant.state_index("x")
+    cart = np.abs(x_end[:, xi])
+    track_use = float(max(abs(S0[xi]), np.max(cart)) / app.track) if np.isfinite(app.track) else 0.0
+    ang = np.vstack([S0[sl["x"]][None], x_end])[::envelope_every][:, mask]
+    return RunSummary(
+        index=spec.index,
+        seed=spec.seed,
+        success=bool(not bad and np.all(we <= tol)),
+        hit_stop=hit,
+        failed_at=float(t[int(failed)]) if hit else float("nan"),
+        diverged=not finite,
+        track_use=track_use,
+        final_error=e[-1].copy(),
+        window_error=we,
+        score=score,
+        angles=ang.astype(np.float32),
+        max_abs_u=float(np.max(np.abs(u))) if finite else float("inf"),
+    )
+
+
+def _chunks(items: Sequence[Any], size: int) -> list[Sequence[Any]]:
+    return [items[i : i + size] for i in range(0, len(items), size)]
+
+
+def run_batch(
+    apparatus: Apparatus,
+    specs: Sequence[RunSpec],
+    *,
+    workers: int = 1,
+    progress: Callable[[int], None] | None = None,
+    envelope_every: int = 10,
+) -> list[RunSummary]:
+    """Run every spec on the apparatus and summarise each run.
+
+    Parameters
+    ----------
+    apparatus : Apparatus
+    specs : sequence of RunSpec
+    workers : int
+        Threads (the compiled loop runs without the GIL); 0 means one per CPU.
+    progress : callable, optional
+        Called with the number of runs just finished (e.g. ``tqdm.update``).
+    envelope_every : int
+        Keep the link angles every this many samples.
+
+    Returns
+    -------
+    list of RunSummary
+        In the order of ``specs`` (the results do not depend on ``workers``).
+    """
+    workers = _workers(workers)
+    if envelope_every < 1:
+        raise ConfigError(f"envelope_every must be >= 1, got {envelope_every}")
+    specs = list(specs)
+    chunk = max(1, min(50, math.ceil(len(specs) / max(1, 4 * workers))))
+
+    def work(part: Sequence[RunSpec]) -> list[RunSummary]:
+        out = [_run_one(apparatus, s, envelope_every) for s in part]
+        if progress is not None:
+            progress(len(part))
+        return out
+
+    parts = _chunks(specs, chunk)
+    if workers == 1 or len(parts) == 1:
+        return [r for part in parts for r in work(part)]
+    with ThreadPoolExecutor(max_workers=workers) as pool:
+        results = list(pool.map(work, parts))
+    return [r for part in results for r in part]
+
+
+def _workers(workers: int) -> int:
+    w = int(workers)
+    if w < 0:
+        raise ConfigError(f"workers must be >= 0, got {workers}")
+    return w if w > 0 else (os.cpu_count() or 1)
+
+
+# ------------------------------------------------------------------------------------------- dask
+
+
+@dataclass(frozen=True)
+class _ApparatusSpec:
+    """Plain data that rebuilds an apparatus on a Dask worker."""
+
+    params_json: str
+    controller: Any
+    scenario: Any
+    track: float | None
+    t_end: float
+    dt: float
+
+
+def _apparatus_from_spec(spec: _ApparatusSpec) -> Apparatus:
+    from ..models.cart_pendulum import cart_pendulum, links_from_params
+
+    import json
+
+    data = json.loads(spec.params_json)
+    params = {"g": data["g"]}
+    for i, ln in enumerate(data["links"]):
+        for k, v in ln.items():
+            params[f"{k}{i + 1}"] = v
+    g, links = links_from_params(params)
+    plant = cart_pendulum(links, g=g)
+    return Apparatus(plant, spec.controller, spec.scenario, track=spec.track, t_end=spec.t_end, dt=spec.dt)
+
+
+_WORKER_CACHE: dict[str, Any] = {}
+
+
+def _dask_chunk(spec: _ApparatusSpec, runs: Sequence[RunSpec], envelope_every: int) -> list[RunSummary]:
+    if _WORKER_CACHE.get("spec") is not spec:  # one apparatus per scattered spec on this worker
+        _WORKER_CACHE["app"] = _apparatus_from_spec(spec)
+        _WORKER_CACHE["spec"] = spec
+    app: Apparatus = _WORKER_CACHE["app"]
+    return [_run_one(app, s, envelope_every) for s in runs]
+
+
+def run_batch_dask(
+    apparatus: Apparatus,
+    specs: Sequence[RunSpec],
+    address: str,
+    *,
+    chunk: int = 50,
+    progress: Callable[[int], None] | None = None,
+    envelope_every: int = 10,
+    client: Any = None,
+) -> list[RunSummary]:
+    """Run a batch on a Dask distributed cluster (``pip install swingup[dask]``).
+
+    Parameters
+    ----------
+    apparatus : Apparatus
+        Its plant must be a cart pendulum built from parameters (the workers rebuild it).
+    specs : sequence of RunSpec
+    address : str
+        Scheduler address (``tcp://host:8786``); ``"local"`` starts an in-process cluster.
+    chunk : int
+        Runs per task.
+    progress : callable, optional
+    envelope_every : int
+    client : dask.distributed.Client, optional
+        Use this client instead of connecting to ``address``.
+
+    Returns
+    -------
+    list of RunSummary
+        In the order of ``specs``.
+
+    Raises
+    ------
+    ConfigError
+        When Dask is not installed or the scheduler cannot be reached.
+    """
+    try:
+        from dask.distributed import Client, LocalCluster, as_completed
+    except ImportError:  # pragma: no cover - depends on the environment
+        raise ConfigError("Dask is not installed: pip install 'swingup[dask]'") from None
+    spec = _ApparatusSpec(
+        params_json=apparatus.design_plant.params_json(),
+        controller=apparatus.controller,
+        scenario=apparatus.scenario,
+        track=None if not math.isfinite(apparatus.track) else apparatus.track,
+        t_end=apparatus.t_end,
+        dt=apparatus.dt,
+    )
+    own = client is None
+    cluster = None
+    if own:
+        try:
+            if address == "local":
+                cluster = LocalCluster(n_workers=1, threads_per_worker=os.cpu_count() or 1, processes=False, dashboard_address=None)
+                client = Client(cluster)
+            else:
+                client = Client(address, timeout="10s")
+        except OSError as exc:
+            raise ConfigError(f"cannot reach the Dask scheduler at {address!r}: {exc}") from None
+    try:
+        parts = _chunks(list(specs), max(1, int(chunk)))
+        fspec = client.scatter(spec, broadcast=True)
+        futures = [client.submit(_dask_chunk, fspec, part, envelope_every, pure=False) for part in parts]
+        index = {f.key: i for i, f in enumerate(futures)}
+        results: list[list[RunSummary] | None] = [None] * len(futures)
+        for fut in as_completed(futures):
+            out = fut.result()
+            results[index[fut.key]] = out
+            if progress is not None:
+                progress(len(out))
+        return [r for part in results if part is not None for r in part]
+    finally:
+        if own and client is not None:
+            client.close()
+        if cluster is not None:
+            cluster.close()
