@@ -1,0 +1,279 @@
+"""Hermite-Simpson collocation on the paper problem: constraints, dense interpolant, convergence order."""
+
+from __future__ import annotations
+
+import casadi as ca
+import numpy as np
+import pytest
+from scipy.integrate import solve_ivp
+
+from swingup.errors import NumericalError, ShapeError, SolverError, TransitionInfeasibleError
+from swingup.models import System, paper_pendulum
+from swingup.trajectory import (
+    CollocationOptions,
+    HermiteSimpsonReference,
+    SampledReference,
+    TransitionProblem,
+    paper_problem,
+    solve_transition,
+)
+
+MESHES = (25, 50, 100, 200)
+
+
+@pytest.fixture(scope="module")
+def problem() -> TransitionProblem:
+    return paper_problem()
+
+
+@pytest.fixture(scope="module")
+def solutions(problem):
+    """The paper problem on four uniform meshes (N = 100 is the default one)."""
+    return {N: solve_transition(problem, CollocationOptions(n_intervals=N)) for N in MESHES}
+
+
+@pytest.fixture(scope="module")
+def traj(solutions):
+    return solutions[100]
+
+
+def _forward(problem: TransitionProblem, ref: HermiteSimpsonReference) -> np.ndarray:
+    """Integrate the plant under the dense u_ref with DOP853, interval by interval (u_ref kinks at knots)."""
+    sys_ = problem.system
+    x = problem.x0.copy()
+    for a, b in zip(ref.t[:-1], ref.t[1:]):
+        sol = solve_ivp(
+            lambda t, y: sys_.f(y, ref.evaluate(np.array([t]))[1][0]), (a, b), x, method="DOP853", rtol=1e-12, atol=1e-12
+        )
+        x = sol.y[:, -1]
+    return x
+
+
+# ---------------------------------------------------------------------------------------- the solution
+def test_solver_statistics(traj) -> None:
+    st = traj.stats
+    assert st.success and st.status == "Solve_Succeeded"
+    assert st.iterations > 0 and st.solve_time > 0 and st.total_time >= st.solve_time
+    assert st.max_knot_defect < 1e-10
+    assert traj.horizon == 2.0 and traj.knots.size == 101
+
+
+def test_boundary_conditions_are_met_exactly(traj, problem) -> None:
+    ref = traj.reference
+    np.testing.assert_array_equal(ref.x[0], problem.x0)
+    np.testing.assert_array_equal(ref.x[-1], problem.xT)
+    np.testing.assert_array_equal(ref.u[0], [0.0])
+    np.testing.assert_array_equal(ref.u[-1], [0.0])
+    # the interpolant reproduces them up to the rounding of its cubic at s = 1, and holds them outside [0, T]
+    for times in ([0.0, 2.0], [-1.0, 3.0]):
+        X, U = traj.evaluate(times)
+        np.testing.assert_allclose(X, [problem.x0, problem.xT], rtol=0, atol=1e-15)
+        np.testing.assert_allclose(U, [[0.0], [0.0]], rtol=0, atol=1e-15)
+
+
+def test_bounds_hold_at_knots_and_midpoints(traj) -> None:
+    ref = traj.reference
+    tol = 1e-8
+    assert np.all(np.abs(ref.u) <= 25.0 + tol) and np.all(np.abs(ref.u_mid) <= 25.0 + tol)
+    assert np.all(np.abs(ref.x[:, 2]) <= 0.5 + tol)
+    h = np.diff(ref.t)[:, None]
+    Xc = 0.5 * (ref.x[:-1] + ref.x[1:]) + h / 8 * (ref.f[:-1] - ref.f[1:])
+    assert np.all(np.abs(Xc[:, 2]) <= 0.5 + tol)
+    # the dense interpolant between the nodes stays within the bounds up to the interpolation error
+    _, X, U = traj.sample(1e-3)
+    assert np.max(np.abs(X[:, 2])) <= 0.5 + 1e-6 and np.max(np.abs(U)) <= 25.0 + 1e-6
+
+
+def test_knot_defect_recomputed_independently(traj, problem) -> None:
+    sys_ = problem.system
+    ref = traj.reference
+    h = np.diff(ref.t)[:, None]
+    F = np.array([sys_.f(x, u) for x, u in zip(ref.x, ref.u)])
+    np.testing.assert_allclose(ref.f, F, rtol=1e-14, atol=1e-14)
+    Xc = 0.5 * (ref.x[:-1] + ref.x[1:]) + h / 8 * (F[:-1] - F[1:])
+    Fc = np.array([sys_.f(x, u) for x, u in zip(Xc, ref.u_mid)])
+    np.testing.assert_allclose(ref.f_mid, Fc, rtol=1e-13, atol=1e-13)
+    defect = ref.x[1:] - ref.x[:-1] - h / 6 * (F[:-1] + 4 * Fc + F[1:])
+    assert np.max(np.abs(defect)) < 1e-10
+    assert np.max(np.abs(defect)) == pytest.approx(traj.stats.max_knot_defect, abs=1e-13)
+    # the objective is Simpson's rule of u^2 on the knots and midpoints
+    simpson = np.sum(h[:, 0] / 6 * (ref.u[:-1, 0] ** 2 + 4 * ref.u_mid[:, 0] ** 2 + ref.u[1:, 0] ** 2))
+    assert traj.stats.objective == pytest.approx(simpson, rel=1e-10)
+
+
+# ---------------------------------------------------------------------------------------- dense interpolant
+def test_dense_interpolant_is_consistent_with_the_transcription(traj, problem) -> None:
+    ref = traj.reference
+    sys_ = problem.system
+    tk = ref.t
+    # passes through the knots, with derivative f(x_k, u_k) there
+    X, U = ref.evaluate(tk)
+    np.testing.assert_allclose(X, ref.x, rtol=0, atol=1e-14)
+    np.testing.assert_allclose(U, ref.u, rtol=0, atol=1e-14)
+    np.testing.assert_allclose(ref.derivative(tk), sys_.f_many(ref.x, ref.u), rtol=1e-12, atol=1e-12)
+    # continuous and C1 at the interior knots: on both sides x(t_k +- d) = x_k +- d f_k + O(d^2)
+    # (a jump of the value or of the slope would show up as an error of order 1 or d)
+    d = 1e-6
+    inner, xk, fk = tk[1:-1], ref.x[1:-1], ref.f[1:-1]
+    XL, UL = ref.evaluate(inner - d)
+    XR, UR = ref.evaluate(inner + d)
+    assert np.max(np.abs(XL - (xk - d * fk))) < 1e-8
+    assert np.max(np.abs(XR - (xk + d * fk))) < 1e-8
+    uk = ref.u[1:-1]
+    assert max(np.max(np.abs(UL - uk)), np.max(np.abs(UR - uk))) < 2e-4  # continuous input (|u'| < 100)
+    # one-sided slopes just left and right of the knots (|x''| < 1e3, so a 1e-12 offset moves them by < 1e-9)
+    e = 1e-12
+    DL, DR = ref.derivative(inner - e), ref.derivative(inner + e)
+    assert np.max(np.abs(DL - fk)) < 1e-8 and np.max(np.abs(DR - fk)) < 1e-8
+    # at the midpoints: the Hermite midpoint state, the midpoint input and the midpoint dynamics
+    h = np.diff(tk)[:, None]
+    tm = 0.5 * (tk[:-1] + tk[1:])
+    Xm, Um = ref.evaluate(tm)
+    np.testing.assert_allclose(Xm, 0.5 * (ref.x[:-1] + ref.x[1:]) + h / 8 * (ref.f[:-1] - ref.f[1:]), rtol=0, atol=1e-12)
+    np.testing.assert_allclose(Um, ref.u_mid, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(ref.derivative(tm), ref.f_mid, rtol=0, atol=1e-12)
+    # derivative() is the time derivative of evaluate() (central differences of the cubic)
+    t = np.linspace(0.013, 1.987, 97)
+    e = 1e-6
+    fd = (ref.evaluate(t + e)[0] - ref.evaluate(t - e)[0]) / (2 * e)
+    np.testing.assert_allclose(ref.derivative(t), fd, rtol=0, atol=1e-6)
+
+
+def test_dense_defect_shrinks_at_third_order(solutions) -> None:
+    """On each interval x_ref' is the quadratic through f_k, f_c, f_{k+1}; the residual ``x_ref' - f(x_ref, u_ref)``
+    is then the interpolation error of a quadratic through three points of a smooth function (and ``u_ref``
+    is likewise a three-point quadratic), so it is O(h^3). The paper solution keeps every bound inactive
+    (|u| <= 7, |x| <= 0.31), so the optimal control is smooth and the order is not reduced by kinks.
+    Observed: 2.78, 2.89, 2.98 for N = 25 -> 50 -> 100 -> 200 (approaching 3 from the pre-asymptotic side)."""
+    defects = np.array([np.max(solutions[N].dense_defect(1e-4)) for N in MESHES])
+    orders = np.log2(defects[:-1] / defects[1:])
+    assert np.all((orders > 2.5) & (orders < 3.5)), orders
+    assert orders[-1] == pytest.approx(3.0, abs=0.15)
+    slope = -np.polyfit(np.log(MESHES), np.log(defects), 1)[0]
+    assert slope == pytest.approx(3.0, abs=0.3)
+    assert defects[2] < 0.05  # the default mesh
+
+
+def test_forward_simulation_of_dense_input_converges_at_fourth_order(solutions, problem) -> None:
+    """Hermite-Simpson is a 4th-order method: integrating the plant under u_ref (DOP853, tol 1e-12) lands at
+    x_ref(T) with an error O(h^4); observed ratios 17.5, 15.9, 16.0. The cart states are exact up to
+    rounding, because x4' = u with u_ref a quadratic per interval is integrated exactly by Simpson's rule."""
+    errs = []
+    for N in MESHES:
+        xT = _forward(problem, solutions[N].reference)
+        dev = xT - problem.xT
+        assert np.max(np.abs(dev[2:])) < 1e-10
+        errs.append(np.max(np.abs(dev)))
+    errs = np.array(errs)
+    orders = np.log2(errs[:-1] / errs[1:])
+    assert np.all(orders > 3.5) and np.all(orders < 4.5), orders
+    assert errs[-1] < 2e-4
+
+
+def test_objective_converges(solutions) -> None:
+    J = np.array([solutions[N].stats.objective for N in MESHES])
+    d = np.abs(np.diff(J))
+    assert np.all(d[1:] < d[:-1] / 8)  # 4th order: successive differences shrink by about 16
+
+
+# ---------------------------------------------------------------------------------------- the paper reference
+def test_paper_reference_samples_every_10ms_and_is_linear_between(traj) -> None:
+    pref = traj.paper_reference()
+    assert isinstance(pref, SampledReference)
+    np.testing.assert_allclose(pref.t, np.arange(201) * 0.01, rtol=0, atol=1e-15)
+    Xs, Us = traj.evaluate(pref.t)
+    np.testing.assert_array_equal(pref.x, Xs)
+    np.testing.assert_array_equal(pref.u, Us)
+    np.testing.assert_array_equal(pref.breakpoints, pref.t)
+    assert pref.horizon == 2.0
+    # exact at the sample times
+    X, U = pref.evaluate(pref.t)
+    np.testing.assert_array_equal(X, pref.x)
+    np.testing.assert_array_equal(U, pref.u)
+    # linear in between: midpoints are the averages, 3 ms after a sample is 0.7 / 0.3
+    Xm, Um = pref.evaluate(pref.t[:-1] + 0.005)
+    np.testing.assert_allclose(Xm, 0.5 * (pref.x[:-1] + pref.x[1:]), rtol=1e-12, atol=1e-14)
+    np.testing.assert_allclose(Um, 0.5 * (pref.u[:-1] + pref.u[1:]), rtol=1e-12, atol=1e-14)
+    X3, _ = pref.evaluate(pref.t[:-1] + 0.003)
+    np.testing.assert_allclose(X3, 0.7 * pref.x[:-1] + 0.3 * pref.x[1:], rtol=1e-10, atol=1e-13)
+    # ... and therefore not the dense interpolant: the chord misses the curve by about h^2 x'' / 8
+    assert np.max(np.abs(Xm - traj.evaluate(pref.t[:-1] + 0.005)[0])) > 1e-4
+    # another sample spacing
+    coarse = traj.paper_reference(0.05)
+    assert coarse.t.size == 41
+
+
+# ---------------------------------------------------------------------------------------- options
+def test_cost_scaling_leaves_the_minimiser_unchanged(traj, problem) -> None:
+    doubled = problem.replace(running_cost=lambda x, u, p: 2.0 * ca.sumsqr(u))
+    t2 = solve_transition(doubled)
+    assert t2.stats.objective == pytest.approx(2.0 * traj.stats.objective, rel=1e-8)
+    np.testing.assert_allclose(t2.reference.x, traj.reference.x, rtol=0, atol=1e-6)
+
+
+def test_initial_guess_and_nonuniform_mesh(solutions, problem) -> None:
+    warm = solve_transition(problem, CollocationOptions(n_intervals=200, initial_guess=solutions[100]))
+    np.testing.assert_allclose(warm.reference.x, solutions[200].reference.x, rtol=0, atol=1e-6)
+    s = np.linspace(0.0, 1.0, 101)
+    mesh = 2.0 * (s - 0.15 * np.sin(2 * np.pi * s) / (2 * np.pi))  # increasing, denser at both ends
+    nu = solve_transition(problem, CollocationOptions(mesh=mesh))
+    np.testing.assert_allclose(nu.knots, mesh, rtol=0, atol=1e-15)
+    np.testing.assert_array_equal(nu.reference.x[-1], problem.xT)
+    assert nu.stats.max_knot_defect < 1e-10
+    assert nu.stats.objective == pytest.approx(solutions[200].stats.objective, rel=1e-3)
+
+
+# ---------------------------------------------------------------------------------------- error paths
+def test_too_short_horizon_is_infeasible() -> None:
+    with pytest.raises(TransitionInfeasibleError, match=r"no feasible transition found .* T = 0\.2 s, u in \[-25; 25\], x in \[-0\.5, 0\.5\]") as exc:
+        solve_transition(paper_problem(T=0.2), CollocationOptions(n_intervals=40))
+    assert "horizon may be too short for the input and track bounds" in str(exc.value)
+
+
+def test_iteration_limit_is_a_solver_error(problem) -> None:
+    with pytest.raises(SolverError, match=r"IPOPT reached its iteration limit \(3 iterations\)"):
+        solve_transition(problem, CollocationOptions(n_intervals=30, max_iter=3))
+
+
+def test_bad_problem_inputs(problem) -> None:
+    sys1 = problem.system
+    up, down = np.zeros(4), np.array([np.pi, 0.0, 0.0, 0.0])
+    track = {"x": (-0.5, 0.5)}
+    with pytest.raises(TransitionInfeasibleError, match=r"the start state has x = 0\.7, outside its bounds \[-0\.5, 0\.5\]"):
+        TransitionProblem(sys1, [np.pi, 0.0, 0.7, 0.0], up, 2.0, state_bounds=track)
+    with pytest.raises(TransitionInfeasibleError, match=r"the end state has x = -0\.6"):
+        TransitionProblem(sys1, down, [0.0, 0.0, -0.6, 0.0], 2.0, state_bounds=track)
+    with pytest.raises(ShapeError, match="unknown state 'y'; valid names: phi1, dphi1, x, dx"):
+        TransitionProblem(sys1, down, up, 2.0, state_bounds={"y": (-1.0, 1.0)})
+    with pytest.raises(ShapeError, match="state bound on 'x' needs lower < upper"):
+        TransitionProblem(sys1, down, up, 2.0, state_bounds={"x": (0.5, -0.5)})
+    with pytest.raises(NumericalError, match="x0 contains NaN"):
+        TransitionProblem(sys1, [np.nan, 0.0, 0.0, 0.0], up, 2.0)
+    with pytest.raises(ShapeError, match=r"x0 must have shape \(4,\), got \(3,\)"):
+        TransitionProblem(sys1, [np.pi, 0.0, 0.0], up, 2.0)
+    with pytest.raises(ShapeError, match=r"xT must have shape \(4,\)"):
+        TransitionProblem(sys1, down, np.zeros(5), 2.0)
+    for T in (0.0, -1.0, np.nan):
+        with pytest.raises(ShapeError, match="the horizon T must be a positive number of seconds"):
+            TransitionProblem(sys1, down, up, T)
+    with pytest.raises(ShapeError, match="u_bounds need lower < upper"):
+        TransitionProblem(sys1, down, up, 2.0, u_bounds=(5.0, -5.0))
+    with pytest.raises(TransitionInfeasibleError, match=r"u0 = \[30\.\] lies outside the input bounds"):
+        TransitionProblem(sys1, down, up, 2.0, u0=[30.0], u_bounds=(-25.0, 25.0))
+    with pytest.raises(ShapeError, match=r"u0 must have shape \(1,\)"):
+        TransitionProblem(sys1, down, up, 2.0, u0=[0.0, 0.0])
+
+
+def test_bad_collocation_options(problem) -> None:
+    with pytest.raises(ShapeError, match="n_intervals must be at least 2"):
+        CollocationOptions(n_intervals=1)
+    with pytest.raises(ShapeError, match="max_iter must be positive"):
+        CollocationOptions(max_iter=0)
+    with pytest.raises(ShapeError, match=r"the mesh must run from 0 to T = 2\.0"):
+        solve_transition(problem, CollocationOptions(mesh=np.linspace(0.0, 1.0, 11)))
+    with pytest.raises(ShapeError, match="the mesh must be increasing"):
+        solve_transition(problem, CollocationOptions(mesh=np.array([0.0, 1.5, 1.0, 2.0])))
+    other = System.from_callable(lambda x, u, p: [x[1], u[0]], states=["q", "dq"], inputs=["F"])
+    with pytest.raises(ShapeError, match="paper_problem is defined for the cart-pendulum family"):
+        paper_problem(other)
+    assert paper_pendulum().n_states == problem.n_states  # the default problem uses the paper preset
