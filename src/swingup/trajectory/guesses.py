@@ -1,0 +1,138 @@
+"""Initial guesses for the collocation NLP.
+
+A guess is a function ``guess(problem, mesh) -> (X, U, Uc)`` giving the states at the knots
+(N+1, n), the inputs at the knots (N+1, m) and at the interval midpoints (N, m). The ones here:
+
+``linear``
+    every state on the straight line from ``x0`` to ``xT``, inputs zero;
+``smooth``
+    positions on a quintic rest-to-rest blend (zero rate and acceleration at both ends) and each
+    rate consistent with its position (pairs found by :func:`rate_pairs`), inputs zero;
+``swing``
+    ``smooth`` plus ``k`` half-swings of amplitude ``A`` on every angle (a pumping motion), with a
+    deterministic sign pattern per ``seed``; used by the retries when the plain guesses fail.
+
+A previous solution (continuation in ``T`` or in the parameters) is given through
+``CollocationOptions.initial_guess`` instead.
+"""
+
+from __future__ import annotations
+
+from typing import Callable
+
+import casadi as ca
+import numpy as np
+
+from ..errors import ConfigError
+from ..models.system import System
+from .problem import TransitionProblem
+
+__all__ = ["Guess", "rate_pairs", "linear_guess", "smooth_guess", "swing_guess", "GUESSES", "get_guess"]
+
+Guess = Callable[[TransitionProblem, np.ndarray], tuple[np.ndarray, np.ndarray, np.ndarray]]
+
+
+def rate_pairs(system: System) -> list[tuple[int, int]]:
+    """Pairs ``(i, j)`` where ``d/dt x_i = x_j`` exactly: state ``j`` is the rate of position ``i``."""
+    key = "rate_pairs"
+
+    def build() -> list[tuple[int, int]]:
+        out = []
+        for i in range(system.n_states):
+            fi = system.f_expr[i]
+            for j in range(system.n_states):
+                if ca.is_equal(fi, system.x_sym[j], 1):
+                    out.append((i, j))
+                    break
+        return out
+
+    return list(system.kernel(key, build))
+
+
+def _zeros_u(problem: TransitionProblem, mesh: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    m = problem.n_inputs
+    U = np.zeros((mesh.size, m))
+    Uc = np.zeros((mesh.size - 1, m))
+    if problem.u0 is not None:
+        U[0] = problem.u0
+    if problem.uT is not None:
+        U[-1] = problem.uT
+    return U, Uc
+
+
+def linear_guess(problem: TransitionProblem, mesh: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Straight line from ``x0`` to ``xT`` in every state; zero inputs."""
+    s = (np.asarray(mesh, dtype=float) / problem.T)[:, None]
+    X = problem.x0 + (problem.xT - problem.x0) * s
+    U, Uc = _zeros_u(problem, mesh)
+    return X, U, Uc
+
+
+def _blend(s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Quintic rest-to-rest blend and its derivative in ``s``."""
+    b = s**3 * (10 - 15 * s + 6 * s**2)
+    db = 30 * s**2 * (1 - s) ** 2
+    return b, db
+
+
+def smooth_guess(problem: TransitionProblem, mesh: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Quintic blend of the positions with consistent rates; zero inputs."""
+    return swing_guess(problem, mesh, amplitude=0.0)
+
+
+def swing_guess(
+    problem: TransitionProblem,
+    mesh: np.ndarray,
+    *,
+    amplitude: float = 0.6,
+    half_swings: int = 2,
+    seed: int = 0,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``smooth`` plus ``half_swings`` half-periods of ``amplitude`` (rad) on every angle state.
+
+    The swing vanishes at both ends (``sin(pi s)`` envelope), so the boundary values are kept; the
+    sign of each angle's swing alternates with ``seed``'s bits.
+    """
+    sys_ = problem.system
+    T = problem.T
+    s = np.asarray(mesh, dtype=float) / T
+    b, db = _blend(s)
+    X = problem.x0 + (problem.xT - problem.x0) * b[:, None]
+    pairs = rate_pairs(sys_)
+    rate_of = dict(pairs)
+    positions = {i for i, _ in pairs}
+    rates = {j for _, j in pairs}
+    for j in rates:  # rates from the blend, not from a straight line
+        X[:, j] = 0.0
+    angles = [i for i in range(sys_.n_states) if sys_.angle_states[i] and i not in rates]
+    for k, i in enumerate(angles):
+        sign = -1.0 if (seed >> k) & 1 else 1.0
+        if amplitude:
+            w = np.pi * max(1, int(half_swings))
+            X[:, i] += sign * amplitude * np.sin(np.pi * s) * np.sin(w * s)
+    for i in positions:
+        j = rate_of[i]
+        dq = (problem.xT[i] - problem.x0[i]) * db / T
+        if sys_.angle_states[i] and amplitude and i in angles:
+            k = angles.index(i)
+            sign = -1.0 if (seed >> k) & 1 else 1.0
+            w = np.pi * max(1, int(half_swings))
+            dq = dq + sign * amplitude / T * (
+                np.pi * np.cos(np.pi * s) * np.sin(w * s) + w * np.sin(np.pi * s) * np.cos(w * s)
+            )
+        X[:, j] = dq
+    X[0], X[-1] = problem.x0, problem.xT
+    U, Uc = _zeros_u(problem, mesh)
+    return X, U, Uc
+
+
+GUESSES: dict[str, Guess] = {"linear": linear_guess, "smooth": smooth_guess, "swing": swing_guess}
+"""The named guesses."""
+
+
+def get_guess(name: str) -> Guess:
+    """A named guess (``linear``, ``smooth``, ``swing``)."""
+    try:
+        return GUESSES[name]
+    except KeyError:
+        raise ConfigError(f"unknown initial guess {name!r}; valid: {', '.join(GUESSES)}") from None
