@@ -35,16 +35,19 @@ def as_matrix(value: object, shape: tuple[int, int], name: str) -> np.ndarray:
     return arr
 
 
-def check_weights(Q: object, R: object, n: int, m: int) -> tuple[np.ndarray, np.ndarray]:
-    """Validate LQR weights: ``Q`` (n, n) symmetric PSD, ``R`` (m, m) symmetric PD."""
-    Qa = as_matrix(Q, (n, n), "Q")
+def check_weights(Q: object, R: object, n: int, m: int, *, q_name: str = "Q") -> tuple[np.ndarray, np.ndarray]:
+    """Validate LQR weights: ``Q`` (n, n) symmetric PSD, ``R`` (m, m) symmetric PD.
+
+    ``q_name`` names the first matrix in the messages (``"S"`` when it is a terminal cost).
+    """
+    Qa = as_matrix(Q, (n, n), q_name)
     Ra = as_matrix(R, (m, m), "R")
     scale_q = max(1.0, float(np.max(np.abs(Qa))))
     if not np.allclose(Qa, Qa.T, atol=1e-12 * scale_q):
-        raise WeightError("Q must be symmetric; pass (Q + Q.T) / 2 if that is what you mean")
+        raise WeightError(f"{q_name} must be symmetric; pass ({q_name} + {q_name}.T) / 2 if that is what you mean")
     if np.min(np.linalg.eigvalsh(Qa)) < -1e-12 * scale_q:
         raise WeightError(
-            f"Q must be positive semi-definite; its smallest eigenvalue is {np.min(np.linalg.eigvalsh(Qa)):.3g}"
+            f"{q_name} must be positive semi-definite; its smallest eigenvalue is {np.min(np.linalg.eigvalsh(Qa)):.3g}"
         )
     scale_r = max(1.0, float(np.max(np.abs(Ra))))
     if not np.allclose(Ra, Ra.T, atol=1e-12 * scale_r):

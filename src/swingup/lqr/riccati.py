@@ -271,7 +271,7 @@ def tvlqr(
         terminal = equilibrium_lqr(system, xT, uT, Qa, Ra, pv)
         Sa = terminal.S
     else:
-        Sa, _ = check_weights(S, Ra, n, m)
+        Sa, _ = check_weights(S, Ra, n, m, q_name="S")
     Rinv = np.linalg.inv(Ra)
     if method == "rk4":
         if not (max_step > 0):

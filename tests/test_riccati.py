@@ -1,0 +1,299 @@
+"""Finite-horizon TV-LQR: closed forms, the Hamiltonian matrix exponential, convergence to CARE, RK4 order."""
+
+from __future__ import annotations
+
+import casadi as ca
+import numpy as np
+import pytest
+import scipy.linalg as sla
+from scipy.integrate import solve_ivp
+
+from swingup.errors import NotStabilizableError, ShapeError, WeightError
+from swingup.lqr import equilibrium_lqr, riccati_rhs, tvlqr
+from swingup.models import System, paper_pendulum
+from swingup.trajectory import SampledReference, paper_problem, solve_transition
+
+PAPER_Q = np.diag([10.0, 10.0, 50.0, 180.0])
+METHODS = ("rk4", "scipy")
+
+
+def _rest_reference(n: int, m: int, T: float) -> SampledReference:
+    return SampledReference(np.array([0.0, T]), np.zeros((2, n)), np.zeros((2, m)))
+
+
+def _linear_system(A: np.ndarray, B: np.ndarray) -> System:
+    A_dm, B_dm = ca.DM(A), ca.DM(B)
+    n, m = B.shape
+    return System.from_callable(
+        lambda x, u, p: ca.mtimes(A_dm, x) + ca.mtimes(B_dm, u),
+        states=[f"x{i}" for i in range(n)],
+        inputs=[f"u{j}" for j in range(m)],
+        name="lti",
+    )
+
+
+def _hamiltonian_P(A: np.ndarray, B: np.ndarray, Q: np.ndarray, R: np.ndarray, S: np.ndarray, t: np.ndarray, T: float) -> np.ndarray:
+    """``P(t) = Y X^-1`` with ``[X; Y](t) = expm(H (t - T)) [I; S]``, ``H = [[A, -B R^-1 B^T], [-Q, -A^T]]``.
+
+    (``d/dt [X; Y] = H [X; Y]`` makes ``Y X^-1`` satisfy ``-P' = A^T P + P A - P B R^-1 B^T P + Q``.)
+    """
+    n = A.shape[0]
+    H = np.block([[A, -B @ np.linalg.solve(R, B.T)], [-Q, -A.T]])
+    out = np.zeros((t.size, n, n))
+    IS = np.vstack([np.eye(n), S])
+    for k, tk in enumerate(t):
+        XY = sla.expm(H * (tk - T)) @ IS
+        out[k] = np.linalg.solve(XY[:n].T, XY[n:].T).T  # Y X^-1
+    return 0.5 * (out + out.transpose(0, 2, 1))
+
+
+def _scalar_closed_form(a: float, b: float, q: float, r: float, s: float, tau: np.ndarray) -> np.ndarray:
+    """``dp/dtau = 2 a p - (b^2/r) p^2 + q``, ``p(0) = s`` (``tau = T - t``).
+
+    With ``beta = b^2/r`` and ``gamma = sqrt(a^2 + beta q)``: ``p = (a + gamma tanh(gamma tau + theta)) / beta``
+    when ``|beta s - a| < gamma``, and ``coth`` in place of ``tanh`` when ``|beta s - a| > gamma``.
+    """
+    beta = b**2 / r
+    gamma = np.sqrt(a**2 + beta * q)
+    z = (beta * s - a) / gamma
+    if abs(z) < 1:
+        return (a + gamma * np.tanh(gamma * tau + np.arctanh(z))) / beta
+    theta = 0.5 * np.log((z + 1) / (z - 1))  # arccoth
+    return (a + gamma / np.tanh(gamma * tau + theta)) / beta
+
+
+@pytest.fixture(scope="module")
+def paper_traj():
+    return solve_transition(paper_problem())
+
+
+@pytest.fixture(scope="module")
+def paper_reference_solution(paper_traj):
+    """The paper's TV-LQR along the dense reference by DOP853 at rtol 1e-11 (the accuracy reference)."""
+    return tvlqr(paper_pendulum(), paper_traj.reference, PAPER_Q, 1.0, method="scipy")
+
+
+# ---------------------------------------------------------------------------------------- closed forms
+@pytest.mark.parametrize("method", METHODS)
+@pytest.mark.parametrize(
+    ("a", "b", "q", "r", "s_over_care"),
+    [
+        (0.7, 1.3, 2.0, 0.5, 0.0),  # tanh branch, from below
+        (0.7, 1.3, 2.0, 0.5, 0.5),  # tanh branch
+        (0.7, 1.3, 2.0, 0.5, 4.0),  # coth branch, from above
+        (-1.0, 0.8, 1.0, 2.0, 3.0),  # stable plant, coth branch
+    ],
+)
+def test_scalar_finite_horizon_closed_form(method: str, a: float, b: float, q: float, r: float, s_over_care: float) -> None:
+    T = 1.5
+    sys_ = System.from_callable(
+        lambda x, u, p: [p["a"] * x[0] + p["b"] * u[0]], states=["x"], inputs=["u"], params={"a": a, "b": b}
+    )
+    p_care = r * (a + np.sqrt(a**2 + b**2 * q / r)) / b**2
+    s = s_over_care * p_care
+    g = tvlqr(sys_, _rest_reference(1, 1, T), [[q]], [[r]], S=[[s]], method=method)
+    p_ref = _scalar_closed_form(a, b, q, r, s, T - g.t)
+    assert g.t.size == 1501 and g.P.shape == (1501, 1, 1) and g.K.shape == (1501, 1, 1)
+    np.testing.assert_allclose(g.P[:, 0, 0], p_ref, rtol=1e-8, atol=1e-12)
+    np.testing.assert_allclose(g.K[:, 0, 0], -b * p_ref / r, rtol=1e-8, atol=1e-12)
+    assert g.P[-1, 0, 0] == s  # the terminal condition is imposed exactly
+    assert g.terminal is None and g.method == method
+
+
+@pytest.mark.parametrize("method", METHODS)
+def test_double_integrator_against_hamiltonian_expm(method: str) -> None:
+    A = np.array([[0.0, 1.0], [0.0, 0.0]])
+    B = np.array([[0.0], [1.0]])
+    Q, R = np.diag([1.0, 0.5]), np.array([[0.2]])
+    S = np.array([[3.0, -0.5], [-0.5, 0.25]])
+    T = 3.0
+    g = tvlqr(_linear_system(A, B), _rest_reference(2, 1, T), Q, R, S=S, method=method, dt=0.01)
+    P_ref = _hamiltonian_P(A, B, Q, R, S, g.t, T)
+    scale = np.max(np.abs(P_ref), axis=(1, 2))[:, None, None]
+    assert np.max(np.abs(g.P - P_ref) / scale) < 1e-8
+    K_ref = -np.einsum("ij,kj,tkl->til", np.linalg.inv(R), B, P_ref)
+    assert np.max(np.abs(g.K - K_ref)) < 1e-8 * np.max(np.abs(K_ref))
+
+
+@pytest.mark.parametrize("method", METHODS)
+def test_multi_input_lti_against_hamiltonian_expm(method: str) -> None:
+    rng = np.random.default_rng(5)
+    A = rng.normal(size=(3, 3))
+    B = rng.normal(size=(3, 2))
+    Q = np.diag([2.0, 1.0, 0.5])
+    R = np.array([[1.0, 0.2], [0.2, 0.5]])
+    S = np.eye(3)
+    T = 2.0
+    g = tvlqr(_linear_system(A, B), _rest_reference(3, 2, T), Q, R, S=S, method=method, dt=0.01)
+    P_ref = _hamiltonian_P(A, B, Q, R, S, g.t, T)
+    assert g.K.shape == (201, 2, 3)
+    assert np.max(np.abs(g.P - P_ref)) < 1e-8 * np.max(np.abs(P_ref))
+    K_ref = -np.einsum("ij,kj,tkl->til", np.linalg.inv(R), B, P_ref)
+    assert np.max(np.abs(g.K - K_ref)) < 1e-8 * np.max(np.abs(K_ref))
+
+
+def _ltv_parts():
+    """A nonlinear 3-state, 2-input plant and a moving sampled reference: A(t), B(t) vary along it."""
+
+    def rhs(x, u, p):
+        return [
+            x[1] + ca.sin(x[0]) * u[0],
+            x[2] - x[0] * x[1] + u[1],
+            -x[2] + ca.cos(x[1]) * u[0] + x[0] * u[1],
+        ]
+
+    sys_ = System.from_callable(rhs, states=["a", "b", "c"], inputs=["u", "v"])
+    ts = np.linspace(0.0, 1.5, 7)
+    X = np.column_stack([np.sin(2 * ts), np.cos(ts), 0.5 * ts])
+    U = np.column_stack([np.cos(3 * ts), ts - 0.5])
+
+    def jac(t: float) -> tuple[np.ndarray, np.ndarray]:  # hand-written Jacobians on the interpolated reference
+        x = [np.interp(t, ts, X[:, j]) for j in range(3)]
+        u = [np.interp(t, ts, U[:, j]) for j in range(2)]
+        A = np.array(
+            [
+                [np.cos(x[0]) * u[0], 1.0, 0.0],
+                [-x[1], -x[0], 1.0],
+                [u[1], -np.sin(x[1]) * u[0], -1.0],
+            ]
+        )
+        B = np.array([[np.sin(x[0]), 0.0], [0.0, 1.0], [np.cos(x[1]), x[0]]])
+        return A, B
+
+    return sys_, SampledReference(ts, X, U), jac
+
+
+def test_multi_input_ltv_rk4_against_scipy_and_independent_integration() -> None:
+    sys_, ref, jac = _ltv_parts()
+    Q = np.diag([1.0, 2.0, 3.0])
+    R = np.array([[0.5, 0.1], [0.1, 1.0]])
+    S = np.diag([1.0, 0.0, 2.0])
+    g_rk4 = tvlqr(sys_, ref, Q, R, S=S)
+    g_sp = tvlqr(sys_, ref, Q, R, S=S, method="scipy")
+    scale = np.max(np.abs(g_sp.P))
+    assert np.max(np.abs(g_rk4.P - g_sp.P)) < 1e-8 * scale
+    assert np.max(np.abs(g_rk4.K - g_sp.K)) < 1e-8 * np.max(np.abs(g_sp.K))
+
+    # independent: hand-coded Jacobians, DOP853 piece by piece between the samples
+    def rhs(t, y):
+        A, B = jac(t)
+        return riccati_rhs(y.reshape(3, 3), A, B, Q, R).reshape(-1)
+
+    y = S.reshape(-1)
+    P_at = {1.5: S}
+    for hi, lo in zip(ref.t[::-1][:-1], ref.t[::-1][1:]):
+        sol = solve_ivp(rhs, (hi, lo), y, method="DOP853", rtol=1e-12, atol=1e-14)
+        y = sol.y[:, -1]
+        P_at[round(lo, 12)] = y.reshape(3, 3)
+    for tk, Pk in P_at.items():
+        i = int(round(tk / 1e-3))
+        assert np.max(np.abs(g_rk4.P[i] - Pk)) < 1e-8 * scale
+    # K = -R^-1 B(t)^T P(t) with the hand-written B at a few times
+    for i in (0, 333, 1000, 1499):
+        _, B = jac(g_rk4.t[i])
+        np.testing.assert_allclose(g_rk4.K[i], -np.linalg.solve(R, B.T @ g_rk4.P[i]), rtol=1e-12, atol=1e-12)
+
+
+# ---------------------------------------------------------------------------------------- long horizon -> CARE
+@pytest.mark.parametrize("terminal", ["zero", "large"])
+def test_long_horizon_converges_to_care(terminal: str) -> None:
+    sys1 = paper_pendulum()
+    care = equilibrium_lqr(sys1, np.zeros(4), [0.0], PAPER_Q, 1.0)
+    S = np.zeros((4, 4)) if terminal == "zero" else 5.0 * care.S + np.eye(4)
+    T = 30.0
+    g = tvlqr(sys1, _rest_reference(4, 1, T), PAPER_Q, 1.0, S=S, t_grid=np.linspace(0.0, T, 301))
+    # P - S_care decays like exp(2 Re(lambda_slowest) (T - t)); the slowest closed-loop pole is at about -0.53
+    rate = 2 * np.max(care.eigenvalues.real)
+    dev = np.max(np.abs(g.K - care.K), axis=(1, 2)) / np.max(np.abs(care.K))
+    assert dev[0] < 1e-8
+    np.testing.assert_allclose(g.P[0], care.S, rtol=1e-8, atol=1e-8 * np.max(np.abs(care.S)))
+    # the deviation decays backward in time at the slowest closed-loop rate (observed over tau = 10 .. 20 s)
+    i10, i20 = 200, 100  # t = 20 s and t = 10 s, tau = 10 s and 20 s
+    observed = np.log(dev[i10] / dev[i20]) / 10.0
+    assert observed == pytest.approx(-rate, rel=0.05)
+
+
+def test_upright_equilibrium_with_care_terminal_stays_put() -> None:
+    sys1 = paper_pendulum()
+    g = tvlqr(sys1, _rest_reference(4, 1, 2.0), PAPER_Q, 1.0)
+    assert g.terminal is not None
+    np.testing.assert_allclose(g.P, np.broadcast_to(g.terminal.S, g.P.shape), rtol=1e-10, atol=1e-10)
+    np.testing.assert_allclose(g.K[-1], g.terminal.K, rtol=1e-13)
+
+
+# ---------------------------------------------------------------------------------------- paper trajectory
+def test_paper_tvlqr_rk4_against_dop853(paper_traj, paper_reference_solution) -> None:
+    ref_sol = paper_reference_solution
+    g = tvlqr(paper_pendulum(), paper_traj.reference, PAPER_Q, 1.0)
+    rel_K = np.max(np.abs(g.K - ref_sol.K)) / np.max(np.abs(ref_sol.K))
+    rel_P = np.max(np.abs(g.P - ref_sol.P)) / np.max(np.abs(ref_sol.P))
+    assert rel_K < 1e-8 and rel_P < 1e-8
+    # P(T) = S_care, K(T) = K_inf, P symmetric positive semi-definite throughout
+    np.testing.assert_array_equal(g.P[-1], g.terminal.S)
+    np.testing.assert_allclose(g.K[-1], g.terminal.K, rtol=1e-12)
+    np.testing.assert_array_equal(g.P, g.P.transpose(0, 2, 1))
+    assert np.min(np.linalg.eigvalsh(g.P)) > -1e-9 * np.max(np.abs(g.P))
+    # K = -R^-1 B(t)^T P(t) with B on the reference
+    _, B = paper_pendulum().linearize_many(g.x_ref, g.u_ref)
+    np.testing.assert_allclose(g.K, -np.einsum("tkj,tkl->tjl", B, g.P), rtol=1e-12, atol=1e-12)
+    x_ref, u_ref = paper_traj.reference.evaluate(g.t)
+    np.testing.assert_array_equal(g.x_ref, x_ref)
+    np.testing.assert_array_equal(g.u_ref, u_ref)
+
+
+def test_rk4_sweep_is_fourth_order(paper_traj, paper_reference_solution) -> None:
+    ref_sol = paper_reference_solution
+    errs = []
+    for h in (1e-3, 5e-4):
+        g = tvlqr(paper_pendulum(), paper_traj.reference, PAPER_Q, 1.0, max_step=h)
+        errs.append(np.max(np.abs(g.K - ref_sol.K)) / np.max(np.abs(ref_sol.K)))
+    order = np.log2(errs[0] / errs[1])
+    # observed about 4.0 (1.5e-7 -> 9e-9)
+    assert 3.7 < order < 4.3
+
+
+def test_custom_output_grid_and_gain_lookup(paper_traj) -> None:
+    sys1 = paper_pendulum()
+    fine = tvlqr(sys1, paper_traj.reference, PAPER_Q, 1.0)
+    grid = np.concatenate([np.linspace(0.0, 1.0, 11), np.linspace(1.25, 2.0, 4)])
+    g = tvlqr(sys1, paper_traj.reference, PAPER_Q, 1.0, t_grid=grid)
+    idx = np.rint(grid / 1e-3).astype(int)
+    np.testing.assert_allclose(g.K, fine.K[idx], rtol=1e-8, atol=1e-8 * np.max(np.abs(fine.K)))
+    # gain_at interpolates linearly on the grid and holds outside it
+    k = 700
+    np.testing.assert_allclose(fine.gain_at(fine.t[k] + 2.5e-4), 0.75 * fine.K[k] + 0.25 * fine.K[k + 1], rtol=1e-12)
+    np.testing.assert_array_equal(fine.gain_at(5.0), fine.K[-1])
+    np.testing.assert_array_equal(fine.gain_at(-1.0), fine.K[0])
+    assert fine.horizon == pytest.approx(2.0) and fine.dt == pytest.approx(1e-3)
+
+
+# ---------------------------------------------------------------------------------------- error paths
+def test_bad_tvlqr_inputs() -> None:
+    sys1 = paper_pendulum()
+    up = _rest_reference(4, 1, 2.0)
+    with pytest.raises(ShapeError, match="unknown Riccati method 'euler'; valid: rk4, scipy"):
+        tvlqr(sys1, up, PAPER_Q, 1.0, method="euler")
+    with pytest.raises(ShapeError, match=r"Q must have shape \(4, 4\)"):
+        tvlqr(sys1, up, np.eye(3), 1.0)
+    with pytest.raises(WeightError, match="Q must be positive semi-definite"):
+        tvlqr(sys1, up, -PAPER_Q, 1.0)
+    with pytest.raises(WeightError, match="R must be positive definite"):
+        tvlqr(sys1, up, PAPER_Q, 0.0)
+    with pytest.raises(WeightError, match="S must be symmetric"):
+        tvlqr(sys1, up, PAPER_Q, 1.0, S=np.triu(np.ones((4, 4))))
+    with pytest.raises(WeightError, match="S must be positive semi-definite"):
+        tvlqr(sys1, up, PAPER_Q, 1.0, S=-np.eye(4))
+    with pytest.raises(ShapeError, match=r"S must have shape \(4, 4\)"):
+        tvlqr(sys1, up, PAPER_Q, 1.0, S=np.eye(2))
+    with pytest.raises(ShapeError, match="not a whole number of 0.003 s steps"):
+        tvlqr(sys1, up, PAPER_Q, 1.0, dt=0.003)
+    with pytest.raises(ShapeError, match="t_grid must run from 0 to the reference horizon 2.0"):
+        tvlqr(sys1, up, PAPER_Q, 1.0, t_grid=np.linspace(0.0, 1.0, 5))
+    with pytest.raises(ShapeError, match="max_step must be positive"):
+        tvlqr(sys1, up, PAPER_Q, 1.0, max_step=0.0)
+    tilted = SampledReference(np.array([0.0, 2.0]), np.array([[0.0, 0, 0, 0], [0.2, 0, 0, 0]]), np.zeros((2, 1)))
+    with pytest.raises(ShapeError, match="is not an equilibrium"):
+        tvlqr(sys1, tilted, PAPER_Q, 1.0)
+    frozen = System.from_callable(lambda x, u, p: [x[0] + 0 * u[0]], states=["x"], inputs=["u"])
+    with pytest.raises(NotStabilizableError, match="not stabilisable"):
+        tvlqr(frozen, _rest_reference(1, 1, 1.0), [[1.0]], 1.0)
