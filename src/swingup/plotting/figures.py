@@ -323,8 +323,6 @@ def reference_figure(design: "Design", *, dt: float = 1e-3) -> Figure:
         ax.tick_params(labelbottom=False)
     axes[-1].tick_params(labelbottom=True)
     axes[-1].set_xlabel("time t (s)", fontsize=_FS)
-    if m == 0 and n:  # pragma: no cover - systems always have inputs
-        axes[-1].set_xlabel("time t (s)", fontsize=_FS)
     handles, labels = axes[0].get_legend_handles_labels()
     if problem.state_bounds or problem.u_bounds is not None:
         from matplotlib.lines import Line2D
