@@ -80,7 +80,7 @@ import types
 import typing
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import TYPE_CHECKING, Any, Callable, Literal, Mapping, TypeVar
+from typing import TYPE_CHECKING, Any, Literal, Mapping, TypeVar
 
 import numpy as np
 
@@ -208,7 +208,6 @@ class ProblemConfig:
             _require(self.n_intervals >= 2, f"[problem] n_intervals must be at least 2, got {self.n_intervals}")
 
 
-Matrix = typing.Union[float, tuple[float, ...], tuple[tuple[float, ...], ...]]
 
 
 @dataclass(frozen=True)
