@@ -208,8 +208,6 @@ class ProblemConfig:
             _require(self.n_intervals >= 2, f"[problem] n_intervals must be at least 2, got {self.n_intervals}")
 
 
-
-
 @dataclass(frozen=True)
 class LQRConfig:
     """``[lqr]``: the weights.
