@@ -144,7 +144,7 @@ def test_dense_defect_shrinks_at_third_order(solutions) -> None:
     is then the interpolation error of a quadratic through three points of a smooth function (and ``u_ref``
     is likewise a three-point quadratic), so it is O(h^3). The paper solution keeps every bound inactive
     (|u| <= 7, |x| <= 0.31), so the optimal control is smooth and the order is not reduced by kinks.
-    Observed: 2.78, 2.89, 2.98 for N = 25 -> 50 -> 100 -> 200 (approaching 3 from the pre-asymptotic side)."""
+    Observed (max over the states): 3.07, 2.82, 2.98 for N = 25 -> 50 -> 100 -> 200."""
     defects = np.array([np.max(solutions[N].dense_defect(1e-4)) for N in MESHES])
     orders = np.log2(defects[:-1] / defects[1:])
     assert np.all((orders > 2.5) & (orders < 3.5)), orders
@@ -226,7 +226,7 @@ def test_initial_guess_and_nonuniform_mesh(solutions, problem) -> None:
 # ---------------------------------------------------------------------------------------- error paths
 def test_too_short_horizon_is_infeasible() -> None:
     with pytest.raises(TransitionInfeasibleError, match=r"no feasible transition found .* T = 0\.2 s, u in \[-25; 25\], x in \[-0\.5, 0\.5\]") as exc:
-        solve_transition(paper_problem(T=0.2), CollocationOptions(n_intervals=40))
+        solve_transition(paper_problem(T=0.2))
     assert "horizon may be too short for the input and track bounds" in str(exc.value)
 
 

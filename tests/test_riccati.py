@@ -210,7 +210,7 @@ def test_long_horizon_converges_to_care(terminal: str) -> None:
     # the deviation decays backward in time at the slowest closed-loop rate (observed over tau = 10 .. 20 s)
     i10, i20 = 200, 100  # t = 20 s and t = 10 s, tau = 10 s and 20 s
     observed = np.log(dev[i10] / dev[i20]) / 10.0
-    assert observed == pytest.approx(-rate, rel=0.05)
+    assert observed == pytest.approx(-rate, rel=0.01)  # observed 1.05497 vs 1.05497
 
 
 def test_upright_equilibrium_with_care_terminal_stays_put() -> None:
