@@ -21,6 +21,7 @@ gives their p50 / p99 / max.
 
 from __future__ import annotations
 
+import dataclasses
 import gc
 import math
 import os
@@ -35,6 +36,7 @@ import numpy as np
 from ..control import TwoDofController
 from ..errors import ConfigError, SwingupError
 from ..simulation import SimulationResult, SuccessCriteria
+from ..simulation.apparatus import ApparatusCriteria
 from . import protocol as P
 
 __all__ = ["LoopOptions", "RealtimeResult", "RigLinkError", "RealtimeClient", "run_realtime", "parse_address", "rig_criteria"]
@@ -140,9 +142,12 @@ class RealtimeResult:
     options : LoopOptions
     state_names, input_names : tuple of str
     angle_mask : ndarray of bool
-    criteria : SuccessCriteria
+    criteria : ApparatusCriteria
+        When the run counts as a swing-up ("upright and balancing" at the end).
     t_end : float
         The planned run length.
+    track : float, optional
+        Half-length of the track (for the metrics).
     """
 
     t: np.ndarray
@@ -163,8 +168,9 @@ class RealtimeResult:
     state_names: tuple[str, ...]
     input_names: tuple[str, ...]
     angle_mask: np.ndarray
-    criteria: SuccessCriteria
+    criteria: ApparatusCriteria
     t_end: float
+    track: float | None = None
     rig_info: dict[str, Any] = field(default_factory=dict)
 
     def simulation(self) -> SimulationResult:
@@ -179,7 +185,7 @@ class RealtimeResult:
             state_names=self.state_names,
             input_names=self.input_names,
             angle_mask=self.angle_mask,
-            criteria=self.criteria,
+            criteria=SuccessCriteria(track=self.track),
         )
 
     @property
@@ -188,35 +194,49 @@ class RealtimeResult:
         return not self.stopped_early
 
     def final_error(self, window: float = 0.1) -> np.ndarray:
-        """Mean tracking error (measured state, angles wrapped) over the last ``window`` seconds.
-
-        Averaging removes the quantisation noise of the backward-difference rates (one encoder count
-        in 1 ms is several rad/s).
-        """
+        """Mean tracking error (measured state, angles wrapped) over the last ``window`` seconds."""
         if not self.t.size:
             return np.full(len(self.state_names), np.inf)
         e = self.simulation().error
         sel = self.t >= self.t[-1] - window
         return np.mean(e[sel], axis=0)
 
+    def window_error(self, smooth: float = 0.02) -> np.ndarray:
+        """Per-state maximum absolute error over the last ``criteria.window`` seconds.
+
+        Positions and angles are the encoder readings; the rate errors are first averaged over
+        ``smooth`` seconds (the difference of the positions over 20 ms), since one encoder count in a
+        1 ms backward difference is a spike of several rad/s that the loop does not respond to.
+        """
+        if not self.t.size:
+            return np.full(len(self.state_names), np.inf)
+        e = self.simulation().error
+        if not np.all(np.isfinite(e)):
+            return np.full(e.shape[1], np.inf)
+        w = max(1, int(round(smooth / self.options.period)))
+        rate = np.array([nm.startswith("d") for nm in self.state_names])
+        if rate.any() and e.shape[0] >= w:
+            kern = np.ones(w) / w
+            for i in np.flatnonzero(rate):
+                e[w - 1 :, i] = np.convolve(e[:, i], kern, mode="valid")
+        k0 = int(np.searchsorted(self.t, self.t[-1] - self.criteria.window - 1e-12))
+        return np.max(np.abs(e[k0:]), axis=0)
+
+    @property
+    def hit_stop(self) -> bool:
+        """Whether the rig reported the cart at an end stop."""
+        return bool(np.any(self.status & int(P.Status.TRACK_LIMIT)))
+
     @property
     def success(self) -> bool:
-        """Completed, never off the track, and :meth:`final_error` within :attr:`criteria`."""
-        if not self.completed or not self.t.size:
+        """Completed, never at an end stop, and balancing at the end (:attr:`criteria`, :meth:`window_error`)."""
+        if not self.completed or not self.t.size or self.hit_stop:
             return False
-        sim = self.simulation()
-        if sim.diverged or sim.left_track or bool(np.any(self.status & int(P.Status.TRACK_LIMIT))):
-            return False
-        e = np.abs(self.final_error())
+        we = self.window_error()
         cr = self.criteria
         for i, name in enumerate(self.state_names):
-            if name.startswith("d"):
-                tol = cr.rate_tol
-            elif self.angle_mask[i]:
-                tol = cr.angle_tol
-            else:
-                tol = cr.position_tol
-            if not e[i] <= tol:
+            tol = cr.rate_tol if name.startswith("d") else (cr.angle_tol if self.angle_mask[i] else cr.position_tol)
+            if not we[i] <= tol:
                 return False
         return True
 
@@ -246,6 +266,7 @@ class RealtimeResult:
             "t_end_planned": self.t_end,
             "t_end_run": float(self.t[-1]) if self.t.size else 0.0,
             "criteria": dict(self.criteria.__dict__),
+            "track": self.track,
             "loop": self.stats(),
             "rig": dict(self.rig_info),
         }
@@ -255,6 +276,8 @@ class RealtimeResult:
             for key in ("wall_time_s", "success"):
                 m.pop(key, None)
             m["final_error_mean_100ms"] = dict(zip(self.state_names, map(float, self.final_error())))
+            m["window_error"] = dict(zip(self.state_names, map(float, self.window_error())))
+            m["hit_stop"] = self.hit_stop
             out["metrics"] = m
         return out
 
@@ -460,7 +483,8 @@ class RealtimeClient:
         t_end: float | None = None,
         state_names: tuple[str, ...] | None = None,
         input_names: tuple[str, ...] | None = None,
-        criteria: SuccessCriteria | None = None,
+        criteria: ApparatusCriteria | None = None,
+        track: float | None = None,
     ) -> RealtimeResult:
         """Run the controller against the rig for ``t_end`` seconds.
 
@@ -472,8 +496,10 @@ class RealtimeClient:
         t_end : float, optional
             Run length (default: the horizon plus 2 s).
         state_names, input_names : tuple of str, optional
-        criteria : SuccessCriteria, optional
+        criteria : ApparatusCriteria, optional
             For :attr:`RealtimeResult.success` (default :func:`rig_criteria`).
+        track : float, optional
+            Half-length of the track (for the metrics).
 
         Returns
         -------
@@ -491,7 +517,8 @@ class RealtimeClient:
         K = int(math.floor(T / dt + 1e-9)) + 1
         self.connect(n, m)
         with realtime_section(o.rt_priority) as rt_info:
-            return self._loop(controller, x0a, T, K, state_names, input_names, criteria, rt_info)
+            res = self._loop(controller, x0a, T, K, state_names, input_names, criteria, rt_info)
+        return dataclasses.replace(res, track=track)
 
     def _loop(
         self,
@@ -501,7 +528,7 @@ class RealtimeClient:
         K: int,
         state_names: tuple[str, ...] | None,
         input_names: tuple[str, ...] | None,
-        criteria: SuccessCriteria | None,
+        criteria: ApparatusCriteria | None,
         rt_info: dict[str, Any],
     ) -> RealtimeResult:
         o = self.options
@@ -650,13 +677,13 @@ class RealtimeClient:
         )
 
 
-def rig_criteria(track: float | None = None) -> SuccessCriteria:
-    """Success tolerances for a rig run: encoder quantisation and numerical derivatives allow a few counts.
+def rig_criteria() -> ApparatusCriteria:
+    """When a rig run counts as a swing-up: those of the apparatus simulation, "upright and balancing".
 
-    Applied to :meth:`RealtimeResult.final_error` (the mean error of the last 100 ms): angles within
-    0.02 rad, the cart within 0.02 m, rates within 0.2 rad/s or m/s; the cart must stay on the track.
+    Over the last 0.5 s every angle within 0.05 rad of the end state, the cart within 5 cm, the rates
+    within 0.5 (see :meth:`RealtimeResult.window_error`); the cart never at an end stop.
     """
-    return SuccessCriteria(angle_tol=0.02, position_tol=0.02, rate_tol=0.2, track=track)
+    return ApparatusCriteria()
 
 
 def run_realtime(
@@ -668,7 +695,8 @@ def run_realtime(
     options: LoopOptions | None = None,
     state_names: tuple[str, ...] | None = None,
     input_names: tuple[str, ...] | None = None,
-    criteria: SuccessCriteria | None = None,
+    criteria: ApparatusCriteria | None = None,
+    track: float | None = None,
 ) -> RealtimeResult:
     """Connect to the rig at ``address`` and run the controller (see :meth:`RealtimeClient.run`).
 
@@ -685,6 +713,6 @@ def run_realtime(
     """
     with RealtimeClient(address, options=options) as client:
         return client.run(
-            controller, x0=x0, t_end=t_end, state_names=state_names, input_names=input_names, criteria=criteria
+            controller, x0=x0, t_end=t_end, state_names=state_names, input_names=input_names, criteria=criteria, track=track
         )
 

@@ -1,0 +1,170 @@
+"""``swingup realtime DESIGN --rig ADDRESS [--t-end S] [--out DIR] [--hold-limit N] [--rt-priority P]``.
+
+Runs the 2-DOF controller of DESIGN against a rig at 1 kHz, paced by the wall clock, over the
+protocol of ``docs/protocol.md``. DESIGN is a built-in case (``paper``, ``double``, ``triple``;
+designed on the fly) or a design file (``design.npz`` / ``design.mat`` of ``swingup run``).
+ADDRESS is ``HOST:PORT`` of a running ``swingup rig``, or ``local`` to start a simulated rig for
+the run in a separate process. Writes ``realtime.json`` (loop statistics, counters, metrics),
+``realtime.npz`` (per-tick traces), two figures and ``report.html`` into ``out/<case>/realtime/``
+(or ``--out DIR``). Exit status 0 when the swing-up succeeded, 1 when not, 2 on errors.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import subprocess
+import sys
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+__all__ = ["register", "realtime", "resolve_design", "ResolvedDesign"]
+
+
+@dataclass(frozen=True, eq=False)
+class ResolvedDesign:
+    """What the rig and the loop need of a design argument."""
+
+    name: str
+    controller: Any
+    system: Any
+    track: float | None
+    t_end: float
+
+
+def resolve_design(spec: str) -> ResolvedDesign:
+    """A built-in case name or a design file as controller, plant model, track and run length."""
+    from ..design import CASES, design
+    from ..errors import ConfigError
+
+    if spec in CASES:
+        d = design(spec)
+        return ResolvedDesign(spec, d.controller(), d.system, d.case.track, d.case.t_end)
+    path = Path(spec)
+    if not path.exists():
+        raise ConfigError(f"{spec!r} is neither a built-in case ({', '.join(CASES)}) nor a design file")
+    from ..export import load_design
+    from ..models.actuator import with_speed_loop
+    from ..models.cart_pendulum import Link, cart_pendulum
+
+    tables = load_design(path)
+    params = tables.params_dict
+    try:
+        links = [Link(**{k: float(v) for k, v in ln.items() if k in ("L", "a", "m", "J", "d")}) for ln in params["links"]]
+        system = cart_pendulum(links, g=float(params["g"]))
+    except (KeyError, TypeError, ValueError):
+        raise ConfigError(f"{spec}: the rig simulates the cart-pendulum family; its params are not a chain") from None
+    if tables.state_names and tables.state_names[-1] == "vsp":
+        system = with_speed_loop(system, float(params.get("tau", 0.01)))
+    if tuple(system.state_names) != tuple(tables.state_names):
+        raise ConfigError(f"{spec}: states {tables.state_names} do not match the model's {system.state_names}")
+    name = path.parent.name or path.stem
+    return ResolvedDesign(name, tables.controller(), system, None, tables.horizon + 2.0)
+
+
+def register(subparsers: Any) -> argparse.ArgumentParser:
+    """Add the ``realtime`` subcommand."""
+    p = subparsers.add_parser(
+        "realtime",
+        help="run a design against a rig over UDP at 1 kHz (wall clock)",
+        description=__doc__.split("\n\n")[1] if __doc__ else None,
+        epilog="Exit status: 0 if the swing-up succeeded, 1 if not, 2 on errors.",
+    )
+    p.add_argument("design", metavar="DESIGN", help="built-in case (paper, double, triple) or design.npz")
+    p.add_argument("--rig", required=True, metavar="ADDRESS", help="HOST:PORT of `swingup rig`, or 'local'")
+    p.add_argument("--t-end", type=float, metavar="S", help="run length (default: the case's, or horizon + 2 s)")
+    p.add_argument("--out", metavar="DIR", help="output folder (default out/<case>/realtime/)")
+    p.add_argument("--hold-limit", type=int, default=20, metavar="N", help="periods a command is held without a fresh state before a safe stop (default 20)")
+    p.add_argument("--reply-timeout", type=float, default=0.6, metavar="MS", help="how long a STATE may take after the grid time (ms, default 0.6)")
+    p.add_argument("--rt-priority", type=int, default=0, metavar="P", help="run the loop (and a local rig) under SCHED_FIFO priority P (Linux, privileged)")
+    p.add_argument("--ideal", action="store_true", help="with --rig local: ideal drive and exact sensors (the design model)")
+    p.set_defaults(func=realtime)
+    return p
+
+
+def _finite(value: Any) -> Any:
+    if isinstance(value, dict):
+        return {str(k): _finite(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_finite(v) for v in value]
+    if isinstance(value, np.generic):
+        value = value.item()
+    if isinstance(value, float) and not math.isfinite(value):
+        return None
+    return value
+
+
+def _spawn_rig(args: argparse.Namespace, track: float | None) -> tuple[subprocess.Popen[str], tuple[str, int]]:
+    from ..errors import ConfigError
+
+    cmd = [sys.executable, "-c", "import sys; from swingup.cli import main; sys.exit(main(sys.argv[1:]))", "rig", "--plant", args.design, "--port", "0", "--once", "--duration", "600"]
+    if track is not None:
+        cmd += ["--track", repr(track)]
+    if args.ideal:
+        cmd += ["--ideal"]
+    if args.rt_priority:
+        cmd += ["--rt-priority", str(args.rt_priority)]
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, text=True)
+    assert proc.stdout is not None
+    line = proc.stdout.readline()
+    if not line.startswith("rig listening on "):
+        proc.kill()
+        raise ConfigError(f"the local rig did not start (its first line: {line.strip()!r})")
+    host, _, port = line.split()[-1].rpartition(":")
+    return proc, (host, int(port))
+
+
+def realtime(args: argparse.Namespace) -> int:
+    """Run the ``realtime`` subcommand; returns the exit status."""
+    from ..report import write_report
+    from ..rig import LoopOptions, parse_address, rig_criteria, run_realtime
+    from ..rig.figures import save_realtime_figures
+
+    rd = resolve_design(args.design)
+    options = LoopOptions(hold_limit=args.hold_limit, reply_timeout=args.reply_timeout * 1e-3, rt_priority=args.rt_priority)
+    proc = None
+    if args.rig == "local":
+        proc, address = _spawn_rig(args, rd.track)
+    else:
+        address = parse_address(args.rig)
+    try:
+        res = run_realtime(
+            rd.controller,
+            address,
+            t_end=args.t_end or rd.t_end,
+            options=options,
+            state_names=tuple(rd.system.state_names),
+            input_names=tuple(rd.system.input_names),
+            criteria=rig_criteria(),
+            track=rd.track,
+        )
+    finally:
+        if proc is not None:
+            try:
+                proc.wait(timeout=5)
+            except subprocess.TimeoutExpired:
+                proc.kill()
+    out = Path(args.out) if args.out else Path("out") / rd.name / "realtime"
+    out.mkdir(parents=True, exist_ok=True)
+    summary = {"case": rd.name, "design": args.design, "rig_address": f"{address[0]}:{address[1]}", **res.summary()}
+    (out / "realtime.json").write_text(json.dumps(_finite(summary), indent=2, allow_nan=False) + "\n", encoding="utf-8")
+    np.savez(out / "realtime.npz", **res.arrays())
+    save_realtime_figures(res, out)
+    report = write_report(out, title=f"swingup realtime: {rd.name}", system=rd.system, summary=_finite(summary),
+                          config_text=" ".join(["swingup", "realtime", args.design, "--rig", args.rig]) + "\n" + json.dumps(_finite(options.__dict__), indent=2))
+    s = res.stats()
+    c = s["counters"]
+    print(f"real-time run of {rd.name} against {address[0]}:{address[1]}: {c['ticks']} ticks of {options.period * 1e3:g} ms ({res.rig_info.get('priority')})")
+    for key, label in (("period_us", "period"), ("jitter_us", "|period - dt|"), ("wake_lateness_us", "wake-up lateness"), ("rtt_us", "round trip"), ("compute_us", "compute")):
+        q = s[key]
+        print(f"  {label:<17} p50 {q['p50']:8.1f} us   p99 {q['p99']:8.1f} us   max {q['max']:8.1f} us")
+    print(f"  missed {c['missed']} (late {c['late']}), malformed {c['malformed']}, overruns {c['overruns']} (skipped {c['skipped']}), longest hold {c['max_hold']} periods")
+    fe = res.final_error()
+    print("  final error (mean of the last 100 ms): " + ", ".join(f"{n} {v:+.4f}" for n, v in zip(res.state_names, fe)))
+    print(f"  {'swing-up succeeded' if res.success else 'swing-up FAILED'}" + ("" if res.completed else f" ({res.stop_reason})"))
+    print(f"files in {out}/: realtime.json, realtime.npz, realtime_states.png, realtime_timing.png, {report.name}")
+    return 0 if res.success else 1
