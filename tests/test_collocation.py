@@ -203,6 +203,27 @@ def test_paper_reference_samples_every_10ms_and_is_linear_between(traj) -> None:
     assert coarse.t.size == 41
 
 
+@pytest.mark.parametrize("bounds", [{"track": 0.25}, {"u_max": 6.5}, {"track": 0.25, "u_max": 6.5}])
+def test_active_bounds_are_respected(traj, bounds: dict) -> None:
+    """Tighter than the free solution (|x| <= 0.31, |u| <= 7): the bounds become active and hold at the nodes,
+    and the optimum cannot be cheaper than the less constrained one."""
+    t = solve_transition(paper_problem(**bounds))
+    ref = t.reference
+    h = np.diff(ref.t)[:, None]
+    Xc = 0.5 * (ref.x[:-1] + ref.x[1:]) + h / 8 * (ref.f[:-1] - ref.f[1:])
+    x_nodes = np.concatenate([ref.x[:, 2], Xc[:, 2]])
+    u_nodes = np.concatenate([ref.u[:, 0], ref.u_mid[:, 0]])
+    track, u_max = bounds.get("track", 0.5), bounds.get("u_max", 25.0)
+    assert np.max(np.abs(x_nodes)) <= track + 1e-8 and np.max(np.abs(u_nodes)) <= u_max + 1e-8
+    if "track" in bounds:
+        assert np.max(np.abs(x_nodes)) > track - 1e-6
+    if "u_max" in bounds:
+        assert np.max(np.abs(u_nodes)) > u_max - 1e-6
+    assert t.stats.objective > traj.stats.objective
+    assert t.stats.max_knot_defect < 1e-10
+    np.testing.assert_array_equal(ref.x[-1], np.zeros(4))
+
+
 # ---------------------------------------------------------------------------------------- options
 def test_cost_scaling_leaves_the_minimiser_unchanged(traj, problem) -> None:
     doubled = problem.replace(running_cost=lambda x, u, p: 2.0 * ca.sumsqr(u))
