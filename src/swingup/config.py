@@ -920,3 +920,16 @@ def load_config(source: str | os.PathLike[str] | Mapping[str, Any]) -> Experimen
         return ExperimentConfig.from_dict(data, source=str(path))
     except ConfigError as exc:
         raise ConfigError(f"{path}: {exc}") from exc
+
+
+# ---------------------------------------------------------------------------------------------- apparatus
+# [plant], [sensors] and [scenario] are defined next to the apparatus simulator (swingup.analysis.sections).
+def _register_apparatus_sections() -> None:
+    from .analysis.sections import PlantConfig, ScenarioConfig, SensorsConfig
+
+    register_section("plant", PlantConfig)
+    register_section("sensors", SensorsConfig)
+    register_section("scenario", ScenarioConfig)
+
+
+_register_apparatus_sections()
