@@ -1,0 +1,143 @@
+"""``swingup robust [CONFIG.toml] [--preset NAME] [--runs N] [--seed S] [--workers N] [--scheduler ADDRESS]``.
+
+Monte Carlo robustness of a design on the apparatus (drive, encoders, velocity estimation): every
+run draws the plant parameters, ``tau``, the initial offset and the measurement noise
+(:mod:`swingup.analysis.robust`), runs the compiled closed loop, and is judged by the apparatus
+criteria (upright and balancing over the final window, no track end hit). Written to
+``out/<case>/robust/`` (``robust-aware/`` for ``--aware``):
+
+* ``summary.json``: success rate with its Wilson 95 % interval, quantiles of the final errors and of the
+  track use, the worst runs with their seeds, the uncertainty and the scenario;
+* ``runs.csv``: one row per run (draws and outcome);
+* ``envelope.png`` (angle envelopes with the worst runs), ``distributions.png``;
+* ``worst_<index>.png``: the worst runs replayed, what the controller saw next to the true state.
+
+``--replay INDEX`` runs one draw of the batch again (same ``--seed``) and writes its figure and metrics.
+Without a configuration the apparatus is the paper's rig (speed loop 10 ms, 2048 counts per revolution,
+10 um per count, backward differences) and the draws are the standard ones (+/-5 % parameters, ``tau``
+in [5, 20] ms, 0.01 rad initial offsets).
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import math
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+__all__ = ["register", "run"]
+
+
+def register(subparsers: Any) -> argparse.ArgumentParser:
+    """Add the ``robust`` subcommand."""
+    p = subparsers.add_parser(
+        "robust",
+        help="Monte Carlo robustness on the apparatus (speed loop, encoders, mismatch)",
+        description=__doc__.split("\n\n")[1] if __doc__ else None,
+    )
+    p.add_argument("config", nargs="?", metavar="CONFIG.toml", help="experiment file ([plant], [sensors], [scenario])")
+    p.add_argument("--preset", metavar="NAME", help="built-in case: paper (default), double or triple")
+    p.add_argument("--runs", type=int, metavar="N", help="number of runs (default 1000)")
+    p.add_argument("--seed", type=int, metavar="S", help="seed of the draws (default 0)")
+    p.add_argument("--workers", type=int, default=0, metavar="N", help="local threads (default: one per CPU)")
+    p.add_argument("--scheduler", metavar="ADDRESS", help="Dask scheduler address ('local': in-process cluster)")
+    p.add_argument("--aware", action="store_true", help="design on the speed-loop model (state vsp)")
+    p.add_argument("--design-tau", type=float, metavar="TAU", help="tau of the aware design model (s)")
+    p.add_argument("--tau", type=float, metavar="TAU", help="nominal speed-loop time constant of the plant (s)")
+    p.add_argument("--replay", type=int, metavar="INDEX", help="replay one run of the batch and plot it")
+    p.add_argument("--out", metavar="DIR", help="output folder (default out/<case>/robust/)")
+    p.add_argument("--worst", type=int, default=3, metavar="K", help="worst runs to replay and plot (default 3)")
+    p.add_argument("--no-figures", action="store_true", help="write only summary.json and runs.csv")
+    p.set_defaults(func=run)
+    return p
+
+
+def _jsonable(value: Any) -> Any:
+    if isinstance(value, dict):
+        return {str(k): _jsonable(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_jsonable(v) for v in value]
+    if hasattr(value, "item") and not isinstance(value, (str, bytes)):
+        try:
+            return _jsonable(value.item())
+        except (TypeError, ValueError):
+            return _jsonable(value.tolist())
+    if isinstance(value, float) and not math.isfinite(value):
+        return None
+    return value
+
+
+def run(args: argparse.Namespace) -> int:
+    """Run the ``robust`` subcommand; returns the exit status."""
+    from tqdm import tqdm
+
+    from ..analysis.plots import plot_apparatus_run
+    from ..analysis.robust import monte_carlo, replay
+    from ..analysis.sections import apparatus_design, scenario_from_config, uncertainty_from_config
+    from ..config import ExperimentConfig, load_config
+    from ..errors import ConfigError
+
+    t0 = time.perf_counter()
+    cfg = load_config(args.config) if args.config else ExperimentConfig(preset=args.preset or "paper")
+    if args.config and args.preset:
+        cfg = dataclasses.replace(cfg, preset=args.preset)
+    case = cfg.to_case()
+    scenario = scenario_from_config(cfg, rig_defaults=True)
+    if args.tau is not None:
+        scenario = scenario.replace(drive=dataclasses.replace(scenario.drive, tau=args.tau))
+    uncertainty, cfg_runs, cfg_seed = uncertainty_from_config(cfg)
+    runs = args.runs if args.runs is not None else (cfg_runs or 1000)
+    seed = args.seed if args.seed is not None else (cfg_seed or 0)
+    if runs < 1:
+        raise ConfigError(f"--runs must be at least 1, got {runs}")
+    aware = True if args.aware else None
+    design_tau = args.design_tau if args.design_tau is not None else (scenario.drive.tau if args.aware else None)
+    base = case.name
+    sub = "robust-aware" if (args.aware or getattr(cfg.sections.get("plant"), "design", None) == "aware") else "robust"
+    out_dir = Path(args.out) if args.out else Path("out") / base / sub
+    out_dir.mkdir(parents=True, exist_ok=True)
+
+    print(f"swingup robust: designing {base!r}{' (actuator-aware)' if sub.endswith('aware') else ''} ...", file=sys.stderr)
+    d = apparatus_design(case, cfg, aware=aware, design_tau=design_tau)
+    t_design = time.perf_counter() - t0
+
+    if args.replay is not None:
+        res = replay(d, scenario, uncertainty, seed, args.replay)
+        fig = plot_apparatus_run(res, out_dir / f"run_{args.replay}.png", title=f"{base}: run {args.replay} (seed {seed})")
+        (out_dir / f"run_{args.replay}.json").write_text(json.dumps(_jsonable(res.metrics()), indent=2) + "\n")
+        print(f"run {args.replay} (seed {seed}): {'success' if res.success else 'FAILED'}; figure {fig}")
+        return 0 if res.success else 1
+
+    bar = tqdm(total=runs, file=sys.stderr, unit="run", desc=f"{base} robust", dynamic_ncols=True, leave=False)
+    try:
+        mc = monte_carlo(
+            d, scenario, uncertainty, runs=runs, seed=seed, workers=args.workers, scheduler=args.scheduler, progress=bar.update
+        )
+    finally:
+        bar.close()
+    files = mc.write(out_dir, figures=not args.no_figures, k_worst=max(args.worst, 1))
+    if not args.no_figures:
+        for s in mc.worst(args.worst):
+            res = replay(d, scenario, mc.uncertainty, seed, s.index)
+            files[f"worst_{s.index}"] = plot_apparatus_run(
+                res, out_dir / f"worst_{s.index}.png", title=f"{base}: run {s.index} (seed {seed}), score {s.score:.3g}"
+            )
+    summary_path = out_dir / "summary.json"
+    data = json.loads(summary_path.read_text())
+    data["scenario"] = _jsonable(dataclasses.asdict(scenario))
+    data["design"] = {"aware": sub.endswith("aware"), "design_tau": design_tau, "state_names": list(d.gains.state_names)}
+    data["timings_s"] = {"design": t_design, "monte_carlo": mc.wall_time, "total": time.perf_counter() - t0}
+    summary_path.write_text(json.dumps(_jsonable(data), indent=2) + "\n")
+
+    lo, hi = mc.interval
+    print(f"swingup robust: {base} on {scenario.drive.kind} (tau {1e3 * scenario.drive.tau:g} ms nominal), "
+          f"{scenario.sensors.velocity} velocities, {mc.uncertainty.describe()}")
+    print(f"  {mc.successes}/{mc.runs} swing-ups = {100 * mc.success_rate:.1f} %  "
+          f"(95 % Wilson interval [{100 * lo:.1f}, {100 * hi:.1f}] %), track end hit in {data['hit_stop']} runs")
+    print(f"  {mc.runs} runs in {mc.wall_time:.2f} s; worst: " + ", ".join(f"#{s.index} ({s.score:.3g})" for s in mc.worst(3)))
+    print(f"  files in {out_dir}/: " + ", ".join(sorted(p.name for p in files.values())))
+    return 0
