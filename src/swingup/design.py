@@ -21,6 +21,7 @@ from .lqr import GainSchedule, LQRResult, tvlqr
 from .models.system import System
 from .simulation import SimulationResult, SuccessCriteria, simulate
 from .trajectory import CollocationOptions, Reference, Trajectory, TransitionProblem, paper_problem, solve_transition
+from .trajectory.robust import RobustOptions, solve_robust
 
 __all__ = ["Case", "Design", "design", "get_case", "CASES", "REFERENCE_MODES"]
 
@@ -57,6 +58,14 @@ class Case:
         How far beyond the planning bound on ``x`` the physical track ends (m). The transition is
         planned within the bound; the closed loop may exceed it by its tracking error, and a run
         fails only when the cart passes the track's end at ``bound + track_margin``.
+    robust : RobustOptions, optional
+        Solve the transition with :func:`~swingup.trajectory.robust.solve_robust` (retries,
+        continuation, refinement to a dense-defect tolerance); ``None`` solves it once on the
+        ``collocation`` mesh.
+
+    Any :class:`~swingup.models.System` works: build its :class:`TransitionProblem` (start and end
+    states, horizon, bounds) and pass it as ``problem``; ``track`` is ``None`` unless the problem
+    bounds a state named ``x``.
     """
 
     name: str
@@ -71,6 +80,7 @@ class Case:
     max_step: float = 2.5e-4
     energy_weight: float = 1e-4
     track_margin: float = 0.02
+    robust: RobustOptions | None = None
 
     def __post_init__(self) -> None:
         if self.reference not in REFERENCE_MODES:
@@ -190,7 +200,12 @@ def design(case: Case | str = "paper", *, trajectory: Trajectory | None = None) 
     """
     c = get_case(case) if isinstance(case, str) else case
     t0 = time.perf_counter()
-    traj = trajectory if trajectory is not None else solve_transition(c.problem, c.collocation)
+    if trajectory is not None:
+        traj = trajectory
+    elif c.robust is not None:
+        traj = solve_robust(c.problem, c.collocation, c.robust)
+    else:
+        traj = solve_transition(c.problem, c.collocation)
     t1 = time.perf_counter()
     ref = _reference(c, traj)
     gains = tvlqr(c.system, ref, c.Q, c.R, dt=c.dt, max_step=c.max_step)
@@ -204,7 +219,7 @@ def _paper_case() -> Case:
     return Case(name="paper", problem=paper_problem(), Q=np.diag([10.0, 10.0, 50.0, 180.0]), R=np.array([[1.0]]))
 
 
-def _chain_case(name: str, factory_name: str, T: float) -> Callable[[], Case]:
+def _chain_case(name: str, factory_name: str, T: float, step: float) -> Callable[[], Case]:
     def build() -> Case:
         from .models import presets
 
@@ -220,7 +235,8 @@ def _chain_case(name: str, factory_name: str, T: float) -> Callable[[], Case]:
             Q=np.diag(q),
             R=np.array([[1.0]]),
             t_end=T + 2.0,
-            collocation=CollocationOptions(n_intervals=int(round(T / 0.02))),
+            collocation=CollocationOptions(n_intervals=int(round(T / step))),
+            robust=RobustOptions(),
         )
 
     return build
@@ -228,8 +244,8 @@ def _chain_case(name: str, factory_name: str, T: float) -> Callable[[], Case]:
 
 CASES: dict[str, Callable[[], Case]] = {
     "paper": _paper_case,
-    "double": _chain_case("double", "double_pendulum", 2.5),
-    "triple": _chain_case("triple", "triple_pendulum", 3.0),
+    "double": _chain_case("double", "double_pendulum", 2.5, 0.02),
+    "triple": _chain_case("triple", "triple_pendulum", 3.0, 0.01),
 }
 """Built-in cases by name."""
 

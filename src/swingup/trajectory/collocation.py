@@ -75,6 +75,9 @@ class CollocationOptions:
         physical units.
     state_scale, input_scale : array_like, optional
         Explicit scales (one per state / input) instead of the automatic ones.
+    guess : str or callable
+        The initial guess when ``initial_guess`` is not given: a name of
+        :data:`swingup.trajectory.guesses.GUESSES` or a function ``(problem, mesh) -> (X, U, Uc)``.
     """
 
     n_intervals: int = 100
@@ -87,6 +90,7 @@ class CollocationOptions:
     scaling: bool = True
     state_scale: np.ndarray | None = None
     input_scale: np.ndarray | None = None
+    guess: Any = "linear"
 
     def __post_init__(self) -> None:
         if self.mesh is None and int(self.n_intervals) < 2:
@@ -135,9 +139,17 @@ def _initial_guess(
         if abs(scale - 1.0) > 1e-12:  # time-stretched: rates and inputs change with the time scale
             X, U, Uc = _stretch(problem.system, X, U, Uc, scale)
         return X, U, Uc
-    from .guesses import linear_guess
+    from .guesses import get_guess
 
-    return linear_guess(problem, mesh)
+    fn = get_guess(opts.guess) if isinstance(opts.guess, str) else opts.guess
+    X, U, Uc = fn(problem, mesh)
+    X, U, Uc = (np.asarray(a, dtype=float) for a in (X, U, Uc))
+    if X.shape != (mesh.size, n) or U.shape != (mesh.size, m) or Uc.shape != (mesh.size - 1, m):
+        raise ShapeError(
+            f"the initial guess must return X {(mesh.size, n)}, U {(mesh.size, m)} and Uc {(mesh.size - 1, m)}, "
+            f"got {X.shape}, {U.shape}, {Uc.shape}"
+        )
+    return X, U, Uc
 
 
 def _stretch(system: System, X: np.ndarray, U: np.ndarray, Uc: np.ndarray, scale: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
