@@ -170,6 +170,10 @@ def run(args: argparse.Namespace) -> int:
     (out_dir / "summary.json").write_text(
         json.dumps(_finite(summary), indent=2, allow_nan=False) + "\n", encoding="utf-8"
     )
+    # -- report.html: figures, animation, tables, equations and configuration in one offline file
+    from ..report import write_report
+
+    summary["files"]["report"] = write_report(out_dir, title=f"swingup run: {case.name}", system=case.system).name
     _print_summary(case, out_dir, timings, d, closed, open_, summary["files"])
     return 0 if closed.success else 1
 
