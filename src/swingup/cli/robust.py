@@ -132,6 +132,10 @@ def run(args: argparse.Namespace) -> int:
     data["design"] = {"aware": sub.endswith("aware"), "design_tau": design_tau, "state_names": list(d.gains.state_names)}
     data["timings_s"] = {"design": t_design, "monte_carlo": mc.wall_time, "total": time.perf_counter() - t0}
     summary_path.write_text(json.dumps(_jsonable(data), indent=2) + "\n")
+    # -- report.html: figures, tables and configuration in one offline file
+    from ..report import write_report
+
+    files["report"] = write_report(out_dir, title=f"swingup robust: {base}", system=d.system)
 
     lo, hi = mc.interval
     print(f"swingup robust: {base} on {scenario.drive.kind} (tau {1e3 * scenario.drive.tau:g} ms nominal), "
