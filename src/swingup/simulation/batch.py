@@ -161,6 +161,8 @@ def _fast_summary(
     cart = np.abs(x_end[:, xi])
     track_use = float(max(abs(S0[xi]), np.max(cart)) / app.track) if np.isfinite(app.track) else 0.0
     ang = np.vstack([S0[sl["x"]][None], x_end])[::envelope_every][:, mask]
+    with np.errstate(over="ignore", invalid="ignore"):
+        ang32 = ang.astype(np.float32)
     return RunSummary(
         index=spec.index,
         seed=spec.seed,
@@ -172,7 +174,7 @@ def _fast_summary(
         final_error=e[-1].copy(),
         window_error=we,
         score=score,
-        angles=ang.astype(np.float32),
+        angles=ang32,
         max_abs_u=float(np.max(np.abs(u))) if finite else float("inf"),
     )
 
