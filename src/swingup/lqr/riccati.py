@@ -27,7 +27,7 @@ import numpy as np
 from scipy.integrate import solve_ivp
 
 from .._checks import check_weights
-from .._native import StepLoop
+from .._native import StepLoop, single_thread_blas
 from ..errors import NumericalError, ShapeError
 from ..models.system import System
 from ..trajectory.reference import Reference, uniform_grid
@@ -254,24 +254,25 @@ def tvlqr(
         raise ShapeError(f"unknown Riccati method {method!r}; valid: {', '.join(_METHODS)}")
     t0 = time.perf_counter()
     n, m = system.n_states, system.n_inputs
-    Qa, Ra = check_weights(Q, R, n, m)
-    pv = system.param_values if p is None else np.asarray(p, dtype=float).reshape(-1)
-    T = float(reference.horizon)
-    if t_grid is None:
-        t_out = uniform_grid(T, dt)
-    else:
-        t_out = np.asarray(t_grid, dtype=float)
-        if t_out.ndim != 1 or t_out.size < 2 or np.any(np.diff(t_out) <= 0):
-            raise ShapeError("t_grid must be increasing with at least two times")
-        if abs(t_out[0]) > 1e-12 or abs(t_out[-1] - T) > 1e-9 * max(1.0, T):
-            raise ShapeError(f"t_grid must run from 0 to the reference horizon {T}")
-    xT, uT = (np.asarray(v)[-1] for v in reference.evaluate(np.array([T])))
-    terminal: LQRResult | None = None
-    if S is None:
-        terminal = equilibrium_lqr(system, xT, uT, Qa, Ra, pv)
-        Sa = terminal.S
-    else:
-        Sa, _ = check_weights(S, Ra, n, m, q_name="S")
+    with single_thread_blas():  # matrices of a few rows: OpenBLAS's threads only cost here
+        Qa, Ra = check_weights(Q, R, n, m)
+        pv = system.param_values if p is None else np.asarray(p, dtype=float).reshape(-1)
+        T = float(reference.horizon)
+        if t_grid is None:
+            t_out = uniform_grid(T, dt)
+        else:
+            t_out = np.asarray(t_grid, dtype=float)
+            if t_out.ndim != 1 or t_out.size < 2 or np.any(np.diff(t_out) <= 0):
+                raise ShapeError("t_grid must be increasing with at least two times")
+            if abs(t_out[0]) > 1e-12 or abs(t_out[-1] - T) > 1e-9 * max(1.0, T):
+                raise ShapeError(f"t_grid must run from 0 to the reference horizon {T}")
+        xT, uT = (np.asarray(v)[-1] for v in reference.evaluate(np.array([T])))
+        terminal: LQRResult | None = None
+        if S is None:
+            terminal = equilibrium_lqr(system, xT, uT, Qa, Ra, pv)
+            Sa = terminal.S
+        else:
+            Sa, _ = check_weights(S, Ra, n, m, q_name="S")
     Rinv = np.linalg.inv(Ra)
     if method == "rk4":
         if not (max_step > 0):
