@@ -1,0 +1,123 @@
+"""Monte Carlo robustness: Wilson interval, determinism, replay, Dask, CLI and config sections."""
+
+from __future__ import annotations
+
+import json
+import math
+
+import numpy as np
+import pytest
+
+from swingup.analysis.robust import Uncertainty, draw_specs, monte_carlo, replay, wilson_interval
+from swingup.config import load_config
+from swingup.design import design
+from swingup.errors import ConfigError
+from swingup.simulation.apparatus import Scenario, Sensors, apparatus_for
+from swingup.simulation.batch import run_batch
+
+
+@pytest.fixture(scope="module")
+def paper_design():
+    return design("paper")
+
+
+def test_wilson_interval_reference_values():
+    # closed form at p = 1/2: centre 1/2, half-width z sqrt(n/4 + z^2/4) / (n + z^2)
+    z = 1.959963984540054
+    lo, hi = wilson_interval(50, 100)
+    half = z * math.sqrt(100 / 4 + z * z / 4) / (100 + z * z)
+    assert lo == pytest.approx(0.5 - half, rel=1e-12) and hi == pytest.approx(0.5 + half, rel=1e-12)
+    lo, hi = wilson_interval(1000, 1000)
+    assert hi == 1.0 and lo == pytest.approx(1000 / (1000 + z * z), rel=1e-12)
+    lo, hi = wilson_interval(0, 20)
+    assert lo == 0.0 and hi == pytest.approx(z * z / (20 + z * z), rel=1e-12)
+    with pytest.raises(ConfigError):
+        wilson_interval(3, 2)
+
+
+def test_draws_follow_the_stated_distributions(paper_design):
+    app = apparatus_for(paper_design, Scenario.paper_rig())
+    unc = Uncertainty(param_rel=0.05, tau_range=(0.005, 0.02), angle_offset=0.01)
+    specs = draw_specs(app, unc, 400, seed=7)
+    P = np.array([s.params for s in specs]) / app.nominal_params
+    names = app.plant.param_names
+    varied = [i for i, k in enumerate(names) if k != "g"]
+    assert np.all(np.abs(P[:, varied] - 1) <= 0.05 + 1e-12) and np.all(P[:, names.index("g")] == 1)
+    assert np.max(np.abs(P[:, varied] - 1)) > 0.045  # the whole range is used
+    taus = np.array([s.tau for s in specs])
+    assert taus.min() >= 0.005 and taus.max() <= 0.02
+    off = np.array([s.x0[0] - math.pi for s in specs])
+    assert np.max(np.abs(off)) <= 0.01 and np.std(off) == pytest.approx(0.01 / math.sqrt(3), rel=0.15)
+    again = draw_specs(app, unc, 400, seed=7)
+    assert all(np.array_equal(a.params, b.params) and a.tau == b.tau for a, b in zip(specs, again))
+
+
+def test_batch_is_deterministic_for_a_seed_and_replayable(paper_design):
+    sc = Scenario.paper_rig(sensors=Sensors.paper_rig(angle_noise=2e-4))
+    mc1 = monte_carlo(paper_design, sc, runs=24, seed=3, workers=1)
+    mc2 = monte_carlo(paper_design, sc, runs=24, seed=3, workers=2)
+    for a, b in zip(mc1.summaries, mc2.summaries):
+        assert a.index == b.index and a.success == b.success
+        np.testing.assert_array_equal(a.final_error, b.final_error)
+    assert mc1.success_rate == 1.0
+    worst = mc1.worst(1)[0]
+    res = replay(paper_design, sc, mc1.uncertainty, 3, worst.index)
+    np.testing.assert_array_equal(res.error[-1], worst.final_error)
+    np.testing.assert_allclose(res.window_error(), worst.window_error)
+    lo, hi = mc1.interval
+    assert lo < 1.0 == hi
+
+
+def test_report_write_and_failures(paper_design, tmp_path):
+    sc = Scenario.paper_rig(tau=0.01, track=0.3)  # the swing-up needs about 0.31 m: every run hits the stop
+    mc = monte_carlo(paper_design, sc, runs=8, seed=0)
+    assert mc.successes == 0 and all(s.hit_stop for s in mc.summaries)
+    files = mc.write(tmp_path, figures=True)
+    rep = json.loads(files["summary"].read_text())
+    assert rep["runs"] == 8 and rep["hit_stop"] == 8 and rep["wilson_interval"][0] == 0.0
+    assert rep["worst"][0]["replay"].startswith("--seed 0 --replay")
+    assert files["envelope"].stat().st_size > 0 and files["distributions"].stat().st_size > 0
+    rows = files["runs"].read_text().splitlines()
+    assert len(rows) == 9 and rows[0].startswith("index,seed,success")
+
+
+def test_dask_matches_the_local_batch(paper_design):
+    pytest.importorskip("dask.distributed", reason="dask is not installed (pip install 'swingup[dask]')")
+    from swingup.simulation.batch import run_batch_dask
+
+    app = apparatus_for(paper_design, Scenario.paper_rig())
+    specs = draw_specs(app, Uncertainty(), 6, seed=2)
+    local = run_batch(app, specs)
+    remote = run_batch_dask(app, specs, "local", chunk=2)
+    for a, b in zip(local, remote):
+        np.testing.assert_array_equal(a.final_error, b.final_error)
+
+
+def test_config_sections_and_cli(tmp_path, capsys):
+    from swingup.analysis.sections import scenario_from_config, uncertainty_from_config
+    from swingup.cli import main
+
+    text = (
+        'preset = "paper"\n[plant]\ntau = 0.015\nmismatch = {m1 = 0.02}\n[sensors]\nvelocity = "filtered"\n'
+        "[scenario]\nx0_offset = {phi1 = 0.01}\n[scenario.uncertainty]\nruns = 6\nseed = 4\ntau_range = [0.01, 0.02]\n"
+    )
+    cfg = load_config(text)
+    sc = scenario_from_config(cfg)
+    assert sc.drive.kind == "speed_loop" and sc.drive.tau == 0.015 and sc.sensors.angle_counts == 2048
+    assert sc.sensors.velocity == "filtered" and sc.mismatch == {"m1": 0.02}
+    unc, runs, seed = uncertainty_from_config(cfg)
+    assert (runs, seed, unc.tau_range) == (6, 4, (0.01, 0.02))
+    with pytest.raises(ConfigError, match="unknown key"):
+        load_config("[sensors]\ncounts = 5\n")
+    with pytest.raises(ConfigError, match="unknown key"):
+        load_config("[plant]\nspeed = 5\n")
+    path = tmp_path / "exp.toml"
+    path.write_text(text)
+    out = tmp_path / "rob"
+    assert main(["robust", str(path), "--out", str(out), "--workers", "1", "--worst", "1"]) == 0
+    data = json.loads((out / "summary.json").read_text())
+    assert data["runs"] == 6 and data["seed"] == 4 and data["scenario"]["sensors"]["velocity"] == "filtered"
+    assert (out / "envelope.png").exists() and list(out.glob("worst_*.png"))
+    assert main(["robust", str(path), "--out", str(out), "--replay", "2"]) == 0
+    assert (out / "run_2.png").exists()
+    assert "swing-ups" in capsys.readouterr().out
