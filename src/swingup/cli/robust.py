@@ -145,3 +145,37 @@ def run(args: argparse.Namespace) -> int:
     print(f"  {mc.runs} runs in {mc.wall_time:.2f} s; worst: " + ", ".join(f"#{s.index} ({s.score:.3g})" for s in mc.worst(3)))
     print(f"  files in {out_dir}/: " + ", ".join(sorted(p.name for p in files.values())))
     return 0
+
+
+def apparatus_stage(cfg: Any, case: Any, d: Any, out_dir: Path, plant: str | None) -> dict[str, Any] | None:
+    """The apparatus part of ``swingup run``: run the design on ``[plant]``/``[sensors]`` (or ``--plant``).
+
+    Returns ``None`` when neither is asked for; otherwise writes ``apparatus.png`` (what the controller
+    saw next to the true state) and ``apparatus.json`` into ``out_dir`` and returns the metrics.
+    """
+    from ..analysis.plots import plot_apparatus_run
+    from ..analysis.sections import apparatus_design, apparatus_requested, scenario_from_config
+    from ..simulation.apparatus import simulate_apparatus
+
+    pc = cfg.sections.get("plant")
+    engine = plant or (pc.engine if pc is not None and pc.engine else None)
+    if engine is None and not apparatus_requested(cfg):
+        return None
+    scenario = scenario_from_config(cfg, rig_defaults=True)
+    aware = pc is not None and pc.design == "aware"
+    dd = apparatus_design(case, cfg) if aware else d
+    if engine == "mujoco":
+        from ..plants.mujoco_plant import simulate_mujoco
+
+        res = simulate_mujoco(dd, scenario)
+    else:
+        res = simulate_apparatus(dd, scenario)
+    fig = plot_apparatus_run(res, out_dir / "apparatus.png", title=f"{case.name} on the {engine or 'own'} apparatus")
+    metrics = {
+        "engine": engine or "own",
+        "design": "aware" if aware else "plain",
+        **res.metrics(),
+        "scenario": dataclasses.asdict(scenario),
+    }
+    (out_dir / "apparatus.json").write_text(json.dumps(_jsonable(metrics), indent=2) + "\n")
+    return {"success": res.success, "hit_stop": res.hit_stop, "figure": fig.name, "engine": engine or "own"}

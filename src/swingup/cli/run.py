@@ -46,6 +46,8 @@ def register(subparsers: Any) -> argparse.ArgumentParser:
     p.add_argument("--out", metavar="DIR", help="write the files directly into DIR (default out/<case name>/)")
     p.add_argument("--reference", choices=("dense", "paper"), help="reference tracked by the controller")
     p.add_argument("--no-animation", action="store_true", help="skip the GIF of the closed loop")
+    # apparatus (see swingup.cli.robust.apparatus_stage): also run the design on the rig model or MuJoCo
+    p.add_argument("--plant", choices=("own", "mujoco"), help="also run on the apparatus ([plant], [sensors]): own or mujoco")
     p.set_defaults(func=run)
     return p
 
@@ -175,6 +177,13 @@ def run(args: argparse.Namespace) -> int:
 
     summary["files"]["report"] = write_report(out_dir, title=f"swingup run: {case.name}", system=case.system).name
     _print_summary(case, out_dir, timings, d, closed, open_, summary["files"])
+    # --- apparatus ([plant], [sensors], --plant): swingup.cli.robust.apparatus_stage -----------------
+    from .robust import apparatus_stage
+
+    app = apparatus_stage(cfg, case, d, out_dir, getattr(args, "plant", None))
+    if app is not None:
+        print(f"apparatus ({app['engine']}): {'success' if app['success'] else 'FAILED'}; {app['figure']}, apparatus.json")
+    # ---------------------------------------------------------------------------------------------------
     return 0 if closed.success else 1
 
 
