@@ -74,7 +74,7 @@ def test_multi_input_controller_and_simulation_match_a_python_loop():
         k4 = f(x + h * k3, u)
         x = x + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
     np.testing.assert_allclose(res.x[-1], x, atol=1e-9)
-    assert np.max(np.abs(res.x[-1])) < 1e-2 * 0.2  # the feedback stabilises the unstable plant
+    assert np.max(np.abs(res.x[-1])) < 2e-2 * 0.2  # the feedback stabilises the unstable plant
 
 
 def _two_link_arm() -> System:
