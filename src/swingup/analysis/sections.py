@@ -46,7 +46,7 @@ given (or ``--plant``); ``swingup robust`` uses the paper's rig (speed loop 10 m
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Any, Literal
 
 from ..errors import ConfigError
@@ -170,7 +170,7 @@ class ScenarioConfig:
     position_tol: float | None = None
     rate_tol: float | None = None
     window: float | None = None
-    uncertainty: UncertaintyConfig = field(default_factory=UncertaintyConfig)
+    uncertainty: UncertaintyConfig | None = None
 
     def __post_init__(self) -> None:
         for k in ("t_end", "angle_tol", "position_tol", "rate_tol", "window"):
@@ -232,7 +232,7 @@ def uncertainty_from_config(cfg: Any) -> tuple[Any, int | None, int | None]:
     """``(Uncertainty, runs, seed)`` of ``[scenario.uncertainty]`` (``None`` where not given)."""
     from .robust import Uncertainty
 
-    uc: UncertaintyConfig = _section(cfg, "scenario", ScenarioConfig).uncertainty
+    uc: UncertaintyConfig = _section(cfg, "scenario", ScenarioConfig).uncertainty or UncertaintyConfig()
     kw: dict[str, Any] = {}
     for k in ("param_rel", "params", "tau_range", "angle_offset", "cart_offset"):
         v = getattr(uc, k)
