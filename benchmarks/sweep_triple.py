@@ -1,0 +1,120 @@
+"""Sweep of the triple-pendulum swing-up over the horizon and the link masses and lengths.
+
+Varied: the horizon ``T`` in {2.5, 3.0, 3.5, 4.0} s, and, independently, a mass factor and a length
+factor in {0.8, 1.0, 1.2} applied to all three links of the ``triple`` preset (``m = 0.1 kg * f_m``,
+``L = 0.25 m * f_L``, ``a = L/2``, ``J = m L^2 / 12``; damping ``d = 1e-4 N m s`` and the bounds
+``|x| <= 0.5 m``, ``|u| <= 25 m/s^2`` unchanged): 4 x 3 x 3 = 36 cases. Each case is solved cold
+(no solution of another case as guess) by the robust solver with the triple case's settings
+(``T / 0.01`` intervals, dense-defect tolerance 5 %), then the TV-LQR is designed and the closed
+loop simulated for ``T + 2 s``.
+
+Writes ``benchmarks/sweep_triple.json`` and prints a Markdown table. Run from the repository
+root: ``python benchmarks/sweep_triple.py``.
+"""
+
+from __future__ import annotations
+
+import json
+import platform
+import time
+from pathlib import Path
+
+import numpy as np
+
+from swingup.design import design, get_case
+from swingup.models import presets
+from swingup.trajectory import CollocationOptions, paper_problem
+
+HORIZONS = (2.5, 3.0, 3.5, 4.0)
+FACTORS = (0.8, 1.0, 1.2)
+
+
+def run() -> dict:
+    base = get_case("triple")
+    nominal = presets.triple_pendulum()
+    rows = []
+    design(base)  # warm-up: loads the compiled kernels once, as any later call in a session would
+    for T in HORIZONS:
+        for fm in FACTORS:
+            for fl in FACTORS:
+                L, m = presets.CHAIN_L * fl, presets.CHAIN_MASS * fm
+                vals = {}
+                for i in range(1, 4):
+                    vals.update({f"L{i}": L, f"a{i}": L / 2, f"m{i}": m, f"J{i}": m * L**2 / 12})
+                sys_ = nominal.with_params(**vals)
+                case = base.replace(
+                    problem=paper_problem(sys_, T=T),
+                    t_end=T + 2.0,
+                    collocation=CollocationOptions(n_intervals=int(round(T / 0.01))),
+                )
+                row = {"T": T, "mass_factor": fm, "length_factor": fl}
+                t0 = time.perf_counter()
+                try:
+                    d = design(case)
+                except Exception as exc:  # noqa: BLE001 - a failed case is a result of the sweep
+                    row.update(solved=False, error=f"{type(exc).__name__}: {exc}"[:500], time_s=time.perf_counter() - t0)
+                    rows.append(row)
+                    continue
+                rep = d.trajectory.report
+                closed = d.simulate()
+                row.update(
+                    solved=True,
+                    trajectory_time_s=d.timings["trajectory"],
+                    tvlqr_time_s=d.timings["tvlqr"],
+                    time_s=time.perf_counter() - t0,
+                    solves=len(rep.attempts),
+                    ipopt_iterations=rep.total_iterations,
+                    n_intervals=int(d.trajectory.knots.size - 1),
+                    dense_defect=rep.defect.max_relative,
+                    met_tolerance=rep.met_tolerance,
+                    objective=d.trajectory.stats.objective,
+                    max_abs_K=float(np.max(np.abs(d.gains.K))),
+                    closed_loop_success=closed.success,
+                    open_loop_success=d.simulate(closed_loop=False).success,
+                    attempts=rep.summary().splitlines(),
+                )
+                rows.append(row)
+    solved = [r for r in rows if r["solved"]]
+    return {
+        "what": "triple swing-up: T x mass factor x length factor (all links), cold robust solve, TV-LQR, closed loop",
+        "machine": {"python": platform.python_version(), "processor": platform.processor(), "cores": __import__("os").cpu_count()},
+        "cases": len(rows),
+        "fraction_solved": len(solved) / len(rows),
+        "fraction_closed_loop_success": sum(r["closed_loop_success"] for r in solved) / len(rows),
+        "fraction_met_defect_tolerance": sum(r["met_tolerance"] for r in solved) / len(rows),
+        "trajectory_time_s": {
+            "median": float(np.median([r["trajectory_time_s"] for r in solved])) if solved else None,
+            "max": float(np.max([r["trajectory_time_s"] for r in solved])) if solved else None,
+        },
+        "rows": rows,
+    }
+
+
+def markdown(res: dict) -> str:
+    lines = [
+        f"Triple swing-up sweep: {res['cases']} cases, solved {res['fraction_solved']:.0%}, "
+        f"closed-loop success {res['fraction_closed_loop_success']:.0%}, "
+        f"defect tolerance met {res['fraction_met_defect_tolerance']:.0%}; trajectory time median "
+        f"{res['trajectory_time_s']['median']:.2f} s, max {res['trajectory_time_s']['max']:.2f} s.",
+        "",
+        "| T (s) | mass x | length x | solved | closed loop | solves | IPOPT it | N | defect | trajectory (s) | TV-LQR (s) |",
+        "|---|---|---|---|---|---|---|---|---|---|---|",
+    ]
+    for r in res["rows"]:
+        if not r["solved"]:
+            lines.append(f"| {r['T']:g} | {r['mass_factor']:g} | {r['length_factor']:g} | no | - | - | - | - | - | {r['time_s']:.2f} | - |")
+            continue
+        lines.append(
+            f"| {r['T']:g} | {r['mass_factor']:g} | {r['length_factor']:g} | yes | "
+            f"{'yes' if r['closed_loop_success'] else 'no'} | {r['solves']} | {r['ipopt_iterations']} | "
+            f"{r['n_intervals']} | {r['dense_defect']:.3f} | {r['trajectory_time_s']:.2f} | {r['tvlqr_time_s']:.3f} |"
+        )
+    return "\n".join(lines)
+
+
+if __name__ == "__main__":
+    result = run()
+    out = Path(__file__).with_name("sweep_triple.json")
+    out.write_text(json.dumps(result, indent=1))
+    result_md = markdown(result)
+    print(result_md)
