@@ -1,0 +1,322 @@
+"""One evaluation of the weight search: (Q, R) -> TV-LQR -> closed-loop runs -> J.
+
+:class:`Evaluator` keeps everything that does not depend on the weights (the reference sampled at
+the Riccati integration nodes, the Jacobians ``B(t)`` on the gain grid, the end-state
+linearisation, the compiled step loops), so an evaluation is a CARE, one compiled backward sweep,
+one gain product and one compiled simulation per scenario. The gains are identical to
+:func:`swingup.lqr.tvlqr`'s (the same integrator on the same nodes; tested).
+
+A design that fails gets the finite ``penalty`` instead of its cost and a failure kind:
+
+* ``"care"``: no stabilising CARE solution at the end state (or a LAPACK failure);
+* ``"riccati"``: the backward Riccati sweep blew up (NaN/Inf);
+* ``"diverged"``: a simulated state or command became NaN/Inf (or the cost overflowed);
+* ``"track"``: the cart passed the end of the track.
+
+A finite cost above the penalty is clipped to it (not a failure).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import io
+import pickle
+import time
+from dataclasses import dataclass
+from typing import Any, Sequence
+
+import casadi as ca
+import numpy as np
+
+from .._checks import check_weights
+from ..control import TwoDofController
+from ..design import Design
+from ..errors import ConfigError, NumericalError, SwingupError
+from ..lqr import GainSchedule
+from ..lqr.care import lqr
+from ..lqr.riccati import _integration_nodes, _rk4_step_function
+from ..models.system import System
+from ..simulation import SimulationResult, SuccessCriteria, simulate
+from ..trajectory.reference import uniform_grid
+from ._threads import blas_threads
+from .cost import CostDefinition, CostParts, closed_loop_cost, mean_parts
+from .scenarios import Scenario
+
+__all__ = ["Evaluator", "Evaluation", "FAILURE_KINDS", "GainSweep"]
+
+FAILURE_KINDS = ("care", "riccati", "diverged", "track")
+"""The ways a candidate design can fail (see the module docstring)."""
+
+
+@dataclass(frozen=True)
+class Evaluation:
+    """The result of one candidate.
+
+    Attributes
+    ----------
+    J : float
+        The (scenario-mean) cost, or the penalty for a failed design; always finite once a penalty is set.
+    parts : CostParts or None
+        The mean parts (``None`` for a failure).
+    failure : str or None
+        One of :data:`FAILURE_KINDS`, or ``None``.
+    success : bool
+        Every scenario's run met the success criteria (swing-up completed, cart on the track).
+    """
+
+    J: float
+    parts: CostParts | None
+    failure: str | None
+    success: bool
+
+
+class GainSweep:
+    """The finite-horizon TV-LQR of :func:`swingup.lqr.tvlqr` with the weight-independent work done once.
+
+    Parameters
+    ----------
+    system : System
+    reference : Reference
+    dt : float
+        Gain grid spacing.
+    max_step : float
+        Largest backward RK4 step.
+    """
+
+    def __init__(self, system: System, reference: Any, *, dt: float = 1e-3, max_step: float = 2.5e-4) -> None:
+        self.system = system
+        self.reference = reference
+        pv = system.param_values
+        self._p = pv
+        T = float(reference.horizon)
+        t_out = uniform_grid(T, dt)
+        nodes, idx = _integration_nodes(t_out, np.asarray(reference.breakpoints, dtype=float), max_step)
+        mids = 0.5 * (nodes[:-1] + nodes[1:])
+        Xn, Un = reference.evaluate(nodes)
+        Xm, Um = reference.evaluate(mids)
+        rev = slice(None, None, -1)
+        self._per_step = [
+            np.ascontiguousarray(a)
+            for a in (Xn[1:][rev], Un[1:][rev], Xm[rev], Um[rev], Xn[:-1][rev], Un[:-1][rev])
+        ]
+        self._h = np.ascontiguousarray(np.diff(nodes)[rev][:, None])
+        self._n_steps = nodes.size - 1
+        self._idx = idx
+        self.t = t_out
+        self.x_ref, self.u_ref = reference.evaluate(t_out)
+        _, self._B = system.linearize_many(self.x_ref, self.u_ref, pv)
+        self._Bt = np.ascontiguousarray(self._B.transpose(0, 2, 1))
+        xT, uT = (np.asarray(v)[-1] for v in reference.evaluate(np.array([T])))
+        fx = system.f(xT, uT, pv)
+        if np.max(np.abs(fx)) > 1e-8:
+            raise ConfigError(f"the reference does not end at an equilibrium (f = {fx}); the CARE needs one")
+        self._AT, self._BT = system.linearize(xT, uT, pv)
+        self._loop = system.kernel("riccati_rk4", lambda: _rk4_step_function(system))
+
+    def __call__(self, Q: object, R: object) -> GainSchedule:
+        """The gain schedule for ``(Q, R)``.
+
+        Raises
+        ------
+        NotStabilizableError, NumericalError
+            CARE failure; ``NumericalError`` also for a Riccati blow-up.
+        """
+        t0 = time.perf_counter()
+        system = self.system
+        n, m = system.n_states, system.n_inputs
+        Qa, Ra = check_weights(Q, R, n, m)
+        terminal = lqr(self._AT, self._BT, Qa, Ra)
+        Sa = terminal.S
+        Rinv = np.linalg.inv(Ra)
+        _, states, _ = self._loop(
+            Sa.reshape(-1, order="F"),
+            [*self._per_step, self._p, Qa.reshape(-1, order="F"), Rinv.reshape(-1, order="F"), self._h],
+            self._n_steps,
+        )
+        P_nodes = np.concatenate([states[::-1], Sa.reshape(1, -1, order="F")]).reshape(-1, n, n, order="F")
+        P = P_nodes[self._idx]
+        if not np.all(np.isfinite(P)):
+            raise NumericalError("the Riccati solution blew up (NaN/Inf)")
+        K = -np.einsum("ij,njk,nkl->nil", Rinv, self._Bt, P)
+        return GainSchedule(
+            t=self.t,
+            K=K,
+            P=P,
+            x_ref=self.x_ref,
+            u_ref=self.u_ref,
+            Q=Qa,
+            R=Ra,
+            S=Sa,
+            state_names=system.state_names,
+            input_names=system.input_names,
+            angle_mask=system.angle_mask,
+            terminal=terminal,
+            compute_time=time.perf_counter() - t0,
+            method="rk4",
+        )
+
+
+class Evaluator:
+    """Scores weights on a design's trajectory over one or more scenarios.
+
+    Parameters
+    ----------
+    design : Design
+        Supplies the plant model, the reference and the grids (``case.dt``, ``case.max_step``,
+        ``case.t_end``, the track).
+    scenarios : sequence of Scenario
+        Default: the nominal plant from the reference's start.
+    cost : CostDefinition, optional
+        Default: the feedback part with ``w = design.case.energy_weight``.
+    penalty : float, optional
+        The cost given to a failed design (``None``: ``inf``; the search sets a finite one).
+
+    Examples
+    --------
+    >>> from swingup.design import design, get_case
+    >>> from swingup.tuning import Evaluator
+    >>> d = design(get_case("paper").replace(reference="paper"))
+    >>> ev = Evaluator(d)
+    >>> e = ev.evaluate(d.case.Q, d.case.R)
+    >>> e.failure is None and e.success
+    True
+    """
+
+    def __init__(
+        self,
+        design: Design,
+        scenarios: Sequence[Scenario] = (),
+        *,
+        cost: CostDefinition | None = None,
+        penalty: float | None = None,
+    ) -> None:
+        self.design = design
+        self.scenarios: tuple[Scenario, ...] = tuple(scenarios) or (Scenario(),)
+        self.cost = cost or CostDefinition(energy_weight=float(design.case.energy_weight))
+        if penalty is not None and not (np.isfinite(penalty) and penalty > 0):
+            raise ConfigError(f"the failure penalty must be finite and positive, got {penalty}")
+        self.penalty = penalty
+        case = design.case
+        sys_ = design.system
+        with blas_threads(1):
+            self.sweep = GainSweep(sys_, design.reference, dt=case.dt, max_step=case.max_step)
+        x_start = self.sweep.x_ref[0]
+        self._x0 = [s.initial_state(x_start, sys_.state_names) for s in self.scenarios]
+        self._params = [s.params(sys_.param_names, sys_.param_values) for s in self.scenarios]
+        self._criteria = SuccessCriteria(track=case.track)
+
+    # ------------------------------------------------------------------ pieces
+    def gains(self, Q: object, R: object) -> GainSchedule:
+        """The TV-LQR gains for ``(Q, R)`` (raises on CARE / Riccati failure)."""
+        return self.sweep(Q, R)
+
+    def with_weights(self, Q: object, R: object) -> Design:
+        """The design with these weights (a :class:`~swingup.design.Design`, as ``design.with_weights``)."""
+        d = self.design
+        g = self.gains(Q, R)
+        assert g.terminal is not None
+        return Design(d.case.replace(Q=g.Q, R=g.R), d.trajectory, d.reference, g, g.terminal, dict(d.timings, tvlqr=g.compute_time))
+
+    def simulate(self, gains: GainSchedule, index: int = 0) -> SimulationResult:
+        """The closed-loop run of scenario ``index`` with these gains."""
+        sc = self.scenarios[index]
+        ctrl = TwoDofController.from_schedule(gains, feedback=True)
+        sim = sc.simulator or simulate
+        case = self.design.case
+        return sim(
+            self.design.system,
+            ctrl,
+            self._x0[index],
+            t_end=case.t_end,
+            dt=case.dt,
+            params=self._params[index],
+            criteria=self._criteria,
+        )
+
+    # ------------------------------------------------------------------ the cost
+    def _fail(self, kind: str) -> Evaluation:
+        return Evaluation(J=float("inf") if self.penalty is None else float(self.penalty), parts=None, failure=kind, success=False)
+
+    def evaluate(self, Q: object, R: object) -> Evaluation:
+        """The cost of ``(Q, R)``: mean over the scenarios, or the penalty for a failed design.
+
+        Invalid weights (wrong shape, not PSD/PD) raise; numerical failures never do.
+        """
+        n, m = self.design.system.n_states, self.design.system.n_inputs
+        Qa, Ra = check_weights(Q, R, n, m)  # user errors raise here
+        with blas_threads(1), np.errstate(all="ignore"):
+            try:
+                Rinv_ok = np.all(np.isfinite(np.linalg.inv(Ra)))
+                if not Rinv_ok:
+                    return self._fail("care")
+                gains = self.sweep(Qa, Ra)
+            except NumericalError as exc:
+                return self._fail("riccati" if "Riccati solution" in str(exc) else "care")
+            except (SwingupError, np.linalg.LinAlgError, ValueError):
+                return self._fail("care")
+            parts: list[CostParts] = []
+            success = True
+            for i in range(len(self.scenarios)):
+                try:
+                    res = self.simulate(gains, i)
+                except (np.linalg.LinAlgError, FloatingPointError, OverflowError):
+                    return self._fail("diverged")
+                if res.diverged:
+                    return self._fail("diverged")
+                if res.left_track:
+                    return self._fail("track")
+                p = closed_loop_cost(res, self.cost)
+                if not p.finite:
+                    return self._fail("diverged")
+                parts.append(p)
+                success = success and res.success
+            mean = mean_parts(parts, [s.weight for s in self.scenarios])
+        J = mean.J
+        if self.penalty is not None:
+            J = min(J, float(self.penalty))
+        return Evaluation(J=float(J), parts=mean, failure=None, success=bool(success))
+
+    # ------------------------------------------------------------------ transport
+    def to_bytes(self) -> bytes:
+        """A self-contained serialisation (the CasADi models included; compiled kernels are rebuilt
+        from the disk cache on the other side)."""
+        state = {"design": self.design, "scenarios": self.scenarios, "cost": self.cost, "penalty": self.penalty}
+        return dumps(state)
+
+    @classmethod
+    def from_bytes(cls, payload: bytes) -> "Evaluator":
+        """Rebuild an evaluator from :meth:`to_bytes`."""
+        state = loads(payload)
+        return cls(state["design"], state["scenarios"], cost=state["cost"], penalty=state["penalty"])
+
+
+def _rebuild_system(kwargs: dict[str, Any]) -> System:
+    return System(**kwargs)
+
+
+class _Pickler(pickle.Pickler):
+    def reducer_override(self, obj: Any) -> Any:
+        if isinstance(obj, System):
+            kw = {f.name: getattr(obj, f.name) for f in dataclasses.fields(obj) if f.init and f.name != "_kernels"}
+            return (_rebuild_system, (kw,))
+        return NotImplemented
+
+
+def dumps(obj: Any) -> bytes:
+    """Pickle objects holding :class:`System` models (their SX expressions in one CasADi context)."""
+    buf = io.BytesIO()
+    with ca.global_pickle_context():
+        _Pickler(buf, protocol=pickle.HIGHEST_PROTOCOL).dump(obj)
+    return buf.getvalue()
+
+
+def loads(payload: bytes) -> Any:
+    """The inverse of :func:`dumps`."""
+    with ca.global_unpickle_context():
+        return pickle.loads(payload)
+
+
+def token(payload: bytes) -> str:
+    """A short content hash of a payload."""
+    return hashlib.sha1(payload).hexdigest()[:16]

@@ -1,0 +1,131 @@
+"""What a candidate design is simulated on: scenarios.
+
+A :class:`Scenario` is one closed-loop run of the design: the initial state (the reference's start
+plus an optional offset), the plant (the design model with optional parameter factors, a mismatch),
+and the simulator. The cost of several scenarios is their weighted mean.
+
+Hook for other plants (speed loop, encoders)
+--------------------------------------------
+``Scenario.simulator`` replaces :func:`swingup.simulation.simulate` for that scenario. It is called
+as ``simulator(plant, controller, x0, t_end=..., dt=..., params=..., criteria=...)`` with the design
+model as ``plant``, the 2-DOF :class:`~swingup.control.TwoDofController`, the initial state and the
+plant parameter vector (nominal values times the scenario's factors), and must return a
+:class:`~swingup.simulation.SimulationResult` whose ``x``, ``x_ref``, ``u`` and ``u_ref`` are on the
+design's states and on the ``dt`` grid of ``[0, t_end]`` (the cost reads them). A plant with more
+states (a speed loop's lag, a quantised encoder) wraps its own model inside such a function. It
+must be a module-level function (picklable) to run in worker processes or on a Dask cluster.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any, Callable, Mapping, Sequence
+
+import numpy as np
+
+from ..errors import ConfigError
+
+__all__ = ["Scenario", "Simulator", "SCENARIO_SETS", "scenario_set", "parameter_vector"]
+
+Simulator = Callable[..., Any]
+"""``simulator(plant, controller, x0, *, t_end, dt, params, criteria) -> SimulationResult``."""
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """One closed-loop run that a candidate design is scored on.
+
+    Parameters
+    ----------
+    name : str
+    x0_offset : sequence of float or mapping, optional
+        Added to the reference's initial state: a full vector, or ``{state name: offset}``.
+    param_scale : mapping, optional
+        Plant parameter factors by name (e.g. ``{"a1": 1.1}``: the real pendulum's centre of mass
+        10 % further out than in the model); parameters not named keep their nominal values.
+    weight : float
+        Weight of this scenario in the mean cost.
+    simulator : callable, optional
+        Replaces :func:`swingup.simulation.simulate` (see the module docstring).
+    """
+
+    name: str = "nominal"
+    x0_offset: Sequence[float] | Mapping[str, float] | None = None
+    param_scale: Mapping[str, float] = field(default_factory=dict)
+    weight: float = 1.0
+    simulator: Simulator | None = None
+
+    def __post_init__(self) -> None:
+        if not (np.isfinite(self.weight) and self.weight > 0):
+            raise ConfigError(f"scenario {self.name!r}: the weight must be positive, got {self.weight}")
+        for k, v in dict(self.param_scale).items():
+            if not (np.isfinite(v) and v > 0):
+                raise ConfigError(f"scenario {self.name!r}: the factor of parameter {k!r} must be positive, got {v}")
+        object.__setattr__(self, "param_scale", dict(self.param_scale))
+        if isinstance(self.x0_offset, Mapping):
+            object.__setattr__(self, "x0_offset", dict(self.x0_offset))
+        elif self.x0_offset is not None:
+            object.__setattr__(self, "x0_offset", tuple(float(v) for v in self.x0_offset))
+
+    def initial_state(self, x_start: np.ndarray, state_names: Sequence[str]) -> np.ndarray | None:
+        """The initial state (``None`` when there is no offset: the reference's start)."""
+        if self.x0_offset is None:
+            return None
+        x0 = np.array(x_start, dtype=float)
+        if isinstance(self.x0_offset, Mapping):
+            for k, v in self.x0_offset.items():
+                if k not in state_names:
+                    raise ConfigError(f"scenario {self.name!r}: unknown state {k!r}; valid: {', '.join(state_names)}")
+                x0[list(state_names).index(k)] += float(v)
+        else:
+            off = np.asarray(self.x0_offset, dtype=float)
+            if off.shape != x0.shape:
+                raise ConfigError(f"scenario {self.name!r}: x0_offset needs {x0.size} entries, got {off.size}")
+            x0 = x0 + off
+        return x0
+
+    def params(self, names: Sequence[str], nominal: np.ndarray) -> np.ndarray | None:
+        """The plant parameter vector (``None`` when nominal)."""
+        return parameter_vector(names, nominal, self.param_scale, self.name)
+
+
+def parameter_vector(
+    names: Sequence[str], nominal: np.ndarray, scale: Mapping[str, float], what: str = "scenario"
+) -> np.ndarray | None:
+    """``nominal`` with the named entries multiplied by their factors (``None`` if no factor)."""
+    if not scale:
+        return None
+    p = np.array(nominal, dtype=float)
+    for k, v in scale.items():
+        if k not in names:
+            raise ConfigError(f"{what}: unknown parameter {k!r}; valid: {', '.join(names)}")
+        p[list(names).index(k)] *= float(v)
+    return p
+
+
+def _nominal() -> list[Scenario]:
+    return [Scenario("nominal")]
+
+
+def _robust() -> list[Scenario]:
+    # the paper's plant is a one-link cart pendulum: a1 the pivot-to-centre-of-mass distance, d1 the
+    # joint damping; the chain presets have the same names for their first link.
+    return [
+        Scenario("nominal"),
+        Scenario("offset", x0_offset={"phi1": 0.05, "x": 0.01}),
+        Scenario("mismatch", param_scale={"a1": 1.05, "d1": 1.5}),
+    ]
+
+
+SCENARIO_SETS: dict[str, Callable[[], list[Scenario]]] = {"nominal": _nominal, "robust": _robust}
+"""Named scenario sets: ``nominal`` (the paper's: the design model, the reference's start) and
+``robust`` (nominal, an initial offset of 0.05 rad / 1 cm, and the centre of mass 5 % further out
+with 50 % more joint damping, averaged with equal weights)."""
+
+
+def scenario_set(name: str) -> list[Scenario]:
+    """A named scenario set (see :data:`SCENARIO_SETS`)."""
+    try:
+        return SCENARIO_SETS[name]()
+    except KeyError:
+        raise ConfigError(f"unknown scenario set {name!r}; valid: {', '.join(SCENARIO_SETS)}") from None
