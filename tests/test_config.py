@@ -133,7 +133,7 @@ def test_start_and_end_states():
         ("[problem]\nhorizon = 2", r"unknown key 'horizon' in \[problem\]; valid keys: T, track, u_max, n_intervals"),
         ("[lqr]\nQ = [1, 2, 3, 4]\nS = 1\nW = 2", r"unknown keys 'S', 'W' in \[lqr\]; valid keys: Q, R"),
         ("[model]\nlinks = [{L = 1, q = 2}]", r"unknown key 'q' in \[model\] links\[0\]; valid keys: L, a, m, J, d"),
-        ("[plant]\nm = 1", r"unknown section \[plant\]; valid sections: model, problem, lqr, simulation, output"),
+        ("[plants]\nm = 1", r"unknown section \[plants\]; valid sections: model, problem, lqr, simulation, output"),
         ("seed = 3", r"unknown top-level key 'seed'; valid top-level keys: preset, name"),
         ('[problem]\nT = "2"', r"\[problem\] T must be a number, got \"2\""),
         ("[problem]\nn_intervals = 2.5", r"\[problem\] n_intervals must be an integer, got 2.5"),
@@ -262,31 +262,31 @@ class _Tuning:
 
 
 def test_a_new_section_is_one_registry_line(monkeypatch):
-    monkeypatch.setitem(SECTIONS, "tuning", _Tuning)
-    cfg = load_config('[tuning]\nmethod = "nelder-mead"\nbounds = {q1 = [1, 100]}\n')
-    assert cfg.tuning == _Tuning(method="nelder-mead", bounds={"q1": (1.0, 100.0)})
+    monkeypatch.setitem(SECTIONS, "extra", _Tuning)
+    cfg = load_config('[extra]\nmethod = "nelder-mead"\nbounds = {q1 = [1, 100]}\n')
+    assert cfg.extra == _Tuning(method="nelder-mead", bounds={"q1": (1.0, 100.0)})
     assert load_config(cfg.to_toml()) == cfg
-    assert load_config("").tuning == _Tuning()
-    assert cfg.resolved().tuning == cfg.tuning
-    with pytest.raises(ConfigError, match=r"\[tuning\] n_trials must be >= 1"):
-        load_config("[tuning]\nn_trials = 0")
-    with pytest.raises(ConfigError, match=r"\[tuning\] bounds\.q1 must be a list of 2 entries"):
-        load_config("[tuning]\nbounds = {q1 = [1]}")
+    assert load_config("").extra == _Tuning()
+    assert cfg.resolved().extra == cfg.extra
+    with pytest.raises(ConfigError, match=r"\[extra\] n_trials must be >= 1"):
+        load_config("[extra]\nn_trials = 0")
+    with pytest.raises(ConfigError, match=r"\[extra\] bounds\.q1 must be a list of 2 entries"):
+        load_config("[extra]\nbounds = {q1 = [1]}")
     with pytest.raises(ConfigError, match=r"valid keys: method, n_trials, bounds, enabled"):
-        load_config("[tuning]\ntrials = 3")
-    with pytest.raises(AttributeError, match="no attribute or section 'plant'"):
-        cfg.plant  # noqa: B018
+        load_config("[extra]\ntrials = 3")
+    with pytest.raises(AttributeError, match="no attribute or section 'nothing'"):
+        cfg.nothing  # noqa: B018
 
 
 def test_register_section_checks(monkeypatch):
     monkeypatch.setattr("swingup.config.SECTIONS", dict(SECTIONS))
     from swingup import config
 
-    assert register_section("tuning")(_Tuning) is _Tuning
-    assert config.SECTIONS["tuning"] is _Tuning
-    register_section("tuning", _Tuning)  # again: no-op
+    assert register_section("extra")(_Tuning) is _Tuning
+    assert config.SECTIONS["extra"] is _Tuning
+    register_section("extra", _Tuning)  # again: no-op
     with pytest.raises(ConfigError, match="already registered"):
-        register_section("tuning", SimulationConfig)
+        register_section("extra", SimulationConfig)
     with pytest.raises(ConfigError, match="cannot register"):
         register_section("preset", _Tuning)
     with pytest.raises(ConfigError, match="needs a dataclass"):
