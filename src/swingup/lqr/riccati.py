@@ -137,6 +137,51 @@ def _rk4_step_function(system: System) -> StepLoop:
     return StepLoop(step)
 
 
+def _rk4_carry_step_function(system: System) -> tuple[StepLoop, ca.Function]:
+    """The step of :func:`_rk4_step_function` with the Jacobians at the step's start carried in the state.
+
+    The end node of one backward step is the start node of the next, so its Jacobians are computed
+    once and handed on: the carried state is ``[vec(P), nonzeros of A, nonzeros of B]`` (kept sparse,
+    so the products skip the structural zeros as before), the per-step output is ``vec(P)``. The
+    arithmetic is that of :func:`_rk4_step_function`, so ``P`` is the same to the last bit; the second
+    return value gives the initial nonzeros at the last node.
+    """
+    n, m, q = system.n_states, system.n_inputs, int(system.p_sym.numel())
+    A_e = ca.jacobian(system.f_expr, system.x_sym)
+    B_e = ca.jacobian(system.f_expr, system.u_sym)
+    AB = ca.Function("AB", [system.x_sym, system.u_sym, system.p_sym], [A_e, B_e])
+    AB_nz = ca.Function("AB_nz", [system.x_sym, system.u_sym, system.p_sym], [A_e.nz[:], B_e.nz[:]])
+    na, nb = A_e.nnz(), B_e.nnz()
+    Zv = ca.SX.sym("Z", n * n + na + nb)
+    P = ca.reshape(Zv[: n * n], n, n)
+    A1 = ca.SX(A_e.sparsity(), Zv[n * n : n * n + na])
+    B1 = ca.SX(B_e.sparsity(), Zv[n * n + na :])
+    xs = [ca.SX.sym(f"x{i}", n) for i in (1, 2)]
+    us = [ca.SX.sym(f"u{i}", m) for i in (1, 2)]
+    p = ca.SX.sym("p", q)
+    Qv = ca.SX.sym("Q", n * n)
+    Rv = ca.SX.sym("Rinv", m * m)
+    h = ca.SX.sym("h")
+    Q = ca.reshape(Qv, n, n)
+    Ri = ca.reshape(Rv, m, m)
+
+    def G(Pm: ca.SX, A: ca.SX, B: ca.SX) -> ca.SX:  # dP/dtau, tau = T - t
+        PB = Pm @ B
+        return Pm @ A + A.T @ Pm - PB @ Ri @ PB.T + Q
+
+    (A2, B2), (A3, B3) = (AB(xs[i], us[i], p) for i in range(2))
+    k1 = G(P, A1, B1)
+    k2 = G(P + h / 2 * k1, A2, B2)
+    k3 = G(P + h / 2 * k2, A2, B2)
+    k4 = G(P + h * k3, A3, B3)
+    Pn = P + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+    Pn = 0.5 * (Pn + Pn.T)
+    name = f"riccati_rk4c_{system.structure_key}"
+    state = ca.vertcat(ca.vec(Pn), A3.nz[:], B3.nz[:])
+    step = ca.Function(name, [Zv, xs[0], us[0], xs[1], us[1], p, Qv, Rv, h], [state, ca.vec(Pn)])
+    return StepLoop(step), AB_nz
+
+
 def _gain_step_function(system: System) -> StepLoop:
     """Compiled ``K = -R^-1 B(x, u)^T P`` at many points (the loop's carried state is a dummy)."""
     n, m, q = system.n_states, system.n_inputs, int(system.p_sym.numel())
@@ -281,13 +326,16 @@ def tvlqr(
         mids = 0.5 * (nodes[:-1] + nodes[1:])
         X_all, U_all = reference.evaluate(np.concatenate([nodes, mids]))  # one call: nodes, then mids
         Xn, Un, Xm, Um = X_all[: nodes.size], U_all[: nodes.size], X_all[nodes.size :], U_all[nodes.size :]
-        loop = system.kernel("riccati_rk4", lambda: _rk4_step_function(system))
+        loop, ab_nz = system.kernel("riccati_rk4_carry", lambda: _rk4_carry_step_function(system))
         rev = slice(None, None, -1)
         h = np.diff(nodes)[rev][:, None]
-        _, states, _ = loop(
-            Sa.reshape(-1, order="F"),
-            [Xn[1:][rev], Un[1:][rev], Xm[rev], Um[rev], Xn[:-1][rev], Un[:-1][rev], pv, Qa.reshape(-1, order="F"), Rinv.reshape(-1, order="F"), h],
+        A_T, B_T = ab_nz(Xn[-1], Un[-1], pv)  # the Jacobians at the last node start the carry
+        z0 = np.concatenate([Sa.reshape(-1, order="F"), np.asarray(A_T).ravel(), np.asarray(B_T).ravel()])
+        _, _, (states,) = loop(
+            z0,
+            [Xm[rev], Um[rev], Xn[:-1][rev], Un[:-1][rev], pv, Qa.reshape(-1, order="F"), Rinv.reshape(-1, order="F"), h],
             nodes.size - 1,
+            record=False,
         )
         P_nodes = np.concatenate([states[rev], Sa.reshape(1, -1, order="F")]).reshape(-1, n, n, order="F")
         P = P_nodes[idx]
