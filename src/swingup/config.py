@@ -97,6 +97,7 @@ __all__ = [
     "LQRConfig",
     "SimulationConfig",
     "OutputConfig",
+    "TuningConfig",
     "SECTIONS",
     "TOP_LEVEL_KEYS",
     "load_config",
@@ -263,12 +264,74 @@ class OutputConfig:
         _require(not bad, f"[output] formats: unknown {bad}; valid formats: {', '.join(FORMATS)}")
 
 
+@dataclass(frozen=True)
+class TuningConfig:
+    """``[tuning]``: the weight search of ``swingup tune`` (see :mod:`swingup.tuning`).
+
+    Parameters
+    ----------
+    variants : tuple of str
+        Rows of Table 1 to search: ``"all"`` and/or ``"fixed-R"``.
+    free : tuple of str, optional
+        Instead of the variants: the names of the free weights (``q11``, ..., ``R``).
+    method : {"de", "multistart"}
+    seed : int
+    lower, upper : float
+        Bounds as factors of the initial weights.
+    maxiter, popsize : int
+        Differential evolution: generations and population per free weight.
+    reference : {"dense", "paper"}, optional
+        The reference tuned on (default ``"paper"``: 10 ms samples, as the paper); ``None`` keeps
+        ``[problem] reference``.
+    energy_weight : float, optional
+        ``w`` of the energy term (default: the case's, 1e-4).
+    feedback_only : bool
+        Energy of the feedback part ``u - u_ref`` (default) or of the total command.
+    scenarios : {"nominal", "robust"}
+        A named scenario set; ``offset`` and ``mismatch`` add one scenario each.
+    offset : dict, optional
+        Initial-state offset by state name (an extra scenario).
+    mismatch : dict, optional
+        Plant parameter factors by parameter name (an extra scenario).
+    workers : int, optional
+        Local worker processes (default: the CPUs available).
+    scheduler : str, optional
+        Address of a Dask scheduler to run the evaluations on.
+    """
+
+    variants: tuple[str, ...] = ("all", "fixed-R")
+    free: tuple[str, ...] | None = None
+    method: Literal["de", "multistart"] = "de"
+    seed: int = 0
+    lower: float = 0.01
+    upper: float = 10.0
+    maxiter: int = 30
+    popsize: int = 10
+    reference: Literal["dense", "paper"] | None = "paper"
+    energy_weight: float | None = None
+    feedback_only: bool = True
+    scenarios: Literal["nominal", "robust"] = "nominal"
+    offset: dict[str, float] | None = None
+    mismatch: dict[str, float] | None = None
+    workers: int | None = None
+    scheduler: str | None = None
+
+    def __post_init__(self) -> None:
+        bad = [v for v in self.variants if v not in ("all", "fixed-R")]
+        _require(bool(self.variants) and not bad, f"[tuning] variants: unknown {bad}; valid: all, fixed-R")
+        _require(0 < self.lower < self.upper, f"[tuning] need 0 < lower < upper, got {self.lower}, {self.upper}")
+        _require(self.maxiter >= 1 and self.popsize >= 2, "[tuning] maxiter must be >= 1 and popsize >= 2")
+        _require(self.energy_weight is None or self.energy_weight >= 0, "[tuning] energy_weight must be >= 0")
+        _require(self.workers is None or self.workers >= 1, "[tuning] workers must be at least 1")
+
+
 SECTIONS: dict[str, type] = {
     "model": ModelConfig,
     "problem": ProblemConfig,
     "lqr": LQRConfig,
     "simulation": SimulationConfig,
     "output": OutputConfig,
+    "tuning": TuningConfig,
 }
 """Section name -> frozen dataclass. Add a section with one line here (or :func:`register_section`)."""
 
