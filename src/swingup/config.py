@@ -274,7 +274,8 @@ class TuningConfig:
         Rows of Table 1 to search: ``"all"`` and/or ``"fixed-R"``.
     free : tuple of str, optional
         Instead of the variants: the names of the free weights (``q11``, ..., ``R``).
-    method : {"de", "multistart"}
+    method : {"multistart", "de"}
+        Multi-start Nelder-Mead (in the spirit of GlobalSearch) or differential evolution.
     seed : int
     lower, upper : float
         Bounds as factors of the initial weights.
@@ -301,7 +302,7 @@ class TuningConfig:
 
     variants: tuple[str, ...] = ("all", "fixed-R")
     free: tuple[str, ...] | None = None
-    method: Literal["de", "multistart"] = "de"
+    method: Literal["multistart", "de"] = "multistart"
     seed: int = 0
     lower: float = 0.01
     upper: float = 10.0

@@ -17,7 +17,7 @@ from ..errors import SwingupError
 
 __all__ = ["main", "SUBCOMMANDS"]
 
-SUBCOMMANDS: tuple[str, ...] = ("run", "model", "export", "rig", "realtime", "robust")
+SUBCOMMANDS: tuple[str, ...] = ("run", "model", "export", "rig", "realtime", "robust", "tune")
 """Modules of :mod:`swingup.cli` that define a subcommand."""
 
 

@@ -9,18 +9,26 @@ setting", as the paper). The variants of Table 1 are ``"all"`` (every diagonal e
 
 Methods
 -------
-``"de"`` (default): :func:`scipy.optimize.differential_evolution` with deferred updating, whose
-whole population is one parallel batch per generation, the initial weights in the first population
-(so the result is never worse than the initial design) and a Latin-hypercube start from ``seed``.
+``"multistart"`` (default), in the spirit of MATLAB's ``GlobalSearch`` that the paper used: the
+initial weights and a scrambled Sobol scatter of ``n_trial`` points in the log box are evaluated as
+one parallel batch; from the ``n_local`` best points that are at least 10 % of the box diagonal
+apart, bounded Nelder-Mead local searches run in parallel (one per worker) with ``local_maxfev``
+evaluations each. The initial design is the first evaluation, so the result is never worse.
 
-``"multistart"``: in the spirit of MATLAB's ``GlobalSearch``: a scrambled Sobol scatter of trial
-points (one parallel batch), then bounded Nelder-Mead local searches from the best distinct
-points (one local search per worker).
+``"de"``: :func:`scipy.optimize.differential_evolution` (Latin-hypercube start from ``seed``, the
+initial weights in the first population, deferred updating so that each generation is one parallel
+batch, no gradient polish).
 
-On the paper's scenario both reach the same cost region; differential evolution was chosen because it
-gets there with fewer evaluations and a smaller spread over seeds, and because its batches keep all
-workers busy (the local searches of the multi-start method are sequential inside, so the wall time
-is set by the longest one). The comparison with numbers is in ``benchmarks/bench_tuning.py``.
+Both were run on the paper's scenario (2 processes, seeds 0, 1, 2; ``benchmarks/bench_tuning.py``
+repeats the comparison). Multi-start reached J = 0.004746 (all free) and 0.006664 (R fixed) for
+every seed with 1250-1390 and 690-840 evaluations; differential evolution stopped at
+0.004747-0.004748 and 0.006665-0.006669 after 1200-1550 and 1040-1240 evaluations, with its best
+weights spread along the flat directions of the cost (``q11`` from 12 to 86 at the same J), and took
+1.2-2 times the wall time. The optimum lies on the bounds in several weights (``q11``, ``q22`` at
+their upper bound, ``q44`` at its lower one), which a bounded local search reaches exactly and a
+population method only approaches. Multi-start is therefore the default. Differential evolution
+parallelises better (a whole population per batch, against ``n_local`` concurrent local searches),
+so it is the better choice on a large Dask cluster.
 
 Note that the gains depend on ``Q`` and ``R`` only through ``R^-1 B^T P``, which is invariant under
 scaling both by the same factor: in the variant ``"all"`` one direction of the search space is flat;
@@ -60,7 +68,7 @@ __all__ = [
 VARIANTS = ("all", "fixed-R")
 """The variants of the paper's Table 1."""
 
-METHODS = ("de", "multistart")
+METHODS = ("multistart", "de")
 """The search methods."""
 
 Progress = Callable[[int, float], None]
@@ -197,7 +205,7 @@ class SearchOptions:
 
     Parameters
     ----------
-    method : {"de", "multistart"}
+    method : {"multistart", "de"}
     seed : int
     lower, upper : float
         Bound factors on the initial weights.
@@ -219,7 +227,7 @@ class SearchOptions:
         A failed design costs ``penalty_factor * J(initial)``.
     """
 
-    method: str = "de"
+    method: str = "multistart"
     seed: int = 0
     lower: float = 0.01
     upper: float = 10.0

@@ -1,0 +1,179 @@
+"""``swingup tune [CONFIG] [--preset NAME] [--variant all|fixed-R|both] [--workers N] [--scheduler ADDRESS] [--seed S] [--out DIR]``.
+
+Searches the diagonal LQR weights that minimise the closed-loop cost of the paper's eq. (23) (the
+paper's Table 1; see :mod:`swingup.tuning` for the cost definition and the search). By default it
+tunes the paper's scenario: the reference sampled every 10 ms and interpolated to 1 ms, tracked on
+the nominal plant, both variants of Table 1 (all weights free; R fixed), on all local CPUs.
+
+Written to ``out/<case>/tuning/`` (or ``--out DIR``):
+
+* ``table.csv``, ``table.md``: Table 1 (variant, each weight, R, J, J / J_initial, the tracking sum
+  of each state, the energy term, evaluations, failed candidates, wall time, swing-up);
+* ``convergence.png``: best J against evaluations;
+* the tuned design (the best variant) as ``swingup run`` writes it: ``design.npz/csv/mat`` and the
+  paper's figures redrawn for it;
+* ``summary.json``: the table, the cost definition, the scenarios and the timings.
+
+Progress (evaluations, best J so far) goes to stderr, the table to stdout. Exit status 0 when the
+tuned controller swings up, 1 when it does not, 2 on errors.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import math
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+__all__ = ["register", "tune"]
+
+
+def register(subparsers: Any) -> argparse.ArgumentParser:
+    """Add the ``tune`` subcommand."""
+    p = subparsers.add_parser(
+        "tune",
+        help="optimise the Q and R weights by global search (the paper's Table 1)",
+        description=__doc__.split("\n\n")[1] if __doc__ else None,
+        epilog="Exit status: 0 if the tuned controller swings up, 1 if not, 2 on errors.",
+    )
+    p.add_argument("config", nargs="?", metavar="CONFIG.toml", help="experiment file with an optional [tuning] section")
+    p.add_argument("--preset", metavar="NAME", help="built-in case: paper (default), double or triple")
+    p.add_argument("--variant", choices=("all", "fixed-R", "both"), help="Table 1 rows to search (default: both)")
+    p.add_argument("--free", metavar="NAMES", help="comma-separated free weights instead of a variant (q11,q22,...,R)")
+    p.add_argument("--workers", type=int, metavar="N", help="local worker processes (default: all CPUs; 1: in process)")
+    p.add_argument("--scheduler", metavar="ADDRESS", help="run the evaluations on this Dask scheduler (tcp://host:8786)")
+    p.add_argument("--seed", type=int, metavar="S", help="seed of the search (default 0)")
+    p.add_argument("--method", choices=("multistart", "de"), help="multi-start local search (default) or differential evolution")
+    p.add_argument("--scenarios", choices=("nominal", "robust"), help="scenario set (default nominal)")
+    p.add_argument("--maxiter", type=int, metavar="N", help="generations of differential evolution")
+    p.add_argument("--out", metavar="DIR", help="write the files directly into DIR (default out/<case>/tuning/)")
+    p.add_argument("--no-export", action="store_true", help="skip the export and figures of the tuned design")
+    p.set_defaults(func=tune)
+    return p
+
+
+def _finite(value: Any) -> Any:
+    if isinstance(value, dict):
+        return {str(k): _finite(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_finite(v) for v in value]
+    if hasattr(value, "tolist"):
+        return _finite(value.tolist())
+    if isinstance(value, float) and not math.isfinite(value):
+        return None
+    return value
+
+
+def tune(args: argparse.Namespace) -> int:
+    """Run the ``tune`` subcommand; returns the exit status."""
+    from tqdm import tqdm
+
+    from ..config import ExperimentConfig, load_config
+    from ..design import design
+    from ..errors import ConfigError
+    from ..tuning import CostDefinition, Scenario, SearchOptions, scenario_set, table_1
+    from ..tuning.report import table_rows, write_tuning_outputs
+
+    t_start = time.perf_counter()
+    cfg = load_config(args.config) if args.config else ExperimentConfig(preset=args.preset or "paper")
+    if args.config and args.preset:
+        cfg = dataclasses.replace(cfg, preset=args.preset)
+    tc = cfg.tuning
+    changes = {k: getattr(args, k) for k in ("seed", "method", "scenarios", "maxiter", "workers", "scheduler") if getattr(args, k) is not None}
+    if args.variant:
+        changes["variants"] = ("all", "fixed-R") if args.variant == "both" else (args.variant,)
+    if changes:
+        tc = dataclasses.replace(tc, **changes)
+    case = cfg.to_case()
+    if tc.reference is not None:
+        case = case.replace(reference=tc.reference)
+    out_dir = Path(args.out) if args.out else Path(cfg.output.dir or Path("out") / case.name) / "tuning"
+    variants: list[Any] = list(tc.variants)
+    free = args.free.split(",") if args.free else (list(tc.free) if tc.free else None)
+    if free:
+        variants = [[s.strip() for s in free if s.strip()]]
+        if not variants[0]:
+            raise ConfigError("--free needs at least one weight name")
+    scenarios = scenario_set(tc.scenarios)
+    if tc.offset:
+        scenarios.append(Scenario("offset (config)", x0_offset=dict(tc.offset)))
+    if tc.mismatch:
+        scenarios.append(Scenario("mismatch (config)", param_scale=dict(tc.mismatch)))
+    cost = CostDefinition(case.energy_weight if tc.energy_weight is None else tc.energy_weight, tc.feedback_only)
+    opts = SearchOptions(method=tc.method, seed=tc.seed, lower=tc.lower, upper=tc.upper, maxiter=tc.maxiter, popsize=tc.popsize)
+
+    print(f"swingup tune: case {case.name!r}, reference {case.reference}, scenarios {', '.join(s.name for s in scenarios)}", file=sys.stderr)
+    t0 = time.perf_counter()
+    d = design(case)
+    t_design = time.perf_counter() - t0
+    bars: dict[str, Any] = {}
+    n_weights = case.system.n_states + case.system.n_inputs
+
+    def progress(variant: str, n: int, best: float) -> None:
+        bar = bars.get(variant)
+        if bar is None:
+            for other in bars.values():  # the previous variant is done
+                other.total = other.n
+                other.refresh()
+                other.close()
+            dim = len(variants[0]) if free else (n_weights if variant == "all" else case.system.n_states)
+            est = (opts.maxiter + 1) * opts.popsize * dim + 1 if opts.method == "de" else opts.n_trial + 1 + opts.n_local * opts.local_maxfev
+            bar = bars[variant] = tqdm(total=est, desc=f"tune {variant}", unit="eval", file=sys.stderr, leave=True, dynamic_ncols=True)
+        bar.update(n - bar.n)
+        bar.set_postfix_str(f"best J {best:.5g}")
+
+    try:
+        table = table_1(d, variants, scenarios=scenarios, cost=cost, options=opts, workers=tc.workers, scheduler=tc.scheduler, progress=progress)
+    finally:
+        for bar in bars.values():
+            bar.total = bar.n
+            bar.close()
+    files = {k: p.name for k, p in write_tuning_outputs(table, out_dir, title=f"Table 1: {case.name}").items()}
+
+    best = table.best()
+    tuned = d.with_weights(best.Q, best.R)
+    closed = tuned.simulate()
+    if not args.no_export:
+        try:
+            from ..export import write_design
+            from ..plotting import save_figures
+        except ImportError:  # pragma: no cover - optional stages not installed
+            pass
+        else:
+            open_ = tuned.simulate(closed_loop=False)
+            files.update({k: p.name for k, p in save_figures(tuned, closed, open_, out_dir, animation=False).items()})
+            files.update({f"design_{k}": p.name for k, p in write_design(tuned, out_dir, formats=cfg.output.formats).items()})
+    summary = {
+        "case": case.name,
+        "reference": case.reference,
+        "cost_definition": cost.describe(),
+        "energy_weight": cost.energy_weight,
+        "feedback_only": cost.feedback_only,
+        "scenarios": [s.name for s in table.scenarios],
+        "backend": table.backend,
+        "method": opts.method,
+        "seed": opts.seed,
+        "table": table_rows(table),
+        "best_variant": best.variant,
+        "tuned_swings_up": bool(closed.success),
+        "timings_s": {"design": t_design, "table_1": table.wall_time, "total": time.perf_counter() - t_start},
+        "files": files,
+    }
+    (out_dir / "summary.json").write_text(json.dumps(_finite(summary), indent=2) + "\n", encoding="utf-8")
+    _print_table(table)
+    print(f"tuned design ({best.variant}): {'swings up' if closed.success else 'FAILS to swing up'}; files in {out_dir}/")
+    return 0 if closed.success else 1
+
+
+def _print_table(table: Any) -> None:
+    names = table.initial.names
+    head = f"{'variant':<10}" + "".join(f"{n:>10}" for n in names) + f"{'J':>12}{'J/J0':>7}{'evals':>7}{'fail':>6}{'time':>8}"
+    print(table.cost.describe())
+    print(head)
+    for r in table.rows:
+        w = "".join(f"{v:>10.4g}" for v in r.diagonal)
+        print(f"{r.variant:<10}{w}{r.J:>12.5g}{r.J / table.initial.J:>7.3f}{r.evaluations:>7}{sum(r.failures.values()):>6}{r.wall_time:>7.1f}s")
