@@ -220,7 +220,11 @@ def test_resolved_fills_every_value():
     assert r.model.g == 9.81 and r.model.links == (LinkConfig(L=0.3, a=0.15, m=0.1, J=0.1 * 0.09 / 12, d=0.00021),)
     assert r.name == "paper"
     d = r.to_dict()
-    assert set(d) == {"preset", "name", "model", "problem", "lqr", "simulation", "output"}
+    core = {"preset", "name", "model", "problem", "lqr", "simulation", "output"}
+    assert core <= set(d)
+    # anything else is a section another module registered, written out with its defaults
+    assert set(d) - core <= set(SECTIONS)
+    assert load_config(d) == r
 
 
 def test_write_toml(tmp_path):
@@ -238,7 +242,7 @@ def test_with_values_is_type_checked():
     with pytest.raises(ConfigError, match="unknown key 'Tend'"):
         cfg.with_values("simulation", Tend=3)
     with pytest.raises(ConfigError, match="unknown section"):
-        cfg.with_values("tuning", n=3)
+        cfg.with_values("nosuchsection", n=3)
 
 
 def test_sections_can_be_given_as_objects():
