@@ -281,6 +281,10 @@ class TuningConfig:
         Bounds as factors of the initial weights.
     maxiter, popsize : int
         Differential evolution: generations and population per free weight.
+    n_trial, n_local, local_maxfev : int
+        Multi-start: Sobol trial points, local searches, evaluations per local search.
+    require_success : bool
+        A candidate that does not swing up counts as failed (penalty).
     reference : {"dense", "paper"}, optional
         The reference tuned on (default ``"paper"``: 10 ms samples, as the paper); ``None`` keeps
         ``[problem] reference``.
@@ -308,6 +312,10 @@ class TuningConfig:
     upper: float = 10.0
     maxiter: int = 30
     popsize: int = 10
+    n_trial: int = 256
+    n_local: int = 4
+    local_maxfev: int = 300
+    require_success: bool = True
     reference: Literal["dense", "paper"] | None = "paper"
     energy_weight: float | None = None
     feedback_only: bool = True
@@ -322,6 +330,7 @@ class TuningConfig:
         _require(bool(self.variants) and not bad, f"[tuning] variants: unknown {bad}; valid: all, fixed-R")
         _require(0 < self.lower < self.upper, f"[tuning] need 0 < lower < upper, got {self.lower}, {self.upper}")
         _require(self.maxiter >= 1 and self.popsize >= 2, "[tuning] maxiter must be >= 1 and popsize >= 2")
+        _require(self.n_trial >= 2 and self.n_local >= 1 and self.local_maxfev >= 1, "[tuning] need n_trial >= 2, n_local >= 1, local_maxfev >= 1")
         _require(self.energy_weight is None or self.energy_weight >= 0, "[tuning] energy_weight must be >= 0")
         _require(self.workers is None or self.workers >= 1, "[tuning] workers must be at least 1")
 

@@ -104,7 +104,18 @@ def tune(args: argparse.Namespace) -> int:
     if tc.mismatch:
         scenarios.append(Scenario("mismatch (config)", param_scale=dict(tc.mismatch)))
     cost = CostDefinition(case.energy_weight if tc.energy_weight is None else tc.energy_weight, tc.feedback_only)
-    opts = SearchOptions(method=tc.method, seed=tc.seed, lower=tc.lower, upper=tc.upper, maxiter=tc.maxiter, popsize=tc.popsize)
+    opts = SearchOptions(
+        method=tc.method,
+        seed=tc.seed,
+        lower=tc.lower,
+        upper=tc.upper,
+        maxiter=tc.maxiter,
+        popsize=tc.popsize,
+        n_trial=tc.n_trial,
+        n_local=tc.n_local,
+        local_maxfev=tc.local_maxfev,
+        require_success=tc.require_success,
+    )
 
     print(f"swingup tune: case {case.name!r}, reference {case.reference}, scenarios {', '.join(s.name for s in scenarios)}", file=sys.stderr)
     t0 = time.perf_counter()

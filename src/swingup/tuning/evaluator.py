@@ -11,7 +11,9 @@ A design that fails gets the finite ``penalty`` instead of its cost and a failur
 * ``"care"``: no stabilising CARE solution at the end state (or a LAPACK failure);
 * ``"riccati"``: the backward Riccati sweep blew up (NaN/Inf);
 * ``"diverged"``: a simulated state or command became NaN/Inf (or the cost overflowed);
-* ``"track"``: the cart passed the end of the track.
+* ``"track"``: the cart passed the end of the track;
+* ``"no-swing-up"``: with ``require_success`` (the default), a run ended outside the success
+  tolerances of :class:`~swingup.simulation.SuccessCriteria` (so a tuned controller always swings up).
 
 A finite cost above the penalty is clipped to it (not a failure).
 """
@@ -45,7 +47,7 @@ from .scenarios import Scenario
 
 __all__ = ["Evaluator", "Evaluation", "FAILURE_KINDS", "GainSweep"]
 
-FAILURE_KINDS = ("care", "riccati", "diverged", "track")
+FAILURE_KINDS = ("care", "riccati", "diverged", "track", "no-swing-up")
 """The ways a candidate design can fail (see the module docstring)."""
 
 
@@ -171,6 +173,9 @@ class Evaluator:
         Default: the feedback part with ``w = design.case.energy_weight``.
     penalty : float, optional
         The cost given to a failed design (``None``: ``inf``; the search sets a finite one).
+    require_success : bool
+        Count a run that does not swing up (final state outside the success tolerances) as a
+        failure.
 
     Examples
     --------
@@ -190,8 +195,10 @@ class Evaluator:
         *,
         cost: CostDefinition | None = None,
         penalty: float | None = None,
+        require_success: bool = True,
     ) -> None:
         self.design = design
+        self.require_success = bool(require_success)
         self.scenarios: tuple[Scenario, ...] = tuple(scenarios) or (Scenario(),)
         self.cost = cost or CostDefinition(energy_weight=float(design.case.energy_weight))
         if penalty is not None and not (np.isfinite(penalty) and penalty > 0):
@@ -269,6 +276,8 @@ class Evaluator:
                 p = closed_loop_cost(res, self.cost)
                 if not p.finite:
                     return self._fail("diverged")
+                if self.require_success and not res.success:
+                    return self._fail("no-swing-up")
                 parts.append(p)
                 success = success and res.success
             mean = mean_parts(parts, [s.weight for s in self.scenarios])
@@ -281,14 +290,22 @@ class Evaluator:
     def to_bytes(self) -> bytes:
         """A self-contained serialisation (the CasADi models included; compiled kernels are rebuilt
         from the disk cache on the other side)."""
-        state = {"design": self.design, "scenarios": self.scenarios, "cost": self.cost, "penalty": self.penalty}
+        state = {
+            "design": self.design,
+            "scenarios": self.scenarios,
+            "cost": self.cost,
+            "penalty": self.penalty,
+            "require_success": self.require_success,
+        }
         return dumps(state)
 
     @classmethod
     def from_bytes(cls, payload: bytes) -> "Evaluator":
         """Rebuild an evaluator from :meth:`to_bytes`."""
         state = loads(payload)
-        return cls(state["design"], state["scenarios"], cost=state["cost"], penalty=state["penalty"])
+        return cls(
+            state["design"], state["scenarios"], cost=state["cost"], penalty=state["penalty"], require_success=state["require_success"]
+        )
 
 
 def _rebuild_system(kwargs: dict[str, Any]) -> System:

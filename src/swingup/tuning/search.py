@@ -225,6 +225,8 @@ class SearchOptions:
         ``multistart``: evaluations per local search.
     penalty_factor : float
         A failed design costs ``penalty_factor * J(initial)``.
+    require_success : bool
+        A candidate whose closed loop does not swing up counts as failed.
     """
 
     method: str = "multistart"
@@ -239,6 +241,7 @@ class SearchOptions:
     n_local: int = 4
     local_maxfev: int = 300
     penalty_factor: float = 10.0
+    require_success: bool = True
 
     def __post_init__(self) -> None:
         if self.method not in METHODS:
@@ -527,9 +530,9 @@ def _search_one(
 
 
 def _evaluator(
-    design: Design, scenarios: Sequence[Scenario] | None, cost: CostDefinition | None
+    design: Design, scenarios: Sequence[Scenario] | None, cost: CostDefinition | None, require_success: bool
 ) -> Evaluator:
-    return Evaluator(design, tuple(scenarios or ()), cost=cost)
+    return Evaluator(design, tuple(scenarios or ()), cost=cost, require_success=require_success)
 
 
 def table_1(
@@ -570,7 +573,7 @@ def table_1(
     """
     opts = options or SearchOptions()
     t0 = time.perf_counter()
-    ev = _evaluator(design, scenarios, cost)
+    ev = _evaluator(design, scenarios, cost, opts.require_success)
     space0 = WeightSpace.build(design.case.Q, design.case.R, "all", lower=opts.lower, upper=opts.upper)
     e0, t_eval = _initial(ev, space0, opts)
     ev.penalty = opts.penalty_factor * e0.J
