@@ -289,3 +289,31 @@ def test_missing_compiler_is_reported(tmp_path: Path, monkeypatch: pytest.Monkey
     monkeypatch.setattr("swingup.export_c.find_c_compiler", lambda: None)
     with pytest.raises(CCompilerNotFoundError, match="no C compiler found"):
         compile_shared(mod, tmp_path)
+
+
+# ------------------------------------------------------------------ a real design, a recorded run
+@pytest.mark.parametrize("case", ["paper", "double"])
+def test_recorded_closed_loop_run_through_design_npz(tmp_path: Path, cc, case: str) -> None:
+    """The path a user takes: design -> design.npz -> C module; fed the states of a recorded run.
+
+    The recorded run is the project's closed-loop simulation (its commands come from the compiled
+    simulator), so this checks the C step against both the Python controller and the simulator.
+    """
+    from swingup.design import design
+    from swingup.export import load_design, write_design
+
+    d = design(case)
+    run = d.simulate()
+    paths = write_design(d, tmp_path / "design", formats=("npz",))
+    tables = load_design(paths["npz"])
+    mod = write_c_controller(tables, tmp_path / "c", precision="double", prefix="rig")
+    lib = load_shared(compile_shared(mod, tmp_path / "build", compiler=cc), mod)
+    py = tables.controller()
+    u_c = lib.step_many(run.t, run.x)
+    u_py = np.array([py(t, x) for t, x in zip(run.t, run.x)])
+    scale = 1.0 + np.abs(u_py)
+    assert np.max(np.abs(u_c - u_py) / scale) <= DOUBLE_TOL
+    # the simulator applied exactly these commands (same law, same tables)
+    assert np.max(np.abs(u_c - run.u) / scale) <= DOUBLE_TOL
+    # and the run passes the horizon, so the hold after T is exercised
+    assert run.t[-1] > d.gains.horizon + 1.0
