@@ -100,9 +100,9 @@ def tune(args: argparse.Namespace) -> int:
             raise ConfigError("--free needs at least one weight name")
     scenarios = scenario_set(tc.scenarios)
     if tc.offset:
-        scenarios.append(Scenario("offset (config)", x0_offset=dict(tc.offset)))
+        scenarios.append(Scenario("offset (config)", x0_offset=dict(tc.offset), require_success=False))
     if tc.mismatch:
-        scenarios.append(Scenario("mismatch (config)", param_scale=dict(tc.mismatch)))
+        scenarios.append(Scenario("mismatch (config)", param_scale=dict(tc.mismatch), require_success=False))
     cost = CostDefinition(case.energy_weight if tc.energy_weight is None else tc.energy_weight, tc.feedback_only)
     opts = SearchOptions(
         method=tc.method,

@@ -12,8 +12,8 @@ A design that fails gets the finite ``penalty`` instead of its cost and a failur
 * ``"riccati"``: the backward Riccati sweep blew up (NaN/Inf);
 * ``"diverged"``: a simulated state or command became NaN/Inf (or the cost overflowed);
 * ``"track"``: the cart passed the end of the track;
-* ``"no-swing-up"``: with ``require_success`` (the default), a run ended outside the success
-  tolerances of :class:`~swingup.simulation.SuccessCriteria` (so a tuned controller always swings up).
+* ``"no-swing-up"``: with ``require_success`` (the default), a run of a scenario that requires it
+  ended outside the success tolerances of :class:`~swingup.simulation.SuccessCriteria` (so a tuned controller always swings up).
 
 A finite cost above the penalty is clipped to it (not a failure).
 """
@@ -276,7 +276,7 @@ class Evaluator:
                 p = closed_loop_cost(res, self.cost)
                 if not p.finite:
                     return self._fail("diverged")
-                if self.require_success and not res.success:
+                if self.require_success and self.scenarios[i].require_success and not res.success:
                     return self._fail("no-swing-up")
                 parts.append(p)
                 success = success and res.success

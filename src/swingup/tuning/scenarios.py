@@ -47,6 +47,10 @@ class Scenario:
         Weight of this scenario in the mean cost.
     simulator : callable, optional
         Replaces :func:`swingup.simulation.simulate` (see the module docstring).
+    require_success : bool
+        Whether this run must swing up (end within the success tolerances) for the candidate to
+        count (when the evaluator requires success). Perturbed runs usually settle more slowly than
+        the tolerances allow within ``t_end``; they still fail on divergence or leaving the track.
     """
 
     name: str = "nominal"
@@ -54,6 +58,7 @@ class Scenario:
     param_scale: Mapping[str, float] = field(default_factory=dict)
     weight: float = 1.0
     simulator: Simulator | None = None
+    require_success: bool = True
 
     def __post_init__(self) -> None:
         if not (np.isfinite(self.weight) and self.weight > 0):
@@ -112,15 +117,16 @@ def _robust() -> list[Scenario]:
     # joint damping; the chain presets have the same names for their first link.
     return [
         Scenario("nominal"),
-        Scenario("offset", x0_offset={"phi1": 0.05, "x": 0.01}),
-        Scenario("mismatch", param_scale={"a1": 1.05, "d1": 1.5}),
+        Scenario("offset", x0_offset={"phi1": 0.05, "x": 0.01}, require_success=False),
+        Scenario("mismatch", param_scale={"a1": 1.05, "d1": 1.5}, require_success=False),
     ]
 
 
 SCENARIO_SETS: dict[str, Callable[[], list[Scenario]]] = {"nominal": _nominal, "robust": _robust}
 """Named scenario sets: ``nominal`` (the paper's: the design model, the reference's start) and
 ``robust`` (nominal, an initial offset of 0.05 rad / 1 cm, and the centre of mass 5 % further out
-with 50 % more joint damping, averaged with equal weights)."""
+with 50 % more joint damping, averaged with equal weights; only the nominal run must end within
+the success tolerances)."""
 
 
 def scenario_set(name: str) -> list[Scenario]:
