@@ -11,6 +11,8 @@ per machine. Without a C compiler (or with ``SWINGUP_NO_COMPILE=1``) the same lo
 Layout conventions: the step function's input 0 and output 0 are the carried state (a column);
 every other input is either per-step (an array of shape ``(n_steps, size)``) or constant (shape
 ``(size,)``); every other output is per-step. Matrices are flattened column-major, as CasADi does.
+A per-step input whose rows are contiguous is read in place whatever its row stride (a reversed or
+strided view costs no copy).
 """
 
 from __future__ import annotations
@@ -256,13 +258,24 @@ class StepLoop:
             raise ShapeError(f"state of size {self.state_size} expected, got {state.size}")
         arrs: list[np.ndarray] = []
         strides: list[int] = [0]
+        item = np.dtype(float).itemsize
         for i, a in enumerate(inputs, start=1):
-            a = np.ascontiguousarray(a, dtype=float)
+            a = np.asarray(a, dtype=float)
             size = self.in_sizes[i]
-            if a.ndim == 2 and a.shape == (n_steps, size) and not (n_steps == 1 and False):
-                strides.append(size)
+            if a.ndim == 2 and a.shape == (n_steps, size):
+                if (
+                    self._loop is not None
+                    and size > 0
+                    and a.flags.aligned
+                    and (size == 1 or a.strides[1] == item)
+                    and a.strides[0] % item == 0
+                ):
+                    strides.append(a.strides[0] // item)  # rows read in place: any row stride, also reversed
+                else:
+                    a = np.ascontiguousarray(a)
+                    strides.append(size)
             elif a.size == size:
-                a = a.reshape(-1)
+                a = np.ascontiguousarray(a).reshape(-1)
                 strides.append(0)
             else:
                 raise ShapeError(f"input {i} of the step must be ({n_steps}, {size}) or ({size},), got {a.shape}")

@@ -324,8 +324,15 @@ def tvlqr(
             raise ShapeError(f"max_step must be positive, got {max_step}")
         nodes, idx = _integration_nodes(t_out, np.asarray(reference.breakpoints, dtype=float), max_step)
         mids = 0.5 * (nodes[:-1] + nodes[1:])
-        X_all, U_all = reference.evaluate(np.concatenate([nodes, mids]))  # one call: nodes, then mids
-        Xn, Un, Xm, Um = X_all[: nodes.size], U_all[: nodes.size], X_all[nodes.size :], U_all[nodes.size :]
+        # one evaluation (it is pointwise): the nodes, the midpoints, and the output times that are not
+        # bit for bit a node (the others are read off the nodes)
+        on_node = nodes[idx] == t_out
+        off = t_out[~on_node]
+        N1 = nodes.size
+        X_all, U_all = reference.evaluate(np.concatenate([nodes, mids, off]))
+        Xn, Un, Xm, Um = X_all[:N1], U_all[:N1], X_all[N1 : 2 * N1 - 1], U_all[N1 : 2 * N1 - 1]
+        Xr, Ur = X_all[idx], U_all[idx]
+        Xr[~on_node], Ur[~on_node] = X_all[2 * N1 - 1 :], U_all[2 * N1 - 1 :]
         loop, ab_nz = system.kernel("riccati_rk4_carry", lambda: _rk4_carry_step_function(system))
         rev = slice(None, None, -1)
         h = np.diff(nodes)[rev][:, None]
@@ -337,8 +344,11 @@ def tvlqr(
             nodes.size - 1,
             record=False,
         )
-        P_nodes = np.concatenate([states[rev], Sa.reshape(1, -1, order="F")]).reshape(-1, n, n, order="F")
-        P = P_nodes[idx]
+        # states[j] is P (column-major) at node N1 - 2 - j; the last node holds S
+        row = N1 - 2 - idx
+        P_cols = states[np.maximum(row, 0)]
+        P_cols[row < 0] = Sa.reshape(-1, order="F")
+        P = np.ascontiguousarray(P_cols.reshape(-1, n, n).transpose(0, 2, 1))
     else:
 
         def rhs(t: float, y: np.ndarray) -> np.ndarray:
@@ -364,12 +374,12 @@ def tvlqr(
             at_lo = np.nonzero(np.abs(t_out - lo) <= 1e-12)[0]
             P[at_lo] = y.reshape(n, n)
         P = 0.5 * (P + P.transpose(0, 2, 1))
+        Xr, Ur = reference.evaluate(t_out)
     if not np.all(np.isfinite(P)):
         raise NumericalError(
             "the Riccati solution blew up (NaN/Inf): the reference may pass through an uncontrollable "
             "region with a large Q/R ratio; reduce Q or increase R"
         )
-    Xr, Ur = reference.evaluate(t_out)
     K = _gains(system, P, Xr, Ur, pv, Rinv)
     return GainSchedule(
         t=t_out,
