@@ -220,7 +220,10 @@ class TwoDofController:
         i = np.where(s >= last, last, np.where(s > 0, i, 0))
         j = np.minimum(i + 1, last)
         v = 1.0 - w
-        xr = v[:, None] * self.x_ref[i] + w[:, None] * self.x_ref[j]
-        ur = v[:, None] * self.u_ref[i] + w[:, None] * self.u_ref[j]
-        K = v[:, None, None] * self.K[i] + w[:, None, None] * self.K[j]
+        # all tables in one pass over the stacked rows (elementwise: the same numbers as table by table)
+        rows = v[:, None] * self._rows[i] + w[:, None] * self._rows[j]
+        n, m = self._nm
+        xr = np.ascontiguousarray(rows[:, :n])
+        ur = np.ascontiguousarray(rows[:, n : n + m])
+        K = np.ascontiguousarray(rows[:, n + m :]).reshape(-1, m, n)
         return xr, ur, K
