@@ -19,14 +19,14 @@ evaluations each. The initial design is the first evaluation, so the result is n
 initial weights in the first population, deferred updating so that each generation is one parallel
 batch, no gradient polish).
 
-Both were run on the paper's scenario (2 processes, seeds 0, 1, 2; ``benchmarks/bench_tuning.py``
-repeats the comparison). Multi-start reached J = 0.004746 (all free) and 0.006664 (R fixed) for
-every seed with 1250-1390 and 690-840 evaluations; differential evolution stopped at
-0.004747-0.004748 and 0.006665-0.006669 after 1200-1550 and 1040-1240 evaluations, with its best
-weights spread along the flat directions of the cost (``q11`` from 12 to 86 at the same J), and took
-1.2-2 times the wall time. The optimum lies on the bounds in several weights (``q11``, ``q22`` at
-their upper bound, ``q44`` at its lower one), which a bounded local search reaches exactly and a
-population method only approaches. Multi-start is therefore the default. Differential evolution
+Both were run on the paper's scenario (2 processes, seeds 0, 1, 2; ``benchmarks/bench_tuning.py
+--compare`` repeats the comparison). Multi-start reached J = 0.0047464 (all free) and 0.0066641
+(R fixed) for every seed, with 1250-1390 and 690-840 evaluations and 6.4-8.4 s for the whole table;
+differential evolution stopped at 0.0047474-0.0047477 and 0.0066646-0.0066662 after 1250-1550 and
+1160-1240 evaluations and 11.6-26.7 s, its best weights spread along the flat directions of the
+cost (``q11`` between 12 and 86 at the same J). The optimum lies on the bounds in several weights
+(``q11``, ``q22`` at their upper bound, ``q44`` at its lower one), which a bounded local search
+reaches exactly and a population method only approaches. Multi-start is therefore the default. Differential evolution
 parallelises better (a whole population per batch, against ``n_local`` concurrent local searches),
 so it is the better choice on a large Dask cluster.
 
