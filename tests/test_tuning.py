@@ -269,3 +269,11 @@ def test_cli_tune(tmp_path):
     summary = json.loads((out / "summary.json").read_text())
     assert summary["reference"] == "paper" and summary["tuned_swings_up"] is True
     assert summary["table"][1]["J"] <= summary["table"][0]["J"]
+
+
+def test_triple_pendulum_q_of_size_8():
+    d = design(get_case("triple"))
+    r = tune(d, "fixed-R", options=SearchOptions(n_trial=4, n_local=1, local_maxfev=6), workers=1)
+    assert r.Q.shape == (8, 8) and r.free == tuple(f"q{i}{i}" for i in range(1, 9))
+    assert r.J <= r.history[0] and r.success
+    assert d.with_weights(r.Q, r.R).simulate().cost(1e-4, feedback_only=True) == pytest.approx(r.J, rel=1e-9)

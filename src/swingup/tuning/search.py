@@ -608,9 +608,9 @@ def tune(
     >>> from swingup.design import design, get_case
     >>> from swingup.tuning import SearchOptions, tune
     >>> d = design(get_case("paper").replace(reference="paper"))
-    >>> r = tune(d, "fixed-R", options=SearchOptions(maxiter=2, popsize=4), workers=1)
-    >>> r.J <= r.history[0]
-    True
+    >>> r = tune(d, "fixed-R", options=SearchOptions(n_trial=8, n_local=1, local_maxfev=10), workers=1)
+    >>> bool(r.J <= r.history[0]), r.evaluations == r.history.size
+    (True, True)
     """
     cb = None if progress is None else (lambda _v, n, J: progress(n, J))
     return table_1(
