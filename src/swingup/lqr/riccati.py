@@ -209,11 +209,19 @@ def _gain_step_function(system: System) -> StepLoop:
     return StepLoop(ca.Function(name, [z, Pv, x, u, p, Rv], [z, ca.vec(K)]))
 
 
-def _gains(system: System, P: np.ndarray, X: np.ndarray, U: np.ndarray, pv: np.ndarray, Rinv: np.ndarray) -> np.ndarray:
-    """``K = -R^-1 B^T P`` at every row of ``P`` (N, n, n), ``X`` (N, n), ``U`` (N, m); returns (N, m, n)."""
+def _gains(
+    system: System, P: np.ndarray, X: np.ndarray, U: np.ndarray, pv: np.ndarray, Rinv: np.ndarray, *, symmetric: bool = False
+) -> np.ndarray:
+    """``K = -R^-1 B^T P`` at every row of ``P`` (N, n, n), ``X`` (N, n), ``U`` (N, m); returns (N, m, n).
+
+    ``symmetric=True`` says that every ``P[k]`` is exactly symmetric, so its rows are its columns.
+    """
     N, n, m = P.shape[0], system.n_states, system.n_inputs
     loop = system.kernel("riccati_gain", lambda: _gain_step_function(system))
-    Pf = np.ascontiguousarray(P.transpose(0, 2, 1)).reshape(N, n * n)  # column-major rows
+    if symmetric and P.flags.c_contiguous:
+        Pf = P.reshape(N, n * n)  # column-major rows of a symmetric matrix: its row-major rows
+    else:
+        Pf = np.ascontiguousarray(P.transpose(0, 2, 1)).reshape(N, n * n)  # column-major rows
     _, _, (Kf,) = loop(np.zeros(1), [Pf, X, U, pv, Rinv.reshape(-1, order="F")], N, record=False)
     return Kf.reshape(N, n, m).transpose(0, 2, 1)
 
@@ -344,11 +352,12 @@ def tvlqr(
             nodes.size - 1,
             record=False,
         )
-        # states[j] is P (column-major) at node N1 - 2 - j; the last node holds S
+        # states[j] is P at node N1 - 2 - j, column-major; the step makes P exactly symmetric, so
+        # these are its row-major rows too. The last node holds S.
         row = N1 - 2 - idx
-        P_cols = states[np.maximum(row, 0)]
-        P_cols[row < 0] = Sa.reshape(-1, order="F")
-        P = np.ascontiguousarray(P_cols.reshape(-1, n, n).transpose(0, 2, 1))
+        P = states[np.maximum(row, 0)].reshape(-1, n, n)
+        P[row < 0] = Sa
+        symmetric = bool(np.array_equal(Sa, Sa.T))
     else:
 
         def rhs(t: float, y: np.ndarray) -> np.ndarray:
@@ -373,14 +382,15 @@ def tvlqr(
             y = sol.y[:, -1]
             at_lo = np.nonzero(np.abs(t_out - lo) <= 1e-12)[0]
             P[at_lo] = y.reshape(n, n)
-        P = 0.5 * (P + P.transpose(0, 2, 1))
+        P = 0.5 * (P + P.transpose(0, 2, 1))  # exactly symmetric
+        symmetric = True
         Xr, Ur = reference.evaluate(t_out)
     if not np.all(np.isfinite(P)):
         raise NumericalError(
             "the Riccati solution blew up (NaN/Inf): the reference may pass through an uncontrollable "
             "region with a large Q/R ratio; reduce Q or increase R"
         )
-    K = _gains(system, P, Xr, Ur, pv, Rinv)
+    K = _gains(system, P, Xr, Ur, pv, Rinv, symmetric=symmetric)
     return GainSchedule(
         t=t_out,
         K=K,
