@@ -12,6 +12,7 @@ Written to ``out/<case>/tuning/`` (or ``--out DIR``):
 * ``convergence.png``: best J against evaluations;
 * the tuned design (the best variant) as ``swingup run`` writes it: ``design.npz/csv/mat`` and the
   paper's figures redrawn for it;
+* ``config.toml``: the configuration with the tuned weights (``swingup run`` on it redoes the design);
 * ``summary.json``: the table, the cost definition, the scenarios and the timings.
 
 Progress (evaluations, best J so far) goes to stderr, the table to stdout. Exit status 0 when the
@@ -158,6 +159,11 @@ def tune(args: argparse.Namespace) -> int:
             open_ = tuned.simulate(closed_loop=False)
             files.update({k: p.name for k, p in save_figures(tuned, closed, open_, out_dir, animation=False).items()})
             files.update({f"design_{k}": p.name for k, p in write_design(tuned, out_dir, formats=cfg.output.formats).items()})
+    resolved = dataclasses.replace(cfg, sections={**cfg.sections, "tuning": tc}).resolved(tuned.case)
+    files["config"] = resolved.write_toml(
+        out_dir / "config.toml",
+        comment=f"The tuned design ({best.variant}) of `swingup tune`; swingup run <this file> redoes it",
+    ).name
     summary = {
         "case": case.name,
         "reference": case.reference,

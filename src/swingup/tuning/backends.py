@@ -106,6 +106,10 @@ def _run_in_process(item: tuple[Task, Any]) -> Any:
 class ProcessBackend(Backend):
     """A local pool of worker processes.
 
+    The workers are started with the ``spawn`` method (no state inherited from a threaded parent),
+    so a script that creates a process pool needs the ``if __name__ == "__main__":`` guard, as for
+    any ``spawn`` pool; the ``swingup`` command has it.
+
     Parameters
     ----------
     evaluator : Evaluator

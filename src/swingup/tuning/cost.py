@@ -25,7 +25,9 @@ Why the feedback part: the feed-forward ``u_ref`` is fixed by the trajectory and
 than 0.5 %, so with the total command the energy term would be a constant offset (1.75 at
 ``w = 1e-4``, 100 times the tracking sum) and every ratio of Table 1 would be close to 1. The
 energy of the feedback part is what the weights trade against the tracking errors. The total-command
-variant stays available (``feedback_only=False``) for comparison.
+variant stays available (``feedback_only=False``) for comparison: with it the search on the paper's
+scenario finds nearly the same weights, but J only falls from 1.7653 to 1.7561 (ratio 0.995),
+since 1.7514 of it is the feed-forward's energy.
 """
 
 from __future__ import annotations
