@@ -97,6 +97,9 @@ def test_failures_get_a_finite_penalty(paper_design):
     # very high gains on a 1 ms zero-order hold: the closed loop diverges
     e = ev.evaluate(np.diag([1000.0, 1000.0, 5000.0, 18000.0]), np.array([[0.01]]))
     assert e.failure in ("diverged", "track", "no-swing-up") and e.J == 123.0
+    # a huge Q / R ratio: the explicit backward sweep is unstable at its step and blows up
+    e = ev.evaluate(np.diag([1e4, 1e4, 5e4, 18e4]), np.array([[1e-3]]))
+    assert (e.failure, e.J) == ("riccati", 123.0)
     with pytest.raises(WeightError):
         ev.evaluate(np.diag([1.0, 1.0, 1.0, 1.0]), np.array([[-1.0]]))
     with pytest.raises(ConfigError):

@@ -45,7 +45,11 @@ from ._threads import blas_threads
 from .cost import CostDefinition, CostParts, closed_loop_cost, mean_parts
 from .scenarios import Scenario
 
-__all__ = ["Evaluator", "Evaluation", "FAILURE_KINDS", "GainSweep"]
+__all__ = ["Evaluator", "Evaluation", "FAILURE_KINDS", "GainSweep", "RiccatiBlowUpError"]
+
+
+class RiccatiBlowUpError(NumericalError):
+    """The backward Riccati sweep produced NaN or Inf."""
 
 FAILURE_KINDS = ("care", "riccati", "diverged", "track", "no-swing-up")
 """The ways a candidate design can fail (see the module docstring)."""
@@ -122,7 +126,9 @@ class GainSweep:
         Raises
         ------
         NotStabilizableError, NumericalError
-            CARE failure; ``NumericalError`` also for a Riccati blow-up.
+            CARE failure.
+        RiccatiBlowUpError
+            The backward sweep blew up (a :class:`~swingup.errors.NumericalError`).
         """
         t0 = time.perf_counter()
         system = self.system
@@ -139,7 +145,7 @@ class GainSweep:
         P_nodes = np.concatenate([states[::-1], Sa.reshape(1, -1, order="F")]).reshape(-1, n, n, order="F")
         P = P_nodes[self._idx]
         if not np.all(np.isfinite(P)):
-            raise NumericalError("the Riccati solution blew up (NaN/Inf)")
+            raise RiccatiBlowUpError("the Riccati solution blew up (NaN/Inf)")
         K = -np.einsum("ij,njk,nkl->nil", Rinv, self._Bt, P)
         return GainSchedule(
             t=self.t,
@@ -254,12 +260,9 @@ class Evaluator:
         Qa, Ra = check_weights(Q, R, n, m)  # user errors raise here
         with blas_threads(1), np.errstate(all="ignore"):
             try:
-                Rinv_ok = np.all(np.isfinite(np.linalg.inv(Ra)))
-                if not Rinv_ok:
-                    return self._fail("care")
                 gains = self.sweep(Qa, Ra)
-            except NumericalError as exc:
-                return self._fail("riccati" if "Riccati solution" in str(exc) else "care")
+            except RiccatiBlowUpError:
+                return self._fail("riccati")
             except (SwingupError, np.linalg.LinAlgError, ValueError):
                 return self._fail("care")
             parts: list[CostParts] = []
