@@ -206,7 +206,8 @@ class Bench:
         self.measurements: dict[str, Any] = {}
         self.accuracy: dict[str, Any] = {}
         self.ratios: dict[str, Any] = {}
-        self.values: dict[str, float] = {}  # target key -> measured value
+        self.values: dict[str, float] = {}  # target key -> measured value (medians)
+        self.values_min: dict[str, float] = {}  # the same on the minima, where that differs
         self.errors: dict[str, str] = {}
         self.case = get_case("paper")
         self.traj: Any = None
@@ -235,6 +236,7 @@ class Bench:
         self.measurements["trajectory_paper"] = st
         # the target is judged on the slower of the first call and the median of the repeats
         self.values["trajectory_paper"] = max(first, st["median_s"])
+        self.values_min["trajectory_paper"] = min(first, st["min_s"])
 
     def _ensure_traj(self) -> Any:
         if self.traj is None:
@@ -289,6 +291,7 @@ class Bench:
             }
             self.values[f"tvlqr_{name}_speedup"] = self.ratios[f"tvlqr_{name}"]["median"]
             self.values[f"tvlqr_{name}_accuracy"] = self.accuracy[f"tvlqr_{name}"]["project_vs_reference"]
+            self.values_min[f"tvlqr_{name}_speedup"] = self.ratios[f"tvlqr_{name}"]["min"]
             if name == "dense":
                 self.gains_dense = g
 
@@ -324,6 +327,7 @@ class Bench:
         }
         self.ratios["simulate_4s"] = ratios(base, proj)
         self.values["simulate_4s"] = proj["median_s"]
+        self.values_min["simulate_4s"] = proj["min_s"]
 
     # (d) ------------------------------------------------------------------------------------------
     def controller_step(self) -> None:
@@ -415,6 +419,8 @@ class Bench:
         self.ratios["evaluation"] = ratios(base, proj)
         self.values["evaluation_time"] = proj["median_s"]
         self.values["evaluation_speedup"] = self.ratios["evaluation"]["median"]
+        self.values_min["evaluation_time"] = proj["min_s"]
+        self.values_min["evaluation_speedup"] = self.ratios["evaluation"]["min"]
 
     def chains(self) -> None:
         for name in ("double", "triple"):
@@ -429,18 +435,40 @@ class Bench:
             self.measurements[f"{name}_trajectory"] = {**stats(traj_t), "status": d.trajectory.stats.status}
             self.measurements[f"{name}_tvlqr"] = {**stats(tv), "grid_points": int(d.gains.t.size)}
             self.values[f"trajectory_{name}"] = stats(traj_t)["median_s"]
+            self.values_min[f"trajectory_{name}"] = stats(traj_t)["min_s"]
             if name == "triple":
                 self.values["tvlqr_triple"] = stats(tv)["median_s"]
+                self.values_min["tvlqr_triple"] = stats(tv)["min_s"]
 
 
 # ------------------------------------------------------------------------------------------ report
-def judge(values: dict[str, float]) -> list[dict[str, Any]]:
-    """Each target with its measured value and whether it is met (``None``: not measured)."""
+def judge(values: dict[str, float], values_min: dict[str, float]) -> list[dict[str, Any]]:
+    """Each target with its measured value and whether it is met (``None``: not measured).
+
+    ``value``/``pass`` use the medians (the targets); ``value_min``/``pass_min`` the same on the minima
+    over the repeats (accuracies and percentiles have one value).
+    """
+
+    def met(v: float | None, op: str, limit: float) -> bool | None:
+        return None if v is None else bool(v >= limit if op == ">=" else v <= limit)
+
     rows = []
     for key, (desc, op, limit, unit) in TARGETS.items():
         v = values.get(key)
-        ok = None if v is None else bool(v >= limit if op == ">=" else v <= limit)
-        rows.append({"key": key, "target": desc, "comparison": op, "limit": limit, "unit": unit, "value": v, "pass": ok})
+        vm = values_min.get(key, v)
+        rows.append(
+            {
+                "key": key,
+                "target": desc,
+                "comparison": op,
+                "limit": limit,
+                "unit": unit,
+                "value": v,
+                "pass": met(v, op, limit),
+                "value_min": vm,
+                "pass_min": met(vm, op, limit),
+            }
+        )
     return rows
 
 
@@ -520,10 +548,17 @@ def print_table(b: Bench, targets: list[dict[str, Any]]) -> None:
             f"(reference vs RK4 at 2.5e-5: {a['reference_check_rk4_max_step_2.5e-5']:.1e})"
         )
     lines.append("")
-    lines.append(f"{'target':52s} {'limit':>12s} {'measured':>12s}  result")
+    lines.append(f"{'target':52s} {'limit':>12s} {'median':>12s}  result {'(on min)':>12s}")
+
+    def verdict(ok: bool | None) -> str:
+        return "n/a" if ok is None else ("PASS" if ok else "FAIL")
+
     for t in targets:
-        res = "n/a" if t["pass"] is None else ("PASS" if t["pass"] else "FAIL")
-        lines.append(f"{t['target']:52s} {t['comparison'] + ' ' + _fmt_v(t['limit'], t['unit']):>12s} {_fmt_v(t['value'], t['unit']):>12s}  {res}")
+        lines.append(
+            f"{t['target']:52s} {t['comparison'] + ' ' + _fmt_v(t['limit'], t['unit']):>12s} "
+            f"{_fmt_v(t['value'], t['unit']):>12s}  {verdict(t['pass']):6s} "
+            f"{_fmt_v(t['value_min'], t['unit']):>12s} {verdict(t['pass_min'])}"
+        )
     if b.errors:
         lines.append("")
         for k, v in b.errors.items():
@@ -549,13 +584,13 @@ def main(argv: list[str] | None = None) -> int:
     b.section("evaluation", b.evaluation)
     if not args.skip_chains:
         b.section("chains", b.chains)
-    targets = judge(b.values)
+    targets = judge(b.values, b.values_min)
     info["load_average_end"] = list(os.getloadavg()) if hasattr(os, "getloadavg") else None
     out = {
         "machine": info,
         "settings": {
             "quick": args.quick,
-            "statistic_for_targets": "median over repeats (project and baseline interleaved in rounds)",
+            "statistic_for_targets": "median over repeats (project and baseline interleaved in rounds); pass_min: on the minima",
             "paper_case": {"Q": b.case.Q.diagonal().tolist(), "R": b.case.R.ravel().tolist(), "T": b.case.problem.T, "dt": b.case.dt},
         },
         "measurements": b.measurements,
