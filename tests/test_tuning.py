@@ -264,8 +264,10 @@ def test_cli_tune(tmp_path):
     out = tmp_path / "tuning"
     code = main(["tune", str(cfg), "--variant", "fixed-R", "--workers", "1", "--seed", "2", "--out", str(out), "--no-export"])
     assert code == 0
-    for f in ("table.csv", "table.md", "convergence.png", "summary.json"):
+    for f in ("table.csv", "table.md", "convergence.png", "summary.json", "report.html"):
         assert (out / f).is_file()
+    html = (out / "report.html").read_text(encoding="utf-8")
+    assert "data:image/png;base64," in html and "fixed-R" in html  # the plot and the table inside
     rows = (out / "table.csv").read_text().splitlines()
     assert rows[0].startswith("variant,q11,q22,q33,q44,R,J,J_ratio,track_phi1")
     assert [r.split(",")[0] for r in rows[1:]] == ["initial", "fixed-R"]

@@ -181,6 +181,17 @@ def tune(args: argparse.Namespace) -> int:
         "files": files,
     }
     (out_dir / "summary.json").write_text(json.dumps(_finite(summary), indent=2) + "\n", encoding="utf-8")
+    # -- report.html: the table, the convergence plot, the tuned design's figures and the configuration
+    from ..report import write_report
+
+    table_md = out_dir / "table.md"
+    files["report"] = write_report(
+        out_dir,
+        title=f"swingup tune: {case.name}",
+        system=case.system,
+        notes=table_md.read_text(encoding="utf-8") if table_md.exists() else None,
+    ).name
+    (out_dir / "summary.json").write_text(json.dumps(_finite(summary), indent=2) + "\n", encoding="utf-8")
     _print_table(table)
     print(f"tuned design ({best.variant}): {'swings up' if closed.success else 'FAILS to swing up'}; files in {out_dir}/")
     return 0 if closed.success else 1
