@@ -121,3 +121,18 @@ def test_config_sections_and_cli(tmp_path, capsys):
     assert main(["robust", str(path), "--out", str(out), "--replay", "2"]) == 0
     assert (out / "run_2.png").exists()
     assert "swing-ups" in capsys.readouterr().out
+
+
+def test_a_blow_up_with_finite_numbers_counts_as_diverged():
+    """A loop that blows up (rates of 1e200, still finite) is a divergence, not a track-end hit."""
+    from swingup.simulation.apparatus import DIVERGENCE_BOUND, ApparatusResult
+
+    assert DIVERGENCE_BOUND >= 1e6
+    ok = np.zeros((5, 4))
+    bad = ok.copy()
+    bad[3, 1] = 1e200
+    for x, expected in ((ok, False), (bad, True)):
+        r = object.__new__(ApparatusResult)
+        object.__setattr__(r, "x", x)
+        object.__setattr__(r, "u", np.zeros((5, 1)))
+        assert r.diverged is expected

@@ -62,6 +62,10 @@ __all__ = [
     "run_sensors",
 ]
 
+DIVERGENCE_BOUND = 1e6
+"""A run whose state or command exceeds this magnitude anywhere has diverged (a blow-up of the loop,
+even while its numbers stay finite); no state of a real cart pendulum comes near it."""
+
 DRIVES = ("ideal", "speed_loop")
 """``ideal``: ``u`` is the cart acceleration; ``speed_loop``: ``u`` integrates to ``vsp``, lag ``tau``."""
 
@@ -575,6 +579,12 @@ def sensor_step_function(plant: System, *, velocity: str, delay: int) -> ca.Func
 # ----------------------------------------------------------------------------------------- results
 
 
+def _bounded(arr: np.ndarray) -> bool:
+    """Finite and within :data:`DIVERGENCE_BOUND` everywhere."""
+    with np.errstate(invalid="ignore"):
+        return bool(np.all(np.abs(arr) <= DIVERGENCE_BOUND))
+
+
 @dataclass(frozen=True, eq=False)
 class ApparatusResult:
     """One run on the apparatus.
@@ -641,8 +651,8 @@ class ApparatusResult:
 
     @property
     def diverged(self) -> bool:
-        """Whether the state or the command became NaN/Inf."""
-        return not (np.all(np.isfinite(self.x)) and np.all(np.isfinite(self.u)))
+        """Whether the state or the command became NaN/Inf or passed :data:`DIVERGENCE_BOUND`."""
+        return not (_bounded(self.x) and _bounded(self.u))
 
     @property
     def hit_stop(self) -> bool:
