@@ -13,7 +13,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 import subprocess
 import sys
 from dataclasses import dataclass
@@ -21,6 +20,8 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+
+from ._common import json_safe
 
 __all__ = ["register", "realtime", "resolve_design", "ResolvedDesign"]
 
@@ -86,17 +87,6 @@ def register(subparsers: Any) -> argparse.ArgumentParser:
     return p
 
 
-def _finite(value: Any) -> Any:
-    if isinstance(value, dict):
-        return {str(k): _finite(v) for k, v in value.items()}
-    if isinstance(value, (list, tuple)):
-        return [_finite(v) for v in value]
-    if isinstance(value, np.generic):
-        value = value.item()
-    if isinstance(value, float) and not math.isfinite(value):
-        return None
-    return value
-
 
 def _spawn_rig(args: argparse.Namespace, track: float | None) -> tuple[subprocess.Popen[str], tuple[str, int]]:
     from ..errors import ConfigError
@@ -151,11 +141,11 @@ def realtime(args: argparse.Namespace) -> int:
     out = Path(args.out) if args.out else Path("out") / rd.name / "realtime"
     out.mkdir(parents=True, exist_ok=True)
     summary = {"case": rd.name, "design": args.design, "rig_address": f"{address[0]}:{address[1]}", **res.summary()}
-    (out / "realtime.json").write_text(json.dumps(_finite(summary), indent=2, allow_nan=False) + "\n", encoding="utf-8")
+    (out / "realtime.json").write_text(json.dumps(json_safe(summary), indent=2, allow_nan=False) + "\n", encoding="utf-8")
     np.savez(out / "realtime.npz", **res.arrays())
     save_realtime_figures(res, out)
-    report = write_report(out, title=f"swingup realtime: {rd.name}", system=rd.system, summary=_finite(summary),
-                          config_text=" ".join(["swingup", "realtime", args.design, "--rig", args.rig]) + "\n" + json.dumps(_finite(options.__dict__), indent=2))
+    report = write_report(out, title=f"swingup realtime: {rd.name}", system=rd.system, summary=json_safe(summary),
+                          config_text=" ".join(["swingup", "realtime", args.design, "--rig", args.rig]) + "\n" + json.dumps(json_safe(options.__dict__), indent=2))
     s = res.stats()
     c = s["counters"]
     print(f"real-time run of {rd.name} against {address[0]}:{address[1]}: {c['ticks']} ticks of {options.period * 1e3:g} ms ({res.rig_info.get('priority')})")

@@ -23,11 +23,12 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
-import math
 import sys
 import time
 from pathlib import Path
 from typing import Any
+
+from ._common import json_safe
 
 __all__ = ["register", "run"]
 
@@ -55,20 +56,6 @@ def register(subparsers: Any) -> argparse.ArgumentParser:
     p.set_defaults(func=run)
     return p
 
-
-def _jsonable(value: Any) -> Any:
-    if isinstance(value, dict):
-        return {str(k): _jsonable(v) for k, v in value.items()}
-    if isinstance(value, (list, tuple)):
-        return [_jsonable(v) for v in value]
-    if hasattr(value, "item") and not isinstance(value, (str, bytes)):
-        try:
-            return _jsonable(value.item())
-        except (TypeError, ValueError):
-            return _jsonable(value.tolist())
-    if isinstance(value, float) and not math.isfinite(value):
-        return None
-    return value
 
 
 def run(args: argparse.Namespace) -> int:
@@ -108,7 +95,7 @@ def run(args: argparse.Namespace) -> int:
     if args.replay is not None:
         res = replay(d, scenario, uncertainty, seed, args.replay)
         fig = plot_apparatus_run(res, out_dir / f"run_{args.replay}.png", title=f"{base}: run {args.replay} (seed {seed})")
-        (out_dir / f"run_{args.replay}.json").write_text(json.dumps(_jsonable(res.metrics()), indent=2) + "\n")
+        (out_dir / f"run_{args.replay}.json").write_text(json.dumps(json_safe(res.metrics()), indent=2) + "\n")
         print(f"run {args.replay} (seed {seed}): {'success' if res.success else 'FAILED'}; figure {fig}")
         return 0 if res.success else 1
 
@@ -128,10 +115,10 @@ def run(args: argparse.Namespace) -> int:
             )
     summary_path = out_dir / "summary.json"
     data = json.loads(summary_path.read_text())
-    data["scenario"] = _jsonable(dataclasses.asdict(scenario))
+    data["scenario"] = json_safe(dataclasses.asdict(scenario))
     data["design"] = {"aware": sub.endswith("aware"), "design_tau": design_tau, "state_names": list(d.gains.state_names)}
     data["timings_s"] = {"design": t_design, "monte_carlo": mc.wall_time, "total": time.perf_counter() - t0}
-    summary_path.write_text(json.dumps(_jsonable(data), indent=2) + "\n")
+    summary_path.write_text(json.dumps(json_safe(data), indent=2) + "\n")
     # -- report.html: figures, tables and configuration in one offline file
     from ..report import write_report
 
@@ -177,5 +164,5 @@ def apparatus_stage(cfg: Any, case: Any, d: Any, out_dir: Path, plant: str | Non
         **res.metrics(),
         "scenario": dataclasses.asdict(scenario),
     }
-    (out_dir / "apparatus.json").write_text(json.dumps(_jsonable(metrics), indent=2) + "\n")
+    (out_dir / "apparatus.json").write_text(json.dumps(json_safe(metrics), indent=2) + "\n")
     return {"success": res.success, "hit_stop": res.hit_stop, "figure": fig.name, "engine": engine or "own"}

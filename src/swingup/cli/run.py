@@ -19,13 +19,14 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
-import math
 import platform
 import sys
 import time
 from contextlib import contextmanager
 from pathlib import Path
 from typing import Any, Iterator
+
+from ._common import json_safe
 
 __all__ = ["register", "run"]
 
@@ -51,24 +52,6 @@ def register(subparsers: Any) -> argparse.ArgumentParser:
     p.set_defaults(func=run)
     return p
 
-
-def _finite(value: Any) -> Any:
-    """JSON-safe copy: NaN and infinities become ``None``, NumPy scalars plain numbers."""
-    if isinstance(value, dict):
-        return {str(k): _finite(v) for k, v in value.items()}
-    if isinstance(value, (list, tuple)):
-        return [_finite(v) for v in value]
-    if hasattr(value, "item") and not isinstance(value, (str, bytes)):
-        try:
-            value = value.item()
-        except (TypeError, ValueError):
-            value = value.tolist()
-            return _finite(value)
-    if isinstance(value, float) and not math.isfinite(value):
-        return None
-    if isinstance(value, Path):
-        return str(value)
-    return value
 
 
 def _fmt_s(seconds: float) -> str:
@@ -170,7 +153,7 @@ def run(args: argparse.Namespace) -> int:
         "versions": _versions(__version__),
     }
     (out_dir / "summary.json").write_text(
-        json.dumps(_finite(summary), indent=2, allow_nan=False) + "\n", encoding="utf-8"
+        json.dumps(json_safe(summary), indent=2, allow_nan=False) + "\n", encoding="utf-8"
     )
     # -- report.html: figures, animation, tables, equations and configuration in one offline file
     from ..report import write_report

@@ -24,11 +24,12 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
-import math
 import sys
 import time
 from pathlib import Path
 from typing import Any
+
+from ._common import json_safe
 
 __all__ = ["register", "tune"]
 
@@ -56,17 +57,6 @@ def register(subparsers: Any) -> argparse.ArgumentParser:
     p.set_defaults(func=tune)
     return p
 
-
-def _finite(value: Any) -> Any:
-    if isinstance(value, dict):
-        return {str(k): _finite(v) for k, v in value.items()}
-    if isinstance(value, (list, tuple)):
-        return [_finite(v) for v in value]
-    if hasattr(value, "tolist"):
-        return _finite(value.tolist())
-    if isinstance(value, float) and not math.isfinite(value):
-        return None
-    return value
 
 
 def tune(args: argparse.Namespace) -> int:
@@ -180,7 +170,7 @@ def tune(args: argparse.Namespace) -> int:
         "timings_s": {"design": t_design, "table_1": table.wall_time, "total": time.perf_counter() - t_start},
         "files": files,
     }
-    (out_dir / "summary.json").write_text(json.dumps(_finite(summary), indent=2) + "\n", encoding="utf-8")
+    (out_dir / "summary.json").write_text(json.dumps(json_safe(summary), indent=2) + "\n", encoding="utf-8")
     # -- report.html: the table, the convergence plot, the tuned design's figures and the configuration
     from ..report import write_report
 
@@ -191,7 +181,7 @@ def tune(args: argparse.Namespace) -> int:
         system=case.system,
         notes=table_md.read_text(encoding="utf-8") if table_md.exists() else None,
     ).name
-    (out_dir / "summary.json").write_text(json.dumps(_finite(summary), indent=2) + "\n", encoding="utf-8")
+    (out_dir / "summary.json").write_text(json.dumps(json_safe(summary), indent=2) + "\n", encoding="utf-8")
     _print_table(table)
     print(f"tuned design ({best.variant}): {'swings up' if closed.success else 'FAILS to swing up'}; files in {out_dir}/")
     return 0 if closed.success else 1

@@ -230,7 +230,7 @@ def simulate_mujoco(
     -------
     swingup.simulation.apparatus.ApparatusResult
     """
-    from ..simulation.apparatus import Drive, Scenario, _control, _layout, _measure_numpy, _sensor_side, apparatus_for
+    from ..simulation.apparatus import Drive, Scenario, _control, _sensor_side, apparatus_for
 
     import casadi as ca
 

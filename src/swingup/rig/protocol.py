@@ -59,7 +59,6 @@ __all__ = [
     "ProtocolError",
     "Message",
     "Hello",
-    "Welcome",
     "StateMsg",
     "encode",
     "decode",

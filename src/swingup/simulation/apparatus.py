@@ -41,7 +41,7 @@ from .._checks import as_vector, wrap_angle
 from .._native import StepLoop
 from ..control import TwoDofController
 from ..errors import ConfigError, ShapeError
-from ..models.actuator import SPEED_STATE, base_model, is_speed_loop_model
+from ..models.actuator import SPEED_STATE, base_model
 from ..models.system import System
 from ..trajectory.reference import uniform_grid
 
