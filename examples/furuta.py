@@ -92,25 +92,9 @@ def build_case() -> Case:
 
 def main(out_dir: str | Path = "out/furuta") -> dict:
     """Design, simulate open and closed loop, print the metrics and save the figures."""
-    d = design(build_case())
-    closed, opened = d.simulate(), d.simulate(closed_loop=False)
-    metrics = {
-        "trajectory_time_s": d.timings["trajectory"],
-        "ipopt_iterations": d.trajectory.report.total_iterations,
-        "dense_defect": d.trajectory.report.defect.max_relative,
-        "max_abs_K": float(np.max(np.abs(d.gains.K))),
-        "closed_loop_success": closed.success,
-        "open_loop_success": opened.success,
-        "closed_final_error": closed.final_error.tolist(),
-    }
+    metrics = design(build_case()).verify(out_dir)
     for k, v in metrics.items():
         print(f"{k}: {v}")
-    try:
-        from swingup.plotting import save_figures
-    except ImportError:  # plotting extra not installed
-        return metrics
-    paths = save_figures(d, closed, opened, out_dir, animation=False)
-    print("figures:", ", ".join(str(p) for p in paths.values()))
     return metrics
 
 

@@ -9,6 +9,7 @@ where their presets exist).
 from __future__ import annotations
 
 import time
+from pathlib import Path
 from dataclasses import dataclass, field, replace
 from typing import Any, Callable
 
@@ -163,6 +164,30 @@ class Design:
             params=params,
             criteria=SuccessCriteria(track=self.case.track),
         )
+
+    def verify(self, out_dir: str | Path | None = None, *, animation: bool = False) -> dict[str, Any]:
+        """Simulate the closed and the open loop; the metrics a user checks first.
+
+        With ``out_dir`` the paper's figures of both runs are written there too (their paths are
+        under ``"figures"``).
+        """
+        closed, opened = self.simulate(), self.simulate(closed_loop=False)
+        report = getattr(self.trajectory, "report", None)
+        metrics: dict[str, Any] = {
+            "trajectory_time_s": self.timings["trajectory"],
+            "ipopt_iterations": report.total_iterations if report is not None else self.trajectory.stats.iterations,
+            "max_abs_K": float(np.max(np.abs(self.gains.K))),
+            "closed_loop_success": closed.success,
+            "open_loop_success": opened.success,
+            "closed_final_error": closed.final_error.tolist(),
+        }
+        if report is not None:
+            metrics["dense_defect"] = report.defect.max_relative
+        if out_dir is not None:
+            from .plotting import save_figures
+
+            metrics["figures"] = {k: str(p) for k, p in save_figures(self, closed, opened, out_dir, animation=animation).items()}
+        return metrics
 
     def with_weights(self, Q: object, R: object) -> "Design":
         """The same trajectory with new weights: only the CARE and the Riccati sweep are redone."""
