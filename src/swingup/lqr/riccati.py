@@ -33,7 +33,7 @@ from ..models.system import System
 from ..trajectory.reference import Reference, uniform_grid
 from .care import LQRResult, equilibrium_lqr
 
-__all__ = ["GainSchedule", "tvlqr", "riccati_rhs"]
+__all__ = ["GainSchedule", "RiccatiSweep", "tvlqr", "riccati_rhs"]
 
 log = logging.getLogger(__name__)
 
@@ -104,47 +104,14 @@ def riccati_rhs(P: np.ndarray, A: np.ndarray, B: np.ndarray, Q: np.ndarray, R: n
     return -(P @ A + A.T @ P - PB @ np.linalg.solve(R, PB.T) + Q)
 
 
-def _rk4_step_function(system: System) -> StepLoop:
-    """Compiled backward RK4 step of the Riccati equation with the Jacobians inside."""
-    n, m, q = system.n_states, system.n_inputs, int(system.p_sym.numel())
-    A_e = ca.jacobian(system.f_expr, system.x_sym)
-    B_e = ca.jacobian(system.f_expr, system.u_sym)
-    AB = ca.Function("AB", [system.x_sym, system.u_sym, system.p_sym], [A_e, B_e])
-    Pv = ca.SX.sym("P", n * n)
-    P = ca.reshape(Pv, n, n)
-    xs = [ca.SX.sym(f"x{i}", n) for i in range(3)]
-    us = [ca.SX.sym(f"u{i}", m) for i in range(3)]
-    p = ca.SX.sym("p", q)
-    Qv = ca.SX.sym("Q", n * n)
-    Rv = ca.SX.sym("Rinv", m * m)
-    h = ca.SX.sym("h")
-    Q = ca.reshape(Qv, n, n)
-    Ri = ca.reshape(Rv, m, m)
-
-    def G(Pm: ca.SX, A: ca.SX, B: ca.SX) -> ca.SX:  # dP/dtau, tau = T - t
-        PB = Pm @ B
-        return Pm @ A + A.T @ Pm - PB @ Ri @ PB.T + Q
-
-    (A1, B1), (A2, B2), (A3, B3) = (AB(xs[i], us[i], p) for i in range(3))
-    k1 = G(P, A1, B1)
-    k2 = G(P + h / 2 * k1, A2, B2)
-    k3 = G(P + h / 2 * k2, A2, B2)
-    k4 = G(P + h * k3, A3, B3)
-    Pn = P + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
-    Pn = 0.5 * (Pn + Pn.T)
-    name = f"riccati_rk4_{system.structure_key}"
-    step = ca.Function(name, [Pv, xs[0], us[0], xs[1], us[1], xs[2], us[2], p, Qv, Rv, h], [ca.vec(Pn)])
-    return StepLoop(step)
-
-
 def _rk4_carry_step_function(system: System) -> tuple[StepLoop, ca.Function]:
-    """The step of :func:`_rk4_step_function` with the Jacobians at the step's start carried in the state.
+    """Compiled backward RK4 step of the Riccati equation, the Jacobians evaluated inside.
 
-    The end node of one backward step is the start node of the next, so its Jacobians are computed
-    once and handed on: the carried state is ``[vec(P), nonzeros of A, nonzeros of B]`` (kept sparse,
-    so the products skip the structural zeros as before), the per-step output is ``vec(P)``. The
-    arithmetic is that of :func:`_rk4_step_function`, so ``P`` is the same to the last bit; the second
-    return value gives the initial nonzeros at the last node.
+    Each step goes from node ``t_{j+1}`` back to ``t_j`` with the Jacobians at ``t_{j+1}``, the
+    midpoint and ``t_j``. The end node of one backward step is the start node of the next, so its
+    Jacobians are computed once and handed on: the carried state is ``[vec(P), nonzeros of A,
+    nonzeros of B]`` (kept sparse, so the products skip the structural zeros), the per-step output is
+    ``vec(P)``. The second return value gives the initial nonzeros at the last node.
     """
     n, m, q = system.n_states, system.n_inputs, int(system.p_sym.numel())
     A_e = ca.jacobian(system.f_expr, system.x_sym)
@@ -247,6 +214,69 @@ def _integration_nodes(t_out: np.ndarray, breaks: np.ndarray, max_step: float) -
     return nodes_arr, idx
 
 
+class RiccatiSweep:
+    """The backward RK4 sweep along one reference, with the weight-independent work done once.
+
+    The step boundaries, the reference at every stage time and output time and the Jacobians at the
+    last node do not depend on ``Q, R, S``: a weight search builds one sweep and calls
+    :meth:`solve` for each candidate.
+
+    Parameters
+    ----------
+    system : System
+    reference : Reference
+    t_out : ndarray
+        Output times from 0 to the horizon.
+    max_step : float
+        Largest RK4 step.
+    p : ndarray
+        Model parameters.
+    """
+
+    def __init__(self, system: System, reference: Reference, t_out: np.ndarray, *, max_step: float, p: np.ndarray) -> None:
+        if not (max_step > 0):
+            raise ShapeError(f"max_step must be positive, got {max_step}")
+        self.system = system
+        self.t = t_out
+        self._p = p
+        nodes, idx = _integration_nodes(t_out, np.asarray(reference.breakpoints, dtype=float), max_step)
+        mids = 0.5 * (nodes[:-1] + nodes[1:])
+        # one evaluation (it is pointwise): the nodes, the midpoints, and the output times that are not
+        # bit for bit a node (the others are read off the nodes)
+        on_node = nodes[idx] == t_out
+        off = t_out[~on_node]
+        N1 = nodes.size
+        X_all, U_all = reference.evaluate(np.concatenate([nodes, mids, off]))
+        Xn, Un, Xm, Um = X_all[:N1], U_all[:N1], X_all[N1 : 2 * N1 - 1], U_all[N1 : 2 * N1 - 1]
+        Xr, Ur = X_all[idx], U_all[idx]
+        Xr[~on_node], Ur[~on_node] = X_all[2 * N1 - 1 :], U_all[2 * N1 - 1 :]
+        self.x_ref, self.u_ref = Xr, Ur
+        self._loop, ab_nz = system.kernel("riccati_rk4_carry", lambda: _rk4_carry_step_function(system))
+        rev = slice(None, None, -1)
+        self._per_step = [Xm[rev], Um[rev], Xn[:-1][rev], Un[:-1][rev]]
+        self._h = np.diff(nodes)[rev][:, None]
+        A_T, B_T = ab_nz(Xn[-1], Un[-1], p)  # the Jacobians at the last node start the carry
+        self._AB_T = np.concatenate([np.asarray(A_T).ravel(), np.asarray(B_T).ravel()])
+        self._n_steps = N1 - 1
+        # states[j] of the loop is P at node N1 - 2 - j; the last node holds S
+        self._row = N1 - 2 - idx
+
+    def solve(self, S: np.ndarray, Q: np.ndarray, Rinv: np.ndarray) -> np.ndarray:
+        """``P`` at the output times, shape (N, n, n), for terminal cost ``S`` and weights ``Q, R``."""
+        n = self.system.n_states
+        z0 = np.concatenate([S.reshape(-1, order="F"), self._AB_T])
+        _, _, (states,) = self._loop(
+            z0,
+            [*self._per_step, self._p, Q.reshape(-1, order="F"), Rinv.reshape(-1, order="F"), self._h],
+            self._n_steps,
+            record=False,
+        )
+        # column-major rows; the step makes P exactly symmetric, so these are its row-major rows too
+        P = states[np.maximum(self._row, 0)].reshape(-1, n, n)
+        P[self._row < 0] = S
+        return P
+
+
 def tvlqr(
     system: System,
     reference: Reference,
@@ -328,35 +358,9 @@ def tvlqr(
             Sa, _ = check_weights(S, Ra, n, m, q_name="S")
     Rinv = np.linalg.inv(Ra)
     if method == "rk4":
-        if not (max_step > 0):
-            raise ShapeError(f"max_step must be positive, got {max_step}")
-        nodes, idx = _integration_nodes(t_out, np.asarray(reference.breakpoints, dtype=float), max_step)
-        mids = 0.5 * (nodes[:-1] + nodes[1:])
-        # one evaluation (it is pointwise): the nodes, the midpoints, and the output times that are not
-        # bit for bit a node (the others are read off the nodes)
-        on_node = nodes[idx] == t_out
-        off = t_out[~on_node]
-        N1 = nodes.size
-        X_all, U_all = reference.evaluate(np.concatenate([nodes, mids, off]))
-        Xn, Un, Xm, Um = X_all[:N1], U_all[:N1], X_all[N1 : 2 * N1 - 1], U_all[N1 : 2 * N1 - 1]
-        Xr, Ur = X_all[idx], U_all[idx]
-        Xr[~on_node], Ur[~on_node] = X_all[2 * N1 - 1 :], U_all[2 * N1 - 1 :]
-        loop, ab_nz = system.kernel("riccati_rk4_carry", lambda: _rk4_carry_step_function(system))
-        rev = slice(None, None, -1)
-        h = np.diff(nodes)[rev][:, None]
-        A_T, B_T = ab_nz(Xn[-1], Un[-1], pv)  # the Jacobians at the last node start the carry
-        z0 = np.concatenate([Sa.reshape(-1, order="F"), np.asarray(A_T).ravel(), np.asarray(B_T).ravel()])
-        _, _, (states,) = loop(
-            z0,
-            [Xm[rev], Um[rev], Xn[:-1][rev], Un[:-1][rev], pv, Qa.reshape(-1, order="F"), Rinv.reshape(-1, order="F"), h],
-            nodes.size - 1,
-            record=False,
-        )
-        # states[j] is P at node N1 - 2 - j, column-major; the step makes P exactly symmetric, so
-        # these are its row-major rows too. The last node holds S.
-        row = N1 - 2 - idx
-        P = states[np.maximum(row, 0)].reshape(-1, n, n)
-        P[row < 0] = Sa
+        sweep = RiccatiSweep(system, reference, t_out, max_step=max_step, p=pv)
+        P = sweep.solve(Sa, Qa, Rinv)
+        Xr, Ur = sweep.x_ref, sweep.u_ref
         symmetric = bool(np.array_equal(Sa, Sa.T))
     else:
 

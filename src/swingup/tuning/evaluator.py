@@ -37,7 +37,7 @@ from ..design import Design
 from ..errors import ConfigError, NumericalError, SwingupError
 from ..lqr import GainSchedule
 from ..lqr.care import lqr
-from ..lqr.riccati import _integration_nodes, _rk4_step_function
+from ..lqr.riccati import RiccatiSweep, _gains
 from ..models.system import System
 from ..simulation import SimulationResult, SuccessCriteria, simulate
 from ..trajectory.reference import uniform_grid
@@ -96,29 +96,14 @@ class GainSweep:
         pv = system.param_values
         self._p = pv
         T = float(reference.horizon)
-        t_out = uniform_grid(T, dt)
-        nodes, idx = _integration_nodes(t_out, np.asarray(reference.breakpoints, dtype=float), max_step)
-        mids = 0.5 * (nodes[:-1] + nodes[1:])
-        Xn, Un = reference.evaluate(nodes)
-        Xm, Um = reference.evaluate(mids)
-        rev = slice(None, None, -1)
-        self._per_step = [
-            np.ascontiguousarray(a)
-            for a in (Xn[1:][rev], Un[1:][rev], Xm[rev], Um[rev], Xn[:-1][rev], Un[:-1][rev])
-        ]
-        self._h = np.ascontiguousarray(np.diff(nodes)[rev][:, None])
-        self._n_steps = nodes.size - 1
-        self._idx = idx
-        self.t = t_out
-        self.x_ref, self.u_ref = reference.evaluate(t_out)
-        _, self._B = system.linearize_many(self.x_ref, self.u_ref, pv)
-        self._Bt = np.ascontiguousarray(self._B.transpose(0, 2, 1))
+        self._sweep = RiccatiSweep(system, reference, uniform_grid(T, dt), max_step=max_step, p=pv)
+        self.t = self._sweep.t
+        self.x_ref, self.u_ref = self._sweep.x_ref, self._sweep.u_ref
         xT, uT = (np.asarray(v)[-1] for v in reference.evaluate(np.array([T])))
         fx = system.f(xT, uT, pv)
         if np.max(np.abs(fx)) > 1e-8:
             raise ConfigError(f"the reference does not end at an equilibrium (f = {fx}); the CARE needs one")
         self._AT, self._BT = system.linearize(xT, uT, pv)
-        self._loop = system.kernel("riccati_rk4", lambda: _rk4_step_function(system))
 
     def __call__(self, Q: object, R: object) -> GainSchedule:
         """The gain schedule for ``(Q, R)``.
@@ -137,16 +122,10 @@ class GainSweep:
         terminal = lqr(self._AT, self._BT, Qa, Ra)
         Sa = terminal.S
         Rinv = np.linalg.inv(Ra)
-        _, states, _ = self._loop(
-            Sa.reshape(-1, order="F"),
-            [*self._per_step, self._p, Qa.reshape(-1, order="F"), Rinv.reshape(-1, order="F"), self._h],
-            self._n_steps,
-        )
-        P_nodes = np.concatenate([states[::-1], Sa.reshape(1, -1, order="F")]).reshape(-1, n, n, order="F")
-        P = P_nodes[self._idx]
+        P = self._sweep.solve(Sa, Qa, Rinv)
         if not np.all(np.isfinite(P)):
             raise RiccatiBlowUpError("the Riccati solution blew up (NaN/Inf)")
-        K = -np.einsum("ij,njk,nkl->nil", Rinv, self._Bt, P)
+        K = _gains(system, P, self.x_ref, self.u_ref, self._p, Rinv, symmetric=bool(np.array_equal(Sa, Sa.T)))
         return GainSchedule(
             t=self.t,
             K=K,
