@@ -28,7 +28,7 @@ from .system import System
 
 _Term = tuple[int, tuple[sp.Expr, ...]]  # sign and factors of one printed term
 
-__all__ = ["ChainEquations", "chain_equations", "equations_latex"]
+__all__ = ["ChainEquations", "chain_equations", "equations_latex", "equation_lines"]
 
 _LINK_KEYS = ("L", "a", "m", "J", "d")
 
@@ -403,3 +403,126 @@ def equations_latex(system: System, *, numeric: bool = False, digits: int = 4) -
         r"\end{equation}",
     ]
     return "\n".join(lines) + "\n"
+
+
+# ------------------------------------------------------------------------------------- mathtext
+_MATHTEXT_FIXES = (
+    ("\\operatorname", "\\mathrm"),
+    ("\\nonumber", ""),
+    ("&", ""),
+)
+
+
+def _mathtext(tex: str) -> str:
+    """Rewrite the few constructs of sympy's LaTeX that matplotlib's mathtext does not know."""
+    for old, new in _MATHTEXT_FIXES:
+        tex = tex.replace(old, new)
+    return " ".join(tex.split())
+
+
+def _chunks(terms: tuple[_Term, ...], size: int) -> list[tuple[_Term, ...]]:
+    return [terms[k : k + size] for k in range(0, len(terms), size)] or [terms]
+
+
+def _row_lines(
+    lhs: str, groups: tuple[tuple[_Term, ...], ...], fix: Callable[[sp.Expr], sp.Expr], per_line: int
+) -> str:
+    """``lhs = row`` broken after every ``per_line`` terms; continuation lines start with ``\\qquad``."""
+    lines: list[str] = []
+    for group in groups:
+        for chunk in _chunks(group, per_line):
+            t = _sum_tex(chunk, fix, leading=not lines)
+            if t != "0":
+                lines.append(t)
+    if not lines:
+        lines = ["0"]
+    first = f"{lhs} = {lines[0]}"
+    return "\n".join(_mathtext(s) for s in [first, *(f"\\qquad {s}" for s in lines[1:])])
+
+
+def equation_lines(system: System, *, numeric: bool = False, digits: int = 4, per_line: int = 2) -> list[str]:
+    """The equations of motion of a cart-pendulum system as strings for matplotlib's mathtext.
+
+    The same equations as :func:`equations_latex`, written without ``align`` or ``bmatrix``
+    environments so that each one can be typeset on its own (for instance with
+    :func:`matplotlib.mathtext.math_to_image` after wrapping a line in ``$...$``). In order:
+
+    * for ``n > 1`` links, row ``i`` of the mass-matrix form,
+      ``M_i1 phi_1'' + ... + M_in phi_n'' = f_i``; then the entries ``M_ij = ...`` for ``j >= i``
+      (``M`` is symmetric) and the right-hand sides ``f_i = ...``;
+    * for one link, the single equation ``M_11 phi_1'' = f_1`` with both sides written out;
+    * the state derivative ``d/dt (phi_1, phi_1', ..., x, x') = (phi_1', phi_1'', ..., x', u)``.
+
+    Parameters
+    ----------
+    system : System
+        A member of the cart-pendulum family (``system.info["family"] == "cart_pendulum"``).
+    numeric : bool, optional
+        Substitute the system's parameter values (rounded to ``digits`` significant digits).
+    digits : int, optional
+        Significant digits of the numbers when ``numeric`` is true.
+    per_line : int, optional
+        A long right-hand side is broken after this many terms.
+
+    Returns
+    -------
+    list of str
+        One entry per equation, without the ``$`` delimiters. An entry broken into several lines
+        holds them separated by ``"\\n"``; each line is a complete mathtext expression, the
+        continuation lines starting with ``\\qquad``.
+
+    Raises
+    ------
+    ShapeError
+        If ``system`` is not a cart-pendulum system, or ``digits`` or ``per_line`` is below 1.
+
+    Examples
+    --------
+    >>> from swingup.models import paper_pendulum
+    >>> equation_lines(paper_pendulum())[-1]
+    '\\\\frac{\\\\mathrm{d}}{\\\\mathrm{d}t} \\\\left(\\\\phi_{1}, \\\\dot{\\\\phi}_{1}, x, \\\\dot{x}\\\\right) = \\\\left(\\\\dot{\\\\phi}_{1}, \\\\ddot{\\\\phi}_{1}, \\\\dot{x}, u\\\\right)'
+    """
+    if system.info.get("family") != "cart_pendulum" or "n_links" not in system.info:
+        raise ShapeError(
+            f"equation_lines needs a cart-pendulum system (built by cart_pendulum() or a preset), got {system.name!r}"
+        )
+    n = int(system.info["n_links"])
+    eq = chain_equations(n)
+    missing = [k for k in eq.params if k not in system.param_names]
+    if missing:
+        raise ShapeError(f"system {system.name!r} lacks the cart-pendulum parameters {missing}")
+    if digits < 1 or per_line < 1:
+        raise ShapeError(f"digits and per_line must be >= 1, got {digits} and {per_line}")
+
+    def fix(expr: sp.Expr) -> sp.Expr:
+        if not numeric:
+            return expr
+        vals = system.params
+        return expr.xreplace({s: sp.Float(vals[k], digits) for k, s in eq.params.items()})
+
+    out: list[str] = []
+    if n == 1:
+        lhs = f"\\left({_sum_tex(eq._M_terms[0][0:1], fix)}\\right) {_tex(eq.ddq[0])}"
+        out.append(_row_lines(lhs, eq._f_terms[0], fix, per_line))
+    else:
+        for i in range(n):
+            row = " + ".join(f"M_{{{i + 1}{j + 1}}} {_tex(eq.ddq[j])}" for j in range(n))
+            out.append(_mathtext(f"{row} = f_{{{i + 1}}}"))
+        for i in range(n):
+            for j in range(i, n):
+                out.append(_mathtext(f"M_{{{i + 1}{j + 1}}} = {_sum_tex(eq._M_terms[i][j : j + 1], fix)}"))
+        for i in range(n):
+            out.append(_row_lines(f"f_{{{i + 1}}}", eq._f_terms[i], fix, per_line))
+    states, derivs = [], []
+    for i in range(n):
+        states += [_tex(eq.q[i]), _tex(eq.dq[i])]
+        derivs += [_tex(eq.dq[i]), _tex(eq.ddq[i])]
+    states += [_tex(eq.xc), _tex(eq.dxc)]
+    derivs += [_tex(eq.dxc), _tex(eq.u)]
+    out.append(
+        _mathtext(
+            f"\\frac{{\\mathrm{{d}}}}{{\\mathrm{{d}}t}} \\left({', '.join(states)}\\right)"
+            f" = \\left({', '.join(derivs)}\\right)"
+        )
+    )
+    return out
