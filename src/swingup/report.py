@@ -7,8 +7,11 @@ offline in any browser: no script, no stylesheet or font from the network, every
 * **animation**: every ``*.gif`` (the closed-loop animation), embedded the same way;
 * **tables**: the timings (``timings_s``) and every other table of ``summary.json`` (nested entries are
   flattened to dotted keys), plus tables given by the caller;
-* **equations**: the model's equations of motion as LaTeX source
-  (:func:`swingup.models.latex.equations_latex`), shown verbatim in a ``<pre>`` block;
+* **equations**: the model's equations of motion, one equation per image, typeset offline with
+  matplotlib's mathtext from :func:`swingup.models.latex.equation_lines` and embedded as base64 PNG;
+  the LaTeX source (:func:`swingup.models.latex.equations_latex`) in a collapsible block and the
+  parameter values in a table. An equation mathtext cannot typeset is shown as text. A plant outside
+  the cart-pendulum family gets its right-hand side printed from the CasADi expression instead;
 * **configuration**: ``config.toml`` verbatim (or the ``config`` entry of ``summary.json``).
 
 The file names it looks for are those written by ``swingup run``, ``tune``, ``robust`` and
@@ -19,12 +22,15 @@ from __future__ import annotations
 
 import base64
 import datetime as _dt
+import functools
 import html
 import json
 import math
 import os
 from pathlib import Path
 from typing import Any, Mapping, Sequence
+
+import numpy as np
 
 from .errors import ConfigError, SwingupError
 from .models.system import System
@@ -47,6 +53,11 @@ figure { margin: 1rem 0 2rem 0; }
 figure img { max-width: 100%; height: auto; border: 1px solid #eee; }
 figcaption { color: #555; font-size: 0.9rem; }
 pre { background: #f6f8fa; border: 1px solid #e1e4e8; padding: 0.8rem; overflow-x: auto; font-size: 0.82rem; }
+details { margin: 0.5rem 0 1rem 0; }
+summary { cursor: pointer; color: #444; }
+.equations { margin: 0.5rem 0 1rem 0; }
+img.equation { display: block; margin: 0.35rem 0 0.55rem 0; max-width: 100%; height: auto; }
+pre.equation-text { margin: 0.35rem 0; }
 .ok { color: #137333; font-weight: 600; }
 .fail { color: #b3261e; font-weight: 600; }
 """
@@ -107,22 +118,159 @@ def _caption(path: Path) -> str:
     return path.stem.replace("_", " ")
 
 
+_MATH_SIZE = 13.0  # font size of the typeset equations (pt)
+_MATH_DPI = 200  # rendered at twice the displayed size, for sharp text on high-density screens
+_MATH_COLOR = (29, 29, 31)
+_MATH_FONTSET = "cm"  # Computer Modern, as in a LaTeX document
+_SPEED_LOOP_LINES = (
+    r"u = \dfrac{v_{\mathrm{sp}} - \dot{x}}{\tau}",
+    r"\dot{v}_{\mathrm{sp}} = u_{\mathrm{sp}}",
+)
+_SPEED_LOOP_LATEX = (
+    "% With the rig's speed loop: the cart acceleration u follows the set-point v_sp, the integral of the input.\n"
+    "\\begin{equation}\n"
+    "  u = \\frac{v_{\\mathrm{sp}} - \\dot{x}}{\\tau}, \\qquad \\dot{v}_{\\mathrm{sp}} = u_{\\mathrm{sp}}\n"
+    "\\end{equation}\n"
+)
+
+
+@functools.lru_cache(maxsize=1)
+def _math_parser() -> Any:
+    """One mathtext parser for all equations (it caches the parsed expressions)."""
+    from matplotlib.mathtext import MathTextParser
+
+    return MathTextParser("agg")
+
+
+def _math_png(equation: str, *, size: float = _MATH_SIZE, dpi: int = _MATH_DPI) -> tuple[bytes, int, int]:
+    """Typeset one equation with matplotlib's mathtext into a transparent PNG.
+
+    Parameters
+    ----------
+    equation : str
+        Mathtext without the ``$`` delimiters; lines separated by ``"\\n"`` are stacked.
+    size : float
+        Font size (pt).
+    dpi : int
+        Resolution of the image.
+
+    Returns
+    -------
+    bytes, int, int
+        The PNG and its width and height in pixels.
+
+    Raises
+    ------
+    ValueError
+        If mathtext cannot parse a line.
+    """
+    import io
+
+    from matplotlib.font_manager import FontProperties
+    from PIL import Image
+
+    parser = _math_parser()
+    prop = FontProperties(size=size, math_fontfamily=_MATH_FONTSET)
+    rows = []
+    for line in equation.split("\n"):
+        if not line.strip():
+            continue
+        parsed = parser.parse(f"${line}$", dpi=dpi, prop=prop)
+        rows.append(np.asarray(parsed.image, dtype=np.uint8))
+    if not rows:
+        raise ValueError("empty equation")
+    px = size * dpi / 72.0
+    pad, gap = round(0.15 * px), round(0.3 * px)
+    width = max(r.shape[1] for r in rows) + 2 * pad
+    height = sum(r.shape[0] for r in rows) + gap * (len(rows) - 1) + 2 * pad
+    alpha = np.zeros((height, width), dtype=np.uint8)
+    y = pad
+    for r in rows:
+        alpha[y : y + r.shape[0], pad : pad + r.shape[1]] = r
+        y += r.shape[0] + gap
+    rgba = np.empty((height, width, 4), dtype=np.uint8)
+    rgba[..., :3] = _MATH_COLOR
+    rgba[..., 3] = alpha
+    buf = io.BytesIO()
+    Image.fromarray(rgba, "RGBA").save(buf, format="PNG")
+    return buf.getvalue(), width, height
+
+
+def _equation_html(equation: str) -> str:
+    """An ``<img>`` of the typeset equation, or the equation as text when mathtext fails on it."""
+    try:
+        png, width, height = _math_png(equation)
+    except Exception:  # noqa: BLE001 - any failure of the typesetting shows the source instead
+        return f'<pre class="equation-text">{html.escape(equation)}</pre>'
+    uri = "data:image/png;base64," + base64.b64encode(png).decode("ascii")
+    alt = html.escape(" ".join(equation.split()), quote=True)
+    return (
+        f'<img class="equation" alt="{alt}" title="{alt}" width="{(width + 1) // 2}" '
+        f'height="{(height + 1) // 2}" src="{uri}">'
+    )
+
+
+def _params_table(system: System) -> str:
+    rows = [(k, float(v)) for k, v in system.params.items()]
+    return "<h3>Parameters</h3>" + _table(rows, ("parameter", "value")) if rows else ""
+
+
+def _rhs_text(system: System) -> str:
+    lines = [
+        f"state      ({', '.join(system.state_names)})",
+        f"input      ({', '.join(system.input_names)})",
+        f"parameters ({', '.join(system.param_names)})",
+        "",
+    ]
+    lines += [f"d{name}/dt = {system.f_expr[i]}" for i, name in enumerate(system.state_names)]
+    return "\n".join(lines)
+
+
 def _equations(system: System | None) -> str | None:
+    """The body of the "Model equations" section (``None`` without a system)."""
     if system is None:
         return None
     try:
-        from .models.latex import equations_latex
+        from .models.actuator import base_model, is_speed_loop_model
+        from .models.latex import equation_lines, equations_latex
 
-        base = system
-        if system.info.get("actuator") == "speed_loop":
-            from .models.actuator import base_model
-
-            base = base_model(system)
-        return equations_latex(base)
-    except (SwingupError, ImportError, KeyError, ValueError):
-        names = ", ".join(system.state_names)
-        rows = "\n".join(f"d{n}/dt = {system.f_expr[i]}" for i, n in enumerate(system.state_names))
-        return f"% state ({names})\n{rows}"
+        speed_loop = is_speed_loop_model(system)
+        base = base_model(system) if speed_loop else system
+        lines = equation_lines(base)
+        latex = equations_latex(base)
+        n = int(base.info["n_links"])
+    except (SwingupError, ImportError, KeyError, ValueError, TypeError):
+        return (
+            '<p class="fallback">This plant is not a member of the cart-pendulum family, so its equations are '
+            "not typeset: the right-hand side <code>dx/dt = f(x, u, p)</code> below is printed from the "
+            "CasADi expression.</p>"
+            f'<pre class="rhs">{html.escape(_rhs_text(system))}</pre>' + _params_table(system)
+        )
+    intro = (
+        f"Equations of motion of {html.escape(repr(base.name))}: {n}-link pendulum on a cart driven by its "
+        "acceleration <i>u</i>; absolute link angles from the upright vertical, joint damping on the relative rates."
+    )
+    if n > 1:
+        intro += " The mass matrix <i>M</i> is symmetric (<i>M</i><sub>ji</sub> = <i>M</i><sub>ij</sub>)."
+    parts = [f"<p>{intro}</p>", '<div class="equations">', *(_equation_html(e) for e in lines), "</div>"]
+    if speed_loop:
+        parts += [
+            (
+                "<p>With the rig's speed loop, the cart acceleration <i>u</i> follows the speed set-point "
+                "<i>v</i><sub>sp</sub> (time constant &tau;), the integral of the model's input "
+                "<i>u</i><sub>sp</sub>:</p>"
+            ),
+            '<div class="equations">',
+            *(_equation_html(e) for e in _SPEED_LOOP_LINES),
+            "</div>",
+        ]
+        latex += _SPEED_LOOP_LATEX
+    parts.append(_params_table(system))
+    parts.append(
+        "<details><summary>LaTeX source (needs <code>amsmath</code>)</summary>"
+        f'<pre class="latex">{html.escape(latex)}</pre></details>'
+    )
+    return "".join(parts)
 
 
 def render_report(
@@ -199,14 +347,7 @@ def render_report(
         )
         sections.append(("animation", "Animation", anim))
     if eq:
-        sections.append(
-            (
-                "equations",
-                "Model equations",
-                "<p>Equations of motion of the plant (LaTeX source, <code>amsmath</code>).</p>"
-                f"<pre class=\"latex\">{html.escape(eq)}</pre>",
-            )
-        )
+        sections.append(("equations", "Model equations", eq))
     if config_text:
         sections.append(("configuration", "Configuration", f"<pre>{html.escape(config_text)}</pre>"))
     other = {k: summary[k] for k in ("files", "versions") if isinstance(summary.get(k), Mapping)}

@@ -16,6 +16,7 @@ built from them, to compare the two derivations); :func:`equations_latex` prints
 from __future__ import annotations
 
 import numbers
+import re
 from dataclasses import dataclass, field
 from functools import lru_cache
 from typing import Callable, Mapping
@@ -413,11 +414,27 @@ _MATHTEXT_FIXES = (
 )
 
 
+_ONE_TOKEN = re.compile(r"([_^])\{([A-Za-z0-9])\}")
+_TRIG_ARG = re.compile(r"\\(sin|cos)\{\(([^{}()]*)\)\}")
+_OP_AFTER_FACTOR = re.compile(r"(?<=[A-Za-z0-9})]) \\(sin|cos)\b")
+
+
 def _mathtext(tex: str) -> str:
-    """Rewrite the few constructs of sympy's LaTeX that matplotlib's mathtext does not know."""
+    """Rewrite sympy's LaTeX of one line for matplotlib's mathtext.
+
+    The constructs mathtext does not know are replaced; then, as mathtext's parser is slow on
+    groups, ``x_{1}`` becomes ``x_1`` and, in a line without fractions (where no delimiter needs
+    to grow), ``\\left( .. \\right)`` become plain parentheses and ``\\sin{(a)}`` becomes ``\\sin(a)``.
+    A thin space goes before ``\\sin`` and ``\\cos`` after a factor, as in LaTeX.
+    """
     for old, new in _MATHTEXT_FIXES:
         tex = tex.replace(old, new)
-    return " ".join(tex.split())
+    tex = _ONE_TOKEN.sub(r"\1\2", " ".join(tex.split()))
+    if "frac" not in tex:
+        tex = tex.replace("\\left(", "(").replace("\\right)", ")")
+        tex = _TRIG_ARG.sub(lambda m: f"\\{m.group(1)}({m.group(2).strip()})", tex)
+    # mathtext puts no space before an operator name that follows a factor (LaTeX puts a thin one).
+    return _OP_AFTER_FACTOR.sub(lambda m: f" \\,\\{m.group(1)}", tex)
 
 
 def _chunks(terms: tuple[_Term, ...], size: int) -> list[tuple[_Term, ...]]:
@@ -427,13 +444,25 @@ def _chunks(terms: tuple[_Term, ...], size: int) -> list[tuple[_Term, ...]]:
 def _row_lines(
     lhs: str, groups: tuple[tuple[_Term, ...], ...], fix: Callable[[sp.Expr], sp.Expr], per_line: int
 ) -> str:
-    """``lhs = row`` broken after every ``per_line`` terms; continuation lines start with ``\\qquad``."""
-    lines: list[str] = []
+    """``lhs = row`` in lines of at most ``per_line`` terms; continuation lines start with ``\\qquad``.
+
+    The groups of terms (centripetal, forcing, damping) are kept together on a line where they fit.
+    """
+    packed: list[tuple[_Term, ...]] = []
+    current: tuple[_Term, ...] = ()
     for group in groups:
         for chunk in _chunks(group, per_line):
-            t = _sum_tex(chunk, fix, leading=not lines)
-            if t != "0":
-                lines.append(t)
+            if current and len(current) + len(chunk) > per_line:
+                packed.append(current)
+                current = ()
+            current += chunk
+    if current:
+        packed.append(current)
+    lines: list[str] = []
+    for terms in packed:
+        t = _sum_tex(terms, fix, leading=not lines)
+        if t != "0":
+            lines.append(t)
     if not lines:
         lines = ["0"]
     first = f"{lhs} = {lines[0]}"
@@ -478,9 +507,12 @@ def equation_lines(system: System, *, numeric: bool = False, digits: int = 4, pe
 
     Examples
     --------
-    >>> from swingup.models import paper_pendulum
-    >>> equation_lines(paper_pendulum())[-1]
-    '\\\\frac{\\\\mathrm{d}}{\\\\mathrm{d}t} \\\\left(\\\\phi_{1}, \\\\dot{\\\\phi}_{1}, x, \\\\dot{x}\\\\right) = \\\\left(\\\\dot{\\\\phi}_{1}, \\\\ddot{\\\\phi}_{1}, \\\\dot{x}, u\\\\right)'
+    >>> from swingup.models import triple_pendulum
+    >>> lines = equation_lines(triple_pendulum())
+    >>> print(lines[0])
+    M_{11} \\ddot{\\phi}_1 + M_{12} \\ddot{\\phi}_2 + M_{13} \\ddot{\\phi}_3 = f_1
+    >>> print(lines[3])
+    M_{11} = J_1 + m_1 a_1^2 + L_1^2 (m_2 + m_3)
     """
     if system.info.get("family") != "cart_pendulum" or "n_links" not in system.info:
         raise ShapeError(
@@ -521,7 +553,7 @@ def equation_lines(system: System, *, numeric: bool = False, digits: int = 4, pe
     derivs += [_tex(eq.dxc), _tex(eq.u)]
     out.append(
         _mathtext(
-            f"\\frac{{\\mathrm{{d}}}}{{\\mathrm{{d}}t}} \\left({', '.join(states)}\\right)"
+            f"\\dfrac{{\\mathrm{{d}}}}{{\\mathrm{{d}}t}} \\left({', '.join(states)}\\right)"
             f" = \\left({', '.join(derivs)}\\right)"
         )
     )
