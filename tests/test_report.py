@@ -1,7 +1,9 @@
-"""report.html: self-contained, rendered in headless Chromium without console errors, figures shown."""
+"""report.html: self-contained, rendered in headless Chromium without console errors, figures and equations shown."""
 
 from __future__ import annotations
 
+import base64
+import io
 import json
 import re
 import shutil
@@ -13,7 +15,8 @@ import pytest
 from PIL import Image
 
 from swingup.cli import main
-from swingup.models import paper_pendulum
+from swingup.models import paper_pendulum, triple_pendulum
+from swingup.models.latex import equation_lines
 from swingup.report import flatten, render_report, write_report
 
 CHROMIUM = next((shutil.which(n) for n in ("chromium", "chromium-browser", "google-chrome") if shutil.which(n)), None)
@@ -23,9 +26,14 @@ _PROBE = """
 window.__errors = [];
 window.addEventListener("error", function (e) { window.__errors.push(String(e.message || e.type)); }, true);
 window.addEventListener("load", function () {
-  var imgs = Array.prototype.slice.call(document.images);
+  var all = Array.prototype.slice.call(document.images);
+  var imgs = all.filter(function (i) { return !i.classList.contains("equation"); });
+  var eqs = all.filter(function (i) { return i.classList.contains("equation"); });
   var info = {n: imgs.length, widths: imgs.map(function (i) { return i.naturalWidth; }),
-              complete: imgs.every(function (i) { return i.complete; }), errors: window.__errors};
+              eq_widths: eqs.map(function (i) { return i.naturalWidth; }),
+              eq_heights: eqs.map(function (i) { return i.naturalHeight; }),
+              eq_shown: eqs.map(function (i) { return i.getBoundingClientRect().width; }),
+              complete: all.every(function (i) { return i.complete; }), errors: window.__errors};
   document.title = "PROBE " + JSON.stringify(info);
 });
 </script>
@@ -55,7 +63,9 @@ def test_report_is_self_contained(tmp_path):
     out = _folder(tmp_path)
     path = write_report(out, system=paper_pendulum())
     text = path.read_text()
-    assert text.count("data:image/png;base64,") == 2 and text.count("data:image/gif;base64,") == 1
+    n_eq = len(equation_lines(paper_pendulum()))
+    assert text.count('<img class="figure"') == 2 and text.count('<img class="equation"') == n_eq
+    assert text.count("data:image/png;base64,") == 2 + n_eq and text.count("data:image/gif;base64,") == 1
     assert not re.search(r"""(src|href)\s*=\s*["']?(https?:)?//""", text)  # nothing from the network
     assert "<script" not in text and "@import" not in text
     assert "\\ddot" in text or "\\begin" in text  # the LaTeX equations
@@ -109,6 +119,23 @@ def test_report_renders_in_headless_chromium(tmp_path):
     assert info["errors"] == [] and _console_errors(stderr) == []
     assert info["n"] == 3 and info["complete"]
     assert info["widths"] == [320, 330, 64]  # PNG figures and the GIF decoded
+    assert len(info["eq_widths"]) == len(equation_lines(paper_pendulum()))
+    assert all(w > 0 for w in info["eq_widths"]) and all(h > 0 for h in info["eq_heights"])
+
+
+@pytest.mark.skipif(CHROMIUM is None, reason="chromium is not installed (apt-get install chromium)")
+def test_triple_equations_render_in_headless_chromium(tmp_path):
+    out = _folder(tmp_path)
+    path = write_report(out, system=triple_pendulum())
+    info, stderr = _render(path, tmp_path)
+    assert info["errors"] == [] and _console_errors(stderr) == [] and info["complete"]
+    assert info["n"] == 3  # the figures and the animation, as before
+    pngs = re.findall(r'<img class="equation"[^>]*src="data:image/png;base64,([^"]+)"', path.read_text())
+    assert len(info["eq_widths"]) == len(pngs) == len(equation_lines(triple_pendulum())) == 13
+    assert all(w > 0 for w in info["eq_widths"]) and all(h > 0 for h in info["eq_heights"])
+    sizes = [Image.open(io.BytesIO(base64.b64decode(b))).size for b in pngs]
+    assert info["eq_widths"] == [w for w, _ in sizes]  # the browser decoded the PNGs themselves
+    assert all(0 < shown <= w for shown, w in zip(info["eq_shown"], info["eq_widths"]))  # laid out, at most 1:1
 
 
 @pytest.mark.skipif(CHROMIUM is None, reason="chromium is not installed (apt-get install chromium)")
@@ -122,5 +149,6 @@ def test_swingup_run_writes_a_report_that_renders(tmp_path, capsys):
     assert info["errors"] == [] and _console_errors(stderr) == []
     pngs = sorted(out.glob("*.png"))
     assert info["n"] == len(pngs) >= 3
+    assert len(info["eq_widths"]) == len(equation_lines(paper_pendulum())) and all(w > 0 for w in info["eq_widths"])
     assert all(w > 0 for w in info["widths"])
     assert np.all(np.array(info["widths"]) == [Image.open(p).size[0] for p in pngs])
