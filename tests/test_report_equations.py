@@ -111,8 +111,10 @@ def test_user_plant_falls_back_to_the_casadi_expression(tmp_path):
     rhs = re.search(r'<pre class="rhs">(.*?)</pre>', section, re.DOTALL)
     assert rhs is not None
     body = html_lib.unescape(rhs.group(1))
-    assert "state      (q, dq)" in body and "dq/dt = " in body and "dq/dt = dq" not in body
-    assert "k" in body and "<td>k</td>" in section
+    assert "state      (q, dq)" in body and "\ndq/dt = dq\n" in body  # in the names of the states
+    ddq = body.splitlines()[-1]
+    assert ddq.startswith("ddq/dt = ") and all(n in ddq for n in ("F", "k", "c", "q", "dq")) and "x_0" not in ddq
+    assert "<td>k</td>" in section
 
 
 def test_a_line_mathtext_cannot_typeset_is_shown_as_text(tmp_path, monkeypatch):

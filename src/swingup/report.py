@@ -215,14 +215,29 @@ def _params_table(system: System) -> str:
     return "<h3>Parameters</h3>" + _table(rows, ("parameter", "value")) if rows else ""
 
 
+def _named_rhs(system: System) -> Any:
+    """``system.f_expr`` written in symbols named after the states, inputs and parameters."""
+    import casadi as ca
+
+    old = [system.x_sym, system.u_sym, system.p_sym]
+    new = [ca.vertcat(*(ca.SX.sym(n) for n in names)) for names in (system.state_names, system.input_names, system.param_names)]
+    keep = [k for k in range(3) if old[k].numel() > 0 and old[k].shape == new[k].shape]
+    return ca.substitute([system.f_expr], [old[k] for k in keep], [new[k] for k in keep])[0]
+
+
 def _rhs_text(system: System) -> str:
+    """The right-hand side printed from the CasADi expression, one line per state."""
+    try:
+        f = _named_rhs(system)
+    except Exception:  # noqa: BLE001 - print the expression as stored when the renaming fails
+        f = system.f_expr
     lines = [
         f"state      ({', '.join(system.state_names)})",
         f"input      ({', '.join(system.input_names)})",
         f"parameters ({', '.join(system.param_names)})",
         "",
     ]
-    lines += [f"d{name}/dt = {system.f_expr[i]}" for i, name in enumerate(system.state_names)]
+    lines += [f"d{name}/dt = {f[i]}" for i, name in enumerate(system.state_names)]
     return "\n".join(lines)
 
 
