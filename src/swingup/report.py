@@ -119,7 +119,8 @@ def _caption(path: Path) -> str:
 
 
 _MATH_SIZE = 13.0  # font size of the typeset equations (pt)
-_MATH_DPI = 200  # rendered at twice the displayed size, for sharp text on high-density screens
+_MATH_DPI = 200
+_MATH_OVERSAMPLE = 2  # the images are shown at half their pixel size: sharp on high-density screens
 _MATH_COLOR = (29, 29, 31)
 _MATH_FONTSET = "cm"  # Computer Modern, as in a LaTeX document
 _SPEED_LOOP_LINES = (
@@ -205,8 +206,8 @@ def _equation_html(equation: str) -> str:
     uri = "data:image/png;base64," + base64.b64encode(png).decode("ascii")
     alt = html.escape(" ".join(equation.split()), quote=True)
     return (
-        f'<img class="equation" alt="{alt}" title="{alt}" width="{(width + 1) // 2}" '
-        f'height="{(height + 1) // 2}" src="{uri}">'
+        f'<img class="equation" alt="{alt}" title="{alt}" width="{-(-width // _MATH_OVERSAMPLE)}" '
+        f'height="{-(-height // _MATH_OVERSAMPLE)}" src="{uri}">'
     )
 
 
