@@ -17,8 +17,11 @@
     [sensors]
     angle_counts = 2048          # counts per revolution of every joint encoder
     cart_resolution = 1e-5       # metres per count of the cart encoder
-    velocity = "backward"        # "backward", "filtered" or "exact"
+    velocity = "backward"        # "backward", "filtered", "kalman" or "exact"
     filter_tc = 0.005            # time constant of "filtered" (s)
+    kalman_accel_angle = 20.0    # "kalman": unmodelled angular acceleration of each link, std (rad/s^2)
+    kalman_accel_cart = 5.0      # "kalman": unmodelled cart acceleration, std (m/s^2)
+    kalman_tau = 0.01            # "kalman": speed loop in the filter's model of a plain design (s)
     delay = 0                    # samples
     angle_noise = 0.0            # rad (standard deviation)
     cart_noise = 0.0             # m
@@ -105,16 +108,22 @@ class SensorsConfig:
 
     angle_counts: int | None = None
     cart_resolution: float | None = None
-    velocity: Literal["exact", "backward", "filtered"] | None = None
+    velocity: Literal["exact", "backward", "filtered", "kalman"] | None = None
     filter_tc: float | None = None
     delay: int | None = None
     angle_noise: float | None = None
     cart_noise: float | None = None
+    kalman_accel_angle: float | None = None
+    kalman_accel_cart: float | None = None
+    kalman_tau: float | None = None
 
     def __post_init__(self) -> None:
         _pos(self.angle_counts, "angle_counts")
         _pos(self.cart_resolution, "cart_resolution")
         _pos(self.filter_tc, "filter_tc")
+        _pos(self.kalman_accel_angle, "kalman_accel_angle")
+        _pos(self.kalman_accel_cart, "kalman_accel_cart")
+        _pos(self.kalman_tau, "kalman_tau")
         if self.delay is not None and self.delay < 0:
             raise ConfigError(f"delay must be >= 0 samples, got {self.delay}")
         _nonneg(self.angle_noise, "angle_noise")
@@ -208,11 +217,18 @@ def scenario_from_config(cfg: Any, *, rig_defaults: bool = True, engine: str | N
     kind = pc.drive or ("speed_loop" if rig_defaults else "ideal")
     drive = Drive(kind=kind, tau=pc.tau if pc.tau is not None else 0.01, v_max=pc.v_max, a_max=pc.a_max)
     base = Sensors.paper_rig() if rig_defaults else Sensors()
-    skw = {k: getattr(sc, k) for k in ("angle_counts", "cart_resolution", "velocity", "filter_tc", "delay", "angle_noise", "cart_noise")}
+    keys = (
+        "angle_counts", "cart_resolution", "velocity", "filter_tc", "delay", "angle_noise", "cart_noise",
+        "kalman_accel_angle", "kalman_accel_cart", "kalman_tau",
+    )
+    skw = {k: getattr(sc, k) for k in keys}
     skw = {k: v for k, v in skw.items() if v is not None}
     from dataclasses import asdict, replace
 
     sensors = replace(base, **skw) if skw else base
+    given = [k for k in skw if k.startswith("kalman_")]
+    if given and sensors.velocity != "kalman":
+        raise ConfigError(f"[sensors] {', '.join(given)} apply to velocity = \"kalman\" only (velocity is {sensors.velocity!r})")
     crit_kw = {k: getattr(xc, k) for k in ("angle_tol", "position_tol", "rate_tol", "window") if getattr(xc, k) is not None}
     dist = tuple(Disturbance(**asdict(d)) for d in (xc.disturbances or ()))
     return Scenario(

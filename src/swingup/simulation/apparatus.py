@@ -14,7 +14,8 @@ state and applies its acceleration exactly. The paper's rig (its Figs. 2-5) does
   positions: ``backward`` differences as on the paper's rig, ``filtered``: the backward difference
   through a first-order low pass of time constant ``filter_tc`` (the usual "filtered derivative"
   ``s / (T_f s + 1)`` in its exact discretisation, which trades a lag of ``T_f`` for suppressing the
-  quantisation spikes of a backward difference, ``count / dt`` high), or ``exact`` (the true rates);
+  quantisation spikes of a backward difference, ``count / dt`` high), ``kalman`` (an extended Kalman
+  filter on the design model, below), or ``exact`` (the true rates);
 * **mismatch** and **disturbances** (:class:`Scenario`): plant parameters relative to the design's,
   an initial offset, velocity jumps (impulsive pushes) and added accelerations (step disturbances).
 
@@ -25,6 +26,50 @@ function (:func:`apparatus_step_function`): measure, estimate, control, integrat
 
 Timing within a period ``[t_k, t_k+1)``: the encoders are read at ``t_k``; with ``delay = d`` the
 controller gets the reading of ``t_{k-d}``; the command ``u_k`` is held over the period.
+
+The ``kalman`` estimator
+------------------------
+A difference of quantised positions is noisy (one count over one period: 3 rad/s for a 2048-count
+encoder at 1 ms) and a low pass on it lags; both feed the controller wrong rates. The estimator that
+uses everything known instead is a Kalman filter on the model the controller was designed on: the
+rates follow from the dynamics and the commanded input, and the encoders only correct the drift.
+It is an *extended* Kalman filter rather than one linearised along the reference because the
+linearisation point then follows the estimate: a run pushed away from the reference (a large offset,
+a push, the start of a failure) keeps a consistent model, and the filter needs no per-step tables
+(it is the same code for every design). For ``2N + 2 <= 8`` states the covariance update is a few
+thousand floating-point operations per period, compiled into the step like the rest.
+
+* **model**: the design's :class:`~swingup.models.system.System` at the design's (nominal)
+  parameters -- not the plant's, which the controller does not know. Input: the commanded ``u``
+  (known exactly). For a design on the speed-loop model (actuator-aware) the filter's model is the
+  drive as well: the cart acceleration is ``(vsp - dx) / tau`` with the design's ``tau`` and the
+  controller's own set-point ``vsp``; a plain design is filtered on the acceleration model
+  (``u`` is the cart acceleration). ``Sensors.kalman_tau`` puts the speed loop (with that ``tau``)
+  into the filter of a plain design too.
+* **prediction** from ``t_{k-1}`` to ``t_k``: the mean by one RK4 step of the model with ``u_{k-1}``
+  held (the plant's own integrator), the covariance ``P <- F P F' + Q`` with
+  ``F = I + A dt + (A dt)^2 / 2``, ``A = df/dx`` at the previous estimate (the second-order
+  transition matrix; its error ``(|A| dt)^3 / 6`` is far below the uncertainty it propagates).
+* **process noise** ``Q`` (the tunables): an unmodelled cart acceleration, constant over a period,
+  of standard deviation ``kalman_accel_cart`` (m/s^2), entering through the input direction
+  ``B = df/da`` (so it moves the links as a real cart acceleration would: a drive lag or a wrong
+  ``tau`` is of this kind), and an independent unmodelled angular acceleration of each link of
+  standard deviation ``kalman_accel_angle`` (rad/s^2; parameter mismatch). A term ``w`` held over
+  ``dt`` enters the state as ``g w`` with ``g = B dt + A B dt^2 / 2``. Larger values trust the
+  encoders more (less lag after a model error, more quantisation noise in the rates).
+* **correction** with the raw encoder readings, one at a time (their errors are independent): the
+  relative angle of every joint (the reading of its encoder) and the cart position, of variance
+  ``q^2 / 12 + sigma^2`` (``q`` one count, uniform rounding error; ``sigma`` the configured white
+  noise; a floor of ``1e-14`` keeps exact sensors well posed); Joseph form, so ``P`` stays
+  symmetric positive semi-definite.
+* **start**: the positions of the first reading, the rates zero (the rig starts at rest) with a
+  standard deviation of :data:`KALMAN_RATE0_STD`.
+* **delay**: with ``delay = d`` the filter runs ``d`` samples behind, on the delayed readings, and
+  the controller gets its estimate predicted forward over the last ``d`` commands (mean only), an
+  estimate of the state now rather than of the state ``d`` samples ago.
+
+The carried estimator memory (``vest``) is ``[x_post (n), P (n (n + 1) / 2, packed lower triangle),
+u history (d + 1), vsp history (d + 1)]``. Everything is deterministic (no random draws).
 """
 
 from __future__ import annotations
@@ -60,6 +105,10 @@ __all__ = [
     "apparatus_for",
     "sensor_step_function",
     "run_sensors",
+    "estimator_model",
+    "ESTIMATOR_MODELS",
+    "KALMAN_RATE0_STD",
+    "KALMAN_VARIANCE_FLOOR",
 ]
 
 DIVERGENCE_BOUND = 1e6
@@ -69,8 +118,18 @@ even while its numbers stay finite); no state of a real cart pendulum comes near
 DRIVES = ("ideal", "speed_loop")
 """``ideal``: ``u`` is the cart acceleration; ``speed_loop``: ``u`` integrates to ``vsp``, lag ``tau``."""
 
-VELOCITY_ESTIMATORS = ("exact", "backward", "filtered")
-"""How the controller gets the rates: the true values, backward differences, filtered differences."""
+VELOCITY_ESTIMATORS = ("exact", "backward", "filtered", "kalman")
+"""How the controller gets the rates: the true values, backward differences, filtered differences, an
+extended Kalman filter on the design model."""
+
+ESTIMATOR_MODELS = ("accel", "speed_loop")
+"""The drive in the ``kalman`` filter's model: ``u`` is the cart acceleration, or the speed loop."""
+
+KALMAN_RATE0_STD = 0.1
+"""Standard deviation of the ``kalman`` filter's initial rates (rad/s, m/s): the rig starts at rest."""
+
+KALMAN_VARIANCE_FLOOR = 1e-14
+"""Added to every measurement variance of the ``kalman`` filter (exact sensors have none)."""
 
 
 def _positive_or_none(value: float | None, what: str) -> float | None:
@@ -126,10 +185,19 @@ class Sensors:
         Counts per revolution of every joint encoder (``None``: exact angles).
     cart_resolution : float, optional
         Metres per count of the cart encoder (``None``: exact position).
-    velocity : {"exact", "backward", "filtered"}
+    velocity : {"exact", "backward", "filtered", "kalman"}
         Velocity estimator (see the module notes).
     filter_tc : float
         Time constant of the ``filtered`` estimator (s).
+    kalman_accel_angle : float
+        ``kalman``: standard deviation of the unmodelled angular acceleration of each link (rad/s^2),
+        constant over a period.
+    kalman_accel_cart : float
+        ``kalman``: standard deviation of the unmodelled cart acceleration (m/s^2), entering the
+        model through its input (it moves the links too).
+    kalman_tau : float, optional
+        ``kalman``: put the speed loop with this time constant (s) into the filter's model of a
+        plain design (default: the design's model; an actuator-aware design brings its own ``tau``).
     delay : int
         Measurement delay in samples (control periods).
     angle_noise, cart_noise : float
@@ -144,6 +212,9 @@ class Sensors:
     delay: int = 0
     angle_noise: float = 0.0
     cart_noise: float = 0.0
+    kalman_accel_angle: float = 20.0
+    kalman_accel_cart: float = 5.0
+    kalman_tau: float | None = None
 
     def __post_init__(self) -> None:
         if self.angle_counts is not None:
@@ -163,6 +234,14 @@ class Sensors:
             if not (math.isfinite(v) and v >= 0):
                 raise ConfigError(f"{k} must be >= 0, got {v}")
             object.__setattr__(self, k, v)
+        for k in ("kalman_accel_angle", "kalman_accel_cart"):
+            v = getattr(self, k)
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or not (math.isfinite(v) and v > 0):
+                raise ConfigError(
+                    f"{k} (process noise of the kalman estimator, a standard deviation) must be a positive number, got {v!r}"
+                )
+            object.__setattr__(self, k, float(v))
+        object.__setattr__(self, "kalman_tau", _positive_or_none(self.kalman_tau, "kalman_tau"))
 
     @classmethod
     def paper_rig(cls, **kw: Any) -> "Sensors":
@@ -350,9 +429,79 @@ class _Layout:
 def _layout(plant: System, n_ctrl: int, velocity: str, delay: int) -> _Layout:
     pos, vel = _mechanical_layout(plant)
     nq = len(pos)
+    n = plant.n_states
     nb = 2 * nq if velocity == "exact" else nq
-    nv = nq if velocity == "filtered" else 0
-    return _Layout(plant.n_states, nq, tuple(pos), tuple(vel), n_ctrl, velocity, int(delay), nb, nv)
+    if velocity == "filtered":
+        nv = nq
+    elif velocity == "kalman":  # x_post, packed P, u and vsp histories
+        nv = n + n * (n + 1) // 2 + 2 * (int(delay) + 1)
+    else:
+        nv = 0
+    return _Layout(n, nq, tuple(pos), tuple(vel), n_ctrl, velocity, int(delay), nb, nv)
+
+
+def _tri(n: int) -> list[tuple[int, int]]:
+    """The packed lower triangle of an ``n x n`` symmetric matrix, column by column."""
+    return [(i, j) for j in range(n) for i in range(j, n)]
+
+
+def estimator_model(plant: System, sensors: Sensors, *, aware_tau: float | None = None) -> tuple[str, float]:
+    """The drive in the ``kalman`` filter's model and its ``tau``: ``("accel", 1.0)`` or ``("speed_loop", tau)``.
+
+    Parameters
+    ----------
+    plant : System
+        The design model; a speed-loop model (:func:`~swingup.models.actuator.with_speed_loop`)
+        brings its ``tau``.
+    sensors : Sensors
+        ``sensors.kalman_tau`` overrides the design's choice.
+    aware_tau : float, optional
+        ``tau`` of an actuator-aware controller whose ``plant`` is given without the speed loop.
+    """
+    from ..models.actuator import is_speed_loop_model
+
+    if sensors.kalman_tau is not None:
+        return "speed_loop", float(sensors.kalman_tau)
+    if is_speed_loop_model(plant):
+        return "speed_loop", float(plant.params["tau"])
+    if aware_tau is not None:
+        return "speed_loop", float(aware_tau)
+    return "accel", 1.0
+
+
+def kalman_measurement_variance(sensors: Sensors, nq: int) -> np.ndarray:
+    """Variance of every raw encoder reading (joints, then the cart): ``q^2 / 12 + sigma^2`` plus the floor."""
+    q = np.full(nq, sensors.angle_resolution)
+    q[-1] = sensors.cart_resolution or 0.0
+    sd = np.full(nq, sensors.angle_noise)
+    sd[-1] = sensors.cart_noise
+    return q * q / 12.0 + sd * sd + KALMAN_VARIANCE_FLOOR
+
+
+def kalman_process_std(sensors: Sensors, nq: int) -> np.ndarray:
+    """Standard deviations of the unmodelled accelerations: every link, then the cart."""
+    out = np.full(nq, sensors.kalman_accel_angle)
+    out[-1] = sensors.kalman_accel_cart
+    return out
+
+
+def _kalman_memory(lay: _Layout, y0: np.ndarray, vsp0: float, r: np.ndarray) -> np.ndarray:
+    """The ``kalman`` memory at the start: positions of the first reading, rates zero, at rest."""
+    n, nq = lay.n, lay.nq
+    xe = np.zeros(n)
+    P = np.zeros((n, n))
+    for j, i in enumerate(lay.pos):
+        xe[i] = y0[j]
+        P[lay.vel[j], lay.vel[j]] = KALMAN_RATE0_STD**2
+    # absolute angles are sums of joint readings: cov(phi_a, phi_b) = sum of the joint variances up to min(a, b)
+    links = list(lay.pos[: nq - 1])
+    for a, ia in enumerate(links):
+        for b, ib in enumerate(links):
+            P[ia, ib] = float(np.sum(r[: min(a, b) + 1]))
+    P[lay.pos[-1], lay.pos[-1]] = r[-1]
+    packed = np.array([P[i, j] for i, j in _tri(n)])
+    d1 = lay.delay + 1
+    return np.concatenate([xe, packed, np.zeros(d1), np.full(d1, float(vsp0))])
 
 
 # ------------------------------------------------------------------------------------- symbolic parts
@@ -379,6 +528,117 @@ def _measure(lay: _Layout, x: ca.SX, noise: ca.SX, res: ca.SX) -> ca.SX:
     return ca.vertcat(*out)
 
 
+@dataclass(frozen=True)
+class _KalmanInputs:
+    """The symbolic inputs of the ``kalman`` estimator."""
+
+    plant: System
+    model: str  # ESTIMATOR_MODELS
+    p: ca.SX  # design parameters
+    tau: ca.SX  # tau of the speed loop in the model
+    q: ca.SX  # (nq,) unmodelled acceleration std: links, cart
+    r: ca.SX  # (nq,) variances of the raw readings: joints, cart
+
+
+def _kalman_model(plant: System, model: str) -> ca.Function:
+    """``(x, vsp, u, p, tau) -> (xdot, vsp_dot, A, B)`` of the filter's model (``B = df/da``)."""
+    n = plant.n_states
+    xs = ca.SX.sym("x", n)
+    vs = ca.SX.sym("vsp")
+    us = ca.SX.sym("u", 1)
+    ps = ca.SX.sym("p", int(plant.p_sym.numel()))
+    ts = ca.SX.sym("tau")
+    a = ca.SX.sym("a", 1)
+    fa = plant.casadi_f(xs, a, ps)
+    Ba = ca.jacobian(fa, a)
+    a_expr = (vs - xs[plant.state_index("dx")]) / ts if model == "speed_loop" else us
+    f = ca.substitute(fa, a, a_expr)
+    B = ca.substitute(Ba, a, a_expr)
+    A = ca.jacobian(f, xs)
+    return ca.Function("kalman_model", [xs, vs, us, ps, ts], [f, us, A, B])
+
+
+def _kalman_predict_mean(fm: ca.Function, x: ca.SX, vs: ca.SX, u: ca.SX, p: ca.SX, tau: ca.SX, h: ca.SX) -> ca.SX:
+    """One RK4 step of the filter's model (``u`` held, ``vsp`` integrating it)."""
+
+    def rhs(xx: ca.SX, vv: ca.SX) -> tuple[ca.SX, ca.SX]:
+        out = fm(xx, vv, u, p, tau)
+        return out[0], out[1]
+
+    k1x, k1v = rhs(x, vs)
+    k2x, k2v = rhs(x + h / 2 * k1x, vs + h / 2 * k1v)
+    k3x, k3v = rhs(x + h / 2 * k2x, vs + h / 2 * k2v)
+    k4x, _ = rhs(x + h * k3x, vs + h * k3v)
+    return x + h / 6 * (k1x + 2 * k2x + 2 * k3x + k4x)
+
+
+def _kalman_update(lay: _Layout, vest: ca.SX, y: ca.SX, dt: ca.SX, est: _KalmanInputs) -> tuple[ca.SX, ca.SX]:
+    """One period of the extended Kalman filter: predict, correct with the readings ``y``, look ahead.
+
+    Returns the controller's estimate and the memory without the newest command (see :func:`_with_command`).
+    """
+    n, nq, d = lay.n, lay.nq, lay.delay
+    tri = _tri(n)
+    npk = len(tri)
+    xe = vest[0:n]
+    packed = vest[n : n + npk]
+    uh = vest[n + npk : n + npk + d + 1]
+    vh = vest[n + npk + d + 1 : n + npk + 2 * (d + 1)]
+    P = ca.SX.zeros(n, n)
+    for idx, (i, j) in enumerate(tri):
+        P[i, j] = packed[idx]
+        P[j, i] = packed[idx]
+    fm = _kalman_model(est.plant, est.model)
+    # prediction: mean by RK4, covariance by the second-order transition matrix at the last estimate
+    _, _, A, B = fm(xe, vh[0], uh[0], est.p, est.tau)
+    Ah = A * dt
+    F = ca.SX.eye(n) + Ah + 0.5 * (Ah @ Ah)
+    xm = _kalman_predict_mean(fm, xe, vh[0], uh[0], est.p, est.tau, dt)
+    Pm = F @ P @ F.T
+    g = B * dt + (A @ B) * (dt * dt / 2)  # an unmodelled cart acceleration held over the period
+    Pm = Pm + est.q[nq - 1] ** 2 * (g @ g.T)
+    for j in range(nq - 1):  # an unmodelled angular acceleration of link j
+        gj = ca.SX.zeros(n, 1)
+        gj[lay.pos[j]] = dt * dt / 2
+        gj[lay.vel[j]] = dt
+        Pm = Pm + est.q[j] ** 2 * (gj @ gj.T)
+    # correction with the raw readings one by one (independent errors), Joseph form
+    xk, Pk = xm, Pm
+    for j in range(nq):
+        if j < nq - 1:  # joint encoder j: phi_j - phi_{j-1}
+            z = y[j] - (y[j - 1] if j > 0 else 0.0)
+            hi = [(lay.pos[j], 1.0)] + ([(lay.pos[j - 1], -1.0)] if j > 0 else [])
+        else:  # the cart
+            z = y[j]
+            hi = [(lay.pos[j], 1.0)]
+        Ph = sum(c * Pk[:, i] for i, c in hi)
+        zhat = sum(c * xk[i] for i, c in hi)
+        sj = sum(c * Ph[i] for i, c in hi) + est.r[j]
+        K = Ph / sj
+        xk = xk + K * (z - zhat)
+        P1 = Pk - K @ Ph.T  # (I - K h) P
+        P1h = sum(c * P1[:, i] for i, c in hi)
+        Pk = P1 - P1h @ K.T + est.r[j] * (K @ K.T)  # (I - K h) P (I - K h)' + K r K'
+    packed_next = ca.vertcat(*[(Pk[i, j] + Pk[j, i]) / 2 for i, j in tri])
+    # the delayed filter's estimate carried forward over the commands since the reading
+    xf = xk
+    for i in range(1, d + 1):
+        xf = _kalman_predict_mean(fm, xf, vh[i], uh[i], est.p, est.tau, dt)
+    partial = ca.vertcat(xk, packed_next, uh[1:], vh[1:])
+    return xf, partial
+
+
+def _with_command(lay: _Layout, vest: ca.SX, u: ca.SX, vsp: ca.SX) -> ca.SX:
+    """The estimator memory with the command of this period (``kalman``; others unchanged)."""
+    if lay.velocity != "kalman":
+        return vest
+    n, d = lay.n, lay.delay
+    base = n + n * (n + 1) // 2
+    uh = vest[base : base + d]
+    vh = vest[base + d : base + 2 * d]
+    return ca.vertcat(vest[0:base], uh, u[0], vh, vsp)
+
+
 def _sensor_side(
     lay: _Layout,
     mem: dict[str, ca.SX],
@@ -387,8 +647,15 @@ def _sensor_side(
     res: ca.SX,
     dt: ca.SX,
     alpha: ca.SX,
+    est: _KalmanInputs | None = None,
 ) -> tuple[ca.SX, dict[str, ca.SX]]:
-    """What the controller sees of ``x`` (plant states, estimated) and the next sensor memory."""
+    """What the controller sees of ``x`` (plant states, estimated) and the next sensor memory.
+
+    With ``kalman`` the memory's command slots are still to be filled by :func:`_with_command`
+    once the command of the period is known.
+    """
+    if lay.velocity == "kalman" and est is None:
+        raise ConfigError("the 'kalman' velocity estimator needs the design model and the commands; this plant does not provide them")
     y_now = _measure(lay, x, noise, res)
     if lay.velocity == "exact":
         y_now = ca.vertcat(y_now, ca.vertcat(*[x[i] for i in lay.vel]))
@@ -400,6 +667,10 @@ def _sensor_side(
         y_used = y_now
         buf_next = mem["buf"]
     q = y_used[0 : lay.nq]
+    if lay.velocity == "kalman":
+        assert est is not None
+        xk, vest_next = _kalman_update(lay, mem["vest"], q, dt, est)
+        return xk, {"ylast": q, "vest": vest_next, "buf": buf_next}
     if lay.velocity == "exact":
         v = y_used[lay.nq :]
         vest_next = mem["vest"]
@@ -457,6 +728,7 @@ def apparatus_step_function(
     delay: int,
     substeps: int = 1,
     controller_angles: Sequence[bool] | None = None,
+    estimator_model: str = "accel",
 ) -> ca.Function:
     """One control period of the apparatus as a CasADi function (for :class:`StepLoop`).
 
@@ -468,13 +740,15 @@ def apparatus_step_function(
         States of the controller: ``n`` (designed on the plant model) or ``n + 1`` (on the speed-loop
         model: the controller's own ``vsp`` is appended to the estimate).
     drive : {"ideal", "speed_loop"}
-    velocity : {"exact", "backward", "filtered"}
+    velocity : {"exact", "backward", "filtered", "kalman"}
     delay : int
         Measurement delay in samples.
     substeps : int
         RK4 steps per period.
     controller_angles : sequence of bool, optional
         Angle flags of the controller's states (default: the plant's, plus ``False`` for ``vsp``).
+    estimator_model : {"accel", "speed_loop"}
+        The drive in the ``kalman`` filter's model (:func:`estimator_model`).
 
     Returns
     -------
@@ -482,13 +756,17 @@ def apparatus_step_function(
         Inputs: ``S`` (carried state, see :class:`Apparatus`), per step ``x_ref (n_ctrl)``, ``u_ref (1)``,
         ``K (n_ctrl)``, ``exo (nq + 2 n)`` = noise of each encoder, velocity jumps, added accelerations;
         constants ``p``, ``dt``, ``tau``, ``v_max``, ``a_max``, ``track``, ``feedback``, ``u_min``,
-        ``u_max``, ``res (nq)``, ``alpha``. Outputs: ``S_next``, ``u``, ``xhat (n_ctrl)``, ``a`` (cart
-        acceleration at the start of the period).
+        ``u_max``, ``res (nq)``, ``alpha``, and of the ``kalman`` estimator (unused by the others)
+        ``p_est`` (the design's parameters), ``est_tau``, ``est_q (nq)`` (unmodelled acceleration
+        std, links then cart), ``est_r (nq)`` (variance of each raw reading). Outputs: ``S_next``,
+        ``u``, ``xhat (n_ctrl)``, ``a`` (cart acceleration at the start of the period).
     """
     if drive not in DRIVES:
         raise ConfigError(f"unknown drive {drive!r}; valid: {', '.join(DRIVES)}")
     if velocity not in VELOCITY_ESTIMATORS:
         raise ConfigError(f"unknown velocity estimator {velocity!r}")
+    if estimator_model not in ESTIMATOR_MODELS:
+        raise ConfigError(f"unknown estimator model {estimator_model!r}; valid: {', '.join(ESTIMATOR_MODELS)}")
     n = plant.n_states
     if plant.n_inputs != 1:
         raise ShapeError("the apparatus drives plants with one input (the cart acceleration)")
@@ -518,13 +796,19 @@ def apparatus_step_function(
     umax = ca.SX.sym("umax", 1)
     res = ca.SX.sym("res", lay.nq)
     alpha = ca.SX.sym("alpha")
+    p_est = ca.SX.sym("p_est", int(plant.p_sym.numel()))
+    est_tau = ca.SX.sym("est_tau")
+    est_q = ca.SX.sym("est_q", lay.nq)
+    est_r = ca.SX.sym("est_r", lay.nq)
+    est = _KalmanInputs(plant, estimator_model, p_est, est_tau, est_q, est_r)
 
     noise = exo[0 : lay.nq]
     jump = exo[lay.nq : lay.nq + n]
     accd = exo[lay.nq + n :]
-    xhat, mem_next = _sensor_side(lay, mem, x, noise, res, dt, alpha)
+    xhat, mem_next = _sensor_side(lay, mem, x, noise, res, dt, alpha, est)
     xc = ca.vertcat(xhat, vsp) if n_ctrl == n + 1 else xhat
     u = _control(flags, xc, xr, ur, Kv, fb, umin, umax)
+    mem_next["vest"] = _with_command(lay, mem_next["vest"], u, vsp)
 
     xs = x + jump
     vs = vsp
@@ -545,22 +829,32 @@ def apparatus_step_function(
     vs_next = ca.if_else(failed > 0, vsp, vs)
     failed_next = ca.if_else(failed > 0, failed, ca.if_else(hit, k + 1.0, 0.0))
     S_next = ca.vertcat(x_next, vs_next, k + 1.0, failed_next, mem_next["ylast"], mem_next["vest"], mem_next["buf"])
-    name = f"apparatus_{plant.structure_key}_{n_ctrl}_{drive}_{velocity}_{delay}_{substeps}"
+    est_key = f"_{estimator_model}" if velocity == "kalman" else ""
+    name = f"apparatus_{plant.structure_key}_{n_ctrl}_{drive}_{velocity}{est_key}_{delay}_{substeps}"
     return ca.Function(
         name,
-        [S, xr, ur, Kv, exo, p, dt, tau, vmax, amax, track, fb, umin, umax, res, alpha],
+        [S, xr, ur, Kv, exo, p, dt, tau, vmax, amax, track, fb, umin, umax, res, alpha, p_est, est_tau, est_q, est_r],
         [S_next, u, xc, a0],
-        ["S", "x_ref", "u_ref", "K", "exo", "p", "dt", "tau", "v_max", "a_max", "track", "feedback", "u_min", "u_max", "res", "alpha"],
+        [
+            "S", "x_ref", "u_ref", "K", "exo", "p", "dt", "tau", "v_max", "a_max", "track", "feedback", "u_min", "u_max",
+            "res", "alpha", "p_est", "est_tau", "est_q", "est_r",
+        ],
         ["S_next", "u", "xhat", "a"],
     )
 
 
-def sensor_step_function(plant: System, *, velocity: str, delay: int) -> ca.Function:
-    """The sensor side alone: ``(mem, x_true, noise, res, dt, alpha) -> (mem_next, xhat)``.
+def sensor_step_function(plant: System, *, velocity: str, delay: int, estimator_model: str = "accel") -> ca.Function:
+    """The sensor side alone: ``(mem, x_true, noise, res, dt, alpha, u, vsp, p_est, est_tau, est_q, est_r) -> (mem_next, xhat)``.
 
     ``mem`` is ``[ylast (nq), vest, buffer]`` as in the apparatus state (used by :func:`run_sensors`
-    and by external plants).
+    and by external plants); ``u`` and ``vsp`` are the command and set-point of the period (the
+    ``kalman`` filter predicts with them; the other estimators ignore them and the last four inputs,
+    see :func:`apparatus_step_function`).
     """
+    if velocity not in VELOCITY_ESTIMATORS:
+        raise ConfigError(f"unknown velocity estimator {velocity!r}; valid: {', '.join(VELOCITY_ESTIMATORS)}")
+    if estimator_model not in ESTIMATOR_MODELS:
+        raise ConfigError(f"unknown estimator model {estimator_model!r}; valid: {', '.join(ESTIMATOR_MODELS)}")
     lay = _layout(plant, plant.n_states, velocity, delay)
     nmem = lay.nq + lay.nv + lay.delay * lay.nb
     M = ca.SX.sym("mem", nmem)
@@ -570,10 +864,18 @@ def sensor_step_function(plant: System, *, velocity: str, delay: int) -> ca.Func
     res = ca.SX.sym("res", lay.nq)
     dt = ca.SX.sym("dt")
     alpha = ca.SX.sym("alpha")
-    xhat, nxt = _sensor_side(lay, mem, x, noise, res, dt, alpha)
-    M_next = ca.vertcat(nxt["ylast"], nxt["vest"], nxt["buf"])
-    name = f"sensors_{plant.structure_key}_{velocity}_{delay}"
-    return ca.Function(name, [M, x, noise, res, dt, alpha], [M_next, xhat])
+    u = ca.SX.sym("u", 1)
+    vsp = ca.SX.sym("vsp")
+    p_est = ca.SX.sym("p_est", int(plant.p_sym.numel()))
+    est_tau = ca.SX.sym("est_tau")
+    est_q = ca.SX.sym("est_q", lay.nq)
+    est_r = ca.SX.sym("est_r", lay.nq)
+    est = _KalmanInputs(plant, estimator_model, p_est, est_tau, est_q, est_r)
+    xhat, nxt = _sensor_side(lay, mem, x, noise, res, dt, alpha, est)
+    M_next = ca.vertcat(nxt["ylast"], _with_command(lay, nxt["vest"], u, vsp), nxt["buf"])
+    est_key = f"_{estimator_model}" if velocity == "kalman" else ""
+    name = f"sensors_{plant.structure_key}_{velocity}{est_key}_{delay}"
+    return ca.Function(name, [M, x, noise, res, dt, alpha, u, vsp, p_est, est_tau, est_q, est_r], [M_next, xhat])
 
 
 # ----------------------------------------------------------------------------------------- results
@@ -771,6 +1073,14 @@ class Apparatus:
         self.n_ctrl = nc
         s = scenario.sensors
         self.layout = _layout(self.plant, nc, s.velocity, s.delay)
+        if s.velocity == "kalman":
+            self.estimator_model, self.estimator_tau = estimator_model(
+                plant, s, aware_tau=scenario.drive.tau if nc == n + 1 else None
+            )
+            if self.estimator_model == "speed_loop" and scenario.drive.kind != "speed_loop":
+                raise ConfigError("kalman_tau (the speed loop in the estimator's model) needs the speed_loop drive")
+        else:
+            self.estimator_model, self.estimator_tau = "accel", 1.0
         self.t = uniform_grid(self.t_end, self.dt)
         self.n_steps = self.t.size - 1
         xr, ur, K = controller.sample(self.t)
@@ -780,7 +1090,7 @@ class Apparatus:
             np.ascontiguousarray(ur[:-1]),
             np.ascontiguousarray(K[:-1].reshape(self.t.size - 1, -1)),
         ]
-        key = f"apparatus_{nc}_{scenario.drive.kind}_{s.velocity}_{s.delay}_{scenario.substeps}"
+        key = f"apparatus_{nc}_{scenario.drive.kind}_{s.velocity}_{self.estimator_model}_{s.delay}_{scenario.substeps}"
         self.loop: StepLoop = self.plant.kernel(
             key,
             lambda: StepLoop(
@@ -792,6 +1102,7 @@ class Apparatus:
                     delay=s.delay,
                     substeps=scenario.substeps,
                     controller_angles=controller.angle_mask.tolist(),
+                    estimator_model=self.estimator_model,
                 )
             ),
         )
@@ -872,6 +1183,8 @@ class Apparatus:
         S[sl["vsp"]] = x0[self.plant.state_index("dx")]
         y0 = _measure_numpy(lay, x0, self.resolutions())
         S[sl["ylast"]] = y0
+        if lay.velocity == "kalman":
+            S[sl["vest"]] = _kalman_memory(lay, y0, float(S[sl["vsp"]][0]), kalman_measurement_variance(self.scenario.sensors, lay.nq))
         if lay.delay:
             slot = np.concatenate([y0, x0[list(lay.vel)]]) if lay.velocity == "exact" else y0
             S[sl["buf"]] = np.tile(slot, lay.delay)
@@ -911,8 +1224,19 @@ class Apparatus:
             cu.u_max if cu.u_max is not None else np.array([inf]),
             self.resolutions(),
             math.exp(-self.dt / self.scenario.sensors.filter_tc),
+            *self.estimator_consts(),
         ]
         return RunInputs(self.initial_state(x0v), exo, consts)
+
+    def estimator_consts(self) -> list[Any]:
+        """The ``kalman`` constants of the loop: design parameters, model ``tau``, process std, reading variances."""
+        s, nq = self.scenario.sensors, self.layout.nq
+        return [
+            self.nominal_params.copy(),
+            float(self.estimator_tau),
+            kalman_process_std(s, nq),
+            kalman_measurement_variance(s, nq),
+        ]
 
     def _exo_array(self, ri: RunInputs) -> np.ndarray:
         return ri.exo if ri.exo is not None else np.zeros(self._exo_size)
@@ -1036,13 +1360,16 @@ def run_sensors(
     dt: float,
     *,
     rng: np.random.Generator | None = None,
+    u: np.ndarray | None = None,
+    vsp: np.ndarray | None = None,
 ) -> np.ndarray:
     """What the controller would see of a given true state sequence.
 
     Parameters
     ----------
     plant : System
-        A cart-pendulum model (for the state layout).
+        A cart-pendulum model (for the state layout; for ``kalman`` also the filter's model at its
+        parameter values, with the speed loop when it is a speed-loop model).
     sensors : Sensors
     X : ndarray (M, n)
         True states at the samples.
@@ -1050,6 +1377,10 @@ def run_sensors(
         Sample period.
     rng : numpy.random.Generator, optional
         For the noise (default: seed 0).
+    u : ndarray (M,), optional
+        ``kalman``: the command held over ``[t_k, t_k+1)`` (required).
+    vsp : ndarray (M,), optional
+        ``kalman`` with a speed loop in the model: the set-point at ``t_k`` (required then).
 
     Returns
     -------
@@ -1057,20 +1388,37 @@ def run_sensors(
         The estimates (row ``k`` is what the controller uses at sample ``k``); the sensors start from
         the noise-free reading of ``X[0]``.
     """
+    model, est_tau = estimator_model(plant, sensors) if sensors.velocity == "kalman" else ("accel", 1.0)
     plant = base_model(plant)
     X = np.atleast_2d(np.asarray(X, dtype=float))
     if X.ndim != 2 or X.shape[1] != plant.n_states:
         raise ShapeError(f"X must have shape (M, {plant.n_states}), got {X.shape}")
+    m = X.shape[0]
+
+    def per_sample(v: np.ndarray | None, what: str) -> np.ndarray:
+        if v is None:
+            if sensors.velocity == "kalman" and (what == "u" or model == "speed_loop"):
+                raise ConfigError(f"the kalman estimator needs {what} at every sample (run_sensors(..., {what}=...))")
+            return np.zeros(m)
+        arr = np.asarray(v, dtype=float).reshape(-1)
+        if arr.size != m:
+            raise ShapeError(f"{what} must have one entry per sample ({m}), got {np.asarray(v).shape}")
+        return arr
+
+    U = per_sample(u, "u")
+    V = per_sample(vsp, "vsp")
     lay = _layout(plant, plant.n_states, sensors.velocity, sensors.delay)
-    fun = sensor_step_function(plant, velocity=sensors.velocity, delay=sensors.delay)
+    fun = sensor_step_function(plant, velocity=sensors.velocity, delay=sensors.delay, estimator_model=model)
     res = np.full(lay.nq, sensors.angle_resolution)
     res[-1] = sensors.cart_resolution or 0.0
     sd = np.full(lay.nq, sensors.angle_noise)
     sd[-1] = sensors.cart_noise
     rng = rng if rng is not None else np.random.default_rng(0)
-    noise = rng.standard_normal((X.shape[0], lay.nq)) * sd
+    noise = rng.standard_normal((m, lay.nq)) * sd
     y0 = _measure_numpy(lay, X[0], res)
-    mem = [y0, np.zeros(lay.nv)]
+    r = kalman_measurement_variance(sensors, lay.nq)
+    vest0 = _kalman_memory(lay, y0, float(V[0]), r) if lay.velocity == "kalman" else np.zeros(lay.nv)
+    mem = [y0, vest0]
     if lay.delay:
         slot = np.concatenate([y0, X[0, list(lay.vel)]]) if lay.velocity == "exact" else y0
         mem.append(np.tile(slot, lay.delay))
@@ -1078,5 +1426,6 @@ def run_sensors(
     # the carried state is the sensor memory; the true states are per-step inputs
     loop = StepLoop(fun, compile=False)
     alpha = math.exp(-dt / sensors.filter_tc)
-    _, _, outs = loop(M0, [X, noise, res, float(dt), alpha], X.shape[0], record=False)
+    est = [plant.param_values.copy(), float(est_tau), kalman_process_std(sensors, lay.nq), r]
+    _, _, outs = loop(M0, [X, noise, res, float(dt), alpha, U[:, None], V[:, None], *est], m, record=False)
     return outs[0]
