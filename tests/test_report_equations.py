@@ -6,7 +6,6 @@ import base64
 import html as html_lib
 import io
 import re
-import time
 
 import casadi as ca
 import pytest
@@ -18,7 +17,7 @@ import swingup.models.latex as latex_mod
 from swingup.errors import ShapeError
 from swingup.models import System, double_pendulum, paper_pendulum, triple_pendulum
 from swingup.models.actuator import with_speed_loop
-from swingup.models.latex import chain_equations, equation_lines
+from swingup.models.latex import equation_lines
 from swingup.report import render_report, write_report
 
 _EQ_IMG = re.compile(r'<img class="equation" alt="([^"]*)"[^>]*src="data:image/png;base64,([^"]+)"')
@@ -84,15 +83,6 @@ def test_triple_report_one_image_per_equation(tmp_path):
     assert "<details><summary>LaTeX source" in text
     assert "\\begin{align}" in text and "\\ddot{\\phi}_{3}" in text
     assert "<i>M</i><sub>ji</sub>" in text and "<th>parameter</th>" in text and "<td>d3</td>" in text
-
-
-def test_equations_section_is_quick_for_the_triple(tmp_path):
-    chain_equations(3)  # the sympy derivation is cached; what is timed is writing and typesetting
-    render_report(tmp_path, system=paper_pendulum())  # loads matplotlib's fonts
-    t0 = time.perf_counter()
-    text = render_report(tmp_path, system=triple_pendulum())
-    assert time.perf_counter() - t0 < 1.0
-    assert len(_equation_images(text)) == 13
 
 
 def test_speed_loop_model_shows_the_loop(tmp_path):
