@@ -86,14 +86,15 @@ def test_cost_of_a_run_follows_eq23(designs) -> None:
     e[:, 0] = np.angle(np.exp(1j * e[:, 0]))  # wrapped angle error, computed another way
     w = 1e-4
     J = np.sum(e**2) + w * np.sum(res.u**2)
-    assert res.cost(w) == pytest.approx(J, rel=1e-12)
+    assert res.cost(w, feedback_only=False) == pytest.approx(J, rel=1e-12)
     parts = res.cost_parts(w)
     assert set(parts) == set(NAMES) | {"energy"}
     assert sum(parts.values()) == pytest.approx(res.cost(w), rel=1e-14)
-    fb = res.cost(w, feedback_only=True)
-    assert fb == pytest.approx(np.sum(e**2) + w * np.sum((res.u - res.u_ref) ** 2), rel=1e-12)
+    J_fb = np.sum(e**2) + w * np.sum((res.u - res.u_ref) ** 2)
+    assert res.cost(w) == pytest.approx(J_fb, rel=1e-12)  # the default: energy of the feedback part
     m = res.metrics(w)
-    assert m["success"] is True and m["cost_J"] == pytest.approx(J, rel=1e-12)
+    assert m["success"] is True and m["cost_J"] == pytest.approx(J_fb, rel=1e-12)
+    assert m["cost_J_total_u"] == pytest.approx(J, rel=1e-12)
     np.testing.assert_allclose(list(m["final_error"].values()), res.final_error, rtol=0, atol=0)
     np.testing.assert_allclose(res.max_tracking_error, np.max(np.abs(e), axis=0), rtol=1e-12, atol=1e-15)
 

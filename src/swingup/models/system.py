@@ -194,6 +194,31 @@ class System:
         """Boolean mask of the angle states."""
         return np.asarray(self.angle_states, dtype=bool)
 
+    def rate_pairs(self) -> list[tuple[int, int]]:
+        """Pairs ``(i, j)`` where ``d/dt x_i = x_j`` exactly: state ``j`` is the rate of position ``i``.
+
+        Read off the symbolic model (for the cart pendulum: ``dphi_k`` and ``dx``), not off the names.
+        """
+
+        def build() -> list[tuple[int, int]]:
+            out = []
+            for i in range(self.n_states):
+                for j in range(self.n_states):
+                    if ca.is_equal(self.f_expr[i], self.x_sym[j], 1):
+                        out.append((i, j))
+                        break
+            return out
+
+        return list(self.kernel("rate_pairs", build))
+
+    @property
+    def rate_mask(self) -> np.ndarray:
+        """Boolean mask of the states that are the rate of another state (see :meth:`rate_pairs`)."""
+        mask = np.zeros(self.n_states, dtype=bool)
+        for _, j in self.rate_pairs():
+            mask[j] = True
+        return mask
+
     def state_index(self, name: str) -> int:
         """Index of a state by name."""
         return index_of(self.state_names, name, "state")

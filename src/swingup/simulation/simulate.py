@@ -30,9 +30,9 @@ class SuccessCriteria:
     """When a run counts as a success.
 
     The final state must match the reference's end within ``angle_tol`` (rad, wrapped) for angles,
-    ``position_tol`` (m) for the other positions and ``rate_tol`` for the rates (every second state of
-    a mechanical system; for general systems all non-angle states use ``position_tol``), and the cart
-    must never leave the track ``|x| <= track`` (when a track is given).
+    ``rate_tol`` for the rates (states that are the time derivative of another state in the model,
+    :meth:`System.rate_pairs`: ``dphi_k`` and ``dx`` for the cart pendulum) and ``position_tol`` for
+    every other state, and the cart must never leave the track ``|x| <= track`` (when a track is given).
     """
 
     angle_tol: float = 1e-3
@@ -60,6 +60,9 @@ class SimulationResult:
     criteria : SuccessCriteria
     wall_time : float
         Seconds spent in the simulation.
+    rate_mask : ndarray of bool, optional
+        The states that are rates (for the tolerances of :class:`SuccessCriteria`); default: the
+        states whose name starts with ``d``.
     """
 
     t: np.ndarray
@@ -74,6 +77,7 @@ class SimulationResult:
     criteria: SuccessCriteria = field(default_factory=SuccessCriteria)
     wall_time: float = 0.0
     info: dict[str, Any] = field(default_factory=dict)
+    rate_mask: np.ndarray | None = None
 
     @property
     def error(self) -> np.ndarray:
@@ -98,7 +102,7 @@ class SimulationResult:
         """Whether the state or the command became NaN/Inf."""
         return not (np.all(np.isfinite(self.x)) and np.all(np.isfinite(self.u)))
 
-    def cost(self, energy_weight: float = 1e-4, *, feedback_only: bool = False) -> float:
+    def cost(self, energy_weight: float = 1e-4, *, feedback_only: bool = True) -> float:
         """The paper's cost, eq. (23): ``sum_k sum_i e_i[k]^2 + w sum_k u[k]^2`` over every sample.
 
         Parameters
@@ -106,11 +110,14 @@ class SimulationResult:
         energy_weight : float
             The "small weight" of the control energy term ``w``.
         feedback_only : bool
-            Use the feedback part ``u - u_ref`` instead of the total command in the energy term.
+            Put the feedback part ``u - u_ref`` in the energy term (default, as ``swingup tune``),
+            rather than the total command. The feed-forward's own energy is fixed by the trajectory
+            and, on the paper's case, a hundred times the tracking sum: with the total command the
+            cost mostly measures the reference, not the controller.
         """
         return float(sum(self.cost_parts(energy_weight, feedback_only=feedback_only).values()))
 
-    def cost_parts(self, energy_weight: float = 1e-4, *, feedback_only: bool = False) -> dict[str, float]:
+    def cost_parts(self, energy_weight: float = 1e-4, *, feedback_only: bool = True) -> dict[str, float]:
         """The terms of :meth:`cost`: one tracking sum per state (keyed by name) and ``"energy"``."""
         if self.diverged:
             return {**{k: float("inf") for k in self.state_names}, "energy": float("inf")}
@@ -134,12 +141,10 @@ class SimulationResult:
         if self.diverged or self.left_track:
             return False
         e = np.abs(self.final_error)
-        tol = np.empty(e.size)
+        tol = np.full(e.size, self.criteria.position_tol)
         tol[self.angle_mask] = self.criteria.angle_tol
-        rate = np.array([k.startswith("d") for k in self.state_names])
-        tol[~self.angle_mask & ~rate] = self.criteria.position_tol
-        tol[~self.angle_mask & rate] = self.criteria.rate_tol
-        tol[self.angle_mask & rate] = self.criteria.rate_tol
+        rate = self.rate_mask if self.rate_mask is not None else np.array([k.startswith("d") for k in self.state_names])
+        tol[rate] = self.criteria.rate_tol
         return bool(np.all(e <= tol))
 
     def metrics(self, energy_weight: float = 1e-4) -> dict[str, Any]:
@@ -153,7 +158,10 @@ class SimulationResult:
             "max_tracking_error": dict(zip(self.state_names, map(float, self.max_tracking_error))),
             "cost_J": self.cost(energy_weight),
             "cost_parts": self.cost_parts(energy_weight),
+            "cost_J_total_u": self.cost(energy_weight, feedback_only=False),
             "energy_weight": energy_weight,
+            "cost_definition": "sum_k sum_i e_i[k]^2 + w sum_k (u[k] - u_ref[k])^2 over the samples of the run"
+            " (cost_J_total_u: with the total command u[k] in the energy term)",
             "max_abs_u": float(np.max(np.abs(self.u))) if not self.diverged else float("inf"),
             "wall_time_s": self.wall_time,
         }
@@ -278,4 +286,5 @@ def simulate(
         angle_mask=plant.angle_mask,
         criteria=crit,
         wall_time=time.perf_counter() - t_start,
+        rate_mask=plant.rate_mask,
     )

@@ -33,20 +33,8 @@ Guess = Callable[[TransitionProblem, np.ndarray], tuple[np.ndarray, np.ndarray, 
 
 
 def rate_pairs(system: System) -> list[tuple[int, int]]:
-    """Pairs ``(i, j)`` where ``d/dt x_i = x_j`` exactly: state ``j`` is the rate of position ``i``."""
-    key = "rate_pairs"
-
-    def build() -> list[tuple[int, int]]:
-        out = []
-        for i in range(system.n_states):
-            fi = system.f_expr[i]
-            for j in range(system.n_states):
-                if ca.is_equal(fi, system.x_sym[j], 1):
-                    out.append((i, j))
-                    break
-        return out
-
-    return list(system.kernel(key, build))
+    """Pairs ``(i, j)`` where ``d/dt x_i = x_j`` exactly (:meth:`System.rate_pairs`)."""
+    return system.rate_pairs()
 
 
 def _zeros_u(problem: TransitionProblem, mesh: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
