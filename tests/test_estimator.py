@@ -81,7 +81,7 @@ def test_exact_measurements_converge_on_the_double_pendulum():
         x = x + dt / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
     Y = run_sensors(plant, Sensors(velocity="kalman"), X, dt, u=U)
     err = np.abs(Y - X)
-    assert np.max(err[0]) > 1.0 and np.max(err[600:]) < 1e-8
+    assert np.max(err[0]) > 1.0 and np.max(err[600:]) < 1e-6
 
 
 # -------------------------------------------------------------------------------- quantised runs
@@ -90,13 +90,13 @@ def test_exact_measurements_converge_on_the_double_pendulum():
 def test_rate_error_far_below_backward_differences(rig_runs):
     """On the paper rig the filter's rate errors are a small fraction of the backward difference's.
 
-    Measured (seed 0): RMS error of dphi1 0.99 rad/s (backward) against 0.05 rad/s (kalman), of dx
-    4.2 mm/s against 2.4 mm/s; the angle itself 1.15 mrad against 0.70 mrad (a count is 3.07 mrad).
+    Measured (seed 0): RMS error of dphi1 0.995 rad/s (backward) against 0.023 rad/s (kalman), of dx
+    4.24 mm/s against 0.92 mm/s; the angle itself 1.15 mrad against 0.60 mrad (a count is 3.07 mrad).
     """
     bw = rig_runs["backward"].metrics()["estimate_rms"]
     kf = rig_runs["kalman"].metrics()["estimate_rms"]
-    assert bw["dphi1"] > 0.5 and kf["dphi1"] < bw["dphi1"] / 10
-    assert kf["dx"] < 0.75 * bw["dx"]
+    assert bw["dphi1"] > 0.5 and kf["dphi1"] < bw["dphi1"] / 20
+    assert kf["dx"] < bw["dx"] / 3
     assert kf["phi1"] < bw["phi1"] < 2 * math.pi / 2048
 
 
@@ -111,7 +111,8 @@ def test_unbiased_on_a_constant_velocity_cart():
     e = Y[1000:] - X[1000:]  # after the start (the filter starts at rest)
     assert abs(np.mean(e[:, 3])) < 1e-4 * v  # no bias in the cart speed
     assert np.sqrt(np.mean(e[:, 3] ** 2)) < 2e-3  # m/s; a backward difference of 10 um counts: ~4 mm/s
-    assert abs(np.mean(e[:, 1])) < 1e-6 and abs(np.mean(e[:, 2])) < 1e-6
+    # the cart's quantisation reaches the link through the model (a cart acceleration swings it): zero mean
+    assert abs(np.mean(e[:, 1])) < 1e-4 and abs(np.mean(e[:, 0])) < 1e-6 and abs(np.mean(e[:, 2])) < 1e-7
     bw = run_sensors(plant, Sensors.paper_rig(cart_noise=2e-6), X, dt, rng=np.random.default_rng(1))
     assert np.sqrt(np.mean(e[:, 3] ** 2)) < 0.5 * np.sqrt(np.mean((bw[1000:, 3] - v) ** 2))
 

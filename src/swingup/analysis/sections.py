@@ -19,8 +19,8 @@
     cart_resolution = 1e-5       # metres per count of the cart encoder
     velocity = "backward"        # "backward", "filtered", "kalman" or "exact"
     filter_tc = 0.005            # time constant of "filtered" (s)
-    kalman_accel_angle = 20.0    # "kalman": unmodelled angular acceleration of each link, std (rad/s^2)
-    kalman_accel_cart = 5.0      # "kalman": unmodelled cart acceleration, std (m/s^2)
+    kalman_accel_angle = 5.0     # "kalman": unmodelled angular acceleration of each link, std (rad/s^2)
+    kalman_accel_cart = 1.0      # "kalman": unmodelled cart acceleration, std (m/s^2)
     kalman_tau = 0.01            # "kalman": speed loop in the filter's model of a plain design (s)
     delay = 0                    # samples
     angle_noise = 0.0            # rad (standard deviation)

@@ -212,8 +212,8 @@ class Sensors:
     delay: int = 0
     angle_noise: float = 0.0
     cart_noise: float = 0.0
-    kalman_accel_angle: float = 20.0
-    kalman_accel_cart: float = 5.0
+    kalman_accel_angle: float = 5.0
+    kalman_accel_cart: float = 1.0
     kalman_tau: float | None = None
 
     def __post_init__(self) -> None:
