@@ -172,3 +172,22 @@ def test_help_lists_the_subcommands(capsys):
     out = capsys.readouterr().out
     for name in ("run", "model", "export"):
         assert name in out
+
+
+def test_report_embeds_only_what_this_run_wrote(tmp_path, capsys):
+    """A reused output folder keeps older figures; the new report must not show them."""
+    import re
+
+    out = tmp_path / "reused"
+    out.mkdir()
+    from PIL import Image
+
+    Image.new("RGB", (7, 5), "red").save(out / "left_over_from_an_earlier_run.png")
+    assert main(["run", "--no-animation", "--out", str(out)]) == 0
+    html = (out / "report.html").read_text(encoding="utf-8")
+    figures = json.loads((out / "summary.json").read_text())["files"]
+    embedded = len(re.findall(r'<img[^>]+src="data:image/(?:png|gif);base64,', html))
+    assert "left_over_from_an_earlier_run" not in html
+    written = [v for v in figures.values() if v.endswith((".png", ".gif"))]
+    assert written and "swingup.gif" not in written
+    assert embedded >= len(written)  # every figure of the run (plus the typeset equations)

@@ -298,6 +298,7 @@ def render_report(
     config_text: str | None = None,
     tables: Mapping[str, Mapping[str, Any] | Sequence[tuple[str, Any]]] | None = None,
     notes: str | None = None,
+    images: Sequence[str | os.PathLike[str]] | None = None,
 ) -> str:
     """The HTML text of the report of ``folder`` (see :func:`write_report`)."""
     root = Path(folder)
@@ -318,8 +319,15 @@ def render_report(
         elif "config" in summary:
             config_text = json.dumps(summary["config"], indent=2)
     title = title or f"swingup report: {summary.get('case', root.name)}"
-    pngs = sorted(p for p in root.glob("*.png") if p.is_file())
-    gifs = sorted(p for p in root.glob("*.gif") if p.is_file())
+    if images is None:
+        found = [p for p in root.glob("*") if p.suffix in (".png", ".gif") and p.is_file()]
+    else:  # only what the run wrote: a folder reused by several runs may hold older figures
+        found = [p if p.is_absolute() else root / p for p in map(Path, images)]
+        missing = [str(p) for p in found if not p.is_file()]
+        if missing:
+            raise ConfigError(f"report images not found: {', '.join(missing)}")
+    pngs = sorted(p for p in found if p.suffix == ".png")
+    gifs = sorted(p for p in found if p.suffix == ".gif")
     eq = _equations(system)
 
     sections: list[tuple[str, str, str]] = []  # id, heading, body
@@ -391,6 +399,7 @@ def write_report(
     config_text: str | None = None,
     tables: Mapping[str, Mapping[str, Any] | Sequence[tuple[str, Any]]] | None = None,
     notes: str | None = None,
+    images: Sequence[str | os.PathLike[str]] | None = None,
     filename: str = "report.html",
 ) -> Path:
     """Write the self-contained ``report.html`` of an output folder.
@@ -410,6 +419,10 @@ def write_report(
         Extra tables: name -> mapping (flattened) or ``(key, value)`` rows.
     notes : str, optional
         A paragraph shown first.
+    images : sequence of path-like, optional
+        The figures and animations to embed (names in ``folder`` or paths). Default: every ``*.png``
+        and ``*.gif`` in the folder; the commands pass what their run wrote, so that figures left in a
+        reused folder by an earlier run never appear in this run's report.
     filename : str
 
     Returns
@@ -425,7 +438,7 @@ def write_report(
     'report.html'
     """
     text = render_report(
-        folder, title=title, system=system, summary=summary, config_text=config_text, tables=tables, notes=notes
+        folder, title=title, system=system, summary=summary, config_text=config_text, tables=tables, notes=notes, images=images
     )
     out = Path(folder) / filename
     out.write_text(text, encoding="utf-8")

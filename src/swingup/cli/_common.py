@@ -6,7 +6,7 @@ import math
 from pathlib import Path
 from typing import Any
 
-__all__ = ["json_safe"]
+__all__ = ["json_safe", "images_in"]
 
 
 def json_safe(value: Any) -> Any:
@@ -26,3 +26,10 @@ def json_safe(value: Any) -> Any:
     if isinstance(value, float) and not math.isfinite(value):
         return None
     return value
+
+
+def images_in(files: Any) -> list[str]:
+    """The names of the PNG and GIF files among the values of a ``name -> path`` mapping (or a
+    sequence of paths), all in the run's folder: what a run wrote, for :func:`swingup.report.write_report`."""
+    values = files.values() if hasattr(files, "values") else files
+    return [Path(v).name for v in values if isinstance(v, (str, Path)) and Path(v).suffix in (".png", ".gif")]

@@ -21,7 +21,7 @@ from typing import Any
 
 import numpy as np
 
-from ._common import json_safe
+from ._common import images_in, json_safe
 
 __all__ = ["register", "realtime", "resolve_design", "ResolvedDesign"]
 
@@ -143,8 +143,8 @@ def realtime(args: argparse.Namespace) -> int:
     summary = {"case": rd.name, "design": args.design, "rig_address": f"{address[0]}:{address[1]}", **res.summary()}
     (out / "realtime.json").write_text(json.dumps(json_safe(summary), indent=2, allow_nan=False) + "\n", encoding="utf-8")
     np.savez(out / "realtime.npz", **res.arrays())
-    save_realtime_figures(res, out)
-    report = write_report(out, title=f"swingup realtime: {rd.name}", system=rd.system, summary=json_safe(summary),
+    figures = save_realtime_figures(res, out)
+    report = write_report(out, title=f"swingup realtime: {rd.name}", system=rd.system, summary=json_safe(summary), images=images_in(figures),
                           config_text=" ".join(["swingup", "realtime", args.design, "--rig", args.rig]) + "\n" + json.dumps(json_safe(options.__dict__), indent=2))
     s = res.stats()
     c = s["counters"]

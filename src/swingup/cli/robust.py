@@ -28,7 +28,7 @@ import time
 from pathlib import Path
 from typing import Any
 
-from ._common import json_safe
+from ._common import images_in, json_safe
 
 __all__ = ["register", "run"]
 
@@ -122,7 +122,7 @@ def run(args: argparse.Namespace) -> int:
     # -- report.html: figures, tables and configuration in one offline file
     from ..report import write_report
 
-    files["report"] = write_report(out_dir, title=f"swingup robust: {base}", system=d.system)
+    files["report"] = write_report(out_dir, title=f"swingup robust: {base}", system=d.system, images=images_in(files))
 
     lo, hi = mc.interval
     print(f"swingup robust: {base} on {scenario.drive.kind} (tau {1e3 * scenario.drive.tau:g} ms nominal), "

@@ -26,7 +26,7 @@ from contextlib import contextmanager
 from pathlib import Path
 from typing import Any, Iterator
 
-from ._common import json_safe
+from ._common import images_in, json_safe
 
 __all__ = ["register", "run"]
 
@@ -158,7 +158,9 @@ def run(args: argparse.Namespace) -> int:
     # -- report.html: figures, animation, tables, equations and configuration in one offline file
     from ..report import write_report
 
-    summary["files"]["report"] = write_report(out_dir, title=f"swingup run: {case.name}", system=case.system).name
+    summary["files"]["report"] = write_report(
+        out_dir, title=f"swingup run: {case.name}", system=case.system, images=images_in(figures)
+    ).name
     _print_summary(case, out_dir, timings, d, closed, open_, summary["files"])
     # --- apparatus ([plant], [sensors], --plant): swingup.cli.robust.apparatus_stage -----------------
     from .robust import apparatus_stage

@@ -29,7 +29,7 @@ import time
 from pathlib import Path
 from typing import Any
 
-from ._common import json_safe
+from ._common import images_in, json_safe
 
 __all__ = ["register", "tune"]
 
@@ -177,6 +177,7 @@ def tune(args: argparse.Namespace) -> int:
     table_md = out_dir / "table.md"
     files["report"] = write_report(
         out_dir,
+        images=images_in(files),
         title=f"swingup tune: {case.name}",
         system=case.system,
         notes=table_md.read_text(encoding="utf-8") if table_md.exists() else None,

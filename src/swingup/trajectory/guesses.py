@@ -20,7 +20,6 @@ from __future__ import annotations
 
 from typing import Callable
 
-import casadi as ca
 import numpy as np
 
 from ..errors import ConfigError
