@@ -191,3 +191,8 @@ def test_report_embeds_only_what_this_run_wrote(tmp_path, capsys):
     written = [v for v in figures.values() if v.endswith((".png", ".gif"))]
     assert written and "swingup.gif" not in written
     assert embedded >= len(written)  # every figure of the run (plus the typeset equations)
+
+
+def test_model_numeric_needs_latex(capsys):
+    assert main(["model", "--numeric"]) == 2
+    assert "add --latex" in capsys.readouterr().err

@@ -279,6 +279,10 @@ def test_bad_problem_inputs(problem) -> None:
             TransitionProblem(sys1, down, up, T)
     with pytest.raises(ShapeError, match="u_bounds need lower < upper"):
         TransitionProblem(sys1, down, up, 2.0, u_bounds=(5.0, -5.0))
+    with pytest.raises(ShapeError, match="u_bounds contain NaN"):
+        TransitionProblem(sys1, down, up, 2.0, u_bounds=(np.nan, 25.0))
+    with pytest.raises(ShapeError, match=r"u_bounds must be \(lower, upper\), each a number or 1 numbers"):
+        TransitionProblem(sys1, down, up, 2.0, u_bounds=([-1.0, -2.0], [1.0, 2.0]))
     with pytest.raises(TransitionInfeasibleError, match=r"u0 = \[30\.\] lies outside the input bounds"):
         TransitionProblem(sys1, down, up, 2.0, u0=[30.0], u_bounds=(-25.0, 25.0))
     with pytest.raises(ShapeError, match=r"u0 must have shape \(1,\)"):

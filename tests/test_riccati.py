@@ -285,7 +285,7 @@ def test_bad_tvlqr_inputs() -> None:
         tvlqr(sys1, up, PAPER_Q, 1.0, S=-np.eye(4))
     with pytest.raises(ShapeError, match=r"S must have shape \(4, 4\)"):
         tvlqr(sys1, up, PAPER_Q, 1.0, S=np.eye(2))
-    with pytest.raises(ShapeError, match="not a whole number of 0.003 s steps"):
+    with pytest.raises(ShapeError, match=r"not a whole number of step = 0.003 s"):
         tvlqr(sys1, up, PAPER_Q, 1.0, dt=0.003)
     with pytest.raises(ShapeError, match="t_grid must run from 0 to the reference horizon 2.0"):
         tvlqr(sys1, up, PAPER_Q, 1.0, t_grid=np.linspace(0.0, 1.0, 5))

@@ -121,6 +121,8 @@ def test_config_sections_and_cli(tmp_path, capsys):
     assert main(["robust", str(path), "--out", str(out), "--replay", "2"]) == 0
     assert (out / "run_2.png").exists()
     assert "swing-ups" in capsys.readouterr().out
+    assert main(["robust", str(path), "--out", str(out), "--replay", "6"]) == 2  # the batch has runs 0..5
+    assert "--replay 6 is not a run of the batch (0 .. 5)" in capsys.readouterr().err
 
 
 def test_a_blow_up_with_finite_numbers_counts_as_diverged():

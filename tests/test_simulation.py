@@ -243,9 +243,27 @@ def test_bad_simulation_inputs(designs) -> None:
         simulate(double_pendulum(), c)
     with pytest.raises(ShapeError, match="substeps must be at least 1"):
         simulate(sys1, c, substeps=0)
-    with pytest.raises(ShapeError, match="not a whole number of 0.001 s steps"):
+    with pytest.raises(ShapeError, match=r"t_end \(1.0005 s\) is not a whole number of dt = 0.001 s"):
         simulate(sys1, c, t_end=1.0005)
     with pytest.raises(ShapeError, match=r"params must have shape \(6,\), got \(3,\)"):
         simulate(sys1, c, params=np.ones(3))
-    with pytest.raises(ShapeError, match="the step must be positive"):
+    with pytest.raises(ShapeError, match="the dt must be positive"):
         simulate(sys1, c, dt=0.0)
+
+
+def test_case_checks_its_grids_and_track_before_solving() -> None:
+    """A case whose grids do not fit, or with an off-centre track, fails at once with what to change."""
+    from swingup.design import get_case
+    from swingup.errors import ConfigError
+    from swingup.trajectory import paper_problem
+
+    base = get_case("paper")
+    with pytest.raises(ConfigError, match=r"the horizon T \(2.005 s\) is not a whole number of paper_sample_dt = 0.01 s"):
+        base.replace(problem=paper_problem(T=2.005), reference="paper", t_end=4.0)
+    with pytest.raises(ConfigError, match=r"t_end \(4.0005 s\) is not a whole number of dt = 0.001 s"):
+        base.replace(t_end=4.0005)
+    off_centre = base.problem.replace(state_bounds={"x": (-0.2, 0.6)})
+    with pytest.raises(ConfigError, match=r"track bound on x must be symmetric.*\[-0.2, 0.6\]"):
+        base.replace(problem=off_centre)
+    # the dense reference has no 10 ms grid: any horizon on the 1 ms grid is fine
+    assert base.replace(problem=paper_problem(T=2.005)).problem.T == 2.005

@@ -9,19 +9,27 @@ where their presets exist).
 from __future__ import annotations
 
 import time
-from pathlib import Path
 from dataclasses import dataclass, field, replace
+from pathlib import Path
 from typing import Any, Callable
 
 import numpy as np
 
 from ._checks import check_weights
 from .control import TwoDofController
-from .errors import ConfigError
+from .errors import ConfigError, ShapeError
 from .lqr import GainSchedule, LQRResult, tvlqr
 from .models.system import System
 from .simulation import SimulationResult, SuccessCriteria, simulate
-from .trajectory import CollocationOptions, Reference, Trajectory, TransitionProblem, paper_problem, solve_transition
+from .trajectory import (
+    CollocationOptions,
+    Reference,
+    Trajectory,
+    TransitionProblem,
+    paper_problem,
+    solve_transition,
+)
+from .trajectory.reference import uniform_grid
 from .trajectory.robust import RobustOptions, solve_robust
 
 __all__ = ["Case", "Design", "design", "get_case", "CASES", "REFERENCE_MODES"]
@@ -91,6 +99,21 @@ class Case:
         object.__setattr__(self, "R", Ra)
         if self.t_end < self.problem.T:
             raise ConfigError(f"t_end = {self.t_end} s is shorter than the horizon T = {self.problem.T} s")
+        # the grids of every stage, checked before anything is solved
+        for total, what, step, name in (
+            (self.problem.T, "the horizon T", self.dt, "dt"),
+            (self.t_end, "t_end", self.dt, "dt"),
+        ) + (((self.problem.T, "the horizon T", self.paper_sample_dt, "paper_sample_dt"),) if self.reference == "paper" else ()):
+            try:
+                uniform_grid(total, step, what=what, step=name)
+            except ShapeError as exc:
+                raise ConfigError(str(exc)) from None
+        b = self.problem.state_bounds.get("x")
+        if b is not None and "x" in self.system.state_names and abs(b[0] + b[1]) > 1e-12 * max(1.0, abs(b[1])):
+            raise ConfigError(
+                f"the track bound on x must be symmetric, |x| <= b (got [{b[0]:g}, {b[1]:g}]): the success "
+                "checks and the apparatus treat the track as centred on x = 0; shift x so that it is"
+            )
 
     @property
     def system(self) -> System:

@@ -51,6 +51,10 @@ def model(args: argparse.Namespace) -> int:
     cfg = load_config(args.config) if args.config else ExperimentConfig(preset=args.preset or "paper")
     if args.config and args.preset:
         cfg = dataclasses.replace(cfg, preset=args.preset)
+    if args.numeric and not args.latex:
+        from ..errors import ConfigError
+
+        raise ConfigError("--numeric substitutes the parameter values into the LaTeX equations: add --latex")
     case = cfg.to_case()
     system = case.system
     if args.latex:

@@ -81,6 +81,8 @@ def run(args: argparse.Namespace) -> int:
     seed = args.seed if args.seed is not None else (cfg_seed or 0)
     if runs < 1:
         raise ConfigError(f"--runs must be at least 1, got {runs}")
+    if args.replay is not None and not 0 <= args.replay < runs:
+        raise ConfigError(f"--replay {args.replay} is not a run of the batch (0 .. {runs - 1}); pick one of those or raise --runs")
     aware = True if args.aware else None
     design_tau = args.design_tau if args.design_tau is not None else (scenario.drive.tau if args.aware else None)
     base = case.name

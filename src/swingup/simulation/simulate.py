@@ -261,7 +261,7 @@ def simulate(
         raise ShapeError(f"substeps must be at least 1, got {substeps}")
     x0v = controller.x_ref[0].copy() if x0 is None else as_vector(x0, n, "x0")
     t_end = controller.horizon + 2.0 if t_end is None else float(t_end)
-    t = uniform_grid(t_end, dt)
+    t = uniform_grid(t_end, dt, what="t_end", step="dt")
     M = t.size - 1
     pv = plant.param_values if params is None else as_vector(params, int(plant.p_sym.numel()), "params")
     xr, ur, K = controller.sample(t)

@@ -71,10 +71,17 @@ class TransitionProblem:
                 v = np.zeros(m) if v.size == 0 else as_vector(v, m, k)
             object.__setattr__(self, k, v)
         if self.u_bounds is not None:
-            lo, hi = self.u_bounds
-            lo = np.broadcast_to(np.asarray(lo, dtype=float), (m,)).copy()
-            hi = np.broadcast_to(np.asarray(hi, dtype=float), (m,)).copy()
-            if np.any(lo >= hi):
+            try:
+                lo, hi = self.u_bounds
+                lo = np.broadcast_to(np.asarray(lo, dtype=float), (m,)).copy()
+                hi = np.broadcast_to(np.asarray(hi, dtype=float), (m,)).copy()
+            except (TypeError, ValueError):
+                raise ShapeError(
+                    f"u_bounds must be (lower, upper), each a number or {m} numbers (one per input), got {self.u_bounds!r}"
+                ) from None
+            if np.any(np.isnan(lo)) or np.any(np.isnan(hi)):
+                raise ShapeError(f"u_bounds contain NaN: {lo}, {hi}; use -inf/inf for an unbounded input")
+            if not np.all(lo < hi):
                 raise ShapeError(f"u_bounds need lower < upper, got {lo} and {hi}")
             object.__setattr__(self, "u_bounds", (lo, hi))
         sb: dict[str, tuple[float, float]] = {}
