@@ -284,3 +284,11 @@ def test_watchdog_stops_the_drive(paper):
         s.close()
     assert st1.status & P.Status.WATCHDOG and st1.status & P.Status.STOPPED
     assert srv.stats.watchdog_stops == 1
+
+
+def test_rig_refuses_an_estimator_it_does_not_serve():
+    from swingup.errors import ConfigError
+    from swingup.simulation.apparatus import Sensors
+
+    with pytest.raises(ConfigError, match="velocity must be one of exact, backward, filtered, got 'kalman'"):
+        ApparatusModel(sensors=Sensors(velocity="kalman"))

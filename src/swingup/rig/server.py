@@ -87,6 +87,13 @@ class ApparatusModel:
             raise ConfigError("max_step, stop_deceleration, watchdog and derivative_window must be > 0")
         if self.track is not None and not self.track > 0:
             raise ConfigError(f"track must be > 0, got {self.track}")
+        served = ("exact", "backward", "filtered")
+        if self.sensors.velocity not in served:
+            raise ConfigError(
+                f"the simulated rig serves the rates as a real rig's firmware would: velocity must be one of "
+                f"{', '.join(served)}, got {self.sensors.velocity!r} (a model-based estimator belongs in the "
+                "controller, on the measured positions)"
+            )
 
     @classmethod
     def ideal(cls, **kw: object) -> "ApparatusModel":
