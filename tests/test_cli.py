@@ -196,3 +196,12 @@ def test_report_embeds_only_what_this_run_wrote(tmp_path, capsys):
 def test_model_numeric_needs_latex(capsys):
     assert main(["model", "--numeric"]) == 2
     assert "add --latex" in capsys.readouterr().err
+
+
+def test_a_misspelt_mismatch_fails_before_the_run(tmp_path, capsys):
+    path = tmp_path / "mm.toml"
+    path.write_text("[plant]\nmismatch = {l = 0.02}\n")
+    out = tmp_path / "mm"
+    assert main(["run", str(path), "--out", str(out)]) == 2
+    assert "unknown parameter 'l' in the mismatch; valid: g, L1" in capsys.readouterr().err
+    assert not out.exists() or not any(out.iterdir())  # nothing was run, nothing written

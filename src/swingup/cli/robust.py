@@ -74,6 +74,7 @@ def run(args: argparse.Namespace) -> int:
         cfg = dataclasses.replace(cfg, preset=args.preset)
     case = cfg.to_case()
     scenario = scenario_from_config(cfg, rig_defaults=True)
+    scenario.check_names(case.system)
     if args.tau is not None:
         scenario = scenario.replace(drive=dataclasses.replace(scenario.drive, tau=args.tau))
     uncertainty, cfg_runs, cfg_seed = uncertainty_from_config(cfg)
@@ -136,6 +137,16 @@ def run(args: argparse.Namespace) -> int:
     return 0
 
 
+def check_apparatus_config(cfg: Any, case: Any, plant: str | None = None) -> None:
+    """Check the apparatus part of a configuration against the case's plant before anything runs."""
+    from ..analysis.sections import apparatus_requested, scenario_from_config
+
+    pc = cfg.sections.get("plant")
+    engine = plant or (pc.engine if pc is not None and pc.engine else None)
+    if engine is not None or apparatus_requested(cfg):
+        scenario_from_config(cfg, rig_defaults=True).check_names(case.system)
+
+
 def apparatus_stage(cfg: Any, case: Any, d: Any, out_dir: Path, plant: str | None) -> dict[str, Any] | None:
     """The apparatus part of ``swingup run``: run the design on ``[plant]``/``[sensors]`` (or ``--plant``).
 
@@ -151,6 +162,7 @@ def apparatus_stage(cfg: Any, case: Any, d: Any, out_dir: Path, plant: str | Non
     if engine is None and not apparatus_requested(cfg):
         return None
     scenario = scenario_from_config(cfg, rig_defaults=True)
+    scenario.check_names(case.system)
     aware = pc is not None and pc.design == "aware"
     dd = apparatus_design(case, cfg) if aware else d
     if engine == "mujoco":

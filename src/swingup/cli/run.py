@@ -78,6 +78,9 @@ def run(args: argparse.Namespace) -> int:
     if args.no_animation:
         cfg = cfg.with_values("output", animation=False)
     case = cfg.to_case()
+    from .robust import check_apparatus_config
+
+    check_apparatus_config(cfg, case, getattr(args, "plant", None))  # before anything runs
     if args.out:
         out_dir = Path(args.out)
     elif cfg.output.dir:

@@ -86,7 +86,7 @@ from .._checks import as_vector, wrap_angle
 from .._native import StepLoop
 from ..control import TwoDofController
 from ..errors import ConfigError, ShapeError
-from ..models.actuator import SPEED_STATE, base_model
+from ..models.actuator import SPEED_STATE, base_model, is_speed_loop_model
 from ..models.system import System
 from ..trajectory.reference import uniform_grid
 
@@ -375,6 +375,22 @@ class Scenario:
         from dataclasses import replace
 
         return replace(self, **changes)
+
+    def check_names(self, system: System) -> None:
+        """Raise :class:`ConfigError` for a mismatch, offset or disturbance naming what ``system`` lacks.
+
+        The commands call this before any run, so that a misspelt name costs no simulation.
+        """
+        params = base_model(system).param_names if is_speed_loop_model(system) else system.param_names
+        for k in self.mismatch:
+            if k not in params:
+                raise ConfigError(f"unknown parameter {k!r} in the mismatch; valid: {', '.join(params)}")
+        for k in self.x0_offset:
+            if k not in system.state_names:
+                raise ConfigError(f"unknown state {k!r} in the initial offset; valid: {', '.join(system.state_names)}")
+        for dist in self.disturbances:
+            if dist.state not in system.state_names:
+                raise ConfigError(f"unknown state {dist.state!r} in a disturbance; valid: {', '.join(system.state_names)}")
 
     @classmethod
     def paper_rig(cls, tau: float = 0.01, **kw: Any) -> "Scenario":
