@@ -22,6 +22,7 @@ import hashlib
 import logging
 import os
 import platform
+import shlex
 import shutil
 import subprocess
 import sys
@@ -29,14 +30,14 @@ import tempfile
 import threading
 from contextlib import contextmanager
 from pathlib import Path
-from typing import Iterator, Sequence
+from typing import Callable, Iterator, Sequence
 
 import casadi as ca
 import numpy as np
 
 from .errors import ShapeError
 
-__all__ = ["StepLoop", "cache_dir", "compiler_available", "single_thread_blas"]
+__all__ = ["StepLoop", "cache_dir", "compiler_available", "compile_library", "find_c_compiler", "load_library", "single_thread_blas"]
 
 log = logging.getLogger(__name__)
 
@@ -95,13 +96,99 @@ def cache_dir() -> Path:
     return base / "native"
 
 
-def _compiler() -> str | None:
+def find_c_compiler() -> list[str] | None:
+    """The C compiler command: ``$CC`` if set and found, else ``cc``, ``gcc`` or ``clang``; ``None`` if none.
+
+    Returns
+    -------
+    list of str or None
+        The compiler command split into words (``$CC`` may carry flags).
+    """
+    env = os.environ.get("CC", "").strip()
+    if env:
+        words = shlex.split(env)
+        if words and shutil.which(words[0]):
+            return [shutil.which(words[0]) or words[0], *words[1:]]
+    for name in ("cc", "gcc", "clang"):
+        path = shutil.which(name)
+        if path:
+            return [path]
+    return None
+
+
+def _compiler() -> list[str] | None:
+    """The compiler for the compiled loops, or ``None`` (none found, or ``SWINGUP_NO_COMPILE=1``)."""
     if os.environ.get("SWINGUP_NO_COMPILE", "") not in ("", "0"):
         return None
-    for cc in (os.environ.get("CC"), "cc", "gcc", "clang"):
-        if cc and shutil.which(cc):
-            return cc
-    return None
+    return find_c_compiler()
+
+
+_cc_ids: dict[tuple[str, ...], str] = {}
+
+
+def _compiler_id(cc: list[str]) -> str:
+    """What identifies the compiler's output: its first ``--version`` line and the machine (memoised)."""
+    key = tuple(cc)
+    if key not in _cc_ids:
+        try:
+            out = subprocess.run([*cc, "--version"], capture_output=True, text=True, timeout=30).stdout
+            version = out.splitlines()[0] if out else ""
+        except (OSError, subprocess.SubprocessError):
+            version = ""
+        _cc_ids[key] = f"{' '.join(cc)}|{version}|{platform.machine()}|{platform.system()}"
+    return _cc_ids[key]
+
+
+def compile_library(src: str, prefix: str, *, opt: str = "-O2") -> Path | None:
+    """Compile C source into a shared library in the cache; ``None`` without a (working) compiler.
+
+    The file name holds a hash of the source, the flags, the compiler's identity and the machine, so a
+    cache shared by several machines (a cluster's home folder) never hands one a library built for
+    another. The write is atomic; the CPU flags of :func:`_arch_flags` are dropped if the compiler
+    refuses them.
+    """
+    cc = _compiler()
+    if cc is None:
+        return None
+    base = [opt, "-fPIC", "-shared", "-std=c99"]
+    arch = _arch_flags()
+    candidates = [base + arch, base] if arch else [base]
+    out_dir = cache_dir()
+    for attempt, flags in enumerate(candidates, start=1):
+        key = hashlib.sha256((src + " ".join(flags) + _compiler_id(cc)).encode()).hexdigest()[:20]
+        lib = out_dir / f"{prefix}_{key}.so"
+        with _lock:
+            if lib.exists():
+                return lib
+            out_dir.mkdir(parents=True, exist_ok=True)
+            with tempfile.TemporaryDirectory(dir=out_dir) as tmp:
+                c_file = Path(tmp) / f"{prefix}.c"
+                c_file.write_text(src)
+                tmp_lib = Path(tmp) / lib.name
+                proc = subprocess.run([*cc, *flags, str(c_file), "-o", str(tmp_lib), "-lm"], capture_output=True, text=True)
+                if proc.returncode != 0:
+                    if attempt < len(candidates):
+                        log.info("compiling %s with %s failed, retrying without", prefix, " ".join(arch))
+                        continue
+                    log.warning("compiling %s failed, falling back to CasADi's VM: %s", prefix, proc.stderr[-2000:])
+                    return None
+                os.replace(tmp_lib, lib)  # atomic: concurrent processes see a whole file
+            log.info("compiled %s into %s", prefix, lib)
+            return lib
+    return None  # pragma: no cover - the loop always returns
+
+
+def load_library(lib: Path, rebuild: Callable[[], Path | None]) -> ctypes.CDLL | None:
+    """``ctypes.CDLL`` of a cached library; a file that does not load (truncated, foreign) is removed
+    and built once more by ``rebuild``."""
+    try:
+        return ctypes.CDLL(str(lib))
+    except OSError as exc:
+        log.warning("cached library %s does not load (%s); rebuilding it", lib, exc)
+        with _lock:
+            lib.unlink(missing_ok=True)
+        again = rebuild()
+        return None if again is None else ctypes.CDLL(str(again))
 
 
 def compiler_available() -> bool:
@@ -137,48 +224,23 @@ def _arch_flags() -> list[str]:
 
 
 def _build(fun: ca.Function, prefix: str) -> ctypes.CDLL | None:
-    cc = _compiler()
-    if cc is None:
-        return None
     cg = ca.CodeGenerator(f"{prefix}.c", {"with_header": False, "casadi_int": "long long int"})
     cg.add(fun)
     src = cg.dump() + (_DRIVER % {"prefix": prefix, "fun": fun.name()})
     n_instr = fun.n_instructions() if hasattr(fun, "n_instructions") else 0
     opt = "-O2" if n_instr < 20000 else "-O1"
-    base = [opt, "-fPIC", "-shared", "-std=c99"]
-    arch = _arch_flags()
-    candidates = [base + arch, base] if arch else [base]  # without the CPU flags if the compiler refuses them
-    for attempt, flags in enumerate(candidates, start=1):
-        key = hashlib.sha256((src + " ".join(flags) + cc).encode()).hexdigest()[:20]
-        with _lock:
-            if key in _loaded:
-                return _loaded[key]
-            out_dir = cache_dir()
-            lib = out_dir / f"{prefix}_{key}.so"
-            if not lib.exists():
-                out_dir.mkdir(parents=True, exist_ok=True)
-                with tempfile.TemporaryDirectory(dir=out_dir) as tmp:
-                    c_file = Path(tmp) / f"{prefix}.c"
-                    c_file.write_text(src)
-                    tmp_lib = Path(tmp) / lib.name
-                    proc = subprocess.run(
-                        [cc, *flags, str(c_file), "-o", str(tmp_lib), "-lm"], capture_output=True, text=True
-                    )
-                    if proc.returncode != 0:
-                        if attempt < len(candidates):
-                            log.info("compiling %s with %s failed, retrying without", prefix, " ".join(arch))
-                            continue
-                        log.warning("compiling %s failed, falling back to CasADi's VM: %s", prefix, proc.stderr[-2000:])
-                        return None
-                    os.replace(tmp_lib, lib)  # atomic: concurrent processes see a whole file
-                log.info("compiled %s (%d instructions) into %s", fun.name(), n_instr, lib)
-            return _load(lib, prefix, key)
-    return None  # pragma: no cover - the loop always returns
+    lib = compile_library(src, prefix, opt=opt)
+    if lib is None:
+        return None
+    with _lock:
+        if str(lib) in _loaded:
+            return _loaded[str(lib)]
+    dll = load_library(lib, lambda: compile_library(src, prefix, opt=opt))
+    return None if dll is None else _declare(dll, prefix, str(lib))
 
 
-def _load(lib: Path, prefix: str, key: str) -> ctypes.CDLL:
-    """Load a compiled loop and declare its entry point (under ``_lock``)."""
-    dll = ctypes.CDLL(str(lib))
+def _declare(dll: ctypes.CDLL, prefix: str, key: str) -> ctypes.CDLL:
+    """Declare a compiled loop's entry point and remember the library."""
     loop = getattr(dll, f"{prefix}_loop")
     loop.restype = ctypes.c_int
     loop.argtypes = [
@@ -193,7 +255,8 @@ def _load(lib: Path, prefix: str, key: str) -> ctypes.CDLL:
         ctypes.c_void_p,
         ctypes.c_void_p,
     ]
-    _loaded[key] = dll
+    with _lock:
+        _loaded[key] = dll
     return dll
 
 

@@ -31,7 +31,6 @@ import ctypes
 import os
 import re
 import shlex
-import shutil
 import subprocess
 import sys
 from dataclasses import dataclass
@@ -40,6 +39,7 @@ from typing import Any, Mapping, Sequence
 
 import numpy as np
 
+from ._native import find_c_compiler
 from .control import TwoDofController
 from .errors import ConfigError, NumericalError, ShapeError, SwingupError
 
@@ -659,26 +659,6 @@ def _source_text(c: _Context, ctrl: TwoDofController) -> str:
 
 
 # ---------------------------------------------------------------------------------------------- build
-def find_c_compiler() -> list[str] | None:
-    """The C compiler command: ``$CC`` if set and found, else ``cc``, ``gcc`` or ``clang``; ``None`` if none.
-
-    Returns
-    -------
-    list of str or None
-        The compiler command split into words (``$CC`` may carry flags).
-    """
-    env = os.environ.get("CC", "").strip()
-    if env:
-        words = shlex.split(env)
-        if words and shutil.which(words[0]):
-            return [shutil.which(words[0]) or words[0], *words[1:]]
-    for name in ("cc", "gcc", "clang"):
-        path = shutil.which(name)
-        if path:
-            return [path]
-    return None
-
-
 def _driver_text(module: CModule) -> str:
     p, r = module.prefix, f"{module.prefix}_real"
     P = p.upper()

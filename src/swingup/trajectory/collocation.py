@@ -259,43 +259,25 @@ def _interval_kernels(
 
 
 def _compile(funs: list[ca.Function]) -> list[ca.Function]:
-    """The functions as compiled C (cached on disk by a hash of the source); unchanged without a compiler."""
-    import hashlib
-    import os
-    import shutil
-    import subprocess
-    import tempfile
-    from pathlib import Path
+    """The functions as compiled C (cached on disk, :func:`swingup._native.compile_library`);
+    unchanged without a compiler."""
+    from .._native import compile_library
 
-    from .._native import cache_dir, compiler_available
-
-    if not compiler_available():
-        return funs
-    cc = next((c for c in (os.environ.get("CC"), "cc", "gcc", "clang") if c and shutil.which(c)), None)
-    if cc is None:  # pragma: no cover - compiler_available said yes
-        return funs
     cg = ca.CodeGenerator("hs_kernels.c", {"with_header": False})
     for fn in funs:
         cg.add(fn)
-    src = cg.dump()
-    flags = ["-O1", "-fPIC", "-shared"]
-    key = hashlib.sha256((src + " ".join(flags) + cc).encode()).hexdigest()[:20]
-    out_dir = cache_dir()
-    lib = out_dir / f"hs_kernels_{key}.so"
-    if not lib.exists():
-        t0 = time.perf_counter()
-        out_dir.mkdir(parents=True, exist_ok=True)
-        with tempfile.TemporaryDirectory(dir=out_dir) as tmp:
-            c_file = Path(tmp) / "hs_kernels.c"
-            c_file.write_text(src)
-            tmp_lib = Path(tmp) / lib.name
-            proc = subprocess.run([cc, *flags, str(c_file), "-o", str(tmp_lib), "-lm"], capture_output=True, text=True)
-            if proc.returncode != 0:
-                log.warning("compiling the collocation kernels failed, using CasADi's VM: %s", proc.stderr[-2000:])
-                return funs
-            os.replace(tmp_lib, lib)
-        log.info("compiled the collocation kernels in %.1f s into %s", time.perf_counter() - t0, lib)
-    return [ca.external(fn.name(), str(lib)) for fn in funs]
+    t0 = time.perf_counter()
+    lib = compile_library(cg.dump(), "hs_kernels", opt="-O1")
+    if lib is None:
+        return funs
+    log.info("collocation kernels ready in %.1f s (%s)", time.perf_counter() - t0, lib)
+    try:
+        return [ca.external(fn.name(), str(lib)) for fn in funs]
+    except RuntimeError as exc:  # a cached file that does not load: build it again once
+        log.warning("cached collocation kernels %s do not load (%s); rebuilding", lib, exc)
+        lib.unlink(missing_ok=True)
+        lib = compile_library(cg.dump(), "hs_kernels", opt="-O1")
+        return funs if lib is None else [ca.external(fn.name(), str(lib)) for fn in funs]
 
 
 class _HSTranscription:
