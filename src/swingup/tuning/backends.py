@@ -22,7 +22,6 @@ from concurrent.futures import ProcessPoolExecutor
 from typing import Any, Callable, Sequence
 
 from ..errors import ConfigError
-from ._threads import limit_blas_threads
 from .evaluator import Evaluator, token
 
 __all__ = ["Backend", "SerialBackend", "ProcessBackend", "DaskBackend", "make_backend", "default_workers"]
@@ -48,7 +47,6 @@ def _cached(tok: str, payload: bytes | None) -> Evaluator:
         if ev is None:
             if payload is None:  # pragma: no cover - defensive
                 raise ConfigError("internal: the worker has no evaluator")
-            limit_blas_threads(1)
             ev = Evaluator.from_bytes(payload)
             _CACHE.clear()  # one search at a time per worker
             _CACHE[tok] = ev

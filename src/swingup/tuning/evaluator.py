@@ -32,6 +32,7 @@ import casadi as ca
 import numpy as np
 
 from .._checks import check_weights
+from .._native import single_thread_blas
 from ..control import TwoDofController
 from ..design import Design
 from ..errors import ConfigError, NumericalError, SwingupError
@@ -41,7 +42,6 @@ from ..lqr.riccati import RiccatiSweep, _gains
 from ..models.system import System
 from ..simulation import SimulationResult, SuccessCriteria, simulate
 from ..trajectory.reference import uniform_grid
-from ._threads import blas_threads
 from .cost import CostDefinition, CostParts, closed_loop_cost, mean_parts
 from .scenarios import Scenario
 
@@ -191,7 +191,7 @@ class Evaluator:
         self.penalty = penalty
         case = design.case
         sys_ = design.system
-        with blas_threads(1):
+        with single_thread_blas():
             self.sweep = GainSweep(sys_, design.reference, dt=case.dt, max_step=case.max_step)
         x_start = self.sweep.x_ref[0]
         self._x0 = [s.initial_state(x_start, sys_.state_names) for s in self.scenarios]
@@ -237,7 +237,7 @@ class Evaluator:
         """
         n, m = self.design.system.n_states, self.design.system.n_inputs
         Qa, Ra = check_weights(Q, R, n, m)  # user errors raise here
-        with blas_threads(1), np.errstate(all="ignore"):
+        with single_thread_blas(), np.errstate(all="ignore"):
             try:
                 gains = self.sweep(Qa, Ra)
             except RiccatiBlowUpError:
