@@ -205,3 +205,14 @@ def test_a_misspelt_mismatch_fails_before_the_run(tmp_path, capsys):
     assert main(["run", str(path), "--out", str(out)]) == 2
     assert "unknown parameter 'l' in the mismatch; valid: g, L1" in capsys.readouterr().err
     assert not out.exists() or not any(out.iterdir())  # nothing was run, nothing written
+
+
+@pytest.mark.parametrize("command", ["run", "model", "export", "tune", "robust", "rig", "realtime"])
+def test_help_describes_the_command_whole(command, capsys):
+    with pytest.raises(SystemExit) as exc:
+        main([command, "--help"])
+    assert exc.value.code == 0
+    text = capsys.readouterr().out
+    head = text.split("positional arguments:")[0].split("options:")[0].rstrip()
+    assert not head.endswith(":"), f"the description of {command} stops mid-sentence: {head[-80:]!r}"
+    assert "``" not in text and ":func:" not in text

@@ -3,10 +3,11 @@
 from __future__ import annotations
 
 import math
+import re
 from pathlib import Path
 from typing import Any
 
-__all__ = ["json_safe", "images_in"]
+__all__ = ["json_safe", "images_in", "help_text"]
 
 
 def json_safe(value: Any) -> Any:
@@ -33,3 +34,15 @@ def images_in(files: Any) -> list[str]:
     sequence of paths), all in the run's folder: what a run wrote, for :func:`swingup.report.write_report`."""
     values = files.values() if hasattr(files, "values") else files
     return [Path(v).name for v in values if isinstance(v, (str, Path)) and Path(v).suffix in (".png", ".gif")]
+
+
+def help_text(doc: str | None) -> str | None:
+    """A subcommand's ``--help`` description from its module docstring: everything after the first
+    paragraph (the usage line), with the reStructuredText markup taken out; print it with
+    ``argparse.RawDescriptionHelpFormatter`` so the lists keep their lines."""
+    if not doc:
+        return None
+    body = doc.strip().split("\n\n", 1)
+    text = body[1] if len(body) > 1 else body[0]
+    text = re.sub(r":(?:func|class|meth|mod|data|attr):`~?([^`]+)`", r"\1", text)
+    return text.replace("``", "")

@@ -12,6 +12,8 @@ from __future__ import annotations
 import argparse
 from typing import Any
 
+from ._common import help_text
+
 __all__ = ["register", "export"]
 
 
@@ -20,7 +22,8 @@ def register(subparsers: Any) -> argparse.ArgumentParser:
     p = subparsers.add_parser(
         "export",
         help="export a design file to a C99 controller module",
-        description=__doc__.split("\n\n")[1] if __doc__ else None,
+        description=help_text(__doc__),
+        formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     p.add_argument("design", metavar="DESIGN.npz", help="design file (design.npz or design.mat of a run)")
     p.add_argument("--c", dest="c_dir", metavar="DIR", required=True, help="folder of the generated C module")

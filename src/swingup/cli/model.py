@@ -15,6 +15,8 @@ from typing import Any
 
 import numpy as np
 
+from ._common import help_text
+
 __all__ = ["register", "model"]
 
 
@@ -23,7 +25,8 @@ def register(subparsers: Any) -> argparse.ArgumentParser:
     p = subparsers.add_parser(
         "model",
         help="print a plant's states, inputs and parameters (or its equations as LaTeX)",
-        description=__doc__.split("\n\n")[1] if __doc__ else None,
+        description=help_text(__doc__),
+        formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     p.add_argument("config", nargs="?", metavar="CONFIG.toml", help="experiment file whose plant to describe")
     p.add_argument("--preset", metavar="NAME", help="built-in case: paper (default), double or triple")

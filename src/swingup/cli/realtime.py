@@ -21,7 +21,7 @@ from typing import Any
 
 import numpy as np
 
-from ._common import images_in, json_safe
+from ._common import help_text, images_in, json_safe
 
 __all__ = ["register", "realtime", "resolve_design", "ResolvedDesign"]
 
@@ -72,7 +72,8 @@ def register(subparsers: Any) -> argparse.ArgumentParser:
     p = subparsers.add_parser(
         "realtime",
         help="run a design against a rig over UDP at 1 kHz (wall clock)",
-        description=__doc__.split("\n\n")[1] if __doc__ else None,
+        description=help_text(__doc__),
+        formatter_class=argparse.RawDescriptionHelpFormatter,
         epilog="Exit status: 0 if the swing-up succeeded, 1 if not, 2 on errors.",
     )
     p.add_argument("design", metavar="DESIGN", help="built-in case (paper, double, triple) or design.npz")

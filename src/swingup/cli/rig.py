@@ -14,6 +14,8 @@ import argparse
 import json
 from typing import Any
 
+from ._common import help_text
+
 __all__ = ["register", "rig"]
 
 
@@ -22,7 +24,8 @@ def register(subparsers: Any) -> argparse.ArgumentParser:
     p = subparsers.add_parser(
         "rig",
         help="serve a simulated apparatus over UDP (wall-clock plant, speed loop, encoders)",
-        description=__doc__.split("\n\n")[1] if __doc__ else None,
+        description=help_text(__doc__),
+        formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     p.add_argument("--plant", default="paper", metavar="DESIGN", help="built-in case or design.npz whose plant to serve (default paper)")
     p.add_argument("--host", default="127.0.0.1", help="address to bind (default 127.0.0.1)")

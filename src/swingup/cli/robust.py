@@ -28,7 +28,7 @@ import time
 from pathlib import Path
 from typing import Any
 
-from ._common import images_in, json_safe
+from ._common import help_text, images_in, json_safe
 
 __all__ = ["register", "run"]
 
@@ -38,7 +38,8 @@ def register(subparsers: Any) -> argparse.ArgumentParser:
     p = subparsers.add_parser(
         "robust",
         help="Monte Carlo robustness on the apparatus (speed loop, encoders, mismatch)",
-        description=__doc__.split("\n\n")[1] if __doc__ else None,
+        description=help_text(__doc__),
+        formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     p.add_argument("config", nargs="?", metavar="CONFIG.toml", help="experiment file ([plant], [sensors], [scenario])")
     p.add_argument("--preset", metavar="NAME", help="built-in case: paper (default), double or triple")

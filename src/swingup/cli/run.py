@@ -26,7 +26,7 @@ from contextlib import contextmanager
 from pathlib import Path
 from typing import Any, Iterator
 
-from ._common import images_in, json_safe
+from ._common import help_text, images_in, json_safe
 
 __all__ = ["register", "run"]
 
@@ -39,7 +39,8 @@ def register(subparsers: Any) -> argparse.ArgumentParser:
     p = subparsers.add_parser(
         "run",
         help="design and verify a case end to end (default: the paper's case)",
-        description=__doc__.split("\n\n")[1] if __doc__ else None,
+        description=help_text(__doc__),
+        formatter_class=argparse.RawDescriptionHelpFormatter,
         epilog="Exit status: 0 if the closed loop succeeds, 1 if it does not, 2 on errors.",
     )
     p.add_argument("config", nargs="?", metavar="CONFIG.toml", help="experiment file (see swingup.config)")

@@ -29,7 +29,7 @@ import time
 from pathlib import Path
 from typing import Any
 
-from ._common import images_in, json_safe
+from ._common import help_text, images_in, json_safe
 
 __all__ = ["register", "tune"]
 
@@ -39,7 +39,8 @@ def register(subparsers: Any) -> argparse.ArgumentParser:
     p = subparsers.add_parser(
         "tune",
         help="optimise the Q and R weights by global search (the paper's Table 1)",
-        description=__doc__.split("\n\n")[1] if __doc__ else None,
+        description=help_text(__doc__),
+        formatter_class=argparse.RawDescriptionHelpFormatter,
         epilog="Exit status: 0 if the tuned controller swings up, 1 if not, 2 on errors.",
     )
     p.add_argument("config", nargs="?", metavar="CONFIG.toml", help="experiment file with an optional [tuning] section")
