@@ -10,8 +10,9 @@ is integrated from ``T`` back to 0; the gains are ``K(t) = -R^-1 B(t)^T P(t)`` (
 The default integrator is the classical 4th-order Runge-Kutta method, run backward over steps whose
 boundaries include every output time and every breakpoint of the reference (where its derivatives
 jump), so it keeps its full order; the Jacobians are evaluated inside the compiled step at the
-stage times. With the default ``max_step = 0.25 ms`` its relative error on the paper's case is about
-1e-10 (tested against a 1e-12-tolerance DOP853 solution). ``method="scipy"`` integrates with
+stage times. With the default ``max_step = 0.25 ms`` its largest relative gain error on the paper's
+case is 5.6e-10 against a 1e-13-tolerance DOP853 solution (``benchmarks/results.json``); the error
+falls 16-fold per halving of the step. ``method="scipy"`` integrates with
 ``scipy.integrate.solve_ivp`` instead (slower; an independent check).
 """
 

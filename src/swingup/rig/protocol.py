@@ -30,8 +30,8 @@ Payloads (``f8`` = float64, ``u2`` = uint16, ``u4`` = uint32):
 * ``STOP`` (controller -> rig): ``u2 reason, u2 0``; the rig stops the drive and answers with a STATE.
 * ``ERROR`` (rig -> controller): ``u2 code, u2 0``.
 
-A receiver checks, in order: length >= 32, magic, version, type, ``payload_len`` matching the
-datagram length, CRC, then the payload size of the type; any failure raises :class:`ProtocolError`
+A receiver checks, in order: length >= 32 (and at most the largest datagram), magic, version,
+``payload_len`` matching the datagram length, CRC, type, then the payload size of the type; any failure raises :class:`ProtocolError`
 and the datagram is dropped (counted by the loops, never fatal). The full specification, with the
 timing rules a driver must follow, is ``docs/protocol.md``.
 """
