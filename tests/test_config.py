@@ -130,7 +130,7 @@ def test_start_and_end_states():
 @pytest.mark.parametrize(
     "text, match",
     [
-        ("[problem]\nhorizon = 2", r"unknown key 'horizon' in \[problem\]; valid keys: T, track, u_max, n_intervals"),
+        ("[problem]\nhorizon = 2", r"unknown key 'horizon' in \[problem\]; valid keys: T, track, track_end, u_max, n_intervals"),
         ("[lqr]\nQ = [1, 2, 3, 4]\nS = 1\nW = 2", r"unknown keys 'S', 'W' in \[lqr\]; valid keys: Q, R"),
         ("[model]\nlinks = [{L = 1, q = 2}]", r"unknown key 'q' in \[model\] links\[0\]; valid keys: L, a, m, J, d"),
         ("[plants]\nm = 1", r"unknown section \[plants\]; valid sections: model, problem, lqr, simulation, output"),
@@ -301,3 +301,14 @@ def test_parse_section_directly():
     assert parse_section(SimulationConfig, {"dt": 1}, "simulation") == SimulationConfig(dt=1.0)
     with pytest.raises(ConfigError, match=r"\[simulation\] must be a table"):
         parse_section(SimulationConfig, [1], "simulation")  # type: ignore[arg-type]
+
+
+def test_track_end_is_the_physical_track_for_every_simulation():
+    cfg = load_config("[problem]\ntrack = 0.35\ntrack_end = 0.52\n")
+    case = cfg.to_case()
+    assert case.problem.state_bounds["x"] == (-0.35, 0.35)
+    assert case.track == pytest.approx(0.52)  # the design-model runs, the apparatus and the tuning use it
+    assert load_config(cfg.resolved().to_toml()).to_case().track == pytest.approx(0.52)
+    assert load_config("[problem]\ntrack = 0.4\n").to_case().track == pytest.approx(0.42)  # default margin
+    with pytest.raises(ConfigError, match=r"track_end = 0.3 m is inside the planned track = 0.35 m"):
+        load_config("[problem]\ntrack = 0.35\ntrack_end = 0.3\n")

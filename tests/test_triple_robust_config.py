@@ -54,14 +54,13 @@ def test_builds_a_valid_triple_case(case: Case) -> None:
 def test_planned_track_leaves_the_reserve(cfg, case: Case) -> None:
     lo, hi = case.problem.state_bounds["x"]
     assert (lo, hi) == pytest.approx((-PLANNED_TRACK, PLANNED_TRACK))
-    scenario = scenario_from_config(cfg, rig_defaults=True)
-    # the physical track is set explicitly and does not shrink with the planning bound
-    assert scenario.track == pytest.approx(PHYSICAL_TRACK)
-    assert scenario.track - hi == pytest.approx(RESERVE)
+    # the physical track is set explicitly and does not shrink with the planning bound: every
+    # simulation of the case (design model, apparatus, tuning) ends the track there
+    assert case.track == pytest.approx(PHYSICAL_TRACK)
+    assert case.track - hi == pytest.approx(RESERVE)
     assert RESERVE >= 0.15
-    # without [plant] track the apparatus would take the case's track: bound + track_margin
-    assert case.track == pytest.approx(PLANNED_TRACK + case.track_margin)
-    assert case.track < scenario.track
+    scenario = scenario_from_config(cfg, rig_defaults=True)
+    assert scenario.track is None or scenario.track == pytest.approx(PHYSICAL_TRACK)
 
 
 def test_rig_and_uncertainty_are_the_standard_ones(cfg) -> None:

@@ -65,7 +65,7 @@ Examples
 >>> load_config("[problem]\\nhorizon = 2")
 Traceback (most recent call last):
 ...
-swingup.errors.ConfigError: unknown key 'horizon' in [problem]; valid keys: T, track, u_max, n_intervals, reference, paper_sample_dt, x0, xT
+swingup.errors.ConfigError: unknown key 'horizon' in [problem]; valid keys: T, track, track_end, u_max, n_intervals, reference, paper_sample_dt, x0, xT
 """
 
 from __future__ import annotations
@@ -180,6 +180,10 @@ class ProblemConfig:
         Horizon (s).
     track : float, optional
         Bound on the cart position along the reference, ``|x| <= track`` (m).
+    track_end : float, optional
+        Where the physical track ends, ``|x| = track_end`` (m; default ``track + 0.02``): a run whose
+        cart passes it fails, in every simulation (design model, apparatus, tuning). Plan with a
+        reserve by giving a ``track`` below it.
     u_max : float, optional
         Bound on the input, ``|u| <= u_max``.
     n_intervals : int, optional
@@ -195,6 +199,7 @@ class ProblemConfig:
 
     T: float | None = None
     track: float | None = None
+    track_end: float | None = None
     u_max: float | None = None
     n_intervals: int | None = None
     reference: Literal["dense", "paper"] | None = None
@@ -203,8 +208,14 @@ class ProblemConfig:
     xT: tuple[float, ...] | None = None
 
     def __post_init__(self) -> None:
-        for k in ("T", "track", "u_max", "paper_sample_dt"):
+        for k in ("T", "track", "track_end", "u_max", "paper_sample_dt"):
             _positive(getattr(self, k), f"[problem] {k}")
+        if self.track is not None and self.track_end is not None:
+            _require(
+                self.track_end >= self.track,
+                f"[problem] track_end = {self.track_end:g} m is inside the planned track = {self.track:g} m; "
+                "the physical track must be at least as long as the planning bound",
+            )
         if self.n_intervals is not None:
             _require(self.n_intervals >= 2, f"[problem] n_intervals must be at least 2, got {self.n_intervals}")
 
@@ -797,6 +808,13 @@ class ExperimentConfig:
         sample_dt = pc.paper_sample_dt if pc.paper_sample_dt is not None else base.paper_sample_dt
         if reference == "paper":
             _check_divides(T, sample_dt, "[problem] T", "[problem] paper_sample_dt")
+        margin = base.track_margin
+        if pc.track_end is not None:
+            xb = problem.state_bounds.get("x")
+            if xb is None:
+                raise ConfigError("[problem] track_end needs a track (a bound on 'x'), which this case does not have")
+            margin = pc.track_end - float(min(-xb[0], xb[1]))
+            _require(margin >= 0, f"[problem] track_end = {pc.track_end:g} m is inside the planned track {float(xb[1]):g} m")
 
         Q, R = base.Q, base.R
         if self.lqr.Q is not None:
@@ -822,6 +840,7 @@ class ExperimentConfig:
                 dt=dt,
                 t_end=t_end,
                 collocation=coll,
+                track_margin=margin,
             )
         except ConfigError:
             raise
@@ -849,6 +868,7 @@ class ExperimentConfig:
         problem = ProblemConfig(
             T=prob.T,
             track=None if xb is None else float(min(-xb[0], xb[1])),
+            track_end=c.track,
             u_max=None if prob.u_bounds is None else float(np.min(np.abs(np.concatenate(prob.u_bounds)))),
             n_intervals=int(c.collocation.n_intervals) if c.collocation.mesh is None else None,
             reference=c.reference,  # type: ignore[arg-type]
