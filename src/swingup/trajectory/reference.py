@@ -131,6 +131,7 @@ class HermiteSimpsonReference:
     f_mid: np.ndarray
     u_mid: np.ndarray
     _h: np.ndarray = field(init=False, repr=False)
+    _coef: tuple[np.ndarray, ...] = field(init=False, repr=False)
 
     def __post_init__(self) -> None:
         t = np.asarray(self.t, dtype=float)
@@ -145,7 +146,16 @@ class HermiteSimpsonReference:
                 raise ShapeError(f"{k} needs {rows} rows, got {v.shape}")
             object.__setattr__(self, k, v)
         object.__setattr__(self, "t", t)
-        object.__setattr__(self, "_h", np.diff(t))
+        h = np.diff(t)[:, None]
+        object.__setattr__(self, "_h", h[:, 0])
+        # per interval, the coefficients in s = (t - t_k) / h of [state | input], for Horner's rule:
+        # x(s) = x_k + h [fk s + (-3 fk + 4 fc - fk1) s^2 / 2 + (2 fk - 4 fc + 2 fk1) s^3 / 3]
+        # u(s) = uk + (-3 uk + 4 uc - uk1) s + (2 uk - 4 uc + 2 uk1) s^2
+        fk, fc, fk1 = self.f[:-1], self.f_mid, self.f[1:]
+        uk, uc, uk1 = self.u[:-1], self.u_mid, self.u[1:]
+        cx = [self.x[:-1], h * fk, h * (-3 * fk + 4 * fc - fk1) / 2, h * (2 * fk - 4 * fc + 2 * fk1) / 3]
+        cu = [uk, -3 * uk + 4 * uc - uk1, 2 * uk - 4 * uc + 2 * uk1, np.zeros_like(uk)]
+        object.__setattr__(self, "_coef", tuple(np.ascontiguousarray(np.hstack([a, b])) for a, b in zip(cx, cu)))
 
     @property
     def horizon(self) -> float:
@@ -167,15 +177,18 @@ class HermiteSimpsonReference:
     def evaluate(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """State and input of the interpolant (held at the ends)."""
         tq = np.atleast_1d(np.asarray(t, dtype=float))
-        k, s, h = self._locate(tq)
-        fk, fc, fk1 = self.f[k], self.f_mid[k], self.f[k + 1]
+        k, s, _ = self._locate(tq)
+        c0, c1, c2, c3 = self._coef  # each (N, n + m)
         s_ = s[:, None]
-        h_ = h[:, None]
-        # x(s) = x_k + h [ fk s + (-3 fk + 4 fc - fk1) s^2 / 2 + (2 fk - 4 fc + 2 fk1) s^3 / 3 ]
-        X = self.x[k] + h_ * (fk * s_ + (-3 * fk + 4 * fc - fk1) * s_**2 / 2 + (2 * fk - 4 * fc + 2 * fk1) * s_**3 / 3)
-        uk, uc, uk1 = self.u[k], self.u_mid[k], self.u[k + 1]
-        U = uk * (1 - s_) * (1 - 2 * s_) + uc * 4 * s_ * (1 - s_) + uk1 * s_ * (2 * s_ - 1)
-        return X, U
+        V = np.take(c3, k, axis=0)  # Horner's rule, in place
+        V *= s_
+        V += np.take(c2, k, axis=0)
+        V *= s_
+        V += np.take(c1, k, axis=0)
+        V *= s_
+        V += np.take(c0, k, axis=0)
+        n = self.x.shape[1]
+        return V[:, :n], V[:, n:]
 
     def derivative(self, t: np.ndarray) -> np.ndarray:
         """Time derivative of the state interpolant (the quadratic through ``f_k, f_c, f_{k+1}``)."""
