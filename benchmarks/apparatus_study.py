@@ -38,7 +38,6 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
-import math
 import os
 import platform
 import subprocess
@@ -50,6 +49,7 @@ from typing import Any
 import numpy as np
 
 from swingup import __version__
+from swingup.cli._common import json_safe
 from swingup.analysis import Uncertainty, monte_carlo, wilson_interval
 from swingup.analysis.robust import STANDARD_UNCERTAINTY
 from swingup.design import Design, design, get_case
@@ -67,22 +67,6 @@ RUNAWAY_U = 1e3  # |u| (m/s^2) above which a failed run is a numerical runaway, 
 # ------------------------------------------------------------------------------------------- helpers
 
 
-def _clean(value: Any) -> Any:
-    """JSON-friendly: numpy to Python, non-finite floats to None."""
-    if isinstance(value, dict):
-        return {str(k): _clean(v) for k, v in value.items()}
-    if isinstance(value, (list, tuple)):
-        return [_clean(v) for v in value]
-    if isinstance(value, np.ndarray):
-        return _clean(value.tolist())
-    if isinstance(value, (np.bool_,)):
-        return bool(value)
-    if isinstance(value, (np.integer,)):
-        return int(value)
-    if isinstance(value, (np.floating, float)):
-        v = float(value)
-        return v if math.isfinite(v) else None
-    return value
 
 
 def _tolerances(names: tuple[str, ...], angle_mask: np.ndarray, crit: ApparatusCriteria) -> np.ndarray:
@@ -411,6 +395,31 @@ def _git_commit() -> str | None:
         return None
 
 
+def machine() -> dict[str, Any]:
+    """What a study ran on (shared by the studies in this folder)."""
+    return {
+        "cpus": os.cpu_count(),
+        "platform": platform.platform(),
+        "python": platform.python_version(),
+        "numpy": np.__version__,
+        "swingup": __version__,
+        "commit": _git_commit(),
+    }
+
+
+def write_study(data: dict[str, Any], out: str | Path, markdown_of: Any, script: str, argv: list[str] | None) -> None:
+    """Add the machine, the command and the Markdown tables to ``data``; write the JSON and print the tables."""
+    data["machine"] = machine()
+    data["command"] = " ".join(["python", f"benchmarks/{script}", *(argv if argv is not None else sys.argv[1:])])
+    md = markdown_of(data)
+    data["markdown"] = md
+    path = Path(out)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(json.dumps(json_safe(data), indent=2) + "\n")
+    print(md)
+    print(f"\nwritten {path}", file=sys.stderr)
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=(__doc__ or "").split("\n\n")[0])
     ap.add_argument("--runs", type=int, default=1000, help="Monte Carlo runs per preset and design (default 1000)")
@@ -444,23 +453,8 @@ def main(argv: list[str] | None = None) -> int:
         "attribution": s4,
         "runaway_abs_u": RUNAWAY_U,
         "wall_time_s": time.perf_counter() - t0,
-        "machine": {
-            "cpus": os.cpu_count(),
-            "platform": platform.platform(),
-            "python": platform.python_version(),
-            "numpy": np.__version__,
-            "swingup": __version__,
-            "commit": _git_commit(),
-        },
-        "command": " ".join(["python", "benchmarks/apparatus_study.py", *(argv if argv is not None else sys.argv[1:])]),
     }
-    md = markdown(data)
-    data["markdown"] = md
-    out = Path(args.out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    out.write_text(json.dumps(_clean(data), indent=2) + "\n")
-    print(md)
-    print(f"\nwritten {out}", file=sys.stderr)
+    write_study(data, args.out, markdown, "apparatus_study.py", argv)
     return 0
 
 

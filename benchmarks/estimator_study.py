@@ -22,19 +22,14 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
-import json
-import os
-import platform
 import sys
 import time
 from pathlib import Path
 from typing import Any
 
-import numpy as np
 
-from apparatus_study import PRESETS, RIG_TAU, _clean, _design, _git_commit, _mc_entry, _pct, _single_run
+from apparatus_study import PRESETS, RIG_TAU, _design, _mc_entry, _pct, _single_run, write_study
 
-from swingup import __version__
 from swingup.analysis.robust import STANDARD_UNCERTAINTY
 from swingup.design import Design, get_case
 from swingup.models.actuator import actuator_aware_case
@@ -173,23 +168,8 @@ def main(argv: list[str] | None = None) -> int:
         "rate_errors": s1,
         "monte_carlo": s2,
         "wall_time_s": time.perf_counter() - t0,
-        "machine": {
-            "cpus": os.cpu_count(),
-            "platform": platform.platform(),
-            "python": platform.python_version(),
-            "numpy": np.__version__,
-            "swingup": __version__,
-            "commit": _git_commit(),
-        },
-        "command": " ".join(["python", "benchmarks/estimator_study.py", *(argv if argv is not None else sys.argv[1:])]),
     }
-    md = markdown(data)
-    data["markdown"] = md
-    out = Path(args.out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    out.write_text(json.dumps(_clean(data), indent=2) + "\n")
-    print(md)
-    print(f"\nwritten {out}", file=sys.stderr)
+    write_study(data, args.out, markdown, "estimator_study.py", argv)
     return 0
 
 

@@ -46,11 +46,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
-import json
-import math
 import os
-import platform
-import subprocess
 import sys
 import time
 from pathlib import Path
@@ -59,7 +55,6 @@ from typing import Any, Callable
 import casadi as ca
 import numpy as np
 
-from swingup import __version__
 from swingup.analysis import monte_carlo, wilson_interval
 from swingup.analysis.robust import STANDARD_UNCERTAINTY
 from swingup.analysis.sections import scenario_from_config, uncertainty_from_config
@@ -69,6 +64,8 @@ from swingup.errors import ConfigError
 from swingup.simulation.apparatus import apparatus_for
 from swingup.tuning import Scenario as TuningScenario
 from swingup.tuning import SearchOptions, tune
+from apparatus_study import write_study
+
 
 HERE = Path(__file__).resolve().parent
 ROOT = HERE.parent
@@ -83,21 +80,6 @@ RIG = f"[plant]\ntrack = {PHYSICAL_TRACK}\n"
 # ------------------------------------------------------------------------------------------- helpers
 
 
-def _clean(value: Any) -> Any:
-    if isinstance(value, dict):
-        return {str(k): _clean(v) for k, v in value.items()}
-    if isinstance(value, (list, tuple)):
-        return [_clean(v) for v in value]
-    if isinstance(value, np.ndarray):
-        return _clean(value.tolist())
-    if isinstance(value, np.bool_):
-        return bool(value)
-    if isinstance(value, np.integer):
-        return int(value)
-    if isinstance(value, (np.floating, float)):
-        v = float(value)
-        return v if math.isfinite(v) else None
-    return value
 
 
 def _diag_toml(Q: np.ndarray, R: np.ndarray) -> str:
@@ -444,11 +426,6 @@ def markdown(data: dict[str, Any]) -> str:
     return "\n".join(lines)
 
 
-def _git_commit() -> str | None:
-    try:
-        return subprocess.run(["git", "rev-parse", "HEAD"], cwd=HERE, capture_output=True, text=True, check=True).stdout.strip()
-    except (OSError, subprocess.CalledProcessError):
-        return None
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -513,22 +490,8 @@ def main(argv: list[str] | None = None) -> int:
         "screening": rows,
         "final": finals,
         "wall_time_s": time.perf_counter() - t0,
-        "machine": {
-            "cpus": os.cpu_count(),
-            "platform": platform.platform(),
-            "python": platform.python_version(),
-            "numpy": np.__version__,
-            "swingup": __version__,
-            "commit": _git_commit(),
-        },
-        "command": " ".join(["python", "benchmarks/triple_robustness.py", *(argv if argv is not None else sys.argv[1:])]),
     }
-    md = markdown(data)
-    data["markdown"] = md
-    out = Path(args.out)
-    out.write_text(json.dumps(_clean(data), indent=2) + "\n")
-    print(md)
-    print(f"\nwritten {out}", file=sys.stderr)
+    write_study(data, args.out, markdown, "triple_robustness.py", argv)
     return 0
 
 
