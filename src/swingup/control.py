@@ -125,7 +125,8 @@ class TwoDofController:
 
     @classmethod
     def from_schedule(cls, gains: "GainSchedule", *, feedback: bool = True, u_min=None, u_max=None) -> "TwoDofController":
-        """The controller of a :class:`~swingup.lqr.GainSchedule` (its grid, reference and gains)."""
+        """The controller of a :class:`~swingup.lqr.GainSchedule` (its grid, reference and gains), or of
+        any tables with the same attributes ``t, x_ref, u_ref, K, angle_mask`` (a loaded design file)."""
         return cls(
             t=gains.t,
             x_ref=gains.x_ref,

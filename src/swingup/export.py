@@ -245,16 +245,7 @@ class DesignTables:
         self, *, feedback: bool = True, u_min: object | None = None, u_max: object | None = None
     ) -> TwoDofController:
         """The 2-DOF controller of these tables (``feedback=False``: feed-forward only)."""
-        return TwoDofController(
-            t=self.t,
-            x_ref=self.x_ref,
-            u_ref=self.u_ref,
-            K=self.K,
-            angle_mask=self.angle_mask,
-            u_min=u_min,
-            u_max=u_max,
-            feedback=feedback,
-        )
+        return TwoDofController.from_schedule(self, feedback=feedback, u_min=u_min, u_max=u_max)  # type: ignore[arg-type]
 
     def arrays(self) -> dict[str, np.ndarray]:
         """The NPZ content: exactly the keys of :data:`NPZ_KEYS`."""
