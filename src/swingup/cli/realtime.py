@@ -100,7 +100,8 @@ def _spawn_rig(args: argparse.Namespace, track: float | None) -> tuple[subproces
     if args.rt_priority:
         cmd += ["--rt-priority", str(args.rt_priority)]
     proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, text=True)
-    assert proc.stdout is not None
+    if proc.stdout is None:  # pragma: no cover - stdout=PIPE always gives one
+        raise RuntimeError("internal: the rig process has no output pipe")
     line = proc.stdout.readline()
     if not line.startswith("rig listening on "):
         proc.kill()

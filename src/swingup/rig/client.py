@@ -451,8 +451,8 @@ class RealtimeClient:
     def connect(self, n_states: int, n_inputs: int) -> P.Hello:
         """HELLO / WELCOME: check the rig serves a plant of these dimensions."""
         period_us = int(round(self.options.period * 1e6))
-        _, body = self._request(lambda s: P.hello(s, n_states, n_inputs, period_us, time_us=self._us()), P.MsgType.WELCOME)
-        assert isinstance(body, P.Hello)
+        _, raw = self._request(lambda s: P.hello(s, n_states, n_inputs, period_us, time_us=self._us()), P.MsgType.WELCOME)
+        body: P.Hello = P.expect(raw, P.Hello)
         if (body.n_states, body.n_inputs) != (n_states, n_inputs):
             raise RigLinkError(f"the rig serves {body.n_states} states / {body.n_inputs} inputs, the controller has {n_states} / {n_inputs}")
         self.watchdog_us = body.time_us
@@ -461,8 +461,7 @@ class RealtimeClient:
     def reset(self, x0: np.ndarray) -> P.StateMsg:
         """RESET the rig to ``x0``; the STATE it answers."""
         _, body = self._request(lambda s: P.reset(s, x0, time_us=self._us()), P.MsgType.STATE)
-        assert isinstance(body, P.StateMsg)
-        return body
+        return P.expect(body, P.StateMsg)
 
     def stop(self, reason: P.StopReason, *, wait: float = 0.05) -> P.StateMsg | None:
         """Send STOP (up to three times) and return the rig's answering STATE, if any."""

@@ -42,6 +42,7 @@ import enum
 import struct
 import zlib
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 
@@ -292,6 +293,14 @@ def stop(seq: int, reason: int = StopReason.FINISHED, *, time_us: int = 0) -> by
 def error(seq: int, ack: int, code: int, *, time_us: int = 0) -> bytes:
     """An ERROR datagram answering ``ack``."""
     return encode(MsgType.ERROR, seq, _VEC_HEAD.pack(int(code), 0), ack=ack, time_us=time_us)
+
+
+def expect(body: object, kind: type) -> Any:
+    """``body`` if it is a ``kind``, else :class:`ProtocolError` (a datagram of the right type whose
+    payload decodes to something else)."""
+    if not isinstance(body, kind):
+        raise ProtocolError(f"expected a {kind.__name__} payload, got {type(body).__name__}")
+    return body
 
 
 def decode_message(msg: Message) -> Hello | StateMsg | np.ndarray | int | None:

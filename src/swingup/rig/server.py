@@ -283,14 +283,14 @@ class RigPlant:
         steps = max(1, int(math.ceil(span / h_max - 1e-9)))
         h = span / steps
         if self.running:
-            self.X, states, _ = self._loop(self.X, [self.u, self._p, np.array([h])], steps, record=True)
+            self.X, recorded, _ = self._loop(self.X, [self.u, self._p, np.array([h])], steps, record=True)
+            states = recorded if recorded is not None else self.X[None, :].copy()
         else:
             rows = []
             for _ in range(steps):  # braking: the command follows the speed
                 self.X, _, _ = self._loop(self.X, [self._braking(), self._p, np.array([h])], 1, record=False)
                 rows.append(self.X.copy())
             states = np.array(rows)
-        assert states is not None
         self._end_stops()
         states[-1] = self.X
         enc = self._encoders(states)
@@ -518,8 +518,7 @@ class RigServer:
         s = self._session
         plant = self.plant
         if msg.type == P.MsgType.HELLO:
-            h = P.decode_message(msg)
-            assert isinstance(h, P.Hello)
+            h = P.expect(P.decode_message(msg), P.Hello)
             if (h.n_states, h.n_inputs) != (plant.n, plant.m):
                 self._send(P.error(self._next_seq(), msg.seq, P.ErrorCode.DIMENSION, time_us=self._us(now)), addr)
                 return False
@@ -535,8 +534,7 @@ class RigServer:
                 self._send(P.error(self._next_seq(), msg.seq, P.ErrorCode.NOT_READY, time_us=self._us(now)), addr)
             return False
         if msg.type == P.MsgType.RESET:
-            x0 = P.decode_message(msg)
-            assert isinstance(x0, np.ndarray)
+            x0 = P.expect(P.decode_message(msg), np.ndarray)
             if x0.size != plant.n:
                 self._send(P.error(self._next_seq(), msg.seq, P.ErrorCode.DIMENSION, time_us=self._us(now)), addr)
                 return False
@@ -560,8 +558,7 @@ class RigServer:
             self.stats.service.append(self._clock() - now)
             return False
         if msg.type == P.MsgType.COMMAND:
-            u = P.decode_message(msg)
-            assert isinstance(u, np.ndarray)
+            u = P.expect(P.decode_message(msg), np.ndarray)
             if u.size != plant.m:
                 raise P.ProtocolError(f"COMMAND with {u.size} inputs, the plant has {plant.m}")
             self.stats.commands += 1

@@ -684,7 +684,8 @@ def _sensor_side(
         buf_next = mem["buf"]
     q = y_used[0 : lay.nq]
     if lay.velocity == "kalman":
-        assert est is not None
+        if est is None:
+            raise ConfigError("the Kalman estimator needs the design model and the commands (est); pass them")
         xk, vest_next = _kalman_update(lay, mem["vest"], q, dt, est)
         return xk, {"ylast": q, "vest": vest_next, "buf": buf_next}
     if lay.velocity == "exact":
@@ -1305,7 +1306,8 @@ class Apparatus:
             rng = np.random.default_rng(seed)
         ri = self.run_inputs(params=params, tau=tau, x0=x0, rng=rng)
         _, states, outs = self.execute(ri)
-        assert states is not None
+        if states is None:  # pragma: no cover - execute records the states
+            raise RuntimeError("internal: the apparatus loop recorded no states")
         return self.result(ri, states, outs, time.perf_counter() - t0)
 
 

@@ -128,7 +128,8 @@ def summarise(apparatus: Apparatus, spec: RunSpec, result: ApparatusResult, enve
 def _run_one(apparatus: Apparatus, spec: RunSpec, envelope_every: int) -> RunSummary:
     ri = apparatus.run_inputs(params=spec.params, tau=spec.tau, x0=spec.x0, rng=noise_rng(spec.seed, spec.index))
     _, states, outs = apparatus.execute(ri)
-    assert states is not None
+    if states is None:  # pragma: no cover - execute records the states
+        raise RuntimeError("internal: the apparatus loop recorded no states")
     return _fast_summary(apparatus, spec, ri.S0, states, outs[0][:, 0], envelope_every)
 
 

@@ -15,6 +15,7 @@ of its bytes.
 
 from __future__ import annotations
 
+import abc
 import multiprocessing
 import os
 import threading
@@ -53,14 +54,14 @@ def _cached(tok: str, payload: bytes | None) -> Evaluator:
         return ev
 
 
-class Backend:
+class Backend(abc.ABC):
     """Runs tasks on an evaluator; a context manager that releases its workers."""
 
     workers: int = 1
 
+    @abc.abstractmethod
     def map(self, fn: Task, args: Sequence[Any]) -> list[Any]:
         """``[fn(evaluator, a) for a in args]``, possibly in parallel, in order."""
-        raise NotImplementedError
 
     def close(self) -> None:
         """Release the workers."""

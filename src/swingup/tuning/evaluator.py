@@ -207,7 +207,8 @@ class Evaluator:
         """The design with these weights (a :class:`~swingup.design.Design`, as ``design.with_weights``)."""
         d = self.design
         g = self.gains(Q, R)
-        assert g.terminal is not None
+        if g.terminal is None:  # pragma: no cover - the sweep always solves the CARE for S
+            raise NumericalError("internal: the gain schedule has no terminal LQR")
         return Design(d.case.replace(Q=g.Q, R=g.R), d.trajectory, d.reference, g, g.terminal, dict(d.timings, tvlqr=g.compute_time))
 
     def simulate(self, gains: GainSchedule, index: int = 0) -> SimulationResult:

@@ -523,7 +523,8 @@ def _search_one(
     counter = _Counter(progress)
     counter.add([space.x0()], [e0.J], [None])  # the initial design is the first evaluation
     message = _de(backend, space, opts, counter) if opts.method == "de" else _multistart(backend, space, opts, counter)
-    assert counter.best_x is not None
+    if counter.best_x is None:  # pragma: no cover - the initial design is always counted
+        raise RuntimeError("internal: the search recorded no evaluation")
     best = ev.evaluate(*space.weights(counter.best_x))
     name = variant if isinstance(variant, str) else "free: " + ", ".join(space.free)
     return _row(name, space, counter.best_x, best, counter, time.perf_counter() - t0, opts.method, opts.seed, message)
