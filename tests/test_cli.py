@@ -216,3 +216,19 @@ def test_help_describes_the_command_whole(command, capsys):
     head = text.split("positional arguments:")[0].split("options:")[0].rstrip()
     assert not head.endswith(":"), f"the description of {command} stops mid-sentence: {head[-80:]!r}"
     assert "``" not in text and ":func:" not in text
+
+
+def test_run_on_the_apparatus_counts_in_the_exit_status(tmp_path, capsys):
+    out = tmp_path / "rig"
+    assert main(["run", "--plant", "own", "--no-animation", "--out", str(out)]) == 0
+    app = json.loads((out / "apparatus.json").read_text())
+    assert app["success"] is True and app["engine"] == "own" and (out / "apparatus.png").is_file()
+    assert "apparatus (own): success" in capsys.readouterr().out
+    # a drive far slower than the design assumed: the ideal closed loop still succeeds, the rig does not
+    slow = tmp_path / "slow.toml"
+    slow.write_text('[plant]\ndrive = "speed_loop"\ntau = 0.15\n[output]\nanimation = false\n')
+    out2 = tmp_path / "slow"
+    assert main(["run", str(slow), "--out", str(out2)]) == 1
+    summary = json.loads((out2 / "summary.json").read_text())
+    assert summary["closed_loop"]["success"] is True
+    assert json.loads((out2 / "apparatus.json").read_text())["success"] is False

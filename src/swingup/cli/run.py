@@ -11,7 +11,8 @@ general; ``--out DIR`` writes the files directly into ``DIR``). Written files:
 * ``config.toml``: the resolved configuration (``swingup run DIR/config.toml`` repeats the run).
 
 Progress goes to stderr (tqdm), the summary to stdout. The exit status is 0 when the closed loop
-succeeds and 1 when it does not (2 for errors).
+succeeds (and, with ``--plant`` or ``[plant]``/``[sensors]``, also on the apparatus) and 1 when it
+does not (2 for errors).
 """
 
 from __future__ import annotations
@@ -41,7 +42,7 @@ def register(subparsers: Any) -> argparse.ArgumentParser:
         help="design and verify a case end to end (default: the paper's case)",
         description=help_text(__doc__),
         formatter_class=argparse.RawDescriptionHelpFormatter,
-        epilog="Exit status: 0 if the closed loop succeeds, 1 if it does not, 2 on errors.",
+        epilog="Exit status: 0 if the closed loop succeeds (on the apparatus too, when asked for), 1 if it does not, 2 on errors.",
     )
     p.add_argument("config", nargs="?", metavar="CONFIG.toml", help="experiment file (see swingup.config)")
     p.add_argument("--preset", metavar="NAME", help="built-in case: paper (default), double or triple")
@@ -173,7 +174,7 @@ def run(args: argparse.Namespace) -> int:
     if app is not None:
         print(f"apparatus ({app['engine']}): {'success' if app['success'] else 'FAILED'}; {app['figure']}, apparatus.json")
     # ---------------------------------------------------------------------------------------------------
-    return 0 if closed.success else 1
+    return 0 if closed.success and (app is None or app["success"]) else 1
 
 
 def _versions(own: str) -> dict[str, str]:
