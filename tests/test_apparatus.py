@@ -224,3 +224,16 @@ def test_speed_loop_model_and_aware_design(paper_design):
     np.testing.assert_array_equal(res.xhat[:-1, 4], res.vsp[:-1])  # the controller knows its set-point
     with pytest.raises(ConfigError):
         simulate_apparatus(d_aware, Scenario())  # a vsp design needs the speed loop
+
+
+def test_disturbances_that_do_not_fit_fail_before_a_run():
+    from swingup.errors import ConfigError
+    from swingup.models import paper_pendulum
+    from swingup.simulation.apparatus import Disturbance, Scenario
+
+    sys1 = paper_pendulum()
+    with pytest.raises(ConfigError, match=r"a disturbance acts on a velocity state \(dphi1, dx\), got 'phi1'"):
+        Scenario(disturbances=(Disturbance("impulse", 1.0, "phi1", 0.3),)).check_names(sys1, 4.0)
+    with pytest.raises(ConfigError, match=r"a disturbance at t = 10 s comes after the run ends \(t_end = 4 s\)"):
+        Scenario(disturbances=(Disturbance("impulse", 10.0, "dphi1", 50.0),)).check_names(sys1, 4.0)
+    Scenario(disturbances=(Disturbance("impulse", 1.0, "dx", 0.1),)).check_names(sys1, 4.0)  # fits

@@ -267,3 +267,16 @@ def test_case_checks_its_grids_and_track_before_solving() -> None:
         base.replace(problem=off_centre)
     # the dense reference has no 10 ms grid: any horizon on the 1 ms grid is fine
     assert base.replace(problem=paper_problem(T=2.005)).problem.T == 2.005
+
+
+def test_success_criteria_are_checked_and_blow_ups_diverge() -> None:
+    from swingup.simulation.simulate import DIVERGENCE_BOUND
+
+    for bad in ({"angle_tol": -1.0}, {"rate_tol": 0.0}, {"position_tol": np.nan}, {"track": -0.5}):
+        with pytest.raises(ShapeError, match="must be a positive"):
+            SuccessCriteria(**bad)
+    t = np.linspace(0.0, 1.0, 5)
+    x = np.zeros((5, 4))
+    x[2, 1] = 10 * DIVERGENCE_BOUND  # finite, but a blow-up
+    res = SimulationResult(t, x, np.zeros((5, 1)), np.zeros((5, 4)), np.zeros((5, 1)), True, NAMES, ("u",), np.array([True, False, False, False]))
+    assert res.diverged and not res.success

@@ -67,7 +67,9 @@ def plot_envelope(mc: "RobustResult", path: str | Path, *, k_worst: int = 3) -> 
     nl = env.shape[2]
     fig = Figure(figsize=(9, 2.6 * nl))
     axes = np.atleast_1d(fig.subplots(nl, 1, sharex=True))
-    ref = mc.apparatus.x_ref[:: int(mc.info.get("envelope_every", 10))][:, mc.apparatus.plant.angle_mask]
+    mask = mc.apparatus.plant.angle_mask
+    # the design's reference may carry more states than the plant (vsp of an actuator-aware design)
+    ref = mc.apparatus.x_ref[:: int(mc.info.get("envelope_every", 10)), : mask.size][:, mask]
     worst = mc.worst(k_worst)
     for j in range(nl):
         ax = axes[j]

@@ -75,7 +75,7 @@ def run(args: argparse.Namespace) -> int:
         cfg = dataclasses.replace(cfg, preset=args.preset)
     case = cfg.to_case()
     scenario = scenario_from_config(cfg, rig_defaults=True)
-    scenario.check_names(case.system)
+    scenario.check_names(case.system, case.t_end)
     if args.tau is not None:
         scenario = scenario.replace(drive=dataclasses.replace(scenario.drive, tau=args.tau))
     uncertainty, cfg_runs, cfg_seed = uncertainty_from_config(cfg)
@@ -145,7 +145,7 @@ def check_apparatus_config(cfg: Any, case: Any, plant: str | None = None) -> Non
     pc = cfg.sections.get("plant")
     engine = plant or (pc.engine if pc is not None and pc.engine else None)
     if engine is not None or apparatus_requested(cfg):
-        scenario_from_config(cfg, rig_defaults=True).check_names(case.system)
+        scenario_from_config(cfg, rig_defaults=True).check_names(case.system, case.t_end)
 
 
 def apparatus_stage(cfg: Any, case: Any, d: Any, out_dir: Path, plant: str | None) -> dict[str, Any] | None:
@@ -163,7 +163,7 @@ def apparatus_stage(cfg: Any, case: Any, d: Any, out_dir: Path, plant: str | Non
     if engine is None and not apparatus_requested(cfg):
         return None
     scenario = scenario_from_config(cfg, rig_defaults=True)
-    scenario.check_names(case.system)
+    scenario.check_names(case.system, case.t_end)
     aware = pc is not None and pc.design == "aware"
     dd = apparatus_design(case, cfg) if aware else d
     if engine == "mujoco":

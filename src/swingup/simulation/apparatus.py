@@ -89,6 +89,7 @@ from ..errors import ConfigError, ShapeError
 from ..models.actuator import SPEED_STATE, base_model, is_speed_loop_model
 from ..models.system import System
 from ..trajectory.reference import uniform_grid
+from .simulate import DIVERGENCE_BOUND, bounded  # noqa: F401  (DIVERGENCE_BOUND: re-exported)
 
 __all__ = [
     "DRIVES",
@@ -110,10 +111,6 @@ __all__ = [
     "KALMAN_RATE0_STD",
     "KALMAN_VARIANCE_FLOOR",
 ]
-
-DIVERGENCE_BOUND = 1e6
-"""A run whose state or command exceeds this magnitude anywhere has diverged (a blow-up of the loop,
-even while its numbers stay finite); no state of a real cart pendulum comes near it."""
 
 DRIVES = ("ideal", "speed_loop")
 """``ideal``: ``u`` is the cart acceleration; ``speed_loop``: ``u`` integrates to ``vsp``, lag ``tau``."""
@@ -376,8 +373,9 @@ class Scenario:
 
         return replace(self, **changes)
 
-    def check_names(self, system: System) -> None:
-        """Raise :class:`ConfigError` for a mismatch, offset or disturbance naming what ``system`` lacks.
+    def check_names(self, system: System, t_end: float | None = None) -> None:
+        """Raise :class:`ConfigError` for a mismatch, offset or disturbance that does not fit ``system``
+        (an unknown name, a push on a state that is not a rate, a push after ``t_end``).
 
         The commands call this before any run, so that a misspelt name costs no simulation.
         """
@@ -388,9 +386,13 @@ class Scenario:
         for k in self.x0_offset:
             if k not in system.state_names:
                 raise ConfigError(f"unknown state {k!r} in the initial offset; valid: {', '.join(system.state_names)}")
+        rates = [name for name, r in zip(system.state_names, system.rate_mask) if r]
         for dist in self.disturbances:
-            if dist.state not in system.state_names:
-                raise ConfigError(f"unknown state {dist.state!r} in a disturbance; valid: {', '.join(system.state_names)}")
+            if dist.state not in rates:
+                raise ConfigError(f"a disturbance acts on a velocity state ({', '.join(rates)}), got {dist.state!r}")
+            end = self.t_end if self.t_end is not None else t_end
+            if end is not None and dist.time >= end:
+                raise ConfigError(f"a disturbance at t = {dist.time:g} s comes after the run ends (t_end = {end:g} s)")
 
     @classmethod
     def paper_rig(cls, tau: float = 0.01, **kw: Any) -> "Scenario":
@@ -898,12 +900,6 @@ def sensor_step_function(plant: System, *, velocity: str, delay: int, estimator_
 # ----------------------------------------------------------------------------------------- results
 
 
-def _bounded(arr: np.ndarray) -> bool:
-    """Finite and within :data:`DIVERGENCE_BOUND` everywhere."""
-    with np.errstate(invalid="ignore"):
-        return bool(np.all(np.abs(arr) <= DIVERGENCE_BOUND))
-
-
 @dataclass(frozen=True, eq=False)
 class ApparatusResult:
     """One run on the apparatus.
@@ -971,7 +967,7 @@ class ApparatusResult:
     @property
     def diverged(self) -> bool:
         """Whether the state or the command became NaN/Inf or passed :data:`DIVERGENCE_BOUND`."""
-        return not (_bounded(self.x) and _bounded(self.u))
+        return not (bounded(self.x) and bounded(self.u))
 
     @property
     def hit_stop(self) -> bool:
@@ -1161,15 +1157,10 @@ class Apparatus:
             return None
         n, nq = self.plant.n_states, self.layout.nq
         exo = np.zeros((self.n_steps, self._exo_size))
+        self.scenario.check_names(self.plant, self.n_steps * self.dt)
         for d in dist:
-            if d.state not in self.plant.state_names or not d.state.startswith("d"):
-                raise ConfigError(
-                    f"a disturbance acts on a velocity state ({', '.join(self.plant.state_names[i] for i in self.layout.vel)}), got {d.state!r}"
-                )
             i = self.plant.state_names.index(d.state)
             k0 = int(round(d.time / self.dt))
-            if k0 >= self.n_steps:
-                continue
             if d.kind == "impulse":
                 exo[k0, nq + i] += d.value
             else:

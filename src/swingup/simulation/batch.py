@@ -24,7 +24,8 @@ import numpy as np
 
 from .._checks import wrap_angle
 from ..errors import ConfigError
-from .apparatus import Apparatus, ApparatusResult, _bounded, _success
+from .apparatus import Apparatus, ApparatusResult, _success
+from .simulate import bounded
 
 __all__ = ["RunSpec", "RunSummary", "run_batch", "run_batch_dask", "summarise", "noise_rng"]
 
@@ -149,7 +150,7 @@ def _fast_summary(
     mask = plant.angle_mask
     e = xw - app.x_ref[k0:, :n]
     e[:, mask] = wrap_angle(e[:, mask])
-    finite = bool(np.all(np.isfinite(e)) and _bounded(u) and _bounded(x_end))
+    finite = bool(np.all(np.isfinite(e)) and bounded(u) and bounded(x_end))
     we = np.max(np.abs(e), axis=0) if finite else np.full(n, np.inf)
     failed = float(states[-1, sl["failed"]][0])
     hit = failed != 0

@@ -22,7 +22,17 @@ from ..errors import ShapeError
 from ..models.system import System
 from ..trajectory.reference import uniform_grid
 
-__all__ = ["SuccessCriteria", "SimulationResult", "simulate", "closed_loop_step_function"]
+__all__ = ["SuccessCriteria", "SimulationResult", "simulate", "closed_loop_step_function", "DIVERGENCE_BOUND", "bounded"]
+
+DIVERGENCE_BOUND = 1e6
+"""A run whose state or command exceeds this magnitude anywhere has diverged (a blow-up of the loop,
+even while its numbers stay finite); no state of a real cart pendulum comes near it."""
+
+
+def bounded(arr: np.ndarray) -> bool:
+    """Finite and within :data:`DIVERGENCE_BOUND` everywhere."""
+    with np.errstate(invalid="ignore"):
+        return bool(np.all(np.abs(arr) <= DIVERGENCE_BOUND))
 
 
 @dataclass(frozen=True)
@@ -39,6 +49,14 @@ class SuccessCriteria:
     position_tol: float = 1e-3
     rate_tol: float = 1e-2
     track: float | None = None
+
+    def __post_init__(self) -> None:
+        for k in ("angle_tol", "position_tol", "rate_tol"):
+            v = getattr(self, k)
+            if not (np.isfinite(v) and v > 0):
+                raise ShapeError(f"SuccessCriteria.{k} must be a positive number, got {v}")
+        if self.track is not None and not (np.isfinite(self.track) and self.track > 0):
+            raise ShapeError(f"SuccessCriteria.track must be a positive half-length (m) or None, got {self.track}")
 
 
 @dataclass(frozen=True, eq=False)
@@ -99,8 +117,8 @@ class SimulationResult:
 
     @property
     def diverged(self) -> bool:
-        """Whether the state or the command became NaN/Inf."""
-        return not (np.all(np.isfinite(self.x)) and np.all(np.isfinite(self.u)))
+        """Whether the state or the command became NaN/Inf or passed :data:`DIVERGENCE_BOUND`."""
+        return not (bounded(self.x) and bounded(self.u))
 
     def cost(self, energy_weight: float = 1e-4, *, feedback_only: bool = True) -> float:
         """The paper's cost, eq. (23): ``sum_k sum_i e_i[k]^2 + w sum_k u[k]^2`` over every sample.
