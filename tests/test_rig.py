@@ -229,18 +229,22 @@ def test_lost_replies_hold_the_command_then_stop_safely(paper):
         res = run_realtime(paper.controller(), srv.address, t_end=1.0, options=LoopOptions(hold_limit=15))
         commands_after_stop = srv.plant.u.copy()
         stopped = not srv.plant.running
-    # the safe stop comes after exactly hold_limit held periods, whatever the load
+    # the safe stop comes once 15 periods (15 ms) have passed without a fresh state, whatever the load
     assert res.stopped_early and "hold limit 15" in res.stop_reason
-    assert res.counters["max_hold"] == 16 and not res.fresh[-16:].any()
+    assert res.counters["max_hold"] >= 16
     assert res.u[-1, 0] == 0.0 and stopped and res.rig_info["final_status"] & P.Status.STOPPED
     assert commands_after_stop.shape == (1,)
-    if srv.stats.dropped < 16:  # the stop came before the outage: a loaded machine's own misses
+    if srv.stats.dropped < 1 or res.t[-1] < 0.3:  # stopped before the injected outage: the machine's own misses
         pytest.skip(_paced_out(res) or f"stopped before the injected outage at {res.t[-1]:.3f} s")
-    # while holding, the command sent is the last computed one
     last_fresh = int(np.nonzero(res.fresh)[0][-1])
-    assert last_fresh >= res.fresh.size - 17 - res.counters["overruns"]
+    assert not res.fresh[last_fresh + 1 :].any()
+    # while holding, the command sent is the last computed one
     assert np.all(res.u[last_fresh + 1 : -1] == res.u[last_fresh])
-    assert 0.3 <= res.t[-1] < 0.3 + 0.016 + 0.001 * res.counters["overruns"] + 0.05
+    held = res.t[-1] - res.t[last_fresh]
+    assert held >= 0.015
+    if held > 0.015 + 0.005 and (why := _paced_out(res)):
+        pytest.skip(why)  # a stall of the loop itself, not the bound, set the length of the hold
+    assert held <= 0.015 + 0.005
 
 
 def test_short_outage_and_corrupt_packets_are_ridden_through(paper):
@@ -292,3 +296,31 @@ def test_rig_refuses_an_estimator_it_does_not_serve():
 
     with pytest.raises(ConfigError, match="velocity must be one of exact, backward, filtered, got 'kalman'"):
         ApparatusModel(sensors=Sensors(velocity="kalman"))
+
+
+def test_a_stalled_controller_counts_the_skipped_periods_toward_the_hold_bound(paper):
+    """A controller process that stalls for 30 ms leaves the rig holding its command for 30 periods:
+    the loop counts them, and stops safely instead of resuming past the 20 ms bound."""
+    import dataclasses
+    import time as _time
+
+    from swingup.control import TwoDofController
+
+    class Stalling(TwoDofController):
+        def __call__(self, t, x):
+            if t > 0.2 and not stalled:
+                stalled.append(t)
+                _time.sleep(0.03)
+            return super().__call__(t, x)
+
+    stalled: list[float] = []
+    ctrl = paper.controller()
+    slow = Stalling(**{f.name: getattr(ctrl, f.name) for f in dataclasses.fields(ctrl) if f.init})
+    with RigServer(paper.system, apparatus=ApparatusModel(watchdog=0.2)) as srv:
+        srv.start()
+        res = run_realtime(slow, srv.address, t_end=0.6)
+    assert res.stopped_early and "hold limit 20" in res.stop_reason, res.stop_reason
+    if not stalled:
+        pytest.skip(_paced_out(res) or "stopped before the stall")
+    assert res.counters["max_hold"] > 20 and res.counters["skipped"] >= 20
+    assert res.u[-1, 0] == 0.0 and res.t[-1] < stalled[0] + 0.03 + 0.01

@@ -636,8 +636,27 @@ class RealtimeClient:
             if end > t0 + nxt * dt:
                 c["overruns"] += 1
                 behind = int(math.floor((end - t0) / dt)) + 1
-                c["skipped"] += max(0, behind - nxt)
+                skipped = max(0, behind - nxt)
+                c["skipped"] += skipped
                 nxt = max(nxt, behind)
+                # the rig held the last command through the skipped periods: they count toward the bound
+                hold += skipped
+                c["max_hold"] = max(c["max_hold"], hold)
+                if hold > o.hold_limit and nxt < K:
+                    stopped_early = True
+                    stop_reason = (
+                        f"the loop fell {skipped} periods behind: no fresh state for {hold} periods "
+                        f"(hold limit {o.hold_limit} = {o.hold_limit * dt * 1e3:g} ms): safe stop"
+                    )
+                    ans = self.stop(P.StopReason.LINK_LOST)
+                    if ans is not None:
+                        rig_status = int(ans.status)
+                    if j < K:  # record the stop
+                        ts[j], xs[j], us[j] = end - t0, x_last, 0.0
+                        fresh[j], status[j], lateness[j] = False, rig_status, end - (t0 + k * dt)
+                        period[j] = end - prev_wake
+                        j += 1
+                    break
             k = nxt
         if not stopped_early:
             ans = self.stop(P.StopReason.FINISHED)
