@@ -231,4 +231,18 @@ def test_run_on_the_apparatus_counts_in_the_exit_status(tmp_path, capsys):
     assert main(["run", str(slow), "--out", str(out2)]) == 1
     summary = json.loads((out2 / "summary.json").read_text())
     assert summary["closed_loop"]["success"] is True
-    assert json.loads((out2 / "apparatus.json").read_text())["success"] is False
+    app = json.loads((out2 / "apparatus.json").read_text())
+    assert app["success"] is False and app["failure"]
+    assert f"FAILED ({app['failure']})" in capsys.readouterr().out
+
+
+def test_run_exports_the_actuator_aware_design_it_ran(tmp_path, capsys):
+    from swingup.export import load_design
+
+    cfg = tmp_path / "aware.toml"
+    cfg.write_text('[plant]\ndrive = "speed_loop"\ntau = 0.01\ndesign = "aware"\n[output]\nanimation = false\n')
+    out = tmp_path / "aware"
+    assert main(["run", str(cfg), "--out", str(out)]) == 0
+    tables = load_design(out / "aware" / "design.npz")
+    assert tables.state_names[-1] == "vsp" and tables.K.shape[1:] == (1, 5)
+    assert "actuator-aware design (state vsp appended)" in capsys.readouterr().out

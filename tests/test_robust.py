@@ -125,6 +125,17 @@ def test_config_sections_and_cli(tmp_path, capsys):
     assert "--replay 6 is not a run of the batch (0 .. 5)" in capsys.readouterr().err
 
 
+def test_robust_aware_writes_its_figures_and_design(tmp_path, capsys):
+    from swingup.cli import main
+    from swingup.export import load_design
+
+    out = tmp_path / "aw"
+    assert main(["robust", "--preset", "paper", "--runs", "8", "--aware", "--workers", "1", "--worst", "1", "--out", str(out)]) == 0
+    assert (out / "envelope.png").stat().st_size > 1000 and list(out.glob("worst_*.png"))
+    tables = load_design(out / "design.npz")
+    assert tables.state_names[-1] == "vsp"
+
+
 def test_a_blow_up_with_finite_numbers_counts_as_diverged():
     """A loop that blows up (rates of 1e200, still finite) is a divergence, not a track-end hit."""
     from swingup.simulation.apparatus import DIVERGENCE_BOUND, ApparatusResult

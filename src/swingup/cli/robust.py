@@ -10,7 +10,9 @@ criteria (upright and balancing over the final window, no track end hit). Writte
   track use, the worst runs with their seeds, the uncertainty and the scenario;
 * ``runs.csv``: one row per run (draws and outcome);
 * ``envelope.png`` (angle envelopes with the worst runs), ``distributions.png``;
-* ``worst_<index>.png``: the worst runs replayed, what the controller saw next to the true state.
+* ``worst_<index>.png``: the worst runs replayed, what the controller saw next to the true state;
+* ``design.npz``, ``design.csv``, ``design.mat``: the design that was tested (with ``vsp`` as its last
+  state for ``--aware``).
 
 ``--replay INDEX`` runs one draw of the batch again (same ``--seed``) and writes its figure and metrics.
 Without a configuration the apparatus is the paper's rig (speed loop 10 ms, 2048 counts per revolution,
@@ -111,6 +113,10 @@ def run(args: argparse.Namespace) -> int:
     finally:
         bar.close()
     files = mc.write(out_dir, figures=not args.no_figures, k_worst=max(args.worst, 1))
+    from ..export import write_design
+
+    # the design that was tested (for an actuator-aware one, with its extra state vsp), ready for the rig
+    files.update({f"design_{k}": p for k, p in write_design(d, out_dir).items()})
     if not args.no_figures:
         for s in mc.worst(args.worst):
             res = replay(d, scenario, mc.uncertainty, seed, s.index)
@@ -179,5 +185,16 @@ def apparatus_stage(cfg: Any, case: Any, d: Any, out_dir: Path, plant: str | Non
         **res.metrics(),
         "scenario": dataclasses.asdict(scenario),
     }
+    if aware:  # the design that ran on the apparatus, with its extra state vsp, for the rig
+        from ..export import write_design
+
+        metrics["design_files"] = {k: str(p.relative_to(out_dir)) for k, p in write_design(dd, out_dir / "aware").items()}
     (out_dir / "apparatus.json").write_text(json.dumps(json_safe(metrics), indent=2) + "\n")
-    return {"success": res.success, "hit_stop": res.hit_stop, "figure": fig.name, "engine": engine or "own"}
+    return {
+        "success": res.success,
+        "failure": res.failure(),
+        "hit_stop": res.hit_stop,
+        "figure": fig.name,
+        "engine": engine or "own",
+        "design_files": metrics.get("design_files"),
+    }

@@ -172,7 +172,10 @@ def run(args: argparse.Namespace) -> int:
 
     app = apparatus_stage(cfg, case, d, out_dir, getattr(args, "plant", None))
     if app is not None:
-        print(f"apparatus ({app['engine']}): {'success' if app['success'] else 'FAILED'}; {app['figure']}, apparatus.json")
+        verdict = "success" if app["success"] else f"FAILED ({app['failure']})"
+        print(f"apparatus ({app['engine']}): {verdict}; {app['figure']}, apparatus.json")
+        if app.get("design_files"):
+            print(f"actuator-aware design (state vsp appended): {', '.join(app['design_files'].values())}")
     # ---------------------------------------------------------------------------------------------------
     return 0 if closed.success and (app is None or app["success"]) else 1
 

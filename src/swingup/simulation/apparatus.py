@@ -993,11 +993,23 @@ class ApparatusResult:
             self.diverged or self.hit_stop
         )
 
+    def failure(self) -> str | None:
+        """Why the run failed, in a line (``None`` for a success)."""
+        if self.diverged:
+            return "the loop diverged"
+        if self.hit_stop:
+            return f"the cart hit a track end at t = {self.failed_at:.3f} s"
+        we = self.window_error()
+        tol = _tolerances(self.state_names, self.angle_mask, self.criteria)
+        out = [f"{k} {e:.3g} > {t:g}" for k, e, t in zip(self.state_names, we, tol) if not e <= t]
+        return f"over the last {self.criteria.window:g} s: " + ", ".join(out) if out else None
+
     def metrics(self) -> dict[str, Any]:
         """A JSON-friendly summary."""
         we = self.window_error()
         return {
             "success": self.success,
+            "failure": self.failure(),
             "hit_stop": self.hit_stop,
             "failed_at": self.failed_at,
             "diverged": self.diverged,
@@ -1015,11 +1027,14 @@ class ApparatusResult:
         }
 
 
-def _success(window_err: np.ndarray, names: Sequence[str], angle_mask: np.ndarray, crit: ApparatusCriteria) -> bool:
+def _tolerances(names: Sequence[str], angle_mask: np.ndarray, crit: ApparatusCriteria) -> np.ndarray:
     tol = np.where(angle_mask, crit.angle_tol, crit.position_tol)
     rate = np.array([s.startswith("d") for s in names])
-    tol = np.where(rate, crit.rate_tol, tol)
-    return bool(np.all(window_err <= tol))
+    return np.where(rate, crit.rate_tol, tol)
+
+
+def _success(window_err: np.ndarray, names: Sequence[str], angle_mask: np.ndarray, crit: ApparatusCriteria) -> bool:
+    return bool(np.all(window_err <= _tolerances(names, angle_mask, crit)))
 
 
 # ---------------------------------------------------------------------------------------- the runner
