@@ -16,7 +16,6 @@ from swingup.models.actuator import actuator_aware_case
 from swingup.simulation.apparatus import (
     KALMAN_VARIANCE_FLOOR,
     VELOCITY_ESTIMATORS,
-    Drive,
     Scenario,
     Sensors,
     apparatus_for,
