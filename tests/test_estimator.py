@@ -197,3 +197,67 @@ def test_config_section(paper_design):
         load_config('[sensors]\nvelocity = "luenberger"\n')
     with pytest.raises(ConfigError, match='apply to velocity = "kalman" only'):
         scenario_from_config(load_config("[sensors]\nkalman_accel_angle = 8.0\n"))
+
+
+def _steady_covariance_vs_dare(plant, sensors, dt=1e-3, steps=20000):
+    """Run the filter's own compiled step at the upright equilibrium until its covariance settles, and
+    solve the discrete algebraic Riccati equation of the same linear model and noises independently."""
+    import scipy.linalg as sla
+
+    from swingup.simulation.apparatus import (
+        _kalman_memory,
+        _layout,
+        _measure_numpy,
+        _tri,
+        kalman_measurement_variance,
+        kalman_process_std,
+        sensor_step_function,
+    )
+
+    n = plant.n_states
+    lay = _layout(plant, n, "kalman", sensors.delay)
+    f = sensor_step_function(plant, velocity="kalman", delay=sensors.delay)
+    res = np.full(lay.nq, sensors.angle_resolution)
+    res[-1] = sensors.cart_resolution or 0
+    r = kalman_measurement_variance(sensors, lay.nq)
+    q = kalman_process_std(sensors, lay.nq)
+    x = np.zeros(n)
+    y0 = _measure_numpy(lay, x, res)
+    mem = np.concatenate([y0, _kalman_memory(lay, y0, 0.0, r)] + ([np.tile(y0, lay.delay)] if lay.delay else []))
+    for _ in range(steps):
+        mem, _xh = f(mem, x, np.zeros(lay.nq), res, dt, 0.0, 0.0, 0.0, plant.param_values, 1.0, q, r)
+        mem = np.asarray(mem).ravel()
+    vest = mem[lay.nq : lay.nq + lay.nv]
+    P = np.zeros((n, n))
+    for idx, (i, j) in enumerate(_tri(n)):
+        P[i, j] = P[j, i] = vest[n + idx]
+    A, B = plant.linearize(np.zeros(n), np.zeros(1))
+    F = np.eye(n) + A * dt + (A * dt) @ (A * dt) / 2  # the filter's documented transition matrix
+    g = B * dt + A @ B * dt * dt / 2
+    Qd = q[-1] ** 2 * g @ g.T
+    for j in range(lay.nq - 1):
+        gj = np.zeros((n, 1))
+        gj[lay.pos[j]], gj[lay.vel[j]] = dt * dt / 2, dt
+        Qd += q[j] ** 2 * gj @ gj.T
+    H = np.zeros((lay.nq, n))
+    for j in range(lay.nq):
+        H[j, lay.pos[j]] = 1
+        if 0 < j < lay.nq - 1:
+            H[j, lay.pos[j - 1]] = -1  # encoders read the relative joint angles
+    R = np.diag(r)
+    Pp = sla.solve_discrete_are(F.T, H.T, Qd, R)
+    Ppost = Pp - Pp @ H.T @ np.linalg.solve(H @ Pp @ H.T + R, H @ Pp)
+    return P, Ppost
+
+
+@pytest.mark.parametrize("which", ["paper", "double_noisy"])
+def test_the_filter_settles_on_the_discrete_riccati_solution(which):
+    from swingup.models import double_pendulum, paper_pendulum
+
+    if which == "paper":
+        P, ref = _steady_covariance_vs_dare(paper_pendulum(), Sensors.paper_rig(velocity="kalman"))
+    else:
+        P, ref = _steady_covariance_vs_dare(
+            double_pendulum(), Sensors.paper_rig(velocity="kalman", angle_noise=1e-3, cart_noise=1e-4)
+        )
+    assert np.max(np.abs(P - ref)) <= 1e-8 * np.max(np.abs(ref))
