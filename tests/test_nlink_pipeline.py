@@ -51,10 +51,14 @@ def test_riccati_rk4_matches_scipy_with_large_gains(name, request):
     d = request.getfixturevalue(f"{name}_design")
     g = d.gains
     assert np.max(np.abs(g.K)) > 100.0  # gains in the hundreds (thousands for the triple)
+    # an independent integrator (DOP853, piecewise between the reference's breakpoints)
     ref = tvlqr(d.system, d.reference, d.case.Q, d.case.R, S=g.S, t_grid=g.t[::50], method="scipy", rtol=1e-10)
     K = g.K[::50]
-    rel = np.max(np.abs(K - ref.K)) / np.max(np.abs(ref.K))
-    assert rel < 1e-6
+    assert np.max(np.abs(K - ref.K)) / np.max(np.abs(ref.K)) < 1e-6
+    # and the accuracy the issue asks for: each gain component, relative to its own largest magnitude,
+    # against the same sweep at a tenth of the step (4th order: 1e-4 of the error)
+    fine = tvlqr(d.system, d.reference, d.case.Q, d.case.R, S=g.S, max_step=g.info.get("max_step", 2.5e-4) / 10)
+    assert np.max(np.abs(g.K - fine.K) / np.max(np.abs(fine.K), axis=0)) < 1e-8
 
 
 def test_attempts_are_reported_and_cached_solver_reused(double_design):

@@ -59,8 +59,8 @@ class Case:
     t_end : float
         Simulation length (s).
     collocation : CollocationOptions
-    max_step : float
-        Riccati RK4 step bound.
+    max_step : float, optional
+        Riccati RK4 step bound (default :func:`swingup.lqr.riccati.default_max_step`).
     energy_weight : float
         Weight of the control-energy term of the cost ``J`` (eq. 23).
     track_margin : float
@@ -86,7 +86,7 @@ class Case:
     dt: float = 1e-3
     t_end: float = 4.0
     collocation: CollocationOptions = field(default_factory=CollocationOptions)
-    max_step: float = 2.5e-4
+    max_step: float | None = None
     energy_weight: float = 1e-4
     track_margin: float = 0.02
     robust: RobustOptions | None = None

@@ -10,9 +10,11 @@ is integrated from ``T`` back to 0; the gains are ``K(t) = -R^-1 B(t)^T P(t)`` (
 The default integrator is the classical 4th-order Runge-Kutta method, run backward over steps whose
 boundaries include every output time and every breakpoint of the reference (where its derivatives
 jump), so it keeps its full order; the Jacobians are evaluated inside the compiled step at the
-stage times. With the default ``max_step = 0.25 ms`` its largest relative gain error on the paper's
-case is 5.6e-10 against a 1e-13-tolerance DOP853 solution (``benchmarks/results.json``); the error
-falls 16-fold per halving of the step. ``method="scipy"`` integrates with
+stage times. Its error falls 16-fold per halving of the step and grows with the stiffness of the
+model along the reference, so the default step is ``min(0.25 ms, 1e-2 / rho)`` with ``rho`` the largest
+spectral radius of ``A(t)`` over the reference (:func:`default_max_step`): 0.25 ms for the paper's and
+the double pendulum, 0.13 ms for the triple; the largest relative gain errors are then 5.6e-10,
+3.4e-9 and 6.5e-9 against a 1e-13-tolerance solution (``benchmarks/results.json`` for the paper's). ``method="scipy"`` integrates with
 ``scipy.integrate.solve_ivp`` instead (slower; an independent check).
 """
 
@@ -34,7 +36,7 @@ from ..models.system import System
 from ..trajectory.reference import Reference, uniform_grid
 from .care import LQRResult, equilibrium_lqr
 
-__all__ = ["GainSchedule", "RiccatiSweep", "tvlqr", "riccati_rhs"]
+__all__ = ["GainSchedule", "RiccatiSweep", "default_max_step", "tvlqr", "riccati_rhs"]
 
 log = logging.getLogger(__name__)
 
@@ -194,6 +196,24 @@ def _gains(
     return Kf.reshape(N, n, m).transpose(0, 2, 1)
 
 
+STEP_TIMES_RHO = 1e-2
+"""``max_step * rho`` of the default step (see :func:`default_max_step`)."""
+
+
+def default_max_step(system: System, reference: Reference, p: np.ndarray | None = None, *, cap: float = 2.5e-4) -> float:
+    """The default Runge-Kutta step of the sweep: ``min(cap, STEP_TIMES_RHO / rho)``.
+
+    ``rho`` is the largest spectral radius of ``A(t) = df/dx`` at 51 times along the reference. The
+    sweep's relative gain error behaves like ``(max_step * rho)^4``; the constant keeps it below 1e-8
+    on the single, double and triple pendulum (measured: 5.6e-10, 3.4e-9, 6.5e-9).
+    """
+    T = float(reference.horizon)
+    X, U = reference.evaluate(np.linspace(0.0, T, 51))
+    A, _ = system.linearize_many(X, U, p)
+    rho = float(np.max(np.abs(np.linalg.eigvals(A))))
+    return cap if rho <= 0 else min(cap, STEP_TIMES_RHO / rho)
+
+
 def _integration_nodes(t_out: np.ndarray, breaks: np.ndarray, max_step: float) -> tuple[np.ndarray, np.ndarray]:
     """Step boundaries containing every output time and breakpoint; index of each output in them."""
     T = t_out[-1]
@@ -287,7 +307,7 @@ def tvlqr(
     *,
     dt: float = 1e-3,
     t_grid: np.ndarray | None = None,
-    max_step: float = 2.5e-4,
+    max_step: float | None = None,
     method: str = "rk4",
     rtol: float = 1e-11,
     p: object | None = None,
@@ -311,8 +331,8 @@ def tvlqr(
         Spacing of the output grid (default 1 ms), unless ``t_grid`` is given.
     t_grid : ndarray, optional
         Output times from 0 to ``T`` (increasing).
-    max_step : float
-        Largest Runge-Kutta step (``method="rk4"``).
+    max_step : float, optional
+        Largest Runge-Kutta step (``method="rk4"``); default :func:`default_max_step`.
     method : {"rk4", "scipy"}
     rtol : float
         Relative tolerance of ``method="scipy"`` (DOP853).
@@ -359,7 +379,8 @@ def tvlqr(
             Sa, _ = check_weights(S, Ra, n, m, q_name="S")
     Rinv = np.linalg.inv(Ra)
     if method == "rk4":
-        sweep = RiccatiSweep(system, reference, t_out, max_step=max_step, p=pv)
+        step = default_max_step(system, reference, pv) if max_step is None else float(max_step)
+        sweep = RiccatiSweep(system, reference, t_out, max_step=step, p=pv)
         P = sweep.solve(Sa, Qa, Rinv)
         Xr, Ur = sweep.x_ref, sweep.u_ref
         symmetric = bool(np.array_equal(Sa, Sa.T))
@@ -411,4 +432,5 @@ def tvlqr(
         terminal=terminal,
         compute_time=time.perf_counter() - t0,
         method=method,
+        info={"max_step": step} if method == "rk4" else {},
     )

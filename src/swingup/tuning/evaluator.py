@@ -38,7 +38,7 @@ from ..design import Design
 from ..errors import ConfigError, NumericalError, SwingupError
 from ..lqr import GainSchedule
 from ..lqr.care import lqr
-from ..lqr.riccati import RiccatiSweep, _gains
+from ..lqr.riccati import RiccatiSweep, _gains, default_max_step
 from ..models.system import System
 from ..simulation import SimulationResult, SuccessCriteria, simulate
 from ..trajectory.reference import uniform_grid
@@ -90,13 +90,14 @@ class GainSweep:
         Largest backward RK4 step.
     """
 
-    def __init__(self, system: System, reference: Any, *, dt: float = 1e-3, max_step: float = 2.5e-4) -> None:
+    def __init__(self, system: System, reference: Any, *, dt: float = 1e-3, max_step: float | None = None) -> None:
         self.system = system
         self.reference = reference
         pv = system.param_values
         self._p = pv
         T = float(reference.horizon)
-        self._sweep = RiccatiSweep(system, reference, uniform_grid(T, dt), max_step=max_step, p=pv)
+        step = default_max_step(system, reference, pv) if max_step is None else max_step
+        self._sweep = RiccatiSweep(system, reference, uniform_grid(T, dt), max_step=step, p=pv)
         self.t = self._sweep.t
         self.x_ref, self.u_ref = self._sweep.x_ref, self._sweep.u_ref
         xT, uT = (np.asarray(v)[-1] for v in reference.evaluate(np.array([T])))
