@@ -134,6 +134,9 @@ def test_robust_aware_writes_its_figures_and_design(tmp_path, capsys):
     assert (out / "envelope.png").stat().st_size > 1000 and list(out.glob("worst_*.png"))
     tables = load_design(out / "design.npz")
     assert tables.state_names[-1] == "vsp"
+    html = (out / "report.html").read_text(encoding="utf-8")
+    assert "[plant]" in (out / "config.toml").read_text() or "preset" in (out / "config.toml").read_text()
+    assert "Configuration" in html and "preset" in html  # the report carries the configuration
 
 
 def test_a_blow_up_with_finite_numbers_counts_as_diverged():

@@ -12,7 +12,8 @@ criteria (upright and balancing over the final window, no track end hit). Writte
 * ``envelope.png`` (angle envelopes with the worst runs), ``distributions.png``;
 * ``worst_<index>.png``: the worst runs replayed, what the controller saw next to the true state;
 * ``design.npz``, ``design.csv``, ``design.mat``: the design that was tested (with ``vsp`` as its last
-  state for ``--aware``).
+  state for ``--aware``);
+* ``config.toml``: the configuration of the batch; ``report.html``: all of it in one offline page.
 
 ``--replay INDEX`` runs one draw of the batch again (same ``--seed``) and writes its figure and metrics.
 Without a configuration the apparatus is the paper's rig (speed loop 10 ms, 2048 counts per revolution,
@@ -132,7 +133,13 @@ def run(args: argparse.Namespace) -> int:
     # -- report.html: figures, tables and configuration in one offline file
     from ..report import write_report
 
-    files["report"] = write_report(out_dir, title=f"swingup robust: {base}", system=d.system, images=images_in(files))
+    # the configuration that produced the batch (with the command's overrides), as swingup run writes it
+    command = " ".join(["swingup", "robust", *(a for a in (args.config,) if a), f"--runs {runs}", f"--seed {seed}"])
+    files["config"] = cfg.resolved(case).write_toml(out_dir / "config.toml", comment=f"configuration of `{command}`")
+    files["report"] = write_report(
+        out_dir, title=f"swingup robust: {base}", system=d.system, images=images_in(files),
+        config_text=(out_dir / "config.toml").read_text(encoding="utf-8"),
+    )
 
     lo, hi = mc.interval
     print(f"swingup robust: {base} on {scenario.drive.kind} (tau {1e3 * scenario.drive.tau:g} ms nominal), "

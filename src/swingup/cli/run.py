@@ -8,7 +8,10 @@ general; ``--out DIR`` writes the files directly into ``DIR``). Written files:
 * ``design.npz``, ``design.csv``, ``design.mat`` (:func:`swingup.export.write_design`);
 * ``summary.json``: stage timings, trajectory solver statistics, the metrics of both runs and the
   configuration used;
-* ``config.toml``: the resolved configuration (``swingup run DIR/config.toml`` repeats the run).
+* ``config.toml``: the resolved configuration (``swingup run DIR/config.toml`` repeats the run);
+* ``report.html``: figures, animation, tables, equations and configuration in one offline page;
+* with ``--plant`` or ``[plant]``/``[sensors]``: ``apparatus.png``, ``apparatus.json`` (and, for an
+  actuator-aware design, its tables in ``aware/``).
 
 Progress goes to stderr (tqdm), the summary to stdout. The exit status is 0 when the closed loop
 succeeds (and, with ``--plant`` or ``[plant]``/``[sensors]``, also on the apparatus) and 1 when it

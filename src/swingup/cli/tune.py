@@ -13,7 +13,8 @@ Written to ``out/<case>/tuning/`` (or ``--out DIR``):
 * the tuned design (the best variant) as ``swingup run`` writes it: ``design.npz/csv/mat`` and the
   paper's figures redrawn for it;
 * ``config.toml``: the configuration with the tuned weights (``swingup run`` on it redoes the design);
-* ``summary.json``: the table, the cost definition, the scenarios and the timings.
+* ``summary.json``: the table, the cost definition, the scenarios and the timings;
+* ``report.html``: all of it in one page that opens offline.
 
 Progress (evaluations, best J so far) goes to stderr, the table to stdout. Exit status 0 when the
 tuned controller swings up, 1 when it does not, 2 on errors.
