@@ -187,3 +187,28 @@ def test_bad_model_inputs_raise() -> None:
         Link(L=0.3, a=0.15, m=0.0, J=0.0)
     with pytest.raises(ShapeError, match="at least one link"):
         cart_pendulum([])
+
+
+def test_a_right_hand_side_written_as_for_pytrajectory():
+    """Unpacked states and sympy's sin/cos, as PyTrajectory users write them, give the same model."""
+    import casadi as ca
+    from sympy import cos, sin
+
+    from swingup.models import System
+
+    def f_pytrajectory(x, u, p):
+        x1, x2, x3, x4 = x
+        (u1,) = u
+        return [x2, 3 / 4 * p["g"] / p["l"] * sin(x1) + 3 / 4 / p["l"] * u1 * cos(x1) - p["b"] * x2, x4, u1]
+
+    def f_casadi(x, u, p):
+        return ca.vertcat(x[1], 3 / 4 * p["g"] / p["l"] * ca.sin(x[0]) + 3 / 4 / p["l"] * u[0] * ca.cos(x[0]) - p["b"] * x[1], x[3], u[0])
+
+    kw = dict(states=["phi1", "dphi1", "x", "dx"], inputs=["u"], params={"g": 9.81, "l": 0.15, "b": 0.07}, angles=["phi1"])
+    a, b = System.from_callable(f_pytrajectory, **kw), System.from_callable(f_casadi, **kw)
+    rng = np.random.default_rng(3)
+    for _ in range(5):
+        x, u = rng.normal(size=4), rng.normal(size=1)
+        np.testing.assert_allclose(a.f(x, u), b.f(x, u), rtol=1e-14, atol=1e-14)
+        np.testing.assert_allclose(a.linearize(x, u)[0], b.linearize(x, u)[0], rtol=1e-14, atol=1e-14)
+    np.testing.assert_allclose(a.f([0.3, 0.1, 0, 0], [2.0]), paper_pendulum().f([0.3, 0.1, 0, 0], [2.0]), rtol=1e-12)

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import sys
 from dataclasses import dataclass, field
 from typing import Any, Callable, Mapping, Sequence
 
@@ -162,7 +163,7 @@ class System:
         u = ca.SX.sym("u", len(inputs))
         psyms = [ca.SX.sym(k) for k in params]
         p = ca.vertcat(*psyms) if psyms else ca.SX(0, 1)
-        out = rhs(x, u, dict(zip(params.keys(), psyms)))
+        out = _evaluate_rhs(rhs, x, u, dict(zip(params.keys(), psyms)))
         f = _to_column(out, len(states))
         return cls.from_expressions(
             x,
@@ -356,6 +357,52 @@ def _angle_flags(angles: Sequence[str] | Sequence[bool], names: tuple[str, ...],
     for a in angles:
         flags[index_of(names, str(a), "state")] = True
     return tuple(flags)
+
+
+_SYMPY_TO_CASADI = {
+    "sin": ca.sin, "cos": ca.cos, "tan": ca.tan, "asin": ca.asin, "acos": ca.acos, "atan": ca.atan,
+    "atan2": ca.atan2, "sinh": ca.sinh, "cosh": ca.cosh, "tanh": ca.tanh, "exp": ca.exp, "log": ca.log,
+    "sqrt": ca.sqrt, "Abs": ca.fabs, "sign": ca.sign, "Min": ca.fmin, "Max": ca.fmax, "pi": np.pi,
+}
+
+
+def _has_sympy(out: Any) -> bool:
+    """Whether ``out`` holds sympy objects (sympy's ``sin`` of a CasADi symbol gives ``nan``, silently)."""
+    sympy = sys.modules.get("sympy")
+    if sympy is None:
+        return False
+    items = out if isinstance(out, (list, tuple)) else [out]
+    return any(isinstance(e, sympy.Basic) for e in items)
+
+
+def _evaluate_rhs(rhs: Callable[..., Any], x: ca.SX, u: ca.SX, pmap: Mapping[str, ca.SX]) -> Any:
+    """``rhs`` on CasADi columns; else on lists of scalars (for ``x1, x2 = x``); else on sympy
+    symbols, whose expressions are converted to CasADi (for sympy's ``sin``/``cos``)."""
+    xs = [x[i] for i in range(x.numel())]
+    us = [u[i] for i in range(u.numel())]
+    for args in ((x, u, pmap), (xs, us, pmap)):
+        try:
+            out = rhs(*args)
+        except Exception:  # noqa: BLE001 - the next way of writing a model is tried
+            continue
+        if not _has_sympy(out):
+            return out
+    import sympy
+
+    sx = sympy.symbols(f"x0:{len(xs)}")
+    su = sympy.symbols(f"u0:{len(us)}")
+    sp = {k: sympy.Symbol(k) for k in pmap}
+    try:
+        exprs = rhs(list(sx), list(su), sp)
+    except Exception as exc:
+        raise ShapeError(
+            f"the right-hand side could not be evaluated on CasADi or sympy symbols: {exc}; use casadi.sin/cos "
+            "(or sympy's) on the entries of x and u"
+        ) from exc
+    exprs = list(exprs.tolist() if hasattr(exprs, "tolist") else exprs)
+    args = [*sx, *su, *sp.values()]
+    fn = sympy.lambdify(args, [sympy.sympify(e) for e in exprs], modules=[_SYMPY_TO_CASADI, "math"])
+    return fn(*xs, *us, *pmap.values())
 
 
 def _to_column(out: Any, n: int) -> ca.SX:
