@@ -282,3 +282,21 @@ def test_triple_pendulum_q_of_size_8():
     assert r.Q.shape == (8, 8) and r.free == tuple(f"q{i}{i}" for i in range(1, 9))
     assert r.J <= r.history[0] and r.success
     assert d.with_weights(r.Q, r.R).simulate().cost(1e-4, feedback_only=True) == pytest.approx(r.J, rel=1e-9)
+
+
+def test_tuning_on_the_paper_rig_scenario():
+    """The "rig" set scores a candidate on the speed loop and the encoders too; the search improves
+    that cost, and the rig run is the apparatus's own (the controller sees only the sensors)."""
+    from swingup.simulation.apparatus import Scenario as RigScenario
+    from swingup.simulation.apparatus import apparatus_for
+    from swingup.tuning import scenario_set
+
+    d = design(get_case("paper"))
+    ev = Evaluator(d, scenario_set("rig"))
+    e0 = ev.evaluate(d.case.Q, d.case.R)
+    assert e0.failure is None and e0.success
+    rig = ev.simulate(ev.gains(d.case.Q, d.case.R), 1)
+    direct = apparatus_for(d, RigScenario.paper_rig()).run(seed=0)
+    np.testing.assert_allclose(rig.x, direct.x, rtol=0, atol=1e-12)
+    r = tune(d, "fixed-R", scenarios=scenario_set("rig"), options=SearchOptions(n_trial=8, n_local=1, local_maxfev=8), workers=1)
+    assert r.J <= e0.J and r.success

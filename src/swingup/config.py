@@ -303,7 +303,7 @@ class TuningConfig:
         ``w`` of the energy term (default: the case's, 1e-4).
     feedback_only : bool
         Energy of the feedback part ``u - u_ref`` (default) or of the total command.
-    scenarios : {"nominal", "robust"}
+    scenarios : {"nominal", "robust", "rig"}
         A named scenario set; ``offset`` and ``mismatch`` add one scenario each.
     offset : dict, optional
         Initial-state offset by state name (an extra scenario).
@@ -330,7 +330,7 @@ class TuningConfig:
     reference: Literal["dense", "paper"] | None = "paper"
     energy_weight: float | None = None
     feedback_only: bool = True
-    scenarios: Literal["nominal", "robust"] = "nominal"
+    scenarios: Literal["nominal", "robust", "rig"] = "nominal"
     offset: dict[str, float] | None = None
     mismatch: dict[str, float] | None = None
     workers: int | None = None

@@ -52,7 +52,7 @@ def register(subparsers: Any) -> argparse.ArgumentParser:
     p.add_argument("--scheduler", metavar="ADDRESS", help="run the evaluations on this Dask scheduler (tcp://host:8786)")
     p.add_argument("--seed", type=int, metavar="S", help="seed of the search (default 0)")
     p.add_argument("--method", choices=("multistart", "de"), help="multi-start local search (default) or differential evolution")
-    p.add_argument("--scenarios", choices=("nominal", "robust"), help="scenario set (default nominal)")
+    p.add_argument("--scenarios", choices=("nominal", "robust", "rig"), help="scenario set (default nominal; rig: also on the paper's speed loop and encoders)")
     p.add_argument("--maxiter", type=int, metavar="N", help="generations of differential evolution")
     p.add_argument("--out", metavar="DIR", help="write the files directly into DIR (default out/<case>/tuning/)")
     p.add_argument("--no-export", action="store_true", help="skip the export and figures of the tuned design")

@@ -25,7 +25,7 @@ import numpy as np
 
 from ..errors import ConfigError
 
-__all__ = ["Scenario", "Simulator", "SCENARIO_SETS", "scenario_set", "parameter_vector"]
+__all__ = ["Scenario", "Simulator", "SCENARIO_SETS", "scenario_set", "parameter_vector", "rig_simulator"]
 
 Simulator = Callable[..., Any]
 """``simulator(plant, controller, x0, *, t_end, dt, params, criteria) -> SimulationResult``."""
@@ -108,6 +108,55 @@ def parameter_vector(
     return p
 
 
+def rig_simulator(
+    plant: Any,
+    controller: Any,
+    x0: np.ndarray | None,
+    *,
+    t_end: float,
+    dt: float,
+    params: np.ndarray | None = None,
+    criteria: Any = None,
+) -> Any:
+    """The paper's rig as a tuning simulator: speed loop ``tau`` = 10 ms, 2048-count angle encoders,
+    10 um cart encoder, backward-difference velocities (:meth:`swingup.simulation.apparatus.Scenario.paper_rig`).
+
+    The controller sees only what the sensors give; the result is a
+    :class:`~swingup.simulation.SimulationResult` of the true plant states, with the command the
+    drive received. Its success tolerances are the apparatus's (0.05 rad, 0.05 m, 0.5 per second at
+    the end; :class:`~swingup.simulation.apparatus.ApparatusCriteria`), since encoders of 2048
+    counts cannot meet the design model's 1e-3. Deterministic (no noise beyond the quantisation).
+    """
+    from ..simulation import SimulationResult, SuccessCriteria
+    from ..simulation.apparatus import Apparatus
+    from ..simulation.apparatus import Scenario as RigScenario
+
+    from ..simulation.apparatus import ApparatusCriteria
+
+    track = criteria.track if criteria is not None else None
+    ac = ApparatusCriteria()
+    crit = SuccessCriteria(angle_tol=ac.angle_tol, position_tol=ac.position_tol, rate_tol=ac.rate_tol, track=track)
+    app = Apparatus(plant, controller, RigScenario.paper_rig(), track=track, t_end=t_end, dt=dt)
+    res = app.run(params=params, x0=x0, seed=0)
+    n = plant.n_states
+    _, ur, _ = controller.sample(res.t)
+    return SimulationResult(
+        t=res.t,
+        x=res.x,
+        u=np.asarray(res.u).reshape(res.t.size, -1),
+        x_ref=res.x_ref[:, :n],
+        u_ref=ur,
+        closed_loop=True,
+        state_names=tuple(plant.state_names),
+        input_names=tuple(plant.input_names),
+        angle_mask=np.asarray(plant.angle_mask),
+        criteria=crit,
+        wall_time=res.wall_time,
+        rate_mask=plant.rate_mask,
+        info={"failed_at": res.failed_at},
+    )
+
+
 def _nominal() -> list[Scenario]:
     return [Scenario("nominal")]
 
@@ -122,11 +171,16 @@ def _robust() -> list[Scenario]:
     ]
 
 
-SCENARIO_SETS: dict[str, Callable[[], list[Scenario]]] = {"nominal": _nominal, "robust": _robust}
-"""Named scenario sets: ``nominal`` (the paper's: the design model, the reference's start) and
+def _rig() -> list[Scenario]:
+    return [Scenario("nominal"), Scenario("paper rig", simulator=rig_simulator, require_success=False)]
+
+
+SCENARIO_SETS: dict[str, Callable[[], list[Scenario]]] = {"nominal": _nominal, "robust": _robust, "rig": _rig}
+"""Named scenario sets: ``nominal`` (the paper's: the design model, the reference's start),
 ``robust`` (nominal, an initial offset of 0.05 rad / 1 cm, and the centre of mass 5 % further out
 with 50 % more joint damping, averaged with equal weights; only the nominal run must end within
-the success tolerances)."""
+the success tolerances) and ``rig`` (nominal and the paper's rig, :func:`rig_simulator`: the speed
+loop and the encoders of the apparatus, with the controller seeing only the sensors)."""
 
 
 def scenario_set(name: str) -> list[Scenario]:
