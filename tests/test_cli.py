@@ -246,3 +246,15 @@ def test_run_exports_the_actuator_aware_design_it_ran(tmp_path, capsys):
     tables = load_design(out / "aware" / "design.npz")
     assert tables.state_names[-1] == "vsp" and tables.K.shape[1:] == (1, 5)
     assert "actuator-aware design (state vsp appended)" in capsys.readouterr().out
+
+
+def test_run_preset_double_writes_the_same_files_with_one_params_entry_per_link(tmp_path, monkeypatch, capsys):
+    monkeypatch.chdir(tmp_path)
+    assert main(["run", "--preset", "double", "--no-animation"]) == 0
+    out = tmp_path / "out" / "double"
+    for f in ("fig7_8_reference.png", "fig9_open_vs_closed.png", "fig10_tracking.png", "gains.png", "design.npz",
+              "design.csv", "design.mat", "summary.json", "config.toml", "report.html"):
+        assert (out / f).is_file(), f
+    with np.load(out / "design.npz") as z:
+        assert len(json.loads(str(z["params"]))["links"]) == 2 and z["K"].shape[1:] == (1, 6)
+    assert "dense defect" in capsys.readouterr().out

@@ -32,7 +32,7 @@ from .trajectory import (
 from .trajectory.reference import uniform_grid
 from .trajectory.robust import RobustOptions, solve_robust
 
-__all__ = ["Case", "Design", "design", "get_case", "CASES", "REFERENCE_MODES"]
+__all__ = ["Case", "Design", "design", "solve_case", "get_case", "CASES", "REFERENCE_MODES"]
 
 REFERENCE_MODES = ("dense", "paper")
 """``dense``: the collocation interpolant; ``paper``: 10 ms samples interpolated linearly (as the paper)."""
@@ -229,6 +229,14 @@ def _reference(case: Case, traj: Trajectory) -> Reference:
     return traj.reference
 
 
+def solve_case(case: Case) -> Trajectory:
+    """The trajectory of a case: with retries and refinement (:func:`~swingup.trajectory.solve_robust`)
+    when ``case.robust`` is set, else one collocation solve."""
+    if case.robust is not None:
+        return solve_robust(case.problem, case.collocation, case.robust)
+    return solve_transition(case.problem, case.collocation)
+
+
 def design(case: Case | str = "paper", *, trajectory: Trajectory | None = None) -> Design:
     """Run the design pipeline of a case: trajectory, CARE at the end state, TV-LQR.
 
@@ -248,12 +256,7 @@ def design(case: Case | str = "paper", *, trajectory: Trajectory | None = None) 
     """
     c = get_case(case) if isinstance(case, str) else case
     t0 = time.perf_counter()
-    if trajectory is not None:
-        traj = trajectory
-    elif c.robust is not None:
-        traj = solve_robust(c.problem, c.collocation, c.robust)
-    else:
-        traj = solve_transition(c.problem, c.collocation)
+    traj = trajectory if trajectory is not None else solve_case(c)
     t1 = time.perf_counter()
     ref = _reference(c, traj)
     gains = tvlqr(c.system, ref, c.Q, c.R, dt=c.dt, max_step=c.max_step)

@@ -69,10 +69,9 @@ def run(args: argparse.Namespace) -> int:
 
     from .. import __version__
     from ..config import ExperimentConfig, load_config
-    from ..design import design
+    from ..design import design, solve_case
     from ..export import write_design
     from ..plotting import save_figures
-    from ..trajectory import solve_transition
 
     t_start = time.perf_counter()
     cfg = load_config(args.config) if args.config else ExperimentConfig(preset=args.preset or "paper")
@@ -109,7 +108,7 @@ def run(args: argparse.Namespace) -> int:
 
     try:
         with stage("trajectory"):
-            traj = solve_transition(case.problem, case.collocation)
+            traj = solve_case(case)
         with stage("TV-LQR"):
             d = design(case, trajectory=traj)
         with stage("closed loop"):
@@ -209,9 +208,18 @@ def _print_summary(
         "TV-LQR": f"{d.gains.t.size} gains on a {d.gains.dt * 1e3:g} ms grid",
         "closed loop": f"{closed.t.size - 1} steps",
     }
+    report = getattr(d.trajectory, "report", None)
+    if report is not None:
+        notes["trajectory"] += f"; dense defect {100 * report.defect.max_relative:.2g} % (tolerance {100 * report.defect_tol:g} %)"
     for name, sec in timings.items():
         note = notes.get(name, "")
         print(f"  {name:<12} {_fmt_s(sec)}" + (f"  {note}" if note else ""))
+    if report is not None and not report.met_tolerance:
+        print(
+            f"warning: the reference misses its dense-defect tolerance after {len(report.attempts)} solves "
+            f"({100 * report.defect.max_relative:.2g} % > {100 * report.defect_tol:g} %): the controller tracks a "
+            "reference that satisfies the dynamics less well; more [problem] n_intervals may help"
+        )
     width = max(10, *(len(n) + 2 for n in names))
     print("final error " + "".join(f"{n:>{width}}" for n in names) + "   result")
     for label, res in (("closed loop", closed), ("open loop", open_)):
