@@ -300,3 +300,24 @@ def test_tuning_on_the_paper_rig_scenario():
     np.testing.assert_allclose(rig.x, direct.x, rtol=0, atol=1e-12)
     r = tune(d, "fixed-R", scenarios=scenario_set("rig"), options=SearchOptions(n_trial=8, n_local=1, local_maxfev=8), workers=1)
     assert r.J <= e0.J and r.success
+
+
+def test_cli_tune_exports_the_tuned_design_like_run(tmp_path):
+    from swingup.cli import main
+    from swingup.config import load_config
+    from swingup.export import load_design
+
+    cfg = tmp_path / "small.toml"
+    cfg.write_text('preset = "paper"\n[tuning]\nn_trial = 6\nn_local = 1\nlocal_maxfev = 6\n', encoding="utf-8")
+    out = tmp_path / "tuning"
+    assert main(["tune", str(cfg), "--variant", "fixed-R", "--workers", "1", "--out", str(out)]) == 0
+    for f in ("design.npz", "design.csv", "design.mat", "fig7_8_reference.png", "fig9_open_vs_closed.png",
+              "fig10_tracking.png", "gains.png", "config.toml", "report.html"):
+        assert (out / f).is_file(), f
+    summary = json.loads((out / "summary.json").read_text())
+    tuned = load_design(out / "design.npz")
+    best = summary["table"][-1]
+    assert np.diag(tuned.Q).tolist() == pytest.approx([best[k] for k in ("q11", "q22", "q33", "q44")], rel=1e-3)
+    # the written configuration redoes the tuned design
+    again = load_config(out / "config.toml").to_case()
+    np.testing.assert_allclose(np.diag(again.Q), np.diag(tuned.Q), rtol=1e-12)

@@ -123,3 +123,31 @@ def test_multi_input_swingup_pipeline(arm_design):
     # with a 10 % heavier plant the feedback still brings the arm up
     heavy = d.system.with_params(m=0.55)
     assert d.simulate(plant=heavy).success
+
+
+def test_multi_input_design_exports_and_reloads(arm_design, tmp_path):
+    """NPZ, CSV and MAT of a two-input design hold the same tables; the reloaded controller commands
+    what the design's controller commands."""
+    import csv
+
+    import scipy.io
+
+    from swingup.export import load_design, write_design
+
+    paths = write_design(arm_design, tmp_path)
+    npz = load_design(paths["npz"])
+    assert npz.K.shape[1:] == (2, 4) and npz.u_ref.shape[1] == 2 and tuple(npz.input_names) == tuple(arm_design.system.input_names)
+    mat = scipy.io.loadmat(paths["mat"])
+    np.testing.assert_array_equal(mat["K"], npz.K)
+    with open(paths["csv"], newline="") as fh:
+        rows = list(csv.reader(fh))
+    head = rows[0]
+    names = arm_design.system.input_names
+    assert f"K_{names[1]}_{arm_design.system.state_names[3]}" in head
+    col = head.index(f"K_{names[1]}_{arm_design.system.state_names[3]}")
+    np.testing.assert_allclose([float(r[col]) for r in rows[1:]], npz.K[:, 1, 3], rtol=1e-15)
+    ctrl, ref = npz.controller(), arm_design.controller()
+    rng = np.random.default_rng(0)
+    for t in (0.0, 0.7, 1.5, 2.0):
+        x = rng.normal(size=4)
+        np.testing.assert_allclose(ctrl(t, x), ref(t, x), rtol=1e-14, atol=1e-14)
