@@ -7,7 +7,7 @@ import re
 from pathlib import Path
 from typing import Any
 
-__all__ = ["json_safe", "images_in", "help_text"]
+__all__ = ["json_safe", "images_in", "help_text", "load_experiment"]
 
 
 def json_safe(value: Any) -> Any:
@@ -46,3 +46,17 @@ def help_text(doc: str | None) -> str | None:
     text = body[1] if len(body) > 1 else body[0]
     text = re.sub(r":(?:func|class|meth|mod|data|attr):`~?([^`]+)`", r"\1", text)
     return text.replace("``", "")
+
+
+def load_experiment(args: Any) -> Any:
+    """The experiment of a subcommand: ``args.config`` (a TOML file) or the preset ``args.preset``
+    (default ``paper``); ``--preset`` given with a file replaces the file's preset."""
+    import dataclasses
+
+    from ..config import ExperimentConfig, load_config
+
+    preset = getattr(args, "preset", None)
+    if not args.config:
+        return ExperimentConfig(preset=preset or "paper")
+    cfg = load_config(args.config)
+    return dataclasses.replace(cfg, preset=preset) if preset else cfg

@@ -10,12 +10,11 @@ as a LaTeX fragment instead (:func:`swingup.models.latex.equations_latex`; needs
 from __future__ import annotations
 
 import argparse
-import dataclasses
 from typing import Any
 
 import numpy as np
 
-from ._common import help_text
+from ._common import help_text, load_experiment
 
 __all__ = ["register", "model"]
 
@@ -48,12 +47,9 @@ def _matrix_text(M: np.ndarray) -> str:
 
 def model(args: argparse.Namespace) -> int:
     """Run the ``model`` subcommand; returns the exit status."""
-    from ..config import ExperimentConfig, load_config
     from ..models.latex import equations_latex
 
-    cfg = load_config(args.config) if args.config else ExperimentConfig(preset=args.preset or "paper")
-    if args.config and args.preset:
-        cfg = dataclasses.replace(cfg, preset=args.preset)
+    cfg = load_experiment(args)
     if args.numeric and not args.latex:
         from ..errors import ConfigError
 

@@ -31,7 +31,7 @@ import time
 from pathlib import Path
 from typing import Any
 
-from ._common import help_text, images_in, json_safe
+from ._common import help_text, images_in, json_safe, load_experiment
 
 __all__ = ["register", "run"]
 
@@ -69,13 +69,10 @@ def run(args: argparse.Namespace) -> int:
     from ..analysis.plots import plot_apparatus_run
     from ..analysis.robust import monte_carlo, replay
     from ..analysis.sections import apparatus_design, scenario_from_config, uncertainty_from_config
-    from ..config import ExperimentConfig, load_config
     from ..errors import ConfigError
 
     t0 = time.perf_counter()
-    cfg = load_config(args.config) if args.config else ExperimentConfig(preset=args.preset or "paper")
-    if args.config and args.preset:
-        cfg = dataclasses.replace(cfg, preset=args.preset)
+    cfg = load_experiment(args)
     case = cfg.to_case()
     scenario = scenario_from_config(cfg, rig_defaults=True)
     scenario.check_names(case.system, case.t_end)

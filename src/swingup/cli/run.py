@@ -30,7 +30,7 @@ from contextlib import contextmanager
 from pathlib import Path
 from typing import Any, Iterator
 
-from ._common import help_text, images_in, json_safe
+from ._common import help_text, images_in, json_safe, load_experiment
 
 __all__ = ["register", "run"]
 
@@ -68,15 +68,12 @@ def run(args: argparse.Namespace) -> int:
     from tqdm import tqdm
 
     from .. import __version__
-    from ..config import ExperimentConfig, load_config
     from ..design import design, solve_case
     from ..export import write_design
     from ..plotting import save_figures
 
     t_start = time.perf_counter()
-    cfg = load_config(args.config) if args.config else ExperimentConfig(preset=args.preset or "paper")
-    if args.config and args.preset:
-        cfg = dataclasses.replace(cfg, preset=args.preset)
+    cfg = load_experiment(args)
     if args.reference:
         cfg = cfg.with_values("problem", reference=args.reference)
     if args.no_animation:

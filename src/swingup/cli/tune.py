@@ -30,7 +30,7 @@ import time
 from pathlib import Path
 from typing import Any
 
-from ._common import help_text, images_in, json_safe
+from ._common import help_text, images_in, json_safe, load_experiment
 
 __all__ = ["register", "tune"]
 
@@ -65,16 +65,13 @@ def tune(args: argparse.Namespace) -> int:
     """Run the ``tune`` subcommand; returns the exit status."""
     from tqdm import tqdm
 
-    from ..config import ExperimentConfig, load_config
     from ..design import design
     from ..errors import ConfigError
     from ..tuning import CostDefinition, Scenario, SearchOptions, scenario_set, table_1
     from ..tuning.report import table_rows, write_tuning_outputs
 
     t_start = time.perf_counter()
-    cfg = load_config(args.config) if args.config else ExperimentConfig(preset=args.preset or "paper")
-    if args.config and args.preset:
-        cfg = dataclasses.replace(cfg, preset=args.preset)
+    cfg = load_experiment(args)
     tc = cfg.tuning
     changes = {k: getattr(args, k) for k in ("seed", "method", "scenarios", "maxiter", "workers", "scheduler") if getattr(args, k) is not None}
     if args.variant:

@@ -19,7 +19,7 @@ import numbers
 import re
 from dataclasses import dataclass, field
 from functools import lru_cache
-from typing import Callable, Mapping
+from typing import Any, Callable, Mapping
 
 import numpy as np
 import sympy as sp
@@ -311,6 +311,18 @@ def _row_tex(groups: tuple[tuple[_Term, ...], ...], fix: Callable[[sp.Expr], sp.
     return brk.join(parts) if parts else "0"
 
 
+def _chain_of(system: Any, what: str) -> tuple[int, Any]:
+    """The number of links and the sympy derivation of a cart-pendulum ``system`` (or a clear error)."""
+    if system.info.get("family") != "cart_pendulum" or "n_links" not in system.info:
+        raise ShapeError(f"{what} needs a cart-pendulum system (built by cart_pendulum() or a preset), got {system.name!r}")
+    n = int(system.info["n_links"])
+    eq = chain_equations(n)
+    missing = [k for k in eq.params if k not in system.param_names]
+    if missing:
+        raise ShapeError(f"system {system.name!r} lacks the cart-pendulum parameters {missing}")
+    return n, eq
+
+
 def equations_latex(system: System, *, numeric: bool = False, digits: int = 4) -> str:
     """The equations of motion of a cart-pendulum system as a LaTeX fragment.
 
@@ -338,15 +350,7 @@ def equations_latex(system: System, *, numeric: bool = False, digits: int = 4) -
     ShapeError
         If ``system`` is not a cart-pendulum system.
     """
-    if system.info.get("family") != "cart_pendulum" or "n_links" not in system.info:
-        raise ShapeError(
-            f"equations_latex needs a cart-pendulum system (built by cart_pendulum() or a preset), got {system.name!r}"
-        )
-    n = int(system.info["n_links"])
-    eq = chain_equations(n)
-    missing = [k for k in eq.params if k not in system.param_names]
-    if missing:
-        raise ShapeError(f"system {system.name!r} lacks the cart-pendulum parameters {missing}")
+    n, eq = _chain_of(system, "equations_latex")
     if digits < 1:
         raise ShapeError(f"digits must be >= 1, got {digits}")
 
@@ -514,15 +518,7 @@ def equation_lines(system: System, *, numeric: bool = False, digits: int = 4, pe
     >>> print(lines[3])
     M_{11} = J_1 + m_1 a_1^2 + L_1^2 (m_2 + m_3)
     """
-    if system.info.get("family") != "cart_pendulum" or "n_links" not in system.info:
-        raise ShapeError(
-            f"equation_lines needs a cart-pendulum system (built by cart_pendulum() or a preset), got {system.name!r}"
-        )
-    n = int(system.info["n_links"])
-    eq = chain_equations(n)
-    missing = [k for k in eq.params if k not in system.param_names]
-    if missing:
-        raise ShapeError(f"system {system.name!r} lacks the cart-pendulum parameters {missing}")
+    n, eq = _chain_of(system, "equation_lines")
     if digits < 1 or per_line < 1:
         raise ShapeError(f"digits and per_line must be >= 1, got {digits} and {per_line}")
 
