@@ -175,7 +175,7 @@ def test_plant_integrates_in_time_with_speed_loop_and_encoders(paper):
 def test_realtime_swing_up_over_loopback(paper):
     """The rig runs in its own process (as `swingup rig`), so the two loops do not share an interpreter."""
     code = "import sys; from swingup.cli import main; sys.exit(main(sys.argv[1:]))"
-    cmd = [sys.executable, "-c", code, "rig", "--plant", "paper", "--port", "0", "--once", "--duration", "60"]
+    cmd = [sys.executable, "-c", code, "rig", "--plant", "paper", "--port", "0", "--once", "--duration", "60", "--watchdog", "0.2"]
     proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, text=True)
     try:
         line = proc.stdout.readline()
@@ -188,6 +188,9 @@ def test_realtime_swing_up_over_loopback(paper):
             state_names=paper.system.state_names,
             input_names=paper.system.input_names,
             track=paper.case.track,
+            # a shared CI machine may deschedule the loop for tens of ms; the hold bound itself is
+            # tested below, here the swing-up is: let the rig ride through such a stall
+            options=LoopOptions(hold_limit=150),  # (and the rig's watchdog at 0.2 s, above)
         )
     finally:
         try:

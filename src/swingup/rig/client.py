@@ -534,6 +534,7 @@ class RealtimeClient:
         n, m = controller.n_states, controller.n_inputs
         dt = o.period
         first = self.reset(x0a)
+        controller(0.0, first.x)  # warm up: the first call allocates
         t0 = self._clock()
 
         ts = np.full(K, np.nan)
