@@ -36,7 +36,7 @@ from ..models.system import System
 from ..trajectory.reference import Reference, uniform_grid
 from .care import LQRResult, equilibrium_lqr
 
-__all__ = ["GainSchedule", "RiccatiSweep", "default_max_step", "tvlqr", "riccati_rhs"]
+__all__ = ["GainSchedule", "RiccatiSweep", "RiccatiBlowUpError", "default_max_step", "tvlqr", "riccati_rhs"]
 
 log = logging.getLogger(__name__)
 
@@ -298,6 +298,55 @@ class RiccatiSweep:
         return P
 
 
+class RiccatiBlowUpError(NumericalError):
+    """The backward Riccati sweep produced NaN or Inf."""
+
+
+def _schedule(
+    system: System,
+    t: np.ndarray,
+    P: np.ndarray,
+    Xr: np.ndarray,
+    Ur: np.ndarray,
+    pv: np.ndarray,
+    Q: np.ndarray,
+    R: np.ndarray,
+    S: np.ndarray,
+    Rinv: np.ndarray,
+    terminal: LQRResult | None,
+    *,
+    symmetric: bool,
+    t0: float,
+    method: str = "rk4",
+    info: dict[str, Any] | None = None,
+) -> GainSchedule:
+    """Check ``P``, compute ``K = -R^-1 B^T P`` and assemble the :class:`GainSchedule` (shared by
+    :func:`tvlqr` and the weight search)."""
+    if not np.all(np.isfinite(P)):
+        raise RiccatiBlowUpError(
+            "the Riccati solution blew up (NaN/Inf): the reference may pass through an uncontrollable "
+            "region with a large Q/R ratio; reduce Q or increase R"
+        )
+    K = _gains(system, P, Xr, Ur, pv, Rinv, symmetric=symmetric)
+    return GainSchedule(
+        t=t,
+        K=K,
+        P=P,
+        x_ref=Xr,
+        u_ref=Ur,
+        Q=Q,
+        R=R,
+        S=S,
+        state_names=system.state_names,
+        input_names=system.input_names,
+        angle_mask=system.angle_mask,
+        terminal=terminal,
+        compute_time=time.perf_counter() - t0,
+        method=method,
+        info=dict(info or {}),
+    )
+
+
 def tvlqr(
     system: System,
     reference: Reference,
@@ -411,26 +460,7 @@ def tvlqr(
         P = 0.5 * (P + P.transpose(0, 2, 1))  # exactly symmetric
         symmetric = True
         Xr, Ur = reference.evaluate(t_out)
-    if not np.all(np.isfinite(P)):
-        raise NumericalError(
-            "the Riccati solution blew up (NaN/Inf): the reference may pass through an uncontrollable "
-            "region with a large Q/R ratio; reduce Q or increase R"
-        )
-    K = _gains(system, P, Xr, Ur, pv, Rinv, symmetric=symmetric)
-    return GainSchedule(
-        t=t_out,
-        K=K,
-        P=P,
-        x_ref=Xr,
-        u_ref=Ur,
-        Q=Qa,
-        R=Ra,
-        S=Sa,
-        state_names=system.state_names,
-        input_names=system.input_names,
-        angle_mask=system.angle_mask,
-        terminal=terminal,
-        compute_time=time.perf_counter() - t0,
-        method=method,
+    return _schedule(
+        system, t_out, P, Xr, Ur, pv, Qa, Ra, Sa, Rinv, terminal, symmetric=symmetric, t0=t0, method=method,
         info={"max_step": step} if method == "rk4" else {},
     )

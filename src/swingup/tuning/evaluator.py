@@ -38,7 +38,7 @@ from ..design import Design
 from ..errors import ConfigError, NumericalError, SwingupError
 from ..lqr import GainSchedule
 from ..lqr.care import lqr
-from ..lqr.riccati import RiccatiSweep, _gains, default_max_step
+from ..lqr.riccati import RiccatiBlowUpError, RiccatiSweep, _schedule, default_max_step
 from ..models.system import System
 from ..simulation import SimulationResult, SuccessCriteria, simulate
 from ..trajectory.reference import uniform_grid
@@ -47,9 +47,6 @@ from .scenarios import Scenario
 
 __all__ = ["Evaluator", "Evaluation", "FAILURE_KINDS", "GainSweep", "RiccatiBlowUpError"]
 
-
-class RiccatiBlowUpError(NumericalError):
-    """The backward Riccati sweep produced NaN or Inf."""
 
 FAILURE_KINDS = ("care", "riccati", "diverged", "track", "no-swing-up")
 """The ways a candidate design can fail (see the module docstring)."""
@@ -124,24 +121,9 @@ class GainSweep:
         Sa = terminal.S
         Rinv = np.linalg.inv(Ra)
         P = self._sweep.solve(Sa, Qa, Rinv)
-        if not np.all(np.isfinite(P)):
-            raise RiccatiBlowUpError("the Riccati solution blew up (NaN/Inf)")
-        K = _gains(system, P, self.x_ref, self.u_ref, self._p, Rinv, symmetric=bool(np.array_equal(Sa, Sa.T)))
-        return GainSchedule(
-            t=self.t,
-            K=K,
-            P=P,
-            x_ref=self.x_ref,
-            u_ref=self.u_ref,
-            Q=Qa,
-            R=Ra,
-            S=Sa,
-            state_names=system.state_names,
-            input_names=system.input_names,
-            angle_mask=system.angle_mask,
-            terminal=terminal,
-            compute_time=time.perf_counter() - t0,
-            method="rk4",
+        return _schedule(
+            system, self.t, P, self.x_ref, self.u_ref, self._p, Qa, Ra, Sa, Rinv, terminal,
+            symmetric=bool(np.array_equal(Sa, Sa.T)), t0=t0,
         )
 
 
