@@ -29,7 +29,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 import baseline as bl  # noqa: E402
 
 from swingup.analysis.robust import STANDARD_UNCERTAINTY, draw_specs, monte_carlo  # noqa: E402
-from swingup.design import design  # noqa: E402
+from swingup.pipeline import design  # noqa: E402
 from swingup.simulation.apparatus import Scenario, apparatus_for  # noqa: E402
 
 

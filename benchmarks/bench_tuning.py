@@ -34,7 +34,7 @@ sys.path.insert(0, str(HERE))
 
 import baseline as bl  # noqa: E402
 
-from swingup.design import design, get_case  # noqa: E402
+from swingup.pipeline import design, get_case  # noqa: E402
 from swingup.tuning import CostDefinition, Evaluator, SearchOptions, table_1  # noqa: E402
 
 

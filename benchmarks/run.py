@@ -16,7 +16,7 @@
     Riccati problem (see :func:`gain_deviation`); the reference solutions are the project's DOP853
     path, ``tvlqr(method="scipy", rtol=1e-13)``, cross-checked against RK4 at a ten times smaller step
     (``max_step = 2.5e-5``); for the baseline's 1 ms samples the reference is that fine RK4 solution.
-(b) one 4 s closed-loop simulation at 1 ms: :func:`swingup.simulation.simulate` against
+(b) one 4 s closed-loop simulation at 1 ms: :func:`swingup.simulation.ideal` against
     :func:`baseline.baseline_simulate` on the same tables;
 (c) the trajectory: :func:`swingup.trajectory.solve_transition` on ``paper_problem()`` (the first call
     in the process and the repeated calls);
@@ -59,10 +59,10 @@ from baseline import (  # noqa: E402
 )
 
 import swingup  # noqa: E402
-from swingup._native import compiler_available  # noqa: E402
+from swingup.codegen.native import compiler_available  # noqa: E402
 from swingup.control import TwoDofController  # noqa: E402
-from swingup.design import design, get_case  # noqa: E402
 from swingup.lqr import tvlqr  # noqa: E402
+from swingup.pipeline import design, get_case  # noqa: E402
 from swingup.simulation import simulate  # noqa: E402
 from swingup.trajectory import SampledReference, paper_problem, solve_transition  # noqa: E402
 

@@ -21,8 +21,8 @@ from pathlib import Path
 
 import numpy as np
 
-from swingup.design import design, get_case
-from swingup.models import presets
+from swingup.models.families import presets
+from swingup.pipeline import design, get_case
 from swingup.trajectory import CollocationOptions, paper_problem
 
 HORIZONS = (2.5, 3.0, 3.5, 4.0)

@@ -54,18 +54,17 @@ from typing import Any, Callable
 
 import casadi as ca
 import numpy as np
+from apparatus_study import write_study
 
 from swingup.analysis import monte_carlo, wilson_interval
 from swingup.analysis.robust import STANDARD_UNCERTAINTY
-from swingup.analysis.sections import scenario_from_config, uncertainty_from_config
-from swingup.config import ExperimentConfig, load_config
-from swingup.design import Case, Design, design
 from swingup.errors import ConfigError
+from swingup.io.config import ExperimentConfig, load_config
+from swingup.io.config_apparatus import scenario_from_config, uncertainty_from_config
+from swingup.pipeline import Case, Design, design
 from swingup.simulation.apparatus import apparatus_for
 from swingup.tuning import Scenario as TuningScenario
 from swingup.tuning import SearchOptions, tune
-from apparatus_study import write_study
-
 
 HERE = Path(__file__).resolve().parent
 ROOT = HERE.parent

@@ -26,10 +26,10 @@ from pathlib import Path
 import casadi as ca
 import numpy as np
 
-from swingup.design import Case, design
 from swingup.models import System
+from swingup.pipeline import Case, design
 from swingup.trajectory import CollocationOptions, TransitionProblem
-from swingup.trajectory.robust import RobustOptions
+from swingup.trajectory.retry import RobustOptions
 
 PARAMS = {"m1": 1.0, "m2": 1.0, "l1": 1.0, "lc1": 0.5, "lc2": 0.5, "I1": 1.0 / 12, "I2": 1.0 / 12, "b": 0.02, "g": 9.81}
 T = 4.0

@@ -18,7 +18,7 @@ import casadi as ca
 import numpy as np
 import pytest
 
-from swingup import _native
+from swingup.codegen import native as _native
 from swingup.errors import ConfigError
 
 A = np.linspace(0.5, 1.5, 40)[:, None]
@@ -50,7 +50,7 @@ def _run(fn: ca.Function, *, compiled: bool) -> _native.StepLoop:
 
 
 def _warnings(caplog: pytest.LogCaptureFixture) -> list[str]:
-    return [r.getMessage() for r in caplog.records if r.name == "swingup._native" and r.levelno >= logging.WARNING]
+    return [r.getMessage() for r in caplog.records if r.name == "swingup.codegen.native" and r.levelno >= logging.WARNING]
 
 
 @pytest.fixture()
@@ -62,7 +62,7 @@ def cache(tmp_path, monkeypatch, caplog):
     monkeypatch.setattr(_native, "_state", _native._State())
     if _native.find_c_compiler() is None:
         pytest.skip("no C compiler on this machine")
-    caplog.set_level(logging.INFO, logger="swingup._native")
+    caplog.set_level(logging.INFO, logger="swingup.codegen.native")
     return tmp_path / "base" / "native"
 
 
@@ -473,7 +473,7 @@ def test_the_compile_timeout_default_and_setting(monkeypatch):
 
 
 def test_the_c_export_kills_a_hanging_compiler(tmp_path, monkeypatch):
-    from swingup.export_c import CCompilerError, compile_shared, write_c_controller
+    from swingup.io.c_controller import CCompilerError, compile_shared, write_c_controller
 
     t = np.linspace(0.0, 1.0, 5)
     tables = {"t": t, "x_ref": np.zeros((5, 2)), "u_ref": np.zeros((5, 1)), "K": np.zeros((5, 1, 2))}
@@ -493,7 +493,7 @@ def _kernels() -> list[ca.Function]:
 
 
 def test_the_collocation_kernels_load_verified_and_fall_back(tmp_path, cache, monkeypatch, caplog):
-    from swingup.trajectory.collocation import _compile
+    from swingup.trajectory.transcription.hermite_simpson import _compile
 
     funs = _kernels()
     z = np.array([0.3, -1.2, 2.0])

@@ -8,7 +8,8 @@ from typing import Literal
 import numpy as np
 import pytest
 
-from swingup.config import (
+from swingup.errors import ConfigError
+from swingup.io.config import (
     SECTIONS,
     ExperimentConfig,
     LinkConfig,
@@ -18,9 +19,8 @@ from swingup.config import (
     parse_section,
     register_section,
 )
-from swingup.design import get_case
-from swingup.errors import ConfigError
 from swingup.models import links_from_params, paper_pendulum
+from swingup.pipeline import get_case
 
 
 def _same_case(a, b) -> None:
@@ -283,8 +283,8 @@ def test_a_new_section_is_one_registry_line(monkeypatch):
 
 
 def test_register_section_checks(monkeypatch):
-    monkeypatch.setattr("swingup.config.SECTIONS", dict(SECTIONS))
-    from swingup import config
+    monkeypatch.setattr("swingup.io.config.SECTIONS", dict(SECTIONS))
+    from swingup.io import config
 
     assert register_section("extra")(_Tuning) is _Tuning
     assert config.SECTIONS["extra"] is _Tuning

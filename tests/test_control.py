@@ -6,10 +6,10 @@ import numpy as np
 import pytest
 
 from swingup.control import TwoDofController, lookup_row
-from swingup.design import design
 from swingup.errors import ShapeError
 from swingup.lqr import equilibrium_lqr
 from swingup.models import paper_pendulum
+from swingup.pipeline import design
 from swingup.simulation import closed_loop_step_function, simulate
 
 PAPER_Q = np.diag([10.0, 10.0, 50.0, 180.0])

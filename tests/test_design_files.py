@@ -22,10 +22,10 @@ from hypothesis import example, given, settings
 from hypothesis import strategies as st
 from scipy.io import savemat
 
-from swingup._checks import uniform_step
+from swingup._util.checks import uniform_step
 from swingup.errors import ConfigError, DesignFileError, ResourceLimitError, ShapeError, SwingupError
-from swingup.export import DEFAULT_MAX_DESIGN_BYTES, DesignTables, load_design, load_design_csv
-from swingup.export_c import find_c_compiler, write_c_controller
+from swingup.io.c_controller import find_c_compiler, write_c_controller
+from swingup.io.tables import DEFAULT_MAX_DESIGN_BYTES, DesignTables, load_design, load_design_csv
 
 N = 11
 STATES = ("phi1", "dphi1", "x", "dx")
@@ -409,9 +409,9 @@ def test_uniform_step_names_the_offending_index():
 
 
 def test_latex_and_html_escape_the_system_name(tmp_path):
-    from swingup.models.cart_pendulum import Link, cart_pendulum
-    from swingup.models.latex import equations_latex, tex_escape
-    from swingup.report import render_report
+    from swingup.models.families.cart_pendulum import Link, cart_pendulum
+    from swingup.models.symbolic_twin import equations_latex, tex_escape
+    from swingup.viz.report import render_report
 
     name = "evil\r\\input{/etc/passwd}%<script>alert(1)</script>"
     system = cart_pendulum([Link(L=0.3, a=0.15, m=0.2, J=0.0015, d=0.0005)], name=name)

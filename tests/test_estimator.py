@@ -8,11 +8,11 @@ import numpy as np
 import pytest
 
 from swingup.analysis.robust import Uncertainty, monte_carlo
-from swingup.config import load_config
-from swingup.design import design
 from swingup.errors import ConfigError, ShapeError
+from swingup.io.config import load_config
 from swingup.models import double_pendulum, paper_pendulum
 from swingup.models.actuator import actuator_aware_case
+from swingup.pipeline import design
 from swingup.simulation.apparatus import (
     KALMAN_VARIANCE_FLOOR,
     VELOCITY_ESTIMATORS,
@@ -183,7 +183,7 @@ def test_bad_options_are_rejected(paper_design):
 
 
 def test_config_section(paper_design):
-    from swingup.analysis.sections import scenario_from_config
+    from swingup.io.config_apparatus import scenario_from_config
 
     cfg = load_config('[sensors]\nvelocity = "kalman"\nkalman_accel_angle = 8.0\nkalman_accel_cart = 2\nkalman_tau = 0.012\n')
     s = scenario_from_config(cfg).sensors

@@ -8,7 +8,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from swingup.design import design
+from swingup.pipeline import design
 
 EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
 

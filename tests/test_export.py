@@ -12,9 +12,9 @@ import pytest
 from scipy.io import loadmat
 
 from swingup.control import TwoDofController
-from swingup.design import design
 from swingup.errors import ConfigError, DesignFileError, ShapeError
-from swingup.export import (
+from swingup.io.c_controller import write_c_controller
+from swingup.io.tables import (
     FORMATS,
     NPZ_KEYS,
     DesignTables,
@@ -23,7 +23,7 @@ from swingup.export import (
     load_design,
     write_design,
 )
-from swingup.export_c import write_c_controller
+from swingup.pipeline import design
 
 
 @pytest.fixture(scope="module")

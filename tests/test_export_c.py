@@ -21,7 +21,7 @@ import pytest
 
 from swingup.control import TwoDofController
 from swingup.errors import ConfigError, ShapeError
-from swingup.export_c import (
+from swingup.io.c_controller import (
     CCompilerNotFoundError,
     CModule,
     compile_shared,
@@ -288,7 +288,7 @@ def test_missing_compiler_is_reported(tmp_path: Path, monkeypatch: pytest.Monkey
     mod = write_c_controller(make_tables(1, 11, 1, 1), tmp_path)
     with pytest.raises(CCompilerNotFoundError, match="could not run the C compiler"):
         compile_shared(mod, tmp_path, compiler=[str(tmp_path / "no-such-cc")])
-    monkeypatch.setattr("swingup.export_c.find_c_compiler", lambda: None)
+    monkeypatch.setattr("swingup.io.c_controller.find_c_compiler", lambda: None)
     with pytest.raises(CCompilerNotFoundError, match="no C compiler found"):
         compile_shared(mod, tmp_path)
 
@@ -301,8 +301,8 @@ def test_recorded_closed_loop_run_through_design_npz(tmp_path: Path, cc, case: s
     The recorded run is the project's closed-loop simulation (its commands come from the compiled
     simulator), so this checks the C step against both the Python controller and the simulator.
     """
-    from swingup.design import design
-    from swingup.export import load_design, write_design
+    from swingup.io.tables import load_design, write_design
+    from swingup.pipeline import design
 
     d = design(case)
     run = d.simulate()

@@ -17,9 +17,9 @@ from swingup.models import (
     paper_pendulum,
     triple_pendulum,
 )
-from swingup.models.cart_pendulum import _one_link_rhs
-from swingup.models.lagrange import chain_points, chain_rhs
-from swingup.models.latex import chain_equations, equations_latex
+from swingup.models.families.cart_pendulum import _one_link_rhs
+from swingup.models.families.lagrange import chain_points, chain_rhs
+from swingup.models.symbolic_twin import chain_equations, equations_latex
 
 KEYS = ("L", "a", "m", "J", "d")
 

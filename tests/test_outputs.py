@@ -94,8 +94,8 @@ def no_work(monkeypatch):
     def forbidden(*args, **kwargs):
         raise AssertionError("the work started before the output location was checked")
 
-    for target in ("swingup.design.design", "swingup.design.solve_case", "swingup.analysis.sections.apparatus_design",
-                   "swingup.export.load_design", "swingup.rig.run_realtime"):
+    for target in ("swingup.pipeline.design", "swingup.pipeline.solve_case", "swingup.io.config_apparatus.apparatus_design",
+                   "swingup.io.tables.load_design", "swingup.rig.run_realtime"):
         monkeypatch.setattr(target, forbidden)
 
 
@@ -307,7 +307,7 @@ def _copy(src: Path, tmp_path: Path) -> Path:
 
 
 def test_a_clean_run_matches_its_manifest(run_folder, caplog):
-    from swingup.export import load_design
+    from swingup.io.tables import load_design
 
     data = json.loads((run_folder / "summary.json").read_text())
     names = {e["name"] for e in data["manifest"]}
@@ -323,23 +323,23 @@ def test_a_clean_run_matches_its_manifest(run_folder, caplog):
 
 
 def test_a_tampered_design_is_reported_and_warned_on(run_folder, tmp_path, caplog, capsys):
-    from swingup.export import load_design
+    from swingup.io.tables import load_design
 
     out = _copy(run_folder, tmp_path)
     with open(out / "design.npz", "ab") as fh:  # still a valid archive, but not what the run wrote
         fh.write(b"\0" * 16)
     problems = verify_manifest(out)
     assert len(problems) == 1 and problems[0].startswith("design.npz has ")
-    with caplog.at_level(logging.WARNING, logger="swingup.export"):
+    with caplog.at_level(logging.WARNING, logger="swingup.io.tables"):
         load_design(out / "design.npz")
         caplog_lines = [r.getMessage() for r in caplog.records]
     assert len(caplog_lines) == 1 and "design.npz may not be what its run wrote: design.npz has" in caplog_lines[0]
     caplog.clear()
-    with caplog.at_level(logging.WARNING, logger="swingup.export"):
+    with caplog.at_level(logging.WARNING, logger="swingup.io.tables"):
         load_design(out / "design.npz", verify=False)
     assert caplog.records == []
     # `swingup export` reads through load_design and so warns too
-    with caplog.at_level(logging.WARNING, logger="swingup.export"):
+    with caplog.at_level(logging.WARNING, logger="swingup.io.tables"):
         assert main(["export", str(out / "design.npz"), "--c", str(tmp_path / "c")]) == 0
     assert "may not be what its run wrote" in caplog.text
 
@@ -359,7 +359,7 @@ class _FullDisk:
 
 
 def test_a_rerun_that_fails_while_writing_keeps_old_files_whole(run_folder, tmp_path, monkeypatch, capsys, caplog):
-    import swingup.export as export
+    import swingup.io.tables as export
 
     out = _copy(run_folder, tmp_path)
     old_csv = (out / "design.csv").read_bytes()
@@ -371,7 +371,7 @@ def test_a_rerun_that_fails_while_writing_keeps_old_files_whole(run_folder, tmp_
     assert not (out / "summary.json").exists() and not (out / LOCK_NAME).exists()
     assert not [p for p in out.iterdir() if p.name.endswith(".tmp")]
     assert "did not finish" in verify_manifest(out)[0]
-    with caplog.at_level(logging.WARNING, logger="swingup.export"):
+    with caplog.at_level(logging.WARNING, logger="swingup.io.tables"):
         export.load_design(out / "design.npz")
     assert "has no summary.json" in caplog.text
 
@@ -402,10 +402,10 @@ def test_summary_is_removed_first_and_written_last(run_folder, tmp_path, monkeyp
 
 
 def test_library_writers_refuse_a_file_as_folder(tmp_path):
-    from swingup.design import design
-    from swingup.export import write_design
-    from swingup.export_c import write_c_controller
-    from swingup.report import write_report
+    from swingup.io.c_controller import write_c_controller
+    from swingup.io.tables import write_design
+    from swingup.pipeline import design
+    from swingup.viz.report import write_report
 
     f = tmp_path / "taken"
     f.write_text("x")

@@ -13,10 +13,12 @@ import numpy as np
 import pytest
 from PIL import Image, ImageChops, ImageSequence
 
-from swingup.design import Case, design, get_case
 from swingup.errors import ShapeError
 from swingup.models import System, double_pendulum
-from swingup.plotting import (
+from swingup.pipeline import Case, design, get_case
+from swingup.simulation import SimulationResult
+from swingup.trajectory import TransitionProblem
+from swingup.viz import (
     DPI,
     FIGURE_FILES,
     frame_times,
@@ -28,8 +30,6 @@ from swingup.plotting import (
     save_figures,
     tracking_figure,
 )
-from swingup.simulation import SimulationResult
-from swingup.trajectory import TransitionProblem
 
 
 # ------------------------------------------------------------------------------------------ fixtures
@@ -227,7 +227,7 @@ def test_figures_are_independent_of_pyplot_and_threads(paper):
     for th in threads:
         th.join()
     assert len(out) == 4
-    code = "import sys, swingup.plotting; sys.exit('matplotlib.pyplot' in sys.modules)"
+    code = "import sys, swingup.viz; sys.exit('matplotlib.pyplot' in sys.modules)"
     assert subprocess.run([sys.executable, "-c", code], timeout=60).returncode == 0
 
 
@@ -327,8 +327,8 @@ def test_save_figures_paper(paper, tmp_path):
 
 
 def test_save_figures_without_animation_and_for_other_plants(paper, oscillator_design, tmp_path, monkeypatch):
-    import swingup.plotting.animation as animation_module
-    import swingup.plotting.figures as figures_module
+    import swingup.viz.animation as animation_module
+    import swingup.viz.figures as figures_module
 
     d, closed, open_ = paper
 

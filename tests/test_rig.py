@@ -20,8 +20,8 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from swingup.design import design
 from swingup.errors import ConfigError
+from swingup.pipeline import design
 from swingup.rig import ApparatusModel, LoopOptions, RigServer, run_realtime
 from swingup.rig import protocol as P
 from swingup.rig.client import RigLinkError, parse_address

@@ -11,11 +11,11 @@ import dataclasses
 
 import numpy as np
 import pytest
-from rig_sim import OTHER_ADDR, sim_client, sim_pair
 
+from rig_sim import OTHER_ADDR, sim_client, sim_pair
 from swingup.control import TwoDofController
-from swingup.design import design
 from swingup.errors import ConfigError
+from swingup.pipeline import design
 from swingup.rig import ApparatusModel, CommandGuard, FaultPlan, LoopOptions, RigLinkError, Safety
 from swingup.rig import protocol as P
 

@@ -15,8 +15,8 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from swingup.design import design
 from swingup.errors import ConfigError
+from swingup.pipeline import design
 from swingup.rig import ApparatusModel, FaultPlan, RigServer, RigStats
 from swingup.rig import protocol as P
 from swingup.rig.server import SERVICE_WINDOW

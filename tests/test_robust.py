@@ -9,9 +9,9 @@ import numpy as np
 import pytest
 
 from swingup.analysis.robust import Uncertainty, draw_specs, monte_carlo, replay, wilson_interval
-from swingup.config import load_config
-from swingup.design import design
 from swingup.errors import ConfigError
+from swingup.io.config import load_config
+from swingup.pipeline import design
 from swingup.simulation.apparatus import Scenario, Sensors, apparatus_for
 from swingup.simulation.batch import run_batch
 
@@ -94,8 +94,8 @@ def test_dask_matches_the_local_batch(paper_design):
 
 
 def test_config_sections_and_cli(tmp_path, capsys):
-    from swingup.analysis.sections import scenario_from_config, uncertainty_from_config
     from swingup.cli import main
+    from swingup.io.config_apparatus import scenario_from_config, uncertainty_from_config
 
     text = (
         'preset = "paper"\n[plant]\ntau = 0.015\nmismatch = {m1 = 0.02}\n[sensors]\nvelocity = "filtered"\n'
@@ -127,7 +127,7 @@ def test_config_sections_and_cli(tmp_path, capsys):
 
 def test_robust_aware_writes_its_figures_and_design(tmp_path, capsys):
     from swingup.cli import main
-    from swingup.export import load_design
+    from swingup.io.tables import load_design
 
     out = tmp_path / "aw"
     assert main(["robust", "--preset", "paper", "--runs", "8", "--aware", "--workers", "1", "--worst", "1", "--out", str(out)]) == 0

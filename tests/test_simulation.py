@@ -6,12 +6,12 @@ import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
 
-from swingup._native import StepLoop, compiler_available
+from swingup.codegen.native import StepLoop, compiler_available
 from swingup.control import TwoDofController
-from swingup.design import design, get_case
 from swingup.errors import NumericalError, ShapeError
 from swingup.lqr import tvlqr
 from swingup.models import double_pendulum, paper_pendulum
+from swingup.pipeline import design, get_case
 from swingup.simulation import SimulationResult, SuccessCriteria, closed_loop_step_function, simulate
 from swingup.trajectory import paper_problem, solve_transition
 
@@ -253,8 +253,8 @@ def test_bad_simulation_inputs(designs) -> None:
 
 def test_case_checks_its_grids_and_track_before_solving() -> None:
     """A case whose grids do not fit, or with an off-centre track, fails at once with what to change."""
-    from swingup.design import get_case
     from swingup.errors import ConfigError
+    from swingup.pipeline import get_case
     from swingup.trajectory import paper_problem
 
     base = get_case("paper")
@@ -270,7 +270,7 @@ def test_case_checks_its_grids_and_track_before_solving() -> None:
 
 
 def test_success_criteria_are_checked_and_blow_ups_diverge() -> None:
-    from swingup.simulation.simulate import DIVERGENCE_BOUND
+    from swingup.simulation.ideal import DIVERGENCE_BOUND
 
     for bad in ({"angle_tol": -1.0}, {"rate_tol": 0.0}, {"position_tol": np.nan}, {"track": -0.5}):
         with pytest.raises(ShapeError, match="must be a positive"):

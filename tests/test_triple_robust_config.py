@@ -13,9 +13,9 @@ import numpy as np
 import pytest
 
 from swingup.analysis.robust import STANDARD_UNCERTAINTY
-from swingup.analysis.sections import scenario_from_config, uncertainty_from_config
-from swingup.config import load_config
-from swingup.design import Case, get_case
+from swingup.io.config import load_config
+from swingup.io.config_apparatus import scenario_from_config, uncertainty_from_config
+from swingup.pipeline import Case, get_case
 
 FILE = Path(__file__).resolve().parents[1] / "examples" / "triple_robust.toml"
 PHYSICAL_TRACK = 0.52  # m

@@ -7,10 +7,10 @@ import json
 import numpy as np
 import pytest
 
-from swingup.config import ExperimentConfig
-from swingup.design import design, get_case
 from swingup.errors import ConfigError, WeightError
+from swingup.io.config import ExperimentConfig
 from swingup.lqr import tvlqr
+from swingup.pipeline import design, get_case
 from swingup.tuning import (
     CostDefinition,
     Evaluator,
@@ -304,8 +304,8 @@ def test_tuning_on_the_paper_rig_scenario():
 
 def test_cli_tune_exports_the_tuned_design_like_run(tmp_path):
     from swingup.cli import main
-    from swingup.config import load_config
-    from swingup.export import load_design
+    from swingup.io.config import load_config
+    from swingup.io.tables import load_design
 
     cfg = tmp_path / "small.toml"
     cfg.write_text('preset = "paper"\n[tuning]\nn_trial = 6\nn_local = 1\nlocal_maxfev = 6\n', encoding="utf-8")

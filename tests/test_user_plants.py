@@ -8,12 +8,12 @@ import pytest
 from scipy.linalg import expm
 
 from swingup.control import TwoDofController
-from swingup.design import Case, design
 from swingup.lqr import tvlqr
 from swingup.models import System
+from swingup.pipeline import Case, design
 from swingup.simulation import simulate
 from swingup.trajectory import CollocationOptions, SampledReference, TransitionProblem
-from swingup.trajectory.robust import RobustOptions
+from swingup.trajectory.retry import RobustOptions
 
 
 def _lti_system(A: np.ndarray, B: np.ndarray) -> System:
@@ -132,7 +132,7 @@ def test_multi_input_design_exports_and_reloads(arm_design, tmp_path):
 
     import scipy.io
 
-    from swingup.export import load_design, write_design
+    from swingup.io.tables import load_design, write_design
 
     paths = write_design(arm_design, tmp_path)
     npz = load_design(paths["npz"])

@@ -323,7 +323,7 @@ class RobustResult:
                 fh.write(",".join(_fmt(v) for v in row) + "\n")
         files["runs"] = path
         if figures:
-            from .plots import plot_distributions, plot_envelope
+            from ..viz.robust import plot_distributions, plot_envelope
 
             files["envelope"] = plot_envelope(self, out / "envelope.png", k_worst=min(k_worst, 3))
             files["distributions"] = plot_distributions(self, out / "distributions.png")
@@ -363,7 +363,7 @@ def monte_carlo(
 
     Parameters
     ----------
-    design : swingup.design.Design
+    design : swingup.pipeline.Design
     scenario : Scenario
         The apparatus (drive, sensors, fixed mismatch and disturbances); the draws come on top.
     uncertainty : Uncertainty
@@ -386,7 +386,7 @@ def monte_carlo(
 
     Examples
     --------
-    >>> from swingup.design import design
+    >>> from swingup.pipeline import design
     >>> from swingup.analysis.robust import monte_carlo
     >>> from swingup.simulation.apparatus import Scenario
     >>> mc = monte_carlo(design("paper"), Scenario.paper_rig(), runs=20, seed=1)

@@ -33,7 +33,7 @@ def json_safe(value: Any) -> Any:
 
 def images_in(files: Any) -> list[str]:
     """The names of the PNG and GIF files among the values of a ``name -> path`` mapping (or a
-    sequence of paths), all in the run's folder: what a run wrote, for :func:`swingup.report.write_report`."""
+    sequence of paths), all in the run's folder: what a run wrote, for :func:`swingup.viz.report.write_report`."""
     values = files.values() if hasattr(files, "values") else files
     return [Path(v).name for v in values if isinstance(v, (str, Path)) and Path(v).suffix in (".png", ".gif")]
 
@@ -76,7 +76,7 @@ def load_experiment(args: Any) -> Any:
     (default ``paper``); ``--preset`` given with a file replaces the file's preset."""
     import dataclasses
 
-    from ..config import ExperimentConfig, load_config
+    from ..io.config import ExperimentConfig, load_config
 
     preset = getattr(args, "preset", None)
     if not args.config:

@@ -2,14 +2,14 @@
 
 Loads a design file written by ``swingup run`` (``design.npz`` or ``design.mat``) and writes the
 2-DOF controller as a dependency-free C99 module ``DIR/<prefix>_controller.h`` and ``.c``
-(:func:`swingup.export_c.write_c_controller`): the reference and gain tables on the design grid and
-a step function computing exactly what :class:`swingup.control.TwoDofController` computes. Prints
+(:func:`swingup.io.c_controller.write_c_controller`): the reference and gain tables on the design grid and
+a step function computing exactly what :class:`swingup.control.tables.TwoDofController` computes. Prints
 the files and the memory footprint of the tables.
 
 DIR is checked (a writable folder, not a file) and locked before the design file is read; the two
 files are written under temporary names and renamed, so an existing module is replaced whole. A
 design file whose folder has no ``summary.json``, or does not match its manifest, is loaded with a
-warning. The design file is checked before it is used (:func:`swingup.export.load_design`);
+warning. The design file is checked before it is used (:func:`swingup.io.tables.load_design`);
 ``--max-design-bytes`` raises its size limit (default 1G).
 """
 
@@ -52,8 +52,8 @@ def _bytes_text(n: int) -> str:
 def export(args: argparse.Namespace) -> int:
     """Run the ``export`` subcommand; returns the exit status."""
     from .._util.outputs import RunFolder
-    from ..export import load_design
-    from ..export_c import write_c_controller
+    from ..io.c_controller import write_c_controller
+    from ..io.tables import load_design
 
     # a source folder: checked and locked first, but it gets no summary.json of its own
     with RunFolder(args.c_dir, what="--c", summary=None) as folder:

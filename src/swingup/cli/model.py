@@ -3,7 +3,7 @@
 Prints the states (in order, angles marked), the inputs and the parameter values of the plant of a
 built-in case (``--preset``, default ``paper``) or of an experiment file, the links of a cart
 pendulum, and the case's transition problem and weights. ``--latex`` prints the equations of motion
-as a LaTeX fragment instead (:func:`swingup.models.latex.equations_latex`; needs ``amsmath``),
+as a LaTeX fragment instead (:func:`swingup.models.symbolic_twin.equations_latex`; needs ``amsmath``),
 ``--numeric`` with the parameter values substituted.
 """
 
@@ -47,7 +47,7 @@ def _matrix_text(M: np.ndarray) -> str:
 
 def model(args: argparse.Namespace) -> int:
     """Run the ``model`` subcommand; returns the exit status."""
-    from ..models.latex import equations_latex
+    from ..models.symbolic_twin import equations_latex
 
     cfg = load_experiment(args)
     if args.numeric and not args.latex:

@@ -45,9 +45,9 @@ class ResolvedDesign:
 
 def resolve_design(spec: str, *, max_bytes: int | None = None) -> ResolvedDesign:
     """A built-in case name or a design file as controller, plant model, track and run length
-    (``max_bytes``: the size limit of :func:`swingup.export.load_design`)."""
-    from ..design import CASES, design
+    (``max_bytes``: the size limit of :func:`swingup.io.tables.load_design`)."""
     from ..errors import ConfigError
+    from ..pipeline import CASES, design
 
     if spec in CASES:
         d = design(spec)
@@ -59,9 +59,9 @@ def resolve_design(spec: str, *, max_bytes: int | None = None) -> ResolvedDesign
     path = Path(spec)
     if not path.exists():
         raise ConfigError(f"{spec!r} is neither a built-in case ({', '.join(CASES)}) nor a design file")
-    from ..export import load_design
+    from ..io.tables import load_design
     from ..models.actuator import with_speed_loop
-    from ..models.cart_pendulum import Link, cart_pendulum
+    from ..models.families.cart_pendulum import Link, cart_pendulum
 
     tables = load_design(path, max_bytes=max_bytes)
     params = tables.params_dict
@@ -133,7 +133,7 @@ def _spawn_rig(args: argparse.Namespace, track: float | None) -> tuple[subproces
 
 def realtime(args: argparse.Namespace) -> int:
     """Run the ``realtime`` subcommand; returns the exit status."""
-    from .._checks import positive_finite
+    from .._util.checks import positive_finite
     from .._util.outputs import RunFolder
     from ..rig import LoopOptions, Safety, parse_address
     from ..rig import protocol as P
@@ -163,9 +163,9 @@ def _session(args: argparse.Namespace, rd: ResolvedDesign, folder: Any, address:
     """The session and its outputs (into ``folder``, a locked :class:`RunFolder`)."""
     import dataclasses
 
-    from ..report import write_report
     from ..rig import rig_criteria, run_realtime
-    from ..rig.figures import save_realtime_figures
+    from ..viz.realtime import save_realtime_figures
+    from ..viz.report import write_report
 
     safety = dataclasses.replace(
         safety,

@@ -57,7 +57,7 @@ def rig(args: argparse.Namespace) -> int:
     """Run the ``rig`` subcommand; returns the exit status."""
     import dataclasses
 
-    from .._checks import positive_finite
+    from .._util.checks import positive_finite
     from ..errors import ConfigError
     from ..rig import ApparatusModel, FaultPlan, RigServer
     from ..rig import protocol as P

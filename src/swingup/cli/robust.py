@@ -67,8 +67,8 @@ def register(subparsers: Any) -> argparse.ArgumentParser:
 
 def run(args: argparse.Namespace) -> int:
     """Run the ``robust`` subcommand; returns the exit status."""
-    from ..analysis.sections import scenario_from_config, uncertainty_from_config
     from ..errors import ConfigError
+    from ..io.config_apparatus import scenario_from_config, uncertainty_from_config
 
     t0 = time.perf_counter()
     cfg = load_experiment(args)
@@ -100,9 +100,9 @@ def _robust(
 ) -> int:
     from tqdm import tqdm
 
-    from ..analysis.plots import plot_apparatus_run
     from ..analysis.robust import monte_carlo, replay
-    from ..analysis.sections import apparatus_design
+    from ..io.config_apparatus import apparatus_design
+    from ..viz.robust import plot_apparatus_run
 
     base = case.name
     out_dir = folder.path
@@ -125,7 +125,7 @@ def _robust(
     finally:
         bar.close()
     files = folder.record(mc.write(out_dir, figures=not args.no_figures, k_worst=max(args.worst, 1), summary=False))
-    from ..export import write_design
+    from ..io.tables import write_design
 
     # the design that was tested (for an actuator-aware one, with its extra state vsp), ready for the rig
     files.update({f"design_{k}": p for k, p in folder.record(write_design(d, out_dir)).items()})
@@ -140,7 +140,7 @@ def _robust(
     data["design"] = {"aware": sub.endswith("aware"), "design_tau": design_tau, "state_names": list(d.gains.state_names)}
     data["timings_s"] = {"design": t_design, "monte_carlo": mc.wall_time, "total": time.perf_counter() - t0}
     # -- report.html: figures, tables and configuration in one offline file
-    from ..report import write_report
+    from ..viz.report import write_report
 
     # the configuration that produced the batch (with the command's overrides), as swingup run writes it
     command = " ".join(["swingup", "robust", *(a for a in (args.config,) if a), f"--runs {runs}", f"--seed {seed}"])
@@ -163,7 +163,7 @@ def _robust(
 
 def check_apparatus_config(cfg: Any, case: Any, plant: str | None = None) -> None:
     """Check the apparatus part of a configuration against the case's plant before anything runs."""
-    from ..analysis.sections import apparatus_requested, scenario_from_config
+    from ..io.config_apparatus import apparatus_requested, scenario_from_config
 
     pc = cfg.sections.get("plant")
     engine = plant or (pc.engine if pc is not None and pc.engine else None)
@@ -178,9 +178,9 @@ def apparatus_stage(cfg: Any, case: Any, d: Any, folder: RunFolder, plant: str |
     saw next to the true state) and ``apparatus.json`` into the run's folder (recorded in its
     manifest) and returns the metrics.
     """
-    from ..analysis.plots import plot_apparatus_run
-    from ..analysis.sections import apparatus_design, apparatus_requested, scenario_from_config
+    from ..io.config_apparatus import apparatus_design, apparatus_requested, scenario_from_config
     from ..simulation.apparatus import simulate_apparatus
+    from ..viz.robust import plot_apparatus_run
 
     pc = cfg.sections.get("plant")
     engine = plant or (pc.engine if pc is not None and pc.engine else None)
@@ -191,7 +191,7 @@ def apparatus_stage(cfg: Any, case: Any, d: Any, folder: RunFolder, plant: str |
     aware = pc is not None and pc.design == "aware"
     dd = apparatus_design(case, cfg) if aware else d
     if engine == "mujoco":
-        from ..plants.mujoco_plant import simulate_mujoco
+        from ..simulation.backends.mujoco import simulate_mujoco
 
         res = simulate_mujoco(dd, scenario)
     else:
@@ -205,7 +205,7 @@ def apparatus_stage(cfg: Any, case: Any, d: Any, folder: RunFolder, plant: str |
         "scenario": dataclasses.asdict(scenario),
     }
     if aware:  # the design that ran on the apparatus, with its extra state vsp, for the rig
-        from ..export import write_design
+        from ..io.tables import write_design
 
         written = folder.record(write_design(dd, out_dir / "aware"))
         metrics["design_files"] = {k: str(p.relative_to(out_dir)) for k, p in written.items()}

@@ -4,8 +4,8 @@ Runs a case end to end: trajectory, TV-LQR, closed- and open-loop simulation, fi
 Without a configuration file it runs the paper's case into ``out/paper/`` (``out/<case name>/`` in
 general; ``--out DIR`` writes the files directly into ``DIR``). Written files:
 
-* the figures of :func:`swingup.plotting.save_figures` (PNG, and the GIF unless ``--no-animation``);
-* ``design.npz``, ``design.csv``, ``design.mat`` (:func:`swingup.export.write_design`);
+* the figures of :func:`swingup.viz.save_figures` (PNG, and the GIF unless ``--no-animation``);
+* ``design.npz``, ``design.csv``, ``design.mat`` (:func:`swingup.io.tables.write_design`);
 * ``summary.json``, written last: stage timings, trajectory solver statistics, the metrics of both
   runs, the configuration used and the manifest of the files (name, size, SHA-256);
 * ``config.toml``: the resolved configuration (``swingup run DIR/config.toml`` repeats the run);
@@ -49,7 +49,7 @@ def register(subparsers: Any) -> argparse.ArgumentParser:
         formatter_class=argparse.RawDescriptionHelpFormatter,
         epilog="Exit status: 0 if the closed loop succeeds (on the apparatus too, when asked for), 1 if it does not, 2 on errors.",
     )
-    p.add_argument("config", nargs="?", metavar="CONFIG.toml", help="experiment file (see swingup.config)")
+    p.add_argument("config", nargs="?", metavar="CONFIG.toml", help="experiment file (see swingup.io.config)")
     p.add_argument("--preset", metavar="NAME", help="built-in case: paper (default), double or triple")
     p.add_argument("--out", metavar="DIR", help="write the files directly into DIR (default out/<case name>/)")
     p.add_argument("--reference", choices=("dense", "paper"), help="reference tracked by the controller")
@@ -93,9 +93,9 @@ def _run(args: argparse.Namespace, cfg: Any, case: Any, resolved: Any, folder: R
     from tqdm import tqdm
 
     from .. import __version__
-    from ..design import design, solve_case
-    from ..export import write_design
-    from ..plotting import save_figures
+    from ..io.tables import write_design
+    from ..pipeline import design, solve_case
+    from ..viz import save_figures
 
     out_dir = folder.path
     timings: dict[str, float] = {}
@@ -164,7 +164,7 @@ def _run(args: argparse.Namespace, cfg: Any, case: Any, resolved: Any, folder: R
         "versions": _versions(__version__),
     }
     # -- report.html: figures, animation, tables, equations and configuration in one offline file
-    from ..report import write_report
+    from ..viz.report import write_report
 
     folder.record(write_report(
         out_dir, title=f"swingup run: {case.name}", system=case.system, summary=json_safe(summary), images=images_in(figures)

@@ -119,9 +119,9 @@ def _tune(
 ) -> int:
     from tqdm import tqdm
 
-    from ..design import design
+    from ..pipeline import design
     from ..tuning import table_1
-    from ..tuning.report import table_rows, write_tuning_outputs
+    from ..viz.tuning import table_rows, write_tuning_outputs
 
     out_dir = folder.path
     print(f"swingup tune: case {case.name!r}, reference {case.reference}, scenarios {', '.join(s.name for s in scenarios)}", file=sys.stderr)
@@ -157,8 +157,8 @@ def _tune(
     closed = tuned.simulate()
     if not args.no_export:
         try:
-            from ..export import write_design
-            from ..plotting import save_figures
+            from ..io.tables import write_design
+            from ..viz import save_figures
         except ImportError:  # pragma: no cover - optional stages not installed
             pass
         else:
@@ -188,7 +188,7 @@ def _tune(
         "files": files,
     }
     # -- report.html: the table, the convergence plot, the tuned design's figures and the configuration
-    from ..report import write_report
+    from ..viz.report import write_report
 
     table_md = out_dir / "table.md"
     folder.record(write_report(

@@ -7,7 +7,7 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.linalg as sla
 
-from .._checks import as_matrix, as_vector, check_weights
+from .._util.checks import as_matrix, as_vector, check_weights
 from ..errors import NotStabilizableError, NumericalError, ShapeError
 from ..models.system import System
 

@@ -29,11 +29,12 @@ import casadi as ca
 import numpy as np
 from scipy.integrate import solve_ivp
 
-from .._checks import check_weights
-from .._native import StepLoop, single_thread_blas
+from .._util.checks import check_weights
+from .._util.grid import uniform_grid
+from ..codegen.native import StepLoop, single_thread_blas
 from ..errors import NumericalError, ShapeError
 from ..models.system import System
-from ..trajectory.reference import Reference, uniform_grid
+from ..trajectory.reference import Reference
 from .care import LQRResult, equilibrium_lqr
 
 __all__ = ["GainSchedule", "RiccatiSweep", "RiccatiBlowUpError", "default_max_step", "tvlqr", "riccati_rhs"]

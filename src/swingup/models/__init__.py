@@ -1,7 +1,7 @@
 """Symbolic plant models."""
 
-from .cart_pendulum import Link, cart_pendulum, link_positions, links_from_params
-from .presets import double_pendulum, paper_pendulum, triple_pendulum
+from .families.cart_pendulum import Link, cart_pendulum, link_positions, links_from_params
+from .families.presets import double_pendulum, paper_pendulum, triple_pendulum
 from .system import System
 
 __all__ = [

@@ -132,7 +132,7 @@ def actuator_aware_case(case: Any, tau: float, *, q_vsp: float | None = None, na
 
     Parameters
     ----------
-    case : swingup.design.Case
+    case : swingup.pipeline.Case
     tau : float
         Speed-loop time constant of the design model (s).
     q_vsp : float, optional
@@ -142,7 +142,7 @@ def actuator_aware_case(case: Any, tau: float, *, q_vsp: float | None = None, na
 
     Returns
     -------
-    swingup.design.Case
+    swingup.pipeline.Case
     """
     system = case.system
     aug = with_speed_loop(system, tau)

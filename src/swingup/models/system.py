@@ -17,7 +17,7 @@ from typing import Any, Callable, Mapping, Sequence
 import casadi as ca
 import numpy as np
 
-from .._checks import as_vector, index_of
+from .._util.checks import as_vector, index_of
 from .._util.names import check_identifier
 from ..errors import ShapeError
 
@@ -30,7 +30,7 @@ class System:
 
     Build one with :meth:`System.from_expressions` (CasADi SX expressions) or
     :meth:`System.from_callable` (a Python function of symbols); the cart-pendulum presets live in
-    :mod:`swingup.models.cart_pendulum`.
+    :mod:`swingup.models.families.cart_pendulum`.
 
     Attributes
     ----------

@@ -39,8 +39,8 @@ from typing import Any, Callable
 
 import numpy as np
 
-from .._checks import positive_finite
-from ..control import TwoDofController
+from .._util.checks import positive_finite
+from ..control.tables import TwoDofController
 from ..errors import ConfigError, SwingupError
 from ..simulation import SimulationResult, SuccessCriteria
 from ..simulation.apparatus import ApparatusCriteria
@@ -200,7 +200,7 @@ class CommandGuard:
     Parameters
     ----------
     controller : callable
-        ``controller(t, x) -> u`` (a :class:`~swingup.control.TwoDofController`).
+        ``controller(t, x) -> u`` (a :class:`~swingup.control.tables.TwoDofController`).
     n_inputs : int
     safety : Safety
     hold_limit : int
@@ -1007,7 +1007,7 @@ def run_realtime(
 
     Examples
     --------
-    >>> from swingup.design import design
+    >>> from swingup.pipeline import design
     >>> from swingup.rig import RigServer, run_realtime
     >>> d = design("paper")
     >>> with RigServer(d.system) as srv:

@@ -50,8 +50,8 @@ from typing import Any, Callable, Protocol
 import casadi as ca
 import numpy as np
 
-from .._checks import positive_finite
-from .._native import StepLoop
+from .._util.checks import positive_finite
+from ..codegen.native import StepLoop
 from ..errors import ConfigError, ShapeError
 from ..models.actuator import base_model, is_speed_loop_model
 from ..models.system import System

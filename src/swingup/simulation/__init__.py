@@ -1,5 +1,5 @@
 """Closed-loop simulation of a design on a plant."""
 
-from .simulate import SimulationResult, SuccessCriteria, closed_loop_step_function, simulate
+from .ideal import SimulationResult, SuccessCriteria, closed_loop_step_function, simulate
 
 __all__ = ["simulate", "SimulationResult", "SuccessCriteria", "closed_loop_step_function"]

@@ -1,6 +1,6 @@
 """The real apparatus in the loop: drive model, encoders, velocity estimation, mismatch, disturbances.
 
-The model-in-the-loop simulation (:mod:`swingup.simulation.simulate`) gives the controller the exact
+The model-in-the-loop simulation (:mod:`swingup.simulation.ideal`) gives the controller the exact
 state and applies its acceleration exactly. The paper's rig (its Figs. 2-5) does neither:
 
 * **drive** (:class:`Drive`): ``ideal`` applies ``u`` as the cart acceleration; ``speed_loop`` integrates
@@ -22,7 +22,7 @@ state and applies its acceleration exactly. The paper's rig (its Figs. 2-5) does
 The controller sees only what the sensors give (plus its own set-point ``vsp`` when it was designed on
 the speed-loop model, :mod:`swingup.models.actuator`). One control period is one call of a CasADi
 function (:func:`apparatus_step_function`): measure, estimate, control, integrate the plant with RK4
-(``substeps`` steps, ``u`` held); :class:`swingup._native.StepLoop` runs it as a compiled C loop.
+(``substeps`` steps, ``u`` held); :class:`swingup.codegen.native.StepLoop` runs it as a compiled C loop.
 
 Timing within a period ``[t_k, t_k+1)``: the encoders are read at ``t_k``; with ``delay = d`` the
 controller gets the reading of ``t_{k-d}``; the command ``u_k`` is held over the period.
@@ -82,14 +82,14 @@ from typing import Any, Mapping, Sequence
 import casadi as ca
 import numpy as np
 
-from .._checks import as_vector, wrap_angle
-from .._native import StepLoop
-from ..control import TwoDofController
+from .._util.checks import as_vector, wrap_angle
+from .._util.grid import uniform_grid
+from ..codegen.native import StepLoop
+from ..control.tables import TwoDofController
 from ..errors import ConfigError, ShapeError
 from ..models.actuator import SPEED_STATE, base_model, is_speed_loop_model
 from ..models.system import System
-from ..trajectory.reference import uniform_grid
-from .simulate import DIVERGENCE_BOUND, bounded  # noqa: F401  (DIVERGENCE_BOUND: re-exported)
+from .ideal import DIVERGENCE_BOUND, bounded  # noqa: F401  (DIVERGENCE_BOUND: re-exported)
 
 __all__ = [
     "DRIVES",
@@ -1340,11 +1340,11 @@ def simulate_apparatus(
     params: np.ndarray | None = None,
     x0: np.ndarray | None = None,
 ) -> ApparatusResult:
-    """Run a :class:`~swingup.design.Design` on the apparatus.
+    """Run a :class:`~swingup.pipeline.Design` on the apparatus.
 
     Parameters
     ----------
-    design : swingup.design.Design
+    design : swingup.pipeline.Design
         Designed on a cart-pendulum model or on its speed-loop model (actuator-aware).
     scenario : Scenario, optional
         Default: the ideal drive with exact sensors (the model-in-the-loop run).
@@ -1359,7 +1359,7 @@ def simulate_apparatus(
 
     Examples
     --------
-    >>> from swingup.design import design
+    >>> from swingup.pipeline import design
     >>> from swingup.simulation.apparatus import Scenario, simulate_apparatus
     >>> res = simulate_apparatus(design("paper"), Scenario.paper_rig(tau=0.01))
     >>> res.success

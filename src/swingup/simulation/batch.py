@@ -22,10 +22,10 @@ from typing import Any, Callable, Sequence
 
 import numpy as np
 
-from .._checks import wrap_angle
+from .._util.checks import wrap_angle
 from ..errors import ConfigError
 from .apparatus import Apparatus, ApparatusResult, _success
-from .simulate import bounded
+from .ideal import bounded
 
 __all__ = ["RunSpec", "RunSummary", "run_batch", "run_batch_dask", "summarise", "noise_rng"]
 
@@ -254,9 +254,9 @@ class _ApparatusSpec:
 
 
 def _apparatus_from_spec(spec: _ApparatusSpec) -> Apparatus:
-    from ..models.cart_pendulum import cart_pendulum, links_from_params
-
     import json
+
+    from ..models.families.cart_pendulum import cart_pendulum, links_from_params
 
     data = json.loads(spec.params_json)
     params = {"g": data["g"]}

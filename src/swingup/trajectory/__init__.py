@@ -1,11 +1,11 @@
 """Trajectory generation: the feed-forward reference of the 2-DOF structure."""
 
-from .collocation import CollocationOptions, solve_transition
 from .problem import TransitionProblem, paper_problem
-from .reference import HermiteSimpsonReference, Reference, SampledReference, uniform_grid
+from .reference import HermiteSimpsonReference, Reference, SampledReference
 from .refine import DefectReport, dense_defect_report, refine_mesh
-from .robust import Attempt, RobustOptions, RobustTrajectory, SolveReport, solve_robust
-from .trajectory import SolveStats, Trajectory
+from .result import SolveStats, Trajectory
+from .retry import Attempt, RobustOptions, RobustTrajectory, SolveReport, solve_robust
+from .transcription.hermite_simpson import CollocationOptions, solve_transition
 from .transitions import equilibrium_transition, link_state
 
 __all__ = [
@@ -18,7 +18,6 @@ __all__ = [
     "Reference",
     "SampledReference",
     "HermiteSimpsonReference",
-    "uniform_grid",
     "solve_robust",
     "RobustOptions",
     "RobustTrajectory",

@@ -8,7 +8,7 @@ from typing import Any, Callable, Mapping
 import casadi as ca
 import numpy as np
 
-from .._checks import as_vector, index_of
+from .._util.checks import as_vector, index_of
 from ..errors import ShapeError, TransitionInfeasibleError
 from ..models.system import System
 
@@ -155,7 +155,7 @@ def paper_problem(
     ``u^2``. For a cart pendulum with N links all links start hanging and end upright.
     """
     if system is None:
-        from ..models.presets import paper_pendulum
+        from ..models.families.presets import paper_pendulum
 
         system = paper_pendulum()
     n = system.n_states

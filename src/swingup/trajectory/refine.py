@@ -27,8 +27,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .reference import uniform_grid
-from .trajectory import Trajectory
+from .._util.grid import uniform_grid
+from .result import Trajectory
 
 __all__ = ["DefectReport", "dense_defect_report", "refine_mesh"]
 

@@ -6,7 +6,7 @@
 * :mod:`~swingup.tuning.evaluator`: one evaluation (TV-LQR + closed loop) with failure penalties;
 * :mod:`~swingup.tuning.backends`: serial, process-pool and Dask execution;
 * :mod:`~swingup.tuning.search`: the weight space, the search methods, :func:`tune` and :func:`table_1`;
-* :mod:`~swingup.tuning.report`: Table 1 as CSV and Markdown, the convergence plot.
+* :mod:`~swingup.viz.tuning`: Table 1 as CSV and Markdown, the convergence plot.
 """
 
 from .backends import DaskBackend, ProcessBackend, SerialBackend, make_backend

@@ -31,17 +31,17 @@ from typing import Any, Sequence
 import casadi as ca
 import numpy as np
 
-from .._checks import check_weights
-from .._native import single_thread_blas
-from ..control import TwoDofController
-from ..design import Design
+from .._util.checks import check_weights
+from .._util.grid import uniform_grid
+from ..codegen.native import single_thread_blas
+from ..control.tables import TwoDofController
 from ..errors import ConfigError, NumericalError, SwingupError
 from ..lqr import GainSchedule
 from ..lqr.care import lqr
 from ..lqr.riccati import RiccatiBlowUpError, RiccatiSweep, _schedule, default_max_step
 from ..models.system import System
+from ..pipeline import Design
 from ..simulation import SimulationResult, SuccessCriteria, simulate
-from ..trajectory.reference import uniform_grid
 from .cost import CostDefinition, CostParts, closed_loop_cost, mean_parts
 from .scenarios import Scenario
 
@@ -147,7 +147,7 @@ class Evaluator:
 
     Examples
     --------
-    >>> from swingup.design import design, get_case
+    >>> from swingup.pipeline import design, get_case
     >>> from swingup.tuning import Evaluator
     >>> d = design(get_case("paper").replace(reference="paper"))
     >>> ev = Evaluator(d)
@@ -187,7 +187,7 @@ class Evaluator:
         return self.sweep(Q, R)
 
     def with_weights(self, Q: object, R: object) -> Design:
-        """The design with these weights (a :class:`~swingup.design.Design`, as ``design.with_weights``)."""
+        """The design with these weights (a :class:`~swingup.pipeline.Design`, as ``design.with_weights``)."""
         d = self.design
         g = self.gains(Q, R)
         if g.terminal is None:  # pragma: no cover - the sweep always solves the CARE for S

@@ -6,9 +6,9 @@ and the simulator. The cost of several scenarios is their weighted mean.
 
 Hook for other plants (speed loop, encoders)
 --------------------------------------------
-``Scenario.simulator`` replaces :func:`swingup.simulation.simulate` for that scenario. It is called
+``Scenario.simulator`` replaces :func:`swingup.simulation.ideal` for that scenario. It is called
 as ``simulator(plant, controller, x0, t_end=..., dt=..., params=..., criteria=...)`` with the design
-model as ``plant``, the 2-DOF :class:`~swingup.control.TwoDofController`, the initial state and the
+model as ``plant``, the 2-DOF :class:`~swingup.control.tables.TwoDofController`, the initial state and the
 plant parameter vector (nominal values times the scenario's factors), and must return a
 :class:`~swingup.simulation.SimulationResult` whose ``x``, ``x_ref``, ``u`` and ``u_ref`` are on the
 design's states and on the ``dt`` grid of ``[0, t_end]`` (the cost reads them). A plant with more
@@ -46,7 +46,7 @@ class Scenario:
     weight : float
         Weight of this scenario in the mean cost.
     simulator : callable, optional
-        Replaces :func:`swingup.simulation.simulate` (see the module docstring).
+        Replaces :func:`swingup.simulation.ideal` (see the module docstring).
     require_success : bool
         Whether this run must swing up (end within the success tolerances) for the candidate to
         count (when the evaluator requires success). Perturbed runs usually settle more slowly than
@@ -128,10 +128,8 @@ def rig_simulator(
     counts cannot meet the design model's 1e-3. Deterministic (no noise beyond the quantisation).
     """
     from ..simulation import SimulationResult, SuccessCriteria
-    from ..simulation.apparatus import Apparatus
+    from ..simulation.apparatus import Apparatus, ApparatusCriteria
     from ..simulation.apparatus import Scenario as RigScenario
-
-    from ..simulation.apparatus import ApparatusCriteria
 
     track = criteria.track if criteria is not None else None
     ac = ApparatusCriteria()

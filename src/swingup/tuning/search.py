@@ -46,8 +46,8 @@ import numpy as np
 from scipy.optimize import differential_evolution, minimize
 from scipy.stats import qmc
 
-from ..design import Design
 from ..errors import ConfigError
+from ..pipeline import Design
 from .backends import Backend, make_backend
 from .cost import CostDefinition, CostParts
 from .evaluator import FAILURE_KINDS, Evaluation, Evaluator
@@ -606,7 +606,7 @@ def tune(
 
     Examples
     --------
-    >>> from swingup.design import design, get_case
+    >>> from swingup.pipeline import design, get_case
     >>> from swingup.tuning import SearchOptions, tune
     >>> d = design(get_case("paper").replace(reference="paper"))
     >>> r = tune(d, "fixed-R", options=SearchOptions(n_trial=8, n_local=1, local_maxfev=10), workers=1)

@@ -1,0 +1,1 @@
+"""Generated and compiled code: the C compiler, the private compile cache, compiled step loops."""

@@ -1,0 +1,974 @@
+"""Compiled step loops: a CasADi step function run over many steps in C (internal).
+
+The Riccati sweep and the closed-loop simulations are long sequential loops of a small step
+function. Calling a CasADi function once per step from Python costs microseconds per call, and
+CasADi's own ``mapaccum`` runs in its virtual machine. Here the step function is generated as C by
+CasADi, a short driver loop is added, the whole is compiled once with the system's C compiler, and
+the shared library is cached on disk (keyed by a hash of its source), so a given model compiles once
+per machine. Without a C compiler (or with ``SWINGUP_NO_COMPILE=1``) the same loop runs in CasADi's
+``mapaccum``: identical results, slower.
+
+The cache runs code, so it trusts only what the user built: private folders (0700), libraries with a
+SHA-256 record written at build time, checked (owner, mode, no links, size, hash) before loading, and
+loaded from a private copy of exactly the bytes that were checked. Every fault of the cache or of the
+compiler falls back to a private folder or to the VM with one warning; see :func:`load_library`.
+
+Layout conventions: the step function's input 0 and output 0 are the carried state (a column);
+every other input is either per-step (an array of shape ``(n_steps, size)``) or constant (shape
+``(size,)``); every other output is per-step. Matrices are flattened column-major, as CasADi does.
+A per-step input whose rows are contiguous is read in place whatever its row stride (a reversed or
+strided view costs no copy).
+"""
+
+from __future__ import annotations
+
+import atexit
+import ctypes
+import errno
+import hashlib
+import hmac
+import json
+import logging
+import math
+import os
+import platform
+import shlex
+import shutil
+import signal
+import stat
+import subprocess
+import sys
+import tempfile
+import threading
+from contextlib import contextmanager
+from pathlib import Path
+from typing import Callable, Iterator, Sequence
+
+import casadi as ca
+import numpy as np
+
+from .._util.files import atomic_write_bytes, atomic_write_text
+from ..errors import ConfigError, ShapeError
+
+__all__ = [
+    "DEFAULT_COMPILE_TIMEOUT",
+    "StepLoop",
+    "cache_dir",
+    "compile_library",
+    "compile_timeout",
+    "compiler_available",
+    "find_c_compiler",
+    "load_library",
+    "run_compiler",
+    "single_thread_blas",
+]
+
+log = logging.getLogger(__name__)
+
+_DRIVER = r"""
+#include <stdlib.h>
+#include <string.h>
+
+typedef long long sw_int;
+
+int %(prefix)s_loop(sw_int n_steps, sw_int n_in, sw_int n_out,
+                    const double** base_in, const sw_int* in_stride,
+                    double** base_out, const sw_int* out_stride,
+                    sw_int state_size, double* state, double* states_out) {
+  casadi_int sz_arg, sz_res, sz_iw, sz_w;
+  const casadi_real** arg;
+  casadi_real** res;
+  casadi_int* iw;
+  casadi_real* w;
+  double* next;
+  sw_int k, i;
+  int flag = 0;
+  %(fun)s_work(&sz_arg, &sz_res, &sz_iw, &sz_w);
+  if (sz_arg < n_in) sz_arg = n_in;
+  if (sz_res < n_out) sz_res = n_out;
+  arg = (const casadi_real**) malloc(sizeof(casadi_real*) * (size_t) sz_arg);
+  res = (casadi_real**) malloc(sizeof(casadi_real*) * (size_t) sz_res);
+  iw = (casadi_int*) malloc(sizeof(casadi_int) * (size_t) (sz_iw > 0 ? sz_iw : 1));
+  w = (casadi_real*) malloc(sizeof(casadi_real) * (size_t) (sz_w > 0 ? sz_w : 1));
+  next = (double*) malloc(sizeof(double) * (size_t) (state_size > 0 ? state_size : 1));
+  if (!arg || !res || !iw || !w || !next) { flag = -1; goto done; }
+  for (i = 0; i < sz_arg; ++i) arg[i] = 0;
+  for (i = 0; i < sz_res; ++i) res[i] = 0;
+  for (k = 0; k < n_steps; ++k) {
+    arg[0] = state;
+    for (i = 1; i < n_in; ++i) arg[i] = base_in[i] + k * in_stride[i];
+    res[0] = next;
+    for (i = 1; i < n_out; ++i) res[i] = base_out[i] ? base_out[i] + k * out_stride[i] : 0;
+    if (%(fun)s(arg, res, iw, w, 0)) { flag = 1; goto done; }
+    memcpy(state, next, sizeof(double) * (size_t) state_size);
+    if (states_out) memcpy(states_out + k * state_size, next, sizeof(double) * (size_t) state_size);
+  }
+done:
+  free(arg); free(res); free(iw); free(w); free(next);
+  return flag;
+}
+"""
+
+#: Compile timeout in seconds when ``$SWINGUP_COMPILE_TIMEOUT`` is not set.
+DEFAULT_COMPILE_TIMEOUT = 120.0
+_VERSION_TIMEOUT = 30.0  # at most this long for ``cc --version``
+_SIDECAR_MAX = 4096  # bytes: a hash record is a short JSON object
+# how a shared library starts: ELF, Mach-O (both byte orders, 32/64 bit), universal Mach-O, PE
+_LIBRARY_MAGIC = (b"\x7fELF", b"\xcf\xfa\xed\xfe", b"\xce\xfa\xed\xfe", b"\xfe\xed\xfa\xcf", b"\xfe\xed\xfa\xce", b"\xca\xfe\xba\xbe", b"MZ")
+_GROUP_OTHER_WRITE = stat.S_IWGRP | stat.S_IWOTH
+
+_lock = threading.RLock()
+
+
+class _State:
+    """What this process has learnt about compiling; one object, so that it can be reset as a whole."""
+
+    def __init__(self) -> None:
+        self.warned: set[str] = set()  # causes already reported with a warning
+        self.disabled: str | None = None  # why nothing is compiled any more in this process
+        self.use_private = False  # the configured cache failed: the private directory is used instead
+        self.private: Path | None = None
+        self.cc_ids: dict[tuple[str, ...], str | None] = {}
+        self.loaded: dict[str, object] = {}  # cache path of a library -> what its loader returned
+
+
+_state = _State()
+
+
+class _Refused(Exception):
+    """A cached file fails a check (internal; never leaves this module)."""
+
+
+class _NoRecord(_Refused):
+    """A library without a hash record (a build that was interrupted, or a cache of an earlier version)."""
+
+
+class _LoadFailed(Exception):
+    """The loader did not accept verified bytes (internal)."""
+
+
+class _CompileFailed(Exception):
+    """The compiler exited with an error (internal); the message is its output."""
+
+
+def _warn(cause: str, msg: str, *args: object) -> None:
+    """Log ``msg`` as a warning the first time ``cause`` occurs in this process, later at info level."""
+    with _lock:
+        first = cause not in _state.warned
+        _state.warned.add(cause)
+    log.log(logging.WARNING if first else logging.INFO, msg, *args)
+
+
+def _fault(cause: str, msg: str, *args: object) -> None:
+    """A fault of the compiler or of every place to build in: warn once, compile nothing more in this process."""
+    _warn(cause, msg + "; the compiled loops run in CasADi's VM for the rest of this run (same results, slower)", *args)
+    with _lock:
+        _state.disabled = cause
+
+
+def cache_dir() -> Path:
+    """Where compiled loops are kept (``$SWINGUP_CACHE_DIR/native``, else ``~/.cache/swingup/native``).
+
+    ``$XDG_CACHE_HOME`` replaces ``~/.cache`` when it is set. The location is the configured one;
+    a location that fails the checks of :func:`load_library` is not used (see there).
+    """
+    return _cache_location()[1]
+
+
+def _cache_location() -> tuple[Path, Path]:
+    """The user's base folder and the cache in it; the checks cover the base and everything below it."""
+    env = os.environ.get("SWINGUP_CACHE_DIR")
+    if env:
+        base = Path(env).expanduser()
+        return base, base / "native"
+    xdg = os.environ.get("XDG_CACHE_HOME")
+    base = Path(xdg).expanduser() if xdg else Path.home() / ".cache"
+    return base, base / "swingup" / "native"
+
+
+def compile_timeout() -> float:
+    """Seconds a compilation may take (``$SWINGUP_COMPILE_TIMEOUT``, default 120).
+
+    Raises
+    ------
+    ConfigError
+        The variable is set but is not a positive number.
+    """
+    raw = os.environ.get("SWINGUP_COMPILE_TIMEOUT", "").strip()
+    if not raw:
+        return DEFAULT_COMPILE_TIMEOUT
+    try:
+        value = float(raw)
+    except ValueError:
+        value = float("nan")
+    if not (math.isfinite(value) and value > 0):
+        raise ConfigError(f"SWINGUP_COMPILE_TIMEOUT must be a positive number of seconds, got {raw!r}")
+    return value
+
+
+def run_compiler(
+    cmd: Sequence[str], *, timeout: float | None = None, cwd: str | os.PathLike[str] | None = None
+) -> subprocess.CompletedProcess:
+    """Run a compiler command; after ``timeout`` seconds it is killed with everything it started.
+
+    The command runs in a session of its own, so the kill reaches the compiler's own children (``cc1``,
+    ``as``, a script's ``sleep``) that would otherwise keep its output pipes open.
+
+    Parameters
+    ----------
+    cmd : sequence of str
+        The command.
+    timeout : float, optional
+        Seconds (default :func:`compile_timeout`).
+    cwd : path-like, optional
+        The working folder.
+
+    Returns
+    -------
+    subprocess.CompletedProcess
+        With ``stdout`` and ``stderr`` as text.
+
+    Raises
+    ------
+    subprocess.TimeoutExpired
+        The command did not finish in time (it has been killed).
+    OSError
+        The command could not be started.
+    """
+    limit = compile_timeout() if timeout is None else timeout
+    proc = subprocess.Popen(
+        list(cmd),
+        stdin=subprocess.DEVNULL,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        errors="replace",
+        cwd=cwd,
+        start_new_session=True,
+    )
+    try:
+        out, err = proc.communicate(timeout=limit)
+    except BaseException:
+        try:
+            os.killpg(proc.pid, signal.SIGKILL)
+        except (AttributeError, OSError):
+            proc.kill()
+        for pipe in (proc.stdout, proc.stderr):
+            if pipe is not None:
+                pipe.close()
+        proc.wait()
+        raise
+    return subprocess.CompletedProcess(proc.args, proc.returncode, out, err)
+
+
+def _cc_words() -> list[str]:
+    """``$CC`` split into words (empty if unset or not parseable)."""
+    try:
+        return shlex.split(os.environ.get("CC", ""))
+    except ValueError:
+        return []
+
+
+def find_c_compiler() -> list[str] | None:
+    """The C compiler command: ``$CC`` if set and found, else ``cc``, ``gcc`` or ``clang``; ``None`` if none.
+
+    Returns
+    -------
+    list of str or None
+        The compiler command split into words (``$CC`` may carry flags).
+    """
+    words = _cc_words()
+    if words:
+        if shutil.which(words[0]):
+            return [shutil.which(words[0]) or words[0], *words[1:]]
+    for name in ("cc", "gcc", "clang"):
+        path = shutil.which(name)
+        if path:
+            return [path]
+    return None
+
+
+def _compiler() -> list[str] | None:
+    """The compiler for the compiled loops, or ``None`` (none found, ``SWINGUP_NO_COMPILE=1``, or an earlier fault)."""
+    if os.environ.get("SWINGUP_NO_COMPILE", "") not in ("", "0") or _state.disabled is not None:
+        return None
+    if not hasattr(os, "geteuid"):
+        log.info("compiled loops need POSIX file ownership checks; the loops run in CasADi's VM")
+        return None
+    cc = find_c_compiler()
+    env = os.environ.get("CC", "").strip()
+    words = _cc_words()
+    if env and not (words and shutil.which(words[0])):
+        instead = f"compiling with {cc[0]} instead" if cc else "set CC to an installed C compiler"
+        _warn("cc-missing", "$CC (%s) is not found; %s", env, instead)
+    if cc is None:
+        _warn(
+            "no-compiler",
+            "no C compiler found (install cc, gcc or clang, or set CC): the compiled loops run in CasADi's VM (same results, slower)",
+        )
+    return cc
+
+
+def compiler_available() -> bool:
+    """Whether a C compiler is found (and compilation is not disabled)."""
+    return _compiler() is not None
+
+
+def _compiler_id(cc: list[str]) -> str | None:
+    """What identifies the compiler's output: its first ``--version`` line and the machine (memoised).
+
+    ``None`` (after one warning) if the compiler cannot be run or does not answer in time.
+    """
+    key = tuple(cc)
+    if key not in _state.cc_ids:
+        limit = min(_VERSION_TIMEOUT, compile_timeout())
+        ident: str | None
+        try:
+            out = run_compiler([*cc, "--version"], timeout=limit).stdout
+        except subprocess.TimeoutExpired:
+            _fault(
+                "compiler-hang", "the C compiler %s did not answer '--version' within %g s (set CC to a working compiler)", cc[0], limit
+            )
+            ident = None
+        except OSError as exc:
+            _fault("compiler-run", "the C compiler %s cannot be run (%s; set CC to a working compiler)", cc[0], exc.strerror or exc)
+            ident = None
+        else:
+            version = out.splitlines()[0] if out else ""
+            ident = f"{' '.join(cc)}|{version}|{platform.machine()}|{platform.system()}"
+        _state.cc_ids[key] = ident
+    return _state.cc_ids[key]
+
+
+def _mkdir_private(path: Path) -> None:
+    """``mkdir`` with mode 0700 whatever the umask (an existing folder is left to the checks)."""
+    try:
+        os.mkdir(path, 0o700)
+    except FileExistsError:
+        return
+    os.chmod(path, 0o700)
+
+
+def _unsafe_dir(path: Path, st: os.stat_result, *, leaf: bool) -> str | None:
+    """Why a folder of the cache is unsafe, or ``None``.
+
+    Refused: a symbolic link (below the base), owned by someone other than the user or root, writable
+    by group or others (the cache folder itself in any case, a folder above it unless it has the
+    sticky bit, as ``/tmp`` has). A path that is not a folder raises ``NotADirectoryError``.
+    """
+    if stat.S_ISLNK(st.st_mode):
+        return f"{path} is a symbolic link"
+    if not stat.S_ISDIR(st.st_mode):
+        raise NotADirectoryError(errno.ENOTDIR, "not a directory", str(path))
+    if st.st_uid not in (os.geteuid(), 0):
+        return f"{path} is owned by uid {st.st_uid}, not by you (uid {os.geteuid()})"
+    if st.st_mode & _GROUP_OTHER_WRITE and (leaf or not st.st_mode & stat.S_ISVTX):
+        return f"{path} is writable by group or others (mode {stat.S_IMODE(st.st_mode):04o})"
+    return None
+
+
+def _configured_cache() -> Path | None:
+    """The configured cache, created (0700) and checked; ``None`` after one warning if it is unsafe or unusable.
+
+    The base folder (``$SWINGUP_CACHE_DIR``, ``$XDG_CACHE_HOME`` or ``~/.cache``) is resolved once
+    (symbolic links in the user's own path are allowed); it and every folder below it down to the
+    cache are then checked without following links, so nobody but the user (and root) can add,
+    replace or rename anything in them.
+    """
+    try:
+        base, leaf = _cache_location()
+        real = Path(os.path.realpath(base))
+        missing = [p for p in (real, *real.parents) if not os.path.lexists(p)]
+        for p in reversed(missing):
+            _mkdir_private(p)
+        chain = [real]
+        for part in leaf.relative_to(base).parts:
+            chain.append(chain[-1] / part)
+        for i, p in enumerate(chain):
+            if i and not os.path.lexists(p):
+                _mkdir_private(p)
+            st = os.stat(p) if i == 0 else os.lstat(p)
+            why = _unsafe_dir(p, st, leaf=i == len(chain) - 1)
+            if why is not None:
+                _warn(
+                    "cache-unsafe",
+                    "the compile cache %s is not used: %s; make that directory yours and not writable by others (chmod 700), "
+                    "or set SWINGUP_CACHE_DIR to a private directory. Compiling into a private temporary directory for this run",
+                    leaf,
+                    why,
+                )
+                return None
+        target = chain[-1]
+        if not os.access(target, os.W_OK | os.X_OK):
+            raise PermissionError(errno.EACCES, "not writable", str(target))
+        return target
+    except (OSError, RuntimeError) as exc:
+        where = getattr(exc, "filename", None) or ""
+        _warn(
+            "cache-unusable",
+            "the compile cache cannot be used (%s%s%s; set SWINGUP_CACHE_DIR to a writable directory); compiling into a private "
+            "temporary directory for this run",
+            where,
+            ": " if where else "",
+            getattr(exc, "strerror", None) or exc,
+        )
+        return None
+
+
+def _private_cache() -> Path | None:
+    """A folder of this process only (``mkdtemp``, 0700, removed at exit); ``None`` after a warning if none can be made."""
+    with _lock:
+        if _state.private is None:
+            try:
+                path = Path(tempfile.mkdtemp(prefix="swingup-native-"))
+                os.chmod(path, 0o700)
+            except OSError as exc:
+                _fault("private-unusable", "no private directory can be made for compiling (%s)", exc.strerror or exc)
+                return None
+            atexit.register(shutil.rmtree, path, True)
+            _state.private = path
+        return _state.private
+
+
+def _workdir() -> Path | None:
+    """Where to find and build libraries: the configured cache if safe and usable, else the private folder."""
+    if not _state.use_private:
+        target = _configured_cache()
+        if target is not None:
+            return target
+        _state.use_private = True
+    return _private_cache()
+
+
+def _sidecar(lib: Path) -> Path:
+    """The hash record of a library: ``name.so.json``."""
+    return lib.with_name(lib.name + ".json")
+
+
+def _read_private(path: Path, limit: int) -> bytes:
+    """The bytes of a file that only the user can have written; at most ``limit`` (one more shows a larger file).
+
+    Refused: a symbolic link, not a regular file, another owner, writable by group or others. The
+    checks are made on the open descriptor (``O_NOFOLLOW``, ``fstat``) and the bytes are read from it,
+    so they are the bytes of the file that was checked.
+
+    Raises
+    ------
+    FileNotFoundError
+        No such file (a cache miss).
+    _Refused
+        The file fails a check.
+    """
+    if stat.S_ISLNK(os.lstat(path).st_mode):
+        raise _Refused(f"{path.name} is a symbolic link")
+    try:
+        fd = os.open(path, os.O_RDONLY | os.O_NOFOLLOW | os.O_NONBLOCK | getattr(os, "O_CLOEXEC", 0))
+    except PermissionError:
+        raise _Refused(f"{path.name} cannot be read") from None
+    except OSError as exc:
+        if exc.errno in (errno.ELOOP, errno.EMLINK):
+            raise _Refused(f"{path.name} is a symbolic link") from None
+        raise
+    with os.fdopen(fd, "rb") as fh:
+        st = os.fstat(fd)
+        if not stat.S_ISREG(st.st_mode):
+            raise _Refused(f"{path.name} is not a regular file")
+        if st.st_uid != os.geteuid():
+            raise _Refused(f"{path.name} is owned by uid {st.st_uid}, not by you (uid {os.geteuid()})")
+        if st.st_mode & _GROUP_OTHER_WRITE:
+            raise _Refused(f"{path.name} is writable by group or others (mode {stat.S_IMODE(st.st_mode):04o})")
+        return fh.read(limit + 1)
+
+
+def _read_verified(lib: Path) -> bytes:
+    """The bytes of a cached library that passes every check (see :func:`load_library`).
+
+    Raises
+    ------
+    FileNotFoundError
+        The library is not there.
+    _Refused
+        It, or its hash record, fails a check.
+    """
+    os.lstat(lib)  # a miss raises FileNotFoundError here, before the hash record is looked at
+    try:
+        raw = _read_private(_sidecar(lib), _SIDECAR_MAX)
+    except FileNotFoundError:
+        raise _NoRecord("it has no hash record") from None
+    try:
+        meta = json.loads(raw) if len(raw) <= _SIDECAR_MAX else None
+    except ValueError:  # UnicodeDecodeError included
+        meta = None
+    size, digest = (meta.get("size"), meta.get("sha256")) if isinstance(meta, dict) else (None, None)
+    if not isinstance(size, int) or size <= 0 or not isinstance(digest, str):
+        raise _Refused("its hash record is not readable")
+    data = _read_private(lib, size)
+    if len(data) != size:
+        raise _Refused(f"it has {len(data)}{'+' if len(data) > size else ''} bytes where {size} were built")
+    if not hmac.compare_digest(hashlib.sha256(data).hexdigest(), digest):
+        raise _Refused("its SHA-256 differs from the one recorded when it was built")
+    return data
+
+
+def _compile_into(where: Path, lib: Path, src: str, prefix: str, cc: list[str], flags: list[str], cc_id: str) -> bytes | None:
+    """Build ``lib`` in ``where`` and record its hash; its bytes, or ``None`` after a compiler fault.
+
+    The compiler writes into a private temporary folder; the library is then written atomically
+    (mode 0600) and its hash record after it (atomically too), so a reader sees either no library,
+    or a library with a record that matches it, or (only while a build is replacing a bad file) a
+    mismatch, which is rebuilt.
+
+    Raises
+    ------
+    _CompileFailed
+        The compiler reported an error.
+    OSError
+        Writing into ``where`` failed (read-only, full, ...).
+    """
+    with tempfile.TemporaryDirectory(prefix=".build-", dir=where, ignore_cleanup_errors=True) as tmp:
+        _write_new(Path(tmp) / f"{prefix}.c", src.encode())
+        out = Path(tmp) / lib.name
+        limit = compile_timeout()
+        try:
+            proc = run_compiler([*cc, *flags, f"{prefix}.c", "-o", out.name, "-lm"], timeout=limit, cwd=tmp)
+        except subprocess.TimeoutExpired:
+            _fault(
+                "compiler-hang",
+                "the C compiler %s did not finish within %g s (raise SWINGUP_COMPILE_TIMEOUT, or set CC to a working compiler)",
+                cc[0],
+                limit,
+            )
+            return None
+        except OSError as exc:
+            _fault("compiler-run", "the C compiler %s cannot be run (%s; set CC to a working compiler)", cc[0], exc.strerror or exc)
+            return None
+        if proc.returncode != 0:
+            raise _CompileFailed(proc.stderr[-2000:])
+        try:
+            data = out.read_bytes() if out.is_file() else b""
+        except OSError:
+            data = b""
+        if not data.startswith(_LIBRARY_MAGIC):
+            _fault(
+                "compiler-output", "the C compiler %s exited without error but wrote no shared library (set CC to a C compiler)", cc[0]
+            )
+            return None
+    atomic_write_bytes(lib, data, perms=0o600)
+    record = {"sha256": hashlib.sha256(data).hexdigest(), "size": len(data), "compiler": cc_id, "flags": flags}
+    atomic_write_text(_sidecar(lib), json.dumps(record, indent=1) + "\n", perms=0o600)
+    log.info("compiled %s into %s", prefix, lib)
+    return data
+
+
+def _write_new(path: Path, data: bytes) -> None:
+    """Write a new file (``O_EXCL``, no link followed, mode 0600)."""
+    fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_EXCL | os.O_NOFOLLOW | getattr(os, "O_CLOEXEC", 0), 0o600)
+    with os.fdopen(fd, "wb") as fh:
+        fh.write(data)
+
+
+def _load_copy(data: bytes, name: str, where: Path, loader: Callable[[str], object]) -> object:
+    """``loader(path)`` of a private copy of verified bytes; the copy is removed once loaded.
+
+    The copy is a new file (``O_EXCL``) in a new 0700 folder, so what the dynamic loader maps is
+    exactly the bytes that were hashed, whatever happens to the cached file meanwhile (a later
+    truncation of it cannot fault the mapped code). Unlinking a loaded library is safe on POSIX.
+
+    Raises
+    ------
+    _LoadFailed
+        ``loader`` refused the bytes.
+    OSError
+        The copy could not be written.
+    """
+    folder = tempfile.mkdtemp(prefix=".load-", dir=where)
+    path = Path(folder) / name
+    try:
+        _write_new(path, data)
+        try:
+            return loader(str(path))
+        except (OSError, RuntimeError, AttributeError) as exc:
+            raise _LoadFailed(str(exc)) from None
+    finally:
+        path.unlink(missing_ok=True)
+        os.rmdir(folder)
+
+
+def _ensure(src: str, prefix: str, opt: str, loader: Callable[[str], object] | None) -> tuple[Path, object] | None:
+    """The cached library for ``src`` (verified, built if needed) and, with a ``loader``, what it returns."""
+    cc = _compiler()
+    if cc is None:
+        return None
+    cc_id = _compiler_id(cc)
+    if cc_id is None:
+        return None
+    base = [opt, "-fPIC", "-shared", "-std=c99"]
+    arch = _arch_flags()
+    candidates = [base + arch, base] if arch else [base]
+    rebuild = False
+    for _ in range(3):  # at most a write fault (moving to the private folder) and a rebuild of a cached file
+        where = _workdir()
+        if where is None:
+            return None
+        try:
+            got = _ensure_in(where, src, prefix, cc, cc_id, candidates, rebuild)
+            if got is None:
+                return None
+            lib, data, fresh = got
+            if loader is None:
+                return lib, None
+            if data is None:  # loaded before in this process
+                return lib, _state.loaded[str(lib)]
+            try:
+                obj = _load_copy(data, lib.name, where, loader)
+            except _LoadFailed as exc:
+                if fresh:
+                    _fault("load-failed", "the freshly compiled library %s does not load (%s)", lib, exc)
+                    return None
+                _warn("cache-refused", "the cached library %s does not load (%s); rebuilding it", lib, exc)
+                rebuild = True
+                continue
+            with _lock:
+                _state.loaded[str(lib)] = obj
+            return lib, obj
+        except OSError as exc:
+            if _state.use_private:
+                _fault("private-write", "cannot write into the private compile directory %s (%s)", where, exc.strerror or exc)
+                return None
+            _warn(
+                "cache-write",
+                "cannot write into the compile cache %s (%s; free space or fix its permissions, or set SWINGUP_CACHE_DIR); "
+                "compiling into a private temporary directory for this run",
+                where,
+                exc.strerror or exc,
+            )
+            _state.use_private = True
+    return None
+
+
+def _ensure_in(
+    where: Path, src: str, prefix: str, cc: list[str], cc_id: str, candidates: list[list[str]], rebuild: bool
+) -> tuple[Path, bytes | None, bool] | None:
+    """The library in ``where``: ``(path, verified bytes or None if loaded before, freshly built)``, or ``None``.
+
+    ``rebuild`` builds even if a cached file passes the checks.
+    """
+    for attempt, flags in enumerate(candidates, start=1):
+        key = hashlib.sha256((src + " ".join(flags) + cc_id).encode()).hexdigest()[:20]
+        lib = where / f"{prefix}_{key}.so"
+        with _lock:
+            if not rebuild:
+                if str(lib) in _state.loaded:
+                    return lib, None, False
+                try:
+                    return lib, _read_verified(lib), False
+                except FileNotFoundError:
+                    pass
+                except _NoRecord:
+                    log.info("the cached library %s has no hash record; rebuilding it", lib)
+                except _Refused as why:
+                    _warn("cache-refused", "the cached library %s is not loaded: %s; rebuilding it", lib, why)
+            try:
+                data = _compile_into(where, lib, src, prefix, cc, flags, cc_id)
+            except _CompileFailed as exc:
+                if attempt < len(candidates):
+                    log.info("compiling %s with %s failed, retrying without", prefix, " ".join(flags[len(candidates[-1]) :]))
+                    continue
+                _warn("compile-error", "compiling %s failed, it runs in CasADi's VM (same results, slower): %s", prefix, exc)
+                return None
+            return None if data is None else (lib, data, True)
+    return None
+
+
+def compile_library(src: str, prefix: str, *, opt: str = "-O2") -> Path | None:
+    """Make sure the compile cache holds a verified library of C source ``src``; its path, or ``None``.
+
+    The file name holds a hash of the source, the flags, the compiler's identity and the machine, so a
+    cache shared by several machines (a cluster's home folder) never hands one a library built for
+    another. A cached file that fails a check of :func:`load_library` is rebuilt. The CPU flags of
+    :func:`_arch_flags` are dropped if the compiler refuses them. To run the code, use
+    :func:`load_library`, which loads exactly the bytes it verified; this function is for tools and
+    tests that inspect the cache.
+
+    Parameters
+    ----------
+    src : str
+        C source.
+    prefix : str
+        Start of the file name.
+    opt : str
+        Optimisation flag.
+
+    Returns
+    -------
+    Path or None
+        ``None`` without a (working) compiler or place to build; the reason is logged once.
+    """
+    got = _ensure(src, prefix, opt, None)
+    return None if got is None else got[0]
+
+
+def load_library(src: str, prefix: str, *, opt: str = "-O2", loader: Callable[[str], object] = ctypes.CDLL) -> object | None:
+    """Compile C source once per machine (cached) and load it with ``loader``; ``None`` means: use the VM.
+
+    Guarantees:
+
+    * The cache folder and every folder the cache creates are 0700 whatever the umask. The base
+      (``$SWINGUP_CACHE_DIR``, ``$XDG_CACHE_HOME`` or ``~/.cache``) and every folder below it must be
+      the user's (or root's) and not writable by group or others (a folder above the cache itself may
+      be, with the sticky bit). Otherwise, or if the cache cannot be created or written (read-only,
+      full disk, a file in the way), a private folder of this process (``mkdtemp``, removed at exit) is
+      used, after one warning that says why; if that fails too, the VM.
+    * A library is built in a private temporary folder, written atomically (mode 0600), and followed
+      by its hash record ``name.so.json`` (SHA-256 and size), written atomically after it.
+    * Before loading, the library and its record must be regular files (symbolic links are refused,
+      ``O_NOFOLLOW``), owned by the user and not writable by group or others; the library's size and
+      SHA-256 must match the record. The bytes are read once from the checked descriptor, hashed, and
+      exactly those bytes are written to a new file (``O_EXCL``) in a new 0700 folder, which is what
+      ``loader`` opens (then it is removed). So the check and the load concern the same bytes: what
+      is mapped cannot change under the process, even if the cached file is replaced or truncated
+      meanwhile (a truncated mapped file would kill it with SIGBUS), and both :class:`ctypes.CDLL`
+      and CasADi's importer can open it by an ordinary path. A library that fails a check is rebuilt
+      (replacing the bad file atomically); one that passes them but does not load is rebuilt once.
+    * Compiler faults (none found, cannot be run, does not finish within
+      ``$SWINGUP_COMPILE_TIMEOUT`` seconds, where it is killed, exits 0 without writing a library)
+      and a fresh library that does not load give one warning per cause and process, and ``None``
+      from then on. A compiler error gives one warning and ``None`` for that source.
+
+    Parameters
+    ----------
+    src : str
+        C source.
+    prefix : str
+        Start of the file name.
+    opt : str
+        Optimisation flag.
+    loader : callable
+        Opens a library by path (default :class:`ctypes.CDLL`); may raise ``OSError`` or
+        ``RuntimeError`` for a file it does not accept. What it returns is kept per library, so a
+        library is loaded once per process.
+
+    Returns
+    -------
+    object or None
+        What ``loader`` returned.
+    """
+    got = _ensure(src, prefix, opt, loader)
+    return None if got is None else got[1]
+
+
+_arch: list[list[str]] = []
+
+
+def _arch_flags() -> list[str]:
+    """``-mavx`` where the CPU (x86-64, as Linux reports it) has AVX, else nothing; found once.
+
+    VEX-encoded code, and the compiler's straight-line vectorisation with four doubles a register:
+    the Riccati step of the triple pendulum runs twice as fast. AVX has no fused multiply-add (that is
+    FMA, not enabled), and ``-ffp-contract=off`` forbids contracting anyway, so every operation is
+    rounded as before: the results are the same to the last bit.
+    """
+    if not _arch:
+        flags: list[str] = []
+        if platform.machine().lower() in ("x86_64", "amd64"):
+            try:
+                info = Path("/proc/cpuinfo").read_text(errors="replace")
+            except OSError:
+                info = ""
+            for line in info.splitlines():
+                if line.startswith("flags"):
+                    if "avx" in line.split(":", 1)[1].split():
+                        flags = ["-mavx", "-ffp-contract=off"]
+                    break
+        _arch.append(flags)
+    return _arch[0]
+
+
+def _build(fun: ca.Function, prefix: str) -> ctypes.CDLL | None:
+    """The step function with its driver loop as a loaded library, or ``None`` (the VM runs it)."""
+    cg = ca.CodeGenerator(f"{prefix}.c", {"with_header": False, "casadi_int": "long long int"})
+    cg.add(fun)
+    src = cg.dump() + (_DRIVER % {"prefix": prefix, "fun": fun.name()})
+    n_instr = fun.n_instructions() if hasattr(fun, "n_instructions") else 0
+    dll = load_library(src, prefix, opt="-O2" if n_instr < 20000 else "-O1")
+    return None if dll is None else _declare(dll, prefix)  # type: ignore[arg-type]
+
+
+def _declare(dll: ctypes.CDLL, prefix: str) -> ctypes.CDLL:
+    """Declare a compiled loop's entry point."""
+    loop = getattr(dll, f"{prefix}_loop")
+    loop.restype = ctypes.c_int
+    loop.argtypes = [
+        ctypes.c_longlong,
+        ctypes.c_longlong,
+        ctypes.c_longlong,
+        ctypes.POINTER(ctypes.c_void_p),
+        ctypes.POINTER(ctypes.c_longlong),
+        ctypes.POINTER(ctypes.c_void_p),
+        ctypes.POINTER(ctypes.c_longlong),
+        ctypes.c_longlong,
+        ctypes.c_void_p,
+        ctypes.c_void_p,
+    ]
+    return dll
+
+
+_blas_lock = threading.Lock()
+_blas_setters: list = []
+_blas_scanned_at = -1  # len(sys.modules) at the last scan: new imports may load new libraries
+
+
+def _openblas_local_setters() -> list:
+    """``openblas_set_num_threads_local`` of every OpenBLAS loaded in the process (Linux; else empty)."""
+    global _blas_setters, _blas_scanned_at
+    with _blas_lock:
+        if _blas_scanned_at != len(sys.modules):
+            _blas_scanned_at = len(sys.modules)
+            found = []
+            try:
+                paths = sorted(
+                    {ln.split()[-1] for ln in Path("/proc/self/maps").read_text().splitlines() if "openblas" in ln.lower() and "/" in ln}
+                )
+            except OSError:
+                paths = []
+            for path in paths:
+                try:
+                    fn = ctypes.CDLL(path).openblas_set_num_threads_local
+                except (OSError, AttributeError):
+                    continue
+                fn.restype = ctypes.c_int
+                fn.argtypes = [ctypes.c_int]
+                found.append(fn)
+            _blas_setters = found
+        return _blas_setters
+
+
+@contextmanager
+def single_thread_blas() -> Iterator[None]:
+    """Run the enclosed BLAS/LAPACK calls on the calling thread only (OpenBLAS; otherwise a no-op).
+
+    The CARE and the weight checks work on matrices of a few rows, where OpenBLAS's worker threads
+    cost more than they save: waking them takes longer than the work, and after a call they keep
+    spinning for a while, taking a core from the compiled loops that follow (badly so on a loaded
+    two-core machine). The limit is OpenBLAS's thread-local one, so other threads are not affected;
+    the previous value is restored on exit. Results are the same: the arithmetic per element does not
+    depend on the number of threads.
+    """
+    setters = _openblas_local_setters()
+    old = [fn(1) for fn in setters]
+    try:
+        yield
+    finally:
+        for fn, n in zip(setters, old):
+            fn(n)
+
+
+class StepLoop:
+    """Run ``state_{k+1}, out_k = step(state_k, in_k...)`` for ``k = 0 .. n_steps - 1``.
+
+    Parameters
+    ----------
+    step : casadi.Function
+        Input 0 / output 0: the carried state (dense column). Other inputs: per-step or constant
+        (decided at call time by the array's dimension). Other outputs: per-step.
+    compile : bool
+        Compile to C when a compiler is available (default); otherwise use CasADi's ``mapaccum``.
+    """
+
+    def __init__(self, step: ca.Function, *, compile: bool = True) -> None:
+        self.step = step
+        self.n_in = step.n_in()
+        self.n_out = step.n_out()
+        self.state_size = int(step.numel_in(0))
+        if int(step.numel_out(0)) != self.state_size:
+            raise ShapeError("the step function's first output must have the size of its first input")
+        self.in_sizes = [int(step.numel_in(i)) for i in range(self.n_in)]
+        self.out_sizes = [int(step.numel_out(j)) for j in range(self.n_out)]
+        prefix = "swl_" + hashlib.sha1(step.name().encode()).hexdigest()[:8]
+        self._dll = _build(step, prefix) if compile else None
+        self._loop = getattr(self._dll, f"{prefix}_loop") if self._dll is not None else None
+        self._vm_cache: dict[int, ca.Function] = {}
+
+    @property
+    def compiled(self) -> bool:
+        """Whether the loop runs as compiled C."""
+        return self._loop is not None
+
+    def __call__(
+        self, state0: np.ndarray, inputs: Sequence[np.ndarray], n_steps: int, *, record: bool = True
+    ) -> tuple[np.ndarray, np.ndarray | None, list[np.ndarray]]:
+        """Run the loop.
+
+        Returns
+        -------
+        final_state : ndarray (state_size,)
+        states : ndarray (n_steps, state_size) or None
+            The state after each step (``record=True``).
+        outputs : list of ndarray (n_steps, size_j)
+            Per-step outputs ``1 ..``.
+        """
+        if len(inputs) != self.n_in - 1:
+            raise ShapeError(f"the step function takes {self.n_in - 1} inputs besides the state, got {len(inputs)}")
+        state = np.array(state0, dtype=float).reshape(-1).copy()
+        if state.size != self.state_size:
+            raise ShapeError(f"state of size {self.state_size} expected, got {state.size}")
+        arrs: list[np.ndarray] = []
+        strides: list[int] = [0]
+        item = np.dtype(float).itemsize
+        for i, a in enumerate(inputs, start=1):
+            a = np.asarray(a, dtype=float)
+            size = self.in_sizes[i]
+            if a.ndim == 2 and a.shape == (n_steps, size):
+                if (
+                    self._loop is not None
+                    and size > 0
+                    and a.flags.aligned
+                    and (size == 1 or a.strides[1] == item)
+                    and a.strides[0] % item == 0
+                ):
+                    strides.append(a.strides[0] // item)  # rows read in place: any row stride, also reversed
+                else:
+                    a = np.ascontiguousarray(a)
+                    strides.append(size)
+            elif a.size == size:
+                a = np.ascontiguousarray(a).reshape(-1)
+                strides.append(0)
+            else:
+                raise ShapeError(f"input {i} of the step must be ({n_steps}, {size}) or ({size},), got {a.shape}")
+            arrs.append(a)
+        outs = [np.zeros((n_steps, self.out_sizes[j])) for j in range(1, self.n_out)]
+        states = np.zeros((n_steps, self.state_size)) if record else None
+        if n_steps == 0:
+            return state, states, outs
+        if self._loop is not None:
+            base_in = (ctypes.c_void_p * self.n_in)(None, *[a.ctypes.data for a in arrs])
+            in_stride = (ctypes.c_longlong * self.n_in)(*strides)
+            base_out = (ctypes.c_void_p * self.n_out)(None, *[o.ctypes.data for o in outs])
+            out_stride = (ctypes.c_longlong * self.n_out)(0, *self.out_sizes[1:])
+            flag = self._loop(
+                n_steps,
+                self.n_in,
+                self.n_out,
+                base_in,
+                in_stride,
+                base_out,
+                out_stride,
+                self.state_size,
+                state.ctypes.data,
+                states.ctypes.data if states is not None else None,
+            )
+            if flag != 0:
+                raise RuntimeError(f"the compiled step loop failed with code {flag}")
+            return state, states, outs
+        fun = self._vm_cache.get(n_steps)
+        if fun is None:
+            fun = self.step.mapaccum("loop", n_steps)
+            self._vm_cache = {n_steps: fun}
+        args = [state]
+        for a, s in zip(arrs, strides[1:]):
+            args.append(a.reshape(n_steps, -1).T if s else a)
+        res = fun(*args)
+        res = res if isinstance(res, (list, tuple)) else [res]
+        all_states = np.asarray(res[0]).reshape(self.state_size, n_steps, order="F").T
+        outs = [np.asarray(r).reshape(self.out_sizes[j + 1], n_steps, order="F").T for j, r in enumerate(res[1:])]
+        return all_states[-1].copy(), (all_states.copy() if record else None), outs

@@ -1,0 +1,838 @@
+"""Export a two-degree-of-freedom controller to a dependency-free C99 module for the rig.
+
+:func:`write_c_controller` writes ``<prefix>_controller.h`` and ``<prefix>_controller.c``: the tables
+``x_ref``, ``u_ref`` and ``K`` on the design grid as ``static const`` arrays, their sizes as macros and
+a step function
+
+.. code-block:: c
+
+    void <prefix>_step(<prefix>_real t, const <prefix>_real x[N_STATES], <prefix>_real u[N_INPUTS]);
+
+that computes exactly what :meth:`swingup.control.tables.TwoDofController.__call__` computes:
+``u = u_ref(t) + K(t) (x - x_ref(t))`` with the same floor-based row index and interpolation weight,
+the first row before the grid, the last row held at and after the horizon ``T``, angle errors wrapped by
+``wrap(a) = pi - mod(pi - a, 2 pi)`` (Python's ``mod``, which differs from C's ``fmod`` for negative
+arguments, is reproduced) and the same optional saturation. In double precision the C command agrees
+with the Python one to rounding (the only difference is the summation order of ``K e``); in single
+precision the tables and the arithmetic are ``float``.
+
+The generated code includes only ``<math.h>`` and ``<stddef.h>``, has no mutable static state
+(reentrant, safe in an interrupt) and does constant work per call (``O(n m)``, independent of the
+table length).
+
+Names and text are data, never code: the prefix and the state and input names must be identifiers
+(``[A-Za-z_][A-Za-z0-9_]*``, at most 64 characters) and reach the C text only through one function
+that checks them again; free text such as units is printed into comments as printable ASCII without
+``\\`` or ``?`` (anything else as ``<U+XXXX>``), with ``/*`` and ``*/`` broken apart, so no name or unit
+can end a comment, splice a line or add code.
+
+:func:`compile_shared` builds the module plus a small batch driver into a shared library with the
+system C compiler, and :func:`load_shared` wraps that library with :mod:`ctypes` for tests and
+benchmarks.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import os
+import re
+import shlex
+import subprocess
+import sys
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Mapping, Sequence
+
+import numpy as np
+
+from .._util.files import atomic_write_text
+from .._util.names import check_identifier, check_identifiers
+from .._util.outputs import ensure_dir
+from ..codegen.native import compile_timeout, find_c_compiler, run_compiler
+from ..control.tables import TwoDofController
+from ..errors import ConfigError, NumericalError, ShapeError, SwingupError
+
+__all__ = [
+    "CModule",
+    "CCompilerError",
+    "CCompilerNotFoundError",
+    "SharedController",
+    "PRECISIONS",
+    "write_c_controller",
+    "find_c_compiler",
+    "compile_shared",
+    "load_shared",
+]
+
+#: Valid names of the ``precision`` argument and the C type each one selects.
+PRECISIONS: Mapping[str, str] = {"double": "double", "float": "float", "single": "float"}
+
+_COMMENT_SAFE = re.compile(r"[ -~]")  # printable ASCII
+_COMMENT_DELIMITER = re.compile(r"\*(?=/)|/(?=\*)")
+_FLOAT_MAX = float(np.finfo(np.float32).max)
+
+
+class CCompilerError(SwingupError, RuntimeError):
+    """The C compiler failed on the generated module (the message holds the compiler's output)."""
+
+
+class CCompilerNotFoundError(CCompilerError):
+    """No C compiler (``$CC``, ``cc``, ``gcc`` or ``clang``) was found on the ``PATH``."""
+
+
+@dataclass(frozen=True)
+class CModule:
+    """The files of a generated C controller module.
+
+    Parameters
+    ----------
+    header : Path
+        ``<prefix>_controller.h``.
+    source : Path
+        ``<prefix>_controller.c``.
+    footprint_bytes : int
+        Size in bytes of all constant tables of the module (``x_ref``, ``u_ref``, ``K``, the angle mask
+        and the saturation bounds), as stored in the target's memory.
+    precision : str
+        ``"double"`` or ``"float"``: the C type of the tables and of the arithmetic.
+    prefix : str
+        Prefix of every C identifier of the module.
+    n_rows, n_states, n_inputs : int
+        Number of table rows ``N``, of states ``n`` and of inputs ``m``.
+    """
+
+    header: Path
+    source: Path
+    footprint_bytes: int
+    precision: str
+    prefix: str = "swingup"
+    n_rows: int = 0
+    n_states: int = 0
+    n_inputs: int = 0
+
+
+# ---------------------------------------------------------------------------------------------- inputs
+def _get(tables: Any, key: str, default: Any = None) -> Any:
+    """``tables[key]`` for a mapping, ``tables.key`` otherwise, ``default`` when absent."""
+    if isinstance(tables, Mapping):
+        return tables.get(key, default)
+    return getattr(tables, key, default)
+
+
+def _names(value: Any, size: int, kind: str, default_stem: str) -> tuple[str, ...]:
+    if value is None:
+        return tuple(f"{default_stem}{i}" for i in range(size))
+    names = tuple(value)
+    if len(names) != size:
+        raise ShapeError(f"{len(names)} {kind} names for {size} {kind}s; pass one name per {kind}")
+    return tuple(check_identifiers(names, f"{kind} name", error=ConfigError))
+
+
+def _c_name(name: str) -> str:
+    """A state or input name as it goes into the C text: the only way one gets there.
+
+    Checked again here (an identifier, see :func:`swingup._util.names.check_identifier`), so no
+    caller can print anything else into a comment or a macro name.
+    """
+    return check_identifier(name, "name", error=ConfigError)
+
+
+def _macro_suffix(name: str) -> str:
+    return _c_name(name).upper()
+
+
+def _comment_text(text: str) -> str:
+    """Free text for a C block comment: printable ASCII except ``\\`` and ``?``, anything else as
+    ``<U+XXXX>``; ``/*`` and ``*/`` are broken apart. Nothing in the result can end the comment or
+    splice lines (no backslash, no ``??/`` trigraph, no line break)."""
+    out = "".join(
+        ch if _COMMENT_SAFE.fullmatch(ch) and ch not in "\\?" else f"<U+{ord(ch):04X}>" for ch in str(text)
+    )
+    return _COMMENT_DELIMITER.sub(lambda m: m.group(0) + " ", out)
+
+
+def _default_unit(name: str, is_angle: bool) -> str:
+    """Units of the cart-pendulum family's names; angles are in rad; anything else in model units."""
+    if re.match(r"^phi\d*$", name) or is_angle:
+        return "rad"
+    if re.match(r"^dphi\d*$", name):
+        return "rad/s"
+    if name == "x":
+        return "m"
+    if name == "dx":
+        return "m/s"
+    return "model units"
+
+
+def _input_unit(name: str, family_states: bool) -> str:
+    if family_states and name == "u":
+        return "m/s^2 (cart acceleration)"
+    return "model units"
+
+
+def _units(value: Any, names: Sequence[str], kind: str, fallback: Sequence[str]) -> tuple[str, ...]:
+    if value is None:
+        return tuple(fallback)
+    if isinstance(value, Mapping):
+        return tuple(str(value.get(nm, fb)) for nm, fb in zip(names, fallback))
+    units = tuple(str(v) for v in value)
+    if len(units) != len(names):
+        raise ShapeError(f"{len(units)} {kind} units for {len(names)} {kind}s")
+    return units
+
+
+def _controller_of(tables: Any, u_min: Any, u_max: Any) -> TwoDofController:
+    """Validate the tables by building the Python controller they define."""
+    if isinstance(tables, TwoDofController):
+        lo = tables.u_min if u_min is None else u_min
+        hi = tables.u_max if u_max is None else u_max
+        if lo is tables.u_min and hi is tables.u_max:
+            return tables
+        return TwoDofController(tables.t, tables.x_ref, tables.u_ref, tables.K, tables.angle_mask, lo, hi, tables.feedback)
+    missing = [k for k in ("t", "x_ref", "u_ref", "K") if _get(tables, k) is None]
+    if missing:
+        raise ShapeError(
+            f"the tables lack {', '.join(missing)}; pass a mapping or object with t (N,), x_ref (N, n), "
+            "u_ref (N, m), K (N, m, n) and angle_mask (n,)"
+        )
+    x_ref = np.asarray(_get(tables, "x_ref"), dtype=float)
+    mask = _get(tables, "angle_mask")
+    if mask is None:
+        if _get(tables, "angle_states") is not None:
+            mask = _get(tables, "angle_states")
+        elif x_ref.ndim == 2:
+            mask = np.zeros(x_ref.shape[1], dtype=bool)
+        else:
+            mask = np.zeros(0, dtype=bool)
+    return TwoDofController(
+        t=_get(tables, "t"),
+        x_ref=x_ref,
+        u_ref=_get(tables, "u_ref"),
+        K=_get(tables, "K"),
+        angle_mask=mask,
+        u_min=_get(tables, "u_min") if u_min is None else u_min,
+        u_max=_get(tables, "u_max") if u_max is None else u_max,
+        feedback=bool(_get(tables, "feedback", True)),
+    )
+
+
+def _precision(precision: str) -> str:
+    key = str(precision).strip().lower() if isinstance(precision, str) else precision
+    if key not in PRECISIONS:
+        raise ConfigError(f"unknown precision {precision!r}; valid names: {', '.join(PRECISIONS)}")
+    return PRECISIONS[key]
+
+
+# ---------------------------------------------------------------------------------------------- format
+def _literal(value: float, ctype: str) -> str:
+    """A C floating literal that parses back to exactly ``value`` in ``ctype``."""
+    if ctype == "double":
+        s = format(float(value), ".17g")
+    else:
+        s = format(float(np.float32(value)), ".9g")
+    if not any(c in s for c in ".en"):
+        s += ".0"
+    return s + ("f" if ctype == "float" else "")
+
+
+def _row(values: np.ndarray, ctype: str) -> str:
+    return "{" + ", ".join(_literal(v, ctype) for v in values) + "}"
+
+
+def _array_2d(name: str, tname: str, ctype: str, arr: np.ndarray, dims: str) -> str:
+    lines = [f"static const {tname} {name}{dims} = {{"]
+    lines += [f"    {_row(r, ctype)}," for r in arr]
+    lines.append("};")
+    return "\n".join(lines)
+
+
+def _array_3d(name: str, tname: str, ctype: str, arr: np.ndarray, dims: str) -> str:
+    lines = [f"static const {tname} {name}{dims} = {{"]
+    for block in arr:
+        lines.append("    {" + ", ".join(_row(r, ctype) for r in block) + "},")
+    lines.append("};")
+    return "\n".join(lines)
+
+
+# ---------------------------------------------------------------------------------------------- writer
+def write_c_controller(
+    tables: Any,
+    out_dir: str | os.PathLike[str],
+    *,
+    precision: str = "double",
+    prefix: str = "swingup",
+    u_min: Any = None,
+    u_max: Any = None,
+) -> CModule:
+    """Write the controller as a C99 module ``<prefix>_controller.h`` / ``<prefix>_controller.c``.
+
+    Parameters
+    ----------
+    tables : TwoDofController, mapping or object
+        The controller tables: ``t`` (N,) uniform grid from ``t[0]`` (normally 0) to the horizon ``T``,
+        ``x_ref`` (N, n), ``u_ref`` (N, m), ``K`` (N, m, n) with ``u = u_ref + K (x - x_ref)``,
+        ``angle_mask`` (n,) bool, and optionally ``state_names``, ``input_names`` (identifiers),
+        ``state_units``, ``input_units`` (free text, sequences or name-to-unit mappings, escaped for the
+        comments), ``u_min``, ``u_max`` and ``feedback``.
+        A :class:`~swingup.control.tables.TwoDofController`, a gain schedule or a plain ``dict`` all work.
+    out_dir : path-like
+        Folder of the two files (created if needed; existing files are overwritten).
+    precision : {"double", "float", "single"}
+        C type of the tables and of the arithmetic (``"single"`` is ``"float"``).
+    prefix : str
+        Prefix of the file names and of every C identifier (a C identifier itself).
+    u_min, u_max : array_like, optional
+        Saturation of the command; default: the bounds of ``tables`` (none for a plain table set).
+
+    Returns
+    -------
+    CModule
+        Paths of the header and source, table footprint in bytes and the precision.
+
+    Raises
+    ------
+    ConfigError
+        Unknown ``precision``, a ``prefix`` that is not an identifier, ``u_min > u_max``, state or input
+        names that are not identifiers (``[A-Za-z_][A-Za-z0-9_]*``, at most 64 characters), repeat or
+        collide as C macros.
+    ShapeError
+        Tables of inconsistent shapes, a non-uniform grid, names of the wrong count.
+    NumericalError
+        A table value does not fit in a ``float`` in single precision.
+
+    Examples
+    --------
+    >>> import numpy as np, tempfile
+    >>> from swingup.io.c_controller import write_c_controller
+    >>> N = 11
+    >>> tables = {"t": np.linspace(0.0, 1.0, N), "x_ref": np.zeros((N, 2)), "u_ref": np.zeros((N, 1)),
+    ...           "K": -np.ones((N, 1, 2)), "angle_mask": [True, False]}
+    >>> mod = write_c_controller(tables, tempfile.mkdtemp())
+    >>> mod.footprint_bytes  # 8 * (N*2 + N*1 + N*1*2) + 2 bytes of angle mask
+    442
+    """
+    ctype = _precision(precision)
+    try:
+        check_identifier(prefix, "prefix", error=ConfigError)
+    except ConfigError:
+        raise ConfigError(
+            "prefix must be a C identifier (ASCII letters, digits and '_', not starting with a digit, "
+            f"at most 64 characters), got {prefix!r}"
+        ) from None
+    ctrl = _controller_of(tables, u_min, u_max)
+    N, n, m = ctrl.t.size, ctrl.n_states, ctrl.n_inputs
+    if ctrl.u_min is not None and ctrl.u_max is not None and np.any(ctrl.u_min > ctrl.u_max):
+        raise ConfigError(f"u_min must not exceed u_max, got u_min={ctrl.u_min.tolist()}, u_max={ctrl.u_max.tolist()}")
+    src_names = tables if not isinstance(tables, TwoDofController) else {}
+    state_names = _names(_get(src_names, "state_names"), n, "state", "x")
+    input_names = _names(_get(src_names, "input_names"), m, "input", "u")
+    family = all(re.match(r"^(d?phi\d+|x|dx)$", s) for s in state_names)
+    state_units = _units(
+        _get(src_names, "state_units"),
+        state_names,
+        "state",
+        [_default_unit(s, bool(a)) for s, a in zip(state_names, ctrl.angle_mask)],
+    )
+    input_units = _units(_get(src_names, "input_units"), input_names, "input", [_input_unit(s, family) for s in input_names])
+    for names, kind in ((state_names, "state"), (input_names, "input")):
+        macros = [_macro_suffix(s) for s in names]
+        if len(set(macros)) != len(macros):
+            raise ConfigError(f"{kind} names {list(names)} collide as C macro names {macros}; rename them")
+
+    feedback = bool(ctrl.feedback)
+    arrays: list[tuple[str, np.ndarray]] = [("x_ref", ctrl.x_ref), ("u_ref", ctrl.u_ref)]
+    if feedback:
+        arrays.append(("K", ctrl.K))
+    if ctrl.u_min is not None:
+        arrays.append(("u_min", ctrl.u_min))
+    if ctrl.u_max is not None:
+        arrays.append(("u_max", ctrl.u_max))
+    if ctype == "float":
+        for name, arr in arrays:
+            if np.any(np.abs(arr) > _FLOAT_MAX):
+                raise NumericalError(f"{name} has values beyond the float range (|v| > {_FLOAT_MAX:.3g}); use precision='double'")
+    real_size = 8 if ctype == "double" else 4
+    sizes = {name: int(arr.size) * real_size for name, arr in arrays}
+    has_angles = feedback and bool(ctrl.angle_mask.any())
+    if has_angles:
+        sizes["angle_mask"] = n  # unsigned char per state
+    footprint = int(sum(sizes.values()))
+
+    P = prefix.upper()
+    t0, dt = float(ctrl.t[0]), float(ctrl.dt)
+    horizon = float(ctrl.t[-1])
+    ctx = _Context(
+        prefix=prefix,
+        P=P,
+        ctype=ctype,
+        N=N,
+        n=n,
+        m=m,
+        t0=t0,
+        dt=dt,
+        horizon=horizon,
+        state_names=state_names,
+        input_names=input_names,
+        state_units=state_units,
+        input_units=input_units,
+        angle_mask=ctrl.angle_mask,
+        feedback=feedback,
+        has_min=ctrl.u_min is not None,
+        has_max=ctrl.u_max is not None,
+        u_min=ctrl.u_min,
+        u_max=ctrl.u_max,
+        sizes=sizes,
+        footprint=footprint,
+        family=family,
+    )
+    out = ensure_dir(out_dir)
+    header = atomic_write_text(out / f"{prefix}_controller.h", _header_text(ctx))
+    source = atomic_write_text(out / f"{prefix}_controller.c", _source_text(ctx, ctrl))
+    return CModule(
+        header=header,
+        source=source,
+        footprint_bytes=footprint,
+        precision=ctype,
+        prefix=prefix,
+        n_rows=N,
+        n_states=n,
+        n_inputs=m,
+    )
+
+
+@dataclass(frozen=True)
+class _Context:
+    prefix: str
+    P: str
+    ctype: str
+    N: int
+    n: int
+    m: int
+    t0: float
+    dt: float
+    horizon: float
+    state_names: tuple[str, ...]
+    input_names: tuple[str, ...]
+    state_units: tuple[str, ...]
+    input_units: tuple[str, ...]
+    angle_mask: np.ndarray
+    feedback: bool
+    has_min: bool
+    has_max: bool
+    u_min: np.ndarray | None
+    u_max: np.ndarray | None
+    sizes: Mapping[str, int]
+    footprint: int
+    family: bool
+
+
+def _version() -> str:
+    try:
+        from .. import __version__
+
+        return str(__version__)
+    except Exception:  # pragma: no cover - partial installs
+        return "unknown"
+
+
+def _header_text(c: _Context) -> str:
+    p, P, r = c.prefix, c.P, f"{c.prefix}_real"
+    lit = lambda v: _literal(v, c.ctype)  # noqa: E731
+    w = max(len(s) for s in c.state_names + c.input_names)
+    state_lines = "\n".join(
+        f" *     x[{i}]  {_c_name(s):<{w}}  [{_comment_text(u)}]{'  angle: error wrapped to (-pi, pi]' if a else ''}"
+        for i, (s, u, a) in enumerate(zip(c.state_names, c.state_units, c.angle_mask))
+    )
+    input_lines = "\n".join(
+        f" *     u[{i}]  {_c_name(s):<{w}}  [{_comment_text(u)}]" for i, (s, u) in enumerate(zip(c.input_names, c.input_units))
+    )
+    size_lines = "\n".join(f" *     {k:<10} {v:>12,d} bytes" for k, v in c.sizes.items())
+    family_note = (
+        " * Conventions of the cart-pendulum family: absolute link angles from the upright vertical\n"
+        " * (phi = 0 up, phi = pi hanging), a positive u accelerates the cart toward +x.\n"
+        if c.family
+        else ""
+    )
+    if c.has_min or c.has_max:
+        lo = ", ".join(lit(v) for v in c.u_min) if c.u_min is not None else "none"
+        hi = ", ".join(lit(v) for v in c.u_max) if c.u_max is not None else "none"
+        sat = f" * Saturation: u is clipped to u_min = [{lo}], u_max = [{hi}] (first max with u_min, then min with u_max).\n"
+    else:
+        sat = " * Saturation: none (clip u on the drive side if needed).\n"
+    fb = (
+        " *     u = u_ref(t) + K(t) * (x - x_ref(t))      (K with this sign: no minus in front)\n"
+        if c.feedback
+        else " *     u = u_ref(t)      (feed-forward only: this module was exported without feedback)\n"
+    )
+    idx_states = "\n".join(f"#define {P}_STATE_{_macro_suffix(s)} {i}" for i, s in enumerate(c.state_names))
+    idx_inputs = "\n".join(f"#define {P}_INPUT_{_macro_suffix(s)} {i}" for i, s in enumerate(c.input_names))
+    dt_ms = c.dt * 1e3
+    return f"""/*
+ * {p}_controller.h -- two-degree-of-freedom swing-up controller (feed-forward + time-varying LQR).
+ *
+ * Generated by swingup {_version()} (swingup.io.c_controller); do not edit, regenerate from the design.
+ * Pure C99: includes only <math.h> and <stddef.h>; no allocation, no mutable static state (reentrant).
+ *
+ * Control law, at time t (s) since the start of the manoeuvre:
+{fb} *
+ * Tables on a uniform grid of {P}_N_ROWS = {c.N} rows, t_k = {P}_T0 + k * {P}_DT, k = 0 .. N-1,
+ * from t = {c.t0:.17g} s to the horizon T = {c.horizon:.17g} s (dt = {c.dt:.17g} s = {dt_ms:.6g} ms):
+ *   - for t strictly inside the grid, each table is interpolated linearly between rows
+ *     i = floor((t - T0) / DT) and i + 1, weight w = (t - T0) / DT - i (on a grid point: the row itself);
+ *   - before the grid (t <= T0, or t = NaN) the first row is used;
+ *   - at and after T the last row is held (reference at its end state and input, gain K(T)).
+ * Angle errors e = x - x_ref are wrapped to (-pi, pi] by e = pi - mod(pi - e, 2 pi) with a
+ * floor-style (Python) mod, i.e. the result of the mod is in [0, 2 pi).
+{sat} *
+ * State vector x ({P}_N_STATES = {c.n}), in this order, with units:
+{state_lines}
+ * Command u ({P}_N_INPUTS = {c.m}):
+{input_lines}
+{family_note} *
+ * Memory footprint of the constant tables ({c.ctype}, {8 if c.ctype == 'double' else 4} bytes per value):
+{size_lines}
+ *     total      {c.footprint:>12,d} bytes  ({P}_FOOTPRINT_BYTES)
+ *
+ * Calling it at 1 kHz: keep an integer tick counter started at the first sample of the manoeuvre and
+ * compute t from it (do not accumulate t += 0.001, which drifts), e.g. in the 1 ms timer interrupt:
+ *
+ *     static unsigned long tick = 0;
+ *     {r} x[{P}_N_STATES], u[{P}_N_INPUTS];
+ *     read_sensors(x);                             (order and units as listed above)
+ *     {p}_step(({r})tick * ({r})0.001, x, u);
+ *     write_actuator(u);
+ *     ++tick;
+ *
+ * The cost per call is constant (O(n m) work, independent of the table length), so the worst case
+ * equals the typical case. The control rate need not equal the table rate: any t is interpolated.
+ * After T the controller keeps stabilising the end state with K(T). Compile with -std=c99 -O2 and
+ * link -lm; with -ffp-contract=off double precision reproduces the design-side arithmetic to rounding
+ * (only the summation order of K e may differ).
+ */
+#ifndef {P}_CONTROLLER_H
+#define {P}_CONTROLLER_H
+
+#include <stddef.h>
+
+#ifdef __cplusplus
+extern "C" {{
+#endif
+
+/** Floating-point type of the tables and of the arithmetic. */
+typedef {c.ctype} {r};
+
+#define {P}_PRECISION_{c.ctype.upper()} 1
+#define {P}_N_ROWS {c.N}
+#define {P}_N_STATES {c.n}
+#define {P}_N_INPUTS {c.m}
+/** First time of the grid (s). */
+#define {P}_T0 ({lit(c.t0)})
+/** Spacing of the grid (s). */
+#define {P}_DT ({lit(c.dt)})
+/** Horizon T, the last time of the grid (s). */
+#define {P}_HORIZON ({lit(c.horizon)})
+#define {P}_FEEDBACK {1 if c.feedback else 0}
+#define {P}_HAS_U_MIN {1 if c.has_min else 0}
+#define {P}_HAS_U_MAX {1 if c.has_max else 0}
+/** Bytes of constant tables in {p}_controller.c. */
+#define {P}_FOOTPRINT_BYTES {c.footprint}
+
+/* Indices into x and u. */
+{idx_states}
+{idx_inputs}
+
+/**
+ * The command u at time t (s) for the measured state x.
+ *
+ * @param t  time since the start of the manoeuvre (s); any value, NaN counts as before the grid
+ * @param x  measured state, {P}_N_STATES values in the order above
+ * @param u  output, {P}_N_INPUTS values (may not alias x)
+ */
+void {p}_step({r} t, const {r} x[{P}_N_STATES], {r} u[{P}_N_INPUTS]);
+
+/** Bytes of constant tables (equals {P}_FOOTPRINT_BYTES; computed with sizeof). */
+size_t {p}_footprint_bytes(void);
+
+#ifdef __cplusplus
+}}
+#endif
+
+#endif /* {P}_CONTROLLER_H */
+"""
+
+
+def _source_text(c: _Context, ctrl: TwoDofController) -> str:
+    p, P, r, ct = c.prefix, c.P, f"{c.prefix}_real", c.ctype
+    fmod = "fmod" if ct == "double" else "fmodf"
+    pi = _literal(np.pi, ct)
+    two_pi = _literal(2.0 * float(np.float32(np.pi)) if ct == "float" else 2.0 * np.pi, ct)
+    zero, one = _literal(0.0, ct), _literal(1.0, ct)
+    parts: list[str] = [
+        f"/* {p}_controller.c -- tables and step function; see {p}_controller.h. Generated by swingup; do not edit. */",
+        f'#include "{p}_controller.h"',
+        "",
+        "#include <math.h>",
+        "#include <stddef.h>",
+        "",
+        f"/* x_ref[k][j]: reference state j at t_k; {c.sizes['x_ref']} bytes. */",
+        _array_2d(f"{p}_x_ref", r, ct, ctrl.x_ref, f"[{P}_N_ROWS][{P}_N_STATES]"),
+        "",
+        f"/* u_ref[k][i]: feed-forward input i at t_k; {c.sizes['u_ref']} bytes. */",
+        _array_2d(f"{p}_u_ref", r, ct, ctrl.u_ref, f"[{P}_N_ROWS][{P}_N_INPUTS]"),
+        "",
+    ]
+    if c.feedback:
+        parts += [
+            f"/* K[k][i][j]: gain from state error j to input i at t_k; {c.sizes['K']} bytes. */",
+            _array_3d(f"{p}_K", r, ct, ctrl.K, f"[{P}_N_ROWS][{P}_N_INPUTS][{P}_N_STATES]"),
+            "",
+        ]
+    if c.has_min:
+        parts += [f"static const {r} {p}_u_min[{P}_N_INPUTS] = {_row(ctrl.u_min, ct)};", ""]  # type: ignore[arg-type]
+    if c.has_max:
+        parts += [f"static const {r} {p}_u_max[{P}_N_INPUTS] = {_row(ctrl.u_max, ct)};", ""]  # type: ignore[arg-type]
+    has_angles = c.feedback and bool(c.angle_mask.any())
+    if has_angles:
+        mask = ", ".join("1" if a else "0" for a in c.angle_mask)
+        parts += [
+            "/* 1 for states whose error is wrapped to (-pi, pi]. */",
+            f"static const unsigned char {p}_angle_mask[{P}_N_STATES] = {{{mask}}};",
+            "",
+            "/* pi - mod(pi - a, 2 pi) with mod in [0, 2 pi) as in Python (C's fmod keeps the sign of its first argument). */",
+            f"static {r} {p}_wrap({r} a)",
+            "{",
+            f"    {r} r = {fmod}({pi} - a, {two_pi});",
+            f"    if (r < {zero}) {{",
+            f"        r += {two_pi};",
+            "    }",
+            f"    return {pi} - r;",
+            "}",
+            "",
+        ]
+    sizeof_terms = " + ".join(
+        f"sizeof({p}_{k})" for k in (["x_ref", "u_ref"] + (["K"] if c.feedback else []) + (["u_min"] if c.has_min else [])
+                                     + (["u_max"] if c.has_max else []) + (["angle_mask"] if has_angles else []))
+    )
+    parts += [f"size_t {p}_footprint_bytes(void)", "{", f"    return {sizeof_terms};", "}", ""]
+
+    def body(interp: bool) -> list[str]:
+        ind = "        "
+        L: list[str] = []
+
+        def tab(name: str, idx: str) -> str:
+            if interp:
+                return f"(v * {p}_{name}[i]{idx} + w * {p}_{name}[i + 1]{idx})"
+            return f"{p}_{name}[i]{idx}"
+
+        if c.feedback:
+            L.append(f"{ind}for (j = 0; j < {P}_N_STATES; ++j) {{")
+            L.append(f"{ind}    e[j] = x[j] - {tab('x_ref', '[j]')};")
+            if has_angles:
+                L.append(f"{ind}    if ({p}_angle_mask[j]) {{")
+                L.append(f"{ind}        e[j] = {p}_wrap(e[j]);")
+                L.append(f"{ind}    }}")
+            L.append(f"{ind}}}")
+        L.append(f"{ind}for (k = 0; k < {P}_N_INPUTS; ++k) {{")
+        if c.feedback:
+            L.append(f"{ind}    {r} acc = {zero};")
+            L.append(f"{ind}    for (j = 0; j < {P}_N_STATES; ++j) {{")
+            L.append(f"{ind}        acc += {tab('K', '[k][j]')} * e[j];")
+            L.append(f"{ind}    }}")
+            L.append(f"{ind}    out[k] = {tab('u_ref', '[k]')} + acc;")
+        else:
+            L.append(f"{ind}    out[k] = {tab('u_ref', '[k]')};")
+        L.append(f"{ind}}}")
+        return L
+
+    decl = ["    size_t i, k;", "    (void)x; /* feed-forward only: the state is not used */"]
+    if c.feedback:
+        decl = ["    size_t i, j, k;", f"    {r} e[{P}_N_STATES];"]
+    parts += [
+        f"void {p}_step({r} t, const {r} x[{P}_N_STATES], {r} u[{P}_N_INPUTS])",
+        "{",
+        f"    const {r} s = (t - {P}_T0) / {P}_DT;",
+        f"    {r} w;",
+        f"    {r} out[{P}_N_INPUTS];",
+        *decl,
+        "",
+        "    /* Row and weight: first row before the grid (and for NaN), last row at and after T. */",
+        f"    if (!(s > {zero})) {{",
+        "        i = 0;",
+        f"        w = {zero};",
+        f"    }} else if (s >= ({r})({P}_N_ROWS - 1)) {{",
+        f"        i = {P}_N_ROWS - 1;",
+        f"        w = {zero};",
+        "    } else {",
+        "        i = (size_t)s;",
+        f"        w = s - ({r})i;",
+        "    }",
+        "",
+        f"    if (w == {zero}) {{",
+        *body(False),
+        "    } else {",
+        f"        const {r} v = {one} - w;",
+        *body(True),
+        "    }",
+        "",
+        f"    for (k = 0; k < {P}_N_INPUTS; ++k) {{",
+    ]
+    if c.has_min:
+        parts += [f"        if (out[k] < {p}_u_min[k]) {{", f"            out[k] = {p}_u_min[k];", "        }"]
+    if c.has_max:
+        parts += [f"        if (out[k] > {p}_u_max[k]) {{", f"            out[k] = {p}_u_max[k];", "        }"]
+    parts += ["        u[k] = out[k];", "    }", "}", ""]
+    return "\n".join(parts)
+
+
+# ---------------------------------------------------------------------------------------------- build
+def _driver_text(module: CModule) -> str:
+    p, r = module.prefix, f"{module.prefix}_real"
+    P = p.upper()
+    return f"""/* Batch driver for {p}_controller (tests and benchmarks). */
+#include "{p}_controller.h"
+
+void {p}_step_many(size_t count, const {r} *t, const {r} *x, {r} *u)
+{{
+    size_t k;
+    for (k = 0; k < count; ++k) {{
+        {p}_step(t[k], x + k * {P}_N_STATES, u + k * {P}_N_INPUTS);
+    }}
+}}
+"""
+
+
+BASE_FLAGS: tuple[str, ...] = ("-O2", "-std=c99", "-ffp-contract=off")
+
+
+def compile_shared(
+    module: CModule,
+    workdir: str | os.PathLike[str],
+    *,
+    extra_flags: Sequence[str] = (),
+    compiler: Sequence[str] | None = None,
+) -> Path:
+    """Compile the module plus a batch driver into a shared library.
+
+    The library exports ``<prefix>_step``, ``<prefix>_footprint_bytes`` and
+    ``<prefix>_step_many(size_t count, const real *t, const real *x, real *u)`` (``x`` and ``u`` row-major,
+    ``count`` rows), compiled with ``-O2 -std=c99 -ffp-contract=off -fPIC -shared ... -lm``.
+
+    Parameters
+    ----------
+    module : CModule
+        The generated module.
+    workdir : path-like
+        Folder for the driver and the library (created if needed).
+    extra_flags : sequence of str
+        More compiler flags (e.g. ``("-Wall", "-Wextra", "-pedantic", "-Werror")``).
+    compiler : sequence of str, optional
+        The compiler command (default :func:`find_c_compiler`).
+
+    Returns
+    -------
+    Path
+        The shared library ``lib<prefix>_controller.so`` (``.dylib`` on macOS, ``.dll`` on Windows).
+
+    Raises
+    ------
+    CCompilerNotFoundError
+        No C compiler was found (set ``$CC`` or install ``cc``/``gcc``/``clang``).
+    CCompilerError
+        The compiler failed (the message holds the command and its output), or did not finish within
+        ``$SWINGUP_COMPILE_TIMEOUT`` seconds (default 120; it is then killed).
+    """
+    cmd0 = list(compiler) if compiler is not None else find_c_compiler()
+    if not cmd0:
+        raise CCompilerNotFoundError("no C compiler found: set $CC or install cc, gcc or clang")
+    work = ensure_dir(workdir)
+    driver = atomic_write_text(work / f"{module.prefix}_driver.c", _driver_text(module))
+    ext = {"darwin": ".dylib", "win32": ".dll"}.get(sys.platform, ".so")
+    lib = work / f"lib{module.prefix}_controller{ext}"
+    cmd = [
+        *cmd0,
+        *BASE_FLAGS,
+        "-fPIC",
+        "-shared",
+        *extra_flags,
+        "-I",
+        str(module.header.parent),
+        "-o",
+        str(lib),
+        str(module.source),
+        str(driver),
+        "-lm",
+    ]
+    limit = compile_timeout()
+    try:
+        proc = run_compiler(cmd, timeout=limit)
+    except subprocess.TimeoutExpired:
+        raise CCompilerError(
+            f"the C compiler {cmd0[0]!r} did not finish within {limit:g} s (raise SWINGUP_COMPILE_TIMEOUT, or set CC to a working compiler)"
+        ) from None
+    except OSError as exc:
+        raise CCompilerNotFoundError(f"could not run the C compiler {cmd0[0]!r}: {exc}") from exc
+    if proc.returncode != 0:
+        raise CCompilerError(f"compilation failed ({shlex.join(cmd)}):\n{proc.stderr.strip()}")
+    return lib
+
+
+class SharedController:
+    """A compiled C controller loaded with :mod:`ctypes`, callable like a ``TwoDofController``.
+
+    Parameters
+    ----------
+    lib_path : path-like
+        The library from :func:`compile_shared`.
+    module : CModule
+        The module it was built from (prefix, sizes, precision).
+    """
+
+    def __init__(self, lib_path: str | os.PathLike[str], module: CModule) -> None:
+        self.module = module
+        self._lib = ctypes.CDLL(str(Path(lib_path).resolve()))
+        self._ctype = ctypes.c_double if module.precision == "double" else ctypes.c_float
+        self._dtype = np.float64 if module.precision == "double" else np.float32
+        ptr = ctypes.POINTER(self._ctype)
+        p = module.prefix
+        self._step = getattr(self._lib, f"{p}_step")
+        self._step.argtypes = [self._ctype, ptr, ptr]
+        self._step.restype = None
+        self._many = getattr(self._lib, f"{p}_step_many")
+        self._many.argtypes = [ctypes.c_size_t, ptr, ptr, ptr]
+        self._many.restype = None
+        fp = getattr(self._lib, f"{p}_footprint_bytes")
+        fp.argtypes = []
+        fp.restype = ctypes.c_size_t
+        self._fp = fp
+
+    @property
+    def footprint_bytes(self) -> int:
+        """Table bytes as computed by the C compiler (``sizeof``)."""
+        return int(self._fp())
+
+    def _ptr(self, a: np.ndarray) -> Any:
+        return a.ctypes.data_as(ctypes.POINTER(self._ctype))
+
+    def __call__(self, t: float, x: np.ndarray) -> np.ndarray:
+        """The command ``u`` (shape (m,)) of the C step function."""
+        xa = np.ascontiguousarray(np.asarray(x, dtype=self._dtype).reshape(-1))
+        if xa.shape != (self.module.n_states,):
+            raise ShapeError(f"x must have shape ({self.module.n_states},), got {np.shape(x)}")
+        u = np.zeros(self.module.n_inputs, dtype=self._dtype)
+        self._step(self._ctype(t), self._ptr(xa), self._ptr(u))
+        return u.astype(float)
+
+    def step_many(self, t: np.ndarray, x: np.ndarray) -> np.ndarray:
+        """Commands for many ``(t, x)`` pairs in one C loop: ``t`` (M,), ``x`` (M, n) -> ``u`` (M, m)."""
+        ta = np.ascontiguousarray(np.asarray(t, dtype=self._dtype).reshape(-1))
+        xa = np.ascontiguousarray(np.asarray(x, dtype=self._dtype))
+        if xa.shape != (ta.size, self.module.n_states):
+            raise ShapeError(f"x must have shape ({ta.size}, {self.module.n_states}), got {xa.shape}")
+        u = np.zeros((ta.size, self.module.n_inputs), dtype=self._dtype)
+        self._many(ctypes.c_size_t(ta.size), self._ptr(ta), self._ptr(xa), self._ptr(u))
+        return u.astype(float)
+
+
+def load_shared(lib_path: str | os.PathLike[str], module: CModule) -> SharedController:
+    """Load a library built by :func:`compile_shared` as a :class:`SharedController`."""
+    return SharedController(lib_path, module)

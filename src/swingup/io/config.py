@@ -1,0 +1,1027 @@
+"""TOML experiment files <-> objects.
+
+An experiment file names a built-in case (``preset``) and overrides parts of it, section by section::
+
+    preset = "paper"          # "paper", "double" or "triple"
+    name = "heavy"            # optional: the output folder out/<name>/ (default: the file's stem)
+
+    [model]                   # the plant
+    g = 9.81
+    links = [{L = 0.3, a = 0.15, m = 0.1}]   # per-link overrides (one entry per link of the preset)
+    # or, for the paper's single pendulum: l = 0.15, b = 0.07
+
+    [problem]                 # the transition
+    T = 2.0
+    track = 0.5               # |x| <= track along the reference
+    u_max = 25.0              # |u| <= u_max
+    n_intervals = 100         # collocation mesh
+    reference = "dense"       # or "paper": 10 ms samples interpolated linearly
+    paper_sample_dt = 0.01
+
+    [lqr]
+    Q = [10, 10, 50, 180]     # the diagonal, or a full matrix [[...], ...]
+    R = 1.0                   # a number (m = 1), the diagonal or a full matrix
+
+    [simulation]
+    dt = 0.001                # grid of the gain tables and of the simulation
+    t_end = 4.0
+
+    [output]
+    dir = "out/heavy"         # relative to the current working directory
+    animation = true
+    formats = ["npz", "csv", "mat"]
+
+Every key is optional; what is not given keeps the preset's value. The rules of the overrides:
+
+* ``[model] links``: entry ``i`` overrides the given keys of the preset's link ``i`` (``L``, ``a``,
+  ``m``, ``J``, ``d``). For a preset link that is a homogeneous rod (``a = L/2``, ``J = m L^2/12``, as
+  in all presets) the keys ``a`` and ``J`` follow a changed ``L`` or ``m`` unless given. ``l`` and
+  ``b`` (the paper's pivot-to-centre length and friction term of eq. 20) apply to the one-link preset
+  only and rebuild its link as the paper does (``L = 2 l``, ``a = l``, ``d = b (4/3) m l^2``).
+* ``[problem] T`` changes the horizon; unless given, ``n_intervals`` scales with it (same mesh
+  density) and ``[simulation] t_end`` keeps the preset's time after the horizon.
+
+Parsing is strict: an unknown section or key raises :class:`~swingup.errors.ConfigError` listing the
+valid ones, and every value is type-checked against the annotation of its dataclass field. The
+parser is generic (:func:`parse_section`): a new section is a frozen dataclass plus one line in
+:data:`SECTIONS` (or a call to :func:`register_section` from another module). Supported field types
+are ``bool``, ``int``, ``float`` (integers are accepted), ``str``, ``Literal[...]``,
+``tuple[X, ...]`` (a TOML array), ``dict[str, X]`` (a TOML table), nested dataclasses (tables),
+unions of these and ``X | None`` (``None`` meaning "not given"). Value checks belong in the
+dataclass's ``__post_init__`` and raise :class:`~swingup.errors.ConfigError`; a message that does not
+start with ``[`` is prefixed with the section and key path by the parser.
+
+:meth:`ExperimentConfig.resolved` fills every value from the case it builds and
+:meth:`ExperimentConfig.to_toml` writes a file that :func:`load_config` reads back to an equal
+configuration, so a run can save the exact configuration that produced it.
+
+Examples
+--------
+>>> from swingup.io.config import load_config
+>>> cfg = load_config('preset = "paper"\\n[problem]\\nT = 2.5\\n[lqr]\\nQ = [10, 10, 50, 180]')
+>>> case = cfg.to_case()
+>>> case.problem.T, case.collocation.n_intervals, case.t_end
+(2.5, 125, 4.5)
+>>> load_config("[problem]\\nhorizon = 2")
+Traceback (most recent call last):
+...
+swingup.errors.ConfigError: unknown key 'horizon' in [problem]; valid keys: T, track, track_end, u_max, n_intervals, reference, paper_sample_dt, x0, xT
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+import os
+import re
+import tomllib
+import types
+import typing
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import TYPE_CHECKING, Any, Literal, Mapping, TypeVar
+
+import numpy as np
+
+from .._util.files import atomic_write_text
+from ..errors import ConfigError, ShapeError, SwingupError, WeightError
+
+if TYPE_CHECKING:  # pragma: no cover
+    from ..pipeline import Case
+
+__all__ = [
+    "ExperimentConfig",
+    "ModelConfig",
+    "LinkConfig",
+    "ProblemConfig",
+    "LQRConfig",
+    "SimulationConfig",
+    "OutputConfig",
+    "TuningConfig",
+    "SECTIONS",
+    "TOP_LEVEL_KEYS",
+    "load_config",
+    "parse_section",
+    "register_section",
+    "section_to_dict",
+]
+
+_S = TypeVar("_S")
+
+
+# ---------------------------------------------------------------------------------------------- checks
+def _require(cond: bool, message: str) -> None:
+    if not cond:
+        raise ConfigError(message)
+
+
+def _positive(value: float | int | None, label: str) -> None:
+    if value is not None:
+        _require(math.isfinite(value) and value > 0, f"{label} must be a positive number, got {value}")
+
+
+# ---------------------------------------------------------------------------------------------- sections
+@dataclass(frozen=True)
+class LinkConfig:
+    """Overrides of one link of a cart pendulum (any subset of ``L, a, m, J, d``; SI units)."""
+
+    L: float | None = None
+    a: float | None = None
+    m: float | None = None
+    J: float | None = None
+    d: float | None = None
+
+    def __post_init__(self) -> None:
+        _positive(self.L, "L")
+        _positive(self.m, "m")
+        for k in ("a", "J", "d"):
+            v = getattr(self, k)
+            if v is not None:
+                _require(math.isfinite(v) and v >= 0, f"{k} must be >= 0, got {v}")
+
+
+@dataclass(frozen=True)
+class ModelConfig:
+    """``[model]``: gravity and per-link parameters of the preset's plant.
+
+    Parameters
+    ----------
+    g : float, optional
+        Gravitational acceleration (m/s^2).
+    links : tuple of LinkConfig, optional
+        One entry per link of the preset (from the cart upward), each overriding the keys it gives.
+    l, b : float, optional
+        The paper's single pendulum: pivot-to-centre length (m) and friction term (1/s) of eq. (20).
+    """
+
+    g: float | None = None
+    links: tuple[LinkConfig, ...] | None = None
+    l: float | None = None
+    b: float | None = None
+
+    def __post_init__(self) -> None:
+        _positive(self.g, "[model] g")
+        _positive(self.l, "[model] l")
+        if self.b is not None:
+            _require(math.isfinite(self.b) and self.b >= 0, f"[model] b must be >= 0, got {self.b}")
+        if self.links is not None and (self.l is not None or self.b is not None):
+            raise ConfigError("[model] give either links = [...] or the paper's l and b, not both")
+        if self.links is not None:
+            _require(len(self.links) >= 1, "[model] links must list at least one link")
+
+
+@dataclass(frozen=True)
+class ProblemConfig:
+    """``[problem]``: the transition problem.
+
+    Parameters
+    ----------
+    T : float, optional
+        Horizon (s).
+    track : float, optional
+        Bound on the cart position along the reference, ``|x| <= track`` (m).
+    track_end : float, optional
+        Where the physical track ends, ``|x| = track_end`` (m; default ``track + 0.02``): a run whose
+        cart passes it fails, in every simulation (design model, apparatus, tuning). Plan with a
+        reserve by giving a ``track`` below it.
+    u_max : float, optional
+        Bound on the input, ``|u| <= u_max``.
+    n_intervals : int, optional
+        Collocation mesh intervals (default: the preset's density times ``T``).
+    reference : {"dense", "paper"}, optional
+        What the controller tracks: the collocation interpolant, or the paper's 10 ms samples
+        interpolated linearly.
+    paper_sample_dt : float, optional
+        Sample spacing of the ``paper`` reference (s).
+    x0, xT : tuple of float, optional
+        Start and end states (default: the preset's, hanging to upright at rest).
+    """
+
+    T: float | None = None
+    track: float | None = None
+    track_end: float | None = None
+    u_max: float | None = None
+    n_intervals: int | None = None
+    reference: Literal["dense", "paper"] | None = None
+    paper_sample_dt: float | None = None
+    x0: tuple[float, ...] | None = None
+    xT: tuple[float, ...] | None = None
+
+    def __post_init__(self) -> None:
+        for k in ("T", "track", "track_end", "u_max", "paper_sample_dt"):
+            _positive(getattr(self, k), f"[problem] {k}")
+        if self.track is not None and self.track_end is not None:
+            _require(
+                self.track_end >= self.track,
+                f"[problem] track_end = {self.track_end:g} m is inside the planned track = {self.track:g} m; "
+                "the physical track must be at least as long as the planning bound",
+            )
+        if self.n_intervals is not None:
+            _require(self.n_intervals >= 2, f"[problem] n_intervals must be at least 2, got {self.n_intervals}")
+
+
+@dataclass(frozen=True)
+class LQRConfig:
+    """``[lqr]``: the weights.
+
+    Parameters
+    ----------
+    Q : list of float or list of lists, optional
+        The diagonal of ``Q`` (one entry per state) or the full ``n x n`` matrix.
+    R : float, list of float or list of lists, optional
+        A number (one input), the diagonal or the full ``m x m`` matrix.
+    """
+
+    Q: tuple[float, ...] | tuple[tuple[float, ...], ...] | None = None
+    R: float | tuple[float, ...] | tuple[tuple[float, ...], ...] | None = None
+
+
+@dataclass(frozen=True)
+class SimulationConfig:
+    """``[simulation]``: the step (also the grid of the gain tables) and the run length (s)."""
+
+    dt: float | None = None
+    t_end: float | None = None
+
+    def __post_init__(self) -> None:
+        _positive(self.dt, "[simulation] dt")
+        _positive(self.t_end, "[simulation] t_end")
+
+
+@dataclass(frozen=True)
+class OutputConfig:
+    """``[output]``: where and what to write.
+
+    Parameters
+    ----------
+    dir : str, optional
+        Output folder, relative to the current working directory (default ``out/<name>``).
+    animation : bool
+        Write the animated GIF of the closed loop.
+    formats : tuple of str
+        Design-table formats (see :data:`swingup.io.tables.FORMATS`).
+    """
+
+    dir: str | None = None
+    animation: bool = True
+    formats: tuple[str, ...] = ("npz", "csv", "mat")
+
+    def __post_init__(self) -> None:
+        from .tables import FORMATS
+
+        if self.dir is not None:
+            _require(self.dir.strip() != "", "[output] dir must not be empty")
+        bad = [f for f in self.formats if f not in FORMATS]
+        _require(not bad, f"[output] formats: unknown {bad}; valid formats: {', '.join(FORMATS)}")
+
+
+@dataclass(frozen=True)
+class TuningConfig:
+    """``[tuning]``: the weight search of ``swingup tune`` (see :mod:`swingup.tuning`).
+
+    Parameters
+    ----------
+    variants : tuple of str
+        Rows of Table 1 to search: ``"all"`` and/or ``"fixed-R"``.
+    free : tuple of str, optional
+        Instead of the variants: the names of the free weights (``q11``, ..., ``R``).
+    method : {"multistart", "de"}
+        Multi-start Nelder-Mead (in the spirit of GlobalSearch) or differential evolution.
+    seed : int
+    lower, upper : float
+        Bounds as factors of the initial weights.
+    maxiter, popsize : int
+        Differential evolution: generations and population per free weight.
+    n_trial, n_local, local_maxfev : int
+        Multi-start: Sobol trial points, local searches, evaluations per local search.
+    require_success : bool
+        A candidate that does not swing up counts as failed (penalty).
+    reference : {"dense", "paper"}, optional
+        The reference tuned on (default ``"paper"``: 10 ms samples, as the paper); ``None`` keeps
+        ``[problem] reference``.
+    energy_weight : float, optional
+        ``w`` of the energy term (default: the case's, 1e-4).
+    feedback_only : bool
+        Energy of the feedback part ``u - u_ref`` (default) or of the total command.
+    scenarios : {"nominal", "robust", "rig"}
+        A named scenario set; ``offset`` and ``mismatch`` add one scenario each.
+    offset : dict, optional
+        Initial-state offset by state name (an extra scenario).
+    mismatch : dict, optional
+        Plant parameter factors by parameter name (an extra scenario).
+    workers : int, optional
+        Local worker processes (default: the CPUs available).
+    scheduler : str, optional
+        Address of a Dask scheduler to run the evaluations on.
+    """
+
+    variants: tuple[str, ...] = ("all", "fixed-R")
+    free: tuple[str, ...] | None = None
+    method: Literal["multistart", "de"] = "multistart"
+    seed: int = 0
+    lower: float = 0.01
+    upper: float = 10.0
+    maxiter: int = 30
+    popsize: int = 10
+    n_trial: int = 256
+    n_local: int = 4
+    local_maxfev: int = 300
+    require_success: bool = True
+    reference: Literal["dense", "paper"] | None = "paper"
+    energy_weight: float | None = None
+    feedback_only: bool = True
+    scenarios: Literal["nominal", "robust", "rig"] = "nominal"
+    offset: dict[str, float] | None = None
+    mismatch: dict[str, float] | None = None
+    workers: int | None = None
+    scheduler: str | None = None
+
+    def __post_init__(self) -> None:
+        bad = [v for v in self.variants if v not in ("all", "fixed-R")]
+        _require(bool(self.variants) and not bad, f"[tuning] variants: unknown {bad}; valid: all, fixed-R")
+        _require(0 < self.lower < self.upper, f"[tuning] need 0 < lower < upper, got {self.lower}, {self.upper}")
+        _require(self.maxiter >= 1 and self.popsize >= 2, "[tuning] maxiter must be >= 1 and popsize >= 2")
+        _require(self.n_trial >= 2 and self.n_local >= 1 and self.local_maxfev >= 1, "[tuning] need n_trial >= 2, n_local >= 1, local_maxfev >= 1")
+        _require(self.energy_weight is None or self.energy_weight >= 0, "[tuning] energy_weight must be >= 0")
+        _require(self.workers is None or self.workers >= 1, "[tuning] workers must be at least 1")
+
+
+SECTIONS: dict[str, type] = {
+    "model": ModelConfig,
+    "problem": ProblemConfig,
+    "lqr": LQRConfig,
+    "simulation": SimulationConfig,
+    "output": OutputConfig,
+    "tuning": TuningConfig,
+}
+"""Section name -> frozen dataclass. Add a section with one line here (or :func:`register_section`)."""
+
+TOP_LEVEL_KEYS: tuple[str, ...] = ("preset", "name")
+"""Keys allowed outside any section."""
+
+
+def register_section(name: str, cls: type | None = None) -> Any:
+    """Register a section ``[name]`` parsed into the frozen dataclass ``cls``.
+
+    Usable as a call, ``register_section("tuning", TuningConfig)``, or as a class decorator,
+    ``@register_section("tuning")``. Registering the same class again is a no-op.
+
+    Raises
+    ------
+    ConfigError
+        If ``name`` is not a bare TOML key, clashes with a top-level key or another section, or
+        ``cls`` is not a dataclass.
+    """
+
+    def add(c: type) -> type:
+        if not re.fullmatch(r"[A-Za-z_][A-Za-z0-9_]*", name) or name in TOP_LEVEL_KEYS:
+            raise ConfigError(f"cannot register a section named {name!r}")
+        if not dataclasses.is_dataclass(c):
+            raise ConfigError(f"section [{name}] needs a dataclass, got {c!r}")
+        if name in SECTIONS and SECTIONS[name] is not c:
+            raise ConfigError(f"section [{name}] is already registered to {SECTIONS[name].__name__}")
+        SECTIONS[name] = c
+        return c
+
+    return add if cls is None else add(cls)
+
+
+# ---------------------------------------------------------------------------------------------- parsing
+_NONE = type(None)
+
+
+def _is_union(tp: Any) -> bool:
+    return typing.get_origin(tp) in (typing.Union, types.UnionType)
+
+
+def _describe(tp: Any) -> str:
+    """A human description of a field type (used in error messages)."""
+    if _is_union(tp):
+        return " or ".join(_describe(a) for a in typing.get_args(tp) if a is not _NONE)
+    origin, args = typing.get_origin(tp), typing.get_args(tp)
+    if origin is Literal:
+        return "one of " + ", ".join(repr(a) for a in args)
+    if origin is tuple:
+        return f"a list of {_plural(args[0])}"
+    if origin is dict:
+        return f"a table of {_plural(args[1])}"
+    if dataclasses.is_dataclass(tp):
+        return f"a table with keys {', '.join(f.name for f in dataclasses.fields(tp) if f.init)}"
+    return {bool: "true or false", int: "an integer", float: "a number", str: "a string"}.get(tp, str(tp))
+
+
+def _plural(tp: Any) -> str:
+    simple = {bool: "booleans", int: "integers", float: "numbers", str: "strings"}
+    if tp in simple:
+        return simple[tp]
+    if typing.get_origin(tp) is tuple:
+        return f"lists of {_plural(typing.get_args(tp)[0])}"
+    if dataclasses.is_dataclass(tp):
+        return f"tables ({', '.join(f.name for f in dataclasses.fields(tp) if f.init)})"
+    return _describe(tp)
+
+
+def _shown(value: Any) -> str:
+    """A value as it is spelt in TOML (for error messages)."""
+    try:
+        return _toml_value(_plain(value)).replace("\n", " ")
+    except ConfigError:
+        return repr(value)
+
+
+def _coerce(value: Any, tp: Any, label: str) -> Any:
+    """Check ``value`` (from TOML) against the annotation ``tp``; return it converted (lists -> tuples)."""
+    if tp is Any:
+        return value
+    if _is_union(tp):
+        alts = [a for a in typing.get_args(tp) if a is not _NONE]
+        if value is None and len(alts) < len(typing.get_args(tp)):
+            return None
+        first: ConfigError | None = None
+        for alt in alts:
+            try:
+                return _coerce(value, alt, label)
+            except ConfigError as exc:
+                # a nested table with a bad key: report that, not the union
+                if first is None or dataclasses.is_dataclass(alt) and isinstance(value, Mapping):
+                    first = exc
+        if len(alts) == 1 and first is not None:
+            raise first
+        raise ConfigError(f"{label} must be {_describe(tp)}, got {_shown(value)}")
+    origin, args = typing.get_origin(tp), typing.get_args(tp)
+    if origin is Literal:
+        for a in args:
+            if type(value) is type(a) and value == a:
+                return value
+        raise ConfigError(f"{label} must be {_describe(tp)}, got {_shown(value)}")
+    if origin is tuple:
+        if not isinstance(value, (list, tuple)):
+            raise ConfigError(f"{label} must be {_describe(tp)}, got {_shown(value)}")
+        if len(args) == 2 and args[1] is Ellipsis:
+            return tuple(_coerce(v, args[0], f"{label}[{i}]") for i, v in enumerate(value))
+        if len(value) != len(args):
+            raise ConfigError(f"{label} must be a list of {len(args)} entries, got {_shown(value)}")
+        return tuple(_coerce(v, a, f"{label}[{i}]") for i, (v, a) in enumerate(zip(value, args)))
+    if origin is dict:
+        if not isinstance(value, Mapping):
+            raise ConfigError(f"{label} must be {_describe(tp)}, got {_shown(value)}")
+        return {str(k): _coerce(v, args[1], f"{label}.{k}") for k, v in value.items()}
+    if dataclasses.is_dataclass(tp):
+        return _parse_table(tp, value, label)
+    if tp is bool:
+        if isinstance(value, bool):
+            return value
+    elif tp is int:
+        if isinstance(value, int) and not isinstance(value, bool):
+            return value
+    elif tp is float:
+        if isinstance(value, (int, float)) and not isinstance(value, bool):
+            return float(value)
+    elif tp is str:
+        if isinstance(value, str):
+            return value
+    else:  # pragma: no cover - a section author used an unsupported annotation
+        raise ConfigError(f"{label}: unsupported field type {tp!r} in the section's dataclass")
+    raise ConfigError(f"{label} must be {_describe(tp)}, got {_shown(value)}")
+
+
+def _parse_table(cls: type[_S], table: Any, label: str) -> _S:
+    if not isinstance(table, Mapping):
+        raise ConfigError(f"{label} must be a table ({_describe(cls)}), got {_shown(table)}")
+    init_fields = [f for f in dataclasses.fields(cls) if f.init]  # type: ignore[arg-type]
+    names = [f.name for f in init_fields]
+    unknown = [k for k in table if k not in names]
+    if unknown:
+        keys = ", ".join(repr(k) for k in unknown)
+        plural = "s" if len(unknown) > 1 else ""
+        raise ConfigError(f"unknown key{plural} {keys} in {label}; valid keys: {', '.join(names)}")
+    hints = typing.get_type_hints(cls)
+    sep = " " if " " not in label else "."
+    kwargs = {k: _coerce(v, hints[k], f"{label}{sep}{k}") for k, v in table.items()}
+    try:
+        return cls(**kwargs)
+    except ConfigError as exc:
+        if str(exc).startswith("["):
+            raise
+        raise ConfigError(f"{label}{sep}{exc}") from exc
+    except (SwingupError, TypeError, ValueError) as exc:
+        raise ConfigError(f"{label}: {exc}") from exc
+
+
+def parse_section(cls: type[_S], table: Mapping[str, Any], section: str) -> _S:
+    """Parse the TOML table of ``[section]`` into the dataclass ``cls``.
+
+    Every key must be an init field of ``cls``; each value is checked against the field's type
+    annotation (see the module notes for the supported types) and lists become tuples.
+
+    Raises
+    ------
+    ConfigError
+        For an unknown key (the message lists the valid keys), a value of the wrong type (it says
+        which type is expected) or a value that the dataclass's ``__post_init__`` rejects.
+
+    Examples
+    --------
+    >>> from swingup.io.config import SimulationConfig, parse_section
+    >>> parse_section(SimulationConfig, {"dt": 0.002}, "simulation")
+    SimulationConfig(dt=0.002, t_end=None)
+    """
+    return _parse_table(cls, table, f"[{section}]")
+
+
+def section_to_dict(obj: Any) -> dict[str, Any]:
+    """A section dataclass as a plain dict for TOML/JSON (fields that are ``None`` are left out)."""
+    out: dict[str, Any] = {}
+    for f in dataclasses.fields(obj):
+        if not f.init:
+            continue
+        v = _plain(getattr(obj, f.name))
+        if v is not None:
+            out[f.name] = v
+    return out
+
+
+def _plain(v: Any) -> Any:
+    if dataclasses.is_dataclass(v) and not isinstance(v, type):
+        return section_to_dict(v)
+    if isinstance(v, (list, tuple)):
+        return [_plain(e) for e in v]
+    if isinstance(v, Mapping):
+        return {str(k): _plain(e) for k, e in v.items()}
+    if isinstance(v, np.generic):
+        return v.item()
+    return v
+
+
+# ---------------------------------------------------------------------------------------------- TOML out
+_BARE_KEY = re.compile(r"^[A-Za-z0-9_-]+$")
+
+
+def _toml_key(k: str) -> str:
+    return k if _BARE_KEY.match(k) else json.dumps(k, ensure_ascii=False)
+
+
+def _toml_value(v: Any, indent: str = "") -> str:
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, int):
+        return str(v)
+    if isinstance(v, float):
+        if math.isnan(v):
+            return "nan"
+        if math.isinf(v):
+            return "inf" if v > 0 else "-inf"
+        return repr(v)
+    if isinstance(v, str):
+        return json.dumps(v, ensure_ascii=False)
+    if isinstance(v, Mapping):
+        return "{" + ", ".join(f"{_toml_key(k)} = {_toml_value(e)}" for k, e in v.items()) + "}"
+    if isinstance(v, (list, tuple)):
+        if any(isinstance(e, (list, tuple, Mapping)) for e in v):
+            inner = indent + "    "
+            return "[\n" + "".join(f"{inner}{_toml_value(e, inner)},\n" for e in v) + indent + "]"
+        return "[" + ", ".join(_toml_value(e) for e in v) + "]"
+    raise ConfigError(f"cannot write {v!r} ({type(v).__name__}) to TOML")
+
+
+# ---------------------------------------------------------------------------------------------- config
+@dataclass(frozen=True)
+class ExperimentConfig:
+    """A parsed experiment file: the preset and one dataclass per section.
+
+    Parameters
+    ----------
+    preset : str
+        A built-in case of :data:`swingup.pipeline.CASES` (``paper``, ``double``, ``triple``).
+    name : str, optional
+        Case name, used for the output folder ``out/<name>/``.
+    sections : mapping of str to dataclass
+        Section name -> parsed section; missing sections are filled with their defaults.
+    source : str, optional
+        The file the configuration was read from (not part of equality).
+
+    Sections are attributes: ``cfg.model``, ``cfg.problem``, ``cfg.lqr``, ``cfg.simulation``,
+    ``cfg.output`` and any registered section (``cfg.tuning``, ...).
+    """
+
+    preset: str = "paper"
+    name: str | None = None
+    sections: Mapping[str, Any] = field(default_factory=dict)
+    source: str | None = field(default=None, compare=False)
+
+    def __post_init__(self) -> None:
+        from ..pipeline import CASES
+
+        if not isinstance(self.preset, str) or self.preset not in CASES:
+            raise ConfigError(f"unknown preset {self.preset!r}; valid presets: {', '.join(CASES)}")
+        if self.name is not None:
+            _require(
+                isinstance(self.name, str) and re.fullmatch(r"[A-Za-z0-9_.+-]+", self.name) is not None,
+                f"name must be a non-empty string of letters, digits, '_', '-', '.', '+', got {self.name!r}",
+            )
+        given = dict(self.sections)
+        unknown = [k for k in given if k not in SECTIONS]
+        if unknown:
+            raise ConfigError(f"unknown section [{unknown[0]}]; valid sections: {', '.join(SECTIONS)}")
+        full: dict[str, Any] = {}
+        for key, cls in SECTIONS.items():
+            obj = given.get(key)
+            if obj is None:
+                obj = cls()
+            elif isinstance(obj, Mapping):
+                obj = parse_section(cls, obj, key)
+            elif not isinstance(obj, cls):
+                raise ConfigError(f"section [{key}] must be a {cls.__name__}, got {type(obj).__name__}")
+            full[key] = obj
+        object.__setattr__(self, "sections", types.MappingProxyType(full))
+
+    def __getattr__(self, name: str) -> Any:
+        sections = self.__dict__.get("sections")
+        if sections is not None and name in sections:
+            return sections[name]
+        raise AttributeError(f"{type(self).__name__!s} has no attribute or section {name!r}")
+
+    # typed access to the built-in sections
+    @property
+    def model(self) -> ModelConfig:
+        """``[model]``."""
+        return self.sections["model"]
+
+    @property
+    def problem(self) -> ProblemConfig:
+        """``[problem]``."""
+        return self.sections["problem"]
+
+    @property
+    def lqr(self) -> LQRConfig:
+        """``[lqr]``."""
+        return self.sections["lqr"]
+
+    @property
+    def simulation(self) -> SimulationConfig:
+        """``[simulation]``."""
+        return self.sections["simulation"]
+
+    @property
+    def output(self) -> OutputConfig:
+        """``[output]``."""
+        return self.sections["output"]
+
+    @property
+    def case_name(self) -> str:
+        """``name``, else the stem of the source file, else the preset."""
+        if self.name is not None:
+            return self.name
+        if self.source is not None:
+            return Path(self.source).stem
+        return self.preset
+
+    # ------------------------------------------------------------------ construction
+    @classmethod
+    def from_dict(cls, data: Mapping[str, Any], *, source: str | None = None) -> "ExperimentConfig":
+        """Parse a decoded TOML document (top-level keys and section tables)."""
+        if not isinstance(data, Mapping):
+            raise ConfigError(f"a configuration must be a table, got {type(data).__name__}")
+        top: dict[str, Any] = {}
+        sections: dict[str, Any] = {}
+        for key, value in data.items():
+            if key in TOP_LEVEL_KEYS:
+                top[key] = _coerce(value, str, key)
+            elif key in SECTIONS:
+                if not isinstance(value, Mapping):
+                    raise ConfigError(f"{key} must be a section [{key}], got {_shown(value)}")
+                sections[key] = parse_section(SECTIONS[key], value, key)
+            elif isinstance(value, Mapping):
+                raise ConfigError(f"unknown section [{key}]; valid sections: {', '.join(SECTIONS)}")
+            else:
+                raise ConfigError(
+                    f"unknown top-level key {key!r}; valid top-level keys: {', '.join(TOP_LEVEL_KEYS)}; "
+                    f"sections: {', '.join(SECTIONS)}"
+                )
+        return cls(preset=top.get("preset", "paper"), name=top.get("name"), sections=sections, source=source)
+
+    def with_values(self, section: str, **changes: Any) -> "ExperimentConfig":
+        """A copy with some keys of one section changed (values are type-checked like the file's).
+
+        Examples
+        --------
+        >>> from swingup.io.config import ExperimentConfig
+        >>> ExperimentConfig().with_values("problem", reference="paper").problem.reference
+        'paper'
+        """
+        if section not in SECTIONS:
+            raise ConfigError(f"unknown section [{section}]; valid sections: {', '.join(SECTIONS)}")
+        table = section_to_dict(self.sections[section])
+        table.update({k: _plain(v) for k, v in changes.items()})
+        table = {k: v for k, v in table.items() if v is not None}
+        new = parse_section(SECTIONS[section], table, section)
+        return dataclasses.replace(self, sections={**self.sections, section: new})
+
+    # ------------------------------------------------------------------ output
+    def to_dict(self) -> dict[str, Any]:
+        """The configuration as plain data (``None`` values and empty sections left out)."""
+        out: dict[str, Any] = {"preset": self.preset}
+        if self.name is not None:
+            out["name"] = self.name
+        for key, obj in self.sections.items():
+            table = section_to_dict(obj)
+            if table:
+                out[key] = table
+        return out
+
+    def to_toml(self, *, comment: str | None = None) -> str:
+        """The configuration as a TOML document that :func:`load_config` reads back equal."""
+        lines: list[str] = []
+        if comment:
+            lines += [f"# {c}" if c else "#" for c in comment.splitlines()]
+        data = self.to_dict()
+        for key in TOP_LEVEL_KEYS:
+            if key in data:
+                lines.append(f"{key} = {_toml_value(data[key])}")
+        for key in SECTIONS:
+            if key not in data:
+                continue
+            lines += ["", f"[{key}]"]
+            lines += [f"{_toml_key(k)} = {_toml_value(v)}" for k, v in data[key].items()]
+        return "\n".join(lines) + "\n"
+
+    def write_toml(self, path: str | os.PathLike[str], *, comment: str | None = None) -> Path:
+        """Write :meth:`to_toml` to ``path`` (atomically: a temporary file in its folder, renamed); returns the path."""
+        return atomic_write_text(path, self.to_toml(comment=comment))
+
+    # ------------------------------------------------------------------ case
+    def to_case(self) -> "Case":
+        """Build the :class:`~swingup.pipeline.Case`: the preset's case with this file's overrides.
+
+        Raises
+        ------
+        ConfigError
+            For overrides that do not fit the preset (number of links, size of ``Q``, a step that
+            does not divide the horizon, ...).
+        """
+        from ..pipeline import get_case
+
+        base = get_case(self.preset)
+        system = _build_system(base.system, self.model, self.preset)
+        pc = self.problem
+        prob0 = base.problem
+        T0 = prob0.T
+        T = pc.T if pc.T is not None else T0
+        changes: dict[str, Any] = {"system": system, "T": T}
+        if pc.u_max is not None:
+            m = system.n_inputs
+            changes["u_bounds"] = (-pc.u_max * np.ones(m), pc.u_max * np.ones(m))
+        if pc.track is not None:
+            if "x" not in system.state_names:
+                raise ConfigError(f"[problem] track bounds the state 'x', which preset {self.preset!r} does not have")
+            changes["state_bounds"] = {**prob0.state_bounds, "x": (-pc.track, pc.track)}
+        n = system.n_states
+        for key in ("x0", "xT"):
+            v = getattr(pc, key)
+            if v is not None:
+                if len(v) != n:
+                    raise ConfigError(
+                        f"[problem] {key} needs {n} entries ({', '.join(system.state_names)}), got {len(v)}"
+                    )
+                changes[key] = np.asarray(v, dtype=float)
+        try:
+            problem = prob0.replace(**changes)
+        except SwingupError as exc:
+            raise ConfigError(f"[problem] {exc}") from exc
+
+        coll = base.collocation
+        if pc.n_intervals is not None:
+            coll = dataclasses.replace(coll, n_intervals=pc.n_intervals, mesh=None)
+        elif T != T0 and coll.mesh is None:
+            coll = dataclasses.replace(coll, n_intervals=max(2, int(round(coll.n_intervals * T / T0))))
+
+        sc = self.simulation
+        dt = sc.dt if sc.dt is not None else base.dt
+        t_end = sc.t_end if sc.t_end is not None else base.t_end - T0 + T
+        _check_divides(T, dt, "[problem] T", "[simulation] dt")
+        _check_divides(t_end, dt, "[simulation] t_end", "[simulation] dt")
+        if t_end < T:
+            raise ConfigError(f"[simulation] t_end = {t_end:g} s is shorter than the horizon T = {T:g} s; raise it")
+        reference = pc.reference if pc.reference is not None else base.reference
+        sample_dt = pc.paper_sample_dt if pc.paper_sample_dt is not None else base.paper_sample_dt
+        if reference == "paper":
+            _check_divides(T, sample_dt, "[problem] T", "[problem] paper_sample_dt")
+        margin = base.track_margin
+        if pc.track_end is not None:
+            xb = problem.state_bounds.get("x")
+            if xb is None:
+                raise ConfigError("[problem] track_end needs a track (a bound on 'x'), which this case does not have")
+            margin = pc.track_end - float(min(-xb[0], xb[1]))
+            _require(margin >= 0, f"[problem] track_end = {pc.track_end:g} m is inside the planned track {float(xb[1]):g} m")
+
+        Q, R = base.Q, base.R
+        if self.lqr.Q is not None:
+            Q = _weight(self.lqr.Q, n, "Q", system.state_names)
+        elif n != base.Q.shape[0]:  # pragma: no cover - the number of states follows the preset
+            raise ConfigError(f"[lqr] give Q for the {n} states {', '.join(system.state_names)}")
+        if self.lqr.R is not None:
+            R = _weight(self.lqr.R, system.n_inputs, "R", system.input_names)
+        from .._util.checks import check_weights
+
+        try:
+            check_weights(Q, R, n, system.n_inputs)
+        except (ShapeError, WeightError) as exc:
+            raise ConfigError(f"[lqr] {exc}") from exc
+        try:
+            return base.replace(
+                name=self.case_name,
+                problem=problem,
+                Q=Q,
+                R=R,
+                reference=reference,
+                paper_sample_dt=sample_dt,
+                dt=dt,
+                t_end=t_end,
+                collocation=coll,
+                track_margin=margin,
+            )
+        except ConfigError:
+            raise
+        except SwingupError as exc:
+            raise ConfigError(str(exc)) from exc
+
+    def resolved(self, case: "Case | None" = None) -> "ExperimentConfig":
+        """This configuration with every value filled in from the case it builds.
+
+        Writing the result with :meth:`to_toml` records exactly what a run used; loading that file
+        builds the same case again. Sections other than the built-in five are kept as they are.
+        """
+        c = self.to_case() if case is None else case
+        system = c.system
+        model = self.model
+        if system.info.get("family") == "cart_pendulum":
+            from ..models import links_from_params
+
+            g, links = links_from_params(system.params)
+            model = ModelConfig(
+                g=g, links=tuple(LinkConfig(L=ln.L, a=ln.a, m=ln.m, J=ln.J, d=ln.d) for ln in links)
+            )
+        prob = c.problem
+        xb = prob.state_bounds.get("x")
+        problem = ProblemConfig(
+            T=prob.T,
+            track=None if xb is None else float(min(-xb[0], xb[1])),
+            track_end=c.track,
+            u_max=None if prob.u_bounds is None else float(np.min(np.abs(np.concatenate(prob.u_bounds)))),
+            n_intervals=int(c.collocation.n_intervals) if c.collocation.mesh is None else None,
+            reference=c.reference,  # type: ignore[arg-type]
+            paper_sample_dt=float(c.paper_sample_dt),
+            x0=tuple(float(v) for v in prob.x0),
+            xT=tuple(float(v) for v in prob.xT),
+        )
+        lqr = LQRConfig(Q=_weight_out(c.Q), R=_weight_out(c.R))
+        sim = SimulationConfig(dt=float(c.dt), t_end=float(c.t_end))
+        sections = {**self.sections, "model": model, "problem": problem, "lqr": lqr, "simulation": sim}
+        return ExperimentConfig(preset=self.preset, name=c.name, sections=sections, source=self.source)
+
+
+def _check_divides(T: float, dt: float, what: str, step: str) -> None:
+    k = T / dt
+    if abs(k - round(k)) > 1e-9 * max(1.0, k) or round(k) < 1:
+        raise ConfigError(f"{what} = {T:g} s is not a whole number of {step} = {dt:g} s steps; pick values that divide")
+
+
+def _weight(value: Any, size: int, name: str, names: tuple[str, ...]) -> np.ndarray:
+    arr = np.asarray(value, dtype=float)
+    if arr.ndim == 0:
+        arr = arr.reshape(1)
+    if arr.ndim == 1:
+        if arr.shape != (size,):
+            raise ConfigError(
+                f"[lqr] {name} as a list is the diagonal and needs {size} entries ({', '.join(names)}), got {arr.size}"
+            )
+        return np.diag(arr)
+    if arr.shape != (size, size):
+        raise ConfigError(f"[lqr] {name} as a matrix must be {size} x {size} ({', '.join(names)}), got {arr.shape}")
+    return arr
+
+
+def _weight_out(M: np.ndarray) -> tuple[float, ...] | tuple[tuple[float, ...], ...]:
+    M = np.asarray(M, dtype=float)
+    if np.array_equal(M, np.diag(np.diag(M))):
+        return tuple(float(v) for v in np.diag(M))
+    return tuple(tuple(float(v) for v in row) for row in M)
+
+
+def _is_rod(L: float, a: float, m: float, J: float) -> bool:
+    return math.isclose(a, L / 2.0, rel_tol=1e-12) and math.isclose(J, m * L**2 / 12.0, rel_tol=1e-12)
+
+
+def _build_system(system0: Any, model: ModelConfig, preset: str) -> Any:
+    """The preset's plant with the ``[model]`` overrides (same symbolic model, new parameter values)."""
+    if model == ModelConfig():
+        return system0
+    if system0.info.get("family") != "cart_pendulum":  # pragma: no cover - all presets are cart pendulums
+        raise ConfigError(f"[model] overrides need a cart-pendulum preset; {preset!r} is not one")
+    from ..models import Link, links_from_params
+
+    g0, links0 = links_from_params(system0.params)
+    n = len(links0)
+    g = model.g if model.g is not None else g0
+    links = list(links0)
+    if model.l is not None or model.b is not None:
+        if n != 1:
+            raise ConfigError(
+                f"[model] l and b describe the paper's single pendulum; preset {preset!r} has {n} links: "
+                "give links = [{L = .., a = .., m = .., J = .., d = ..}, ...] instead"
+            )
+        ln = links0[0]
+        l = model.l if model.l is not None else ln.a
+        b = model.b if model.b is not None else (ln.d / ((4.0 / 3.0) * ln.m * ln.a**2) if ln.a > 0 else 0.0)
+        L = 2.0 * l
+        links = [Link(L=L, a=l, m=ln.m, J=ln.m * L**2 / 12.0, d=b * (4.0 / 3.0) * ln.m * l**2)]
+    elif model.links is not None:
+        if len(model.links) != n:
+            raise ConfigError(
+                f"[model] links lists {len(model.links)} links, preset {preset!r} has {n}; "
+                "give one entry per link (or choose the preset with that many links: paper, double, triple)"
+            )
+        links = []
+        for i, (ln, ov) in enumerate(zip(links0, model.links)):
+            L = ov.L if ov.L is not None else ln.L
+            m = ov.m if ov.m is not None else ln.m
+            rod = _is_rod(ln.L, ln.a, ln.m, ln.J)
+            a = ov.a if ov.a is not None else (L / 2.0 if rod else ln.a)
+            J = ov.J if ov.J is not None else (m * L**2 / 12.0 if rod else ln.J)
+            d = ov.d if ov.d is not None else ln.d
+            try:
+                links.append(Link(L=L, a=a, m=m, J=J, d=d))
+            except SwingupError as exc:
+                raise ConfigError(f"[model] links[{i}]: {exc}") from exc
+    values = {"g": g}
+    for i, ln in enumerate(links):
+        for k in ("L", "a", "m", "J", "d"):
+            values[f"{k}{i + 1}"] = float(getattr(ln, k))
+    return system0.with_params(**values)
+
+
+def _is_file(text: str) -> bool:
+    try:
+        return Path(text).is_file()
+    except (OSError, ValueError):
+        return False
+
+
+def load_config(source: str | os.PathLike[str] | Mapping[str, Any]) -> ExperimentConfig:
+    """Read an experiment configuration.
+
+    Parameters
+    ----------
+    source : path-like, str or mapping
+        A path to a TOML file (a :class:`~pathlib.Path`, or a string naming an existing file or
+        ending in ``.toml``), TOML text, or an already decoded mapping.
+
+    Returns
+    -------
+    ExperimentConfig
+
+    Raises
+    ------
+    ConfigError
+        If the file is missing or not valid TOML, or for unknown sections/keys and wrong types.
+    """
+    if isinstance(source, Mapping):
+        return ExperimentConfig.from_dict(source)
+    path: Path | None = None
+    if isinstance(source, os.PathLike):
+        path = Path(source)
+    elif isinstance(source, str):
+        if "\n" not in source and (source.strip().endswith(".toml") or _is_file(source)):
+            path = Path(source.strip())
+    else:
+        raise ConfigError(f"load_config needs a path, TOML text or a mapping, got {type(source).__name__}")
+    if path is None:
+        try:
+            data = tomllib.loads(str(source))
+        except tomllib.TOMLDecodeError as exc:
+            raise ConfigError(f"invalid TOML: {exc}") from None
+        return ExperimentConfig.from_dict(data)
+    if not path.is_file():
+        raise ConfigError(f"configuration file {str(path)!r} not found")
+    try:
+        data = tomllib.loads(path.read_text(encoding="utf-8"))
+    except tomllib.TOMLDecodeError as exc:
+        raise ConfigError(f"{path}: invalid TOML: {exc}") from None
+    try:
+        return ExperimentConfig.from_dict(data, source=str(path))
+    except ConfigError as exc:
+        raise ConfigError(f"{path}: {exc}") from exc
+
+
+# ---------------------------------------------------------------------------------------------- apparatus
+# [plant], [sensors] and [scenario] are defined next to the apparatus simulator (swingup.io.config_apparatus).
+def _register_apparatus_sections() -> None:
+    from .config_apparatus import PlantConfig, ScenarioConfig, SensorsConfig
+
+    register_section("plant", PlantConfig)
+    register_section("sensors", SensorsConfig)
+    register_section("scenario", ScenarioConfig)
+
+
+_register_apparatus_sections()

@@ -1,0 +1,1156 @@
+"""Export a design's tables to NPZ, CSV and MAT files, and load them back.
+
+The tables of a :class:`~swingup.pipeline.Design` are what the rig needs: the reference and the gains
+on the design grid (1 ms from 0 to ``T`` by default, the grid of ``design.gains``), the weights and the
+model parameters. :func:`write_design` writes them in up to three formats:
+
+``design.npz``
+    Exactly these keys (:data:`NPZ_KEYS`):
+
+    ============  ===========  =====================================================================
+    key           shape        meaning
+    ============  ===========  =====================================================================
+    t             (N,)         uniform grid from 0 to the horizon ``T``
+    x_ref         (N, n)       reference state
+    u_ref         (N, m)       reference (feed-forward) input
+    K             (N, m, n)    gains with the paper's sign: ``u = u_ref + K (x - x_ref)``
+    S             (n, n)       terminal cost (the CARE solution at the end state)
+    Q             (n, n)       state weight
+    R             (m, m)       input weight
+    state_names   (n,)         state names (unicode strings; identifiers, all different)
+    input_names   (m,)         input names (unicode strings; identifiers, all different)
+    params        ()           JSON string of the model parameters (``System.params_json()``); for the
+                               cart-pendulum family ``{"g": .., "links": [{"L", "a", "m", "J", "d"}]}``
+    ============  ===========  =====================================================================
+
+    The arrays load with ``numpy.load(path)`` (no pickles); :func:`load_design` reads and checks them
+    without it (see "Loading a file" below).
+``design.csv``
+    One row per grid point. Header: ``t``, the reference state by state name (``phi1, dphi1, x,
+    dx``), the reference input by input name (``u``), then ``K_<input>_<state>`` for every gain entry
+    (``K_u_phi1, ...``). Values are written with 17 significant digits (they read back exactly, with
+    :func:`load_design_csv`).
+``design.mat``
+    The same keys as the NPZ file, written by :func:`scipy.io.savemat` (MATLAB ``load`` gives
+    ``t`` as an N x 1 column, ``x_ref`` N x n, ``u_ref`` N x m, ``K`` N x m x n and the names as cell
+    arrays), ready for Simulink ``From Workspace`` blocks, e.g. ``[t, x_ref]``.
+
+Angle states
+------------
+The 2-DOF controller wraps the error of angle states to (-pi, pi]. A design file marks them as
+follows (:func:`angle_mask_from`): if the ``params`` JSON object holds an ``"angle_states"`` entry
+(a list of state names), exactly those states are angles; otherwise every state whose name starts with
+``phi`` or ``theta`` (case-insensitive, e.g. ``phi1``, ``theta``; not ``dphi1``) is an angle.
+:func:`write_design` adds the ``"angle_states"`` entry only when the name rule would not reproduce the
+model's own angle flags, so a cart-pendulum file holds exactly ``System.params_json()``.
+
+The ``params`` JSON is data: an object whose keys are identifiers and whose values are finite
+numbers, except the reserved keys ``"links"`` (a non-empty list of objects with exactly the finite
+numbers ``L, a, m, J, d``), ``"angle_states"`` (a list of state names) and ``"actuator"``
+(``"speed_loop"``, with a number ``"tau"``). Anything else is refused.
+
+Loading a file
+--------------
+A design file is data, never code. :func:`load_design` (``.npz`` or ``.mat``) and
+:func:`load_design_csv` (``.csv``) refuse, with a one-line :class:`~swingup.errors.DesignFileError`
+that names the file and what is wrong:
+
+* a file that is empty, truncated, corrupt or of another kind (the NPZ file is opened as a zip
+  archive and every member's ``.npy`` header is read first; no pickle is ever loaded);
+* missing, repeated or unknown members; object, structured, integer or complex arrays (the tables
+  are real floating-point arrays, the names and ``params`` unicode text);
+* shapes that do not fit together: ``t (N,)``, ``x_ref (N, n)``, ``u_ref (N, m)``, ``K (N, m, n)``,
+  ``S, Q (n, n)``, ``R (m, m)`` for ``n`` state and ``m`` input names (checked on the headers, before
+  any data is read); a CSV row with another number of values than the header, or a value that is not
+  a number;
+* a time grid ``t`` that is not uniform and increasing (the message gives the first offending index),
+  NaN or Inf anywhere, ``Q`` or ``S`` not symmetric positive semi-definite, ``R`` not positive definite;
+* state or input names that are not identifiers (ASCII letters, digits and ``_``, not starting with a
+  digit, at most 64 characters) or that repeat: the names are printed into generated C, LaTeX and HTML;
+* a ``params`` entry outside the structure above.
+
+Before allocating anything, the loader adds up the sizes the file declares (the ``.npy`` headers of
+an NPZ archive, checked against its zip entries and against what deflate can expand; the variables
+of a MAT file, compressed ones decompressed as a stream and counted; the rows and columns of a CSV
+file) and refuses a file that needs more than ``max_bytes`` (default
+:data:`DEFAULT_MAX_DESIGN_BYTES`, 1 GiB) with a :class:`~swingup.errors.ResourceLimitError` that gives
+the estimate and the limit. Raise the limit for a file you trust: ``load_design(path,
+max_bytes=4 * 2**30)``, or ``--max-design-bytes 4G`` on the command line.
+
+Examples
+--------
+>>> import tempfile
+>>> from swingup.pipeline import design
+>>> from swingup.io.tables import load_design, write_design
+>>> files = write_design(design("paper"), tempfile.mkdtemp())
+>>> sorted(files)
+['csv', 'mat', 'npz']
+>>> tables = load_design(files["npz"])
+>>> tables.K.shape, tables.state_names
+((2001, 1, 4), ('phi1', 'dphi1', 'x', 'dx'))
+"""
+
+from __future__ import annotations
+
+import contextlib
+import csv
+import json
+import logging
+import math
+import os
+import re
+import struct
+import zipfile
+import zlib
+from dataclasses import dataclass
+from pathlib import Path
+from typing import TYPE_CHECKING, Any, BinaryIO, Iterable, Iterator, Mapping, Sequence
+
+import numpy as np
+from numpy.lib import format as npy_format
+
+from .._util.checks import check_weights, uniform_step
+from .._util.files import atomic_open
+from .._util.names import check_identifier, check_identifiers
+from .._util.outputs import ensure_dir, warn_if_unverified
+from ..control.tables import TwoDofController
+from ..errors import ConfigError, DesignFileError, ResourceLimitError, ShapeError, SwingupError
+
+_log = logging.getLogger(__name__)
+
+if TYPE_CHECKING:  # pragma: no cover
+    from ..pipeline import Design
+
+__all__ = [
+    "DesignTables",
+    "CsvTables",
+    "NPZ_KEYS",
+    "DEFAULT_MAX_DESIGN_BYTES",
+    "FORMATS",
+    "FILE_STEM",
+    "design_tables",
+    "write_design",
+    "load_design",
+    "load_design_csv",
+    "angle_mask_from",
+]
+
+NPZ_KEYS: tuple[str, ...] = ("t", "x_ref", "u_ref", "K", "S", "Q", "R", "state_names", "input_names", "params")
+"""The keys of ``design.npz`` and ``design.mat`` (no others)."""
+
+FORMATS: tuple[str, ...] = ("npz", "csv", "mat")
+"""The formats :func:`write_design` can write."""
+
+FILE_STEM = "design"
+"""Files are written as ``<out_dir>/design.<format>``."""
+
+DEFAULT_MAX_DESIGN_BYTES = 1 << 30
+"""The most data (bytes, 1 GiB) a design file may declare before :func:`load_design` refuses it."""
+
+_ANGLE_NAME = re.compile(r"^(phi|theta)", re.IGNORECASE)
+_STRING_KEYS = ("state_names", "input_names", "params")
+_ARRAY_KEYS = ("t", "x_ref", "u_ref", "K", "S", "Q", "R")
+_LINK_KEYS = ("L", "a", "m", "J", "d")
+_ACTUATORS = ("speed_loop",)
+
+
+def angle_mask_from(state_names: Sequence[str], params: Mapping[str, Any] | None = None) -> np.ndarray:
+    """The angle states of a design file (see the module notes for the rule).
+
+    Parameters
+    ----------
+    state_names : sequence of str
+    params : mapping, optional
+        The decoded ``params`` JSON; its optional ``"angle_states"`` list of state names overrides
+        the name rule.
+
+    Returns
+    -------
+    ndarray of bool, shape (n,)
+
+    Raises
+    ------
+    ConfigError
+        If ``"angle_states"`` is not a list of state names.
+
+    Examples
+    --------
+    >>> angle_mask_from(["phi1", "dphi1", "x", "dx"]).tolist()
+    [True, False, False, False]
+    >>> angle_mask_from(["q1", "dq1"], {"angle_states": ["q1"]}).tolist()
+    [True, False]
+    """
+    names = [str(s) for s in state_names]
+    listed = None if params is None else params.get("angle_states")
+    if listed is None:
+        return np.array([bool(_ANGLE_NAME.match(s)) for s in names], dtype=bool)
+    if not isinstance(listed, list) or not all(isinstance(s, str) for s in listed):
+        raise ConfigError(f'params "angle_states" must be a list of state names, got {listed!r}')
+    unknown = [s for s in listed if s not in names]
+    if unknown:
+        raise ConfigError(f'params "angle_states" lists unknown states {unknown}; valid names: {", ".join(names)}')
+    return np.array([s in listed for s in names], dtype=bool)
+
+
+def _expected_shapes(N: int, n: int, m: int) -> dict[str, tuple[int, ...]]:
+    """The shapes of the arrays of a design with ``N`` grid points, ``n`` states and ``m`` inputs."""
+    return {"t": (N,), "x_ref": (N, n), "u_ref": (N, m), "K": (N, m, n), "S": (n, n), "Q": (n, n), "R": (m, m)}
+
+
+def _real_array(value: Any, key: str) -> np.ndarray:
+    """``value`` as a float array; complex and non-numeric arrays are refused (never cast silently)."""
+    try:
+        arr = np.asarray(value)
+    except (TypeError, ValueError) as exc:
+        raise ShapeError(f"{key} is not a numeric array ({exc})") from None
+    if arr.dtype.kind == "c":
+        raise ShapeError(f"{key} is complex (dtype {arr.dtype}); a design holds real arrays")
+    if arr.dtype.kind not in "fiu":
+        raise ShapeError(f"{key} must be a real numeric array, got dtype {arr.dtype}")
+    return arr.astype(float, copy=False)
+
+
+def _shaped(value: Any, key: str, shape: tuple[int, ...], context: str) -> np.ndarray:
+    arr = _real_array(value, key)
+    if arr.shape != shape:
+        raise ShapeError(f"{key} must have shape {shape} for {context}; got {arr.shape}")
+    if not np.all(np.isfinite(arr)):
+        raise ShapeError(f"{key} contains NaN or Inf")
+    return arr
+
+
+def _checked_schedule(
+    t: Any, x_ref: Any, u_ref: Any, K: Any, state_names: Any, input_names: Any
+) -> tuple[dict[str, Any], str]:
+    """The checked grid, reference, gains and names of a design's tables (shared by both table types),
+    and the sizes as words for the messages about the other arrays."""
+    grid = _real_array(t, "t")
+    uniform_step(grid)
+    names = tuple(check_identifiers(state_names, "state name", error=ShapeError))
+    inputs = tuple(check_identifiers(input_names, "input name", error=ShapeError))
+    N, n, m = grid.size, len(names), len(inputs)
+    if n == 0 or m == 0:
+        raise ShapeError(f"a design needs at least one state and one input, got {n} state and {m} input names")
+    context = f"N = {N} grid points, n = {n} states ({', '.join(names)}) and m = {m} inputs ({', '.join(inputs)})"
+    shapes = _expected_shapes(N, n, m)
+    values: dict[str, Any] = {"t": grid, "state_names": names, "input_names": inputs}
+    for key, arr in (("x_ref", x_ref), ("u_ref", u_ref), ("K", K)):
+        values[key] = _shaped(arr, key, shapes[key], context)
+    return values, context
+
+
+def _checked_mask(mask: Any, names: tuple[str, ...], params: Mapping[str, Any] | None) -> np.ndarray:
+    """The angle mask: ``mask`` if given, else by the rule of :func:`angle_mask_from` (which always
+    checks an ``"angle_states"`` entry of ``params``)."""
+    inferred = angle_mask_from(names, params)
+    out = inferred if mask is None else np.asarray(mask, dtype=bool).reshape(-1)
+    if out.shape != (len(names),):
+        raise ShapeError(f"angle_mask must have {len(names)} entries, got {out.shape}")
+    return out
+
+
+class _Schedule:
+    """Sizes and the controller of tables with ``t``, ``x_ref``, ``u_ref``, ``K`` and the names."""
+
+    t: np.ndarray
+    state_names: tuple[str, ...]
+    input_names: tuple[str, ...]
+
+    @property
+    def n_states(self) -> int:
+        """Number of states ``n``."""
+        return len(self.state_names)
+
+    @property
+    def n_inputs(self) -> int:
+        """Number of inputs ``m``."""
+        return len(self.input_names)
+
+    @property
+    def horizon(self) -> float:
+        """The last grid time ``T``."""
+        return float(self.t[-1])
+
+    @property
+    def dt(self) -> float:
+        """Spacing of the grid."""
+        return float((self.t[-1] - self.t[0]) / (self.t.size - 1))
+
+    def controller(
+        self, *, feedback: bool = True, u_min: object | None = None, u_max: object | None = None
+    ) -> TwoDofController:
+        """The 2-DOF controller of these tables (``feedback=False``: feed-forward only)."""
+        return TwoDofController.from_schedule(self, feedback=feedback, u_min=u_min, u_max=u_max)  # type: ignore[arg-type]
+
+
+@dataclass(frozen=True, eq=False)
+class DesignTables(_Schedule):
+    """The exported tables of a design (what :func:`load_design` returns).
+
+    Accepted by :class:`~swingup.control.tables.TwoDofController` (through :meth:`controller`) and by
+    :func:`swingup.io.c_controller.write_c_controller` directly (it reads ``t``, ``x_ref``, ``u_ref``,
+    ``K``, ``angle_mask``, ``state_names`` and ``input_names``).
+
+    Attributes
+    ----------
+    t : ndarray, shape (N,)
+        Uniform, increasing grid from 0 to ``T``.
+    x_ref : ndarray, shape (N, n)
+    u_ref : ndarray, shape (N, m)
+    K : ndarray, shape (N, m, n)
+        Gains: ``u = u_ref + K (x - x_ref)``.
+    S, Q : ndarray, shape (n, n)
+        Symmetric positive semi-definite.
+    R : ndarray, shape (m, m)
+        Symmetric positive definite.
+    state_names : tuple of str
+        Identifiers (``[A-Za-z_][A-Za-z0-9_]*``, at most 64 characters), all different.
+    input_names : tuple of str
+        Identifiers, all different.
+    params : str
+        JSON object of the model parameters (structure in the module notes).
+    angle_mask : ndarray of bool, shape (n,)
+        Angle states (errors wrapped to (-pi, pi]); ``None`` (the default) infers them from the names
+        and ``params`` by the rule of :func:`angle_mask_from`.
+
+    Raises
+    ------
+    ShapeError
+        Arrays of the wrong shape, complex or non-numeric, NaN or Inf, a time grid that is not
+        uniform and increasing, names that are not identifiers or repeat.
+    WeightError
+        ``Q`` or ``S`` not symmetric positive semi-definite, ``R`` not positive definite.
+    ConfigError
+        ``params`` that is not a JSON object of the documented structure.
+    """
+
+    t: np.ndarray
+    x_ref: np.ndarray
+    u_ref: np.ndarray
+    K: np.ndarray
+    S: np.ndarray
+    Q: np.ndarray
+    R: np.ndarray
+    state_names: tuple[str, ...]
+    input_names: tuple[str, ...]
+    params: str
+    angle_mask: np.ndarray | None = None
+
+    def __post_init__(self) -> None:
+        values, context = _checked_schedule(self.t, self.x_ref, self.u_ref, self.K, self.state_names, self.input_names)
+        N, n, m = values["t"].size, len(values["state_names"]), len(values["input_names"])
+        shapes = _expected_shapes(N, n, m)
+        for key in ("S", "Q", "R"):
+            values[key] = _shaped(getattr(self, key), key, shapes[key], context)
+        check_weights(values["Q"], values["R"], n, m)
+        check_weights(values["S"], values["R"], n, m, q_name="S")
+        if not isinstance(self.params, str):
+            raise ShapeError(f"params must be a JSON string, got {type(self.params).__name__}")
+        values["angle_mask"] = _checked_mask(self.angle_mask, values["state_names"], _decode_params(self.params))
+        for key, v in values.items():
+            object.__setattr__(self, key, v)
+
+    @property
+    def params_dict(self) -> dict[str, Any]:
+        """The decoded ``params`` JSON object."""
+        return _decode_params(self.params)
+
+    # ------------------------------------------------------------------ files
+    def arrays(self) -> dict[str, np.ndarray]:
+        """The NPZ content: exactly the keys of :data:`NPZ_KEYS`."""
+        return {
+            "t": self.t,
+            "x_ref": self.x_ref,
+            "u_ref": self.u_ref,
+            "K": self.K,
+            "S": self.S,
+            "Q": self.Q,
+            "R": self.R,
+            "state_names": np.array(self.state_names, dtype=str),
+            "input_names": np.array(self.input_names, dtype=str),
+            "params": np.array(self.params, dtype=str),
+        }
+
+    def csv_header(self) -> list[str]:
+        """Column names of ``design.csv``."""
+        return _csv_header(self.state_names, self.input_names)
+
+    def csv_rows(self) -> np.ndarray:
+        """The numbers of ``design.csv``, shape (N, 1 + n + m + m n), in the order of :meth:`csv_header`."""
+        N = self.t.size
+        return np.hstack([self.t[:, None], self.x_ref, self.u_ref, self.K.reshape(N, -1)])
+
+    def write(self, out_dir: str | os.PathLike[str], *, formats: Iterable[str] = FORMATS) -> dict[str, Path]:
+        """Write ``design.<format>`` files into ``out_dir``; see :func:`write_design`."""
+        fmts = _check_formats(formats)
+        out = ensure_dir(out_dir)
+        written: dict[str, Path] = {}
+        for fmt in fmts:
+            path = out / f"{FILE_STEM}.{fmt}"
+            _WRITERS[fmt](self, path)
+            written[fmt] = path
+        return written
+
+
+@dataclass(frozen=True, eq=False)
+class CsvTables(_Schedule):
+    """The tables of a ``design.csv`` (what :func:`load_design_csv` returns).
+
+    The reference and the gains on the design grid, without the weights and the model parameters
+    (the CSV file does not hold them). Accepted by :func:`swingup.io.c_controller.write_c_controller` and
+    :meth:`controller` like :class:`DesignTables`.
+
+    Attributes
+    ----------
+    t : ndarray, shape (N,)
+    x_ref : ndarray, shape (N, n)
+    u_ref : ndarray, shape (N, m)
+    K : ndarray, shape (N, m, n)
+    state_names, input_names : tuple of str
+        Identifiers, all different.
+    angle_mask : ndarray of bool, shape (n,)
+        ``None`` (the default): by the name rule of :func:`angle_mask_from`.
+
+    Raises
+    ------
+    ShapeError
+        As :class:`DesignTables`.
+    """
+
+    t: np.ndarray
+    x_ref: np.ndarray
+    u_ref: np.ndarray
+    K: np.ndarray
+    state_names: tuple[str, ...]
+    input_names: tuple[str, ...]
+    angle_mask: np.ndarray | None = None
+
+    def __post_init__(self) -> None:
+        values, _ = _checked_schedule(self.t, self.x_ref, self.u_ref, self.K, self.state_names, self.input_names)
+        values["angle_mask"] = _checked_mask(self.angle_mask, values["state_names"], None)
+        for key, v in values.items():
+            object.__setattr__(self, key, v)
+
+
+def _csv_header(state_names: Sequence[str], input_names: Sequence[str]) -> list[str]:
+    cols = ["t", *state_names, *input_names]
+    return cols + [f"K_{u}_{s}" for u in input_names for s in state_names]
+
+
+# ---------------------------------------------------------------------------------------------- params
+def _short(value: Any) -> str:
+    if isinstance(value, np.generic):
+        value = value.item()
+    text = repr(value)
+    return text if len(text) <= 60 else text[:60] + "..."
+
+
+def _finite_number(value: Any, what: str) -> None:
+    ok = isinstance(value, (int, float)) and not isinstance(value, bool)
+    if ok:
+        try:
+            ok = math.isfinite(value)
+        except OverflowError:
+            ok = False
+    if not ok:
+        raise ConfigError(f"{what} must be a finite number, got {_short(value)}")
+
+
+def _reject_constant(name: str) -> None:
+    raise ConfigError(f"params holds {name}; every value must be a finite number")
+
+
+def _unique_pairs(pairs: list[tuple[str, Any]]) -> dict[str, Any]:
+    out: dict[str, Any] = {}
+    for key, value in pairs:
+        if key in out:
+            raise ConfigError(f"params has the key {_short(key)} twice; every key must appear once")
+        out[key] = value
+    return out
+
+
+def _check_links(value: Any) -> None:
+    if not isinstance(value, list) or not value:
+        raise ConfigError(f'params "links" must be a non-empty list of links {{"L", "a", "m", "J", "d"}}, got {_short(value)}')
+    for i, link in enumerate(value, start=1):
+        if not isinstance(link, dict) or set(link) != set(_LINK_KEYS):
+            raise ConfigError(f'params "links" entry {i} must be an object of exactly L, a, m, J and d, got {_short(link)}')
+        for key in _LINK_KEYS:
+            _finite_number(link[key], f'params "links" entry {i} {key!r}')
+
+
+def _decode_params(text: str) -> dict[str, Any]:
+    """Decode the ``params`` JSON and check its structure (see the module notes); raise ConfigError."""
+    try:
+        decoded = json.loads(text, parse_constant=_reject_constant, object_pairs_hook=_unique_pairs)
+    except RecursionError:
+        raise ConfigError('params nests too deeply; it must be a JSON object of numbers such as {"g": 9.81}') from None
+    except ValueError as exc:
+        if isinstance(exc, ConfigError):
+            raise
+        raise ConfigError(f"params is not valid JSON ({exc}); it must be a JSON object such as {{\"g\": 9.81}}") from None
+    if not isinstance(decoded, dict):
+        raise ConfigError(f"params must be a JSON object, got {type(decoded).__name__}")
+    for key, value in decoded.items():
+        check_identifier(key, "params key", error=ConfigError)
+        if key == "links":
+            _check_links(value)
+        elif key == "actuator":
+            if value not in _ACTUATORS:
+                raise ConfigError(f'params "actuator" must be one of {", ".join(_ACTUATORS)}, got {_short(value)}')
+        elif key != "angle_states":  # checked against the state names by angle_mask_from
+            _finite_number(value, f"params {key!r}")
+    return decoded
+
+
+def _check_formats(formats: Iterable[str]) -> tuple[str, ...]:
+    if isinstance(formats, str):
+        formats = (formats,)
+    out: list[str] = []
+    for f in formats:
+        key = str(f).lower().lstrip(".")
+        if key not in FORMATS:
+            raise ConfigError(f"unknown export format {f!r}; valid formats: {', '.join(FORMATS)}")
+        if key not in out:
+            out.append(key)
+    return tuple(out)
+
+
+def design_tables(design: "Design") -> DesignTables:
+    """The exported tables of a design (on the grid of ``design.gains``).
+
+    The ``params`` JSON is ``design.system.params_json()``, plus an ``"angle_states"`` entry when the
+    name rule of :func:`angle_mask_from` does not give the model's angle flags.
+    """
+    gains = design.gains
+    system = design.system
+    names = tuple(gains.state_names)
+    params_text = system.params_json()
+    params = _decode_params(params_text)
+    mask = np.asarray(gains.angle_mask, dtype=bool)
+    if "angle_states" not in params and not np.array_equal(angle_mask_from(names), mask):
+        params["angle_states"] = [s for s, a in zip(names, mask) if a]
+        params_text = json.dumps(params)
+    return DesignTables(
+        t=gains.t,
+        x_ref=gains.x_ref,
+        u_ref=gains.u_ref,
+        K=gains.K,
+        S=gains.S,
+        Q=gains.Q,
+        R=gains.R,
+        state_names=names,
+        input_names=tuple(gains.input_names),
+        params=params_text,
+        angle_mask=mask,
+    )
+
+
+def write_design(
+    design: "Design", out_dir: str | os.PathLike[str], *, formats: Iterable[str] = FORMATS
+) -> dict[str, Path]:
+    """Write a design's tables to ``out_dir/design.npz``, ``design.csv`` and ``design.mat``.
+
+    Parameters
+    ----------
+    design : Design
+        A design from :func:`swingup.pipeline.design`.
+    out_dir : path-like
+        Output folder (created if needed). Each file is written to a temporary name in it and renamed
+        into place, so an existing file is replaced whole or not at all.
+    formats : iterable of {"npz", "csv", "mat"}
+        Which files to write.
+
+    Returns
+    -------
+    dict of str to Path
+        The path written for each format.
+
+    Raises
+    ------
+    ConfigError
+        For an unknown format.
+    OutputError
+        When ``out_dir`` names a file or cannot be written.
+    """
+    return design_tables(design).write(out_dir, formats=formats)
+
+
+# ---------------------------------------------------------------------------------------------- writers
+def _write_npz(tables: DesignTables, path: Path) -> None:
+    with atomic_open(path, "wb") as fh:
+        np.savez(fh, **tables.arrays())
+
+
+def _write_csv(tables: DesignTables, path: Path) -> None:
+    rows = tables.csv_rows()
+    with atomic_open(path, "w", newline="", encoding="utf-8") as fh:
+        writer = csv.writer(fh)
+        writer.writerow(tables.csv_header())
+        for r in rows:
+            writer.writerow([format(float(v), ".17g") for v in r])
+
+
+def _write_mat(tables: DesignTables, path: Path) -> None:
+    from scipy.io import savemat
+
+    data: dict[str, Any] = dict(tables.arrays())
+    data["state_names"] = np.array(list(tables.state_names), dtype=object)
+    data["input_names"] = np.array(list(tables.input_names), dtype=object)
+    data["params"] = tables.params
+    with atomic_open(path, "wb") as fh:
+        savemat(fh, data, oned_as="column", do_compression=True)
+
+
+_WRITERS = {"npz": _write_npz, "csv": _write_csv, "mat": _write_mat}
+
+
+# ---------------------------------------------------------------------------------------------- readers
+_DEFLATE_MAX_RATIO = 1032
+"""The most deflate can expand its input (a 258-byte match coded in 2 bits)."""
+_CHUNK = 1 << 20
+_CSV_HEADER_MAX = 1 << 20
+_CSV_VALUE_MAX = 32  # characters of one number as written (17 significant digits) with its comma
+
+
+def _size_text(n: int, *, exact: bool = True) -> str:
+    for unit, scale in (("GiB", 1 << 30), ("MiB", 1 << 20), ("KiB", 1 << 10)):
+        if n >= scale:
+            return f"{n / scale:.3g} {unit}" + (f" ({n:,d} bytes)" if exact else "")
+    return f"{n:,d} bytes"
+
+
+def _limit(max_bytes: int | None) -> int:
+    if max_bytes is None:
+        return DEFAULT_MAX_DESIGN_BYTES
+    if isinstance(max_bytes, bool) or not isinstance(max_bytes, (int, np.integer)) or max_bytes <= 0:
+        raise ConfigError(f"max_bytes must be a positive number of bytes, got {max_bytes!r}")
+    return int(max_bytes)
+
+
+def _limit_error(source: str, need: int, limit: int, basis: str) -> ResourceLimitError:
+    return ResourceLimitError(
+        f"{source}: loading it needs about {_size_text(need)} {basis}, more than the limit of "
+        f"{_size_text(limit)}; if you trust the file, raise the limit with max_bytes=... (Python) or "
+        "--max-design-bytes (command line)"
+    )
+
+
+def _printable(text: str) -> str:
+    """``text`` with every character that is not printable escaped: it stays on one line."""
+    return "".join(c if c.isprintable() else repr(c)[1:-1] for c in text)
+
+
+def _one_line(exc: BaseException) -> str:
+    text = _printable(" ".join(str(exc).split())) or type(exc).__name__
+    return text if len(text) <= 200 else text[:200] + "..."
+
+
+@contextlib.contextmanager
+def _damaged(source: str, member: str | None = None) -> Iterator[None]:
+    """Turn what a reader raises on a damaged file into one line: not a design file, or truncated."""
+    try:
+        yield
+    except SwingupError:
+        raise
+    except MemoryError:
+        raise
+    except OSError as exc:
+        raise DesignFileError(f"cannot read {source}: {exc.strerror or _one_line(exc)}") from None
+    except Exception as exc:  # noqa: BLE001 - the zip, npy and MAT readers raise many types on damaged input
+        where = f" (member {member})" if member else ""
+        raise DesignFileError(f"{source} is not a swingup design file or is truncated{where}: {_one_line(exc)}") from None
+
+
+def _check_keys(found: Iterable[str], unknown: Sequence[str], source: str) -> None:
+    keys = set(found)
+    missing = [k for k in NPZ_KEYS if k not in keys]
+    if missing or unknown:
+        parts = []
+        if missing:
+            parts.append(f"lacks {', '.join(missing)}")
+        if unknown:
+            parts.append(f"has unknown keys {', '.join(sorted(_printable(str(k))[:64] for k in unknown))}")
+        raise DesignFileError(f"{source} {' and '.join(parts)}; a design file holds exactly: {', '.join(NPZ_KEYS)}")
+
+
+def _dtype_problem(dtype: np.dtype, key: str) -> str | None:
+    """Why an array of ``dtype`` cannot be the member ``key`` of a design file (``None``: it can)."""
+    if dtype.hasobject:
+        return f"holds Python objects (dtype {dtype}); a design file holds only numbers and text, never pickles"
+    if key in _STRING_KEYS:
+        return None if dtype.kind == "U" else f"must be unicode text, got dtype {dtype}"
+    if dtype.kind == "c":
+        return f"is complex (dtype {dtype}); a design holds real floating-point arrays"
+    if dtype.kind != "f":
+        return f"must be a floating-point array, got dtype {dtype}"
+    return None
+
+
+def _file_names(values: Iterable[Any], what: str, source: str) -> tuple[str, ...]:
+    try:
+        return tuple(check_identifiers(values, what, error=DesignFileError))
+    except DesignFileError as exc:
+        raise DesignFileError(f"{source}: {exc}") from None
+
+
+def _tables_from(data: Mapping[str, Any], source: str) -> DesignTables:
+    """The checked tables of a file's members; every refusal names the file."""
+    try:
+        return DesignTables(
+            t=data["t"],
+            x_ref=data["x_ref"],
+            u_ref=data["u_ref"],
+            K=data["K"],
+            S=data["S"],
+            Q=data["Q"],
+            R=data["R"],
+            state_names=data["state_names"],
+            input_names=data["input_names"],
+            params=data["params"],
+        )
+    except DesignFileError:
+        raise
+    except SwingupError as exc:
+        raise DesignFileError(f"{source}: {exc}") from None
+
+
+# ------------------------------------------------------------------ NPZ
+@dataclass(frozen=True)
+class _NpyMember:
+    """A member of an NPZ archive as its ``.npy`` header declares it."""
+
+    info: zipfile.ZipInfo
+    shape: tuple[int, ...]
+    dtype: np.dtype
+    fortran: bool
+    offset: int
+
+    @property
+    def nbytes(self) -> int:
+        return math.prod(self.shape) * self.dtype.itemsize
+
+
+def _npz_members(archive: zipfile.ZipFile, source: str, limit: int) -> dict[str, zipfile.ZipInfo]:
+    """The archive's entries by key, checked against the key list, the zip sizes and the limit."""
+    by_key: dict[str, zipfile.ZipInfo] = {}
+    unknown: list[str] = []
+    for info in archive.infolist():
+        name = info.filename
+        key = name[:-4] if name.endswith(".npy") else name
+        if key not in NPZ_KEYS:
+            unknown.append(key)
+            continue
+        if key in by_key:
+            raise DesignFileError(f"{source} holds the member {name} twice; a design file holds each array once")
+        by_key[key] = info
+    _check_keys(by_key, unknown, source)
+    for info in by_key.values():
+        name = info.filename
+        if info.flag_bits & 0x1:
+            raise DesignFileError(f"{source}: member {name} is encrypted; a design file is a plain NPZ archive")
+        if info.compress_type not in (zipfile.ZIP_STORED, zipfile.ZIP_DEFLATED):
+            raise DesignFileError(
+                f"{source}: member {name} uses zip compression method {info.compress_type}; "
+                "NumPy writes stored or deflated members only"
+            )
+        if info.compress_type == zipfile.ZIP_STORED and info.compress_size != info.file_size:
+            raise DesignFileError(
+                f"{source}: member {name} declares {info.file_size:,d} bytes but stores {info.compress_size:,d}: "
+                "the archive is forged or corrupt"
+            )
+        if info.file_size > _DEFLATE_MAX_RATIO * info.compress_size + 4096:
+            raise DesignFileError(
+                f"{source}: member {name} declares {info.file_size:,d} bytes from {info.compress_size:,d} compressed "
+                "bytes, more than deflate can expand: the archive is forged or corrupt"
+            )
+    total = sum(info.file_size for info in by_key.values())
+    if total > limit:
+        packed = sum(info.compress_size for info in by_key.values())
+        raise _limit_error(source, total, limit, f"as its zip entries declare, from {_size_text(packed, exact=False)} compressed")
+    return by_key
+
+
+def _npy_member(archive: zipfile.ZipFile, info: zipfile.ZipInfo, key: str, source: str) -> _NpyMember:
+    """Read only the ``.npy`` header of a member; check its dtype and its size against the zip entry."""
+    name = info.filename
+    with _damaged(source, name), archive.open(info) as fh:
+        version = npy_format.read_magic(fh)
+        if version == (1, 0):
+            shape, fortran, dtype = npy_format.read_array_header_1_0(fh)
+        elif version == (2, 0):
+            shape, fortran, dtype = npy_format.read_array_header_2_0(fh)
+        else:
+            raise DesignFileError(f"{source}: member {name} is in .npy format {version[0]}.{version[1]}; design files use 1.0 or 2.0")
+        offset = fh.tell()
+    problem = _dtype_problem(dtype, key)
+    if problem:
+        raise DesignFileError(f"{source}: {key} {problem}")
+    if any(d < 0 for d in shape):
+        raise DesignFileError(f"{source}: member {name} declares the shape {shape}")
+    member = _NpyMember(info, tuple(int(d) for d in shape), dtype, bool(fortran), int(offset))
+    if member.offset + member.nbytes != info.file_size:
+        raise DesignFileError(
+            f"{source}: member {name} is truncated or inconsistent: its header declares shape {member.shape} of "
+            f"{dtype} ({member.nbytes:,d} bytes), the archive holds {info.file_size - member.offset:,d} bytes of data"
+        )
+    return member
+
+
+def _check_npz_layout(members: Mapping[str, _NpyMember], source: str) -> None:
+    """The shapes of the members fit together (from their headers: before any data is read)."""
+    t, states, inputs = (members[k].shape for k in ("t", "state_names", "input_names"))
+    if len(t) != 1 or t[0] < 2:
+        raise DesignFileError(f"{source}: t must be a 1-D grid of at least 2 points, the file declares shape {t}")
+    for key, shape in (("state_names", states), ("input_names", inputs)):
+        if len(shape) != 1 or shape[0] < 1:
+            raise DesignFileError(f"{source}: {key} must be a 1-D array of at least one name, the file declares shape {shape}")
+    if members["params"].shape not in ((), (1,)):
+        raise DesignFileError(f"{source}: params must be one JSON string, the file declares shape {members['params'].shape}")
+    N, n, m = t[0], states[0], inputs[0]
+    for key, shape in _expected_shapes(N, n, m).items():
+        if members[key].shape != shape:
+            raise DesignFileError(
+                f"{source}: {key} must have shape {shape} for N = {N} grid points (t), n = {n} state names and "
+                f"m = {m} input names; the file declares {members[key].shape}"
+            )
+
+
+def _npy_data(archive: zipfile.ZipFile, member: _NpyMember, source: str) -> np.ndarray:
+    """The member's data, read in chunks into an array of the checked size (the zip CRC is verified)."""
+    arr = np.empty(math.prod(member.shape), dtype=member.dtype)
+    raw = arr.view(np.uint8)
+    name = member.info.filename
+    with _damaged(source, name), archive.open(member.info) as fh:
+        fh.seek(member.offset)
+        pos = 0
+        while pos < raw.size:
+            chunk = fh.read(min(_CHUNK, raw.size - pos))
+            if not chunk:
+                raise DesignFileError(f"{source}: member {name} is truncated after {pos:,d} of {raw.size:,d} bytes of data")
+            raw[pos : pos + len(chunk)] = np.frombuffer(chunk, dtype=np.uint8)
+            pos += len(chunk)
+    return arr.reshape(member.shape, order="F" if member.fortran else "C")
+
+
+def _read_npz(path: Path, limit: int) -> DesignTables:
+    src = str(path)
+    with _damaged(src):
+        archive = zipfile.ZipFile(path)
+    with archive:
+        infos = _npz_members(archive, src, limit)
+        members = {key: _npy_member(archive, info, key, src) for key, info in infos.items()}
+        _check_npz_layout(members, src)
+        data: dict[str, Any] = {}
+        # the names first: a crafted name is refused before the large tables are read
+        for key, what in (("state_names", "state name"), ("input_names", "input name")):
+            data[key] = _file_names(_npy_data(archive, members[key], src), what, src)
+        data["params"] = str(_npy_data(archive, members["params"], src).reshape(-1)[0])
+        for key in _ARRAY_KEYS:
+            data[key] = _npy_data(archive, members[key], src)
+    return _tables_from(data, src)
+
+
+# ------------------------------------------------------------------ MAT
+def _inflated_size(fh: BinaryIO, nbytes: int, budget: int) -> int:
+    """Bytes a zlib stream of ``nbytes`` inflates to, counted in chunks (never held); stops above ``budget``."""
+    inflater = zlib.decompressobj()
+    left, out = nbytes, 0
+    while left > 0 and not inflater.eof and out <= budget:
+        chunk = fh.read(min(left, 1 << 16))
+        if not chunk:
+            raise EOFError("the file ends inside a compressed variable")
+        left -= len(chunk)
+        while chunk and out <= budget and not inflater.eof:
+            out += len(inflater.decompress(chunk, _CHUNK))
+            chunk = inflater.unconsumed_tail
+    fh.seek(left, os.SEEK_CUR)
+    return out
+
+
+def _check_mat_size(path: Path, limit: int) -> None:
+    """Refuse a MAT file whose variables take more than ``limit`` bytes, before :func:`scipy.io.loadmat`.
+
+    A MAT 5 file is a sequence of tagged variables; a compressed one is inflated as a stream and only
+    counted. Other files (MAT 4, or not a MAT file) are read uncompressed: their size is the bound.
+    """
+    src = str(path)
+    size = path.stat().st_size
+    with _damaged(src), open(path, "rb") as fh:
+        head = fh.read(128)
+        if len(head) < 128 or head[126:128] not in (b"IM", b"MI"):
+            total = size
+        else:
+            order = "<" if head[126:128] == b"IM" else ">"
+            (version,) = struct.unpack(order + "H", head[124:126])
+            if version >> 8 == 2:
+                raise DesignFileError(f"{src} is a MATLAB 7.3 (HDF5) file; save the design with save(..., '-v7') or write_design")
+            total = 0
+            while total <= limit:
+                tag = fh.read(8)
+                if not tag:
+                    break
+                if len(tag) < 8:
+                    raise EOFError("the file ends inside a variable's tag")
+                mtype, nbytes = struct.unpack(order + "II", tag)
+                if mtype >> 16:  # a small element holds its data in the tag
+                    total += 4
+                elif mtype == 15:  # miCOMPRESSED
+                    total += _inflated_size(fh, nbytes, limit - total)
+                else:
+                    if fh.tell() + nbytes > size:
+                        raise EOFError(f"a variable declares {nbytes:,d} bytes beyond the end of the file")
+                    total += nbytes
+                    fh.seek(nbytes, os.SEEK_CUR)
+    if total > limit:
+        raise _limit_error(src, total, limit, "for its variables, decompressed")
+
+
+def _mat_text(value: Any) -> Any:
+    """MATLAB cells and char arrays load as nested arrays; reduce to the scalar inside."""
+    while isinstance(value, np.ndarray):
+        if value.size != 1:
+            break
+        value = value.reshape(-1)[0]
+    return value
+
+
+def _mat_names(value: Any, key: str, what: str, source: str) -> tuple[str, ...]:
+    arr = np.asarray(value, dtype=object).reshape(-1)
+    texts = [_mat_text(v) for v in arr]
+    bad = [i for i, v in enumerate(texts) if not isinstance(v, str)]
+    if bad:
+        raise DesignFileError(f"{source}: {key} must be a cell array of names, entry {bad[0] + 1} is {_short(texts[bad[0]])}")
+    return _file_names(texts, what, source)
+
+
+def _read_mat(path: Path, limit: int) -> DesignTables:
+    from scipy.io import loadmat
+
+    src = str(path)
+    _check_mat_size(path, limit)
+    with _damaged(src):
+        raw = loadmat(str(path), squeeze_me=False, chars_as_strings=True)
+    keys = [k for k in raw if not k.startswith("__")]
+    _check_keys(keys, [k for k in keys if k not in NPZ_KEYS], src)
+    data: dict[str, Any] = {
+        "state_names": _mat_names(raw["state_names"], "state_names", "state name", src),
+        "input_names": _mat_names(raw["input_names"], "input_names", "input name", src),
+    }
+    params = _mat_text(raw["params"])
+    if not isinstance(params, str):
+        raise DesignFileError(f"{src}: params must be one JSON string, got {_short(params)}")
+    data["params"] = params
+    for key in _ARRAY_KEYS:
+        arr = np.asarray(raw[key])
+        problem = _dtype_problem(arr.dtype, key)
+        if problem:
+            raise DesignFileError(f"{src}: {key} {problem}")
+        data[key] = arr
+    # MATLAB stores t as a column and drops trailing singleton dimensions
+    if data["t"].ndim == 2 and 1 in data["t"].shape:
+        data["t"] = data["t"].reshape(-1)
+    N, n, m = data["t"].size, len(data["state_names"]), len(data["input_names"])
+    for key, shape in (("u_ref", (N, m)), ("K", (N, m, n))):
+        if data[key].size == math.prod(shape):
+            data[key] = data[key].reshape(shape)
+    return _tables_from(data, src)
+
+
+_READERS = {".npz": _read_npz, ".mat": _read_mat}
+
+
+_FILE_SLACK = 1 << 16
+"""Bytes by which a file may exceed the limit (its zip or MAT headers)."""
+
+
+def _design_path(path: str | os.PathLike[str], limit: int) -> Path:
+    """The path of an existing, non-empty design file no larger than the limit allows."""
+    p = Path(path)
+    if not p.is_file():
+        raise ConfigError(f"design file {str(p)!r} not found; write one with `swingup run` (design.npz in its output folder)")
+    size = p.stat().st_size
+    if size == 0:
+        raise DesignFileError(f"{p} is empty (0 bytes): not a swingup design file; write one with write_design or `swingup run`")
+    if size > limit + _FILE_SLACK:
+        raise _limit_error(str(p), size, limit, "for the file itself")
+    return p
+
+
+def load_design(path: str | os.PathLike[str], *, max_bytes: int | None = None, verify: bool = True) -> DesignTables:
+    """Load a design file written by :func:`write_design` (``.npz`` or ``.mat``).
+
+    The file is data: it is read without pickles and checked before it is used (the list is in the
+    module notes, "Loading a file"): members, dtypes and shapes, the size it declares, the time grid,
+    finite values, the weights, the names (identifiers) and the ``params`` structure.
+
+    Parameters
+    ----------
+    path : path-like
+        ``design.npz`` or ``design.mat``.
+    max_bytes : int, optional
+        The most data the file may declare (default :data:`DEFAULT_MAX_DESIGN_BYTES`, 1 GiB),
+        checked before anything is allocated.
+    verify : bool
+        Check the file against the manifest in its folder's ``summary.json`` and log one warning
+        when the folder has no summary (its run did not finish) or the file differs from what the
+        run recorded (size or SHA-256). ``False`` skips the check.
+
+    Returns
+    -------
+    DesignTables
+        The tables with the angle mask inferred by the rule of :func:`angle_mask_from`.
+
+    Raises
+    ------
+    ConfigError
+        If the file does not exist or has another extension, or ``max_bytes`` is not a positive integer.
+    DesignFileError
+        If the file is empty, truncated, corrupt or not a design file, or its content fails a check;
+        the message names the file and what is wrong.
+    ResourceLimitError
+        If the file declares more than ``max_bytes`` of data (the message gives both sizes).
+
+    Examples
+    --------
+    >>> import tempfile
+    >>> from swingup.pipeline import design
+    >>> from swingup.io.tables import load_design, write_design
+    >>> path = write_design(design("paper"), tempfile.mkdtemp(), formats=["npz"])["npz"]
+    >>> ctrl = load_design(path).controller()
+    >>> ctrl.horizon
+    2.0
+    """
+    limit = _limit(max_bytes)
+    p = Path(path)
+    reader = _READERS.get(p.suffix.lower())
+    if reader is None:
+        raise ConfigError(
+            f"cannot load a design from {p.name!r}: valid extensions are {', '.join(_READERS)} "
+            "(design.csv holds only the tables: read it with load_design_csv, or load the .npz or .mat file)"
+        )
+    p = _design_path(p, limit)
+    if verify:
+        warn_if_unverified(p, _log)
+    return reader(p, limit)
+
+
+def load_design_csv(path: str | os.PathLike[str], *, max_bytes: int | None = None) -> CsvTables:
+    """Read the tables of a ``design.csv`` written by :func:`write_design`.
+
+    The header must be ``t``, the state names, the input names and ``K_<input>_<state>`` for every
+    gain entry, in the order :meth:`DesignTables.csv_header` gives; every row holds one number per
+    column. The angle states follow the name rule of :func:`angle_mask_from` (the CSV file holds no
+    ``params`` to say otherwise).
+
+    Parameters
+    ----------
+    path : path-like
+        The CSV file.
+    max_bytes : int, optional
+        The most memory the tables may take (rows x columns x 8 bytes, counted before they are
+        read; default :data:`DEFAULT_MAX_DESIGN_BYTES`). A longer file is refused too.
+
+    Returns
+    -------
+    CsvTables
+
+    Raises
+    ------
+    ConfigError
+        If the file does not exist, or ``max_bytes`` is not a positive integer.
+    DesignFileError
+        A header that is not the one above, names that are not identifiers, a row with another
+        number of values than the header (a ragged row), a value that is not a finite number, a
+        time grid that is not uniform and increasing; the message gives the line.
+    ResourceLimitError
+        If the tables would take more than ``max_bytes``.
+
+    Examples
+    --------
+    >>> import tempfile
+    >>> from swingup.pipeline import design
+    >>> from swingup.io.tables import load_design_csv, write_design
+    >>> path = write_design(design("paper"), tempfile.mkdtemp(), formats=["csv"])["csv"]
+    >>> tables = load_design_csv(path)
+    >>> tables.K.shape, tables.angle_mask.tolist()
+    ((2001, 1, 4), [True, False, False, False])
+    """
+    limit = _limit(max_bytes)
+    p = _design_path(path, limit)
+    src = str(p)
+    with _damaged(src), open(p, newline="", encoding="utf-8") as fh:
+        header = _csv_cells(fh.readline(_CSV_HEADER_MAX), 1, src, _CSV_HEADER_MAX)
+        if not header:
+            raise DesignFileError(f"{src} has no header line; a design.csv starts with t, the state names, ...")
+        states, inputs = _csv_names(header, src)
+        width = len(header)
+        line_max = width * _CSV_VALUE_MAX + 64
+        rows = 0
+        for lineno, line in enumerate(iter(lambda: fh.readline(line_max), ""), start=2):
+            cells = _csv_cells(line, lineno, src, line_max)
+            if cells and len(cells) != width:
+                raise DesignFileError(f"{src}: line {lineno} has {len(cells)} values, the header has {width} columns (a ragged row)")
+            rows += bool(cells)
+        need = rows * width * 8
+        if need > limit:
+            raise _limit_error(src, need, limit, f"for {rows:,d} rows of {width} numbers")
+        fh.seek(0)
+        fh.readline(_CSV_HEADER_MAX)
+        values = np.empty((rows, width))
+        k = 0
+        for lineno, line in enumerate(iter(lambda: fh.readline(line_max), ""), start=2):
+            cells = _csv_cells(line, lineno, src, line_max)
+            if cells:
+                values[k] = [_csv_number(c, lineno, col, src) for c, col in zip(cells, header)]
+                k += 1
+    N, n, m = rows, len(states), len(inputs)
+    try:
+        return CsvTables(
+            t=values[:, 0],
+            x_ref=values[:, 1 : 1 + n],
+            u_ref=values[:, 1 + n : 1 + n + m],
+            K=values[:, 1 + n + m :].reshape(N, m, n),
+            state_names=states,
+            input_names=inputs,
+        )
+    except SwingupError as exc:
+        raise DesignFileError(f"{src}: {exc}") from None
+
+
+def _csv_cells(line: str, lineno: int, source: str, longest: int) -> list[str]:
+    """The fields of one line (``[]`` for a blank one); a line longer than ``longest`` is refused unread."""
+    if len(line) >= longest and not line.endswith(("\n", "\r")):
+        raise DesignFileError(f"{source}: line {lineno} is longer than {longest:,d} characters; not a design.csv row")
+    if not line.strip():
+        return []
+    return [c.strip() for c in next(csv.reader([line]))]
+
+
+def _csv_names(header: list[str], source: str) -> tuple[tuple[str, ...], tuple[str, ...]]:
+    """The state and input names of a ``design.csv`` header (``t``, states, inputs, ``K_<input>_<state>``)."""
+    if header[0] != "t":
+        raise DesignFileError(f"{source}: the first column must be t, got {_short(header[0])}")
+    _file_names(header[1:], "column name", source)
+    width = len(header)
+    for n in range(1, width):
+        m = width // (1 + n) - 1
+        if m < 1 or (1 + n) * (1 + m) != width:
+            continue
+        states, inputs = tuple(header[1 : 1 + n]), tuple(header[1 + n : 1 + n + m])
+        if header == _csv_header(states, inputs):
+            return states, inputs
+    raise DesignFileError(
+        f"{source}: the header is not t, the state names, the input names and K_<input>_<state> for every gain "
+        f"(as write_design writes it): {_short(', '.join(header))}"
+    )
+
+
+def _csv_number(cell: str, lineno: int, column: str, source: str) -> float:
+    try:
+        value = float(cell)
+    except ValueError:
+        raise DesignFileError(f"{source}: line {lineno}, column {column}: {_short(cell)} is not a number") from None
+    if not math.isfinite(value):
+        raise DesignFileError(f"{source}: line {lineno}, column {column}: {cell} is not a finite number")
+    return value

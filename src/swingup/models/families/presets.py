@@ -1,0 +1,58 @@
+"""Built-in plants.
+
+``paper``: the single pendulum of the paper (eq. 19-22): ``l = 0.15 m`` (pivot to centre of mass),
+``b = 0.07 1/s``, ``g = 9.81 m/s^2``, built as the one-link cart pendulum with ``L = 0.3``,
+``a = 0.15``, ``J = m L^2 / 12`` and ``d = b (4/3) m a^2`` (the mass cancels; 0.1 kg is used).
+
+``double`` and ``triple``: two or three identical homogeneous rods on a cart, ``L = 0.25 m``,
+``a = 0.125 m``, ``m = 0.1 kg``, ``J = m L^2 / 12``, joint damping ``d = 1e-4 N m s``.
+"""
+
+from __future__ import annotations
+
+from ..system import System
+from .cart_pendulum import Link, cart_pendulum
+
+__all__ = ["paper_pendulum", "double_pendulum", "triple_pendulum", "PAPER_L", "PAPER_B", "PAPER_G"]
+
+PAPER_L = 0.15  # pivot to centre of mass (m): the paper's l
+PAPER_B = 0.07  # the paper's friction term b (1/s)
+PAPER_G = 9.81  # m/s^2
+PAPER_MASS = 0.1  # kg: any value gives the same equation (20)
+
+
+def paper_pendulum(*, l: float = PAPER_L, b: float = PAPER_B, g: float = PAPER_G, m: float = PAPER_MASS) -> System:
+    """The paper's single inverted pendulum on a cart, eq. (19)-(22).
+
+    ``x2' = 3/4 g/l sin x1 + 3/4 (1/l) u cos x1 - b x2``, ``x4' = u``.
+    """
+    L = 2.0 * l
+    link = Link(L=L, a=l, m=m, J=m * L**2 / 12.0, d=b * (4.0 / 3.0) * m * l**2)
+    return cart_pendulum([link], g=g, name="paper")
+
+
+CHAIN_L = 0.25  # link length (m) of the double and triple presets
+CHAIN_MASS = 0.1  # link mass (kg)
+CHAIN_D = 1e-4  # joint viscous damping (N m s)
+
+
+def _chain_links(n: int) -> list[Link]:
+    return [Link.rod(CHAIN_L, m=CHAIN_MASS, d=CHAIN_D) for _ in range(n)]
+
+
+def double_pendulum(*, g: float = PAPER_G) -> System:
+    """A double pendulum on a cart: two identical homogeneous rods.
+
+    Each link has ``L = 0.25 m``, ``a = 0.125 m``, ``m = 0.1 kg``, ``J = m L^2 / 12`` and joint
+    damping ``d = 1e-4 N m s``; ``g = 9.81 m/s^2``.
+    """
+    return cart_pendulum(_chain_links(2), g=g, name="double")
+
+
+def triple_pendulum(*, g: float = PAPER_G) -> System:
+    """A triple pendulum on a cart: three identical homogeneous rods.
+
+    Each link has ``L = 0.25 m``, ``a = 0.125 m``, ``m = 0.1 kg``, ``J = m L^2 / 12`` and joint
+    damping ``d = 1e-4 N m s``; ``g = 9.81 m/s^2``.
+    """
+    return cart_pendulum(_chain_links(3), g=g, name="triple")

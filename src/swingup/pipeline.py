@@ -1,0 +1,309 @@
+"""The whole design in one call: trajectory -> CARE -> TV-LQR -> controller, and the named cases.
+
+A :class:`Case` bundles what defines an experiment (plant, transition problem, weights, reference
+mode, simulation time); :func:`design` turns it into a :class:`Design` holding every stage's result
+and its timing. The built-in cases are listed in :data:`CASES` (``paper``; ``double`` and ``triple``
+where their presets exist).
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+from typing import Any, Callable
+
+import numpy as np
+
+from ._util.checks import check_weights
+from ._util.grid import uniform_grid
+from .control.tables import TwoDofController
+from .errors import ConfigError, ShapeError
+from .lqr import GainSchedule, LQRResult, tvlqr
+from .models.system import System
+from .simulation import SimulationResult, SuccessCriteria, simulate
+from .trajectory import (
+    CollocationOptions,
+    Reference,
+    Trajectory,
+    TransitionProblem,
+    paper_problem,
+    solve_transition,
+)
+from .trajectory.retry import RobustOptions, solve_robust
+
+__all__ = ["Case", "Design", "design", "solve_case", "get_case", "CASES", "REFERENCE_MODES"]
+
+REFERENCE_MODES = ("dense", "paper")
+"""``dense``: the collocation interpolant; ``paper``: 10 ms samples interpolated linearly (as the paper)."""
+
+
+@dataclass(frozen=True, eq=False)
+class Case:
+    """An experiment definition.
+
+    Parameters
+    ----------
+    name : str
+        Used for the output folder ``out/<name>/``.
+    problem : TransitionProblem
+        The plant is ``problem.system``.
+    Q, R : ndarray
+        LQR weights.
+    reference : {"dense", "paper"}
+        Which reference the controller tracks (and the Riccati equation is linearised on).
+    paper_sample_dt : float
+        Sample spacing of the ``paper`` reference (10 ms).
+    dt : float
+        Grid of the gain tables and of the simulation (1 ms).
+    t_end : float
+        Simulation length (s).
+    collocation : CollocationOptions
+    max_step : float, optional
+        Riccati RK4 step bound (default :func:`swingup.lqr.riccati.default_max_step`).
+    energy_weight : float
+        Weight of the control-energy term of the cost ``J`` (eq. 23).
+    track_margin : float
+        How far beyond the planning bound on ``x`` the physical track ends (m). The transition is
+        planned within the bound; the closed loop may exceed it by its tracking error, and a run
+        fails only when the cart passes the track's end at ``bound + track_margin``.
+    robust : RobustOptions, optional
+        Solve the transition with :func:`~swingup.trajectory.retry.solve_robust` (retries,
+        continuation, refinement to a dense-defect tolerance); ``None`` solves it once on the
+        ``collocation`` mesh.
+
+    Any :class:`~swingup.models.System` works: build its :class:`TransitionProblem` (start and end
+    states, horizon, bounds) and pass it as ``problem``; ``track`` is ``None`` unless the problem
+    bounds a state named ``x``.
+    """
+
+    name: str
+    problem: TransitionProblem
+    Q: np.ndarray
+    R: np.ndarray
+    reference: str = "dense"
+    paper_sample_dt: float = 0.01
+    dt: float = 1e-3
+    t_end: float = 4.0
+    collocation: CollocationOptions = field(default_factory=CollocationOptions)
+    max_step: float | None = None
+    energy_weight: float = 1e-4
+    track_margin: float = 0.02
+    robust: RobustOptions | None = None
+
+    def __post_init__(self) -> None:
+        if self.reference not in REFERENCE_MODES:
+            raise ConfigError(f"unknown reference mode {self.reference!r}; valid: {', '.join(REFERENCE_MODES)}")
+        Qa, Ra = check_weights(self.Q, self.R, self.problem.n_states, self.problem.n_inputs)
+        object.__setattr__(self, "Q", Qa)
+        object.__setattr__(self, "R", Ra)
+        if self.t_end < self.problem.T:
+            raise ConfigError(f"t_end = {self.t_end} s is shorter than the horizon T = {self.problem.T} s")
+        # the grids of every stage, checked before anything is solved
+        for total, what, step, name in (
+            (self.problem.T, "the horizon T", self.dt, "dt"),
+            (self.t_end, "t_end", self.dt, "dt"),
+        ) + (((self.problem.T, "the horizon T", self.paper_sample_dt, "paper_sample_dt"),) if self.reference == "paper" else ()):
+            try:
+                uniform_grid(total, step, what=what, step=name)
+            except ShapeError as exc:
+                raise ConfigError(str(exc)) from None
+        b = self.problem.state_bounds.get("x")
+        if b is not None and "x" in self.system.state_names and abs(b[0] + b[1]) > 1e-12 * max(1.0, abs(b[1])):
+            raise ConfigError(
+                f"the track bound on x must be symmetric, |x| <= b (got [{b[0]:g}, {b[1]:g}]): the success "
+                "checks and the apparatus treat the track as centred on x = 0; shift x so that it is"
+            )
+
+    @property
+    def system(self) -> System:
+        """The plant model."""
+        return self.problem.system
+
+    @property
+    def track(self) -> float | None:
+        """Half-length of the physical track (planning bound on ``x`` plus ``track_margin``), if any."""
+        b = self.problem.state_bounds.get("x")
+        return None if b is None else float(min(-b[0], b[1])) + self.track_margin
+
+    def replace(self, **changes: Any) -> "Case":
+        """A copy with some fields changed."""
+        return replace(self, **changes)
+
+
+@dataclass(frozen=True, eq=False)
+class Design:
+    """Every stage of a 2-DOF design.
+
+    Attributes
+    ----------
+    case : Case
+    trajectory : Trajectory
+        The collocation solution.
+    reference : Reference
+        What the controller tracks (dense interpolant or the paper's sampled grid).
+    gains : GainSchedule
+    terminal : LQRResult
+        The CARE design at the end state (``S`` and ``K_inf``).
+    timings : dict
+        Seconds per stage: ``trajectory``, ``tvlqr``.
+    """
+
+    case: Case
+    trajectory: Trajectory
+    reference: Reference
+    gains: GainSchedule
+    terminal: LQRResult
+    timings: dict[str, float]
+
+    @property
+    def system(self) -> System:
+        """The design model."""
+        return self.case.system
+
+    def controller(self, *, feedback: bool = True, saturate: bool = False) -> TwoDofController:
+        """The 2-DOF controller (``feedback=False``: feed-forward only)."""
+        ub = self.case.problem.u_bounds if saturate else None
+        return TwoDofController.from_schedule(
+            self.gains, feedback=feedback, u_min=None if ub is None else ub[0], u_max=None if ub is None else ub[1]
+        )
+
+    def simulate(
+        self,
+        *,
+        closed_loop: bool = True,
+        plant: System | None = None,
+        x0: object | None = None,
+        t_end: float | None = None,
+        params: object | None = None,
+    ) -> SimulationResult:
+        """Simulate on the design model (or ``plant``) for ``case.t_end`` seconds."""
+        return simulate(
+            plant or self.system,
+            self.controller(feedback=closed_loop),
+            x0=x0,
+            t_end=self.case.t_end if t_end is None else t_end,
+            dt=self.case.dt,
+            params=params,
+            criteria=SuccessCriteria(track=self.case.track),
+        )
+
+    def verify(self, out_dir: str | Path | None = None, *, animation: bool = False) -> dict[str, Any]:
+        """Simulate the closed and the open loop; the metrics a user checks first.
+
+        With ``out_dir`` the paper's figures of both runs are written there too (their paths are
+        under ``"figures"``).
+        """
+        closed, opened = self.simulate(), self.simulate(closed_loop=False)
+        report = getattr(self.trajectory, "report", None)
+        metrics: dict[str, Any] = {
+            "trajectory_time_s": self.timings["trajectory"],
+            "ipopt_iterations": report.total_iterations if report is not None else self.trajectory.stats.iterations,
+            "max_abs_K": float(np.max(np.abs(self.gains.K))),
+            "closed_loop_success": closed.success,
+            "open_loop_success": opened.success,
+            "closed_final_error": closed.final_error.tolist(),
+        }
+        if report is not None:
+            metrics["dense_defect"] = report.defect.max_relative
+        if out_dir is not None:
+            from .viz import save_figures
+
+            metrics["figures"] = {k: str(p) for k, p in save_figures(self, closed, opened, out_dir, animation=animation).items()}
+        return metrics
+
+    def with_weights(self, Q: object, R: object) -> "Design":
+        """The same trajectory with new weights: only the CARE and the Riccati sweep are redone."""
+        case = self.case.replace(Q=Q, R=R)
+        t0 = time.perf_counter()
+        gains = tvlqr(case.system, self.reference, case.Q, case.R, dt=case.dt, max_step=case.max_step)
+        timings = dict(self.timings, tvlqr=time.perf_counter() - t0)
+        if gains.terminal is None:  # pragma: no cover - S is always from CARE here
+            raise ConfigError("internal: the terminal LQR is missing")
+        return Design(case, self.trajectory, self.reference, gains, gains.terminal, timings)
+
+
+def _reference(case: Case, traj: Trajectory) -> Reference:
+    if case.reference == "paper":
+        return traj.paper_reference(case.paper_sample_dt)
+    return traj.reference
+
+
+def solve_case(case: Case) -> Trajectory:
+    """The trajectory of a case: with retries and refinement (:func:`~swingup.trajectory.solve_robust`)
+    when ``case.robust`` is set, else one collocation solve."""
+    if case.robust is not None:
+        return solve_robust(case.problem, case.collocation, case.robust)
+    return solve_transition(case.problem, case.collocation)
+
+
+def design(case: Case | str = "paper", *, trajectory: Trajectory | None = None) -> Design:
+    """Run the design pipeline of a case: trajectory, CARE at the end state, TV-LQR.
+
+    Parameters
+    ----------
+    case : Case or str
+        A case, or the name of a built-in one (see :data:`CASES`).
+    trajectory : Trajectory, optional
+        Reuse a solved trajectory instead of solving the transition problem again.
+
+    Examples
+    --------
+    >>> from swingup.pipeline import design
+    >>> d = design("paper")
+    >>> d.simulate().success, d.simulate(closed_loop=False).success
+    (True, False)
+    """
+    c = get_case(case) if isinstance(case, str) else case
+    t0 = time.perf_counter()
+    traj = trajectory if trajectory is not None else solve_case(c)
+    t1 = time.perf_counter()
+    ref = _reference(c, traj)
+    gains = tvlqr(c.system, ref, c.Q, c.R, dt=c.dt, max_step=c.max_step)
+    t2 = time.perf_counter()
+    if gains.terminal is None:  # pragma: no cover
+        raise ConfigError("internal: the terminal LQR is missing")
+    return Design(c, traj, ref, gains, gains.terminal, {"trajectory": t1 - t0, "tvlqr": t2 - t1})
+
+
+def _paper_case() -> Case:
+    return Case(name="paper", problem=paper_problem(), Q=np.diag([10.0, 10.0, 50.0, 180.0]), R=np.array([[1.0]]))
+
+
+def _chain_case(name: str, factory_name: str, T: float, step: float) -> Callable[[], Case]:
+    def build() -> Case:
+        from .models.families import presets
+
+        system = getattr(presets, factory_name)()
+        n_links = int(system.info["n_links"])
+        q = []
+        for _ in range(n_links):
+            q += [10.0, 1.0]
+        q += [50.0, 1.0]
+        return Case(
+            name=name,
+            problem=paper_problem(system, T=T),
+            Q=np.diag(q),
+            R=np.array([[1.0]]),
+            t_end=T + 2.0,
+            collocation=CollocationOptions(n_intervals=int(round(T / step))),
+            robust=RobustOptions(),
+        )
+
+    return build
+
+
+CASES: dict[str, Callable[[], Case]] = {
+    "paper": _paper_case,
+    "double": _chain_case("double", "double_pendulum", 2.5, 0.02),
+    "triple": _chain_case("triple", "triple_pendulum", 3.0, 0.01),
+}
+"""Built-in cases by name."""
+
+
+def get_case(name: str) -> Case:
+    """A built-in case by name (``paper``, ``double``, ``triple``)."""
+    try:
+        return CASES[name]()
+    except KeyError:
+        raise ConfigError(f"unknown case {name!r}; valid: {', '.join(CASES)}") from None

@@ -1,0 +1,1 @@
+"""Plants on other physics engines (optional extras): :mod:`swingup.simulation.backends.mujoco`."""

@@ -1,0 +1,325 @@
+"""Reliable trajectory generation: retries, continuation and mesh refinement, with a report.
+
+:func:`solve_robust` tries, in order, until one attempt converges:
+
+1. the given ``initial_guess`` (if any), then each named guess of :class:`RobustOptions.guesses`
+   (``smooth``, ``linear``, then ``swing`` with ``swing_seeds`` sign patterns);
+2. **continuation in the horizon**: solve with ``T * factor`` for each of ``continuation_T``
+   (longer horizons are easier), then solve the real problem from that solution (time-scaled);
+3. **continuation in the parameters** (when ``continuation_params`` is given): solve the model with
+   those parameter values (e.g. the nominal ones), then walk in ``continuation_steps`` linear
+   steps to the real parameters, each step starting from the previous solution.
+
+The converged solution is then refined (:mod:`swingup.trajectory.refine`) until its dense
+reference meets ``defect_tol`` (or ``max_refinements`` passes). Every solve is recorded as an
+:class:`Attempt`; the result is a :class:`RobustTrajectory` (a :class:`Trajectory` with the
+:class:`SolveReport` attached), and when every attempt fails the :class:`SolverError` lists them.
+"""
+
+from __future__ import annotations
+
+import functools
+import logging
+import time
+from dataclasses import dataclass
+from typing import Callable, Mapping
+
+import numpy as np
+
+from ..errors import ConfigError, SolverError, SwingupError
+from .guesses import swing_guess
+from .problem import TransitionProblem
+from .refine import DefectReport, dense_defect_report, refine_mesh
+from .result import Trajectory
+from .transcription.hermite_simpson import CollocationOptions, solve_transition
+
+__all__ = ["RobustOptions", "Attempt", "SolveReport", "RobustTrajectory", "solve_robust"]
+
+log = logging.getLogger(__name__)
+
+
+@dataclass(frozen=True)
+class RobustOptions:
+    """Options of :func:`solve_robust`.
+
+    Parameters
+    ----------
+    defect_tol : float
+        Tolerance on the relative dense defect at 1 ms (see :mod:`swingup.trajectory.refine`);
+        default 5 % of each state equation's peak magnitude.
+    max_refinements : int
+        Refinement passes at most.
+    strict : bool
+        Raise :class:`SolverError` when the tolerance is not met after ``max_refinements``
+        (default: return the last solution; its report says ``met_tolerance=False``).
+    guesses : tuple of str
+        Named initial guesses tried in order (``"swing"`` expands into ``swing_seeds`` attempts).
+    swing_seeds : int
+    continuation_T : tuple of float
+        Horizon factors (> 1) for the continuation in ``T``.
+    continuation_params : mapping, optional
+        Parameter values of an easier problem to continue from (e.g. the nominal plant).
+    continuation_steps : int
+    max_iter : int
+        IPOPT iteration limit of each attempt (refinement solves use the collocation options').
+    dense_dt : float
+        Grid of the dense-defect check (1 ms).
+    """
+
+    defect_tol: float = 5e-2
+    max_refinements: int = 3
+    strict: bool = False
+    guesses: tuple[str, ...] = ("linear", "smooth", "swing")
+    swing_seeds: int = 2
+    continuation_T: tuple[float, ...] = (1.2, 1.5)
+    continuation_params: Mapping[str, float] | None = None
+    continuation_steps: int = 3
+    max_iter: int = 400
+    dense_dt: float = 1e-3
+
+    def __post_init__(self) -> None:
+        if not self.defect_tol > 0:
+            raise ConfigError(f"defect_tol must be positive, got {self.defect_tol}")
+        if self.max_refinements < 0 or self.swing_seeds < 0 or self.continuation_steps < 1:
+            raise ConfigError("max_refinements and swing_seeds must be >= 0 and continuation_steps >= 1")
+        if any(f <= 1.0 for f in self.continuation_T):
+            raise ConfigError(f"continuation_T factors must exceed 1 (longer horizons), got {self.continuation_T}")
+        from .guesses import GUESSES
+
+        bad = [g for g in self.guesses if g not in GUESSES]
+        if bad:
+            raise ConfigError(f"unknown guesses {bad}; valid: {', '.join(GUESSES)}")
+
+
+@dataclass(frozen=True)
+class Attempt:
+    """One NLP solve made by :func:`solve_robust`.
+
+    Attributes
+    ----------
+    stage : str
+        ``guess``, ``continuation_T``, ``continuation_params`` or ``refine``.
+    detail : str
+        Which guess, horizon or parameter step.
+    n_intervals : int
+    success : bool
+    status : str
+        IPOPT's status, or the error's class name.
+    iterations : int
+        IPOPT iterations (-1 when unknown).
+    time : float
+        Wall time (s).
+    max_relative_defect : float or None
+        The dense defect of the solution (for successful solves of the real problem).
+    message : str
+        The error message of a failed attempt.
+    """
+
+    stage: str
+    detail: str
+    n_intervals: int
+    success: bool
+    status: str
+    iterations: int
+    time: float
+    max_relative_defect: float | None = None
+    message: str = ""
+
+
+@dataclass(frozen=True)
+class SolveReport:
+    """What :func:`solve_robust` did.
+
+    Attributes
+    ----------
+    attempts : tuple of Attempt
+    defect : DefectReport
+        The dense defect of the returned trajectory.
+    defect_tol : float
+    met_tolerance : bool
+    total_time : float
+        Wall time of the whole call (s).
+    total_iterations : int
+    """
+
+    attempts: tuple[Attempt, ...]
+    defect: DefectReport
+    defect_tol: float
+    met_tolerance: bool
+    total_time: float
+    total_iterations: int
+
+    def summary(self) -> str:
+        """One line per attempt."""
+        lines = []
+        for a in self.attempts:
+            d = "" if a.max_relative_defect is None else f", defect {a.max_relative_defect:.3g}"
+            lines.append(
+                f"{a.stage}[{a.detail}]: N={a.n_intervals}, {a.status}, {a.iterations} it, {a.time:.2f} s{d}"
+                + (f" ({a.message})" if a.message and not a.success else "")
+            )
+        return "\n".join(lines)
+
+
+@dataclass(frozen=True, eq=False)
+class RobustTrajectory(Trajectory):
+    """A :class:`Trajectory` with the :class:`SolveReport` of how it was obtained."""
+
+    report: SolveReport | None = None
+
+    @property
+    def attempts(self) -> tuple[Attempt, ...]:
+        """Every solve that was made (failed ones included)."""
+        return () if self.report is None else self.report.attempts
+
+
+def _n(problem: TransitionProblem, opts: CollocationOptions) -> int:
+    return int(opts.n_intervals) if opts.mesh is None else int(np.asarray(opts.mesh).size - 1)
+
+
+def _try(
+    stage: str, detail: str, problem: TransitionProblem, opts: CollocationOptions, log_: list[Attempt], check: bool
+) -> Trajectory | None:
+    t0 = time.perf_counter()
+    try:
+        tr = solve_transition(problem, opts)
+    except SwingupError as exc:
+        log_.append(Attempt(stage, detail, _n(problem, opts), False, type(exc).__name__, -1, time.perf_counter() - t0, None, str(exc)))
+        log.info("%s[%s] failed: %s", stage, detail, exc)
+        return None
+    dd = dense_defect_report(tr).max_relative if check else None
+    log_.append(Attempt(stage, detail, tr.knots.size - 1, True, tr.stats.status, tr.stats.iterations, time.perf_counter() - t0, dd))
+    return tr
+
+
+def _candidates(problem: TransitionProblem, opts: CollocationOptions, ro: RobustOptions) -> list[tuple[str, str, Callable[[list[Attempt]], Trajectory | None]]]:
+    base = opts.replace(max_iter=min(int(opts.max_iter), int(ro.max_iter)))
+    out: list[tuple[str, str, Callable[[list[Attempt]], Trajectory | None]]] = []
+    if opts.initial_guess is not None:
+        out.append(("guess", "given", lambda lg: _try("guess", "given", problem, base, lg, True)))
+    nog = base.replace(initial_guess=None)
+    for name in ro.guesses:
+        if name == "swing":
+            for seed in range(ro.swing_seeds):
+                g = functools.partial(swing_guess, seed=seed)
+                d = f"swing seed={seed}"
+                out.append(("guess", d, lambda lg, g=g, d=d: _try("guess", d, problem, nog.replace(guess=g), lg, True)))
+        else:
+            out.append(("guess", name, lambda lg, name=name: _try("guess", name, problem, nog.replace(guess=name), lg, True)))
+    first = ro.guesses[0] if ro.guesses else "linear"
+    first = "smooth" if first == "swing" else first
+    for fac in ro.continuation_T:
+        def cont_T(lg: list[Attempt], fac: float = fac) -> Trajectory | None:
+            T2 = problem.T * fac
+            d = f"T={T2:g}"
+            easy = _try("continuation_T", d, problem.replace(T=T2), nog.replace(guess=first), lg, False)
+            if easy is None:
+                return None
+            return _try("continuation_T", f"T={problem.T:g} from {d}", problem, nog.replace(initial_guess=easy), lg, True)
+
+        out.append(("continuation_T", f"x{fac:g}", cont_T))
+    if ro.continuation_params:
+        def cont_p(lg: list[Attempt]) -> Trajectory | None:
+            sys_ = problem.system
+            start = sys_.with_params(**dict(ro.continuation_params))
+            p0, p1 = start.param_values, sys_.param_values
+            prev = _try("continuation_params", "start", problem.replace(system=start), nog.replace(guess=first), lg, False)
+            for k in range(1, ro.continuation_steps + 1):
+                if prev is None:
+                    return None
+                lam = k / ro.continuation_steps
+                pv = dict(zip(sys_.param_names, (1 - lam) * p0 + lam * p1))
+                step_sys = sys_ if k == ro.continuation_steps else sys_.with_params(**pv)
+                prev = _try(
+                    "continuation_params", f"step {k}/{ro.continuation_steps}", problem.replace(system=step_sys),
+                    nog.replace(initial_guess=prev), lg, k == ro.continuation_steps,
+                )
+            return prev
+
+        out.append(("continuation_params", "", cont_p))
+    return out
+
+
+def solve_robust(
+    problem: TransitionProblem,
+    options: CollocationOptions | None = None,
+    robust: RobustOptions | None = None,
+) -> RobustTrajectory:
+    """Solve a transition problem with retries, continuation and mesh refinement.
+
+    Parameters
+    ----------
+    problem : TransitionProblem
+    options : CollocationOptions, optional
+        The starting mesh and IPOPT options (``guess`` is overridden by the retries).
+    robust : RobustOptions, optional
+
+    Returns
+    -------
+    RobustTrajectory
+        ``.report`` (and ``.attempts``) says what was tried and the final dense defect.
+
+    Raises
+    ------
+    SolverError
+        Every attempt failed (the message lists them and what to change), or ``strict`` and the
+        defect tolerance was not met.
+
+    Examples
+    --------
+    >>> from swingup.trajectory import paper_problem
+    >>> from swingup.trajectory.retry import solve_robust
+    >>> traj = solve_robust(paper_problem())
+    >>> traj.report.met_tolerance
+    True
+    """
+    opts = options or CollocationOptions()
+    ro = robust or RobustOptions()
+    t0 = time.perf_counter()
+    attempts: list[Attempt] = []
+    tr: Trajectory | None = None
+    for _, _, run in _candidates(problem, opts, ro):
+        tr = run(attempts)
+        if tr is not None:
+            break
+    if tr is None:
+        listing = "\n  ".join(
+            f"{a.stage}[{a.detail}] N={a.n_intervals}: {a.status}" + (f" - {a.message}" if a.message else "")
+            for a in attempts
+        )
+        raise SolverError(
+            f"no attempt converged for {problem.describe()} ({len(attempts)} solves):\n  {listing}\n"
+            "Lengthen the horizon T, relax the input or track bounds, add mesh intervals, or pass a previous "
+            "solution as CollocationOptions.initial_guess."
+        )
+    report = dense_defect_report(tr, ro.dense_dt)
+    for k in range(ro.max_refinements):
+        if report.max_relative <= ro.defect_tol:
+            break
+        mesh = refine_mesh(tr.knots, report.per_interval, ro.defect_tol)
+        nxt = _try("refine", f"pass {k + 1}", problem, opts.replace(mesh=mesh, initial_guess=tr), attempts, True)
+        if nxt is None:
+            break
+        tr = nxt
+        report = dense_defect_report(tr, ro.dense_dt)
+    met = report.max_relative <= ro.defect_tol
+    if not met:
+        msg = (
+            f"the dense defect {report.max_relative:.3g} exceeds the tolerance {ro.defect_tol:g} after "
+            f"{ro.max_refinements} refinement passes ({tr.knots.size - 1} intervals); raise max_refinements, "
+            "start from more intervals or relax defect_tol"
+        )
+        if ro.strict:
+            raise SolverError(msg)
+        log.warning(msg)
+    total = time.perf_counter() - t0
+    rep = SolveReport(
+        attempts=tuple(attempts),
+        defect=report,
+        defect_tol=ro.defect_tol,
+        met_tolerance=met,
+        total_time=total,
+        total_iterations=int(sum(max(a.iterations, 0) for a in attempts)),
+    )
+    log.info("solve_robust: %d solves, %.2f s, defect %.3g", len(attempts), total, report.max_relative)
+    return RobustTrajectory(problem=tr.problem, reference=tr.reference, stats=tr.stats, report=rep)

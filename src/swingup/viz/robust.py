@@ -1,0 +1,126 @@
+"""Figures of apparatus runs and Monte Carlo batches (written to files, nothing is shown)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import TYPE_CHECKING
+
+import numpy as np
+from matplotlib.figure import Figure
+
+from .._util.outputs import ensure_dir, save_figure
+from ..simulation.apparatus import ApparatusResult
+
+if TYPE_CHECKING:  # pragma: no cover
+    from ..analysis.robust import RobustResult
+
+__all__ = ["plot_apparatus_run", "plot_envelope", "plot_distributions"]
+
+
+def _save(fig: Figure, path: str | Path) -> Path:
+    p = Path(path)
+    ensure_dir(p.parent)
+    return save_figure(fig, p, dpi=110)
+
+
+def plot_apparatus_run(result: ApparatusResult, path: str | Path, *, title: str | None = None) -> Path:
+    """What the controller saw next to the true state, every state in its own panel, plus ``u``.
+
+    Parameters
+    ----------
+    result : ApparatusResult
+    path : path-like
+        PNG file.
+    title : str, optional
+    """
+    names = result.state_names
+    n = len(names)
+    rows = n + 1
+    fig = Figure(figsize=(9, 1.7 * rows))
+    axes = fig.subplots(rows, 1, sharex=True)
+    t = result.t
+    for i, name in enumerate(names):
+        ax = axes[i]
+        ax.plot(t, result.xhat[:, i], color="tab:orange", lw=0.7, label="seen by the controller")
+        ax.plot(t, result.x[:, i], color="tab:blue", lw=1.0, label="true")
+        ax.plot(t, result.x_ref[:, i], color="k", lw=0.6, ls="--", label="reference")
+        ax.set_ylabel(name)
+        ax.grid(alpha=0.3)
+    ax = axes[n]
+    ax.plot(t, result.u, lw=0.7, color="tab:green", label="u (command)")
+    ax.plot(t, result.a, lw=0.7, color="tab:red", label="cart acceleration")
+    ax.set_ylabel("m/s^2")
+    ax.set_xlabel("t (s)")
+    ax.grid(alpha=0.3)
+    ax.legend(loc="upper right", fontsize=7)
+    axes[0].legend(loc="upper right", fontsize=7)
+    status = "swing-up" if result.success else ("hit a track end" if result.hit_stop else "failed")
+    fig.suptitle(title or f"apparatus run: {status}")
+    fig.tight_layout()
+    return _save(fig, path)
+
+
+def plot_envelope(mc: "RobustResult", path: str | Path, *, k_worst: int = 3) -> Path:
+    """Envelope of the link angles over the runs (min-max and 5-95 % bands, median, worst runs)."""
+    t = mc.envelope_t
+    env = mc.envelope((0.0, 0.05, 0.5, 0.95, 1.0))
+    nl = env.shape[2]
+    fig = Figure(figsize=(9, 2.6 * nl))
+    axes = np.atleast_1d(fig.subplots(nl, 1, sharex=True))
+    mask = mc.apparatus.plant.angle_mask
+    # the design's reference may carry more states than the plant (vsp of an actuator-aware design)
+    ref = mc.apparatus.x_ref[:: int(mc.info.get("envelope_every", 10)), : mask.size][:, mask]
+    worst = mc.worst(k_worst)
+    for j in range(nl):
+        ax = axes[j]
+        m = min(t.size, env.shape[1])
+        ax.fill_between(t[:m], env[0, :m, j], env[4, :m, j], color="tab:blue", alpha=0.15, label="min-max")
+        ax.fill_between(t[:m], env[1, :m, j], env[3, :m, j], color="tab:blue", alpha=0.35, label="5-95 %")
+        ax.plot(t[:m], env[2, :m, j], color="tab:blue", lw=1.0, label="median")
+        ax.plot(t[:m], ref[:m, j], color="k", lw=0.7, ls="--", label="reference")
+        for s in worst:
+            ax.plot(t[: s.angles.shape[0]], s.angles[:, j], lw=0.6, alpha=0.8, label=f"run {s.index} (seed {s.seed})")
+        ax.set_ylabel(f"phi{j + 1} (rad)")
+        ax.grid(alpha=0.3)
+    axes[0].legend(loc="upper right", fontsize=7)
+    axes[-1].set_xlabel("t (s)")
+    lo, hi = mc.interval
+    fig.suptitle(
+        f"{mc.info.get('case', '')}: {mc.successes}/{mc.runs} swing-ups "
+        f"({100 * mc.success_rate:.1f} %, {100 * mc.confidence:g} % CI [{100 * lo:.1f}, {100 * hi:.1f}] %)"
+    )
+    fig.tight_layout()
+    return _save(fig, path)
+
+
+def plot_distributions(mc: "RobustResult", path: str | Path) -> Path:
+    """Histograms of the final angle error, the final cart error and the track use."""
+    fe = np.abs(mc.array("final_error"))
+    names = mc.state_names
+    ang = mc.apparatus.plant.angle_mask
+    xi = names.index("x")
+    track_use = mc.array("track_use")
+    fig = Figure(figsize=(11, 3.2))
+    axes = fig.subplots(1, 3)
+    data = [
+        (np.max(fe[:, ang], axis=1), "final |angle error| (max over links, rad)"),
+        (fe[:, xi], "final |x error| (m)"),
+        (track_use, "track use max|x| / track"),
+    ]
+    for ax, (vals, label) in zip(axes, data):
+        vals = vals[np.isfinite(vals)]
+        if vals.size:
+            pos = vals[vals > 0]
+            if label.startswith("track") or pos.size == 0:
+                ax.hist(vals, bins=40, color="tab:blue", alpha=0.8)
+            else:
+                bins = np.logspace(np.log10(pos.min()), np.log10(max(pos.max(), pos.min() * 1.01)), 40)
+                ax.hist(np.clip(vals, pos.min(), None), bins=bins, color="tab:blue", alpha=0.8)
+                ax.set_xscale("log")
+        ax.set_xlabel(label, fontsize=8)
+        ax.grid(alpha=0.3)
+    axes[0].set_ylabel("runs")
+    axes[2].axvline(1.0, color="tab:red", lw=1.0)
+    fig.suptitle(f"{mc.info.get('case', '')}: distributions over {mc.runs} runs")
+    fig.tight_layout()
+    return _save(fig, path)
