@@ -15,6 +15,7 @@ import textwrap
 from pathlib import Path
 
 import casadi as ca
+\nimport swingup
 import numpy as np
 import pytest
 
@@ -256,7 +257,7 @@ def test_a_truncated_library_is_rebuilt_in_a_new_process(cache):
         print("same results")
         """
     )
-    env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(Path(_native.__file__).parents[1]), os.environ.get("PYTHONPATH", "")])}
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(Path(swingup.__file__).resolve().parents[1]), os.environ.get("PYTHONPATH", "")])}
     proc = subprocess.run(
         [sys.executable, "-c", script, str(Path(__file__).parent)], env=env, capture_output=True, text=True, timeout=120
     )

@@ -1,4 +1,4 @@
-"""The generated C controller computes what :class:`swingup.control.TwoDofController` computes.
+"""The generated C controller computes what :class:`swingup.control.tables.TwoDofController` computes.
 
 Tolerances: in double precision the C command agrees with the Python one to
 ``1e-9 * (1 + |u|)`` (in practice to a few ulps: only the summation order of ``K e`` may differ).
@@ -19,9 +19,10 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
-from swingup.control import TwoDofController
+from swingup.control.tables import TwoDofController
 from swingup.errors import ConfigError, ShapeError
 from swingup.io.c_controller import (
+    CCompilerError,
     CCompilerNotFoundError,
     CModule,
     compile_shared,
@@ -291,6 +292,15 @@ def test_missing_compiler_is_reported(tmp_path: Path, monkeypatch: pytest.Monkey
     monkeypatch.setattr("swingup.io.c_controller.find_c_compiler", lambda: None)
     with pytest.raises(CCompilerNotFoundError, match="no C compiler found"):
         compile_shared(mod, tmp_path)
+
+
+def test_a_compiler_that_writes_nothing_leaves_no_library_and_no_temporary(tmp_path: Path) -> None:
+    mod = write_c_controller(make_tables(1, 11, 1, 1), tmp_path)
+    before = {p.name for p in tmp_path.iterdir()}
+    with pytest.raises(CCompilerError, match="reported success but wrote no library"):
+        compile_shared(mod, tmp_path, compiler=["/bin/true"])
+    after = {p.name for p in tmp_path.iterdir()}
+    assert after - before == {f"{mod.prefix}_driver.c"}  # no library, no temporary file
 
 
 # ------------------------------------------------------------------ a real design, a recorded run

@@ -63,7 +63,7 @@ class TwoDofController:
     Examples
     --------
     >>> import numpy as np
-    >>> from swingup.control import TwoDofController
+    >>> from swingup.control.tables import TwoDofController
     >>> t = np.linspace(0.0, 1.0, 3)
     >>> c = TwoDofController(t, np.zeros((3, 1)), np.ones((3, 1)), -2.0 * np.ones((3, 1, 1)), np.array([False]))
     >>> float(c(0.25, np.array([0.5]))[0])

@@ -8,7 +8,7 @@ a step function
 
     void <prefix>_step(<prefix>_real t, const <prefix>_real x[N_STATES], <prefix>_real u[N_INPUTS]);
 
-that computes exactly what :meth:`swingup.control.tables.TwoDofController.__call__` computes:
+that computes exactly what :meth:`swingup.control.tables.tables.TwoDofController.__call__` computes:
 ``u = u_ref(t) + K(t) (x - x_ref(t))`` with the same floor-based row index and interpolation weight,
 the first row before the grid, the last row held at and after the horizon ``T``, angle errors wrapped by
 ``wrap(a) = pi - mod(pi - a, 2 pi)`` (Python's ``mod``, which differs from C's ``fmod`` for negative
@@ -39,13 +39,14 @@ import re
 import shlex
 import subprocess
 import sys
+import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Mapping, Sequence
 
 import numpy as np
 
-from .._util.files import atomic_write_text
+from .._util.files import atomic_write_text, current_umask
 from .._util.names import check_identifier, check_identifiers
 from .._util.outputs import ensure_dir
 from ..codegen.native import compile_timeout, find_c_compiler, run_compiler
@@ -274,7 +275,7 @@ def write_c_controller(
         ``angle_mask`` (n,) bool, and optionally ``state_names``, ``input_names`` (identifiers),
         ``state_units``, ``input_units`` (free text, sequences or name-to-unit mappings, escaped for the
         comments), ``u_min``, ``u_max`` and ``feedback``.
-        A :class:`~swingup.control.tables.TwoDofController`, a gain schedule or a plain ``dict`` all work.
+        A :class:`~swingup.control.tables.tables.TwoDofController`, a gain schedule or a plain ``dict`` all work.
     out_dir : path-like
         Folder of the two files (created if needed; existing files are overwritten).
     precision : {"double", "float", "single"}
@@ -748,6 +749,10 @@ def compile_shared(
     driver = atomic_write_text(work / f"{module.prefix}_driver.c", _driver_text(module))
     ext = {"darwin": ".dylib", "win32": ".dll"}.get(sys.platform, ".so")
     lib = work / f"lib{module.prefix}_controller{ext}"
+    # built under a temporary name and renamed: a reader never loads a half-written library
+    fd, tmp_name = tempfile.mkstemp(prefix=f".{lib.name}.", suffix=".tmp", dir=work)
+    os.close(fd)
+    tmp = Path(tmp_name)
     cmd = [
         *cmd0,
         *BASE_FLAGS,
@@ -757,22 +762,29 @@ def compile_shared(
         "-I",
         str(module.header.parent),
         "-o",
-        str(lib),
+        str(tmp),
         str(module.source),
         str(driver),
         "-lm",
     ]
     limit = compile_timeout()
     try:
-        proc = run_compiler(cmd, timeout=limit)
-    except subprocess.TimeoutExpired:
-        raise CCompilerError(
-            f"the C compiler {cmd0[0]!r} did not finish within {limit:g} s (raise SWINGUP_COMPILE_TIMEOUT, or set CC to a working compiler)"
-        ) from None
-    except OSError as exc:
-        raise CCompilerNotFoundError(f"could not run the C compiler {cmd0[0]!r}: {exc}") from exc
-    if proc.returncode != 0:
-        raise CCompilerError(f"compilation failed ({shlex.join(cmd)}):\n{proc.stderr.strip()}")
+        try:
+            proc = run_compiler(cmd, timeout=limit)
+        except subprocess.TimeoutExpired:
+            raise CCompilerError(
+                f"the C compiler {cmd0[0]!r} did not finish within {limit:g} s (raise SWINGUP_COMPILE_TIMEOUT, or set CC to a working compiler)"
+            ) from None
+        except OSError as exc:
+            raise CCompilerNotFoundError(f"could not run the C compiler {cmd0[0]!r}: {exc}") from exc
+        if proc.returncode != 0:
+            raise CCompilerError(f"compilation failed ({shlex.join(cmd).replace(str(tmp), str(lib))}):\n{proc.stderr.strip()}")
+        if tmp.stat().st_size == 0:
+            raise CCompilerError(f"the C compiler {cmd0[0]!r} reported success but wrote no library (set CC to a working compiler)")
+        os.chmod(tmp, 0o755 & ~current_umask())
+        os.replace(tmp, lib)
+    finally:
+        tmp.unlink(missing_ok=True)
     return lib
 
 

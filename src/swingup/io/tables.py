@@ -287,7 +287,7 @@ class _Schedule:
 class DesignTables(_Schedule):
     """The exported tables of a design (what :func:`load_design` returns).
 
-    Accepted by :class:`~swingup.control.tables.TwoDofController` (through :meth:`controller`) and by
+    Accepted by :class:`~swingup.control.tables.tables.TwoDofController` (through :meth:`controller`) and by
     :func:`swingup.io.c_controller.write_c_controller` directly (it reads ``t``, ``x_ref``, ``u_ref``,
     ``K``, ``angle_mask``, ``state_names`` and ``input_names``).
 

@@ -200,7 +200,7 @@ class CommandGuard:
     Parameters
     ----------
     controller : callable
-        ``controller(t, x) -> u`` (a :class:`~swingup.control.tables.TwoDofController`).
+        ``controller(t, x) -> u`` (a :class:`~swingup.control.tables.tables.TwoDofController`).
     n_inputs : int
     safety : Safety
     hold_limit : int
