@@ -15,10 +15,10 @@ import textwrap
 from pathlib import Path
 
 import casadi as ca
-\nimport swingup
 import numpy as np
 import pytest
 
+import swingup
 from swingup.codegen import native as _native
 from swingup.errors import ConfigError
 
