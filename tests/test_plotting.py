@@ -80,9 +80,8 @@ def _synthetic_double_run(n_samples: int = 301, dt: float = 0.01) -> SimulationR
         x_ref=Xr,
         u_ref=U * 0.9,
         closed_loop=True,
-        state_names=sysd.state_names,
+        states=sysd.states,
         input_names=sysd.input_names,
-        angle_mask=sysd.angle_mask,
     )
 
 

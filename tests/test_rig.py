@@ -297,7 +297,7 @@ def test_realtime_swing_up_over_loopback(paper):
             paper.controller(),
             address,
             t_end=paper.case.t_end,
-            state_names=paper.system.state_names,
+            states=paper.system.states,
             input_names=paper.system.input_names,
             track=paper.case.track,
             # a shared CI machine may deschedule the loop for tens of ms; the hold bound itself is

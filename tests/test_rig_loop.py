@@ -15,6 +15,7 @@ import pytest
 from rig_sim import OTHER_ADDR, sim_client, sim_pair
 from swingup.control import TwoDofController
 from swingup.errors import ConfigError
+from swingup.models import StateInfo, paper_pendulum
 from swingup.pipeline import design
 from swingup.rig import ApparatusModel, CommandGuard, FaultPlan, LoopOptions, RigLinkError, Safety
 from swingup.rig import protocol as P
@@ -28,7 +29,7 @@ def paper():
 
 
 def _run(paper, clock, net, controller=None, **kw):
-    names = dict(state_names=paper.system.state_names, input_names=paper.system.input_names, track=paper.case.track)
+    names = dict(states=paper.system.states, input_names=paper.system.input_names, track=paper.case.track)
     client_kw = {k: kw.pop(k) for k in ("options", "key") if k in kw}
     with sim_client(clock, net, **client_kw) as client:
         return client.run(controller or paper.controller(), **names, **kw)
@@ -241,8 +242,7 @@ def _law(t, x):
 
 
 def _guard(hold_limit=3, **safety):
-    names = ("phi1", "dphi1", "x", "dx")
-    return CommandGuard(_law, 1, safety=Safety(**safety), hold_limit=hold_limit, period=1e-3, state_names=names)
+    return CommandGuard(_law, 1, safety=Safety(**safety), hold_limit=hold_limit, period=1e-3, states=paper_pendulum().states)
 
 
 def test_the_guard_holds_then_stops_past_the_bound():
@@ -266,7 +266,7 @@ def test_the_guard_holds_then_stops_past_the_bound():
         ([0, 0, 0.52, 0], 1, {"track": 0.52}, "x = 0.52 m is at or beyond the track end 0.52 m"),
         ([0, 0, -0.6, 0], 1, {"track": 0.52}, "x = -0.6 m is at or beyond the track end 0.52 m"),
         ([0, 0, 0, 6.0], 1, {"max_speed": 5.0}, "dx = 6 m/s is beyond the speed limit 5 m/s"),
-        ([0, -150.0, 0, 0], 1, {"max_rate": 100.0}, "dphi1 = -150 is beyond the rate limit 100"),
+        ([0, -150.0, 0, 0], 1, {"max_rate": 100.0}, "dphi1 = -150 rad/s is beyond the rate limit 100 rad/s"),
         ([0, 0, 0, 0], int(P.Status.STOPPED | P.Status.WATCHDOG), {}, "the rig stopped the drive (STOPPED, WATCHDOG)"),
         ([0, 0, 0, 0], int(P.Status.RUNNING | P.Status.TRACK_LIMIT), {}, "the rig reports the cart at an end stop (TRACK_LIMIT)"),
         ([1e307, 0, 0, 0], 1, {}, "the control law gave a command that is not finite ([inf])"),
@@ -290,5 +290,8 @@ def test_safety_limits_are_checked():
     for bad in ({"u_max": 0.0}, {"u_max": float("nan")}, {"u_max": (1.0, -1.0)}, {"du_max": float("inf")}, {"track": -1.0}, {"max_rate": 0}):
         with pytest.raises(ConfigError):
             Safety(**bad)
-    with pytest.raises(ConfigError, match="bounds the state 'x'"):
-        CommandGuard(lambda t, x: x, 1, safety=Safety(track=0.5), hold_limit=1, period=1e-3, state_names=("q", "dq"))
+    angles_only = (StateInfo("q", "angle"), StateInfo("dq", "rate", "rad/s", rate_of="q"))
+    with pytest.raises(ConfigError, match="the safety track bounds the position states"):
+        CommandGuard(lambda t, x: x, 1, safety=Safety(track=0.5), hold_limit=1, period=1e-3, states=angles_only)
+    with pytest.raises(ConfigError, match="max_speed bounds the rates of positions"):
+        CommandGuard(lambda t, x: x, 1, safety=Safety(max_speed=1.0), hold_limit=1, period=1e-3, states=angles_only)

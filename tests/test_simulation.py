@@ -16,7 +16,6 @@ from swingup.simulation import SimulationResult, SuccessCriteria, closed_loop_st
 from swingup.trajectory import paper_problem, solve_transition
 
 NAMES = ("phi1", "dphi1", "x", "dx")
-MASK = np.array([True, False, False, False])
 
 
 @pytest.fixture(scope="module")
@@ -40,9 +39,8 @@ def _result(x: np.ndarray, *, u: np.ndarray | None = None, u_ref: np.ndarray | N
         x_ref=np.zeros((M, 4)),
         u_ref=np.zeros((M, 1)) if u_ref is None else u_ref,
         closed_loop=True,
-        state_names=NAMES,
+        states=paper_pendulum().states,
         input_names=("u",),
-        angle_mask=MASK,
         criteria=SuccessCriteria(track=track),
     )
 
@@ -282,5 +280,5 @@ def test_success_criteria_are_checked_and_blow_ups_diverge() -> None:
     t = np.linspace(0.0, 1.0, 5)
     x = np.zeros((5, 4))
     x[2, 1] = 10 * DIVERGENCE_BOUND  # finite, but a blow-up
-    res = SimulationResult(t, x, np.zeros((5, 1)), np.zeros((5, 4)), np.zeros((5, 1)), True, NAMES, ("u",), np.array([True, False, False, False]))
+    res = SimulationResult(t, x, np.zeros((5, 1)), np.zeros((5, 4)), np.zeros((5, 1)), True, paper_pendulum().states, ("u",))
     assert res.diverged and not res.success

@@ -185,7 +185,7 @@ def _session(args: argparse.Namespace, rd: ResolvedDesign, folder: Any, address:
             address,
             t_end=args.t_end or rd.t_end,
             options=options,
-            state_names=tuple(rd.system.state_names),
+            states=rd.system.states,
             input_names=tuple(rd.system.input_names),
             criteria=rig_criteria(),
             track=safety.track,

@@ -2,10 +2,13 @@
 
 from .families.cart_pendulum import Link, cart_pendulum, link_positions, links_from_params
 from .families.presets import double_pendulum, paper_pendulum, triple_pendulum
-from .system import System
+from .system import STATE_KINDS, InputInfo, StateInfo, System
 
 __all__ = [
     "System",
+    "StateInfo",
+    "InputInfo",
+    "STATE_KINDS",
     "Link",
     "cart_pendulum",
     "link_positions",

@@ -117,6 +117,10 @@ def with_speed_loop(system: System, tau: float, *, name: str | None = None) -> S
         param_names=[*system.param_names, "tau"],
         param_values=[*system.param_values.tolist(), float(tau)],
         angles=[*system.angle_states, False],
+        rates={st.name: st.rate_of for st in system.states if st.rate_of is not None},
+        kinds={**{st.name: st.kind for st in system.states}, SPEED_STATE: "other"},
+        units={**{st.name: st.unit for st in system.states}, SPEED_STATE: "m/s", "u": "m/s^2"},
+        labels={**{st.name: st.label for st in system.states}, SPEED_STATE: "speed set-point", "u": "set-point rate"},
         name=name or f"{system.name}_speed_loop",
         info=info,
     )

@@ -23,7 +23,69 @@ from .._util.checks import as_vector, index_of
 from .._util.names import check_identifier
 from ..errors import ShapeError
 
-__all__ = ["System"]
+__all__ = ["System", "StateInfo", "InputInfo", "STATE_KINDS"]
+
+STATE_KINDS = ("angle", "position", "rate", "other")
+"""What a state is: an ``angle`` (its errors are wrapped to (-pi, pi]), a ``position`` (a length or
+any coordinate that is not an angle), a ``rate`` (the time derivative of another state, or a
+velocity), or ``other`` (a state that is none of these: a set-point, a filter or motor state)."""
+
+
+@dataclass(frozen=True)
+class StateInfo:
+    """What one state means: its kind, unit, label, and which state it is the rate of.
+
+    Parameters
+    ----------
+    name : str
+        The state's name (an identifier).
+    kind : {"angle", "position", "rate", "other"}
+        See :data:`STATE_KINDS`.
+    unit : str
+        Free text for figures, tables and generated code (``"rad"``, ``"m/s"``); empty when unknown.
+    label : str
+        A longer description for figures (default: the name).
+    rate_of : str, optional
+        For a ``rate``: the state whose time derivative it is (``dphi1`` is the rate of ``phi1``).
+
+    Examples
+    --------
+    >>> StateInfo("dx", "rate", "m/s", rate_of="x").rate_of
+    'x'
+    """
+
+    name: str
+    kind: str
+    unit: str = ""
+    label: str = ""
+    rate_of: str | None = None
+
+    def __post_init__(self) -> None:
+        check_identifier(self.name, "state name", error=ShapeError)
+        if self.kind not in STATE_KINDS:
+            raise ShapeError(f"unknown kind {self.kind!r} of state {self.name!r}; valid kinds: {', '.join(STATE_KINDS)}")
+        if self.rate_of is not None and self.kind != "rate":
+            raise ShapeError(f"state {self.name!r} is the rate of {self.rate_of!r}, so its kind must be 'rate', not {self.kind!r}")
+        if not isinstance(self.unit, str) or not isinstance(self.label, str):
+            raise ShapeError(f"the unit and label of state {self.name!r} must be text")
+        if not self.label:
+            object.__setattr__(self, "label", self.name)
+
+
+@dataclass(frozen=True)
+class InputInfo:
+    """What one input means: its unit and label (see :class:`StateInfo`)."""
+
+    name: str
+    unit: str = ""
+    label: str = ""
+
+    def __post_init__(self) -> None:
+        check_identifier(self.name, "input name", error=ShapeError)
+        if not isinstance(self.unit, str) or not isinstance(self.label, str):
+            raise ShapeError(f"the unit and label of input {self.name!r} must be text")
+        if not self.label:
+            object.__setattr__(self, "label", self.name)
 
 
 @dataclass(frozen=True, eq=False)
@@ -38,14 +100,20 @@ class System:
     ----------
     name : str
         A short name used in reports and output folders.
-    state_names, input_names, param_names : tuple of str
-        Names in the order of the vectors ``x``, ``u`` and ``p``: identifiers (ASCII letters, digits
-        and ``_``, not starting with a digit, at most 64 characters), unique within each tuple. They
-        are printed into generated C, LaTeX and HTML, so anything else raises :class:`ShapeError`.
+    states : tuple of StateInfo
+        What each state of ``x`` is, in order: name, kind (angle, position, rate, other), unit,
+        label, and for a rate the state it is the rate of. Every stage reads meaning from here
+        (angle wrapping, success tolerances, encoders, units in figures and generated code), never
+        from a name.
+    inputs : tuple of InputInfo
+        Name, unit and label of each input.
+    param_names : tuple of str
+        Parameter names in the order of ``p``. Every name (states, inputs, parameters) is an
+        identifier (ASCII letters, digits and ``_``, not starting with a digit, at most 64
+        characters), unique within its tuple: names are printed into generated C, LaTeX and HTML,
+        so anything else raises :class:`ShapeError`.
     param_values : ndarray
         The nominal parameter values, in the order of ``param_names``.
-    angle_states : tuple of bool
-        ``True`` for states that are angles: their tracking errors are wrapped to (-pi, pi].
     info : dict
         Free-form description (for the cart-pendulum family: ``{"family": "cart_pendulum", ...}``).
 
@@ -61,11 +129,10 @@ class System:
     """
 
     name: str
-    state_names: tuple[str, ...]
-    input_names: tuple[str, ...]
+    states: tuple[StateInfo, ...]
+    inputs: tuple[InputInfo, ...]
     param_names: tuple[str, ...]
     param_values: np.ndarray
-    angle_states: tuple[bool, ...]
     x_sym: ca.SX = field(repr=False)
     u_sym: ca.SX = field(repr=False)
     p_sym: ca.SX = field(repr=False)
@@ -78,14 +145,17 @@ class System:
     # ------------------------------------------------------------------ construction
     def __post_init__(self) -> None:
         n, m, q = self.x_sym.numel(), self.u_sym.numel(), self.p_sym.numel()
-        if len(self.state_names) != n:
-            raise ShapeError(f"{len(self.state_names)} state names for {n} states")
-        if len(self.input_names) != m:
-            raise ShapeError(f"{len(self.input_names)} input names for {m} inputs")
+        object.__setattr__(self, "states", tuple(self.states))
+        object.__setattr__(self, "inputs", tuple(self.inputs))
+        object.__setattr__(self, "param_names", tuple(self.param_names))
+        if not all(isinstance(s, StateInfo) for s in self.states) or not all(isinstance(i, InputInfo) for i in self.inputs):
+            raise ShapeError("states must be StateInfo and inputs InputInfo objects (System.from_expressions builds them from names)")
+        if len(self.states) != n:
+            raise ShapeError(f"{len(self.states)} state names for {n} states")
+        if len(self.inputs) != m:
+            raise ShapeError(f"{len(self.inputs)} input names for {m} inputs")
         if len(self.param_names) != q:
             raise ShapeError(f"{len(self.param_names)} parameter names for {q} parameters")
-        if len(self.angle_states) != n:
-            raise ShapeError(f"angle_states must have one flag per state ({n}), got {len(self.angle_states)}")
         if self.f_expr.shape != (n, 1):
             raise ShapeError(f"the right-hand side must be a column of {n} expressions, got shape {self.f_expr.shape}")
         for names, kind in ((self.state_names, "state"), (self.input_names, "input"), (self.param_names, "parameter")):
@@ -93,6 +163,11 @@ class System:
                 raise ShapeError(f"{kind} names must be unique, got {names}")
             for name in names:  # names are printed into generated C, LaTeX and HTML: identifiers only
                 check_identifier(name, f"{kind} name", error=ShapeError)
+        for st in self.states:
+            if st.rate_of is not None and st.rate_of not in self.state_names:
+                raise ShapeError(f"state {st.name!r} is declared the rate of {st.rate_of!r}, which is not a state; states: {', '.join(self.state_names)}")
+            if st.rate_of == st.name:
+                raise ShapeError(f"state {st.name!r} cannot be its own rate")
         pv = np.asarray(self.param_values, dtype=float).reshape(-1)
         if pv.shape != (q,):
             raise ShapeError(f"param_values must have {q} entries, got {pv.shape}")
@@ -124,26 +199,48 @@ class System:
         param_names: Sequence[str],
         param_values: Sequence[float],
         angles: Sequence[str] | Sequence[bool] = (),
+        rates: Mapping[str, str] | None = None,
+        units: Mapping[str, str] | None = None,
+        labels: Mapping[str, str] | None = None,
+        kinds: Mapping[str, str] | None = None,
         name: str = "system",
         info: Mapping[str, Any] | None = None,
     ) -> "System":
         """Build a system from CasADi SX column vectors ``x, u, p`` and the right-hand side ``f``.
 
-        ``angles`` lists the names (or gives one flag per state) of the states that are angles.
+        The meaning of the states (:class:`StateInfo`) is declared by the arguments; what is not
+        declared is read off the model, never off the names:
+
+        * ``angles`` lists the names (or gives one flag per state) of the states that are angles;
+        * ``rates`` maps a rate to the state it is the rate of (``{"dq": "q"}``); by default a state
+          ``x_j`` is the rate of ``x_i`` when the model says exactly ``d/dt x_i = x_j``;
+        * ``kinds`` sets the kind of any state outright (``{"vsp": "other"}``); the others are
+          ``angle``, ``rate`` or else ``position``;
+        * ``units`` and ``labels`` map state and input names to free text. By default an angle is in
+          ``rad`` and the rate of a state with unit ``U`` is in ``U/s``; other units are empty.
         """
         n = x.numel()
-        flags = _angle_flags(angles, tuple(state_names), n)
+        snames = tuple(str(v) for v in state_names)
+        inames = tuple(str(v) for v in input_names)
+        f = ca.vertcat(*[f[i] for i in range(f.numel())]) if f.shape[1] != 1 else f
+        states = _state_infos(x, f, snames, _angle_flags(angles, snames, n), rates, units, labels, kinds)
+        units = dict(units or {})
+        labels = dict(labels or {})
+        for key in [*units, *labels]:
+            if key not in snames and key not in inames:
+                raise ShapeError(f"a unit or label is given for {key!r}, which is neither a state nor an input; states: "
+                                 f"{', '.join(snames)}; inputs: {', '.join(inames)}")
+        inputs = tuple(InputInfo(k, str(units.get(k, "")), str(labels.get(k, ""))) for k in inames)
         return cls(
             name=name,
-            state_names=tuple(state_names),
-            input_names=tuple(input_names),
+            states=states,
+            inputs=inputs,
             param_names=tuple(param_names),
             param_values=np.asarray(param_values, dtype=float),
-            angle_states=flags,
             x_sym=x,
             u_sym=u,
             p_sym=p,
-            f_expr=ca.vertcat(*[f[i] for i in range(f.numel())]) if f.shape[1] != 1 else f,
+            f_expr=f,
             info=dict(info or {}),
         )
 
@@ -156,10 +253,18 @@ class System:
         inputs: Sequence[str],
         params: Mapping[str, float] | None = None,
         angles: Sequence[str] = (),
+        rates: Mapping[str, str] | None = None,
+        units: Mapping[str, str] | None = None,
+        labels: Mapping[str, str] | None = None,
+        kinds: Mapping[str, str] | None = None,
         name: str = "system",
         info: Mapping[str, Any] | None = None,
     ) -> "System":
         """Build a system from a Python function ``rhs(x, u, p)``.
+
+        ``angles``, ``rates``, ``units``, ``labels`` and ``kinds`` declare what the states are, as for
+        :meth:`from_expressions` (``units={"x": "m", "u": "N"}``, ``rates={"dx": "x"}``); what is not
+        declared is read off the model.
 
         ``x`` and ``u`` are CasADi SX column vectors (index them, ``x[0]``), ``p`` maps each parameter
         name to its symbol. Use ``casadi.sin``/``casadi.cos`` (or ``numpy.sin``, which dispatches to
@@ -196,6 +301,10 @@ class System:
             param_names=list(params.keys()),
             param_values=list(params.values()),
             angles=angles,
+            rates=rates,
+            units=units,
+            labels=labels,
+            kinds=kinds,
             name=name,
             info=info,
         )
@@ -212,34 +321,69 @@ class System:
         return int(self.u_sym.numel())
 
     @property
+    def state_names(self) -> tuple[str, ...]:
+        """The state names, in the order of ``x``."""
+        return tuple(st.name for st in self.states)
+
+    @property
+    def input_names(self) -> tuple[str, ...]:
+        """The input names, in the order of ``u``."""
+        return tuple(i.name for i in self.inputs)
+
+    @property
+    def angle_states(self) -> tuple[bool, ...]:
+        """``True`` for the angle states (their tracking errors are wrapped to (-pi, pi])."""
+        return tuple(st.kind == "angle" for st in self.states)
+
+    @property
     def angle_mask(self) -> np.ndarray:
         """Boolean mask of the angle states."""
         return np.asarray(self.angle_states, dtype=bool)
 
     def rate_pairs(self) -> list[tuple[int, int]]:
-        """Pairs ``(i, j)`` where ``d/dt x_i = x_j`` exactly: state ``j`` is the rate of position ``i``.
-
-        Read off the symbolic model (for the cart pendulum: ``dphi_k`` and ``dx``), not off the names.
-        """
-
-        def build() -> list[tuple[int, int]]:
-            out = []
-            for i in range(self.n_states):
-                for j in range(self.n_states):
-                    if ca.is_equal(self.f_expr[i], self.x_sym[j], 1):
-                        out.append((i, j))
-                        break
-            return out
-
-        return list(self.kernel("rate_pairs", build))
+        """Pairs ``(i, j)``: state ``j`` is the rate of state ``i`` (declared in :attr:`states`), by ``i``."""
+        index = {st.name: k for k, st in enumerate(self.states)}
+        return sorted((index[st.rate_of], j) for j, st in enumerate(self.states) if st.rate_of is not None)
 
     @property
     def rate_mask(self) -> np.ndarray:
-        """Boolean mask of the states that are the rate of another state (see :meth:`rate_pairs`)."""
-        mask = np.zeros(self.n_states, dtype=bool)
-        for _, j in self.rate_pairs():
-            mask[j] = True
-        return mask
+        """Boolean mask of the rate states (kind ``rate``)."""
+        return np.array([st.kind == "rate" for st in self.states], dtype=bool)
+
+    def states_of_kind(self, *kinds: str) -> list[int]:
+        """Indices of the states of the given kinds, in state order."""
+        for k in kinds:
+            if k not in STATE_KINDS:
+                raise ShapeError(f"unknown state kind {k!r}; valid kinds: {', '.join(STATE_KINDS)}")
+        return [i for i, st in enumerate(self.states) if st.kind in kinds]
+
+    def rate_index(self, state: str | int) -> int | None:
+        """Index of the rate of ``state`` (a name or an index), or ``None`` if no state is its rate."""
+        name = self.state_names[state] if isinstance(state, int) else state
+        for j, st in enumerate(self.states):
+            if st.rate_of == name:
+                return j
+        return None
+
+    @property
+    def state_units(self) -> tuple[str, ...]:
+        """The unit of each state (free text, possibly empty)."""
+        return tuple(st.unit for st in self.states)
+
+    @property
+    def input_units(self) -> tuple[str, ...]:
+        """The unit of each input (free text, possibly empty)."""
+        return tuple(i.unit for i in self.inputs)
+
+    def state_label(self, i: int, *, unit: bool = True) -> str:
+        """The label of state ``i`` for a figure or a table, with its unit in brackets when known."""
+        st = self.states[i]
+        return f"{st.label} [{st.unit}]" if unit and st.unit else st.label
+
+    def input_label(self, i: int, *, unit: bool = True) -> str:
+        """The label of input ``i``, with its unit in brackets when known."""
+        inp = self.inputs[i]
+        return f"{inp.label} [{inp.unit}]" if unit and inp.unit else inp.label
 
     def state_index(self, name: str) -> int:
         """Index of a state by name."""
@@ -267,11 +411,10 @@ class System:
             pv[index_of(self.param_names, k, "parameter")] = float(v)
         return System(
             name=self.name,
-            state_names=self.state_names,
-            input_names=self.input_names,
+            states=self.states,
+            inputs=self.inputs,
             param_names=self.param_names,
             param_values=pv,
-            angle_states=self.angle_states,
             x_sym=self.x_sym,
             u_sym=self.u_sym,
             p_sym=self.p_sym,
@@ -366,6 +509,59 @@ class System:
             f"System({self.name!r}, states={list(self.state_names)}, inputs={list(self.input_names)}, "
             f"params={self.params})"
         )
+
+
+def _state_infos(
+    x: ca.SX,
+    f: ca.SX,
+    names: tuple[str, ...],
+    angle_flags: tuple[bool, ...],
+    rates: Mapping[str, str] | None,
+    units: Mapping[str, str] | None,
+    labels: Mapping[str, str] | None,
+    kinds: Mapping[str, str] | None,
+) -> tuple[StateInfo, ...]:
+    """The :class:`StateInfo` of every state: what is declared, the rest read off the model."""
+    n = len(names)
+    for what, mapping in (("rates", rates), ("kinds", kinds)):
+        for key in mapping or {}:
+            if key not in names:
+                raise ShapeError(f"{what} names {key!r}, which is not a state; states: {', '.join(names)}")
+    rate_of: dict[str, str] = {}
+    if rates is not None:
+        for r, q in rates.items():
+            if q not in names:
+                raise ShapeError(f"rates says {r!r} is the rate of {q!r}, which is not a state; states: {', '.join(names)}")
+            rate_of[str(r)] = str(q)
+    else:  # d/dt x_i = x_j exactly: x_j is the rate of x_i (the first such j, as the model is written)
+        for i in range(n):
+            for j in range(n):
+                if i != j and ca.is_equal(f[i], x[j], 1):
+                    rate_of.setdefault(names[j], names[i])
+                    break
+    kinds = dict(kinds or {})
+    units = dict(units or {})
+    labels = dict(labels or {})
+    out: list[StateInfo] = []
+    kind_of: dict[str, str] = {}
+    for k, name in enumerate(names):
+        kind = kinds.get(name) or ("angle" if angle_flags[k] else "rate" if name in rate_of else "position")
+        if angle_flags[k] and kind != "angle":
+            raise ShapeError(f"state {name!r} is listed as an angle but declared of kind {kind!r}")
+        kind_of[name] = kind
+    for k, name in enumerate(names):
+        q = rate_of.get(name)
+        unit = units.get(name)
+        if unit is None:
+            if kind_of[name] == "angle":
+                unit = "rad"
+            elif q is not None:
+                base = units.get(q, "rad" if kind_of[q] == "angle" else "")
+                unit = f"{base}/s" if base else ""
+            else:
+                unit = ""
+        out.append(StateInfo(name, kind_of[name], str(unit), str(labels.get(name, "")), q if kind_of[name] == "rate" else None))
+    return tuple(out)
 
 
 def _angle_flags(angles: Sequence[str] | Sequence[bool], names: tuple[str, ...], n: int) -> tuple[bool, ...]:

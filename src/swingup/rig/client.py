@@ -35,13 +35,14 @@ import socket
 import time
 from contextlib import contextmanager
 from dataclasses import dataclass, field
-from typing import Any, Callable
+from typing import Any, Callable, Sequence
 
 import numpy as np
 
 from .._util.checks import positive_finite
 from ..control.tables import TwoDofController
 from ..errors import ConfigError, SwingupError
+from ..models.system import StateInfo
 from ..simulation import SimulationResult, SuccessCriteria
 from ..simulation.apparatus import ApparatusCriteria
 from . import protocol as P
@@ -207,13 +208,16 @@ class CommandGuard:
         Consecutive periods without a fresh state the last command is held.
     period : float
         The control period (s), for the rate limit and the messages.
-    state_names : sequence of str
-        The names locate ``x``, ``dx`` and the other rates of the envelope.
+    states : sequence of StateInfo
+        What each state is (:attr:`swingup.models.System.states`): the track bounds the positions,
+        ``max_speed`` the rates of positions, ``max_rate`` every other rate.
 
     Examples
     --------
     >>> import numpy as np
-    >>> g = CommandGuard(lambda t, x: 1e3 * x, 1, safety=Safety(u_max=25.0), hold_limit=2, period=1e-3, state_names=("x",))
+    >>> from swingup.models import StateInfo
+    >>> g = CommandGuard(lambda t, x: 1e3 * x, 1, safety=Safety(u_max=25.0), hold_limit=2, period=1e-3,
+    ...                  states=(StateInfo("x", "position", "m"),))
     >>> g.fresh(0.0, np.array([1.0]), 1).u.tolist()
     [25.0]
     >>> [bool(g.missed().stop) for _ in range(3)]
@@ -228,21 +232,23 @@ class CommandGuard:
         safety: Safety,
         hold_limit: int,
         period: float,
-        state_names: tuple[str, ...] | list[str],
+        states: Sequence[StateInfo],
     ) -> None:
         self.controller = controller
         self.safety = safety
         self.hold_limit = int(hold_limit)
         self.period = float(period)
-        names = list(state_names)
-        self._ix = names.index("x") if "x" in names else None
-        self._idx = names.index("dx") if "dx" in names else None
-        self._rates = [i for i, nm in enumerate(names) if nm.startswith("d") and nm != "dx"]
+        self._states = tuple(states)
+        names = [st.name for st in self._states]
+        kind = {st.name: st.kind for st in self._states}
+        self._positions = [i for i, st in enumerate(self._states) if st.kind == "position"]
+        self._speeds = [i for i, st in enumerate(self._states) if st.kind == "rate" and st.rate_of is not None and kind[st.rate_of] == "position"]
+        self._rates = [i for i, st in enumerate(self._states) if st.kind == "rate" and i not in self._speeds]
         self._names = names
-        if safety.track is not None and self._ix is None:
-            raise ConfigError(f"the safety track bounds the state 'x', which the states {names} do not include")
-        if safety.max_speed is not None and self._idx is None:
-            raise ConfigError(f"max_speed bounds the state 'dx', which the states {names} do not include")
+        if safety.track is not None and not self._positions:
+            raise ConfigError(f"the safety track bounds the position states, and the states {names} have none")
+        if safety.max_speed is not None and not self._speeds:
+            raise ConfigError(f"max_speed bounds the rates of positions, and the states {names} have none")
         m = int(n_inputs)
         self._u_max = None
         if safety.u_max is not None:
@@ -261,14 +267,18 @@ class CommandGuard:
         if not np.all(np.isfinite(x)):
             bad = [self._names[i] for i in np.flatnonzero(~np.isfinite(x))]
             return f"the state is not finite ({', '.join(bad)})"
-        if s.track is not None and self._ix is not None and abs(x[self._ix]) >= s.track:
-            return f"x = {x[self._ix]:.6g} m is at or beyond the track end {s.track:g} m"
-        if s.max_speed is not None and self._idx is not None and abs(x[self._idx]) > s.max_speed:
-            return f"dx = {x[self._idx]:.6g} m/s is beyond the speed limit {s.max_speed:g} m/s"
+        if s.track is not None:
+            for i in self._positions:
+                if abs(x[i]) >= s.track:
+                    return f"{self._names[i]} = {x[i]:.6g}{_unit(self._states[i])} is at or beyond the track end {s.track:g}{_unit(self._states[i])}"
+        if s.max_speed is not None:
+            for i in self._speeds:
+                if abs(x[i]) > s.max_speed:
+                    return f"{self._names[i]} = {x[i]:.6g}{_unit(self._states[i])} is beyond the speed limit {s.max_speed:g}{_unit(self._states[i])}"
         if s.max_rate is not None:
             for i in self._rates:
                 if abs(x[i]) > s.max_rate:
-                    return f"{self._names[i]} = {x[i]:.6g} is beyond the rate limit {s.max_rate:g}"
+                    return f"{self._names[i]} = {x[i]:.6g}{_unit(self._states[i])} is beyond the rate limit {s.max_rate:g}{_unit(self._states[i])}"
         return ""
 
     def fresh(self, t: float, x: np.ndarray, status: int) -> Step:
@@ -357,8 +367,9 @@ class RealtimeResult:
     stop_reason : str
         ``"finished"``, or why the run stopped early (the hold bound, the sanity envelope, the rig).
     options : LoopOptions
-    state_names, input_names : tuple of str
-    angle_mask : ndarray of bool
+    states : tuple of StateInfo
+        What each state is (names, kinds, units).
+    input_names : tuple of str
     criteria : ApparatusCriteria
         When the run counts as a swing-up ("upright and balancing" at the end).
     t_end : float
@@ -385,14 +396,23 @@ class RealtimeResult:
     stopped_early: bool
     stop_reason: str
     options: LoopOptions
-    state_names: tuple[str, ...]
+    states: tuple[StateInfo, ...]
     input_names: tuple[str, ...]
-    angle_mask: np.ndarray
     criteria: ApparatusCriteria
     t_end: float
     track: float | None = None
     rig_info: dict[str, Any] = field(default_factory=dict)
     safety: Safety = field(default_factory=lambda: Safety())
+
+    @property
+    def state_names(self) -> tuple[str, ...]:
+        """The state names."""
+        return tuple(st.name for st in self.states)
+
+    @property
+    def angle_mask(self) -> np.ndarray:
+        """Boolean mask of the angle states."""
+        return np.array([st.kind == "angle" for st in self.states], dtype=bool)
 
     def simulation(self) -> SimulationResult:
         """The run as a :class:`~swingup.simulation.SimulationResult` (measured states) for metrics and figures."""
@@ -403,9 +423,8 @@ class RealtimeResult:
             x_ref=self.x_ref.copy(),
             u_ref=self.u_ref.copy(),
             closed_loop=True,
-            state_names=self.state_names,
+            states=self.states,
             input_names=self.input_names,
-            angle_mask=self.angle_mask,
             criteria=SuccessCriteria(track=self.track),
         )
 
@@ -435,7 +454,7 @@ class RealtimeResult:
         if not np.all(np.isfinite(e)):
             return np.full(e.shape[1], np.inf)
         w = max(1, int(round(smooth / self.options.period)))
-        rate = np.array([nm.startswith("d") for nm in self.state_names])
+        rate = np.array([st.kind == "rate" for st in self.states])
         if rate.any() and e.shape[0] >= w:
             kern = np.ones(w) / w
             for i in np.flatnonzero(rate):
@@ -455,8 +474,8 @@ class RealtimeResult:
             return False
         we = self.window_error()
         cr = self.criteria
-        for i, name in enumerate(self.state_names):
-            tol = cr.rate_tol if name.startswith("d") else (cr.angle_tol if self.angle_mask[i] else cr.position_tol)
+        for i, st in enumerate(self.states):
+            tol = cr.rate_tol if st.kind == "rate" else (cr.angle_tol if st.kind == "angle" else cr.position_tol)
             if not we[i] <= tol:
                 return False
         return True
@@ -785,7 +804,7 @@ class RealtimeClient:
         *,
         x0: object | None = None,
         t_end: float | None = None,
-        state_names: tuple[str, ...] | None = None,
+        states: Sequence[StateInfo] | None = None,
         input_names: tuple[str, ...] | None = None,
         criteria: ApparatusCriteria | None = None,
         track: float | None = None,
@@ -800,7 +819,10 @@ class RealtimeClient:
             Initial state of the rig (default: the reference's start).
         t_end : float, optional
             Run length (default: the horizon plus 2 s); finite and > 0.
-        state_names, input_names : tuple of str, optional
+        states : sequence of StateInfo, optional
+            What each state is (:attr:`swingup.models.System.states`; default: ``x1, x2, ...``, the
+            angles as the controller wraps them, the rest of kind ``other``).
+        input_names : tuple of str, optional
         criteria : ApparatusCriteria, optional
             For :attr:`RealtimeResult.success` (default :func:`rig_criteria`).
         track : float, optional
@@ -818,17 +840,19 @@ class RealtimeClient:
         if x0a.size != n:
             raise ConfigError(f"x0 has {x0a.size} entries, the controller {n} states")
         T = positive_finite(controller.horizon + 2.0 if t_end is None else t_end, "t_end")
-        names = tuple(state_names) if state_names else tuple(f"x{i + 1}" for i in range(n))
-        if len(names) != n:
-            raise ConfigError(f"{len(names)} state names for {n} states")
+        infos = tuple(states) if states else tuple(
+            StateInfo(f"x{i + 1}", "angle" if a else "other") for i, a in enumerate(np.asarray(controller.angle_mask, dtype=bool))
+        )
+        if len(infos) != n:
+            raise ConfigError(f"{len(infos)} states described for {n} states of the controller")
         safety = _default_safety(controller, track) if safety is None else safety
-        guard = CommandGuard(controller, m, safety=safety, hold_limit=o.hold_limit, period=o.period, state_names=names)
+        guard = CommandGuard(controller, m, safety=safety, hold_limit=o.hold_limit, period=o.period, states=infos)
         dt = o.period
         K = int(math.floor(T / dt + 1e-9)) + 1
         self.connect(n, m)
         try:
             with realtime_section(o.rt_priority) as rt_info:
-                res = self._loop(controller, guard, x0a, T, K, names, input_names, criteria, rt_info)
+                res = self._loop(controller, guard, x0a, T, K, infos, input_names, criteria, rt_info)
         except BaseException as exc:  # interrupted or failed mid-run: the drive stops, the session ends
             if self._nonce is not None:
                 self.stop(P.StopReason.USER if isinstance(exc, KeyboardInterrupt) else P.StopReason.FAULT, wait=0.01)
@@ -842,7 +866,7 @@ class RealtimeClient:
         x0a: np.ndarray,
         T: float,
         K: int,
-        state_names: tuple[str, ...],
+        states: tuple[StateInfo, ...],
         input_names: tuple[str, ...] | None,
         criteria: ApparatusCriteria | None,
         rt_info: dict[str, Any],
@@ -964,9 +988,8 @@ class RealtimeClient:
             stopped_early=stop_code != P.StopReason.FINISHED,
             stop_reason=stop_reason,
             options=o,
-            state_names=state_names,
+            states=states,
             input_names=tuple(input_names) if input_names else tuple(f"u{i + 1}" for i in range(m)),
-            angle_mask=np.asarray(controller.angle_mask, dtype=bool),
             criteria=criteria or rig_criteria(),
             t_end=T,
             rig_info={
@@ -989,6 +1012,11 @@ def rig_criteria() -> ApparatusCriteria:
     return ApparatusCriteria()
 
 
+def _unit(st: StateInfo) -> str:
+    """`` unit`` for a message (empty when the unit is unknown)."""
+    return f" {st.unit}" if st.unit else ""
+
+
 def run_realtime(
     controller: TwoDofController,
     address: tuple[str, int],
@@ -996,7 +1024,7 @@ def run_realtime(
     x0: object | None = None,
     t_end: float | None = None,
     options: LoopOptions | None = None,
-    state_names: tuple[str, ...] | None = None,
+    states: Sequence[StateInfo] | None = None,
     input_names: tuple[str, ...] | None = None,
     criteria: ApparatusCriteria | None = None,
     track: float | None = None,
@@ -1021,7 +1049,7 @@ def run_realtime(
             controller,
             x0=x0,
             t_end=t_end,
-            state_names=state_names,
+            states=states,
             input_names=input_names,
             criteria=criteria,
             track=track,

@@ -268,8 +268,9 @@ class RigPlant:
         fun = _rk4_step(plant, drive)
         self._loop = plant.kernel(fun.name(), lambda: StepLoop(fun))
         sens = self.apparatus.sensors
-        self._pos = [i for i, nm in enumerate(names) if not nm.startswith("d")]  # joint angles..., x
-        self._vel = [names.index("d" + names[i]) for i in self._pos]
+        pairs = plant.rate_pairs()  # (position, its rate): the joint angles..., then x
+        self._pos = [i for i, _ in pairs]
+        self._vel = [j for _, j in pairs]
         nq = len(self._pos)
         self._res = np.full(nq, sens.angle_resolution)
         self._res[-1] = sens.cart_resolution or 0.0

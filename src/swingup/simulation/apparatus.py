@@ -89,8 +89,9 @@ from ..codegen.native import StepLoop
 from ..control.tables import TwoDofController
 from ..errors import ConfigError, ShapeError
 from ..models.actuator import SPEED_STATE, base_model, is_speed_loop_model
-from ..models.system import System
+from ..models.system import StateInfo, System
 from .ideal import DIVERGENCE_BOUND, bounded  # noqa: F401  (DIVERGENCE_BOUND: re-exported)
+from .result import state_tolerances
 
 __all__ = [
     "DRIVES",
@@ -411,10 +412,8 @@ def _mechanical_layout(plant: System) -> tuple[list[int], list[int]]:
     """Indices of the positions and of their rates (a rate follows its position)."""
     if plant.info.get("family") != "cart_pendulum":
         raise ShapeError(f"the apparatus simulates the cart-pendulum family; {plant.name!r} is not one")
-    names = plant.state_names
-    pos = [i for i, s in enumerate(names) if not s.startswith("d")]
-    vel = [names.index("d" + names[i]) for i in pos]
-    return pos, vel
+    pairs = plant.rate_pairs()  # declared by the family: (position, its rate)
+    return [i for i, _ in pairs], [j for _, j in pairs]
 
 
 @dataclass(frozen=True)
@@ -921,11 +920,10 @@ class ApparatusResult:
         Cart acceleration at the sample times (last row repeated).
     x_ref : ndarray (M+1, n_ctrl)
         Controller reference at the sample times.
-    state_names : tuple of str
-        Names of the plant states.
+    states : tuple of StateInfo
+        What each plant state is (:attr:`swingup.models.System.states`).
     ctrl_names : tuple of str
         Names of the controller states (``+ ("vsp",)`` for an actuator-aware design).
-    angle_mask : ndarray of bool (n,)
     track : float
     failed_at : float or None
         Time at which the cart hit a track end (the run stopped there).
@@ -941,14 +939,23 @@ class ApparatusResult:
     u: np.ndarray
     a: np.ndarray
     x_ref: np.ndarray
-    state_names: tuple[str, ...]
+    states: tuple[StateInfo, ...]
     ctrl_names: tuple[str, ...]
-    angle_mask: np.ndarray
     track: float
     failed_at: float | None
     criteria: ApparatusCriteria
     wall_time: float = 0.0
     info: dict[str, Any] = field(default_factory=dict)
+
+    @property
+    def state_names(self) -> tuple[str, ...]:
+        """Names of the plant states."""
+        return tuple(st.name for st in self.states)
+
+    @property
+    def angle_mask(self) -> np.ndarray:
+        """Boolean mask of the angle states of the plant."""
+        return np.array([st.kind == "angle" for st in self.states], dtype=bool)
 
     @property
     def error(self) -> np.ndarray:
@@ -978,9 +985,9 @@ class ApparatusResult:
 
     @property
     def track_use(self) -> float:
-        """``max |x| / track`` (above 1 when a stop was hit)."""
-        xi = self.state_names.index("x")
-        return float(np.max(np.abs(self.x[:, xi])) / self.track) if math.isfinite(self.track) else 0.0
+        """``max |x| / track`` over the position states (the cart's ``x``; above 1 when a stop was hit)."""
+        pos = [i for i, st in enumerate(self.states) if st.kind == "position"]
+        return float(np.max(np.abs(self.x[:, pos])) / self.track) if pos and math.isfinite(self.track) else 0.0
 
     def window_error(self) -> np.ndarray:
         """Per-state maximum of the absolute error over the last ``criteria.window`` seconds."""
@@ -991,7 +998,7 @@ class ApparatusResult:
     @property
     def success(self) -> bool:
         """Balancing at the end (:class:`ApparatusCriteria`) without hitting a stop or diverging."""
-        return _success(self.window_error(), self.state_names, self.angle_mask, self.criteria) and not (
+        return bool(np.all(self.window_error() <= state_tolerances(self.states, self.criteria))) and not (
             self.diverged or self.hit_stop
         )
 
@@ -1002,7 +1009,7 @@ class ApparatusResult:
         if self.hit_stop:
             return f"the cart hit a track end at t = {self.failed_at:.3f} s"
         we = self.window_error()
-        tol = _tolerances(self.state_names, self.angle_mask, self.criteria)
+        tol = state_tolerances(self.states, self.criteria)
         out = [f"{k} {e:.3g} > {t:g}" for k, e, t in zip(self.state_names, we, tol) if not e <= t]
         return f"over the last {self.criteria.window:g} s: " + ", ".join(out) if out else None
 
@@ -1027,16 +1034,6 @@ class ApparatusResult:
             "max_abs_a": float(np.max(np.abs(self.a))) if not self.diverged else float("inf"),
             "wall_time_s": self.wall_time,
         }
-
-
-def _tolerances(names: Sequence[str], angle_mask: np.ndarray, crit: ApparatusCriteria) -> np.ndarray:
-    tol = np.where(angle_mask, crit.angle_tol, crit.position_tol)
-    rate = np.array([s.startswith("d") for s in names])
-    return np.where(rate, crit.rate_tol, tol)
-
-
-def _success(window_err: np.ndarray, names: Sequence[str], angle_mask: np.ndarray, crit: ApparatusCriteria) -> bool:
-    return bool(np.all(window_err <= _tolerances(names, angle_mask, crit)))
 
 
 # ---------------------------------------------------------------------------------------- the runner
@@ -1382,9 +1379,8 @@ class Apparatus:
             u=u,
             a=a,
             x_ref=self.x_ref,
-            state_names=names,
+            states=self.plant.states,
             ctrl_names=ctrl_names,
-            angle_mask=self.plant.angle_mask,
             track=self.track,
             failed_at=failed_at,
             criteria=self.scenario.criteria,

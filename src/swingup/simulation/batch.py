@@ -26,8 +26,9 @@ import numpy as np
 from .._util.checks import wrap_angle
 from .._util.limits import check_budget, format_count
 from ..errors import ConfigError
-from .apparatus import Apparatus, ApparatusResult, _layout, _success
+from .apparatus import Apparatus, ApparatusResult, _layout
 from .ideal import bounded
+from .result import state_tolerances
 
 __all__ = [
     "RunSpec",
@@ -240,12 +241,10 @@ def summarise(apparatus: Apparatus, spec: RunSpec, result: ApparatusResult, enve
     """Reduce a full :class:`ApparatusResult` to a :class:`RunSummary`."""
     crit = result.criteria
     we = result.window_error()
-    names = result.state_names
-    tol = np.where(result.angle_mask, crit.angle_tol, crit.position_tol)
-    tol = np.where(np.array([s.startswith("d") for s in names]), crit.rate_tol, tol)
+    tol = state_tolerances(result.states, crit)
     bad = result.diverged or result.hit_stop
     score = float("inf") if bad or not np.all(np.isfinite(we)) else float(np.max(we / tol))
-    ok = (not bad) and _success(we, names, result.angle_mask, crit)
+    ok = (not bad) and bool(np.all(we <= tol))
     ang = result.x[::envelope_every][:, result.angle_mask]
     return RunSummary(
         index=spec.index,
@@ -291,14 +290,11 @@ def _fast_summary(
     we = np.max(np.abs(e), axis=0) if finite else np.full(n, np.inf)
     failed = float(states[-1, sl["failed"]][0])
     hit = failed != 0
-    names = plant.state_names
-    tol = np.where(mask, crit.angle_tol, crit.position_tol)
-    tol = np.where(np.array([s.startswith("d") for s in names]), crit.rate_tol, tol)
+    tol = state_tolerances(plant.states, crit)
     bad = hit or not finite
     score = float("inf") if bad else float(np.max(we / tol))
-    xi = plant.state_index("x")
-    cart = np.abs(x_end[:, xi])
-    track_use = float(max(abs(S0[xi]), np.max(cart)) / app.track) if np.isfinite(app.track) else 0.0
+    pos = plant.states_of_kind("position")  # what the track bounds: the cart's x
+    track_use = float(max(np.max(np.abs(S0[pos])), np.max(np.abs(x_end[:, pos]))) / app.track) if pos and np.isfinite(app.track) else 0.0
     ang = np.vstack([S0[sl["x"]][None], x_end])[::envelope_every][:, mask]
     with np.errstate(over="ignore", invalid="ignore"):
         ang32 = ang.astype(np.float32)

@@ -22,7 +22,8 @@ from .._util.limits import COMPILE_BYTES_PER_OP, check_budget, format_count, lin
 from ..codegen.native import StepLoop
 from ..control.tables import TwoDofController
 from ..errors import ShapeError
-from ..models.system import System
+from ..models.system import StateInfo, System
+from .result import state_tolerances
 
 __all__ = [
     "SuccessCriteria",
@@ -84,14 +85,13 @@ class SimulationResult:
     x_ref, u_ref : ndarray
         The controller's reference at the sample times (held after the horizon).
     closed_loop : bool
-    state_names, input_names : tuple of str
-    angle_mask : ndarray of bool
+    states : tuple of StateInfo
+        What each state is (:attr:`swingup.models.System.states`): angles are wrapped, and each kind
+        has its tolerance in :class:`SuccessCriteria`.
+    input_names : tuple of str
     criteria : SuccessCriteria
     wall_time : float
         Seconds spent in the simulation.
-    rate_mask : ndarray of bool, optional
-        The states that are rates (for the tolerances of :class:`SuccessCriteria`); default: the
-        states whose name starts with ``d``.
     """
 
     t: np.ndarray
@@ -100,13 +100,21 @@ class SimulationResult:
     x_ref: np.ndarray
     u_ref: np.ndarray
     closed_loop: bool
-    state_names: tuple[str, ...]
+    states: tuple[StateInfo, ...]
     input_names: tuple[str, ...]
-    angle_mask: np.ndarray
     criteria: SuccessCriteria = field(default_factory=SuccessCriteria)
     wall_time: float = 0.0
     info: dict[str, Any] = field(default_factory=dict)
-    rate_mask: np.ndarray | None = None
+
+    @property
+    def state_names(self) -> tuple[str, ...]:
+        """The state names."""
+        return tuple(st.name for st in self.states)
+
+    @property
+    def angle_mask(self) -> np.ndarray:
+        """Boolean mask of the angle states."""
+        return np.array([st.kind == "angle" for st in self.states], dtype=bool)
 
     @property
     def error(self) -> np.ndarray:
@@ -158,23 +166,18 @@ class SimulationResult:
 
     @property
     def left_track(self) -> bool:
-        """Whether the cart ever left ``|x| <= track``."""
-        if self.criteria.track is None or "x" not in self.state_names:
+        """Whether a position state (the cart's ``x``) ever left ``|x| <= track``."""
+        pos = [i for i, st in enumerate(self.states) if st.kind == "position"]
+        if self.criteria.track is None or not pos:
             return False
-        xi = self.state_names.index("x")
-        return bool(np.any(np.abs(self.x[:, xi]) > self.criteria.track + 1e-9))
+        return bool(np.any(np.abs(self.x[:, pos]) > self.criteria.track + 1e-9))
 
     @property
     def success(self) -> bool:
         """Ends at the reference's end state within the tolerances and never leaves the track."""
         if self.diverged or self.left_track:
             return False
-        e = np.abs(self.final_error)
-        tol = np.full(e.size, self.criteria.position_tol)
-        tol[self.angle_mask] = self.criteria.angle_tol
-        rate = self.rate_mask if self.rate_mask is not None else np.array([k.startswith("d") for k in self.state_names])
-        tol[rate] = self.criteria.rate_tol
-        return bool(np.all(e <= tol))
+        return bool(np.all(np.abs(self.final_error) <= state_tolerances(self.states, self.criteria)))
 
     def metrics(self, energy_weight: float = 1e-4) -> dict[str, Any]:
         """A JSON-friendly summary."""
@@ -378,10 +381,8 @@ def simulate(
         x_ref=xr,
         u_ref=ur,
         closed_loop=controller.feedback,
-        state_names=plant.state_names,
+        states=plant.states,
         input_names=plant.input_names,
-        angle_mask=plant.angle_mask,
         criteria=crit,
         wall_time=time.perf_counter() - t_start,
-        rate_mask=plant.rate_mask,
     )

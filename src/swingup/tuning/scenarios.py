@@ -145,12 +145,10 @@ def rig_simulator(
         x_ref=res.x_ref[:, :n],
         u_ref=ur,
         closed_loop=True,
-        state_names=tuple(plant.state_names),
+        states=plant.states,
         input_names=tuple(plant.input_names),
-        angle_mask=np.asarray(plant.angle_mask),
         criteria=crit,
         wall_time=res.wall_time,
-        rate_mask=plant.rate_mask,
         info={"failed_at": res.failed_at},
     )
 

@@ -142,6 +142,11 @@ def cart_pendulum(links: Sequence[Link], g: float = 9.81, *, name: str | None = 
         param_names=pnames,
         param_values=values,
         angles=[f"phi{i + 1}" for i in range(n)],
+        rates={**{f"dphi{i + 1}": f"phi{i + 1}" for i in range(n)}, "dx": "x"},
+        units={"x": "m", "u": "m/s^2"},
+        labels={**{f"phi{i + 1}": f"angle of link {i + 1}" for i in range(n)},
+                **{f"dphi{i + 1}": f"rate of link {i + 1}" for i in range(n)},
+                "x": "cart position", "dx": "cart speed", "u": "cart acceleration"},
         name=name or f"cart_pendulum_{n}",
         info={"family": "cart_pendulum", "n_links": n, "params_json": _params_json},
     )
