@@ -62,8 +62,12 @@ def test_npz_has_exactly_the_keys_and_shapes(paper, written):
         params = json.loads(str(z["params"]))
         for key, arr in _expected(paper).items():
             np.testing.assert_array_equal(z[key], arr)
+    meaning = {"states": params.pop("states"), "inputs": params.pop("inputs")}
     assert params == json.loads(paper.system.params_json())
     assert set(params) == {"g", "links"} and set(params["links"][0]) == {"L", "a", "m", "J", "d"}
+    assert [(d["name"], d["kind"], d["unit"], d["rate_of"]) for d in meaning["states"]] == [
+        ("phi1", "angle", "rad", None), ("dphi1", "rate", "rad/s", "phi1"), ("x", "position", "m", None), ("dx", "rate", "m/s", "x")]
+    assert meaning["inputs"] == [{"name": "u", "unit": "m/s^2", "label": "cart acceleration"}]
     assert params["links"][0]["L"] == pytest.approx(0.3) and params["links"][0]["a"] == pytest.approx(0.15)
 
 
@@ -80,7 +84,8 @@ def test_load_design_round_trip(paper, written, fmt):
         np.testing.assert_array_equal(getattr(tables, key), arr, err_msg=f"{fmt}: {key}")
     assert tables.state_names == ("phi1", "dphi1", "x", "dx")
     assert tables.input_names == ("u",)
-    assert tables.params == paper.system.params_json()
+    assert {k: v for k, v in tables.params_dict.items() if k not in ("states", "inputs")} == json.loads(paper.system.params_json())
+    assert tables.states == paper.system.states and tables.inputs == paper.system.inputs
     np.testing.assert_array_equal(tables.angle_mask, paper.system.angle_mask)
 
 
@@ -150,12 +155,11 @@ def test_controller_method_options(written):
 
 
 # ---------------------------------------------------------------------------------------------- angles
-def test_angle_rule_by_name():
+def test_files_of_format_1_keep_their_angle_rule():
+    """A file written before the states were recorded: angles by its "angle_states" list, else by
+    that format's name rule; every other state is of kind "other"."""
     names = ["phi1", "dphi1", "theta", "dtheta", "Theta2", "x", "dx", "alpha"]
     assert angle_mask_from(names).tolist() == [True, False, True, False, True, False, False, False]
-
-
-def test_angle_states_entry_overrides_the_name_rule():
     assert angle_mask_from(["phi", "q"], {"angle_states": ["q"]}).tolist() == [False, True]
     with pytest.raises(ConfigError, match="unknown states"):
         angle_mask_from(["a", "b"], {"angle_states": ["c"]})
@@ -163,28 +167,35 @@ def test_angle_states_entry_overrides_the_name_rule():
         angle_mask_from(["a", "b"], {"angle_states": "a"})
 
 
-def test_user_plant_angles_survive_the_round_trip(tmp_path):
-    """A plant whose angle states do not follow the name rule gets an "angle_states" entry."""
+def test_the_meaning_of_every_state_survives_the_round_trip(tmp_path):
+    """A plant whose names say nothing: the file records kinds, units, labels and rates."""
+    import casadi as ca
+
+    from swingup.models import System
+
+    plant = System.from_callable(
+        lambda x, u, p: ca.vertcat(x[1], -p["k"] * ca.sin(x[0]) + u[0]),
+        states=["q", "w"], inputs=["tau"], params={"k": 2.0}, angles=["q"], units={"tau": "N m"}, labels={"q": "arm"},
+    )
     N = 11
     gains = SimpleNamespace(
-        t=np.linspace(0.0, 0.01, N),
-        x_ref=np.zeros((N, 2)),
-        u_ref=np.zeros((N, 1)),
-        K=-np.ones((N, 1, 2)),
-        S=np.eye(2),
-        Q=np.eye(2),
-        R=np.eye(1),
-        state_names=("q", "dq"),
-        input_names=("tau",),
-        angle_mask=np.array([True, False]),
+        t=np.linspace(0.0, 0.01, N), x_ref=np.zeros((N, 2)), u_ref=np.zeros((N, 1)), K=-np.ones((N, 1, 2)),
+        S=np.eye(2), Q=np.eye(2), R=np.eye(1), state_names=plant.state_names, input_names=plant.input_names,
+        angle_mask=plant.angle_mask,
     )
-    fake = SimpleNamespace(gains=gains, system=SimpleNamespace(params_json=lambda: '{"k": 2.0}'))
-    tables = design_tables(fake)  # type: ignore[arg-type]
-    assert json.loads(tables.params) == {"k": 2.0, "angle_states": ["q"]}
-    path = tables.write(tmp_path, formats=["npz"])["npz"]
-    back = load_design(path)
+    tables = design_tables(SimpleNamespace(gains=gains, system=plant))  # type: ignore[arg-type]
+    back = load_design(tables.write(tmp_path, formats=["npz"])["npz"])
+    assert back.states == plant.states and back.inputs == plant.inputs
+    assert back.states[1].rate_of == "q" and back.states[1].unit == "rad/s" and back.states[0].label == "arm"
     assert back.angle_mask.tolist() == [True, False]
     assert back.params_dict["k"] == 2.0
+    with pytest.raises(ConfigError, match='both "states" and "angle_states"'):
+        DesignTables(**{**{k: getattr(back, k) for k in ("t", "x_ref", "u_ref", "K", "S", "Q", "R", "state_names", "input_names")},
+                        "params": json.dumps({**back.params_dict, "angle_states": ["q"]})})
+    bad = {**back.params_dict, "states": [{**back.params_dict["states"][0], "kind": "spin"}, back.params_dict["states"][1]]}
+    with pytest.raises(ConfigError, match="unknown kind 'spin'"):
+        DesignTables(**{**{k: getattr(back, k) for k in ("t", "x_ref", "u_ref", "K", "S", "Q", "R", "state_names", "input_names")},
+                        "params": json.dumps(bad)})
 
 
 # ---------------------------------------------------------------------------------------------- errors

@@ -1,4 +1,4 @@
-"""The generated C controller computes what :class:`swingup.control.tables.TwoDofController` computes.
+"""The generated C controller computes what :class:`swingup.control.TwoDofController` computes.
 
 Tolerances: in double precision the C command agrees with the Python one to
 ``1e-9 * (1 + |u|)`` (in practice to a few ulps: only the summation order of ``K e`` may differ).
@@ -19,7 +19,7 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
-from swingup.control.tables import TwoDofController
+from swingup.control import TwoDofController
 from swingup.errors import ConfigError, ShapeError
 from swingup.io.c_controller import (
     CCompilerError,
@@ -30,6 +30,7 @@ from swingup.io.c_controller import (
     load_shared,
     write_c_controller,
 )
+from swingup.models import Link, cart_pendulum
 
 DOUBLE_TOL = 1e-9
 SINGLE_RTOL = 1e-4
@@ -77,6 +78,9 @@ def make_tables(seed: int, N: int, n_links: int, m: int, T: float = 3.0) -> dict
         "angle_mask": mask,
         "state_names": names,
         "input_names": ["u"] if m == 1 else [f"u{i + 1}" for i in range(m)],
+        # what the states are, as the cart-pendulum family declares them (units in the header)
+        "states": cart_pendulum([Link.rod(0.3, m=0.2)] * n_links).states,
+        "inputs": cart_pendulum([Link.rod(0.3, m=0.2)] * n_links).inputs if m == 1 else None,
     }
 
 

@@ -3,7 +3,7 @@
 Loads a design file written by ``swingup run`` (``design.npz`` or ``design.mat``) and writes the
 2-DOF controller as a dependency-free C99 module ``DIR/<prefix>_controller.h`` and ``.c``
 (:func:`swingup.io.c_controller.write_c_controller`): the reference and gain tables on the design grid and
-a step function computing exactly what :class:`swingup.control.tables.tables.TwoDofController` computes. Prints
+a step function computing exactly what :class:`swingup.control.TwoDofController` computes. Prints
 the files and the memory footprint of the tables.
 
 DIR is checked (a writable folder, not a file) and locked before the design file is read; the two

@@ -8,7 +8,7 @@ a step function
 
     void <prefix>_step(<prefix>_real t, const <prefix>_real x[N_STATES], <prefix>_real u[N_INPUTS]);
 
-that computes exactly what :meth:`swingup.control.tables.tables.TwoDofController.__call__` computes:
+that computes exactly what :meth:`swingup.control.TwoDofController.__call__` computes:
 ``u = u_ref(t) + K(t) (x - x_ref(t))`` with the same floor-based row index and interpolation weight,
 the first row before the grid, the last row held at and after the horizon ``T``, angle errors wrapped by
 ``wrap(a) = pi - mod(pi - a, 2 pi)`` (Python's ``mod``, which differs from C's ``fmod`` for negative
@@ -152,23 +152,23 @@ def _comment_text(text: str) -> str:
     return _COMMENT_DELIMITER.sub(lambda m: m.group(0) + " ", out)
 
 
-def _default_unit(name: str, is_angle: bool) -> str:
-    """Units of the cart-pendulum family's names; angles are in rad; anything else in model units."""
-    if re.match(r"^phi\d*$", name) or is_angle:
-        return "rad"
-    if re.match(r"^dphi\d*$", name):
-        return "rad/s"
-    if name == "x":
-        return "m"
-    if name == "dx":
-        return "m/s"
-    return "model units"
+def _cart_pendulum_family(tables: Any) -> bool:
+    """Whether the tables are of a cart-pendulum design: a design file whose parameters hold the
+    family's ``links``, or a model of the family."""
+    params = _get(tables, "params_dict")
+    if isinstance(params, Mapping) and "links" in params:
+        return True
+    info = _get(_get(tables, "system"), "info") or _get(tables, "info")
+    return isinstance(info, Mapping) and info.get("family") == "cart_pendulum"
 
 
-def _input_unit(name: str, family_states: bool) -> str:
-    if family_states and name == "u":
-        return "m/s^2 (cart acceleration)"
-    return "model units"
+def _declared_units(tables: Any, attr: str, names: Sequence[str]) -> list[str]:
+    """The units the tables declare (``states`` / ``inputs`` of a design or its file), else
+    ``"model units"``; an angle without a declared unit is in rad."""
+    infos = _get(tables, attr)
+    if infos is None or len(infos) != len(names):
+        return ["model units"] * len(names)
+    return [info.unit or ("rad" if getattr(info, "kind", "") == "angle" else "model units") for info in infos]
 
 
 def _units(value: Any, names: Sequence[str], kind: str, fallback: Sequence[str]) -> tuple[str, ...]:
@@ -275,7 +275,7 @@ def write_c_controller(
         ``angle_mask`` (n,) bool, and optionally ``state_names``, ``input_names`` (identifiers),
         ``state_units``, ``input_units`` (free text, sequences or name-to-unit mappings, escaped for the
         comments), ``u_min``, ``u_max`` and ``feedback``.
-        A :class:`~swingup.control.tables.tables.TwoDofController`, a gain schedule or a plain ``dict`` all work.
+        A :class:`~swingup.control.TwoDofController`, a gain schedule or a plain ``dict`` all work.
     out_dir : path-like
         Folder of the two files (created if needed; existing files are overwritten).
     precision : {"double", "float", "single"}
@@ -327,14 +327,9 @@ def write_c_controller(
     src_names = tables if not isinstance(tables, TwoDofController) else {}
     state_names = _names(_get(src_names, "state_names"), n, "state", "x")
     input_names = _names(_get(src_names, "input_names"), m, "input", "u")
-    family = all(re.match(r"^(d?phi\d+|x|dx)$", s) for s in state_names)
-    state_units = _units(
-        _get(src_names, "state_units"),
-        state_names,
-        "state",
-        [_default_unit(s, bool(a)) for s, a in zip(state_names, ctrl.angle_mask)],
-    )
-    input_units = _units(_get(src_names, "input_units"), input_names, "input", [_input_unit(s, family) for s in input_names])
+    family = _cart_pendulum_family(src_names)
+    state_units = _units(_get(src_names, "state_units"), state_names, "state", _declared_units(src_names, "states", state_names))
+    input_units = _units(_get(src_names, "input_units"), input_names, "input", _declared_units(src_names, "inputs", input_names))
     for names, kind in ((state_names, "state"), (input_names, "input")):
         macros = [_macro_suffix(s) for s in names]
         if len(set(macros)) != len(macros):

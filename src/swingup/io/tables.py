@@ -35,18 +35,24 @@ model parameters. :func:`write_design` writes them in up to three formats:
     ``t`` as an N x 1 column, ``x_ref`` N x n, ``u_ref`` N x m, ``K`` N x m x n and the names as cell
     arrays), ready for Simulink ``From Workspace`` blocks, e.g. ``[t, x_ref]``.
 
-Angle states
-------------
-The 2-DOF controller wraps the error of angle states to (-pi, pi]. A design file marks them as
-follows (:func:`angle_mask_from`): if the ``params`` JSON object holds an ``"angle_states"`` entry
-(a list of state names), exactly those states are angles; otherwise every state whose name starts with
-``phi`` or ``theta`` (case-insensitive, e.g. ``phi1``, ``theta``; not ``dphi1``) is an angle.
-:func:`write_design` adds the ``"angle_states"`` entry only when the name rule would not reproduce the
-model's own angle flags, so a cart-pendulum file holds exactly ``System.params_json()``.
+What the states are
+-------------------
+The ``params`` JSON of a file written by :func:`write_design` holds the meaning of every state and
+input, as the model declares it (:class:`~swingup.models.StateInfo`):
+``"states": [{"name": "phi1", "kind": "angle", "unit": "rad", "label": "...", "rate_of": null}, ...]``
+and ``"inputs": [{"name": "u", "unit": "m/s^2", "label": "..."}]``. The 2-DOF controller wraps the
+error of the ``angle`` states to (-pi, pi]; the C header, figures and reports label every state with
+its unit. :attr:`DesignTables.states` gives them back.
+
+Files written before the states were recorded (format 1) are read as they were written: an
+``"angle_states"`` entry (a list of state names) lists the angles; without it the angles are the
+states whose name starts with ``phi`` or ``theta`` (case-insensitive), the rule of that format
+(:func:`angle_mask_from`). The other states of such a file are of kind ``other``, with no unit.
 
 The ``params`` JSON is data: an object whose keys are identifiers and whose values are finite
 numbers, except the reserved keys ``"links"`` (a non-empty list of objects with exactly the finite
-numbers ``L, a, m, J, d``), ``"angle_states"`` (a list of state names) and ``"actuator"``
+numbers ``L, a, m, J, d``), ``"states"`` and ``"inputs"`` (above; units and labels are printable
+text of at most 200 characters), ``"angle_states"`` (a list of state names) and ``"actuator"``
 (``"speed_loop"``, with a number ``"tau"``). Anything else is refused.
 
 Loading a file
@@ -115,6 +121,7 @@ from .._util.names import check_identifier, check_identifiers
 from .._util.outputs import ensure_dir, warn_if_unverified
 from ..control.tables import TwoDofController
 from ..errors import ConfigError, DesignFileError, ResourceLimitError, ShapeError, SwingupError
+from ..models.system import InputInfo, StateInfo
 
 _log = logging.getLogger(__name__)
 
@@ -147,7 +154,8 @@ FILE_STEM = "design"
 DEFAULT_MAX_DESIGN_BYTES = 1 << 30
 """The most data (bytes, 1 GiB) a design file may declare before :func:`load_design` refuses it."""
 
-_ANGLE_NAME = re.compile(r"^(phi|theta)", re.IGNORECASE)
+_FORMAT1_ANGLE_NAME = re.compile(r"^(phi|theta)", re.IGNORECASE)  # files of format 1 only
+_TEXT_MAX = 200
 _STRING_KEYS = ("state_names", "input_names", "params")
 _ARRAY_KEYS = ("t", "x_ref", "u_ref", "K", "S", "Q", "R")
 _LINK_KEYS = ("L", "a", "m", "J", "d")
@@ -155,14 +163,14 @@ _ACTUATORS = ("speed_loop",)
 
 
 def angle_mask_from(state_names: Sequence[str], params: Mapping[str, Any] | None = None) -> np.ndarray:
-    """The angle states of a design file (see the module notes for the rule).
+    """The angle states of a design file: the ``"states"`` of its ``params``, else (a file of format 1)
+    its ``"angle_states"`` list, else that format's name rule (see the module notes).
 
     Parameters
     ----------
     state_names : sequence of str
     params : mapping, optional
-        The decoded ``params`` JSON; its optional ``"angle_states"`` list of state names overrides
-        the name rule.
+        The decoded ``params`` JSON.
 
     Returns
     -------
@@ -181,9 +189,11 @@ def angle_mask_from(state_names: Sequence[str], params: Mapping[str, Any] | None
     [True, False]
     """
     names = [str(s) for s in state_names]
+    if params is not None and "states" in params:
+        return np.array([st.kind == "angle" for st in _recorded_states(params["states"], names)], dtype=bool)
     listed = None if params is None else params.get("angle_states")
-    if listed is None:
-        return np.array([bool(_ANGLE_NAME.match(s)) for s in names], dtype=bool)
+    if listed is None:  # format 1: the rule that format was written with
+        return np.array([bool(_FORMAT1_ANGLE_NAME.match(s)) for s in names], dtype=bool)
     if not isinstance(listed, list) or not all(isinstance(s, str) for s in listed):
         raise ConfigError(f'params "angle_states" must be a list of state names, got {listed!r}')
     unknown = [s for s in listed if s not in names]
@@ -287,7 +297,7 @@ class _Schedule:
 class DesignTables(_Schedule):
     """The exported tables of a design (what :func:`load_design` returns).
 
-    Accepted by :class:`~swingup.control.tables.tables.TwoDofController` (through :meth:`controller`) and by
+    Accepted by :class:`~swingup.control.TwoDofController` (through :meth:`controller`) and by
     :func:`swingup.io.c_controller.write_c_controller` directly (it reads ``t``, ``x_ref``, ``u_ref``,
     ``K``, ``angle_mask``, ``state_names`` and ``input_names``).
 
@@ -354,6 +364,16 @@ class DesignTables(_Schedule):
     def params_dict(self) -> dict[str, Any]:
         """The decoded ``params`` JSON object."""
         return _decode_params(self.params)
+
+    @property
+    def states(self) -> tuple[StateInfo, ...]:
+        """What each state is (kind, unit, label, rate of), as recorded in the file (module notes)."""
+        return states_from(self.state_names, self.params_dict, np.asarray(self.angle_mask, dtype=bool))
+
+    @property
+    def inputs(self) -> tuple[InputInfo, ...]:
+        """Name, unit and label of each input, as recorded in the file."""
+        return inputs_from(self.input_names, self.params_dict)
 
     # ------------------------------------------------------------------ files
     def arrays(self) -> dict[str, np.ndarray]:
@@ -498,9 +518,70 @@ def _decode_params(text: str) -> dict[str, Any]:
         elif key == "actuator":
             if value not in _ACTUATORS:
                 raise ConfigError(f'params "actuator" must be one of {", ".join(_ACTUATORS)}, got {_short(value)}')
+        elif key == "states":
+            _check_infos(value, "states", ("name", "kind", "unit", "label", "rate_of"))
+        elif key == "inputs":
+            _check_infos(value, "inputs", ("name", "unit", "label"))
         elif key != "angle_states":  # checked against the state names by angle_mask_from
             _finite_number(value, f"params {key!r}")
+    if "states" in decoded and "angle_states" in decoded:
+        raise ConfigError('params has both "states" and "angle_states"; the kinds of "states" say which states are angles')
     return decoded
+
+
+def _check_infos(value: Any, key: str, fields: tuple[str, ...]) -> None:
+    """The structure of a ``"states"`` or ``"inputs"`` entry of ``params`` (names checked later)."""
+    if not isinstance(value, list):
+        raise ConfigError(f'params "{key}" must be a list of objects with {", ".join(fields)}, got {_short(value)}')
+    for i, item in enumerate(value, start=1):
+        if not isinstance(item, dict) or set(item) != set(fields):
+            raise ConfigError(f'params "{key}" entry {i} must be an object of exactly {", ".join(fields)}, got {_short(item)}')
+        for f in fields:
+            v = item[f]
+            if f == "rate_of" and v is None:
+                continue
+            if not isinstance(v, str) or len(v) > _TEXT_MAX or not v.isprintable():
+                raise ConfigError(f'params "{key}" entry {i} {f!r} must be printable text of at most {_TEXT_MAX} characters, got {_short(v)}')
+
+
+def _recorded_states(entries: Sequence[Mapping[str, Any]], names: Sequence[str]) -> tuple[StateInfo, ...]:
+    """The :class:`StateInfo` of a file's ``"states"`` entry, which must name the file's states in order."""
+    listed = [e["name"] for e in entries]
+    if listed != list(names):
+        raise ConfigError(f'params "states" names {listed}, the tables have the states {list(names)}')
+    try:
+        out = tuple(StateInfo(e["name"], e["kind"], e["unit"], e["label"], e["rate_of"]) for e in entries)
+    except ShapeError as exc:
+        raise ConfigError(f'params "states": {exc}') from None
+    for st in out:
+        if st.rate_of is not None and st.rate_of not in names:
+            raise ConfigError(f'params "states": {st.name!r} is the rate of {st.rate_of!r}, which is not a state')
+    return out
+
+
+def _recorded_inputs(entries: Sequence[Mapping[str, Any]], names: Sequence[str]) -> tuple[InputInfo, ...]:
+    listed = [e["name"] for e in entries]
+    if listed != list(names):
+        raise ConfigError(f'params "inputs" names {listed}, the tables have the inputs {list(names)}')
+    try:
+        return tuple(InputInfo(e["name"], e["unit"], e["label"]) for e in entries)
+    except ShapeError as exc:
+        raise ConfigError(f'params "inputs": {exc}') from None
+
+
+def states_from(state_names: Sequence[str], params: Mapping[str, Any] | None, angle_mask: np.ndarray) -> tuple[StateInfo, ...]:
+    """What the states of a design file are: its ``"states"`` entry, or for a file of format 1 the
+    angles of ``angle_mask`` and every other state of kind ``other`` (module notes)."""
+    if params is not None and "states" in params:
+        return _recorded_states(params["states"], state_names)
+    return tuple(StateInfo(str(s), "angle" if a else "other") for s, a in zip(state_names, angle_mask))
+
+
+def inputs_from(input_names: Sequence[str], params: Mapping[str, Any] | None) -> tuple[InputInfo, ...]:
+    """The inputs of a design file: its ``"inputs"`` entry, or the bare names (format 1)."""
+    if params is not None and "inputs" in params:
+        return _recorded_inputs(params["inputs"], input_names)
+    return tuple(InputInfo(str(s)) for s in input_names)
 
 
 def _check_formats(formats: Iterable[str]) -> tuple[str, ...]:
@@ -519,18 +600,18 @@ def _check_formats(formats: Iterable[str]) -> tuple[str, ...]:
 def design_tables(design: "Design") -> DesignTables:
     """The exported tables of a design (on the grid of ``design.gains``).
 
-    The ``params`` JSON is ``design.system.params_json()``, plus an ``"angle_states"`` entry when the
-    name rule of :func:`angle_mask_from` does not give the model's angle flags.
+    The ``params`` JSON is ``design.system.params_json()`` with the meaning of every state and input
+    (``"states"``, ``"inputs"``, module notes).
     """
     gains = design.gains
     system = design.system
     names = tuple(gains.state_names)
-    params_text = system.params_json()
-    params = _decode_params(params_text)
+    params = _decode_params(system.params_json())
+    params.pop("angle_states", None)
+    params["states"] = [{"name": st.name, "kind": st.kind, "unit": st.unit, "label": st.label, "rate_of": st.rate_of} for st in system.states]
+    params["inputs"] = [{"name": i.name, "unit": i.unit, "label": i.label} for i in system.inputs]
+    params_text = json.dumps(params)
     mask = np.asarray(gains.angle_mask, dtype=bool)
-    if "angle_states" not in params and not np.array_equal(angle_mask_from(names), mask):
-        params["angle_states"] = [s for s, a in zip(names, mask) if a]
-        params_text = json.dumps(params)
     return DesignTables(
         t=gains.t,
         x_ref=gains.x_ref,

@@ -201,7 +201,7 @@ class CommandGuard:
     Parameters
     ----------
     controller : callable
-        ``controller(t, x) -> u`` (a :class:`~swingup.control.tables.tables.TwoDofController`).
+        ``controller(t, x) -> u`` (a :class:`~swingup.control.TwoDofController`).
     n_inputs : int
     safety : Safety
     hold_limit : int

@@ -1,7 +1,7 @@
 """Model-in-the-loop simulation: the 2-DOF controller on the nonlinear plant at a fixed step.
 
 At each step ``t_k = k dt`` the controller computes ``u_k`` from the state ``x_k`` and its tables at
-``t_k`` (:mod:`swingup.control.tables.tables`); ``u_k`` is held over ``[t_k, t_{k+1})`` (zero-order hold) while the
+``t_k`` (:mod:`swingup.control`); ``u_k`` is held over ``[t_k, t_{k+1})`` (zero-order hold) while the
 plant is integrated by the classical 4th-order Runge-Kutta method (``substeps`` steps of
 ``dt / substeps``). The whole loop runs compiled (:mod:`swingup.codegen.native`).
 """
@@ -326,7 +326,7 @@ def simulate(
     Examples
     --------
     >>> import numpy as np
-    >>> from swingup.control.tables.tables import TwoDofController
+    >>> from swingup.control import TwoDofController
     >>> from swingup.models import paper_pendulum
     >>> from swingup.lqr import equilibrium_lqr
     >>> sys1 = paper_pendulum()

@@ -8,7 +8,7 @@ Hook for other plants (speed loop, encoders)
 --------------------------------------------
 ``Scenario.simulator`` replaces :func:`swingup.simulation.ideal` for that scenario. It is called
 as ``simulator(plant, controller, x0, t_end=..., dt=..., params=..., criteria=...)`` with the design
-model as ``plant``, the 2-DOF :class:`~swingup.control.tables.tables.TwoDofController`, the initial state and the
+model as ``plant``, the 2-DOF :class:`~swingup.control.TwoDofController`, the initial state and the
 plant parameter vector (nominal values times the scenario's factors), and must return a
 :class:`~swingup.simulation.SimulationResult` whose ``x``, ``x_ref``, ``u`` and ``u_ref`` are on the
 design's states and on the ``dt`` grid of ``[0, t_end]`` (the cost reads them). A plant with more
