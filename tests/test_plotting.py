@@ -81,7 +81,7 @@ def _synthetic_double_run(n_samples: int = 301, dt: float = 0.01) -> SimulationR
         u_ref=U * 0.9,
         closed_loop=True,
         states=sysd.states,
-        input_names=sysd.input_names,
+        inputs=sysd.inputs,
     )
 
 

@@ -40,7 +40,7 @@ def _result(x: np.ndarray, *, u: np.ndarray | None = None, u_ref: np.ndarray | N
         u_ref=np.zeros((M, 1)) if u_ref is None else u_ref,
         closed_loop=True,
         states=paper_pendulum().states,
-        input_names=("u",),
+        inputs=paper_pendulum().inputs,
         criteria=SuccessCriteria(track=track),
     )
 
@@ -280,5 +280,5 @@ def test_success_criteria_are_checked_and_blow_ups_diverge() -> None:
     t = np.linspace(0.0, 1.0, 5)
     x = np.zeros((5, 4))
     x[2, 1] = 10 * DIVERGENCE_BOUND  # finite, but a blow-up
-    res = SimulationResult(t, x, np.zeros((5, 1)), np.zeros((5, 4)), np.zeros((5, 1)), True, paper_pendulum().states, ("u",))
+    res = SimulationResult(t, x, np.zeros((5, 1)), np.zeros((5, 4)), np.zeros((5, 1)), True, paper_pendulum().states, paper_pendulum().inputs)
     assert res.diverged and not res.success

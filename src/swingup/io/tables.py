@@ -39,8 +39,9 @@ What the states are
 -------------------
 The ``params`` JSON of a file written by :func:`write_design` holds the meaning of every state and
 input, as the model declares it (:class:`~swingup.models.StateInfo`):
-``"states": [{"name": "phi1", "kind": "angle", "unit": "rad", "label": "...", "rate_of": null}, ...]``
-and ``"inputs": [{"name": "u", "unit": "m/s^2", "label": "..."}]``. The 2-DOF controller wraps the
+``"states": [{"name": "phi1", "kind": "angle", "unit": "rad", "label": "...", "rate_of": null,
+"symbol": "\\varphi_{1}"}, ...]`` and ``"inputs": [{"name": "u", "unit": "m/s^2", "label": "...",
+"symbol": "u"}]``. The 2-DOF controller wraps the
 error of the ``angle`` states to (-pi, pi]; the C header, figures and reports label every state with
 its unit. :attr:`DesignTables.states` gives them back.
 
@@ -51,8 +52,8 @@ states whose name starts with ``phi`` or ``theta`` (case-insensitive), the rule 
 
 The ``params`` JSON is data: an object whose keys are identifiers and whose values are finite
 numbers, except the reserved keys ``"links"`` (a non-empty list of objects with exactly the finite
-numbers ``L, a, m, J, d``), ``"states"`` and ``"inputs"`` (above; units and labels are printable
-text of at most 200 characters), ``"angle_states"`` (a list of state names) and ``"actuator"``
+numbers ``L, a, m, J, d``), ``"states"`` and ``"inputs"`` (above; units, labels and symbols are
+printable text of at most 200 characters), ``"angle_states"`` (a list of state names) and ``"actuator"``
 (``"speed_loop"``, with a number ``"tau"``). Anything else is refused.
 
 Loading a file
@@ -100,6 +101,7 @@ from __future__ import annotations
 
 import contextlib
 import csv
+import dataclasses
 import json
 import logging
 import math
@@ -519,9 +521,9 @@ def _decode_params(text: str) -> dict[str, Any]:
             if value not in _ACTUATORS:
                 raise ConfigError(f'params "actuator" must be one of {", ".join(_ACTUATORS)}, got {_short(value)}')
         elif key == "states":
-            _check_infos(value, "states", ("name", "kind", "unit", "label", "rate_of"))
+            _check_infos(value, "states", ("name", "kind", "unit", "label", "rate_of", "symbol"))
         elif key == "inputs":
-            _check_infos(value, "inputs", ("name", "unit", "label"))
+            _check_infos(value, "inputs", ("name", "unit", "label", "symbol"))
         elif key != "angle_states":  # checked against the state names by angle_mask_from
             _finite_number(value, f"params {key!r}")
     if "states" in decoded and "angle_states" in decoded:
@@ -550,7 +552,7 @@ def _recorded_states(entries: Sequence[Mapping[str, Any]], names: Sequence[str])
     if listed != list(names):
         raise ConfigError(f'params "states" names {listed}, the tables have the states {list(names)}')
     try:
-        out = tuple(StateInfo(e["name"], e["kind"], e["unit"], e["label"], e["rate_of"]) for e in entries)
+        out = tuple(StateInfo(e["name"], e["kind"], e["unit"], e["label"], e["rate_of"], e["symbol"]) for e in entries)
     except ShapeError as exc:
         raise ConfigError(f'params "states": {exc}') from None
     for st in out:
@@ -564,7 +566,7 @@ def _recorded_inputs(entries: Sequence[Mapping[str, Any]], names: Sequence[str])
     if listed != list(names):
         raise ConfigError(f'params "inputs" names {listed}, the tables have the inputs {list(names)}')
     try:
-        return tuple(InputInfo(e["name"], e["unit"], e["label"]) for e in entries)
+        return tuple(InputInfo(e["name"], e["unit"], e["label"], e["symbol"]) for e in entries)
     except ShapeError as exc:
         raise ConfigError(f'params "inputs": {exc}') from None
 
@@ -608,8 +610,8 @@ def design_tables(design: "Design") -> DesignTables:
     names = tuple(gains.state_names)
     params = _decode_params(system.params_json())
     params.pop("angle_states", None)
-    params["states"] = [{"name": st.name, "kind": st.kind, "unit": st.unit, "label": st.label, "rate_of": st.rate_of} for st in system.states]
-    params["inputs"] = [{"name": i.name, "unit": i.unit, "label": i.label} for i in system.inputs]
+    params["states"] = [dataclasses.asdict(st) for st in system.states]
+    params["inputs"] = [dataclasses.asdict(i) for i in system.inputs]
     params_text = json.dumps(params)
     mask = np.asarray(gains.angle_mask, dtype=bool)
     return DesignTables(

@@ -34,7 +34,7 @@ from .._util.grid import uniform_grid
 from .._util.limits import check_budget, format_count
 from ..codegen.native import StepLoop, single_thread_blas
 from ..errors import NumericalError, ShapeError
-from ..models.system import System
+from ..models.system import InputInfo, StateInfo, System
 from ..trajectory.reference import Reference
 from .care import LQRResult, equilibrium_lqr
 
@@ -60,8 +60,9 @@ class GainSchedule:
     u_ref : ndarray (N, m)
     Q, R, S : ndarray
         Weights and terminal cost ``P(T) = S``.
-    state_names, input_names : tuple of str
-    angle_mask : ndarray of bool (n,)
+    states : tuple of StateInfo
+        What each state is (:attr:`swingup.models.System.states`).
+    inputs : tuple of InputInfo
     terminal : LQRResult or None
         The CARE design at the end of the reference when ``S`` came from it.
     compute_time : float
@@ -77,13 +78,27 @@ class GainSchedule:
     Q: np.ndarray
     R: np.ndarray
     S: np.ndarray
-    state_names: tuple[str, ...]
-    input_names: tuple[str, ...]
-    angle_mask: np.ndarray
+    states: tuple[StateInfo, ...]
+    inputs: tuple[InputInfo, ...]
     terminal: LQRResult | None = None
     compute_time: float = 0.0
     method: str = "rk4"
     info: dict[str, Any] = field(default_factory=dict)
+
+    @property
+    def state_names(self) -> tuple[str, ...]:
+        """The state names."""
+        return tuple(st.name for st in self.states)
+
+    @property
+    def input_names(self) -> tuple[str, ...]:
+        """The input names."""
+        return tuple(i.name for i in self.inputs)
+
+    @property
+    def angle_mask(self) -> np.ndarray:
+        """Boolean mask of the angle states (their errors are wrapped)."""
+        return np.array([st.kind == "angle" for st in self.states], dtype=bool)
 
     @property
     def horizon(self) -> float:
@@ -362,9 +377,8 @@ def _schedule(
         Q=Q,
         R=R,
         S=S,
-        state_names=system.state_names,
-        input_names=system.input_names,
-        angle_mask=system.angle_mask,
+        states=system.states,
+        inputs=system.inputs,
         terminal=terminal,
         compute_time=time.perf_counter() - t0,
         method=method,

@@ -121,6 +121,7 @@ def with_speed_loop(system: System, tau: float, *, name: str | None = None) -> S
         kinds={**{st.name: st.kind for st in system.states}, SPEED_STATE: "other"},
         units={**{st.name: st.unit for st in system.states}, SPEED_STATE: "m/s", "u": "m/s^2"},
         labels={**{st.name: st.label for st in system.states}, SPEED_STATE: "speed set-point", "u": "set-point rate"},
+        symbols={**{st.name: st.symbol for st in system.states}, SPEED_STATE: r"v_{\mathrm{sp}}", "u": r"\dot v_{\mathrm{sp}}"},
         name=name or f"{system.name}_speed_loop",
         info=info,
     )

@@ -47,6 +47,9 @@ class StateInfo:
         A longer description for figures (default: the name).
     rate_of : str, optional
         For a ``rate``: the state whose time derivative it is (``dphi1`` is the rate of ``phi1``).
+    symbol : str
+        The symbol in formulas and on figure axes, as TeX math without the ``$`` (``\\varphi_{1}``);
+        default: the name in upright letters.
 
     Examples
     --------
@@ -59,6 +62,7 @@ class StateInfo:
     unit: str = ""
     label: str = ""
     rate_of: str | None = None
+    symbol: str = ""
 
     def __post_init__(self) -> None:
         check_identifier(self.name, "state name", error=ShapeError)
@@ -66,26 +70,33 @@ class StateInfo:
             raise ShapeError(f"unknown kind {self.kind!r} of state {self.name!r}; valid kinds: {', '.join(STATE_KINDS)}")
         if self.rate_of is not None and self.kind != "rate":
             raise ShapeError(f"state {self.name!r} is the rate of {self.rate_of!r}, so its kind must be 'rate', not {self.kind!r}")
-        if not isinstance(self.unit, str) or not isinstance(self.label, str):
-            raise ShapeError(f"the unit and label of state {self.name!r} must be text")
-        if not self.label:
-            object.__setattr__(self, "label", self.name)
+        _check_texts(self, "state")
 
 
 @dataclass(frozen=True)
 class InputInfo:
-    """What one input means: its unit and label (see :class:`StateInfo`)."""
+    """What one input means: its unit, label and symbol (see :class:`StateInfo`)."""
 
     name: str
     unit: str = ""
     label: str = ""
+    symbol: str = ""
 
     def __post_init__(self) -> None:
         check_identifier(self.name, "input name", error=ShapeError)
-        if not isinstance(self.unit, str) or not isinstance(self.label, str):
-            raise ShapeError(f"the unit and label of input {self.name!r} must be text")
-        if not self.label:
-            object.__setattr__(self, "label", self.name)
+        _check_texts(self, "input")
+
+
+def _check_texts(info: StateInfo | InputInfo, what: str) -> None:
+    """Unit, label and symbol are printable text; the label and symbol default to the name."""
+    for key in ("unit", "label", "symbol"):
+        value = getattr(info, key)
+        if not isinstance(value, str) or not value.isprintable() or len(value) > 200:
+            raise ShapeError(f"the {key} of {what} {info.name!r} must be printable text of at most 200 characters, got {value!r}")
+    if not info.label:
+        object.__setattr__(info, "label", info.name)
+    if not info.symbol:
+        object.__setattr__(info, "symbol", rf"\mathrm{{{info.name}}}".replace("_", r"\_"))
 
 
 @dataclass(frozen=True, eq=False)
@@ -203,6 +214,7 @@ class System:
         units: Mapping[str, str] | None = None,
         labels: Mapping[str, str] | None = None,
         kinds: Mapping[str, str] | None = None,
+        symbols: Mapping[str, str] | None = None,
         name: str = "system",
         info: Mapping[str, Any] | None = None,
     ) -> "System":
@@ -216,21 +228,23 @@ class System:
           ``x_j`` is the rate of ``x_i`` when the model says exactly ``d/dt x_i = x_j``;
         * ``kinds`` sets the kind of any state outright (``{"vsp": "other"}``); the others are
           ``angle``, ``rate`` or else ``position``;
-        * ``units`` and ``labels`` map state and input names to free text. By default an angle is in
-          ``rad`` and the rate of a state with unit ``U`` is in ``U/s``; other units are empty.
+        * ``units``, ``labels`` and ``symbols`` (TeX math without ``$``) map state and input names to
+          free text. By default an angle is in ``rad`` and the rate of a state with unit ``U`` is in
+          ``U/s``; other units are empty.
         """
         n = x.numel()
         snames = tuple(str(v) for v in state_names)
         inames = tuple(str(v) for v in input_names)
         f = ca.vertcat(*[f[i] for i in range(f.numel())]) if f.shape[1] != 1 else f
-        states = _state_infos(x, f, snames, _angle_flags(angles, snames, n), rates, units, labels, kinds)
+        states = _state_infos(x, f, snames, _angle_flags(angles, snames, n), rates, units, labels, kinds, symbols)
         units = dict(units or {})
         labels = dict(labels or {})
-        for key in [*units, *labels]:
+        symbols = dict(symbols or {})
+        for key in [*units, *labels, *symbols]:
             if key not in snames and key not in inames:
                 raise ShapeError(f"a unit or label is given for {key!r}, which is neither a state nor an input; states: "
                                  f"{', '.join(snames)}; inputs: {', '.join(inames)}")
-        inputs = tuple(InputInfo(k, str(units.get(k, "")), str(labels.get(k, ""))) for k in inames)
+        inputs = tuple(InputInfo(k, str(units.get(k, "")), str(labels.get(k, "")), str(symbols.get(k, ""))) for k in inames)
         return cls(
             name=name,
             states=states,
@@ -257,12 +271,13 @@ class System:
         units: Mapping[str, str] | None = None,
         labels: Mapping[str, str] | None = None,
         kinds: Mapping[str, str] | None = None,
+        symbols: Mapping[str, str] | None = None,
         name: str = "system",
         info: Mapping[str, Any] | None = None,
     ) -> "System":
         """Build a system from a Python function ``rhs(x, u, p)``.
 
-        ``angles``, ``rates``, ``units``, ``labels`` and ``kinds`` declare what the states are, as for
+        ``angles``, ``rates``, ``units``, ``labels``, ``symbols`` and ``kinds`` declare what the states are, as for
         :meth:`from_expressions` (``units={"x": "m", "u": "N"}``, ``rates={"dx": "x"}``); what is not
         declared is read off the model.
 
@@ -305,6 +320,7 @@ class System:
             units=units,
             labels=labels,
             kinds=kinds,
+            symbols=symbols,
             name=name,
             info=info,
         )
@@ -520,6 +536,7 @@ def _state_infos(
     units: Mapping[str, str] | None,
     labels: Mapping[str, str] | None,
     kinds: Mapping[str, str] | None,
+    symbols: Mapping[str, str] | None = None,
 ) -> tuple[StateInfo, ...]:
     """The :class:`StateInfo` of every state: what is declared, the rest read off the model."""
     n = len(names)
@@ -542,6 +559,7 @@ def _state_infos(
     kinds = dict(kinds or {})
     units = dict(units or {})
     labels = dict(labels or {})
+    symbols = dict(symbols or {})
     out: list[StateInfo] = []
     kind_of: dict[str, str] = {}
     for k, name in enumerate(names):
@@ -560,7 +578,8 @@ def _state_infos(
                 unit = f"{base}/s" if base else ""
             else:
                 unit = ""
-        out.append(StateInfo(name, kind_of[name], str(unit), str(labels.get(name, "")), q if kind_of[name] == "rate" else None))
+        out.append(StateInfo(name, kind_of[name], str(unit), str(labels.get(name, "")), q if kind_of[name] == "rate" else None,
+                             str(symbols.get(name, ""))))
     return tuple(out)
 
 

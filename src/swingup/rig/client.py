@@ -42,7 +42,7 @@ import numpy as np
 from .._util.checks import positive_finite
 from ..control.tables import TwoDofController
 from ..errors import ConfigError, SwingupError
-from ..models.system import StateInfo
+from ..models.system import InputInfo, StateInfo
 from ..simulation import SimulationResult, SuccessCriteria
 from ..simulation.apparatus import ApparatusCriteria
 from . import protocol as P
@@ -424,7 +424,7 @@ class RealtimeResult:
             u_ref=self.u_ref.copy(),
             closed_loop=True,
             states=self.states,
-            input_names=self.input_names,
+            inputs=tuple(InputInfo(nm) for nm in self.input_names),
             criteria=SuccessCriteria(track=self.track),
         )
 

@@ -22,7 +22,7 @@ from .._util.limits import COMPILE_BYTES_PER_OP, check_budget, format_count, lin
 from ..codegen.native import StepLoop
 from ..control.tables import TwoDofController
 from ..errors import ShapeError
-from ..models.system import StateInfo, System
+from ..models.system import InputInfo, StateInfo, System
 from .result import state_tolerances
 
 __all__ = [
@@ -88,7 +88,8 @@ class SimulationResult:
     states : tuple of StateInfo
         What each state is (:attr:`swingup.models.System.states`): angles are wrapped, and each kind
         has its tolerance in :class:`SuccessCriteria`.
-    input_names : tuple of str
+    inputs : tuple of InputInfo
+        Name, unit and label of each input.
     criteria : SuccessCriteria
     wall_time : float
         Seconds spent in the simulation.
@@ -101,7 +102,7 @@ class SimulationResult:
     u_ref: np.ndarray
     closed_loop: bool
     states: tuple[StateInfo, ...]
-    input_names: tuple[str, ...]
+    inputs: tuple[InputInfo, ...]
     criteria: SuccessCriteria = field(default_factory=SuccessCriteria)
     wall_time: float = 0.0
     info: dict[str, Any] = field(default_factory=dict)
@@ -110,6 +111,11 @@ class SimulationResult:
     def state_names(self) -> tuple[str, ...]:
         """The state names."""
         return tuple(st.name for st in self.states)
+
+    @property
+    def input_names(self) -> tuple[str, ...]:
+        """The input names."""
+        return tuple(i.name for i in self.inputs)
 
     @property
     def angle_mask(self) -> np.ndarray:
@@ -382,7 +388,7 @@ def simulate(
         u_ref=ur,
         closed_loop=controller.feedback,
         states=plant.states,
-        input_names=plant.input_names,
+        inputs=plant.inputs,
         criteria=crit,
         wall_time=time.perf_counter() - t_start,
     )

@@ -146,7 +146,7 @@ def rig_simulator(
         u_ref=ur,
         closed_loop=True,
         states=plant.states,
-        input_names=tuple(plant.input_names),
+        inputs=plant.inputs,
         criteria=crit,
         wall_time=res.wall_time,
         info={"failed_at": res.failed_at},

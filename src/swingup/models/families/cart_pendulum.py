@@ -147,6 +147,9 @@ def cart_pendulum(links: Sequence[Link], g: float = 9.81, *, name: str | None = 
         labels={**{f"phi{i + 1}": f"angle of link {i + 1}" for i in range(n)},
                 **{f"dphi{i + 1}": f"rate of link {i + 1}" for i in range(n)},
                 "x": "cart position", "dx": "cart speed", "u": "cart acceleration"},
+        symbols={**{f"phi{i + 1}": rf"\varphi_{{{i + 1}}}" for i in range(n)},
+                 **{f"dphi{i + 1}": rf"\dot\varphi_{{{i + 1}}}" for i in range(n)},
+                 "x": "x", "dx": r"\dot x", "u": "u"},
         name=name or f"cart_pendulum_{n}",
         info={"family": "cart_pendulum", "n_links": n, "params_json": _params_json},
     )
