@@ -34,6 +34,7 @@ from .._util.grid import uniform_grid
 from .._util.limits import check_budget, format_count
 from ..codegen.native import StepLoop, single_thread_blas
 from ..errors import NumericalError, ShapeError
+from ..models.integrators import rk4_step
 from ..models.system import InputInfo, StateInfo, System
 from ..trajectory.reference import Reference
 from .care import LQRResult, equilibrium_lqr
@@ -157,11 +158,8 @@ def _rk4_carry_step_function(system: System) -> tuple[StepLoop, ca.Function]:
         return Pm @ A + A.T @ Pm - PB @ Ri @ PB.T + Q
 
     (A2, B2), (A3, B3) = (AB(xs[i], us[i], p) for i in range(2))
-    k1 = G(P, A1, B1)
-    k2 = G(P + h / 2 * k1, A2, B2)
-    k3 = G(P + h / 2 * k2, A2, B2)
-    k4 = G(P + h * k3, A3, B3)
-    Pn = P + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+    at_node = {0.0: (A1, B1), 0.5: (A2, B2), 1.0: (A3, B3)}  # the step's end nodes and midpoint
+    Pn = rk4_step(lambda c, Pm: G(Pm, *at_node[c]), P, h)
     Pn = 0.5 * (Pn + Pn.T)
     name = f"riccati_rk4c_{system.structure_key}"
     state = ca.vertcat(ca.vec(Pn), A3.nz[:], B3.nz[:])

@@ -54,6 +54,7 @@ from .._util.checks import positive_finite
 from ..codegen.native import StepLoop
 from ..errors import ConfigError, ShapeError
 from ..models.actuator import base_model, is_speed_loop_model
+from ..models.integrators import rk4_step
 from ..models.system import System
 from ..simulation.apparatus import Drive, Sensors, _drive_rhs
 from . import protocol as P
@@ -222,12 +223,8 @@ def _rk4_step(plant: System, drive: Drive) -> ca.Function:
         xdot, dvs, _ = _drive_rhs(plant, drive.kind, Xk[:n], Xk[n], u, p, tau, vmax, amax, ca.DM.zeros(n))
         return ca.vertcat(xdot, dvs)
 
-    k1 = rhs(X)
-    k2 = rhs(X + h / 2 * k1)
-    k3 = rhs(X + h / 2 * k2)
-    k4 = rhs(X + h * k3)
     name = f"rig_rk4_{plant.structure_key}_{drive.kind}_{tau:g}_{vmax:g}_{amax:g}".replace(".", "p").replace("-", "m")
-    return ca.Function(name, [X, u, p, h], [X + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)])
+    return ca.Function(name, [X, u, p, h], [rk4_step(lambda c, Xk: rhs(Xk), X, h)])
 
 
 class RigPlant:

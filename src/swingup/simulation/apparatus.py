@@ -89,6 +89,7 @@ from ..codegen.native import StepLoop
 from ..control.tables import TwoDofController
 from ..errors import ConfigError, ShapeError
 from ..models.actuator import SPEED_STATE, base_model, is_speed_loop_model
+from ..models.integrators import rk4_step
 from ..models.system import StateInfo, System
 from .ideal import DIVERGENCE_BOUND, bounded  # noqa: F401  (DIVERGENCE_BOUND: re-exported)
 from .result import state_tolerances
@@ -584,11 +585,7 @@ def _kalman_predict_mean(fm: ca.Function, x: ca.SX, vs: ca.SX, u: ca.SX, p: ca.S
         out = fm(xx, vv, u, p, tau)
         return out[0], out[1]
 
-    k1x, k1v = rhs(x, vs)
-    k2x, k2v = rhs(x + h / 2 * k1x, vs + h / 2 * k1v)
-    k3x, k3v = rhs(x + h / 2 * k2x, vs + h / 2 * k2v)
-    k4x, _ = rhs(x + h * k3x, vs + h * k3v)
-    return x + h / 6 * (k1x + 2 * k2x + 2 * k3x + k4x)
+    return rk4_step(lambda c, y: rhs(*y), (x, vs), h)[0]
 
 
 def _kalman_update(lay: _Layout, vest: ca.SX, y: ca.SX, dt: ca.SX, est: _KalmanInputs) -> tuple[ca.SX, ca.SX]:
@@ -834,13 +831,8 @@ def apparatus_step_function(
     vs = vsp
     h = dt / substeps
     _, _, a0 = _drive_rhs(plant, drive, xs, vs, u, p, tau, vmax, amax, accd)
-    for _ in range(substeps):
-        k1x, k1v, _ = _drive_rhs(plant, drive, xs, vs, u, p, tau, vmax, amax, accd)
-        k2x, k2v, _ = _drive_rhs(plant, drive, xs + h / 2 * k1x, vs + h / 2 * k1v, u, p, tau, vmax, amax, accd)
-        k3x, k3v, _ = _drive_rhs(plant, drive, xs + h / 2 * k2x, vs + h / 2 * k2v, u, p, tau, vmax, amax, accd)
-        k4x, k4v, _ = _drive_rhs(plant, drive, xs + h * k3x, vs + h * k3v, u, p, tau, vmax, amax, accd)
-        xs = xs + h / 6 * (k1x + 2 * k2x + 2 * k3x + k4x)
-        vs = vs + h / 6 * (k1v + 2 * k2v + 2 * k3v + k4v)
+    for _ in range(substeps):  # u held over the period
+        xs, vs = rk4_step(lambda c, y: _drive_rhs(plant, drive, y[0], y[1], u, p, tau, vmax, amax, accd)[:2], (xs, vs), h)
     if drive == "speed_loop":
         vs = ca.fmin(ca.fmax(vs, -vmax), vmax)
     cart = xs[plant.state_index("x")]

@@ -22,6 +22,7 @@ from .._util.limits import COMPILE_BYTES_PER_OP, check_budget, format_count, lin
 from ..codegen.native import StepLoop
 from ..control.tables import TwoDofController
 from ..errors import ShapeError
+from ..models.integrators import rk4_step
 from ..models.system import InputInfo, StateInfo, System
 from .result import state_tolerances
 
@@ -230,12 +231,8 @@ def closed_loop_step_function(system: System, substeps: int = 1) -> ca.Function:
     f = system.casadi_f
     h = dt / substeps
     xk = x
-    for _ in range(substeps):
-        k1 = f(xk, u, p)
-        k2 = f(xk + h / 2 * k1, u, p)
-        k3 = f(xk + h / 2 * k2, u, p)
-        k4 = f(xk + h * k3, u, p)
-        xk = xk + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+    for _ in range(substeps):  # u held over the period (zero-order hold)
+        xk = rk4_step(lambda c, xx: f(xx, u, p), xk, h)
     name = f"closed_loop_{system.structure_key}_{substeps}"
     return ca.Function(name, [x, xr, ur, Kv, p, dt, fb, umin, umax], [xk, u])
 
