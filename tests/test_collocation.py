@@ -7,16 +7,20 @@ import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
 
-from swingup.errors import NumericalError, ShapeError, SolverError, TransitionInfeasibleError
+from swingup.errors import ConfigError, NumericalError, ShapeError, SolverError, TransitionInfeasibleError
 from swingup.models import System, paper_pendulum
 from swingup.trajectory import (
     CollocationOptions,
     HermiteSimpsonReference,
     SampledReference,
+    Trajectory,
     TransitionProblem,
+    dense_defect_report,
+    get_transcription,
     paper_problem,
     solve_transition,
 )
+from swingup.trajectory.refine import subdivide_options
 
 MESHES = (25, 50, 100, 200)
 
@@ -302,3 +306,44 @@ def test_bad_collocation_options(problem) -> None:
     with pytest.raises(ShapeError, match="paper_problem is defined for the cart-pendulum family"):
         paper_problem(other)
     assert paper_pendulum().n_states == problem.n_states  # the default problem uses the paper preset
+
+
+# ---------------------------------------------------------------------------------------------- as a registered transcription
+def test_hermite_simpson_is_the_registered_member(traj, problem) -> None:
+    member = get_transcription("hermite_simpson")
+    assert member.options_type is CollocationOptions and set(member.guesses) == {"linear", "smooth", "swing"}
+    assert traj.transcription == "hermite_simpson" and isinstance(traj.reference, HermiteSimpsonReference)
+    np.testing.assert_array_equal(traj.knots, traj.reference.t)
+    again = member.solve(problem)  # the same NLP (cached), the same numbers as solve_transition
+    assert again.stats.objective == traj.stats.objective and again.stats.iterations == traj.stats.iterations
+
+
+def test_guess_argument_overrides_the_options(solutions, problem) -> None:
+    opts = CollocationOptions(n_intervals=200, initial_guess=solutions[100])
+    via_options = solve_transition(problem, opts)
+    via_argument = solve_transition(problem, CollocationOptions(n_intervals=200, guess="smooth"), guess=solutions[100])
+    np.testing.assert_array_equal(via_argument.reference.x, via_options.reference.x)
+    assert via_argument.stats.iterations == via_options.stats.iterations
+    other = System.from_callable(lambda x, u, p: [x[1], u[0]], states=["q", "dq"], inputs=["F"])
+    small = solve_transition(TransitionProblem(other, [0.0, 0.0], [1.0, 0.0], 2.0), CollocationOptions(n_intervals=10))
+    with pytest.raises(ShapeError, match=r"the initial guess has 2 states / 1 inputs, the problem 4 / 1: pass a trajectory of the same system"):
+        solve_transition(problem, guess=small)
+    with pytest.raises(ConfigError, match=r"a guess is a name \(linear, smooth, swing\), a function .* or a Trajectory, got int"):
+        solve_transition(problem, guess=3)
+
+
+def test_the_interpolant_is_held_outside_the_horizon(traj, problem) -> None:
+    ref = traj.reference
+    np.testing.assert_array_equal(ref.derivative(np.array([-0.5, 2.5])), np.zeros((2, 4)))
+    np.testing.assert_allclose(ref.derivative(np.array([0.0, 2.0])), problem.system.f_many(ref.x[[0, -1]], ref.u[[0, -1]]), atol=1e-12)
+
+
+def test_refinement_stops_at_the_smallest_step(problem) -> None:
+    fine = np.linspace(0.0, 2.0, 5001)  # 0.4 ms steps: parts of at least 0.25 ms leave them whole
+    ref = SampledReference(t=fine, x=np.zeros((fine.size, 4)), u=np.zeros((fine.size, 1)))
+    traj = Trajectory(problem=problem, reference=ref, stats=None)  # type: ignore[arg-type]
+    report = dense_defect_report(traj)
+    assert subdivide_options(traj, CollocationOptions(), report, 1e-9) is None
+    coarse = Trajectory(problem=problem, reference=SampledReference(t=fine[::500], x=np.zeros((11, 4)), u=np.zeros((11, 1))), stats=None)  # type: ignore[arg-type]
+    finer = subdivide_options(coarse, CollocationOptions(n_intervals=10), dense_defect_report(coarse), 1.0)
+    np.testing.assert_allclose(finer.mesh, np.linspace(0.0, 2.0, 21), rtol=0, atol=1e-15)

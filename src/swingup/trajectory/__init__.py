@@ -1,11 +1,26 @@
-"""Trajectory generation: the feed-forward reference of the 2-DOF structure."""
+"""Trajectory generation: the feed-forward reference of the 2-DOF structure.
+
+The layer: :mod:`~swingup.trajectory.problem` (what to solve), :mod:`~swingup.trajectory.reference`
+(the :class:`Reference` protocol), :mod:`~swingup.trajectory.result` (:class:`Trajectory`),
+:mod:`~swingup.trajectory.transcription` (the :class:`Transcription` protocol, its registry and one
+module per method), :mod:`~swingup.trajectory.nlp` (what the methods share),
+:mod:`~swingup.trajectory.retry` and :mod:`~swingup.trajectory.refine` (retries, continuation and
+refinement, written against the protocol).
+"""
 
 from .problem import TransitionProblem, paper_problem
-from .reference import HermiteSimpsonReference, Reference, SampledReference
+from .reference import Reference, SampledReference
 from .refine import DefectReport, dense_defect_report, refine_mesh
 from .result import SolveStats, Trajectory
 from .retry import Attempt, RobustOptions, RobustTrajectory, SolveReport, solve_robust
-from .transcription.hermite_simpson import CollocationOptions, solve_transition
+from .transcription import (
+    TRANSCRIPTIONS,
+    Transcription,
+    TranscriptionOptions,
+    get_transcription,
+    register_transcription,
+)
+from .transcription.hermite_simpson import CollocationOptions, HermiteSimpsonReference, solve_transition
 from .transitions import equilibrium_transition, link_state
 
 __all__ = [
@@ -18,6 +33,11 @@ __all__ = [
     "Reference",
     "SampledReference",
     "HermiteSimpsonReference",
+    "Transcription",
+    "TranscriptionOptions",
+    "TRANSCRIPTIONS",
+    "register_transcription",
+    "get_transcription",
     "solve_robust",
     "RobustOptions",
     "RobustTrajectory",

@@ -1,7 +1,8 @@
-"""Initial guesses for the collocation NLP.
+"""Initial guesses for the trajectory NLP, whatever the transcription.
 
 A guess is a function ``guess(problem, mesh) -> (X, U, Uc)`` giving the states at the knots
-(N+1, n), the inputs at the knots (N+1, m) and at the interval midpoints (N, m). The ones here:
+(N+1, n), the inputs at the knots (N+1, m) and at the interval midpoints (N, m); a transcription
+uses what it needs of them. The named ones:
 
 ``linear``
     every state on the straight line from ``x0`` to ``xT``, inputs zero;
@@ -12,8 +13,10 @@ A guess is a function ``guess(problem, mesh) -> (X, U, Uc)`` giving the states a
     ``smooth`` plus ``k`` half-swings of amplitude ``A`` on every angle (a pumping motion), with a
     deterministic sign pattern per ``seed``; used by the retries when the plain guesses fail.
 
-A previous solution (continuation in ``T`` or in the parameters) is given through
-``CollocationOptions.initial_guess`` instead.
+A previous solution (continuation in ``T`` or in the parameters, refinement) is a guess too
+(:func:`trajectory_guess`): pass the :class:`~swingup.trajectory.result.Trajectory` as ``guess=`` to a
+transcription's ``solve`` (or as ``CollocationOptions.initial_guess``). :func:`initial_values`
+turns any of the three forms into checked arrays.
 """
 
 from __future__ import annotations
@@ -22,13 +25,31 @@ from typing import Callable
 
 import numpy as np
 
-from ..errors import ConfigError
+from ..errors import ConfigError, ShapeError
 from ..models.system import System
 from .problem import TransitionProblem
+from .result import Trajectory
 
-__all__ = ["Guess", "rate_pairs", "linear_guess", "smooth_guess", "swing_guess", "GUESSES", "get_guess"]
+__all__ = [
+    "Guess",
+    "GuessLike",
+    "rate_pairs",
+    "linear_guess",
+    "smooth_guess",
+    "swing_guess",
+    "trajectory_guess",
+    "GUESSES",
+    "get_guess",
+    "resolve_guess",
+    "initial_values",
+]
 
 Guess = Callable[[TransitionProblem, np.ndarray], tuple[np.ndarray, np.ndarray, np.ndarray]]
+"""``guess(problem, mesh) -> (X, U, Uc)``: states and inputs at the knots, inputs at the midpoints."""
+
+GuessLike = str | Guess | Trajectory
+"""What a transcription accepts as a guess: a name of :data:`GUESSES`, a :data:`Guess` or a previous
+solution."""
 
 
 def rate_pairs(system: System) -> list[tuple[int, int]]:
@@ -123,3 +144,74 @@ def get_guess(name: str) -> Guess:
         return GUESSES[name]
     except KeyError:
         raise ConfigError(f"unknown initial guess {name!r}; valid: {', '.join(GUESSES)}") from None
+
+
+def trajectory_guess(traj: Trajectory) -> Guess:
+    """A guess that samples a previous solution on the new mesh.
+
+    Its time axis is stretched to the new horizon, ``x(t) = x_old(t s)`` with ``s = T_old / T``, so
+    the rates are multiplied by ``s`` and the inputs (accelerations) by ``s^2`` (see
+    :func:`rate_pairs`).
+    """
+
+    def guess(problem: TransitionProblem, mesh: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        n, m = problem.n_states, problem.n_inputs
+        if traj.problem.n_states != n or traj.problem.n_inputs != m:
+            raise ShapeError(
+                f"the initial guess has {traj.problem.n_states} states / {traj.problem.n_inputs} inputs, the "
+                f"problem {n} / {m}: pass a trajectory of the same system"
+            )
+        ref = traj.reference
+        tm = 0.5 * (mesh[:-1] + mesh[1:])
+        scale = ref.horizon / problem.T
+        X, U = ref.evaluate(mesh * scale)
+        _, Uc = ref.evaluate(tm * scale)
+        if abs(scale - 1.0) > 1e-12:  # time-stretched: rates and inputs change with the time scale
+            X = X.copy()
+            for _, j in rate_pairs(problem.system):
+                X[:, j] *= scale
+            U, Uc = U * scale**2, Uc * scale**2
+        return X, U, Uc
+
+    return guess
+
+
+def resolve_guess(guess: GuessLike) -> Guess:
+    """The guess function of a name, a function or a previous solution.
+
+    Raises
+    ------
+    ConfigError
+        An unknown name, or something that is none of the three.
+    """
+    if isinstance(guess, Trajectory):
+        return trajectory_guess(guess)
+    if isinstance(guess, str):
+        return get_guess(guess)
+    if callable(guess):
+        return guess
+    raise ConfigError(
+        f"a guess is a name ({', '.join(GUESSES)}), a function (problem, mesh) -> (X, U, Uc) or a "
+        f"Trajectory, got {type(guess).__name__}"
+    )
+
+
+def initial_values(
+    problem: TransitionProblem, mesh: np.ndarray, guess: GuessLike
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``(X, U, Uc)`` of ``guess`` on the knot times ``mesh``, checked for their shapes.
+
+    Raises
+    ------
+    ShapeError
+        The guess returned arrays of the wrong shapes (or a trajectory of another system).
+    """
+    n, m = problem.n_states, problem.n_inputs
+    X, U, Uc = resolve_guess(guess)(problem, mesh)
+    X, U, Uc = (np.asarray(a, dtype=float) for a in (X, U, Uc))
+    if X.shape != (mesh.size, n) or U.shape != (mesh.size, m) or Uc.shape != (mesh.size - 1, m):
+        raise ShapeError(
+            f"the initial guess must return X {(mesh.size, n)}, U {(mesh.size, m)} and Uc {(mesh.size - 1, m)}, "
+            f"got {X.shape}, {U.shape}, {Uc.shape}"
+        )
+    return X, U, Uc

@@ -1,27 +1,33 @@
-"""References that the feedback tracks: the dense collocation interpolant and sampled (linear) references.
+"""What the feedback tracks: the :class:`Reference` protocol and the sampled (linear) reference.
 
-Both kinds answer the same questions: the horizon ``T``, the state and input at any times
-(:meth:`evaluate`), and the times where the reference is not smooth (:attr:`breakpoints`), which
-the Riccati integrator uses as step boundaries so that it keeps its full order.
+A reference answers four questions: the horizon ``T``, the state and input at any times
+(:meth:`~Reference.evaluate`), the time derivative of its state (:meth:`~Reference.derivative`, which
+the dense-defect check compares with the dynamics) and the times where it is not smooth
+(:attr:`~Reference.breakpoints`), which the Riccati integrator uses as step boundaries so that it
+keeps its full order. Each transcription brings its own interpolant (the Hermite-Simpson one is
+:class:`~swingup.trajectory.transcription.hermite_simpson.HermiteSimpsonReference`);
+:class:`SampledReference` is the paper's: samples, linear in between.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Protocol, runtime_checkable
 
 import numpy as np
 
 from ..errors import ShapeError
 
-__all__ = ["Reference", "SampledReference", "HermiteSimpsonReference"]
-
-
+__all__ = ["Reference", "SampledReference"]
 
 
 @runtime_checkable
 class Reference(Protocol):
-    """What a tracked reference provides."""
+    """What a tracked reference provides.
+
+    The reference is defined on ``[0, T]`` and held at its end values outside, so there its
+    derivative is zero.
+    """
 
     @property
     def horizon(self) -> float:  # pragma: no cover - protocol
@@ -29,10 +35,17 @@ class Reference(Protocol):
 
     @property
     def breakpoints(self) -> np.ndarray:  # pragma: no cover - protocol
-        """Times in ``[0, T]`` where the reference's derivatives jump."""
+        """Increasing times in ``[0, T]``, ``0`` and ``T`` included, where the reference's derivatives jump."""
 
     def evaluate(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:  # pragma: no cover - protocol
         """State (M, n) and input (M, m) at the times ``t`` (M,); held constant outside ``[0, T]``."""
+
+    def derivative(self, t: np.ndarray) -> np.ndarray:  # pragma: no cover - protocol
+        """Time derivative (M, n) of the state at the times ``t`` (M,); zero outside ``[0, T]``.
+
+        Between breakpoints it is the derivative of :meth:`evaluate`; at a breakpoint where the
+        slope jumps, each reference documents which side it returns.
+        """
 
 
 @dataclass(frozen=True, eq=False)
@@ -86,99 +99,16 @@ class SampledReference:
         U = np.column_stack([np.interp(tq, self.t, self.u[:, j]) for j in range(self.u.shape[1])])
         return X, U
 
-
-@dataclass(frozen=True, eq=False)
-class HermiteSimpsonReference:
-    """The dense interpolant of a Hermite-Simpson solution.
-
-    On each interval ``[t_k, t_k + h]`` the state is the cubic whose derivative is the quadratic
-    through ``f_k, f_c, f_{k+1}`` (the cubic Hermite interpolant through the knots, matching the
-    midpoint state of the transcription), and the input is the quadratic through ``u_k, u_c, u_{k+1}``.
-
-    Parameters
-    ----------
-    t : ndarray, shape (N+1,)
-        Knot times.
-    x, f : ndarray, shape (N+1, n)
-        Knot states and the dynamics evaluated there.
-    u : ndarray, shape (N+1, m)
-        Knot inputs.
-    f_mid : ndarray, shape (N, n)
-        Dynamics at the interval midpoints.
-    u_mid : ndarray, shape (N, m)
-        Midpoint inputs.
-    """
-
-    t: np.ndarray
-    x: np.ndarray
-    u: np.ndarray
-    f: np.ndarray
-    f_mid: np.ndarray
-    u_mid: np.ndarray
-    _h: np.ndarray = field(init=False, repr=False)
-    _coef: tuple[np.ndarray, ...] = field(init=False, repr=False)
-
-    def __post_init__(self) -> None:
-        t = np.asarray(self.t, dtype=float)
-        if t.ndim != 1 or t.size < 2 or np.any(np.diff(t) <= 0):
-            raise ShapeError("knot times must be increasing")
-        N = t.size - 1
-        for k, rows in (("x", N + 1), ("u", N + 1), ("f", N + 1), ("f_mid", N), ("u_mid", N)):
-            v = np.asarray(getattr(self, k), dtype=float)
-            if v.ndim == 1:
-                v = v[:, None]
-            if v.shape[0] != rows:
-                raise ShapeError(f"{k} needs {rows} rows, got {v.shape}")
-            object.__setattr__(self, k, v)
-        object.__setattr__(self, "t", t)
-        h = np.diff(t)[:, None]
-        object.__setattr__(self, "_h", h[:, 0])
-        # per interval, the coefficients in s = (t - t_k) / h of [state | input], for Horner's rule:
-        # x(s) = x_k + h [fk s + (-3 fk + 4 fc - fk1) s^2 / 2 + (2 fk - 4 fc + 2 fk1) s^3 / 3]
-        # u(s) = uk + (-3 uk + 4 uc - uk1) s + (2 uk - 4 uc + 2 uk1) s^2
-        fk, fc, fk1 = self.f[:-1], self.f_mid, self.f[1:]
-        uk, uc, uk1 = self.u[:-1], self.u_mid, self.u[1:]
-        cx = [self.x[:-1], h * fk, h * (-3 * fk + 4 * fc - fk1) / 2, h * (2 * fk - 4 * fc + 2 * fk1) / 3]
-        cu = [uk, -3 * uk + 4 * uc - uk1, 2 * uk - 4 * uc + 2 * uk1, np.zeros_like(uk)]
-        object.__setattr__(self, "_coef", tuple(np.ascontiguousarray(np.hstack([a, b])) for a, b in zip(cx, cu)))
-
-    @property
-    def horizon(self) -> float:
-        """The last knot time."""
-        return float(self.t[-1])
-
-    @property
-    def breakpoints(self) -> np.ndarray:
-        """The knots: the input is only continuous there."""
-        return self.t
-
-    def _locate(self, tq: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        tc = np.clip(tq, self.t[0], self.t[-1])
-        k = np.clip(np.searchsorted(self.t, tc, side="right") - 1, 0, self.t.size - 2)
-        h = self._h[k]
-        s = (tc - self.t[k]) / h  # in [0, 1]
-        return k, s, h
-
-    def evaluate(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """State and input of the interpolant (held at the ends)."""
-        tq = np.atleast_1d(np.asarray(t, dtype=float))
-        k, s, _ = self._locate(tq)
-        c0, c1, c2, c3 = self._coef  # each (N, n + m)
-        s_ = s[:, None]
-        V = np.take(c3, k, axis=0)  # Horner's rule, in place
-        V *= s_
-        V += np.take(c2, k, axis=0)
-        V *= s_
-        V += np.take(c1, k, axis=0)
-        V *= s_
-        V += np.take(c0, k, axis=0)
-        n = self.x.shape[1]
-        return V[:, :n], V[:, n:]
-
     def derivative(self, t: np.ndarray) -> np.ndarray:
-        """Time derivative of the state interpolant (the quadratic through ``f_k, f_c, f_{k+1}``)."""
+        """The slope of the chord the times fall on: constant on each ``[t_k, t_{k+1})``.
+
+        At a sample time ``t_k`` (``k < N - 1``) the slope jumps; the value there is the slope of the
+        interval to its right (right-continuous), at ``T`` that of the last interval. Outside
+        ``[0, T]`` the reference is held, so the derivative is zero.
+        """
         tq = np.atleast_1d(np.asarray(t, dtype=float))
-        k, s, _ = self._locate(tq)
-        s_ = s[:, None]
-        fk, fc, fk1 = self.f[k], self.f_mid[k], self.f[k + 1]
-        return fk * (1 - s_) * (1 - 2 * s_) + fc * 4 * s_ * (1 - s_) + fk1 * s_ * (2 * s_ - 1)
+        slopes = np.diff(self.x, axis=0) / np.diff(self.t)[:, None]
+        k = np.clip(np.searchsorted(self.t, tq, side="right") - 1, 0, self.t.size - 2)
+        out = slopes[k]
+        out[(tq < self.t[0]) | (tq > self.t[-1])] = 0.0
+        return out

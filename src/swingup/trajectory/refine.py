@@ -1,7 +1,7 @@
-"""Mesh refinement until the dense reference satisfies the dynamics.
+"""Mesh refinement until the dense reference satisfies the dynamics, for any transcription.
 
-The controller tracks the dense Hermite-Simpson interpolant, so what matters is how well it
-satisfies the dynamics *between* the knots, not only the collocation defect at them. The measure
+The controller tracks the dense interpolant of the transcription, so what matters is how well it
+satisfies the dynamics *between* the knots, not only the constraint defect at them. The measure
 used here (the **dense defect**) is, per state ``i`` and on the 1 ms grid plus three interior points
 of every interval,
 
@@ -19,18 +19,27 @@ optimum has non-smooth points (where the input or the track bound becomes active
 moves and sharpens when the mesh changes locally, and the defect reappears next to the refined
 region; on a uniformly subdivided mesh it decreases steadily (triple pendulum, ``T = 3 s``: 8.8 %
 with 150 intervals, 4.0 % with 300, 1.5 % with 450).
+
+A transcription decides how it refines (its ``refine``, see
+:class:`~swingup.trajectory.transcription.Transcription`); :func:`subdivide_options` is the rule
+above applied to the options' ``mesh``, and what Hermite-Simpson uses.
 """
 
 from __future__ import annotations
 
+import dataclasses
+import logging
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
 from .._util.grid import uniform_grid
 from .result import Trajectory
 
-__all__ = ["DefectReport", "dense_defect_report", "refine_mesh"]
+__all__ = ["DefectReport", "dense_defect_report", "refine_mesh", "subdivide_options"]
+
+log = logging.getLogger(__name__)
 
 
 @dataclass(frozen=True)
@@ -59,9 +68,13 @@ class DefectReport:
 
 
 def dense_defect_report(traj: Trajectory, dt: float = 1e-3) -> DefectReport:
-    """Dense defect of ``traj`` on the ``dt`` grid plus the quarter points of every interval."""
+    """Dense defect of ``traj`` on the ``dt`` grid plus the quarter points of every interval of ``traj.knots``.
+
+    It uses the reference's :meth:`~swingup.trajectory.reference.Reference.evaluate` and
+    :meth:`~swingup.trajectory.reference.Reference.derivative` only, so it measures any transcription.
+    """
     ref = traj.reference
-    knots = ref.t
+    knots = traj.knots
     h = np.diff(knots)
     interior = (knots[:-1, None] + h[:, None] * np.array([0.25, 0.5, 0.75])[None, :]).reshape(-1)
     t = np.concatenate([uniform_grid(traj.horizon, dt), interior])
@@ -99,3 +112,16 @@ def refine_mesh(mesh: np.ndarray, per_interval: np.ndarray, tol: float, *, min_s
     out = np.concatenate(pieces)
     out[-1] = mesh[-1]
     return out
+
+
+def subdivide_options(traj: Trajectory, options: Any, defect: DefectReport, tol: float) -> Any | None:
+    """``options`` with ``mesh`` set to :func:`refine_mesh` of ``traj.knots``; ``None`` if that changes nothing.
+
+    ``options`` is a dataclass with a ``mesh`` field (every transcription's options have one); the
+    mesh stays as it is when every interval is already at the smallest step.
+    """
+    mesh = refine_mesh(traj.knots, defect.per_interval, tol)
+    if mesh.size == traj.knots.size:
+        log.info("the mesh cannot be refined further (%d intervals at the smallest step)", mesh.size - 1)
+        return None
+    return dataclasses.replace(options, mesh=mesh)

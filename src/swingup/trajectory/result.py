@@ -8,7 +8,8 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from .._util.grid import uniform_grid
-from .reference import HermiteSimpsonReference, SampledReference
+from ..errors import ShapeError
+from .reference import Reference, SampledReference
 
 if TYPE_CHECKING:  # pragma: no cover
     from .problem import TransitionProblem
@@ -49,28 +50,47 @@ class SolveStats:
 class Trajectory:
     """A solved transition: the dense reference, the problem it solves and solver statistics.
 
+    Parameters
+    ----------
+    problem : TransitionProblem
+    reference : Reference
+        The transcription's interpolant (any :class:`~swingup.trajectory.reference.Reference`).
+    stats : SolveStats
+    transcription : str, optional
+        Registry name of the transcription that produced it (see
+        :mod:`swingup.trajectory.transcription`); ``None`` for a trajectory built otherwise.
+    knots : ndarray, optional
+        The mesh knot times from 0 to ``T``: the intervals the per-interval defect of the refinement
+        is measured on. Default: the reference's breakpoints.
+
     Examples
     --------
     >>> from swingup.trajectory import paper_problem, solve_transition
     >>> traj = solve_transition(paper_problem())
     >>> t, X, U = traj.sample(0.001)
-    >>> X.shape, U.shape
-    ((2001, 4), (2001, 1))
+    >>> X.shape, U.shape, traj.transcription
+    ((2001, 4), (2001, 1), 'hermite_simpson')
     """
 
     problem: "TransitionProblem"
-    reference: HermiteSimpsonReference
+    reference: Reference
     stats: SolveStats
+    transcription: str | None = None
+    knots: np.ndarray = None  # type: ignore[assignment]  # filled in by __post_init__
+
+    def __post_init__(self) -> None:
+        T = self.reference.horizon
+        knots = np.asarray(self.reference.breakpoints if self.knots is None else self.knots, dtype=float)
+        if knots.ndim != 1 or knots.size < 2 or np.any(np.diff(knots) <= 0):
+            raise ShapeError("the knots of a trajectory must be at least two increasing times")
+        if abs(knots[0]) > 1e-12 or abs(knots[-1] - T) > 1e-9 * max(T, 1.0):
+            raise ShapeError(f"the knots of a trajectory must run from 0 to T = {T}, got [{knots[0]}, {knots[-1]}]")
+        object.__setattr__(self, "knots", knots)
 
     @property
     def horizon(self) -> float:
         """The horizon ``T``."""
         return self.reference.horizon
-
-    @property
-    def knots(self) -> np.ndarray:
-        """The mesh knot times."""
-        return self.reference.t
 
     def evaluate(self, t: Any) -> tuple[np.ndarray, np.ndarray]:
         """State (M, n) and input (M, m) of the dense interpolant at times ``t``."""
@@ -85,7 +105,8 @@ class Trajectory:
     def dense_defect(self, dt: float = 1e-3) -> np.ndarray:
         """Per-state maximum of ``|d/dt x_ref(t) - f(x_ref(t), u_ref(t))|`` on a grid of step ``dt``.
 
-        This is how well the dense reference satisfies the dynamics between the knots.
+        This is how well the dense reference satisfies the dynamics between the knots
+        (``d/dt x_ref`` is the reference's :meth:`~swingup.trajectory.reference.Reference.derivative`).
         """
         t = uniform_grid(self.horizon, dt)
         X, U = self.reference.evaluate(t)

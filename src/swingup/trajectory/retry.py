@@ -1,5 +1,9 @@
 """Reliable trajectory generation: retries, continuation and mesh refinement, with a report.
 
+Written against the :class:`~swingup.trajectory.transcription.Transcription` protocol: every solve
+is ``member.solve(problem, options, guess=...)`` of the chosen transcription (a registry name or a
+member; default ``"hermite_simpson"``), and the refinement asks the member (``member.refine``).
+
 :func:`solve_robust` tries, in order, until one attempt converges:
 
 1. the given ``initial_guess`` (if any), then each named guess of :class:`RobustOptions.guesses`
@@ -11,27 +15,27 @@
    steps to the real parameters, each step starting from the previous solution.
 
 The converged solution is then refined (:mod:`swingup.trajectory.refine`) until its dense
-reference meets ``defect_tol`` (or ``max_refinements`` passes). Every solve is recorded as an
-:class:`Attempt`; the result is a :class:`RobustTrajectory` (a :class:`Trajectory` with the
-:class:`SolveReport` attached), and when every attempt fails the :class:`SolverError` lists them.
+reference meets ``defect_tol`` (or ``max_refinements`` passes, or the transcription cannot refine
+further). Every solve is recorded as an :class:`Attempt`; the result is a :class:`RobustTrajectory`
+(a :class:`Trajectory` with the :class:`SolveReport` attached), and when every attempt fails the
+:class:`SolverError` lists them.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 import logging
 import time
 from dataclasses import dataclass
-from typing import Callable, Mapping
-
-import numpy as np
+from typing import Any, Callable, Mapping
 
 from ..errors import ConfigError, SolverError, SwingupError
-from .guesses import swing_guess
+from .guesses import GuessLike, swing_guess
 from .problem import TransitionProblem
-from .refine import DefectReport, dense_defect_report, refine_mesh
+from .refine import DefectReport, dense_defect_report
 from .result import Trajectory
-from .transcription.hermite_simpson import CollocationOptions, solve_transition
+from .transcription import Transcription, get_transcription, options_intervals, transcription_options
 
 __all__ = ["RobustOptions", "Attempt", "SolveReport", "RobustTrajectory", "solve_robust"]
 
@@ -61,7 +65,7 @@ class RobustOptions:
         Parameter values of an easier problem to continue from (e.g. the nominal plant).
     continuation_steps : int
     max_iter : int
-        IPOPT iteration limit of each attempt (refinement solves use the collocation options').
+        IPOPT iteration limit of each attempt (refinement solves use the transcription options').
     dense_dt : float
         Grid of the dense-defect check (1 ms).
     """
@@ -173,18 +177,30 @@ class RobustTrajectory(Trajectory):
         return () if self.report is None else self.report.attempts
 
 
-def _n(problem: TransitionProblem, opts: CollocationOptions) -> int:
-    return int(opts.n_intervals) if opts.mesh is None else int(np.asarray(opts.mesh).size - 1)
+_Run = Callable[[list[Attempt]], "Trajectory | None"]
+
+
+def _continuation_guess(ro: RobustOptions) -> str:
+    """The named guess the easier problems of the continuations start from."""
+    first = ro.guesses[0] if ro.guesses else "linear"
+    return "smooth" if first == "swing" else first
 
 
 def _try(
-    stage: str, detail: str, problem: TransitionProblem, opts: CollocationOptions, log_: list[Attempt], check: bool
+    member: Transcription,
+    stage: str,
+    detail: str,
+    problem: TransitionProblem,
+    opts: Any,
+    guess: GuessLike | None,
+    log_: list[Attempt],
+    check: bool,
 ) -> Trajectory | None:
     t0 = time.perf_counter()
     try:
-        tr = solve_transition(problem, opts)
+        tr = member.solve(problem, opts, guess=guess)
     except SwingupError as exc:
-        log_.append(Attempt(stage, detail, _n(problem, opts), False, type(exc).__name__, -1, time.perf_counter() - t0, None, str(exc)))
+        log_.append(Attempt(stage, detail, options_intervals(opts), False, type(exc).__name__, -1, time.perf_counter() - t0, None, str(exc)))
         log.info("%s[%s] failed: %s", stage, detail, exc)
         return None
     dd = dense_defect_report(tr).max_relative if check else None
@@ -192,30 +208,29 @@ def _try(
     return tr
 
 
-def _candidates(problem: TransitionProblem, opts: CollocationOptions, ro: RobustOptions) -> list[tuple[str, str, Callable[[list[Attempt]], Trajectory | None]]]:
-    base = opts.replace(max_iter=min(int(opts.max_iter), int(ro.max_iter)))
-    out: list[tuple[str, str, Callable[[list[Attempt]], Trajectory | None]]] = []
+def _candidates(member: Transcription, problem: TransitionProblem, opts: Any, ro: RobustOptions) -> list[tuple[str, str, _Run]]:
+    base = dataclasses.replace(opts, max_iter=min(int(opts.max_iter), int(ro.max_iter)))
+    attempt = functools.partial(_try, member)
+    out: list[tuple[str, str, _Run]] = []
     if opts.initial_guess is not None:
-        out.append(("guess", "given", lambda lg: _try("guess", "given", problem, base, lg, True)))
-    nog = base.replace(initial_guess=None)
+        out.append(("guess", "given", lambda lg: attempt("guess", "given", problem, base, opts.initial_guess, lg, True)))
     for name in ro.guesses:
         if name == "swing":
             for seed in range(ro.swing_seeds):
                 g = functools.partial(swing_guess, seed=seed)
                 d = f"swing seed={seed}"
-                out.append(("guess", d, lambda lg, g=g, d=d: _try("guess", d, problem, nog.replace(guess=g), lg, True)))
+                out.append(("guess", d, lambda lg, g=g, d=d: attempt("guess", d, problem, base, g, lg, True)))
         else:
-            out.append(("guess", name, lambda lg, name=name: _try("guess", name, problem, nog.replace(guess=name), lg, True)))
-    first = ro.guesses[0] if ro.guesses else "linear"
-    first = "smooth" if first == "swing" else first
+            out.append(("guess", name, lambda lg, name=name: attempt("guess", name, problem, base, name, lg, True)))
+    first = _continuation_guess(ro)
     for fac in ro.continuation_T:
         def cont_T(lg: list[Attempt], fac: float = fac) -> Trajectory | None:
             T2 = problem.T * fac
             d = f"T={T2:g}"
-            easy = _try("continuation_T", d, problem.replace(T=T2), nog.replace(guess=first), lg, False)
+            easy = attempt("continuation_T", d, problem.replace(T=T2), base, first, lg, False)
             if easy is None:
                 return None
-            return _try("continuation_T", f"T={problem.T:g} from {d}", problem, nog.replace(initial_guess=easy), lg, True)
+            return attempt("continuation_T", f"T={problem.T:g} from {d}", problem, base, easy, lg, True)
 
         out.append(("continuation_T", f"x{fac:g}", cont_T))
     if ro.continuation_params:
@@ -223,16 +238,16 @@ def _candidates(problem: TransitionProblem, opts: CollocationOptions, ro: Robust
             sys_ = problem.system
             start = sys_.with_params(**dict(ro.continuation_params))
             p0, p1 = start.param_values, sys_.param_values
-            prev = _try("continuation_params", "start", problem.replace(system=start), nog.replace(guess=first), lg, False)
+            prev = attempt("continuation_params", "start", problem.replace(system=start), base, first, lg, False)
             for k in range(1, ro.continuation_steps + 1):
                 if prev is None:
                     return None
                 lam = k / ro.continuation_steps
                 pv = dict(zip(sys_.param_names, (1 - lam) * p0 + lam * p1))
                 step_sys = sys_ if k == ro.continuation_steps else sys_.with_params(**pv)
-                prev = _try(
+                prev = attempt(
                     "continuation_params", f"step {k}/{ro.continuation_steps}", problem.replace(system=step_sys),
-                    nog.replace(initial_guess=prev), lg, k == ro.continuation_steps,
+                    base, prev, lg, k == ro.continuation_steps,
                 )
             return prev
 
@@ -242,17 +257,22 @@ def _candidates(problem: TransitionProblem, opts: CollocationOptions, ro: Robust
 
 def solve_robust(
     problem: TransitionProblem,
-    options: CollocationOptions | None = None,
+    options: Any | None = None,
     robust: RobustOptions | None = None,
+    *,
+    transcription: str | Transcription = "hermite_simpson",
 ) -> RobustTrajectory:
     """Solve a transition problem with retries, continuation and mesh refinement.
 
     Parameters
     ----------
     problem : TransitionProblem
-    options : CollocationOptions, optional
-        The starting mesh and IPOPT options (``guess`` is overridden by the retries).
+    options : options of the transcription, optional
+        The starting mesh and solver options (:class:`CollocationOptions` for Hermite-Simpson; the
+        guess is chosen by the retries). Default: the transcription's defaults.
     robust : RobustOptions, optional
+    transcription : str or Transcription
+        A name of :data:`~swingup.trajectory.transcription.TRANSCRIPTIONS` or a member.
 
     Returns
     -------
@@ -264,6 +284,9 @@ def solve_robust(
     SolverError
         Every attempt failed (the message lists them and what to change), or ``strict`` and the
         defect tolerance was not met.
+    ConfigError
+        An unknown transcription, options of another transcription, or a named guess of
+        ``robust.guesses`` the transcription does not accept.
 
     Examples
     --------
@@ -273,12 +296,22 @@ def solve_robust(
     >>> traj.report.met_tolerance
     True
     """
-    opts = options or CollocationOptions()
+    member = get_transcription(transcription)
+    opts = transcription_options(member, options)
     ro = robust or RobustOptions()
+    named = list(ro.guesses)
+    if ro.continuation_T or ro.continuation_params:
+        named.append(_continuation_guess(ro))
+    refused = sorted({g for g in named if g not in member.guesses})
+    if refused:
+        raise ConfigError(
+            f"transcription {member.name!r} does not accept the guesses {refused}; set RobustOptions.guesses "
+            f"to some of {', '.join(member.guesses) or '(none)'}"
+        )
     t0 = time.perf_counter()
     attempts: list[Attempt] = []
     tr: Trajectory | None = None
-    for _, _, run in _candidates(problem, opts, ro):
+    for _, _, run in _candidates(member, problem, opts, ro):
         tr = run(attempts)
         if tr is not None:
             break
@@ -290,23 +323,27 @@ def solve_robust(
         raise SolverError(
             f"no attempt converged for {problem.describe()} ({len(attempts)} solves):\n  {listing}\n"
             "Lengthen the horizon T, relax the input or track bounds, add mesh intervals, or pass a previous "
-            "solution as CollocationOptions.initial_guess."
+            "solution as the options' initial_guess (CollocationOptions.initial_guess)."
         )
     report = dense_defect_report(tr, ro.dense_dt)
+    passes = 0
     for k in range(ro.max_refinements):
         if report.max_relative <= ro.defect_tol:
             break
-        mesh = refine_mesh(tr.knots, report.per_interval, ro.defect_tol)
-        nxt = _try("refine", f"pass {k + 1}", problem, opts.replace(mesh=mesh, initial_guess=tr), attempts, True)
+        finer = member.refine(tr, opts, report, ro.defect_tol)
+        if finer is None:
+            break
+        nxt = _try(member, "refine", f"pass {k + 1}", problem, finer, tr, attempts, True)
         if nxt is None:
             break
         tr = nxt
+        passes += 1
         report = dense_defect_report(tr, ro.dense_dt)
     met = report.max_relative <= ro.defect_tol
     if not met:
         msg = (
             f"the dense defect {report.max_relative:.3g} exceeds the tolerance {ro.defect_tol:g} after "
-            f"{ro.max_refinements} refinement passes ({tr.knots.size - 1} intervals); raise max_refinements, "
+            f"{passes} refinement passes ({tr.knots.size - 1} intervals); raise max_refinements, "
             "start from more intervals or relax defect_tol"
         )
         if ro.strict:
@@ -322,4 +359,6 @@ def solve_robust(
         total_iterations=int(sum(max(a.iterations, 0) for a in attempts)),
     )
     log.info("solve_robust: %d solves, %.2f s, defect %.3g", len(attempts), total, report.max_relative)
-    return RobustTrajectory(problem=tr.problem, reference=tr.reference, stats=tr.stats, report=rep)
+    return RobustTrajectory(
+        problem=tr.problem, reference=tr.reference, stats=tr.stats, transcription=tr.transcription, knots=tr.knots, report=rep
+    )

@@ -21,33 +21,59 @@ How the NLP is built (this is what makes the N-link problems fast):
   structure, number of intervals, running cost, bounded states and IPOPT options) serves every mesh
   of that size, every parameter copy of the model (``with_params``) and every transition;
 * variables are scaled, ``w = D w_s`` with one scale per state and per input (bounds, boundary values
-  and the initial guess decide them, see :func:`variable_scales`), and each defect row is divided by
-  its state's scale.
+  and the initial guess decide them, see :func:`~swingup.trajectory.nlp.variable_scales`), and each
+  defect row is divided by its state's scale.
+
+The method is the member :data:`HERMITE_SIMPSON` of the transcription registry (name
+``"hermite_simpson"``, see :mod:`swingup.trajectory.transcription`); :func:`solve_transition` is its
+``solve``. What is not specific to the method (mesh, bounds, scales, IPOPT options and status,
+compiled kernels, statistics) lives in :mod:`swingup.trajectory.nlp`.
 """
 
 from __future__ import annotations
 
+import hashlib
 import logging
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any
 
 import casadi as ca
 import numpy as np
 
 from ..._util.limits import check_budget, format_count
-from ...errors import ShapeError, SolverError, TransitionInfeasibleError
+from ...errors import ShapeError
 from ...models.system import System
+from ..guesses import GUESSES, GuessLike, initial_values
+from ..nlp import (
+    compile_kernels,
+    input_bounds,
+    ipopt_options,
+    knot_bounds,
+    knot_mesh,
+    run_ipopt,
+    running_cost,
+    solve_stats,
+    variable_scales,
+)
 from ..problem import TransitionProblem
-from ..reference import HermiteSimpsonReference
-from ..result import SolveStats, Trajectory
+from ..refine import DefectReport, subdivide_options
+from ..result import Trajectory
+from . import register_transcription
 
-__all__ = ["CollocationOptions", "solve_transition", "variable_scales", "hs_midpoint_defects", "check_nlp_size", "NLP_BYTES_PER_INTERVAL"]
+__all__ = [
+    "CollocationOptions",
+    "HermiteSimpsonReference",
+    "HermiteSimpson",
+    "HERMITE_SIMPSON",
+    "solve_transition",
+    "variable_scales",
+    "hs_midpoint_defects",
+    "check_nlp_size",
+    "NLP_BYTES_PER_INTERVAL",
+]
 
 log = logging.getLogger(__name__)
-
-_INFEASIBLE = {"Infeasible_Problem_Detected", "Restoration_Failed", "Error_In_Step_Computation"}
-_SUCCESS = {"Solve_Succeeded", "Solved_To_Acceptable_Level"}
 
 
 @dataclass(frozen=True)
@@ -68,7 +94,7 @@ class CollocationOptions:
         IPOPT iteration limit.
     initial_guess : Trajectory, optional
         A previous solution to start from (its dense interpolant is sampled on the new mesh, with its
-        time axis stretched to the new horizon).
+        time axis stretched to the new horizon; any transcription's trajectory will do).
     ipopt_options : dict, optional
         Extra IPOPT options, passed through.
     scaling : bool
@@ -79,6 +105,9 @@ class CollocationOptions:
     guess : str or callable
         The initial guess when ``initial_guess`` is not given: a name of
         :data:`swingup.trajectory.guesses.GUESSES` or a function ``(problem, mesh) -> (X, U, Uc)``.
+
+    ``n_intervals``, ``mesh``, ``max_iter`` and ``initial_guess`` are the fields every
+    transcription's options have (:class:`~swingup.trajectory.transcription.TranscriptionOptions`).
     """
 
     n_intervals: int = 100
@@ -128,100 +157,117 @@ def check_nlp_size(problem: TransitionProblem, n_intervals: float, *, max_bytes:
 
 def _mesh(problem: TransitionProblem, opts: CollocationOptions) -> np.ndarray:
     if opts.mesh is not None:
-        mesh = np.asarray(opts.mesh, dtype=float)
-        check_nlp_size(problem, max(0, mesh.size - 1))
-        if mesh.ndim != 1 or mesh.size < 3 or np.any(np.diff(mesh) <= 0):
-            raise ShapeError("the mesh must be increasing knot times with at least 2 intervals")
-        if abs(mesh[0]) > 1e-12 or abs(mesh[-1] - problem.T) > 1e-9 * problem.T:
-            raise ShapeError(f"the mesh must run from 0 to T = {problem.T}, got [{mesh[0]}, {mesh[-1]}]")
-        mesh = mesh.copy()
-        mesh[0], mesh[-1] = 0.0, problem.T
-        return mesh
-    check_nlp_size(problem, int(opts.n_intervals))
-    return np.linspace(0.0, problem.T, int(opts.n_intervals) + 1)
-
-
-def _initial_guess(
-    problem: TransitionProblem, mesh: np.ndarray, opts: CollocationOptions
-) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    n, m = problem.n_states, problem.n_inputs
-    tm = 0.5 * (mesh[:-1] + mesh[1:])
-    if opts.initial_guess is not None:
-        ref = opts.initial_guess.reference
-        if ref.x.shape[1] != n or ref.u.shape[1] != m:
-            raise ShapeError(
-                f"the initial guess has {ref.x.shape[1]} states / {ref.u.shape[1]} inputs, the problem "
-                f"{n} / {m}: pass a trajectory of the same system"
-            )
-        scale = ref.horizon / problem.T
-        X, U = ref.evaluate(mesh * scale)
-        _, Uc = ref.evaluate(tm * scale)
-        if abs(scale - 1.0) > 1e-12:  # time-stretched: rates and inputs change with the time scale
-            X, U, Uc = _stretch(problem.system, X, U, Uc, scale)
-        return X, U, Uc
-    from ..guesses import get_guess
-
-    fn = get_guess(opts.guess) if isinstance(opts.guess, str) else opts.guess
-    X, U, Uc = fn(problem, mesh)
-    X, U, Uc = (np.asarray(a, dtype=float) for a in (X, U, Uc))
-    if X.shape != (mesh.size, n) or U.shape != (mesh.size, m) or Uc.shape != (mesh.size - 1, m):
-        raise ShapeError(
-            f"the initial guess must return X {(mesh.size, n)}, U {(mesh.size, m)} and Uc {(mesh.size - 1, m)}, "
-            f"got {X.shape}, {U.shape}, {Uc.shape}"
-        )
-    return X, U, Uc
-
-
-def _stretch(system: System, X: np.ndarray, U: np.ndarray, Uc: np.ndarray, scale: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Rates of a time-stretched guess: ``x(t) = x_old(t s)`` has rates multiplied by ``s``."""
-    from ..guesses import rate_pairs
-
-    X = X.copy()
-    for _, j in rate_pairs(system):
-        X[:, j] *= scale
-    return X, U * scale**2, Uc * scale**2
-
-
-def variable_scales(
-    problem: TransitionProblem, X: np.ndarray, U: np.ndarray, opts: CollocationOptions | None = None
-) -> tuple[np.ndarray, np.ndarray]:
-    """One scale per state and per input for the NLP variables.
-
-    A state's scale is the largest of its magnitude in the initial guess, at the boundaries and
-    its bound's half-width (where bounded), floored at ``1e-2``; an input's scale is its bound's
-    half-width when bounded, else the guess's magnitude (floored at 1). Explicit
-    ``state_scale`` / ``input_scale`` options take precedence; ``scaling=False`` gives ones.
-    """
-    n, m = problem.n_states, problem.n_inputs
-    o = opts or CollocationOptions()
-    if not o.scaling:
-        return np.ones(n), np.ones(m)
-    sx = np.maximum.reduce([np.max(np.abs(X), axis=0), np.abs(problem.x0), np.abs(problem.xT)])
-    for name, (lo, hi) in problem.state_bounds.items():
-        i = problem.system.state_index(name)
-        if np.isfinite(lo) and np.isfinite(hi):
-            sx[i] = max(sx[i], 0.5 * (hi - lo))
-    sx = np.maximum(sx, 1e-2)
-    if problem.u_bounds is not None and np.all(np.isfinite(problem.u_bounds[0])) and np.all(np.isfinite(problem.u_bounds[1])):
-        su = 0.5 * (problem.u_bounds[1] - problem.u_bounds[0])
+        check_nlp_size(problem, max(0, np.asarray(opts.mesh).size - 1))
     else:
-        su = np.maximum(np.max(np.abs(U), axis=0), 1.0)
-    if o.state_scale is not None:
-        sx = np.asarray(o.state_scale, dtype=float).reshape(n)
-    if o.input_scale is not None:
-        su = np.asarray(o.input_scale, dtype=float).reshape(m)
-    if np.any(sx <= 0) or np.any(su <= 0):
-        raise ShapeError("state_scale and input_scale must be positive")
-    return sx.astype(float), su.astype(float)
+        check_nlp_size(problem, int(opts.n_intervals))
+    return knot_mesh(problem, int(opts.n_intervals), opts.mesh)
+
+
+# ---------------------------------------------------------------------------------------------- the interpolant
+@dataclass(frozen=True, eq=False)
+class HermiteSimpsonReference:
+    """The dense interpolant of a Hermite-Simpson solution (a :class:`~swingup.trajectory.reference.Reference`).
+
+    On each interval ``[t_k, t_k + h]`` the state is the cubic whose derivative is the quadratic
+    through ``f_k, f_c, f_{k+1}`` (the cubic Hermite interpolant through the knots, matching the
+    midpoint state of the transcription), and the input is the quadratic through ``u_k, u_c, u_{k+1}``.
+
+    Parameters
+    ----------
+    t : ndarray, shape (N+1,)
+        Knot times.
+    x, f : ndarray, shape (N+1, n)
+        Knot states and the dynamics evaluated there.
+    u : ndarray, shape (N+1, m)
+        Knot inputs.
+    f_mid : ndarray, shape (N, n)
+        Dynamics at the interval midpoints.
+    u_mid : ndarray, shape (N, m)
+        Midpoint inputs.
+    """
+
+    t: np.ndarray
+    x: np.ndarray
+    u: np.ndarray
+    f: np.ndarray
+    f_mid: np.ndarray
+    u_mid: np.ndarray
+    _h: np.ndarray = field(init=False, repr=False)
+    _coef: tuple[np.ndarray, ...] = field(init=False, repr=False)
+
+    def __post_init__(self) -> None:
+        t = np.asarray(self.t, dtype=float)
+        if t.ndim != 1 or t.size < 2 or np.any(np.diff(t) <= 0):
+            raise ShapeError("knot times must be increasing")
+        N = t.size - 1
+        for k, rows in (("x", N + 1), ("u", N + 1), ("f", N + 1), ("f_mid", N), ("u_mid", N)):
+            v = np.asarray(getattr(self, k), dtype=float)
+            if v.ndim == 1:
+                v = v[:, None]
+            if v.shape[0] != rows:
+                raise ShapeError(f"{k} needs {rows} rows, got {v.shape}")
+            object.__setattr__(self, k, v)
+        object.__setattr__(self, "t", t)
+        h = np.diff(t)[:, None]
+        object.__setattr__(self, "_h", h[:, 0])
+        # per interval, the coefficients in s = (t - t_k) / h of [state | input], for Horner's rule:
+        # x(s) = x_k + h [fk s + (-3 fk + 4 fc - fk1) s^2 / 2 + (2 fk - 4 fc + 2 fk1) s^3 / 3]
+        # u(s) = uk + (-3 uk + 4 uc - uk1) s + (2 uk - 4 uc + 2 uk1) s^2
+        fk, fc, fk1 = self.f[:-1], self.f_mid, self.f[1:]
+        uk, uc, uk1 = self.u[:-1], self.u_mid, self.u[1:]
+        cx = [self.x[:-1], h * fk, h * (-3 * fk + 4 * fc - fk1) / 2, h * (2 * fk - 4 * fc + 2 * fk1) / 3]
+        cu = [uk, -3 * uk + 4 * uc - uk1, 2 * uk - 4 * uc + 2 * uk1, np.zeros_like(uk)]
+        object.__setattr__(self, "_coef", tuple(np.ascontiguousarray(np.hstack([a, b])) for a, b in zip(cx, cu)))
+
+    @property
+    def horizon(self) -> float:
+        """The last knot time."""
+        return float(self.t[-1])
+
+    @property
+    def breakpoints(self) -> np.ndarray:
+        """The knots: the input is only continuous there."""
+        return self.t
+
+    def _locate(self, tq: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        tc = np.clip(tq, self.t[0], self.t[-1])
+        k = np.clip(np.searchsorted(self.t, tc, side="right") - 1, 0, self.t.size - 2)
+        h = self._h[k]
+        s = (tc - self.t[k]) / h  # in [0, 1]
+        return k, s, h
+
+    def evaluate(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """State and input of the interpolant (held at the ends)."""
+        tq = np.atleast_1d(np.asarray(t, dtype=float))
+        k, s, _ = self._locate(tq)
+        c0, c1, c2, c3 = self._coef  # each (N, n + m)
+        s_ = s[:, None]
+        V = np.take(c3, k, axis=0)  # Horner's rule, in place
+        V *= s_
+        V += np.take(c2, k, axis=0)
+        V *= s_
+        V += np.take(c1, k, axis=0)
+        V *= s_
+        V += np.take(c0, k, axis=0)
+        n = self.x.shape[1]
+        return V[:, :n], V[:, n:]
+
+    def derivative(self, t: np.ndarray) -> np.ndarray:
+        """Time derivative of the state interpolant (the quadratic through ``f_k, f_c, f_{k+1}``).
+
+        It is continuous (``f_k`` at the knot ``t_k`` from both sides); zero outside ``[0, T]``,
+        where the reference is held.
+        """
+        tq = np.atleast_1d(np.asarray(t, dtype=float))
+        k, s, _ = self._locate(tq)
+        s_ = s[:, None]
+        fk, fc, fk1 = self.f[k], self.f_mid[k], self.f[k + 1]
+        out = fk * (1 - s_) * (1 - 2 * s_) + fc * 4 * s_ * (1 - s_) + fk1 * s_ * (2 * s_ - 1)
+        out[(tq < self.t[0]) | (tq > self.t[-1])] = 0.0
+        return out
 
 
 # ---------------------------------------------------------------------------------------------- the NLP
-def _cost_function(problem: TransitionProblem) -> tuple[ca.Function, str]:
-    sys_ = problem.system
-    expr = problem.cost_expression(sys_.x_sym, sys_.u_sym, sys_.p_sym)
-    return ca.Function("L", [sys_.x_sym, sys_.u_sym, sys_.p_sym], [expr]), str(expr)
-
-
 def _sum_matrix(n_out: int, targets: np.ndarray) -> ca.DM:
     """The 0/1 matrix that adds entry ``t`` of a vector into position ``targets[t]``."""
     cols = np.arange(targets.size)
@@ -263,8 +309,6 @@ def _interval_kernels(
         sigma = ca.SX.sym("sigma")
         lam = ca.SX.sym("lam", g.numel())
         H = ca.triu(ca.hessian(sigma * J + ca.dot(lam, g), zs)[0])
-        import hashlib
-
         tag = system.structure_key + "_" + hashlib.sha1(key.encode()).hexdigest()[:8]
         funs = [
             ca.Function(f"hs_ivl_{tag}", args, [g, J]),
@@ -279,27 +323,11 @@ def _interval_kernels(
 
 
 def _compile(funs: list[ca.Function]) -> list[ca.Function]:
-    """The functions as compiled C (cached on disk and verified, :func:`swingup.codegen.native.load_library`);
-    unchanged without a compiler or after a fault of the compiler or the cache (logged once)."""
-    from ...codegen.native import load_library
-
-    cg = ca.CodeGenerator("hs_kernels.c", {"with_header": False})
-    for fn in funs:
-        cg.add(fn)
-
-    def load(path: str) -> list[ca.Function]:
-        lib = ca.Importer(path, "dll")  # opens the library now; the Functions keep it open
-        return [ca.external(fn.name(), lib) for fn in funs]
-
-    t0 = time.perf_counter()
-    compiled = load_library(cg.dump(), "hs_kernels", opt="-O1", loader=load)
-    if compiled is None:
-        return funs
-    log.info("collocation kernels ready in %.1f s", time.perf_counter() - t0)
-    return list(compiled)  # type: ignore[call-overload]
+    """The kernels as compiled C (``hs_kernels_<hash>.so`` in the cache), see :func:`~swingup.trajectory.nlp.compile_kernels`."""
+    return compile_kernels(funs, "hs_kernels")
 
 
-class _HSTranscription:
+class _HSNLP:
     """The Hermite-Simpson NLP of one model structure and mesh size, with its IPOPT solver."""
 
     def __init__(
@@ -391,22 +419,14 @@ class _HSTranscription:
         return X, U, body[:, n + m :].copy()
 
 
-def _transcription(problem: TransitionProblem, N: int, opts: CollocationOptions) -> tuple[_HSTranscription, tuple[int, ...], dict[str, Any]]:
+def _nlp(problem: TransitionProblem, N: int, opts: CollocationOptions) -> _HSNLP:
+    """The built NLP of the problem's model structure, ``N`` intervals, cost, bounded states and IPOPT options."""
     sys_ = problem.system
     bounded = tuple(sys_.state_index(k) for k in problem.state_bounds)
-    ipopt = {
-        "tol": opts.tol,
-        "constr_viol_tol": opts.constr_viol_tol,
-        "max_iter": int(opts.max_iter),
-        "print_level": 0,
-        "sb": "yes",
-        "mu_strategy": "adaptive",
-    }
-    ipopt.update(opts.ipopt_options or {})
-    cost, cost_key = _cost_function(problem)
+    ipopt = ipopt_options(opts.tol, opts.constr_viol_tol, opts.max_iter, opts.ipopt_options)
+    cost, cost_key = running_cost(problem)
     key = f"hs_nlp|{N}|{bounded}|{cost_key}|{sorted((k, repr(v)) for k, v in ipopt.items())}"
-    tr = sys_.kernel(key, lambda: _HSTranscription(sys_, N, cost, cost_key, bounded, ipopt))
-    return tr, bounded, ipopt
+    return sys_.kernel(key, lambda: _HSNLP(sys_, N, cost, cost_key, bounded, ipopt))
 
 
 def hs_midpoint_defects(system: System, mesh: np.ndarray, X: np.ndarray, U: np.ndarray, Uc: np.ndarray, p: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
@@ -423,7 +443,93 @@ def hs_midpoint_defects(system: System, mesh: np.ndarray, X: np.ndarray, U: np.n
 
 
 # ---------------------------------------------------------------------------------------------- solve
-def solve_transition(problem: TransitionProblem, options: CollocationOptions | None = None) -> Trajectory:
+def _solve(problem: TransitionProblem, opts: CollocationOptions, guess: GuessLike) -> Trajectory:
+    t_start = time.perf_counter()
+    sys_ = problem.system
+    n = sys_.n_states
+    mesh = _mesh(problem, opts)
+    N = mesh.size - 1
+    h = np.diff(mesh)
+    tr = _nlp(problem, N, opts)
+
+    X0, U0, Uc0 = initial_values(problem, mesh, guess)
+    sx, su = variable_scales(problem, X0, np.vstack([U0, Uc0]), opts)
+    D = tr.scales(sx, su)
+
+    # bounds in physical units, knot-by-knot layout
+    lbX, ubX, lbU, ubU = knot_bounds(problem, N + 1)
+    ulo, uhi = input_bounds(problem)
+    lbUc, ubUc = np.tile(ulo, (N, 1)), np.tile(uhi, (N, 1))
+    lbw = tr.pack(lbX, lbU, lbUc) / D
+    ubw = tr.pack(ubX, ubU, ubUc) / D
+    w0 = np.clip(tr.pack(X0, U0, Uc0) / D, lbw, ubw)
+    lbg = np.zeros((N, tr.ng))
+    ubg = np.zeros((N, tr.ng))
+    for j, name in enumerate(problem.state_bounds):
+        lbg[:, n + j], ubg[:, n + j] = problem.state_bounds[name]
+    pp = np.concatenate([h, sys_.param_values, sx, su])
+
+    sol = run_ipopt(
+        tr.solver, problem=problem, n_intervals=N, max_iter=opts.max_iter, method="hermite_simpson",
+        x0=w0, lbx=lbw, ubx=ubw, lbg=lbg.reshape(-1), ubg=ubg.reshape(-1), p=pp,
+    )
+    Xs, Us, Ucs = tr.unpack(sol.x * D)
+    Fk, _, Fcs, knot_defect = hs_midpoint_defects(sys_, mesh, Xs, Us, Ucs)
+    ref = HermiteSimpsonReference(t=mesh, x=Xs, u=Us, f=Fk, f_mid=Fcs, u_mid=Ucs)
+    stats = solve_stats(sol, t_start, float(np.max(np.abs(knot_defect))))
+    return Trajectory(problem=problem, reference=ref, stats=stats, transcription=HermiteSimpson.name, knots=mesh)
+
+
+class HermiteSimpson:
+    """The Hermite-Simpson transcription as a member of the registry (see
+    :class:`~swingup.trajectory.transcription.Transcription`).
+
+    Attributes
+    ----------
+    name : str
+        ``"hermite_simpson"``.
+    options_type : type
+        :class:`CollocationOptions`.
+    guesses : tuple of str
+        Every named guess of :data:`~swingup.trajectory.guesses.GUESSES`.
+    """
+
+    name: str = "hermite_simpson"
+    options_type: type = CollocationOptions
+    guesses: tuple[str, ...] = tuple(GUESSES)
+
+    def solve(
+        self, problem: TransitionProblem, options: CollocationOptions | None = None, *, guess: GuessLike | None = None
+    ) -> Trajectory:
+        """Solve ``problem`` on the options' mesh; see :func:`solve_transition`.
+
+        ``guess`` (a name, a function or a previous solution) overrides the options'
+        ``initial_guess`` and ``guess``.
+        """
+        opts = options or CollocationOptions()
+        if guess is None:
+            guess = opts.initial_guess if opts.initial_guess is not None else opts.guess
+        return _solve(problem, opts, guess)
+
+    def refine(
+        self, traj: Trajectory, options: CollocationOptions, defect: DefectReport, tol: float
+    ) -> CollocationOptions | None:
+        """The options on the subdivided mesh (:func:`~swingup.trajectory.refine.subdivide_options`)."""
+        return subdivide_options(traj, options, defect, tol)
+
+    def __repr__(self) -> str:
+        return "HermiteSimpson()"
+
+
+HERMITE_SIMPSON = HermiteSimpson()
+"""The registered member (``get_transcription("hermite_simpson")``)."""
+
+register_transcription(HERMITE_SIMPSON.name, HERMITE_SIMPSON)
+
+
+def solve_transition(
+    problem: TransitionProblem, options: CollocationOptions | None = None, *, guess: GuessLike | None = None
+) -> Trajectory:
     """Solve a transition problem by Hermite-Simpson collocation with IPOPT (one mesh, one guess).
 
     The NLP of a given model structure and mesh size is built once and reused (see the module
@@ -435,11 +541,15 @@ def solve_transition(problem: TransitionProblem, options: CollocationOptions | N
     ----------
     problem : TransitionProblem
     options : CollocationOptions, optional
+    guess : str, callable or Trajectory, optional
+        Overrides ``options.initial_guess`` and ``options.guess`` (see
+        :func:`swingup.trajectory.guesses.resolve_guess`).
 
     Returns
     -------
     Trajectory
-        With the dense interpolant, the solver status, iterations, wall time and the defects.
+        With the dense interpolant (:class:`HermiteSimpsonReference`), the solver status,
+        iterations, wall time and the defects.
 
     Raises
     ------
@@ -455,79 +565,4 @@ def solve_transition(problem: TransitionProblem, options: CollocationOptions | N
     >>> traj.stats.success
     True
     """
-    opts = options or CollocationOptions()
-    t_start = time.perf_counter()
-    sys_ = problem.system
-    n, m = sys_.n_states, sys_.n_inputs
-    mesh = _mesh(problem, opts)
-    N = mesh.size - 1
-    h = np.diff(mesh)
-    tr, bounded, _ = _transcription(problem, N, opts)
-
-    X0, U0, Uc0 = _initial_guess(problem, mesh, opts)
-    sx, su = variable_scales(problem, X0, np.vstack([U0, Uc0]), opts)
-    D = tr.scales(sx, su)
-
-    # bounds in physical units, knot-by-knot layout
-    inf = np.inf
-    lbX, ubX = np.full((N + 1, n), -inf), np.full((N + 1, n), inf)
-    for name, (lo, hi) in problem.state_bounds.items():
-        i = sys_.state_index(name)
-        lbX[:, i], ubX[:, i] = lo, hi
-    lbX[0] = ubX[0] = problem.x0
-    lbX[-1] = ubX[-1] = problem.xT
-    if problem.u_bounds is not None:
-        ulo, uhi = problem.u_bounds
-    else:
-        ulo, uhi = np.full(m, -inf), np.full(m, inf)
-    lbU, ubU = np.tile(ulo, (N + 1, 1)), np.tile(uhi, (N + 1, 1))
-    lbUc, ubUc = np.tile(ulo, (N, 1)), np.tile(uhi, (N, 1))
-    if problem.u0 is not None:
-        lbU[0] = ubU[0] = problem.u0
-    if problem.uT is not None:
-        lbU[-1] = ubU[-1] = problem.uT
-    lbw = tr.pack(lbX, lbU, lbUc) / D
-    ubw = tr.pack(ubX, ubU, ubUc) / D
-    w0 = np.clip(tr.pack(X0, U0, Uc0) / D, lbw, ubw)
-    lbg = np.zeros((N, tr.ng))
-    ubg = np.zeros((N, tr.ng))
-    for j, name in enumerate(problem.state_bounds):
-        lbg[:, n + j], ubg[:, n + j] = problem.state_bounds[name]
-    pp = np.concatenate([h, sys_.param_values, sx, su])
-
-    t_solve = time.perf_counter()
-    sol = tr.solver(x0=w0, lbx=lbw, ubx=ubw, lbg=lbg.reshape(-1), ubg=ubg.reshape(-1), p=pp)
-    solve_time = time.perf_counter() - t_solve
-    st = tr.solver.stats()
-    status = str(st.get("return_status", "unknown"))
-    iters = int(st.get("iter_count", -1))
-    log.info("collocation: %s after %d iterations in %.3f s (%d intervals)", status, iters, solve_time, N)
-
-    wopt = np.asarray(sol["x"]).reshape(-1) * D
-    Xs, Us, Ucs = tr.unpack(wopt)
-    if status not in _SUCCESS or not np.all(np.isfinite(wopt)):
-        what = f"{problem.describe()}, {N} intervals, max_iter = {opts.max_iter}"
-        if status in _INFEASIBLE:
-            raise TransitionInfeasibleError(
-                f"no feasible transition found (IPOPT: {status} after {iters} iterations) for {what}. "
-                "The horizon may be too short for the input and track bounds: lengthen T or relax the bounds."
-            )
-        if status == "Maximum_Iterations_Exceeded":
-            raise SolverError(
-                f"IPOPT reached its iteration limit ({iters} iterations) for {what}; raise max_iter, "
-                "give an initial guess, or refine the mesh"
-            )
-        raise SolverError(f"IPOPT failed with status {status} after {iters} iterations for {what}")
-
-    Fk, _, Fcs, knot_defect = hs_midpoint_defects(sys_, mesh, Xs, Us, Ucs)
-    ref = HermiteSimpsonReference(t=mesh, x=Xs, u=Us, f=Fk, f_mid=Fcs, u_mid=Ucs)
-    stats = SolveStats(
-        status=status,
-        success=True,
-        iterations=iters,
-        solve_time=solve_time,
-        total_time=time.perf_counter() - t_start,
-        objective=float(sol["f"]),
-        max_knot_defect=float(np.max(np.abs(knot_defect))),
-    )
-    return Trajectory(problem=problem, reference=ref, stats=stats)
+    return HERMITE_SIMPSON.solve(problem, options, guess=guess)
