@@ -9,7 +9,7 @@ where their presets exist).
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any, Callable
 
@@ -28,9 +28,9 @@ from .trajectory import (
     Trajectory,
     TransitionProblem,
     paper_problem,
-    solve_transition,
 )
 from .trajectory.retry import RobustOptions, solve_robust
+from .trajectory.transcription import get_transcription, transcription_options
 
 __all__ = ["Case", "Design", "design", "solve_case", "get_case", "CASES", "REFERENCE_MODES"]
 
@@ -58,7 +58,10 @@ class Case:
         Grid of the gain tables and of the simulation (1 ms).
     t_end : float
         Simulation length (s).
-    collocation : CollocationOptions
+    collocation : options of the transcription, optional
+        The mesh and solver options of ``transcription`` (:class:`CollocationOptions` for
+        ``hermite_simpson``; the field keeps its name for compatibility). Default: the
+        transcription's defaults.
     max_step : float, optional
         Riccati RK4 step bound (default :func:`swingup.lqr.riccati.default_max_step`).
     energy_weight : float
@@ -71,6 +74,9 @@ class Case:
         Solve the transition with :func:`~swingup.trajectory.retry.solve_robust` (retries,
         continuation, refinement to a dense-defect tolerance); ``None`` solves it once on the
         ``collocation`` mesh.
+    transcription : str
+        The method that solves the transition: a name of
+        :data:`~swingup.trajectory.transcription.TRANSCRIPTIONS` (default ``"hermite_simpson"``).
 
     Any :class:`~swingup.models.System` works: build its :class:`TransitionProblem` (start and end
     states, horizon, bounds) and pass it as ``problem``; ``track`` is ``None`` unless the problem
@@ -85,15 +91,20 @@ class Case:
     paper_sample_dt: float = 0.01
     dt: float = 1e-3
     t_end: float = 4.0
-    collocation: CollocationOptions = field(default_factory=CollocationOptions)
+    collocation: Any = None
     max_step: float | None = None
     energy_weight: float = 1e-4
     track_margin: float = 0.02
     robust: RobustOptions | None = None
+    transcription: str = "hermite_simpson"
 
     def __post_init__(self) -> None:
         if self.reference not in REFERENCE_MODES:
             raise ConfigError(f"unknown reference mode {self.reference!r}; valid: {', '.join(REFERENCE_MODES)}")
+        if not isinstance(self.transcription, str):
+            raise ConfigError(f"Case.transcription is a registry name, got {type(self.transcription).__name__}")
+        member = get_transcription(self.transcription)
+        object.__setattr__(self, "collocation", transcription_options(member, self.collocation))
         Qa, Ra = check_weights(self.Q, self.R, self.problem.n_states, self.problem.n_inputs)
         object.__setattr__(self, "Q", Qa)
         object.__setattr__(self, "R", Ra)
@@ -230,11 +241,12 @@ def _reference(case: Case, traj: Trajectory) -> Reference:
 
 
 def solve_case(case: Case) -> Trajectory:
-    """The trajectory of a case: with retries and refinement (:func:`~swingup.trajectory.solve_robust`)
-    when ``case.robust`` is set, else one collocation solve."""
+    """The trajectory of a case by its transcription (looked up in the registry): with retries and
+    refinement (:func:`~swingup.trajectory.solve_robust`) when ``case.robust`` is set, else one solve."""
+    member = get_transcription(case.transcription)
     if case.robust is not None:
-        return solve_robust(case.problem, case.collocation, case.robust)
-    return solve_transition(case.problem, case.collocation)
+        return solve_robust(case.problem, case.collocation, case.robust, transcription=member)
+    return member.solve(case.problem, case.collocation)
 
 
 def design(case: Case | str = "paper", *, trajectory: Trajectory | None = None) -> Design:

@@ -15,6 +15,7 @@ An experiment file names a built-in case (``preset``) and overrides parts of it,
     track = 0.5               # |x| <= track along the reference
     u_max = 25.0              # |u| <= u_max
     n_intervals = 100         # collocation mesh
+    transcription = "hermite_simpson"   # the method (a registered transcription)
     reference = "dense"       # or "paper": 10 ms samples interpolated linearly
     paper_sample_dt = 0.01
 
@@ -40,6 +41,10 @@ Every key is optional; what is not given keeps the preset's value. The rules of 
   only and rebuild its link as the paper does (``L = 2 l``, ``a = l``, ``d = b (4/3) m l^2``).
 * ``[problem] T`` changes the horizon; unless given, ``n_intervals`` scales with it (same mesh
   density) and ``[simulation] t_end`` keeps the preset's time after the horizon.
+* ``[problem] transcription`` picks the method from
+  :data:`swingup.trajectory.transcription.TRANSCRIPTIONS` (default: the preset's,
+  ``hermite_simpson``); another one starts from its default options on the preset's number of
+  intervals. Files without the key run as before.
 
 Parsing is strict: an unknown section or key raises :class:`~swingup.errors.ConfigError` listing the
 valid ones, and every value is type-checked against the annotation of its dataclass field. The
@@ -62,10 +67,10 @@ Examples
 >>> case = cfg.to_case()
 >>> case.problem.T, case.collocation.n_intervals, case.t_end
 (2.5, 125, 4.5)
->>> load_config("[problem]\\nhorizon = 2")
+>>> load_config("[problem]\\nhorizon = 2")  # doctest: +ELLIPSIS
 Traceback (most recent call last):
 ...
-swingup.errors.ConfigError: unknown key 'horizon' in [problem]; valid keys: T, track, track_end, u_max, n_intervals, reference, paper_sample_dt, x0, xT
+swingup.errors.ConfigError: unknown key 'horizon' in [problem]; valid keys: T, track, track_end, u_max, n_intervals, ..., x0, xT
 """
 
 from __future__ import annotations
@@ -202,6 +207,10 @@ class ProblemConfig:
         Bound on the input, ``|u| <= u_max``.
     n_intervals : int, optional
         Collocation mesh intervals (default: the preset's density times ``T``).
+    transcription : str, optional
+        The method that solves the transition, a name of
+        :data:`~swingup.trajectory.transcription.TRANSCRIPTIONS` (default: the preset's,
+        ``"hermite_simpson"``).
     reference : {"dense", "paper"}, optional
         What the controller tracks: the collocation interpolant, or the paper's 10 ms samples
         interpolated linearly.
@@ -216,6 +225,7 @@ class ProblemConfig:
     track_end: float | None = None
     u_max: float | None = None
     n_intervals: int | None = None
+    transcription: str | None = None
     reference: Literal["dense", "paper"] | None = None
     paper_sample_dt: float | None = None
     x0: tuple[float, ...] | None = None
@@ -806,7 +816,16 @@ class ExperimentConfig:
         except SwingupError as exc:
             raise ConfigError(f"[problem] {exc}") from exc
 
+        transcription = pc.transcription if pc.transcription is not None else base.transcription
         coll = base.collocation
+        if transcription != base.transcription:  # the new method's defaults on the preset's mesh size
+            from ..trajectory.transcription import get_transcription, options_intervals
+
+            try:
+                member = get_transcription(transcription)
+            except ConfigError as exc:
+                raise ConfigError(f"[problem] {exc}") from None
+            coll = dataclasses.replace(member.options_type(), n_intervals=options_intervals(coll))
         if pc.n_intervals is not None:
             coll = dataclasses.replace(coll, n_intervals=pc.n_intervals, mesh=None)
         elif T != T0 and coll.mesh is None:
@@ -856,6 +875,7 @@ class ExperimentConfig:
                 t_end=t_end,
                 collocation=coll,
                 track_margin=margin,
+                transcription=transcription,
             )
         except (ConfigError, ResourceLimitError):
             raise
@@ -891,6 +911,7 @@ class ExperimentConfig:
             track_end=c.track,
             u_max=None if prob.u_bounds is None else float(np.min(np.abs(np.concatenate(prob.u_bounds)))),
             n_intervals=int(c.collocation.n_intervals) if c.collocation.mesh is None else None,
+            transcription=c.transcription,
             reference=c.reference,  # type: ignore[arg-type]
             paper_sample_dt=float(c.paper_sample_dt),
             x0=tuple(float(v) for v in prob.x0),
