@@ -150,7 +150,7 @@ def test_export_c(tmp_path, capsys, precision, real):
     assert header.is_file() and source.is_file()
     assert str(header) in out and str(source) in out
     N = 2001
-    footprint = real * (N * 4 + N + N * 4) + 4
+    footprint = real * (N * 4 + N + N * 4)  # x_ref, u_ref, K
     assert f"{footprint} bytes" in out
     ctype = "double" if precision == "double" else "float"
     assert f"typedef {ctype} pend_real;" in header.read_text()

@@ -139,7 +139,7 @@ def test_design_tables_feed_the_c_generator(written, tmp_path):
     mod = write_c_controller(tables, tmp_path, prefix="pend")
     assert mod.header.name == "pend_controller.h" and mod.source.is_file()
     N = tables.t.size
-    assert mod.footprint_bytes == 8 * (N * 4 + N * 1 + N * 4) + 4  # doubles + one byte per angle flag
+    assert mod.footprint_bytes == 8 * (N * 4 + N * 1 + N * 4)  # the tables in doubles (the angle flags are in the code)
     header = mod.header.read_text()
     assert f"#define PEND_N_ROWS {N}" in header and "#define PEND_N_STATES 4" in header
 

@@ -149,8 +149,8 @@ def test_double_matches_python(tmp_path: Path, cc, N: int, n_links: int, m: int,
 
     u_py = python_commands(ctrl, ts, X)
     u_c = lib.step_many(ts, X)
-    err = np.abs(u_c - u_py)
-    assert np.all(err <= DOUBLE_TOL * (1.0 + np.abs(u_py))), f"max error {err.max():.3g}"
+    # the C law is rendered from the Python law's one definition: the same operations in the same order
+    np.testing.assert_array_equal(u_c, u_py)
     assert np.all(np.isfinite(u_c))
     # single calls through the plain step function
     for k in range(0, ts.size, 97):
@@ -198,7 +198,7 @@ def test_tables_round_trip_and_footprint(tmp_path: Path, cc) -> None:
     tables = make_tables(7, 2001, 1, 1)
     for precision, size, dtype in (("double", 8, np.float64), ("float", 4, np.float32)):
         mod, lib = build(tables, tmp_path / precision, cc, precision=precision)
-        expected = 2001 * (4 + 1 + 4) * size + 4  # x_ref + u_ref + K + one byte of angle mask per state
+        expected = 2001 * (4 + 1 + 4) * size  # x_ref + u_ref + K (the angle flags are in the code)
         assert mod.footprint_bytes == expected == lib.footprint_bytes
         header = mod.header.read_text()
         assert f"#define SWINGUP_FOOTPRINT_BYTES {expected}" in header

@@ -114,8 +114,3 @@ def index_of(names: Sequence[str], name: str, kind: str) -> int:
         return list(names).index(name)
     except ValueError:
         raise ShapeError(f"unknown {kind} {name!r}; valid names: {', '.join(names)}") from None
-
-
-def wrap_angle(a: np.ndarray | float) -> np.ndarray:
-    """Wrap angles to the interval (-pi, pi]."""
-    return np.pi - np.mod(np.pi - np.asarray(a, dtype=float), 2.0 * np.pi)

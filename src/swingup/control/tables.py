@@ -7,8 +7,11 @@ Semantics (the generated C code implements exactly the same):
   neighbouring rows ``i = floor((t - t[0]) / dt)`` and ``i + 1`` (on a grid point this is the row itself);
 * before the grid the first row is used; at and after ``T`` the last row is held (reference at its end
   state and input, gain ``K(T)``, which is the infinite-horizon gain when ``S`` is the CARE solution);
-* the error ``x - x_ref`` of every angle state is wrapped to (-pi, pi];
-* optional saturation of the command to ``[u_min, u_max]``.
+* the law itself (error, angle wrap, feedback sum, saturation) is :mod:`swingup.control.law`, the one
+  definition that the compiled simulations and the generated C evaluate too.
+
+:func:`lookup_row` is the lookup rule; :func:`lookup_rows` is the same rule for many times at once
+(vectorised, tested against it).
 """
 
 from __future__ import annotations
@@ -18,27 +21,16 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from .._util.angles import wrap_angle
 from .._util.checks import as_vector, uniform_step
+from .._util.grid import lookup_row, lookup_rows
 from ..errors import ShapeError
+from .law import PYTHON, command, tracking_error
 
 if TYPE_CHECKING:  # pragma: no cover
     from ..lqr.riccati import GainSchedule
 
-__all__ = ["TwoDofController", "lookup_row"]
-
-
-def lookup_row(t: float, t0: float, dt: float, n_rows: int) -> tuple[int, float]:
-    """Row index ``i`` and weight ``w`` so that a table value is ``(1 - w) row[i] + w row[i + 1]``.
-
-    Outside the grid ``w = 0`` and ``i`` is the first or last row.
-    """
-    s = (t - t0) / dt
-    if not s > 0.0:  # also catches NaN: first row
-        return 0, 0.0
-    if s >= n_rows - 1:
-        return n_rows - 1, 0.0
-    i = int(s)
-    return i, s - i
+__all__ = ["TwoDofController", "lookup_row", "lookup_rows"]
 
 
 @dataclass(frozen=True, eq=False)
@@ -81,7 +73,8 @@ class TwoDofController:
     _dt: float = field(init=False, repr=False)
     _rows: np.ndarray = field(init=False, repr=False)
     _t0: float = field(init=False, repr=False)
-    _angle_idx: tuple[int, ...] = field(init=False, repr=False)
+    _angle_flags: tuple[bool, ...] = field(init=False, repr=False)
+    _bounds: tuple = field(init=False, repr=False)
     _nm: tuple[int, int] = field(init=False, repr=False)
 
     def __post_init__(self) -> None:
@@ -116,7 +109,8 @@ class TwoDofController:
         # tables in one operation (elementwise, hence the same numbers as table by table)
         object.__setattr__(self, "_rows", np.concatenate([xr, ur, K.reshape(N, m * n)], axis=1))
         object.__setattr__(self, "_t0", float(t[0]))
-        object.__setattr__(self, "_angle_idx", tuple(int(j) for j in np.flatnonzero(mask)))
+        object.__setattr__(self, "_angle_flags", tuple(bool(a) for a in mask))
+        object.__setattr__(self, "_bounds", (None if umin is None else umin.tolist(), None if umax is None else umax.tolist()))
         object.__setattr__(self, "_nm", (n, m))
 
     @classmethod
@@ -167,55 +161,34 @@ class TwoDofController:
         )
 
     def error(self, x: np.ndarray, x_ref: np.ndarray) -> np.ndarray:
-        """``x - x_ref`` with angle errors wrapped to (-pi, pi]."""
+        """``x - x_ref`` with angle errors wrapped to (-pi, pi] (:func:`swingup._util.angles.wrap_angle`)."""
         e = np.asarray(x, dtype=float) - x_ref
         if self.angle_mask.any():
             e = e.copy()
-            e[self.angle_mask] = np.pi - np.mod(np.pi - e[self.angle_mask], 2.0 * np.pi)
+            e[..., self.angle_mask] = wrap_angle(e[..., self.angle_mask])
         return e
 
     def __call__(self, t: float, x: np.ndarray) -> np.ndarray:
-        """The command ``u`` (shape (m,)) for the measured state ``x`` at time ``t``."""
-        # lookup_row and tables_at inlined, on the stacked rows (same arithmetic, fewer calls)
-        rows = self._rows
-        s = (float(t) - self._t0) / self._dt
-        last = rows.shape[0] - 1
-        if not s > 0.0:  # also catches NaN: first row
-            row = rows[0]
-        elif s >= last:
-            row = rows[last]
-        else:
-            i = int(s)
-            w = s - i
-            row = rows[i] if w == 0.0 else (1.0 - w) * rows[i] + w * rows[i + 1]
+        """The command ``u`` (shape (m,)) for the measured state ``x`` at time ``t``.
+
+        The tables by :func:`lookup_row`, then the law of :mod:`swingup.control.law` on Python floats.
+        """
         n, m = self._nm
-        ur = row[n : n + m]
-        if not self.feedback:
-            u = ur.copy()
-        else:
-            e = np.asarray(x, dtype=float) - row[:n]
-            if e.shape == (n,):
-                two_pi = 2.0 * np.pi
-                for j in self._angle_idx:  # wrap to (-pi, pi]: np.mod and float % agree exactly
-                    e[j] = np.pi - ((np.pi - float(e[j])) % two_pi)
-            else:  # not a state vector: let error() broadcast or raise as it does
-                e = self.error(x, row[:n])
-            u = ur + row[n + m :].reshape(m, n) @ e
-        if self.u_min is not None:
-            u = np.maximum(u, self.u_min)
-        if self.u_max is not None:
-            u = np.minimum(u, self.u_max)
-        return u
+        xv = np.asarray(x, dtype=float)
+        if xv.shape != (n,):
+            raise ShapeError(f"the state must have shape ({n},), got {xv.shape}")
+        rows = self._rows
+        i, w = lookup_row(float(t), self._t0, self._dt, rows.shape[0])
+        row = (rows[i] if w == 0.0 else (1.0 - w) * rows[i] + w * rows[i + 1]).tolist()
+        e = tracking_error(xv.tolist(), row[:n], self._angle_flags, PYTHON) if self.feedback else []
+        K = [row[n + m + k * n : n + m + (k + 1) * n] for k in range(m)] if self.feedback else []
+        u = command(row[n : n + m], K, e, self._bounds[0], self._bounds[1], self.feedback, PYTHON)
+        return np.array(u, dtype=float)
 
     def sample(self, t_grid: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """The tables at many times (vectorised lookup): ``x_ref`` (M, n), ``u_ref`` (M, m), ``K`` (M, m, n)."""
-        tg = np.asarray(t_grid, dtype=float)
-        s = (tg - self.t[0]) / self._dt
-        last = self.t.size - 1
-        i = np.clip(np.floor(s), 0, last).astype(int)
-        w = np.where((s > 0) & (s < last), s - i, 0.0)
-        i = np.where(s >= last, last, np.where(s > 0, i, 0))
-        j = np.minimum(i + 1, last)
+        i, w = lookup_rows(t_grid, self._t0, self._dt, self.t.size)
+        j = np.minimum(i + 1, self.t.size - 1)
         v = 1.0 - w
         # all tables in one pass over the stacked rows (elementwise: the same numbers as table by table)
         rows = v[:, None] * self._rows[i] + w[:, None] * self._rows[j]

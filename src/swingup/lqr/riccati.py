@@ -30,7 +30,7 @@ import numpy as np
 from scipy.integrate import solve_ivp
 
 from .._util.checks import check_weights
-from .._util.grid import uniform_grid
+from .._util.grid import lookup_row, uniform_grid
 from .._util.limits import check_budget, format_count
 from ..codegen.native import StepLoop, single_thread_blas
 from ..errors import NumericalError, ShapeError
@@ -112,11 +112,9 @@ class GainSchedule:
         return float((self.t[-1] - self.t[0]) / (self.t.size - 1))
 
     def gain_at(self, t: float) -> np.ndarray:
-        """``K`` at time ``t`` (linear interpolation on the grid; held outside)."""
-        tq = float(np.clip(t, self.t[0], self.t[-1]))
-        i = int(np.clip(np.searchsorted(self.t, tq, side="right") - 1, 0, self.t.size - 2))
-        w = (tq - self.t[i]) / (self.t[i + 1] - self.t[i])
-        return (1 - w) * self.K[i] + w * self.K[i + 1]
+        """``K`` at time ``t`` by the controller's lookup rule (:func:`swingup._util.grid.lookup_row`)."""
+        i, w = lookup_row(float(t), float(self.t[0]), self.dt, self.t.size)
+        return self.K[i].copy() if w == 0.0 else (1.0 - w) * self.K[i] + w * self.K[i + 1]
 
 
 def riccati_rhs(P: np.ndarray, A: np.ndarray, B: np.ndarray, Q: np.ndarray, R: np.ndarray) -> np.ndarray:

@@ -82,10 +82,12 @@ from typing import Any, Mapping, Sequence
 import casadi as ca
 import numpy as np
 
-from .._util.checks import as_vector, wrap_angle
+from .._util.angles import wrap_angle
+from .._util.checks import as_vector
 from .._util.grid import grid_steps, uniform_grid
 from .._util.limits import COMPILE_BYTES_PER_OP, check_budget, current_limit, format_count, linear_ops
 from ..codegen.native import StepLoop
+from ..control.law import law_function
 from ..control.tables import TwoDofController
 from ..errors import ConfigError, ShapeError
 from ..models.actuator import SPEED_STATE, base_model, is_speed_loop_model
@@ -709,13 +711,8 @@ def _sensor_side(
 def _control(
     angle_flags: Sequence[bool], xhat: ca.SX, xr: ca.SX, ur: ca.SX, Kv: ca.SX, fb: ca.SX, umin: ca.SX, umax: ca.SX
 ) -> ca.SX:
-    n_ctrl = xr.numel()
-    m = ur.numel()
-    e = xhat - xr
-    two_pi = 2.0 * math.pi
-    e = ca.vertcat(*[e[i] - two_pi * ca.ceil((e[i] - math.pi) / two_pi) if angle_flags[i] else e[i] for i in range(n_ctrl)])
-    u = ur + fb * (ca.reshape(Kv, m, n_ctrl) @ e)
-    return ca.fmin(ca.fmax(u, umin), umax)
+    """The 2-DOF law of :mod:`swingup.control.law` on the controller's estimate."""
+    return law_function(list(angle_flags), ur.numel())(xhat, xr, ur, Kv, fb, umin, umax)
 
 
 def _drive_rhs(

@@ -23,7 +23,7 @@ from typing import Any, Callable, Sequence
 
 import numpy as np
 
-from .._util.checks import wrap_angle
+from .._util.angles import wrap_angle
 from .._util.limits import check_budget, format_count
 from ..errors import ConfigError
 from .apparatus import Apparatus, ApparatusResult, _layout

@@ -16,10 +16,12 @@ from typing import Any
 import casadi as ca
 import numpy as np
 
-from .._util.checks import as_vector, wrap_angle
+from .._util.angles import wrap_angle
+from .._util.checks import as_vector
 from .._util.grid import grid_steps, uniform_grid
 from .._util.limits import COMPILE_BYTES_PER_OP, check_budget, format_count, linear_ops
 from ..codegen.native import StepLoop
+from ..control.law import law_function
 from ..control.tables import TwoDofController
 from ..errors import ShapeError
 from ..models.integrators import rk4_step
@@ -222,12 +224,7 @@ def closed_loop_step_function(system: System, substeps: int = 1) -> ca.Function:
     fb = ca.SX.sym("fb")
     umin = ca.SX.sym("umin", m)
     umax = ca.SX.sym("umax", m)
-    e = x - xr
-    two_pi = 2.0 * np.pi
-    parts = [e[i] - two_pi * ca.ceil((e[i] - np.pi) / two_pi) if system.angle_states[i] else e[i] for i in range(n)]
-    e = ca.vertcat(*parts)
-    u = ur + fb * (ca.reshape(Kv, m, n) @ e)
-    u = ca.fmin(ca.fmax(u, umin), umax)
+    u = system.kernel("two_dof_law", lambda: law_function(system.angle_states, m))(x, xr, ur, Kv, fb, umin, umax)
     f = system.casadi_f
     h = dt / substeps
     xk = x
