@@ -176,6 +176,58 @@ def test_a_lock_of_a_live_process_or_of_another_host_is_kept(tmp_path):
     assert lock.exists()  # neither was taken over
 
 
+def test_a_lock_that_is_a_symbolic_link_is_refused_and_its_target_left_intact(tmp_path, capsys, no_work):
+    """A `.swingup.lock` planted as a link to another file: the run is refused in one line and the
+    file the link points to keeps its bytes (it was truncated and overwritten when the link was followed)."""
+    victim = tmp_path / "victim.txt"
+    victim.write_bytes(b"precious data\n")
+    out = tmp_path / "out"
+    out.mkdir()
+    (out / LOCK_NAME).symlink_to(victim)
+    with pytest.raises(OutputError, match=r"its lock \.swingup\.lock is a symbolic link, not a lock of a swingup run; remove"):
+        RunFolder(out).open()
+    assert main(["run", "--no-animation", "--out", str(out)]) == 2
+    line = _one_line(capsys.readouterr().err)
+    assert line.startswith(f"swingup run: error: --out {out}: its lock .swingup.lock is a symbolic link")
+    assert victim.read_bytes() == b"precious data\n"
+    (out / LOCK_NAME).unlink()
+    (out / LOCK_NAME).symlink_to(tmp_path / "missing")  # a dangling link is not created through either
+    with pytest.raises(OutputError, match="is a symbolic link"):
+        RunFolder(out).open()
+    assert not (tmp_path / "missing").exists()
+
+
+def test_a_lock_that_is_a_hard_link_or_not_a_regular_file_is_refused(tmp_path):
+    victim = tmp_path / "victim.txt"
+    victim.write_bytes(b"precious data\n")
+    out = tmp_path / "out"
+    out.mkdir()
+    os.link(victim, out / LOCK_NAME)
+    with pytest.raises(OutputError, match="its lock .swingup.lock has 2 hard links, not a lock of a swingup run"):
+        RunFolder(out).open()
+    assert victim.read_bytes() == b"precious data\n"
+    (out / LOCK_NAME).unlink()
+    os.mkfifo(out / LOCK_NAME)
+    with pytest.raises(OutputError, match="its lock .swingup.lock is not a regular file"):
+        RunFolder(out).open()
+
+
+def test_links_named_like_the_summary_or_a_temporary_never_touch_their_targets(tmp_path):
+    victim = tmp_path / "victim.txt"
+    victim.write_bytes(b"precious data\n")
+    out = tmp_path / "out"
+    out.mkdir()
+    (out / "summary.json").symlink_to(victim)
+    temp = out / ".design.npz.abcd1234.tmp"  # the name of a temporary a killed run left
+    temp.symlink_to(victim)
+    with RunFolder(out) as rf:
+        assert not (out / "summary.json").exists() and not (out / "summary.json").is_symlink()  # the link went
+        rf.finish({"case": "demo"})
+    assert not (out / "summary.json").is_symlink() and json.loads((out / "summary.json").read_text())["case"] == "demo"
+    assert temp.is_symlink()  # not a file of ours: left alone
+    assert victim.read_bytes() == b"precious data\n"
+
+
 # ---------------------------------------------------------------------------------------------- the manifest
 def test_summary_last_with_a_manifest_of_every_file(tmp_path):
     files = {"a.bin": b"\x00\x01" * 1000, "notes.txt": b"hello\n", "aware/design.npz": b"sub-folder"}

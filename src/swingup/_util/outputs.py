@@ -4,9 +4,12 @@ The commands write a run's files into one folder through a :class:`RunFolder`:
 
 1. :meth:`RunFolder.open`, before any work, checks that the folder is (or can be made) a writable
    directory (:func:`check_output_dir`) and takes its lock ``.swingup.lock``: a second run into a
-   folder in use is refused, naming the run that holds it;
-2. it removes the previous run's ``summary.json``, so a run killed from here on never leaves an old
-   summary beside new files;
+   folder in use is refused, naming the run that holds it. The lock is opened without following a
+   symbolic link, and an existing one is written only if it is a regular file of one link owned
+   by the user (anything else is refused: it may be planted to make the run overwrite another file);
+2. it removes the previous run's ``summary.json`` (a symbolic link of that name is removed, not
+   followed) and the temporary files of a killed run (its own regular files only), so a run killed
+   from here on never leaves an old summary beside new files;
 3. every file is written to a temporary name in the folder and renamed into place
    (:mod:`swingup._util.files`), and recorded with :meth:`RunFolder.record`;
 4. :meth:`RunFolder.finish` writes ``summary.json`` last, with a ``manifest``: each recorded file's
@@ -27,6 +30,7 @@ import logging
 import os
 import re
 import socket
+import stat
 import tempfile
 from pathlib import Path, PurePosixPath
 from types import TracebackType
@@ -64,6 +68,9 @@ _TEMPORARY = re.compile(r"\..+\.[A-Za-z0-9_]{8}\.tmp")
 """Names of the temporary files of :func:`swingup._util.files.atomic_open` (left by a killed run)."""
 
 _T = TypeVar("_T")
+
+_NOFOLLOW = getattr(os, "O_NOFOLLOW", 0)
+"""Open flag: fail on a symbolic link instead of following it (POSIX)."""
 
 
 # ---------------------------------------------------------------------------------------------- checks
@@ -140,6 +147,15 @@ def file_digest(path: str | os.PathLike[str]) -> tuple[int, str]:
     return size, h.hexdigest()
 
 
+def _own_regular_file(path: Path) -> bool:
+    """Whether ``path`` itself (not what a symbolic link points to) is a regular file owned by us."""
+    try:
+        st = os.lstat(path)
+    except OSError:
+        return False
+    return stat.S_ISREG(st.st_mode) and (not hasattr(os, "getuid") or st.st_uid == os.getuid())
+
+
 # ---------------------------------------------------------------------------------------------- lock
 def _lock_info() -> dict[str, Any]:
     return {
@@ -200,21 +216,26 @@ class _Lock:
         )
 
     def acquire(self) -> None:
+        flags = os.O_RDWR | _NOFOLLOW | getattr(os, "O_NONBLOCK", 0) | getattr(os, "O_CLOEXEC", 0)
         for _ in range(5):
             created = True
             try:
-                fd = os.open(self.path, os.O_RDWR | os.O_CREAT | os.O_EXCL | getattr(os, "O_CLOEXEC", 0), 0o644)
+                fd = os.open(self.path, flags | os.O_CREAT | os.O_EXCL, 0o644)
             except FileExistsError:
                 created = False
                 try:
-                    fd = os.open(self.path, os.O_RDWR | getattr(os, "O_CLOEXEC", 0))
+                    fd = os.open(self.path, flags)
                 except FileNotFoundError:  # released in between: try again
                     continue
                 except OSError as exc:
+                    if exc.errno == errno.ELOOP or self.path.is_symlink():
+                        raise self._foreign("is a symbolic link") from None
                     raise OutputError(f"{self.what} {self.folder}: cannot open its lock {self.path.name} ({exc.strerror})") from None
             except OSError as exc:
                 raise OutputError(f"{self.what} {self.folder}: cannot create its lock {self.path.name} ({exc.strerror})") from None
             try:
+                if not created:
+                    self._check_ours(fd)
                 self._take(fd, created)
             except BaseException:
                 os.close(fd)
@@ -223,6 +244,22 @@ class _Lock:
                 return
             os.close(fd)  # the file was replaced or removed while we took it: try again
         raise OutputError(f"{self.what} {self.folder}: its lock {self.path.name} keeps changing; try again")
+
+    def _foreign(self, why: str) -> OutputError:
+        return OutputError(
+            f"{self.what} {self.folder}: its lock {self.path.name} {why}, not a lock of a swingup run; "
+            f"remove {self.path} (what it points to is left alone) or choose another folder"
+        )
+
+    def _check_ours(self, fd: int) -> None:
+        """An existing lock is written to only if it is a regular file of one link, owned by us."""
+        st = os.fstat(fd)
+        if not stat.S_ISREG(st.st_mode):
+            raise self._foreign("is not a regular file")
+        if st.st_nlink != 1:
+            raise self._foreign(f"has {st.st_nlink} hard links")
+        if hasattr(os, "getuid") and st.st_uid != os.getuid():
+            raise self._foreign(f"belongs to another user (uid {st.st_uid})")
 
     def _take(self, fd: int, created: bool) -> None:
         flocked = False
@@ -344,9 +381,10 @@ class RunFolder:
         self.close()
 
     def _remove_temporaries(self) -> None:
-        # only this folder: a sub-folder may be another run's, under its own lock
+        # only this folder: a sub-folder may be another run's, under its own lock; only our own
+        # regular files (a symbolic link or another user's file of that name is left alone)
         for p in self.path.iterdir():
-            if _TEMPORARY.fullmatch(p.name) and p.is_file():
+            if _TEMPORARY.fullmatch(p.name) and _own_regular_file(p):
                 _log.info("removing %s, left by an interrupted run", p)
                 os.unlink(p)
 
