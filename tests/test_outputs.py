@@ -410,6 +410,39 @@ class _FullDisk:
         return self._w.writerow(row)
 
 
+@pytest.mark.parametrize("content", [b"[" * 100_000 + b"]" * 100_000, b'{"manifest": ' + b"[" * 500 + b"]" * 500 + b"}", b'{"a": ' * 3000 + b"1" + b"}" * 3000])
+def test_a_deeply_nested_summary_is_one_warning_for_every_reader(run_folder, tmp_path, caplog, capsys, content):
+    """A summary.json nested 100,000 deep crashed every reader of the folder's design (RecursionError)."""
+    from swingup.io.tables import load_design
+    from swingup.viz.report import write_report
+
+    out = _copy(run_folder, tmp_path)
+    (out / "summary.json").write_bytes(content)
+    problems = verify_manifest(out / "design.npz")
+    assert len(problems) == 1 and "cannot be read as JSON" in problems[0]
+    with caplog.at_level(logging.WARNING):
+        load_design(out / "design.npz")
+    warnings = [r for r in caplog.records if r.levelno == logging.WARNING]
+    assert len(warnings) == 1 and "\n" not in warnings[0].getMessage() and "summary.json cannot be read" in warnings[0].getMessage()
+    assert main(["export", str(out / "design.npz"), "--c", str(tmp_path / "c")]) == 0
+    write_report(out)  # reads the summary for its title: falls back to the folder's name
+    capsys.readouterr()
+
+
+def test_an_oversized_summary_or_lock_is_not_read_whole(tmp_path):
+    big = tmp_path / "summary.json"
+    with open(big, "wb") as fh:
+        fh.truncate(17 * 1024**2)  # sparse: 17 MiB of zeros
+    problems = verify_manifest(tmp_path)
+    assert len(problems) == 1 and "summary.json has 17,825,792 bytes, more than the 16,777,216 of a summary" in problems[0]
+    big.unlink()
+    (tmp_path / LOCK_NAME).write_bytes(b"[" * 4000)
+    assert "its lock names" not in verify_manifest(tmp_path)[0]
+    (tmp_path / LOCK_NAME).write_bytes(b"[" * 4096)  # a lock nested too deeply is a lock without details
+    with RunFolder(tmp_path):
+        pass
+
+
 def test_a_rerun_that_fails_while_writing_keeps_old_files_whole(run_folder, tmp_path, monkeypatch, capsys, caplog):
     import swingup.io.tables as export
 

@@ -51,6 +51,8 @@ __all__ = [
     "check_output_dir",
     "ensure_dir",
     "file_digest",
+    "json_document",
+    "read_json_file",
     "save_figure",
     "verify_manifest",
     "warn_if_unverified",
@@ -68,6 +70,12 @@ _TEMPORARY = re.compile(r"\..+\.[A-Za-z0-9_]{8}\.tmp")
 """Names of the temporary files of :func:`swingup._util.files.atomic_open` (left by a killed run)."""
 
 _T = TypeVar("_T")
+
+MAX_SUMMARY_BYTES = 16 * 1024**2
+"""The largest ``summary.json`` a reader decodes (a run's summary is a few KiB)."""
+
+MAX_JSON_DEPTH = 64
+"""The deepest nesting of a summary or lock a reader accepts (a run's summary nests about 6 levels)."""
 
 _NOFOLLOW = getattr(os, "O_NOFOLLOW", 0)
 """Open flag: fail on a symbolic link instead of following it (POSIX)."""
@@ -168,7 +176,7 @@ def _lock_info() -> dict[str, Any]:
 def _read_info(fd: int) -> dict[str, Any]:
     try:
         os.lseek(fd, 0, os.SEEK_SET)
-        info = json.loads(os.read(fd, 4096).decode("utf-8"))
+        info = json_document(os.read(fd, 4096), "the lock")
     except (OSError, ValueError):
         return {}
     return info if isinstance(info, dict) else {}
@@ -505,12 +513,67 @@ def _run_folder_of(path: Path, summary: str) -> tuple[Path, str | None]:
     return folder, name
 
 
+def json_document(raw: bytes, what: str, *, max_depth: int = MAX_JSON_DEPTH) -> Any:
+    """Decode a small JSON document of our own (a summary, a lock) that anyone may have replaced.
+
+    Raises
+    ------
+    ValueError
+        One line: not UTF-8 JSON, or nested more than ``max_depth`` levels (decoded without
+        exhausting the stack, whatever the nesting).
+    """
+    try:
+        data = json.loads(raw.decode("utf-8"))
+    except RecursionError:
+        raise ValueError(f"{what} nests more than {max_depth} levels deep") from None
+    except ValueError as exc:
+        text = " ".join(str(exc).split())
+        raise ValueError(f"{what} is not JSON ({text[:120]})") from None
+    stack: list[tuple[Any, int]] = [(data, 1)]
+    while stack:  # without recursion
+        value, depth = stack.pop()
+        if depth > max_depth:
+            raise ValueError(f"{what} nests more than {max_depth} levels deep")
+        children = value.values() if isinstance(value, dict) else value if isinstance(value, list) else ()
+        stack.extend((child, depth + 1) for child in children if isinstance(child, (dict, list)))
+    return data
+
+
+def read_json_file(path: str | os.PathLike[str], *, max_bytes: int = MAX_SUMMARY_BYTES) -> Any:
+    """A small JSON file (a run's summary): at most ``max_bytes``, a regular file, never blocking on a
+    FIFO, shallow (:func:`json_document`).
+
+    Raises
+    ------
+    OSError
+        It cannot be opened or read.
+    ValueError
+        One line: not a regular file, larger than ``max_bytes``, not JSON or nested too deeply.
+    """
+    p = Path(path)
+    fd = os.open(p, os.O_RDONLY | getattr(os, "O_NONBLOCK", 0) | getattr(os, "O_CLOEXEC", 0))
+    try:
+        st = os.fstat(fd)
+        if not stat.S_ISREG(st.st_mode):
+            raise ValueError(f"{p.name} is not a regular file")
+        if st.st_size > max_bytes:
+            raise ValueError(f"{p.name} has {st.st_size:,d} bytes, more than the {max_bytes:,d} of a summary")
+        with os.fdopen(os.dup(fd), "rb") as fh:
+            raw = fh.read(max_bytes + 1)
+    finally:
+        os.close(fd)
+    if len(raw) > max_bytes:
+        raise ValueError(f"{p.name} has more than the {max_bytes:,d} bytes of a summary")
+    return json_document(raw, p.name)
+
+
 def _entries(summary_path: Path) -> tuple[list[dict[str, Any]], str | None]:
     """The manifest's entries, or a problem."""
     try:
-        data = json.loads(summary_path.read_text(encoding="utf-8"))
+        data = read_json_file(summary_path)
     except (OSError, ValueError) as exc:
-        return [], f"{summary_path} cannot be read as JSON ({exc}): the run that wrote it may not have finished"
+        why = exc.strerror if isinstance(exc, OSError) and exc.strerror else str(exc)
+        return [], f"{summary_path} cannot be read as JSON ({why}): the run that wrote it may not have finished"
     manifest = data.get("manifest") if isinstance(data, dict) else None
     if not isinstance(manifest, list):
         return [], f"{summary_path} has no manifest (written by an older swingup, or by hand): its files cannot be checked"
@@ -549,7 +612,8 @@ def verify_manifest(path: str | os.PathLike[str], *, summary: str = SUMMARY_NAME
         lock = folder / LOCK_NAME
         if lock.is_file():
             with contextlib.suppress(OSError, ValueError):
-                note = f"; its lock names {_holder(json.loads(lock.read_text(encoding='utf-8')))}"
+                info = read_json_file(lock, max_bytes=4096)
+                note = f"; its lock names {_holder(info if isinstance(info, dict) else {})}"
         return [
             f"{folder} has no {summary}: the run that wrote it did not finish or is still running "
             f"(or the files were not written by a swingup command){note}"

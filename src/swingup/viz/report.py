@@ -33,7 +33,7 @@ from typing import Any, Mapping, Sequence
 import numpy as np
 
 from .._util.files import atomic_write_text
-from .._util.outputs import ensure_dir
+from .._util.outputs import ensure_dir, read_json_file
 from ..errors import ConfigError, SwingupError
 from ..models.system import System
 
@@ -310,8 +310,10 @@ def render_report(
         sp = root / "summary.json"
         if sp.is_file():
             try:
-                summary = json.loads(sp.read_text(encoding="utf-8"))
+                summary = read_json_file(sp)
             except (OSError, ValueError):
+                summary = None
+            if not isinstance(summary, dict):
                 summary = None
     summary = dict(summary or {})
     if config_text is None:
