@@ -51,11 +51,14 @@ def workdir(tmp_path_factory):
         "tuning_seed.toml": "[tuning]\nseed = -1\n",
         "draw_seed.toml": "[scenario.uncertainty]\nseed = -1\n",
         "tuning_scheduler.toml": '[tuning]\nscheduler = "tcp://host:port"\n',
+        "l_1e308.toml": "[model]\nl = 1e308\n",
+        "escape.toml": '[output]\ndir = "../escaped"\nanimation = false\n',
         "empty.npz": b"",
         "random.npz": bytes(np.random.default_rng(0).integers(0, 256, 300, dtype=np.uint8)),
         "garbage.mat": b"MATLAB 5.0 MAT-file" + bytes(100),
         "a_file": "not a folder\n",
     }
+    files["absolute.toml"] = f'[output]\ndir = "{d.parent / "absolute-out"}"\nanimation = false\n'
     for name, data in files.items():
         (d / name).write_bytes(data if isinstance(data, bytes) else data.encode("utf-8"))
     good = write_design(design("paper"), d / "design", formats=["npz", "mat"])
@@ -103,6 +106,9 @@ ROWS = [
     ("[tuning] seed -1", ["model", "tuning_seed.toml"], 2, ["[tuning] seed must be a whole number >= 0, got -1"]),
     ("draw seed -1", ["model", "draw_seed.toml"], 2, ["uncertainty.seed must be a whole number >= 0, got -1"]),
     ("[tuning] scheduler", ["model", "tuning_scheduler.toml"], 2, ["'tcp://host:port': the port 'port' is not a number from 1 to 65535"]),
+    ("[model] l = 1e308", ["run", "l_1e308.toml", "--out", "o17"], 2, ["[model] l must be a positive number of at most 1e+06 (SI units), got 1e+308"]),
+    ("[output] dir with ..", ["run", "escape.toml"], 2, ["[output] dir '../escaped' leaves the current folder through '..'", "use --out"]),
+    ("[output] dir absolute", ["run", "absolute.toml"], 2, ["absolute-out' is absolute", "use --out"]),
     # -- sizes, refused before anything is allocated
     ("n_intervals 2**63-1", ["run", "n_intervals.toml", "--out", "o1"], 2,
      ["the trajectory optimisation (9.22e+18 mesh intervals", "more than the limit of 2 GiB", "lower n_intervals", "--allow-large"]),
@@ -124,6 +130,8 @@ ROWS = [
     ("robust --scheduler bad port", ["robust", "--scheduler", "tcp://host:notaport", "--out", "o13"], 2, ["the port 'notaport' is not a number"]),
     ("tune --scheduler bad protocol", ["tune", "--scheduler", "http://host:8786", "--out", "o14"], 2, ["unknown protocol 'http'"]),
     ("tune --workers 0", ["tune", "--workers", "0", "--out", "o15"], 2, ["--workers must be >= 1, got 0"]),
+    ("tune --free ''", ["tune", "--free", "", "--out", "o18"], 2, ["--free needs at least one weight name"]),
+    ("tune --free ' , '", ["tune", "--free", " , ", "--out", "o19"], 2, ["--free needs at least one weight name"]),
     ("model --digits 0", ["model", "--latex", "--numeric", "--digits", "0"], 2, ["--digits must be at least 1 (and at most 17, the digits of a double), got 0"]),
     ("unknown preset", ["model", "--preset", "quad"], 2, ["valid presets: paper, double, triple"]),
     ("no command", [], 2, []),
@@ -168,6 +176,7 @@ def test_bad_input_gives_one_line_and_its_exit_code(label, argv, code, needles, 
         assert "pickle" not in err  # never suggested: a design file is data, not code
     if "--out" in argv and label not in RUNS_FIRST:
         assert not (workdir / argv[argv.index("--out") + 1]).is_dir(), "nothing is written before the refusal"
+    assert not (workdir.parent / "escaped").exists() and not (workdir.parent / "absolute-out").exists()
 
 
 def _patch_model_command(monkeypatch, func):

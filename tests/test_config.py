@@ -160,6 +160,18 @@ def test_start_and_end_states():
         ("[tuning]\nseed = -1", r"\[tuning\] seed must be a whole number >= 0, got -1"),
         ('[tuning]\nscheduler = "tcp://:8786"', r"\[tuning\] scheduler address 'tcp://:8786': '' is not a host name"),
         ("[scenario.uncertainty]\nseed = -2", r"uncertainty.seed must be a whole number >= 0, got -2"),
+        # model parameters: finite, positive where physical, of a bounded magnitude (1e308 overflowed to inf)
+        ("[model]\nl = 1e308", r"^\[model\] l must be a positive number of at most 1e\+06 \(SI units\), got 1e\+308$"),
+        ("[model]\ng = 1e7", r"\[model\] g must be a positive number of at most 1e\+06"),
+        ("[model]\nb = -1", r"\[model\] b must be a non-negative number of at most 1e\+06 \(SI units\), got -1"),
+        ("[model]\nb = inf", r"\[model\] b must be a non-negative number"),
+        ("[model]\nlinks = [{L = 1e308}]", r"\[model\] links\[0\]\.L must be a positive number of at most 1e\+06"),
+        ("[model]\nlinks = [{m = nan}]", r"\[model\] links\[0\]\.m must be a positive number of at most 1e\+06 \(SI units\), got nan"),
+        ("[model]\nlinks = [{J = 1e300}]", r"\[model\] links\[0\]\.J must be a non-negative number of at most 1e\+06"),
+        # [output] dir stays below the current folder: a file from someone else chooses no other place
+        ('[output]\ndir = "../../x"', r"\[output\] dir '\.\./\.\./x' leaves the current folder through '\.\.'.*use --out on the command line"),
+        ('[output]\ndir = "out/../../x"', r"leaves the current folder through '\.\.'"),
+        ('[output]\ndir = "/tmp/x"', r"\[output\] dir '/tmp/x' is absolute: an experiment file writes only below the current folder"),
     ],
 )
 def test_parse_errors(text, match):
@@ -218,6 +230,17 @@ def test_files_that_are_not_utf8_toml(tmp_path, data, match):
     path.write_bytes(data)
     with pytest.raises(ConfigError, match=match):
         load_config(path)
+
+
+def test_a_byte_order_mark_is_not_part_of_the_text(tmp_path):
+    path = tmp_path / "bom.toml"
+    path.write_bytes(b"\xef\xbb\xbf" + b'preset = "double"\n[problem]\nT = 2.5\n')
+    cfg = load_config(path)
+    assert cfg.preset == "double" and cfg.problem.T == 2.5
+
+
+def test_output_dir_below_the_current_folder_is_kept():
+    assert load_config('[output]\ndir = "out/./heavy"').output.dir == "out/./heavy"
 
 
 def test_a_file_far_larger_than_an_experiment_file_is_not_read(tmp_path, monkeypatch):

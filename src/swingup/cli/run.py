@@ -75,6 +75,7 @@ def run(args: argparse.Namespace) -> int:
     if args.no_animation:
         cfg = cfg.with_values("output", animation=False)
     case = cfg.to_case()
+    from ..io.config import OutputConfig
     from .robust import check_apparatus_config
 
     check_apparatus_config(cfg, case, getattr(args, "plant", None))  # before anything runs
@@ -85,7 +86,8 @@ def run(args: argparse.Namespace) -> int:
         out_dir, what = Path(cfg.output.dir), "[output] dir"
     else:
         out_dir, what = Path("out") / case.name, "output folder"
-    cfg = cfg.with_values("output", dir=str(out_dir))
+    # config.toml records the folder when an experiment file may name it (else a re-run needs --out)
+    cfg = cfg.with_values("output", dir=str(out_dir) if OutputConfig.dir_problem(out_dir) is None else None)
     resolved = cfg.resolved(case)
     with RunFolder(out_dir, what=what) as folder:  # checked and locked before anything runs
         return _run(args, cfg, case, resolved, folder, t_start)

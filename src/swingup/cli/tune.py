@@ -91,11 +91,11 @@ def tune(args: argparse.Namespace) -> int:
     else:
         out_dir, what = Path(cfg.output.dir or Path("out") / case.name) / "tuning", "output folder"
     variants: list[Any] = list(tc.variants)
-    free = args.free.split(",") if args.free else (list(tc.free) if tc.free else None)
-    if free:
+    free = args.free.split(",") if args.free is not None else (list(tc.free) if tc.free else None)
+    if free is not None:
         variants = [[s.strip() for s in free if s.strip()]]
         if not variants[0]:
-            raise ConfigError("--free needs at least one weight name")
+            raise ConfigError("--free needs at least one weight name, e.g. --free q11,q22,R (got none)")
     scenarios = scenario_set(tc.scenarios)
     if tc.offset:
         scenarios.append(Scenario("offset (config)", x0_offset=dict(tc.offset), require_success=False))

@@ -84,7 +84,7 @@ import tomllib
 import types
 import typing
 from dataclasses import dataclass, field
-from pathlib import Path
+from pathlib import Path, PurePath
 from typing import TYPE_CHECKING, Any, Literal, Mapping, TypeVar
 
 import numpy as np
@@ -126,6 +126,22 @@ def _positive(value: float | int | None, label: str) -> None:
         _require(math.isfinite(value) and value > 0, f"{label} must be a positive number, got {value}")
 
 
+MODEL_MAX = 1e6
+"""The largest magnitude of a ``[model]`` parameter (SI units): far beyond any cart pendulum, small
+enough that the derived values (``J = m L^2 / 12``, the friction term) stay finite."""
+
+
+def _physical(value: float | None, label: str, *, zero: bool = False) -> None:
+    """A ``[model]`` parameter: finite, positive (``zero``: or 0) and at most :data:`MODEL_MAX`."""
+    if value is None:
+        return
+    low = "non-negative" if zero else "positive"
+    _require(
+        math.isfinite(value) and (value >= 0 if zero else value > 0) and value <= MODEL_MAX,
+        f"{label} must be a {low} number of at most {MODEL_MAX:g} (SI units), got {value}",
+    )
+
+
 _FOLDER_NAME = re.compile(r"[A-Za-z0-9_.+-]{1,100}")
 
 
@@ -151,12 +167,10 @@ class LinkConfig:
     d: float | None = None
 
     def __post_init__(self) -> None:
-        _positive(self.L, "L")
-        _positive(self.m, "m")
+        _physical(self.L, "L")
+        _physical(self.m, "m")
         for k in ("a", "J", "d"):
-            v = getattr(self, k)
-            if v is not None:
-                _require(math.isfinite(v) and v >= 0, f"{k} must be >= 0, got {v}")
+            _physical(getattr(self, k), k, zero=True)
 
 
 @dataclass(frozen=True)
@@ -179,10 +193,9 @@ class ModelConfig:
     b: float | None = None
 
     def __post_init__(self) -> None:
-        _positive(self.g, "[model] g")
-        _positive(self.l, "[model] l")
-        if self.b is not None:
-            _require(math.isfinite(self.b) and self.b >= 0, f"[model] b must be >= 0, got {self.b}")
+        _physical(self.g, "[model] g")
+        _physical(self.l, "[model] l")
+        _physical(self.b, "[model] b", zero=True)
         if self.links is not None and (self.l is not None or self.b is not None):
             raise ConfigError("[model] give either links = [...] or the paper's l and b, not both")
         if self.links is not None:
@@ -279,7 +292,10 @@ class OutputConfig:
     Parameters
     ----------
     dir : str, optional
-        Output folder, relative to the current working directory (default ``out/<name>``).
+        Output folder, a relative path that stays below the current working directory (no ``..``
+        part, not absolute; default ``out/<name>``): an experiment file may come from someone
+        else, and must not choose where on the machine a run writes. ``--out`` on the command line
+        takes any folder.
     animation : bool
         Write the animated GIF of the closed loop.
     formats : tuple of str
@@ -290,11 +306,27 @@ class OutputConfig:
     animation: bool = True
     formats: tuple[str, ...] = ("npz", "csv", "mat")
 
+    @staticmethod
+    def dir_problem(path: str | os.PathLike[str]) -> str | None:
+        """Why ``path`` cannot be an ``[output] dir`` (``None``: it can)."""
+        p = PurePath(path)
+        if p.is_absolute() or p.anchor:
+            return "is absolute"
+        if ".." in p.parts:
+            return "leaves the current folder through '..'"
+        return None
+
     def __post_init__(self) -> None:
         from .tables import FORMATS
 
         if self.dir is not None:
             _require(self.dir.strip() != "", "[output] dir must not be empty")
+            problem = self.dir_problem(self.dir)
+            _require(
+                problem is None,
+                f"[output] dir {self.dir!r} {problem}: an experiment file writes only below the current folder "
+                "(a relative path without '..'); use --out on the command line for another place",
+            )
         bad = [f for f in self.formats if f not in FORMATS]
         _require(not bad, f"[output] formats: unknown {bad}; valid formats: {', '.join(FORMATS)}")
 
@@ -1059,7 +1091,7 @@ def load_config(source: str | os.PathLike[str] | Mapping[str, Any]) -> Experimen
     except OSError as exc:
         raise ConfigError(f"cannot read the configuration file {str(path)!r}: {exc.strerror or exc}") from None
     try:
-        text = raw.decode("utf-8")
+        text = raw.decode("utf-8-sig")  # a byte-order mark (some Windows editors write one) is not part of the text
     except UnicodeDecodeError as exc:
         raise ConfigError(
             f"{path} is not UTF-8 text (byte 0x{raw[exc.start]:02x} at offset {exc.start}): TOML files are UTF-8; "
