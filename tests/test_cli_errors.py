@@ -9,6 +9,7 @@ refused from their sizes, before anything is allocated: these rows would otherwi
 
 from __future__ import annotations
 
+import json
 import zipfile
 from pathlib import Path
 
@@ -66,6 +67,11 @@ def workdir(tmp_path_factory):
     (d / "truncated.npz").write_bytes(raw[: len(raw) // 2])
     mat = good["mat"].read_bytes()
     (d / "truncated.mat").write_bytes(mat[: len(mat) // 2])
+    # params of 2000 links for the tables of one: refused before a model of 2000 links is built
+    with np.load(good["npz"], allow_pickle=False) as z:
+        members = {k: z[k] for k in z.files}
+    params = json.loads(str(members["params"]))
+    np.savez(d / "manylinks.npz", **{**members, "params": np.array(json.dumps({**params, "links": params["links"] * 2000}))})
     # a small file whose K member declares 8e8 bytes: its header must be checked before its data is read
     header = "{'descr': '<f8', 'fortran_order': False, 'shape': (25000000, 1, 4), }"
     header += " " * (118 - len(header)) + "\n"
@@ -147,6 +153,11 @@ ROWS = [
     pytest.param("truncated MAT", ["export", "truncated.mat", "--c", "c6"], 2, ["truncated.mat"]),
     pytest.param("realtime on an empty NPZ", ["realtime", "empty.npz", "--rig", "127.0.0.1:9"], 2, ["empty.npz"]),
     pytest.param("rig on a truncated NPZ", ["rig", "--plant", "truncated.npz", "--duration", "0.1"], 2, ["truncated.npz"]),
+    pytest.param("realtime on params of 2000 links", ["realtime", "manylinks.npz", "--rig", "127.0.0.1:9"], 2,
+                 ["manylinks.npz: its params describe 2000 links, whose cart pendulum has the 4002 states phi1, dphi1, phi2",
+                  "the tables have the 4 states phi1, dphi1, x, dx: the file is inconsistent"]),
+    pytest.param("rig on params of 2000 links", ["rig", "--plant", "manylinks.npz", "--duration", "0.1"], 2,
+                 ["manylinks.npz: its params describe 2000 links"]),
     # -- output locations
     pytest.param("run --out on a file", ["run", "--out", "a_file", "--no-animation"], 2, ["a_file"]),
     pytest.param("export --c on a file", ["export", PAPER_DESIGN, "--c", "a_file"], 2, ["a_file"]),

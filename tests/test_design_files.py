@@ -321,6 +321,16 @@ def test_pickled_object_arrays_are_refused_without_suggesting_pickles(tmp_path):
         ({"params": np.array('{"bad key": 1}')}, "params key 'bad key' is not an identifier"),
         ({"params": np.array("[" * 100_000)}, "params nests too deeply|not valid JSON"),
         ({"params": np.array('{"angle_states": ["q"]}')}, r'"angle_states" lists unknown states \[\'q\'\]'),
+        # the design's limits: finite, u_min <= u_max, one per input, a positive track
+        ({"params": np.array('{"bounds": {"u_min": [5], "u_max": [-5]}}')}, r'"bounds" needs u_min <= u_max for every input'),
+        ({"params": np.array('{"bounds": {"u_min": [-1e999], "u_max": [5]}}')}, r'"bounds" u_min entry 1 must be a finite number, got -inf'),
+        ({"params": np.array('{"bounds": {"u_min": [-5, -5], "u_max": [5, 5]}}')}, r'"bounds" u_min and u_max have 2 entries, the tables have 1 inputs'),
+        ({"params": np.array('{"bounds": {"u_max": [5]}}')}, r'"bounds" must give u_min and u_max together'),
+        ({"params": np.array('{"bounds": {"u_min": "-5", "u_max": [5]}}')}, r'"bounds" u_min must be a non-empty list of numbers'),
+        ({"params": np.array('{"bounds": {"track": 0}}')}, r'"bounds" track \(the half-length of the track, m\) must be > 0, got 0'),
+        ({"params": np.array('{"bounds": {"track": true}}')}, r'"bounds" track must be a finite number, got True'),
+        ({"params": np.array('{"bounds": {"speed": 1}}')}, r'"bounds" must be an object of u_min and u_max \(together\) and/or track'),
+        ({"params": np.array('{"bounds": {}}')}, r'"bounds" must be an object of u_min and u_max'),
     ],
 )
 def test_load_design_refuses_bad_content(tmp_path, changes, message):
@@ -328,6 +338,18 @@ def test_load_design_refuses_bad_content(tmp_path, changes, message):
     with pytest.raises(DesignFileError, match=message) as info:
         load_design(path)
     assert one_line_refusal(info.value).startswith(str(path))
+
+
+def test_the_design_bounds_are_read_back(tmp_path):
+    from swingup.io.tables import DesignBounds
+
+    params = {**PARAMS, "bounds": {"u_min": [-30.0], "u_max": [20.0], "track": 0.52}}
+    back = load_design(npz(tmp_path / "design.npz", arrays(params=np.array(json.dumps(params)))))
+    assert back.bounds == DesignBounds((-30.0,), (20.0,), 0.52)
+    assert back.bounds.symmetric_u_max == (20.0,)
+    only_track = load_design(npz(tmp_path / "t.npz", arrays(params=np.array(json.dumps({**PARAMS, "bounds": {"track": 1.0}})))))
+    assert only_track.bounds == DesignBounds(None, None, 1.0) and only_track.bounds.symmetric_u_max is None
+    assert load_design(npz(tmp_path / "none.npz", arrays())).bounds is None  # a file of before: no limits
 
 
 def test_mat_file_gets_the_same_checks(tmp_path):
@@ -362,6 +384,16 @@ def test_csv_round_trip(tmp_path):
         np.testing.assert_array_equal(getattr(back, key), getattr(t, key))
     assert back.state_names == STATES and back.input_names == ("u",)
     assert back.controller()(0.004, np.ones(4)).shape == (1,)
+
+
+def test_a_csv_with_a_byte_order_mark_is_read(tmp_path):
+    t = tables()
+    text = t.write(tmp_path, formats=["csv"])["csv"].read_text()
+    path = tmp_path / "bom.csv"
+    path.write_bytes(b"\xef\xbb\xbf" + text.encode("utf-8"))
+    back = load_design_csv(path)
+    np.testing.assert_array_equal(back.K, t.K)
+    assert back.state_names == STATES
 
 
 def test_csv_refusals(tmp_path):

@@ -63,6 +63,7 @@ def test_npz_has_exactly_the_keys_and_shapes(paper, written):
         for key, arr in _expected(paper).items():
             np.testing.assert_array_equal(z[key], arr)
     meaning = {"states": params.pop("states"), "inputs": params.pop("inputs")}
+    assert params.pop("bounds") == {"u_min": [-25.0], "u_max": [25.0], "track": 0.52}  # the case's input bound and track
     assert params == json.loads(paper.system.params_json())
     assert set(params) == {"g", "links"} and set(params["links"][0]) == {"L", "a", "m", "J", "d"}
     assert [(d["name"], d["kind"], d["unit"], d["rate_of"]) for d in meaning["states"]] == [
@@ -84,7 +85,7 @@ def test_load_design_round_trip(paper, written, fmt):
         np.testing.assert_array_equal(getattr(tables, key), arr, err_msg=f"{fmt}: {key}")
     assert tables.state_names == ("phi1", "dphi1", "x", "dx")
     assert tables.input_names == ("u",)
-    assert {k: v for k, v in tables.params_dict.items() if k not in ("states", "inputs")} == json.loads(paper.system.params_json())
+    assert {k: v for k, v in tables.params_dict.items() if k not in ("states", "inputs", "bounds")} == json.loads(paper.system.params_json())
     assert tables.states == paper.system.states and tables.inputs == paper.system.inputs
     np.testing.assert_array_equal(tables.angle_mask, paper.system.angle_mask)
 
@@ -202,6 +203,66 @@ def test_the_meaning_of_every_state_survives_the_round_trip(tmp_path):
 def _arrays(written):
     with np.load(written["npz"]) as z:
         return {k: z[k] for k in z.files}
+
+
+def test_the_bounds_are_written_and_used_by_realtime_and_export(paper, written, tmp_path, capsys):
+    """A design file carries the case's input bounds and track: `realtime` clips to them and stops at
+    the track's end, `export --c` saturates to them, by default (flags override; `none` switches off)."""
+    from swingup.cli import main
+    from swingup.cli.realtime import resolve_design
+    from swingup.io.tables import DesignBounds
+
+    for fmt in ("npz", "mat"):
+        assert load_design(written[fmt]).bounds == DesignBounds((-25.0,), (25.0,), paper.case.track)
+    rd = resolve_design(str(written["npz"]))
+    assert rd.u_max == (25.0,) and rd.track == pytest.approx(0.52)
+    header = tmp_path / "c" / "swingup_controller.h"
+    assert main(["export", str(written["npz"]), "--c", str(tmp_path / "c")]) == 0
+    assert "saturation: u in [-25; 25] (the design's bounds)" in capsys.readouterr().out
+    assert "u is clipped to u_min = [-25.0], u_max = [25.0]" in header.read_text()
+    assert main(["export", str(written["npz"]), "--c", str(tmp_path / "c"), "--u-max", "10"]) == 0
+    assert "saturation: |u| <= 10 (--u-max)" in capsys.readouterr().out
+    assert "u is clipped to u_min = [-10.0], u_max = [10.0]" in header.read_text()
+    assert main(["export", str(written["npz"]), "--c", str(tmp_path / "c"), "--u-max", "none"]) == 0
+    assert "saturation: none (--u-max none)" in capsys.readouterr().out
+    assert "clipped" not in header.read_text() and "SWINGUP_HAS_U_MIN 0" in header.read_text()
+    assert main(["export", str(written["npz"]), "--c", str(tmp_path / "c"), "--u-max", "-1"]) == 2
+    assert "--u-max must be a finite number > 0, got -1.0" in capsys.readouterr().err
+    with pytest.raises(SystemExit):
+        main(["export", str(written["npz"]), "--c", str(tmp_path / "c"), "--u-max", "lots"])
+    assert "'lots' is not a number (or 'none' for no bound)" in capsys.readouterr().err
+
+
+def _with_params(written, path, change):
+    with np.load(written["npz"], allow_pickle=False) as z:
+        members = {k: z[k] for k in z.files}
+    params = json.loads(str(members["params"]))
+    change(params)
+    np.savez(path, **{**members, "params": np.array(json.dumps(params))})
+    return path
+
+
+def test_the_rig_checks_the_chain_before_building_its_model(written, tmp_path, monkeypatch):
+    """params of 2000 links for the tables of one were built into a model first (minutes); the links
+    must give exactly the file's states, and the kinds it records, before anything is built."""
+    import swingup.models.families.cart_pendulum as family
+    from swingup.cli.realtime import resolve_design
+
+    def many(p):
+        p["links"] = p["links"] * 2000
+
+    def kinds(p):
+        p["states"][2]["kind"] = "other"
+
+    built = []
+    real = family.cart_pendulum
+    monkeypatch.setattr(family, "cart_pendulum", lambda *a, **k: built.append(a) or real(*a, **k))
+    with pytest.raises(ConfigError, match=r"its params describe 2000 links, whose cart pendulum has the 4002 states .* the tables have the 4 states"):
+        resolve_design(str(_with_params(written, tmp_path / "many.npz", many)))
+    with pytest.raises(ConfigError, match=r"its params record x as a state of kind 'other' \(rate of None\); in the cart pendulum it is of kind 'position'"):
+        resolve_design(str(_with_params(written, tmp_path / "kinds.npz", kinds)))
+    assert built == []
+    assert resolve_design(str(written["npz"])).system.state_names == ("phi1", "dphi1", "x", "dx") and len(built) == 1
 
 
 def test_missing_key_is_reported(written, tmp_path):

@@ -7,7 +7,18 @@ import re
 from pathlib import Path
 from typing import Any
 
-__all__ = ["json_safe", "images_in", "help_text", "load_experiment", "add_design_limit", "byte_count", "check_case_size", "check_common_options"]
+__all__ = [
+    "json_safe",
+    "images_in",
+    "help_text",
+    "load_experiment",
+    "add_design_limit",
+    "byte_count",
+    "bound_or_none",
+    "NO_BOUND",
+    "check_case_size",
+    "check_common_options",
+]
 
 _BYTE_UNITS = {"": 1, "K": 1 << 10, "M": 1 << 20, "G": 1 << 30, "T": 1 << 40}
 
@@ -59,6 +70,23 @@ def byte_count(text: str) -> int:
     if value <= 0:
         raise argparse.ArgumentTypeError(f"{text!r} is not a positive number of bytes (e.g. 1073741824, 512M or 4G)")
     return value
+
+
+NO_BOUND = "none"
+"""What :func:`bound_or_none` returns for ``none``: the limit is switched off on purpose."""
+
+
+def bound_or_none(text: str) -> float | str:
+    """A command-line bound: a number (its range is checked where it is used), or ``none``
+    (:data:`NO_BOUND`) to switch the bound off."""
+    import argparse
+
+    if text.strip().lower() == NO_BOUND:
+        return NO_BOUND
+    try:
+        return float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a number (or 'none' for no bound)") from None
 
 
 def add_design_limit(parser: Any) -> None:

@@ -4,9 +4,10 @@ Runs the 2-DOF controller of DESIGN against a rig at 1 kHz, paced by the wall cl
 protocol of ``docs/protocol.md``. DESIGN is a built-in case (``paper``, ``double``, ``triple``;
 designed on the fly) or a design file (``design.npz`` / ``design.mat`` of ``swingup run``).
 ADDRESS is ``HOST:PORT`` of a running ``swingup rig``, or ``local`` to start a simulated rig for
-the run in a separate process. Every command is clipped to ``--u-max`` (default: the case's input
-bound; a design file carries none) and, with ``--du-max``, rate limited; a state outside the sanity
-envelope (the cart at the track end ``--track``, ``|dx|`` beyond ``--max-speed``, a joint rate beyond
+the run in a separate process. Every command is clipped to ``--u-max`` (default: the design's input
+bound, from the case or the design file's ``bounds``; ``--u-max none`` does not clip) and, with
+``--du-max``, rate limited; a state outside the sanity envelope (the cart at the track end
+``--track``, default the design's, ``|dx|`` beyond ``--max-speed``, a joint rate beyond
 ``--max-rate``, anything not finite) stops the run safely and says why. Writes ``realtime.json``
 (loop statistics, counters, metrics), ``realtime.npz`` (per-tick traces), two figures and
 ``report.html`` into ``out/<case>/realtime/`` (or ``--out DIR``). Exit status 0 when the swing-up
@@ -25,7 +26,7 @@ from typing import Any
 
 import numpy as np
 
-from ._common import add_design_limit, help_text, images_in, json_safe
+from ._common import NO_BOUND, add_design_limit, bound_or_none, help_text, images_in, json_safe
 
 __all__ = ["register", "realtime", "resolve_design", "ResolvedDesign"]
 
@@ -39,43 +40,91 @@ class ResolvedDesign:
     system: Any
     track: float | None
     t_end: float
-    u_max: float | None = None
-    """The design's bound on ``|u|`` (``None``: a design file, which carries none)."""
+    u_max: tuple[float, ...] | None = None
+    """The design's bound on ``|u|`` per input (``None``: none known, e.g. a design file without
+    ``"bounds"``)."""
 
 
 def resolve_design(spec: str, *, max_bytes: int | None = None) -> ResolvedDesign:
-    """A built-in case name or a design file as controller, plant model, track and run length
-    (``max_bytes``: the size limit of :func:`swingup.io.tables.load_design`)."""
+    """A built-in case name or a design file as controller, plant model, track, run length and
+    command bound (``max_bytes``: the size limit of :func:`swingup.io.tables.load_design`).
+
+    A design file's ``params`` must describe the chain of its states (:func:`_chain_states`),
+    checked before the model is built.
+    """
     from ..errors import ConfigError
+    from ..io.tables import symmetric_bound
     from ..pipeline import CASES, design
 
     if spec in CASES:
         d = design(spec)
         ub = d.case.problem.u_bounds
-        u_max = None if ub is None else float(np.min(np.minimum(-np.asarray(ub[0], float), np.asarray(ub[1], float))))
-        if u_max is not None and not (np.isfinite(u_max) and u_max > 0):
-            u_max = None
+        u_max = None if ub is None else symmetric_bound(*ub)
         return ResolvedDesign(spec, d.controller(), d.system, d.case.track, d.case.t_end, u_max)
     path = Path(spec)
     if not path.exists():
         raise ConfigError(f"{spec!r} is neither a built-in case ({', '.join(CASES)}) nor a design file")
     from ..io.tables import load_design
-    from ..models.actuator import with_speed_loop
+    from ..models.actuator import SPEED_STATE, with_speed_loop
     from ..models.families.cart_pendulum import Link, cart_pendulum
 
     tables = load_design(path, max_bytes=max_bytes)
     params = tables.params_dict
+    links = params.get("links")
+    if not isinstance(links, list) or "g" not in params:
+        raise ConfigError(f"{spec}: the rig simulates the cart-pendulum family; its params are not a chain (no \"g\" and \"links\")")
+    speed_loop = bool(tables.state_names) and tables.state_names[-1] == SPEED_STATE
+    _check_chain(spec, tables, len(links), speed_loop)  # before a model of len(links) links is built
     try:
-        links = [Link(**{k: float(v) for k, v in ln.items() if k in ("L", "a", "m", "J", "d")}) for ln in params["links"]]
-        system = cart_pendulum(links, g=float(params["g"]))
+        system = cart_pendulum([Link(**{k: float(ln[k]) for k in ("L", "a", "m", "J", "d")}) for ln in links], g=float(params["g"]))
     except (KeyError, TypeError, ValueError):
         raise ConfigError(f"{spec}: the rig simulates the cart-pendulum family; its params are not a chain") from None
-    if tables.state_names and tables.state_names[-1] == "vsp":
+    if speed_loop:
         system = with_speed_loop(system, float(params.get("tau", 0.01)))
     if tuple(system.state_names) != tuple(tables.state_names):
         raise ConfigError(f"{spec}: states {tables.state_names} do not match the model's {system.state_names}")
     name = path.parent.name or path.stem
-    return ResolvedDesign(name, tables.controller(), system, None, tables.horizon + 2.0)
+    b = tables.bounds
+    return ResolvedDesign(
+        name, tables.controller(), system, None if b is None else b.track, tables.horizon + 2.0, None if b is None else b.symmetric_u_max
+    )
+
+
+def _chain_states(n_links: int, speed_loop: bool) -> list[tuple[str, str, str | None]]:
+    """Name, kind and ``rate_of`` of the states of a cart pendulum of ``n_links`` links (``vsp`` last
+    on the speed-loop model), as :func:`~swingup.models.cart_pendulum` declares them."""
+    out: list[tuple[str, str, str | None]] = []
+    for i in range(1, n_links + 1):
+        out += [(f"phi{i}", "angle", None), (f"dphi{i}", "rate", f"phi{i}")]
+    out += [("x", "position", None), ("dx", "rate", "x")]
+    return out + ([("vsp", "other", None)] if speed_loop else [])
+
+
+def _names_text(names: Any) -> str:
+    names = list(names)
+    return ", ".join(names) if len(names) <= 8 else ", ".join(names[:6]) + f", ... ({len(names)} states)"
+
+
+def _check_chain(spec: str, tables: Any, n_links: int, speed_loop: bool) -> None:
+    """The file's states are exactly those of a chain of its ``n_links`` links (2 N + 2, with ``vsp``
+    2 N + 3), and of the kinds the chain has when the file records them."""
+    from ..errors import ConfigError
+
+    expected = _chain_states(n_links, speed_loop)
+    names = tuple(tables.state_names)
+    if tuple(e[0] for e in expected) != names:
+        raise ConfigError(
+            f"{spec}: its params describe {n_links} links, whose cart pendulum has the {len(expected)} states "
+            f"{_names_text(e[0] for e in expected)}; the tables have the {len(names)} states {_names_text(names)}: "
+            "the file is inconsistent (or not of the cart-pendulum family the rig simulates)"
+        )
+    if "states" in tables.params_dict:
+        for st, (name, kind, rate_of) in zip(tables.states, expected):
+            if (st.kind, st.rate_of) != (kind, rate_of):
+                raise ConfigError(
+                    f"{spec}: its params record {name} as a state of kind {st.kind!r} (rate of {st.rate_of}); in the "
+                    f"cart pendulum it is of kind {kind!r} (rate of {rate_of}): the file is inconsistent"
+                )
 
 
 def register(subparsers: Any) -> argparse.ArgumentParser:
@@ -97,7 +146,10 @@ def register(subparsers: Any) -> argparse.ArgumentParser:
     p.add_argument("--ideal", action="store_true", help="with --rig local: ideal drive and exact sensors (the design model)")
     add_design_limit(p)
     p.add_argument("--key-file", metavar="FILE", help="shared key of an authenticated link (the rig's --key-file)")
-    p.add_argument("--u-max", type=float, metavar="A", help="clip every command to |u| <= A (default: the case's bound; none for a design file)")
+    p.add_argument(
+        "--u-max", type=bound_or_none, metavar="A",
+        help="clip every command to |u| <= A; 'none': do not clip (default: the design's input bound, from the case or the design file)",
+    )
     p.add_argument("--du-max", type=float, metavar="A_PER_S", help="rate limit of the command, |du/dt| <= A_PER_S (default: none)")
     p.add_argument("--track", type=float, metavar="M", help="half-length of the track: |x| >= M is a safe stop (default: the case's)")
     p.add_argument("--max-speed", type=float, default=5.0, metavar="M_PER_S", help="|dx| beyond it is a safe stop (default 5 m/s)")
@@ -147,7 +199,8 @@ def realtime(args: argparse.Namespace) -> int:
         address = (P.resolve_host(host), port)
     key = P.read_key_file(args.key_file) if args.key_file else None
     options = LoopOptions(hold_limit=args.hold_limit, reply_timeout=args.reply_timeout * 1e-3, rt_priority=args.rt_priority)
-    safety = Safety(u_max=args.u_max, du_max=args.du_max, track=args.track, max_speed=args.max_speed, max_rate=args.max_rate)
+    u_max = None if args.u_max in (None, NO_BOUND) else args.u_max
+    safety = Safety(u_max=u_max, du_max=args.du_max, track=args.track, max_speed=args.max_speed, max_rate=args.max_rate)
 
     # the output folder is checked and locked before the design and the session, not after them
     if args.out:
@@ -172,7 +225,9 @@ def _session(args: argparse.Namespace, rd: ResolvedDesign, folder: Any, address:
         u_max=safety.u_max if args.u_max is not None else rd.u_max,
         track=safety.track if args.track is not None else rd.track,
     )
-    if safety.u_max is None:
+    if args.u_max == NO_BOUND:
+        print("note: --u-max none: commands are not clipped (the rig's drive limit still applies)")
+    elif safety.u_max is None:
         print(f"note: {args.design} carries no bound on the command and none was given: commands are not clipped (--u-max A)")
     if safety.track is None:
         print(f"note: {args.design} carries no track length and none was given: the cart position is not checked (--track M)")

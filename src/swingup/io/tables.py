@@ -50,11 +50,23 @@ Files written before the states were recorded (format 1) are read as they were w
 states whose name starts with ``phi`` or ``theta`` (case-insensitive), the rule of that format
 (:func:`angle_mask_from`). The other states of such a file are of kind ``other``, with no unit.
 
+The design's limits
+-------------------
+The ``params`` JSON of a file written by :func:`write_design` from a design with bounds holds them:
+``"bounds": {"u_min": [-25.0], "u_max": [25.0], "track": 0.52}``, the input bounds of the transition
+problem (one finite number per input; left out when the problem has none, or an infinite one) and
+the half-length of the physical track (m; left out without one). :attr:`DesignTables.bounds` gives
+them back (:class:`DesignBounds`); ``swingup realtime`` clips its commands to them and stops at the
+track's end, and ``swingup export --c`` saturates the C command to them, by default. Files without
+the entry carry no limits: the commands of such a file are clipped only when asked to.
+
 The ``params`` JSON is data: an object whose keys are identifiers and whose values are finite
 numbers, except the reserved keys ``"links"`` (a non-empty list of objects with exactly the finite
 numbers ``L, a, m, J, d``), ``"states"`` and ``"inputs"`` (above; units, labels and symbols are
-printable text of at most 200 characters), ``"angle_states"`` (a list of state names) and ``"actuator"``
-(``"speed_loop"``, with a number ``"tau"``). Anything else is refused.
+printable text of at most 200 characters), ``"bounds"`` (above: ``u_min`` and ``u_max`` together,
+lists of finite numbers with ``u_min <= u_max``, and a finite ``track > 0``), ``"angle_states"`` (a
+list of state names) and ``"actuator"`` (``"speed_loop"``, with a number ``"tau"``). Anything else is
+refused.
 
 Loading a file
 --------------
@@ -132,6 +144,8 @@ if TYPE_CHECKING:  # pragma: no cover
 
 __all__ = [
     "DesignTables",
+    "DesignBounds",
+    "symmetric_bound",
     "CsvTables",
     "NPZ_KEYS",
     "DEFAULT_MAX_DESIGN_BYTES",
@@ -261,6 +275,56 @@ def _checked_mask(mask: Any, names: tuple[str, ...], params: Mapping[str, Any] |
     return out
 
 
+@dataclass(frozen=True)
+class DesignBounds:
+    """The limits a design file records (its ``params`` ``"bounds"``, module notes).
+
+    Attributes
+    ----------
+    u_min, u_max : tuple of float, optional
+        Bounds of each input (both or neither); ``u_min <= u_max``.
+    track : float, optional
+        Half-length of the physical track (m).
+    """
+
+    u_min: tuple[float, ...] | None = None
+    u_max: tuple[float, ...] | None = None
+    track: float | None = None
+
+    @property
+    def symmetric_u_max(self) -> tuple[float, ...] | None:
+        """The bound ``|u_i| <= a_i`` inside ``[u_min, u_max]`` (:func:`symmetric_bound`), or ``None``."""
+        if self.u_min is None or self.u_max is None:
+            return None
+        return symmetric_bound(self.u_min, self.u_max)
+
+    def as_json(self) -> dict[str, Any]:
+        """The ``"bounds"`` entry of ``params`` (only what is known)."""
+        out: dict[str, Any] = {}
+        if self.u_min is not None and self.u_max is not None:
+            out["u_min"], out["u_max"] = list(self.u_min), list(self.u_max)
+        if self.track is not None:
+            out["track"] = self.track
+        return out
+
+
+def symmetric_bound(u_min: Any, u_max: Any) -> tuple[float, ...] | None:
+    """``a_i = min(-u_min_i, u_max_i)``: the symmetric bound ``|u_i| <= a_i`` inside the bounds, or
+    ``None`` unless every ``a_i`` is finite and > 0.
+
+    Examples
+    --------
+    >>> symmetric_bound([-25.0], [20.0])
+    (20.0,)
+    >>> symmetric_bound([0.0], [20.0]) is None
+    True
+    """
+    a = np.minimum(-np.asarray(u_min, dtype=float).reshape(-1), np.asarray(u_max, dtype=float).reshape(-1))
+    if a.size == 0 or not np.all(np.isfinite(a) & (a > 0)):
+        return None
+    return tuple(float(v) for v in a)
+
+
 class _Schedule:
     """Sizes and the controller of tables with ``t``, ``x_ref``, ``u_ref``, ``K`` and the names."""
 
@@ -358,7 +422,9 @@ class DesignTables(_Schedule):
         check_weights(values["S"], values["R"], n, m, q_name="S")
         if not isinstance(self.params, str):
             raise ShapeError(f"params must be a JSON string, got {type(self.params).__name__}")
-        values["angle_mask"] = _checked_mask(self.angle_mask, values["state_names"], _decode_params(self.params))
+        params = _decode_params(self.params)
+        values["angle_mask"] = _checked_mask(self.angle_mask, values["state_names"], params)
+        bounds_from(params, m)
         for key, v in values.items():
             object.__setattr__(self, key, v)
 
@@ -376,6 +442,11 @@ class DesignTables(_Schedule):
     def inputs(self) -> tuple[InputInfo, ...]:
         """Name, unit and label of each input, as recorded in the file."""
         return inputs_from(self.input_names, self.params_dict)
+
+    @property
+    def bounds(self) -> DesignBounds | None:
+        """The design's input bounds and track, as recorded in the file (``None``: it records none)."""
+        return bounds_from(self.params_dict, len(self.input_names))
 
     # ------------------------------------------------------------------ files
     def arrays(self) -> dict[str, np.ndarray]:
@@ -524,11 +595,49 @@ def _decode_params(text: str) -> dict[str, Any]:
             _check_infos(value, "states", ("name", "kind", "unit", "label", "rate_of", "symbol"))
         elif key == "inputs":
             _check_infos(value, "inputs", ("name", "unit", "label", "symbol"))
+        elif key == "bounds":
+            _check_bounds(value)
         elif key != "angle_states":  # checked against the state names by angle_mask_from
             _finite_number(value, f"params {key!r}")
     if "states" in decoded and "angle_states" in decoded:
         raise ConfigError('params has both "states" and "angle_states"; the kinds of "states" say which states are angles')
     return decoded
+
+
+def _check_bounds(value: Any) -> None:
+    """The structure of a ``"bounds"`` entry of ``params`` (the input count is checked by :func:`bounds_from`)."""
+    shape = '{"u_min": [...], "u_max": [...], "track": ...}'
+    if not isinstance(value, dict) or not value or not set(value) <= {"u_min", "u_max", "track"}:
+        raise ConfigError(f'params "bounds" must be an object of u_min and u_max (together) and/or track, {shape}, got {_short(value)}')
+    if ("u_min" in value) != ("u_max" in value):
+        raise ConfigError(f'params "bounds" must give u_min and u_max together, got {_short(value)}')
+    if "u_min" in value:
+        for side in ("u_min", "u_max"):
+            v = value[side]
+            if not isinstance(v, list) or not v:
+                raise ConfigError(f'params "bounds" {side} must be a non-empty list of numbers (one per input), got {_short(v)}')
+            for i, e in enumerate(v, start=1):
+                _finite_number(e, f'params "bounds" {side} entry {i}')
+        lo, hi = value["u_min"], value["u_max"]
+        if len(lo) != len(hi) or any(a > b for a, b in zip(lo, hi)):
+            raise ConfigError(f'params "bounds" needs u_min <= u_max for every input, got u_min = {_short(lo)}, u_max = {_short(hi)}')
+    if "track" in value:
+        _finite_number(value["track"], 'params "bounds" track')
+        if value["track"] <= 0:
+            raise ConfigError(f'params "bounds" track (the half-length of the track, m) must be > 0, got {_short(value["track"])}')
+
+
+def bounds_from(params: Mapping[str, Any] | None, n_inputs: int) -> DesignBounds | None:
+    """The :class:`DesignBounds` of a file's decoded ``params`` (``None`` without a ``"bounds"`` entry);
+    the input bounds must have ``n_inputs`` entries."""
+    if params is None or "bounds" not in params:
+        return None
+    b = params["bounds"]
+    if "u_min" in b and len(b["u_min"]) != n_inputs:
+        raise ConfigError(f'params "bounds" u_min and u_max have {len(b["u_min"])} entries, the tables have {n_inputs} inputs')
+    lo = tuple(float(v) for v in b["u_min"]) if "u_min" in b else None
+    hi = tuple(float(v) for v in b["u_max"]) if "u_max" in b else None
+    return DesignBounds(lo, hi, float(b["track"]) if "track" in b else None)
 
 
 def _check_infos(value: Any, key: str, fields: tuple[str, ...]) -> None:
@@ -603,7 +712,7 @@ def design_tables(design: "Design") -> DesignTables:
     """The exported tables of a design (on the grid of ``design.gains``).
 
     The ``params`` JSON is ``design.system.params_json()`` with the meaning of every state and input
-    (``"states"``, ``"inputs"``, module notes).
+    (``"states"``, ``"inputs"``) and the case's input bounds and track (``"bounds"``), module notes.
     """
     gains = design.gains
     system = design.system
@@ -612,6 +721,9 @@ def design_tables(design: "Design") -> DesignTables:
     params.pop("angle_states", None)
     params["states"] = [dataclasses.asdict(st) for st in system.states]
     params["inputs"] = [dataclasses.asdict(i) for i in system.inputs]
+    bounds = _design_bounds(design).as_json()
+    if bounds:
+        params["bounds"] = bounds
     params_text = json.dumps(params)
     mask = np.asarray(gains.angle_mask, dtype=bool)
     return DesignTables(
@@ -627,6 +739,19 @@ def design_tables(design: "Design") -> DesignTables:
         params=params_text,
         angle_mask=mask,
     )
+
+
+def _design_bounds(design: Any) -> DesignBounds:
+    """The input bounds (when all finite) and the track of a design's case, if it has one."""
+    case = getattr(design, "case", None)
+    if case is None:
+        return DesignBounds()
+    ub = case.problem.u_bounds
+    lo = hi = None
+    if ub is not None and np.all(np.isfinite(ub[0])) and np.all(np.isfinite(ub[1])):
+        lo, hi = (tuple(float(v) for v in np.asarray(b, dtype=float).reshape(-1)) for b in ub)
+    track = case.track
+    return DesignBounds(lo, hi, None if track is None or not math.isfinite(track) else float(track))
 
 
 def write_design(
@@ -1162,7 +1287,7 @@ def load_design_csv(path: str | os.PathLike[str], *, max_bytes: int | None = Non
     limit = _limit(max_bytes)
     p = _design_path(path, limit)
     src = str(p)
-    with _damaged(src), open(p, newline="", encoding="utf-8") as fh:
+    with _damaged(src), open(p, newline="", encoding="utf-8-sig") as fh:  # a byte-order mark is not a header cell
         header = _csv_cells(fh.readline(_CSV_HEADER_MAX), 1, src, _CSV_HEADER_MAX)
         if not header:
             raise DesignFileError(f"{src} has no header line; a design.csv starts with t, the state names, ...")
