@@ -72,6 +72,7 @@ def workdir(tmp_path_factory):
         members = {k: z[k] for k in z.files}
     params = json.loads(str(members["params"]))
     np.savez(d / "manylinks.npz", **{**members, "params": np.array(json.dumps({**params, "links": params["links"] * 2000}))})
+    np.savez(d / "dt1000.npz", **{**members, "t": members["t"] * 1e6})  # a grid step of 1000 s: a horizon of 2e6 s
     # a small file whose K member declares 8e8 bytes: its header must be checked before its data is read
     header = "{'descr': '<f8', 'fortran_order': False, 'shape': (25000000, 1, 4), }"
     header += " " * (118 - len(header)) + "\n"
@@ -166,6 +167,13 @@ ROWS = [
     pytest.param("rig --port 70000", ["rig", "--port", "70000", "--duration", "0.1"], 2, ["port"]),
     pytest.param("realtime with a bad host", ["realtime", "paper", "--rig", "no such host:47000"], 2, ["no such host"]),
     pytest.param("realtime --t-end inf", ["realtime", "paper", "--rig", "local", "--t-end", "inf"], 2, ["--t-end"]),
+    pytest.param("realtime --t-end 1e300", ["realtime", "paper", "--rig", "local", "--t-end", "1e300"], 2,
+                 ["--t-end = 1e+300 s is 1e+303 periods of 1 ms, more than one session can last (2.15e+09 periods"]),
+    pytest.param("realtime --t-end 1e5", ["realtime", "paper", "--rig", "local", "--t-end", "1e5"], 2,
+                 ["the real-time run's traces (--t-end = 100000 s at 1 ms, 1e+08 ticks of 4 states) would need about 7.92 GiB",
+                  "shorten --t-end"]),
+    pytest.param("realtime on a design of dt = 1000 s", ["realtime", "dt1000.npz", "--rig", "local"], 2,
+                 ["the real-time run's traces (the default run length of", "= 2e+06 s at 1 ms, 2e+09 ticks", "more than the limit of 2 GiB"]),
 ]
 
 

@@ -8,6 +8,7 @@ whatever the machine's load (no wall clock anywhere; see rig_sim.py).
 from __future__ import annotations
 
 import dataclasses
+import math
 
 import numpy as np
 import pytest
@@ -235,6 +236,21 @@ def test_the_run_length_must_be_finite(paper):
     assert srv.stats.received == 0  # refused before any datagram
 
 
+def test_a_run_longer_than_a_session_or_the_memory_limit_is_refused_before_the_session(paper):
+    """`--t-end 1e300` was an internal error (np.full of 1e303 ticks); 1e5 s would allocate 8 GiB of traces."""
+    from swingup import resource_limits
+    from swingup.errors import ResourceLimitError
+    from swingup.rig import check_run_length
+
+    clock, net, srv = sim_pair(paper.system)
+    with pytest.raises(ConfigError, match=r"t_end = 1e\+300 s is 1e\+303 periods of 1 ms, more than one session can last"):
+        _run(paper, clock, net, t_end=1e300)
+    with pytest.raises(ResourceLimitError, match=r"the real-time run's traces \(t_end = 100000 s at 1 ms, 1e\+08 ticks of 4 states\) would need about 7.92 GiB"):
+        _run(paper, clock, net, t_end=1e5)
+    assert srv.stats.received == 0
+    assert check_run_length(2.0, 1e-3, 4, 1) == 2001
+    with resource_limits(max_bytes=math.inf):  # lifted: the sizes alone decide
+        assert check_run_length(1e5, 1e-3, 4, 1) == 100_000_001
 # ------------------------------------------------------------------------------------- the guard alone
 def _law(t, x):
     with np.errstate(over="ignore"):  # 100 * 1e307 overflows to inf, on purpose

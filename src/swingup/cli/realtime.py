@@ -205,11 +205,22 @@ def realtime(args: argparse.Namespace) -> int:
     # the output folder is checked and locked before the design and the session, not after them
     if args.out:
         with RunFolder(args.out, what="--out", summary="realtime.json") as folder:
-            rd = resolve_design(args.design, max_bytes=args.max_design_bytes)
+            rd = _resolved(args, options)
             return _session(args, rd, folder, address, key, options, safety)
-    rd = resolve_design(args.design, max_bytes=args.max_design_bytes)
+    rd = _resolved(args, options)
     with RunFolder(Path("out") / rd.name / "realtime", summary="realtime.json") as folder:
         return _session(args, rd, folder, address, key, options, safety)
+
+
+def _resolved(args: argparse.Namespace, options: Any) -> ResolvedDesign:
+    """The design, with its run length checked against the session and the memory limit (from the
+    design's sizes, before a rig is started or a byte of the traces allocated)."""
+    from ..rig import check_run_length
+
+    rd = resolve_design(args.design, max_bytes=args.max_design_bytes)
+    what = "--t-end" if args.t_end is not None else f"the default run length of {rd.name} (the design's, --t-end S)"
+    check_run_length(args.t_end or rd.t_end, options.period, rd.system.n_states, rd.system.n_inputs, what=what)
+    return rd
 
 
 def _session(args: argparse.Namespace, rd: ResolvedDesign, folder: Any, address: Any, key: Any, options: Any, safety: Any) -> int:

@@ -40,6 +40,7 @@ from typing import Any, Callable, Sequence
 import numpy as np
 
 from .._util.checks import positive_finite
+from .._util.limits import check_budget, format_count
 from ..control.tables import TwoDofController
 from ..errors import ConfigError, SwingupError
 from ..models.system import InputInfo, StateInfo
@@ -58,11 +59,64 @@ __all__ = [
     "run_realtime",
     "parse_address",
     "rig_criteria",
+    "check_run_length",
+    "MAX_TICKS",
 ]
 
 
 class RigLinkError(SwingupError, RuntimeError):
     """The rig does not answer the handshake or refuses the session."""
+
+
+MAX_TICKS = (0xFFFFFFFF - 64) // 2
+"""The most ticks of one run: each takes two of the session's 2**32 sequence numbers (SAMPLE and
+COMMAND), which never wrap (about 24.8 days at 1 kHz)."""
+
+_TRACE_BYTES = 8 * 5 + 1 + 4
+"""Bytes per tick of the traces besides the states and inputs: t, lateness, period, rtt and compute
+(float64), fresh (bool) and status (int32)."""
+
+
+def check_run_length(t_end: float, period: float, n_states: int, n_inputs: int, *, what: str = "t_end") -> int:
+    """The ticks of a run of ``t_end`` seconds, refused before anything is allocated when the session
+    cannot last that long (:data:`MAX_TICKS`) or its per-tick traces are over the memory limit
+    (:func:`~swingup._util.limits.check_budget`).
+
+    Parameters
+    ----------
+    t_end, period : float
+        Run length and control period (s), finite and > 0.
+    n_states, n_inputs : int
+        Sizes of a trace row.
+    what : str
+        How the messages name the run length (``"--t-end"``).
+
+    Raises
+    ------
+    ConfigError
+        More ticks than a session has sequence numbers for.
+    ResourceLimitError
+        The traces would need more memory than the limit.
+
+    Examples
+    --------
+    >>> check_run_length(4.0, 1e-3, 4, 1)
+    4001
+    """
+    ticks = math.floor(t_end / period + 1e-9) + 1.0
+    if ticks > MAX_TICKS:
+        raise ConfigError(
+            f"{what} = {t_end:g} s is {format_count(ticks)} periods of {period * 1e3:g} ms, more than one session can "
+            f"last ({format_count(MAX_TICKS)} periods, {MAX_TICKS * period / 86400:.1f} days: its sequence numbers do not wrap); "
+            f"give a shorter {what}"
+        )
+    row = 8 * (n_states + n_inputs) + _TRACE_BYTES
+    check_budget(
+        f"the real-time run's traces ({what} = {t_end:g} s at {period * 1e3:g} ms, {format_count(ticks)} ticks of {n_states} states)",
+        ticks * row,
+        f"shorten {what}",
+    )
+    return int(ticks)
 
 
 def parse_address(text: str) -> tuple[str, int]:
@@ -847,8 +901,7 @@ class RealtimeClient:
             raise ConfigError(f"{len(infos)} states described for {n} states of the controller")
         safety = _default_safety(controller, track) if safety is None else safety
         guard = CommandGuard(controller, m, safety=safety, hold_limit=o.hold_limit, period=o.period, states=infos)
-        dt = o.period
-        K = int(math.floor(T / dt + 1e-9)) + 1
+        K = check_run_length(T, o.period, n, m)
         self.connect(n, m)
         try:
             with realtime_section(o.rt_priority) as rt_info:
