@@ -202,6 +202,32 @@ def test_paper_design_swings_up_on_the_paper_rig(paper_design):
     assert est["dphi1"] > 0.1  # backward differences of 3 mrad counts are noisy
 
 
+def test_a_run_that_ends_before_the_horizon_is_not_a_swing_up(paper_design):
+    """Judged against the reference at t_end, a run of 1 s (the pendulum mid-swing) succeeded."""
+    short = simulate_apparatus(paper_design, Scenario(t_end=1.0))
+    assert np.max(np.abs(short.error[-500:])) < 0.01  # it tracks the reference within the tolerances...
+    assert not short.success  # ...but it is not upright: the horizon is 2 s
+    assert short.failure() == "not a swing-up: the run ended before the horizon (t_end = 1 s < T = 2 s)"
+    at_T = simulate_apparatus(paper_design, Scenario(t_end=2.0))  # its last 0.5 s are still the swing
+    assert not at_T.success and at_T.failure().startswith("over the last 0.5 s: phi1 ")
+    assert simulate_apparatus(paper_design, Scenario(t_end=2.5)).success  # upright for the whole window
+
+
+def test_the_monte_carlo_success_needs_the_horizon_and_the_end_state(paper_design):
+    from swingup.analysis.robust import Uncertainty, draw_specs
+    from swingup.simulation.batch import run_batch, summarise
+
+    for t_end, ok in ((1.0, False), (4.0, True)):
+        app = apparatus_for(paper_design, Scenario(t_end=t_end))
+        specs = draw_specs(app, Uncertainty(param_rel=0.0, tau_range=None, angle_offset=0.0), 2, seed=0)
+        fast = run_batch(app, specs)
+        assert [s.success for s in fast] == [ok, ok]
+        full = summarise(app, specs[0], app.run(params=specs[0].params, x0=specs[0].x0))
+        assert full.success == ok
+        np.testing.assert_array_equal(full.window_error, fast[0].window_error)
+        np.testing.assert_array_equal(full.final_error, fast[0].final_error)
+
+
 # ------------------------------------------------------------------------------ actuator-aware
 
 

@@ -98,3 +98,33 @@ def test_a_safe_stop_exits_1_with_its_reason(tmp_path, capsys):
     assert summary["stop_reason"].startswith("safe stop: no fresh state for"), summary["stop_reason"]
     assert summary["safety"]["u_max"] == [25.0] and summary["safety"]["track"] == 0.52
     assert f"swing-up FAILED ({summary['stop_reason']})" in capsys.readouterr().out
+
+
+def test_a_run_too_short_to_swing_up_exits_1_and_says_why(tmp_path, capsys):
+    out = tmp_path / "rt"
+    assert main(["realtime", "paper", "--rig", "local", "--t-end", "0.001", "--out", str(out)]) == 1
+    text = capsys.readouterr().out
+    assert "swing-up FAILED (not a swing-up: the run ended before the horizon (t_end = 0.001 s < T = 2 s))" in text
+    summary = json.loads((out / "realtime.json").read_text())
+    assert summary["completed"] is True and summary["success"] is False
+
+
+def test_the_final_error_is_printed_in_four_significant_digits(tmp_path, capsys, monkeypatch):
+    """A state of 1e300 printed 300 digits on the final-error line."""
+    import dataclasses
+
+    import numpy as np
+
+    import swingup.rig as rig
+    from rig_sim import sim_client, sim_pair
+    from swingup.pipeline import design
+
+    paper = design("paper")
+    clock, net, _ = sim_pair(paper.system)
+    with sim_client(clock, net) as client:
+        res = client.run(paper.controller(), t_end=0.05, states=paper.system.states)
+    huge = dataclasses.replace(res, x=np.full_like(res.x, 1e300))
+    monkeypatch.setattr(rig, "run_realtime", lambda *a, **k: huge)
+    assert main(["realtime", "paper", "--rig", "127.0.0.1:9", "--out", str(tmp_path / "rt")]) == 1
+    line = [ln for ln in capsys.readouterr().out.splitlines() if "final error" in ln][0]
+    assert line.endswith(", dphi1 +1e+300, x +1e+300, dx +1e+300") and len(line) < 120, line  # phi1 is wrapped

@@ -51,6 +51,18 @@ def test_the_design_swings_up_over_the_protocol_in_simulated_time(paper):
     assert np.all(np.abs(res.u) <= 25.0) and c["clipped"] > 0  # the encoder-based rates kick the law beyond the bound
 
 
+def test_a_run_that_ends_before_the_horizon_is_not_a_swing_up(paper):
+    """`--t-end 0.001` was reported as a success: the pendulum hangs, as the reference does at 1 ms."""
+    clock, net, srv = sim_pair(paper.system, apparatus=ApparatusModel())
+    res = _run(paper, clock, net, t_end=0.001)
+    assert res.completed and not res.success
+    assert res.failure() == "not a swing-up: the run ended before the horizon (t_end = 0.001 s < T = 2 s)"
+    assert res.summary()["failure"] == res.failure() and res.summary()["horizon"] == 2.0
+    clock, net, srv = sim_pair(paper.system, apparatus=ApparatusModel())
+    res = _run(paper, clock, net, t_end=2.0)  # to the horizon, but its last 0.5 s are the swing, not balancing
+    assert res.completed and not res.success and res.failure().startswith("not at the end state over the last 0.5 s: phi1 ")
+
+
 def test_lost_replies_hold_the_command_then_stop_safely(paper):
     clock, net, srv = sim_pair(paper.system, apparatus=ApparatusModel(), faults=FaultPlan(drop_replies=(0.3, 10.0)))
     res = _run(paper, clock, net, t_end=1.0, options=LoopOptions(spin=0.0, hold_limit=15))

@@ -282,7 +282,8 @@ def _session(args: argparse.Namespace, rd: ResolvedDesign, folder: Any, address:
         print(f"  {label:<17} p50 {q['p50']:8.1f} us   p99 {q['p99']:8.1f} us   max {q['max']:8.1f} us")
     print(f"  missed {c['missed']} (late {c['late']}), malformed {c['malformed']}, overruns {c['overruns']} (skipped {c['skipped']}), longest hold {c['max_hold']} periods, clipped {c['clipped']}")
     fe = res.final_error()
-    print("  final error (mean of the last 100 ms): " + ", ".join(f"{n} {v:+.4f}" for n, v in zip(res.state_names, fe)))
-    print(f"  {'swing-up succeeded' if res.success else 'swing-up FAILED'}" + ("" if res.completed else f" ({res.stop_reason})"))
+    print("  final error (mean of the last 100 ms): " + ", ".join(f"{n} {v:+.4g}" for n, v in zip(res.state_names, fe)))
+    why = res.failure()
+    print(f"  {'swing-up succeeded' if why is None else 'swing-up FAILED'}" + ("" if why is None else f" ({why})"))
     print(f"files in {out}/: realtime.json, realtime.npz, realtime_states.png, realtime_timing.png, {report.name}")
     return 0 if res.success else 1

@@ -39,13 +39,14 @@ from typing import Any, Callable, Sequence
 
 import numpy as np
 
-from .._util.checks import positive_finite
+from .._util.checks import positive_finite, wrap_angle
 from .._util.limits import check_budget, format_count
 from ..control.tables import TwoDofController
 from ..errors import ConfigError, SwingupError
 from ..models.system import InputInfo, StateInfo
 from ..simulation import SimulationResult, SuccessCriteria
 from ..simulation.apparatus import ApparatusCriteria
+from ..simulation.result import state_tolerances
 from . import protocol as P
 
 __all__ = [
@@ -433,6 +434,10 @@ class RealtimeResult:
     rig_info : dict
     safety : Safety
         The limits the loop ran with.
+    horizon : float, optional
+        The reference's horizon ``T``: a run that ends before it is not a swing-up.
+    x_end : ndarray (n,), optional
+        The reference's end state (upright, at rest): what the run must reach.
     """
 
     t: np.ndarray
@@ -457,6 +462,8 @@ class RealtimeResult:
     track: float | None = None
     rig_info: dict[str, Any] = field(default_factory=dict)
     safety: Safety = field(default_factory=lambda: Safety())
+    horizon: float | None = None
+    x_end: np.ndarray | None = None
 
     @property
     def state_names(self) -> tuple[str, ...]:
@@ -496,7 +503,8 @@ class RealtimeResult:
         return np.mean(e[sel], axis=0)
 
     def window_error(self, smooth: float = 0.02) -> np.ndarray:
-        """Per-state maximum absolute error over the last ``criteria.window`` seconds.
+        """Per-state maximum absolute error from the reference's end state (:attr:`x_end`; the
+        reference at each tick when it is not known) over the last ``criteria.window`` seconds.
 
         Positions and angles are the encoder readings; the rate errors are first averaged over
         ``smooth`` seconds (the difference of the positions over 20 ms), since one encoder count in a
@@ -504,7 +512,11 @@ class RealtimeResult:
         """
         if not self.t.size:
             return np.full(len(self.state_names), np.inf)
-        e = self.simulation().error
+        if self.x_end is None:
+            e = self.simulation().error
+        else:
+            e = self.x - np.asarray(self.x_end, dtype=float)[None, :]
+            e[:, self.angle_mask] = wrap_angle(e[:, self.angle_mask])
         if not np.all(np.isfinite(e)):
             return np.full(e.shape[1], np.inf)
         w = max(1, int(round(smooth / self.options.period)))
@@ -522,17 +534,30 @@ class RealtimeResult:
         return bool(np.any(self.status & int(P.Status.TRACK_LIMIT)))
 
     @property
-    def success(self) -> bool:
-        """Completed, never at an end stop, and balancing at the end (:attr:`criteria`, :meth:`window_error`)."""
-        if not self.completed or not self.t.size or self.hit_stop:
-            return False
+    def reached_horizon(self) -> bool:
+        """Whether the planned run covers the reference's horizon (always, when it is not known)."""
+        return self.horizon is None or self.t_end >= self.horizon - 1e-9
+
+    def failure(self) -> str | None:
+        """Why the run is not a swing-up, in a line (``None`` for a success)."""
+        if not self.completed:
+            return self.stop_reason
+        if not self.t.size:
+            return "the run has no ticks"
+        if not self.reached_horizon:
+            return f"not a swing-up: the run ended before the horizon (t_end = {self.t_end:g} s < T = {self.horizon:g} s)"
+        if self.hit_stop:
+            return "the rig reported the cart at an end stop"
         we = self.window_error()
-        cr = self.criteria
-        for i, st in enumerate(self.states):
-            tol = cr.rate_tol if st.kind == "rate" else (cr.angle_tol if st.kind == "angle" else cr.position_tol)
-            if not we[i] <= tol:
-                return False
-        return True
+        tol = state_tolerances(self.states, self.criteria)
+        out = [f"{k} {e:.3g} > {t:g}" for k, e, t in zip(self.state_names, we, tol) if not e <= t]
+        return f"not at the end state over the last {self.criteria.window:g} s: " + ", ".join(out) if out else None
+
+    @property
+    def success(self) -> bool:
+        """Completed to the reference's horizon (or beyond), never at an end stop, and balancing at
+        the reference's end state at the end (:attr:`criteria`, :meth:`window_error`)."""
+        return self.failure() is None
 
     def stats(self) -> dict[str, Any]:
         """Loop statistics (microseconds) and counters, JSON-friendly."""
@@ -557,7 +582,9 @@ class RealtimeResult:
             "success": self.success,
             "stopped_early": self.stopped_early,
             "stop_reason": self.stop_reason,
+            "failure": self.failure(),
             "t_end_planned": self.t_end,
+            "horizon": self.horizon,
             "t_end_run": float(self.t[-1]) if self.t.size else 0.0,
             "criteria": dict(self.criteria.__dict__),
             "track": self.track,
@@ -1045,6 +1072,8 @@ class RealtimeClient:
             input_names=tuple(input_names) if input_names else tuple(f"u{i + 1}" for i in range(m)),
             criteria=criteria or rig_criteria(),
             t_end=T,
+            horizon=float(controller.horizon),
+            x_end=np.asarray(controller.x_ref[-1], dtype=float).copy(),
             rig_info={
                 "address": f"{self.address[0]}:{self.address[1]}",
                 "watchdog_ms": self.watchdog_us / 1e3,
@@ -1059,8 +1088,9 @@ class RealtimeClient:
 def rig_criteria() -> ApparatusCriteria:
     """When a rig run counts as a swing-up: those of the apparatus simulation, "upright and balancing".
 
-    Over the last 0.5 s every angle within 0.05 rad of the end state, the cart within 5 cm, the rates
-    within 0.5 (see :meth:`RealtimeResult.window_error`); the cart never at an end stop.
+    The run reaches the reference's horizon; over its last 0.5 s every angle is within 0.05 rad of the
+    reference's end state, the cart within 5 cm, the rates within 0.5 (see
+    :meth:`RealtimeResult.window_error`); the cart is never at an end stop.
     """
     return ApparatusCriteria()
 

@@ -306,9 +306,11 @@ class Disturbance:
 class ApparatusCriteria:
     """When an apparatus run counts as a swing-up.
 
-    The run must not hit a track end nor diverge, and over the last ``window`` seconds the true state
-    must stay within ``angle_tol`` (rad, wrapped) of the reference's end for every angle,
-    ``position_tol`` (m) for the cart position and ``rate_tol`` for every rate. The defaults
+    The run must not hit a track end nor diverge, must reach the reference's horizon ``T``, and over
+    its last ``window`` seconds the true state must stay within ``angle_tol`` (rad, wrapped) of the
+    reference's end state for every angle, ``position_tol`` (m) for the cart position and
+    ``rate_tol`` for every rate (so a run shorter than ``T + window`` passes only if the reference is
+    already at its end before ``T``). The defaults
     (0.05 rad, 5 cm, 0.5 per second) mean "upright and balancing"; quantisation keeps a real rig in a
     small limit cycle, so the exact-model tolerances of :class:`SuccessCriteria` do not apply.
     """
@@ -891,6 +893,16 @@ def sensor_step_function(plant: System, *, velocity: str, delay: int, estimator_
 
 
 # ----------------------------------------------------------------------------------------- results
+def end_window_error(x: np.ndarray, reference: np.ndarray, angle_mask: np.ndarray) -> np.ndarray:
+    """Per-state maximum of ``|x - reference|`` over the rows of ``x`` (angles wrapped; ``inf`` when
+    anything is not finite); ``reference`` is a row per sample or one state (the end state), with at
+    least the states of ``x`` (a controller's ``vsp`` after them is ignored)."""
+    n = x.shape[1]
+    ref = np.asarray(reference, dtype=float)
+    e = x - (ref[..., :n] if ref.ndim == 1 else ref[:, :n])
+    e[:, angle_mask] = wrap_angle(e[:, angle_mask])
+    return np.max(np.abs(e), axis=0) if np.all(np.isfinite(e)) else np.full(n, np.inf)
+
 
 
 @dataclass(frozen=True, eq=False)
@@ -922,6 +934,10 @@ class ApparatusResult:
     criteria : ApparatusCriteria
     wall_time : float
     info : dict
+    horizon : float, optional
+        The reference's horizon ``T``: a run that ends before it is not a swing-up.
+    x_end : ndarray (n_ctrl,), optional
+        The reference's end state (upright, at rest), which the run must reach.
     """
 
     t: np.ndarray
@@ -938,6 +954,8 @@ class ApparatusResult:
     criteria: ApparatusCriteria
     wall_time: float = 0.0
     info: dict[str, Any] = field(default_factory=dict)
+    horizon: float | None = None
+    x_end: np.ndarray | None = None
 
     @property
     def state_names(self) -> tuple[str, ...]:
@@ -982,17 +1000,21 @@ class ApparatusResult:
         return float(np.max(np.abs(self.x[:, pos])) / self.track) if pos and math.isfinite(self.track) else 0.0
 
     def window_error(self) -> np.ndarray:
-        """Per-state maximum of the absolute error over the last ``criteria.window`` seconds."""
+        """Per-state maximum of the absolute error from the reference's end state (:attr:`x_end`;
+        the reference at each sample when it is not known) over the last ``criteria.window`` seconds."""
         k0 = max(0, int(np.searchsorted(self.t, self.t[-1] - self.criteria.window - 1e-12)))
-        e = self.error[k0:]
-        return np.max(np.abs(e), axis=0) if np.all(np.isfinite(e)) else np.full(e.shape[1], np.inf)
+        return end_window_error(self.x[k0:], self.x_ref[k0:] if self.x_end is None else self.x_end, self.angle_mask)
+
+    @property
+    def reached_horizon(self) -> bool:
+        """Whether the run covers the reference's horizon (always, when it is not known)."""
+        return self.horizon is None or float(self.t[-1]) >= self.horizon - 1e-9
 
     @property
     def success(self) -> bool:
-        """Balancing at the end (:class:`ApparatusCriteria`) without hitting a stop or diverging."""
-        return bool(np.all(self.window_error() <= state_tolerances(self.states, self.criteria))) and not (
-            self.diverged or self.hit_stop
-        )
+        """Reaching the horizon and balancing at the reference's end state (:class:`ApparatusCriteria`)
+        without hitting a stop or diverging."""
+        return self.failure() is None
 
     def failure(self) -> str | None:
         """Why the run failed, in a line (``None`` for a success)."""
@@ -1000,6 +1022,8 @@ class ApparatusResult:
             return "the loop diverged"
         if self.hit_stop:
             return f"the cart hit a track end at t = {self.failed_at:.3f} s"
+        if not self.reached_horizon:
+            return f"not a swing-up: the run ended before the horizon (t_end = {float(self.t[-1]):g} s < T = {self.horizon:g} s)"
         we = self.window_error()
         tol = state_tolerances(self.states, self.criteria)
         out = [f"{k} {e:.3g} > {t:g}" for k, e, t in zip(self.state_names, we, tol) if not e <= t]
@@ -1195,6 +1219,10 @@ class Apparatus:
         self.n_steps = self.t.size - 1
         xr, ur, K = controller.sample(self.t)
         self.x_ref = xr
+        self.horizon = float(controller.horizon)
+        """The reference's horizon: a run must reach it to count as a swing-up."""
+        self.x_end = np.asarray(controller.x_ref[-1], dtype=float).copy()
+        """The reference's end state, which a swing-up must reach."""
         self._tables = [
             np.ascontiguousarray(xr[:-1]),
             np.ascontiguousarray(ur[:-1]),
@@ -1378,6 +1406,8 @@ class Apparatus:
             criteria=self.scenario.criteria,
             wall_time=wall,
             info=dict(info),
+            horizon=self.horizon,
+            x_end=self.x_end,
         )
 
     def run(

@@ -26,7 +26,7 @@ import numpy as np
 from .._util.checks import wrap_angle
 from .._util.limits import check_budget, format_count
 from ..errors import ConfigError
-from .apparatus import Apparatus, ApparatusResult, _layout
+from .apparatus import Apparatus, ApparatusResult, _layout, end_window_error
 from .ideal import bounded
 from .result import state_tolerances
 
@@ -244,7 +244,7 @@ def summarise(apparatus: Apparatus, spec: RunSpec, result: ApparatusResult, enve
     tol = state_tolerances(result.states, crit)
     bad = result.diverged or result.hit_stop
     score = float("inf") if bad or not np.all(np.isfinite(we)) else float(np.max(we / tol))
-    ok = (not bad) and bool(np.all(we <= tol))
+    ok = result.success
     ang = result.x[::envelope_every][:, result.angle_mask]
     return RunSummary(
         index=spec.index,
@@ -284,10 +284,10 @@ def _fast_summary(
     # rows of the full history [S0; states]: row r is states[r - 1]
     xw = x_end[k0 - 1 :] if k0 >= 1 else np.vstack([S0[sl["x"]], x_end])
     mask = plant.angle_mask
-    e = xw - app.x_ref[k0:, :n]
-    e[:, mask] = wrap_angle(e[:, mask])
-    finite = bool(np.all(np.isfinite(e)) and bounded(u) and bounded(x_end))
-    we = np.max(np.abs(e), axis=0) if finite else np.full(n, np.inf)
+    e_last = xw[-1] - app.x_ref[-1, :n]  # the tracking error at the end, as ApparatusResult.error[-1]
+    e_last[mask] = wrap_angle(e_last[mask])
+    finite = bool(np.all(np.isfinite(xw)) and bounded(u) and bounded(x_end))
+    we = end_window_error(xw, app.x_end, mask) if finite else np.full(n, np.inf)  # from the reference's end state
     failed = float(states[-1, sl["failed"]][0])
     hit = failed != 0
     tol = state_tolerances(plant.states, crit)
@@ -301,12 +301,12 @@ def _fast_summary(
     return RunSummary(
         index=spec.index,
         seed=spec.seed,
-        success=bool(not bad and np.all(we <= tol)),
+        success=bool(not bad and float(t[-1]) >= app.horizon - 1e-9 and np.all(we <= tol)),
         hit_stop=hit,
         failed_at=float(t[int(failed)]) if hit else float("nan"),
         diverged=not finite,
         track_use=track_use,
-        final_error=e[-1].copy(),
+        final_error=e_last,
         window_error=we,
         score=score,
         angles=ang32,
