@@ -55,6 +55,8 @@ def test_rig_arguments_are_checked(capsys, argv, message):
         (["--rig", "local", "--u-max", "0"], "u_max must be finite and > 0"),
         (["--rig", "local", "--max-speed", "nan"], "max_speed must be a finite number > 0"),
         (["--rig", "local", "--hold-limit", "-1"], "hold_limit must be a whole number >= 0"),
+        (["--rig", "local", "--hold-limit", "50"], "the hold limit of 50 periods (50 ms) is not below the rig's watchdog (50 ms)"),
+        (["--rig", "local", "--hold-limit", "1000000000"], "use a hold limit of at most 49 periods (--hold-limit)"),
         (["--rig", "local", "--reply-timeout", "nan"], "reply_timeout must be in (0, period"),
     ],
 )

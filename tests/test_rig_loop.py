@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import re
 
 import numpy as np
 import pytest
@@ -108,9 +109,9 @@ def test_a_stalled_controller_counts_the_skipped_periods_toward_the_hold_bound(p
     assert res.u[-1, 0] == 0.0 and stalled[0] + 0.03 <= res.t[-1] < stalled[0] + 0.031
 
 
-def test_the_rigs_watchdog_ends_the_run_it_outlives(paper):
-    """A stall longer than the rig's watchdog (80 ms > 50 ms) with a hold bound that would allow it:
-    the rig has stopped the drive, and the loop ends on its STATE with the reason."""
+def test_a_stall_longer_than_the_rigs_watchdog_meets_both_bounds(paper):
+    """A stall of 80 ms (> the 50 ms watchdog) with the longest hold bound the rig allows (49 ms):
+    the rig has stopped the drive on its own, and the loop stops on its bound when it wakes."""
     clock, net, srv = sim_pair(paper.system, apparatus=ApparatusModel())
     stalled: list[float] = []
 
@@ -123,29 +124,57 @@ def test_the_rigs_watchdog_ends_the_run_it_outlives(paper):
 
     ctrl = paper.controller()
     slow = Stalling(**{f.name: getattr(ctrl, f.name) for f in dataclasses.fields(ctrl) if f.init})
-    res = _run(paper, clock, net, controller=slow, t_end=0.6, options=LoopOptions(spin=0.0, hold_limit=200))
-    assert res.stopped_early and res.stop_reason == "safe stop: the rig stopped the drive (STOPPED, WATCHDOG)"
+    res = _run(paper, clock, net, controller=slow, t_end=0.6, options=LoopOptions(spin=0.0, hold_limit=49))
+    assert res.stopped_early and "hold limit 49" in res.stop_reason and "fell 80 periods behind" in res.stop_reason, res.stop_reason
     assert srv.stats.watchdog_stops == 1 and res.u[-1, 0] == 0.0
 
 
-def test_a_session_the_rig_ended_is_a_safe_stop(paper):
-    """A controller silent for longer than the rig's session timeout (1.2 s > 1 s) finds its session
-    gone: the rig answers ERROR NOT_READY, and the loop stops instead of holding."""
+@pytest.mark.parametrize("hold_limit", [50, 200, 10**9])
+def test_a_hold_bound_the_rigs_watchdog_would_not_end_is_refused_before_the_drive_moves(paper, hold_limit):
+    """Held commands are sent again and feed the rig's watchdog: a bound of 200 ms against a 50 ms
+    watchdog let the cart run blind for 200 ms (and 1e9 periods forever)."""
     clock, net, srv = sim_pair(paper.system, apparatus=ApparatusModel())
-    stalled: list[float] = []
+    with pytest.raises(ConfigError, match=rf"the hold limit of {hold_limit} periods \({re.escape(f'{hold_limit:g}')} ms\) is not below the rig's watchdog \(50 ms\).*at most 49 periods \(--hold-limit\)"):
+        _run(paper, clock, net, t_end=0.5, options=LoopOptions(spin=0.0, hold_limit=hold_limit))
+    net.run_until(clock.t + 0.01)
+    assert srv.stats.sessions == 1 and srv.peer is None  # the session ended at once with a STOP
+    assert not srv.plant.started  # no RESET: the drive never moved
 
-    class Stalling(TwoDofController):
-        def __call__(self, t, x):
-            if t > 0.2 and not stalled:
-                stalled.append(t)
-                clock.sleep(1.2)
-            return super().__call__(t, x)
 
-    ctrl = paper.controller()
-    slow = Stalling(**{f.name: getattr(ctrl, f.name) for f in dataclasses.fields(ctrl) if f.init})
-    res = _run(paper, clock, net, controller=slow, t_end=2.0, options=LoopOptions(spin=0.0, hold_limit=5000))
+def test_a_long_outage_ends_in_a_safe_stop_and_a_watchdog_stop(paper):
+    """The link goes silent both ways at 0.3 s: the loop holds 20 periods, then stops safely (its STOP
+    is lost too), and the rig, hearing no more commands, stops the drive 50 ms after the last one."""
+    clock, net, srv = sim_pair(paper.system, apparatus=ApparatusModel())
+    down = (100.0 + 0.3, 100.0 + 60.0)  # the simulated clock starts at 100 s
+    to_rig, to_client = net.sendto, net.rig_side.sendto
+
+    def lossy_to_rig(data, address):
+        return len(data) if down[0] <= clock.t < down[1] else to_rig(data, address)
+
+    def lossy_to_client(data, address):
+        return len(data) if down[0] <= net.now < down[1] else to_client(data, address)
+
+    net.sendto, net.rig_side.sendto = lossy_to_rig, lossy_to_client
+    res = _run(paper, clock, net, t_end=1.0)
+    assert res.stopped_early and res.stop_reason.startswith("safe stop: no fresh state for 21 periods (hold limit 20 = 20 ms)")
+    last_command = srv._session.last_command if srv.peer is not None else None
+    net.run_until(clock.t + 2.0)  # the rig alone, on its clock
+    assert srv.stats.watchdog_stops == 1 and srv.plant.status & P.Status.WATCHDOG and not srv.plant.running
+    assert srv.stats.sessions_expired == 1 and srv.peer is None  # the silent session ended too
+    assert last_command is not None and last_command < down[0] + 1e-3
+    assert srv.plant.u.tolist() == [0.0] and abs(srv.plant.x[3]) < 1e-6  # the cart braked to rest
+
+
+def test_a_session_the_rig_ended_is_a_safe_stop(paper):
+    """A rig that ended the session under the loop (here a STOP in the peer's name at 0.2 s, which it
+    always obeys) answers the next SAMPLE with ERROR NOT_READY, and the loop stops instead of holding."""
+    from rig_sim import CLIENT
+
+    clock, net, srv = sim_pair(paper.system, apparatus=ApparatusModel())
+    net.inject(clock.t + 0.2, P.stop(1, P.StopReason.USER), CLIENT)
+    res = _run(paper, clock, net, t_end=2.0)
     assert res.stop_reason == "safe stop: the rig answered the SAMPLE with ERROR NOT_READY"
-    assert srv.stats.sessions_expired == 1 and not srv.plant.running
+    assert 0.19 < res.t[-1] < 0.21 and not srv.plant.running and srv.peer is None
 
 
 class _Absurd:

@@ -140,7 +140,10 @@ def register(subparsers: Any) -> argparse.ArgumentParser:
     p.add_argument("--rig", required=True, metavar="ADDRESS", help="HOST:PORT of `swingup rig`, or 'local'")
     p.add_argument("--t-end", type=float, metavar="S", help="run length (default: the case's, or horizon + 2 s)")
     p.add_argument("--out", metavar="DIR", help="output folder (default out/<case>/realtime/)")
-    p.add_argument("--hold-limit", type=int, default=20, metavar="N", help="periods a command is held without a fresh state before a safe stop (default 20)")
+    p.add_argument(
+        "--hold-limit", type=int, default=20, metavar="N",
+        help="periods a command is held without a fresh state before a safe stop (default 20); N periods must stay below the rig's watchdog (50 ms for `swingup rig`)",
+    )
     p.add_argument("--reply-timeout", type=float, default=0.6, metavar="MS", help="how long a STATE may take after the grid time (ms, default 0.6)")
     p.add_argument("--rt-priority", type=int, default=0, metavar="P", help="run the loop (and a local rig) under SCHED_FIFO priority P (Linux, privileged)")
     p.add_argument("--ideal", action="store_true", help="with --rig local: ideal drive and exact sensors (the design model)")
@@ -187,8 +190,10 @@ def realtime(args: argparse.Namespace) -> int:
     """Run the ``realtime`` subcommand; returns the exit status."""
     from .._util.checks import positive_finite
     from .._util.outputs import RunFolder
-    from ..rig import LoopOptions, Safety, parse_address
+    from ..errors import ConfigError
+    from ..rig import ApparatusModel, LoopOptions, Safety, parse_address
     from ..rig import protocol as P
+    from ..rig.client import hold_problem
 
     # every argument is checked before the design is resolved (which may take seconds)
     if args.t_end is not None:
@@ -199,6 +204,10 @@ def realtime(args: argparse.Namespace) -> int:
         address = (P.resolve_host(host), port)
     key = P.read_key_file(args.key_file) if args.key_file else None
     options = LoopOptions(hold_limit=args.hold_limit, reply_timeout=args.reply_timeout * 1e-3, rt_priority=args.rt_priority)
+    if address is None:  # the local rig's watchdog is known now; a remote rig's comes with its WELCOME
+        problem = hold_problem(options, int(round(ApparatusModel().watchdog * 1e6)))
+        if problem:
+            raise ConfigError(problem)
     u_max = None if args.u_max in (None, NO_BOUND) else args.u_max
     safety = Safety(u_max=u_max, du_max=args.du_max, track=args.track, max_speed=args.max_speed, max_rate=args.max_rate)
 

@@ -61,6 +61,7 @@ __all__ = [
     "parse_address",
     "rig_criteria",
     "check_run_length",
+    "hold_problem",
     "MAX_TICKS",
 ]
 
@@ -151,7 +152,8 @@ class LoopOptions:
         How long after ``t_k`` a STATE may arrive and still be used (s); must be < ``period``.
     hold_limit : int
         Consecutive periods the last command is held without a fresh state; one more miss stops the
-        run (20 periods = 20 ms at 1 kHz).
+        run (20 periods = 20 ms at 1 kHz). The hold time ``hold_limit * period`` must stay below the
+        rig's watchdog, which its WELCOME reports (:func:`hold_problem`; checked at the handshake).
     spin : float
         The last part of each wait is a busy wait (s), for a sharp wake-up.
     handshake_timeout : float
@@ -378,6 +380,26 @@ class CommandGuard:
                 f"no fresh state for {self.hold} periods (hold limit {lim} = {lim * self.period * 1e3:g} ms)", P.StopReason.LINK_LOST
             )
         return Step(self.u_last)
+
+
+def hold_problem(options: LoopOptions, watchdog_us: int) -> str:
+    """Why the loop's hold bound does not fit a rig whose WELCOME reports ``watchdog_us`` (``""``: it fits).
+
+    Held commands are sent again, so they feed the rig's watchdog: the loop's own bound,
+    ``hold_limit`` periods without a fresh state, must end a blind hold before the rig's watchdog
+    would have (``hold_limit * period < watchdog``), and a rig must have a watchdog.
+    """
+    o = options
+    hold_ms, wd_ms = o.hold_limit * o.period * 1e3, watchdog_us * 1e-3
+    if watchdog_us <= 0:
+        return "the rig reports no watchdog (0 ms in its WELCOME); a rig must stop its drive by itself when commands stop (docs/protocol.md)"
+    if hold_ms >= wd_ms:
+        most = max(0, math.ceil(wd_ms / (o.period * 1e3)) - 1)
+        return (
+            f"the hold limit of {o.hold_limit} periods ({hold_ms:g} ms) is not below the rig's watchdog ({wd_ms:g} ms): held commands "
+            f"are sent again and keep the drive going past it; use a hold limit of at most {most} periods (--hold-limit)"
+        )
+    return ""
 
 
 def _quantiles(v: np.ndarray) -> dict[str, float]:
@@ -851,6 +873,10 @@ class RealtimeClient:
             raise RigLinkError(f"the rig serves {body.n_states} states / {body.n_inputs} inputs, the controller has {n_states} / {n_inputs}")
         self._nonce = msg.nonce
         self.watchdog_us = body.time_us
+        problem = hold_problem(self.options, body.time_us)
+        if problem:  # before RESET: the drive has not moved; the session ends at once
+            self.stop(P.StopReason.USER, wait=0.01)
+            raise ConfigError(problem)
         return body
 
     def _session_nonce(self) -> int:
