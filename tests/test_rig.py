@@ -203,6 +203,26 @@ def test_key_file_checks(tmp_path):
         P.read_key_file(tmp_path / "missing.key")
 
 
+def test_a_key_file_that_is_a_link_not_a_file_or_not_ours_is_refused(tmp_path, monkeypatch):
+    good = tmp_path / "rig.key"
+    good.write_text("a" * 64 + "\n")
+    good.chmod(0o600)
+    link = tmp_path / "link.key"
+    link.symlink_to(good)
+    with pytest.raises(ConfigError, match=rf"^the key file {link} is a symbolic link \(to {good}\); give the key file itself$"):
+        P.read_key_file(link)
+    fifo = tmp_path / "fifo.key"
+    os.mkfifo(fifo, 0o600)
+    with pytest.raises(ConfigError, match=rf"^the key file {fifo} is not a regular file"):  # and it does not block
+        P.read_key_file(fifo)
+    with pytest.raises(ConfigError, match=rf"^the key file {tmp_path} is not a regular file"):
+        P.read_key_file(tmp_path)
+    uid = os.stat(good).st_uid
+    monkeypatch.setattr(os, "getuid", lambda: uid + 1)
+    with pytest.raises(ConfigError, match=rf"^the key file {good} belongs to another user \(uid {uid}\)"):
+        P.read_key_file(good)
+
+
 # ------------------------------------------------------------------------------------- server on a socket
 def _udp() -> socket.socket:
     s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)

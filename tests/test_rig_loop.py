@@ -233,11 +233,28 @@ def test_a_keyed_link_runs_and_a_wrong_or_missing_key_is_told(paper):
     assert srv.stats.unauthenticated == 0 and srv.stats.commands == res.counters["ticks"]
     for key in (None, b"another key of 32 bytes........."):
         clock, net, srv = sim_pair(paper.system, apparatus=ApparatusModel(), key=KEY)
-        with pytest.raises(RigLinkError, match="refused the WELCOME request: AUTH .*same --key-file"):
+        with pytest.raises(RigLinkError, match="refused the HELLO: AUTH .*same --key-file"):
             _run(paper, clock, net, t_end=0.2, key=key)
     clock, net, srv = sim_pair(paper.system, apparatus=ApparatusModel())  # a rig without a key
     with pytest.raises(RigLinkError, match="AUTH"):
         _run(paper, clock, net, t_end=0.2, key=KEY)
+
+
+def test_a_keyed_handshake_is_fresh_both_ways(paper, monkeypatch):
+    """The controller's HELLO carries a fresh nonce and its wall clock; a rig whose clock is 100 s
+    off says STALE (told as a clock problem), and a WELCOME that does not echo the nonce is refused."""
+    import time
+
+    clock, net, srv = sim_pair(paper.system, apparatus=ApparatusModel(), key=KEY, wall_clock=lambda: time.time() + 100.0)
+    with pytest.raises(RigLinkError, match=r"refused the HELLO: STALE \(the clocks of the two machines differ by more than 30 s"):
+        _run(paper, clock, net, t_end=0.2, key=KEY)
+    assert srv.stats.refused == 1 and srv.peer is None
+    clock, net, srv = sim_pair(paper.system, apparatus=ApparatusModel(), key=KEY)
+    real = P.welcome
+    monkeypatch.setattr(P, "welcome", lambda *a, **k: real(*a, **{**k, "client_nonce": 12345}))
+    with pytest.raises(RigLinkError, match="does not echo this controller's HELLO"):
+        _run(paper, clock, net, t_end=0.2, key=KEY)
+    assert not srv.plant.started
 
 
 def test_a_busy_rig_is_waited_out_then_told(paper):

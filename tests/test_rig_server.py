@@ -358,6 +358,76 @@ def test_an_unkeyed_rig_refuses_a_keyed_hello(system):
     assert P.decode_message(P.decode(cap.sent[-1][0])) == P.ErrorCode.AUTH and srv.peer is None
 
 
+class WallClock:
+    """The rig's wall clock (seconds since 1970), moved by the test."""
+
+    def __init__(self, t: float = 1.7e9) -> None:
+        self.t = t
+
+    def __call__(self) -> float:
+        return self.t
+
+
+def keyed_hello(seq, clock, **kw):
+    return P.hello(seq, 4, 1, 1000, key=KEY, wall=int(clock.t * 1e6), **kw)
+
+
+def test_a_replayed_hello_opens_no_session(system):
+    """On a keyed link an eavesdropper replayed a captured HELLO from its own port: the rig opened a
+    session for it (and the controller got BUSY). A HELLO is now fresh or dropped."""
+    wall = WallClock()
+    srv, cap = server(system, key=KEY, apparatus=ApparatusModel.ideal(), wall_clock=wall)
+    captured = keyed_hello(1, wall)
+    srv.handle(captured, PEER, 0.0)
+    welcome = cap.last(KEY)
+    assert welcome.type == P.MsgType.WELCOME and P.decode_message(welcome).client_nonce == P.decode_message(P.decode(captured, KEY)).client_nonce
+    srv.handle(P.stop(2, nonce=welcome.nonce, key=KEY), PEER, 0.01)
+    assert srv.peer is None
+    sent = len(cap.sent)
+    wall.t += 5.0
+    for t, addr in ((0.02, OTHER), (0.03, PEER), (0.04, OTHER)):  # from the attacker's port, and in the peer's name
+        srv.handle(captured, addr, t)
+    assert srv.peer is None and len(cap.sent) == sent  # no session, not even an answer
+    assert srv.stats.replayed == 3 and srv.stats.sessions == 1 and "replays the client nonce" in srv.stats.last_error
+    srv.handle(keyed_hello(3, wall), PEER, 0.05)  # the controller's next HELLO is fresh: a new session
+    assert cap.last(KEY).type == P.MsgType.WELCOME and srv.peer == PEER and srv.stats.sessions == 2
+
+
+def test_a_hello_of_another_time_or_without_freshness_gets_error_stale(system):
+    wall = WallClock()
+    srv, cap = server(system, key=KEY, apparatus=ApparatusModel.ideal(), wall_clock=wall)
+    for seq, skew in ((1, P.HELLO_WINDOW + 1.0), (2, -P.HELLO_WINDOW - 1.0)):
+        srv.handle(P.hello(seq, 4, 1, 1000, key=KEY, wall=int((wall.t + skew) * 1e6)), PEER, 0.0)
+        err = cap.last(KEY)
+        assert err.type == P.MsgType.ERROR and P.decode_message(err) == P.ErrorCode.STALE and err.ack == seq
+    assert "from the rig's clock (window 30 s)" in srv.stats.last_error
+    stale_free = P.encode(P.MsgType.HELLO, 3, struct.pack("<HHI", 4, 1, 1000), key=KEY)  # signed, but no nonce and time
+    srv.handle(stale_free, PEER, 0.0)
+    assert P.decode_message(cap.last(KEY)) == P.ErrorCode.STALE and srv.peer is None and srv.stats.refused == 3
+    srv.handle(P.hello(4, 4, 1, 1000, key=KEY, wall=int((wall.t + P.HELLO_WINDOW - 1.0) * 1e6)), PEER, 0.0)  # within the window
+    assert cap.last(KEY).type == P.MsgType.WELCOME
+
+
+def test_the_remembered_hellos_are_bounded_in_time_and_number(system, monkeypatch):
+    import swingup.rig.server as server_module
+
+    wall = WallClock()
+    srv, cap = server(system, key=KEY, apparatus=ApparatusModel.ideal(), wall_clock=wall)
+    first = keyed_hello(1, wall)
+    srv.handle(first, PEER, 0.0)
+    srv.handle(P.stop(2, nonce=cap.last(KEY).nonce, key=KEY), PEER, 0.0)
+    wall.t += 2 * P.HELLO_WINDOW + 1.0  # forgotten now: its time, far outside the window, refuses it instead
+    srv.handle(first, OTHER, 0.1)
+    assert P.decode_message(cap.last(KEY, to=OTHER)) == P.ErrorCode.STALE and srv.peer is None
+    assert len(srv._hellos) == 0
+    monkeypatch.setattr(server_module, "MAX_HELLO_NONCES", 3)
+    for seq in range(3, 6):  # three fresh HELLOs of a busy key holder: remembered (the later ones get BUSY)
+        srv.handle(keyed_hello(seq, wall), PEER if seq == 3 else OTHER, 0.2)
+    assert len(srv._hellos) == 3
+    srv.handle(keyed_hello(6, wall), OTHER, 0.2)
+    assert srv.stats.last_error == "3 HELLOs in the last 60 s; refusing more" and len(srv._hellos) == 3
+
+
 def test_a_short_key_is_refused(system):
     with pytest.raises(ConfigError, match="at least 16"):
         server(system, key=b"short")

@@ -31,6 +31,7 @@ import dataclasses
 import gc
 import math
 import os
+import secrets
 import socket
 import time
 from contextlib import contextmanager
@@ -849,10 +850,12 @@ class RealtimeClient:
                 code = P.error_name(body)
                 hint = {
                     "AUTH": " (the link's keys differ, or only one side has a key: give both the same --key-file)",
+                    "STALE": f" (the clocks of the two machines differ by more than {P.HELLO_WINDOW:g} s: synchronise them, e.g. with NTP)",
                     "VERSION": f" (the rig speaks another protocol version than {P.VERSION})",
                     "NOT_READY": " (the rig has no session with this controller: its session ended)",
                 }.get(code, "")
-                raise RigLinkError(f"the rig at {self.address[0]}:{self.address[1]} refused the {want.name} request: {code}{hint}")
+                asked = {P.MsgType.WELCOME: "HELLO", P.MsgType.STATE: "RESET"}.get(want, want.name)  # what was sent
+                raise RigLinkError(f"the rig at {self.address[0]}:{self.address[1]} refused the {asked}: {code}{hint}")
             return msg, body
         where = f"{self.address[0]}:{self.address[1]}"
         if busy:
@@ -865,10 +868,19 @@ class RealtimeClient:
     def connect(self, n_states: int, n_inputs: int) -> P.Hello:
         """HELLO / WELCOME: check the rig serves a plant of these dimensions and open the session."""
         period_us = int(round(self.options.period * 1e6))
-        msg, raw = self._request(
-            lambda s: P.hello(s, n_states, n_inputs, period_us, time_us=self._us(), key=self._key), P.MsgType.WELCOME
-        )
+        sent: dict[int, int] = {}  # seq -> client nonce of each HELLO (keyed link: a fresh one each time)
+
+        def make(seq: int) -> bytes:
+            sent[seq] = secrets.randbits(64) or 1
+            return P.hello(seq, n_states, n_inputs, period_us, time_us=self._us(), key=self._key, client_nonce=sent[seq])
+
+        msg, raw = self._request(make, P.MsgType.WELCOME)
         body: P.Hello = P.expect(raw, P.Hello)
+        if self._key is not None and body.client_nonce != sent.get(msg.ack):
+            raise RigLinkError(
+                f"the WELCOME from {self.address[0]}:{self.address[1]} does not echo this controller's HELLO "
+                "(a replayed WELCOME, or a rig of an older protocol revision); not starting a session"
+            )
         if (body.n_states, body.n_inputs) != (n_states, n_inputs):
             raise RigLinkError(f"the rig serves {body.n_states} states / {body.n_inputs} inputs, the controller has {n_states} / {n_inputs}")
         self._nonce = msg.nonce

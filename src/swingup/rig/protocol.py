@@ -24,9 +24,12 @@ offset  size  type      field
 
 Payloads (``f8`` = float64, ``u2`` = uint16, ``u4`` = uint32):
 
-* ``HELLO`` (controller -> rig): ``u2 n_states, u2 n_inputs, u4 period_us``.
+* ``HELLO`` (controller -> rig): ``u2 n_states, u2 n_inputs, u4 period_us``; on a keyed link
+  followed by ``u8 client_nonce, u8 wall_us`` (a fresh random number and the sender's wall clock,
+  microseconds since 1970, both covered by the MAC: the rig drops a HELLO it has seen before).
 * ``WELCOME`` (rig -> controller, answers HELLO): ``u2 n_states, u2 n_inputs, u4 watchdog_us``; its
-  header carries the new session's nonce.
+  header carries the new session's nonce; on a keyed link followed by ``u8 client_nonce`` (the
+  HELLO's, echoed) and ``u8 wall_us`` (the rig's wall clock).
 * ``RESET`` (controller -> rig): ``f8[n_states]`` initial state; the rig answers with a STATE.
 * ``SAMPLE`` (controller -> rig): empty; the rig answers with a STATE sampled on receipt.
 * ``STATE`` (rig -> controller): ``u2 status, u2 n, u2 m, u2 0, f8[n] x, f8[m] u_applied``.
@@ -49,9 +52,11 @@ import hashlib
 import hmac
 import ipaddress
 import os
+import secrets
 import socket
 import stat
 import struct
+import time
 import zlib
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -69,6 +74,7 @@ __all__ = [
     "MAC_SIZE",
     "MAX_DATAGRAM",
     "MIN_KEY_BYTES",
+    "HELLO_WINDOW",
     "MsgType",
     "Status",
     "StopReason",
@@ -97,6 +103,7 @@ __all__ = [
     "resolve_host",
     "is_loopback",
     "check_bind_host",
+    "wall_us",
 ]
 
 MAGIC = b"SWRG"
@@ -116,6 +123,10 @@ MAC_SIZE = 32
 
 MIN_KEY_BYTES = 16
 """Shortest shared key accepted (bytes)."""
+
+HELLO_WINDOW = 30.0
+"""Seconds a keyed HELLO's wall-clock time may differ from the rig's (the two clocks, e.g. NTP);
+the rig remembers the HELLOs it saw for twice as long, so a replayed one is always dropped."""
 
 _MAX_KEY_BYTES = 4096
 _CRC = struct.Struct("<I")
@@ -197,6 +208,9 @@ class ErrorCode(enum.IntEnum):
     """Another controller's session is live; the rig is free again after its STOP or its silence."""
     AUTH = 5
     """The HELLO does not authenticate: the link's keys differ, or only one side has a key."""
+    STALE = 6
+    """A keyed HELLO without freshness, or whose wall-clock time is more than :data:`HELLO_WINDOW`
+    from the rig's: the two machines' clocks differ."""
 
 
 def error_name(code: int) -> str:
@@ -235,11 +249,20 @@ class Message:
 
 @dataclass(frozen=True)
 class Hello:
-    """Payload of HELLO and WELCOME: dimensions and the period (HELLO) or watchdog (WELCOME) in us."""
+    """Payload of HELLO and WELCOME: dimensions and the period (HELLO) or watchdog (WELCOME) in us;
+    on a keyed link also the controller's fresh ``client_nonce`` (echoed in WELCOME) and the sender's
+    wall clock ``wall_us`` (0 for both on an unkeyed link)."""
 
     n_states: int
     n_inputs: int
     time_us: int
+    client_nonce: int = 0
+    wall_us: int = 0
+
+    @property
+    def fresh(self) -> bool:
+        """Whether it carries the freshness of a keyed link."""
+        return self.client_nonce != 0
 
 
 @dataclass(frozen=True, eq=False)
@@ -372,6 +395,7 @@ def version_reply(data: bytes) -> bytes | None:
 
 # ---------------------------------------------------------------------------------------- payloads
 _HELLO = struct.Struct("<HHI")
+_FRESH = struct.Struct("<QQ")  # client_nonce, wall_us: the freshness of a keyed HELLO (and its WELCOME)
 _STATE_HEAD = struct.Struct("<HHHH")
 _VEC_HEAD = struct.Struct("<HH")
 
@@ -390,16 +414,51 @@ def _vector(buf: bytes, count: int, what: str) -> np.ndarray:
     return v
 
 
-def hello(seq: int, n_states: int, n_inputs: int, period_us: int, *, time_us: int = 0, key: bytes | None = None) -> bytes:
-    """A HELLO datagram (nonce 0: the session does not exist yet)."""
-    return encode(MsgType.HELLO, seq, _HELLO.pack(n_states, n_inputs, period_us), time_us=time_us, key=key)
+def wall_us() -> int:
+    """This machine's wall clock in microseconds since 1970 (the freshness of a keyed HELLO)."""
+    return int(time.time() * 1e6)
+
+
+def hello(
+    seq: int,
+    n_states: int,
+    n_inputs: int,
+    period_us: int,
+    *,
+    time_us: int = 0,
+    key: bytes | None = None,
+    client_nonce: int | None = None,
+    wall: int | None = None,
+) -> bytes:
+    """A HELLO datagram (header nonce 0: the session does not exist yet). With ``key`` it carries a
+    ``client_nonce`` (default: a fresh random one) and the wall clock ``wall`` (default: now,
+    :func:`wall_us`), covered by the MAC."""
+    payload = _HELLO.pack(n_states, n_inputs, period_us)
+    if key is not None:
+        cn = (secrets.randbits(64) or 1) if client_nonce is None else client_nonce
+        payload += _FRESH.pack(cn & _U64, (wall_us() if wall is None else wall) & _U64)
+    return encode(MsgType.HELLO, seq, payload, time_us=time_us, key=key)
 
 
 def welcome(
-    seq: int, ack: int, n_states: int, n_inputs: int, watchdog_us: int, *, nonce: int, time_us: int = 0, key: bytes | None = None
+    seq: int,
+    ack: int,
+    n_states: int,
+    n_inputs: int,
+    watchdog_us: int,
+    *,
+    nonce: int,
+    time_us: int = 0,
+    key: bytes | None = None,
+    client_nonce: int = 0,
+    wall: int = 0,
 ) -> bytes:
-    """A WELCOME datagram answering the HELLO ``ack``, carrying the session's ``nonce``."""
-    return encode(MsgType.WELCOME, seq, _HELLO.pack(n_states, n_inputs, watchdog_us), ack=ack, time_us=time_us, nonce=nonce, key=key)
+    """A WELCOME datagram answering the HELLO ``ack``, carrying the session's ``nonce`` (with ``key``:
+    the HELLO's ``client_nonce`` echoed and the rig's wall clock ``wall``)."""
+    payload = _HELLO.pack(n_states, n_inputs, watchdog_us)
+    if key is not None:
+        payload += _FRESH.pack(client_nonce & _U64, wall & _U64)
+    return encode(MsgType.WELCOME, seq, payload, ack=ack, time_us=time_us, nonce=nonce, key=key)
 
 
 def reset(seq: int, x0: object, *, nonce: int = 0, time_us: int = 0, key: bytes | None = None) -> bytes:
@@ -469,9 +528,14 @@ def decode_message(msg: Message) -> Hello | StateMsg | np.ndarray | int | None:
     p = msg.payload
     t = msg.type
     if t in (MsgType.HELLO, MsgType.WELCOME):
-        if len(p) != _HELLO.size:
-            raise ProtocolError(f"{t.name}: payload of {len(p)} bytes, {_HELLO.size} expected")
-        return Hello(*_HELLO.unpack(p))
+        if len(p) == _HELLO.size:
+            return Hello(*_HELLO.unpack(p))
+        if len(p) == _HELLO.size + _FRESH.size:
+            hello_fields = Hello(*_HELLO.unpack_from(p), *_FRESH.unpack_from(p, _HELLO.size))
+            if not hello_fields.fresh:
+                raise ProtocolError(f"{t.name}: a client_nonce of 0")
+            return hello_fields
+        raise ProtocolError(f"{t.name}: payload of {len(p)} bytes, {_HELLO.size} or {_HELLO.size + _FRESH.size} expected")
     if t == MsgType.SAMPLE:
         if p:
             raise ProtocolError(f"SAMPLE: payload of {len(p)} bytes, 0 expected")
@@ -504,22 +568,38 @@ def decode_message(msg: Message) -> Hello | StateMsg | np.ndarray | int | None:
 def read_key_file(path: str | os.PathLike[str]) -> bytes:
     """The shared key of an authenticated link: the bytes of ``path`` without surrounding whitespace.
 
-    The file must be readable by its owner only (mode 0600 or stricter, on POSIX) and hold at least
+    The file must be a regular file (not a symbolic link, a FIFO or a device) owned by the user
+    running the tool, readable by its owner only (mode 0600 or stricter, on POSIX) and hold at least
     :data:`MIN_KEY_BYTES` bytes (e.g. ``python -c "import secrets; print(secrets.token_hex(32))"``,
     64 hex digits).
 
     Raises
     ------
     ConfigError
-        If the file is missing, open to other users, too short or too long.
+        If the file is missing, a link or not a regular file, another user's, open to other users,
+        too short or too long.
     """
     p = Path(path)
+    flags = os.O_RDONLY | getattr(os, "O_NOFOLLOW", 0) | getattr(os, "O_NONBLOCK", 0) | getattr(os, "O_CLOEXEC", 0)
     try:
-        with open(p, "rb") as fh:
-            mode = os.fstat(fh.fileno()).st_mode
+        if p.is_symlink():
+            raise ConfigError(f"the key file {p} is a symbolic link (to {os.readlink(p)}); give the key file itself")
+        fd = os.open(p, flags)
+    except OSError as exc:
+        raise ConfigError(f"cannot read the key file {p}: {exc.strerror or exc}") from None
+    try:
+        st = os.fstat(fd)
+        if not stat.S_ISREG(st.st_mode):
+            raise ConfigError(f"the key file {p} is not a regular file (a FIFO, a device or a folder); give a file holding the key")
+        if hasattr(os, "getuid") and st.st_uid != os.getuid():
+            raise ConfigError(f"the key file {p} belongs to another user (uid {st.st_uid}); use a key file of your own (mode 0600)")
+        mode = st.st_mode
+        with os.fdopen(os.dup(fd), "rb") as fh:
             raw = fh.read(_MAX_KEY_BYTES + 1)
     except OSError as exc:
         raise ConfigError(f"cannot read the key file {p}: {exc.strerror or exc}") from None
+    finally:
+        os.close(fd)
     if os.name == "posix" and mode & (stat.S_IRWXG | stat.S_IRWXO):
         raise ConfigError(f"the key file {p} is accessible to other users (mode {stat.S_IMODE(mode):04o}); run `chmod 600 {p}`")
     if len(raw) > _MAX_KEY_BYTES:

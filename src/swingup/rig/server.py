@@ -30,7 +30,10 @@ under the command held since the last COMMAND (zero-order hold), with classical 
   ``u_limit`` counts as no command, and no other traffic delays the stop.
 * **session**: the first HELLO binds the rig to its sender (a random nonce in WELCOME that every
   later datagram of the session carries, strictly increasing sequence numbers) until STOP or
-  ``session_timeout`` seconds of silence; see ``docs/protocol.md``.
+  ``session_timeout`` seconds of silence; see ``docs/protocol.md``. On a keyed link a HELLO must be
+  fresh: its ``client_nonce`` not seen in the last ``2 * HELLO_WINDOW`` seconds (at most
+  :data:`MAX_HELLO_NONCES` remembered) and its wall-clock time within ``HELLO_WINDOW`` of the rig's;
+  a replayed HELLO is dropped (``replayed``), one of another time answered ``ERROR STALE``.
 
 The server never raises on a bad datagram: it counts it in :class:`RigStats` and drops it.
 """
@@ -59,12 +62,26 @@ from ..models.system import System
 from ..simulation.apparatus import Drive, Sensors, _drive_rhs
 from . import protocol as P
 
-__all__ = ["ApparatusModel", "FaultPlan", "RigStats", "RigPlant", "RigServer", "Transport", "SERVICE_WINDOW", "check_session_timeout"]
+__all__ = [
+    "ApparatusModel",
+    "FaultPlan",
+    "RigStats",
+    "RigPlant",
+    "RigServer",
+    "Transport",
+    "SERVICE_WINDOW",
+    "MAX_HELLO_NONCES",
+    "check_session_timeout",
+]
 
 logger = logging.getLogger(__name__)
 
 SERVICE_WINDOW = 10_000
 """SAMPLE service times kept for the percentiles of :meth:`RigStats.as_dict` (the most recent ones)."""
+
+MAX_HELLO_NONCES = 4096
+"""Keyed HELLOs a rig remembers (each for ``2 * HELLO_WINDOW`` seconds); with that many live, a new
+HELLO is refused rather than one forgotten early (only holders of the key can send them)."""
 
 
 @dataclass(frozen=True)
@@ -460,6 +477,9 @@ class RigServer:
     session_timeout : float
         A session ends after this many seconds without an accepted datagram from its peer (> the
         watchdog).
+    wall_clock : callable
+        The wall clock in seconds since 1970 (:func:`time.time`), against which a keyed HELLO's time
+        is checked.
     transport : object, optional
         Send replies through this object's ``sendto`` instead of binding a UDP socket (no ``host`` or
         ``port`` then): the server driven by :meth:`handle` and :meth:`tick` alone, e.g. in
@@ -488,6 +508,7 @@ class RigServer:
         key: bytes | None = None,
         session_timeout: float = 1.0,
         transport: Transport | None = None,
+        wall_clock: Callable[[], float] = time.time,
     ) -> None:
         self.system = system
         self.plant = RigPlant(system, apparatus, params)
@@ -501,6 +522,8 @@ class RigServer:
             raise ConfigError(f"the shared key has {len(key)} bytes, at least {P.MIN_KEY_BYTES} are needed")
         self._key = key
         self._clock = clock
+        self._wall = wall_clock
+        self._hellos: dict[int, float] = {}  # client nonce of a keyed HELLO -> wall time it is forgotten
         if transport is None:
             transport = self._bind(host, P.check_port(port, allow_any=True), key)
         self._sock: Any = transport
@@ -747,8 +770,39 @@ class RigServer:
         else:  # COMMAND
             self._command(msg, now)
 
+    def _fresh(self, h: P.Hello, msg: P.Message, addr: tuple[str, int], now: float) -> bool:
+        """On a keyed link: whether a HELLO is fresh (remembered from now on); a replay is dropped, a
+        HELLO without freshness or of another time answered ERROR STALE."""
+        st = self.stats
+        wall = self._wall()
+        if not h.fresh:
+            st.refused += 1
+            st.last_error = "keyed HELLO without a client nonce and wall-clock time"
+            self._error(msg.seq, P.ErrorCode.STALE, addr, now)
+            return False
+        for nonce in [n for n, until in self._hellos.items() if until <= wall]:
+            del self._hellos[nonce]
+        if h.client_nonce in self._hellos:
+            st.replayed += 1
+            st.last_error = f"HELLO from {addr[0]}:{addr[1]} replays the client nonce of an earlier one"
+            return False
+        skew = h.wall_us * 1e-6 - wall
+        if abs(skew) > P.HELLO_WINDOW:
+            st.refused += 1
+            st.last_error = f"HELLO from {addr[0]}:{addr[1]} dated {skew:+.1f} s from the rig's clock (window {P.HELLO_WINDOW:g} s)"
+            self._error(msg.seq, P.ErrorCode.STALE, addr, now)
+            return False
+        if len(self._hellos) >= MAX_HELLO_NONCES:
+            st.refused += 1
+            st.last_error = f"{MAX_HELLO_NONCES} HELLOs in the last {2 * P.HELLO_WINDOW:g} s; refusing more"
+            return False
+        self._hellos[h.client_nonce] = wall + 2.0 * P.HELLO_WINDOW
+        return True
+
     def _hello(self, msg: P.Message, addr: tuple[str, int], now: float) -> None:
         h = P.expect(P.decode_message(msg), P.Hello)
+        if self._key is not None and not self._fresh(h, msg, addr, now):
+            return
         s = self._session
         plant = self.plant
         if s.peer is not None and addr != s.peer:
@@ -771,7 +825,11 @@ class RigServer:
             plant.stop()
             self.stats.sessions += 1
         wd = int(self.apparatus.watchdog * 1e6)
-        self._send(P.welcome(self._next_seq(), msg.seq, plant.n, plant.m, wd, nonce=s.nonce, time_us=self._us(now), key=self._key), addr)
+        welcome = P.welcome(
+            self._next_seq(), msg.seq, plant.n, plant.m, wd, nonce=s.nonce, time_us=self._us(now), key=self._key,
+            client_nonce=h.client_nonce, wall=int(self._wall() * 1e6),
+        )
+        self._send(welcome, addr)
 
     def _command(self, msg: P.Message, now: float) -> None:
         plant = self.plant
