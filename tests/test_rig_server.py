@@ -106,6 +106,66 @@ def test_the_watchdog_stops_the_drive_at_its_deadline_in_plant_time(system):
     assert srv.plant.x[2] == pytest.approx(0.5 * 2.0 * 0.05**2 + 0.1**2 / (2 * 10.0), rel=0.05)
 
 
+class CountingLoop:
+    """Wraps a plant's compiled loop: counts the steps integrated and the rows recorded."""
+
+    def __init__(self, loop) -> None:
+        self.loop, self.steps, self.recorded = loop, 0, 0
+
+    def __call__(self, state, inputs, n_steps, *, record=True):
+        self.steps += n_steps
+        self.recorded += n_steps if record else 0
+        return self.loop(state, inputs, n_steps, record=record)
+
+
+def test_a_sample_after_a_day_idle_integrates_a_bounded_gap(system):
+    """After a stop the rig integrated the whole idle gap one step at a time in Python (a day: 3.5e8
+    steps, minutes, and a row of memory per step): now the braking and the free swing run for
+    settle_time (10 s) in one compiled call, then the plant is held at rest."""
+    import tracemalloc
+
+    srv, cap = server(system, apparatus=ApparatusModel())
+    nonce = session(srv, cap)
+    srv.handle(P.command(3, [8.0], nonce=nonce), PEER, 0.0)
+    srv.handle(P.stop(4, nonce=nonce), PEER, 0.1)  # the cart moving at about 0.8 m/s
+    counting = CountingLoop(srv.plant._loop)
+    srv.plant._loop = counting
+    tracemalloc.start()
+    srv.handle(P.stop(5, nonce=nonce), PEER, 86400.0)  # the peer repeats its STOP a day later
+    peak = tracemalloc.get_traced_memory()[1]
+    tracemalloc.stop()
+    st = state_of(cap)
+    assert st.status & P.Status.STOPPED and np.all(np.isfinite(st.x))
+    settle = srv.apparatus.settle_time / srv.apparatus.max_step
+    assert counting.steps <= settle + 1 and counting.recorded <= 20 and peak < 2 * 1024**2, (counting.steps, counting.recorded, peak)
+    plant = srv.plant
+    assert plant.held and plant.t == 86400.0 and plant.x[3] == 0.0 and plant.x[1] == 0.0  # at rest where it is
+    assert st.x[1] == 0.0 and st.x[3] == 0.0  # the encoders' rates: nothing moves
+    x_held = plant.x
+    srv.handle(P.hello(6, 4, 1, 1000), PEER, 2 * 86400.0)  # a new session, a SAMPLE before RESET
+    w = cap.last()
+    before = counting.steps
+    srv.handle(P.sample(7, nonce=w.nonce), PEER, 2 * 86400.0 + 1e-3)
+    assert counting.steps == before and np.array_equal(plant.x, x_held)  # held: no integration at all
+    srv.handle(P.reset(8, X0, nonce=w.nonce), PEER, 2 * 86400.0 + 2e-3)
+    assert not plant.held and plant.running and np.array_equal(plant.x, X0)
+
+
+def test_the_braking_and_the_swing_run_on_for_the_settle_time(system):
+    srv, cap = server(system, apparatus=ApparatusModel.ideal(settle_time=2.0))
+    nonce = session(srv, cap)
+    srv.handle(P.command(3, [2.0], nonce=nonce), PEER, 0.0)
+    srv.handle(P.stop(4, nonce=nonce), PEER, 0.05)
+    srv.plant.advance(1.0)
+    assert not srv.plant.held and srv.plant.x[3] == pytest.approx(0.0, abs=1e-9)  # braked to rest
+    assert abs(srv.plant.x[1]) > 1e-3  # the pendulum still swings
+    x_settle = (srv.plant.advance(2.05), srv.plant.x)[1]
+    srv.plant.advance(500.0)
+    assert srv.plant.held and np.array_equal(srv.plant.x[[0, 2]], x_settle[[0, 2]]) and srv.plant.x[1] == 0.0
+    # the same braking as step by step: 0.5 a t^2 at u = 2 for 50 ms, then v^2 / (2 * 10 m/s^2)
+    assert srv.plant.x[2] == pytest.approx(0.5 * 2.0 * 0.05**2 + 0.1**2 / (2 * 10.0), rel=0.05)
+
+
 def test_nan_inf_out_of_range_and_misshapen_commands_count_as_no_command(system):
     srv, cap = server(system, apparatus=ApparatusModel.ideal(u_limit=30.0))
     nonce = session(srv, cap)

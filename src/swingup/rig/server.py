@@ -27,7 +27,11 @@ under the command held since the last COMMAND (zero-order hold), with classical 
 * **stop**: after STOP, or when no valid COMMAND arrived within ``watchdog`` seconds, the drive brings
   the cart to rest with at most ``stop_deceleration`` and ignores COMMANDs until the next RESET. The
   watchdog runs on the clock alone: a COMMAND that is not finite, of the wrong size or beyond
-  ``u_limit`` counts as no command, and no other traffic delays the stop.
+  ``u_limit`` counts as no command, and no other traffic delays the stop. The braking and the free
+  swing of the pendulum are integrated for ``settle_time`` seconds after the stop (10 s, in one
+  compiled call however long the rig was idle); from then on the plant is **held** where it is, at
+  rest (every rate and the drive's speed zero), until the next RESET: an idle rig costs nothing, and
+  a SAMPLE after a day idle is answered at once, in bounded memory.
 * **session**: the first HELLO binds the rig to its sender (a random nonce in WELCOME that every
   later datagram of the session carries, strictly increasing sequence numbers) until STOP or
   ``session_timeout`` seconds of silence; see ``docs/protocol.md``. On a keyed link a HELLO must be
@@ -48,7 +52,7 @@ import threading
 import time
 from collections import deque
 from dataclasses import dataclass, field
-from typing import Any, Callable, Protocol
+from typing import Any, Callable, Protocol, Sequence
 
 import casadi as ca
 import numpy as np
@@ -108,6 +112,9 @@ class ApparatusModel:
         Seed of the measurement noise.
     u_limit : float
         Largest ``|u|`` the drive accepts (m/s^2); a COMMAND beyond it counts as no command.
+    settle_time : float
+        Seconds after a stop the braking and the free swing are integrated; then the plant is held
+        at rest where it is until the next RESET.
     """
 
     drive: Drive = field(default_factory=lambda: Drive.speed_loop(0.01))
@@ -119,9 +126,10 @@ class ApparatusModel:
     derivative_window: float = 1e-3
     seed: int = 0
     u_limit: float = 100.0
+    settle_time: float = 10.0
 
     def __post_init__(self) -> None:
-        for name in ("max_step", "stop_deceleration", "watchdog", "derivative_window", "u_limit"):
+        for name in ("max_step", "stop_deceleration", "watchdog", "derivative_window", "u_limit", "settle_time"):
             object.__setattr__(self, name, positive_finite(getattr(self, name), name))
         if self.track is not None:
             object.__setattr__(self, "track", positive_finite(self.track, "track"))
@@ -226,22 +234,33 @@ class RigStats:
         return out
 
 
-def _rk4_step(plant: System, drive: Drive) -> ca.Function:
-    """One RK4 step ``[x, vsp] -> [x, vsp]_next`` of the plant and drive of :mod:`swingup.simulation.apparatus`."""
+_BRAKE_TC = 5e-3
+"""Time constant (s) of the braking after a stop: the command is ``-v / _BRAKE_TC``, limited to the
+stop deceleration, with ``v`` the drive's speed (set-point or cart speed) at the start of each step."""
+
+
+def _rk4_step(plant: System, drive: Drive, speed: int) -> ca.Function:
+    """One RK4 step ``[x, vsp] -> [x, vsp]_next`` of the plant and drive of :mod:`swingup.simulation.apparatus`,
+    under the held command ``u`` or, with ``brake = 1``, the braking command from the speed ``X[speed]``
+    (at most ``decel``), held over the step."""
     n, m, q = plant.n_states, plant.n_inputs, int(plant.p_sym.numel())
     X = ca.SX.sym("X", n + 1)
     u = ca.SX.sym("u", m)
     p = ca.SX.sym("p", q)
     h = ca.SX.sym("h")
+    brake = ca.SX.sym("brake")
+    decel = ca.SX.sym("decel")
     inf = float("inf")
     tau, vmax, amax = drive.tau, drive.v_max or inf, drive.a_max or inf
+    u_brake = ca.fmin(ca.fmax(-X[speed] / _BRAKE_TC, -decel), decel)
+    held = ca.if_else(brake > 0, u_brake, u[0]) if m == 1 else u
 
     def rhs(Xk: ca.SX) -> ca.SX:
-        xdot, dvs, _ = _drive_rhs(plant, drive.kind, Xk[:n], Xk[n], u, p, tau, vmax, amax, ca.DM.zeros(n))
+        xdot, dvs, _ = _drive_rhs(plant, drive.kind, Xk[:n], Xk[n], held, p, tau, vmax, amax, ca.DM.zeros(n))
         return ca.vertcat(xdot, dvs)
 
-    name = f"rig_rk4_{plant.structure_key}_{drive.kind}_{tau:g}_{vmax:g}_{amax:g}".replace(".", "p").replace("-", "m")
-    return ca.Function(name, [X, u, p, h], [rk4_step(lambda c, Xk: rhs(Xk), X, h)])
+    name = f"rig_rk4b{speed}_{plant.structure_key}_{drive.kind}_{tau:g}_{vmax:g}_{amax:g}".replace(".", "p").replace("-", "m")
+    return ca.Function(name, [X, u, p, h, brake, decel], [rk4_step(lambda c, Xk: rhs(Xk), X, h)])
 
 
 class RigPlant:
@@ -279,7 +298,7 @@ class RigPlant:
         if pv.size != int(plant.p_sym.numel()):
             raise ShapeError(f"params must have {int(plant.p_sym.numel())} entries, got {pv.size}")
         self._p = pv
-        fun = _rk4_step(plant, drive)
+        fun = _rk4_step(plant, drive, self.nb if self.speed_loop else self._dx_index)
         self._loop = plant.kernel(fun.name(), lambda: StepLoop(fun))
         sens = self.apparatus.sensors
         pairs = plant.rate_pairs()  # (position, its rate): the joint angles..., then x
@@ -300,6 +319,9 @@ class RigPlant:
         self._hist: deque[tuple[float, np.ndarray]] = deque()
         self._vest = np.zeros(nq)
         self._t_meas = 0.0
+        self._t_stop = 0.0
+        self.held = False
+        """Whether the plant is held at rest (``settle_time`` after a stop)."""
 
     @property
     def x(self) -> np.ndarray:
@@ -318,6 +340,7 @@ class RigPlant:
         self.t = t
         self.started = True
         self.running = True
+        self.held = False
         self.status = P.Status.RUNNING
         self._hist.clear()
         self._hist.append((t, self._encoders(self.X[None, :])[0]))
@@ -333,15 +356,11 @@ class RigPlant:
         """Bring the drive to rest (after STOP or the watchdog); the command is 0 from now on."""
         if self.running:
             self.running = False
+            self._t_stop = self.t
             self.u = np.zeros(self.m)
             self.status = (self.status & ~P.Status.RUNNING) | P.Status.STOPPED
             if watchdog:
                 self.status |= P.Status.WATCHDOG
-
-    def _braking(self) -> np.ndarray:
-        v = self.X[self.nb] if self.speed_loop else self.X[self._dx_index]
-        a = self.apparatus.stop_deceleration
-        return np.array([float(np.clip(-v / 5e-3, -a, a))])
 
     def _encoders(self, states: np.ndarray) -> np.ndarray:
         """Encoder readings (rows of ``states``): joints relative to the link below, summed back; the cart."""
@@ -356,32 +375,55 @@ class RigPlant:
         return z
 
     def advance(self, t: float) -> None:
-        """Integrate from the plant's time to ``t`` under the held command, reading the encoders each
-        step (nothing before the first :meth:`reset`, which gives the plant its time)."""
-        span = t - self.t
-        if span <= 0 or not self.started:
+        """Integrate from the plant's time to ``t`` under the held command (braking after a stop, for
+        at most ``settle_time``; then the plant is held at rest), reading the encoders each step
+        (nothing before the first :meth:`reset`, which gives the plant its time)."""
+        if t <= self.t or not self.started:
             return
-        h_max = self.apparatus.max_step
+        if not self.running:
+            until = self._t_stop + self.apparatus.settle_time
+            if self.t < until:
+                self._integrate(min(t, until))
+            if t > self.t:
+                self._hold(t)
+            return
+        self._integrate(t)
+
+    def _integrate(self, t: float) -> None:
+        """RK4 steps of at most ``max_step`` to ``t`` in one compiled call; only the steps the rates
+        need are recorded and read by the encoders (memory bounded by the derivative window)."""
+        span = t - self.t
+        a = self.apparatus
+        h_max = a.max_step
         steps = max(1, int(math.ceil(span / h_max - 1e-9)))
         h = span / steps
-        if self.running:
-            self.X, recorded, _ = self._loop(self.X, [self.u, self._p, np.array([h])], steps, record=True)
-            states = recorded if recorded is not None else self.X[None, :].copy()
-        else:
-            rows = []
-            for _ in range(steps):  # braking: the command follows the speed
-                self.X, _, _ = self._loop(self.X, [self._braking(), self._p, np.array([h])], 1, record=False)
-                rows.append(self.X.copy())
-            states = np.array(rows)
+        args = [self.u, self._p, np.array([h]), np.array([0.0 if self.running else 1.0]), np.array([a.stop_deceleration])]
+        tail = min(steps, int(math.ceil((2.0 * a.derivative_window + 2.0 * h_max) / h)) + 2)
+        if steps > tail:
+            self.X, _, _ = self._loop(self.X, args, steps - tail, record=False)
+        self.X, recorded, _ = self._loop(self.X, args, tail, record=True)
+        states = recorded if recorded is not None else self.X[None, :].copy()
         self._end_stops()
         states[-1] = self.X
         enc = self._encoders(states)
-        t_prev = self.t
+        t_first = self.t + h * (steps - tail)
+        self._remember([t_first + h * (i + 1) for i in range(tail)], enc, t)
+
+    def _hold(self, t: float) -> None:
+        """``settle_time`` after a stop: the plant stays where it is, at rest, until the next RESET."""
+        if not self.held:
+            self.X[self._vel] = 0.0
+            self.X[self.nb] = 0.0
+            self.held = True
+        self._remember([t], self._encoders(self.X[None, :]), t)
+
+    def _remember(self, times: Sequence[float], enc: np.ndarray, t: float) -> None:
+        """Append encoder readings to the history, now at ``t``; keep what the rates need."""
         hist = self._hist
-        for i in range(steps):
-            hist.append((t_prev + h * (i + 1), enc[i]))
+        for tk, ek in zip(times, enc):
+            hist.append((tk, ek))
         self.t = t
-        keep = t - 2.0 * self.apparatus.derivative_window - 2.0 * h_max
+        keep = t - 2.0 * self.apparatus.derivative_window - 2.0 * self.apparatus.max_step
         while len(hist) > 2 and hist[1][0] <= keep:
             hist.popleft()
 
