@@ -391,6 +391,22 @@ def _fake_compiler(tmp_path: Path, body: str) -> Path:
     return path
 
 
+def test_a_compiler_that_finds_the_cache_disk_full_retries_in_the_private_directory(tmp_path, cache, monkeypatch, caplog):
+    """The linker's "No space left on device" inside the cache was taken for a compile error: the loop
+    ran in the VM. It is a fault of the folder: the build moves to the private one."""
+    real = _native.find_c_compiler()
+    cc = _fake_compiler(
+        tmp_path,
+        f'case "$PWD" in {cache.resolve()}/*) echo "/usr/bin/ld: final link failed: No space left on device" >&2; exit 1;; esac\n'
+        f'exec {real[0]} "$@"\n',
+    )
+    monkeypatch.setenv("CC", str(cc))
+    _run(_step(), compiled=True)
+    (msg,) = _warnings(caplog)
+    assert "cannot write into the compile cache" in msg and "No space left on device" in msg and "private temporary directory" in msg
+    assert not list(cache.glob("*.so"))
+
+
 def test_a_compiler_that_writes_nothing_falls_back_to_the_vm(tmp_path, cache, monkeypatch, caplog):
     true = shutil.which("true")
     if true is None:

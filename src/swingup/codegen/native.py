@@ -543,6 +543,9 @@ def _compile_into(where: Path, lib: Path, src: str, prefix: str, cc: list[str], 
             _fault("compiler-run", "the C compiler %s cannot be run (%s; set CC to a working compiler)", cc[0], exc.strerror or exc)
             return None
         if proc.returncode != 0:
+            code = _disk_fault(proc.stderr)
+            if code is not None:  # the folder, not the source: the caller moves to the private folder
+                raise OSError(code, os.strerror(code), str(where))
             raise _CompileFailed(proc.stderr[-2000:])
         try:
             data = out.read_bytes() if out.is_file() else b""
@@ -558,6 +561,18 @@ def _compile_into(where: Path, lib: Path, src: str, prefix: str, cc: list[str], 
     atomic_write_text(_sidecar(lib), json.dumps(record, indent=1) + "\n", perms=0o600)
     log.info("compiled %s into %s", prefix, lib)
     return data
+
+
+_DISK_FAULTS = tuple(getattr(errno, name) for name in ("ENOSPC", "EDQUOT", "EROFS") if hasattr(errno, name))
+
+
+def _disk_fault(stderr: str) -> int | None:
+    """The ``errno`` of a compiler that failed because it could not write its output (a full disk,
+    a quota, a read-only folder: its message names the system's error text), else ``None``."""
+    for code in _DISK_FAULTS:
+        if os.strerror(code) in stderr:
+            return code
+    return None
 
 
 def _write_new(path: Path, data: bytes) -> None:
