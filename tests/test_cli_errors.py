@@ -162,6 +162,10 @@ ROWS = [
     # -- output locations
     pytest.param("run --out on a file", ["run", "--out", "a_file", "--no-animation"], 2, ["a_file"]),
     pytest.param("export --c on a file", ["export", PAPER_DESIGN, "--c", "a_file"], 2, ["a_file"]),
+    pytest.param("run --out of a name too long", ["run", "--out", "n" * 300, "--no-animation"], 2,
+                 ["swingup run: error: --out nnnnnnnnnn", "nnn...nnn", "nnn (300 characters) is too long for the file system", "choose a shorter path"]),
+    pytest.param("export --c of a path too long", ["export", PAPER_DESIGN, "--c", "/".join(["p" * 200] * 30)], 2,
+                 ["--c pppp", "(6029 characters) is too long for the file system"]),
     # -- the rig link
     pytest.param("rig --port -1", ["rig", "--port", "-1", "--duration", "0.1"], 2, ["port"]),
     pytest.param("rig --port 70000", ["rig", "--port", "70000", "--duration", "0.1"], 2, ["port"]),
@@ -192,8 +196,9 @@ def test_bad_input_gives_one_line_and_its_exit_code(label, argv, code, needles, 
         assert last.startswith(f"swingup {argv[0]}: error: "), last
         for needle in needles:
             assert needle in last, f"{needle!r} not in {last!r}"
+        assert len(last) < 1000, "a long path is shortened"
         assert "pickle" not in err  # never suggested: a design file is data, not code
-    if "--out" in argv and label not in RUNS_FIRST:
+    if "--out" in argv and label not in RUNS_FIRST and len(argv[argv.index("--out") + 1]) < 255:
         assert not (workdir / argv[argv.index("--out") + 1]).is_dir(), "nothing is written before the refusal"
     assert not (workdir.parent / "escaped").exists() and not (workdir.parent / "absolute-out").exists()
 

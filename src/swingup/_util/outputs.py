@@ -54,6 +54,7 @@ __all__ = [
     "json_document",
     "read_json_file",
     "save_figure",
+    "shortened",
     "verify_manifest",
     "warn_if_unverified",
 ]
@@ -103,9 +104,40 @@ def check_output_dir(path: str | os.PathLike[str], *, what: str = "output folder
     Raises
     ------
     OutputError
-        One line: the path names a file, lies under a file, cannot be created or is not writable.
+        One line: the path names a file, lies under a file, is too long, cannot be created or is not
+        writable (a long path is shortened in the message).
     """
     p = Path(path)
+    try:
+        return _check_output_dir(p, what, probe)
+    except OutputError:
+        raise
+    except OSError as exc:  # from the checks themselves, e.g. a name the file system cannot hold
+        if exc.errno == errno.ENAMETOOLONG:
+            raise OutputError(
+                f"{what} {shortened(p)} is too long for the file system ({exc.strerror}: on most systems a folder name has at most 255 "
+                "bytes and a path 4096); choose a shorter path"
+            ) from None
+        raise OutputError(f"{what} {shortened(p)} cannot be used ({exc.strerror or exc}): choose another folder") from None
+
+
+def shortened(path: str | os.PathLike[str], limit: int = 100) -> str:
+    """``path`` for a message: whole up to ``limit`` characters, else its start and end with the length.
+
+    Examples
+    --------
+    >>> shortened("/tmp/" + "a" * 300 + "/out")
+    '/tmp/aaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaa...aaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaa/out (309 characters)'
+    """
+    text = str(path)
+    if len(text) <= limit:
+        return text
+    head = (limit * 3) // 5
+    tail = limit - head - 3
+    return f"{text[:head]}...{text[-tail:]} ({len(text)} characters)"
+
+
+def _check_output_dir(p: Path, what: str, probe: bool) -> Path:
     if p.exists() and not p.is_dir():
         raise OutputError(f"{what} {p} is a file, not a folder: give a folder (missing folders are created)")
     if not p.exists():
