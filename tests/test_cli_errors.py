@@ -128,6 +128,8 @@ ROWS = [
     ("substeps 1e9", ["run", "substeps.toml", "--out", "o7"], 2,
      ["the apparatus run (4000 steps x 1000000000 substeps) would need about 4e+12 integrator steps", "lower substeps"]),
     ("robust --runs 1e8", ["robust", "--runs", "100000000", "--out", "o8"], 2, ["the batch (1e+08 runs of 4000 steps", "lower the number of runs"]),
+    ("robust --workers 100000", ["robust", "--workers", "100000", "--out", "o23"], 2,
+     ["100000 at a time) would need about", "lower the workers (the runs at a time, --workers)"]),
     ("robust --runs 1e8 (spelt so)", ["robust", "--runs", "1e8"], 2, ["argument --runs: invalid int value: '1e8'"]),
     ("robust --runs 0", ["robust", "--runs", "0", "--out", "o9"], 2, ["--runs must be a whole number >= 1, got 0"]),
     # -- options

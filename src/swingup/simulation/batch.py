@@ -149,9 +149,9 @@ def check_batch_size(
     one_run = 8.0 * (n_steps + 1) * (2 * size + 4 * n_ctrl + 8)
     at_once = _workers(workers)
     what = f"the batch ({format_count(runs)} runs of {format_count(n_steps)} steps"
-    check_budget(
-        f"{what}, {at_once} at a time)", runs * per_run + at_once * one_run, "lower the number of runs", limit=max_bytes
-    )
+    kept, running = runs * per_run, at_once * one_run
+    advice = "lower the workers (the runs at a time, --workers)" if running >= kept else "lower the number of runs"
+    check_budget(f"{what}, {at_once} at a time)", kept + running, advice, limit=max_bytes)
     check_budget(
         f"{what} x {scenario.substeps} substeps)",
         float(runs) * n_steps * scenario.substeps,
