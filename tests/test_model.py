@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+import re
 
 import casadi as ca
 import numpy as np
@@ -257,6 +258,27 @@ def test_a_missing_parameter_is_named():
         _pendulum(lambda x, u, p: [x[1], -p["gg"] * ca.sin(x[0]) + u[0]])
     with pytest.raises(ShapeError, match=r"reads the parameter 'k', which params does not give \(given: none\)"):
         _pendulum(lambda x, u, p: [x[1], -p["k"] * x[0]], params={})
+
+
+def test_a_right_hand_side_that_returns_nothing_gets_the_usual_advice():
+    def forgot(x, u, p):
+        [x[1], -p["g"] * ca.sin(x[0]) + u[0]]  # noqa: B018 - the missing return, on purpose
+
+    with pytest.raises(ShapeError, match=r"^the right-hand side returned None instead of the 2 derivatives \(a list or a column of 2 expressions, one per state: did it miss a return\?\); write it with casadi's functions"):
+        _pendulum(forgot)
+    with pytest.raises(ShapeError, match=r"returned float instead of the 2 derivatives"):
+        _pendulum(lambda x, u, p: 1.0)
+
+
+@pytest.mark.parametrize("value", [float("nan"), float("inf"), None, "9.81"])
+def test_a_parameter_that_is_not_a_finite_number_is_named(value):
+    """A NaN parameter made every derivative NaN and was reported as a problem with the right-hand side."""
+    with pytest.raises(ShapeError, match=rf"^parameter 'g' is {re.escape(repr(value))}: every parameter value must be a finite number$"):
+        _pendulum(lambda x, u, p: [x[1], -p["g"] * ca.sin(x[0]) + u[0]], params={"g": value})
+    good = _pendulum(lambda x, u, p: [x[1], -p["g"] * ca.sin(x[0]) + u[0]])
+    if value is not None and not isinstance(value, str):
+        with pytest.raises(ShapeError, match="parameter 'g' is"):
+            good.with_params(g=value)
 
 
 @pytest.mark.filterwarnings("ignore::FutureWarning")  # casadi's notice on numpy.sin of a symbol

@@ -182,6 +182,7 @@ class System:
         pv = np.asarray(self.param_values, dtype=float).reshape(-1)
         if pv.shape != (q,):
             raise ShapeError(f"param_values must have {q} entries, got {pv.shape}")
+        _check_param_values(self.param_names, pv)
         object.__setattr__(self, "param_values", pv)
         free = set(ca.symvar(self.f_expr)) if hasattr(ca, "symvar") else set()
         known = {str(s) for s in ca.symvar(ca.vertcat(self.x_sym, self.u_sym, self.p_sym))}
@@ -294,11 +295,13 @@ class System:
         Raises
         ------
         ShapeError
-            For a right-hand side of the wrong size, one that reads a parameter that ``params`` does
-            not give (the message names it), one that cannot be evaluated on symbols, or one whose
+            For a parameter value that is not a finite number (the message names it), a right-hand
+            side of the wrong size or that returns nothing, one that reads a parameter that ``params``
+            does not give (the message names it), one that cannot be evaluated on symbols, or one whose
             model computes NaN or differs from ``rhs`` on numbers (the message says what to write).
         """
         params = dict(params or {})
+        _check_param_values(list(params), list(params.values()))
         x = ca.SX.sym("x", len(states))
         u = ca.SX.sym("u", len(inputs))
         psyms = [ca.SX.sym(k) for k in params]
@@ -666,7 +669,23 @@ def _evaluate_rhs(rhs: Callable[..., Any], x: ca.SX, u: ca.SX, pmap: Mapping[str
     return fn(*xs, *us, *pmap.values())
 
 
+def _check_param_values(names: Sequence[str], values: Sequence[Any]) -> None:
+    """Every parameter value is a finite number; else :class:`ShapeError` naming the parameter."""
+    for name, v in zip(names, values):
+        try:
+            ok = isinstance(v, (int, float, np.integer, np.floating)) and not isinstance(v, (bool, np.bool_)) and math.isfinite(v)
+        except OverflowError:  # an int beyond the floats
+            ok = False
+        if not ok:
+            raise ShapeError(f"parameter {name!r} is {v!r}: every parameter value must be a finite number")
+
+
 def _to_column(out: Any, n: int) -> ca.SX:
+    if out is None or isinstance(out, (str, bytes, int, float)) or not (isinstance(out, (ca.SX, ca.MX, ca.DM)) or hasattr(out, "__iter__")):
+        raise ShapeError(
+            f"the right-hand side returned {type(out).__name__ if out is not None else 'None'} instead of the {n} derivatives "
+            f"(a list or a column of {n} expressions, one per state: did it miss a return?); {WRITE_WITH_SYMBOLS}"
+        )
     if isinstance(out, (ca.SX, ca.MX, ca.DM)):
         col = ca.SX(out)
     else:
