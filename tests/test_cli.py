@@ -150,8 +150,9 @@ def test_export_c(tmp_path, capsys, precision, real):
     assert header.is_file() and source.is_file()
     assert str(header) in out and str(source) in out
     N = 2001
-    footprint = real * (N * 4 + N + N * 4) + 4
+    footprint = real * (N * 4 + N + N * 4 + 2) + 4  # x_ref, u_ref, K, the saturation u_min and u_max, the angle mask
     assert f"{footprint} bytes" in out
+    assert "saturation: u in [-25; 25] (the design's bounds)" in out
     ctype = "double" if precision == "double" else "float"
     assert f"typedef {ctype} pend_real;" in header.read_text()
 
