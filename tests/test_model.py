@@ -264,7 +264,8 @@ def test_a_right_hand_side_that_returns_nothing_gets_the_usual_advice():
     def forgot(x, u, p):
         [x[1], -p["g"] * ca.sin(x[0]) + u[0]]  # noqa: B018 - the missing return, on purpose
 
-    with pytest.raises(ShapeError, match=r"^the right-hand side returned None instead of the 2 derivatives \(a list or a column of 2 expressions, one per state: did it miss a return\?\); write it with casadi's functions"):
+    expected = r"^the right-hand side returned None instead of the 2 derivatives \(a list or a column of 2 expressions, one per state: did it miss a return\?\)"
+    with pytest.raises(ShapeError, match=expected + "; write it with casadi's functions"):
         _pendulum(forgot)
     with pytest.raises(ShapeError, match=r"returned float instead of the 2 derivatives"):
         _pendulum(lambda x, u, p: 1.0)

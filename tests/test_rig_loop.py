@@ -134,7 +134,9 @@ def test_a_hold_bound_the_rigs_watchdog_would_not_end_is_refused_before_the_driv
     """Held commands are sent again and feed the rig's watchdog: a bound of 200 ms against a 50 ms
     watchdog let the cart run blind for 200 ms (and 1e9 periods forever)."""
     clock, net, srv = sim_pair(paper.system, apparatus=ApparatusModel())
-    with pytest.raises(ConfigError, match=rf"the hold limit of {hold_limit} periods \({re.escape(f'{hold_limit:g}')} ms\) is not below the rig's watchdog \(50 ms\).*at most 49 periods \(--hold-limit\)"):
+    hold = re.escape(f"{hold_limit:g}")
+    refusal = rf"the hold limit of {hold_limit} periods \({hold} ms\) is not below the rig's watchdog \(50 ms\).*at most 49 periods"
+    with pytest.raises(ConfigError, match=refusal + r" \(--hold-limit\)"):
         _run(paper, clock, net, t_end=0.5, options=LoopOptions(spin=0.0, hold_limit=hold_limit))
     net.run_until(clock.t + 0.01)
     assert srv.stats.sessions == 1 and srv.peer is None  # the session ended at once with a STOP
@@ -303,7 +305,8 @@ def test_a_run_longer_than_a_session_or_the_memory_limit_is_refused_before_the_s
     clock, net, srv = sim_pair(paper.system)
     with pytest.raises(ConfigError, match=r"t_end = 1e\+300 s is 1e\+303 periods of 1 ms, more than one session can last"):
         _run(paper, clock, net, t_end=1e300)
-    with pytest.raises(ResourceLimitError, match=r"the real-time run's traces \(t_end = 100000 s at 1 ms, 1e\+08 ticks of 4 states\) would need about 7.92 GiB"):
+    traces = r"the real-time run's traces \(t_end = 100000 s at 1 ms, 1e\+08 ticks of 4 states\) would need about 7.92 GiB"
+    with pytest.raises(ResourceLimitError, match=traces):
         _run(paper, clock, net, t_end=1e5)
     assert srv.stats.received == 0
     assert check_run_length(2.0, 1e-3, 4, 1) == 2001

@@ -119,7 +119,7 @@ def _check_chain(spec: str, tables: Any, n_links: int, speed_loop: bool) -> None
             "the file is inconsistent (or not of the cart-pendulum family the rig simulates)"
         )
     if "states" in tables.params_dict:
-        for st, (name, kind, rate_of) in zip(tables.states, expected):
+        for st, (name, kind, rate_of) in zip(tables.states, expected, strict=True):
             if (st.kind, st.rate_of) != (kind, rate_of):
                 raise ConfigError(
                     f"{spec}: its params record {name} as a state of kind {st.kind!r} (rate of {st.rate_of}); in the "
@@ -142,7 +142,8 @@ def register(subparsers: Any) -> argparse.ArgumentParser:
     p.add_argument("--out", metavar="DIR", help="output folder (default out/<case>/realtime/)")
     p.add_argument(
         "--hold-limit", type=int, default=20, metavar="N",
-        help="periods a command is held without a fresh state before a safe stop (default 20); N periods must stay below the rig's watchdog (50 ms for `swingup rig`)",
+        help="periods a command is held without a fresh state before a safe stop (default 20); "
+        "N periods must stay below the rig's watchdog (50 ms for `swingup rig`)",
     )
     p.add_argument("--reply-timeout", type=float, default=0.6, metavar="MS", help="how long a STATE may take after the grid time (ms, default 0.6)")
     p.add_argument("--rt-priority", type=int, default=0, metavar="P", help="run the loop (and a local rig) under SCHED_FIFO priority P (Linux, privileged)")

@@ -671,7 +671,7 @@ def _evaluate_rhs(rhs: Callable[..., Any], x: ca.SX, u: ca.SX, pmap: Mapping[str
 
 def _check_param_values(names: Sequence[str], values: Sequence[Any]) -> None:
     """Every parameter value is a finite number; else :class:`ShapeError` naming the parameter."""
-    for name, v in zip(names, values):
+    for name, v in zip(names, values, strict=True):
         try:
             ok = isinstance(v, (int, float, np.integer, np.floating)) and not isinstance(v, (bool, np.bool_)) and math.isfinite(v)
         except OverflowError:  # an int beyond the floats

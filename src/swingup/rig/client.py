@@ -573,7 +573,7 @@ class RealtimeResult:
             return "the rig reported the cart at an end stop"
         we = self.window_error()
         tol = state_tolerances(self.states, self.criteria)
-        out = [f"{k} {e:.3g} > {t:g}" for k, e, t in zip(self.state_names, we, tol) if not e <= t]
+        out = [f"{k} {e:.3g} > {t:g}" for k, e, t in zip(self.state_names, we, tol, strict=True) if not e <= t]
         return f"not at the end state over the last {self.criteria.window:g} s: " + ", ".join(out) if out else None
 
     @property

@@ -420,7 +420,7 @@ class RigPlant:
     def _remember(self, times: Sequence[float], enc: np.ndarray, t: float) -> None:
         """Append encoder readings to the history, now at ``t``; keep what the rates need."""
         hist = self._hist
-        for tk, ek in zip(times, enc):
+        for tk, ek in zip(times, enc, strict=True):
             hist.append((tk, ek))
         self.t = t
         keep = t - 2.0 * self.apparatus.derivative_window - 2.0 * self.apparatus.max_step
