@@ -256,7 +256,8 @@ def test_a_keyed_handshake_is_fresh_both_ways(paper, monkeypatch):
     monkeypatch.setattr(P, "welcome", lambda *a, **k: real(*a, **{**k, "client_nonce": 12345}))
     with pytest.raises(RigLinkError, match="does not echo this controller's HELLO"):
         _run(paper, clock, net, t_end=0.2, key=KEY)
-    assert not srv.plant.started
+    net.run_until(clock.t + 0.01)
+    assert not srv.plant.started and srv.peer is None  # no RESET, and the session the rig opened ended
 
 
 def test_a_busy_rig_is_waited_out_then_told(paper):

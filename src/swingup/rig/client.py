@@ -877,6 +877,8 @@ class RealtimeClient:
         msg, raw = self._request(make, P.MsgType.WELCOME)
         body: P.Hello = P.expect(raw, P.Hello)
         if self._key is not None and body.client_nonce != sent.get(msg.ack):
+            self._nonce = msg.nonce  # whatever answered: a session the rig may have opened for us ends now
+            self.stop(P.StopReason.USER, wait=0.01)
             raise RigLinkError(
                 f"the WELCOME from {self.address[0]}:{self.address[1]} does not echo this controller's HELLO "
                 "(a replayed WELCOME, or a rig of an older protocol revision); not starting a session"
