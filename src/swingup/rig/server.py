@@ -253,7 +253,7 @@ def _rk4_step(plant: System, drive: Drive, speed: int) -> ca.Function:
     inf = float("inf")
     tau, vmax, amax = drive.tau, drive.v_max or inf, drive.a_max or inf
     u_brake = ca.fmin(ca.fmax(-X[speed] / _BRAKE_TC, -decel), decel)
-    held = ca.if_else(brake > 0, u_brake, u[0]) if m == 1 else u
+    held = ca.if_else(brake > 0, u_brake, u[0])  # the rig drives one input, the cart (RigPlant)
 
     def rhs(Xk: ca.SX) -> ca.SX:
         xdot, dvs, _ = _drive_rhs(plant, drive.kind, Xk[:n], Xk[n], held, p, tau, vmax, amax, ca.DM.zeros(n))
