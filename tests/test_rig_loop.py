@@ -313,6 +313,8 @@ def test_a_run_longer_than_a_session_or_the_memory_limit_is_refused_before_the_s
     assert check_run_length(2.0, 1e-3, 4, 1) == 2001
     with resource_limits(max_bytes=math.inf):  # lifted: the sizes alone decide
         assert check_run_length(1e5, 1e-3, 4, 1) == 100_000_001
+
+
 # ------------------------------------------------------------------------------------- the guard alone
 def _law(t, x):
     with np.errstate(over="ignore"):  # 100 * 1e307 overflows to inf, on purpose
