@@ -9,6 +9,7 @@ refused from their sizes, before anything is allocated: these rows would otherwi
 
 from __future__ import annotations
 
+import json
 import zipfile
 from pathlib import Path
 
@@ -51,11 +52,14 @@ def workdir(tmp_path_factory):
         "tuning_seed.toml": "[tuning]\nseed = -1\n",
         "draw_seed.toml": "[scenario.uncertainty]\nseed = -1\n",
         "tuning_scheduler.toml": '[tuning]\nscheduler = "tcp://host:port"\n',
+        "l_1e308.toml": "[model]\nl = 1e308\n",
+        "escape.toml": '[output]\ndir = "../escaped"\nanimation = false\n',
         "empty.npz": b"",
         "random.npz": bytes(np.random.default_rng(0).integers(0, 256, 300, dtype=np.uint8)),
         "garbage.mat": b"MATLAB 5.0 MAT-file" + bytes(100),
         "a_file": "not a folder\n",
     }
+    files["absolute.toml"] = f'[output]\ndir = "{d.parent / "absolute-out"}"\nanimation = false\n'
     for name, data in files.items():
         (d / name).write_bytes(data if isinstance(data, bytes) else data.encode("utf-8"))
     good = write_design(design("paper"), d / "design", formats=["npz", "mat"])
@@ -63,6 +67,12 @@ def workdir(tmp_path_factory):
     (d / "truncated.npz").write_bytes(raw[: len(raw) // 2])
     mat = good["mat"].read_bytes()
     (d / "truncated.mat").write_bytes(mat[: len(mat) // 2])
+    # params of 2000 links for the tables of one: refused before a model of 2000 links is built
+    with np.load(good["npz"], allow_pickle=False) as z:
+        members = {k: z[k] for k in z.files}
+    params = json.loads(str(members["params"]))
+    np.savez(d / "manylinks.npz", **{**members, "params": np.array(json.dumps({**params, "links": params["links"] * 2000}))})
+    np.savez(d / "dt1000.npz", **{**members, "t": members["t"] * 1e6})  # a grid step of 1000 s: a horizon of 2e6 s
     # a small file whose K member declares 8e8 bytes: its header must be checked before its data is read
     header = "{'descr': '<f8', 'fortran_order': False, 'shape': (25000000, 1, 4), }"
     header += " " * (118 - len(header)) + "\n"
@@ -103,6 +113,9 @@ ROWS = [
     ("[tuning] seed -1", ["model", "tuning_seed.toml"], 2, ["[tuning] seed must be a whole number >= 0, got -1"]),
     ("draw seed -1", ["model", "draw_seed.toml"], 2, ["uncertainty.seed must be a whole number >= 0, got -1"]),
     ("[tuning] scheduler", ["model", "tuning_scheduler.toml"], 2, ["'tcp://host:port': the port 'port' is not a number from 1 to 65535"]),
+    ("[model] l = 1e308", ["run", "l_1e308.toml", "--out", "o17"], 2, ["[model] l must be a positive number of at most 1e+06 (SI units), got 1e+308"]),
+    ("[output] dir with ..", ["run", "escape.toml"], 2, ["[output] dir '../escaped' leaves the current folder through '..'", "use --out"]),
+    ("[output] dir absolute", ["run", "absolute.toml"], 2, ["absolute-out' is absolute", "use --out"]),
     # -- sizes, refused before anything is allocated
     ("n_intervals 2**63-1", ["run", "n_intervals.toml", "--out", "o1"], 2,
      ["the trajectory optimisation (9.22e+18 mesh intervals", "more than the limit of 2 GiB", "lower n_intervals", "--allow-large"]),
@@ -115,6 +128,8 @@ ROWS = [
     ("substeps 1e9", ["run", "substeps.toml", "--out", "o7"], 2,
      ["the apparatus run (4000 steps x 1000000000 substeps) would need about 4e+12 integrator steps", "lower substeps"]),
     ("robust --runs 1e8", ["robust", "--runs", "100000000", "--out", "o8"], 2, ["the batch (1e+08 runs of 4000 steps", "lower the number of runs"]),
+    ("robust --workers 100000", ["robust", "--workers", "100000", "--out", "o23"], 2,
+     ["100000 at a time) would need about", "lower the workers (the runs at a time, --workers)"]),
     ("robust --runs 1e8 (spelt so)", ["robust", "--runs", "1e8"], 2, ["argument --runs: invalid int value: '1e8'"]),
     ("robust --runs 0", ["robust", "--runs", "0", "--out", "o9"], 2, ["--runs must be a whole number >= 1, got 0"]),
     # -- options
@@ -124,6 +139,8 @@ ROWS = [
     ("robust --scheduler bad port", ["robust", "--scheduler", "tcp://host:notaport", "--out", "o13"], 2, ["the port 'notaport' is not a number"]),
     ("tune --scheduler bad protocol", ["tune", "--scheduler", "http://host:8786", "--out", "o14"], 2, ["unknown protocol 'http'"]),
     ("tune --workers 0", ["tune", "--workers", "0", "--out", "o15"], 2, ["--workers must be >= 1, got 0"]),
+    ("tune --free ''", ["tune", "--free", "", "--out", "o18"], 2, ["--free needs at least one weight name"]),
+    ("tune --free ' , '", ["tune", "--free", " , ", "--out", "o19"], 2, ["--free needs at least one weight name"]),
     ("model --digits 0", ["model", "--latex", "--numeric", "--digits", "0"], 2, ["--digits must be at least 1 (and at most 17, the digits of a double), got 0"]),
     ("unknown preset", ["model", "--preset", "quad"], 2, ["valid presets: paper, double, triple"]),
     ("no command", [], 2, []),
@@ -139,14 +156,30 @@ ROWS = [
     pytest.param("truncated MAT", ["export", "truncated.mat", "--c", "c6"], 2, ["truncated.mat"]),
     pytest.param("realtime on an empty NPZ", ["realtime", "empty.npz", "--rig", "127.0.0.1:9"], 2, ["empty.npz"]),
     pytest.param("rig on a truncated NPZ", ["rig", "--plant", "truncated.npz", "--duration", "0.1"], 2, ["truncated.npz"]),
+    pytest.param("realtime on params of 2000 links", ["realtime", "manylinks.npz", "--rig", "127.0.0.1:9"], 2,
+                 ["manylinks.npz: its params describe 2000 links, whose cart pendulum has the 4002 states phi1, dphi1, phi2",
+                  "the tables have the 4 states phi1, dphi1, x, dx: the file is inconsistent"]),
+    pytest.param("rig on params of 2000 links", ["rig", "--plant", "manylinks.npz", "--duration", "0.1"], 2,
+                 ["manylinks.npz: its params describe 2000 links"]),
     # -- output locations
     pytest.param("run --out on a file", ["run", "--out", "a_file", "--no-animation"], 2, ["a_file"]),
     pytest.param("export --c on a file", ["export", PAPER_DESIGN, "--c", "a_file"], 2, ["a_file"]),
+    pytest.param("run --out of a name too long", ["run", "--out", "n" * 300, "--no-animation"], 2,
+                 ["swingup run: error: --out nnnnnnnnnn", "nnn...nnn", "nnn (300 characters) is too long for the file system", "choose a shorter path"]),
+    pytest.param("export --c of a path too long", ["export", PAPER_DESIGN, "--c", "/".join(["p" * 200] * 30)], 2,
+                 ["--c pppp", "(6029 characters) is too long for the file system"]),
     # -- the rig link
     pytest.param("rig --port -1", ["rig", "--port", "-1", "--duration", "0.1"], 2, ["port"]),
     pytest.param("rig --port 70000", ["rig", "--port", "70000", "--duration", "0.1"], 2, ["port"]),
     pytest.param("realtime with a bad host", ["realtime", "paper", "--rig", "no such host:47000"], 2, ["no such host"]),
     pytest.param("realtime --t-end inf", ["realtime", "paper", "--rig", "local", "--t-end", "inf"], 2, ["--t-end"]),
+    pytest.param("realtime --t-end 1e300", ["realtime", "paper", "--rig", "local", "--t-end", "1e300"], 2,
+                 ["--t-end = 1e+300 s is 1e+303 periods of 1 ms, more than one session can last (2.15e+09 periods"]),
+    pytest.param("realtime --t-end 1e5", ["realtime", "paper", "--rig", "local", "--t-end", "1e5"], 2,
+                 ["the real-time run's traces (--t-end = 100000 s at 1 ms, 1e+08 ticks of 4 states) would need about 7.92 GiB",
+                  "shorten --t-end"]),
+    pytest.param("realtime on a design of dt = 1000 s", ["realtime", "dt1000.npz", "--rig", "local"], 2,
+                 ["the real-time run's traces (the default run length of", "= 2e+06 s at 1 ms, 2e+09 ticks", "more than the limit of 2 GiB"]),
 ]
 
 
@@ -165,9 +198,11 @@ def test_bad_input_gives_one_line_and_its_exit_code(label, argv, code, needles, 
         assert last.startswith(f"swingup {argv[0]}: error: "), last
         for needle in needles:
             assert needle in last, f"{needle!r} not in {last!r}"
+        assert len(last) < 1000, "a long path is shortened"
         assert "pickle" not in err  # never suggested: a design file is data, not code
-    if "--out" in argv and label not in RUNS_FIRST:
+    if "--out" in argv and label not in RUNS_FIRST and len(argv[argv.index("--out") + 1]) < 255:
         assert not (workdir / argv[argv.index("--out") + 1]).is_dir(), "nothing is written before the refusal"
+    assert not (workdir.parent / "escaped").exists() and not (workdir.parent / "absolute-out").exists()
 
 
 def _patch_model_command(monkeypatch, func):

@@ -176,6 +176,58 @@ def test_a_lock_of_a_live_process_or_of_another_host_is_kept(tmp_path):
     assert lock.exists()  # neither was taken over
 
 
+def test_a_lock_that_is_a_symbolic_link_is_refused_and_its_target_left_intact(tmp_path, capsys, no_work):
+    """A `.swingup.lock` planted as a link to another file: the run is refused in one line and the
+    file the link points to keeps its bytes (it was truncated and overwritten when the link was followed)."""
+    victim = tmp_path / "victim.txt"
+    victim.write_bytes(b"precious data\n")
+    out = tmp_path / "out"
+    out.mkdir()
+    (out / LOCK_NAME).symlink_to(victim)
+    with pytest.raises(OutputError, match=r"its lock \.swingup\.lock is a symbolic link, not a lock of a swingup run; remove"):
+        RunFolder(out).open()
+    assert main(["run", "--no-animation", "--out", str(out)]) == 2
+    line = _one_line(capsys.readouterr().err)
+    assert line.startswith(f"swingup run: error: --out {out}: its lock .swingup.lock is a symbolic link")
+    assert victim.read_bytes() == b"precious data\n"
+    (out / LOCK_NAME).unlink()
+    (out / LOCK_NAME).symlink_to(tmp_path / "missing")  # a dangling link is not created through either
+    with pytest.raises(OutputError, match="is a symbolic link"):
+        RunFolder(out).open()
+    assert not (tmp_path / "missing").exists()
+
+
+def test_a_lock_that_is_a_hard_link_or_not_a_regular_file_is_refused(tmp_path):
+    victim = tmp_path / "victim.txt"
+    victim.write_bytes(b"precious data\n")
+    out = tmp_path / "out"
+    out.mkdir()
+    os.link(victim, out / LOCK_NAME)
+    with pytest.raises(OutputError, match="its lock .swingup.lock has 2 hard links, not a lock of a swingup run"):
+        RunFolder(out).open()
+    assert victim.read_bytes() == b"precious data\n"
+    (out / LOCK_NAME).unlink()
+    os.mkfifo(out / LOCK_NAME)
+    with pytest.raises(OutputError, match="its lock .swingup.lock is not a regular file"):
+        RunFolder(out).open()
+
+
+def test_links_named_like_the_summary_or_a_temporary_never_touch_their_targets(tmp_path):
+    victim = tmp_path / "victim.txt"
+    victim.write_bytes(b"precious data\n")
+    out = tmp_path / "out"
+    out.mkdir()
+    (out / "summary.json").symlink_to(victim)
+    temp = out / ".design.npz.abcd1234.tmp"  # the name of a temporary a killed run left
+    temp.symlink_to(victim)
+    with RunFolder(out) as rf:
+        assert not (out / "summary.json").exists() and not (out / "summary.json").is_symlink()  # the link went
+        rf.finish({"case": "demo"})
+    assert not (out / "summary.json").is_symlink() and json.loads((out / "summary.json").read_text())["case"] == "demo"
+    assert temp.is_symlink()  # not a file of ours: left alone
+    assert victim.read_bytes() == b"precious data\n"
+
+
 # ---------------------------------------------------------------------------------------------- the manifest
 def test_summary_last_with_a_manifest_of_every_file(tmp_path):
     files = {"a.bin": b"\x00\x01" * 1000, "notes.txt": b"hello\n", "aware/design.npz": b"sub-folder"}
@@ -356,6 +408,39 @@ class _FullDisk:
         if self._rows == 100:
             raise OSError(28, "No space left on device")
         return self._w.writerow(row)
+
+
+@pytest.mark.parametrize("content", [b"[" * 100_000 + b"]" * 100_000, b'{"manifest": ' + b"[" * 500 + b"]" * 500 + b"}", b'{"a": ' * 3000 + b"1" + b"}" * 3000])
+def test_a_deeply_nested_summary_is_one_warning_for_every_reader(run_folder, tmp_path, caplog, capsys, content):
+    """A summary.json nested 100,000 deep crashed every reader of the folder's design (RecursionError)."""
+    from swingup.io.tables import load_design
+    from swingup.viz.report import write_report
+
+    out = _copy(run_folder, tmp_path)
+    (out / "summary.json").write_bytes(content)
+    problems = verify_manifest(out / "design.npz")
+    assert len(problems) == 1 and "cannot be read as JSON" in problems[0]
+    with caplog.at_level(logging.WARNING):
+        load_design(out / "design.npz")
+    warnings = [r for r in caplog.records if r.levelno == logging.WARNING]
+    assert len(warnings) == 1 and "\n" not in warnings[0].getMessage() and "summary.json cannot be read" in warnings[0].getMessage()
+    assert main(["export", str(out / "design.npz"), "--c", str(tmp_path / "c")]) == 0
+    write_report(out)  # reads the summary for its title: falls back to the folder's name
+    capsys.readouterr()
+
+
+def test_an_oversized_summary_or_lock_is_not_read_whole(tmp_path):
+    big = tmp_path / "summary.json"
+    with open(big, "wb") as fh:
+        fh.truncate(17 * 1024**2)  # sparse: 17 MiB of zeros
+    problems = verify_manifest(tmp_path)
+    assert len(problems) == 1 and "summary.json has 17,825,792 bytes, more than the 16,777,216 of a summary" in problems[0]
+    big.unlink()
+    (tmp_path / LOCK_NAME).write_bytes(b"[" * 4000)
+    assert "its lock names" not in verify_manifest(tmp_path)[0]
+    (tmp_path / LOCK_NAME).write_bytes(b"[" * 4096)  # a lock nested too deeply is a lock without details
+    with RunFolder(tmp_path):
+        pass
 
 
 def test_a_rerun_that_fails_while_writing_keeps_old_files_whole(run_folder, tmp_path, monkeypatch, capsys, caplog):

@@ -8,6 +8,8 @@ whatever the machine's load (no wall clock anywhere; see rig_sim.py).
 from __future__ import annotations
 
 import dataclasses
+import math
+import re
 
 import numpy as np
 import pytest
@@ -48,6 +50,18 @@ def test_the_design_swings_up_over_the_protocol_in_simulated_time(paper):
     assert res.fresh.all() and np.allclose(np.diff(res.t), 1e-3, rtol=0, atol=2e-6)
     assert res.rig_info["final_status"] & P.Status.STOPPED and srv.peer is None  # the STOP ended the session
     assert np.all(np.abs(res.u) <= 25.0) and c["clipped"] > 0  # the encoder-based rates kick the law beyond the bound
+
+
+def test_a_run_that_ends_before_the_horizon_is_not_a_swing_up(paper):
+    """`--t-end 0.001` was reported as a success: the pendulum hangs, as the reference does at 1 ms."""
+    clock, net, srv = sim_pair(paper.system, apparatus=ApparatusModel())
+    res = _run(paper, clock, net, t_end=0.001)
+    assert res.completed and not res.success
+    assert res.failure() == "not a swing-up: the run ended before the horizon (t_end = 0.001 s < T = 2 s)"
+    assert res.summary()["failure"] == res.failure() and res.summary()["horizon"] == 2.0
+    clock, net, srv = sim_pair(paper.system, apparatus=ApparatusModel())
+    res = _run(paper, clock, net, t_end=2.0)  # to the horizon, but its last 0.5 s are the swing, not balancing
+    assert res.completed and not res.success and res.failure().startswith("not at the end state over the last 0.5 s: phi1 ")
 
 
 def test_lost_replies_hold_the_command_then_stop_safely(paper):
@@ -95,9 +109,9 @@ def test_a_stalled_controller_counts_the_skipped_periods_toward_the_hold_bound(p
     assert res.u[-1, 0] == 0.0 and stalled[0] + 0.03 <= res.t[-1] < stalled[0] + 0.031
 
 
-def test_the_rigs_watchdog_ends_the_run_it_outlives(paper):
-    """A stall longer than the rig's watchdog (80 ms > 50 ms) with a hold bound that would allow it:
-    the rig has stopped the drive, and the loop ends on its STATE with the reason."""
+def test_a_stall_longer_than_the_rigs_watchdog_meets_both_bounds(paper):
+    """A stall of 80 ms (> the 50 ms watchdog) with the longest hold bound the rig allows (49 ms):
+    the rig has stopped the drive on its own, and the loop stops on its bound when it wakes."""
     clock, net, srv = sim_pair(paper.system, apparatus=ApparatusModel())
     stalled: list[float] = []
 
@@ -110,29 +124,59 @@ def test_the_rigs_watchdog_ends_the_run_it_outlives(paper):
 
     ctrl = paper.controller()
     slow = Stalling(**{f.name: getattr(ctrl, f.name) for f in dataclasses.fields(ctrl) if f.init})
-    res = _run(paper, clock, net, controller=slow, t_end=0.6, options=LoopOptions(spin=0.0, hold_limit=200))
-    assert res.stopped_early and res.stop_reason == "safe stop: the rig stopped the drive (STOPPED, WATCHDOG)"
+    res = _run(paper, clock, net, controller=slow, t_end=0.6, options=LoopOptions(spin=0.0, hold_limit=49))
+    assert res.stopped_early and "hold limit 49" in res.stop_reason and "fell 80 periods behind" in res.stop_reason, res.stop_reason
     assert srv.stats.watchdog_stops == 1 and res.u[-1, 0] == 0.0
 
 
-def test_a_session_the_rig_ended_is_a_safe_stop(paper):
-    """A controller silent for longer than the rig's session timeout (1.2 s > 1 s) finds its session
-    gone: the rig answers ERROR NOT_READY, and the loop stops instead of holding."""
+@pytest.mark.parametrize("hold_limit", [50, 200, 10**9])
+def test_a_hold_bound_the_rigs_watchdog_would_not_end_is_refused_before_the_drive_moves(paper, hold_limit):
+    """Held commands are sent again and feed the rig's watchdog: a bound of 200 ms against a 50 ms
+    watchdog let the cart run blind for 200 ms (and 1e9 periods forever)."""
     clock, net, srv = sim_pair(paper.system, apparatus=ApparatusModel())
-    stalled: list[float] = []
+    hold = re.escape(f"{hold_limit:g}")
+    refusal = rf"the hold limit of {hold_limit} periods \({hold} ms\) is not below the rig's watchdog \(50 ms\).*at most 49 periods"
+    with pytest.raises(ConfigError, match=refusal + r" \(--hold-limit\)"):
+        _run(paper, clock, net, t_end=0.5, options=LoopOptions(spin=0.0, hold_limit=hold_limit))
+    net.run_until(clock.t + 0.01)
+    assert srv.stats.sessions == 1 and srv.peer is None  # the session ended at once with a STOP
+    assert not srv.plant.started  # no RESET: the drive never moved
 
-    class Stalling(TwoDofController):
-        def __call__(self, t, x):
-            if t > 0.2 and not stalled:
-                stalled.append(t)
-                clock.sleep(1.2)
-            return super().__call__(t, x)
 
-    ctrl = paper.controller()
-    slow = Stalling(**{f.name: getattr(ctrl, f.name) for f in dataclasses.fields(ctrl) if f.init})
-    res = _run(paper, clock, net, controller=slow, t_end=2.0, options=LoopOptions(spin=0.0, hold_limit=5000))
+def test_a_long_outage_ends_in_a_safe_stop_and_a_watchdog_stop(paper):
+    """The link goes silent both ways at 0.3 s: the loop holds 20 periods, then stops safely (its STOP
+    is lost too), and the rig, hearing no more commands, stops the drive 50 ms after the last one."""
+    clock, net, srv = sim_pair(paper.system, apparatus=ApparatusModel())
+    down = (100.0 + 0.3, 100.0 + 60.0)  # the simulated clock starts at 100 s
+    to_rig, to_client = net.sendto, net.rig_side.sendto
+
+    def lossy_to_rig(data, address):
+        return len(data) if down[0] <= clock.t < down[1] else to_rig(data, address)
+
+    def lossy_to_client(data, address):
+        return len(data) if down[0] <= net.now < down[1] else to_client(data, address)
+
+    net.sendto, net.rig_side.sendto = lossy_to_rig, lossy_to_client
+    res = _run(paper, clock, net, t_end=1.0)
+    assert res.stopped_early and res.stop_reason.startswith("safe stop: no fresh state for 21 periods (hold limit 20 = 20 ms)")
+    last_command = srv._session.last_command if srv.peer is not None else None
+    net.run_until(clock.t + 2.0)  # the rig alone, on its clock
+    assert srv.stats.watchdog_stops == 1 and srv.plant.status & P.Status.WATCHDOG and not srv.plant.running
+    assert srv.stats.sessions_expired == 1 and srv.peer is None  # the silent session ended too
+    assert last_command is not None and last_command < down[0] + 1e-3
+    assert srv.plant.u.tolist() == [0.0] and abs(srv.plant.x[3]) < 1e-6  # the cart braked to rest
+
+
+def test_a_session_the_rig_ended_is_a_safe_stop(paper):
+    """A rig that ended the session under the loop (here a STOP in the peer's name at 0.2 s, which it
+    always obeys) answers the next SAMPLE with ERROR NOT_READY, and the loop stops instead of holding."""
+    from rig_sim import CLIENT
+
+    clock, net, srv = sim_pair(paper.system, apparatus=ApparatusModel())
+    net.inject(clock.t + 0.2, P.stop(1, P.StopReason.USER), CLIENT)
+    res = _run(paper, clock, net, t_end=2.0)
     assert res.stop_reason == "safe stop: the rig answered the SAMPLE with ERROR NOT_READY"
-    assert srv.stats.sessions_expired == 1 and not srv.plant.running
+    assert 0.19 < res.t[-1] < 0.21 and not srv.plant.running and srv.peer is None
 
 
 class _Absurd:
@@ -191,11 +235,29 @@ def test_a_keyed_link_runs_and_a_wrong_or_missing_key_is_told(paper):
     assert srv.stats.unauthenticated == 0 and srv.stats.commands == res.counters["ticks"]
     for key in (None, b"another key of 32 bytes........."):
         clock, net, srv = sim_pair(paper.system, apparatus=ApparatusModel(), key=KEY)
-        with pytest.raises(RigLinkError, match="refused the WELCOME request: AUTH .*same --key-file"):
+        with pytest.raises(RigLinkError, match="refused the HELLO: AUTH .*same --key-file"):
             _run(paper, clock, net, t_end=0.2, key=key)
     clock, net, srv = sim_pair(paper.system, apparatus=ApparatusModel())  # a rig without a key
     with pytest.raises(RigLinkError, match="AUTH"):
         _run(paper, clock, net, t_end=0.2, key=KEY)
+
+
+def test_a_keyed_handshake_is_fresh_both_ways(paper, monkeypatch):
+    """The controller's HELLO carries a fresh nonce and its wall clock; a rig whose clock is 100 s
+    off says STALE (told as a clock problem), and a WELCOME that does not echo the nonce is refused."""
+    import time
+
+    clock, net, srv = sim_pair(paper.system, apparatus=ApparatusModel(), key=KEY, wall_clock=lambda: time.time() + 100.0)
+    with pytest.raises(RigLinkError, match=r"refused the HELLO: STALE \(the clocks of the two machines differ by more than 30 s"):
+        _run(paper, clock, net, t_end=0.2, key=KEY)
+    assert srv.stats.refused == 1 and srv.peer is None
+    clock, net, srv = sim_pair(paper.system, apparatus=ApparatusModel(), key=KEY)
+    real = P.welcome
+    monkeypatch.setattr(P, "welcome", lambda *a, **k: real(*a, **{**k, "client_nonce": 12345}))
+    with pytest.raises(RigLinkError, match="does not echo this controller's HELLO"):
+        _run(paper, clock, net, t_end=0.2, key=KEY)
+    net.run_until(clock.t + 0.01)
+    assert not srv.plant.started and srv.peer is None  # no RESET, and the session the rig opened ended
 
 
 def test_a_busy_rig_is_waited_out_then_told(paper):
@@ -233,6 +295,24 @@ def test_the_run_length_must_be_finite(paper):
         with pytest.raises(ConfigError, match="t_end must be a finite number > 0"):
             _run(paper, clock, net, t_end=t_end)
     assert srv.stats.received == 0  # refused before any datagram
+
+
+def test_a_run_longer_than_a_session_or_the_memory_limit_is_refused_before_the_session(paper):
+    """`--t-end 1e300` was an internal error (np.full of 1e303 ticks); 1e5 s would allocate 8 GiB of traces."""
+    from swingup import resource_limits
+    from swingup.errors import ResourceLimitError
+    from swingup.rig import check_run_length
+
+    clock, net, srv = sim_pair(paper.system)
+    with pytest.raises(ConfigError, match=r"t_end = 1e\+300 s is 1e\+303 periods of 1 ms, more than one session can last"):
+        _run(paper, clock, net, t_end=1e300)
+    traces = r"the real-time run's traces \(t_end = 100000 s at 1 ms, 1e\+08 ticks of 4 states\) would need about 7.92 GiB"
+    with pytest.raises(ResourceLimitError, match=traces):
+        _run(paper, clock, net, t_end=1e5)
+    assert srv.stats.received == 0
+    assert check_run_length(2.0, 1e-3, 4, 1) == 2001
+    with resource_limits(max_bytes=math.inf):  # lifted: the sizes alone decide
+        assert check_run_length(1e5, 1e-3, 4, 1) == 100_000_001
 
 
 # ------------------------------------------------------------------------------------- the guard alone

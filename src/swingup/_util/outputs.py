@@ -4,9 +4,12 @@ The commands write a run's files into one folder through a :class:`RunFolder`:
 
 1. :meth:`RunFolder.open`, before any work, checks that the folder is (or can be made) a writable
    directory (:func:`check_output_dir`) and takes its lock ``.swingup.lock``: a second run into a
-   folder in use is refused, naming the run that holds it;
-2. it removes the previous run's ``summary.json``, so a run killed from here on never leaves an old
-   summary beside new files;
+   folder in use is refused, naming the run that holds it. The lock is opened without following a
+   symbolic link, and an existing one is written only if it is a regular file of one link owned
+   by the user (anything else is refused: it may be planted to make the run overwrite another file);
+2. it removes the previous run's ``summary.json`` (a symbolic link of that name is removed, not
+   followed) and the temporary files of a killed run (its own regular files only), so a run killed
+   from here on never leaves an old summary beside new files;
 3. every file is written to a temporary name in the folder and renamed into place
    (:mod:`swingup._util.files`), and recorded with :meth:`RunFolder.record`;
 4. :meth:`RunFolder.finish` writes ``summary.json`` last, with a ``manifest``: each recorded file's
@@ -27,6 +30,7 @@ import logging
 import os
 import re
 import socket
+import stat
 import tempfile
 from pathlib import Path, PurePosixPath
 from types import TracebackType
@@ -47,7 +51,10 @@ __all__ = [
     "check_output_dir",
     "ensure_dir",
     "file_digest",
+    "json_document",
+    "read_json_file",
     "save_figure",
+    "shortened",
     "verify_manifest",
     "warn_if_unverified",
 ]
@@ -64,6 +71,15 @@ _TEMPORARY = re.compile(r"\..+\.[A-Za-z0-9_]{8}\.tmp")
 """Names of the temporary files of :func:`swingup._util.files.atomic_open` (left by a killed run)."""
 
 _T = TypeVar("_T")
+
+MAX_SUMMARY_BYTES = 16 * 1024**2
+"""The largest ``summary.json`` a reader decodes (a run's summary is a few KiB)."""
+
+MAX_JSON_DEPTH = 64
+"""The deepest nesting of a summary or lock a reader accepts (a run's summary nests about 6 levels)."""
+
+_NOFOLLOW = getattr(os, "O_NOFOLLOW", 0)
+"""Open flag: fail on a symbolic link instead of following it (POSIX)."""
 
 
 # ---------------------------------------------------------------------------------------------- checks
@@ -88,9 +104,40 @@ def check_output_dir(path: str | os.PathLike[str], *, what: str = "output folder
     Raises
     ------
     OutputError
-        One line: the path names a file, lies under a file, cannot be created or is not writable.
+        One line: the path names a file, lies under a file, is too long, cannot be created or is not
+        writable (a long path is shortened in the message).
     """
     p = Path(path)
+    try:
+        return _check_output_dir(p, what, probe)
+    except OutputError:
+        raise
+    except OSError as exc:  # from the checks themselves, e.g. a name the file system cannot hold
+        if exc.errno == errno.ENAMETOOLONG:
+            raise OutputError(
+                f"{what} {shortened(p)} is too long for the file system ({exc.strerror}: on most systems a folder name has at most 255 "
+                "bytes and a path 4096); choose a shorter path"
+            ) from None
+        raise OutputError(f"{what} {shortened(p)} cannot be used ({exc.strerror or exc}): choose another folder") from None
+
+
+def shortened(path: str | os.PathLike[str], limit: int = 100) -> str:
+    """``path`` for a message: whole up to ``limit`` characters, else its start and end with the length.
+
+    Examples
+    --------
+    >>> shortened("/tmp/" + "a" * 300 + "/out")
+    '/tmp/aaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaa...aaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaa/out (309 characters)'
+    """
+    text = str(path)
+    if len(text) <= limit:
+        return text
+    head = (limit * 3) // 5
+    tail = limit - head - 3
+    return f"{text[:head]}...{text[-tail:]} ({len(text)} characters)"
+
+
+def _check_output_dir(p: Path, what: str, probe: bool) -> Path:
     if p.exists() and not p.is_dir():
         raise OutputError(f"{what} {p} is a file, not a folder: give a folder (missing folders are created)")
     if not p.exists():
@@ -140,6 +187,15 @@ def file_digest(path: str | os.PathLike[str]) -> tuple[int, str]:
     return size, h.hexdigest()
 
 
+def _own_regular_file(path: Path) -> bool:
+    """Whether ``path`` itself (not what a symbolic link points to) is a regular file owned by us."""
+    try:
+        st = os.lstat(path)
+    except OSError:
+        return False
+    return stat.S_ISREG(st.st_mode) and (not hasattr(os, "getuid") or st.st_uid == os.getuid())
+
+
 # ---------------------------------------------------------------------------------------------- lock
 def _lock_info() -> dict[str, Any]:
     return {
@@ -152,7 +208,7 @@ def _lock_info() -> dict[str, Any]:
 def _read_info(fd: int) -> dict[str, Any]:
     try:
         os.lseek(fd, 0, os.SEEK_SET)
-        info = json.loads(os.read(fd, 4096).decode("utf-8"))
+        info = json_document(os.read(fd, 4096), "the lock")
     except (OSError, ValueError):
         return {}
     return info if isinstance(info, dict) else {}
@@ -200,21 +256,26 @@ class _Lock:
         )
 
     def acquire(self) -> None:
+        flags = os.O_RDWR | _NOFOLLOW | getattr(os, "O_NONBLOCK", 0) | getattr(os, "O_CLOEXEC", 0)
         for _ in range(5):
             created = True
             try:
-                fd = os.open(self.path, os.O_RDWR | os.O_CREAT | os.O_EXCL | getattr(os, "O_CLOEXEC", 0), 0o644)
+                fd = os.open(self.path, flags | os.O_CREAT | os.O_EXCL, 0o644)
             except FileExistsError:
                 created = False
                 try:
-                    fd = os.open(self.path, os.O_RDWR | getattr(os, "O_CLOEXEC", 0))
+                    fd = os.open(self.path, flags)
                 except FileNotFoundError:  # released in between: try again
                     continue
                 except OSError as exc:
+                    if exc.errno == errno.ELOOP or self.path.is_symlink():
+                        raise self._foreign("is a symbolic link") from None
                     raise OutputError(f"{self.what} {self.folder}: cannot open its lock {self.path.name} ({exc.strerror})") from None
             except OSError as exc:
                 raise OutputError(f"{self.what} {self.folder}: cannot create its lock {self.path.name} ({exc.strerror})") from None
             try:
+                if not created:
+                    self._check_ours(fd)
                 self._take(fd, created)
             except BaseException:
                 os.close(fd)
@@ -223,6 +284,22 @@ class _Lock:
                 return
             os.close(fd)  # the file was replaced or removed while we took it: try again
         raise OutputError(f"{self.what} {self.folder}: its lock {self.path.name} keeps changing; try again")
+
+    def _foreign(self, why: str) -> OutputError:
+        return OutputError(
+            f"{self.what} {self.folder}: its lock {self.path.name} {why}, not a lock of a swingup run; "
+            f"remove {self.path} (what it points to is left alone) or choose another folder"
+        )
+
+    def _check_ours(self, fd: int) -> None:
+        """An existing lock is written to only if it is a regular file of one link, owned by us."""
+        st = os.fstat(fd)
+        if not stat.S_ISREG(st.st_mode):
+            raise self._foreign("is not a regular file")
+        if st.st_nlink != 1:
+            raise self._foreign(f"has {st.st_nlink} hard links")
+        if hasattr(os, "getuid") and st.st_uid != os.getuid():
+            raise self._foreign(f"belongs to another user (uid {st.st_uid})")
 
     def _take(self, fd: int, created: bool) -> None:
         flocked = False
@@ -344,9 +421,10 @@ class RunFolder:
         self.close()
 
     def _remove_temporaries(self) -> None:
-        # only this folder: a sub-folder may be another run's, under its own lock
+        # only this folder: a sub-folder may be another run's, under its own lock; only our own
+        # regular files (a symbolic link or another user's file of that name is left alone)
         for p in self.path.iterdir():
-            if _TEMPORARY.fullmatch(p.name) and p.is_file():
+            if _TEMPORARY.fullmatch(p.name) and _own_regular_file(p):
                 _log.info("removing %s, left by an interrupted run", p)
                 os.unlink(p)
 
@@ -467,12 +545,67 @@ def _run_folder_of(path: Path, summary: str) -> tuple[Path, str | None]:
     return folder, name
 
 
+def json_document(raw: bytes, what: str, *, max_depth: int = MAX_JSON_DEPTH) -> Any:
+    """Decode a small JSON document of our own (a summary, a lock) that anyone may have replaced.
+
+    Raises
+    ------
+    ValueError
+        One line: not UTF-8 JSON, or nested more than ``max_depth`` levels (decoded without
+        exhausting the stack, whatever the nesting).
+    """
+    try:
+        data = json.loads(raw.decode("utf-8"))
+    except RecursionError:
+        raise ValueError(f"{what} nests more than {max_depth} levels deep") from None
+    except ValueError as exc:
+        text = " ".join(str(exc).split())
+        raise ValueError(f"{what} is not JSON ({text[:120]})") from None
+    stack: list[tuple[Any, int]] = [(data, 1)]
+    while stack:  # without recursion
+        value, depth = stack.pop()
+        if depth > max_depth:
+            raise ValueError(f"{what} nests more than {max_depth} levels deep")
+        children = value.values() if isinstance(value, dict) else value if isinstance(value, list) else ()
+        stack.extend((child, depth + 1) for child in children if isinstance(child, (dict, list)))
+    return data
+
+
+def read_json_file(path: str | os.PathLike[str], *, max_bytes: int = MAX_SUMMARY_BYTES) -> Any:
+    """A small JSON file (a run's summary): at most ``max_bytes``, a regular file, never blocking on a
+    FIFO, shallow (:func:`json_document`).
+
+    Raises
+    ------
+    OSError
+        It cannot be opened or read.
+    ValueError
+        One line: not a regular file, larger than ``max_bytes``, not JSON or nested too deeply.
+    """
+    p = Path(path)
+    fd = os.open(p, os.O_RDONLY | getattr(os, "O_NONBLOCK", 0) | getattr(os, "O_CLOEXEC", 0))
+    try:
+        st = os.fstat(fd)
+        if not stat.S_ISREG(st.st_mode):
+            raise ValueError(f"{p.name} is not a regular file")
+        if st.st_size > max_bytes:
+            raise ValueError(f"{p.name} has {st.st_size:,d} bytes, more than the {max_bytes:,d} of a summary")
+        with os.fdopen(os.dup(fd), "rb") as fh:
+            raw = fh.read(max_bytes + 1)
+    finally:
+        os.close(fd)
+    if len(raw) > max_bytes:
+        raise ValueError(f"{p.name} has more than the {max_bytes:,d} bytes of a summary")
+    return json_document(raw, p.name)
+
+
 def _entries(summary_path: Path) -> tuple[list[dict[str, Any]], str | None]:
     """The manifest's entries, or a problem."""
     try:
-        data = json.loads(summary_path.read_text(encoding="utf-8"))
+        data = read_json_file(summary_path)
     except (OSError, ValueError) as exc:
-        return [], f"{summary_path} cannot be read as JSON ({exc}): the run that wrote it may not have finished"
+        why = exc.strerror if isinstance(exc, OSError) and exc.strerror else str(exc)
+        return [], f"{summary_path} cannot be read as JSON ({why}): the run that wrote it may not have finished"
     manifest = data.get("manifest") if isinstance(data, dict) else None
     if not isinstance(manifest, list):
         return [], f"{summary_path} has no manifest (written by an older swingup, or by hand): its files cannot be checked"
@@ -511,7 +644,8 @@ def verify_manifest(path: str | os.PathLike[str], *, summary: str = SUMMARY_NAME
         lock = folder / LOCK_NAME
         if lock.is_file():
             with contextlib.suppress(OSError, ValueError):
-                note = f"; its lock names {_holder(json.loads(lock.read_text(encoding='utf-8')))}"
+                info = read_json_file(lock, max_bytes=4096)
+                note = f"; its lock names {_holder(info if isinstance(info, dict) else {})}"
         return [
             f"{folder} has no {summary}: the run that wrote it did not finish or is still running "
             f"(or the files were not written by a swingup command){note}"

@@ -31,6 +31,7 @@ import dataclasses
 import gc
 import math
 import os
+import secrets
 import socket
 import time
 from contextlib import contextmanager
@@ -39,12 +40,15 @@ from typing import Any, Callable, Sequence
 
 import numpy as np
 
+from .._util.angles import wrap_angle
 from .._util.checks import positive_finite
+from .._util.limits import check_budget, format_count
 from ..control.tables import TwoDofController
 from ..errors import ConfigError, SwingupError
 from ..models.system import InputInfo, StateInfo
 from ..simulation import SimulationResult, SuccessCriteria
 from ..simulation.apparatus import ApparatusCriteria
+from ..simulation.result import state_tolerances
 from . import protocol as P
 
 __all__ = [
@@ -58,11 +62,65 @@ __all__ = [
     "run_realtime",
     "parse_address",
     "rig_criteria",
+    "check_run_length",
+    "hold_problem",
+    "MAX_TICKS",
 ]
 
 
 class RigLinkError(SwingupError, RuntimeError):
     """The rig does not answer the handshake or refuses the session."""
+
+
+MAX_TICKS = (0xFFFFFFFF - 64) // 2
+"""The most ticks of one run: each takes two of the session's 2**32 sequence numbers (SAMPLE and
+COMMAND), which never wrap (about 24.8 days at 1 kHz)."""
+
+_TRACE_BYTES = 8 * 5 + 1 + 4
+"""Bytes per tick of the traces besides the states and inputs: t, lateness, period, rtt and compute
+(float64), fresh (bool) and status (int32)."""
+
+
+def check_run_length(t_end: float, period: float, n_states: int, n_inputs: int, *, what: str = "t_end") -> int:
+    """The ticks of a run of ``t_end`` seconds, refused before anything is allocated when the session
+    cannot last that long (:data:`MAX_TICKS`) or its per-tick traces are over the memory limit
+    (:func:`~swingup._util.limits.check_budget`).
+
+    Parameters
+    ----------
+    t_end, period : float
+        Run length and control period (s), finite and > 0.
+    n_states, n_inputs : int
+        Sizes of a trace row.
+    what : str
+        How the messages name the run length (``"--t-end"``).
+
+    Raises
+    ------
+    ConfigError
+        More ticks than a session has sequence numbers for.
+    ResourceLimitError
+        The traces would need more memory than the limit.
+
+    Examples
+    --------
+    >>> check_run_length(4.0, 1e-3, 4, 1)
+    4001
+    """
+    ticks = math.floor(t_end / period + 1e-9) + 1.0
+    if ticks > MAX_TICKS:
+        raise ConfigError(
+            f"{what} = {t_end:g} s is {format_count(ticks)} periods of {period * 1e3:g} ms, more than one session can "
+            f"last ({format_count(MAX_TICKS)} periods, {MAX_TICKS * period / 86400:.1f} days: its sequence numbers do not wrap); "
+            f"give a shorter {what}"
+        )
+    row = 8 * (n_states + n_inputs) + _TRACE_BYTES
+    check_budget(
+        f"the real-time run's traces ({what} = {t_end:g} s at {period * 1e3:g} ms, {format_count(ticks)} ticks of {n_states} states)",
+        ticks * row,
+        f"shorten {what}",
+    )
+    return int(ticks)
 
 
 def parse_address(text: str) -> tuple[str, int]:
@@ -96,7 +154,8 @@ class LoopOptions:
         How long after ``t_k`` a STATE may arrive and still be used (s); must be < ``period``.
     hold_limit : int
         Consecutive periods the last command is held without a fresh state; one more miss stops the
-        run (20 periods = 20 ms at 1 kHz).
+        run (20 periods = 20 ms at 1 kHz). The hold time ``hold_limit * period`` must stay below the
+        rig's watchdog, which its WELCOME reports (:func:`hold_problem`; checked at the handshake).
     spin : float
         The last part of each wait is a busy wait (s), for a sharp wake-up.
     handshake_timeout : float
@@ -325,6 +384,26 @@ class CommandGuard:
         return Step(self.u_last)
 
 
+def hold_problem(options: LoopOptions, watchdog_us: int) -> str:
+    """Why the loop's hold bound does not fit a rig whose WELCOME reports ``watchdog_us`` (``""``: it fits).
+
+    Held commands are sent again, so they feed the rig's watchdog: the loop's own bound,
+    ``hold_limit`` periods without a fresh state, must end a blind hold before the rig's watchdog
+    would have (``hold_limit * period < watchdog``), and a rig must have a watchdog.
+    """
+    o = options
+    hold_ms, wd_ms = o.hold_limit * o.period * 1e3, watchdog_us * 1e-3
+    if watchdog_us <= 0:
+        return "the rig reports no watchdog (0 ms in its WELCOME); a rig must stop its drive by itself when commands stop (docs/protocol.md)"
+    if hold_ms >= wd_ms:
+        most = max(0, math.ceil(wd_ms / (o.period * 1e3)) - 1)
+        return (
+            f"the hold limit of {o.hold_limit} periods ({hold_ms:g} ms) is not below the rig's watchdog ({wd_ms:g} ms): held commands "
+            f"are sent again and keep the drive going past it; use a hold limit of at most {most} periods (--hold-limit)"
+        )
+    return ""
+
+
 def _quantiles(v: np.ndarray) -> dict[str, float]:
     v = v[np.isfinite(v)]
     if v.size == 0:
@@ -379,6 +458,10 @@ class RealtimeResult:
     rig_info : dict
     safety : Safety
         The limits the loop ran with.
+    horizon : float, optional
+        The reference's horizon ``T``: a run that ends before it is not a swing-up.
+    x_end : ndarray (n,), optional
+        The reference's end state (upright, at rest): what the run must reach.
     """
 
     t: np.ndarray
@@ -403,6 +486,8 @@ class RealtimeResult:
     track: float | None = None
     rig_info: dict[str, Any] = field(default_factory=dict)
     safety: Safety = field(default_factory=lambda: Safety())
+    horizon: float | None = None
+    x_end: np.ndarray | None = None
 
     @property
     def state_names(self) -> tuple[str, ...]:
@@ -442,7 +527,8 @@ class RealtimeResult:
         return np.mean(e[sel], axis=0)
 
     def window_error(self, smooth: float = 0.02) -> np.ndarray:
-        """Per-state maximum absolute error over the last ``criteria.window`` seconds.
+        """Per-state maximum absolute error from the reference's end state (:attr:`x_end`; the
+        reference at each tick when it is not known) over the last ``criteria.window`` seconds.
 
         Positions and angles are the encoder readings; the rate errors are first averaged over
         ``smooth`` seconds (the difference of the positions over 20 ms), since one encoder count in a
@@ -450,7 +536,11 @@ class RealtimeResult:
         """
         if not self.t.size:
             return np.full(len(self.state_names), np.inf)
-        e = self.simulation().error
+        if self.x_end is None:
+            e = self.simulation().error
+        else:
+            e = self.x - np.asarray(self.x_end, dtype=float)[None, :]
+            e[:, self.angle_mask] = wrap_angle(e[:, self.angle_mask])
         if not np.all(np.isfinite(e)):
             return np.full(e.shape[1], np.inf)
         w = max(1, int(round(smooth / self.options.period)))
@@ -468,17 +558,30 @@ class RealtimeResult:
         return bool(np.any(self.status & int(P.Status.TRACK_LIMIT)))
 
     @property
-    def success(self) -> bool:
-        """Completed, never at an end stop, and balancing at the end (:attr:`criteria`, :meth:`window_error`)."""
-        if not self.completed or not self.t.size or self.hit_stop:
-            return False
+    def reached_horizon(self) -> bool:
+        """Whether the planned run covers the reference's horizon (always, when it is not known)."""
+        return self.horizon is None or self.t_end >= self.horizon - 1e-9
+
+    def failure(self) -> str | None:
+        """Why the run is not a swing-up, in a line (``None`` for a success)."""
+        if not self.completed:
+            return self.stop_reason
+        if not self.t.size:
+            return "the run has no ticks"
+        if not self.reached_horizon:
+            return f"not a swing-up: the run ended before the horizon (t_end = {self.t_end:g} s < T = {self.horizon:g} s)"
+        if self.hit_stop:
+            return "the rig reported the cart at an end stop"
         we = self.window_error()
-        cr = self.criteria
-        for i, st in enumerate(self.states):
-            tol = cr.rate_tol if st.kind == "rate" else (cr.angle_tol if st.kind == "angle" else cr.position_tol)
-            if not we[i] <= tol:
-                return False
-        return True
+        tol = state_tolerances(self.states, self.criteria)
+        out = [f"{k} {e:.3g} > {t:g}" for k, e, t in zip(self.state_names, we, tol, strict=True) if not e <= t]
+        return f"not at the end state over the last {self.criteria.window:g} s: " + ", ".join(out) if out else None
+
+    @property
+    def success(self) -> bool:
+        """Completed to the reference's horizon (or beyond), never at an end stop, and balancing at
+        the reference's end state at the end (:attr:`criteria`, :meth:`window_error`)."""
+        return self.failure() is None
 
     def stats(self) -> dict[str, Any]:
         """Loop statistics (microseconds) and counters, JSON-friendly."""
@@ -503,7 +606,9 @@ class RealtimeResult:
             "success": self.success,
             "stopped_early": self.stopped_early,
             "stop_reason": self.stop_reason,
+            "failure": self.failure(),
             "t_end_planned": self.t_end,
+            "horizon": self.horizon,
             "t_end_run": float(self.t[-1]) if self.t.size else 0.0,
             "criteria": dict(self.criteria.__dict__),
             "track": self.track,
@@ -746,10 +851,12 @@ class RealtimeClient:
                 code = P.error_name(body)
                 hint = {
                     "AUTH": " (the link's keys differ, or only one side has a key: give both the same --key-file)",
+                    "STALE": f" (the clocks of the two machines differ by more than {P.HELLO_WINDOW:g} s: synchronise them, e.g. with NTP)",
                     "VERSION": f" (the rig speaks another protocol version than {P.VERSION})",
                     "NOT_READY": " (the rig has no session with this controller: its session ended)",
                 }.get(code, "")
-                raise RigLinkError(f"the rig at {self.address[0]}:{self.address[1]} refused the {want.name} request: {code}{hint}")
+                asked = {P.MsgType.WELCOME: "HELLO", P.MsgType.STATE: "RESET"}.get(want, want.name)  # what was sent
+                raise RigLinkError(f"the rig at {self.address[0]}:{self.address[1]} refused the {asked}: {code}{hint}")
             return msg, body
         where = f"{self.address[0]}:{self.address[1]}"
         if busy:
@@ -762,14 +869,29 @@ class RealtimeClient:
     def connect(self, n_states: int, n_inputs: int) -> P.Hello:
         """HELLO / WELCOME: check the rig serves a plant of these dimensions and open the session."""
         period_us = int(round(self.options.period * 1e6))
-        msg, raw = self._request(
-            lambda s: P.hello(s, n_states, n_inputs, period_us, time_us=self._us(), key=self._key), P.MsgType.WELCOME
-        )
+        sent: dict[int, int] = {}  # seq -> client nonce of each HELLO (keyed link: a fresh one each time)
+
+        def make(seq: int) -> bytes:
+            sent[seq] = secrets.randbits(64) or 1
+            return P.hello(seq, n_states, n_inputs, period_us, time_us=self._us(), key=self._key, client_nonce=sent[seq])
+
+        msg, raw = self._request(make, P.MsgType.WELCOME)
         body: P.Hello = P.expect(raw, P.Hello)
+        if self._key is not None and body.client_nonce != sent.get(msg.ack):
+            self._nonce = msg.nonce  # whatever answered: a session the rig may have opened for us ends now
+            self.stop(P.StopReason.USER, wait=0.01)
+            raise RigLinkError(
+                f"the WELCOME from {self.address[0]}:{self.address[1]} does not echo this controller's HELLO "
+                "(a replayed WELCOME, or a rig of an older protocol revision); not starting a session"
+            )
         if (body.n_states, body.n_inputs) != (n_states, n_inputs):
             raise RigLinkError(f"the rig serves {body.n_states} states / {body.n_inputs} inputs, the controller has {n_states} / {n_inputs}")
         self._nonce = msg.nonce
         self.watchdog_us = body.time_us
+        problem = hold_problem(self.options, body.time_us)
+        if problem:  # before RESET: the drive has not moved; the session ends at once
+            self.stop(P.StopReason.USER, wait=0.01)
+            raise ConfigError(problem)
         return body
 
     def _session_nonce(self) -> int:
@@ -847,8 +969,7 @@ class RealtimeClient:
             raise ConfigError(f"{len(infos)} states described for {n} states of the controller")
         safety = _default_safety(controller, track) if safety is None else safety
         guard = CommandGuard(controller, m, safety=safety, hold_limit=o.hold_limit, period=o.period, states=infos)
-        dt = o.period
-        K = int(math.floor(T / dt + 1e-9)) + 1
+        K = check_run_length(T, o.period, n, m)
         self.connect(n, m)
         try:
             with realtime_section(o.rt_priority) as rt_info:
@@ -992,6 +1113,8 @@ class RealtimeClient:
             input_names=tuple(input_names) if input_names else tuple(f"u{i + 1}" for i in range(m)),
             criteria=criteria or rig_criteria(),
             t_end=T,
+            horizon=float(controller.horizon),
+            x_end=np.asarray(controller.x_ref[-1], dtype=float).copy(),
             rig_info={
                 "address": f"{self.address[0]}:{self.address[1]}",
                 "watchdog_ms": self.watchdog_us / 1e3,
@@ -1006,8 +1129,9 @@ class RealtimeClient:
 def rig_criteria() -> ApparatusCriteria:
     """When a rig run counts as a swing-up: those of the apparatus simulation, "upright and balancing".
 
-    Over the last 0.5 s every angle within 0.05 rad of the end state, the cart within 5 cm, the rates
-    within 0.5 (see :meth:`RealtimeResult.window_error`); the cart never at an end stop.
+    The run reaches the reference's horizon; over its last 0.5 s every angle is within 0.05 rad of the
+    reference's end state, the cart within 5 cm, the rates within 0.5 (see
+    :meth:`RealtimeResult.window_error`); the cart is never at an end stop.
     """
     return ApparatusCriteria()
 
