@@ -52,8 +52,7 @@ from swingup import __version__
 from swingup.analysis import Uncertainty, monte_carlo, wilson_interval
 from swingup.analysis.robust import STANDARD_UNCERTAINTY
 from swingup.cli._common import json_safe
-from swingup.models.actuator import actuator_aware_case
-from swingup.pipeline import Design, design, get_case
+from swingup.pipeline import Design, actuator_aware_case, design, get_case
 from swingup.simulation.apparatus import ApparatusCriteria, ApparatusResult, Drive, Scenario, Sensors, simulate_apparatus
 
 HERE = Path(__file__).resolve().parent

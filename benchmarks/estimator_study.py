@@ -30,8 +30,7 @@ from typing import Any
 from apparatus_study import PRESETS, RIG_TAU, _design, _mc_entry, _pct, _single_run, write_study
 
 from swingup.analysis.robust import STANDARD_UNCERTAINTY
-from swingup.models.actuator import actuator_aware_case
-from swingup.pipeline import Design, get_case
+from swingup.pipeline import Design, actuator_aware_case, get_case
 from swingup.simulation.apparatus import VELOCITY_ESTIMATORS, Scenario, Sensors, simulate_apparatus
 
 HERE = Path(__file__).resolve().parent

@@ -15,7 +15,7 @@ hanging), ``th2`` link 2's angle relative to link 1; input ``tau`` (N m) at the 
 The transition goes from hanging at rest to upright at rest in ``T = 4 s`` with ``|tau| <= 15 N m``.
 
 Run ``python examples/acrobot.py`` to solve, design and simulate; it prints the metrics and writes
-figures into ``out/acrobot/`` (when matplotlib is installed).
+figures into ``out/acrobot/`` (:func:`swingup.viz.save_figures`).
 """
 
 from __future__ import annotations
@@ -85,7 +85,12 @@ def build_case() -> Case:
 
 def main(out_dir: str | Path = "out/acrobot") -> dict:
     """Design, simulate open and closed loop, print the metrics and save the figures."""
-    metrics = design(build_case()).verify(out_dir)
+    from swingup.viz import save_figures
+
+    d = design(build_case())
+    metrics = d.verify()
+    figures = save_figures(d, d.simulate(), d.simulate(closed_loop=False), out_dir)
+    metrics["figures"] = {k: str(p) for k, p in figures.items()}
     for k, v in metrics.items():
         print(f"{k}: {v}")
     return metrics

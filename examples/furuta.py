@@ -92,7 +92,12 @@ def build_case() -> Case:
 
 def main(out_dir: str | Path = "out/furuta") -> dict:
     """Design, simulate open and closed loop, print the metrics and save the figures."""
-    metrics = design(build_case()).verify(out_dir)
+    from swingup.viz import save_figures
+
+    d = design(build_case())
+    metrics = d.verify()
+    figures = save_figures(d, d.simulate(), d.simulate(closed_loop=False), out_dir)
+    metrics["figures"] = {k: str(p) for k, p in figures.items()}
     for k, v in metrics.items():
         print(f"{k}: {v}")
     return metrics

@@ -10,8 +10,8 @@ import pytest
 from swingup.control import TwoDofController
 from swingup.errors import ConfigError, ShapeError
 from swingup.models import double_pendulum, paper_pendulum
-from swingup.models.actuator import actuator_aware_case, base_model, with_speed_loop
-from swingup.pipeline import design
+from swingup.models.actuator import base_model, with_speed_loop
+from swingup.pipeline import actuator_aware_case, design
 from swingup.simulation.apparatus import (
     Apparatus,
     Disturbance,

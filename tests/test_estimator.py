@@ -11,8 +11,7 @@ from swingup.analysis.robust import Uncertainty, monte_carlo
 from swingup.errors import ConfigError, ShapeError
 from swingup.io.config import load_config
 from swingup.models import double_pendulum, paper_pendulum
-from swingup.models.actuator import actuator_aware_case
-from swingup.pipeline import design
+from swingup.pipeline import actuator_aware_case, design
 from swingup.simulation.apparatus import (
     KALMAN_VARIANCE_FLOOR,
     VELOCITY_ESTIMATORS,

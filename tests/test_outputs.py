@@ -94,7 +94,7 @@ def no_work(monkeypatch):
     def forbidden(*args, **kwargs):
         raise AssertionError("the work started before the output location was checked")
 
-    for target in ("swingup.pipeline.design", "swingup.pipeline.solve_case", "swingup.io.config_apparatus.apparatus_design",
+    for target in ("swingup.pipeline.design", "swingup.pipeline.solve_case", "swingup.pipeline.apparatus_design",
                    "swingup.io.tables.load_design", "swingup.rig.run_realtime"):
         monkeypatch.setattr(target, forbidden)
 

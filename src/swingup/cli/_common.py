@@ -7,7 +7,7 @@ import re
 from pathlib import Path
 from typing import Any
 
-__all__ = ["json_safe", "images_in", "help_text", "load_experiment", "add_design_limit", "byte_count", "check_case_size", "check_common_options"]
+__all__ = ["json_safe", "images_in", "help_text", "load_experiment", "add_design_limit", "byte_count", "check_common_options"]
 
 _BYTE_UNITS = {"": 1, "K": 1 << 10, "M": 1 << 20, "G": 1 << 30, "T": 1 << 40}
 
@@ -83,26 +83,6 @@ def load_experiment(args: Any) -> Any:
         return ExperimentConfig(preset=preset or "paper")
     cfg = load_config(args.config)
     return dataclasses.replace(cfg, preset=preset) if preset else cfg
-
-
-def check_case_size(case: Any) -> None:
-    """Refuse, before anything runs, a case whose stages would be larger than the limits: the
-    trajectory's mesh, the Riccati sweep (at least ``T / MAX_STEP_CAP`` steps) and the simulation.
-
-    Each stage checks its own sizes again before it allocates; this makes a command fail at once
-    instead of after the stages before the large one.
-    """
-    from .._util.grid import grid_steps
-    from ..lqr.riccati import MAX_STEP_CAP, check_sweep_size
-    from ..simulation.ideal import check_simulation_size
-    from ..trajectory.transcription.hermite_simpson import check_nlp_size
-
-    coll = case.collocation
-    check_nlp_size(case.problem, coll.n_intervals if coll.mesh is None else len(coll.mesh) - 1)
-    T = case.problem.T
-    n_out = grid_steps(T, case.dt, what="the horizon T", step="dt") + 1
-    check_sweep_size(case.system, T, min(case.max_step or MAX_STEP_CAP, MAX_STEP_CAP), n_out)
-    check_simulation_size(case.system.n_states, case.system.n_inputs, t_end=case.t_end, dt=case.dt)
 
 
 def check_common_options(args: Any, *, min_workers: int = 0) -> None:

@@ -35,7 +35,7 @@ from pathlib import Path
 from typing import Any
 
 from .._util.outputs import SUMMARY_NAME, RunFolder
-from ._common import check_case_size, check_common_options, help_text, images_in, json_safe, load_experiment
+from ._common import check_common_options, help_text, images_in, json_safe, load_experiment
 
 __all__ = ["register", "run"]
 
@@ -69,7 +69,8 @@ def register(subparsers: Any) -> argparse.ArgumentParser:
 def run(args: argparse.Namespace) -> int:
     """Run the ``robust`` subcommand; returns the exit status."""
     from ..errors import ConfigError
-    from ..io.config_apparatus import scenario_from_config, uncertainty_from_config
+    from ..io.config_apparatus import apparatus_setup, uncertainty_from_config
+    from ..pipeline import check_apparatus, check_case_size
 
     t0 = time.perf_counter()
     check_common_options(args)
@@ -80,42 +81,42 @@ def run(args: argparse.Namespace) -> int:
         raise ConfigError(f"--worst must be >= 0, got {args.worst}")
     cfg = load_experiment(args)
     case = cfg.to_case()
-    scenario = scenario_from_config(cfg, rig_defaults=True)
-    scenario.check_names(case.system, case.t_end)
+    setup = apparatus_setup(cfg, design_tau=args.design_tau)
     if args.tau is not None:
-        scenario = scenario.replace(drive=dataclasses.replace(scenario.drive, tau=args.tau))
+        scenario = setup.scenario
+        setup = dataclasses.replace(setup, scenario=scenario.replace(drive=dataclasses.replace(scenario.drive, tau=args.tau)))
+    if args.aware:  # on the speed-loop model of --design-tau, else of the plant's nominal tau
+        setup = dataclasses.replace(setup, aware=True, design_tau=args.design_tau or setup.scenario.drive.tau)
     uncertainty, cfg_runs, cfg_seed = uncertainty_from_config(cfg)
     runs = args.runs if args.runs is not None else (cfg_runs or 1000)
     seed = args.seed if args.seed is not None else (cfg_seed or 0)
     if args.replay is not None and not 0 <= args.replay < runs:
         raise ConfigError(f"--replay {args.replay} is not a run of the batch (0 .. {runs - 1}); pick one of those or raise --runs")
-    aware = True if args.aware else None
-    design_tau = args.design_tau if args.design_tau is not None else (scenario.drive.tau if args.aware else None)
-    sub = "robust-aware" if (args.aware or getattr(cfg.sections.get("plant"), "design", None) == "aware") else "robust"
+    sub = "robust-aware" if setup.aware else "robust"
     # sizes, before the design: the case's stages, one run on the apparatus, the batch
     check_case_size(case)
-    check_apparatus_size(case, scenario, aware=sub.endswith("aware"), runs=None if args.replay is not None else runs, workers=args.workers)
+    check_apparatus(case, setup.scenario, aware=setup.aware, runs=None if args.replay is not None else runs, workers=args.workers)
     out_dir = Path(args.out) if args.out else Path("out") / case.name / sub
     # checked and locked before the design; a replay adds to its batch's folder and keeps its summary
     summary = None if args.replay is not None else SUMMARY_NAME
     with RunFolder(out_dir, what="--out" if args.out else "output folder", summary=summary) as folder:
-        return _robust(args, cfg, case, scenario, uncertainty, runs, seed, aware, design_tau, sub, folder, t0)
+        return _robust(args, cfg, case, setup, uncertainty, runs, seed, folder, t0)
 
 
 def _robust(
-    args: argparse.Namespace, cfg: Any, case: Any, scenario: Any, uncertainty: Any, runs: int, seed: int,
-    aware: bool | None, design_tau: float | None, sub: str, folder: RunFolder, t0: float,
+    args: argparse.Namespace, cfg: Any, case: Any, setup: Any, uncertainty: Any, runs: int, seed: int, folder: RunFolder, t0: float
 ) -> int:
     from tqdm import tqdm
 
     from ..analysis.robust import monte_carlo, replay
-    from ..io.config_apparatus import apparatus_design
+    from ..pipeline import apparatus_design
     from ..viz.robust import plot_apparatus_run
 
     base = case.name
     out_dir = folder.path
-    print(f"swingup robust: designing {base!r}{' (actuator-aware)' if sub.endswith('aware') else ''} ...", file=sys.stderr)
-    d = apparatus_design(case, cfg, aware=aware, design_tau=design_tau)
+    scenario = setup.scenario
+    print(f"swingup robust: designing {base!r}{' (actuator-aware)' if setup.aware else ''} ...", file=sys.stderr)
+    d = apparatus_design(case, aware=setup.aware, tau=setup.design_tau)
     t_design = time.perf_counter() - t0
 
     if args.replay is not None:
@@ -145,7 +146,11 @@ def _robust(
             ))
     data = json_safe(mc.report(max(args.worst, 1)))
     data["scenario"] = json_safe(dataclasses.asdict(scenario))
-    data["design"] = {"aware": sub.endswith("aware"), "design_tau": design_tau, "state_names": list(d.gains.state_names)}
+    data["design"] = {
+        "aware": setup.aware,
+        "design_tau": setup.design_tau if setup.aware else None,
+        "state_names": list(d.gains.state_names),
+    }
     data["timings_s"] = {"design": t_design, "monte_carlo": mc.wall_time, "total": time.perf_counter() - t0}
     # -- report.html: figures, tables and configuration in one offline file
     from ..viz.report import write_report
@@ -167,85 +172,3 @@ def _robust(
     print(f"  {mc.runs} runs in {mc.wall_time:.2f} s; worst: " + ", ".join(f"#{s.index} ({s.score:.3g})" for s in mc.worst(3)))
     print(f"  files in {out_dir}/: " + ", ".join(sorted(p.name for p in files.values())))
     return 0
-
-
-def check_apparatus_config(cfg: Any, case: Any, plant: str | None = None) -> None:
-    """Check the apparatus part of a configuration against the case's plant (its names and its
-    sizes, :func:`check_apparatus_size`) before anything runs."""
-    from ..io.config_apparatus import apparatus_requested, scenario_from_config
-
-    pc = cfg.sections.get("plant")
-    engine = plant or (pc.engine if pc is not None and pc.engine else None)
-    if engine is not None or apparatus_requested(cfg):
-        scenario = scenario_from_config(cfg, rig_defaults=True)
-        scenario.check_names(case.system, case.t_end)
-        check_apparatus_size(case, scenario, aware=pc is not None and pc.design == "aware")
-
-
-def check_apparatus_size(case: Any, scenario: Any, *, aware: bool, runs: int | None = None, workers: int = 1) -> None:
-    """Refuse, before anything runs, a run of ``case`` on the apparatus (and a batch of ``runs``)
-    that is larger than the limits: the delay, the substeps, the compiled step, the batch."""
-    from .._util.grid import grid_steps
-    from ..simulation.apparatus import check_apparatus_size as check_run
-    from ..simulation.apparatus import estimator_model
-    from ..simulation.batch import check_batch_size
-
-    plant = case.system
-    n_ctrl = plant.n_states + 1 if aware else plant.n_states
-    t_end = scenario.t_end if scenario.t_end is not None else case.t_end
-    n_steps = grid_steps(t_end, case.dt, what="the run length t_end", step="dt")
-    model = "accel"
-    if scenario.sensors.velocity == "kalman":
-        model, _ = estimator_model(plant, scenario.sensors, aware_tau=scenario.drive.tau if aware else None)
-    check_run(plant, scenario, n_ctrl=n_ctrl, n_steps=n_steps, estimator_model=model)
-    if runs is not None:
-        check_batch_size(plant, scenario, runs, n_steps=n_steps, n_ctrl=n_ctrl, workers=workers)
-
-
-def apparatus_stage(cfg: Any, case: Any, d: Any, folder: RunFolder, plant: str | None) -> dict[str, Any] | None:
-    """The apparatus part of ``swingup run``: run the design on ``[plant]``/``[sensors]`` (or ``--plant``).
-
-    Returns ``None`` when neither is asked for; otherwise writes ``apparatus.png`` (what the controller
-    saw next to the true state) and ``apparatus.json`` into the run's folder (recorded in its
-    manifest) and returns the metrics.
-    """
-    from ..io.config_apparatus import apparatus_design, apparatus_requested, scenario_from_config
-    from ..simulation.apparatus import simulate_apparatus
-    from ..viz.robust import plot_apparatus_run
-
-    pc = cfg.sections.get("plant")
-    engine = plant or (pc.engine if pc is not None and pc.engine else None)
-    if engine is None and not apparatus_requested(cfg):
-        return None
-    scenario = scenario_from_config(cfg, rig_defaults=True)
-    scenario.check_names(case.system, case.t_end)
-    aware = pc is not None and pc.design == "aware"
-    dd = apparatus_design(case, cfg) if aware else d
-    if engine == "mujoco":
-        from ..simulation.backends.mujoco import simulate_mujoco
-
-        res = simulate_mujoco(dd, scenario)
-    else:
-        res = simulate_apparatus(dd, scenario)
-    out_dir = folder.path
-    fig = folder.record(plot_apparatus_run(res, out_dir / "apparatus.png", title=f"{case.name} on the {engine or 'own'} apparatus"))
-    metrics = {
-        "engine": engine or "own",
-        "design": "aware" if aware else "plain",
-        **res.metrics(),
-        "scenario": dataclasses.asdict(scenario),
-    }
-    if aware:  # the design that ran on the apparatus, with its extra state vsp, for the rig
-        from ..io.tables import write_design
-
-        written = folder.record(write_design(dd, out_dir / "aware"))
-        metrics["design_files"] = {k: str(p.relative_to(out_dir)) for k, p in written.items()}
-    folder.write_json("apparatus.json", json_safe(metrics))
-    return {
-        "success": res.success,
-        "failure": res.failure(),
-        "hit_stop": res.hit_stop,
-        "figure": fig.name,
-        "engine": engine or "own",
-        "design_files": metrics.get("design_files"),
-    }

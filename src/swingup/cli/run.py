@@ -32,7 +32,7 @@ from pathlib import Path
 from typing import Any, Iterator
 
 from .._util.outputs import RunFolder
-from ._common import check_case_size, help_text, images_in, json_safe, load_experiment
+from ._common import help_text, images_in, json_safe, load_experiment
 
 __all__ = ["register", "run"]
 
@@ -55,7 +55,7 @@ def register(subparsers: Any) -> argparse.ArgumentParser:
     p.add_argument("--out", metavar="DIR", help="write the files directly into DIR (default out/<case name>/)")
     p.add_argument("--reference", choices=("dense", "paper"), help="reference tracked by the controller")
     p.add_argument("--no-animation", action="store_true", help="skip the GIF of the closed loop")
-    # apparatus (see swingup.cli.robust.apparatus_stage): also run the design on the rig model or MuJoCo
+    # the apparatus stage (swingup.pipeline.apparatus): also run the design on the rig model or MuJoCo
     p.add_argument("--plant", choices=("own", "mujoco"), help="also run on the apparatus ([plant], [sensors]): own or mujoco")
     p.set_defaults(func=run)
     return p
@@ -75,9 +75,12 @@ def run(args: argparse.Namespace) -> int:
     if args.no_animation:
         cfg = cfg.with_values("output", animation=False)
     case = cfg.to_case()
-    from .robust import check_apparatus_config
+    from ..io.config_apparatus import apparatus_requested, apparatus_setup
+    from ..pipeline import check_apparatus, check_case_size
 
-    check_apparatus_config(cfg, case, getattr(args, "plant", None))  # before anything runs
+    setup = apparatus_setup(cfg, engine=args.plant) if apparatus_requested(cfg, args.plant) else None
+    if setup is not None:  # before anything runs
+        check_apparatus(case, setup.scenario, aware=setup.aware)
     check_case_size(case)
     if args.out:
         out_dir, what = Path(args.out), "--out"
@@ -88,10 +91,10 @@ def run(args: argparse.Namespace) -> int:
     cfg = cfg.with_values("output", dir=str(out_dir))
     resolved = cfg.resolved(case)
     with RunFolder(out_dir, what=what) as folder:  # checked and locked before anything runs
-        return _run(args, cfg, case, resolved, folder, t_start)
+        return _run(cfg, case, setup, resolved, folder, t_start)
 
 
-def _run(args: argparse.Namespace, cfg: Any, case: Any, resolved: Any, folder: RunFolder, t_start: float) -> int:
+def _run(cfg: Any, case: Any, setup: Any, resolved: Any, folder: RunFolder, t_start: float) -> int:
     from tqdm import tqdm
 
     from .. import __version__
@@ -172,18 +175,46 @@ def _run(args: argparse.Namespace, cfg: Any, case: Any, resolved: Any, folder: R
         out_dir, title=f"swingup run: {case.name}", system=case.system, summary=json_safe(summary), images=images_in(figures)
     ))
     _print_summary(case, out_dir, timings, d, closed, open_, summary["files"])
-    # --- apparatus ([plant], [sensors], --plant): swingup.cli.robust.apparatus_stage -----------------
-    from .robust import apparatus_stage
-
-    app = apparatus_stage(cfg, case, d, folder, getattr(args, "plant", None))
+    # --- the apparatus ([plant], [sensors], --plant)
+    app = None if setup is None else _apparatus(case, d, setup, folder)
     if app is not None:
         verdict = "success" if app["success"] else f"FAILED ({app['failure']})"
         print(f"apparatus ({app['engine']}): {verdict}; {app['figure']}, apparatus.json")
         if app.get("design_files"):
             print(f"actuator-aware design (state vsp appended): {', '.join(app['design_files'].values())}")
-    # ---------------------------------------------------------------------------------------------------
     folder.finish(json_safe(summary))  # last: summary.json with the manifest marks the run complete
     return 0 if closed.success and (app is None or app["success"]) else 1
+
+
+def _apparatus(case: Any, d: Any, setup: Any, folder: RunFolder) -> dict[str, Any]:
+    """Run the design (or its actuator-aware variant) on the apparatus; write ``apparatus.png`` (what
+    the controller saw next to the true state), ``apparatus.json`` and, for an actuator-aware design,
+    its tables in ``aware/``; return what the summary prints."""
+    from ..io.tables import write_design
+    from ..pipeline import apparatus_design, run_on_apparatus
+    from ..viz.robust import plot_apparatus_run
+
+    dd = apparatus_design(case, aware=setup.aware, tau=setup.design_tau, plain=d)
+    res = run_on_apparatus(dd, setup.scenario, engine=setup.engine)
+    out_dir = folder.path
+    fig = folder.record(plot_apparatus_run(res, out_dir / "apparatus.png", title=f"{case.name} on the {setup.engine} apparatus"))
+    metrics = {
+        "engine": setup.engine,
+        "design": "aware" if setup.aware else "plain",
+        **res.metrics(),
+        "scenario": dataclasses.asdict(setup.scenario),
+    }
+    if setup.aware:  # the design that ran on the apparatus, with its extra state vsp, for the rig
+        written = folder.record(write_design(dd, out_dir / "aware"))
+        metrics["design_files"] = {k: str(p.relative_to(out_dir)) for k, p in written.items()}
+    folder.write_json("apparatus.json", json_safe(metrics))
+    return {
+        "success": res.success,
+        "failure": res.failure(),
+        "figure": fig.name,
+        "engine": setup.engine,
+        "design_files": metrics.get("design_files"),
+    }
 
 
 def _versions(own: str) -> dict[str, str]:

@@ -33,7 +33,7 @@ from pathlib import Path
 from typing import Any
 
 from .._util.outputs import RunFolder
-from ._common import check_case_size, check_common_options, help_text, images_in, json_safe, load_experiment
+from ._common import check_common_options, help_text, images_in, json_safe, load_experiment
 
 __all__ = ["register", "tune"]
 
@@ -67,6 +67,7 @@ def register(subparsers: Any) -> argparse.ArgumentParser:
 def tune(args: argparse.Namespace) -> int:
     """Run the ``tune`` subcommand; returns the exit status."""
     from ..errors import ConfigError
+    from ..pipeline import check_case_size
     from ..tuning import CostDefinition, Scenario, SearchOptions, scenario_set
 
     t_start = time.perf_counter()
@@ -216,6 +217,7 @@ def _check_workers_fit(case: Any) -> None:
     this process only): refuse a case over them unless the evaluations run here."""
     from .._util.limits import DEFAULT_MAX_BYTES, DEFAULT_MAX_STEPS, resource_limits
     from ..errors import ConfigError, ResourceLimitError
+    from ..pipeline import check_case_size
 
     try:
         with resource_limits(max_bytes=DEFAULT_MAX_BYTES, max_steps=DEFAULT_MAX_STEPS):

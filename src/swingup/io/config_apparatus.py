@@ -62,7 +62,7 @@ __all__ = [
     "DisturbanceConfig",
     "scenario_from_config",
     "uncertainty_from_config",
-    "apparatus_design",
+    "apparatus_setup",
     "apparatus_requested",
 ]
 
@@ -194,9 +194,10 @@ def _section(cfg: Any, name: str, cls: type) -> Any:
     return obj if obj is not None else cls()
 
 
-def apparatus_requested(cfg: Any) -> bool:
-    """Whether the file gives ``[plant]`` or ``[sensors]`` (so ``swingup run`` runs the apparatus)."""
-    return _section(cfg, "plant", PlantConfig) != PlantConfig() or _section(cfg, "sensors", SensorsConfig) != SensorsConfig()
+def apparatus_requested(cfg: Any, engine: str | None = None) -> bool:
+    """Whether a run is asked for on the apparatus: an ``engine`` (``--plant``) is given, or the file
+    gives ``[plant]`` or ``[sensors]`` (so ``swingup run`` runs the apparatus)."""
+    return engine is not None or _section(cfg, "plant", PlantConfig) != PlantConfig() or _section(cfg, "sensors", SensorsConfig) != SensorsConfig()
 
 
 def scenario_from_config(cfg: Any, *, rig_defaults: bool = True, engine: str | None = None) -> Any:
@@ -259,18 +260,29 @@ def uncertainty_from_config(cfg: Any) -> tuple[Any, int | None, int | None]:
     return Uncertainty(**kw), uc.runs, uc.seed
 
 
-def apparatus_design(case: Any, cfg: Any = None, *, aware: bool | None = None, design_tau: float | None = None) -> Any:
-    """The design a configuration runs on the apparatus: on the model, or actuator-aware.
+def apparatus_setup(
+    cfg: Any, *, engine: str | None = None, aware: bool | None = None, design_tau: float | None = None
+) -> Any:
+    """The :class:`~swingup.pipeline.apparatus.ApparatusSetup` of a configuration.
 
-    ``aware`` and ``design_tau`` override ``[plant] design`` and ``design_tau`` (default ``tau``,
-    else 10 ms).
+    The scenario is :func:`scenario_from_config` with the paper's rig for what is not given.
+
+    Parameters
+    ----------
+    cfg : swingup.io.config.ExperimentConfig or None
+    engine : {"own", "mujoco"}, optional
+        Overrides ``[plant] engine`` (default ``own``).
+    aware : bool, optional
+        Overrides ``[plant] design`` (``"aware"``: the design on the speed-loop model).
+    design_tau : float, optional
+        Overrides ``[plant] design_tau`` (default ``[plant] tau``, else 10 ms).
     """
-    from ..models.actuator import actuator_aware_case
-    from ..pipeline import design
+    from ..pipeline.apparatus import ApparatusSetup
 
     pc: PlantConfig = _section(cfg, "plant", PlantConfig)
-    use_aware = (pc.design == "aware") if aware is None else bool(aware)
-    if not use_aware:
-        return design(case)
-    tau = design_tau or pc.design_tau or pc.tau or 0.01
-    return design(actuator_aware_case(case, tau))
+    return ApparatusSetup(
+        scenario=scenario_from_config(cfg, rig_defaults=True),
+        engine=engine or pc.engine or "own",
+        aware=(pc.design == "aware") if aware is None else bool(aware),
+        design_tau=design_tau or pc.design_tau or pc.tau or 0.01,
+    )

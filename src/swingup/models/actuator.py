@@ -9,6 +9,9 @@ acceleration ``(vsp - dx) / tau``:
 
 ``tau`` is the last parameter, so a design on this model (trajectory and TV-LQR) sees the lag, and
 plants with another ``tau`` reuse the same compiled functions (:meth:`System.with_params`).
+
+This module augments a :class:`System` only; the actuator-aware variant of a design case is the
+pipeline's (:func:`swingup.pipeline.apparatus.actuator_aware_case`).
 """
 
 from __future__ import annotations
@@ -22,7 +25,7 @@ import numpy as np
 from ..errors import ConfigError, ShapeError
 from .system import System
 
-__all__ = ["with_speed_loop", "is_speed_loop_model", "base_model", "actuator_aware_case", "SPEED_STATE"]
+__all__ = ["with_speed_loop", "is_speed_loop_model", "base_model", "SPEED_STATE"]
 
 SPEED_STATE = "vsp"
 """Name of the appended state (the speed set-point, the integral of ``u``)."""
@@ -125,36 +128,3 @@ def with_speed_loop(system: System, tau: float, *, name: str | None = None) -> S
         name=name or f"{system.name}_speed_loop",
         info=info,
     )
-
-
-def actuator_aware_case(case: Any, tau: float, *, q_vsp: float | None = None, name: str | None = None) -> Any:
-    """The actuator-aware variant of a design case: the same transition on the speed-loop model.
-
-    The start and end states get ``vsp = 0`` (at rest), the weight ``Q`` gets one more diagonal entry
-    for ``vsp`` (default: the weight of ``dx``), everything else (horizon, bounds on ``u`` and ``x``,
-    ``R``, grids) is kept. ``u`` is now the rate of the speed set-point, which is what the rig's
-    controller outputs.
-
-    Parameters
-    ----------
-    case : swingup.pipeline.Case
-    tau : float
-        Speed-loop time constant of the design model (s).
-    q_vsp : float, optional
-        Weight of ``vsp`` in ``Q``.
-    name : str, optional
-        Case name (default ``"<case>_aware"``).
-
-    Returns
-    -------
-    swingup.pipeline.Case
-    """
-    system = case.system
-    aug = with_speed_loop(system, tau)
-    n = system.n_states
-    prob = case.problem
-    new_prob = prob.replace(system=aug, x0=np.append(prob.x0, 0.0), xT=np.append(prob.xT, 0.0))
-    Q = np.zeros((n + 1, n + 1))
-    Q[:n, :n] = case.Q
-    Q[n, n] = float(case.Q[system.state_index("dx"), system.state_index("dx")]) if q_vsp is None else float(q_vsp)
-    return case.replace(name=name or f"{case.name}_aware", problem=new_prob, Q=Q)

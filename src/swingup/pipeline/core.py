@@ -1,38 +1,38 @@
-"""The whole design in one call: trajectory -> CARE -> TV-LQR -> controller, and the named cases.
+"""The design stages in one call: trajectory -> CARE -> TV-LQR -> controller, and the named cases.
 
 A :class:`Case` bundles what defines an experiment (plant, transition problem, weights, reference
 mode, simulation time); :func:`design` turns it into a :class:`Design` holding every stage's result
 and its timing. The built-in cases are listed in :data:`CASES` (``paper``; ``double`` and ``triple``
-where their presets exist).
+where their presets exist). Nothing here plots or writes files: figures are :mod:`swingup.viz`'s,
+files :mod:`swingup.io`'s, and the command line puts them together.
 """
 
 from __future__ import annotations
 
 import time
 from dataclasses import dataclass, replace
-from pathlib import Path
 from typing import Any, Callable
 
 import numpy as np
 
-from ._util.checks import check_weights
-from ._util.grid import uniform_grid
-from .control.tables import TwoDofController
-from .errors import ConfigError, ShapeError
-from .lqr import GainSchedule, LQRResult, tvlqr
-from .models.system import System
-from .simulation import SimulationResult, SuccessCriteria, simulate
-from .trajectory import (
+from .._util.checks import check_weights
+from .._util.grid import uniform_grid
+from ..control.tables import TwoDofController
+from ..errors import ConfigError, ShapeError
+from ..lqr import GainSchedule, LQRResult, tvlqr
+from ..models.system import System
+from ..simulation import SimulationResult, SuccessCriteria, simulate
+from ..trajectory import (
     CollocationOptions,
     Reference,
     Trajectory,
     TransitionProblem,
     paper_problem,
 )
-from .trajectory.retry import RobustOptions, solve_robust
-from .trajectory.transcription import get_transcription, transcription_options
+from ..trajectory.retry import RobustOptions, solve_robust
+from ..trajectory.transcription import get_transcription, transcription_options
 
-__all__ = ["Case", "Design", "design", "solve_case", "get_case", "CASES", "REFERENCE_MODES"]
+__all__ = ["Case", "Design", "design", "solve_case", "check_case_size", "get_case", "CASES", "REFERENCE_MODES"]
 
 REFERENCE_MODES = ("dense", "paper")
 """``dense``: the collocation interpolant; ``paper``: 10 ms samples interpolated linearly (as the paper)."""
@@ -199,11 +199,11 @@ class Design:
             criteria=SuccessCriteria(track=self.case.track),
         )
 
-    def verify(self, out_dir: str | Path | None = None, *, animation: bool = False) -> dict[str, Any]:
+    def verify(self) -> dict[str, Any]:
         """Simulate the closed and the open loop; the metrics a user checks first.
 
-        With ``out_dir`` the paper's figures of both runs are written there too (their paths are
-        under ``"figures"``).
+        Nothing is written: the figures of the two runs are made by :func:`swingup.viz.save_figures`
+        (``save_figures(d, d.simulate(), d.simulate(closed_loop=False), out_dir)``).
         """
         closed, opened = self.simulate(), self.simulate(closed_loop=False)
         report = getattr(self.trajectory, "report", None)
@@ -217,10 +217,6 @@ class Design:
         }
         if report is not None:
             metrics["dense_defect"] = report.defect.max_relative
-        if out_dir is not None:
-            from .viz import save_figures
-
-            metrics["figures"] = {k: str(p) for k, p in save_figures(self, closed, opened, out_dir, animation=animation).items()}
         return metrics
 
     def with_weights(self, Q: object, R: object) -> "Design":
@@ -247,6 +243,31 @@ def solve_case(case: Case) -> Trajectory:
     if case.robust is not None:
         return solve_robust(case.problem, case.collocation, case.robust, transcription=member)
     return member.solve(case.problem, case.collocation)
+
+
+def check_case_size(case: Case) -> None:
+    """Refuse, before anything runs, a case whose stages would be larger than the limits: the
+    trajectory's mesh, the Riccati sweep (at least ``T / MAX_STEP_CAP`` steps) and the simulation.
+
+    Each stage checks its own sizes again before it allocates; this makes a command fail at once
+    instead of after the stages before the large one.
+
+    Raises
+    ------
+    ResourceLimitError
+        With the estimate, the limit and what to change (:func:`swingup.resource_limits`).
+    """
+    from .._util.grid import grid_steps
+    from ..lqr.riccati import MAX_STEP_CAP, check_sweep_size
+    from ..simulation.ideal import check_simulation_size
+    from ..trajectory.transcription.hermite_simpson import check_nlp_size
+
+    coll = case.collocation
+    check_nlp_size(case.problem, coll.n_intervals if coll.mesh is None else len(coll.mesh) - 1)
+    T = case.problem.T
+    n_out = grid_steps(T, case.dt, what="the horizon T", step="dt") + 1
+    check_sweep_size(case.system, T, min(case.max_step or MAX_STEP_CAP, MAX_STEP_CAP), n_out)
+    check_simulation_size(case.system.n_states, case.system.n_inputs, t_end=case.t_end, dt=case.dt)
 
 
 def design(case: Case | str = "paper", *, trajectory: Trajectory | None = None) -> Design:
@@ -284,7 +305,7 @@ def _paper_case() -> Case:
 
 def _chain_case(name: str, factory_name: str, T: float, step: float) -> Callable[[], Case]:
     def build() -> Case:
-        from .models.families import presets
+        from ..models.families import presets
 
         system = getattr(presets, factory_name)()
         n_links = int(system.info["n_links"])
