@@ -16,6 +16,7 @@ An experiment file names a built-in case (``preset``) and overrides parts of it,
     u_max = 25.0              # |u| <= u_max
     n_intervals = 100         # collocation mesh
     transcription = "hermite_simpson"   # the method (a registered transcription)
+    transcription_options = {tol = 1e-10, max_iter = 1000}   # its options (see transcription_schema)
     reference = "dense"       # or "paper": 10 ms samples interpolated linearly
     paper_sample_dt = 0.01
 
@@ -47,14 +48,14 @@ Every key is optional; what is not given keeps the preset's value. The rules of 
   intervals. Files without the key run as before.
 
 Parsing is strict: an unknown section or key raises :class:`~swingup.errors.ConfigError` listing the
-valid ones, and every value is type-checked against the annotation of its dataclass field. The
-parser is generic (:func:`parse_section`): a new section is a frozen dataclass plus one line in
-:data:`SECTIONS` (or a call to :func:`register_section` from another module). Supported field types
-are ``bool``, ``int``, ``float`` (integers are accepted), ``str``, ``Literal[...]``,
-``tuple[X, ...]`` (a TOML array), ``dict[str, X]`` (a TOML table), nested dataclasses (tables),
-unions of these and ``X | None`` (``None`` meaning "not given"). Value checks belong in the
-dataclass's ``__post_init__`` and raise :class:`~swingup.errors.ConfigError`; a message that does not
-start with ``[`` is prefixed with the section and key path by the parser.
+valid ones, and every value is type-checked against the annotation of its dataclass field. A section
+is a frozen dataclass; its keys, their types, defaults and descriptions come from the dataclass
+(:mod:`swingup.io.schema`). The sections are registered in one place: :data:`BUILTIN_SECTIONS` lists
+the built-in ones (``[plant]``, ``[sensors]`` and ``[scenario]`` are defined in
+:mod:`swingup.io.config_apparatus`), and :func:`register_section` adds another one; importing a
+module never registers a section. Value checks belong in the dataclass's ``__post_init__`` and raise
+:class:`~swingup.errors.ConfigError`; a message that does not start with ``[`` is prefixed with the
+section and key path by the parser.
 
 :meth:`ExperimentConfig.resolved` fills every value from the case it builds and
 :meth:`ExperimentConfig.to_toml` writes a file that :func:`load_config` reads back to an equal
@@ -76,21 +77,21 @@ swingup.errors.ConfigError: unknown key 'horizon' in [problem]; valid keys: T, t
 from __future__ import annotations
 
 import dataclasses
-import json
 import math
 import os
 import re
 import tomllib
 import types
-import typing
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import TYPE_CHECKING, Any, Literal, Mapping, TypeVar
+from typing import TYPE_CHECKING, Any, Literal, Mapping
 
 import numpy as np
 
 from .._util.files import atomic_write_text
 from ..errors import ConfigError, NumericalError, ResourceLimitError, ShapeError, SwingupError, WeightError
+from .config_apparatus import PlantConfig, ScenarioConfig, SensorsConfig
+from .schema import Schema, coerce, parse_section, plain, schema_of, section_to_dict, shown, toml_key, toml_value
 
 if TYPE_CHECKING:  # pragma: no cover
     from ..pipeline import Case
@@ -105,15 +106,14 @@ __all__ = [
     "OutputConfig",
     "TuningConfig",
     "SECTIONS",
+    "BUILTIN_SECTIONS",
     "TOP_LEVEL_KEYS",
     "load_config",
     "parse_section",
     "register_section",
     "section_to_dict",
+    "transcription_schema",
 ]
-
-_S = TypeVar("_S")
-
 
 # ---------------------------------------------------------------------------------------------- checks
 def _require(cond: bool, message: str) -> None:
@@ -211,6 +211,10 @@ class ProblemConfig:
         The method that solves the transition, a name of
         :data:`~swingup.trajectory.transcription.TRANSCRIPTIONS` (default: the preset's,
         ``"hermite_simpson"``).
+    transcription_options : table, optional
+        Options of the transcription: the fields of its options dataclass that TOML can express, but
+        ``n_intervals`` (for ``hermite_simpson``, :class:`~swingup.trajectory.CollocationOptions`:
+        ``tol``, ``constr_viol_tol``, ``max_iter``, ``scaling``); the others keep their defaults.
     reference : {"dense", "paper"}, optional
         What the controller tracks: the collocation interpolant, or the paper's 10 ms samples
         interpolated linearly.
@@ -226,6 +230,7 @@ class ProblemConfig:
     u_max: float | None = None
     n_intervals: int | None = None
     transcription: str | None = None
+    transcription_options: dict[str, Any] | None = None
     reference: Literal["dense", "paper"] | None = None
     paper_sample_dt: float | None = None
     x0: tuple[float, ...] | None = None
@@ -375,242 +380,57 @@ class TuningConfig:
             check_scheduler_address(self.scheduler)
 
 
-SECTIONS: dict[str, type] = {
-    "model": ModelConfig,
-    "problem": ProblemConfig,
-    "lqr": LQRConfig,
-    "simulation": SimulationConfig,
-    "output": OutputConfig,
-    "tuning": TuningConfig,
-}
-"""Section name -> frozen dataclass. Add a section with one line here (or :func:`register_section`)."""
+BUILTIN_SECTIONS: tuple[tuple[str, type], ...] = (
+    ("model", ModelConfig),
+    ("problem", ProblemConfig),
+    ("lqr", LQRConfig),
+    ("simulation", SimulationConfig),
+    ("output", OutputConfig),
+    ("tuning", TuningConfig),
+    ("plant", PlantConfig),  # the apparatus (swingup.io.config_apparatus)
+    ("sensors", SensorsConfig),
+    ("scenario", ScenarioConfig),
+)
+"""Every built-in section of an experiment file, in the order a file is written: the one list of them."""
 
 TOP_LEVEL_KEYS: tuple[str, ...] = ("preset", "name")
 """Keys allowed outside any section."""
+
+SECTIONS: dict[str, type] = {}
+"""The section registry: name -> frozen dataclass. It holds :data:`BUILTIN_SECTIONS` (registered at the
+end of this module, and nowhere else) and whatever :func:`register_section` adds."""
 
 
 def register_section(name: str, cls: type | None = None) -> Any:
     """Register a section ``[name]`` parsed into the frozen dataclass ``cls``.
 
     Usable as a call, ``register_section("tuning", TuningConfig)``, or as a class decorator,
-    ``@register_section("tuning")``. Registering the same class again is a no-op.
+    ``@register_section("tuning")``. Registering the same class again is a no-op. The keys of the
+    section are the dataclass's init fields (:func:`swingup.io.schema.schema_of`: their types,
+    defaults and docstring descriptions).
 
     Raises
     ------
     ConfigError
         If ``name`` is not a bare TOML key, clashes with a top-level key or another section, or
-        ``cls`` is not a dataclass.
+        ``cls`` is not a frozen dataclass whose fields TOML can express.
+
     """
 
     def add(c: type) -> type:
         if not re.fullmatch(r"[A-Za-z_][A-Za-z0-9_]*", name) or name in TOP_LEVEL_KEYS:
             raise ConfigError(f"cannot register a section named {name!r}")
-        if not dataclasses.is_dataclass(c):
+        if not (isinstance(c, type) and dataclasses.is_dataclass(c)):
             raise ConfigError(f"section [{name}] needs a dataclass, got {c!r}")
+        if not c.__dataclass_params__.frozen:  # type: ignore[attr-defined]
+            raise ConfigError(f"section [{name}] needs a frozen dataclass, @dataclass(frozen=True); {c.__name__} is not frozen")
         if name in SECTIONS and SECTIONS[name] is not c:
             raise ConfigError(f"section [{name}] is already registered to {SECTIONS[name].__name__}")
+        schema_of(c)  # every field readable from TOML, or a ConfigError naming the field
         SECTIONS[name] = c
         return c
 
     return add if cls is None else add(cls)
-
-
-# ---------------------------------------------------------------------------------------------- parsing
-_NONE = type(None)
-
-
-def _is_union(tp: Any) -> bool:
-    return typing.get_origin(tp) in (typing.Union, types.UnionType)
-
-
-def _describe(tp: Any) -> str:
-    """A human description of a field type (used in error messages)."""
-    if _is_union(tp):
-        return " or ".join(_describe(a) for a in typing.get_args(tp) if a is not _NONE)
-    origin, args = typing.get_origin(tp), typing.get_args(tp)
-    if origin is Literal:
-        return "one of " + ", ".join(repr(a) for a in args)
-    if origin is tuple:
-        return f"a list of {_plural(args[0])}"
-    if origin is dict:
-        return f"a table of {_plural(args[1])}"
-    if dataclasses.is_dataclass(tp):
-        return f"a table with keys {', '.join(f.name for f in dataclasses.fields(tp) if f.init)}"
-    return {bool: "true or false", int: "an integer", float: "a number", str: "a string"}.get(tp, str(tp))
-
-
-def _plural(tp: Any) -> str:
-    simple = {bool: "booleans", int: "integers", float: "numbers", str: "strings"}
-    if tp in simple:
-        return simple[tp]
-    if typing.get_origin(tp) is tuple:
-        return f"lists of {_plural(typing.get_args(tp)[0])}"
-    if dataclasses.is_dataclass(tp):
-        return f"tables ({', '.join(f.name for f in dataclasses.fields(tp) if f.init)})"
-    return _describe(tp)
-
-
-def _shown(value: Any) -> str:
-    """A value as it is spelt in TOML (for error messages)."""
-    try:
-        return _toml_value(_plain(value)).replace("\n", " ")
-    except ConfigError:
-        return repr(value)
-
-
-def _coerce(value: Any, tp: Any, label: str) -> Any:
-    """Check ``value`` (from TOML) against the annotation ``tp``; return it converted (lists -> tuples)."""
-    if tp is Any:
-        return value
-    if _is_union(tp):
-        alts = [a for a in typing.get_args(tp) if a is not _NONE]
-        if value is None and len(alts) < len(typing.get_args(tp)):
-            return None
-        first: ConfigError | None = None
-        for alt in alts:
-            try:
-                return _coerce(value, alt, label)
-            except ConfigError as exc:
-                # a nested table with a bad key: report that, not the union
-                if first is None or dataclasses.is_dataclass(alt) and isinstance(value, Mapping):
-                    first = exc
-        if len(alts) == 1 and first is not None:
-            raise first
-        raise ConfigError(f"{label} must be {_describe(tp)}, got {_shown(value)}")
-    origin, args = typing.get_origin(tp), typing.get_args(tp)
-    if origin is Literal:
-        for a in args:
-            if type(value) is type(a) and value == a:
-                return value
-        raise ConfigError(f"{label} must be {_describe(tp)}, got {_shown(value)}")
-    if origin is tuple:
-        if not isinstance(value, (list, tuple)):
-            raise ConfigError(f"{label} must be {_describe(tp)}, got {_shown(value)}")
-        if len(args) == 2 and args[1] is Ellipsis:
-            return tuple(_coerce(v, args[0], f"{label}[{i}]") for i, v in enumerate(value))
-        if len(value) != len(args):
-            raise ConfigError(f"{label} must be a list of {len(args)} entries, got {_shown(value)}")
-        return tuple(_coerce(v, a, f"{label}[{i}]") for i, (v, a) in enumerate(zip(value, args)))
-    if origin is dict:
-        if not isinstance(value, Mapping):
-            raise ConfigError(f"{label} must be {_describe(tp)}, got {_shown(value)}")
-        return {str(k): _coerce(v, args[1], f"{label}.{k}") for k, v in value.items()}
-    if dataclasses.is_dataclass(tp):
-        return _parse_table(tp, value, label)
-    if tp is bool:
-        if isinstance(value, bool):
-            return value
-    elif tp is int:
-        if isinstance(value, int) and not isinstance(value, bool):
-            return value
-    elif tp is float:
-        if isinstance(value, (int, float)) and not isinstance(value, bool):
-            return float(value)
-    elif tp is str:
-        if isinstance(value, str):
-            return value
-    else:  # pragma: no cover - a section author used an unsupported annotation
-        raise ConfigError(f"{label}: unsupported field type {tp!r} in the section's dataclass")
-    raise ConfigError(f"{label} must be {_describe(tp)}, got {_shown(value)}")
-
-
-def _parse_table(cls: type[_S], table: Any, label: str) -> _S:
-    if not isinstance(table, Mapping):
-        raise ConfigError(f"{label} must be a table ({_describe(cls)}), got {_shown(table)}")
-    init_fields = [f for f in dataclasses.fields(cls) if f.init]  # type: ignore[arg-type]
-    names = [f.name for f in init_fields]
-    unknown = [k for k in table if k not in names]
-    if unknown:
-        keys = ", ".join(repr(k) for k in unknown)
-        plural = "s" if len(unknown) > 1 else ""
-        raise ConfigError(f"unknown key{plural} {keys} in {label}; valid keys: {', '.join(names)}")
-    hints = typing.get_type_hints(cls)
-    sep = " " if " " not in label else "."
-    kwargs = {k: _coerce(v, hints[k], f"{label}{sep}{k}") for k, v in table.items()}
-    try:
-        return cls(**kwargs)
-    except ConfigError as exc:
-        if str(exc).startswith("["):
-            raise
-        raise ConfigError(f"{label}{sep}{exc}") from exc
-    except (SwingupError, TypeError, ValueError) as exc:
-        raise ConfigError(f"{label}: {exc}") from exc
-
-
-def parse_section(cls: type[_S], table: Mapping[str, Any], section: str) -> _S:
-    """Parse the TOML table of ``[section]`` into the dataclass ``cls``.
-
-    Every key must be an init field of ``cls``; each value is checked against the field's type
-    annotation (see the module notes for the supported types) and lists become tuples.
-
-    Raises
-    ------
-    ConfigError
-        For an unknown key (the message lists the valid keys), a value of the wrong type (it says
-        which type is expected) or a value that the dataclass's ``__post_init__`` rejects.
-
-    Examples
-    --------
-    >>> from swingup.io.config import SimulationConfig, parse_section
-    >>> parse_section(SimulationConfig, {"dt": 0.002}, "simulation")
-    SimulationConfig(dt=0.002, t_end=None)
-    """
-    return _parse_table(cls, table, f"[{section}]")
-
-
-def section_to_dict(obj: Any) -> dict[str, Any]:
-    """A section dataclass as a plain dict for TOML/JSON (fields that are ``None`` are left out)."""
-    out: dict[str, Any] = {}
-    for f in dataclasses.fields(obj):
-        if not f.init:
-            continue
-        v = _plain(getattr(obj, f.name))
-        if v is not None:
-            out[f.name] = v
-    return out
-
-
-def _plain(v: Any) -> Any:
-    if dataclasses.is_dataclass(v) and not isinstance(v, type):
-        return section_to_dict(v)
-    if isinstance(v, (list, tuple)):
-        return [_plain(e) for e in v]
-    if isinstance(v, Mapping):
-        return {str(k): _plain(e) for k, e in v.items()}
-    if isinstance(v, np.generic):
-        return v.item()
-    return v
-
-
-# ---------------------------------------------------------------------------------------------- TOML out
-_BARE_KEY = re.compile(r"^[A-Za-z0-9_-]+$")
-
-
-def _toml_key(k: str) -> str:
-    return k if _BARE_KEY.match(k) else json.dumps(k, ensure_ascii=False)
-
-
-def _toml_value(v: Any, indent: str = "") -> str:
-    if isinstance(v, bool):
-        return "true" if v else "false"
-    if isinstance(v, int):
-        return str(v)
-    if isinstance(v, float):
-        if math.isnan(v):
-            return "nan"
-        if math.isinf(v):
-            return "inf" if v > 0 else "-inf"
-        return repr(v)
-    if isinstance(v, str):
-        return json.dumps(v, ensure_ascii=False)
-    if isinstance(v, Mapping):
-        return "{" + ", ".join(f"{_toml_key(k)} = {_toml_value(e)}" for k, e in v.items()) + "}"
-    if isinstance(v, (list, tuple)):
-        if any(isinstance(e, (list, tuple, Mapping)) for e in v):
-            inner = indent + "    "
-            return "[\n" + "".join(f"{inner}{_toml_value(e, inner)},\n" for e in v) + indent + "]"
-        return "[" + ", ".join(_toml_value(e) for e in v) + "]"
-    raise ConfigError(f"cannot write {v!r} ({type(v).__name__}) to TOML")
 
 
 # ---------------------------------------------------------------------------------------------- config
@@ -713,10 +533,10 @@ class ExperimentConfig:
         sections: dict[str, Any] = {}
         for key, value in data.items():
             if key in TOP_LEVEL_KEYS:
-                top[key] = _coerce(value, str, key)
+                top[key] = coerce(value, str, key)
             elif key in SECTIONS:
                 if not isinstance(value, Mapping):
-                    raise ConfigError(f"{key} must be a section [{key}], got {_shown(value)}")
+                    raise ConfigError(f"{key} must be a section [{key}], got {shown(value)}")
                 sections[key] = parse_section(SECTIONS[key], value, key)
             elif isinstance(value, Mapping):
                 raise ConfigError(f"unknown section [{key}]; valid sections: {', '.join(SECTIONS)}")
@@ -739,7 +559,7 @@ class ExperimentConfig:
         if section not in SECTIONS:
             raise ConfigError(f"unknown section [{section}]; valid sections: {', '.join(SECTIONS)}")
         table = section_to_dict(self.sections[section])
-        table.update({k: _plain(v) for k, v in changes.items()})
+        table.update({k: plain(v) for k, v in changes.items()})
         table = {k: v for k, v in table.items() if v is not None}
         new = parse_section(SECTIONS[section], table, section)
         return dataclasses.replace(self, sections={**self.sections, section: new})
@@ -764,12 +584,12 @@ class ExperimentConfig:
         data = self.to_dict()
         for key in TOP_LEVEL_KEYS:
             if key in data:
-                lines.append(f"{key} = {_toml_value(data[key])}")
+                lines.append(f"{key} = {toml_value(data[key])}")
         for key in SECTIONS:
             if key not in data:
                 continue
             lines += ["", f"[{key}]"]
-            lines += [f"{_toml_key(k)} = {_toml_value(v)}" for k, v in data[key].items()]
+            lines += [f"{toml_key(k)} = {toml_value(v)}" for k, v in data[key].items()]
         return "\n".join(lines) + "\n"
 
     def write_toml(self, path: str | os.PathLike[str], *, comment: str | None = None) -> Path:
@@ -830,6 +650,8 @@ class ExperimentConfig:
             coll = dataclasses.replace(coll, n_intervals=pc.n_intervals, mesh=None)
         elif T != T0 and coll.mesh is None:
             coll = dataclasses.replace(coll, n_intervals=max(2, int(round(coll.n_intervals * T / T0))))
+        if pc.transcription_options:
+            coll = transcription_schema(transcription).replace(coll, pc.transcription_options, "[problem] transcription_options")
 
         sc = self.simulation
         dt = sc.dt if sc.dt is not None else base.dt
@@ -912,6 +734,7 @@ class ExperimentConfig:
             u_max=None if prob.u_bounds is None else float(np.min(np.abs(np.concatenate(prob.u_bounds)))),
             n_intervals=int(c.collocation.n_intervals) if c.collocation.mesh is None else None,
             transcription=c.transcription,
+            transcription_options=transcription_schema(c.transcription).to_dict(c.collocation, changed_only=True) or None,
             reference=c.reference,  # type: ignore[arg-type]
             paper_sample_dt=float(c.paper_sample_dt),
             x0=tuple(float(v) for v in prob.x0),
@@ -921,6 +744,30 @@ class ExperimentConfig:
         sim = SimulationConfig(dt=float(c.dt), t_end=float(c.t_end))
         sections = {**self.sections, "model": model, "problem": problem, "lqr": lqr, "simulation": sim}
         return ExperimentConfig(preset=self.preset, name=c.name, sections=sections, source=self.source)
+
+
+def transcription_schema(name: str) -> Schema:
+    """The keys of ``[problem] transcription_options`` for the transcription ``name``: the fields of its
+    options dataclass that TOML can express, but ``n_intervals`` (``[problem] n_intervals``).
+
+    Raises
+    ------
+    ConfigError
+        For a name that is not a registered transcription (the message lists the valid ones).
+
+    Examples
+    --------
+    >>> from swingup.io.config import transcription_schema
+    >>> transcription_schema("hermite_simpson").names
+    ('tol', 'constr_viol_tol', 'max_iter', 'scaling')
+    """
+    from ..trajectory.transcription import get_transcription
+
+    try:
+        member = get_transcription(name)
+    except ConfigError as exc:
+        raise ConfigError(f"[problem] {exc}") from None
+    return schema_of(member.options_type, toml_only=True, exclude=("n_intervals",))
 
 
 def _check_divides(T: float, dt: float, what: str, step: str) -> None:
@@ -1097,14 +944,7 @@ def _parse_toml(text: str, where: str) -> dict[str, Any]:
     return data
 
 
-# ---------------------------------------------------------------------------------------------- apparatus
-# [plant], [sensors] and [scenario] are defined next to the apparatus simulator (swingup.io.config_apparatus).
-def _register_apparatus_sections() -> None:
-    from .config_apparatus import PlantConfig, ScenarioConfig, SensorsConfig
-
-    register_section("plant", PlantConfig)
-    register_section("sensors", SensorsConfig)
-    register_section("scenario", ScenarioConfig)
-
-
-_register_apparatus_sections()
+# ---------------------------------------------------------------------------------------------- registry
+for _name, _cls in BUILTIN_SECTIONS:
+    register_section(_name, _cls)
+del _name, _cls
