@@ -53,6 +53,23 @@ def oscillator_design():
     return d, d.simulate(), d.simulate(closed_loop=False)
 
 
+@pytest.fixture(scope="module")
+def declared_design():
+    """A user plant that declares its symbols, units and labels: a mass on a spring pushed by a force."""
+
+    def rhs(x, u, p):
+        return ca.vertcat(x[1], -p["k"] * x[0] - 0.5 * x[1] + u[0])
+
+    plant = System.from_callable(
+        rhs, states=["pos", "vel"], inputs=["F"], params={"k": 4.0}, name="spring",
+        units={"pos": "m", "F": "N"}, symbols={"pos": "s", "vel": r"\dot s", "F": "F"},
+        labels={"pos": "mass position", "vel": "mass speed", "F": "spring force"},
+    )
+    prob = TransitionProblem(system=plant, x0=np.array([1.0, 0.0]), xT=np.array([0.0, 0.0]), T=1.0, u0=None)
+    d = design(Case(name="spring", problem=prob, Q=np.eye(2), R=np.array([[1.0]]), t_end=2.0))
+    return d, d.simulate(), d.simulate(closed_loop=False)
+
+
 def _lines(ax, gid):
     return [ln for ln in ax.lines if ln.get_gid() == gid]
 
@@ -98,7 +115,7 @@ def test_reference_figure_plots_the_trajectory_at_1ms(paper):
         np.testing.assert_array_equal(ref.get_ydata(), X[:, j])
         (knots,) = _lines(axes[j], "knots")
         np.testing.assert_array_equal(knots.get_xdata(), d.trajectory.knots)
-        np.testing.assert_array_equal(knots.get_ydata(), d.trajectory.reference.x[:, j])
+        np.testing.assert_array_equal(knots.get_ydata(), d.trajectory.reference.evaluate(d.trajectory.knots)[0][:, j])
         assert not _lines(axes[j], "samples")  # the dense reference has no sample grid
     (uref,) = _lines(axes[4], "reference")
     np.testing.assert_array_equal(uref.get_ydata(), U[:, 0])
@@ -127,9 +144,56 @@ def test_reference_figure_generic_names(oscillator_design):
     d, _, _ = oscillator_design
     fig = reference_figure(d)
     assert len(fig.axes) == 3
-    assert [ax.get_ylabel() for ax in fig.axes] == ["q_ref", "dq_ref", "F_ref"]
+    # nothing declared: the names in upright letters, no units
+    assert [ax.get_ylabel() for ax in fig.axes] == [r"$\mathrm{q}_{\mathrm{ref}}$", r"$\mathrm{dq}_{\mathrm{ref}}$", r"$\mathrm{F}_{\mathrm{ref}}$"]
     t, X, _ = d.trajectory.sample(1e-3)
     np.testing.assert_array_equal(_lines(fig.axes[1], "reference")[0].get_ydata(), X[:, 1])
+
+
+def test_figures_label_a_user_plant_with_what_it_declares(declared_design):
+    """Symbols, units and labels of a user plant, read back from every figure's axes."""
+    d, closed, open_ = declared_design
+    fig = reference_figure(d)
+    assert [ax.get_ylabel() for ax in fig.axes] == [r"$s_{\mathrm{ref}}$ (m)", r"$\dot s_{\mathrm{ref}}$ (m/s)", r"$F_{\mathrm{ref}}$ (N)"]
+    assert [ax.get_title(loc="left") for ax in fig.axes] == ["(a) mass position", "(b) mass speed", "(c) spring force"]
+    (ax,) = open_closed_figure(closed, open_).axes
+    assert ax.get_ylabel() == "$s$ (m)" and "mass position" in ax.get_title(loc="left")
+    assert [t.get_text() for t in ax.get_legend().get_texts()][0] == r"$s_{\mathrm{ref}}$ (reference)"
+    axa, axb, axc = tracking_figure(closed).axes
+    assert (axa.get_ylabel(), axb.get_ylabel()) == ("$s$ (m)", "$F$ (N)")
+    assert [t.get_text() for t in axc.get_legend().get_texts()] == ["$s$ error (m)"]
+    titles = [ax.get_title(loc="left") for ax in gains_figure(d.gains).axes]
+    assert titles == [r"(a) $K_{F,\,s}$  [N/m]", r"(b) $K_{F,\,\dot s}$  [N/(m/s)]"]
+    for f in (fig, gains_figure(d.gains), tracking_figure(closed)):
+        f.canvas.draw()  # the mathtext of every label typesets
+
+
+def test_a_symbol_mathtext_cannot_typeset_falls_back_to_the_name():
+    def rhs(x, u, p):
+        return ca.vertcat(x[1], -x[0] + u[0])
+
+    plant = System.from_callable(rhs, states=["q", "dq"], inputs=["F"], params={}, symbols={"q": r"\frac{1", "F": "F"}, units={"q": "m", "F": "N"})
+    gains = design(Case(name="fb", problem=TransitionProblem(system=plant, x0=[1.0, 0.0], xT=[0.0, 0.0], T=1.0), Q=np.eye(2),
+                        R=np.array([[1.0]]), t_end=2.0)).gains
+    fig = gains_figure(gains)
+    assert fig.axes[0].get_title(loc="left") == r"(a) $K_{F,\,\mathrm{q}}$  [N/m]"
+    fig.canvas.draw()
+
+
+def test_the_panels_follow_the_kinds_not_the_names():
+    """A cart pendulum by its kinds, with names of its own: the errors of the angle and of the position."""
+    sysd = double_pendulum()
+    renamed = System.from_expressions(
+        sysd.x_sym, sysd.u_sym, sysd.p_sym, sysd.f_expr, state_names=["a", "da", "b", "db", "pos", "vel"], input_names=["acc"],
+        param_names=list(sysd.param_names), param_values=sysd.param_values.tolist(), angles=["a", "b"],
+        rates={"da": "a", "db": "b", "vel": "pos"}, units={"pos": "m", "acc": "m/s^2"},
+    )
+    run = dataclasses.replace(_synthetic_double_run(), states=renamed.states, inputs=renamed.inputs)
+    axa, axb, axc = tracking_figure(run).axes
+    assert len(_lines(axa, "simulated")) == 2 and axa.get_ylabel() == "angle (rad)"
+    err = _lines(axc, "error")
+    np.testing.assert_array_equal(err[2].get_ydata(), run.error[:, 4])  # pos, the position state
+    assert len(err) == 3 and axb.get_ylabel() == r"$\mathrm{acc}$ (m/s$^2$)"
 
 
 # ------------------------------------------------------------------------------------------ Fig. 9

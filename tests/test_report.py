@@ -27,12 +27,14 @@ window.__errors = [];
 window.addEventListener("error", function (e) { window.__errors.push(String(e.message || e.type)); }, true);
 window.addEventListener("load", function () {
   var all = Array.prototype.slice.call(document.images);
-  var imgs = all.filter(function (i) { return !i.classList.contains("equation"); });
+  var imgs = all.filter(function (i) { return !i.classList.contains("equation") && !i.classList.contains("symbol"); });
   var eqs = all.filter(function (i) { return i.classList.contains("equation"); });
+  var syms = all.filter(function (i) { return i.classList.contains("symbol"); });
   var info = {n: imgs.length, widths: imgs.map(function (i) { return i.naturalWidth; }),
               eq_widths: eqs.map(function (i) { return i.naturalWidth; }),
               eq_heights: eqs.map(function (i) { return i.naturalHeight; }),
               eq_shown: eqs.map(function (i) { return i.getBoundingClientRect().width; }),
+              sym_widths: syms.map(function (i) { return i.naturalWidth; }),
               complete: all.every(function (i) { return i.complete; }), errors: window.__errors};
   document.title = "PROBE " + JSON.stringify(info);
 });
@@ -64,8 +66,10 @@ def test_report_is_self_contained(tmp_path):
     path = write_report(out, system=paper_pendulum())
     text = path.read_text()
     n_eq = len(equation_lines(paper_pendulum()))
+    n_sym = 4 + 1  # the symbol of every state and input
     assert text.count('<img class="figure"') == 2 and text.count('<img class="equation"') == n_eq
-    assert text.count("data:image/png;base64,") == 2 + n_eq and text.count("data:image/gif;base64,") == 1
+    assert text.count('<img class="symbol"') == n_sym
+    assert text.count("data:image/png;base64,") == 2 + n_eq + n_sym and text.count("data:image/gif;base64,") == 1
     assert not re.search(r"""(src|href)\s*=\s*["']?(https?:)?//""", text)  # nothing from the network
     assert "<script" not in text and "@import" not in text
     assert "\\ddot" in text or "\\begin" in text  # the LaTeX equations
@@ -121,6 +125,7 @@ def test_report_renders_in_headless_chromium(tmp_path):
     assert info["widths"] == [320, 330, 64]  # PNG figures and the GIF decoded
     assert len(info["eq_widths"]) == len(equation_lines(paper_pendulum()))
     assert all(w > 0 for w in info["eq_widths"]) and all(h > 0 for h in info["eq_heights"])
+    assert len(info["sym_widths"]) == 5 and all(w > 0 for w in info["sym_widths"])  # the states' and inputs' symbols
 
 
 @pytest.mark.skipif(CHROMIUM is None, reason="chromium is not installed (apt-get install chromium)")

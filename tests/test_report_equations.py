@@ -120,3 +120,24 @@ def test_a_line_mathtext_cannot_typeset_is_shown_as_text(tmp_path, monkeypatch):
     shown = [html_lib.unescape(t) for t in re.findall(r'<pre class="equation-text">(.*?)</pre>', text, re.DOTALL)]
     assert shown == [bad, "x = 1\n\\qquad \\frac{a}{"]
     assert "\\begin{align}" in text  # the LaTeX source is unaffected
+
+
+def test_the_report_lists_what_each_state_and_input_is(tmp_path):
+    def rhs(x, u, p):
+        return ca.vertcat(x[1], -p["k"] * x[0] + u[0])
+
+    plant = System.from_callable(
+        rhs, states=["pos", "vel"], inputs=["F"], params={"k": 4.0}, units={"pos": "m", "F": "N"},
+        symbols={"pos": "s", "vel": "\\frac{", "F": "F"}, labels={"pos": "mass position", "F": "spring force"},
+    )
+    text = render_report(tmp_path, system=plant)
+    section = text[text.index('<section id="states">') : text.index('<section id="equations">')]
+    rows = [[html_lib.unescape(re.sub(r"<[^>]+>", "", c)) for c in re.findall(r"<td>(.*?)</td>", r)]
+            for r in re.findall(r"<tr>(<td>.*?)</tr>", section)]
+    assert rows == [
+        ["pos", "", "position", "m", "mass position", "-"],
+        ["vel", "vel", "rate", "m/s", "vel", "pos"],  # a symbol mathtext cannot typeset: the name
+        ["F", "", "N", "spring force"],
+    ]
+    alts = re.findall(r'<img class="symbol" alt="([^"]*)"', section)
+    assert alts == ["s", "F"] and "<code>vel</code>" in section

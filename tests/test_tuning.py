@@ -177,7 +177,7 @@ def test_weight_space():
 
 
 # ---------------------------------------------------------------------------------------------- search
-def test_paper_table_1(paper_design):
+def test_paper_table_1(paper_design, tmp_path):
     """The issue's requirement on the paper's scenario, with a small search."""
     opts = SearchOptions(n_trial=32, n_local=2, local_maxfev=60)
     tab = table_1(paper_design, options=opts, workers=1)
@@ -194,6 +194,13 @@ def test_paper_table_1(paper_design):
         # the reported weights reproduce the reported cost through the ordinary pipeline
         res = paper_design.with_weights(r.Q, r.R).simulate()
         assert res.success and res.cost(1e-4, feedback_only=True) == pytest.approx(r.J, rel=1e-9)
+    # what each weight weighs, as the plant declares it
+    from swingup.viz.tuning import weights_text, write_table_md
+
+    expected = ("Weights: q11 on phi1 (angle of link 1, rad), q22 on dphi1 (rate of link 1, rad/s), q33 on x (cart position, m), "
+                "q44 on dx (cart speed, m/s), R on u (cart acceleration, m/s^2).")
+    assert weights_text(tab) == expected
+    assert expected in write_table_md(tab, tmp_path / "table.md").read_text(encoding="utf-8")
 
 
 def test_de_method_and_determinism(paper_design):

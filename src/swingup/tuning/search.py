@@ -47,6 +47,7 @@ from scipy.optimize import differential_evolution, minimize
 from scipy.stats import qmc
 
 from ..errors import ConfigError
+from ..models.system import InputInfo, StateInfo
 from ..pipeline import Design
 from .backends import Backend, make_backend
 from .cost import CostDefinition, CostParts
@@ -325,6 +326,8 @@ class Table1:
     scenarios : tuple of Scenario
     backend : str
     wall_time : float
+    states, inputs : tuple of StateInfo, tuple of InputInfo
+        What the weights weigh: the design's states (``q_ii`` weighs state ``i``) and inputs.
     """
 
     initial: TuningResult
@@ -333,6 +336,8 @@ class Table1:
     scenarios: tuple[Scenario, ...]
     backend: str
     wall_time: float
+    states: tuple[StateInfo, ...] = ()
+    inputs: tuple[InputInfo, ...] = ()
 
     @property
     def rows(self) -> list[TuningResult]:
@@ -586,7 +591,8 @@ def table_1(
             cb = None if progress is None else (lambda n, J, _name=name: progress(_name, n, J))
             results.append(_search_one(ev, backend, v, opts, e0, cb))
         desc = backend.describe()
-    return Table1(initial, results, ev.cost, ev.scenarios, desc, time.perf_counter() - t0)
+    system = ev.design.system
+    return Table1(initial, results, ev.cost, ev.scenarios, desc, time.perf_counter() - t0, system.states, system.inputs)
 
 
 def tune(

@@ -1,5 +1,8 @@
 """An animated GIF of a cart-pendulum run: cart, every link, the track and its end stops, a time stamp.
 
+The animation draws the cart-pendulum family only; whether a plant is one is what its model says
+(``System.info["family"]``, :func:`animates`), never its state names.
+
 The frames are drawn with Matplotlib's Agg renderer on one small figure whose artists are reused
 (the static background is rendered once and restored for every frame, only the moving artists are
 redrawn) and assembled into a GIF with Pillow, with one palette shared by every frame. A 4 s run
@@ -21,14 +24,23 @@ from .._util.files import atomic_open
 from .._util.outputs import ensure_dir
 from ..errors import ShapeError
 from ..models.families.cart_pendulum import link_positions, links_from_params
+from .labels import state_labels
 
 if TYPE_CHECKING:  # pragma: no cover
     from ..models.system import System
     from ..simulation import SimulationResult
 
-__all__ = ["save_animation", "frame_times"]
+__all__ = ["save_animation", "frame_times", "animates", "ANIMATED_FAMILIES"]
+
+ANIMATED_FAMILIES = ("cart_pendulum",)
+"""The model families :func:`save_animation` draws."""
 
 _LINK_COLOURS = ["#1f77b4", "#d62728", "#2ca02c", "#9467bd", "#ff7f0e", "#8c564b"]
+
+
+def animates(system: "System") -> bool:
+    """Whether :func:`save_animation` draws ``system``: its model family is one of :data:`ANIMATED_FAMILIES`."""
+    return system.info.get("family") in ANIMATED_FAMILIES
 
 
 def frame_times(t_end: float, fps: float) -> np.ndarray:
@@ -77,6 +89,15 @@ class _Quantizer:
         im = Image.frombytes("P", (idx.shape[1], idx.shape[0]), np.ascontiguousarray(idx).tobytes())
         im.putpalette(self.flat)
         return im
+
+
+def _track_text(system: "System", track: float) -> str:
+    """``|x| = 0.52 m``, from the symbol and unit of the cart's position (the position state)."""
+    pos = [k for k, st in enumerate(system.states) if st.kind == "position"]
+    if not pos:  # pragma: no cover - every member of the family has the cart's position
+        return f"track end {track:g}"
+    lab = state_labels(system.states)[pos[0]]
+    return f"$|{lab.math}|$ = {track:g}" + (f" {lab.unit}" if lab.unit else "")
 
 
 def _param_mapping(system: "System", params: object | None) -> dict[str, float]:
@@ -148,7 +169,7 @@ def save_animation(
     ...     p.stat().st_size > 0
     True
     """
-    if system.info.get("family") != "cart_pendulum":
+    if not animates(system):
         raise ShapeError(f"save_animation draws cart pendulums only; {system.name!r} is not of the cart-pendulum family")
     t = np.asarray(result.t, dtype=float)
     X = np.asarray(result.x, dtype=float)
@@ -208,7 +229,7 @@ def save_animation(
     if track is not None:
         for s in (-1.0, 1.0):
             ax.plot([s * track] * 2, [-cart_h, cart_h * 0.8], color="#c44e52", linewidth=3.0, solid_capstyle="butt")
-        ax.text(track, -cart_h - 0.03 * reach, f"|x| = {track:g} m", ha="right", va="top", fontsize=7, color="#c44e52")
+        ax.text(track, -cart_h - 0.03 * reach, _track_text(system, track), ha="right", va="top", fontsize=7, color="#c44e52")
     ax.text(0.99, 0.97, "closed loop" if getattr(result, "closed_loop", True) else "open loop",
             transform=ax.transAxes, ha="right", va="top", fontsize=8, color="#444444")
 

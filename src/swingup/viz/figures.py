@@ -9,15 +9,15 @@ Lines that carry data have a ``gid`` (``"reference"``, ``"knots"``, ``"samples"`
 ``"closed"``, ``"simulated"``, ``"error"``, ``"gain"``, ``"K_inf"``, ``"horizon"``) so that scripts
 and tests can find them with ``[ln for ln in ax.lines if ln.get_gid() == "reference"]``.
 
-States and inputs of the cart-pendulum family are labelled with symbols and units
-(``phi_i`` in rad, ``dphi_i`` in rad/s, ``x`` in m, ``dx`` in m/s, ``u`` in m/s^2); other systems
-are labelled with their own state and input names.
+States and inputs are labelled with what the plant declares (:mod:`swingup.viz.labels`): the
+symbol of each :class:`~swingup.models.StateInfo` / :class:`~swingup.models.InputInfo` as mathtext,
+its unit and its label; which states a panel shows follows their kinds (the angles, else the
+positions; the tracking errors of the angles and of every position). The gains' units are the
+inputs' units per the states' units.
 """
 
 from __future__ import annotations
 
-import re
-from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Sequence
 
@@ -29,6 +29,8 @@ from matplotlib.gridspec import GridSpec
 
 from .._util.outputs import ensure_dir, save_figure
 from ..errors import ShapeError
+from .animation import animates
+from .labels import error_indices, gain_unit, input_labels, plot_indices, state_labels
 
 if TYPE_CHECKING:  # pragma: no cover
     from ..lqr import GainSchedule
@@ -64,70 +66,6 @@ _REF = "#222222"
 _KNOT = "#9a9a9a"
 _BOUND = "#c44e52"
 _FS = 9  # base font size
-
-
-# ---------------------------------------------------------------------------------------- labels
-@dataclass(frozen=True)
-class _Label:
-    symbol: str  # mathtext (or plain) symbol
-    unit: str  # unit text ("" if unknown)
-    description: str  # what it is, e.g. "pendulum angle"
-
-    @property
-    def axis(self) -> str:
-        return f"{self.symbol} ({self.unit})" if self.unit else self.symbol
-
-
-_ANGLE = re.compile(r"^phi(\d+)$")
-_RATE = re.compile(r"^dphi(\d+)$")
-
-
-def _is_cart_pendulum(state_names: Sequence[str], input_names: Sequence[str]) -> bool:
-    """Whether the names are those of the cart-pendulum family (``phi1, dphi1, ..., x, dx``; ``u``)."""
-    names = list(state_names)
-    if len(names) < 4 or len(names) % 2 or tuple(input_names) != ("u",):
-        return False
-    n = len(names) // 2 - 1
-    expected = [s for i in range(n) for s in (f"phi{i + 1}", f"dphi{i + 1}")] + ["x", "dx"]
-    return names == expected
-
-
-def _state_labels(state_names: Sequence[str], input_names: Sequence[str]) -> list[_Label]:
-    if not _is_cart_pendulum(state_names, input_names):
-        return [_Label(str(k), "", str(k)) for k in state_names]
-    n_links = len(state_names) // 2 - 1
-    out = []
-    for k in state_names:
-        if (mt := _ANGLE.match(k)) is not None:
-            i = mt.group(1)
-            what = "pendulum angle" if n_links == 1 else f"angle of link {i}"
-            out.append(_Label(rf"$\varphi_{{{i}}}$", "rad", what))
-        elif (mt := _RATE.match(k)) is not None:
-            i = mt.group(1)
-            what = "pendulum angular speed" if n_links == 1 else f"angular speed of link {i}"
-            out.append(_Label(rf"$\dot\varphi_{{{i}}}$", "rad/s", what))
-        elif k == "x":
-            out.append(_Label("$x$", "m", "cart position"))
-        else:
-            out.append(_Label(r"$\dot x$", "m/s", "cart speed"))
-    return out
-
-
-def _input_labels(state_names: Sequence[str], input_names: Sequence[str]) -> list[_Label]:
-    if _is_cart_pendulum(state_names, input_names):
-        return [_Label("$u$", "m/s$^2$", "cart acceleration")]
-    return [_Label(str(k), "", str(k)) for k in input_names]
-
-
-def _ref_symbol(symbol: str) -> str:
-    """``$x$`` -> ``$x_{ref}$`` (plain names get a ``_ref`` suffix)."""
-    if symbol.startswith("$") and symbol.endswith("$"):
-        inner = symbol[1:-1]
-        mt = re.match(r"^(.*)_\{(\w+)\}$", inner)
-        if mt:
-            return f"${mt.group(1)}_{{{mt.group(2)},\\mathrm{{ref}}}}$"
-        return f"${inner}_{{\\mathrm{{ref}}}}$"
-    return f"{symbol}_ref"
 
 
 def _panel_letter(i: int) -> str:
@@ -212,14 +150,8 @@ def infer_horizon(result: "SimulationResult") -> float | None:
     return float(t[k])
 
 
-def _angle_indices(result: "SimulationResult") -> list[int]:
-    mask = np.asarray(result.angle_mask, dtype=bool)
-    idx = [int(i) for i in np.flatnonzero(mask)]
-    return idx or [0]
-
-
 def _check_result(result: object, what: str) -> None:
-    for k in ("t", "x", "u", "x_ref", "u_ref", "state_names", "input_names"):
+    for k in ("t", "x", "u", "x_ref", "u_ref", "states", "inputs"):
         if not hasattr(result, k):
             raise ShapeError(f"{what} must be a SimulationResult, got {type(result).__name__}")
     t, x, u = np.asarray(result.t), np.asarray(result.x), np.asarray(result.u)  # type: ignore[attr-defined]
@@ -237,10 +169,11 @@ def _bounds_line(ax: Axes, lo: float, hi: float) -> None:
 def reference_figure(design: "Design", *, dt: float = 1e-3) -> Figure:
     """The paper's Figs. 7 and 8: every reference state and input against time.
 
-    The curves are the collocation interpolant ``design.trajectory`` sampled every ``dt`` (1 ms);
-    the collocation knots are marked lightly, the planning bounds (track, input limits) are dashed,
-    and when ``design.reference`` is the paper's sampled grid (10 ms samples, linear in between) its
-    samples are shown as small markers.
+    The curves are the trajectory's reference (any :class:`~swingup.trajectory.Reference`) sampled
+    every ``dt`` (1 ms); its mesh knots (``trajectory.knots``) are marked lightly, the planning bounds
+    (track, input limits) are dashed, and when the case tracks the paper's sampled grid
+    (``reference = "paper"``: 10 ms samples, linear in between) its samples are shown as small
+    markers.
 
     Parameters
     ----------
@@ -262,22 +195,23 @@ def reference_figure(design: "Design", *, dt: float = 1e-3) -> Figure:
     >>> len(fig.axes)
     5
     """
-    from ..trajectory.reference import SampledReference
-
     traj = design.trajectory
     system = design.system
     t, X, U = traj.sample(dt)
     n, m = X.shape[1], U.shape[1]
-    slab = _state_labels(system.state_names, system.input_names)
-    ilab = _input_labels(system.state_names, system.input_names)
+    slab = state_labels(system.states)
+    ilab = input_labels(system.inputs)
     ncols = 1 if n == 1 else 2
     srows = int(np.ceil(n / ncols))
     nrows = srows + m
     fig = _new_figure(10.0 if ncols == 2 else 7.0, 1.75 * nrows + 1.3)
     gs = _grid(fig, nrows, ncols, top=0.6, bottom=0.85, wgap=0.95)
     knots = traj.knots
-    kx, ku = traj.reference.x, traj.reference.u
-    sampled = design.reference if isinstance(design.reference, SampledReference) else None
+    kx, ku = traj.reference.evaluate(knots)
+    samples = None
+    if design.case.reference == "paper":  # the sample times of the tracked grid are its breakpoints
+        ts = np.asarray(design.reference.breakpoints, dtype=float)
+        samples = (ts, *design.reference.evaluate(ts))
     problem = design.case.problem
     axes: list[Axes] = []
     first: Axes | None = None
@@ -295,27 +229,27 @@ def reference_figure(design: "Design", *, dt: float = 1e-3) -> Figure:
         lab = slab[j]
         ax.plot(knots, kx[:, j], "o", ms=2.6, color=_KNOT, alpha=0.55, zorder=1, gid="knots",
                 label=f"collocation knots ({knots.size})")
-        if sampled is not None:
-            ax.plot(sampled.t, sampled.x[:, j], ".", ms=2.0, color=_C[1], alpha=0.8, zorder=3, gid="samples",
-                    label=f"paper grid ({1e3 * (sampled.t[1] - sampled.t[0]):g} ms samples)")
+        if samples is not None:
+            ax.plot(samples[0], samples[1][:, j], ".", ms=2.0, color=_C[1], alpha=0.8, zorder=3, gid="samples",
+                    label=f"paper grid ({1e3 * design.case.paper_sample_dt:g} ms samples)")
         ax.plot(t, X[:, j], color=_C[0], linewidth=1.4, zorder=2, gid="reference", label="reference")
         b = problem.state_bounds.get(system.state_names[j])
         if b is not None:
             _bounds_line(ax, float(b[0]), float(b[1]))
-        ax.set_ylabel(_ref_symbol(lab.symbol) + (f" ({lab.unit})" if lab.unit else ""), fontsize=_FS)
+        ax.set_ylabel(lab.reference + (f" ({lab.unit})" if lab.unit else ""), fontsize=_FS)
         ax.set_title(f"{_panel_letter(j)} {lab.description}", fontsize=_FS, loc="left")
     for i in range(m):
         ax = panel(gs[srows + i, :])
         lab = ilab[i]
         ax.plot(knots, ku[:, i], "o", ms=2.6, color=_KNOT, alpha=0.55, zorder=1, gid="knots",
                 label=f"collocation knots ({knots.size})")
-        if sampled is not None:
-            ax.plot(sampled.t, sampled.u[:, i], ".", ms=2.0, color=_C[1], alpha=0.8, zorder=3, gid="samples",
+        if samples is not None:
+            ax.plot(samples[0], samples[2][:, i], ".", ms=2.0, color=_C[1], alpha=0.8, zorder=3, gid="samples",
                     label="paper grid samples")
         ax.plot(t, U[:, i], color=_C[0], linewidth=1.4, zorder=2, gid="reference", label="reference")
         if problem.u_bounds is not None:
             _bounds_line(ax, float(problem.u_bounds[0][i]), float(problem.u_bounds[1][i]))
-        ax.set_ylabel(_ref_symbol(lab.symbol) + (f" ({lab.unit})" if lab.unit else ""), fontsize=_FS)
+        ax.set_ylabel(lab.reference + (f" ({lab.unit})" if lab.unit else ""), fontsize=_FS)
         ax.set_title(f"{_panel_letter(n + i)} {lab.description}", fontsize=_FS, loc="left")
     for ax in axes:
         ax.set_xlim(t[0], t[-1])
@@ -343,7 +277,7 @@ def reference_figure(design: "Design", *, dt: float = 1e-3) -> Figure:
 
 # ---------------------------------------------------------------------------------------- Fig. 9
 def open_closed_figure(closed: "SimulationResult", open_: "SimulationResult", *, horizon: float | None = None) -> Figure:
-    """The paper's Fig. 9: the first angle of the open-loop and of the closed-loop run against time.
+    """The paper's Fig. 9: the first angle (else position) of the open-loop and of the closed-loop run against time.
 
     Parameters
     ----------
@@ -374,16 +308,16 @@ def open_closed_figure(closed: "SimulationResult", open_: "SimulationResult", *,
     """
     _check_result(closed, "closed")
     _check_result(open_, "open_")
-    if tuple(closed.state_names) != tuple(open_.state_names):
+    if tuple(closed.states) != tuple(open_.states):
         raise ShapeError(f"the runs have different states: {closed.state_names} and {open_.state_names}")
-    j = _angle_indices(closed)[0]
-    lab = _state_labels(closed.state_names, closed.input_names)[j]
+    j = plot_indices(closed.states)[0]
+    lab = state_labels(closed.states)[j]
     T = infer_horizon(closed) if horizon is None else float(horizon)
     fig = _new_figure(8.0, 3.8)
     ax = fig.add_subplot(_grid(fig, 1, 1, top=0.4, left=0.7)[0])
     _style(ax)
     ax.plot(closed.t, closed.x_ref[:, j], color=_REF, linestyle="--", linewidth=1.0, zorder=4, gid="reference",
-            label=_ref_symbol(lab.symbol) + " (reference)")
+            label=lab.reference + " (reference)")
     ax.plot(open_.t, open_.x[:, j], color=_C[1], linewidth=1.4, gid="open",
             label=f"open loop (feed-forward only), end {open_.x[-1, j]:+.3g} {lab.unit}".rstrip())
     ax.plot(closed.t, closed.x[:, j], color=_C[0], linewidth=1.6, gid="closed",
@@ -412,8 +346,9 @@ def tracking_figure(closed: "SimulationResult", *, horizon: float | None = None)
     -------
     matplotlib.figure.Figure
         Three panels sharing the time axis: (a) every angle state (for systems without angles:
-        the first state), reference dashed and simulation solid; (b) every input; (c) the tracking
-        error ``x - x_ref`` of the angles (wrapped) and of the other position states.
+        every position state, else the first state), reference dashed and simulation solid; (b)
+        every input; (c) the tracking error ``x - x_ref`` of those states (angles wrapped) and of
+        every other position state.
 
     Examples
     --------
@@ -424,10 +359,9 @@ def tracking_figure(closed: "SimulationResult", *, horizon: float | None = None)
     3
     """
     _check_result(closed, "closed")
-    names, inames = tuple(closed.state_names), tuple(closed.input_names)
-    slab = _state_labels(names, inames)
-    ilab = _input_labels(names, inames)
-    angles = _angle_indices(closed)
+    slab = state_labels(closed.states)
+    ilab = input_labels(closed.inputs)
+    angles = plot_indices(closed.states)
     T = infer_horizon(closed) if horizon is None else float(horizon)
     fig = _new_figure(8.0, 6.6)
     gs = _grid(fig, 3, 1, left=0.85, top=0.6, hgap=0.4, height_ratios=[3.0, 2.4, 1.5])
@@ -441,29 +375,27 @@ def tracking_figure(closed: "SimulationResult", *, horizon: float | None = None)
         col = _C[c % len(_C)]
         lab = slab[j]
         if len(angles) == 1:
-            ref_label: str | None = _ref_symbol(lab.symbol) + " reference"
+            ref_label: str | None = lab.reference + " reference"
         else:
             ref_label = "references" if c == 0 else None
         axa.plot(t, closed.x_ref[:, j], color=_REF, linestyle="--", linewidth=0.9, zorder=4, gid="reference",
                  label=ref_label)
         axa.plot(t, closed.x[:, j], color=col, linewidth=1.8, alpha=0.8, gid="simulated", label=f"{lab.symbol} simulated")
-    unit = slab[angles[0]].unit
-    axa.set_ylabel("angle" + (f" ({unit})" if unit else "") if len(angles) > 1 else slab[angles[0]].axis, fontsize=_FS)
-    axa.set_title("(a) reference and simulated " + ("angles" if len(angles) > 1 else slab[angles[0]].description),
+    kind = closed.states[angles[0]].kind if closed.states[angles[0]].kind in ("angle", "position") else "state"
+    units = {slab[j].unit for j in angles}
+    unit = units.pop() if len(units) == 1 else ""
+    axa.set_ylabel(kind + (f" ({unit})" if unit else "") if len(angles) > 1 else slab[angles[0]].axis, fontsize=_FS)
+    axa.set_title("(a) reference and simulated " + (f"{kind}s" if len(angles) > 1 else slab[angles[0]].description),
                   fontsize=_FS, loc="left")
     for i, lab in enumerate(ilab):
         col = _C[(len(angles) + 1 + i) % len(_C)]
         axb.plot(t, closed.u_ref[:, i], color=_REF, linestyle="--", linewidth=0.9, zorder=4, gid="reference",
-                 label=_ref_symbol(lab.symbol) + " reference")
+                 label=lab.reference + " reference")
         axb.plot(t, closed.u[:, i], color=col, linewidth=1.8, alpha=0.8, gid="simulated", label=f"{lab.symbol} simulated")
     axb.set_ylabel(ilab[0].axis if len(ilab) == 1 else "inputs", fontsize=_FS)
     axb.set_title("(b) reference and simulated control signal", fontsize=_FS, loc="left")
     err = np.asarray(closed.error)
-    if _is_cart_pendulum(names, inames):
-        err_idx = angles + [names.index("x")]
-    else:
-        err_idx = angles
-    for c, j in enumerate(err_idx):
+    for c, j in enumerate(error_indices(closed.states)):
         lab = slab[j]
         col = _C[c % len(_C)] if j in angles else "#555555"
         axc.plot(t, err[:, j], color=col, linewidth=1.0, gid="error",
@@ -482,24 +414,6 @@ def tracking_figure(closed: "SimulationResult", *, horizon: float | None = None)
 
 
 # ---------------------------------------------------------------------------------------- gains
-def _gain_unit(ulab: _Label, slab: _Label) -> str:
-    if not ulab.unit or not slab.unit:
-        return ""
-    if slab.unit == "rad":
-        return f"({ulab.unit})/rad"
-    if slab.unit == "rad/s":
-        return f"({ulab.unit})/(rad/s)"
-    if slab.unit == "m":
-        return "1/s$^2$" if ulab.unit == "m/s$^2$" else f"({ulab.unit})/m"
-    if slab.unit == "m/s":
-        return "1/s" if ulab.unit == "m/s$^2$" else f"({ulab.unit})/(m/s)"
-    return f"({ulab.unit})/({slab.unit})"  # pragma: no cover
-
-
-def _strip(symbol: str) -> str:
-    return symbol[1:-1] if symbol.startswith("$") and symbol.endswith("$") else rf"\mathrm{{{symbol}}}"
-
-
 def _weights_text(Q: np.ndarray, R: np.ndarray) -> str:
     def fmt(M: np.ndarray) -> str:
         M = np.asarray(M, dtype=float)
@@ -524,7 +438,8 @@ def gains_figure(gains: "GainSchedule") -> Figure:
     Returns
     -------
     matplotlib.figure.Figure
-        One panel per component, labelled ``K[input, state]`` with its unit.
+        One panel per component, labelled ``K[input, state]`` with its unit (the input's unit per
+        the state's).
 
     Examples
     --------
@@ -538,8 +453,8 @@ def gains_figure(gains: "GainSchedule") -> Figure:
     if K.ndim != 3 or K.shape[0] != np.asarray(gains.t).size:
         raise ShapeError(f"gains.K must have shape (N, m, n) with N = len(t), got {K.shape}")
     _, m, n = K.shape
-    slab = _state_labels(gains.state_names, gains.input_names)
-    ilab = _input_labels(gains.state_names, gains.input_names)
+    slab = state_labels(gains.states)
+    ilab = input_labels(gains.inputs)
     Kinf = None
     if gains.terminal is not None:
         Kinf = np.asarray(gains.terminal.K, dtype=float).reshape(m, n)
@@ -566,8 +481,8 @@ def gains_figure(gains: "GainSchedule") -> Figure:
         if Kinf is not None:
             ax.axhline(Kinf[i, j], color=_REF, linestyle="--", linewidth=1.0, gid="K_inf",
                        label=rf"$K_\infty$ = {Kinf[i, j]:.4g}")
-        unit = _gain_unit(ilab[i], slab[j])
-        sym = rf"$K_{{{_strip(ilab[i].symbol)},\,{_strip(slab[j].symbol)}}}$"
+        unit = gain_unit(gains.inputs[i].unit, gains.states[j].unit)
+        sym = rf"$K_{{{ilab[i].math},\,{slab[j].math}}}$"
         ax.set_title(f"{_panel_letter(c)} {sym}" + (f"  [{unit}]" if unit else ""), fontsize=_FS, loc="left")
         ax.legend(fontsize=_FS - 1, frameon=False, loc="best")
         ax.set_xlim(t[0], t[-1])
@@ -606,8 +521,9 @@ def save_figures(
     ``gains.png``
         :func:`gains_figure`
     ``swingup.gif``
-        :func:`~swingup.viz.animation.save_animation` of the closed loop; only for systems of
-        the cart-pendulum family and when ``animation`` is true.
+        :func:`~swingup.viz.animation.save_animation` of the closed loop; only for systems the
+        animation draws (:func:`~swingup.viz.animation.animates`: the cart-pendulum family) and
+        when ``animation`` is true.
 
     Parameters
     ----------
@@ -645,7 +561,7 @@ def save_figures(
     paths: dict[str, Path] = {}
     for key, build in figures.items():
         paths[key] = save_figure(build(), out / FIGURE_FILES[key], dpi=DPI, facecolor="white")
-    if animation and design.system.info.get("family") == "cart_pendulum":
+    if animation and animates(design.system):
         from .animation import save_animation
 
         paths["swingup"] = save_animation(design.system, closed, out / FIGURE_FILES["swingup"])

@@ -1,4 +1,7 @@
-"""Figures of a real-time run: states against the reference, and the loop timing."""
+"""Figures of a real-time run: states against the reference, and the loop timing.
+
+The panels are labelled with the symbols and units the plant declares (:mod:`swingup.viz.labels`).
+"""
 
 from __future__ import annotations
 
@@ -11,6 +14,7 @@ from matplotlib.figure import Figure
 
 from .._util.outputs import ensure_dir, save_figure
 from ..rig.client import RealtimeResult
+from .labels import input_labels, inputs_of, state_labels
 
 __all__ = ["states_figure", "timing_figure", "save_realtime_figures"]
 
@@ -22,18 +26,19 @@ def states_figure(res: RealtimeResult) -> Figure:
     FigureCanvasAgg(fig)
     axes = fig.subplots(n + m, 1, sharex=True, squeeze=False)[:, 0]
     held = ~res.fresh
+    slab, ilab = state_labels(res.states), input_labels(inputs_of(res))
     for i in range(n):
         ax = axes[i]
         ax.plot(res.t, res.x_ref[:, i], "k--", lw=1.0, label="reference")
         ax.plot(res.t, res.x[:, i], lw=1.0, label="measured (rig)")
         if held.any():
             ax.plot(res.t[held], res.x[held, i], "rx", ms=3, label="held (no fresh state)")
-        ax.set_ylabel(res.state_names[i])
+        ax.set_ylabel(slab[i].axis)
     for j in range(m):
         ax = axes[n + j]
         ax.plot(res.t, res.u_ref[:, j], "k--", lw=1.0, label="feed-forward")
         ax.plot(res.t, res.u[:, j], lw=0.8, label="command")
-        ax.set_ylabel(res.input_names[j])
+        ax.set_ylabel(ilab[j].axis)
     axes[0].legend(loc="best", fontsize=8)
     axes[-1].set_xlabel("t (s)")
     fig.suptitle("Real-time run over UDP: " + ("swing-up succeeded" if res.success else "no success"))

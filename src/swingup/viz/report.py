@@ -7,6 +7,9 @@ offline in any browser: no script, no stylesheet or font from the network, every
 * **animation**: every ``*.gif`` (the closed-loop animation), embedded the same way;
 * **tables**: the timings (``timings_s``) and every other table of ``summary.json`` (nested entries are
   flattened to dotted keys), plus tables given by the caller;
+* **states and inputs**: what each state and input of the plant is, as it declares it
+  (:class:`~swingup.models.StateInfo`, :class:`~swingup.models.InputInfo`): its symbol typeset with
+  mathtext, kind, unit, label and, for a rate, the state it is the rate of;
 * **equations**: the model's equations of motion, one equation per image, typeset offline with
   matplotlib's mathtext from :func:`swingup.models.symbolic_twin.equation_lines` and embedded as base64 PNG;
   the LaTeX source (:func:`swingup.models.symbolic_twin.equations_latex`) in a collapsible block and the
@@ -59,6 +62,7 @@ details { margin: 0.5rem 0 1rem 0; }
 summary { cursor: pointer; color: #444; }
 .equations { margin: 0.5rem 0 1rem 0; }
 img.equation { display: block; margin: 0.35rem 0 0.55rem 0; max-width: 100%; height: auto; }
+img.symbol { vertical-align: middle; }
 pre.equation-text { margin: 0.35rem 0; }
 .ok { color: #137333; font-weight: 600; }
 .fail { color: #b3261e; font-weight: 600; }
@@ -210,6 +214,43 @@ def _equation_html(equation: str) -> str:
     return (
         f'<img class="equation" alt="{alt}" title="{alt}" width="{-(-width // _MATH_OVERSAMPLE)}" '
         f'height="{-(-height // _MATH_OVERSAMPLE)}" src="{uri}">'
+    )
+
+
+def _symbol_html(math: str, name: str) -> str:
+    """An ``<img>`` of a declared symbol (TeX math), or the name as code when mathtext cannot typeset it."""
+    try:
+        png, width, height = _math_png(math, size=_MATH_SIZE * 0.85)
+    except Exception:  # noqa: BLE001 - any failure of the typesetting shows the name instead
+        return f"<code>{html.escape(name)}</code>"
+    uri = "data:image/png;base64," + base64.b64encode(png).decode("ascii")
+    alt = html.escape(math, quote=True)
+    return (
+        f'<img class="symbol" alt="{alt}" title="{alt}" width="{-(-width // _MATH_OVERSAMPLE)}" '
+        f'height="{-(-height // _MATH_OVERSAMPLE)}" src="{uri}">'
+    )
+
+
+def _states_table(system: System) -> str:
+    """What each state and input is, as the plant declares it: name, symbol, kind, unit, label, rate of."""
+
+    def row(cells: Sequence[str]) -> str:
+        return "<tr>" + "".join(f"<td>{c}</td>" for c in cells) + "</tr>"
+
+    def head(cells: Sequence[str]) -> str:
+        return "<thead><tr>" + "".join(f"<th>{html.escape(c)}</th>" for c in cells) + "</tr></thead>"
+
+    esc = html.escape
+    states = "".join(
+        row([esc(st.name), _symbol_html(st.symbol, st.name), esc(st.kind), esc(st.unit or "-"), esc(st.label), esc(st.rate_of or "-")])
+        for st in system.states
+    )
+    inputs = "".join(
+        row([esc(inp.name), _symbol_html(inp.symbol, inp.name), esc(inp.unit or "-"), esc(inp.label)]) for inp in system.inputs
+    )
+    return (
+        f'<table class="states">{head(("state", "symbol", "kind", "unit", "label", "rate of"))}<tbody>{states}</tbody></table>'
+        f'<table class="inputs">{head(("input", "symbol", "unit", "label"))}<tbody>{inputs}</tbody></table>'
     )
 
 
@@ -372,6 +413,8 @@ def render_report(
             for p in gifs
         )
         sections.append(("animation", "Animation", anim))
+    if system is not None:
+        sections.append(("states", "States and inputs", _states_table(system)))
     if eq:
         sections.append(("equations", "Model equations", eq))
     if config_text:
@@ -413,7 +456,7 @@ def write_report(
         created if missing). The report is written to a temporary name in it and renamed.
     title : str, optional
     system : System, optional
-        The plant, for the equations of motion.
+        The plant, for its states and inputs (as it declares them) and its equations of motion.
     summary : mapping, optional
         Used instead of ``summary.json`` (the commands pass theirs: they write ``summary.json`` last).
     config_text : str, optional

@@ -1,4 +1,8 @@
-"""Figures of apparatus runs and Monte Carlo batches (written to files, nothing is shown)."""
+"""Figures of apparatus runs and Monte Carlo batches (written to files, nothing is shown).
+
+States are labelled with the symbols and units the plant declares (:mod:`swingup.viz.labels`); the
+envelopes show its angle states and the distributions its position state, by kind.
+"""
 
 from __future__ import annotations
 
@@ -10,6 +14,7 @@ from matplotlib.figure import Figure
 
 from .._util.outputs import ensure_dir, save_figure
 from ..simulation.apparatus import ApparatusResult
+from .labels import state_labels
 
 if TYPE_CHECKING:  # pragma: no cover
     from ..analysis.robust import RobustResult
@@ -33,23 +38,23 @@ def plot_apparatus_run(result: ApparatusResult, path: str | Path, *, title: str 
         PNG file.
     title : str, optional
     """
-    names = result.state_names
-    n = len(names)
+    labels = state_labels(result.states)
+    n = len(labels)
     rows = n + 1
     fig = Figure(figsize=(9, 1.7 * rows))
     axes = fig.subplots(rows, 1, sharex=True)
     t = result.t
-    for i, name in enumerate(names):
+    for i, lab in enumerate(labels):
         ax = axes[i]
         ax.plot(t, result.xhat[:, i], color="tab:orange", lw=0.7, label="seen by the controller")
         ax.plot(t, result.x[:, i], color="tab:blue", lw=1.0, label="true")
         ax.plot(t, result.x_ref[:, i], color="k", lw=0.6, ls="--", label="reference")
-        ax.set_ylabel(name)
+        ax.set_ylabel(lab.axis)
         ax.grid(alpha=0.3)
     ax = axes[n]
     ax.plot(t, result.u, lw=0.7, color="tab:green", label="u (command)")
     ax.plot(t, result.a, lw=0.7, color="tab:red", label="cart acceleration")
-    ax.set_ylabel("m/s^2")
+    ax.set_ylabel("m/s$^2$")
     ax.set_xlabel("t (s)")
     ax.grid(alpha=0.3)
     ax.legend(loc="upper right", fontsize=7)
@@ -67,7 +72,9 @@ def plot_envelope(mc: "RobustResult", path: str | Path, *, k_worst: int = 3) -> 
     nl = env.shape[2]
     fig = Figure(figsize=(9, 2.6 * nl))
     axes = np.atleast_1d(fig.subplots(nl, 1, sharex=True))
-    mask = mc.apparatus.plant.angle_mask
+    plant = mc.apparatus.plant
+    mask = plant.angle_mask
+    angle_labels = [lab for lab, st in zip(state_labels(plant.states), plant.states) if st.kind == "angle"]
     # the design's reference may carry more states than the plant (vsp of an actuator-aware design)
     ref = mc.apparatus.x_ref[:: int(mc.info.get("envelope_every", 10)), : mask.size][:, mask]
     worst = mc.worst(k_worst)
@@ -80,7 +87,7 @@ def plot_envelope(mc: "RobustResult", path: str | Path, *, k_worst: int = 3) -> 
         ax.plot(t[:m], ref[:m, j], color="k", lw=0.7, ls="--", label="reference")
         for s in worst:
             ax.plot(t[: s.angles.shape[0]], s.angles[:, j], lw=0.6, alpha=0.8, label=f"run {s.index} (seed {s.seed})")
-        ax.set_ylabel(f"phi{j + 1} (rad)")
+        ax.set_ylabel(angle_labels[j].axis)
         ax.grid(alpha=0.3)
     axes[0].legend(loc="upper right", fontsize=7)
     axes[-1].set_xlabel("t (s)")
@@ -96,16 +103,18 @@ def plot_envelope(mc: "RobustResult", path: str | Path, *, k_worst: int = 3) -> 
 def plot_distributions(mc: "RobustResult", path: str | Path) -> Path:
     """Histograms of the final angle error, the final cart error and the track use."""
     fe = np.abs(mc.array("final_error"))
-    names = mc.state_names
-    ang = mc.apparatus.plant.angle_mask
-    xi = names.index("x")
+    plant = mc.apparatus.plant
+    ang = plant.angle_mask
+    xi = plant.states_of_kind("position")[0]  # the cart's position
+    cart = state_labels(plant.states)[xi]
+    angle_unit = next((st.unit for st in plant.states if st.kind == "angle"), "")
     track_use = mc.array("track_use")
     fig = Figure(figsize=(11, 3.2))
     axes = fig.subplots(1, 3)
     data = [
-        (np.max(fe[:, ang], axis=1), "final |angle error| (max over links, rad)"),
-        (fe[:, xi], "final |x error| (m)"),
-        (track_use, "track use max|x| / track"),
+        (np.max(fe[:, ang], axis=1), "final |angle error| (max over links" + (f", {angle_unit})" if angle_unit else ")")),
+        (fe[:, xi], f"final |{cart.symbol} error|" + (f" ({cart.unit})" if cart.unit else "")),
+        (track_use, f"track use max|{cart.symbol}| / track"),
     ]
     for ax, (vals, label) in zip(axes, data):
         vals = vals[np.isfinite(vals)]

@@ -1,4 +1,8 @@
-"""Table 1 as files: ``table.csv``, ``table.md`` and the convergence plot ``convergence.png``."""
+"""Table 1 as files: ``table.csv``, ``table.md`` and the convergence plot ``convergence.png``.
+
+``table.md`` says what each weight weighs: the state or input with its label and unit, as the design
+declares them (``Table1.states``, ``Table1.inputs``).
+"""
 
 from __future__ import annotations
 
@@ -10,9 +14,19 @@ import numpy as np
 
 from .._util.files import atomic_open, atomic_write_text
 from .._util.outputs import ensure_dir, save_figure
+from ..models.system import InputInfo, StateInfo
 from ..tuning.search import Table1, TuningResult
 
-__all__ = ["PAPER_TABLE_1", "table_columns", "table_rows", "write_table_csv", "write_table_md", "plot_convergence", "write_tuning_outputs"]
+__all__ = [
+    "PAPER_TABLE_1",
+    "table_columns",
+    "table_rows",
+    "weights_text",
+    "write_table_csv",
+    "write_table_md",
+    "plot_convergence",
+    "write_tuning_outputs",
+]
 
 PAPER_TABLE_1: list[dict[str, float | str]] = [
     {"variant": "initial", "q11": 10.0, "q22": 10.0, "q33": 50.0, "q44": 180.0, "R": 1.0, "J": 67.50},
@@ -74,6 +88,9 @@ def write_table_md(table: Table1, path: str | os.PathLike[str], *, title: str = 
     lines = [f"# {title}", "", table.cost.describe() + ".", ""]
     lines.append("Scenarios: " + ", ".join(s.name for s in table.scenarios) + f" (mean); backend: {table.backend}; "
                  f"total wall time {table.wall_time:.1f} s.")
+    weighs = weights_text(table)
+    if weighs:
+        lines += ["", weighs]
     lines += ["", "| " + " | ".join(cols) + " |", "|" + "---|" * len(cols)]
     for row in table_rows(table):
         lines.append("| " + " | ".join(_fmt(row[c]) for c in cols) + " |")
@@ -85,6 +102,21 @@ def write_table_md(table: Table1, path: str | os.PathLike[str], *, title: str = 
             lines.append("| " + " | ".join(_fmt(r[c]) for c in ("variant", "q11", "q22", "q33", "q44", "R", "J")) + f" | {float(r['J']) / J0:.3f} |")
     lines.append("")
     return atomic_write_text(path, "\n".join(lines))
+
+
+def weights_text(table: Table1) -> str:
+    """``Weights: q11 on phi1 (angle of link 1, rad), ..., R on u (cart acceleration, m/s^2).``
+    (empty when the table does not carry the design's states and inputs)."""
+    names = table.initial.names
+    things = [*table.states, *table.inputs]
+    if len(things) != len(names):
+        return ""
+
+    def what(info: StateInfo | InputInfo) -> str:
+        extra = [t for t in (info.label if info.label != info.name else "", info.unit) if t]
+        return info.name + (f" ({', '.join(extra)})" if extra else "")
+
+    return "Weights: " + ", ".join(f"{w} on {what(info)}" for w, info in zip(names, things)) + "."
 
 
 def plot_convergence(table: Table1, path: str | os.PathLike[str]) -> Path:
