@@ -29,7 +29,7 @@ import numpy as np
 from swingup.models import System
 from swingup.pipeline import Case, design
 from swingup.trajectory import CollocationOptions, TransitionProblem
-from swingup.trajectory.retry import RobustOptions
+from swingup.trajectory.retry import RetryOptions
 
 PARAMS = {"m1": 1.0, "m2": 1.0, "l1": 1.0, "lc1": 0.5, "lc2": 0.5, "I1": 1.0 / 12, "I2": 1.0 / 12, "b": 0.02, "g": 9.81}
 T = 4.0
@@ -79,7 +79,7 @@ def build_case() -> Case:
         R=np.array([[0.1]]),
         t_end=T + 3.0,
         collocation=CollocationOptions(n_intervals=int(round(T / 0.02))),
-        robust=RobustOptions(),
+        robust=RetryOptions(),
     )
 
 

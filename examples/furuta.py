@@ -31,7 +31,7 @@ import numpy as np
 from swingup.models import System
 from swingup.pipeline import Case, design
 from swingup.trajectory import CollocationOptions, TransitionProblem
-from swingup.trajectory.retry import RobustOptions
+from swingup.trajectory.retry import RetryOptions
 
 PARAMS = {
     "r": 0.085, "Ja": 0.095 * 0.085**2 / 3, "m": 0.024, "l": 0.129 / 2, "Jc": 0.024 * 0.129**2 / 12,
@@ -86,7 +86,7 @@ def build_case() -> Case:
         R=np.array([[100.0]]),
         t_end=T + 2.5,
         collocation=CollocationOptions(n_intervals=int(round(T / 0.01))),
-        robust=RobustOptions(),
+        robust=RetryOptions(),
     )
 
 

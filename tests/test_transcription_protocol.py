@@ -243,7 +243,7 @@ def test_retries_stop_when_the_member_cannot_refine(problem, caplog) -> None:
 
 
 def test_retries_refuse_guesses_the_member_does_not_accept(toy, problem) -> None:
-    with pytest.raises(ConfigError, match=r"transcription 'toy' does not accept the guesses \['swing'\]; set RobustOptions.guesses to some of linear, smooth"):
+    with pytest.raises(ConfigError, match=r"transcription 'toy' does not accept the guesses \['swing'\]; set RetryOptions.guesses to some of linear, smooth"):
         solve_robust(problem, ToyOptions(n_intervals=10), RobustOptions(), transcription="toy")
     with pytest.raises(ConfigError, match=r"transcription 'toy' takes ToyOptions, got CollocationOptions"):
         solve_robust(problem, CollocationOptions(), RobustOptions(guesses=("linear",)), transcription=toy)

@@ -14,8 +14,8 @@ from swingup.pipeline import design, get_case
 from swingup.tuning import (
     CostDefinition,
     Evaluator,
-    Scenario,
     SearchOptions,
+    TuningScenario,
     WeightSpace,
     closed_loop_cost,
     mean_parts,
@@ -118,9 +118,9 @@ def test_scenarios_average_and_differ(paper_design):
     res = ev.simulate(ev.gains(Q, R), 1)
     np.testing.assert_allclose(res.x[0] - res.x_ref[0], [0.05, 0.0, 0.01, 0.0], atol=1e-15)
     with pytest.raises(ConfigError):
-        Evaluator(paper_design, [Scenario("bad", param_scale={"nope": 1.1})])
+        Evaluator(paper_design, [TuningScenario("bad", param_scale={"nope": 1.1})])
     with pytest.raises(ConfigError):
-        Scenario("bad", weight=0.0)
+        TuningScenario("bad", weight=0.0)
 
 
 def _recording_simulator(plant, controller, x0, **kw):
@@ -132,7 +132,7 @@ def _recording_simulator(plant, controller, x0, **kw):
 
 
 def test_simulator_hook(paper_design):
-    ev = Evaluator(paper_design, [Scenario("hooked", simulator=_recording_simulator)])
+    ev = Evaluator(paper_design, [TuningScenario("hooked", simulator=_recording_simulator)])
     res = ev.simulate(ev.gains(paper_design.case.Q, paper_design.case.R), 0)
     assert res.info.get("hook") is True
     assert ev.evaluate(paper_design.case.Q, paper_design.case.R).J == pytest.approx(

@@ -68,7 +68,7 @@ def tune(args: argparse.Namespace) -> int:
     """Run the ``tune`` subcommand; returns the exit status."""
     from ..errors import ConfigError
     from ..pipeline import check_case_size
-    from ..tuning import CostDefinition, Scenario, SearchOptions, scenario_set
+    from ..tuning import CostDefinition, SearchOptions, TuningScenario, scenario_set
 
     t_start = time.perf_counter()
     check_common_options(args, min_workers=1)
@@ -99,9 +99,9 @@ def tune(args: argparse.Namespace) -> int:
             raise ConfigError("--free needs at least one weight name")
     scenarios = scenario_set(tc.scenarios)
     if tc.offset:
-        scenarios.append(Scenario("offset (config)", x0_offset=dict(tc.offset), require_success=False))
+        scenarios.append(TuningScenario("offset (config)", x0_offset=dict(tc.offset), require_success=False))
     if tc.mismatch:
-        scenarios.append(Scenario("mismatch (config)", param_scale=dict(tc.mismatch), require_success=False))
+        scenarios.append(TuningScenario("mismatch (config)", param_scale=dict(tc.mismatch), require_success=False))
     cost = CostDefinition(case.energy_weight if tc.energy_weight is None else tc.energy_weight, tc.feedback_only)
     opts = SearchOptions(
         method=tc.method,

@@ -29,7 +29,7 @@ from ..trajectory import (
     TransitionProblem,
     paper_problem,
 )
-from ..trajectory.retry import RobustOptions, solve_robust
+from ..trajectory.retry import RetryOptions, solve_robust
 from ..trajectory.transcription import get_transcription, transcription_options
 
 __all__ = ["Case", "Design", "design", "solve_case", "check_case_size", "get_case", "CASES", "REFERENCE_MODES"]
@@ -70,7 +70,7 @@ class Case:
         How far beyond the planning bound on ``x`` the physical track ends (m). The transition is
         planned within the bound; the closed loop may exceed it by its tracking error, and a run
         fails only when the cart passes the track's end at ``bound + track_margin``.
-    robust : RobustOptions, optional
+    robust : RetryOptions, optional
         Solve the transition with :func:`~swingup.trajectory.retry.solve_robust` (retries,
         continuation, refinement to a dense-defect tolerance); ``None`` solves it once on the
         ``collocation`` mesh.
@@ -95,7 +95,7 @@ class Case:
     max_step: float | None = None
     energy_weight: float = 1e-4
     track_margin: float = 0.02
-    robust: RobustOptions | None = None
+    robust: RetryOptions | None = None
     transcription: str = "hermite_simpson"
 
     def __post_init__(self) -> None:
@@ -320,7 +320,7 @@ def _chain_case(name: str, factory_name: str, T: float, step: float) -> Callable
             R=np.array([[1.0]]),
             t_end=T + 2.0,
             collocation=CollocationOptions(n_intervals=int(round(T / step))),
-            robust=RobustOptions(),
+            robust=RetryOptions(),
         )
 
     return build

@@ -12,7 +12,7 @@ from .problem import TransitionProblem, paper_problem
 from .reference import Reference, SampledReference
 from .refine import DefectReport, dense_defect_report, refine_mesh
 from .result import SolveStats, Trajectory
-from .retry import Attempt, RobustOptions, RobustTrajectory, SolveReport, solve_robust
+from .retry import Attempt, RetryOptions, RobustOptions, RobustTrajectory, SolveReport, solve_robust
 from .transcription import (
     TRANSCRIPTIONS,
     Transcription,
@@ -39,6 +39,7 @@ __all__ = [
     "register_transcription",
     "get_transcription",
     "solve_robust",
+    "RetryOptions",
     "RobustOptions",
     "RobustTrajectory",
     "SolveReport",

@@ -6,7 +6,7 @@ member; default ``"hermite_simpson"``), and the refinement asks the member (``me
 
 :func:`solve_robust` tries, in order, until one attempt converges:
 
-1. the given ``initial_guess`` (if any), then each named guess of :class:`RobustOptions.guesses`
+1. the given ``initial_guess`` (if any), then each named guess of :class:`RetryOptions.guesses`
    (``smooth``, ``linear``, then ``swing`` with ``swing_seeds`` sign patterns);
 2. **continuation in the horizon**: solve with ``T * factor`` for each of ``continuation_T``
    (longer horizons are easier), then solve the real problem from that solution (time-scaled);
@@ -37,13 +37,13 @@ from .refine import DefectReport, dense_defect_report
 from .result import Trajectory
 from .transcription import Transcription, get_transcription, options_intervals, transcription_options
 
-__all__ = ["RobustOptions", "Attempt", "SolveReport", "RobustTrajectory", "solve_robust"]
+__all__ = ["RetryOptions", "RobustOptions", "Attempt", "SolveReport", "RobustTrajectory", "solve_robust"]
 
 log = logging.getLogger(__name__)
 
 
 @dataclass(frozen=True)
-class RobustOptions:
+class RetryOptions:
     """Options of :func:`solve_robust`.
 
     Parameters
@@ -180,7 +180,11 @@ class RobustTrajectory(Trajectory):
 _Run = Callable[[list[Attempt]], "Trajectory | None"]
 
 
-def _continuation_guess(ro: RobustOptions) -> str:
+RobustOptions = RetryOptions
+"""The former name of :class:`RetryOptions` (``Case(robust=RobustOptions())`` keeps working)."""
+
+
+def _continuation_guess(ro: RetryOptions) -> str:
     """The named guess the easier problems of the continuations start from."""
     first = ro.guesses[0] if ro.guesses else "linear"
     return "smooth" if first == "swing" else first
@@ -208,7 +212,7 @@ def _try(
     return tr
 
 
-def _candidates(member: Transcription, problem: TransitionProblem, opts: Any, ro: RobustOptions) -> list[tuple[str, str, _Run]]:
+def _candidates(member: Transcription, problem: TransitionProblem, opts: Any, ro: RetryOptions) -> list[tuple[str, str, _Run]]:
     base = dataclasses.replace(opts, max_iter=min(int(opts.max_iter), int(ro.max_iter)))
     attempt = functools.partial(_try, member)
     out: list[tuple[str, str, _Run]] = []
@@ -258,7 +262,7 @@ def _candidates(member: Transcription, problem: TransitionProblem, opts: Any, ro
 def solve_robust(
     problem: TransitionProblem,
     options: Any | None = None,
-    robust: RobustOptions | None = None,
+    robust: RetryOptions | None = None,
     *,
     transcription: str | Transcription = "hermite_simpson",
 ) -> RobustTrajectory:
@@ -270,7 +274,7 @@ def solve_robust(
     options : options of the transcription, optional
         The starting mesh and solver options (:class:`CollocationOptions` for Hermite-Simpson; the
         guess is chosen by the retries). Default: the transcription's defaults.
-    robust : RobustOptions, optional
+    robust : RetryOptions, optional
     transcription : str or Transcription
         A name of :data:`~swingup.trajectory.transcription.TRANSCRIPTIONS` or a member.
 
@@ -298,14 +302,14 @@ def solve_robust(
     """
     member = get_transcription(transcription)
     opts = transcription_options(member, options)
-    ro = robust or RobustOptions()
+    ro = robust or RetryOptions()
     named = list(ro.guesses)
     if ro.continuation_T or ro.continuation_params:
         named.append(_continuation_guess(ro))
     refused = sorted({g for g in named if g not in member.guesses})
     if refused:
         raise ConfigError(
-            f"transcription {member.name!r} does not accept the guesses {refused}; set RobustOptions.guesses "
+            f"transcription {member.name!r} does not accept the guesses {refused}; set RetryOptions.guesses "
             f"to some of {', '.join(member.guesses) or '(none)'}"
         )
     t0 = time.perf_counter()

@@ -43,7 +43,7 @@ from ..models.system import System
 from ..pipeline import Design
 from ..simulation import SimulationResult, SuccessCriteria, simulate
 from .cost import CostDefinition, CostParts, closed_loop_cost, mean_parts
-from .scenarios import Scenario
+from .scenarios import TuningScenario
 
 __all__ = ["Evaluator", "Evaluation", "FAILURE_KINDS", "GainSweep", "RiccatiBlowUpError"]
 
@@ -135,7 +135,7 @@ class Evaluator:
     design : Design
         Supplies the plant model, the reference and the grids (``case.dt``, ``case.max_step``,
         ``case.t_end``, the track).
-    scenarios : sequence of Scenario
+    scenarios : sequence of TuningScenario
         Default: the nominal plant from the reference's start.
     cost : CostDefinition, optional
         Default: the feedback part with ``w = design.case.energy_weight``.
@@ -159,7 +159,7 @@ class Evaluator:
     def __init__(
         self,
         design: Design,
-        scenarios: Sequence[Scenario] = (),
+        scenarios: Sequence[TuningScenario] = (),
         *,
         cost: CostDefinition | None = None,
         penalty: float | None = None,
@@ -167,7 +167,7 @@ class Evaluator:
     ) -> None:
         self.design = design
         self.require_success = bool(require_success)
-        self.scenarios: tuple[Scenario, ...] = tuple(scenarios) or (Scenario(),)
+        self.scenarios: tuple[TuningScenario, ...] = tuple(scenarios) or (TuningScenario(),)
         self.cost = cost or CostDefinition(energy_weight=float(design.case.energy_weight))
         if penalty is not None and not (np.isfinite(penalty) and penalty > 0):
             raise ConfigError(f"the failure penalty must be finite and positive, got {penalty}")

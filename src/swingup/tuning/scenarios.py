@@ -1,12 +1,12 @@
-"""What a candidate design is simulated on: scenarios.
+"""What a candidate design is simulated on: tuning scenarios.
 
-A :class:`Scenario` is one closed-loop run of the design: the initial state (the reference's start
+A :class:`TuningScenario` is one closed-loop run of the design: the initial state (the reference's start
 plus an optional offset), the plant (the design model with optional parameter factors, a mismatch),
 and the simulator. The cost of several scenarios is their weighted mean.
 
 Hook for other plants (speed loop, encoders)
 --------------------------------------------
-``Scenario.simulator`` replaces :func:`swingup.simulation.ideal` for that scenario. It is called
+``TuningScenario.simulator`` replaces :func:`swingup.simulation.ideal` for that scenario. It is called
 as ``simulator(plant, controller, x0, t_end=..., dt=..., params=..., criteria=...)`` with the design
 model as ``plant``, the 2-DOF :class:`~swingup.control.TwoDofController`, the initial state and the
 plant parameter vector (nominal values times the scenario's factors), and must return a
@@ -14,10 +14,15 @@ plant parameter vector (nominal values times the scenario's factors), and must r
 design's states and on the ``dt`` grid of ``[0, t_end]`` (the cost reads them). A plant with more
 states (a speed loop's lag, a quantised encoder) wraps its own model inside such a function. It
 must be a module-level function (picklable) to run in worker processes or on a Dask cluster.
+
+(:class:`TuningScenario` was called ``Scenario``, like the apparatus's
+:class:`swingup.simulation.apparatus.Scenario`, which is something else; the old name still works and
+warns.)
 """
 
 from __future__ import annotations
 
+import warnings
 from dataclasses import dataclass, field
 from typing import Any, Callable, Mapping, Sequence
 
@@ -25,14 +30,14 @@ import numpy as np
 
 from ..errors import ConfigError
 
-__all__ = ["Scenario", "Simulator", "SCENARIO_SETS", "scenario_set", "parameter_vector", "rig_simulator"]
+__all__ = ["TuningScenario", "Simulator", "SCENARIO_SETS", "scenario_set", "parameter_vector", "rig_simulator"]
 
 Simulator = Callable[..., Any]
 """``simulator(plant, controller, x0, *, t_end, dt, params, criteria) -> SimulationResult``."""
 
 
 @dataclass(frozen=True)
-class Scenario:
+class TuningScenario:
     """One closed-loop run that a candidate design is scored on.
 
     Parameters
@@ -153,25 +158,25 @@ def rig_simulator(
     )
 
 
-def _nominal() -> list[Scenario]:
-    return [Scenario("nominal")]
+def _nominal() -> list[TuningScenario]:
+    return [TuningScenario("nominal")]
 
 
-def _robust() -> list[Scenario]:
+def _robust() -> list[TuningScenario]:
     # the paper's plant is a one-link cart pendulum: a1 the pivot-to-centre-of-mass distance, d1 the
     # joint damping; the chain presets have the same names for their first link.
     return [
-        Scenario("nominal"),
-        Scenario("offset", x0_offset={"phi1": 0.05, "x": 0.01}, require_success=False),
-        Scenario("mismatch", param_scale={"a1": 1.05, "d1": 1.5}, require_success=False),
+        TuningScenario("nominal"),
+        TuningScenario("offset", x0_offset={"phi1": 0.05, "x": 0.01}, require_success=False),
+        TuningScenario("mismatch", param_scale={"a1": 1.05, "d1": 1.5}, require_success=False),
     ]
 
 
-def _rig() -> list[Scenario]:
-    return [Scenario("nominal"), Scenario("paper rig", simulator=rig_simulator, require_success=False)]
+def _rig() -> list[TuningScenario]:
+    return [TuningScenario("nominal"), TuningScenario("paper rig", simulator=rig_simulator, require_success=False)]
 
 
-SCENARIO_SETS: dict[str, Callable[[], list[Scenario]]] = {"nominal": _nominal, "robust": _robust, "rig": _rig}
+SCENARIO_SETS: dict[str, Callable[[], list[TuningScenario]]] = {"nominal": _nominal, "robust": _robust, "rig": _rig}
 """Named scenario sets: ``nominal`` (the paper's: the design model, the reference's start),
 ``robust`` (nominal, an initial offset of 0.05 rad / 1 cm, and the centre of mass 5 % further out
 with 50 % more joint damping, averaged with equal weights; only the nominal run must end within
@@ -179,9 +184,27 @@ the success tolerances) and ``rig`` (nominal and the paper's rig, :func:`rig_sim
 loop and the encoders of the apparatus, with the controller seeing only the sensors)."""
 
 
-def scenario_set(name: str) -> list[Scenario]:
+def scenario_set(name: str) -> list[TuningScenario]:
     """A named scenario set (see :data:`SCENARIO_SETS`)."""
     try:
         return SCENARIO_SETS[name]()
     except KeyError:
         raise ConfigError(f"unknown scenario set {name!r}; valid: {', '.join(SCENARIO_SETS)}") from None
+
+
+def _renamed_scenario(stacklevel: int = 2) -> type[TuningScenario]:
+    """:class:`TuningScenario`, with a :class:`DeprecationWarning` for its old name ``Scenario``."""
+    warnings.warn(
+        "swingup.tuning.Scenario is now TuningScenario (swingup.simulation.apparatus.Scenario is the apparatus's); "
+        "the old name will be removed",
+        DeprecationWarning,
+        stacklevel=stacklevel + 1,
+    )
+    return TuningScenario
+
+
+def __getattr__(name: str) -> Any:
+    """The deprecated name ``Scenario`` of :class:`TuningScenario`."""
+    if name == "Scenario":
+        return _renamed_scenario(stacklevel=2)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

@@ -52,7 +52,7 @@ from ..pipeline import Design
 from .backends import Backend, make_backend
 from .cost import CostDefinition, CostParts
 from .evaluator import FAILURE_KINDS, Evaluation, Evaluator
-from .scenarios import Scenario
+from .scenarios import TuningScenario
 
 __all__ = [
     "WeightSpace",
@@ -323,7 +323,7 @@ class Table1:
     initial : TuningResult
     results : list of TuningResult
     cost : CostDefinition
-    scenarios : tuple of Scenario
+    scenarios : tuple of TuningScenario
     backend : str
     wall_time : float
     states, inputs : tuple of StateInfo, tuple of InputInfo
@@ -333,7 +333,7 @@ class Table1:
     initial: TuningResult
     results: list[TuningResult]
     cost: CostDefinition
-    scenarios: tuple[Scenario, ...]
+    scenarios: tuple[TuningScenario, ...]
     backend: str
     wall_time: float
     states: tuple[StateInfo, ...] = ()
@@ -536,7 +536,7 @@ def _search_one(
 
 
 def _evaluator(
-    design: Design, scenarios: Sequence[Scenario] | None, cost: CostDefinition | None, require_success: bool
+    design: Design, scenarios: Sequence[TuningScenario] | None, cost: CostDefinition | None, require_success: bool
 ) -> Evaluator:
     return Evaluator(design, tuple(scenarios or ()), cost=cost, require_success=require_success)
 
@@ -545,7 +545,7 @@ def table_1(
     design: Design,
     variants: Sequence[str | Sequence[str]] = VARIANTS,
     *,
-    scenarios: Sequence[Scenario] | None = None,
+    scenarios: Sequence[TuningScenario] | None = None,
     cost: CostDefinition | None = None,
     options: SearchOptions | None = None,
     workers: int | None = None,
@@ -561,7 +561,7 @@ def table_1(
         ``Case(reference="paper")`` for the paper's 10 ms reference).
     variants : sequence
         ``"all"``, ``"fixed-R"`` or lists of free weight names.
-    scenarios : sequence of Scenario, optional
+    scenarios : sequence of TuningScenario, optional
         Default: the nominal plant from the reference's start.
     cost : CostDefinition, optional
         Default: feedback part, ``w = design.case.energy_weight``.
@@ -599,7 +599,7 @@ def tune(
     design: Design,
     variant: str | Sequence[str] = "all",
     *,
-    scenarios: Sequence[Scenario] | None = None,
+    scenarios: Sequence[TuningScenario] | None = None,
     cost: CostDefinition | None = None,
     options: SearchOptions | None = None,
     workers: int | None = None,
