@@ -44,6 +44,11 @@
 Every key is optional. ``swingup run`` runs the apparatus only when ``[plant]`` or ``[sensors]`` is
 given (or ``--plant``); ``swingup robust`` uses the paper's rig (speed loop 10 ms, 2048-count and
 10 um encoders, backward differences) for whatever is not given.
+
+The sections are registered with the others in :data:`swingup.io.config.BUILTIN_SECTIONS`.
+:func:`apparatus_setup` turns them into the pipeline's
+:class:`~swingup.pipeline.apparatus.ApparatusSetup`; the design that runs on the apparatus and the
+run itself are the pipeline's (:mod:`swingup.pipeline.apparatus`).
 """
 
 from __future__ import annotations
