@@ -109,7 +109,10 @@ def test_fields_toml_cannot_express():
     assert s.names == ("steps",) and s.hidden == ("table",)
     with pytest.raises(ConfigError, match=r"^\[w\]: 'table' cannot be given in a TOML file; valid keys: steps$"):
         s.parse({"table": [1, 2]}, "[w]")
-    assert schema_of(ToyDrive, exclude=("gain",)).names == ("tau", "mode", "low", "high")
+    s = schema_of(ToyDrive, exclude=("gain",))
+    assert s.names == ("tau", "mode", "low", "high") and s.excluded == ("gain",)
+    with pytest.raises(ConfigError, match=r"^\[x\]: 'gain' is set elsewhere, not here; valid keys: tau, mode, low, high$"):
+        s.parse({"gain": 2.0}, "[x]")
 
 
 # ---------------------------------------------------------------------------------------------- registry
@@ -164,7 +167,7 @@ def test_register_section_refuses_what_toml_cannot_hold(monkeypatch):
 def test_transcription_options_come_from_the_options_dataclass():
     s = transcription_schema("hermite_simpson")
     assert s.names == ("tol", "constr_viol_tol", "max_iter", "scaling")
-    assert {"n_intervals", "mesh", "initial_guess"} <= set(s.hidden)
+    assert {"mesh", "initial_guess"} <= set(s.hidden) and s.excluded == ("n_intervals",)
     cfg = load_config("[problem]\ntranscription_options = {max_iter = 400, scaling = false}\n")
     case = cfg.to_case()
     assert (case.collocation.max_iter, case.collocation.scaling, case.collocation.tol) == (400, False, 1e-10)
@@ -185,6 +188,7 @@ def test_transcription_options_come_from_the_options_dataclass():
         ("{mesh = [0, 1, 2]}", r"\[problem\] transcription_options: 'mesh' cannot be given in a TOML file; valid keys: tol,"),
         ("{tol = \"small\"}", r"\[problem\] transcription_options\.tol must be a number, got \"small\""),
         ("{tol = -1}", r"\[problem\] transcription_options: tol and constr_viol_tol must be positive"),
+        ("{n_intervals = 50}", r"\[problem\] transcription_options: the mesh is \[problem\] n_intervals; give n_intervals there"),
     ],
 )
 def test_transcription_options_errors(table, match):

@@ -414,7 +414,6 @@ def register_section(name: str, cls: type | None = None) -> Any:
     ConfigError
         If ``name`` is not a bare TOML key, clashes with a top-level key or another section, or
         ``cls`` is not a frozen dataclass whose fields TOML can express.
-
     """
 
     def add(c: type) -> type:
@@ -651,6 +650,8 @@ class ExperimentConfig:
         elif T != T0 and coll.mesh is None:
             coll = dataclasses.replace(coll, n_intervals=max(2, int(round(coll.n_intervals * T / T0))))
         if pc.transcription_options:
+            if "n_intervals" in pc.transcription_options:
+                raise ConfigError("[problem] transcription_options: the mesh is [problem] n_intervals; give n_intervals there")
             coll = transcription_schema(transcription).replace(coll, pc.transcription_options, "[problem] transcription_options")
 
         sc = self.simulation

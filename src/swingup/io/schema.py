@@ -126,14 +126,17 @@ class Schema:
     doc : str
         The first paragraph of the class docstring.
     hidden : tuple of str
-        Fields that a table cannot give (their types cannot be written in TOML, or they were left
-        out on purpose); they keep their defaults.
+        Fields that a table cannot give because their types cannot be written in TOML; they keep
+        their defaults.
+    excluded : tuple of str
+        Fields left out on purpose (set elsewhere).
     """
 
     cls: type
     keys: tuple[Key, ...]
     doc: str = ""
     hidden: tuple[str, ...] = ()
+    excluded: tuple[str, ...] = ()
 
     @property
     def names(self) -> tuple[str, ...]:
@@ -164,11 +167,10 @@ class Schema:
         unknown = [k for k in table if k not in names]
         if not unknown:
             return
-        hidden = [k for k in unknown if k in self.hidden]
-        if hidden:
-            raise ConfigError(
-                f"{label}: {', '.join(repr(k) for k in hidden)} cannot be given in a TOML file; valid keys: {', '.join(names)}"
-            )
+        for group, why in ((self.hidden, "cannot be given in a TOML file"), (self.excluded, "is set elsewhere, not here")):
+            found = [k for k in unknown if k in group]
+            if found:
+                raise ConfigError(f"{label}: {', '.join(repr(k) for k in found)} {why}; valid keys: {', '.join(names)}")
         keys = ", ".join(repr(k) for k in unknown)
         plural = "s" if len(unknown) > 1 else ""
         message = f"unknown key{plural} {keys} in {label}; valid keys: {', '.join(names)}"
@@ -289,21 +291,22 @@ def schema_of(cls: type, *, toml_only: bool = False, exclude: tuple[str, ...] = 
     keys: list[Key] = []
     hidden: list[str] = []
     for f in dataclasses.fields(cls):
-        if not f.init:
+        if not f.init or f.name in exclude:
             continue
         tp = hints[f.name]
         ok = _expressible(tp, allow_any=not toml_only)
-        if f.name in exclude or (toml_only and not ok):
+        if toml_only and not ok:
             hidden.append(f.name)
             continue
         if not ok:
-            shown = tp if isinstance(tp, str) else getattr(tp, "__name__", tp)
-            raise ConfigError(f"{cls.__name__}.{f.name}: the type {shown} cannot be read from TOML; see swingup.io.schema for the supported types")
+            text = tp if isinstance(tp, str) else getattr(tp, "__name__", tp)
+            raise ConfigError(f"{cls.__name__}.{f.name}: the type {text} cannot be read from TOML; see swingup.io.schema for the supported types")
         default: Any = f.default
         if f.default_factory is not _MISSING:  # type: ignore[misc]
             default = f.default_factory()  # type: ignore[misc]
         keys.append(Key(f.name, tp, default, docs.get(f.name, "")))
-    return Schema(cls, tuple(keys), _summary(cls), tuple(hidden))
+    excluded = tuple(f.name for f in dataclasses.fields(cls) if f.init and f.name in exclude)
+    return Schema(cls, tuple(keys), _summary(cls), tuple(hidden), excluded)
 
 
 def parse_section(cls: type[_S], table: Mapping[str, Any], section: str) -> _S:
