@@ -15,7 +15,7 @@ hanging), ``th2`` link 2's angle relative to link 1; input ``tau`` (N m) at the 
 The transition goes from hanging at rest to upright at rest in ``T = 4 s`` with ``|tau| <= 15 N m``.
 
 Run ``python examples/acrobot.py`` to solve, design and simulate; it prints the metrics and writes
-figures into ``out/acrobot/`` (when matplotlib is installed).
+figures into ``out/acrobot/`` (:func:`swingup.viz.save_figures`).
 """
 
 from __future__ import annotations
@@ -29,7 +29,7 @@ import numpy as np
 from swingup.models import System
 from swingup.pipeline import Case, design
 from swingup.trajectory import CollocationOptions, TransitionProblem
-from swingup.trajectory.retry import RobustOptions
+from swingup.trajectory.retry import RetryOptions
 
 PARAMS = {"m1": 1.0, "m2": 1.0, "l1": 1.0, "lc1": 0.5, "lc2": 0.5, "I1": 1.0 / 12, "I2": 1.0 / 12, "b": 0.02, "g": 9.81}
 T = 4.0
@@ -79,13 +79,18 @@ def build_case() -> Case:
         R=np.array([[0.1]]),
         t_end=T + 3.0,
         collocation=CollocationOptions(n_intervals=int(round(T / 0.02))),
-        robust=RobustOptions(),
+        robust=RetryOptions(),
     )
 
 
 def main(out_dir: str | Path = "out/acrobot") -> dict:
     """Design, simulate open and closed loop, print the metrics and save the figures."""
-    metrics = design(build_case()).verify(out_dir)
+    from swingup.viz import save_figures
+
+    d = design(build_case())
+    metrics = d.verify()
+    figures = save_figures(d, d.simulate(), d.simulate(closed_loop=False), out_dir)
+    metrics["figures"] = {k: str(p) for k, p in figures.items()}
     for k, v in metrics.items():
         print(f"{k}: {v}")
     return metrics

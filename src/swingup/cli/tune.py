@@ -33,7 +33,7 @@ from pathlib import Path
 from typing import Any
 
 from .._util.outputs import RunFolder
-from ._common import check_case_size, check_common_options, help_text, images_in, json_safe, load_experiment
+from ._common import check_common_options, help_text, images_in, json_safe, load_experiment
 
 __all__ = ["register", "tune"]
 
@@ -67,7 +67,8 @@ def register(subparsers: Any) -> argparse.ArgumentParser:
 def tune(args: argparse.Namespace) -> int:
     """Run the ``tune`` subcommand; returns the exit status."""
     from ..errors import ConfigError
-    from ..tuning import CostDefinition, Scenario, SearchOptions, scenario_set
+    from ..pipeline import check_case_size
+    from ..tuning import CostDefinition, SearchOptions, TuningScenario, scenario_set
 
     t_start = time.perf_counter()
     check_common_options(args, min_workers=1)
@@ -98,9 +99,9 @@ def tune(args: argparse.Namespace) -> int:
             raise ConfigError("--free needs at least one weight name, e.g. --free q11,q22,R (got none)")
     scenarios = scenario_set(tc.scenarios)
     if tc.offset:
-        scenarios.append(Scenario("offset (config)", x0_offset=dict(tc.offset), require_success=False))
+        scenarios.append(TuningScenario("offset (config)", x0_offset=dict(tc.offset), require_success=False))
     if tc.mismatch:
-        scenarios.append(Scenario("mismatch (config)", param_scale=dict(tc.mismatch), require_success=False))
+        scenarios.append(TuningScenario("mismatch (config)", param_scale=dict(tc.mismatch), require_success=False))
     cost = CostDefinition(case.energy_weight if tc.energy_weight is None else tc.energy_weight, tc.feedback_only)
     opts = SearchOptions(
         method=tc.method,
@@ -216,6 +217,7 @@ def _check_workers_fit(case: Any) -> None:
     this process only): refuse a case over them unless the evaluations run here."""
     from .._util.limits import DEFAULT_MAX_BYTES, DEFAULT_MAX_STEPS, resource_limits
     from ..errors import ConfigError, ResourceLimitError
+    from ..pipeline import check_case_size
 
     try:
         with resource_limits(max_bytes=DEFAULT_MAX_BYTES, max_steps=DEFAULT_MAX_STEPS):

@@ -47,11 +47,12 @@ from scipy.optimize import differential_evolution, minimize
 from scipy.stats import qmc
 
 from ..errors import ConfigError
+from ..models.system import InputInfo, StateInfo
 from ..pipeline import Design
 from .backends import Backend, make_backend
 from .cost import CostDefinition, CostParts
 from .evaluator import FAILURE_KINDS, Evaluation, Evaluator
-from .scenarios import Scenario
+from .scenarios import TuningScenario
 
 __all__ = [
     "WeightSpace",
@@ -322,17 +323,21 @@ class Table1:
     initial : TuningResult
     results : list of TuningResult
     cost : CostDefinition
-    scenarios : tuple of Scenario
+    scenarios : tuple of TuningScenario
     backend : str
     wall_time : float
+    states, inputs : tuple of StateInfo, tuple of InputInfo
+        What the weights weigh: the design's states (``q_ii`` weighs state ``i``) and inputs.
     """
 
     initial: TuningResult
     results: list[TuningResult]
     cost: CostDefinition
-    scenarios: tuple[Scenario, ...]
+    scenarios: tuple[TuningScenario, ...]
     backend: str
     wall_time: float
+    states: tuple[StateInfo, ...] = ()
+    inputs: tuple[InputInfo, ...] = ()
 
     @property
     def rows(self) -> list[TuningResult]:
@@ -531,7 +536,7 @@ def _search_one(
 
 
 def _evaluator(
-    design: Design, scenarios: Sequence[Scenario] | None, cost: CostDefinition | None, require_success: bool
+    design: Design, scenarios: Sequence[TuningScenario] | None, cost: CostDefinition | None, require_success: bool
 ) -> Evaluator:
     return Evaluator(design, tuple(scenarios or ()), cost=cost, require_success=require_success)
 
@@ -540,7 +545,7 @@ def table_1(
     design: Design,
     variants: Sequence[str | Sequence[str]] = VARIANTS,
     *,
-    scenarios: Sequence[Scenario] | None = None,
+    scenarios: Sequence[TuningScenario] | None = None,
     cost: CostDefinition | None = None,
     options: SearchOptions | None = None,
     workers: int | None = None,
@@ -556,7 +561,7 @@ def table_1(
         ``Case(reference="paper")`` for the paper's 10 ms reference).
     variants : sequence
         ``"all"``, ``"fixed-R"`` or lists of free weight names.
-    scenarios : sequence of Scenario, optional
+    scenarios : sequence of TuningScenario, optional
         Default: the nominal plant from the reference's start.
     cost : CostDefinition, optional
         Default: feedback part, ``w = design.case.energy_weight``.
@@ -586,14 +591,15 @@ def table_1(
             cb = None if progress is None else (lambda n, J, _name=name: progress(_name, n, J))
             results.append(_search_one(ev, backend, v, opts, e0, cb))
         desc = backend.describe()
-    return Table1(initial, results, ev.cost, ev.scenarios, desc, time.perf_counter() - t0)
+    system = ev.design.system
+    return Table1(initial, results, ev.cost, ev.scenarios, desc, time.perf_counter() - t0, system.states, system.inputs)
 
 
 def tune(
     design: Design,
     variant: str | Sequence[str] = "all",
     *,
-    scenarios: Sequence[Scenario] | None = None,
+    scenarios: Sequence[TuningScenario] | None = None,
     cost: CostDefinition | None = None,
     options: SearchOptions | None = None,
     workers: int | None = None,
