@@ -1,4 +1,4 @@
-"""The project's exceptions.
+"""The project's exceptions, all of them (one taxonomy).
 
 Every check on user input raises one of these, with a message that says what to change.
 All subclass :class:`SwingupError` and a matching built-in (``ValueError``, ``RuntimeError``),
@@ -19,6 +19,13 @@ __all__ = [
     "DesignFileError",
     "OutputError",
     "ResourceLimitError",
+    "ProtocolError",
+    "VersionError",
+    "AuthError",
+    "RigLinkError",
+    "RiccatiBlowUpError",
+    "CCompilerError",
+    "CCompilerNotFoundError",
 ]
 
 
@@ -66,3 +73,41 @@ class OutputError(SwingupError, OSError):
 class ResourceLimitError(SwingupError, ValueError):
     """A request would need more memory or work than the configured limit; the message gives the
     estimate, the limit and how to raise it."""
+
+
+class ProtocolError(SwingupError, ValueError):
+    """A datagram is malformed: truncated, wrong magic or version, bad checksum, MAC or payload."""
+
+
+class VersionError(ProtocolError):
+    """A datagram of another protocol version (``version`` holds it)."""
+
+    def __init__(self, message: str, version: int) -> None:
+        super().__init__(message)
+        self.version = version
+
+
+class AuthError(ProtocolError):
+    """A datagram that does not authenticate: no MAC on a keyed link, a MAC on an unkeyed one, or a
+    wrong MAC. ``mtype`` and ``seq`` are its (checksummed but unauthenticated) header fields."""
+
+    def __init__(self, message: str, mtype: int, seq: int) -> None:
+        super().__init__(message)
+        self.mtype = mtype
+        self.seq = seq
+
+
+class RigLinkError(SwingupError, RuntimeError):
+    """The rig does not answer the handshake or refuses the session."""
+
+
+class RiccatiBlowUpError(NumericalError):
+    """The backward Riccati sweep produced NaN or Inf."""
+
+
+class CCompilerError(SwingupError, RuntimeError):
+    """The C compiler failed on the generated module (the message holds the compiler's output)."""
+
+
+class CCompilerNotFoundError(CCompilerError):
+    """No C compiler (``$CC``, ``cc``, ``gcc`` or ``clang``) was found on the ``PATH``."""

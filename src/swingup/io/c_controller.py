@@ -52,7 +52,7 @@ from .._util.outputs import ensure_dir
 from ..codegen.native import compile_timeout, find_c_compiler, run_compiler
 from ..control.law import render_c
 from ..control.tables import TwoDofController
-from ..errors import ConfigError, NumericalError, ShapeError, SwingupError
+from ..errors import CCompilerError, CCompilerNotFoundError, ConfigError, NumericalError, ShapeError
 
 __all__ = [
     "CModule",
@@ -74,12 +74,8 @@ _COMMENT_DELIMITER = re.compile(r"\*(?=/)|/(?=\*)")
 _FLOAT_MAX = float(np.finfo(np.float32).max)
 
 
-class CCompilerError(SwingupError, RuntimeError):
-    """The C compiler failed on the generated module (the message holds the compiler's output)."""
 
 
-class CCompilerNotFoundError(CCompilerError):
-    """No C compiler (``$CC``, ``cc``, ``gcc`` or ``clang``) was found on the ``PATH``."""
 
 
 @dataclass(frozen=True)

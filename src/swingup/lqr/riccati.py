@@ -33,7 +33,7 @@ from .._util.checks import check_weights
 from .._util.grid import lookup_row, uniform_grid
 from .._util.limits import check_budget, format_count
 from ..codegen.native import StepLoop, single_thread_blas
-from ..errors import NumericalError, ShapeError
+from ..errors import NumericalError, RiccatiBlowUpError, ShapeError
 from ..models.integrators import rk4_step
 from ..models.system import InputInfo, StateInfo, System
 from ..trajectory.reference import Reference
@@ -334,8 +334,6 @@ class RiccatiSweep:
         return P
 
 
-class RiccatiBlowUpError(NumericalError):
-    """The backward Riccati sweep produced NaN or Inf."""
 
 
 def _schedule(

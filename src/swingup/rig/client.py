@@ -44,7 +44,7 @@ from .._util.angles import wrap_angle
 from .._util.checks import positive_finite
 from .._util.limits import check_budget, format_count
 from ..control.tables import TwoDofController
-from ..errors import ConfigError, SwingupError
+from ..errors import ConfigError, RigLinkError
 from ..models.system import InputInfo, StateInfo
 from ..simulation import SimulationResult, SuccessCriteria
 from ..simulation.apparatus import ApparatusCriteria
@@ -68,8 +68,6 @@ __all__ = [
 ]
 
 
-class RigLinkError(SwingupError, RuntimeError):
-    """The rig does not answer the handshake or refuses the session."""
 
 
 MAX_TICKS = (0xFFFFFFFF - 64) // 2

@@ -64,7 +64,7 @@ from typing import Any
 
 import numpy as np
 
-from ..errors import ConfigError, SwingupError
+from ..errors import AuthError, ConfigError, ProtocolError, VersionError
 
 __all__ = [
     "MAGIC",
@@ -138,26 +138,10 @@ _U64 = 0xFFFFFFFFFFFFFFFF
 _V1_HEADER = struct.Struct("<4sBBHIIQHH")  # version 1, only to answer its HELLO with ERROR VERSION
 
 
-class ProtocolError(SwingupError, ValueError):
-    """A datagram is malformed: truncated, wrong magic or version, bad checksum, MAC or payload."""
 
 
-class VersionError(ProtocolError):
-    """A datagram of another protocol version (``version`` holds it)."""
-
-    def __init__(self, message: str, version: int) -> None:
-        super().__init__(message)
-        self.version = version
 
 
-class AuthError(ProtocolError):
-    """A datagram that does not authenticate: no MAC on a keyed link, a MAC on an unkeyed one, or a
-    wrong MAC. ``mtype`` and ``seq`` are its (checksummed but unauthenticated) header fields."""
-
-    def __init__(self, message: str, mtype: int, seq: int) -> None:
-        super().__init__(message)
-        self.mtype = mtype
-        self.seq = seq
 
 
 class MsgType(enum.IntEnum):
