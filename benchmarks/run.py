@@ -59,7 +59,7 @@ from baseline import (  # noqa: E402
 )
 
 import swingup  # noqa: E402
-from swingup.codegen.native import compiler_available  # noqa: E402
+from swingup.codegen import compiler_available  # noqa: E402
 from swingup.control import TwoDofController  # noqa: E402
 from swingup.lqr import tvlqr  # noqa: E402
 from swingup.pipeline import design, get_case  # noqa: E402

@@ -19,7 +19,8 @@ import numpy as np
 import pytest
 
 import swingup
-from swingup.codegen import native as _native
+from swingup.codegen import cache as _native
+from swingup.codegen.steploop import StepLoop
 from swingup.errors import ConfigError
 
 A = np.linspace(0.5, 1.5, 40)[:, None]
@@ -35,13 +36,13 @@ def _step(name: str = "cache_sec_step", gain: float = 0.5) -> ca.Function:
 
 
 def _vm(fn: ca.Function) -> tuple[np.ndarray, np.ndarray]:
-    _, states, (out,) = _native.StepLoop(fn, compile=False)(X0, [A], len(A))
+    _, states, (out,) = StepLoop(fn, compile=False)(X0, [A], len(A))
     return states, out
 
 
-def _run(fn: ca.Function, *, compiled: bool) -> _native.StepLoop:
+def _run(fn: ca.Function, *, compiled: bool) -> StepLoop:
     """A StepLoop of ``fn`` that computes what the VM computes, compiled or not as expected."""
-    loop = _native.StepLoop(fn)
+    loop = StepLoop(fn)
     assert loop.compiled is compiled
     _, states, (out,) = loop(X0, [A], len(A))
     ref_states, ref_out = _vm(fn)
@@ -51,7 +52,7 @@ def _run(fn: ca.Function, *, compiled: bool) -> _native.StepLoop:
 
 
 def _warnings(caplog: pytest.LogCaptureFixture) -> list[str]:
-    return [r.getMessage() for r in caplog.records if r.name == "swingup.codegen.native" and r.levelno >= logging.WARNING]
+    return [r.getMessage() for r in caplog.records if r.name == "swingup.codegen.cache" and r.levelno >= logging.WARNING]
 
 
 @pytest.fixture()
@@ -63,7 +64,7 @@ def cache(tmp_path, monkeypatch, caplog):
     monkeypatch.setattr(_native, "_state", _native._State())
     if _native.find_c_compiler() is None:
         pytest.skip("no C compiler on this machine")
-    caplog.set_level(logging.INFO, logger="swingup.codegen.native")
+    caplog.set_level(logging.INFO, logger="swingup.codegen.cache")
     return tmp_path / "base" / "native"
 
 
@@ -81,7 +82,7 @@ def _foreign_library(tmp_path: Path) -> bytes:
     old = os.environ["SWINGUP_CACHE_DIR"]
     os.environ["SWINGUP_CACHE_DIR"] = str(tmp_path / "elsewhere")
     try:
-        loop = _native.StepLoop(_step(gain=-3.0))
+        loop = StepLoop(_step(gain=-3.0))
         assert loop.compiled
         (lib,) = (tmp_path / "elsewhere" / "native").glob("*.so")
         return lib.read_bytes()
@@ -249,7 +250,7 @@ def test_a_truncated_library_is_rebuilt_in_a_new_process(cache):
         sys.path.insert(0, sys.argv[1])
         import test_cache_security as t
         logging.basicConfig(level=logging.WARNING, format="%(levelname)s %(message)s")
-        loop = t._native.StepLoop(t._step())
+        loop = t.StepLoop(t._step())
         _, states, (out,) = loop(t.X0, [t.A], len(t.A))
         ref_states, ref_out = t._vm(t._step())
         assert loop.compiled

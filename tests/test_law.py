@@ -10,7 +10,7 @@ import pytest
 
 from swingup._util.angles import PI, wrap_angle, wrap_scalar, wrap_sx
 from swingup._util.grid import lookup_row, lookup_rows
-from swingup.codegen.native import StepLoop, compiler_available
+from swingup.codegen import StepLoop, compiler_available
 from swingup.control import TwoDofController
 from swingup.control.law import PYTHON, command, law_function, tracking_error
 

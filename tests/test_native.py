@@ -6,8 +6,8 @@ import casadi as ca
 import numpy as np
 import pytest
 
-from swingup.codegen import native as _native
-from swingup.codegen.native import StepLoop, compile_library, compiler_available
+from swingup.codegen import StepLoop, compile_library, compiler_available
+from swingup.codegen import cache as _native
 
 
 def _step(name: str) -> ca.Function:
@@ -45,7 +45,7 @@ def test_a_broken_cached_library_is_rebuilt(cache, monkeypatch):
     """A cached file that fails its checks (here: not a library, its hash record gone) is built again."""
     import ctypes
 
-    from swingup.codegen.native import load_library
+    from swingup.codegen import load_library
 
     src = "double k(double x) { return 3.0 * x; }\n"
     lib = compile_library(src, "native_test_c")
@@ -65,9 +65,9 @@ def test_a_library_that_does_not_load_is_rebuilt_once_then_the_vm_runs(cache, mo
     is not; then one warning, ``None``, and nothing more is compiled in this process."""
     import logging
 
-    from swingup.codegen.native import load_library
+    from swingup.codegen import load_library
 
-    caplog.set_level(logging.INFO, logger="swingup.codegen.native")
+    caplog.set_level(logging.INFO, logger="swingup.codegen.cache")
     src = "double r(double x) { return x; }\n"
     if cached:
         assert compile_library(src, "native_test_r") is not None

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
 
-from swingup.codegen.native import StepLoop, compiler_available
+from swingup.codegen import StepLoop, compiler_available
 from swingup.control import TwoDofController
 from swingup.errors import NumericalError, ShapeError
 from swingup.lqr import tvlqr

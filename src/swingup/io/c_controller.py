@@ -49,7 +49,7 @@ import numpy as np
 from .._util.files import atomic_write_text, current_umask
 from .._util.names import check_identifier, check_identifiers
 from .._util.outputs import ensure_dir
-from ..codegen.native import compile_timeout, find_c_compiler, run_compiler
+from ..codegen.compiler import compile_timeout, find_c_compiler, run_compiler
 from ..control.law import render_c
 from ..control.tables import TwoDofController
 from ..errors import CCompilerError, CCompilerNotFoundError, ConfigError, NumericalError, ShapeError

@@ -29,10 +29,11 @@ import casadi as ca
 import numpy as np
 from scipy.integrate import solve_ivp
 
+from .._util.blas import single_thread_blas
 from .._util.checks import check_weights
 from .._util.grid import lookup_row, uniform_grid
 from .._util.limits import check_budget, format_count
-from ..codegen.native import StepLoop, single_thread_blas
+from ..codegen.steploop import StepLoop
 from ..errors import NumericalError, RiccatiBlowUpError, ShapeError
 from ..models.integrators import rk4_step
 from ..models.system import InputInfo, StateInfo, System

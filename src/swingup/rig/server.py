@@ -58,7 +58,7 @@ import casadi as ca
 import numpy as np
 
 from .._util.checks import positive_finite
-from ..codegen.native import StepLoop
+from ..codegen.steploop import StepLoop
 from ..errors import ConfigError, ShapeError
 from ..models.actuator import base_model, is_speed_loop_model
 from ..models.integrators import rk4_step

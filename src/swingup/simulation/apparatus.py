@@ -22,7 +22,7 @@ state and applies its acceleration exactly. The paper's rig (its Figs. 2-5) does
 The controller sees only what the sensors give (plus its own set-point ``vsp`` when it was designed on
 the speed-loop model, :mod:`swingup.models.actuator`). One control period is one call of a CasADi
 function (:func:`apparatus_step_function`): measure, estimate, control, integrate the plant with RK4
-(``substeps`` steps, ``u`` held); :class:`swingup.codegen.native.StepLoop` runs it as a compiled C loop.
+(``substeps`` steps, ``u`` held); :class:`swingup.codegen.steploop.StepLoop` runs it as a compiled C loop.
 
 Timing within a period ``[t_k, t_k+1)``: the encoders are read at ``t_k``; with ``delay = d`` the
 controller gets the reading of ``t_{k-d}``; the command ``u_k`` is held over the period.
@@ -86,7 +86,7 @@ from .._util.angles import wrap_angle
 from .._util.checks import as_vector
 from .._util.grid import grid_steps, uniform_grid
 from .._util.limits import COMPILE_BYTES_PER_OP, check_budget, current_limit, format_count, linear_ops
-from ..codegen.native import StepLoop
+from ..codegen.steploop import StepLoop
 from ..control.law import law_function
 from ..control.tables import TwoDofController
 from ..errors import ConfigError, ShapeError

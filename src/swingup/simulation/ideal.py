@@ -3,7 +3,7 @@
 At each step ``t_k = k dt`` the controller computes ``u_k`` from the state ``x_k`` and its tables at
 ``t_k`` (:mod:`swingup.control`); ``u_k`` is held over ``[t_k, t_{k+1})`` (zero-order hold) while the
 plant is integrated by the classical 4th-order Runge-Kutta method (``substeps`` steps of
-``dt / substeps``). The whole loop runs compiled (:mod:`swingup.codegen.native`).
+``dt / substeps``). The whole loop runs compiled (:mod:`swingup.codegen`).
 """
 
 from __future__ import annotations
@@ -20,7 +20,7 @@ from .._util.angles import wrap_angle
 from .._util.checks import as_vector
 from .._util.grid import grid_steps, uniform_grid
 from .._util.limits import COMPILE_BYTES_PER_OP, check_budget, format_count, linear_ops
-from ..codegen.native import StepLoop
+from ..codegen.steploop import StepLoop
 from ..control.law import law_function
 from ..control.tables import TwoDofController
 from ..errors import ShapeError

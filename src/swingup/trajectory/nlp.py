@@ -181,12 +181,12 @@ def ipopt_options(tol: float, constr_viol_tol: float, max_iter: int, extra: dict
 
 
 def compile_kernels(funs: list[ca.Function], stem: str) -> list[ca.Function]:
-    """The functions as compiled C (cached on disk and verified, :func:`swingup.codegen.native.load_library`).
+    """The functions as compiled C (cached on disk and verified, :func:`swingup.codegen.cache.load_library`).
 
     Returned unchanged without a compiler or after a fault of the compiler or the cache (logged
     once). ``stem`` names the library (``<stem>_<hash>.so`` in the cache).
     """
-    from ..codegen.native import load_library
+    from ..codegen.cache import load_library
 
     cg = ca.CodeGenerator(f"{stem}.c", {"with_header": False})
     for fn in funs:

@@ -31,9 +31,9 @@ from typing import Any, Sequence
 import casadi as ca
 import numpy as np
 
+from .._util.blas import single_thread_blas
 from .._util.checks import check_weights
 from .._util.grid import uniform_grid
-from ..codegen.native import single_thread_blas
 from ..control.tables import TwoDofController
 from ..errors import ConfigError, NumericalError, SwingupError
 from ..lqr import GainSchedule

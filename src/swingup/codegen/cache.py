@@ -1,4 +1,4 @@
-"""Compiled step loops: a CasADi step function run over many steps in C (internal).
+"""The private, verified cache of compiled libraries (internal).
 
 The Riccati sweep and the closed-loop simulations are long sequential loops of a small step
 function. Calling a CasADi function once per step from Python costs microseconds per call, and
@@ -29,88 +29,25 @@ import hashlib
 import hmac
 import json
 import logging
-import math
 import os
 import platform
-import shlex
 import shutil
-import signal
 import stat
 import subprocess
-import sys
 import tempfile
 import threading
-from contextlib import contextmanager
 from pathlib import Path
-from typing import Callable, Iterator, Sequence
-
-import casadi as ca
-import numpy as np
+from typing import Callable
 
 from .._util.files import atomic_write_bytes, atomic_write_text
-from ..errors import ConfigError, ShapeError
+from .compiler import _cc_words, arch_flags, compile_timeout, find_c_compiler, run_compiler
 
-__all__ = [
-    "DEFAULT_COMPILE_TIMEOUT",
-    "StepLoop",
-    "cache_dir",
-    "compile_library",
-    "compile_timeout",
-    "compiler_available",
-    "find_c_compiler",
-    "load_library",
-    "run_compiler",
-    "single_thread_blas",
-]
+__all__ = ["cache_dir", "compile_library", "compiler_available", "load_library"]
 
 log = logging.getLogger(__name__)
 
-_DRIVER = r"""
-#include <stdlib.h>
-#include <string.h>
-
-typedef long long sw_int;
-
-int %(prefix)s_loop(sw_int n_steps, sw_int n_in, sw_int n_out,
-                    const double** base_in, const sw_int* in_stride,
-                    double** base_out, const sw_int* out_stride,
-                    sw_int state_size, double* state, double* states_out) {
-  casadi_int sz_arg, sz_res, sz_iw, sz_w;
-  const casadi_real** arg;
-  casadi_real** res;
-  casadi_int* iw;
-  casadi_real* w;
-  double* next;
-  sw_int k, i;
-  int flag = 0;
-  %(fun)s_work(&sz_arg, &sz_res, &sz_iw, &sz_w);
-  if (sz_arg < n_in) sz_arg = n_in;
-  if (sz_res < n_out) sz_res = n_out;
-  arg = (const casadi_real**) malloc(sizeof(casadi_real*) * (size_t) sz_arg);
-  res = (casadi_real**) malloc(sizeof(casadi_real*) * (size_t) sz_res);
-  iw = (casadi_int*) malloc(sizeof(casadi_int) * (size_t) (sz_iw > 0 ? sz_iw : 1));
-  w = (casadi_real*) malloc(sizeof(casadi_real) * (size_t) (sz_w > 0 ? sz_w : 1));
-  next = (double*) malloc(sizeof(double) * (size_t) (state_size > 0 ? state_size : 1));
-  if (!arg || !res || !iw || !w || !next) { flag = -1; goto done; }
-  for (i = 0; i < sz_arg; ++i) arg[i] = 0;
-  for (i = 0; i < sz_res; ++i) res[i] = 0;
-  for (k = 0; k < n_steps; ++k) {
-    arg[0] = state;
-    for (i = 1; i < n_in; ++i) arg[i] = base_in[i] + k * in_stride[i];
-    res[0] = next;
-    for (i = 1; i < n_out; ++i) res[i] = base_out[i] ? base_out[i] + k * out_stride[i] : 0;
-    if (%(fun)s(arg, res, iw, w, 0)) { flag = 1; goto done; }
-    memcpy(state, next, sizeof(double) * (size_t) state_size);
-    if (states_out) memcpy(states_out + k * state_size, next, sizeof(double) * (size_t) state_size);
-  }
-done:
-  free(arg); free(res); free(iw); free(w); free(next);
-  return flag;
-}
-"""
 
 #: Compile timeout in seconds when ``$SWINGUP_COMPILE_TIMEOUT`` is not set.
-DEFAULT_COMPILE_TIMEOUT = 120.0
 _VERSION_TIMEOUT = 30.0  # at most this long for ``cc --version``
 _SIDECAR_MAX = 4096  # bytes: a hash record is a short JSON object
 # how a shared library starts: ELF, Mach-O (both byte orders, 32/64 bit), universal Mach-O, PE
@@ -184,108 +121,6 @@ def _cache_location() -> tuple[Path, Path]:
     xdg = os.environ.get("XDG_CACHE_HOME")
     base = Path(xdg).expanduser() if xdg else Path.home() / ".cache"
     return base, base / "swingup" / "native"
-
-
-def compile_timeout() -> float:
-    """Seconds a compilation may take (``$SWINGUP_COMPILE_TIMEOUT``, default 120).
-
-    Raises
-    ------
-    ConfigError
-        The variable is set but is not a positive number.
-    """
-    raw = os.environ.get("SWINGUP_COMPILE_TIMEOUT", "").strip()
-    if not raw:
-        return DEFAULT_COMPILE_TIMEOUT
-    try:
-        value = float(raw)
-    except ValueError:
-        value = float("nan")
-    if not (math.isfinite(value) and value > 0):
-        raise ConfigError(f"SWINGUP_COMPILE_TIMEOUT must be a positive number of seconds, got {raw!r}")
-    return value
-
-
-def run_compiler(
-    cmd: Sequence[str], *, timeout: float | None = None, cwd: str | os.PathLike[str] | None = None
-) -> subprocess.CompletedProcess:
-    """Run a compiler command; after ``timeout`` seconds it is killed with everything it started.
-
-    The command runs in a session of its own, so the kill reaches the compiler's own children (``cc1``,
-    ``as``, a script's ``sleep``) that would otherwise keep its output pipes open.
-
-    Parameters
-    ----------
-    cmd : sequence of str
-        The command.
-    timeout : float, optional
-        Seconds (default :func:`compile_timeout`).
-    cwd : path-like, optional
-        The working folder.
-
-    Returns
-    -------
-    subprocess.CompletedProcess
-        With ``stdout`` and ``stderr`` as text.
-
-    Raises
-    ------
-    subprocess.TimeoutExpired
-        The command did not finish in time (it has been killed).
-    OSError
-        The command could not be started.
-    """
-    limit = compile_timeout() if timeout is None else timeout
-    proc = subprocess.Popen(
-        list(cmd),
-        stdin=subprocess.DEVNULL,
-        stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE,
-        text=True,
-        errors="replace",
-        cwd=cwd,
-        start_new_session=True,
-    )
-    try:
-        out, err = proc.communicate(timeout=limit)
-    except BaseException:
-        try:
-            os.killpg(proc.pid, signal.SIGKILL)
-        except (AttributeError, OSError):
-            proc.kill()
-        for pipe in (proc.stdout, proc.stderr):
-            if pipe is not None:
-                pipe.close()
-        proc.wait()
-        raise
-    return subprocess.CompletedProcess(proc.args, proc.returncode, out, err)
-
-
-def _cc_words() -> list[str]:
-    """``$CC`` split into words (empty if unset or not parseable)."""
-    try:
-        return shlex.split(os.environ.get("CC", ""))
-    except ValueError:
-        return []
-
-
-def find_c_compiler() -> list[str] | None:
-    """The C compiler command: ``$CC`` if set and found, else ``cc``, ``gcc`` or ``clang``; ``None`` if none.
-
-    Returns
-    -------
-    list of str or None
-        The compiler command split into words (``$CC`` may carry flags).
-    """
-    words = _cc_words()
-    if words:
-        if shutil.which(words[0]):
-            return [shutil.which(words[0]) or words[0], *words[1:]]
-    for name in ("cc", "gcc", "clang"):
-        path = shutil.which(name)
-        if path:
-            return [path]
-    return None
 
 
 def _compiler() -> list[str] | None:
@@ -618,7 +453,7 @@ def _ensure(src: str, prefix: str, opt: str, loader: Callable[[str], object] | N
     if cc_id is None:
         return None
     base = [opt, "-fPIC", "-shared", "-std=c99"]
-    arch = _arch_flags()
+    arch = arch_flags()
     candidates = [base + arch, base] if arch else [base]
     rebuild = False
     for _ in range(3):  # at most a write fault (moving to the private folder) and a rebuild of a cached file
@@ -772,218 +607,3 @@ def load_library(src: str, prefix: str, *, opt: str = "-O2", loader: Callable[[s
     return None if got is None else got[1]
 
 
-_arch: list[list[str]] = []
-
-
-def _arch_flags() -> list[str]:
-    """``-mavx`` where the CPU (x86-64, as Linux reports it) has AVX, else nothing; found once.
-
-    VEX-encoded code, and the compiler's straight-line vectorisation with four doubles a register:
-    the Riccati step of the triple pendulum runs twice as fast. AVX has no fused multiply-add (that is
-    FMA, not enabled), and ``-ffp-contract=off`` forbids contracting anyway, so every operation is
-    rounded as before: the results are the same to the last bit.
-    """
-    if not _arch:
-        flags: list[str] = []
-        if platform.machine().lower() in ("x86_64", "amd64"):
-            try:
-                info = Path("/proc/cpuinfo").read_text(errors="replace")
-            except OSError:
-                info = ""
-            for line in info.splitlines():
-                if line.startswith("flags"):
-                    if "avx" in line.split(":", 1)[1].split():
-                        flags = ["-mavx", "-ffp-contract=off"]
-                    break
-        _arch.append(flags)
-    return _arch[0]
-
-
-def _build(fun: ca.Function, prefix: str) -> ctypes.CDLL | None:
-    """The step function with its driver loop as a loaded library, or ``None`` (the VM runs it)."""
-    cg = ca.CodeGenerator(f"{prefix}.c", {"with_header": False, "casadi_int": "long long int"})
-    cg.add(fun)
-    src = cg.dump() + (_DRIVER % {"prefix": prefix, "fun": fun.name()})
-    n_instr = fun.n_instructions() if hasattr(fun, "n_instructions") else 0
-    dll = load_library(src, prefix, opt="-O2" if n_instr < 20000 else "-O1")
-    return None if dll is None else _declare(dll, prefix)  # type: ignore[arg-type]
-
-
-def _declare(dll: ctypes.CDLL, prefix: str) -> ctypes.CDLL:
-    """Declare a compiled loop's entry point."""
-    loop = getattr(dll, f"{prefix}_loop")
-    loop.restype = ctypes.c_int
-    loop.argtypes = [
-        ctypes.c_longlong,
-        ctypes.c_longlong,
-        ctypes.c_longlong,
-        ctypes.POINTER(ctypes.c_void_p),
-        ctypes.POINTER(ctypes.c_longlong),
-        ctypes.POINTER(ctypes.c_void_p),
-        ctypes.POINTER(ctypes.c_longlong),
-        ctypes.c_longlong,
-        ctypes.c_void_p,
-        ctypes.c_void_p,
-    ]
-    return dll
-
-
-_blas_lock = threading.Lock()
-_blas_setters: list = []
-_blas_scanned_at = -1  # len(sys.modules) at the last scan: new imports may load new libraries
-
-
-def _openblas_local_setters() -> list:
-    """``openblas_set_num_threads_local`` of every OpenBLAS loaded in the process (Linux; else empty)."""
-    global _blas_setters, _blas_scanned_at
-    with _blas_lock:
-        if _blas_scanned_at != len(sys.modules):
-            _blas_scanned_at = len(sys.modules)
-            found = []
-            try:
-                paths = sorted(
-                    {ln.split()[-1] for ln in Path("/proc/self/maps").read_text().splitlines() if "openblas" in ln.lower() and "/" in ln}
-                )
-            except OSError:
-                paths = []
-            for path in paths:
-                try:
-                    fn = ctypes.CDLL(path).openblas_set_num_threads_local
-                except (OSError, AttributeError):
-                    continue
-                fn.restype = ctypes.c_int
-                fn.argtypes = [ctypes.c_int]
-                found.append(fn)
-            _blas_setters = found
-        return _blas_setters
-
-
-@contextmanager
-def single_thread_blas() -> Iterator[None]:
-    """Run the enclosed BLAS/LAPACK calls on the calling thread only (OpenBLAS; otherwise a no-op).
-
-    The CARE and the weight checks work on matrices of a few rows, where OpenBLAS's worker threads
-    cost more than they save: waking them takes longer than the work, and after a call they keep
-    spinning for a while, taking a core from the compiled loops that follow (badly so on a loaded
-    two-core machine). The limit is OpenBLAS's thread-local one, so other threads are not affected;
-    the previous value is restored on exit. Results are the same: the arithmetic per element does not
-    depend on the number of threads.
-    """
-    setters = _openblas_local_setters()
-    old = [fn(1) for fn in setters]
-    try:
-        yield
-    finally:
-        for fn, n in zip(setters, old):
-            fn(n)
-
-
-class StepLoop:
-    """Run ``state_{k+1}, out_k = step(state_k, in_k...)`` for ``k = 0 .. n_steps - 1``.
-
-    Parameters
-    ----------
-    step : casadi.Function
-        Input 0 / output 0: the carried state (dense column). Other inputs: per-step or constant
-        (decided at call time by the array's dimension). Other outputs: per-step.
-    compile : bool
-        Compile to C when a compiler is available (default); otherwise use CasADi's ``mapaccum``.
-    """
-
-    def __init__(self, step: ca.Function, *, compile: bool = True) -> None:
-        self.step = step
-        self.n_in = step.n_in()
-        self.n_out = step.n_out()
-        self.state_size = int(step.numel_in(0))
-        if int(step.numel_out(0)) != self.state_size:
-            raise ShapeError("the step function's first output must have the size of its first input")
-        self.in_sizes = [int(step.numel_in(i)) for i in range(self.n_in)]
-        self.out_sizes = [int(step.numel_out(j)) for j in range(self.n_out)]
-        prefix = "swl_" + hashlib.sha1(step.name().encode()).hexdigest()[:8]
-        self._dll = _build(step, prefix) if compile else None
-        self._loop = getattr(self._dll, f"{prefix}_loop") if self._dll is not None else None
-        self._vm_cache: dict[int, ca.Function] = {}
-
-    @property
-    def compiled(self) -> bool:
-        """Whether the loop runs as compiled C."""
-        return self._loop is not None
-
-    def __call__(
-        self, state0: np.ndarray, inputs: Sequence[np.ndarray], n_steps: int, *, record: bool = True
-    ) -> tuple[np.ndarray, np.ndarray | None, list[np.ndarray]]:
-        """Run the loop.
-
-        Returns
-        -------
-        final_state : ndarray (state_size,)
-        states : ndarray (n_steps, state_size) or None
-            The state after each step (``record=True``).
-        outputs : list of ndarray (n_steps, size_j)
-            Per-step outputs ``1 ..``.
-        """
-        if len(inputs) != self.n_in - 1:
-            raise ShapeError(f"the step function takes {self.n_in - 1} inputs besides the state, got {len(inputs)}")
-        state = np.array(state0, dtype=float).reshape(-1).copy()
-        if state.size != self.state_size:
-            raise ShapeError(f"state of size {self.state_size} expected, got {state.size}")
-        arrs: list[np.ndarray] = []
-        strides: list[int] = [0]
-        item = np.dtype(float).itemsize
-        for i, a in enumerate(inputs, start=1):
-            a = np.asarray(a, dtype=float)
-            size = self.in_sizes[i]
-            if a.ndim == 2 and a.shape == (n_steps, size):
-                if (
-                    self._loop is not None
-                    and size > 0
-                    and a.flags.aligned
-                    and (size == 1 or a.strides[1] == item)
-                    and a.strides[0] % item == 0
-                ):
-                    strides.append(a.strides[0] // item)  # rows read in place: any row stride, also reversed
-                else:
-                    a = np.ascontiguousarray(a)
-                    strides.append(size)
-            elif a.size == size:
-                a = np.ascontiguousarray(a).reshape(-1)
-                strides.append(0)
-            else:
-                raise ShapeError(f"input {i} of the step must be ({n_steps}, {size}) or ({size},), got {a.shape}")
-            arrs.append(a)
-        outs = [np.zeros((n_steps, self.out_sizes[j])) for j in range(1, self.n_out)]
-        states = np.zeros((n_steps, self.state_size)) if record else None
-        if n_steps == 0:
-            return state, states, outs
-        if self._loop is not None:
-            base_in = (ctypes.c_void_p * self.n_in)(None, *[a.ctypes.data for a in arrs])
-            in_stride = (ctypes.c_longlong * self.n_in)(*strides)
-            base_out = (ctypes.c_void_p * self.n_out)(None, *[o.ctypes.data for o in outs])
-            out_stride = (ctypes.c_longlong * self.n_out)(0, *self.out_sizes[1:])
-            flag = self._loop(
-                n_steps,
-                self.n_in,
-                self.n_out,
-                base_in,
-                in_stride,
-                base_out,
-                out_stride,
-                self.state_size,
-                state.ctypes.data,
-                states.ctypes.data if states is not None else None,
-            )
-            if flag != 0:
-                raise RuntimeError(f"the compiled step loop failed with code {flag}")
-            return state, states, outs
-        fun = self._vm_cache.get(n_steps)
-        if fun is None:
-            fun = self.step.mapaccum("loop", n_steps)
-            self._vm_cache = {n_steps: fun}
-        args = [state]
-        for a, s in zip(arrs, strides[1:]):
-            args.append(a.reshape(n_steps, -1).T if s else a)
-        res = fun(*args)
-        res = res if isinstance(res, (list, tuple)) else [res]
-        all_states = np.asarray(res[0]).reshape(self.state_size, n_steps, order="F").T
-        outs = [np.asarray(r).reshape(self.out_sizes[j + 1], n_steps, order="F").T for j, r in enumerate(res[1:])]
-        return all_states[-1].copy(), (all_states.copy() if record else None), outs
