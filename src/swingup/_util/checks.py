@@ -59,11 +59,6 @@ def check_weights(Q: object, R: object, n: int, m: int, *, q_name: str = "Q") ->
     return Qa, Ra
 
 
-def check_finite(arr: np.ndarray, what: str) -> None:
-    """Raise :class:`NumericalError` if ``arr`` has NaN/Inf."""
-    if not np.all(np.isfinite(arr)):
-        raise NumericalError(f"{what} contains NaN or Inf")
-
 
 def uniform_step(t: object, what: str = "t", *, error: type[Exception] = ShapeError) -> float:
     """The step of a uniform, increasing time grid ``t`` (shape (N,), N >= 2), or raise ``error``.

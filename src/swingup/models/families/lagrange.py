@@ -27,7 +27,7 @@ import casadi as ca
 
 from ...errors import ShapeError
 
-__all__ = ["chain_rhs", "chain_points", "chain_energy", "chain_mass_matrix"]
+__all__ = ["chain_rhs", "chain_points", "chain_energy"]
 
 _LINK_KEYS = ("L", "a", "m", "J", "d")
 
@@ -103,16 +103,6 @@ def chain_energy(q: ca.SX, dq: ca.SX, dxc: ca.SX, P: Mapping[str, ca.SX], n: int
         T += 0.5 * m * (vx**2 + vy**2) + 0.5 * J * dq[i] ** 2
         V += m * P["g"] * centres[i][1]
     return T, V
-
-
-def chain_mass_matrix(q: ca.SX, P: Mapping[str, ca.SX], n: int) -> ca.SX:
-    """The symmetric mass matrix ``M(q) = d^2 T / dq'^2`` (n, n) of the links."""
-    dq = ca.SX.sym("dq", n)
-    dxc = ca.SX.sym("dxc")
-    T, _ = chain_energy(q, dq, dxc, P, n)
-    H, _ = ca.hessian(T, dq)
-    # T is quadratic in the rates: the Hessian does not depend on them.
-    return ca.substitute(H, ca.vertcat(dq, dxc), ca.SX.zeros(n + 1))
 
 
 def _ldl_solve(M: ca.SX, b: ca.SX) -> ca.SX:
