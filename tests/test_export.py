@@ -67,7 +67,7 @@ def test_npz_has_exactly_the_keys_and_shapes(paper, written):
     assert set(params) == {"g", "links"} and set(params["links"][0]) == {"L", "a", "m", "J", "d"}
     assert [(d["name"], d["kind"], d["unit"], d["rate_of"]) for d in meaning["states"]] == [
         ("phi1", "angle", "rad", None), ("dphi1", "rate", "rad/s", "phi1"), ("x", "position", "m", None), ("dx", "rate", "m/s", "x")]
-    assert meaning["inputs"] == [{"name": "u", "unit": "m/s^2", "label": "cart acceleration", "symbol": "u"}]
+    assert meaning["inputs"] == [{"name": "u", "unit": "m/s^2", "label": "cart acceleration", "symbol": "u", "accelerates": "dx"}]
     assert params["links"][0]["L"] == pytest.approx(0.3) and params["links"][0]["a"] == pytest.approx(0.15)
 
 

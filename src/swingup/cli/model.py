@@ -62,16 +62,18 @@ def model(args: argparse.Namespace) -> int:
         return 0
 
     info = system.info
-    family = info.get("family")
+    from ..models.families.cart_pendulum import is_cart_pendulum
+
+    cart = is_cart_pendulum(system)
     title = f"model {system.name!r}"
-    if family == "cart_pendulum":
+    if cart:
         n_links = int(info["n_links"])
         title += f": {n_links}-link pendulum on a cart driven by its acceleration"
     print(title)
     states = ", ".join(f"{s} (angle)" if a else s for s, a in zip(system.state_names, system.angle_states))
     print(f"states (n = {system.n_states}): {states}")
     print(f"inputs (m = {system.n_inputs}): {', '.join(system.input_names)}")
-    if family == "cart_pendulum":
+    if cart:
         from ..models import links_from_params
 
         g, links = links_from_params(system.params)

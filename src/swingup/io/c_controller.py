@@ -159,8 +159,10 @@ def _cart_pendulum_family(tables: Any) -> bool:
     params = _get(tables, "params_dict")
     if isinstance(params, Mapping) and "links" in params:
         return True
+    from ..models.families.cart_pendulum import FAMILY
+
     info = _get(_get(tables, "system"), "info") or _get(tables, "info")
-    return isinstance(info, Mapping) and info.get("family") == "cart_pendulum"
+    return isinstance(info, Mapping) and info.get("family") == FAMILY.name
 
 
 def _declared_units(tables: Any, attr: str, names: Sequence[str]) -> list[str]:

@@ -896,7 +896,9 @@ class ExperimentConfig:
         c = self.to_case() if case is None else case
         system = c.system
         model = self.model
-        if system.info.get("family") == "cart_pendulum":
+        from ..models.families.cart_pendulum import is_cart_pendulum
+
+        if is_cart_pendulum(system):
             from ..models import links_from_params
 
             g, links = links_from_params(system.params)
@@ -966,7 +968,9 @@ def _build_system(system0: Any, model: ModelConfig, preset: str) -> Any:
     """The preset's plant with the ``[model]`` overrides (same symbolic model, new parameter values)."""
     if model == ModelConfig():
         return system0
-    if system0.info.get("family") != "cart_pendulum":  # pragma: no cover - all presets are cart pendulums
+    from ..models.families.cart_pendulum import is_cart_pendulum
+
+    if not is_cart_pendulum(system0):  # pragma: no cover - all presets are cart pendulums
         raise ConfigError(f"[model] overrides need a cart-pendulum preset; {preset!r} is not one")
     from ..models import Link, links_from_params
 

@@ -41,7 +41,8 @@ The ``params`` JSON of a file written by :func:`write_design` holds the meaning 
 input, as the model declares it (:class:`~swingup.models.StateInfo`):
 ``"states": [{"name": "phi1", "kind": "angle", "unit": "rad", "label": "...", "rate_of": null,
 "symbol": "\\varphi_{1}"}, ...]`` and ``"inputs": [{"name": "u", "unit": "m/s^2", "label": "...",
-"symbol": "u"}]``. The 2-DOF controller wraps the
+"symbol": "u", "accelerates": "dx"}]`` (``accelerates``: the rate state the input accelerates, or
+``null``; files written before it was recorded have no such key). The 2-DOF controller wraps the
 error of the ``angle`` states to (-pi, pi]; the C header, figures and reports label every state with
 its unit. :attr:`DesignTables.states` gives them back.
 
@@ -523,7 +524,7 @@ def _decode_params(text: str) -> dict[str, Any]:
         elif key == "states":
             _check_infos(value, "states", ("name", "kind", "unit", "label", "rate_of", "symbol"))
         elif key == "inputs":
-            _check_infos(value, "inputs", ("name", "unit", "label", "symbol"))
+            _check_infos(value, "inputs", ("name", "unit", "label", "symbol"), optional=("accelerates",))
         elif key != "angle_states":  # checked against the state names by angle_mask_from
             _finite_number(value, f"params {key!r}")
     if "states" in decoded and "angle_states" in decoded:
@@ -531,16 +532,18 @@ def _decode_params(text: str) -> dict[str, Any]:
     return decoded
 
 
-def _check_infos(value: Any, key: str, fields: tuple[str, ...]) -> None:
-    """The structure of a ``"states"`` or ``"inputs"`` entry of ``params`` (names checked later)."""
+def _check_infos(value: Any, key: str, fields: tuple[str, ...], optional: tuple[str, ...] = ()) -> None:
+    """The structure of a ``"states"`` or ``"inputs"`` entry of ``params`` (names checked later);
+    ``optional`` keys may be left out."""
     if not isinstance(value, list):
         raise ConfigError(f'params "{key}" must be a list of objects with {", ".join(fields)}, got {_short(value)}')
     for i, item in enumerate(value, start=1):
-        if not isinstance(item, dict) or set(item) != set(fields):
-            raise ConfigError(f'params "{key}" entry {i} must be an object of exactly {", ".join(fields)}, got {_short(item)}')
-        for f in fields:
+        if not isinstance(item, dict) or not set(fields) <= set(item) <= set(fields) | set(optional):
+            also = f" (and optionally {', '.join(optional)})" if optional else ""
+            raise ConfigError(f'params "{key}" entry {i} must be an object of exactly {", ".join(fields)}{also}, got {_short(item)}')
+        for f in (*fields, *(k for k in optional if k in item)):
             v = item[f]
-            if f == "rate_of" and v is None:
+            if f in ("rate_of", "accelerates") and v is None:
                 continue
             if not isinstance(v, str) or len(v) > _TEXT_MAX or not v.isprintable():
                 raise ConfigError(f'params "{key}" entry {i} {f!r} must be printable text of at most {_TEXT_MAX} characters, got {_short(v)}')
@@ -566,7 +569,7 @@ def _recorded_inputs(entries: Sequence[Mapping[str, Any]], names: Sequence[str])
     if listed != list(names):
         raise ConfigError(f'params "inputs" names {listed}, the tables have the inputs {list(names)}')
     try:
-        return tuple(InputInfo(e["name"], e["unit"], e["label"], e["symbol"]) for e in entries)
+        return tuple(InputInfo(e["name"], e["unit"], e["label"], e["symbol"], e.get("accelerates")) for e in entries)
     except ShapeError as exc:
         raise ConfigError(f'params "inputs": {exc}') from None
 

@@ -13,8 +13,7 @@ plants with another ``tau`` reuse the same compiled functions (:meth:`System.wit
 
 from __future__ import annotations
 
-import json
-from typing import Any, Mapping
+from typing import Any
 
 import casadi as ca
 import numpy as np
@@ -48,8 +47,8 @@ def with_speed_loop(system: System, tau: float, *, name: str | None = None) -> S
     Parameters
     ----------
     system : System
-        A model whose single input is the cart acceleration and which has the states ``x`` and
-        ``dx`` (the cart-pendulum family).
+        A model whose single input accelerates a rate state (:attr:`InputInfo.accelerates`; the
+        cart-pendulum family's ``u`` accelerates the cart speed ``dx``).
     tau : float
         Time constant of the speed loop (s), the nominal value of the new parameter ``tau``.
     name : str, optional
@@ -64,7 +63,7 @@ def with_speed_loop(system: System, tau: float, *, name: str | None = None) -> S
     Raises
     ------
     ShapeError
-        For a model with more than one input, without a ``dx`` state, or already augmented.
+        For a model with more than one input, whose input accelerates no rate state, or already augmented.
     ConfigError
         For ``tau <= 0``.
 
@@ -80,8 +79,12 @@ def with_speed_loop(system: System, tau: float, *, name: str | None = None) -> S
         raise ShapeError(f"{system.name!r} already includes the speed loop")
     if system.n_inputs != 1:
         raise ShapeError(f"the speed loop drives one input (the cart acceleration); {system.name!r} has {system.n_inputs}")
-    if "dx" not in system.state_names:
-        raise ShapeError(f"the speed loop acts on the cart speed 'dx'; {system.name!r} has states {system.state_names}")
+    rate = system.inputs[0].accelerates
+    if rate is None:
+        raise ShapeError(
+            f"the speed loop acts on the rate state the input accelerates (the cart speed 'dx'); the input of {system.name!r} "
+            "accelerates none (declare it: accelerates={'u': 'dx'})"
+        )
     if SPEED_STATE in system.state_names or "tau" in system.param_names:
         raise ShapeError(f"{system.name!r} already has a state {SPEED_STATE!r} or a parameter 'tau'")
     if not (np.isfinite(tau) and tau > 0):
@@ -89,24 +92,14 @@ def with_speed_loop(system: System, tau: float, *, name: str | None = None) -> S
     vsp = ca.SX.sym(SPEED_STATE)
     tau_s = ca.SX.sym("tau")
     u = ca.SX.sym("u_sp", 1)
-    dx = system.x_sym[system.state_index("dx")]
+    dx = system.x_sym[system.state_index(rate)]
     accel = (vsp - dx) / tau_s
     f = ca.substitute(system.f_expr, system.u_sym, ca.vertcat(accel))
     x_aug = ca.vertcat(system.x_sym, vsp)
     p_aug = ca.vertcat(system.p_sym, tau_s)
-    base_json = system.info.get("params_json")
-
-    def params_json(params: Mapping[str, float]) -> str:
-        rest = {k: v for k, v in params.items() if k != "tau"}
-        data: Any = json.loads(base_json(rest)) if callable(base_json) else dict(rest)
-        if not isinstance(data, dict):  # pragma: no cover - the family's builder returns an object
-            data = {"model": data}
-        data["tau"] = float(params["tau"])
-        data["actuator"] = "speed_loop"
-        return json.dumps(data)
-
-    info = {k: v for k, v in system.info.items() if k != "params_json"}
-    info.update({"actuator": "speed_loop", "base_system": system, "params_json": params_json})
+    uname = system.input_names[0]
+    info = dict(system.info)
+    info.update({"actuator": "speed_loop", "base_system": system, "added_params": ("tau",)})
     return System.from_expressions(
         x_aug,
         u,
@@ -119,9 +112,9 @@ def with_speed_loop(system: System, tau: float, *, name: str | None = None) -> S
         angles=[*system.angle_states, False],
         rates={st.name: st.rate_of for st in system.states if st.rate_of is not None},
         kinds={**{st.name: st.kind for st in system.states}, SPEED_STATE: "other"},
-        units={**{st.name: st.unit for st in system.states}, SPEED_STATE: "m/s", "u": "m/s^2"},
-        labels={**{st.name: st.label for st in system.states}, SPEED_STATE: "speed set-point", "u": "set-point rate"},
-        symbols={**{st.name: st.symbol for st in system.states}, SPEED_STATE: r"v_{\mathrm{sp}}", "u": r"\dot v_{\mathrm{sp}}"},
+        units={**{st.name: st.unit for st in system.states}, SPEED_STATE: "m/s", uname: "m/s^2"},
+        labels={**{st.name: st.label for st in system.states}, SPEED_STATE: "speed set-point", uname: "set-point rate"},
+        symbols={**{st.name: st.symbol for st in system.states}, SPEED_STATE: r"v_{\mathrm{sp}}", uname: r"\dot v_{\mathrm{sp}}"},
         name=name or f"{system.name}_speed_loop",
         info=info,
     )

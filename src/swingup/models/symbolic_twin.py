@@ -345,7 +345,9 @@ def _row_tex(groups: tuple[tuple[_Term, ...], ...], fix: Callable[[sp.Expr], sp.
 
 def _chain_of(system: Any, what: str) -> tuple[int, Any]:
     """The number of links and the sympy derivation of a cart-pendulum ``system`` (or a clear error)."""
-    if system.info.get("family") != "cart_pendulum" or "n_links" not in system.info:
+    from .families.cart_pendulum import is_cart_pendulum
+
+    if not is_cart_pendulum(system) or "n_links" not in system.info:
         raise ShapeError(f"{what} needs a cart-pendulum system (built by cart_pendulum() or a preset), got {system.name!r}")
     n = int(system.info["n_links"])
     eq = chain_equations(n)
@@ -365,7 +367,7 @@ def equations_latex(system: System, *, numeric: bool = False, digits: int = 4) -
     Parameters
     ----------
     system : System
-        A member of the cart-pendulum family (``system.info["family"] == "cart_pendulum"``).
+        A member of the cart-pendulum family (:func:`~swingup.models.families.cart_pendulum.is_cart_pendulum`).
     numeric : bool, optional
         Substitute the system's parameter values (rounded to ``digits`` significant digits) instead
         of printing the parameter symbols ``L_i, a_i, m_i, J_i, d_i, g``.
@@ -521,7 +523,7 @@ def equation_lines(system: System, *, numeric: bool = False, digits: int = 4, pe
     Parameters
     ----------
     system : System
-        A member of the cart-pendulum family (``system.info["family"] == "cart_pendulum"``).
+        A member of the cart-pendulum family (:func:`~swingup.models.families.cart_pendulum.is_cart_pendulum`).
     numeric : bool, optional
         Substitute the system's parameter values (rounded to ``digits`` significant digits).
     digits : int, optional

@@ -75,15 +75,34 @@ class StateInfo:
 
 @dataclass(frozen=True)
 class InputInfo:
-    """What one input means: its unit, label and symbol (see :class:`StateInfo`)."""
+    """What one input means: its unit, label and symbol (see :class:`StateInfo`), and what it drives.
+
+    Parameters
+    ----------
+    name, unit, label, symbol : str
+        As for :class:`StateInfo`.
+    accelerates : str, optional
+        The rate state whose time derivative this input is (the cart-pendulum family's ``u``
+        accelerates ``dx``): the coordinate a drive of the apparatus acts on
+        (:mod:`swingup.simulation.apparatus.drives`). ``None``: the input acts otherwise (a torque,
+        a force through a mass).
+
+    Examples
+    --------
+    >>> InputInfo("u", "m/s^2", accelerates="dx").accelerates
+    'dx'
+    """
 
     name: str
     unit: str = ""
     label: str = ""
     symbol: str = ""
+    accelerates: str | None = None
 
     def __post_init__(self) -> None:
         check_identifier(self.name, "input name", error=ShapeError)
+        if self.accelerates is not None:
+            check_identifier(self.accelerates, "state name", error=ShapeError)
         _check_texts(self, "input")
 
 
@@ -179,6 +198,13 @@ class System:
                 raise ShapeError(f"state {st.name!r} is declared the rate of {st.rate_of!r}, which is not a state; states: {', '.join(self.state_names)}")
             if st.rate_of == st.name:
                 raise ShapeError(f"state {st.name!r} cannot be its own rate")
+        kinds = {st.name: st.kind for st in self.states}
+        for inp in self.inputs:
+            if inp.accelerates is not None and kinds.get(inp.accelerates) != "rate":
+                raise ShapeError(
+                    f"input {inp.name!r} is declared to accelerate {inp.accelerates!r}, which is not a rate state; "
+                    f"rate states: {', '.join(k for k, v in kinds.items() if v == 'rate') or 'none'}"
+                )
         pv = np.asarray(self.param_values, dtype=float).reshape(-1)
         if pv.shape != (q,):
             raise ShapeError(f"param_values must have {q} entries, got {pv.shape}")
@@ -215,6 +241,7 @@ class System:
         labels: Mapping[str, str] | None = None,
         kinds: Mapping[str, str] | None = None,
         symbols: Mapping[str, str] | None = None,
+        accelerates: Mapping[str, str | None] | None = None,
         name: str = "system",
         info: Mapping[str, Any] | None = None,
     ) -> "System":
@@ -230,7 +257,10 @@ class System:
           ``angle``, ``rate`` or else ``position``;
         * ``units``, ``labels`` and ``symbols`` (TeX math without ``$``) map state and input names to
           free text. By default an angle is in ``rad`` and the rate of a state with unit ``U`` is in
-          ``U/s``; other units are empty.
+          ``U/s``; other units are empty;
+        * ``accelerates`` maps an input to the rate state it accelerates (``{"u": "dx"}``, ``None``
+          for none); by default input ``u_k`` accelerates the rate state ``x_j`` whose derivative the
+          model says is exactly ``u_k`` (``d/dt dx = u``), if there is one.
         """
         n = x.numel()
         snames = tuple(str(v) for v in state_names)
@@ -244,7 +274,10 @@ class System:
             if key not in snames and key not in inames:
                 raise ShapeError(f"a unit or label is given for {key!r}, which is neither a state nor an input; states: "
                                  f"{', '.join(snames)}; inputs: {', '.join(inames)}")
-        inputs = tuple(InputInfo(k, str(units.get(k, "")), str(labels.get(k, "")), str(symbols.get(k, ""))) for k in inames)
+        driven = _accelerated_states(u, f, inames, states, accelerates)
+        inputs = tuple(
+            InputInfo(k, str(units.get(k, "")), str(labels.get(k, "")), str(symbols.get(k, "")), driven[k]) for k in inames
+        )
         return cls(
             name=name,
             states=states,
@@ -272,14 +305,15 @@ class System:
         labels: Mapping[str, str] | None = None,
         kinds: Mapping[str, str] | None = None,
         symbols: Mapping[str, str] | None = None,
+        accelerates: Mapping[str, str | None] | None = None,
         name: str = "system",
         info: Mapping[str, Any] | None = None,
     ) -> "System":
         """Build a system from a Python function ``rhs(x, u, p)``.
 
-        ``angles``, ``rates``, ``units``, ``labels``, ``symbols`` and ``kinds`` declare what the states are, as for
-        :meth:`from_expressions` (``units={"x": "m", "u": "N"}``, ``rates={"dx": "x"}``); what is not
-        declared is read off the model.
+        ``angles``, ``rates``, ``units``, ``labels``, ``symbols``, ``kinds`` and ``accelerates`` declare
+        what the states and inputs are, as for :meth:`from_expressions` (``units={"x": "m", "u": "N"}``,
+        ``rates={"dx": "x"}``, ``accelerates={"u": "dx"}``); what is not declared is read off the model.
 
         ``x`` and ``u`` are CasADi SX column vectors (index them, ``x[0]``), ``p`` maps each parameter
         name to its symbol. Use ``casadi.sin``/``casadi.cos`` (or ``numpy.sin``, which dispatches to
@@ -321,6 +355,7 @@ class System:
             labels=labels,
             kinds=kinds,
             symbols=symbols,
+            accelerates=accelerates,
             name=name,
             info=info,
         )
@@ -498,11 +533,11 @@ class System:
         return X, U
 
     def params_json(self) -> str:
-        """The parameters as JSON (the cart-pendulum family uses ``{"g":..,"links":[..]}``)."""
-        builder = self.info.get("params_json")
-        if callable(builder):
-            return str(builder(self.params))
-        return json.dumps(self.params)
+        """The parameters as JSON, in the form of the system's family (:func:`swingup.models.families.params_data`;
+        the cart-pendulum family uses ``{"g":..,"links":[..]}``)."""
+        from .families import params_data
+
+        return json.dumps(params_data(self))
 
     @property
     def structure_key(self) -> str:
@@ -581,6 +616,29 @@ def _state_infos(
         out.append(StateInfo(name, kind_of[name], str(unit), str(labels.get(name, "")), q if kind_of[name] == "rate" else None,
                              str(symbols.get(name, ""))))
     return tuple(out)
+
+
+def _accelerated_states(
+    u: ca.SX,
+    f: ca.SX,
+    inames: tuple[str, ...],
+    states: tuple[StateInfo, ...],
+    accelerates: Mapping[str, str | None] | None,
+) -> dict[str, str | None]:
+    """The rate state each input accelerates: as declared, else the rate state whose derivative is exactly the input."""
+    given = dict(accelerates or {})
+    for key in given:
+        if key not in inames:
+            raise ShapeError(f"accelerates names {key!r}, which is not an input; inputs: {', '.join(inames)}")
+    out: dict[str, str | None] = {}
+    for k, name in enumerate(inames):
+        if name in given:
+            out[name] = None if given[name] is None else str(given[name])
+            continue
+        out[name] = next(
+            (st.name for j, st in enumerate(states) if st.kind == "rate" and ca.is_equal(f[j], u[k], 1)), None
+        )
+    return out
 
 
 def _angle_flags(angles: Sequence[str] | Sequence[bool], names: tuple[str, ...], n: int) -> tuple[bool, ...]:

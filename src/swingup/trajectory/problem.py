@@ -160,7 +160,9 @@ def paper_problem(
         system = paper_pendulum()
     n = system.n_states
     x0 = np.zeros(n)
-    if system.info.get("family") == "cart_pendulum":
+    from ..models.families.cart_pendulum import is_cart_pendulum
+
+    if is_cart_pendulum(system):
         for i in range(int(system.info["n_links"])):
             x0[2 * i] = np.pi
     else:

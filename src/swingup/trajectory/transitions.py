@@ -23,7 +23,9 @@ _ANGLE = {"up": 0.0, "down": np.pi}
 
 def link_state(system: System, links: str | Sequence[str]) -> np.ndarray:
     """The rest state of a cart pendulum with each link ``"up"`` or ``"down"`` (cart at ``x = 0``)."""
-    if system.info.get("family") != "cart_pendulum":
+    from ..models.families.cart_pendulum import is_cart_pendulum
+
+    if not is_cart_pendulum(system):
         raise ShapeError(f"link_state needs a cart-pendulum system, got {system.name!r}; give x0 and xT directly")
     n_links = int(system.info["n_links"])
     spec = [links] * n_links if isinstance(links, str) else list(links)

@@ -148,7 +148,9 @@ def save_animation(
     ...     p.stat().st_size > 0
     True
     """
-    if system.info.get("family") != "cart_pendulum":
+    from ..models.families.cart_pendulum import is_cart_pendulum
+
+    if not is_cart_pendulum(system):
         raise ShapeError(f"save_animation draws cart pendulums only; {system.name!r} is not of the cart-pendulum family")
     t = np.asarray(result.t, dtype=float)
     X = np.asarray(result.x, dtype=float)

@@ -645,7 +645,9 @@ def save_figures(
     paths: dict[str, Path] = {}
     for key, build in figures.items():
         paths[key] = save_figure(build(), out / FIGURE_FILES[key], dpi=DPI, facecolor="white")
-    if animation and design.system.info.get("family") == "cart_pendulum":
+    from ..models.families.cart_pendulum import is_cart_pendulum
+
+    if animation and is_cart_pendulum(design.system):
         from .animation import save_animation
 
         paths["swingup"] = save_animation(design.system, closed, out / FIGURE_FILES["swingup"])

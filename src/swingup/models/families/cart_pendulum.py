@@ -16,17 +16,17 @@ equation (20) for any mass ``m``.
 
 from __future__ import annotations
 
-import json
 from dataclasses import dataclass
-from typing import Mapping, Sequence
+from typing import Any, Mapping, Sequence
 
 import casadi as ca
 import numpy as np
 
 from ...errors import ShapeError
 from ..system import System
+from . import Encoder, family_of, register_family
 
-__all__ = ["Link", "cart_pendulum", "link_positions", "links_from_params"]
+__all__ = ["Link", "cart_pendulum", "link_positions", "links_from_params", "is_cart_pendulum", "CartPendulumFamily", "FAMILY"]
 
 
 @dataclass(frozen=True)
@@ -81,11 +81,6 @@ def links_from_params(params: Mapping[str, float]) -> tuple[float, list[Link]]:
     n = sum(1 for k in params if k.startswith("L") and k[1:].isdigit())
     links = [Link(**{k: float(params[f"{k}{i + 1}"]) for k in _LINK_KEYS}) for i in range(n)]
     return float(params["g"]), links
-
-
-def _params_json(params: Mapping[str, float]) -> str:
-    g, links = links_from_params(params)
-    return json.dumps({"g": g, "links": [{k: getattr(ln, k) for k in _LINK_KEYS} for ln in links]})
 
 
 def _state_names(n: int) -> list[str]:
@@ -150,8 +145,9 @@ def cart_pendulum(links: Sequence[Link], g: float = 9.81, *, name: str | None = 
         symbols={**{f"phi{i + 1}": rf"\varphi_{{{i + 1}}}" for i in range(n)},
                  **{f"dphi{i + 1}": rf"\dot\varphi_{{{i + 1}}}" for i in range(n)},
                  "x": "x", "dx": r"\dot x", "u": "u"},
+        accelerates={"u": "dx"},
         name=name or f"cart_pendulum_{n}",
-        info={"family": "cart_pendulum", "n_links": n, "params_json": _params_json},
+        info={"family": FAMILY.name, "n_links": n},
     )
 
 
@@ -181,7 +177,7 @@ def link_positions(system: System, X: np.ndarray, params: Mapping[str, float] | 
     ndarray, shape (N, n_links + 1, 2)
         ``[:, 0]`` is the pivot on the cart ``(x, 0)``, ``[:, i]`` the far end of link ``i``.
     """
-    if system.info.get("family") != "cart_pendulum":
+    if not is_cart_pendulum(system):
         raise ShapeError(f"link_positions needs a cart-pendulum system, got {system.name!r}")
     X = np.atleast_2d(np.asarray(X, dtype=float))
     _, links = links_from_params(params or system.params)
@@ -193,3 +189,38 @@ def link_positions(system: System, X: np.ndarray, params: Mapping[str, float] | 
         out[:, i + 1, 0] = out[:, i, 0] - ln.L * np.sin(phi)
         out[:, i + 1, 1] = out[:, i, 1] + ln.L * np.cos(phi)
     return out
+
+
+class CartPendulumFamily:
+    """The cart-pendulum family as a :class:`~swingup.models.families.Family` member.
+
+    Its apparatus has an encoder on every joint, reading the angle of link ``i`` relative to link
+    ``i - 1`` (link 1's joint is on the cart, so its reading is absolute), and one on the cart's
+    position ``x``; the parameters are ``{"g": .., "links": [{"L", "a", "m", "J", "d"}, ..]}``.
+    """
+
+    name = "cart_pendulum"
+
+    def encoders(self, system: System) -> tuple[Encoder, ...]:
+        """``phi1``, ``phi2`` relative to ``phi1``, ..., then ``x``."""
+        n = int(system.info["n_links"])
+        joints = [Encoder("phi1")] + [Encoder(f"phi{i + 1}", relative_to=f"phi{i}") for i in range(1, n)]
+        return (*joints, Encoder("x"))
+
+    def params_data(self, params: Mapping[str, float]) -> dict[str, Any]:
+        """``{"g": .., "links": [..]}``."""
+        g, links = links_from_params(params)
+        return {"g": g, "links": [{k: getattr(ln, k) for k in _LINK_KEYS} for ln in links]}
+
+    def from_params(self, data: Mapping[str, Any]) -> System:
+        """The cart pendulum of :meth:`params_data`."""
+        return cart_pendulum([Link(**{k: float(ln[k]) for k in _LINK_KEYS}) for ln in data["links"]], g=float(data["g"]))
+
+
+FAMILY = register_family(CartPendulumFamily())
+"""The registered cart-pendulum family."""
+
+
+def is_cart_pendulum(system: System) -> bool:
+    """Whether ``system`` is a member of the cart-pendulum family (or a model augmented from one)."""
+    return family_of(system) is FAMILY
