@@ -45,7 +45,7 @@ def test_ideal_drive_with_exact_sensors_is_the_model_in_the_loop(paper_design):
     res = simulate_apparatus(paper_design, Scenario())
     ref = paper_design.simulate()
     np.testing.assert_array_equal(res.x, ref.x)
-    np.testing.assert_array_equal(res.u[:-1], ref.u[:-1, 0])
+    np.testing.assert_array_equal(res.u[:-1], ref.u[:-1])  # one run type: (M+1, m) commands everywhere
     assert res.success and not res.hit_stop
 
 

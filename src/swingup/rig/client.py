@@ -43,8 +43,7 @@ from .._util.checks import positive_finite
 from ..control.tables import TwoDofController
 from ..errors import ConfigError, SwingupError
 from ..models.system import InputInfo, StateInfo
-from ..simulation import SimulationResult, SuccessCriteria
-from ..simulation.apparatus import ApparatusCriteria
+from ..simulation.result import ClosedLoopRun, SuccessCriteria
 from . import protocol as P
 
 __all__ = [
@@ -370,8 +369,9 @@ class RealtimeResult:
     states : tuple of StateInfo
         What each state is (names, kinds, units).
     input_names : tuple of str
-    criteria : ApparatusCriteria
-        When the run counts as a swing-up ("upright and balancing" at the end).
+    criteria : SuccessCriteria
+        When the run counts as a swing-up (default :func:`rig_criteria`, "upright and balancing"
+        at the end).
     t_end : float
         The planned run length.
     track : float, optional
@@ -379,6 +379,13 @@ class RealtimeResult:
     rig_info : dict
     safety : Safety
         The limits the loop ran with.
+    horizon : float, optional
+        The controller's horizon (a run that ends before it is no swing-up).
+    x_end : ndarray, optional
+        The reference's end state (default: the reference at the last tick).
+
+    The closed-loop record is :attr:`run`, a :class:`~swingup.simulation.result.ClosedLoopRun`
+    (the type of every simulation), judged by the same success definition.
     """
 
     t: np.ndarray
@@ -398,11 +405,13 @@ class RealtimeResult:
     options: LoopOptions
     states: tuple[StateInfo, ...]
     input_names: tuple[str, ...]
-    criteria: ApparatusCriteria
+    criteria: SuccessCriteria
     t_end: float
     track: float | None = None
     rig_info: dict[str, Any] = field(default_factory=dict)
     safety: Safety = field(default_factory=lambda: Safety())
+    horizon: float | None = None
+    x_end: np.ndarray | None = None
 
     @property
     def state_names(self) -> tuple[str, ...]:
@@ -414,9 +423,11 @@ class RealtimeResult:
         """Boolean mask of the angle states."""
         return np.array([st.kind == "angle" for st in self.states], dtype=bool)
 
-    def simulation(self) -> SimulationResult:
-        """The run as a :class:`~swingup.simulation.SimulationResult` (measured states) for metrics and figures."""
-        return SimulationResult(
+    @property
+    def run(self) -> ClosedLoopRun:
+        """The closed-loop record (measured states): a :class:`~swingup.simulation.result.ClosedLoopRun`."""
+        hit = np.flatnonzero(self.status & int(P.Status.TRACK_LIMIT))
+        return ClosedLoopRun(
             t=self.t.copy(),
             x=self.x.copy(),
             u=self.u.copy(),
@@ -425,8 +436,18 @@ class RealtimeResult:
             closed_loop=True,
             states=self.states,
             inputs=tuple(InputInfo(nm) for nm in self.input_names),
-            criteria=SuccessCriteria(track=self.track),
+            criteria=self.criteria,
+            horizon=self.horizon,
+            x_end=self.x_end,
+            dt=self.options.period,
+            track=self.track,
+            failed_at=float(self.t[hit[0]]) if hit.size else None,
+            stop_reason=None if self.completed else self.stop_reason,
         )
+
+    def simulation(self) -> ClosedLoopRun:
+        """The run as a :class:`~swingup.simulation.result.ClosedLoopRun` for metrics and figures (:attr:`run`)."""
+        return self.run
 
     @property
     def completed(self) -> bool:
@@ -441,26 +462,15 @@ class RealtimeResult:
         sel = self.t >= self.t[-1] - window
         return np.mean(e[sel], axis=0)
 
-    def window_error(self, smooth: float = 0.02) -> np.ndarray:
-        """Per-state maximum absolute error over the last ``criteria.window`` seconds.
+    def window_error(self) -> np.ndarray:
+        """Per-state maximum absolute error to the reference's end over the last ``criteria.window`` seconds.
 
         Positions and angles are the encoder readings; the rate errors are first averaged over
-        ``smooth`` seconds (the difference of the positions over 20 ms), since one encoder count in a
-        1 ms backward difference is a spike of several rad/s that the loop does not respond to.
+        ``criteria.rate_smoothing`` seconds (:func:`rig_criteria`: 20 ms, the difference of the positions
+        over 20 ms), since one encoder count in a 1 ms backward difference is a spike of several rad/s
+        that the loop does not respond to.
         """
-        if not self.t.size:
-            return np.full(len(self.state_names), np.inf)
-        e = self.simulation().error
-        if not np.all(np.isfinite(e)):
-            return np.full(e.shape[1], np.inf)
-        w = max(1, int(round(smooth / self.options.period)))
-        rate = np.array([st.kind == "rate" for st in self.states])
-        if rate.any() and e.shape[0] >= w:
-            kern = np.ones(w) / w
-            for i in np.flatnonzero(rate):
-                e[w - 1 :, i] = np.convolve(e[:, i], kern, mode="valid")
-        k0 = int(np.searchsorted(self.t, self.t[-1] - self.criteria.window - 1e-12))
-        return np.max(np.abs(e[k0:]), axis=0)
+        return self.run.window_error()
 
     @property
     def hit_stop(self) -> bool:
@@ -469,16 +479,13 @@ class RealtimeResult:
 
     @property
     def success(self) -> bool:
-        """Completed, never at an end stop, and balancing at the end (:attr:`criteria`, :meth:`window_error`)."""
-        if not self.completed or not self.t.size or self.hit_stop:
-            return False
-        we = self.window_error()
-        cr = self.criteria
-        for i, st in enumerate(self.states):
-            tol = cr.rate_tol if st.kind == "rate" else (cr.angle_tol if st.kind == "angle" else cr.position_tol)
-            if not we[i] <= tol:
-                return False
-        return True
+        """Completed to the end of the horizon, never at an end stop, and balancing at the end
+        (:attr:`criteria`; the one success definition of :meth:`ClosedLoopRun.outcome`)."""
+        return self.run.success
+
+    def failure(self) -> str | None:
+        """Why the run is no swing-up, in one line (``None`` for a success)."""
+        return self.run.failure()
 
     def stats(self) -> dict[str, Any]:
         """Loop statistics (microseconds) and counters, JSON-friendly."""
@@ -806,7 +813,7 @@ class RealtimeClient:
         t_end: float | None = None,
         states: Sequence[StateInfo] | None = None,
         input_names: tuple[str, ...] | None = None,
-        criteria: ApparatusCriteria | None = None,
+        criteria: SuccessCriteria | None = None,
         track: float | None = None,
         safety: Safety | None = None,
     ) -> RealtimeResult:
@@ -823,7 +830,7 @@ class RealtimeClient:
             What each state is (:attr:`swingup.models.System.states`; default: ``x1, x2, ...``, the
             angles as the controller wraps them, the rest of kind ``other``).
         input_names : tuple of str, optional
-        criteria : ApparatusCriteria, optional
+        criteria : SuccessCriteria, optional
             For :attr:`RealtimeResult.success` (default :func:`rig_criteria`).
         track : float, optional
             Half-length of the track (for the metrics, and the envelope's default).
@@ -868,7 +875,7 @@ class RealtimeClient:
         K: int,
         states: tuple[StateInfo, ...],
         input_names: tuple[str, ...] | None,
-        criteria: ApparatusCriteria | None,
+        criteria: SuccessCriteria | None,
         rt_info: dict[str, Any],
     ) -> RealtimeResult:
         o = self.options
@@ -992,6 +999,8 @@ class RealtimeClient:
             input_names=tuple(input_names) if input_names else tuple(f"u{i + 1}" for i in range(m)),
             criteria=criteria or rig_criteria(),
             t_end=T,
+            horizon=controller.horizon,
+            x_end=controller.x_ref[-1],
             rig_info={
                 "address": f"{self.address[0]}:{self.address[1]}",
                 "watchdog_ms": self.watchdog_us / 1e3,
@@ -1003,13 +1012,15 @@ class RealtimeClient:
         )
 
 
-def rig_criteria() -> ApparatusCriteria:
-    """When a rig run counts as a swing-up: those of the apparatus simulation, "upright and balancing".
+def rig_criteria() -> SuccessCriteria:
+    """When a rig run counts as a swing-up: those of the apparatus simulation, "upright and balancing"
+    (:meth:`SuccessCriteria.rig`).
 
     Over the last 0.5 s every angle within 0.05 rad of the end state, the cart within 5 cm, the rates
-    within 0.5 (see :meth:`RealtimeResult.window_error`); the cart never at an end stop.
+    (averaged over 20 ms) within 0.5 (see :meth:`RealtimeResult.window_error`); the run reached the
+    end of the horizon, and the cart was never at an end stop.
     """
-    return ApparatusCriteria()
+    return SuccessCriteria.rig()
 
 
 def _unit(st: StateInfo) -> str:
@@ -1026,7 +1037,7 @@ def run_realtime(
     options: LoopOptions | None = None,
     states: Sequence[StateInfo] | None = None,
     input_names: tuple[str, ...] | None = None,
-    criteria: ApparatusCriteria | None = None,
+    criteria: SuccessCriteria | None = None,
     track: float | None = None,
     safety: Safety | None = None,
     key: bytes | None = None,

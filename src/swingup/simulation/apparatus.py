@@ -82,7 +82,6 @@ from typing import Any, Mapping, Sequence
 import casadi as ca
 import numpy as np
 
-from .._util.angles import wrap_angle
 from .._util.checks import as_vector
 from .._util.grid import grid_steps, uniform_grid
 from .._util.limits import COMPILE_BYTES_PER_OP, check_budget, current_limit, format_count, linear_ops
@@ -92,9 +91,8 @@ from ..control.tables import TwoDofController
 from ..errors import ConfigError, ShapeError
 from ..models.actuator import SPEED_STATE, base_model, is_speed_loop_model
 from ..models.integrators import rk4_step
-from ..models.system import StateInfo, System
-from .ideal import DIVERGENCE_BOUND, bounded  # noqa: F401  (DIVERGENCE_BOUND: re-exported)
-from .result import state_tolerances
+from ..models.system import System
+from .result import DIVERGENCE_BOUND, ApparatusCriteria, ClosedLoopRun, SuccessCriteria  # noqa: F401  (DIVERGENCE_BOUND: re-exported)
 
 __all__ = [
     "DRIVES",
@@ -305,29 +303,6 @@ class Disturbance:
 
 
 @dataclass(frozen=True)
-class ApparatusCriteria:
-    """When an apparatus run counts as a swing-up.
-
-    The run must not hit a track end nor diverge, and over the last ``window`` seconds the true state
-    must stay within ``angle_tol`` (rad, wrapped) of the reference's end for every angle,
-    ``position_tol`` (m) for the cart position and ``rate_tol`` for every rate. The defaults
-    (0.05 rad, 5 cm, 0.5 per second) mean "upright and balancing"; quantisation keeps a real rig in a
-    small limit cycle, so the exact-model tolerances of :class:`SuccessCriteria` do not apply.
-    """
-
-    angle_tol: float = 0.05
-    position_tol: float = 0.05
-    rate_tol: float = 0.5
-    window: float = 0.5
-
-    def __post_init__(self) -> None:
-        for k in ("angle_tol", "position_tol", "rate_tol", "window"):
-            v = float(getattr(self, k))
-            if not (math.isfinite(v) and v > 0):
-                raise ConfigError(f"{k} must be positive, got {v}")
-
-
-@dataclass(frozen=True)
 class Scenario:
     """Everything about the apparatus that differs from the design model.
 
@@ -346,7 +321,8 @@ class Scenario:
         RK4 steps of the plant per control period (more for a stiff speed loop, ``tau`` < ~3 dt).
     track : float, optional
         Half-length of the track (m); default: the case's. ``inf`` disables the hard stops.
-    criteria : ApparatusCriteria
+    criteria : SuccessCriteria
+        When a run counts as a swing-up (default :func:`ApparatusCriteria`, "upright and balancing").
     """
 
     drive: Drive = field(default_factory=Drive)
@@ -357,7 +333,7 @@ class Scenario:
     t_end: float | None = None
     substeps: int = 1
     track: float | None = None
-    criteria: ApparatusCriteria = field(default_factory=ApparatusCriteria)
+    criteria: SuccessCriteria = field(default_factory=ApparatusCriteria)
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "mismatch", {str(k): float(v) for k, v in dict(self.mismatch).items()})
@@ -890,139 +866,8 @@ def sensor_step_function(plant: System, *, velocity: str, delay: int, estimator_
 # ----------------------------------------------------------------------------------------- results
 
 
-@dataclass(frozen=True, eq=False)
-class ApparatusResult:
-    """One run on the apparatus.
-
-    Attributes
-    ----------
-    t : ndarray (M+1,)
-    x : ndarray (M+1, n)
-        True plant state.
-    vsp : ndarray (M+1,)
-        Speed set-point (with the ``ideal`` drive it follows the cart speed).
-    xhat : ndarray (M+1, n_ctrl)
-        What the controller saw (last row repeated).
-    u : ndarray (M+1,)
-        Command (last row repeated).
-    a : ndarray (M+1,)
-        Cart acceleration at the sample times (last row repeated).
-    x_ref : ndarray (M+1, n_ctrl)
-        Controller reference at the sample times.
-    states : tuple of StateInfo
-        What each plant state is (:attr:`swingup.models.System.states`).
-    ctrl_names : tuple of str
-        Names of the controller states (``+ ("vsp",)`` for an actuator-aware design).
-    track : float
-    failed_at : float or None
-        Time at which the cart hit a track end (the run stopped there).
-    criteria : ApparatusCriteria
-    wall_time : float
-    info : dict
-    """
-
-    t: np.ndarray
-    x: np.ndarray
-    vsp: np.ndarray
-    xhat: np.ndarray
-    u: np.ndarray
-    a: np.ndarray
-    x_ref: np.ndarray
-    states: tuple[StateInfo, ...]
-    ctrl_names: tuple[str, ...]
-    track: float
-    failed_at: float | None
-    criteria: ApparatusCriteria
-    wall_time: float = 0.0
-    info: dict[str, Any] = field(default_factory=dict)
-
-    @property
-    def state_names(self) -> tuple[str, ...]:
-        """Names of the plant states."""
-        return tuple(st.name for st in self.states)
-
-    @property
-    def angle_mask(self) -> np.ndarray:
-        """Boolean mask of the angle states of the plant."""
-        return np.array([st.kind == "angle" for st in self.states], dtype=bool)
-
-    @property
-    def error(self) -> np.ndarray:
-        """True tracking error of the plant states (angles wrapped), (M+1, n)."""
-        n = self.x.shape[1]
-        e = self.x - self.x_ref[:, :n]
-        e[:, self.angle_mask] = wrap_angle(e[:, self.angle_mask])
-        return e
-
-    @property
-    def estimate_error(self) -> np.ndarray:
-        """What the controller saw minus the true state (angles wrapped), (M+1, n)."""
-        n = self.x.shape[1]
-        e = self.xhat[:, :n] - self.x
-        e[:, self.angle_mask] = wrap_angle(e[:, self.angle_mask])
-        return e
-
-    @property
-    def diverged(self) -> bool:
-        """Whether the state or the command became NaN/Inf or passed :data:`DIVERGENCE_BOUND`."""
-        return not (bounded(self.x) and bounded(self.u))
-
-    @property
-    def hit_stop(self) -> bool:
-        """Whether the cart hit a track end."""
-        return self.failed_at is not None
-
-    @property
-    def track_use(self) -> float:
-        """``max |x| / track`` over the position states (the cart's ``x``; above 1 when a stop was hit)."""
-        pos = [i for i, st in enumerate(self.states) if st.kind == "position"]
-        return float(np.max(np.abs(self.x[:, pos])) / self.track) if pos and math.isfinite(self.track) else 0.0
-
-    def window_error(self) -> np.ndarray:
-        """Per-state maximum of the absolute error over the last ``criteria.window`` seconds."""
-        k0 = max(0, int(np.searchsorted(self.t, self.t[-1] - self.criteria.window - 1e-12)))
-        e = self.error[k0:]
-        return np.max(np.abs(e), axis=0) if np.all(np.isfinite(e)) else np.full(e.shape[1], np.inf)
-
-    @property
-    def success(self) -> bool:
-        """Balancing at the end (:class:`ApparatusCriteria`) without hitting a stop or diverging."""
-        return bool(np.all(self.window_error() <= state_tolerances(self.states, self.criteria))) and not (
-            self.diverged or self.hit_stop
-        )
-
-    def failure(self) -> str | None:
-        """Why the run failed, in a line (``None`` for a success)."""
-        if self.diverged:
-            return "the loop diverged"
-        if self.hit_stop:
-            return f"the cart hit a track end at t = {self.failed_at:.3f} s"
-        we = self.window_error()
-        tol = state_tolerances(self.states, self.criteria)
-        out = [f"{k} {e:.3g} > {t:g}" for k, e, t in zip(self.state_names, we, tol) if not e <= t]
-        return f"over the last {self.criteria.window:g} s: " + ", ".join(out) if out else None
-
-    def metrics(self) -> dict[str, Any]:
-        """A JSON-friendly summary."""
-        we = self.window_error()
-        return {
-            "success": self.success,
-            "failure": self.failure(),
-            "hit_stop": self.hit_stop,
-            "failed_at": self.failed_at,
-            "diverged": self.diverged,
-            "track_use": self.track_use,
-            "final_error": dict(zip(self.state_names, map(float, self.error[-1]))),
-            "window_error": dict(zip(self.state_names, map(float, we))),
-            "estimate_rms": dict(
-                zip(self.state_names, map(float, np.sqrt(np.mean(self.estimate_error[:-1] ** 2, axis=0))))
-            )
-            if not self.diverged
-            else None,
-            "max_abs_u": float(np.max(np.abs(self.u))) if not self.diverged else float("inf"),
-            "max_abs_a": float(np.max(np.abs(self.a))) if not self.diverged else float("inf"),
-            "wall_time_s": self.wall_time,
-        }
+ApparatusResult = ClosedLoopRun
+"""A run on the apparatus: a :class:`~swingup.simulation.result.ClosedLoopRun` (one type for every simulator)."""
 
 
 # ---------------------------------------------------------------------------------------- the runner
@@ -1192,6 +1037,7 @@ class Apparatus:
         self.n_steps = self.t.size - 1
         xr, ur, K = controller.sample(self.t)
         self.x_ref = xr
+        self.u_ref = ur
         self._tables = [
             np.ascontiguousarray(xr[:-1]),
             np.ascontiguousarray(ur[:-1]),
@@ -1353,28 +1199,53 @@ class Apparatus:
         """Assemble an :class:`ApparatusResult` from a recorded run."""
         sl = self.layout.slices()
         S = np.vstack([ri.S0, states])
-        u = np.append(outs[0][:, 0], outs[0][-1, 0])
+        u = np.vstack([outs[0], outs[0][-1:]])
         xhat = np.vstack([outs[1], outs[1][-1:]])
-        a = np.append(outs[2][:, 0], outs[2][-1, 0])
+        a = np.vstack([outs[2], outs[2][-1:]])
         failed = float(S[-1, sl["failed"]][0])
         failed_at = None if failed == 0 else float(self.t[int(failed)])
         names = self.plant.state_names
         ctrl_names = names + ((SPEED_STATE,) if self.n_ctrl == self.plant.n_states + 1 else ())
-        return ApparatusResult(
+        return self.run_record(x=S[:, sl["x"]], u=u, xhat=xhat, applied=a, drive_state=S[:, sl["vsp"]], failed_at=failed_at,
+                               ctrl_names=ctrl_names, wall=wall, info=info)
+
+    def run_record(
+        self,
+        *,
+        x: np.ndarray,
+        u: np.ndarray,
+        xhat: np.ndarray,
+        applied: np.ndarray,
+        drive_state: np.ndarray,
+        failed_at: float | None,
+        ctrl_names: tuple[str, ...],
+        wall: float = 0.0,
+        info: Any = None,
+    ) -> ClosedLoopRun:
+        """A :class:`~swingup.simulation.result.ClosedLoopRun` of this apparatus from a run's arrays."""
+        n = self.plant.n_states
+        return ClosedLoopRun(
             t=self.t,
-            x=S[:, sl["x"]],
-            vsp=S[:, sl["vsp"]][:, 0],
-            xhat=xhat,
+            x=x,
             u=u,
-            a=a,
             x_ref=self.x_ref,
+            u_ref=self.u_ref,
+            closed_loop=bool(self.controller.feedback),
             states=self.plant.states,
-            ctrl_names=ctrl_names,
-            track=self.track,
-            failed_at=failed_at,
+            inputs=self.plant.inputs,
             criteria=self.scenario.criteria,
             wall_time=wall,
-            info=dict(info),
+            info=dict(info or {}),
+            horizon=self.controller.horizon,
+            x_end=self.controller.x_ref[-1, :n],
+            dt=self.dt,
+            xhat=xhat,
+            ctrl_names=ctrl_names,
+            drive_state=drive_state,
+            drive_names=(SPEED_STATE,),
+            applied=applied,
+            track=self.track,
+            failed_at=failed_at,
         )
 
     def run(

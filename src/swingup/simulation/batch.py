@@ -26,9 +26,8 @@ import numpy as np
 from .._util.angles import wrap_angle
 from .._util.limits import check_budget, format_count
 from ..errors import ConfigError
-from .apparatus import Apparatus, ApparatusResult, _layout
-from .ideal import bounded
-from .result import state_tolerances
+from .apparatus import Apparatus, _layout
+from .result import ClosedLoopRun, bounded, judge, window_start
 
 __all__ = [
     "RunSpec",
@@ -237,28 +236,23 @@ class RunSummary:
     max_abs_u: float
 
 
-def summarise(apparatus: Apparatus, spec: RunSpec, result: ApparatusResult, envelope_every: int = 10) -> RunSummary:
-    """Reduce a full :class:`ApparatusResult` to a :class:`RunSummary`."""
-    crit = result.criteria
-    we = result.window_error()
-    tol = state_tolerances(result.states, crit)
-    bad = result.diverged or result.hit_stop
-    score = float("inf") if bad or not np.all(np.isfinite(we)) else float(np.max(we / tol))
-    ok = (not bad) and bool(np.all(we <= tol))
+def summarise(apparatus: Apparatus, spec: RunSpec, result: ClosedLoopRun, envelope_every: int = 10) -> RunSummary:
+    """Reduce a full run of the apparatus to a :class:`RunSummary`."""
+    out = result.outcome()
     ang = result.x[::envelope_every][:, result.angle_mask]
     return RunSummary(
         index=spec.index,
         seed=spec.seed,
-        success=bool(ok),
-        hit_stop=result.hit_stop,
+        success=out.success,
+        hit_stop=out.hit_stop,
         failed_at=float("nan") if result.failed_at is None else float(result.failed_at),
-        diverged=result.diverged,
+        diverged=out.diverged,
         track_use=result.track_use,
-        final_error=result.error[-1].copy(),
-        window_error=we,
-        score=score,
+        final_error=np.array(result.final_error),
+        window_error=np.array(out.window_error),
+        score=out.score,
         angles=ang.astype(np.float32),
-        max_abs_u=float(np.max(np.abs(result.u))) if not result.diverged else float("inf"),
+        max_abs_u=float(np.max(np.abs(result.u))) if not out.diverged else float("inf"),
     )
 
 
@@ -273,44 +267,44 @@ def _run_one(apparatus: Apparatus, spec: RunSpec, envelope_every: int) -> RunSum
 def _fast_summary(
     app: Apparatus, spec: RunSpec, S0: np.ndarray, states: np.ndarray, u: np.ndarray, envelope_every: int
 ) -> RunSummary:
-    """:func:`summarise` without assembling the full result (same numbers)."""
+    """:func:`summarise` without assembling the full run (the same judgement, :func:`~swingup.simulation.result.judge`,
+    on the rows of the final window)."""
     sl = app.layout.slices()
     plant = app.plant
     n = plant.n_states
     crit = app.scenario.criteria
     t = app.t
     x_end = states[:, sl["x"]]
-    k0 = max(0, int(np.searchsorted(t, t[-1] - crit.window - 1e-12)))
+    k0 = window_start(t, crit, app.dt)
     # rows of the full history [S0; states]: row r is states[r - 1]
     xw = x_end[k0 - 1 :] if k0 >= 1 else np.vstack([S0[sl["x"]], x_end])
-    mask = plant.angle_mask
-    e = xw - app.x_ref[k0:, :n]
-    e[:, mask] = wrap_angle(e[:, mask])
-    finite = bool(np.all(np.isfinite(e)) and bounded(u) and bounded(x_end))
-    we = np.max(np.abs(e), axis=0) if finite else np.full(n, np.inf)
     failed = float(states[-1, sl["failed"]][0])
     hit = failed != 0
-    tol = state_tolerances(plant.states, crit)
-    bad = hit or not finite
-    score = float("inf") if bad else float(np.max(we / tol))
+    diverged = not (bounded(u) and bounded(x_end) and bounded(S0[sl["x"]]))
+    out = judge(
+        t=t[k0:], x=xw, x_end=app.controller.x_ref[-1, :n], states=plant.states, criteria=crit, diverged=diverged,
+        horizon=app.controller.horizon, failed_at=float(t[int(failed)]) if hit else None, dt=app.dt,
+    )
     pos = plant.states_of_kind("position")  # what the track bounds: the cart's x
     track_use = float(max(np.max(np.abs(S0[pos])), np.max(np.abs(x_end[:, pos]))) / app.track) if pos and np.isfinite(app.track) else 0.0
-    ang = np.vstack([S0[sl["x"]][None], x_end])[::envelope_every][:, mask]
+    ang = np.vstack([S0[sl["x"]][None], x_end])[::envelope_every][:, plant.angle_mask]
     with np.errstate(over="ignore", invalid="ignore"):
         ang32 = ang.astype(np.float32)
+    e_last = xw[-1] - app.controller.x_ref[-1, :n]  # the final error to the reference's end state
+    e_last[plant.angle_mask] = wrap_angle(e_last[plant.angle_mask])
     return RunSummary(
         index=spec.index,
         seed=spec.seed,
-        success=bool(not bad and np.all(we <= tol)),
-        hit_stop=hit,
+        success=out.success,
+        hit_stop=out.hit_stop,
         failed_at=float(t[int(failed)]) if hit else float("nan"),
-        diverged=not finite,
+        diverged=out.diverged,
         track_use=track_use,
-        final_error=e[-1].copy(),
-        window_error=we,
-        score=score,
+        final_error=e_last,
+        window_error=np.array(out.window_error),
+        score=out.score,
         angles=ang32,
-        max_abs_u=float(np.max(np.abs(u))) if finite else float("inf"),
+        max_abs_u=float(np.max(np.abs(u))) if not out.diverged else float("inf"),
     )
 
 

@@ -10,13 +10,10 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import dataclass, field
-from typing import Any
 
 import casadi as ca
 import numpy as np
 
-from .._util.angles import wrap_angle
 from .._util.checks import as_vector
 from .._util.grid import grid_steps, uniform_grid
 from .._util.limits import COMPILE_BYTES_PER_OP, check_budget, format_count, linear_ops
@@ -25,8 +22,8 @@ from ..control.law import law_function
 from ..control.tables import TwoDofController
 from ..errors import ShapeError
 from ..models.integrators import rk4_step
-from ..models.system import InputInfo, StateInfo, System
-from .result import state_tolerances
+from ..models.system import System
+from .result import DIVERGENCE_BOUND, ClosedLoopRun, SuccessCriteria, bounded
 
 __all__ = [
     "SuccessCriteria",
@@ -39,173 +36,8 @@ __all__ = [
     "bounded",
 ]
 
-DIVERGENCE_BOUND = 1e6
-"""A run whose state or command exceeds this magnitude anywhere has diverged (a blow-up of the loop,
-even while its numbers stay finite); no state of a real cart pendulum comes near it."""
-
-
-def bounded(arr: np.ndarray) -> bool:
-    """Finite and within :data:`DIVERGENCE_BOUND` everywhere."""
-    with np.errstate(invalid="ignore"):
-        return bool(np.all(np.abs(arr) <= DIVERGENCE_BOUND))
-
-
-@dataclass(frozen=True)
-class SuccessCriteria:
-    """When a run counts as a success.
-
-    The final state must match the reference's end within ``angle_tol`` (rad, wrapped) for angles,
-    ``rate_tol`` for the rates (states that are the time derivative of another state in the model,
-    :meth:`System.rate_pairs`: ``dphi_k`` and ``dx`` for the cart pendulum) and ``position_tol`` for
-    every other state, and the cart must never leave the track ``|x| <= track`` (when a track is given).
-    """
-
-    angle_tol: float = 1e-3
-    position_tol: float = 1e-3
-    rate_tol: float = 1e-2
-    track: float | None = None
-
-    def __post_init__(self) -> None:
-        for k in ("angle_tol", "position_tol", "rate_tol"):
-            v = getattr(self, k)
-            if not (np.isfinite(v) and v > 0):
-                raise ShapeError(f"SuccessCriteria.{k} must be a positive number, got {v}")
-        if self.track is not None and not (np.isfinite(self.track) and self.track > 0):
-            raise ShapeError(f"SuccessCriteria.track must be a positive half-length (m) or None, got {self.track}")
-
-
-@dataclass(frozen=True, eq=False)
-class SimulationResult:
-    """A closed-loop (or open-loop) run.
-
-    Attributes
-    ----------
-    t : ndarray (M+1,)
-    x : ndarray (M+1, n)
-        Plant states; ``x[k]`` at ``t[k]``.
-    u : ndarray (M+1, m)
-        Commands; ``u[k]`` is held over ``[t[k], t[k+1])`` (the last one is the command at the final time).
-    x_ref, u_ref : ndarray
-        The controller's reference at the sample times (held after the horizon).
-    closed_loop : bool
-    states : tuple of StateInfo
-        What each state is (:attr:`swingup.models.System.states`): angles are wrapped, and each kind
-        has its tolerance in :class:`SuccessCriteria`.
-    inputs : tuple of InputInfo
-        Name, unit and label of each input.
-    criteria : SuccessCriteria
-    wall_time : float
-        Seconds spent in the simulation.
-    """
-
-    t: np.ndarray
-    x: np.ndarray
-    u: np.ndarray
-    x_ref: np.ndarray
-    u_ref: np.ndarray
-    closed_loop: bool
-    states: tuple[StateInfo, ...]
-    inputs: tuple[InputInfo, ...]
-    criteria: SuccessCriteria = field(default_factory=SuccessCriteria)
-    wall_time: float = 0.0
-    info: dict[str, Any] = field(default_factory=dict)
-
-    @property
-    def state_names(self) -> tuple[str, ...]:
-        """The state names."""
-        return tuple(st.name for st in self.states)
-
-    @property
-    def input_names(self) -> tuple[str, ...]:
-        """The input names."""
-        return tuple(i.name for i in self.inputs)
-
-    @property
-    def angle_mask(self) -> np.ndarray:
-        """Boolean mask of the angle states."""
-        return np.array([st.kind == "angle" for st in self.states], dtype=bool)
-
-    @property
-    def error(self) -> np.ndarray:
-        """Tracking error ``x - x_ref`` (angles wrapped), shape (M+1, n)."""
-        e = self.x - self.x_ref
-        e[:, self.angle_mask] = wrap_angle(e[:, self.angle_mask])
-        return e
-
-    @property
-    def final_error(self) -> np.ndarray:
-        """Error at the final time, shape (n,)."""
-        return self.error[-1]
-
-    @property
-    def max_tracking_error(self) -> np.ndarray:
-        """Per-state maximum absolute tracking error over the run, shape (n,)."""
-        e = self.error
-        return np.max(np.abs(e), axis=0) if np.all(np.isfinite(e)) else np.full(e.shape[1], np.inf)
-
-    @property
-    def diverged(self) -> bool:
-        """Whether the state or the command became NaN/Inf or passed :data:`DIVERGENCE_BOUND`."""
-        return not (bounded(self.x) and bounded(self.u))
-
-    def cost(self, energy_weight: float = 1e-4, *, feedback_only: bool = True) -> float:
-        """The paper's cost, eq. (23): ``sum_k sum_i e_i[k]^2 + w sum_k u[k]^2`` over every sample.
-
-        Parameters
-        ----------
-        energy_weight : float
-            The "small weight" of the control energy term ``w``.
-        feedback_only : bool
-            Put the feedback part ``u - u_ref`` in the energy term (default, as ``swingup tune``),
-            rather than the total command. The feed-forward's own energy is fixed by the trajectory
-            and, on the paper's case, a hundred times the tracking sum: with the total command the
-            cost mostly measures the reference, not the controller.
-        """
-        return float(sum(self.cost_parts(energy_weight, feedback_only=feedback_only).values()))
-
-    def cost_parts(self, energy_weight: float = 1e-4, *, feedback_only: bool = True) -> dict[str, float]:
-        """The terms of :meth:`cost`: one tracking sum per state (keyed by name) and ``"energy"``."""
-        if self.diverged:
-            return {**{k: float("inf") for k in self.state_names}, "energy": float("inf")}
-        e = self.error
-        parts = {k: float(np.sum(e[:, i] ** 2)) for i, k in enumerate(self.state_names)}
-        uu = self.u - self.u_ref if feedback_only else self.u
-        parts["energy"] = float(energy_weight * np.sum(uu**2))
-        return parts
-
-    @property
-    def left_track(self) -> bool:
-        """Whether a position state (the cart's ``x``) ever left ``|x| <= track``."""
-        pos = [i for i, st in enumerate(self.states) if st.kind == "position"]
-        if self.criteria.track is None or not pos:
-            return False
-        return bool(np.any(np.abs(self.x[:, pos]) > self.criteria.track + 1e-9))
-
-    @property
-    def success(self) -> bool:
-        """Ends at the reference's end state within the tolerances and never leaves the track."""
-        if self.diverged or self.left_track:
-            return False
-        return bool(np.all(np.abs(self.final_error) <= state_tolerances(self.states, self.criteria)))
-
-    def metrics(self, energy_weight: float = 1e-4) -> dict[str, Any]:
-        """A JSON-friendly summary."""
-        return {
-            "closed_loop": self.closed_loop,
-            "success": self.success,
-            "left_track": self.left_track,
-            "diverged": self.diverged,
-            "final_error": dict(zip(self.state_names, map(float, self.final_error))),
-            "max_tracking_error": dict(zip(self.state_names, map(float, self.max_tracking_error))),
-            "cost_J": self.cost(energy_weight),
-            "cost_parts": self.cost_parts(energy_weight),
-            "cost_J_total_u": self.cost(energy_weight, feedback_only=False),
-            "energy_weight": energy_weight,
-            "cost_definition": "sum_k sum_i e_i[k]^2 + w sum_k (u[k] - u_ref[k])^2 over the samples of the run"
-            " (cost_J_total_u: with the total command u[k] in the energy term)",
-            "max_abs_u": float(np.max(np.abs(self.u))) if not self.diverged else float("inf"),
-            "wall_time_s": self.wall_time,
-        }
+SimulationResult = ClosedLoopRun
+"""The run of :func:`simulate`: a :class:`~swingup.simulation.result.ClosedLoopRun` (one type for every simulator)."""
 
 
 def closed_loop_step_function(system: System, substeps: int = 1) -> ca.Function:
@@ -313,7 +145,9 @@ def simulate(
 
     Returns
     -------
-    SimulationResult
+    ClosedLoopRun
+        Judged by ``criteria`` (default :meth:`SuccessCriteria.design`) against the reference's end
+        state at the horizon.
 
     Raises
     ------
@@ -374,7 +208,7 @@ def simulate(
     X = np.vstack([x0v, states]) if states is not None else x0v[None]
     U = np.vstack([outs[0], controller(t[-1], X[-1]) if np.all(np.isfinite(X[-1])) else np.full(m, np.nan)])
     crit = criteria or SuccessCriteria()
-    return SimulationResult(
+    return ClosedLoopRun(
         t=t,
         x=X,
         u=U,
@@ -385,4 +219,7 @@ def simulate(
         inputs=plant.inputs,
         criteria=crit,
         wall_time=time.perf_counter() - t_start,
+        horizon=controller.horizon,
+        x_end=controller.x_ref[-1],
+        dt=dt,
     )

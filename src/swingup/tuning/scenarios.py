@@ -18,6 +18,7 @@ must be a module-level function (picklable) to run in worker processes or on a D
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass, field
 from typing import Any, Callable, Mapping, Sequence
 
@@ -121,36 +122,21 @@ def rig_simulator(
     """The paper's rig as a tuning simulator: speed loop ``tau`` = 10 ms, 2048-count angle encoders,
     10 um cart encoder, backward-difference velocities (:meth:`swingup.simulation.apparatus.Scenario.paper_rig`).
 
-    The controller sees only what the sensors give; the result is a
-    :class:`~swingup.simulation.SimulationResult` of the true plant states, with the command the
-    drive received. Its success tolerances are the apparatus's (0.05 rad, 0.05 m, 0.5 per second at
-    the end; :class:`~swingup.simulation.apparatus.ApparatusCriteria`), since encoders of 2048
-    counts cannot meet the design model's 1e-3. Deterministic (no noise beyond the quantisation).
+    The controller sees only what the sensors give; the result is the
+    :class:`~swingup.simulation.result.ClosedLoopRun` of the apparatus (the true plant states, the
+    command the drive received). Its success tolerances are the apparatus's (0.05 rad, 0.05 m, 0.5
+    per second; :func:`~swingup.simulation.apparatus.ApparatusCriteria`) judged at the last sample,
+    since encoders of 2048 counts cannot meet the design model's 1e-3. Deterministic (no noise
+    beyond the quantisation).
     """
-    from ..simulation import SimulationResult, SuccessCriteria
     from ..simulation.apparatus import Apparatus, ApparatusCriteria
     from ..simulation.apparatus import Scenario as RigScenario
 
     track = criteria.track if criteria is not None else None
-    ac = ApparatusCriteria()
-    crit = SuccessCriteria(angle_tol=ac.angle_tol, position_tol=ac.position_tol, rate_tol=ac.rate_tol, track=track)
     app = Apparatus(plant, controller, RigScenario.paper_rig(), track=track, t_end=t_end, dt=dt)
     res = app.run(params=params, x0=x0, seed=0)
-    n = plant.n_states
-    _, ur, _ = controller.sample(res.t)
-    return SimulationResult(
-        t=res.t,
-        x=res.x,
-        u=np.asarray(res.u).reshape(res.t.size, -1),
-        x_ref=res.x_ref[:, :n],
-        u_ref=ur,
-        closed_loop=True,
-        states=plant.states,
-        inputs=plant.inputs,
-        criteria=crit,
-        wall_time=res.wall_time,
-        info={"failed_at": res.failed_at},
-    )
+    # the apparatus's tolerances, judged at the end of the run like the design model's runs
+    return dataclasses.replace(res, criteria=ApparatusCriteria(window=0.0, track=track))
 
 
 def _nominal() -> list[Scenario]:

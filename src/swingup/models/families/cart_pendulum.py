@@ -64,7 +64,7 @@ class Link:
             raise ShapeError(f"a link needs J >= 0, d >= 0 and a >= 0, got J={self.J}, d={self.d}, a={self.a}")
 
     @classmethod
-    def rod(cls, L: float, m: float, d: float = 0.0) -> "Link":
+    def rod(cls, L: float, m: float, d: float = 0.0) -> Link:
         """A homogeneous rod: ``a = L/2``, ``J = m L^2 / 12``."""
         return cls(L=L, a=L / 2.0, m=m, J=m * L**2 / 12.0, d=d)
 

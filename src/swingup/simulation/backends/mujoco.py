@@ -228,7 +228,7 @@ def simulate_mujoco(
 
     Returns
     -------
-    swingup.simulation.apparatus.ApparatusResult
+    swingup.simulation.result.ClosedLoopRun
     """
     import casadi as ca
 
@@ -323,22 +323,16 @@ def simulate_mujoco(
     else:
         XH[steps], U[steps], A[steps] = XH[steps - 1], U[steps - 1], A[steps - 1]
     from ...models.actuator import SPEED_STATE
-    from ..apparatus import ApparatusResult
 
     names = plant.state_names
-    return ApparatusResult(
-        t=app.t,
+    return app.run_record(
         x=X,
-        vsp=V,
+        u=U[:, None],
         xhat=XH,
-        u=U,
-        a=A,
-        x_ref=app.x_ref,
-        states=plant.states,
-        ctrl_names=names + ((SPEED_STATE,) if nc == n + 1 else ()),
-        track=app.track,
+        applied=A[:, None],
+        drive_state=V[:, None],
         failed_at=failed_at,
-        criteria=scenario.criteria,
-        wall_time=time.perf_counter() - t_start,
+        ctrl_names=names + ((SPEED_STATE,) if nc == n + 1 else ()),
+        wall=time.perf_counter() - t_start,
         info={"plant": "mujoco", "timestep": timestep, "cart_mass": cart_mass},
     )
