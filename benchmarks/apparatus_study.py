@@ -198,9 +198,8 @@ def _mc_entry(d: Design, scenario: Scenario, uncertainty: Uncertainty, runs: int
     hit = mc.array("hit_stop").astype(bool)
     div = mc.array("diverged").astype(bool)
     ok = mc.array("success").astype(bool)
-    app = mc.apparatus
-    names = app.plant.state_names
-    tol = _tolerances(names, app.plant.angle_mask, app.scenario.criteria)
+    names = mc.state_names
+    tol = _tolerances(names, mc.angle_mask, scenario.criteria)
     we = mc.array("window_error")
     final_only = ~ok & ~hit & ~div
     outside = {k: int(np.sum(final_only & ~(we[:, i] <= tol[i]))) for i, k in enumerate(names)}

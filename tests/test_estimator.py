@@ -132,7 +132,8 @@ def test_aware_design_filters_on_the_speed_loop_model(paper_design):
     assert estimator_model(paper_design.system, Sensors(velocity="kalman", kalman_tau=0.02)) == ("speed_loop", 0.02)
     sc = Scenario.paper_rig(tau=0.015, sensors=Sensors.paper_rig(velocity="kalman"))
     app = apparatus_for(aware, sc)
-    assert app.estimator_model == "speed_loop" and app.estimator_tau == pytest.approx(0.01)
+    model = app.estimator.model_drive(app.context)  # the filter's model: the design's speed loop, not the plant's 15 ms
+    assert model.name == "speed_loop" and model.tau == pytest.approx(0.01)
     res = app.run(seed=0)
     assert res.success
     assert res.metrics()["estimate_rms"]["dphi1"] < 0.1
@@ -150,12 +151,13 @@ def test_monte_carlo_with_the_filter_is_deterministic(paper_design):
 
 def test_measurement_variance_is_the_quantisation_plus_the_noise(paper_design):
     app = apparatus_for(paper_design, Scenario.paper_rig(sensors=Sensors.paper_rig(velocity="kalman", angle_noise=1e-3)))
-    p_est, tau_e, q, r = app.estimator_consts()
-    np.testing.assert_array_equal(p_est, paper_design.system.param_values)  # the design's, not the plant's
+    values = app.estimator.values(app.context, app.dt)
+    np.testing.assert_array_equal(values["p_est"], paper_design.system.param_values)  # the design's, not the plant's
     count = 2 * math.pi / 2048
-    np.testing.assert_allclose(r, [count**2 / 12 + 1e-6 + KALMAN_VARIANCE_FLOOR, 1e-10 / 12 + KALMAN_VARIANCE_FLOOR])
-    s = Sensors()
-    np.testing.assert_allclose(q, [s.kalman_accel_angle, s.kalman_accel_cart])
+    np.testing.assert_allclose(values["r"], [count**2 / 12 + 1e-6 + KALMAN_VARIANCE_FLOOR, 1e-10 / 12 + KALMAN_VARIANCE_FLOOR])
+    s = Sensors(velocity="kalman")
+    np.testing.assert_allclose(values["q"], [s.kalman_accel_angle, s.kalman_accel_cart])  # the link's; the cart's (unused)
+    np.testing.assert_allclose(values["q_input"], [s.kalman_accel_cart])  # the cart's enters through the input
 
 
 # -------------------------------------------------------------------------------------- options
@@ -204,46 +206,39 @@ def _steady_covariance_vs_dare(plant, sensors, dt=1e-3, steps=20000):
     solve the discrete algebraic Riccati equation of the same linear model and noises independently."""
     import scipy.linalg as sla
 
-    from swingup.simulation.apparatus import (
-        _kalman_memory,
-        _layout,
-        _measure_numpy,
-        _tri,
-        kalman_measurement_variance,
-        kalman_process_std,
-        sensor_step_function,
-    )
+    from swingup.simulation.apparatus import IdealDrive, loop_spec, sensor_function
+    from swingup.simulation.apparatus.loop import input_values
 
     n = plant.n_states
-    lay = _layout(plant, n, "kalman", sensors.delay)
-    f = sensor_step_function(plant, velocity="kalman", delay=sensors.delay)
-    res = np.full(lay.nq, sensors.angle_resolution)
-    res[-1] = sensors.cart_resolution or 0
-    r = kalman_measurement_variance(sensors, lay.nq)
-    q = kalman_process_std(sensors, lay.nq)
+    spec = loop_spec(plant, n_ctrl=n, drive=IdealDrive(), sensors=sensors)
+    ctx, est, enc = spec.context, spec.estimator, spec.encoders
+    f = sensor_function(spec)
+    res = enc.resolutions(sensors)
+    vals = est.values(ctx, dt)
+    r, q, q_in = vals["r"], vals["q"], vals["q_input"][0]
     x = np.zeros(n)
-    y0 = _measure_numpy(lay, x, res)
-    mem = np.concatenate([y0, _kalman_memory(lay, y0, 0.0, r)] + ([np.tile(y0, lay.delay)] if lay.delay else []))
+    y0 = enc.read(x, res)
+    mem = np.concatenate([est.initial_memory(ctx, y0, x, np.zeros(0), vals)] + ([np.tile(y0, spec.delay)] if spec.delay else []))
+    consts = {"dt": dt, "res": res}
+    consts.update({f"est_{k}": v for k, v in vals.items()})
+    args = input_values(f, {"x": x, "noise": np.zeros(enc.n), "u": 0.0, **consts}, 1)
     for _ in range(steps):
-        mem, _xh = f(mem, x, np.zeros(lay.nq), res, dt, 0.0, 0.0, 0.0, plant.param_values, 1.0, q, r)
+        mem, _xh = f(mem, *args)
         mem = np.asarray(mem).ravel()
-    vest = mem[lay.nq : lay.nq + lay.nv]
-    P = np.zeros((n, n))
-    for idx, (i, j) in enumerate(_tri(n)):
-        P[i, j] = P[j, i] = vest[n + idx]
+    _, P = est.unpack(ctx, mem)
     A, B = plant.linearize(np.zeros(n), np.zeros(1))
     F = np.eye(n) + A * dt + (A * dt) @ (A * dt) / 2  # the filter's documented transition matrix
     g = B * dt + A @ B * dt * dt / 2
-    Qd = q[-1] ** 2 * g @ g.T
-    for j in range(lay.nq - 1):
+    Qd = q_in**2 * g @ g.T
+    for j in range(enc.n - 1):  # every link; the cart's acceleration enters through the input
         gj = np.zeros((n, 1))
-        gj[lay.pos[j]], gj[lay.vel[j]] = dt * dt / 2, dt
+        gj[enc.positions[j]], gj[enc.rates[j]] = dt * dt / 2, dt
         Qd += q[j] ** 2 * gj @ gj.T
-    H = np.zeros((lay.nq, n))
-    for j in range(lay.nq):
-        H[j, lay.pos[j]] = 1
-        if 0 < j < lay.nq - 1:
-            H[j, lay.pos[j - 1]] = -1  # encoders read the relative joint angles
+    H = np.zeros((enc.n, n))
+    for j in range(enc.n):
+        H[j, enc.positions[j]] = 1
+        if 0 < j < enc.n - 1:
+            H[j, enc.positions[j - 1]] = -1  # encoders read the relative joint angles
     R = np.diag(r)
     Pp = sla.solve_discrete_are(F.T, H.T, Qd, R)
     Ppost = Pp - Pp @ H.T @ np.linalg.solve(H @ Pp @ H.T + R, H @ Pp)

@@ -72,7 +72,10 @@ def test_report_write_and_failures(paper_design, tmp_path):
     sc = Scenario.paper_rig(tau=0.01, track=0.3)  # the swing-up needs about 0.31 m: every run hits the stop
     mc = monte_carlo(paper_design, sc, runs=8, seed=0)
     assert mc.successes == 0 and all(s.hit_stop for s in mc.summaries)
-    files = mc.write(tmp_path, figures=True)
+    assert not hasattr(mc, "write") and not hasattr(mc, "apparatus")  # results never write files, hold no live apparatus
+    from swingup.viz.robust import write_robust
+
+    files = write_robust(mc, tmp_path, figures=True)
     rep = json.loads(files["summary"].read_text())
     assert rep["runs"] == 8 and rep["hit_stop"] == 8 and rep["wilson_interval"][0] == 0.0
     assert rep["worst"][0]["replay"].startswith("--seed 0 --replay")

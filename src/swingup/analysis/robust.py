@@ -4,9 +4,9 @@ A run draws, independently and uniformly (:class:`Uncertainty`):
 
 * every varied plant parameter ``p_i = p_i,design (1 + r_i)``, ``r_i ~ U[-param_rel, param_rel]``
   (default: every link parameter ``L, a, m, J, d`` of every link; ``g`` is not varied);
-* the speed-loop time constant ``tau ~ U[tau_range]`` (with the speed-loop drive);
-* an initial offset of every link angle ``~ U[-angle_offset, angle_offset]`` (and of the cart
-  position ``~ U[-cart_offset, cart_offset]``);
+* the drive's time constant ``tau ~ U[tau_range]`` (with a drive that has one: the speed loop);
+* an initial offset of every angle ``~ U[-angle_offset, angle_offset]`` (and of every position
+  state, the cart's, ``~ U[-cart_offset, cart_offset]``);
 * the measurement noise of the scenario's sensors (white, from its own stream).
 
 Run ``i`` of a batch with seed ``s`` uses ``numpy.random.default_rng([s, i, 0])`` for its draws and
@@ -19,19 +19,16 @@ coverage near 0 % and 100 %, where the normal approximation collapses to a zero-
 
 from __future__ import annotations
 
-import json
 import math
 import time
 from dataclasses import asdict, dataclass, field
-from pathlib import Path
 from typing import Any, Callable, Sequence
 
 import numpy as np
 
-from .._util.files import atomic_open, atomic_write_text
-from .._util.outputs import ensure_dir
 from ..errors import ConfigError
-from ..simulation.apparatus import Apparatus, ApparatusResult, Scenario, apparatus_for
+from ..models.system import StateInfo
+from ..simulation.apparatus import Apparatus, Scenario, apparatus_for
 from ..simulation.batch import (
     RunSpec,
     RunSummary,
@@ -43,6 +40,7 @@ from ..simulation.batch import (
     run_batch,
     run_batch_dask,
 )
+from ..simulation.result import ClosedLoopRun
 
 __all__ = [
     "Uncertainty",
@@ -162,21 +160,22 @@ def draw_run(apparatus: Apparatus, uncertainty: Uncertainty, seed: int, index: i
     """The draws of run ``index`` of a batch with ``seed`` (a whole number >= 0)."""
     rng = np.random.default_rng([check_seed(seed), int(index), 0])
     plant = apparatus.plant
+    drive_params = apparatus.drive.parameters()
     names = uncertainty.varied(plant.param_names)
     rel = rng.uniform(-uncertainty.param_rel, uncertainty.param_rel, size=len(names))
     mismatch = dict(apparatus.scenario.mismatch)
     for k, r in zip(names, rel):
         mismatch[k] = (1.0 + mismatch.get(k, 0.0)) * (1.0 + r) - 1.0
     params = apparatus.params_with(mismatch)
-    if uncertainty.tau_range is not None:
+    tau: float | None = drive_params.get("tau")
+    if uncertainty.tau_range is not None and tau is not None:
         tau = float(rng.uniform(*uncertainty.tau_range))
-    else:
-        tau = apparatus.scenario.drive.tau
     n = plant.n_states
     off = np.zeros(n)
     ang = rng.uniform(-uncertainty.angle_offset, uncertainty.angle_offset, size=int(plant.angle_mask.sum()))
     off[plant.angle_mask] = ang
-    off[plant.state_index("x")] = rng.uniform(-uncertainty.cart_offset, uncertainty.cart_offset)
+    for i in plant.states_of_kind("position"):  # the cart's x
+        off[i] = rng.uniform(-uncertainty.cart_offset, uncertainty.cart_offset)
     x0 = apparatus.x0_with() + off
     return RunSpec(index=int(index), seed=int(seed), params=params, tau=tau, x0=x0)
 
@@ -188,27 +187,48 @@ def draw_specs(apparatus: Apparatus, uncertainty: Uncertainty, runs: int, seed: 
 
 @dataclass(frozen=True, eq=False)
 class RobustResult:
-    """The outcome of a Monte Carlo batch.
+    """The outcome of a Monte Carlo batch (data only: :func:`swingup.viz.robust.write_robust` writes it).
 
     Attributes
     ----------
     summaries : list of RunSummary
     specs : list of RunSpec
-    apparatus : Apparatus
     uncertainty : Uncertainty
     seed : int
     wall_time : float
     confidence : float
+    states : tuple of StateInfo
+        What each plant state is.
+    param_names : tuple of str
+        The plant's parameters (the order of ``RunSpec.params``).
+    t : ndarray (M+1,)
+        The sample times of a run.
+    x_ref : ndarray (M+1, n_ctrl)
+        The controller's reference at the samples.
+    x0 : ndarray (n,)
+        The start state of the scenario (the reference's plus its offset), before the draws.
+    info : dict
+        ``envelope_every``, ``case``, ``drive``.
     """
 
     summaries: list[RunSummary]
     specs: list[RunSpec]
-    apparatus: Apparatus
     uncertainty: Uncertainty
     seed: int
     wall_time: float
     confidence: float = 0.95
+    states: tuple[StateInfo, ...] = ()
+    param_names: tuple[str, ...] = ()
+    t: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    x_ref: np.ndarray = field(default_factory=lambda: np.zeros((0, 0)))
+    x0: np.ndarray = field(default_factory=lambda: np.zeros(0))
     info: dict[str, Any] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        for name in ("t", "x_ref", "x0"):
+            arr = np.asarray(getattr(self, name), dtype=float).view()
+            arr.flags.writeable = False
+            object.__setattr__(self, name, arr)
 
     @property
     def runs(self) -> int:
@@ -233,17 +253,26 @@ class RobustResult:
     @property
     def state_names(self) -> tuple[str, ...]:
         """Plant state names."""
-        return self.apparatus.plant.state_names
+        return tuple(st.name for st in self.states)
+
+    @property
+    def angle_mask(self) -> np.ndarray:
+        """Boolean mask of the angle states of the plant."""
+        return np.array([st.kind == "angle" for st in self.states], dtype=bool)
 
     def array(self, name: str) -> np.ndarray:
         """A per-run field of the summaries as an array (``final_error``: (R, n), ...)."""
         return np.array([getattr(s, name) for s in self.summaries])
 
     @property
+    def envelope_every(self) -> int:
+        """Samples between the kept angle values."""
+        return int(self.info.get("envelope_every", 10))
+
+    @property
     def envelope_t(self) -> np.ndarray:
         """Times of the envelope samples."""
-        every = int(self.info.get("envelope_every", 10))
-        return self.apparatus.t[::every]
+        return self.t[:: self.envelope_every]
 
     def envelope(self, quantiles: Sequence[float] = (0.0, 0.05, 0.5, 0.95, 1.0)) -> np.ndarray:
         """Quantiles over the runs of every link angle: (len(quantiles), E, n_links)."""
@@ -262,7 +291,7 @@ class RobustResult:
         fe = np.abs(self.array("final_error"))
         tu = self.array("track_use")
         ok = self.array("success").astype(bool)
-        ang = self.apparatus.plant.angle_mask
+        ang = self.angle_mask
 
         def q(a: np.ndarray) -> dict[str, float]:
             a = a[np.isfinite(a)]
@@ -283,8 +312,8 @@ class RobustResult:
                     "failed_at": None if math.isnan(s.failed_at) else s.failed_at,
                     "track_use": s.track_use,
                     "tau": spec.tau,
-                    "x0_offset": dict(zip(names, map(float, spec.x0 - self.apparatus.x0_with()))),
-                    "params": dict(zip(self.apparatus.plant.param_names, map(float, spec.params))),
+                    "x0_offset": dict(zip(names, map(float, spec.x0 - self.x0))),
+                    "params": dict(zip(self.param_names, map(float, spec.params))),
                     "replay": f"--seed {s.seed} --replay {s.index}",
                 }
             )
@@ -306,52 +335,12 @@ class RobustResult:
             **{k: v for k, v in self.info.items() if isinstance(v, (int, float, str, bool))},
         }
 
-    def write(self, out_dir: str | Path, *, figures: bool = True, k_worst: int = 5, summary: bool = True) -> dict[str, Path]:
-        """Write ``summary.json``, ``runs.csv`` and (optionally) the figures into ``out_dir``.
 
-        Every file is written to a temporary name and renamed into place. ``summary=False`` leaves
-        ``summary.json`` (:meth:`report`) to the caller: ``swingup robust`` writes it last, with the
-        manifest of the folder.
-        """
-        out = ensure_dir(out_dir)
-        files: dict[str, Path] = {}
-        if summary:
-            files["summary"] = atomic_write_text(out / "summary.json", json.dumps(self.report(k_worst), indent=2, default=_json_default) + "\n")
-        path = out / "runs.csv"
-        names = self.state_names
-        pnames = self.apparatus.plant.param_names
-        with atomic_open(path) as fh:
-            head = ["index", "seed", "success", "hit_stop", "failed_at", "diverged", "track_use", "score", "tau"]
-            head += [f"final_{k}" for k in names] + [f"window_{k}" for k in names] + [f"x0_{k}" for k in names]
-            head += [f"p_{k}" for k in pnames]
-            fh.write(",".join(head) + "\n")
-            for s, spec in zip(self.summaries, self.specs):
-                row: list[Any] = [s.index, s.seed, int(s.success), int(s.hit_stop), s.failed_at, int(s.diverged)]
-                row += [s.track_use, s.score, spec.tau, *s.final_error, *s.window_error, *spec.x0, *spec.params]
-                fh.write(",".join(_fmt(v) for v in row) + "\n")
-        files["runs"] = path
-        if figures:
-            from ..viz.robust import plot_distributions, plot_envelope
-
-            files["envelope"] = plot_envelope(self, out / "envelope.png", k_worst=min(k_worst, 3))
-            files["distributions"] = plot_distributions(self, out / "distributions.png")
-        return files
-
-
-def _fmt(v: Any) -> str:
-    if isinstance(v, (bool, np.bool_)):
-        return str(int(v))
-    if isinstance(v, (int, np.integer)):
-        return str(int(v))
-    return f"{float(v):.10g}"
-
-
-def _json_default(o: Any) -> Any:
-    if isinstance(o, np.ndarray):
-        return o.tolist()
-    if isinstance(o, (np.floating, np.integer)):
-        return o.item()
-    return str(o)
+def _without_tau(uncertainty: Uncertainty, scenario: Scenario) -> Uncertainty:
+    """``uncertainty`` without its ``tau`` draws for a drive without a time constant."""
+    if uncertainty.tau_range is not None and "tau" not in scenario.drive.parameter_names():
+        return Uncertainty(**{**asdict(uncertainty), "tau_range": None})
+    return uncertainty
 
 
 def monte_carlo(
@@ -426,8 +415,7 @@ def monte_carlo(
         app.plant, scenario, runs, n_steps=app.n_steps, n_ctrl=app.n_ctrl, workers=1 if scheduler else workers,
         envelope_every=envelope_every, max_bytes=app.max_bytes, max_steps=app.max_steps,
     )
-    if uncertainty.tau_range is not None and scenario.drive.kind != "speed_loop":
-        uncertainty = Uncertainty(**{**asdict(uncertainty), "tau_range": None})
+    uncertainty = _without_tau(uncertainty, scenario)
     specs = draw_specs(app, uncertainty, runs, seed)
     if scheduler:
         summaries = run_batch_dask(app, specs, scheduler, progress=progress, envelope_every=envelope_every)
@@ -436,19 +424,22 @@ def monte_carlo(
     return RobustResult(
         summaries=summaries,
         specs=specs,
-        apparatus=app,
         uncertainty=uncertainty,
         seed=int(seed),
         wall_time=time.perf_counter() - t0,
         confidence=confidence,
-        info={"envelope_every": int(envelope_every), "case": design.case.name, "drive": scenario.drive.kind},
+        states=app.plant.states,
+        param_names=app.plant.param_names,
+        t=app.t,
+        x_ref=app.x_ref,
+        x0=app.x0_with(),
+        info={"envelope_every": int(envelope_every), "case": design.case.name, "drive": scenario.drive.name},
     )
 
 
-def replay(design: Any, scenario: Scenario, uncertainty: Uncertainty, seed: int, index: int) -> ApparatusResult:
+def replay(design: Any, scenario: Scenario, uncertainty: Uncertainty, seed: int, index: int) -> ClosedLoopRun:
     """The full history of run ``index`` of the batch seeded with ``seed``."""
     app = apparatus_for(design, scenario)
-    if uncertainty.tau_range is not None and scenario.drive.kind != "speed_loop":
-        uncertainty = Uncertainty(**{**asdict(uncertainty), "tau_range": None})
+    uncertainty = _without_tau(uncertainty, scenario)
     spec = draw_run(app, uncertainty, seed, index)
     return app.run(params=spec.params, tau=spec.tau, x0=spec.x0, rng=noise_rng(seed, index))

@@ -27,7 +27,6 @@ in [5, 20] ms, 0.01 rad initial offsets).
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import math
 import sys
 import time
@@ -83,14 +82,14 @@ def run(args: argparse.Namespace) -> int:
     scenario = scenario_from_config(cfg, rig_defaults=True)
     scenario.check_names(case.system, case.t_end)
     if args.tau is not None:
-        scenario = scenario.replace(drive=dataclasses.replace(scenario.drive, tau=args.tau))
+        scenario = scenario.replace(drive=scenario.drive.replace(tau=args.tau))
     uncertainty, cfg_runs, cfg_seed = uncertainty_from_config(cfg)
     runs = args.runs if args.runs is not None else (cfg_runs or 1000)
     seed = args.seed if args.seed is not None else (cfg_seed or 0)
     if args.replay is not None and not 0 <= args.replay < runs:
         raise ConfigError(f"--replay {args.replay} is not a run of the batch (0 .. {runs - 1}); pick one of those or raise --runs")
     aware = True if args.aware else None
-    design_tau = args.design_tau if args.design_tau is not None else (scenario.drive.tau if args.aware else None)
+    design_tau = args.design_tau if args.design_tau is not None else (getattr(scenario.drive, "tau", None) if args.aware else None)
     sub = "robust-aware" if (args.aware or getattr(cfg.sections.get("plant"), "design", None) == "aware") else "robust"
     # sizes, before the design: the case's stages, one run on the apparatus, the batch
     check_case_size(case)
@@ -110,7 +109,7 @@ def _robust(
 
     from ..analysis.robust import monte_carlo, replay
     from ..io.config_apparatus import apparatus_design
-    from ..viz.robust import plot_apparatus_run
+    from ..viz.robust import plot_apparatus_run, write_robust
 
     base = case.name
     out_dir = folder.path
@@ -132,7 +131,7 @@ def _robust(
         )
     finally:
         bar.close()
-    files = folder.record(mc.write(out_dir, figures=not args.no_figures, k_worst=max(args.worst, 1), summary=False))
+    files = folder.record(write_robust(mc, out_dir, figures=not args.no_figures, k_worst=max(args.worst, 1), summary=False))
     from ..io.tables import write_design
 
     # the design that was tested (for an actuator-aware one, with its extra state vsp), ready for the rig
@@ -144,7 +143,7 @@ def _robust(
                 res, out_dir / f"worst_{s.index}.png", title=f"{base}: run {s.index} (seed {seed}), score {s.score:.3g}"
             ))
     data = json_safe(mc.report(max(args.worst, 1)))
-    data["scenario"] = json_safe(dataclasses.asdict(scenario))
+    data["scenario"] = json_safe(scenario.as_dict())
     data["design"] = {"aware": sub.endswith("aware"), "design_tau": design_tau, "state_names": list(d.gains.state_names)}
     data["timings_s"] = {"design": t_design, "monte_carlo": mc.wall_time, "total": time.perf_counter() - t0}
     # -- report.html: figures, tables and configuration in one offline file
@@ -160,7 +159,8 @@ def _robust(
     files["summary"] = folder.finish(data)  # last: summary.json with the manifest marks the batch complete
 
     lo, hi = mc.interval
-    print(f"swingup robust: {base} on {scenario.drive.kind} (tau {1e3 * scenario.drive.tau:g} ms nominal), "
+    tau = getattr(scenario.drive, "tau", None)
+    print(f"swingup robust: {base} on {scenario.drive.name}" + (f" (tau {1e3 * tau:g} ms nominal)" if tau is not None else "") + ", "
           f"{scenario.sensors.velocity} velocities, {mc.uncertainty.describe()}")
     print(f"  {mc.successes}/{mc.runs} swing-ups = {100 * mc.success_rate:.1f} %  "
           f"(95 % Wilson interval [{100 * lo:.1f}, {100 * hi:.1f}] %), track end hit in {data['hit_stop']} runs")
@@ -177,7 +177,7 @@ def check_apparatus_config(cfg: Any, case: Any, plant: str | None = None) -> Non
     pc = cfg.sections.get("plant")
     engine = plant or (pc.engine if pc is not None and pc.engine else None)
     if engine is not None or apparatus_requested(cfg):
-        scenario = scenario_from_config(cfg, rig_defaults=True)
+        scenario = scenario_from_config(cfg, rig_defaults=True, engine=plant)
         scenario.check_names(case.system, case.t_end)
         check_apparatus_size(case, scenario, aware=pc is not None and pc.design == "aware")
 
@@ -187,17 +187,13 @@ def check_apparatus_size(case: Any, scenario: Any, *, aware: bool, runs: int | N
     that is larger than the limits: the delay, the substeps, the compiled step, the batch."""
     from .._util.grid import grid_steps
     from ..simulation.apparatus import check_apparatus_size as check_run
-    from ..simulation.apparatus import estimator_model
     from ..simulation.batch import check_batch_size
 
     plant = case.system
-    n_ctrl = plant.n_states + 1 if aware else plant.n_states
+    n_ctrl = plant.n_states + len(scenario.drive.memory) if aware else plant.n_states
     t_end = scenario.t_end if scenario.t_end is not None else case.t_end
     n_steps = grid_steps(t_end, case.dt, what="the run length t_end", step="dt")
-    model = "accel"
-    if scenario.sensors.velocity == "kalman":
-        model, _ = estimator_model(plant, scenario.sensors, aware_tau=scenario.drive.tau if aware else None)
-    check_run(plant, scenario, n_ctrl=n_ctrl, n_steps=n_steps, estimator_model=model)
+    check_run(plant, scenario, n_ctrl=n_ctrl, n_steps=n_steps)
     if runs is not None:
         check_batch_size(plant, scenario, runs, n_steps=n_steps, n_ctrl=n_ctrl, workers=workers)
 
@@ -217,23 +213,19 @@ def apparatus_stage(cfg: Any, case: Any, d: Any, folder: RunFolder, plant: str |
     engine = plant or (pc.engine if pc is not None and pc.engine else None)
     if engine is None and not apparatus_requested(cfg):
         return None
-    scenario = scenario_from_config(cfg, rig_defaults=True)
+    scenario = scenario_from_config(cfg, rig_defaults=True, engine=plant)
     scenario.check_names(case.system, case.t_end)
+    engine = scenario.backend.name
     aware = pc is not None and pc.design == "aware"
     dd = apparatus_design(case, cfg) if aware else d
-    if engine == "mujoco":
-        from ..simulation.backends.mujoco import simulate_mujoco
-
-        res = simulate_mujoco(dd, scenario)
-    else:
-        res = simulate_apparatus(dd, scenario)
+    res = simulate_apparatus(dd, scenario)
     out_dir = folder.path
-    fig = folder.record(plot_apparatus_run(res, out_dir / "apparatus.png", title=f"{case.name} on the {engine or 'own'} apparatus"))
+    fig = folder.record(plot_apparatus_run(res, out_dir / "apparatus.png", title=f"{case.name} on the {engine} apparatus"))
     metrics = {
-        "engine": engine or "own",
+        "engine": engine,
         "design": "aware" if aware else "plain",
         **res.metrics(),
-        "scenario": dataclasses.asdict(scenario),
+        "scenario": scenario.as_dict(),
     }
     if aware:  # the design that ran on the apparatus, with its extra state vsp, for the rig
         from ..io.tables import write_design
@@ -246,6 +238,6 @@ def apparatus_stage(cfg: Any, case: Any, d: Any, folder: RunFolder, plant: str |
         "failure": res.failure(),
         "hit_stop": res.hit_stop,
         "figure": fig.name,
-        "engine": engine or "own",
+        "engine": engine,
         "design_files": metrics.get("design_files"),
     }

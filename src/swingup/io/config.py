@@ -389,11 +389,12 @@ TOP_LEVEL_KEYS: tuple[str, ...] = ("preset", "name")
 """Keys allowed outside any section."""
 
 
-def register_section(name: str, cls: type | None = None) -> Any:
+def register_section(name: str, cls: type | None = None, *, replace: bool = False) -> Any:
     """Register a section ``[name]`` parsed into the frozen dataclass ``cls``.
 
     Usable as a call, ``register_section("tuning", TuningConfig)``, or as a class decorator,
-    ``@register_section("tuning")``. Registering the same class again is a no-op.
+    ``@register_section("tuning")``. Registering the same class again is a no-op; ``replace``
+    registers another class under a taken name (a section rebuilt from a registry).
 
     Raises
     ------
@@ -407,7 +408,7 @@ def register_section(name: str, cls: type | None = None) -> Any:
             raise ConfigError(f"cannot register a section named {name!r}")
         if not dataclasses.is_dataclass(c):
             raise ConfigError(f"section [{name}] needs a dataclass, got {c!r}")
-        if name in SECTIONS and SECTIONS[name] is not c:
+        if name in SECTIONS and SECTIONS[name] is not c and not replace:
             raise ConfigError(f"section [{name}] is already registered to {SECTIONS[name].__name__}")
         SECTIONS[name] = c
         return c

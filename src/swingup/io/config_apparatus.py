@@ -3,10 +3,10 @@
 ::
 
     [plant]                      # the apparatus the design runs on
-    engine = "own"               # "own" (compiled simulator) or "mujoco"
-    drive = "speed_loop"         # or "ideal"
-    tau = 0.01                   # speed-loop time constant (s)
-    v_max = 2.0                  # optional limit of the speed set-point (m/s)
+    engine = "own"               # a plant backend: "own" (compiled simulator) or "mujoco"
+    drive = "speed_loop"         # a drive: "speed_loop" or "ideal"
+    tau = 0.01                   # speed_loop: time constant (s)
+    v_max = 2.0                  # optional limit of the speed set-point (m/s; ideal: of the cart speed)
     a_max = 40.0                 # optional limit of the cart acceleration (m/s^2)
     track = 0.52                 # half-length of the track, hard stops (default: the case's)
     mismatch = {m1 = 0.05}       # relative parameter deviations of the plant
@@ -44,13 +44,24 @@
 Every key is optional. ``swingup run`` runs the apparatus only when ``[plant]`` or ``[sensors]`` is
 given (or ``--plant``); ``swingup robust`` uses the paper's rig (speed loop 10 ms, 2048-count and
 10 um encoders, backward differences) for whatever is not given.
+
+The keys come from the members' own dataclasses: ``drive``, ``engine`` and ``velocity`` name members
+of the registries (:data:`~swingup.simulation.apparatus.DRIVES`,
+:data:`~swingup.simulation.backends.BACKENDS`, :data:`~swingup.simulation.apparatus.ESTIMATORS`),
+and every field of a registered member is a key of its section (``tau`` of the ``speed_loop``
+drive, ``timestep`` of the ``mujoco`` engine, ``filter_tc`` of the ``filtered`` estimator, ...), its
+value checked by the member itself. A key of a member other than the one selected is an error. A
+member registered after this module was imported adds its keys with
+:func:`refresh_apparatus_sections`.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import math
+import typing
 from dataclasses import dataclass
-from typing import Any, Literal
+from typing import Any, Literal, Mapping
 
 from ..errors import ConfigError
 
@@ -64,6 +75,8 @@ __all__ = [
     "uncertainty_from_config",
     "apparatus_design",
     "apparatus_requested",
+    "refresh_apparatus_sections",
+    "member_keys",
 ]
 
 
@@ -77,15 +90,75 @@ def _nonneg(v: float | None, label: str) -> None:
         raise ConfigError(f"{label} must be >= 0, got {v}")
 
 
-@dataclass(frozen=True)
-class PlantConfig:
-    """``[plant]``: the drive, the physics engine, the mismatch and which design runs on it."""
+# ------------------------------------------------------------------------- keys from the members
 
-    engine: Literal["own", "mujoco"] | None = None
-    drive: Literal["ideal", "speed_loop"] | None = None
-    tau: float | None = None
-    v_max: float | None = None
-    a_max: float | None = None
+
+def _registries() -> dict[str, tuple[str, Mapping[str, type]]]:
+    """Section -> the registries whose members' fields are its keys: (selecting key, registry)."""
+    from ..simulation.apparatus import DRIVES, ESTIMATORS
+    from ..simulation.backends import BACKENDS
+
+    return {"plant": (("drive", DRIVES), ("engine", BACKENDS)), "sensors": (("velocity", ESTIMATORS),)}  # type: ignore[dict-item]
+
+
+def member_keys(registry: Mapping[str, type]) -> dict[str, tuple[Any, tuple[str, ...]]]:
+    """Every parameter of the registry's members: key -> (its type, the members that have it).
+
+    Raises
+    ------
+    ConfigError
+        Two members that give one key different types.
+    """
+    from ..simulation.apparatus.members import member_fields
+
+    out: dict[str, tuple[Any, tuple[str, ...]]] = {}
+    for name, cls in registry.items():
+        hints = typing.get_type_hints(cls)
+        for f in member_fields(cls):
+            tp = typing.Optional[hints[f.name]]  # noqa: UP045 - any annotation, made optional
+            if f.name in out and out[f.name][0] != tp:
+                raise ConfigError(f"the members {', '.join(out[f.name][1])} and {name!r} give the key {f.name!r} different types")
+            out[f.name] = (tp, (*out.get(f.name, (None, ()))[1], name))
+    return out
+
+
+def _validate_members(section: Any, name: str) -> None:
+    """Check the values of the members' keys given in a section: each member that has one builds itself from them."""
+    from ..simulation.apparatus.members import member_fields
+
+    for selector, registry in _registries()[name]:
+        for cls in registry.values():
+            given = {f.name: getattr(section, f.name) for f in member_fields(cls) if getattr(section, f.name, None) is not None}
+            if given:
+                cls(**given)
+        chosen = getattr(section, selector)
+        if chosen is not None and chosen not in registry:
+            what = {"drive": "drive", "engine": "plant engine", "velocity": "velocity estimator"}[selector]
+            raise ConfigError(f"unknown {what} {chosen!r}; valid: {', '.join(registry)}")
+
+
+def _with_member_keys(name: str, base: type, doc: str) -> type:
+    """The section class of ``[name]``: ``base``'s keys and those of the members of its registries."""
+    own = {f.name for f in dataclasses.fields(base)}
+    extra: list[tuple[str, Any, Any]] = []
+    seen: dict[str, str] = {}
+    for selector, registry in _registries()[name]:
+        for key, (tp, owners) in member_keys(registry).items():
+            if key in own:
+                raise ConfigError(f"[{name}] {key} is a key of the section and a parameter of {', '.join(owners)}; rename the parameter")
+            if key in seen and seen[key] != selector:
+                raise ConfigError(f"[{name}] {key} is a parameter of a {seen[key]} and of a {selector} member; rename one of them")
+            seen[key] = selector
+            extra.append((key, tp, dataclasses.field(default=None)))
+    cls = dataclasses.make_dataclass(base.__name__.lstrip("_"), extra, bases=(base,), frozen=True, namespace={"__doc__": doc})
+    cls.__module__ = __name__
+    return cls
+
+
+@dataclass(frozen=True)
+class _PlantConfig:
+    engine: str | None = None
+    drive: str | None = None
     track: float | None = None
     mismatch: dict[str, float] | None = None
     design: Literal["plain", "aware"] | None = None
@@ -93,41 +166,55 @@ class PlantConfig:
     substeps: int | None = None
 
     def __post_init__(self) -> None:
-        for k in ("tau", "v_max", "a_max", "track", "design_tau"):
+        for k in ("track", "design_tau"):
             _pos(getattr(self, k), k)
         if self.substeps is not None and self.substeps < 1:
             raise ConfigError(f"substeps must be at least 1, got {self.substeps}")
         for k, v in (self.mismatch or {}).items():
             if not (math.isfinite(v) and v > -1):
                 raise ConfigError(f"mismatch.{k} must be a relative deviation > -1, got {v}")
+        _validate_members(self, "plant")
 
 
 @dataclass(frozen=True)
-class SensorsConfig:
-    """``[sensors]``: encoders, velocity estimator, delay and noise."""
-
+class _SensorsConfig:
     angle_counts: int | None = None
     cart_resolution: float | None = None
-    velocity: Literal["exact", "backward", "filtered", "kalman"] | None = None
-    filter_tc: float | None = None
+    velocity: str | None = None
     delay: int | None = None
     angle_noise: float | None = None
     cart_noise: float | None = None
-    kalman_accel_angle: float | None = None
-    kalman_accel_cart: float | None = None
-    kalman_tau: float | None = None
 
     def __post_init__(self) -> None:
         _pos(self.angle_counts, "angle_counts")
         _pos(self.cart_resolution, "cart_resolution")
-        _pos(self.filter_tc, "filter_tc")
-        _pos(self.kalman_accel_angle, "kalman_accel_angle")
-        _pos(self.kalman_accel_cart, "kalman_accel_cart")
-        _pos(self.kalman_tau, "kalman_tau")
         if self.delay is not None and self.delay < 0:
             raise ConfigError(f"delay must be >= 0 samples, got {self.delay}")
         _nonneg(self.angle_noise, "angle_noise")
         _nonneg(self.cart_noise, "cart_noise")
+        _validate_members(self, "sensors")
+
+
+_PLANT_DOC = """``[plant]``: the drive and its parameters, the physics engine and its parameters, the mismatch
+and which design runs on it (the keys of the members: module notes)."""
+_SENSORS_DOC = """``[sensors]``: encoders, the velocity estimator and its parameters, delay and noise."""
+
+PlantConfig: type = _with_member_keys("plant", _PlantConfig, _PLANT_DOC)
+SensorsConfig: type = _with_member_keys("sensors", _SensorsConfig, _SENSORS_DOC)
+
+
+def refresh_apparatus_sections() -> tuple[type, type]:
+    """Rebuild ``[plant]`` and ``[sensors]`` from the registries (after a member was registered) and
+    register them; returns the new ``(PlantConfig, SensorsConfig)``. Configurations parsed before keep
+    their sections."""
+    from .config import register_section
+
+    global PlantConfig, SensorsConfig
+    PlantConfig = _with_member_keys("plant", _PlantConfig, _PLANT_DOC)
+    SensorsConfig = _with_member_keys("sensors", _SensorsConfig, _SENSORS_DOC)
+    register_section("plant", PlantConfig, replace=True)
+    register_section("sensors", SensorsConfig, replace=True)
+    return PlantConfig, SensorsConfig
 
 
 @dataclass(frozen=True)
@@ -199,6 +286,21 @@ def apparatus_requested(cfg: Any) -> bool:
     return _section(cfg, "plant", PlantConfig) != PlantConfig() or _section(cfg, "sensors", SensorsConfig) != SensorsConfig()
 
 
+def _member_of(section: Any, name: str, selector: str, registry: Mapping[str, type], chosen: str) -> dict[str, Any]:
+    """The keys of ``section`` that belong to the member ``chosen`` of ``registry``; a key of another member is an error."""
+    from ..simulation.apparatus.members import member_fields
+
+    own = {f.name for f in member_fields(registry[chosen])}
+    keys = member_keys(registry)
+    given = {k: getattr(section, k) for k in keys if getattr(section, k, None) is not None}
+    alien = [k for k in given if k not in own]
+    if alien:
+        owners = sorted({o for k in alien for o in keys[k][1]})
+        which = " or ".join(f'{selector} = "{o}"' for o in owners)
+        raise ConfigError(f"[{name}] {', '.join(alien)} apply to {which} only ({selector} is {chosen!r})")
+    return given
+
+
 def scenario_from_config(cfg: Any, *, rig_defaults: bool = True, engine: str | None = None) -> Any:
     """The :class:`~swingup.simulation.apparatus.Scenario` of a configuration.
 
@@ -209,30 +311,33 @@ def scenario_from_config(cfg: Any, *, rig_defaults: bool = True, engine: str | N
         Fill what is not given with the paper's rig (speed loop 10 ms, 2048 counts, 10 um, backward
         differences); otherwise with the ideal drive and exact sensors.
     engine : str, optional
-        Unused here (the engine is chosen by the caller); accepted for symmetry.
-    """
-    from ..simulation.apparatus import ApparatusCriteria, Disturbance, Drive, Scenario, Sensors
+        The plant engine (overrides ``[plant] engine``, e.g. ``--plant mujoco``).
 
-    pc: PlantConfig = _section(cfg, "plant", PlantConfig)
-    sc: SensorsConfig = _section(cfg, "sensors", SensorsConfig)
+    Raises
+    ------
+    ConfigError
+        A key of a member other than the selected one (``tau`` with ``drive = "ideal"``, ``kalman_*``
+        without ``velocity = "kalman"``).
+    """
+    from ..simulation.apparatus import DRIVES, ESTIMATORS, Disturbance, Scenario, Sensors, SuccessCriteria, make_drive
+    from ..simulation.backends import BACKENDS, make_backend
+
+    pc = _section(cfg, "plant", PlantConfig)
+    sc = _section(cfg, "sensors", SensorsConfig)
     xc: ScenarioConfig = _section(cfg, "scenario", ScenarioConfig)
     kind = pc.drive or ("speed_loop" if rig_defaults else "ideal")
-    drive = Drive(kind=kind, tau=pc.tau if pc.tau is not None else 0.01, v_max=pc.v_max, a_max=pc.a_max)
+    drive = make_drive(kind, **_member_of(pc, "plant", "drive", DRIVES, kind))
+    eng = engine or pc.engine or "own"
+    backend = make_backend(eng, **_member_of(pc, "plant", "engine", BACKENDS, eng))
     base = Sensors.paper_rig() if rig_defaults else Sensors()
-    keys = (
-        "angle_counts", "cart_resolution", "velocity", "filter_tc", "delay", "angle_noise", "cart_noise",
-        "kalman_accel_angle", "kalman_accel_cart", "kalman_tau",
-    )
-    skw = {k: getattr(sc, k) for k in keys}
-    skw = {k: v for k, v in skw.items() if v is not None}
-    from dataclasses import asdict, replace
-
-    sensors = replace(base, **skw) if skw else base
-    given = [k for k in skw if k.startswith("kalman_")]
-    if given and sensors.velocity != "kalman":
-        raise ConfigError(f"[sensors] {', '.join(given)} apply to velocity = \"kalman\" only (velocity is {sensors.velocity!r})")
+    velocity = sc.velocity or base.velocity
+    skw = {k: getattr(sc, k) for k in ("angle_counts", "cart_resolution", "delay", "angle_noise", "cart_noise") if getattr(sc, k) is not None}
+    skw.update(_member_of(sc, "sensors", "velocity", ESTIMATORS, velocity))
+    if sc.velocity is not None:
+        skw["velocity"] = sc.velocity
+    sensors = base.replace(**skw) if skw else base
     crit_kw = {k: getattr(xc, k) for k in ("angle_tol", "position_tol", "rate_tol", "window") if getattr(xc, k) is not None}
-    dist = tuple(Disturbance(**asdict(d)) for d in (xc.disturbances or ()))
+    dist = tuple(Disturbance(**dataclasses.asdict(d)) for d in (xc.disturbances or ()))
     return Scenario(
         drive=drive,
         sensors=sensors,
@@ -242,7 +347,8 @@ def scenario_from_config(cfg: Any, *, rig_defaults: bool = True, engine: str | N
         t_end=xc.t_end,
         substeps=pc.substeps or 1,
         track=pc.track,
-        criteria=ApparatusCriteria(**crit_kw),
+        criteria=SuccessCriteria.apparatus(**crit_kw),
+        engine=backend,
     )
 
 
@@ -268,9 +374,9 @@ def apparatus_design(case: Any, cfg: Any = None, *, aware: bool | None = None, d
     from ..models.actuator import actuator_aware_case
     from ..pipeline import design
 
-    pc: PlantConfig = _section(cfg, "plant", PlantConfig)
+    pc = _section(cfg, "plant", PlantConfig)
     use_aware = (pc.design == "aware") if aware is None else bool(aware)
     if not use_aware:
         return design(case)
-    tau = design_tau or pc.design_tau or pc.tau or 0.01
+    tau = design_tau or pc.design_tau or getattr(pc, "tau", None) or 0.01
     return design(actuator_aware_case(case, tau))

@@ -11,8 +11,9 @@ under the command held since the last COMMAND (zero-order hold), with classical 
 ``max_step``. The plant is the project's model
 (:attr:`System.casadi_f`) and the apparatus around it is :class:`ApparatusModel`:
 
-* **drive** and **encoders**: those of :mod:`swingup.simulation.apparatus` (:class:`Drive`,
-  :class:`Sensors`; default the paper's rig: speed loop with ``tau = 10 ms``, 2048 counts per
+* **drive** and **encoders**: those of :mod:`swingup.simulation.apparatus` (a :class:`Drive`
+  member's right-hand side, the plant's :class:`EncoderModel`, :class:`Sensors`; default the
+  paper's rig: speed loop with ``tau = 10 ms``, 2048 counts per
   revolution on every joint, 10 um per count on the cart, backward-difference rates). With the speed
   loop the commanded acceleration ``u`` is integrated to the speed set-point ``vsp`` and the cart
   follows it through ``1 / (tau s + 1)``; joint encoders read the angle relative to the link below.
@@ -56,7 +57,7 @@ from ..errors import ConfigError, ShapeError
 from ..models.actuator import base_model, is_speed_loop_model
 from ..models.integrators import rk4_step
 from ..models.system import System
-from ..simulation.apparatus import Drive, Sensors, _drive_rhs
+from ..simulation.apparatus import Backward, Drive, EncoderModel, Exact, Filtered, Sensors, SpeedLoop
 from . import protocol as P
 
 __all__ = ["ApparatusModel", "FaultPlan", "RigStats", "RigPlant", "RigServer", "Transport", "SERVICE_WINDOW", "check_session_timeout"]
@@ -108,11 +109,11 @@ class ApparatusModel:
             object.__setattr__(self, name, positive_finite(getattr(self, name), name))
         if self.track is not None:
             object.__setattr__(self, "track", positive_finite(self.track, "track"))
-        served = ("exact", "backward", "filtered")
-        if self.sensors.velocity not in served:
+        if not isinstance(self.sensors.estimator, FIRMWARE_ESTIMATORS):
+            served = ", ".join(c.name for c in FIRMWARE_ESTIMATORS)
             raise ConfigError(
                 f"the simulated rig serves the rates as a real rig's firmware would: velocity must be one of "
-                f"{', '.join(served)}, got {self.sensors.velocity!r} (a model-based estimator belongs in the "
+                f"{served}, got {self.sensors.velocity!r} (a model-based estimator belongs in the "
                 "controller, on the measured positions)"
             )
 
@@ -209,21 +210,29 @@ class RigStats:
         return out
 
 
+FIRMWARE_ESTIMATORS = (Exact, Backward, Filtered)
+"""The estimators the simulated rig serves (a real rig's firmware: the true rates, backward or filtered
+differences over :attr:`ApparatusModel.derivative_window`)."""
+
+
 def _rk4_step(plant: System, drive: Drive) -> ca.Function:
-    """One RK4 step ``[x, vsp] -> [x, vsp]_next`` of the plant and drive of :mod:`swingup.simulation.apparatus`."""
+    """One RK4 step ``[x, drive states] -> [x, drive states]_next`` of the plant under the drive
+    (:meth:`Drive.rhs`, its parameters as constants)."""
     n, m, q = plant.n_states, plant.n_inputs, int(plant.p_sym.numel())
-    X = ca.SX.sym("X", n + 1)
+    nd = len(drive.memory)
+    X = ca.SX.sym("X", n + nd)
     u = ca.SX.sym("u", m)
     p = ca.SX.sym("p", q)
     h = ca.SX.sym("h")
-    inf = float("inf")
-    tau, vmax, amax = drive.tau, drive.v_max or inf, drive.a_max or inf
+    params = drive.parameters()
+    rate = plant.inputs[0].accelerates
 
     def rhs(Xk: ca.SX) -> ca.SX:
-        xdot, dvs, _ = _drive_rhs(plant, drive.kind, Xk[:n], Xk[n], u, p, tau, vmax, amax, ca.DM.zeros(n))
-        return ca.vertcat(xdot, dvs)
+        a, m_dot = drive.rhs(Xk[plant.state_index(rate)] if rate is not None else None, Xk[n:], u, params)
+        return ca.vertcat(plant.casadi_f(Xk[:n], a, p), m_dot)
 
-    name = f"rig_rk4_{plant.structure_key}_{drive.kind}_{tau:g}_{vmax:g}_{amax:g}".replace(".", "p").replace("-", "m")
+    values = "_".join(f"{v:g}" for v in params.values())
+    name = f"rig_rk4_{plant.structure_key}_{drive.structure_key()}_{values}".replace(".", "p").replace("-", "m").replace("+", "")
     return ca.Function(name, [X, u, p, h], [rk4_step(lambda c, Xk: rhs(Xk), X, h)])
 
 
@@ -247,17 +256,19 @@ class RigPlant:
         self.augmented = is_speed_loop_model(system)
         self.n, self.m = system.n_states, system.n_inputs
         self.nb = plant.n_states
-        if plant.info.get("family") != "cart_pendulum" or "dx" not in plant.state_names or self.m != 1:
-            raise ShapeError(f"the rig simulates the cart-pendulum family (one input, states ending x, dx); got {system.name!r}")
-        names = plant.state_names
-        self._x_index = names.index("x")
-        self._dx_index = names.index("dx")
+        rate = plant.inputs[0].accelerates if self.m == 1 else None
+        if self.m != 1 or rate is None:
+            raise ShapeError(f"the rig drives plants with one input that accelerates a rate state (the cart's); got {system.name!r}")
+        self._rate_index = plant.state_index(rate)
+        self._stops = [(i, plant.rate_index(i)) for i in plant.states_of_kind("position")]  # the track bounds the cart's x
         drive = self.apparatus.drive
         if self.augmented:  # the model holds the speed loop: the rig's drive is its own
-            tau = float(system.params.get("tau", drive.tau))
-            drive = Drive.speed_loop(tau, v_max=drive.v_max, a_max=drive.a_max)
+            lim = {k: getattr(drive, k, None) for k in ("v_max", "a_max")}
+            drive = SpeedLoop(tau=float(system.params["tau"]), **lim)
         self.drive = drive
-        self.speed_loop = drive.kind == "speed_loop"
+        self.nd = len(drive.memory)
+        if self.augmented and self.nd != self.n - self.nb:
+            raise ShapeError(f"the speed-loop model {system.name!r} needs a drive with its set-point")
         pv = np.asarray(plant.param_values if params is None else params, dtype=float).reshape(-1)
         if pv.size != int(plant.p_sym.numel()):
             raise ShapeError(f"params must have {int(plant.p_sym.numel())} entries, got {pv.size}")
@@ -265,16 +276,14 @@ class RigPlant:
         fun = _rk4_step(plant, drive)
         self._loop = plant.kernel(fun.name(), lambda: StepLoop(fun))
         sens = self.apparatus.sensors
-        pairs = plant.rate_pairs()  # (position, its rate): the joint angles..., then x
-        self._pos = [i for i, _ in pairs]
-        self._vel = [j for _, j in pairs]
-        nq = len(self._pos)
-        self._res = np.full(nq, sens.angle_resolution)
-        self._res[-1] = sens.cart_resolution or 0.0
-        self._sd = np.full(nq, sens.angle_noise)
-        self._sd[-1] = sens.cart_noise
+        self.encoders = EncoderModel(plant)
+        self._pos = list(self.encoders.positions)
+        self._vel = list(self.encoders.rates)
+        nq = self.encoders.n
+        self._res = self.encoders.resolutions(sens)
+        self._sd = self.encoders.noise_std(sens)
         self._rng = np.random.default_rng(self.apparatus.seed)
-        self.X = np.zeros(self.nb + 1)
+        self.X = np.zeros(self.nb + self.nd)
         self.u = np.zeros(self.m)
         self.t = 0.0
         self.started = False
@@ -294,9 +303,9 @@ class RigPlant:
         x0 = np.asarray(x0, dtype=float).reshape(-1)
         if x0.size != self.n:
             raise ShapeError(f"RESET with {x0.size} states, the plant has {self.n}")
-        self.X = np.zeros(self.nb + 1)
+        self.X = np.zeros(self.nb + self.nd)
         self.X[: self.nb] = x0[: self.nb]
-        self.X[self.nb] = x0[self.nb] if self.augmented else x0[self._dx_index]
+        self.X[self.nb :] = x0[self.nb :] if self.augmented else self.drive.initial_memory(x0, self._rate_index)
         self.u = np.zeros(self.m)
         self.t = t
         self.started = True
@@ -322,21 +331,15 @@ class RigPlant:
                 self.status |= P.Status.WATCHDOG
 
     def _braking(self) -> np.ndarray:
-        v = self.X[self.nb] if self.speed_loop else self.X[self._dx_index]
+        v = self.X[self.nb] if self.nd else self.X[self._rate_index]  # what the command integrates to
         a = self.apparatus.stop_deceleration
         return np.array([float(np.clip(-v / 5e-3, -a, a))])
 
     def _encoders(self, states: np.ndarray) -> np.ndarray:
-        """Encoder readings (rows of ``states``): joints relative to the link below, summed back; the cart."""
-        q = states[:, self._pos]
-        rel = np.diff(q[:, :-1], axis=1, prepend=0.0)
-        z = np.concatenate([rel, q[:, -1:]], axis=1)
-        if self._sd.any():
-            z = z + self._rng.standard_normal(z.shape) * self._sd
-        r = self._res
-        z = np.where(r > 0, np.floor(z / np.where(r > 0, r, 1.0) + 0.5) * r, z)
-        z[:, :-1] = np.cumsum(z[:, :-1], axis=1)
-        return z
+        """Encoder readings of the rows of ``states`` (the apparatus's encoders, :class:`EncoderModel`)."""
+        rows = states[:, : self.nb]
+        noise = self._rng.standard_normal((rows.shape[0], self.encoders.n)) * self._sd if self._sd.any() else None
+        return self.encoders.read(rows, self._res, noise)
 
     def advance(self, t: float) -> None:
         """Integrate from the plant's time to ``t`` under the held command, reading the encoders each
@@ -370,13 +373,16 @@ class RigPlant:
 
     def _end_stops(self) -> None:
         tr = self.apparatus.track
-        xi = self._x_index
-        if tr is None or abs(self.X[xi]) < tr:
+        if tr is None:
             return
-        self.X[xi] = math.copysign(tr, self.X[xi])
-        self.X[self._dx_index] = 0.0
-        self.X[self.nb] = 0.0
-        self.status |= P.Status.TRACK_LIMIT
+        for xi, vi in self._stops:
+            if abs(self.X[xi]) < tr:
+                continue
+            self.X[xi] = math.copysign(tr, self.X[xi])
+            if vi is not None:
+                self.X[vi] = 0.0
+            self.X[self.nb :] = 0.0
+            self.status |= P.Status.TRACK_LIMIT
 
     def measure(self, t: float) -> np.ndarray:
         """What the sensors give at ``t``: encoder positions and estimated rates (see the module notes);
@@ -387,8 +393,8 @@ class RigPlant:
             return y
         t_now, pos = self._hist[-1]
         y[self._pos] = pos
-        sens = self.apparatus.sensors
-        if sens.velocity == "exact":
+        est = self.apparatus.sensors.estimator
+        if isinstance(est, Exact):
             return y
         target = t_now - self.apparatus.derivative_window
         t_old, old = self._hist[0]
@@ -398,8 +404,8 @@ class RigPlant:
                 break
         span = t_now - t_old
         diff = (pos - old) / span if span > 0 else np.zeros_like(pos)
-        if sens.velocity == "filtered":
-            alpha = math.exp(-max(t - self._t_meas, 0.0) / sens.filter_tc)
+        if isinstance(est, Filtered):
+            alpha = math.exp(-max(t - self._t_meas, 0.0) / est.filter_tc)
             diff = alpha * self._vest + (1.0 - alpha) * diff
             self._vest = diff
         self._t_meas = t

@@ -26,7 +26,7 @@ import numpy as np
 from .._util.angles import wrap_angle
 from .._util.limits import check_budget, format_count
 from ..errors import ConfigError
-from .apparatus import Apparatus, _layout
+from .apparatus import Apparatus, RunRecord, loop_spec
 from .result import ClosedLoopRun, bounded, judge, window_start
 
 __all__ = [
@@ -141,7 +141,8 @@ def check_batch_size(
     """
     runs = check_runs(runs)
     n, q = plant.n_states, int(plant.p_sym.numel())
-    size = _layout(plant, n_ctrl, scenario.sensors.velocity, scenario.sensors.delay).size
+    design_drive = scenario.drive if n_ctrl > n else None
+    size = loop_spec(plant, n_ctrl=n_ctrl, drive=scenario.drive, sensors=scenario.sensors, design_drive=design_drive).layout.size
     samples = math.ceil((n_steps + 1) / max(1, int(envelope_every)))
     # measured with tracemalloc: 5.8 KiB per run of the paper's case, 13.7 KiB for the triple
     per_run = 4096 + 200 * (q + n) + 4 * samples * int(plant.angle_mask.sum())
@@ -184,8 +185,8 @@ class RunSpec:
         The batch seed; ``(seed, index)`` replays the run.
     params : ndarray (q,)
         Plant parameters.
-    tau : float
-        Speed-loop time constant.
+    tau : float or None
+        The drive's time constant (``None``: the drive's own, or a drive without one).
     x0 : ndarray (n,)
         Start state.
     """
@@ -193,7 +194,7 @@ class RunSpec:
     index: int
     seed: int
     params: np.ndarray
-    tau: float
+    tau: float | None
     x0: np.ndarray
 
 
@@ -258,53 +259,44 @@ def summarise(apparatus: Apparatus, spec: RunSpec, result: ClosedLoopRun, envelo
 
 def _run_one(apparatus: Apparatus, spec: RunSpec, envelope_every: int) -> RunSummary:
     ri = apparatus.run_inputs(params=spec.params, tau=spec.tau, x0=spec.x0, rng=noise_rng(spec.seed, spec.index))
-    _, states, outs = apparatus.execute(ri)
-    if states is None:  # pragma: no cover - execute records the states
-        raise RuntimeError("internal: the apparatus loop recorded no states")
-    return _fast_summary(apparatus, spec, ri.S0, states, outs[0][:, 0], envelope_every)
+    return _fast_summary(apparatus, spec, apparatus.execute(ri), envelope_every)
 
 
-def _fast_summary(
-    app: Apparatus, spec: RunSpec, S0: np.ndarray, states: np.ndarray, u: np.ndarray, envelope_every: int
-) -> RunSummary:
-    """:func:`summarise` without assembling the full run (the same judgement, :func:`~swingup.simulation.result.judge`,
-    on the rows of the final window)."""
-    sl = app.layout.slices()
+def _fast_summary(app: Apparatus, spec: RunSpec, record: RunRecord, envelope_every: int) -> RunSummary:
+    """:func:`summarise` without assembling the full run (the same judgement,
+    :func:`~swingup.simulation.result.judge`, on the rows of the final window)."""
     plant = app.plant
     n = plant.n_states
     crit = app.scenario.criteria
     t = app.t
-    x_end = states[:, sl["x"]]
+    x = record.x
     k0 = window_start(t, crit, app.dt)
-    # rows of the full history [S0; states]: row r is states[r - 1]
-    xw = x_end[k0 - 1 :] if k0 >= 1 else np.vstack([S0[sl["x"]], x_end])
-    failed = float(states[-1, sl["failed"]][0])
-    hit = failed != 0
-    diverged = not (bounded(u) and bounded(x_end) and bounded(S0[sl["x"]]))
+    diverged = not (bounded(record.u) and bounded(x))
+    hit = record.failed_step != 0
+    x_end = app.controller.x_ref[-1, :n]
     out = judge(
-        t=t[k0:], x=xw, x_end=app.controller.x_ref[-1, :n], states=plant.states, criteria=crit, diverged=diverged,
-        horizon=app.controller.horizon, failed_at=float(t[int(failed)]) if hit else None, dt=app.dt,
+        t=t[k0:], x=x[k0:], x_end=x_end, states=plant.states, criteria=crit, diverged=diverged,
+        horizon=app.controller.horizon, failed_at=float(t[record.failed_step]) if hit else None, dt=app.dt,
     )
     pos = plant.states_of_kind("position")  # what the track bounds: the cart's x
-    track_use = float(max(np.max(np.abs(S0[pos])), np.max(np.abs(x_end[:, pos]))) / app.track) if pos and np.isfinite(app.track) else 0.0
-    ang = np.vstack([S0[sl["x"]][None], x_end])[::envelope_every][:, plant.angle_mask]
+    track_use = float(np.max(np.abs(x[:, pos])) / app.track) if pos and np.isfinite(app.track) else 0.0
     with np.errstate(over="ignore", invalid="ignore"):
-        ang32 = ang.astype(np.float32)
-    e_last = xw[-1] - app.controller.x_ref[-1, :n]  # the final error to the reference's end state
+        ang32 = x[::envelope_every][:, plant.angle_mask].astype(np.float32)
+    e_last = x[-1] - x_end  # the final error to the reference's end state
     e_last[plant.angle_mask] = wrap_angle(e_last[plant.angle_mask])
     return RunSummary(
         index=spec.index,
         seed=spec.seed,
         success=out.success,
         hit_stop=out.hit_stop,
-        failed_at=float(t[int(failed)]) if hit else float("nan"),
+        failed_at=float(t[record.failed_step]) if hit else float("nan"),
         diverged=out.diverged,
         track_use=track_use,
         final_error=e_last,
         window_error=np.array(out.window_error),
         score=out.score,
         angles=ang32,
-        max_abs_u=float(np.max(np.abs(u))) if not out.diverged else float("inf"),
+        max_abs_u=float(np.max(np.abs(record.u))) if not out.diverged else float("inf"),
     )
 
 
@@ -373,6 +365,7 @@ def _workers(workers: int) -> int:
 class _ApparatusSpec:
     """Plain data that rebuilds an apparatus on a Dask worker."""
 
+    family: str
     params_json: str
     controller: Any
     scenario: Any
@@ -386,15 +379,9 @@ class _ApparatusSpec:
 def _apparatus_from_spec(spec: _ApparatusSpec) -> Apparatus:
     import json
 
-    from ..models.families.cart_pendulum import cart_pendulum, links_from_params
+    from ..models.families import get_family
 
-    data = json.loads(spec.params_json)
-    params = {"g": data["g"]}
-    for i, ln in enumerate(data["links"]):
-        for k, v in ln.items():
-            params[f"{k}{i + 1}"] = v
-    g, links = links_from_params(params)
-    plant = cart_pendulum(links, g=g)
+    plant = get_family(spec.family).from_params(json.loads(spec.params_json))
     return Apparatus(
         plant, spec.controller, spec.scenario, track=spec.track, t_end=spec.t_end, dt=spec.dt,
         max_bytes=spec.max_bytes, max_steps=spec.max_steps,
@@ -427,7 +414,8 @@ def run_batch_dask(
     Parameters
     ----------
     apparatus : Apparatus
-        Its plant must be a cart pendulum built from parameters (the workers rebuild it).
+        Its plant must be of a registered family (the workers rebuild it from its parameters,
+        :meth:`~swingup.models.families.Family.from_params`).
     specs : sequence of RunSpec
     address : str
         Scheduler address (``tcp://host:8786``, see :func:`check_scheduler_address`); ``"local"``
@@ -459,7 +447,16 @@ def run_batch_dask(
         from dask.distributed import Client, LocalCluster, as_completed
     except ImportError:  # pragma: no cover - depends on the environment
         raise ConfigError("Dask is not installed: pip install 'swingup[dask]'") from None
+    from ..models.families import family_of
+
+    family = family_of(apparatus.design_plant)
+    if family is None:
+        raise ConfigError(
+            f"a Dask batch rebuilds the plant on the workers from its family's parameters; {apparatus.design_plant.name!r} is of no "
+            "registered family (run it locally, or register its family: swingup.models.families.register_family)"
+        )
     spec = _ApparatusSpec(
+        family=family.name,
         params_json=apparatus.design_plant.params_json(),
         controller=apparatus.controller,
         scenario=apparatus.scenario,

@@ -1,20 +1,22 @@
-"""Figures of apparatus runs and Monte Carlo batches (written to files, nothing is shown)."""
+"""Figures of apparatus runs and Monte Carlo batches, and the files of a batch (nothing is shown)."""
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from matplotlib.figure import Figure
 
+from .._util.files import atomic_open, atomic_write_text
 from .._util.outputs import ensure_dir, save_figure
-from ..simulation.apparatus import ApparatusResult
+from ..simulation.result import ClosedLoopRun
 
 if TYPE_CHECKING:  # pragma: no cover
     from ..analysis.robust import RobustResult
 
-__all__ = ["plot_apparatus_run", "plot_envelope", "plot_distributions"]
+__all__ = ["plot_apparatus_run", "plot_envelope", "plot_distributions", "write_robust"]
 
 
 def _save(fig: Figure, path: str | Path) -> Path:
@@ -23,12 +25,13 @@ def _save(fig: Figure, path: str | Path) -> Path:
     return save_figure(fig, p, dpi=110)
 
 
-def plot_apparatus_run(result: ApparatusResult, path: str | Path, *, title: str | None = None) -> Path:
+def plot_apparatus_run(result: ClosedLoopRun, path: str | Path, *, title: str | None = None) -> Path:
     """What the controller saw next to the true state, every state in its own panel, plus ``u``.
 
     Parameters
     ----------
-    result : ApparatusResult
+    result : ClosedLoopRun
+        A run on the apparatus (with what the controller saw, ``xhat``).
     path : path-like
         PNG file.
     title : str, optional
@@ -67,9 +70,9 @@ def plot_envelope(mc: "RobustResult", path: str | Path, *, k_worst: int = 3) -> 
     nl = env.shape[2]
     fig = Figure(figsize=(9, 2.6 * nl))
     axes = np.atleast_1d(fig.subplots(nl, 1, sharex=True))
-    mask = mc.apparatus.plant.angle_mask
+    mask = mc.angle_mask
     # the design's reference may carry more states than the plant (vsp of an actuator-aware design)
-    ref = mc.apparatus.x_ref[:: int(mc.info.get("envelope_every", 10)), : mask.size][:, mask]
+    ref = mc.x_ref[:: mc.envelope_every, : mask.size][:, mask]
     worst = mc.worst(k_worst)
     for j in range(nl):
         ax = axes[j]
@@ -97,7 +100,7 @@ def plot_distributions(mc: "RobustResult", path: str | Path) -> Path:
     """Histograms of the final angle error, the final cart error and the track use."""
     fe = np.abs(mc.array("final_error"))
     names = mc.state_names
-    ang = mc.apparatus.plant.angle_mask
+    ang = mc.angle_mask
     xi = names.index("x")
     track_use = mc.array("track_use")
     fig = Figure(figsize=(11, 3.2))
@@ -124,3 +127,55 @@ def plot_distributions(mc: "RobustResult", path: str | Path) -> Path:
     fig.suptitle(f"{mc.info.get('case', '')}: distributions over {mc.runs} runs")
     fig.tight_layout()
     return _save(fig, path)
+
+
+def write_robust(mc: "RobustResult", out_dir: str | Path, *, figures: bool = True, k_worst: int = 5, summary: bool = True) -> dict[str, Path]:
+    """Write a Monte Carlo batch: ``summary.json`` (:meth:`RobustResult.report`), ``runs.csv`` (one row per
+    run: its draws and outcome) and, with ``figures``, ``envelope.png`` and ``distributions.png``.
+
+    Every file is written to a temporary name and renamed into place. ``summary=False`` leaves
+    ``summary.json`` to the caller: ``swingup robust`` writes it last, with the manifest of the folder.
+
+    Returns
+    -------
+    dict of str to Path
+        The files written, by kind (``summary``, ``runs``, ``envelope``, ``distributions``).
+    """
+    out = ensure_dir(out_dir)
+    files: dict[str, Path] = {}
+    if summary:
+        files["summary"] = atomic_write_text(out / "summary.json", json.dumps(mc.report(k_worst), indent=2, default=_json_default) + "\n")
+    path = out / "runs.csv"
+    names = mc.state_names
+    with atomic_open(path) as fh:
+        head = ["index", "seed", "success", "hit_stop", "failed_at", "diverged", "track_use", "score", "tau"]
+        head += [f"final_{k}" for k in names] + [f"window_{k}" for k in names] + [f"x0_{k}" for k in names]
+        head += [f"p_{k}" for k in mc.param_names]
+        fh.write(",".join(head) + "\n")
+        for s, spec in zip(mc.summaries, mc.specs):
+            row: list[Any] = [s.index, s.seed, int(s.success), int(s.hit_stop), s.failed_at, int(s.diverged)]
+            row += [s.track_use, s.score, spec.tau, *s.final_error, *s.window_error, *spec.x0, *spec.params]
+            fh.write(",".join(_fmt(v) for v in row) + "\n")
+    files["runs"] = path
+    if figures:
+        files["envelope"] = plot_envelope(mc, out / "envelope.png", k_worst=min(k_worst, 3))
+        files["distributions"] = plot_distributions(mc, out / "distributions.png")
+    return files
+
+
+def _fmt(v: Any) -> str:
+    if v is None:  # no such value (the time constant of a drive without one)
+        return ""
+    if isinstance(v, (bool, np.bool_)):
+        return str(int(v))
+    if isinstance(v, (int, np.integer)):
+        return str(int(v))
+    return f"{float(v):.10g}"
+
+
+def _json_default(o: Any) -> Any:
+    if isinstance(o, np.ndarray):
+        return o.tolist()
+    if isinstance(o, (np.floating, np.integer)):
+        return o.item()
+    return str(o)

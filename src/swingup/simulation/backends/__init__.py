@@ -1,1 +1,110 @@
-"""Plants on other physics engines (optional extras): :mod:`swingup.simulation.backends.mujoco`."""
+"""What integrates the plant of the apparatus: the :class:`PlantBackend` protocol and its registry.
+
+The apparatus loop (:mod:`swingup.simulation.apparatus.loop`) composes the encoders, the estimator,
+the controller and the drive; a *plant backend* executes a run of it. Each member is a frozen
+dataclass (its fields are its parameters) with
+
+* ``name``: the registry name (``[plant] engine = "mujoco"``; the project's own model is ``"own"``);
+* :meth:`PlantBackend.check`: refuse, before anything runs, an apparatus it cannot simulate;
+* :meth:`PlantBackend.execute`: one run on prepared inputs
+  (:class:`~swingup.simulation.apparatus.loop.RunInputs`), returned as a
+  :class:`~swingup.simulation.apparatus.loop.RunRecord`;
+* :meth:`PlantBackend.run_info`: what it adds to a run's ``info``.
+
+The built-in members: ``own`` (:mod:`.compiled`: the project's model in the compiled loop, the
+default) and ``mujoco`` (:mod:`.mujoco`: the cart pendulum on MuJoCo, ``pip install swingup[mujoco]``).
+A new backend is one module: a subclass of :class:`PlantBackend` decorated with
+``@dataclass(frozen=True)`` and registered with :func:`register_backend` (a member defined
+elsewhere registers the same way). A variant of the project's model (an added friction, another
+actuator) subclasses :class:`~.compiled.CompiledBackend` and overrides its ``plant_rhs``.
+
+Examples
+--------
+>>> from swingup.simulation.backends import BACKENDS, get_backend
+>>> sorted(BACKENDS)
+['mujoco', 'own']
+>>> get_backend("own").name
+'own'
+"""
+
+from __future__ import annotations
+
+import abc
+from typing import TYPE_CHECKING, Any, ClassVar
+
+from ...errors import ConfigError
+from ..apparatus.members import build_member, check_member_class, replace_member
+
+if TYPE_CHECKING:  # pragma: no cover
+    from ..apparatus.loop import Apparatus, RunInputs, RunRecord
+
+__all__ = ["PlantBackend", "BACKENDS", "register_backend", "get_backend", "make_backend"]
+
+
+class PlantBackend(abc.ABC):
+    """The protocol of a plant backend (see the module notes); members are frozen dataclasses."""
+
+    name: ClassVar[str]
+
+    def structure_key(self) -> str:
+        """What a compiled kernel of this backend depends on (its name, by default)."""
+        return self.name
+
+    def check(self, apparatus: Apparatus) -> None:
+        """Raise :class:`ConfigError` for an apparatus this backend cannot simulate (nothing by default)."""
+
+    @abc.abstractmethod
+    def execute(self, apparatus: Apparatus, inputs: RunInputs) -> RunRecord:
+        """One run of ``apparatus`` on ``inputs``."""
+
+    def run_info(self) -> dict[str, Any]:
+        """What the backend adds to the ``info`` of a run (nothing by default)."""
+        return {}
+
+    def replace(self, **changes: Any) -> PlantBackend:
+        """A copy with some parameters changed."""
+        return replace_member(self, "plant backend", **changes)
+
+
+BACKENDS: dict[str, type[PlantBackend]] = {}
+"""The registered plant backends by name (filled by :func:`register_backend`)."""
+
+
+def register_backend(cls: type[PlantBackend], *, replace: bool = False) -> type[PlantBackend]:
+    """Add a backend class to :data:`BACKENDS` under its ``name`` (usable as a class decorator).
+
+    Raises
+    ------
+    ConfigError
+        A class that is not a frozen-dataclass subclass of :class:`PlantBackend` with defaults for
+        every parameter, or a name already taken (without ``replace``).
+    """
+    name = check_member_class(cls, PlantBackend, "plant backend")
+    if name in BACKENDS and BACKENDS[name] is not cls and not replace:
+        raise ConfigError(f"a plant backend named {name!r} is already registered; pick another name or pass replace=True")
+    BACKENDS[name] = cls
+    return cls
+
+
+def get_backend(engine: Any) -> PlantBackend:
+    """The backend of ``engine``: a registered name (with its default parameters) or a member, as it is.
+
+    Raises
+    ------
+    ConfigError
+        An unknown name (listing the valid ones).
+    """
+    if isinstance(engine, PlantBackend):
+        return engine
+    return make_backend(engine)
+
+
+def make_backend(name: Any, **params: Any) -> PlantBackend:
+    """The registered backend ``name`` with ``params``."""
+    if isinstance(name, str) and name not in BACKENDS:
+        raise ConfigError(f"unknown plant engine {name!r}; valid: {', '.join(BACKENDS)}")
+    return build_member(BACKENDS, name, params, "plant engine")  # type: ignore[no-any-return]
+
+
+# the built-in members, each registered by its own module (this list is the only place they are imported)
+from . import compiled, mujoco  # noqa: E402,F401

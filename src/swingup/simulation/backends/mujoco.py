@@ -19,17 +19,19 @@ MuJoCo's RK4.
 
 from __future__ import annotations
 
-import time
-from typing import Any, Mapping
+import math
+from dataclasses import dataclass
+from typing import Any, ClassVar, Mapping
 
 import numpy as np
 
 from ...errors import ConfigError, ShapeError
 from ...models.actuator import base_model
-from ...models.families.cart_pendulum import links_from_params
+from ...models.families.cart_pendulum import is_cart_pendulum, links_from_params
 from ...models.system import System
+from . import PlantBackend, register_backend
 
-__all__ = ["mujoco_available", "mjcf", "MujocoPlant", "simulate_mujoco"]
+__all__ = ["mujoco_available", "mjcf", "MujocoPlant", "MujocoBackend", "simulate_mujoco"]
 
 
 def mujoco_available() -> bool:
@@ -143,7 +145,7 @@ class MujocoPlant:
     ) -> None:
         mj = _mujoco()
         base = base_model(system)
-        if base.info.get("family") != "cart_pendulum":
+        if not is_cart_pendulum(base):
             raise ShapeError(f"the MuJoCo plant builds cart pendulums; {system.name!r} is not one")
         pv = base.param_values if params is None else np.asarray(params, dtype=float)
         self.system = base
@@ -208,6 +210,115 @@ class MujocoPlant:
             self._mj.mj_step(self.model, self.data)
 
 
+@dataclass(frozen=True)
+class MujocoBackend(PlantBackend):
+    """The cart pendulum on MuJoCo (``engine = "mujoco"``), driven through its speed loop.
+
+    The controller side (encoders, estimator, delay, the 2-DOF law) is the apparatus's
+    (:func:`~swingup.simulation.apparatus.loop.controller_function`, evaluated every period); the
+    plant is MuJoCo's (:class:`MujocoPlant`). The drive must be the speed loop (MuJoCo's actuator
+    models it) without an acceleration limit; velocity jumps are supported, added accelerations are
+    not.
+
+    Parameters
+    ----------
+    timestep : float
+        MuJoCo's integration step (s).
+    cart_mass : float
+        Mass of the cart (kg); see the module notes.
+    """
+
+    name: ClassVar[str] = "mujoco"
+
+    timestep: float = 1e-4
+    cart_mass: float = 1e6
+
+    def __post_init__(self) -> None:
+        for k in ("timestep", "cart_mass"):
+            v = getattr(self, k)
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or not (math.isfinite(v) and v > 0):
+                raise ConfigError(f"the MuJoCo {k} must be a positive number, got {v!r}")
+            object.__setattr__(self, k, float(v))
+
+    def check(self, apparatus: Any) -> None:
+        """The cart pendulum on its speed loop, no acceleration limit, no step disturbances."""
+        from ..apparatus.drives.speed_loop import SpeedLoop
+
+        if not is_cart_pendulum(apparatus.plant):
+            raise ShapeError(f"the MuJoCo plant builds cart pendulums; {apparatus.plant.name!r} is not one")
+        drive = apparatus.drive
+        if not isinstance(drive, SpeedLoop):
+            raise ConfigError("the MuJoCo plant is driven by its speed loop: use drive = 'speed_loop'")
+        if drive.a_max is not None:
+            raise ConfigError("the MuJoCo plant has no acceleration limit; remove a_max")
+        if any(d.kind == "step" for d in apparatus.scenario.disturbances):
+            raise ConfigError("step disturbances are not supported on the MuJoCo plant (impulses are)")
+
+    def run_info(self) -> dict[str, Any]:
+        """The engine and its parameters."""
+        return {"plant": "mujoco", "timestep": self.timestep, "cart_mass": self.cart_mass}
+
+    def execute(self, apparatus: Any, inputs: Any) -> Any:
+        """The run, one MuJoCo integration of ``dt`` per period."""
+        from ..apparatus.loop import RunRecord, controller_function, input_values
+
+        app = apparatus
+        spec = app.spec
+        plant = app.plant
+        lay = app.layout
+        n, nc, nq = plant.n_states, app.n_ctrl, spec.encoders.n
+        fun = plant.kernel(f"mujoco_controller_{spec.key}", lambda: controller_function(spec))
+        vals = inputs.values
+        consts = input_values(fun, vals, 7)
+        dt = float(vals["dt"])
+        tau_v = float(vals["drive_tau"])
+        sl = lay.slices()
+        S0 = inputs.S0
+        mem = np.concatenate([S0[sl["estimator"]], S0[sl["buffer"]]])
+        x0v = S0[sl["x"]]
+        mp = MujocoPlant(plant, params=vals["p"], tau=tau_v, timestep=self.timestep, cart_mass=self.cart_mass, v_max=app.drive.v_max)
+        mp.set_state(x0v, vsp=S0[sl["drive"]][0])
+        xr_t, ur_t, K_t = app.tables["x_ref"], app.tables["u_ref"], app.tables["K"]
+        exo = inputs.exo
+        steps = app.n_steps
+        X = np.empty((steps + 1, n))
+        V = np.empty((steps + 1, 1))
+        XH = np.empty((steps, nc))
+        U = np.empty((steps, 1))
+        A = np.empty((steps, 1))
+        X[0], V[0, 0] = x0v, mp.vsp
+        failed_step = 0
+        positions = plant.states_of_kind("position")
+        k_end = steps
+        for k in range(steps):
+            noise = exo[k, :nq] if exo is not None else np.zeros(nq)
+            mem_n, u, xc, a = fun(mem, X[k], V[k], xr_t[k], ur_t[k], K_t[k], noise, *consts)
+            mem = np.asarray(mem_n).reshape(-1)
+            uk = float(u)
+            XH[k] = np.asarray(xc).reshape(-1)
+            U[k, 0] = uk
+            A[k, 0] = float(a)
+            if exo is not None and np.any(exo[k, nq : nq + n]):
+                mp.add_velocity(exo[k, nq : nq + n])
+            mp.step(uk, dt)
+            X[k + 1] = mp.state()
+            V[k + 1, 0] = mp.vsp
+            if any(abs(X[k + 1, i]) > app.track for i in positions):
+                failed_step = k + 1
+                k_end = k + 1
+                break
+        if k_end < steps:  # frozen at the stop, as in the compiled apparatus
+            X[k_end + 1 :] = X[k_end]
+            V[k_end + 1 :] = V[k_end]
+            XH[k_end:] = XH[k_end - 1]
+            U[k_end:] = U[k_end - 1]
+            A[k_end:] = A[k_end - 1]
+        return RunRecord(x=X, drive=V, u=U, xhat=XH, applied=A, failed_step=failed_step)
+
+
+register_backend(MujocoBackend)
+
+
 def simulate_mujoco(
     design: Any,
     scenario: Any = None,
@@ -221,118 +332,16 @@ def simulate_mujoco(
 ) -> Any:
     """Run a design with the apparatus's sensors and controller on the MuJoCo plant.
 
-    The controller side (encoders, velocity estimation, delay, the 2-DOF law) is the same CasADi code
-    as in :func:`swingup.simulation.apparatus.simulate_apparatus`; the plant is MuJoCo's. The drive is
-    the speed loop (``scenario.drive.tau``); velocity jumps are supported, added accelerations and an
-    acceleration limit are not.
+    The same as :func:`swingup.simulation.apparatus.simulate_apparatus` with the scenario's engine
+    :class:`MujocoBackend` (``timestep``, ``cart_mass``); the default scenario is the speed loop
+    with exact sensors.
 
     Returns
     -------
     swingup.simulation.result.ClosedLoopRun
     """
-    import casadi as ca
-
-    from ..apparatus import Drive, Scenario, _control, _sensor_side, apparatus_for
+    from ..apparatus import Drive, Scenario, simulate_apparatus
 
     scenario = scenario or Scenario(drive=Drive.speed_loop())
-    if scenario.drive.kind != "speed_loop":
-        raise ConfigError("the MuJoCo plant is driven by its speed loop: use drive = 'speed_loop'")
-    if scenario.drive.a_max is not None:
-        raise ConfigError("the MuJoCo plant has no acceleration limit; remove a_max")
-    if any(d.kind == "step" for d in scenario.disturbances):
-        raise ConfigError("step disturbances are not supported on the MuJoCo plant (impulses are)")
-    t_start = time.perf_counter()
-    app = apparatus_for(design, scenario)
-    plant = app.plant
-    lay = app.layout
-    n, nc = plant.n_states, app.n_ctrl
-    key = f"mujoco_ctrl_{nc}_{lay.velocity}_{lay.delay}"
-
-    def build() -> Any:
-        nmem = lay.nq + lay.nv + lay.delay * lay.nb
-        M = ca.SX.sym("mem", nmem)
-        mem = {"ylast": M[0 : lay.nq], "vest": M[lay.nq : lay.nq + lay.nv], "buf": M[lay.nq + lay.nv :]}
-        x = ca.SX.sym("x", n)
-        vsp = ca.SX.sym("vsp")
-        noise = ca.SX.sym("noise", lay.nq)
-        res = ca.SX.sym("res", lay.nq)
-        dt = ca.SX.sym("dt")
-        alpha = ca.SX.sym("alpha")
-        xr = ca.SX.sym("xr", nc)
-        ur = ca.SX.sym("ur", 1)
-        Kv = ca.SX.sym("K", nc)
-        fb = ca.SX.sym("fb")
-        umin = ca.SX.sym("umin", 1)
-        umax = ca.SX.sym("umax", 1)
-        xhat, nxt = _sensor_side(lay, mem, x, noise, res, dt, alpha)
-        xc = ca.vertcat(xhat, vsp) if nc == n + 1 else xhat
-        u = _control(app.controller.angle_mask.tolist(), xc, xr, ur, Kv, fb, umin, umax)
-        return ca.Function(
-            "mujoco_controller",
-            [M, x, vsp, noise, res, dt, alpha, xr, ur, Kv, fb, umin, umax],
-            [ca.vertcat(nxt["ylast"], nxt["vest"], nxt["buf"]), u, xc],
-        )
-
-    fun = plant.kernel(key, build)
-    rng = np.random.default_rng(seed)
-    ri = app.run_inputs(params=params, tau=tau, x0=x0, rng=rng)
-    pv, dt, tau_v = ri.consts[0], ri.consts[1], ri.consts[2]
-    fb, umin, umax, res, alpha = ri.consts[6], ri.consts[7], ri.consts[8], ri.consts[9], ri.consts[10]
-    sl = lay.slices()
-    S0 = ri.S0
-    mem = np.concatenate([S0[sl["ylast"]], S0[sl["vest"]], S0[sl["buf"]]])
-    x0v = S0[sl["x"]]
-    mp = MujocoPlant(plant, params=pv, tau=tau_v, timestep=timestep, cart_mass=cart_mass, v_max=scenario.drive.v_max)
-    mp.set_state(x0v, vsp=S0[sl["vsp"]][0])
-    xr_t, ur_t, K_t = app._tables
-    exo = ri.exo
-    steps = app.n_steps
-    X = np.empty((steps + 1, n))
-    V = np.empty(steps + 1)
-    XH = np.empty((steps + 1, nc))
-    U = np.empty(steps + 1)
-    A = np.empty(steps + 1)
-    X[0], V[0] = x0v, mp.vsp
-    failed_at = None
-    xi = plant.state_index("x")
-    dxi = plant.state_index("dx")
-    k_end = steps
-    for k in range(steps):
-        noise = exo[k, : lay.nq] if exo is not None else np.zeros(lay.nq)
-        mem_n, u, xc = fun(mem, X[k], V[k], noise, res, dt, alpha, xr_t[k], ur_t[k], K_t[k], fb, umin, umax)
-        mem = np.asarray(mem_n).reshape(-1)
-        uk = float(u)
-        XH[k] = np.asarray(xc).reshape(-1)
-        U[k] = uk
-        A[k] = (V[k] - X[k, dxi]) / tau_v
-        if exo is not None and np.any(exo[k, lay.nq : lay.nq + n]):
-            mp.add_velocity(exo[k, lay.nq : lay.nq + n])
-        mp.step(uk, dt)
-        X[k + 1] = mp.state()
-        V[k + 1] = mp.vsp
-        if abs(X[k + 1, xi]) > app.track:
-            failed_at = float(app.t[k + 1])
-            k_end = k + 1
-            break
-    if k_end < steps:  # frozen at the stop, as in the compiled apparatus
-        X[k_end + 1 :] = X[k_end]
-        V[k_end + 1 :] = V[k_end]
-        XH[k_end:] = XH[k_end - 1]
-        U[k_end:] = U[k_end - 1]
-        A[k_end:] = A[k_end - 1]
-    else:
-        XH[steps], U[steps], A[steps] = XH[steps - 1], U[steps - 1], A[steps - 1]
-    from ...models.actuator import SPEED_STATE
-
-    names = plant.state_names
-    return app.run_record(
-        x=X,
-        u=U[:, None],
-        xhat=XH,
-        applied=A[:, None],
-        drive_state=V[:, None],
-        failed_at=failed_at,
-        ctrl_names=names + ((SPEED_STATE,) if nc == n + 1 else ()),
-        wall=time.perf_counter() - t_start,
-        info={"plant": "mujoco", "timestep": timestep, "cart_mass": cart_mass},
-    )
+    engine = MujocoBackend(timestep=timestep, cart_mass=cart_mass)
+    return simulate_apparatus(design, scenario.replace(engine=engine), seed=seed, params=params, tau=tau, x0=x0)

@@ -1,0 +1,25 @@
+"""The true rates (delayed like the positions): the model-in-the-loop estimator."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any, ClassVar, Mapping
+
+from . import Estimator, EstimatorContext, assemble, register_estimator
+
+__all__ = ["Exact"]
+
+
+@dataclass(frozen=True)
+class Exact(Estimator):
+    """The positions as the encoders read them, the rates as they are (no parameters)."""
+
+    name: ClassVar[str] = "exact"
+    uses_true_rates: ClassVar[bool] = True
+
+    def update(self, ctx: EstimatorContext, memory: Any, y: Any, rates: Any, dt: Any, p: Mapping[str, Any]) -> tuple[Any, Any]:
+        """The readings and the true rates."""
+        return assemble(ctx, y, rates), memory
+
+
+register_estimator(Exact)
