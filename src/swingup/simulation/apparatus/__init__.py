@@ -42,7 +42,7 @@ from ..result import DIVERGENCE_BOUND, ApparatusCriteria, ClosedLoopRun, Success
 from .drives import DRIVES, Drive, get_drive, make_drive, register_drive
 from .drives.ideal import IdealDrive
 from .drives.speed_loop import SpeedLoop
-from .estimators import ESTIMATORS, Estimator, EstimatorContext, get_estimator, make_estimator, register_estimator
+from .estimators import ESTIMATORS, Estimator, EstimatorContext, assemble_state, get_estimator, make_estimator, register_estimator
 from .estimators.backward import Backward
 from .estimators.exact import Exact
 from .estimators.filtered import Filtered
@@ -85,6 +85,7 @@ __all__ = [
     "register_estimator",
     "get_estimator",
     "make_estimator",
+    "assemble_state",
     "Sensors",
     "EncoderModel",
     "Disturbance",

@@ -48,7 +48,7 @@ if TYPE_CHECKING:  # pragma: no cover
     from ..drives import Drive
     from ..sensors import EncoderModel, Sensors
 
-__all__ = ["Estimator", "EstimatorContext", "ESTIMATORS", "register_estimator", "get_estimator", "make_estimator", "assemble"]
+__all__ = ["Estimator", "EstimatorContext", "ESTIMATORS", "register_estimator", "get_estimator", "make_estimator", "assemble_state"]
 
 
 @dataclass(frozen=True)
@@ -173,7 +173,7 @@ def make_estimator(name: Any = "exact", **params: Any) -> Estimator:
     return build_member(ESTIMATORS, name, params, "velocity estimator")  # type: ignore[no-any-return]
 
 
-def assemble(ctx: EstimatorContext, q: Any, v: Any) -> Any:
+def assemble_state(ctx: EstimatorContext, q: Any, v: Any) -> Any:
     """The plant state from the measured positions ``q`` and their rates ``v`` (one of each per encoder)."""
     enc = ctx.encoders
     xhat: list[Any] = [None] * ctx.plant.n_states

@@ -7,7 +7,7 @@ from typing import Any, ClassVar, Mapping
 
 import numpy as np
 
-from . import Estimator, EstimatorContext, assemble, register_estimator
+from . import Estimator, EstimatorContext, assemble_state, register_estimator
 
 __all__ = ["Backward"]
 
@@ -28,7 +28,7 @@ class Backward(Estimator):
 
     def update(self, ctx: EstimatorContext, memory: Any, y: Any, rates: Any, dt: Any, p: Mapping[str, Any]) -> tuple[Any, Any]:
         """The readings and their backward differences."""
-        return assemble(ctx, y, (y - memory) / dt), y
+        return assemble_state(ctx, y, (y - memory) / dt), y
 
 
 register_estimator(Backward)

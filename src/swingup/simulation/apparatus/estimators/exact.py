@@ -5,7 +5,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Any, ClassVar, Mapping
 
-from . import Estimator, EstimatorContext, assemble, register_estimator
+from . import Estimator, EstimatorContext, assemble_state, register_estimator
 
 __all__ = ["Exact"]
 
@@ -19,7 +19,7 @@ class Exact(Estimator):
 
     def update(self, ctx: EstimatorContext, memory: Any, y: Any, rates: Any, dt: Any, p: Mapping[str, Any]) -> tuple[Any, Any]:
         """The readings and the true rates."""
-        return assemble(ctx, y, rates), memory
+        return assemble_state(ctx, y, rates), memory
 
 
 register_estimator(Exact)

@@ -10,7 +10,7 @@ import casadi as ca
 import numpy as np
 
 from ....errors import ConfigError
-from . import Estimator, EstimatorContext, assemble, register_estimator
+from . import Estimator, EstimatorContext, assemble_state, register_estimator
 
 __all__ = ["Filtered"]
 
@@ -60,7 +60,7 @@ class Filtered(Estimator):
         last, v_last = memory[0:nq], memory[nq : 2 * nq]
         alpha = p["alpha"]
         v = alpha * v_last + (1.0 - alpha) * ((y - last) / dt)
-        return assemble(ctx, y, v), ca.vertcat(y, v)
+        return assemble_state(ctx, y, v), ca.vertcat(y, v)
 
 
 register_estimator(Filtered)
