@@ -12,7 +12,7 @@ no family has one encoder on each angle and position state):
   gives absolute angles as sums of quantised readings.
 
 The model is a CasADi expression (:meth:`EncoderModel.measure`) inside the compiled loops, and
-numbers come from the same expression compiled into a function (:meth:`EncoderModel.read`): the
+numbers come from the same expression compiled on its own (:meth:`EncoderModel.read`): the
 apparatus, the simulated rig (:mod:`swingup.rig.server`) and the MuJoCo backend read their
 encoders through it. One count of an angle encoder is ``2 pi / angle_counts``, of a position
 encoder ``cart_resolution``; the noise of each by its kind (``angle_noise``, ``cart_noise``).
@@ -22,6 +22,7 @@ A delay of ``d`` samples (:func:`delay_line`) hands the controller the reading o
 
 from __future__ import annotations
 
+import hashlib
 import math
 from dataclasses import dataclass, field
 from typing import Any, Sequence
@@ -29,6 +30,7 @@ from typing import Any, Sequence
 import casadi as ca
 import numpy as np
 
+from ...codegen.native import StepLoop
 from ...errors import ConfigError, ShapeError
 from ...models.families import Encoder, encoders_of
 from ...models.system import System
@@ -251,28 +253,35 @@ class EncoderModel:
                 out.append(out[ref] + quantise(x[i] - x[self.positions[ref]] + noise[j], res[j]))
         return ca.vertcat(*out)
 
-    def function(self) -> ca.Function:
-        """``(x, noise, res) -> y``: :meth:`measure` as a function (built once per plant structure)."""
-        key = "encoders_" + "_".join(f"{e.state}.{e.relative_to or ''}" for e in self.encoders)
+    def reader(self) -> StepLoop:
+        """:meth:`measure` compiled to read rows of states in one call (built once per plant structure)."""
+        key = "encoder_rows_" + "_".join(f"{e.state}.{e.relative_to or ''}" for e in self.encoders)
+        name = f"encoder_rows_{self.plant.structure_key}_{hashlib.sha1(key.encode()).hexdigest()[:10]}"
 
-        def build() -> ca.Function:
+        def build() -> StepLoop:
+            s = ca.SX.sym("s")  # the loop's carried state, unused: every row is read on its own
             x = ca.SX.sym("x", self.plant.n_states)
             w = ca.SX.sym("noise", self.n)
             r = ca.SX.sym("res", self.n)
-            return ca.Function("encoders", [x, w, r], [self.measure(x, w, r)], ["x", "noise", "res"], ["y"])
+            return StepLoop(ca.Function(name, [s, x, w, r], [s, self.measure(x, w, r)], ["s", "x", "noise", "res"], ["s_next", "y"]))
 
         return self.plant.kernel(key, build)  # type: ignore[no-any-return]
 
     def read(self, x: Any, res: np.ndarray, noise: np.ndarray | None = None) -> np.ndarray:
-        """The readings of one state ``(n,)`` or of rows of states ``(N, n)`` (numbers, through :meth:`function`)."""
+        """The readings of one state ``(n,)`` or of rows of states ``(N, n)``, with ``noise`` of the same rows
+        (numbers: :meth:`measure` compiled, :meth:`reader`)."""
         X = np.asarray(x, dtype=float)
-        rows = X.ndim == 2
-        Xc = X.T if rows else X
-        W = np.zeros_like(Xc[: self.n]) if noise is None else (np.asarray(noise, dtype=float).T if rows else np.asarray(noise, dtype=float))
-        if rows and X.shape[0] == 0:
+        rows = np.atleast_2d(X)
+        if rows.ndim != 2 or rows.shape[1] != self.plant.n_states:
+            raise ShapeError(f"states of {self.plant.n_states} entries expected, got shape {X.shape}")
+        N = rows.shape[0]
+        W = np.zeros((N, self.n)) if noise is None else np.atleast_2d(np.asarray(noise, dtype=float))
+        if W.shape != (N, self.n):
+            raise ShapeError(f"noise of shape ({N}, {self.n}) expected, got {W.shape}")
+        if N == 0:
             return np.zeros((0, self.n))
-        y = np.asarray(self.function()(Xc, W, np.asarray(res, dtype=float)))
-        return y.T.copy() if rows else y.reshape(-1)
+        _, _, outs = self.reader()(np.zeros(1), [rows, W, np.asarray(res, dtype=float)], N, record=False)
+        return outs[0] if X.ndim == 2 else outs[0][0]
 
 
 def delay_line(buffer: Any, slot: Any, delay: int) -> tuple[Any, Any]:
