@@ -28,6 +28,7 @@ gives their p50 / p99 / max.
 from __future__ import annotations
 
 import dataclasses
+import functools
 import gc
 import math
 import os
@@ -423,7 +424,7 @@ class RealtimeResult:
         """Boolean mask of the angle states."""
         return np.array([st.kind == "angle" for st in self.states], dtype=bool)
 
-    @property
+    @functools.cached_property
     def run(self) -> ClosedLoopRun:
         """The closed-loop record (measured states): a :class:`~swingup.simulation.result.ClosedLoopRun`."""
         hit = np.flatnonzero(self.status & int(P.Status.TRACK_LIMIT))

@@ -12,8 +12,8 @@ One period ``[t_k, t_k+1)`` of the apparatus is
    added, then ``substeps`` RK4 steps of the plant and the drive's memory; a position state beyond
    the track ends the run there (the state is frozen).
 
-:func:`controller_function` is steps 1-3 alone (for a plant integrated elsewhere: MuJoCo, the
-simulated rig); :func:`step_function` is the whole period for the compiled loop
+:func:`controller_function` is steps 1-3 alone (for a plant integrated elsewhere: MuJoCo),
+:func:`sensor_function` steps 1-2 (:func:`run_sensors`); :func:`step_function` is the whole period for the compiled loop
 (:class:`swingup.codegen.native.StepLoop`). Their inputs are named (:func:`input_values` gives the
 numbers of a run by name): ``x_ref``, ``u_ref``, ``K``, ``exo`` per step (the reference, the gains,
 and ``exo = [noise of each encoder, velocity jumps (n), added accelerations (n)]``), and the
@@ -125,11 +125,6 @@ class LoopSpec:
     def with_drive_states(self) -> bool:
         """Whether the controller's estimate is followed by the drive's states."""
         return self.n_ctrl > self.plant.n_states
-
-    @property
-    def slot(self) -> int:
-        """Values per slot of the delay line: the readings, and the true rates for an estimator that uses them."""
-        return self.encoders.n * (2 if self.estimator.uses_true_rates else 1)
 
     @property
     def key(self) -> str:
@@ -336,7 +331,7 @@ def step_function(spec: LoopSpec, *, rhs: PlantRhs = own_rhs, name: str = "own")
 
 
 def controller_function(spec: LoopSpec) -> ca.Function:
-    """Steps 1-3 of a period alone, for a plant integrated elsewhere (MuJoCo, the simulated rig).
+    """Steps 1-3 of a period alone, for a plant integrated elsewhere (the MuJoCo backend).
 
     Inputs: ``M`` (the controller side's memory: the estimator's, then the delay line, as in
     :class:`Layout`), ``x`` (the true state), ``drive`` (the drive's states), ``x_ref``, ``u_ref``,
