@@ -45,7 +45,7 @@ def test_ideal_drive_with_exact_sensors_is_the_model_in_the_loop(paper_design):
     res = simulate_apparatus(paper_design, Scenario())
     ref = paper_design.simulate()
     np.testing.assert_array_equal(res.x, ref.x)
-    np.testing.assert_array_equal(res.u[:-1], ref.u[:-1, 0])
+    np.testing.assert_array_equal(res.u[:-1], ref.u[:-1])  # one run type: (M+1, m) commands everywhere
     assert res.success and not res.hit_stop
 
 
@@ -207,7 +207,7 @@ def test_a_run_that_ends_before_the_horizon_is_not_a_swing_up(paper_design):
     short = simulate_apparatus(paper_design, Scenario(t_end=1.0))
     assert np.max(np.abs(short.error[-500:])) < 0.01  # it tracks the reference within the tolerances...
     assert not short.success  # ...but it is not upright: the horizon is 2 s
-    assert short.failure() == "not a swing-up: the run ended before the horizon (t_end = 1 s < T = 2 s)"
+    assert short.failure() == "not a swing-up: the run ended at t = 1 s, before the end of the horizon (T = 2 s)"
     at_T = simulate_apparatus(paper_design, Scenario(t_end=2.0))  # its last 0.5 s are still the swing
     assert not at_T.success and at_T.failure().startswith("over the last 0.5 s: phi1 ")
     assert simulate_apparatus(paper_design, Scenario(t_end=2.5)).success  # upright for the whole window

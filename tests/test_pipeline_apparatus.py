@@ -48,12 +48,11 @@ def test_when_a_run_asks_for_the_apparatus():
 
 
 def test_setup_values_are_checked():
-    with pytest.raises(ConfigError, match=r"unknown apparatus engine 'bullet'; valid: own, mujoco"):
-        ApparatusSetup(Scenario(), engine="bullet")
+    with pytest.raises(ConfigError, match=r"unknown plant engine 'bullet'; valid: own, mujoco"):
+        ApparatusSetup(Scenario(engine="bullet"))
     with pytest.raises(ConfigError, match=r"time constant must be a positive number of seconds, got 0"):
         ApparatusSetup(Scenario(), design_tau=0)
-    with pytest.raises(ConfigError, match=r"unknown apparatus engine 'x'"):
-        run_on_apparatus(None, Scenario(), engine="x")  # type: ignore[arg-type]
+    assert ApparatusSetup(Scenario(engine="mujoco")).engine == "mujoco"
 
 
 def test_the_checks_come_before_any_work():

@@ -4,6 +4,7 @@ the design is built; a run that stops safely exits 1."""
 from __future__ import annotations
 
 import json
+import re
 
 import pytest
 
@@ -99,14 +100,14 @@ def test_a_safe_stop_exits_1_with_its_reason(tmp_path, capsys):
     assert summary["completed"] is False and summary["success"] is False
     assert summary["stop_reason"].startswith("safe stop: no fresh state for"), summary["stop_reason"]
     assert summary["safety"]["u_max"] == [25.0] and summary["safety"]["track"] == 0.52
-    assert f"swing-up FAILED ({summary['stop_reason']})" in capsys.readouterr().out
+    assert f"swing-up FAILED (the run was stopped early: {summary['stop_reason']})" in capsys.readouterr().out
 
 
 def test_a_run_too_short_to_swing_up_exits_1_and_says_why(tmp_path, capsys):
     out = tmp_path / "rt"
     assert main(["realtime", "paper", "--rig", "local", "--t-end", "0.001", "--out", str(out)]) == 1
     text = capsys.readouterr().out
-    assert "swing-up FAILED (not a swing-up: the run ended before the horizon (t_end = 0.001 s < T = 2 s))" in text
+    assert re.search(r"swing-up FAILED \(not a swing-up: the run ended at t = 0\.00\d+ s, before the end of the horizon \(T = 2 s\)\)", text), text
     summary = json.loads((out / "realtime.json").read_text())
     assert summary["completed"] is True and summary["success"] is False
 

@@ -57,11 +57,11 @@ def test_a_run_that_ends_before_the_horizon_is_not_a_swing_up(paper):
     clock, net, srv = sim_pair(paper.system, apparatus=ApparatusModel())
     res = _run(paper, clock, net, t_end=0.001)
     assert res.completed and not res.success
-    assert res.failure() == "not a swing-up: the run ended before the horizon (t_end = 0.001 s < T = 2 s)"
+    assert re.fullmatch(r"not a swing-up: the run ended at t = 0\.00\d+ s, before the end of the horizon \(T = 2 s\)", res.failure()), res.failure()
     assert res.summary()["failure"] == res.failure() and res.summary()["horizon"] == 2.0
     clock, net, srv = sim_pair(paper.system, apparatus=ApparatusModel())
     res = _run(paper, clock, net, t_end=2.0)  # to the horizon, but its last 0.5 s are the swing, not balancing
-    assert res.completed and not res.success and res.failure().startswith("not at the end state over the last 0.5 s: phi1 ")
+    assert res.completed and not res.success and res.failure().startswith("over the last 0.5 s: phi1 ")
 
 
 def test_lost_replies_hold_the_command_then_stop_safely(paper):

@@ -84,9 +84,9 @@ def run(args: argparse.Namespace) -> int:
     setup = apparatus_setup(cfg, design_tau=args.design_tau)
     if args.tau is not None:
         scenario = setup.scenario
-        setup = dataclasses.replace(setup, scenario=scenario.replace(drive=dataclasses.replace(scenario.drive, tau=args.tau)))
+        setup = dataclasses.replace(setup, scenario=scenario.replace(drive=scenario.drive.replace(tau=args.tau)))
     if args.aware:  # on the speed-loop model of --design-tau, else of the plant's nominal tau
-        setup = dataclasses.replace(setup, aware=True, design_tau=args.design_tau or setup.scenario.drive.tau)
+        setup = dataclasses.replace(setup, aware=True, design_tau=args.design_tau or getattr(setup.scenario.drive, "tau", None) or setup.design_tau)
     uncertainty, cfg_runs, cfg_seed = uncertainty_from_config(cfg)
     runs = args.runs if args.runs is not None else (cfg_runs or 1000)
     seed = args.seed if args.seed is not None else (cfg_seed or 0)
@@ -110,7 +110,7 @@ def _robust(
 
     from ..analysis.robust import monte_carlo, replay
     from ..pipeline import apparatus_design
-    from ..viz.robust import plot_apparatus_run
+    from ..viz.robust import plot_apparatus_run, write_robust
 
     base = case.name
     out_dir = folder.path
@@ -133,7 +133,7 @@ def _robust(
         )
     finally:
         bar.close()
-    files = folder.record(mc.write(out_dir, figures=not args.no_figures, k_worst=max(args.worst, 1), summary=False))
+    files = folder.record(write_robust(mc, out_dir, figures=not args.no_figures, k_worst=max(args.worst, 1), summary=False))
     from ..io.tables import write_design
 
     # the design that was tested (for an actuator-aware one, with its extra state vsp), ready for the rig
@@ -145,7 +145,7 @@ def _robust(
                 res, out_dir / f"worst_{s.index}.png", title=f"{base}: run {s.index} (seed {seed}), score {s.score:.3g}"
             ))
     data = json_safe(mc.report(max(args.worst, 1)))
-    data["scenario"] = json_safe(dataclasses.asdict(scenario))
+    data["scenario"] = json_safe(scenario.as_dict())
     data["design"] = {
         "aware": setup.aware,
         "design_tau": setup.design_tau if setup.aware else None,
@@ -165,7 +165,8 @@ def _robust(
     files["summary"] = folder.finish(data)  # last: summary.json with the manifest marks the batch complete
 
     lo, hi = mc.interval
-    print(f"swingup robust: {base} on {scenario.drive.kind} (tau {1e3 * scenario.drive.tau:g} ms nominal), "
+    tau = getattr(scenario.drive, "tau", None)
+    print(f"swingup robust: {base} on {scenario.drive.name}" + (f" (tau {1e3 * tau:g} ms nominal)" if tau is not None else "") + ", "
           f"{scenario.sensors.velocity} velocities, {mc.uncertainty.describe()}")
     print(f"  {mc.successes}/{mc.runs} swing-ups = {100 * mc.success_rate:.1f} %  "
           f"(95 % Wilson interval [{100 * lo:.1f}, {100 * hi:.1f}] %), track end hit in {data['hit_stop']} runs")

@@ -197,7 +197,7 @@ def _apparatus(case: Any, d: Any, setup: Any, folder: RunFolder) -> dict[str, An
     from ..viz.robust import plot_apparatus_run
 
     dd = apparatus_design(case, aware=setup.aware, tau=setup.design_tau, plain=d)
-    res = run_on_apparatus(dd, setup.scenario, engine=setup.engine)
+    res = run_on_apparatus(dd, setup.scenario)
     out_dir = folder.path
     fig = folder.record(plot_apparatus_run(res, out_dir / "apparatus.png", title=f"{case.name} on the {setup.engine} apparatus"))
     metrics = {

@@ -433,11 +433,12 @@ SECTIONS: dict[str, type] = {}
 end of this module, and nowhere else) and whatever :func:`register_section` adds."""
 
 
-def register_section(name: str, cls: type | None = None) -> Any:
+def register_section(name: str, cls: type | None = None, *, replace: bool = False) -> Any:
     """Register a section ``[name]`` parsed into the frozen dataclass ``cls``.
 
     Usable as a call, ``register_section("tuning", TuningConfig)``, or as a class decorator,
-    ``@register_section("tuning")``. Registering the same class again is a no-op. The keys of the
+    ``@register_section("tuning")``. Registering the same class again is a no-op; ``replace``
+    registers another class under a taken name (a section rebuilt from a registry). The keys of the
     section are the dataclass's init fields (:func:`swingup.io.schema.schema_of`: their types,
     defaults and docstring descriptions).
 
@@ -455,7 +456,7 @@ def register_section(name: str, cls: type | None = None) -> Any:
             raise ConfigError(f"section [{name}] needs a dataclass, got {c!r}")
         if not c.__dataclass_params__.frozen:  # type: ignore[attr-defined]
             raise ConfigError(f"section [{name}] needs a frozen dataclass, @dataclass(frozen=True); {c.__name__} is not frozen")
-        if name in SECTIONS and SECTIONS[name] is not c:
+        if name in SECTIONS and SECTIONS[name] is not c and not replace:
             raise ConfigError(f"section [{name}] is already registered to {SECTIONS[name].__name__}")
         schema_of(c)  # every field readable from TOML, or a ConfigError naming the field
         SECTIONS[name] = c
@@ -751,7 +752,9 @@ class ExperimentConfig:
         c = self.to_case() if case is None else case
         system = c.system
         model = self.model
-        if system.info.get("family") == "cart_pendulum":
+        from ..models.families.cart_pendulum import is_cart_pendulum
+
+        if is_cart_pendulum(system):
             from ..models import links_from_params
 
             g, links = links_from_params(system.params)
@@ -846,7 +849,9 @@ def _build_system(system0: Any, model: ModelConfig, preset: str) -> Any:
     """The preset's plant with the ``[model]`` overrides (same symbolic model, new parameter values)."""
     if model == ModelConfig():
         return system0
-    if system0.info.get("family") != "cart_pendulum":  # pragma: no cover - all presets are cart pendulums
+    from ..models.families.cart_pendulum import is_cart_pendulum
+
+    if not is_cart_pendulum(system0):  # pragma: no cover - all presets are cart pendulums
         raise ConfigError(f"[model] overrides need a cart-pendulum preset; {preset!r} is not one")
     from ..models import Link, links_from_params
 

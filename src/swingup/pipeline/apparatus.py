@@ -36,12 +36,11 @@ from ..models.actuator import with_speed_loop
 from .core import Case, Design, design
 
 if TYPE_CHECKING:  # pragma: no cover
-    from ..simulation.apparatus import ApparatusResult, Scenario
+    from ..simulation.apparatus import Scenario
+    from ..simulation.result import ClosedLoopRun
 
-__all__ = ["ENGINES", "ApparatusSetup", "actuator_aware_case", "apparatus_design", "check_apparatus", "run_on_apparatus"]
+__all__ = ["ApparatusSetup", "actuator_aware_case", "apparatus_design", "check_apparatus", "run_on_apparatus"]
 
-ENGINES = ("own", "mujoco")
-"""The plants a design runs on: ``own`` (the compiled apparatus model) and ``mujoco``."""
 
 
 @dataclass(frozen=True)
@@ -51,9 +50,9 @@ class ApparatusSetup:
     Parameters
     ----------
     scenario : swingup.simulation.apparatus.Scenario
-        Drive, sensors, mismatch, initial offset, disturbances, success criteria.
-    engine : {"own", "mujoco"}
-        The plant of a single run (a Monte Carlo batch always runs on the own model).
+        Drive, sensors, the plant backend (``scenario.engine``: the own compiled model, MuJoCo, ...),
+        mismatch, initial offset, disturbances, success criteria. A Monte Carlo batch always runs
+        on the own model.
     aware : bool
         Design on the model augmented with the speed loop (:func:`actuator_aware_case`) instead of
         on the plant model.
@@ -62,13 +61,15 @@ class ApparatusSetup:
     """
 
     scenario: Any
-    engine: str = "own"
     aware: bool = False
     design_tau: float = 0.01
 
+    @property
+    def engine(self) -> str:
+        """The name of the plant backend of a single run (``scenario.engine``)."""
+        return str(self.scenario.backend.name)
+
     def __post_init__(self) -> None:
-        if self.engine not in ENGINES:
-            raise ConfigError(f"unknown apparatus engine {self.engine!r}; valid: {', '.join(ENGINES)}")
         if not (math.isfinite(self.design_tau) and self.design_tau > 0):
             raise ConfigError(f"the design's speed-loop time constant must be a positive number of seconds, got {self.design_tau}")
 
@@ -147,30 +148,21 @@ def check_apparatus(case: Case, scenario: Scenario, *, aware: bool = False, runs
         For a run or a batch over the limits (:func:`swingup.resource_limits`).
     """
     from .._util.grid import grid_steps
-    from ..simulation.apparatus import check_apparatus_size, estimator_model
+    from ..simulation.apparatus import check_apparatus_size
     from ..simulation.batch import check_batch_size
 
     plant = case.system
     scenario.check_names(plant, case.t_end)
-    n_ctrl = plant.n_states + 1 if aware else plant.n_states
+    n_ctrl = plant.n_states + len(scenario.drive.memory) if aware else plant.n_states
     t_end = scenario.t_end if scenario.t_end is not None else case.t_end
     n_steps = grid_steps(t_end, case.dt, what="the run length t_end", step="dt")
-    model = "accel"
-    if scenario.sensors.velocity == "kalman":
-        model, _ = estimator_model(plant, scenario.sensors, aware_tau=scenario.drive.tau if aware else None)
-    check_apparatus_size(plant, scenario, n_ctrl=n_ctrl, n_steps=n_steps, estimator_model=model)
+    check_apparatus_size(plant, scenario, n_ctrl=n_ctrl, n_steps=n_steps)
     if runs is not None:
         check_batch_size(plant, scenario, runs, n_steps=n_steps, n_ctrl=n_ctrl, workers=workers)
 
 
-def run_on_apparatus(d: Design, scenario: Scenario, *, engine: str = "own") -> ApparatusResult:
-    """One run of a design on the apparatus: the compiled model (``own``) or MuJoCo (``mujoco``)."""
-    if engine not in ENGINES:
-        raise ConfigError(f"unknown apparatus engine {engine!r}; valid: {', '.join(ENGINES)}")
-    if engine == "mujoco":
-        from ..simulation.backends.mujoco import simulate_mujoco
-
-        return simulate_mujoco(d, scenario)
+def run_on_apparatus(d: Design, scenario: Scenario) -> ClosedLoopRun:
+    """One run of a design on the apparatus, on the scenario's plant backend (``scenario.engine``)."""
     from ..simulation.apparatus import simulate_apparatus
 
     return simulate_apparatus(d, scenario)

@@ -28,6 +28,7 @@ gives their p50 / p99 / max.
 from __future__ import annotations
 
 import dataclasses
+import functools
 import gc
 import math
 import os
@@ -40,15 +41,12 @@ from typing import Any, Callable, Sequence
 
 import numpy as np
 
-from .._util.angles import wrap_angle
 from .._util.checks import positive_finite
 from .._util.limits import check_budget, format_count
 from ..control.tables import TwoDofController
 from ..errors import ConfigError, RigLinkError
 from ..models.system import InputInfo, StateInfo
-from ..simulation import SimulationResult, SuccessCriteria
-from ..simulation.apparatus import ApparatusCriteria
-from ..simulation.result import state_tolerances
+from ..simulation.result import ClosedLoopRun, SuccessCriteria
 from . import protocol as P
 
 __all__ = [
@@ -447,8 +445,9 @@ class RealtimeResult:
     states : tuple of StateInfo
         What each state is (names, kinds, units).
     input_names : tuple of str
-    criteria : ApparatusCriteria
-        When the run counts as a swing-up ("upright and balancing" at the end).
+    criteria : SuccessCriteria
+        When the run counts as a swing-up (default :func:`rig_criteria`, "upright and balancing"
+        at the end).
     t_end : float
         The planned run length.
     track : float, optional
@@ -457,9 +456,12 @@ class RealtimeResult:
     safety : Safety
         The limits the loop ran with.
     horizon : float, optional
-        The reference's horizon ``T``: a run that ends before it is not a swing-up.
-    x_end : ndarray (n,), optional
-        The reference's end state (upright, at rest): what the run must reach.
+        The controller's horizon (a run that ends before it is no swing-up).
+    x_end : ndarray, optional
+        The reference's end state (default: the reference at the last tick).
+
+    The closed-loop record is :attr:`run`, a :class:`~swingup.simulation.result.ClosedLoopRun`
+    (the type of every simulation), judged by the same success definition.
     """
 
     t: np.ndarray
@@ -479,7 +481,7 @@ class RealtimeResult:
     options: LoopOptions
     states: tuple[StateInfo, ...]
     input_names: tuple[str, ...]
-    criteria: ApparatusCriteria
+    criteria: SuccessCriteria
     t_end: float
     track: float | None = None
     rig_info: dict[str, Any] = field(default_factory=dict)
@@ -497,9 +499,11 @@ class RealtimeResult:
         """Boolean mask of the angle states."""
         return np.array([st.kind == "angle" for st in self.states], dtype=bool)
 
-    def simulation(self) -> SimulationResult:
-        """The run as a :class:`~swingup.simulation.SimulationResult` (measured states) for metrics and figures."""
-        return SimulationResult(
+    @functools.cached_property
+    def run(self) -> ClosedLoopRun:
+        """The closed-loop record (measured states): a :class:`~swingup.simulation.result.ClosedLoopRun`."""
+        hit = np.flatnonzero(self.status & int(P.Status.TRACK_LIMIT))
+        return ClosedLoopRun(
             t=self.t.copy(),
             x=self.x.copy(),
             u=self.u.copy(),
@@ -508,8 +512,18 @@ class RealtimeResult:
             closed_loop=True,
             states=self.states,
             inputs=tuple(InputInfo(nm) for nm in self.input_names),
-            criteria=SuccessCriteria(track=self.track),
+            criteria=self.criteria,
+            horizon=self.horizon,
+            x_end=self.x_end,
+            dt=self.options.period,
+            track=self.track,
+            failed_at=float(self.t[hit[0]]) if hit.size else None,
+            stop_reason=None if self.completed else self.stop_reason,
         )
+
+    def simulation(self) -> ClosedLoopRun:
+        """The run as a :class:`~swingup.simulation.result.ClosedLoopRun` for metrics and figures (:attr:`run`)."""
+        return self.run
 
     @property
     def completed(self) -> bool:
@@ -524,31 +538,15 @@ class RealtimeResult:
         sel = self.t >= self.t[-1] - window
         return np.mean(e[sel], axis=0)
 
-    def window_error(self, smooth: float = 0.02) -> np.ndarray:
-        """Per-state maximum absolute error from the reference's end state (:attr:`x_end`; the
-        reference at each tick when it is not known) over the last ``criteria.window`` seconds.
+    def window_error(self) -> np.ndarray:
+        """Per-state maximum absolute error to the reference's end over the last ``criteria.window`` seconds.
 
         Positions and angles are the encoder readings; the rate errors are first averaged over
-        ``smooth`` seconds (the difference of the positions over 20 ms), since one encoder count in a
-        1 ms backward difference is a spike of several rad/s that the loop does not respond to.
+        ``criteria.rate_smoothing`` seconds (:func:`rig_criteria`: 20 ms, the difference of the positions
+        over 20 ms), since one encoder count in a 1 ms backward difference is a spike of several rad/s
+        that the loop does not respond to.
         """
-        if not self.t.size:
-            return np.full(len(self.state_names), np.inf)
-        if self.x_end is None:
-            e = self.simulation().error
-        else:
-            e = self.x - np.asarray(self.x_end, dtype=float)[None, :]
-            e[:, self.angle_mask] = wrap_angle(e[:, self.angle_mask])
-        if not np.all(np.isfinite(e)):
-            return np.full(e.shape[1], np.inf)
-        w = max(1, int(round(smooth / self.options.period)))
-        rate = np.array([st.kind == "rate" for st in self.states])
-        if rate.any() and e.shape[0] >= w:
-            kern = np.ones(w) / w
-            for i in np.flatnonzero(rate):
-                e[w - 1 :, i] = np.convolve(e[:, i], kern, mode="valid")
-        k0 = int(np.searchsorted(self.t, self.t[-1] - self.criteria.window - 1e-12))
-        return np.max(np.abs(e[k0:]), axis=0)
+        return self.run.window_error()
 
     @property
     def hit_stop(self) -> bool:
@@ -556,30 +554,14 @@ class RealtimeResult:
         return bool(np.any(self.status & int(P.Status.TRACK_LIMIT)))
 
     @property
-    def reached_horizon(self) -> bool:
-        """Whether the planned run covers the reference's horizon (always, when it is not known)."""
-        return self.horizon is None or self.t_end >= self.horizon - 1e-9
+    def success(self) -> bool:
+        """Completed to the end of the horizon, never at an end stop, and balancing at the end
+        (:attr:`criteria`; the one success definition of :meth:`ClosedLoopRun.outcome`)."""
+        return self.run.success
 
     def failure(self) -> str | None:
-        """Why the run is not a swing-up, in a line (``None`` for a success)."""
-        if not self.completed:
-            return self.stop_reason
-        if not self.t.size:
-            return "the run has no ticks"
-        if not self.reached_horizon:
-            return f"not a swing-up: the run ended before the horizon (t_end = {self.t_end:g} s < T = {self.horizon:g} s)"
-        if self.hit_stop:
-            return "the rig reported the cart at an end stop"
-        we = self.window_error()
-        tol = state_tolerances(self.states, self.criteria)
-        out = [f"{k} {e:.3g} > {t:g}" for k, e, t in zip(self.state_names, we, tol, strict=True) if not e <= t]
-        return f"not at the end state over the last {self.criteria.window:g} s: " + ", ".join(out) if out else None
-
-    @property
-    def success(self) -> bool:
-        """Completed to the reference's horizon (or beyond), never at an end stop, and balancing at
-        the reference's end state at the end (:attr:`criteria`, :meth:`window_error`)."""
-        return self.failure() is None
+        """Why the run is no swing-up, in one line (``None`` for a success)."""
+        return self.run.failure()
 
     def stats(self) -> dict[str, Any]:
         """Loop statistics (microseconds) and counters, JSON-friendly."""
@@ -926,7 +908,7 @@ class RealtimeClient:
         t_end: float | None = None,
         states: Sequence[StateInfo] | None = None,
         input_names: tuple[str, ...] | None = None,
-        criteria: ApparatusCriteria | None = None,
+        criteria: SuccessCriteria | None = None,
         track: float | None = None,
         safety: Safety | None = None,
     ) -> RealtimeResult:
@@ -943,7 +925,7 @@ class RealtimeClient:
             What each state is (:attr:`swingup.models.System.states`; default: ``x1, x2, ...``, the
             angles as the controller wraps them, the rest of kind ``other``).
         input_names : tuple of str, optional
-        criteria : ApparatusCriteria, optional
+        criteria : SuccessCriteria, optional
             For :attr:`RealtimeResult.success` (default :func:`rig_criteria`).
         track : float, optional
             Half-length of the track (for the metrics, and the envelope's default).
@@ -987,7 +969,7 @@ class RealtimeClient:
         K: int,
         states: tuple[StateInfo, ...],
         input_names: tuple[str, ...] | None,
-        criteria: ApparatusCriteria | None,
+        criteria: SuccessCriteria | None,
         rt_info: dict[str, Any],
     ) -> RealtimeResult:
         o = self.options
@@ -1111,8 +1093,8 @@ class RealtimeClient:
             input_names=tuple(input_names) if input_names else tuple(f"u{i + 1}" for i in range(m)),
             criteria=criteria or rig_criteria(),
             t_end=T,
-            horizon=float(controller.horizon),
-            x_end=np.asarray(controller.x_ref[-1], dtype=float).copy(),
+            horizon=controller.horizon,
+            x_end=controller.x_ref[-1],
             rig_info={
                 "address": f"{self.address[0]}:{self.address[1]}",
                 "watchdog_ms": self.watchdog_us / 1e3,
@@ -1124,14 +1106,15 @@ class RealtimeClient:
         )
 
 
-def rig_criteria() -> ApparatusCriteria:
-    """When a rig run counts as a swing-up: those of the apparatus simulation, "upright and balancing".
+def rig_criteria() -> SuccessCriteria:
+    """When a rig run counts as a swing-up: those of the apparatus simulation, "upright and balancing"
+    (:meth:`SuccessCriteria.rig`).
 
-    The run reaches the reference's horizon; over its last 0.5 s every angle is within 0.05 rad of the
-    reference's end state, the cart within 5 cm, the rates within 0.5 (see
-    :meth:`RealtimeResult.window_error`); the cart is never at an end stop.
+    Over the last 0.5 s every angle within 0.05 rad of the end state, the cart within 5 cm, the rates
+    (averaged over 20 ms) within 0.5 (see :meth:`RealtimeResult.window_error`); the run reached the
+    end of the horizon, and the cart was never at an end stop.
     """
-    return ApparatusCriteria()
+    return SuccessCriteria.rig()
 
 
 def _unit(st: StateInfo) -> str:
@@ -1148,7 +1131,7 @@ def run_realtime(
     options: LoopOptions | None = None,
     states: Sequence[StateInfo] | None = None,
     input_names: tuple[str, ...] | None = None,
-    criteria: ApparatusCriteria | None = None,
+    criteria: SuccessCriteria | None = None,
     track: float | None = None,
     safety: Safety | None = None,
     key: bytes | None = None,

@@ -11,8 +11,9 @@ under the command held since the last COMMAND (zero-order hold), with classical 
 ``max_step``. The plant is the project's model
 (:attr:`System.casadi_f`) and the apparatus around it is :class:`ApparatusModel`:
 
-* **drive** and **encoders**: those of :mod:`swingup.simulation.apparatus` (:class:`Drive`,
-  :class:`Sensors`; default the paper's rig: speed loop with ``tau = 10 ms``, 2048 counts per
+* **drive** and **encoders**: those of :mod:`swingup.simulation.apparatus` (a :class:`Drive`
+  member's right-hand side, the plant's :class:`EncoderModel`, :class:`Sensors`; default the
+  paper's rig: speed loop with ``tau = 10 ms``, 2048 counts per
   revolution on every joint, 10 um per count on the cart, backward-difference rates). With the speed
   loop the commanded acceleration ``u`` is integrated to the speed set-point ``vsp`` and the cart
   follows it through ``1 / (tau s + 1)``; joint encoders read the angle relative to the link below.
@@ -63,7 +64,7 @@ from ..errors import ConfigError, ShapeError
 from ..models.actuator import base_model, is_speed_loop_model
 from ..models.integrators import rk4_step
 from ..models.system import System
-from ..simulation.apparatus import Drive, Sensors, _drive_rhs
+from ..simulation.apparatus import Backward, Drive, EncoderModel, Exact, Filtered, Sensors, SpeedLoop
 from . import protocol as P
 
 __all__ = [
@@ -133,11 +134,11 @@ class ApparatusModel:
             object.__setattr__(self, name, positive_finite(getattr(self, name), name))
         if self.track is not None:
             object.__setattr__(self, "track", positive_finite(self.track, "track"))
-        served = ("exact", "backward", "filtered")
-        if self.sensors.velocity not in served:
+        if not isinstance(self.sensors.estimator, FIRMWARE_ESTIMATORS):
+            served = ", ".join(c.name for c in FIRMWARE_ESTIMATORS)
             raise ConfigError(
                 f"the simulated rig serves the rates as a real rig's firmware would: velocity must be one of "
-                f"{', '.join(served)}, got {self.sensors.velocity!r} (a model-based estimator belongs in the "
+                f"{served}, got {self.sensors.velocity!r} (a model-based estimator belongs in the "
                 "controller, on the measured positions)"
             )
 
@@ -234,32 +235,38 @@ class RigStats:
         return out
 
 
+FIRMWARE_ESTIMATORS = (Exact, Backward, Filtered)
+"""The estimators the simulated rig serves (a real rig's firmware: the true rates, backward or filtered
+differences over :attr:`ApparatusModel.derivative_window`)."""
+
 _BRAKE_TC = 5e-3
 """Time constant (s) of the braking after a stop: the command is ``-v / _BRAKE_TC``, limited to the
 stop deceleration, with ``v`` the drive's speed (set-point or cart speed) at the start of each step."""
 
 
 def _rk4_step(plant: System, drive: Drive, speed: int) -> ca.Function:
-    """One RK4 step ``[x, vsp] -> [x, vsp]_next`` of the plant and drive of :mod:`swingup.simulation.apparatus`,
-    under the held command ``u`` or, with ``brake = 1``, the braking command from the speed ``X[speed]``
-    (at most ``decel``), held over the step."""
+    """One RK4 step ``[x, drive states] -> [x, drive states]_next`` of the plant under the drive
+    (:meth:`Drive.rhs`, its parameters as constants), under the held command ``u`` or, with
+    ``brake = 1``, the braking command from the speed ``X[speed]`` (at most ``decel``), held over the step."""
     n, m, q = plant.n_states, plant.n_inputs, int(plant.p_sym.numel())
-    X = ca.SX.sym("X", n + 1)
+    nd = len(drive.memory)
+    X = ca.SX.sym("X", n + nd)
     u = ca.SX.sym("u", m)
     p = ca.SX.sym("p", q)
     h = ca.SX.sym("h")
     brake = ca.SX.sym("brake")
     decel = ca.SX.sym("decel")
-    inf = float("inf")
-    tau, vmax, amax = drive.tau, drive.v_max or inf, drive.a_max or inf
     u_brake = ca.fmin(ca.fmax(-X[speed] / _BRAKE_TC, -decel), decel)
-    held = ca.if_else(brake > 0, u_brake, u[0])  # the rig drives one input, the cart (RigPlant)
+    held = ca.vertcat(ca.if_else(brake > 0, u_brake, u[0]), *[u[k] for k in range(1, m)])  # the rig drives the first input
+    params = drive.parameters()
+    rate = plant.inputs[0].accelerates
 
     def rhs(Xk: ca.SX) -> ca.SX:
-        xdot, dvs, _ = _drive_rhs(plant, drive.kind, Xk[:n], Xk[n], held, p, tau, vmax, amax, ca.DM.zeros(n))
-        return ca.vertcat(xdot, dvs)
+        a, m_dot = drive.rhs(Xk[plant.state_index(rate)] if rate is not None else None, Xk[n:], held, params)
+        return ca.vertcat(plant.casadi_f(Xk[:n], a, p), m_dot)
 
-    name = f"rig_rk4b{speed}_{plant.structure_key}_{drive.kind}_{tau:g}_{vmax:g}_{amax:g}".replace(".", "p").replace("-", "m")
+    values = "_".join(f"{v:g}" for v in params.values())
+    name = f"rig_rk4b{speed}_{plant.structure_key}_{drive.structure_key()}_{values}".replace(".", "p").replace("-", "m").replace("+", "")
     return ca.Function(name, [X, u, p, h, brake, decel], [rk4_step(lambda c, Xk: rhs(Xk), X, h)])
 
 
@@ -283,34 +290,34 @@ class RigPlant:
         self.augmented = is_speed_loop_model(system)
         self.n, self.m = system.n_states, system.n_inputs
         self.nb = plant.n_states
-        if plant.info.get("family") != "cart_pendulum" or "dx" not in plant.state_names or self.m != 1:
-            raise ShapeError(f"the rig simulates the cart-pendulum family (one input, states ending x, dx); got {system.name!r}")
-        names = plant.state_names
-        self._x_index = names.index("x")
-        self._dx_index = names.index("dx")
+        rate = plant.inputs[0].accelerates if self.m == 1 else None
+        if self.m != 1 or rate is None:
+            raise ShapeError(f"the rig drives plants with one input that accelerates a rate state (the cart's); got {system.name!r}")
+        self._rate_index = plant.state_index(rate)
+        self._stops = [(i, plant.rate_index(i)) for i in plant.states_of_kind("position")]  # the track bounds the cart's x
         drive = self.apparatus.drive
         if self.augmented:  # the model holds the speed loop: the rig's drive is its own
-            tau = float(system.params.get("tau", drive.tau))
-            drive = Drive.speed_loop(tau, v_max=drive.v_max, a_max=drive.a_max)
+            lim = {k: getattr(drive, k, None) for k in ("v_max", "a_max")}
+            drive = SpeedLoop(tau=float(system.params["tau"]), **lim)
         self.drive = drive
-        self.speed_loop = drive.kind == "speed_loop"
+        self.nd = len(drive.memory)
+        if self.augmented and self.nd != self.n - self.nb:
+            raise ShapeError(f"the speed-loop model {system.name!r} needs a drive with its set-point")
         pv = np.asarray(plant.param_values if params is None else params, dtype=float).reshape(-1)
         if pv.size != int(plant.p_sym.numel()):
             raise ShapeError(f"params must have {int(plant.p_sym.numel())} entries, got {pv.size}")
         self._p = pv
-        fun = _rk4_step(plant, drive, self.nb if self.speed_loop else self._dx_index)
+        fun = _rk4_step(plant, drive, self.nb if self.nd else self._rate_index)  # the speed the command integrates to
         self._loop = plant.kernel(fun.name(), lambda: StepLoop(fun))
         sens = self.apparatus.sensors
-        pairs = plant.rate_pairs()  # (position, its rate): the joint angles..., then x
-        self._pos = [i for i, _ in pairs]
-        self._vel = [j for _, j in pairs]
-        nq = len(self._pos)
-        self._res = np.full(nq, sens.angle_resolution)
-        self._res[-1] = sens.cart_resolution or 0.0
-        self._sd = np.full(nq, sens.angle_noise)
-        self._sd[-1] = sens.cart_noise
+        self.encoders = EncoderModel(plant)
+        self._pos = list(self.encoders.positions)
+        self._vel = list(self.encoders.rates)
+        nq = self.encoders.n
+        self._res = self.encoders.resolutions(sens)
+        self._sd = self.encoders.noise_std(sens)
         self._rng = np.random.default_rng(self.apparatus.seed)
-        self.X = np.zeros(self.nb + 1)
+        self.X = np.zeros(self.nb + self.nd)
         self.u = np.zeros(self.m)
         self.t = 0.0
         self.started = False
@@ -333,9 +340,9 @@ class RigPlant:
         x0 = np.asarray(x0, dtype=float).reshape(-1)
         if x0.size != self.n:
             raise ShapeError(f"RESET with {x0.size} states, the plant has {self.n}")
-        self.X = np.zeros(self.nb + 1)
+        self.X = np.zeros(self.nb + self.nd)
         self.X[: self.nb] = x0[: self.nb]
-        self.X[self.nb] = x0[self.nb] if self.augmented else x0[self._dx_index]
+        self.X[self.nb :] = x0[self.nb :] if self.augmented else self.drive.initial_memory(x0, self._rate_index)
         self.u = np.zeros(self.m)
         self.t = t
         self.started = True
@@ -363,16 +370,10 @@ class RigPlant:
                 self.status |= P.Status.WATCHDOG
 
     def _encoders(self, states: np.ndarray) -> np.ndarray:
-        """Encoder readings (rows of ``states``): joints relative to the link below, summed back; the cart."""
-        q = states[:, self._pos]
-        rel = np.diff(q[:, :-1], axis=1, prepend=0.0)
-        z = np.concatenate([rel, q[:, -1:]], axis=1)
-        if self._sd.any():
-            z = z + self._rng.standard_normal(z.shape) * self._sd
-        r = self._res
-        z = np.where(r > 0, np.floor(z / np.where(r > 0, r, 1.0) + 0.5) * r, z)
-        z[:, :-1] = np.cumsum(z[:, :-1], axis=1)
-        return z
+        """Encoder readings of the rows of ``states`` (the apparatus's encoders, :class:`EncoderModel`)."""
+        rows = states[:, : self.nb]
+        noise = self._rng.standard_normal((rows.shape[0], self.encoders.n)) * self._sd if self._sd.any() else None
+        return self.encoders.read(rows, self._res, noise)
 
     def advance(self, t: float) -> None:
         """Integrate from the plant's time to ``t`` under the held command (braking after a stop, for
@@ -413,7 +414,7 @@ class RigPlant:
         """``settle_time`` after a stop: the plant stays where it is, at rest, until the next RESET."""
         if not self.held:
             self.X[self._vel] = 0.0
-            self.X[self.nb] = 0.0
+            self.X[self.nb :] = 0.0  # the drive at rest too
             self.held = True
         self._remember([t], self._encoders(self.X[None, :]), t)
 
@@ -429,13 +430,16 @@ class RigPlant:
 
     def _end_stops(self) -> None:
         tr = self.apparatus.track
-        xi = self._x_index
-        if tr is None or abs(self.X[xi]) < tr:
+        if tr is None:
             return
-        self.X[xi] = math.copysign(tr, self.X[xi])
-        self.X[self._dx_index] = 0.0
-        self.X[self.nb] = 0.0
-        self.status |= P.Status.TRACK_LIMIT
+        for xi, vi in self._stops:
+            if abs(self.X[xi]) < tr:
+                continue
+            self.X[xi] = math.copysign(tr, self.X[xi])
+            if vi is not None:
+                self.X[vi] = 0.0
+            self.X[self.nb :] = 0.0
+            self.status |= P.Status.TRACK_LIMIT
 
     def measure(self, t: float) -> np.ndarray:
         """What the sensors give at ``t``: encoder positions and estimated rates (see the module notes);
@@ -446,8 +450,8 @@ class RigPlant:
             return y
         t_now, pos = self._hist[-1]
         y[self._pos] = pos
-        sens = self.apparatus.sensors
-        if sens.velocity == "exact":
+        est = self.apparatus.sensors.estimator
+        if isinstance(est, Exact):
             return y
         target = t_now - self.apparatus.derivative_window
         t_old, old = self._hist[0]
@@ -457,8 +461,8 @@ class RigPlant:
                 break
         span = t_now - t_old
         diff = (pos - old) / span if span > 0 else np.zeros_like(pos)
-        if sens.velocity == "filtered":
-            alpha = math.exp(-max(t - self._t_meas, 0.0) / sens.filter_tc)
+        if isinstance(est, Filtered):
+            alpha = math.exp(-max(t - self._t_meas, 0.0) / est.filter_tc)
             diff = alpha * self._vest + (1.0 - alpha) * diff
             self._vest = diff
         self._t_meas = t

@@ -40,7 +40,9 @@ _LINK_COLOURS = ["#1f77b4", "#d62728", "#2ca02c", "#9467bd", "#ff7f0e", "#8c564b
 
 def animates(system: "System") -> bool:
     """Whether :func:`save_animation` draws ``system``: its model family is one of :data:`ANIMATED_FAMILIES`."""
-    return system.info.get("family") in ANIMATED_FAMILIES
+    from ..models.families.cart_pendulum import is_cart_pendulum
+
+    return is_cart_pendulum(system)
 
 
 def frame_times(t_end: float, fps: float) -> np.ndarray:
