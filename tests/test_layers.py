@@ -28,11 +28,8 @@ LAYERS: tuple[tuple[str, ...], ...] = (
 )
 RANK = {name: i for i, group in enumerate(LAYERS) for name in group}
 
-KNOWN: set[tuple[str, str]] = {
-    # RobustResult.write draws the batch's figures; it moves out of the result
-    ("swingup.analysis.robust", "swingup.viz.robust"),
-}
-"""Upward imports still to be removed (module, imported module)."""
+KNOWN: set[tuple[str, str]] = set()
+"""Upward imports still to be removed (module, imported module): none."""
 
 
 def _module_name(path: Path, root: Path) -> tuple[str, str]:
@@ -110,3 +107,71 @@ def test_the_pipeline_neither_plots_nor_writes(module):
     targets = {t for t, _ in _imports(path)}
     assert not {t for t in targets if _layer(t) in ("io", "viz", "cli")}
     assert "matplotlib" not in path.read_text(encoding="utf-8")
+
+
+def _import_time_imports(path: Path, root: Path = SRC) -> set[str]:
+    """The package modules ``path`` imports when it is imported: the statements of its module body
+    (not those inside functions, which run later, nor those under ``if TYPE_CHECKING``)."""
+    tree = ast.parse(path.read_text(encoding="utf-8"))
+    lines = set()
+    for node in tree.body:
+        if isinstance(node, (ast.Import, ast.ImportFrom)):
+            lines.add(node.lineno)
+        elif isinstance(node, ast.Try):
+            lines |= {n.lineno for n in ast.walk(node) if isinstance(n, (ast.Import, ast.ImportFrom))}
+    return {t for t, line in _imports(path, root) if line in lines}
+
+
+def test_no_import_cycle_between_modules():
+    """Tarjan's strongly connected components of the graph of what each module imports when it is
+    imported: none larger than one module, except a package with its own modules (its ``__init__``
+    re-exports them). Imports inside functions must still point down (the test above)."""
+    graph: dict[str, set[str]] = {}
+    for path in sorted(SRC.rglob("*.py")):
+        name, _ = _module_name(path, SRC)
+        graph[name] = {t for t in _import_time_imports(path) if t != name}
+    index: dict[str, int] = {}
+    low: dict[str, int] = {}
+    stack: list[str] = []
+    on_stack: set[str] = set()
+    components: list[list[str]] = []
+
+    def visit(v: str) -> None:
+        index[v] = low[v] = len(index)
+        stack.append(v)
+        on_stack.add(v)
+        for w in graph[v]:
+            if w not in graph:
+                continue
+            if w not in index:
+                visit(w)
+                low[v] = min(low[v], low[w])
+            elif w in on_stack:
+                low[v] = min(low[v], index[w])
+        if low[v] == index[v]:
+            comp = []
+            while True:
+                w = stack.pop()
+                on_stack.discard(w)
+                comp.append(w)
+                if w == v:
+                    break
+            if len(comp) > 1:
+                components.append(sorted(comp))
+
+    for v in sorted(graph):
+        if v not in index:
+            visit(v)
+    cycles = [c for c in components if not all(m == min(c, key=len) or m.startswith(min(c, key=len) + ".") for m in c)]
+    assert not cycles, "import cycles: " + "; ".join(" <-> ".join(c) for c in cycles)
+
+
+def test_the_cycle_check_finds_a_cycle(tmp_path):
+    pkg = tmp_path / "swingup"
+    (pkg / "models").mkdir(parents=True)
+    (pkg / "__init__.py").write_text("")
+    (pkg / "models" / "__init__.py").write_text("")
+    (pkg / "models" / "a.py").write_text("from .b import x\n")
+    (pkg / "models" / "b.py").write_text("from .a import y\n")
+    graph = {_module_name(p, pkg)[0]: _import_time_imports(p, pkg) for p in pkg.rglob("*.py")}
+    assert "swingup.models.b" in graph["swingup.models.a"] and "swingup.models.a" in graph["swingup.models.b"]
