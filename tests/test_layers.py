@@ -15,7 +15,7 @@ import pytest
 SRC = Path(__file__).resolve().parents[1] / "src" / "swingup"
 
 LAYERS: tuple[tuple[str, ...], ...] = (
-    ("errors", "_util", "codegen"),
+    ("errors", "_version", "_util", "codegen"),
     ("models",),
     ("trajectory",),
     ("lqr",),

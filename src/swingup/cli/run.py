@@ -99,7 +99,7 @@ def run(args: argparse.Namespace) -> int:
 def _run(cfg: Any, case: Any, setup: Any, resolved: Any, folder: RunFolder, t_start: float) -> int:
     from tqdm import tqdm
 
-    from .. import __version__
+    from .._version import __version__
     from ..io.tables import write_design
     from ..pipeline import design, solve_case
     from ..viz import save_figures

@@ -420,7 +420,7 @@ class _Context:
 
 def _version() -> str:
     try:
-        from .. import __version__
+        from .._version import __version__
 
         return str(__version__)
     except Exception:  # pragma: no cover - partial installs
