@@ -8,6 +8,8 @@ constraints and the interpolant; this module holds the rest, so that each method
   boundary conditions);
 * :func:`variable_scales`: one scale per state and per input;
 * :func:`running_cost`: the running cost as a CasADi function (and the key that identifies it);
+* :func:`point_functions`: the model and the cost at one point with their first and (weighted)
+  second derivatives, called (never inlined) from the per-interval kernels;
 * :func:`ipopt_options`: IPOPT's options from the tolerances and the extra ones a user passes;
 * :func:`compile_kernels`: small CasADi functions as compiled C (cached and verified);
 * :func:`run_ipopt`: one IPOPT solve, its status mapped to :class:`~swingup.errors.SolverError` /
@@ -38,6 +40,7 @@ __all__ = [
     "input_bounds",
     "variable_scales",
     "running_cost",
+    "point_functions",
     "ipopt_options",
     "compile_kernels",
     "run_ipopt",
@@ -164,6 +167,28 @@ def running_cost(problem: TransitionProblem) -> tuple[ca.Function, str]:
     sys_ = problem.system
     expr = problem.cost_expression(sys_.x_sym, sys_.u_sym, sys_.p_sym)
     return ca.Function("L", [sys_.x_sym, sys_.u_sym, sys_.p_sym], [expr]), str(expr)
+
+
+def point_functions(system: Any, cost: ca.Function, tag: str) -> tuple[ca.Function, ca.Function]:
+    """The model and the running cost at one point with their derivatives, as functions never inlined.
+
+    ``pt(x, u, p) -> (f, L, df/d(x, u), dL/d(x, u))`` and ``hw(x, u, p, w, wl) -> triu(d^2 (w.f + wl L) /
+    d(x, u)^2)``. A transcription calls them at each of its points from its per-interval kernels
+    (the call stays a call: the generated C holds each function once, whatever the number of
+    points), and writes the chain rule through its interpolation itself. The code then grows with
+    the model, not with the model times the points of an interval squared.
+    """
+    x, u, p = system.x_sym, system.u_sym, system.p_sym
+    v = ca.vertcat(x, u)
+    f = system.f_expr
+    L = cost(x, u, p)
+    n = system.n_states
+    w = ca.SX.sym("w", n)
+    wl = ca.SX.sym("wl")
+    opts = {"never_inline": True}
+    pt = ca.Function(f"pt_{tag}", [x, u, p], [f, L, ca.jacobian(f, v), ca.gradient(L, v)], opts)
+    hw = ca.Function(f"hw_{tag}", [x, u, p, w, wl], [ca.triu(ca.hessian(ca.dot(w, f) + wl * L, v)[0])], opts)
+    return pt, hw
 
 
 def ipopt_options(tol: float, constr_viol_tol: float, max_iter: int, extra: dict[str, Any] | None = None) -> dict[str, Any]:
