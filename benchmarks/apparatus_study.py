@@ -97,7 +97,7 @@ def _single_run(res: ApparatusResult) -> dict[str, Any]:
     with np.errstate(over="ignore", invalid="ignore"):
         m = res.metrics()
     names = res.state_names
-    ang = dict(zip(names, res.angle_mask.tolist()))
+    ang = dict(zip(names, res.angle_mask.tolist(), strict=True))
     tol = _tolerances(names, res.angle_mask, res.criteria)
     we = res.window_error()
     over = [
@@ -118,7 +118,7 @@ def _single_run(res: ApparatusResult) -> dict[str, Any]:
         "track_m": res.track,
         "final_error": m["final_error"],
         "window_error": m["window_error"],
-        "tolerance": dict(zip(names, map(float, tol))),
+        "tolerance": dict(zip(names, map(float, tol), strict=True)),
         "estimate_rms": m["estimate_rms"],
         "max_abs_u": m["max_abs_u"],
         "max_abs_a": m["max_abs_a"],
@@ -228,7 +228,7 @@ def _mc_entry(d: Design, scenario: Scenario, uncertainty: Uncertainty, runs: int
         "final_error_abs": rep["final_error_abs"],
         "final_angle_error_abs_successful": rep["final_angle_error_abs_successful"],
         "worst": rep["worst"],
-        "steps_per_run": int(app.n_steps),
+        "steps_per_run": int(mc.t.size - 1),
         "wall_time_s": mc.wall_time,
         "warmup_s": t_warm,
         "per_run_ms": 1e3 * mc.wall_time / mc.runs,

@@ -40,7 +40,7 @@ def baseline_apparatus_simulate(
     x0: np.ndarray,
     t_end: float,
     *,
-    l: float,
+    l_eff: float,
     b: float,
     g: float,
     tau: float,
@@ -62,7 +62,7 @@ def baseline_apparatus_simulate(
 
     def rhs(s: np.ndarray, u: float) -> np.ndarray:
         a = (s[4] - s[3]) / tau
-        d = bl.plant_rhs(s[:4], a, l, b, g)
+        d = bl.plant_rhs(s[:4], a, l_eff, b, g)
         return np.append(d, u)
 
     for k in range(M):
@@ -107,14 +107,14 @@ def main(argv: list[str] | None = None) -> int:
     t_base = 0.0
     max_dev = 0.0
     for spec in specs:
-        p = dict(zip(names, spec.params))
+        p = dict(zip(names, spec.params, strict=True))
         inertia = p["J1"] + p["m1"] * p["a1"] ** 2
         # eq. (20) with the drawn link: 3/4 g/l -> m a g / I, 3/4 / l -> m a / I, b -> d / I
         l_eff = inertia / (p["m1"] * p["a1"]) * 0.75
         b_eff = p["d1"] / inertia
         t1 = time.perf_counter()
         xb = baseline_apparatus_simulate(
-            ref, ctrl.t, ctrl.K[:, 0, :], spec.x0, app.t_end, l=l_eff, b=b_eff, g=p["g"], tau=spec.tau
+            ref, ctrl.t, ctrl.K[:, 0, :], spec.x0, app.t_end, l_eff=l_eff, b=b_eff, g=p["g"], tau=spec.tau
         )
         t_base += time.perf_counter() - t1
         res = app.run(params=spec.params, tau=spec.tau, x0=spec.x0)

@@ -41,8 +41,9 @@ import subprocess
 import sys
 import time
 import traceback
+from collections.abc import Callable
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any
 
 import numpy as np
 
@@ -258,8 +259,8 @@ class Bench:
         rounds, per = (3, 10) if self.quick else (7, 20)
         for name, (ref, bref, bref_project) in cases.items():
             proj, base = side_by_side(
-                lambda: tvlqr(sys1, ref, Q, R, dt=c.dt),
-                lambda: baseline_whole_tvlqr(bref, Q, R, T),
+                lambda ref=ref: tvlqr(sys1, ref, Q, R, dt=c.dt),
+                lambda bref=bref: baseline_whole_tvlqr(bref, Q, R, T),
                 rounds,
                 per,
             )
@@ -268,7 +269,7 @@ class Bench:
             if tb.shape != g.t.shape or np.max(np.abs(tb - g.t)) > 1e-12:
                 raise RuntimeError("the baseline and the project give gains on different grids")
             # reference solutions of the Riccati problem each one solves
-            t_s, g_scipy = timed(lambda: tvlqr(sys1, ref, Q, R, dt=c.dt, method="scipy", rtol=1e-13))
+            t_s, g_scipy = timed(lambda ref=ref: tvlqr(sys1, ref, Q, R, dt=c.dt, method="scipy", rtol=1e-13))
             g_fine = tvlqr(sys1, ref, Q, R, dt=c.dt, max_step=2.5e-5)
             # the baseline's own Riccati problem: the same one on the paper reference, else its 1 ms samples
             g_base_ref = g_scipy if name == "paper" else tvlqr(sys1, bref_project, Q, R, dt=c.dt, max_step=2.5e-5)
@@ -435,7 +436,9 @@ class Bench:
             traj_t = [d.timings["trajectory"]]
             if not self.quick and name == "double":
                 traj_t.append(design(case).timings["trajectory"])
-            run = lambda: tvlqr(case.system, d.reference, case.Q, case.R, dt=case.dt, max_step=case.max_step)  # noqa: E731
+            def run(case=case, d=d):
+                return tvlqr(case.system, d.reference, case.Q, case.R, dt=case.dt, max_step=case.max_step)
+
             run()
             tv = [timed(run)[0] for _ in range(5 if self.quick else 10)]
             self.measurements[f"{name}_trajectory"] = {**stats(traj_t), "status": d.trajectory.stats.status}

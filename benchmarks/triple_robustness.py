@@ -49,8 +49,9 @@ import dataclasses
 import os
 import sys
 import time
+from collections.abc import Callable
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any
 
 import casadi as ca
 import numpy as np
@@ -308,7 +309,7 @@ def searched_weights(
     best_s, best_w = score(w0), w0
     first = best_s
     for k in range(n_random + n_local):
-        if k < n_random:
+        if k < n_random:  # noqa: SIM108 - the two phases of the search
             w = w0 * 10.0 ** rng.uniform(-1.0, 1.0, w0.size)
         else:
             w = best_w * 10.0 ** rng.normal(0.0, 0.2, w0.size)

@@ -10,8 +10,8 @@ from __future__ import annotations
 
 import heapq
 import itertools
-import socket
-from typing import Any, Callable
+from collections.abc import Callable
+from typing import Any
 
 RIG = ("127.0.0.1", 47000)
 CLIENT = ("127.0.0.1", 50000)
@@ -84,7 +84,7 @@ class SimNet:
         self.clock.t = max(self.clock.t, limit)
         self.now = max(self.now, limit)
         self.server.tick(self.now)
-        raise socket.timeout("timed out")
+        raise TimeoutError("timed out")
 
     def run_until(self, t: float) -> None:
         """Deliver everything due until ``t`` to the server (the client does nothing meanwhile)."""

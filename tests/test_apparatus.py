@@ -181,7 +181,7 @@ def test_impulse_and_step_disturbances_on_the_cart():
 def test_mismatch_offset_and_validation(paper_design):
     app = apparatus_for(paper_design, Scenario(mismatch={"m1": 0.1, "a1": -0.05}, x0_offset={"phi1": 0.01}))
     p0 = paper_design.system.params
-    p = dict(zip(app.plant.param_names, app.params_with()))
+    p = dict(zip(app.plant.param_names, app.params_with(), strict=True))
     assert p["m1"] == pytest.approx(1.1 * p0["m1"]) and p["a1"] == pytest.approx(0.95 * p0["a1"])
     assert app.x0_with()[0] == pytest.approx(math.pi + 0.01)
     with pytest.raises(ConfigError):

@@ -517,7 +517,7 @@ def test_the_collocation_kernels_load_verified_and_fall_back(tmp_path, cache, mo
     z = np.array([0.3, -1.2, 2.0])
     compiled = _compile(funs)
     assert [f.name() for f in compiled] == [f.name() for f in funs] and compiled[0] is not funs[0]
-    for f, g in zip(funs, compiled):
+    for f, g in zip(funs, compiled, strict=True):
         np.testing.assert_array_equal(np.asarray(f(z)), np.asarray(g(z)))
     (lib,) = cache.glob("hs_kernels_*.so")
     lib.write_bytes(lib.read_bytes()[:1000])  # truncated
@@ -529,5 +529,5 @@ def test_the_collocation_kernels_load_verified_and_fall_back(tmp_path, cache, mo
     monkeypatch.setenv("CC", shutil.which("true") or "true")
     monkeypatch.setenv("SWINGUP_CACHE_DIR", str(tmp_path / "fresh"))
     caplog.clear()
-    assert all(a is b for a, b in zip(_compile(funs), funs))  # the SX functions themselves
+    assert all(a is b for a, b in zip(_compile(funs), funs, strict=True))  # the SX functions themselves
     assert len(_warnings(caplog)) == 1

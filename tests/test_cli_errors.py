@@ -141,7 +141,8 @@ ROWS = [
     ("tune --workers 0", ["tune", "--workers", "0", "--out", "o15"], 2, ["--workers must be >= 1, got 0"]),
     ("tune --free ''", ["tune", "--free", "", "--out", "o18"], 2, ["--free needs at least one weight name"]),
     ("tune --free ' , '", ["tune", "--free", " , ", "--out", "o19"], 2, ["--free needs at least one weight name"]),
-    ("model --digits 0", ["model", "--latex", "--numeric", "--digits", "0"], 2, ["--digits must be at least 1 (and at most 17, the digits of a double), got 0"]),
+    ("model --digits 0", ["model", "--latex", "--numeric", "--digits", "0"], 2,
+     ["--digits must be at least 1 (and at most 17, the digits of a double), got 0"]),
     ("unknown preset", ["model", "--preset", "quad"], 2, ["valid presets: paper, double, triple"]),
     ("no command", [], 2, []),
     # -- the weights: too large for the Riccati equation, not "not detectable"

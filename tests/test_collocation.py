@@ -45,7 +45,7 @@ def _forward(problem: TransitionProblem, ref: HermiteSimpsonReference) -> np.nda
     """Integrate the plant under the dense u_ref with DOP853, interval by interval (u_ref kinks at knots)."""
     sys_ = problem.system
     x = problem.x0.copy()
-    for a, b in zip(ref.t[:-1], ref.t[1:]):
+    for a, b in zip(ref.t[:-1], ref.t[1:], strict=True):
         sol = solve_ivp(
             lambda t, y: sys_.f(y, ref.evaluate(np.array([t]))[1][0]), (a, b), x, method="DOP853", rtol=1e-12, atol=1e-12
         )
@@ -92,10 +92,10 @@ def test_knot_defect_recomputed_independently(traj, problem) -> None:
     sys_ = problem.system
     ref = traj.reference
     h = np.diff(ref.t)[:, None]
-    F = np.array([sys_.f(x, u) for x, u in zip(ref.x, ref.u)])
+    F = np.array([sys_.f(x, u) for x, u in zip(ref.x, ref.u, strict=True)])
     np.testing.assert_allclose(ref.f, F, rtol=1e-14, atol=1e-14)
     Xc = 0.5 * (ref.x[:-1] + ref.x[1:]) + h / 8 * (F[:-1] - F[1:])
-    Fc = np.array([sys_.f(x, u) for x, u in zip(Xc, ref.u_mid)])
+    Fc = np.array([sys_.f(x, u) for x, u in zip(Xc, ref.u_mid, strict=True)])
     np.testing.assert_allclose(ref.f_mid, Fc, rtol=1e-13, atol=1e-13)
     defect = ref.x[1:] - ref.x[:-1] - h / 6 * (F[:-1] + 4 * Fc + F[1:])
     assert np.max(np.abs(defect)) < 1e-10

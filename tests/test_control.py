@@ -166,7 +166,7 @@ def test_simulation_controller_matches_python_controller(paper_design, u_max: fl
     c = TwoDofController.from_schedule(d.gains, u_min=None if lim is None else lim[0], u_max=None if lim is None else lim[1])
     x0 = np.array([np.pi + 0.3, 1.0, 0.05, 0.0])  # off the reference, so the feedback term is active
     res = simulate(d.system, c, x0=x0, t_end=3.0)
-    u_py = np.array([c(tk, xk) for tk, xk in zip(res.t, res.x)])
+    u_py = np.array([c(tk, xk) for tk, xk in zip(res.t, res.x, strict=True)])
     np.testing.assert_allclose(res.u, u_py, rtol=1e-12, atol=1e-12)
     assert np.max(np.abs(res.u[:, 0] - res.u_ref[:, 0])[100:]) > 0.5  # the feedback is doing work in this run
     xr, ur, _ = c.sample(res.t)

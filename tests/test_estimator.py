@@ -144,7 +144,7 @@ def test_monte_carlo_with_the_filter_is_deterministic(paper_design):
     a = monte_carlo(paper_design, sc, unc, runs=8, seed=5, workers=1)
     b = monte_carlo(paper_design, sc, unc, runs=8, seed=5, workers=2)
     assert a.success_rate == 1.0
-    for x, y in zip(a.summaries, b.summaries):
+    for x, y in zip(a.summaries, b.summaries, strict=True):
         np.testing.assert_array_equal(x.final_error, y.final_error)
 
 

@@ -55,10 +55,10 @@ def test_furuta_lagrangian_conserves_energy_without_friction_and_torque():
 
     def energy(x):
         th, dth, al, dal = x
-        r, l, m, Ja, Jc, g = (p[k] for k in ("r", "l", "m", "Ja", "Jc", "g"))
-        # closed form of the same kinetic energy: v_c = r th' e_t + l (al' cos al e_t - th' sin al e_r - al' sin al e_z)
-        v2 = (r * dth + l * dal * np.cos(al)) ** 2 + (l * dth * np.sin(al)) ** 2 + (l * dal * np.sin(al)) ** 2
-        return 0.5 * Ja * dth**2 + 0.5 * m * v2 + 0.5 * Jc * (dal**2 + dth**2 * np.sin(al) ** 2) + m * g * l * np.cos(al)
+        r, lp, m, Ja, Jc, g = (p[k] for k in ("r", "l", "m", "Ja", "Jc", "g"))
+        # closed form of the same kinetic energy: v_c = r th' e_t + lp (al' cos al e_t - th' sin al e_r - al' sin al e_z)
+        v2 = (r * dth + lp * dal * np.cos(al)) ** 2 + (lp * dth * np.sin(al)) ** 2 + (lp * dal * np.sin(al)) ** 2
+        return 0.5 * Ja * dth**2 + 0.5 * m * v2 + 0.5 * Jc * (dal**2 + dth**2 * np.sin(al) ** 2) + m * g * lp * np.cos(al)
 
     x0 = np.array([0.0, 3.0, 2.0, 0.0])
     sol = solve_ivp(lambda t, x: sys_.f(x, [0.0]), (0.0, 3.0), x0, rtol=1e-11, atol=1e-12)

@@ -109,7 +109,7 @@ def make_queries(ctrl: TwoDofController, seed: int, n_random: int = 3000) -> tup
 
 
 def python_commands(ctrl: TwoDofController, ts: np.ndarray, X: np.ndarray) -> np.ndarray:
-    return np.array([ctrl(float(tk), xk) for tk, xk in zip(ts, X)])
+    return np.array([ctrl(float(tk), xk) for tk, xk in zip(ts, X, strict=True)])
 
 
 def build(tables, tmp_path: Path, cc: list[str], **kw) -> tuple[CModule, object]:
@@ -180,7 +180,7 @@ def test_single_matches_python(tmp_path: Path, cc, N: int, n_links: int, m: int,
     u_py = python_commands(ctrl, ts32, X32)
     scale = np.empty_like(u_py)
     keep = np.ones(ts.size, dtype=bool)
-    for k, (tk, xk) in enumerate(zip(ts32, X32)):
+    for k, (tk, xk) in enumerate(zip(ts32, X32, strict=True)):
         xr, ur, Kk = ctrl.tables_at(tk)
         raw = (xk - xr)[ctrl.angle_mask]
         y = np.mod(raw - np.pi, 2 * np.pi)
@@ -326,7 +326,7 @@ def test_recorded_closed_loop_run_through_design_npz(tmp_path: Path, cc, case: s
     lib = load_shared(compile_shared(mod, tmp_path / "build", compiler=cc), mod)
     py = tables.controller()
     u_c = lib.step_many(run.t, run.x)
-    u_py = np.array([py(t, x) for t, x in zip(run.t, run.x)])
+    u_py = np.array([py(t, x) for t, x in zip(run.t, run.x, strict=True)])
     scale = 1.0 + np.abs(u_py)
     assert np.max(np.abs(u_c - u_py) / scale) <= DOUBLE_TOL
     # the simulator applied exactly these commands (same law, same tables)

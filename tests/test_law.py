@@ -81,5 +81,5 @@ def test_the_lookup_rule_and_its_vectorised_twin_agree():
     t0, dt, N = 0.0, 1e-3, 2001
     tq = np.concatenate([rng.uniform(-1, 3, 5000), np.arange(N) * dt, [np.nan, np.inf, -np.inf, 2.0, 2.0 + 1e-12, -0.0]])
     i_v, w_v = lookup_rows(tq, t0, dt, N)
-    for t, i, w in zip(tq, i_v, w_v):
+    for t, i, w in zip(tq, i_v, w_v, strict=True):
         assert (i, w) == lookup_row(float(t), t0, dt, N)

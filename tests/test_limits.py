@@ -62,9 +62,8 @@ def test_resource_limits_set_and_restore_the_limits():
     assert current_limit("memory") == DEFAULT_MAX_BYTES
     assert current_limit("memory", 5.0) == 5.0  # an explicit limit wins over the one in force
     for bad in (0, -1, float("nan"), "2 GiB", True):
-        with pytest.raises(ConfigError, match="must be a positive number"):
-            with resource_limits(max_bytes=bad):
-                pass
+        with pytest.raises(ConfigError, match="must be a positive number"), resource_limits(max_bytes=bad):
+            pass
 
 
 def test_format_bytes():
@@ -89,7 +88,7 @@ def test_linear_ops_predicts_the_size_of_a_real_step_function(paper):
         assert real <= linear_ops(sim, {"substeps": 1}, {"substeps": substeps}) <= 1.02 * real
     for velocity in ("backward", "kalman"):
 
-        def app(delay, substeps):
+        def app(delay, substeps, velocity=velocity):
             return apparatus_step_function(
                 system, n_ctrl=4, drive="speed_loop", velocity=velocity, delay=delay, substeps=substeps
             ).n_instructions()
@@ -163,7 +162,8 @@ def test_the_compiled_apparatus_step_is_checked_before_it_is_built(paper):
     kalman = rig.replace(sensors=dataclasses.replace(rig.sensors, velocity="kalman", delay=300))
     # under the memory limit as a run, over it as a compiled step (about 33,000 operations, 190 MiB to compile)
     check_apparatus_size(paper.system, kalman, n_ctrl=4, n_steps=4000, kernel=False, max_bytes=100 * 1024**2)
-    with pytest.raises(ResourceLimitError, match=r"the compiled step of the apparatus \(delay 300 samples, 1 substeps, kalman velocities: about \d+ operations\)"):
+    step = r"the compiled step of the apparatus \(delay 300 samples, 1 substeps, kalman velocities: about \d+ operations\)"
+    with pytest.raises(ResourceLimitError, match=step):
         check_apparatus_size(paper.system, kalman, n_ctrl=4, n_steps=4000, max_bytes=100 * 1024**2)
 
 
@@ -173,9 +173,10 @@ def test_the_riccati_sweep_and_the_mesh_are_checked_before_they_are_built(paper)
     from swingup.trajectory.transcription.hermite_simpson import CollocationOptions
 
     case = paper.case
-    with resource_limits(max_bytes=1e6):  # the 2001-point output grid fits, the 8000-step sweep does not
-        with pytest.raises(ResourceLimitError, match=r"the Riccati sweep \(T = 2 s in steps of at most 0.00025 s and 2001 output times, 4 states\)"):
-            tvlqr(paper.system, paper.reference, case.Q, case.R, dt=case.dt)
+    sweep = r"the Riccati sweep \(T = 2 s in steps of at most 0.00025 s and 2001 output times, 4 states\)"
+    # the 2001-point output grid fits, the 8000-step sweep does not
+    with resource_limits(max_bytes=1e6), pytest.raises(ResourceLimitError, match=sweep):
+        tvlqr(paper.system, paper.reference, case.Q, case.R, dt=case.dt)
     with pytest.raises(ResourceLimitError, match=r"the trajectory optimisation \(9.22e\+18 mesh intervals of 4 states and 1 inputs\)"):
         solve_transition(case.problem, CollocationOptions(n_intervals=2**63 - 1))
 

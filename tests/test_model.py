@@ -17,11 +17,11 @@ G, L_PAPER, B_PAPER = 9.81, 0.15, 0.07
 PRESETS = {"paper": paper_pendulum, "double": double_pendulum, "triple": triple_pendulum}
 
 
-def _eq20(x: np.ndarray, u: float, l: float = L_PAPER, b: float = B_PAPER, g: float = G) -> np.ndarray:
+def _eq20(x: np.ndarray, u: float, lc: float = L_PAPER, b: float = B_PAPER, g: float = G) -> np.ndarray:
     """The paper's state-space model, eq. (19)-(22), written out by hand."""
     x1, x2, _, x4 = x
     return np.array(
-        [x2, 0.75 * g / l * np.sin(x1) + 0.75 / l * u * np.cos(x1) - b * x2, x4, u]
+        [x2, 0.75 * g / lc * np.sin(x1) + 0.75 / lc * u * np.cos(x1) - b * x2, x4, u]
     )
 
 
@@ -57,7 +57,7 @@ def preset(request: pytest.FixtureRequest) -> System:
 def test_jacobians_match_central_differences(preset: System) -> None:
     rng = np.random.default_rng(1)
     X, U = _random_points(preset, rng, 6)
-    for x, u in zip(X, U):
+    for x, u in zip(X, U, strict=True):
         A, B = preset.linearize(x, u)
         Afd, Bfd = _central_fd(preset, x, u)
         scale = max(1.0, np.max(np.abs(A)))
@@ -113,7 +113,7 @@ def test_one_link_member_reproduces_eq20(mass: float) -> None:
     preset = paper_pendulum(m=mass)
     rng = np.random.default_rng(3)
     X, U = _random_points(fam, rng, 20)
-    for x, u in zip(X, U):
+    for x, u in zip(X, U, strict=True):
         ref = _eq20(x, float(u[0]))
         np.testing.assert_allclose(fam.f(x, u), ref, rtol=1e-12, atol=1e-12)
         np.testing.assert_allclose(preset.f(x, u), ref, rtol=1e-12, atol=1e-12)

@@ -97,14 +97,14 @@ def test_one_link_is_paper_eq20(mass: float) -> None:
     plant = paper_pendulum(m=mass)
     F, names = _chain_function(1)
     p = [plant.params[k] for k in names]
-    l, b, g = 0.15, 0.07, 9.81
+    lc, b, g = 0.15, 0.07, 9.81
     assert plant.params["L1"] == pytest.approx(0.3) and plant.params["a1"] == pytest.approx(0.15)
     rng = np.random.default_rng(2)
     for _ in range(30):
         x = rng.normal(size=4) * 3.0
         u = rng.normal() * 5.0
         xdot = np.asarray(F(x, u, p)).reshape(-1)
-        x2dot = 0.75 * g / l * np.sin(x[0]) + 0.75 / l * u * np.cos(x[0]) - b * x[1]
+        x2dot = 0.75 * g / lc * np.sin(x[0]) + 0.75 / lc * u * np.cos(x[0]) - b * x[1]
         np.testing.assert_allclose(xdot, [x[1], x2dot, x[3], u], rtol=1e-12, atol=1e-12)
 
 
@@ -218,7 +218,7 @@ def test_damped_energy_decreases(n: int) -> None:
         dE = (_energy(plant, x + h * xdot)[0] - _energy(plant, x - h * xdot)[0]) / (2 * h)
         rates = x[1 : 2 * n : 2]
         rel = rates - np.concatenate([[0.0], rates[:-1]])
-        power = -sum(ln.d * r**2 for ln, r in zip(links, rel))
+        power = -sum(ln.d * r**2 for ln, r in zip(links, rel, strict=True))
         assert dE == pytest.approx(power, rel=1e-5, abs=1e-9)
 
 
@@ -244,7 +244,7 @@ def test_link_positions_far_end_convention() -> None:
     params = _random_params(rng, n)
     Xr = rng.normal(size=(20, 2 * n + 2)) * 2.0
     got = link_positions(plant, Xr, params)
-    for row, x in zip(got, Xr):
+    for row, x in zip(got, Xr, strict=True):
         e, c = F(x[0 : 2 * n : 2], x[2 * n], [params[k] for k in _param_names(n)])
         np.testing.assert_allclose(row[1:], np.asarray(e), atol=1e-14)
         # Each centre of mass lies on its link at distance a_i from the pivot.

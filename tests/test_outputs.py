@@ -156,9 +156,8 @@ def _dead_pid() -> int:
 def test_a_stale_lock_of_a_dead_run_is_taken_over_with_a_warning(tmp_path, caplog):
     pid = _dead_pid()
     (tmp_path / LOCK_NAME).write_text(json.dumps({"pid": pid, "host": socket.gethostname(), "started": "then"}))
-    with caplog.at_level(logging.WARNING, logger="swingup._util.outputs"):
-        with RunFolder(tmp_path):
-            assert json.loads((tmp_path / LOCK_NAME).read_text())["pid"] == os.getpid()
+    with caplog.at_level(logging.WARNING, logger="swingup._util.outputs"), RunFolder(tmp_path):
+        assert json.loads((tmp_path / LOCK_NAME).read_text())["pid"] == os.getpid()
     assert f"taking over the lock of an earlier run that did not finish (pid {pid} on" in caplog.text
     (tmp_path / LOCK_NAME).write_text("")  # killed between creating the lock and writing it
     with RunFolder(tmp_path):
@@ -333,9 +332,8 @@ def test_kill_9_while_writing_leaves_no_partial_file_and_no_old_summary(tmp_path
     assert all(p.stat().st_size > 0 for p in tmp_path.iterdir() if not p.name.startswith("."))
     assert "did not finish" in verify_manifest(tmp_path / "design.npz")[0]
     assert list(tmp_path.glob(".design.csv.*.tmp"))  # what the kill left, removed by the next run:
-    with caplog.at_level(logging.WARNING, logger="swingup._util.outputs"):
-        with RunFolder(tmp_path):
-            assert not list(tmp_path.glob(".design.csv.*.tmp"))
+    with caplog.at_level(logging.WARNING, logger="swingup._util.outputs"), RunFolder(tmp_path):
+        assert not list(tmp_path.glob(".design.csv.*.tmp"))
     assert f"pid {proc.pid} on" in caplog.text
 
 

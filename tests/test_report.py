@@ -140,7 +140,7 @@ def test_triple_equations_render_in_headless_chromium(tmp_path):
     assert all(w > 0 for w in info["eq_widths"]) and all(h > 0 for h in info["eq_heights"])
     sizes = [Image.open(io.BytesIO(base64.b64decode(b))).size for b in pngs]
     assert info["eq_widths"] == [w for w, _ in sizes]  # the browser decoded the PNGs themselves
-    assert all(0 < shown <= w for shown, w in zip(info["eq_shown"], info["eq_widths"]))  # laid out, at most 1:1
+    assert all(0 < shown <= w for shown, w in zip(info["eq_shown"], info["eq_widths"], strict=True))  # laid out, at most 1:1
 
 
 @pytest.mark.skipif(CHROMIUM is None, reason="chromium is not installed (apt-get install chromium)")

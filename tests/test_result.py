@@ -118,7 +118,7 @@ def test_the_batch_judges_like_the_full_run(paper):
         app = apparatus_for(paper, sc)
         specs = draw_specs(app, Uncertainty(), 4, seed=1)
         fast = run_batch(app, specs)
-        for s, spec in zip(fast, specs):
+        for s, spec in zip(fast, specs, strict=True):
             full = summarise(app, spec, app.run(params=spec.params, tau=spec.tau, x0=spec.x0, rng=noise_rng(1, spec.index)))
             assert (s.success, s.hit_stop, s.diverged) == (full.success, full.hit_stop, full.diverged)
             np.testing.assert_array_equal(s.failed_at, full.failed_at)  # NaN: no stop

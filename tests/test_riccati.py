@@ -181,7 +181,7 @@ def test_multi_input_ltv_rk4_against_scipy_and_independent_integration() -> None
 
     y = S.reshape(-1)
     P_at = {1.5: S}
-    for hi, lo in zip(ref.t[::-1][:-1], ref.t[::-1][1:]):
+    for hi, lo in zip(ref.t[::-1][:-1], ref.t[::-1][1:], strict=True):
         sol = solve_ivp(rhs, (hi, lo), y, method="DOP853", rtol=1e-12, atol=1e-14)
         y = sol.y[:, -1]
         P_at[round(lo, 12)] = y.reshape(3, 3)

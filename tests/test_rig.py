@@ -88,7 +88,8 @@ def test_header_layout():
 
 
 def test_the_example_of_the_specification_is_what_is_sent():
-    doc = open(os.path.join(os.path.dirname(__file__), "..", "docs", "protocol.md"), encoding="utf-8").read()
+    with open(os.path.join(os.path.dirname(__file__), "..", "docs", "protocol.md"), encoding="utf-8") as fh:
+        doc = fh.read()
     block = doc.split("SAMPLE with `seq = 5`", 1)[1].split("```", 2)[1]
     assert bytes.fromhex(" ".join(block.split())) == P.sample(5, nonce=0x0123456789ABCDEF, time_us=7)
 

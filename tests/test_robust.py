@@ -49,14 +49,14 @@ def test_draws_follow_the_stated_distributions(paper_design):
     off = np.array([s.x0[0] - math.pi for s in specs])
     assert np.max(np.abs(off)) <= 0.01 and np.std(off) == pytest.approx(0.01 / math.sqrt(3), rel=0.15)
     again = draw_specs(app, unc, 400, seed=7)
-    assert all(np.array_equal(a.params, b.params) and a.tau == b.tau for a, b in zip(specs, again))
+    assert all(np.array_equal(a.params, b.params) and a.tau == b.tau for a, b in zip(specs, again, strict=True))
 
 
 def test_batch_is_deterministic_for_a_seed_and_replayable(paper_design):
     sc = Scenario.paper_rig(sensors=Sensors.paper_rig(angle_noise=2e-4))
     mc1 = monte_carlo(paper_design, sc, runs=24, seed=3, workers=1)
     mc2 = monte_carlo(paper_design, sc, runs=24, seed=3, workers=2)
-    for a, b in zip(mc1.summaries, mc2.summaries):
+    for a, b in zip(mc1.summaries, mc2.summaries, strict=True):
         assert a.index == b.index and a.success == b.success
         np.testing.assert_array_equal(a.final_error, b.final_error)
     assert mc1.success_rate == 1.0
@@ -92,7 +92,7 @@ def test_dask_matches_the_local_batch(paper_design):
     specs = draw_specs(app, Uncertainty(), 6, seed=2)
     local = run_batch(app, specs)
     remote = run_batch_dask(app, specs, "local", chunk=2)
-    for a, b in zip(local, remote):
+    for a, b in zip(local, remote, strict=True):
         np.testing.assert_array_equal(a.final_error, b.final_error)
 
 

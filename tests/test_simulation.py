@@ -168,7 +168,7 @@ def test_rk4_plant_integration_against_dop853() -> None:
     ref = [r.x[0]]
     for k in range(r.t.size - 1):
         uk = r.u[k]
-        sol = solve_ivp(lambda t, y: sys1.f(y, uk), (r.t[k], r.t[k + 1]), ref[-1], method="DOP853", rtol=1e-12, atol=1e-12)
+        sol = solve_ivp(lambda t, y, uk=uk: sys1.f(y, uk), (r.t[k], r.t[k + 1]), ref[-1], method="DOP853", rtol=1e-12, atol=1e-12)
         ref.append(sol.y[:, -1])
     ref = np.array(ref)
     e1, e2 = (np.max(np.abs(runs[s].x - ref)) for s in (1, 2))

@@ -226,14 +226,14 @@ def test_failures_are_counted(paper_design):
 def test_dask_local_cluster_matches_serial(paper_design):
     distributed = pytest.importorskip("distributed")
     local = tune(paper_design, "all", options=SMALL, workers=1)
-    with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=False, protocol="tcp", host="127.0.0.1", dashboard_address=None) as cluster:
-        with distributed.Client(cluster) as client:
-            remote = tune(paper_design, "all", options=SMALL, scheduler=cluster.scheduler_address)
-            assert remote.evaluations == local.evaluations
-            np.testing.assert_array_equal(remote.history, local.history)
-            np.testing.assert_array_equal(remote.diagonal, local.diagonal)
-            assert remote.J == local.J
-            assert client.status == "running"
+    cluster_options = dict(n_workers=2, threads_per_worker=1, processes=False, protocol="tcp", host="127.0.0.1", dashboard_address=None)
+    with distributed.LocalCluster(**cluster_options) as cluster, distributed.Client(cluster) as client:
+        remote = tune(paper_design, "all", options=SMALL, scheduler=cluster.scheduler_address)
+        assert remote.evaluations == local.evaluations
+        np.testing.assert_array_equal(remote.history, local.history)
+        np.testing.assert_array_equal(remote.diagonal, local.diagonal)
+        assert remote.J == local.J
+        assert client.status == "running"
 
 
 def test_process_pool_matches_serial(paper_design):

@@ -82,13 +82,13 @@ def _two_link_arm() -> System:
 
     def rhs(x, u, p):
         th1, dth1, th2, dth2 = x[0], x[1], x[2], x[3]
-        m, l, lc, I, g, b = p["m"], p["l"], p["lc"], p["I"], p["g"], p["b"]
+        m, l1, lc, inertia, g, b = p["m"], p["l"], p["lc"], p["I"], p["g"], p["b"]
         c2 = ca.cos(th2)
-        M11 = 2 * I + m * lc**2 + m * (l**2 + lc**2 + 2 * l * lc * c2)
-        M12 = I + m * (lc**2 + l * lc * c2)
-        M22 = I + m * lc**2
-        h = m * l * lc * ca.sin(th2)
-        r1 = h * (2 * dth1 * dth2 + dth2**2) + g * ((m * lc + m * l) * ca.sin(th1) + m * lc * ca.sin(th1 + th2)) + u[0] - b * dth1
+        M11 = 2 * inertia + m * lc**2 + m * (l1**2 + lc**2 + 2 * l1 * lc * c2)
+        M12 = inertia + m * (lc**2 + l1 * lc * c2)
+        M22 = inertia + m * lc**2
+        h = m * l1 * lc * ca.sin(th2)
+        r1 = h * (2 * dth1 * dth2 + dth2**2) + g * ((m * lc + m * l1) * ca.sin(th1) + m * lc * ca.sin(th1 + th2)) + u[0] - b * dth1
         r2 = -h * dth1**2 + g * m * lc * ca.sin(th1 + th2) + u[1] - b * dth2
         det = M11 * M22 - M12**2
         return [dth1, (M22 * r1 - M12 * r2) / det, dth2, (M11 * r2 - M12 * r1) / det]

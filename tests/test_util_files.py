@@ -24,10 +24,9 @@ def test_the_umask_is_read_without_being_changed_and_gives_the_mode_of_a_plain_o
 def test_a_write_that_fails_half_way_leaves_the_old_file_and_no_temporary(tmp_path):
     target = tmp_path / "design.csv"
     atomic_write_text(target, "old contents\n")
-    with pytest.raises(RuntimeError, match="killed"):
-        with atomic_open(target) as fh:
-            fh.write("new, half")
-            raise RuntimeError("killed")
+    with pytest.raises(RuntimeError, match="killed"), atomic_open(target) as fh:
+        fh.write("new, half")
+        raise RuntimeError("killed")
     assert target.read_text() == "old contents\n"
     assert sorted(p.name for p in tmp_path.iterdir()) == ["design.csv"]
 

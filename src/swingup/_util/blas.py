@@ -5,9 +5,9 @@ from __future__ import annotations
 import ctypes
 import sys
 import threading
+from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
-from typing import Iterator
 
 __all__ = ["single_thread_blas"]
 
@@ -57,7 +57,7 @@ def single_thread_blas() -> Iterator[None]:
     try:
         yield
     finally:
-        for fn, n in zip(setters, old):
+        for fn, n in zip(setters, old, strict=True):
             fn(n)
 
 

@@ -28,7 +28,7 @@ from __future__ import annotations
 import contextlib
 import contextvars
 import math
-from typing import Callable, Iterator, Mapping
+from collections.abc import Callable, Iterator, Mapping
 
 from ..errors import ConfigError, ResourceLimitError
 
@@ -141,10 +141,10 @@ def check_budget(what: str, amount: float, how_to_raise: str, *, limit: float | 
     Examples
     --------
     >>> check_budget("the grid (10 points)", 80, "use fewer points")
-    >>> check_budget("the grid (1e+10 points)", 8e10, "use fewer points")
+    >>> check_budget("the grid (1e+10 points)", 8e10, "use fewer points")  # doctest: +ELLIPSIS
     Traceback (most recent call last):
     ...
-    swingup.errors.ResourceLimitError: the grid (1e+10 points) would need about 74.5 GiB, more than the limit of 2 GiB; use fewer points, or lift the limit (max_bytes=..., or --allow-large on the command line)
+    swingup.errors.ResourceLimitError: the grid (1e+10 points) would need about 74.5 GiB, more than the limit of 2 GiB; use fewer points, ...
     """
     if kind not in _KINDS:
         raise ConfigError(f"unknown budget kind {kind!r}; valid: {', '.join(_KINDS)}")

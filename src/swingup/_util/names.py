@@ -8,7 +8,7 @@ it must be a plain identifier, so no comment, string or markup can be closed by 
 from __future__ import annotations
 
 import re
-from typing import Iterable
+from collections.abc import Iterable
 
 __all__ = ["IDENTIFIER", "MAX_NAME_LENGTH", "check_identifier", "check_identifiers"]
 

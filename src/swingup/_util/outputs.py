@@ -32,9 +32,10 @@ import re
 import socket
 import stat
 import tempfile
+from collections.abc import Iterable, Iterator, Mapping
 from pathlib import Path, PurePosixPath
 from types import TracebackType
-from typing import IO, Any, Iterable, Iterator, Mapping, TypeVar
+from typing import IO, Any, TypeVar
 
 from ..errors import OutputError
 from .files import atomic_open, atomic_write_text
@@ -383,7 +384,7 @@ class RunFolder:
         self._finished = False
 
     # ------------------------------------------------------------------ lifetime
-    def open(self) -> "RunFolder":
+    def open(self) -> RunFolder:
         """Check the folder, take its lock, clear what a killed run left and the previous summary.
 
         Raises
@@ -412,7 +413,7 @@ class RunFolder:
             self._lock.release()
             self._lock = None
 
-    def __enter__(self) -> "RunFolder":
+    def __enter__(self) -> RunFolder:
         return self.open()
 
     def __exit__(self, exc_type: type[BaseException] | None, exc: BaseException | None, tb: TracebackType | None) -> None:

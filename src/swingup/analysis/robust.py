@@ -21,8 +21,9 @@ from __future__ import annotations
 
 import math
 import time
+from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass, field
-from typing import Any, Callable, Sequence
+from typing import Any
 
 import numpy as np
 
@@ -164,7 +165,7 @@ def draw_run(apparatus: Apparatus, uncertainty: Uncertainty, seed: int, index: i
     names = uncertainty.varied(plant.param_names)
     rel = rng.uniform(-uncertainty.param_rel, uncertainty.param_rel, size=len(names))
     mismatch = dict(apparatus.scenario.mismatch)
-    for k, r in zip(names, rel):
+    for k, r in zip(names, rel, strict=True):
         mismatch[k] = (1.0 + mismatch.get(k, 0.0)) * (1.0 + r) - 1.0
     params = apparatus.params_with(mismatch)
     tau: float | None = drive_params.get("tau")
@@ -312,8 +313,8 @@ class RobustResult:
                     "failed_at": None if math.isnan(s.failed_at) else s.failed_at,
                     "track_use": s.track_use,
                     "tau": spec.tau,
-                    "x0_offset": dict(zip(names, map(float, spec.x0 - self.x0))),
-                    "params": dict(zip(self.param_names, map(float, spec.params))),
+                    "x0_offset": dict(zip(names, map(float, spec.x0 - self.x0), strict=True)),
+                    "params": dict(zip(self.param_names, map(float, spec.params), strict=True)),
                     "replay": f"--seed {s.seed} --replay {s.index}",
                 }
             )

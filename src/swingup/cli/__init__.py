@@ -17,7 +17,7 @@ import math
 import sys
 import textwrap
 import traceback
-from typing import Sequence
+from collections.abc import Sequence
 
 from .._util.limits import DEFAULT_MAX_BYTES, DEFAULT_MAX_STEPS, format_bytes, resource_limits
 from ..errors import SwingupError

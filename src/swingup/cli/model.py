@@ -70,7 +70,7 @@ def model(args: argparse.Namespace) -> int:
         n_links = int(info["n_links"])
         title += f": {n_links}-link pendulum on a cart driven by its acceleration"
     print(title)
-    states = ", ".join(f"{s} (angle)" if a else s for s, a in zip(system.state_names, system.angle_states))
+    states = ", ".join(f"{s} (angle)" if a else s for s, a in zip(system.state_names, system.angle_states, strict=True))
     print(f"states (n = {system.n_states}): {states}")
     print(f"inputs (m = {system.n_inputs}): {', '.join(system.input_names)}")
     if cart:

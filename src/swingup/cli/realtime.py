@@ -165,7 +165,8 @@ def register(subparsers: Any) -> argparse.ArgumentParser:
 def _spawn_rig(args: argparse.Namespace, track: float | None) -> tuple[subprocess.Popen[str], tuple[str, int]]:
     from ..errors import ConfigError
 
-    cmd = [sys.executable, "-c", "import sys; from swingup.cli import main; sys.exit(main(sys.argv[1:]))", "rig", "--plant", args.design, "--port", "0", "--once", "--duration", "600"]
+    entry = "import sys; from swingup.cli import main; sys.exit(main(sys.argv[1:]))"
+    cmd = [sys.executable, "-c", entry, "rig", "--plant", args.design, "--port", "0", "--once", "--duration", "600"]
     if track is not None:
         cmd += ["--track", repr(track)]
     if args.key_file:
@@ -287,12 +288,16 @@ def _session(args: argparse.Namespace, rd: ResolvedDesign, folder: Any, address:
     s = res.stats()
     c = s["counters"]
     print(f"real-time run of {rd.name} against {address[0]}:{address[1]}: {c['ticks']} ticks of {options.period * 1e3:g} ms ({res.rig_info.get('priority')})")
-    for key, label in (("period_us", "period"), ("jitter_us", "|period - dt|"), ("wake_lateness_us", "wake-up lateness"), ("rtt_us", "round trip"), ("compute_us", "compute")):
+    timings = (
+        ("period_us", "period"), ("jitter_us", "|period - dt|"), ("wake_lateness_us", "wake-up lateness"), ("rtt_us", "round trip"), ("compute_us", "compute")
+    )
+    for key, label in timings:
         q = s[key]
         print(f"  {label:<17} p50 {q['p50']:8.1f} us   p99 {q['p99']:8.1f} us   max {q['max']:8.1f} us")
-    print(f"  missed {c['missed']} (late {c['late']}), malformed {c['malformed']}, overruns {c['overruns']} (skipped {c['skipped']}), longest hold {c['max_hold']} periods, clipped {c['clipped']}")
+    print(f"  missed {c['missed']} (late {c['late']}), malformed {c['malformed']}, overruns {c['overruns']} (skipped {c['skipped']}), "
+          f"longest hold {c['max_hold']} periods, clipped {c['clipped']}")
     fe = res.final_error()
-    print("  final error (mean of the last 100 ms): " + ", ".join(f"{n} {v:+.4g}" for n, v in zip(res.state_names, fe)))
+    print("  final error (mean of the last 100 ms): " + ", ".join(f"{n} {v:+.4g}" for n, v in zip(res.state_names, fe, strict=True)))
     why = res.failure()
     print(f"  {'swing-up succeeded' if why is None else 'swing-up FAILED'}" + ("" if why is None else f" ({why})"))
     print(f"files in {out}/: realtime.json, realtime.npz, realtime_states.png, realtime_timing.png, {report.name}")

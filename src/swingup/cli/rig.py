@@ -40,14 +40,18 @@ def register(subparsers: Any) -> argparse.ArgumentParser:
     p.add_argument("--velocity", choices=("backward", "filtered", "exact"), default="backward", help="rate estimate (default backward)")
     p.add_argument("--ideal", action="store_true", help="ideal acceleration drive and exact sensors (the design model)")
     p.add_argument("--track", type=float, metavar="M", help="half-length of the track: end stops (default: the case's)")
-    p.add_argument("--watchdog", type=float, default=0.05, metavar="S", help="stop the drive after this long without a valid COMMAND (default 0.05 s)")
-    p.add_argument("--u-limit", type=float, default=100.0, metavar="A", help="largest |u| the drive accepts; beyond it a COMMAND counts as none (default 100 m/s^2)")
-    p.add_argument("--session-timeout", type=float, default=1.0, metavar="S", help="end a session after this long without a datagram from its controller (default 1 s)")
+    p.add_argument("--watchdog", type=float, default=0.05, metavar="S",
+                   help="stop the drive after this long without a valid COMMAND (default 0.05 s)")
+    p.add_argument("--u-limit", type=float, default=100.0, metavar="A",
+                   help="largest |u| the drive accepts; beyond it a COMMAND counts as none (default 100 m/s^2)")
+    p.add_argument("--session-timeout", type=float, default=1.0, metavar="S",
+                   help="end a session after this long without a datagram from its controller (default 1 s)")
     p.add_argument("--once", action="store_true", help="exit after the first session ends")
     p.add_argument("--duration", type=float, metavar="S", help="exit after this many seconds")
     p.add_argument("--rt-priority", type=int, default=0, metavar="P", help="serve under SCHED_FIFO priority P (Linux, privileged)")
     p.add_argument("--drop", metavar="START:STOP", help="fault injection: no answer to SAMPLE between these times (s after RESET)")
-    p.add_argument("--corrupt-every", type=int, default=0, metavar="N", help="fault injection: a corrupt and a truncated datagram before every N-th STATE (default 0: never)")
+    p.add_argument("--corrupt-every", type=int, default=0, metavar="N",
+                   help="fault injection: a corrupt and a truncated datagram before every N-th STATE (default 0: never)")
     add_design_limit(p)
     p.set_defaults(func=rig)
     return p

@@ -27,9 +27,10 @@ import dataclasses
 import platform
 import sys
 import time
+from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
-from typing import Any, Iterator
+from typing import Any
 
 from .._util.outputs import RunFolder
 from ._common import help_text, images_in, json_safe, load_experiment
@@ -148,7 +149,7 @@ def _run(cfg: Any, case: Any, setup: Any, resolved: Any, folder: RunFolder, t_st
         "trajectory": {
             **dataclasses.asdict(stats),
             "n_intervals": int(traj.knots.size - 1),
-            "max_dense_defect": dict(zip(case.system.state_names, map(float, defect))),
+            "max_dense_defect": dict(zip(case.system.state_names, map(float, defect), strict=True)),
         },
         "tvlqr": {
             "n_points": int(d.gains.t.size),

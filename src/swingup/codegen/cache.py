@@ -36,8 +36,8 @@ import stat
 import subprocess
 import tempfile
 import threading
+from collections.abc import Callable
 from pathlib import Path
-from typing import Callable
 
 from .._util.files import atomic_write_bytes, atomic_write_text
 from .compiler import _cc_words, arch_flags, compile_timeout, find_c_compiler, run_compiler

@@ -9,8 +9,8 @@ import shlex
 import shutil
 import signal
 import subprocess
+from collections.abc import Sequence
 from pathlib import Path
-from typing import Sequence
 
 from ..errors import ConfigError
 
@@ -112,9 +112,8 @@ def find_c_compiler() -> list[str] | None:
         The compiler command split into words (``$CC`` may carry flags).
     """
     words = _cc_words()
-    if words:
-        if shutil.which(words[0]):
-            return [shutil.which(words[0]) or words[0], *words[1:]]
+    if words and shutil.which(words[0]):
+        return [shutil.which(words[0]) or words[0], *words[1:]]
     for name in ("cc", "gcc", "clang"):
         path = shutil.which(name)
         if path:

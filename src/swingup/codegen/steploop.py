@@ -18,7 +18,7 @@ from __future__ import annotations
 
 import ctypes
 import hashlib
-from typing import Sequence
+from collections.abc import Sequence
 
 import casadi as ca
 import numpy as np
@@ -204,7 +204,7 @@ class StepLoop:
             fun = self.step.mapaccum("loop", n_steps)
             self._vm_cache = {n_steps: fun}
         args = [state]
-        for a, s in zip(arrs, strides[1:]):
+        for a, s in zip(arrs, strides[1:], strict=True):
             args.append(a.reshape(n_steps, -1).T if s else a)
         res = fun(*args)
         res = res if isinstance(res, (list, tuple)) else [res]

@@ -25,8 +25,9 @@ True
 from __future__ import annotations
 
 import math
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
-from typing import Any, Callable, Sequence
+from typing import Any
 
 from .._util.angles import wrap_with
 
@@ -79,7 +80,7 @@ CASADI = Arithmetic(ceil=_ceil_ca, select=_select_ca)
 def tracking_error(x: Sequence[Any], x_ref: Sequence[Any], angle_flags: Sequence[bool], ar: Arithmetic) -> list[Any]:
     """``x - x_ref`` element by element, wrapped to (-pi, pi] where ``angle_flags`` is set."""
     out = []
-    for xj, rj, angle in zip(x, x_ref, angle_flags):
+    for xj, rj, angle in zip(x, x_ref, angle_flags, strict=True):
         d = xj - rj
         out.append(wrap_with(d, ar.ceil) if angle else d)
     return out
@@ -100,7 +101,7 @@ def command(
         v = uk
         if feedback:
             acc = ar.zero
-            for Kkj, ej in zip(K[k], e):
+            for Kkj, ej in zip(K[k], e, strict=True):
                 acc = acc + Kkj * ej
             v = uk + acc
         if u_min is not None:
@@ -129,7 +130,7 @@ def law_function(angle_flags: Sequence[bool], n_inputs: int, *, name: str = "two
     closed = command([ur[k] for k in range(m)], [[Km[k, j] for j in range(n)] for k in range(m)], e,
                      [lo[k] for k in range(m)], [hi[k] for k in range(m)], True, CASADI)
     opened = command([ur[k] for k in range(m)], [], [], [lo[k] for k in range(m)], [hi[k] for k in range(m)], False, CASADI)
-    u = [ca.if_else(fb != 0, c, o) for c, o in zip(closed, opened)]
+    u = [ca.if_else(fb != 0, c, o) for c, o in zip(closed, opened, strict=True)]
     return ca.Function(name, [x, xr, ur, Kv, fb, lo, hi], [ca.vertcat(*u)], ["x", "x_ref", "u_ref", "K", "feedback", "u_min", "u_max"], ["u"])
 
 
@@ -141,34 +142,34 @@ class CExpr:
         self.text = text
         self._lit = literal
 
-    def _wrap(self, other: Any) -> "CExpr":
+    def _wrap(self, other: Any) -> CExpr:
         if isinstance(other, CExpr):
             return other
         return CExpr(self._lit(float(other)), self._lit)
 
-    def _op(self, op: str, other: Any, *, right: bool = False) -> "CExpr":
+    def _op(self, op: str, other: Any, *, right: bool = False) -> CExpr:
         a, b = (self._wrap(other), self) if right else (self, self._wrap(other))
         return CExpr(f"({a.text} {op} {b.text})", self._lit)
 
-    def __add__(self, o: Any) -> "CExpr":
+    def __add__(self, o: Any) -> CExpr:
         return self._op("+", o)
 
-    def __radd__(self, o: Any) -> "CExpr":
+    def __radd__(self, o: Any) -> CExpr:
         return self._op("+", o, right=True)
 
-    def __sub__(self, o: Any) -> "CExpr":
+    def __sub__(self, o: Any) -> CExpr:
         return self._op("-", o)
 
-    def __rsub__(self, o: Any) -> "CExpr":
+    def __rsub__(self, o: Any) -> CExpr:
         return self._op("-", o, right=True)
 
-    def __mul__(self, o: Any) -> "CExpr":
+    def __mul__(self, o: Any) -> CExpr:
         return self._op("*", o)
 
-    def __rmul__(self, o: Any) -> "CExpr":
+    def __rmul__(self, o: Any) -> CExpr:
         return self._op("*", o, right=True)
 
-    def __truediv__(self, o: Any) -> "CExpr":
+    def __truediv__(self, o: Any) -> CExpr:
         return self._op("/", o)
 
     def __str__(self) -> str:

@@ -114,7 +114,7 @@ class TwoDofController:
         object.__setattr__(self, "_nm", (n, m))
 
     @classmethod
-    def from_schedule(cls, gains: "GainSchedule", *, feedback: bool = True, u_min=None, u_max=None) -> "TwoDofController":
+    def from_schedule(cls, gains: GainSchedule, *, feedback: bool = True, u_min=None, u_max=None) -> TwoDofController:
         """The controller of a :class:`~swingup.lqr.GainSchedule` (its grid, reference and gains), or of
         any tables with the same attributes ``t, x_ref, u_ref, K, angle_mask`` (a loaded design file)."""
         return cls(

@@ -40,9 +40,10 @@ import shlex
 import subprocess
 import sys
 import tempfile
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Mapping, Sequence
+from typing import Any
 
 import numpy as np
 
@@ -174,7 +175,7 @@ def _units(value: Any, names: Sequence[str], kind: str, fallback: Sequence[str])
     if value is None:
         return tuple(fallback)
     if isinstance(value, Mapping):
-        return tuple(str(value.get(nm, fb)) for nm, fb in zip(names, fallback))
+        return tuple(str(value.get(nm, fb)) for nm, fb in zip(names, fallback, strict=True))
     units = tuple(str(v) for v in value)
     if len(units) != len(names):
         raise ShapeError(f"{len(units)} {kind} units for {len(names)} {kind}s")
@@ -226,10 +227,7 @@ def _precision(precision: str) -> str:
 # ---------------------------------------------------------------------------------------------- format
 def _literal(value: float, ctype: str) -> str:
     """A C floating literal that parses back to exactly ``value`` in ``ctype``."""
-    if ctype == "double":
-        s = format(float(value), ".17g")
-    else:
-        s = format(float(np.float32(value)), ".9g")
+    s = format(float(value), ".17g") if ctype == "double" else format(float(np.float32(value)), ".9g")
     if not any(c in s for c in ".en"):
         s += ".0"
     return s + ("f" if ctype == "float" else "")
@@ -433,10 +431,10 @@ def _header_text(c: _Context) -> str:
     w = max(len(s) for s in c.state_names + c.input_names)
     state_lines = "\n".join(
         f" *     x[{i}]  {_c_name(s):<{w}}  [{_comment_text(u)}]{'  angle: error wrapped to (-pi, pi]' if a else ''}"
-        for i, (s, u, a) in enumerate(zip(c.state_names, c.state_units, c.angle_mask))
+        for i, (s, u, a) in enumerate(zip(c.state_names, c.state_units, c.angle_mask, strict=True))
     )
     input_lines = "\n".join(
-        f" *     u[{i}]  {_c_name(s):<{w}}  [{_comment_text(u)}]" for i, (s, u) in enumerate(zip(c.input_names, c.input_units))
+        f" *     u[{i}]  {_c_name(s):<{w}}  [{_comment_text(u)}]" for i, (s, u) in enumerate(zip(c.input_names, c.input_units, strict=True))
     )
     size_lines = "\n".join(f" *     {k:<10} {v:>12,d} bytes" for k, v in c.sizes.items())
     family_note = (

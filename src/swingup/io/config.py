@@ -82,9 +82,10 @@ import os
 import re
 import tomllib
 import types
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path, PurePath
-from typing import TYPE_CHECKING, Any, Literal, Mapping
+from typing import TYPE_CHECKING, Any, Literal
 
 import numpy as np
 
@@ -189,7 +190,7 @@ class ModelConfig:
 
     g: float | None = None
     links: tuple[LinkConfig, ...] | None = None
-    l: float | None = None
+    l: float | None = None  # noqa: E741 - the paper's symbol, the TOML key [model] l
     b: float | None = None
 
     def __post_init__(self) -> None:
@@ -557,7 +558,7 @@ class ExperimentConfig:
 
     # ------------------------------------------------------------------ construction
     @classmethod
-    def from_dict(cls, data: Mapping[str, Any], *, source: str | None = None) -> "ExperimentConfig":
+    def from_dict(cls, data: Mapping[str, Any], *, source: str | None = None) -> ExperimentConfig:
         """Parse a decoded TOML document (top-level keys and section tables)."""
         if not isinstance(data, Mapping):
             raise ConfigError(f"a configuration must be a table, got {type(data).__name__}")
@@ -579,7 +580,7 @@ class ExperimentConfig:
                 )
         return cls(preset=top.get("preset", "paper"), name=top.get("name"), sections=sections, source=source)
 
-    def with_values(self, section: str, **changes: Any) -> "ExperimentConfig":
+    def with_values(self, section: str, **changes: Any) -> ExperimentConfig:
         """A copy with some keys of one section changed (values are type-checked like the file's).
 
         Examples
@@ -629,7 +630,7 @@ class ExperimentConfig:
         return atomic_write_text(path, self.to_toml(comment=comment))
 
     # ------------------------------------------------------------------ case
-    def to_case(self) -> "Case":
+    def to_case(self) -> Case:
         """Build the :class:`~swingup.pipeline.Case`: the preset's case with this file's overrides.
 
         Raises
@@ -743,7 +744,7 @@ class ExperimentConfig:
         scenario_from_config(self, rig_defaults=True).check_names(case.system, case.t_end)
         return case
 
-    def resolved(self, case: "Case | None" = None) -> "ExperimentConfig":
+    def resolved(self, case: Case | None = None) -> ExperimentConfig:
         """This configuration with every value filled in from the case it builds.
 
         Writing the result with :meth:`to_toml` records exactly what a run used; loading that file
@@ -866,10 +867,10 @@ def _build_system(system0: Any, model: ModelConfig, preset: str) -> Any:
                 "give links = [{L = .., a = .., m = .., J = .., d = ..}, ...] instead"
             )
         ln = links0[0]
-        l = model.l if model.l is not None else ln.a
+        a = model.l if model.l is not None else ln.a  # the paper's l: pivot to centre
         b = model.b if model.b is not None else (ln.d / ((4.0 / 3.0) * ln.m * ln.a**2) if ln.a > 0 else 0.0)
-        L = 2.0 * l
-        links = [Link(L=L, a=l, m=ln.m, J=ln.m * L**2 / 12.0, d=b * (4.0 / 3.0) * ln.m * l**2)]
+        L = 2.0 * a
+        links = [Link(L=L, a=a, m=ln.m, J=ln.m * L**2 / 12.0, d=b * (4.0 / 3.0) * ln.m * a**2)]
     elif model.links is not None:
         if len(model.links) != n:
             raise ConfigError(
@@ -877,7 +878,7 @@ def _build_system(system0: Any, model: ModelConfig, preset: str) -> Any:
                 "give one entry per link (or choose the preset with that many links: paper, double, triple)"
             )
         links = []
-        for i, (ln, ov) in enumerate(zip(links0, model.links)):
+        for i, (ln, ov) in enumerate(zip(links0, model.links, strict=True)):
             L = ov.L if ov.L is not None else ln.L
             m = ov.m if ov.m is not None else ln.m
             rod = _is_rod(ln.L, ln.a, ln.m, ln.J)

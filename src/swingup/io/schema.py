@@ -58,8 +58,9 @@ import re
 import sys
 import types
 import typing
+from collections.abc import Mapping
 from dataclasses import dataclass
-from typing import Any, Literal, Mapping, TypeVar
+from typing import Any, Literal, TypeVar
 
 import numpy as np
 
@@ -544,7 +545,7 @@ def coerce(value: Any, tp: Any, label: str) -> Any:
             return tuple(coerce(v, args[0], f"{label}[{i}]") for i, v in enumerate(value))
         if len(value) != len(args):
             raise ConfigError(f"{label} must be a list of {len(args)} entries, got {shown(value)}")
-        return tuple(coerce(v, a, f"{label}[{i}]") for i, (v, a) in enumerate(zip(value, args)))
+        return tuple(coerce(v, a, f"{label}[{i}]") for i, (v, a) in enumerate(zip(value, args, strict=True)))
     if origin is dict:
         if not isinstance(value, Mapping):
             raise ConfigError(f"{label} must be {describe_type(tp)}, got {shown(value)}")

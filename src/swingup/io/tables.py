@@ -123,9 +123,10 @@ import re
 import struct
 import zipfile
 import zlib
+from collections.abc import Iterable, Iterator, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import TYPE_CHECKING, Any, BinaryIO, Iterable, Iterator, Mapping, Sequence
+from typing import TYPE_CHECKING, Any, BinaryIO
 
 import numpy as np
 from numpy.lib import format as npy_format
@@ -620,7 +621,7 @@ def _check_bounds(value: Any) -> None:
             for i, e in enumerate(v, start=1):
                 _finite_number(e, f'params "bounds" {side} entry {i}')
         lo, hi = value["u_min"], value["u_max"]
-        if len(lo) != len(hi) or any(a > b for a, b in zip(lo, hi)):
+        if len(lo) != len(hi) or any(a > b for a, b in zip(lo, hi, strict=True)):
             raise ConfigError(f'params "bounds" needs u_min <= u_max for every input, got u_min = {_short(lo)}, u_max = {_short(hi)}')
     if "track" in value:
         _finite_number(value["track"], 'params "bounds" track')
@@ -688,7 +689,7 @@ def states_from(state_names: Sequence[str], params: Mapping[str, Any] | None, an
     angles of ``angle_mask`` and every other state of kind ``other`` (module notes)."""
     if params is not None and "states" in params:
         return _recorded_states(params["states"], state_names)
-    return tuple(StateInfo(str(s), "angle" if a else "other") for s, a in zip(state_names, angle_mask))
+    return tuple(StateInfo(str(s), "angle" if a else "other") for s, a in zip(state_names, angle_mask, strict=True))
 
 
 def inputs_from(input_names: Sequence[str], params: Mapping[str, Any] | None) -> tuple[InputInfo, ...]:
@@ -711,7 +712,7 @@ def _check_formats(formats: Iterable[str]) -> tuple[str, ...]:
     return tuple(out)
 
 
-def design_tables(design: "Design") -> DesignTables:
+def design_tables(design: Design) -> DesignTables:
     """The exported tables of a design (on the grid of ``design.gains``).
 
     The ``params`` JSON is ``design.system.params_json()`` with the meaning of every state and input
@@ -758,7 +759,7 @@ def _design_bounds(design: Any) -> DesignBounds:
 
 
 def write_design(
-    design: "Design", out_dir: str | os.PathLike[str], *, formats: Iterable[str] = FORMATS
+    design: Design, out_dir: str | os.PathLike[str], *, formats: Iterable[str] = FORMATS
 ) -> dict[str, Path]:
     """Write a design's tables to ``out_dir/design.npz``, ``design.csv`` and ``design.mat``.
 
@@ -1313,7 +1314,7 @@ def load_design_csv(path: str | os.PathLike[str], *, max_bytes: int | None = Non
         for lineno, line in enumerate(iter(lambda: fh.readline(line_max), ""), start=2):
             cells = _csv_cells(line, lineno, src, line_max)
             if cells:
-                values[k] = [_csv_number(c, lineno, col, src) for c, col in zip(cells, header)]
+                values[k] = [_csv_number(c, lineno, col, src) for c, col in zip(cells, header, strict=True)]
                 k += 1
     N, n, m = rows, len(states), len(inputs)
     try:

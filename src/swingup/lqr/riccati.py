@@ -183,12 +183,12 @@ def _gain_step_function(system: System) -> StepLoop:
     # the sum of products in the order of numpy's einsum("ij,njk,nkl->nil", Rinv, B^T, P)
     K = ca.SX(m, n)
     for i in range(m):
-        for l in range(n):
+        for c in range(n):
             acc = ca.SX(0)
             for j in range(m):
                 for k in range(n):
-                    acc = acc + Ri[i, j] * B[k, j] * P[k, l]
-            K[i, l] = -acc
+                    acc = acc + Ri[i, j] * B[k, j] * P[k, c]
+            K[i, c] = -acc
     name = f"riccati_gain_{system.structure_key}"
     return StepLoop(ca.Function(name, [z, Pv, x, u, p, Rv], [z, ca.vec(K)]))
 
@@ -202,7 +202,7 @@ def _gains(
     """
     N, n, m = P.shape[0], system.n_states, system.n_inputs
     loop = system.kernel("riccati_gain", lambda: _gain_step_function(system))
-    if symmetric and P.flags.c_contiguous:
+    if symmetric and P.flags.c_contiguous:  # noqa: SIM108 - a comment per branch
         Pf = P.reshape(N, n * n)  # column-major rows of a symmetric matrix: its row-major rows
     else:
         Pf = np.ascontiguousarray(P.transpose(0, 2, 1)).reshape(N, n * n)  # column-major rows
@@ -481,7 +481,7 @@ def tvlqr(
         y = Sa.reshape(-1)
         P = np.zeros((t_out.size, n, n))
         P[-1] = Sa
-        for hi, lo in zip(cuts[:-1], cuts[1:]):
+        for hi, lo in zip(cuts[:-1], cuts[1:], strict=True):
             sel = np.nonzero((t_out < hi - 1e-12) & (t_out > lo + 1e-12))[0][::-1]
             t_eval = np.concatenate([t_out[sel], [lo]])
             sol = solve_ivp(rhs, (hi, lo), y, method="DOP853", t_eval=t_eval, rtol=rtol, atol=atol)

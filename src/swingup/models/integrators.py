@@ -6,7 +6,8 @@ apparatus and its Kalman filter, the rig's plant, the backward Riccati sweep), s
 
 from __future__ import annotations
 
-from typing import Any, Callable, TypeVar
+from collections.abc import Callable
+from typing import Any, TypeVar
 
 __all__ = ["rk4_step", "RK4_NODES"]
 
@@ -19,7 +20,7 @@ Y = TypeVar("Y")
 def _axpy(y: Any, a: Any, k: Any) -> Any:
     """``y + a k`` for a vector or, component by component, for a tuple of vectors."""
     if isinstance(y, tuple):
-        return tuple(yi + a * ki for yi, ki in zip(y, k))
+        return tuple(yi + a * ki for yi, ki in zip(y, k, strict=True))
     return y + a * k
 
 
@@ -57,5 +58,5 @@ def rk4_step(rhs: Callable[[float, Y], Y], y: Y, h: Any) -> Y:
     k3 = rhs(RK4_NODES[2], _axpy(y, h / 2, k2))
     k4 = rhs(RK4_NODES[3], _axpy(y, h, k3))
     if isinstance(y, tuple):
-        return tuple(yi + h / 6 * (a + 2 * b + 2 * c + d) for yi, a, b, c, d in zip(y, k1, k2, k3, k4))  # type: ignore[return-value]
+        return tuple(yi + h / 6 * (a + 2 * b + 2 * c + d) for yi, a, b, c, d in zip(y, k1, k2, k3, k4, strict=True))  # type: ignore[return-value]
     return y + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)  # type: ignore[operator]

@@ -13,8 +13,9 @@ import json
 import math
 import sys
 import warnings
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
-from typing import Any, Callable, Mapping, Sequence
+from typing import Any
 
 import casadi as ca
 import numpy as np
@@ -245,7 +246,7 @@ class System:
         accelerates: Mapping[str, str | None] | None = None,
         name: str = "system",
         info: Mapping[str, Any] | None = None,
-    ) -> "System":
+    ) -> System:
         """Build a system from CasADi SX column vectors ``x, u, p`` and the right-hand side ``f``.
 
         The meaning of the states (:class:`StateInfo`) is declared by the arguments; what is not
@@ -309,7 +310,7 @@ class System:
         accelerates: Mapping[str, str | None] | None = None,
         name: str = "system",
         info: Mapping[str, Any] | None = None,
-    ) -> "System":
+    ) -> System:
         """Build a system from a Python function ``rhs(x, u, p)``.
 
         ``angles``, ``rates``, ``units``, ``labels``, ``symbols``, ``kinds`` and ``accelerates`` declare
@@ -340,7 +341,7 @@ class System:
         u = ca.SX.sym("u", len(inputs))
         psyms = [ca.SX.sym(k) for k in params]
         p = ca.vertcat(*psyms) if psyms else ca.SX(0, 1)
-        out = _evaluate_rhs(rhs, x, u, dict(zip(params.keys(), psyms)))
+        out = _evaluate_rhs(rhs, x, u, dict(zip(params.keys(), psyms, strict=True)))
         f = _to_column(out, len(states))
         _check_rhs(rhs, f, x, u, p, tuple(states), params)
         return cls.from_expressions(
@@ -450,9 +451,9 @@ class System:
     @property
     def params(self) -> dict[str, float]:
         """The nominal parameters as a name -> value mapping."""
-        return {k: float(v) for k, v in zip(self.param_names, self.param_values)}
+        return {k: float(v) for k, v in zip(self.param_names, self.param_values, strict=True)}
 
-    def with_params(self, **values: float) -> "System":
+    def with_params(self, **values: float) -> System:
         """A copy with some parameter values changed (the symbolic model is shared).
 
         Raises
@@ -605,7 +606,7 @@ def _state_infos(
         if angle_flags[k] and kind != "angle":
             raise ShapeError(f"state {name!r} is listed as an angle but declared of kind {kind!r}")
         kind_of[name] = kind
-    for k, name in enumerate(names):
+    for name in names:
         q = rate_of.get(name)
         unit = units.get(name)
         if unit is None:
@@ -744,7 +745,7 @@ def _to_column(out: Any, n: int) -> ca.SX:
             f"the right-hand side returned {type(out).__name__ if out is not None else 'None'} instead of the {n} derivatives "
             f"(a list or a column of {n} expressions, one per state: did it miss a return?); {WRITE_WITH_SYMBOLS}"
         )
-    if isinstance(out, (ca.SX, ca.MX, ca.DM)):
+    if isinstance(out, (ca.SX, ca.MX, ca.DM)):  # noqa: SIM108 - clearer than a long ternary
         col = ca.SX(out)
     else:
         col = ca.vertcat(*[ca.SX(e) if not isinstance(e, ca.SX) else e for e in list(out)])
@@ -802,7 +803,7 @@ def _check_rhs(
         try:
             with warnings.catch_warnings(), np.errstate(all="ignore"):
                 warnings.simplefilter("ignore")
-                num = _numbers(rhs(xv.copy(), uv.copy(), dict(zip(params, pv.tolist()))), n)
+                num = _numbers(rhs(xv.copy(), uv.copy(), dict(zip(params, pv.tolist(), strict=True))), n)
         except Exception:  # noqa: BLE001 - a function that only runs on symbols cannot be compared
             continue
         ok = np.isfinite(num) & np.isfinite(sym)

@@ -10,8 +10,9 @@ files :mod:`swingup.io`'s, and the command line puts them together.
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, replace
-from typing import Any, Callable
+from typing import Any
 
 import numpy as np
 
@@ -137,7 +138,7 @@ class Case:
         b = self.problem.state_bounds.get("x")
         return None if b is None else float(min(-b[0], b[1])) + self.track_margin
 
-    def replace(self, **changes: Any) -> "Case":
+    def replace(self, **changes: Any) -> Case:
         """A copy with some fields changed."""
         return replace(self, **changes)
 
@@ -219,7 +220,7 @@ class Design:
             metrics["dense_defect"] = report.defect.max_relative
         return metrics
 
-    def with_weights(self, Q: object, R: object) -> "Design":
+    def with_weights(self, Q: object, R: object) -> Design:
         """The same trajectory with new weights: only the CARE and the Riccati sweep are redone."""
         case = self.case.replace(Q=Q, R=R)
         t0 = time.perf_counter()

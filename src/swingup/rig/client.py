@@ -35,9 +35,10 @@ import os
 import secrets
 import socket
 import time
-from contextlib import contextmanager
+from collections.abc import Callable, Sequence
+from contextlib import contextmanager, suppress
 from dataclasses import dataclass, field
-from typing import Any, Callable, Sequence
+from typing import Any
 
 import numpy as np
 
@@ -601,8 +602,8 @@ class RealtimeResult:
             m = sim.metrics()
             for key in ("wall_time_s", "success"):
                 m.pop(key, None)
-            m["final_error_mean_100ms"] = dict(zip(self.state_names, map(float, self.final_error())))
-            m["window_error"] = dict(zip(self.state_names, map(float, self.window_error())))
+            m["final_error_mean_100ms"] = dict(zip(self.state_names, map(float, self.final_error()), strict=True))
+            m["window_error"] = dict(zip(self.state_names, map(float, self.window_error()), strict=True))
             m["hit_stop"] = self.hit_stop
             out["metrics"] = m
         return out
@@ -650,10 +651,8 @@ def realtime_section(priority: int) -> Any:
         if was:
             gc.enable()
         if old is not None:
-            try:
+            with suppress(OSError):  # pragma: no cover
                 os.sched_setscheduler(0, old[0], old[1])
-            except OSError:  # pragma: no cover
-                pass
 
 
 
@@ -736,7 +735,7 @@ class RealtimeClient:
         if close is not None:
             close()
 
-    def __enter__(self) -> "RealtimeClient":
+    def __enter__(self) -> RealtimeClient:
         return self
 
     def __exit__(self, *exc: object) -> None:
@@ -785,7 +784,7 @@ class RealtimeClient:
             sock.settimeout(max(0.0, until - self._clock()))
             try:
                 nbytes, addr = sock.recvfrom_into(self._buf)
-            except (socket.timeout, BlockingIOError):
+            except (TimeoutError, BlockingIOError):
                 return None
             except OSError:
                 self.counters["errors"] += 1

@@ -52,8 +52,9 @@ import socket
 import threading
 import time
 from collections import deque
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
-from typing import Any, Callable, Protocol, Sequence
+from typing import Any, Protocol
 
 import casadi as ca
 import numpy as np
@@ -143,7 +144,7 @@ class ApparatusModel:
             )
 
     @classmethod
-    def ideal(cls, **kw: object) -> "ApparatusModel":
+    def ideal(cls, **kw: object) -> ApparatusModel:
         """The design model: ideal acceleration drive, exact sensors."""
         return cls(drive=Drive(), sensors=Sensors(), **kw)  # type: ignore[arg-type]
 
@@ -623,7 +624,7 @@ class RigServer:
         if close is not None:
             close()
 
-    def __enter__(self) -> "RigServer":
+    def __enter__(self) -> RigServer:
         return self
 
     def __exit__(self, *exc: object) -> None:
@@ -650,7 +651,7 @@ class RigServer:
         while not self._stop.is_set():
             try:
                 nbytes, addr = self._sock.recvfrom_into(buf)
-            except (socket.timeout, BlockingIOError):
+            except (TimeoutError, BlockingIOError):
                 nbytes, addr = -1, None
             except OSError:
                 break

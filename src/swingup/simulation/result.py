@@ -26,8 +26,9 @@ measured rates averaged over 20 ms).
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import KW_ONLY, dataclass, field, fields
-from typing import Any, Protocol, Sequence
+from typing import Any, Protocol
 
 import numpy as np
 
@@ -214,7 +215,7 @@ class Outcome:
             "hit_stop": self.hit_stop,
             "failed_at": self.failed_at,
             "reached_horizon": self.reached_horizon,
-            "window_error": dict(zip(state_names, map(float, self.window_error))),
+            "window_error": dict(zip(state_names, map(float, self.window_error), strict=True)),
         }
 
 
@@ -327,7 +328,7 @@ def judge(
             else None
         )
     else:
-        bad = [f"{st.name} {e:.3g} > {tl:g}" for st, e, tl in zip(states, we, tol) if not e <= tl]
+        bad = [f"{st.name} {e:.3g} > {tl:g}" for st, e, tl in zip(states, we, tol, strict=True) if not e <= tl]
         if bad:
             where = f"over the last {criteria.window:g} s" if criteria.window > 0 else "at the end"
             reason = f"{where}: " + ", ".join(bad)
@@ -612,9 +613,9 @@ class ClosedLoopRun:
             "diverged": out.diverged,
             "reached_horizon": out.reached_horizon,
             "track_use": self.track_use,
-            "final_error": dict(zip(self.state_names, map(float, self.final_error))),
-            "window_error": dict(zip(self.state_names, map(float, out.window_error))),
-            "max_tracking_error": dict(zip(self.state_names, map(float, self.max_tracking_error))),
+            "final_error": dict(zip(self.state_names, map(float, self.final_error), strict=True)),
+            "window_error": dict(zip(self.state_names, map(float, out.window_error), strict=True)),
+            "max_tracking_error": dict(zip(self.state_names, map(float, self.max_tracking_error), strict=True)),
             "cost_J": self.cost(energy_weight),
             "cost_parts": self.cost_parts(energy_weight),
             "cost_J_total_u": self.cost(energy_weight, feedback_only=False),
@@ -626,7 +627,7 @@ class ClosedLoopRun:
         }
         if self.xhat is not None:
             m["estimate_rms"] = (
-                dict(zip(self.state_names, map(float, np.sqrt(np.mean(self.estimate_error[:-1] ** 2, axis=0))))) if ok else None
+                dict(zip(self.state_names, map(float, np.sqrt(np.mean(self.estimate_error[:-1] ** 2, axis=0))), strict=True)) if ok else None
             )
         if self.applied is not None:
             m["max_abs_a"] = float(np.max(np.abs(self.applied))) if ok else float("inf")

@@ -21,7 +21,7 @@ turns any of the three forms into checked arrays.
 
 from __future__ import annotations
 
-from typing import Callable
+from collections.abc import Callable
 
 import numpy as np
 

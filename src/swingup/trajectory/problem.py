@@ -2,8 +2,9 @@
 
 from __future__ import annotations
 
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
-from typing import Any, Callable, Mapping
+from typing import Any
 
 import casadi as ca
 import numpy as np
@@ -126,7 +127,7 @@ class TransitionProblem:
             return ca.sumsqr(u)
         return ca.SX(self.running_cost(x, u, p))
 
-    def replace(self, **changes: Any) -> "TransitionProblem":
+    def replace(self, **changes: Any) -> TransitionProblem:
         """A copy with some fields changed."""
         kw = {k: getattr(self, k) for k in ("system", "x0", "xT", "T", "u0", "uT", "u_bounds", "state_bounds", "running_cost")}
         kw.update(changes)

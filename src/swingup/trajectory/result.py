@@ -72,7 +72,7 @@ class Trajectory:
     ((2001, 4), (2001, 1), 'hermite_simpson')
     """
 
-    problem: "TransitionProblem"
+    problem: TransitionProblem
     reference: Reference
     stats: SolveStats
     transcription: str | None = None

@@ -27,8 +27,9 @@ import dataclasses
 import functools
 import logging
 import time
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass
-from typing import Any, Callable, Mapping
+from typing import Any
 
 from ..errors import ConfigError, SolverError, SwingupError
 from .guesses import GuessLike, swing_guess
@@ -247,7 +248,7 @@ def _candidates(member: Transcription, problem: TransitionProblem, opts: Any, ro
                 if prev is None:
                     return None
                 lam = k / ro.continuation_steps
-                pv = dict(zip(sys_.param_names, (1 - lam) * p0 + lam * p1))
+                pv = dict(zip(sys_.param_names, (1 - lam) * p0 + lam * p1, strict=True))
                 step_sys = sys_ if k == ro.continuation_steps else sys_.with_params(**pv)
                 prev = attempt(
                     "continuation_params", f"step {k}/{ro.continuation_steps}", problem.replace(system=step_sys),

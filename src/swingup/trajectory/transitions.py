@@ -8,7 +8,7 @@ at both ends. Examples: the full swing-up (``start="down", end="up"``), the swin
 
 from __future__ import annotations
 
-from typing import Sequence
+from collections.abc import Sequence
 
 import numpy as np
 

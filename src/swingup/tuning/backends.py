@@ -16,11 +16,13 @@ of its bytes.
 from __future__ import annotations
 
 import abc
+import contextlib
 import multiprocessing
 import os
 import threading
+from collections.abc import Callable, Sequence
 from concurrent.futures import ProcessPoolExecutor
-from typing import Any, Callable, Sequence
+from typing import Any
 
 from ..errors import ConfigError
 from .evaluator import Evaluator, token
@@ -63,10 +65,10 @@ class Backend(abc.ABC):
     def map(self, fn: Task, args: Sequence[Any]) -> list[Any]:
         """``[fn(evaluator, a) for a in args]``, possibly in parallel, in order."""
 
-    def close(self) -> None:
+    def close(self) -> None:  # noqa: B027 - an optional hook: a backend without workers has nothing to release
         """Release the workers."""
 
-    def __enter__(self) -> "Backend":
+    def __enter__(self) -> Backend:
         return self
 
     def __exit__(self, *exc: object) -> None:
@@ -173,10 +175,8 @@ class DaskBackend(Backend):
         return list(self._client.gather(futures))
 
     def close(self) -> None:
-        try:
+        with contextlib.suppress(Exception):  # pragma: no cover - best effort on a closing cluster
             self._client.cancel(self._payload)
-        except Exception:  # pragma: no cover - best effort on a closing cluster
-            pass
         if self._own:
             self._client.close()
 

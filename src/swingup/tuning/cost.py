@@ -32,8 +32,8 @@ since 1.7514 of it is the feed-forward's energy.
 
 from __future__ import annotations
 
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
-from typing import Mapping, Sequence
 
 import numpy as np
 
@@ -138,6 +138,6 @@ def mean_parts(parts: Sequence[CostParts], weights: Sequence[float] | None = Non
         raise ShapeError("scenario weights must be non-negative with a positive sum, one per scenario")
     w = w / np.sum(w)
     names = list(parts[0].tracking)
-    tracking = {k: float(sum(wi * p.tracking[k] for wi, p in zip(w, parts))) for k in names}
-    energy = float(sum(wi * p.energy for wi, p in zip(w, parts)))
+    tracking = {k: float(sum(wi * p.tracking[k] for wi, p in zip(w, parts, strict=True))) for k in names}
+    energy = float(sum(wi * p.energy for wi, p in zip(w, parts, strict=True)))
     return CostParts(tracking=tracking, energy=energy)

@@ -25,8 +25,9 @@ import hashlib
 import io
 import pickle
 import time
+from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Any, Sequence
+from typing import Any
 
 import casadi as ca
 import numpy as np
@@ -266,7 +267,7 @@ class Evaluator:
         return dumps(state)
 
     @classmethod
-    def from_bytes(cls, payload: bytes) -> "Evaluator":
+    def from_bytes(cls, payload: bytes) -> Evaluator:
         """Rebuild an evaluator from :meth:`to_bytes`."""
         state = loads(payload)
         return cls(

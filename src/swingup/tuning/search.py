@@ -39,8 +39,9 @@ from __future__ import annotations
 
 import math
 import time
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
-from typing import Any, Callable, Mapping, Sequence
+from typing import Any
 
 import numpy as np
 from scipy.optimize import differential_evolution, minimize
@@ -116,7 +117,7 @@ class WeightSpace:
         lower: float = 0.01,
         upper: float = 10.0,
         bounds: Mapping[str, tuple[float, float]] | None = None,
-    ) -> "WeightSpace":
+    ) -> WeightSpace:
         """The space of a variant (``"all"``, ``"fixed-R"``) or of a list of free weight names.
 
         Raises
@@ -179,7 +180,7 @@ class WeightSpace:
     @property
     def log_bounds(self) -> list[tuple[float, float]]:
         """Bounds of the search variables ``log10 w``."""
-        return list(zip(np.log10(self.lower), np.log10(self.upper)))
+        return list(zip(np.log10(self.lower), np.log10(self.upper), strict=True))
 
     def x0(self) -> np.ndarray:
         """The initial weights as search variables, clipped into the bounds."""
@@ -311,7 +312,7 @@ class TuningResult:
     @property
     def weights(self) -> dict[str, float]:
         """``{name: value}`` of the diagonal weights."""
-        return dict(zip(self.names, map(float, self.diagonal)))
+        return dict(zip(self.names, map(float, self.diagonal), strict=True))
 
 
 @dataclass(frozen=True, eq=False)
@@ -397,7 +398,7 @@ class _Counter:
         self.progress = progress
 
     def add(self, xs: Sequence[np.ndarray], Js: Sequence[float], fails: Sequence[str | None]) -> None:
-        for x, J, fl in zip(xs, Js, fails):
+        for x, J, fl in zip(xs, Js, fails, strict=True):
             self.history.append(float(J))
             if fl is not None:
                 self.failures[fl] += 1

@@ -11,8 +11,9 @@ at 25 frames per second takes about a second.
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from pathlib import Path
-from typing import TYPE_CHECKING, Mapping
+from typing import TYPE_CHECKING
 
 import numpy as np
 from matplotlib.backends.backend_agg import FigureCanvasAgg
@@ -38,7 +39,7 @@ ANIMATED_FAMILIES = ("cart_pendulum",)
 _LINK_COLOURS = ["#1f77b4", "#d62728", "#2ca02c", "#9467bd", "#ff7f0e", "#8c564b"]
 
 
-def animates(system: "System") -> bool:
+def animates(system: System) -> bool:
     """Whether :func:`save_animation` draws ``system``: its model family is one of :data:`ANIMATED_FAMILIES`."""
     from ..models.families.cart_pendulum import is_cart_pendulum
 
@@ -70,7 +71,7 @@ class _Quantizer:
         self.table = np.full(1 << 24, self._UNSET, dtype=np.uint8)
 
     @classmethod
-    def from_frame(cls, rgb: np.ndarray, colors: int = 96) -> "_Quantizer":
+    def from_frame(cls, rgb: np.ndarray, colors: int = 96) -> _Quantizer:
         q = Image.fromarray(np.ascontiguousarray(rgb)).quantize(
             colors=colors, method=Image.Quantize.MEDIANCUT, dither=Image.Dither.NONE
         )
@@ -93,7 +94,7 @@ class _Quantizer:
         return im
 
 
-def _track_text(system: "System", track: float) -> str:
+def _track_text(system: System, track: float) -> str:
     """``|x| = 0.52 m``, from the symbol and unit of the cart's position (the position state)."""
     pos = [k for k, st in enumerate(system.states) if st.kind == "position"]
     if not pos:  # pragma: no cover - every member of the family has the cart's position
@@ -102,7 +103,7 @@ def _track_text(system: "System", track: float) -> str:
     return f"$|{lab.math}|$ = {track:g}" + (f" {lab.unit}" if lab.unit else "")
 
 
-def _param_mapping(system: "System", params: object | None) -> dict[str, float]:
+def _param_mapping(system: System, params: object | None) -> dict[str, float]:
     if params is None:
         return system.params
     if isinstance(params, Mapping):
@@ -115,12 +116,12 @@ def _param_mapping(system: "System", params: object | None) -> dict[str, float]:
     pv = np.asarray(params, dtype=float).reshape(-1)
     if pv.size != len(system.param_names):
         raise ShapeError(f"params must have {len(system.param_names)} entries ({', '.join(system.param_names)}), got {pv.size}")
-    return dict(zip(system.param_names, map(float, pv)))
+    return dict(zip(system.param_names, map(float, pv), strict=True))
 
 
 def save_animation(
-    system: "System",
-    result: "SimulationResult",
+    system: System,
+    result: SimulationResult,
     path: str | Path,
     *,
     fps: float = 25,

@@ -18,8 +18,9 @@ inputs' units per the states' units.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from pathlib import Path
-from typing import TYPE_CHECKING, Sequence
+from typing import TYPE_CHECKING
 
 import numpy as np
 from matplotlib.axes import Axes
@@ -93,7 +94,7 @@ def _grid(
     hgap: float = 0.45,
     wgap: float = 0.9,
     height_ratios: Sequence[float] | None = None,
-) -> "GridSpec":
+) -> GridSpec:
     """A grid of panels with margins and gaps given in inches."""
     W, H = fig.get_size_inches()
     ax_w = (W - left - right - (ncols - 1) * wgap) / ncols
@@ -130,7 +131,7 @@ def _mark_horizon(ax: Axes, T: float | None, *, label: bool = False) -> None:
     ax.axvline(T, color="#777777", linestyle=":", linewidth=1.0, gid="horizon", label=f"horizon T = {T:g} s" if label else None)
 
 
-def infer_horizon(result: "SimulationResult") -> float | None:
+def infer_horizon(result: SimulationResult) -> float | None:
     """The horizon ``T`` of a run: the time from which its reference is held constant.
 
     The controller holds the reference's end state and input after ``T``; this is the first sample
@@ -166,7 +167,7 @@ def _bounds_line(ax: Axes, lo: float, hi: float) -> None:
 
 
 # ---------------------------------------------------------------------------------------- Figs. 7/8
-def reference_figure(design: "Design", *, dt: float = 1e-3) -> Figure:
+def reference_figure(design: Design, *, dt: float = 1e-3) -> Figure:
     """The paper's Figs. 7 and 8: every reference state and input against time.
 
     The curves are the trajectory's reference (any :class:`~swingup.trajectory.Reference`) sampled
@@ -276,7 +277,7 @@ def reference_figure(design: "Design", *, dt: float = 1e-3) -> Figure:
 
 
 # ---------------------------------------------------------------------------------------- Fig. 9
-def open_closed_figure(closed: "SimulationResult", open_: "SimulationResult", *, horizon: float | None = None) -> Figure:
+def open_closed_figure(closed: SimulationResult, open_: SimulationResult, *, horizon: float | None = None) -> Figure:
     """The paper's Fig. 9: the first angle (else position) of the open-loop and of the closed-loop run against time.
 
     Parameters
@@ -332,7 +333,7 @@ def open_closed_figure(closed: "SimulationResult", open_: "SimulationResult", *,
 
 
 # ---------------------------------------------------------------------------------------- Fig. 10
-def tracking_figure(closed: "SimulationResult", *, horizon: float | None = None) -> Figure:
+def tracking_figure(closed: SimulationResult, *, horizon: float | None = None) -> Figure:
     """The paper's Fig. 10: reference vs simulated angles (a) and input (b), plus the tracking error (c).
 
     Parameters
@@ -426,7 +427,7 @@ def _weights_text(Q: np.ndarray, R: np.ndarray) -> str:
     return f"Q = {fmt(Q)}, R = {fmt(R)}"
 
 
-def gains_figure(gains: "GainSchedule") -> Figure:
+def gains_figure(gains: GainSchedule) -> Figure:
     """Every component ``K_ij(t)`` of a gain schedule, with ``K_inf`` dashed.
 
     Parameters
@@ -459,7 +460,7 @@ def gains_figure(gains: "GainSchedule") -> Figure:
     if gains.terminal is not None:
         Kinf = np.asarray(gains.terminal.K, dtype=float).reshape(m, n)
     total = m * n
-    if m == 1:
+    if m == 1:  # noqa: SIM108 - clearer than a nested ternary
         ncols = 2 if n <= 4 else (3 if n % 3 == 0 else 4)
     else:
         ncols = min(n, 4)
@@ -501,9 +502,9 @@ def gains_figure(gains: "GainSchedule") -> Figure:
 
 # ---------------------------------------------------------------------------------------- all
 def save_figures(
-    design: "Design",
-    closed: "SimulationResult",
-    open_: "SimulationResult",
+    design: Design,
+    closed: SimulationResult,
+    open_: SimulationResult,
     out_dir: str | Path,
     *,
     animation: bool = True,

@@ -68,7 +68,7 @@ def plot_apparatus_run(result: ClosedLoopRun, path: str | Path, *, title: str | 
     return _save(fig, path)
 
 
-def plot_envelope(mc: "RobustResult", path: str | Path, *, k_worst: int = 3) -> Path:
+def plot_envelope(mc: RobustResult, path: str | Path, *, k_worst: int = 3) -> Path:
     """Envelope of the link angles over the runs (min-max and 5-95 % bands, median, worst runs)."""
     t = mc.envelope_t
     env = mc.envelope((0.0, 0.05, 0.5, 0.95, 1.0))
@@ -76,7 +76,7 @@ def plot_envelope(mc: "RobustResult", path: str | Path, *, k_worst: int = 3) -> 
     fig = Figure(figsize=(9, 2.6 * nl))
     axes = np.atleast_1d(fig.subplots(nl, 1, sharex=True))
     mask = mc.angle_mask
-    angle_labels = [lab for lab, st in zip(state_labels(mc.states), mc.states) if st.kind == "angle"]
+    angle_labels = [lab for lab, st in zip(state_labels(mc.states), mc.states, strict=True) if st.kind == "angle"]
     # the design's reference may carry more states than the plant (vsp of an actuator-aware design)
     ref = mc.x_ref[:: mc.envelope_every, : mask.size][:, mask]
     worst = mc.worst(k_worst)
@@ -102,7 +102,7 @@ def plot_envelope(mc: "RobustResult", path: str | Path, *, k_worst: int = 3) -> 
     return _save(fig, path)
 
 
-def plot_distributions(mc: "RobustResult", path: str | Path) -> Path:
+def plot_distributions(mc: RobustResult, path: str | Path) -> Path:
     """Histograms of the final angle error, the final cart error and the track use."""
     fe = np.abs(mc.array("final_error"))
     ang = mc.angle_mask
@@ -117,7 +117,7 @@ def plot_distributions(mc: "RobustResult", path: str | Path) -> Path:
         (fe[:, xi], f"final |{cart.symbol} error|" + (f" ({cart.unit})" if cart.unit else "")),
         (track_use, f"track use max|{cart.symbol}| / track"),
     ]
-    for ax, (vals, label) in zip(axes, data):
+    for ax, (vals, label) in zip(axes, data, strict=True):
         vals = vals[np.isfinite(vals)]
         if vals.size:
             pos = vals[vals > 0]
@@ -136,7 +136,7 @@ def plot_distributions(mc: "RobustResult", path: str | Path) -> Path:
     return _save(fig, path)
 
 
-def write_robust(mc: "RobustResult", out_dir: str | Path, *, figures: bool = True, k_worst: int = 5, summary: bool = True) -> dict[str, Path]:
+def write_robust(mc: RobustResult, out_dir: str | Path, *, figures: bool = True, k_worst: int = 5, summary: bool = True) -> dict[str, Path]:
     """Write a Monte Carlo batch: ``summary.json`` (:meth:`RobustResult.report`), ``runs.csv`` (one row per
     run: its draws and outcome) and, with ``figures``, ``envelope.png`` and ``distributions.png``.
 
@@ -159,7 +159,7 @@ def write_robust(mc: "RobustResult", out_dir: str | Path, *, figures: bool = Tru
         head += [f"final_{k}" for k in names] + [f"window_{k}" for k in names] + [f"x0_{k}" for k in names]
         head += [f"p_{k}" for k in mc.param_names]
         fh.write(",".join(head) + "\n")
-        for s, spec in zip(mc.summaries, mc.specs):
+        for s, spec in zip(mc.summaries, mc.specs, strict=True):
             row: list[Any] = [s.index, s.seed, int(s.success), int(s.hit_stop), s.failed_at, int(s.diverged)]
             row += [s.track_use, s.score, spec.tau, *s.final_error, *s.window_error, *spec.x0, *spec.params]
             fh.write(",".join(_fmt(v) for v in row) + "\n")

@@ -45,7 +45,7 @@ def table_columns(table: Table1) -> list[str]:
 
 def _row(r: TuningResult, J0: float) -> dict[str, object]:
     out: dict[str, object] = {"variant": r.variant}
-    out.update({k: float(v) for k, v in zip(r.names, r.diagonal)})
+    out.update({k: float(v) for k, v in zip(r.names, r.diagonal, strict=True)})
     out["J"] = r.J
     out["J_ratio"] = r.J / J0
     out.update({f"track_{k}": float(v) for k, v in r.parts.tracking.items()})
@@ -96,7 +96,8 @@ def write_table_md(table: Table1, path: str | os.PathLike[str], *, title: str = 
         lines.append("| " + " | ".join(_fmt(row[c]) for c in cols) + " |")
     names = table.initial.names
     if tuple(names) == ("q11", "q22", "q33", "q44", "R"):
-        lines += ["", "The paper's Table 1 (its own cost scale):", "", "| variant | q11 | q22 | q33 | q44 | R | J | J_ratio |", "|---|---|---|---|---|---|---|---|"]
+        lines += ["", "The paper's Table 1 (its own cost scale):", ""]
+        lines += ["| variant | q11 | q22 | q33 | q44 | R | J | J_ratio |", "|---|---|---|---|---|---|---|---|"]
         J0 = float(PAPER_TABLE_1[0]["J"])
         for r in PAPER_TABLE_1:
             lines.append("| " + " | ".join(_fmt(r[c]) for c in ("variant", "q11", "q22", "q33", "q44", "R", "J")) + f" | {float(r['J']) / J0:.3f} |")
@@ -116,7 +117,7 @@ def weights_text(table: Table1) -> str:
         extra = [t for t in (info.label if info.label != info.name else "", info.unit) if t]
         return info.name + (f" ({', '.join(extra)})" if extra else "")
 
-    return "Weights: " + ", ".join(f"{w} on {what(info)}" for w, info in zip(names, things)) + "."
+    return "Weights: " + ", ".join(f"{w} on {what(info)}" for w, info in zip(names, things, strict=True)) + "."
 
 
 def plot_convergence(table: Table1, path: str | os.PathLike[str]) -> Path:

@@ -16,8 +16,9 @@ equation (20) for any mass ``m``.
 
 from __future__ import annotations
 
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
-from typing import Any, Mapping, Sequence
+from typing import Any
 
 import casadi as ca
 import numpy as np
@@ -119,7 +120,7 @@ def cart_pendulum(links: Sequence[Link], g: float = 9.81, *, name: str | None = 
     u = ca.SX.sym("u", 1)
     psyms = [ca.SX.sym(k) for k in pnames]
     p = ca.vertcat(*psyms)
-    P = dict(zip(pnames, psyms))
+    P = dict(zip(pnames, psyms, strict=True))
     if n == 1:
         f = _one_link_rhs(x, u, P)
     else:

@@ -21,7 +21,7 @@ energy ``V(q)`` and the Rayleigh dissipation function ``R = 1/2 sum_i d_i (phi_i
 from __future__ import annotations
 
 import numbers
-from typing import Mapping
+from collections.abc import Mapping
 
 import casadi as ca
 

@@ -21,7 +21,7 @@ PAPER_G = 9.81  # m/s^2
 PAPER_MASS = 0.1  # kg: any value gives the same equation (20)
 
 
-def paper_pendulum(*, l: float = PAPER_L, b: float = PAPER_B, g: float = PAPER_G, m: float = PAPER_MASS) -> System:
+def paper_pendulum(*, l: float = PAPER_L, b: float = PAPER_B, g: float = PAPER_G, m: float = PAPER_MASS) -> System:  # noqa: E741 - the paper's l
     """The paper's single inverted pendulum on a cart, eq. (19)-(22).
 
     ``x2' = 3/4 g/l sin x1 + 3/4 (1/l) u cos x1 - b x2``, ``x4' = u``.

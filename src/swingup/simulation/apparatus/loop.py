@@ -30,8 +30,9 @@ from __future__ import annotations
 
 import hashlib
 import time
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
-from typing import Any, Callable, Mapping, Sequence
+from typing import Any
 
 import casadi as ca
 import numpy as np
@@ -228,7 +229,7 @@ def _constants(spec: LoopSpec, sym: _Symbols, *, plant: bool = True) -> dict[str
         c["u_min"] = sym.add("u_min")
         c["u_max"] = sym.add("u_max")
     c["res"] = sym.add("res", spec.encoders.n)
-    drive = {k: sym.add(name)[0] for k, name in zip(spec.drive.parameter_names(), spec.drive_inputs())} if plant else {}
+    drive = {k: sym.add(name)[0] for k, name in zip(spec.drive.parameter_names(), spec.drive_inputs(), strict=True)} if plant else {}
     est_syms = sym.add_many(spec.estimator_inputs())
     c["drive"] = drive
     c["est"] = {k[len("est_") :]: v for k, v in est_syms.items()}

@@ -4,8 +4,9 @@ from __future__ import annotations
 
 import dataclasses
 import math
+from collections.abc import Mapping
 from dataclasses import dataclass, field
-from typing import Any, Mapping
+from typing import Any
 
 from ...errors import ConfigError
 from ...models.actuator import base_model, is_speed_loop_model
@@ -141,7 +142,7 @@ class Scenario:
         for k in self.x0_offset:
             if k not in system.state_names:
                 raise ConfigError(f"unknown state {k!r} in the initial offset; valid: {', '.join(system.state_names)}")
-        rates = [name for name, r in zip(system.state_names, system.rate_mask) if r]
+        rates = [name for name, r in zip(system.state_names, system.rate_mask, strict=True) if r]
         for dist in self.disturbances:
             if dist.state not in rates:
                 raise ConfigError(f"a disturbance acts on a velocity state ({', '.join(rates)}), got {dist.state!r}")

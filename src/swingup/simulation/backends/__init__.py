@@ -50,7 +50,7 @@ class PlantBackend(abc.ABC):
         """What a compiled kernel of this backend depends on (its name, by default)."""
         return self.name
 
-    def check(self, apparatus: Apparatus) -> None:
+    def check(self, apparatus: Apparatus) -> None:  # noqa: B027 - an optional hook, a no-op by default
         """Raise :class:`ConfigError` for an apparatus this backend cannot simulate (nothing by default)."""
 
     @abc.abstractmethod

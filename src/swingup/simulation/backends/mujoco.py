@@ -20,8 +20,9 @@ MuJoCo's RK4.
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
 from dataclasses import dataclass
-from typing import Any, ClassVar, Mapping
+from typing import Any, ClassVar
 
 import numpy as np
 
@@ -149,7 +150,7 @@ class MujocoPlant:
             raise ShapeError(f"the MuJoCo plant builds cart pendulums; {system.name!r} is not one")
         pv = base.param_values if params is None else np.asarray(params, dtype=float)
         self.system = base
-        self.params = dict(zip(base.param_names, map(float, pv)))
+        self.params = dict(zip(base.param_names, map(float, pv), strict=True))
         self.n_links = int(base.info["n_links"])
         self.timestep = float(timestep)
         self.model = mj.MjModel.from_xml_string(mjcf(self.params, tau=tau, timestep=timestep, cart_mass=cart_mass, v_max=v_max))

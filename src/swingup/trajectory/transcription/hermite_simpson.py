@@ -130,7 +130,7 @@ class CollocationOptions:
         if not (self.tol > 0 and self.constr_viol_tol > 0):
             raise ShapeError(f"tol and constr_viol_tol must be positive, got {self.tol}, {self.constr_viol_tol}")
 
-    def replace(self, **changes: Any) -> "CollocationOptions":
+    def replace(self, **changes: Any) -> CollocationOptions:
         """A copy with some fields changed."""
         from dataclasses import replace
 
@@ -217,7 +217,7 @@ class HermiteSimpsonReference:
         uk, uc, uk1 = self.u[:-1], self.u_mid, self.u[1:]
         cx = [self.x[:-1], h * fk, h * (-3 * fk + 4 * fc - fk1) / 2, h * (2 * fk - 4 * fc + 2 * fk1) / 3]
         cu = [uk, -3 * uk + 4 * uc - uk1, 2 * uk - 4 * uc + 2 * uk1, np.zeros_like(uk)]
-        object.__setattr__(self, "_coef", tuple(np.ascontiguousarray(np.hstack([a, b])) for a, b in zip(cx, cu)))
+        object.__setattr__(self, "_coef", tuple(np.ascontiguousarray(np.hstack([a, b])) for a, b in zip(cx, cu, strict=True)))
 
     @property
     def horizon(self) -> float:
@@ -429,7 +429,9 @@ def _nlp(problem: TransitionProblem, N: int, opts: CollocationOptions) -> _HSNLP
     return sys_.kernel(key, lambda: _HSNLP(sys_, N, cost, cost_key, bounded, ipopt))
 
 
-def hs_midpoint_defects(system: System, mesh: np.ndarray, X: np.ndarray, U: np.ndarray, Uc: np.ndarray, p: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+def hs_midpoint_defects(
+    system: System, mesh: np.ndarray, X: np.ndarray, U: np.ndarray, Uc: np.ndarray, p: np.ndarray | None = None
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Knot dynamics, midpoint states and dynamics, and the collocation defects of a solution.
 
     Returns ``(F, Xc, Fc, defect)`` with ``F`` (N+1, n) at the knots and the others (N, n).

@@ -34,8 +34,9 @@ Examples
 from __future__ import annotations
 
 import abc
+from collections.abc import Mapping
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Any, ClassVar, Mapping
+from typing import TYPE_CHECKING, Any, ClassVar
 
 import casadi as ca
 import numpy as np
@@ -96,7 +97,7 @@ class Estimator(abc.ABC):
         """The states of the drive (by name) that :meth:`with_command` reads (none by default)."""
         return ()
 
-    def check(self, ctx: EstimatorContext) -> None:
+    def check(self, ctx: EstimatorContext) -> None:  # noqa: B027 - an optional hook, a no-op by default
         """Raise :class:`ConfigError` for an apparatus this estimator cannot serve (nothing by default)."""
 
     def structure_key(self, ctx: EstimatorContext) -> str:
@@ -177,7 +178,7 @@ def assemble_state(ctx: EstimatorContext, q: Any, v: Any) -> Any:
     """The plant state from the measured positions ``q`` and their rates ``v`` (one of each per encoder)."""
     enc = ctx.encoders
     xhat: list[Any] = [None] * ctx.plant.n_states
-    for j, (i, iv) in enumerate(zip(enc.positions, enc.rates)):
+    for j, (i, iv) in enumerate(zip(enc.positions, enc.rates, strict=True)):
         xhat[i] = q[j]
         xhat[iv] = v[j]
     return ca.vertcat(*xhat)

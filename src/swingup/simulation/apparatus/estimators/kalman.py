@@ -46,8 +46,9 @@ history (d + 1) per state of the model drive]``. Everything is deterministic (no
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
 from dataclasses import dataclass
-from typing import Any, ClassVar, Mapping
+from typing import Any, ClassVar
 
 import casadi as ca
 import numpy as np
