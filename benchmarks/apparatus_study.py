@@ -14,7 +14,7 @@ integral of ``u``, encoders, numerical velocities, hard track ends):
    error with the states outside their tolerance).
 3. ``monte_carlo``: ``--runs`` runs per preset (paper, double, triple), plain against actuator-aware
    (design ``tau`` = 10 ms), on the paper's rig under the standard uncertainty of
-   :data:`swingup.analysis.robust.STANDARD_UNCERTAINTY` (+/-5 % on every link parameter, ``tau``
+   :data:`swingup.analysis.STANDARD_UNCERTAINTY` (+/-5 % on every link parameter, ``tau``
    uniform in [5, 20] ms, initial angle offsets uniform within +/-0.01 rad): success rate with its
    95 % Wilson interval, causes of failure, wall time (after a warm-up that compiles the loop).
 4. ``attribution`` (supplementary): the triple preset on the same rig (``tau`` = 10 ms) with exact
@@ -24,7 +24,7 @@ integral of ``u``, encoders, numerical velocities, hard track ends):
 A failed run whose command exceeded ``|u|`` = 1000 m/s^2 is counted as a runaway as well: the closed
 loop blew up numerically (finite but huge states) until the cart passed a track end.
 
-Every run is judged by :class:`swingup.simulation.apparatus.ApparatusCriteria` (defaults: over the last
+Every run is judged by :class:`swingup.simulation.ApparatusCriteria` (defaults: over the last
 0.5 s every angle within 0.05 rad of the upright, the cart within 5 cm, every rate within 0.5 per
 second; no track end hit, no divergence). A Monte Carlo run ``i`` is replayed by
 ``swingup robust --preset NAME [--aware --design-tau 0.01] --seed S --replay i``.
@@ -49,11 +49,11 @@ from typing import Any
 import numpy as np
 
 from swingup import __version__
-from swingup.analysis import Uncertainty, monte_carlo, wilson_interval
-from swingup.analysis.robust import STANDARD_UNCERTAINTY
+from swingup.analysis import STANDARD_UNCERTAINTY, Uncertainty, monte_carlo, wilson_interval
 from swingup.cli._common import json_safe
 from swingup.pipeline import Design, actuator_aware_case, design, get_case
-from swingup.simulation.apparatus import ApparatusCriteria, ApparatusResult, Drive, Scenario, Sensors, simulate_apparatus
+from swingup.simulation import ApparatusCriteria
+from swingup.simulation.apparatus import ApparatusResult, Drive, Scenario, Sensors, simulate_apparatus
 
 HERE = Path(__file__).resolve().parent
 PRESETS = ("paper", "double", "triple")

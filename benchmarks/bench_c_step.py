@@ -1,6 +1,6 @@
 """Time the generated C step function in a loop inside C (``clock_gettime``).
 
-:func:`time_c_step` writes the controller module with :func:`swingup.io.c_controller.write_c_controller`,
+:func:`time_c_step` writes the controller module with :func:`swingup.io.write_c_controller`,
 compiles it with a small timing driver (``-O2 -std=c99``, the step in its own translation unit, as a
 library call on the rig) and runs it. The driver calls the step ``n_calls`` times in ``n_batches``
 batches with ``t`` from an integer tick counter at 1 ms (sweeping before, inside and after the
@@ -23,7 +23,9 @@ from typing import Any
 
 import numpy as np
 
-from swingup.io.c_controller import BASE_FLAGS, CCompilerError, CCompilerNotFoundError, find_c_compiler, write_c_controller
+from swingup.codegen import find_c_compiler
+from swingup.errors import CCompilerError, CCompilerNotFoundError
+from swingup.io import BASE_FLAGS, write_c_controller
 
 __all__ = ["time_c_step", "random_tables"]
 
@@ -144,7 +146,7 @@ def time_c_step(
     Parameters
     ----------
     tables : mapping, object or TwoDofController
-        Tables accepted by :func:`swingup.io.c_controller.write_c_controller`.
+        Tables accepted by :func:`swingup.io.write_c_controller`.
     n_calls : int
         Total number of timed calls (split evenly into ``n_batches``).
     precision : {"double", "float", "single"}

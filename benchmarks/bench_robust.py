@@ -4,7 +4,7 @@ The apparatus is the paper's rig: speed loop ``1/(tau s + 1)``, 2048-count angle
 encoder, backward-difference velocities; every run draws +/-5 % parameters, ``tau`` in [5, 20] ms and
 a 0.01 rad initial offset (:mod:`swingup.analysis.robust`).
 
-* ``compiled``: :func:`swingup.analysis.robust.monte_carlo` (one compiled C loop per run, threads);
+* ``compiled``: :func:`swingup.analysis.monte_carlo` (one compiled C loop per run, threads);
 * ``baseline``: the same scenarios one by one in the style of ``benchmarks/baseline.py``'s
   ``baseline_simulate`` (a Python loop over the time grid, ``np.interp`` of the tables at every step,
   a Python right-hand side per RK4 stage), extended by the speed loop and the encoders. It is timed
@@ -28,7 +28,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 import baseline as bl  # noqa: E402
 
-from swingup.analysis.robust import STANDARD_UNCERTAINTY, draw_specs, monte_carlo  # noqa: E402
+from swingup.analysis import STANDARD_UNCERTAINTY, draw_specs, monte_carlo  # noqa: E402
 from swingup.pipeline import design  # noqa: E402
 from swingup.simulation.apparatus import Scenario, apparatus_for  # noqa: E402
 

@@ -7,7 +7,7 @@ Two studies on :mod:`swingup.simulation.apparatus`, on the paper's rig (speed lo
    design (design ``tau`` = 10 ms), per velocity estimator: RMS error of every estimated rate against
    the true one over the run, the angle estimate's RMS error, success.
 2. ``monte_carlo``: the study 3 of ``benchmarks/apparatus_study.py`` (``--runs`` runs per preset and
-   design under :data:`swingup.analysis.robust.STANDARD_UNCERTAINTY`: +/-5 % on every link parameter,
+   design under :data:`swingup.analysis.STANDARD_UNCERTAINTY`: +/-5 % on every link parameter,
    ``tau`` uniform in [5, 20] ms, initial angle offsets within +/-0.01 rad; same seed, so the same
    draws for every estimator), per velocity estimator: success rate with its 95 % Wilson interval and
    the causes of failure. ``--kalman-tau T`` adds a row "kalman, speed loop T in the filter" for the
@@ -29,9 +29,9 @@ from typing import Any
 
 from apparatus_study import PRESETS, RIG_TAU, _design, _mc_entry, _pct, _single_run, write_study
 
-from swingup.analysis.robust import STANDARD_UNCERTAINTY
+from swingup.analysis import STANDARD_UNCERTAINTY
 from swingup.pipeline import Design, actuator_aware_case, get_case
-from swingup.simulation.apparatus import VELOCITY_ESTIMATORS, Scenario, Sensors, simulate_apparatus
+from swingup.simulation.apparatus import ESTIMATORS, Scenario, Sensors, simulate_apparatus
 
 HERE = Path(__file__).resolve().parent
 
@@ -138,7 +138,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--runs", type=int, default=1000, help="Monte Carlo runs per row (default 1000)")
     ap.add_argument("--seed", type=int, default=0, help="seed of the draws and of the noise (default 0)")
     ap.add_argument("--workers", type=int, default=0, help="threads of the Monte Carlo (default: one per CPU)")
-    ap.add_argument("--velocity", nargs="+", default=["backward", "kalman"], choices=VELOCITY_ESTIMATORS, help="estimators to compare")
+    ap.add_argument("--velocity", nargs="+", default=["backward", "kalman"], choices=ESTIMATORS, help="estimators to compare")
     ap.add_argument("--kalman-accel-angle", type=float, default=None, help="process noise of the links (rad/s^2; default: Sensors')")
     ap.add_argument("--kalman-accel-cart", type=float, default=None, help="process noise of the cart (m/s^2; default: Sensors')")
     ap.add_argument("--kalman-tau", type=float, default=None, help="add rows: plain designs with this speed loop in the filter")

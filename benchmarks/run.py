@@ -16,7 +16,7 @@
     Riccati problem (see :func:`gain_deviation`); the reference solutions are the project's DOP853
     path, ``tvlqr(method="scipy", rtol=1e-13)``, cross-checked against RK4 at a ten times smaller step
     (``max_step = 2.5e-5``); for the baseline's 1 ms samples the reference is that fine RK4 solution.
-(b) one 4 s closed-loop simulation at 1 ms: :func:`swingup.simulation.ideal` against
+(b) one 4 s closed-loop simulation at 1 ms: :func:`swingup.simulation.simulate` against
     :func:`baseline.baseline_simulate` on the same tables;
 (c) the trajectory: :func:`swingup.trajectory.solve_transition` on ``paper_problem()`` (the first call
     in the process and the repeated calls);

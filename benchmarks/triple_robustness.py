@@ -8,10 +8,10 @@ LQR weights) and which combination to ship (``examples/triple_robust.toml``).
 Every candidate runs on the paper's rig (speed loop, nominal ``tau`` = 10 ms, 2048 counts per
 revolution, 10 um per count, backward-difference velocities) with the **physical track kept at
 0.52 m** (``[plant] track = 0.52``) whatever the planning bound, under the standard uncertainty of
-:data:`swingup.analysis.robust.STANDARD_UNCERTAINTY` (+/-5 % on every link parameter, ``tau``
+:data:`swingup.analysis.STANDARD_UNCERTAINTY` (+/-5 % on every link parameter, ``tau``
 uniform in [5, 20] ms, initial angle offsets within +/-0.01 rad), seed 0. Screening: 200 runs per
 candidate; final: 1000 runs for the baseline and the best three candidates of the screening. A run is
-judged by the default :class:`~swingup.simulation.apparatus.ApparatusCriteria` (over the last 0.5 s
+judged by the default :class:`~swingup.simulation.ApparatusCriteria` (over the last 0.5 s
 every angle within 0.05 rad, the cart within 5 cm, every rate within 0.5 per second; no track end
 hit). Success rates come with their 95 % Wilson interval; a failed run is classified as a track-end
 hit (with the runaways among them: ``|u|`` above 1000 m/s^2), divergence, or a final error (with the
@@ -57,11 +57,9 @@ import casadi as ca
 import numpy as np
 from apparatus_study import write_study
 
-from swingup.analysis import monte_carlo, wilson_interval
-from swingup.analysis.robust import STANDARD_UNCERTAINTY
+from swingup.analysis import STANDARD_UNCERTAINTY, monte_carlo, wilson_interval
 from swingup.errors import ConfigError
-from swingup.io.config import ExperimentConfig, load_config
-from swingup.io.config_apparatus import scenario_from_config, uncertainty_from_config
+from swingup.io import ExperimentConfig, load_config, scenario_from_config, uncertainty_from_config
 from swingup.pipeline import Case, Design, design
 from swingup.simulation.apparatus import apparatus_for
 from swingup.tuning import Scenario as TuningScenario

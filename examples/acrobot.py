@@ -28,8 +28,7 @@ import numpy as np
 
 from swingup.models import System
 from swingup.pipeline import Case, design
-from swingup.trajectory import CollocationOptions, TransitionProblem
-from swingup.trajectory.retry import RetryOptions
+from swingup.trajectory import CollocationOptions, RetryOptions, TransitionProblem
 
 PARAMS = {"m1": 1.0, "m2": 1.0, "l1": 1.0, "lc1": 0.5, "lc2": 0.5, "I1": 1.0 / 12, "I2": 1.0 / 12, "b": 0.02, "g": 9.81}
 T = 4.0

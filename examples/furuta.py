@@ -30,8 +30,7 @@ import numpy as np
 
 from swingup.models import System
 from swingup.pipeline import Case, design
-from swingup.trajectory import CollocationOptions, TransitionProblem
-from swingup.trajectory.retry import RetryOptions
+from swingup.trajectory import CollocationOptions, RetryOptions, TransitionProblem
 
 PARAMS = {
     "r": 0.085, "Ja": 0.095 * 0.085**2 / 3, "m": 0.024, "l": 0.129 / 2, "Jc": 0.024 * 0.129**2 / 12,

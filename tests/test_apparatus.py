@@ -9,8 +9,8 @@ import pytest
 
 from swingup.control import TwoDofController
 from swingup.errors import ConfigError, ShapeError
-from swingup.models import double_pendulum, paper_pendulum
-from swingup.models.actuator import base_model, with_speed_loop
+from swingup.models import double_pendulum, paper_pendulum, with_speed_loop
+from swingup.models.actuator import base_model
 from swingup.pipeline import actuator_aware_case, design
 from swingup.simulation.apparatus import (
     Apparatus,
@@ -214,7 +214,7 @@ def test_a_run_that_ends_before_the_horizon_is_not_a_swing_up(paper_design):
 
 
 def test_the_monte_carlo_success_needs_the_horizon_and_the_end_state(paper_design):
-    from swingup.analysis.robust import Uncertainty, draw_specs
+    from swingup.analysis import Uncertainty, draw_specs
     from swingup.simulation.batch import run_batch, summarise
 
     for t_end, ok in ((1.0, False), (4.0, True)):

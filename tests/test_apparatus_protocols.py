@@ -15,29 +15,29 @@ import pytest
 
 from swingup.control import TwoDofController
 from swingup.errors import ConfigError, ShapeError
-from swingup.io.config import load_config
-from swingup.io.config_apparatus import refresh_apparatus_sections, scenario_from_config
+from swingup.io import load_config, refresh_apparatus_sections, scenario_from_config
 from swingup.lqr import equilibrium_lqr
-from swingup.models import System, paper_pendulum
-from swingup.models.actuator import with_speed_loop
-from swingup.models.families import FAMILIES, Encoder, register_family
+from swingup.models import FAMILIES, Encoder, System, paper_pendulum, register_family, with_speed_loop
 from swingup.pipeline import design
 from swingup.simulation.apparatus import (
+    BACKENDS,
     DRIVES,
     ESTIMATORS,
     Apparatus,
+    CompiledBackend,
     Drive,
     Estimator,
+    PlantBackend,
     Scenario,
     Sensors,
     assemble_state,
+    get_backend,
+    register_backend,
     register_drive,
     register_estimator,
     run_sensors,
     simulate_apparatus,
 )
-from swingup.simulation.backends import BACKENDS, PlantBackend, get_backend, register_backend
-from swingup.simulation.backends.compiled import CompiledBackend
 
 
 @pytest.fixture(scope="module")

@@ -19,8 +19,8 @@ import numpy as np
 import pytest
 
 import swingup
+from swingup.codegen import StepLoop
 from swingup.codegen import cache as _native
-from swingup.codegen.steploop import StepLoop
 from swingup.errors import ConfigError
 
 A = np.linspace(0.5, 1.5, 40)[:, None]
@@ -491,7 +491,8 @@ def test_the_compile_timeout_default_and_setting(monkeypatch):
 
 
 def test_the_c_export_kills_a_hanging_compiler(tmp_path, monkeypatch):
-    from swingup.io.c_controller import CCompilerError, compile_shared, write_c_controller
+    from swingup.errors import CCompilerError
+    from swingup.io import compile_shared, write_c_controller
 
     t = np.linspace(0.0, 1.0, 5)
     tables = {"t": t, "x_ref": np.zeros((5, 2)), "u_ref": np.zeros((5, 1)), "K": np.zeros((5, 1, 2))}

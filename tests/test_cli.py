@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 
 from swingup.cli import SUBCOMMANDS, build_parser, main
-from swingup.io.config import load_config
-from swingup.io.tables import NPZ_KEYS, load_design, write_design
+from swingup.io import load_config, load_design, write_design
+from swingup.io.tables import NPZ_KEYS
 from swingup.pipeline import design
 
 FIGURES = ("fig7_8_reference.png", "fig9_open_vs_closed.png", "fig10_tracking.png", "gains.png")
@@ -238,7 +238,7 @@ def test_run_on_the_apparatus_counts_in_the_exit_status(tmp_path, capsys):
 
 
 def test_run_exports_the_actuator_aware_design_it_ran(tmp_path, capsys):
-    from swingup.io.tables import load_design
+    from swingup.io import load_design
 
     cfg = tmp_path / "aware.toml"
     cfg.write_text('[plant]\ndrive = "speed_loop"\ntau = 0.01\ndesign = "aware"\n[output]\nanimation = false\n')

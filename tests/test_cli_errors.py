@@ -24,7 +24,7 @@ PAPER_DESIGN = "design/design.npz"  # written once per module by the fixture bel
 @pytest.fixture(scope="module")
 def workdir(tmp_path_factory):
     """A folder with every bad input of the table (and one good design file)."""
-    from swingup.io.tables import write_design
+    from swingup.io import write_design
     from swingup.pipeline import design
 
     d = tmp_path_factory.mktemp("bad-inputs")

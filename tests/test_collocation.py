@@ -15,12 +15,11 @@ from swingup.trajectory import (
     SampledReference,
     Trajectory,
     TransitionProblem,
-    dense_defect_report,
     get_transcription,
     paper_problem,
     solve_transition,
 )
-from swingup.trajectory.refine import subdivide_options
+from swingup.trajectory.refine import dense_defect_report, subdivide_options
 
 MESHES = (25, 50, 100, 200)
 

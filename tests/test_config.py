@@ -9,16 +9,8 @@ import numpy as np
 import pytest
 
 from swingup.errors import ConfigError
-from swingup.io.config import (
-    SECTIONS,
-    ExperimentConfig,
-    LinkConfig,
-    ModelConfig,
-    SimulationConfig,
-    load_config,
-    parse_section,
-    register_section,
-)
+from swingup.io import ExperimentConfig, load_config, register_section
+from swingup.io.config import SECTIONS, LinkConfig, ModelConfig, SimulationConfig, parse_section
 from swingup.models import links_from_params, paper_pendulum
 from swingup.pipeline import get_case
 

@@ -5,12 +5,14 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from swingup.control import TwoDofController, lookup_row
+from swingup.control import TwoDofController
+from swingup.control.tables import lookup_row
 from swingup.errors import ShapeError
 from swingup.lqr import equilibrium_lqr
 from swingup.models import paper_pendulum
 from swingup.pipeline import design
-from swingup.simulation import closed_loop_step_function, simulate
+from swingup.simulation import simulate
+from swingup.simulation.ideal import closed_loop_step_function
 
 PAPER_Q = np.diag([10.0, 10.0, 50.0, 180.0])
 

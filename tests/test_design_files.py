@@ -23,9 +23,10 @@ from hypothesis import strategies as st
 from scipy.io import savemat
 
 from swingup._util.checks import uniform_step
+from swingup.codegen import find_c_compiler
 from swingup.errors import ConfigError, DesignFileError, ResourceLimitError, ShapeError, SwingupError
-from swingup.io.c_controller import find_c_compiler, write_c_controller
-from swingup.io.tables import DEFAULT_MAX_DESIGN_BYTES, DesignTables, load_design, load_design_csv
+from swingup.io import DesignTables, load_design, load_design_csv, write_c_controller
+from swingup.io.tables import DEFAULT_MAX_DESIGN_BYTES
 
 N = 11
 STATES = ("phi1", "dphi1", "x", "dx")
@@ -441,7 +442,7 @@ def test_uniform_step_names_the_offending_index():
 
 
 def test_latex_and_html_escape_the_system_name(tmp_path):
-    from swingup.models.families.cart_pendulum import Link, cart_pendulum
+    from swingup.models import Link, cart_pendulum
     from swingup.models.symbolic_twin import equations_latex, tex_escape
     from swingup.viz.report import render_report
 

@@ -7,21 +7,13 @@ import math
 import numpy as np
 import pytest
 
-from swingup.analysis.robust import Uncertainty, monte_carlo
+from swingup.analysis import Uncertainty, monte_carlo
 from swingup.errors import ConfigError, ShapeError
-from swingup.io.config import load_config
+from swingup.io import load_config
 from swingup.models import double_pendulum, paper_pendulum
 from swingup.pipeline import actuator_aware_case, design
-from swingup.simulation.apparatus import (
-    KALMAN_VARIANCE_FLOOR,
-    VELOCITY_ESTIMATORS,
-    Scenario,
-    Sensors,
-    apparatus_for,
-    estimator_model,
-    run_sensors,
-    simulate_apparatus,
-)
+from swingup.simulation.apparatus import ESTIMATORS, Scenario, Sensors, apparatus_for, run_sensors, simulate_apparatus
+from swingup.simulation.apparatus.estimators.kalman import KALMAN_VARIANCE_FLOOR, estimator_model
 
 
 @pytest.fixture(scope="module")
@@ -163,7 +155,7 @@ def test_measurement_variance_is_the_quantisation_plus_the_noise(paper_design):
 
 
 def test_bad_options_are_rejected(paper_design):
-    assert "kalman" in VELOCITY_ESTIMATORS
+    assert "kalman" in ESTIMATORS
     for bad in (0.0, -1.0, float("nan"), float("inf"), "fast"):
         with pytest.raises(ConfigError, match="kalman_accel_angle"):
             Sensors(velocity="kalman", kalman_accel_angle=bad)
@@ -184,7 +176,7 @@ def test_bad_options_are_rejected(paper_design):
 
 
 def test_config_section(paper_design):
-    from swingup.io.config_apparatus import scenario_from_config
+    from swingup.io import scenario_from_config
 
     cfg = load_config('[sensors]\nvelocity = "kalman"\nkalman_accel_angle = 8.0\nkalman_accel_cart = 2\nkalman_tau = 0.012\n')
     s = scenario_from_config(cfg).sensors
@@ -205,8 +197,9 @@ def _steady_covariance_vs_dare(plant, sensors, dt=1e-3, steps=20000):
     solve the discrete algebraic Riccati equation of the same linear model and noises independently."""
     import scipy.linalg as sla
 
-    from swingup.simulation.apparatus import IdealDrive, loop_spec, sensor_function
-    from swingup.simulation.apparatus.loop import input_values
+    from swingup.simulation.apparatus import input_values
+    from swingup.simulation.apparatus.drives.ideal import IdealDrive
+    from swingup.simulation.apparatus.loop import loop_spec, sensor_function
 
     n = plant.n_states
     spec = loop_spec(plant, n_ctrl=n, drive=IdealDrive(), sensors=sensors)

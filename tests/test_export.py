@@ -13,16 +13,8 @@ from scipy.io import loadmat
 
 from swingup.control import TwoDofController
 from swingup.errors import ConfigError, DesignFileError, ShapeError
-from swingup.io.c_controller import write_c_controller
-from swingup.io.tables import (
-    FORMATS,
-    NPZ_KEYS,
-    DesignTables,
-    angle_mask_from,
-    design_tables,
-    load_design,
-    write_design,
-)
+from swingup.io import DesignTables, load_design, write_c_controller, write_design
+from swingup.io.tables import FORMATS, NPZ_KEYS, angle_mask_from, design_tables
 from swingup.pipeline import design
 
 
@@ -245,7 +237,7 @@ def _with_params(written, path, change):
 def test_the_rig_checks_the_chain_before_building_its_model(written, tmp_path, monkeypatch):
     """params of 2000 links for the tables of one were built into a model first (minutes); the links
     must give exactly the file's states, and the kinds it records, before anything is built."""
-    import swingup.models.families.cart_pendulum as family
+    import swingup.models as models
     from swingup.cli.realtime import resolve_design
 
     def many(p):
@@ -255,8 +247,8 @@ def test_the_rig_checks_the_chain_before_building_its_model(written, tmp_path, m
         p["states"][2]["kind"] = "other"
 
     built = []
-    real = family.cart_pendulum
-    monkeypatch.setattr(family, "cart_pendulum", lambda *a, **k: built.append(a) or real(*a, **k))
+    real = models.cart_pendulum
+    monkeypatch.setattr(models, "cart_pendulum", lambda *a, **k: built.append(a) or real(*a, **k))
     with pytest.raises(ConfigError, match=r"its params describe 2000 links, whose cart pendulum has the 4002 states .* the tables have the 4 states"):
         resolve_design(str(_with_params(written, tmp_path / "many.npz", many)))
     with pytest.raises(ConfigError, match=r"its params record x as a state of kind 'other' \(rate of None\); in the cart pendulum it is of kind 'position'"):

@@ -19,17 +19,11 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
+from swingup.codegen import find_c_compiler
 from swingup.control import TwoDofController
-from swingup.errors import ConfigError, ShapeError
-from swingup.io.c_controller import (
-    CCompilerError,
-    CCompilerNotFoundError,
-    CModule,
-    compile_shared,
-    find_c_compiler,
-    load_shared,
-    write_c_controller,
-)
+from swingup.errors import CCompilerError, CCompilerNotFoundError, ConfigError, ShapeError
+from swingup.io import CModule, compile_shared, write_c_controller
+from swingup.io.c_controller import load_shared
 from swingup.models import Link, cart_pendulum
 
 DOUBLE_TOL = 1e-9
@@ -315,7 +309,7 @@ def test_recorded_closed_loop_run_through_design_npz(tmp_path: Path, cc, case: s
     The recorded run is the project's closed-loop simulation (its commands come from the compiled
     simulator), so this checks the C step against both the Python controller and the simulator.
     """
-    from swingup.io.tables import load_design, write_design
+    from swingup.io import load_design, write_design
     from swingup.pipeline import design
 
     d = design(case)

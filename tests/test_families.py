@@ -7,18 +7,20 @@ import json
 import pytest
 
 from swingup.errors import ConfigError, ShapeError
-from swingup.models import System, double_pendulum, paper_pendulum, triple_pendulum
-from swingup.models.actuator import with_speed_loop
-from swingup.models.families import (
+from swingup.models import (
     FAMILIES,
     Encoder,
-    encoders_of,
-    family_of,
+    System,
+    double_pendulum,
     get_family,
-    params_data,
+    is_cart_pendulum,
+    paper_pendulum,
     register_family,
+    triple_pendulum,
+    with_speed_loop,
 )
-from swingup.models.families.cart_pendulum import FAMILY, is_cart_pendulum
+from swingup.models.families import encoders_of, family_of, params_data
+from swingup.models.families.cart_pendulum import FAMILY
 
 
 def _oscillator(**kw) -> System:

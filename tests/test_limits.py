@@ -75,7 +75,7 @@ def test_format_bytes():
 def test_linear_ops_predicts_the_size_of_a_real_step_function(paper):
     """The compiled steps unroll their substeps and the delay: the size at large sizes follows from
     builds at the smallest ones (compared with the real build)."""
-    from swingup.simulation.apparatus import apparatus_step_function
+    from swingup.simulation.apparatus.loop import apparatus_step_function
     from swingup.simulation.ideal import closed_loop_step_function
 
     system = paper.system
@@ -156,7 +156,8 @@ def test_apparatus_refuses_a_delay_longer_than_the_run_and_a_run_over_the_limits
 
 
 def test_the_compiled_apparatus_step_is_checked_before_it_is_built(paper):
-    from swingup.simulation.apparatus import Scenario, check_apparatus_size
+    from swingup.simulation.apparatus import Scenario
+    from swingup.simulation.apparatus.loop import check_apparatus_size
 
     rig = Scenario.paper_rig()
     kalman = rig.replace(sensors=dataclasses.replace(rig.sensors, velocity="kalman", delay=300))
@@ -169,8 +170,7 @@ def test_the_compiled_apparatus_step_is_checked_before_it_is_built(paper):
 
 def test_the_riccati_sweep_and_the_mesh_are_checked_before_they_are_built(paper):
     from swingup.lqr import tvlqr
-    from swingup.trajectory import solve_transition
-    from swingup.trajectory.transcription.hermite_simpson import CollocationOptions
+    from swingup.trajectory import CollocationOptions, solve_transition
 
     case = paper.case
     sweep = r"the Riccati sweep \(T = 2 s in steps of at most 0.00025 s and 2001 output times, 4 states\)"
@@ -182,7 +182,7 @@ def test_the_riccati_sweep_and_the_mesh_are_checked_before_they_are_built(paper)
 
 
 def test_a_batch_is_refused_before_its_runs_are_drawn(paper):
-    from swingup.analysis.robust import monte_carlo
+    from swingup.analysis import monte_carlo
     from swingup.simulation.apparatus import Scenario
 
     rig = Scenario.paper_rig()
@@ -236,7 +236,7 @@ def test_the_estimates_of_a_run_cover_what_it_allocates(paper):
     app = apparatus_for(paper, Scenario.paper_rig())
     res = app.run(seed=0)
     held = sum(np.asarray(getattr(res, k)).nbytes for k in ("t", "x", "vsp", "xhat", "u", "a", "x_ref"))
-    from swingup.simulation.apparatus import check_apparatus_size
+    from swingup.simulation.apparatus.loop import check_apparatus_size
 
     check_apparatus_size(app.plant, app.scenario, n_ctrl=app.n_ctrl, n_steps=app.n_steps, kernel=False, max_bytes=10 * held)
     with pytest.raises(ResourceLimitError):

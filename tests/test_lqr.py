@@ -9,7 +9,8 @@ from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 
 from swingup.errors import NotStabilizableError, NumericalError, ShapeError, WeightError
-from swingup.lqr import equilibrium_lqr, is_stabilizable, lqr
+from swingup.lqr import equilibrium_lqr, lqr
+from swingup.lqr.care import is_stabilizable
 from swingup.models import paper_pendulum
 
 PAPER_Q = np.diag([10.0, 10.0, 50.0, 180.0])

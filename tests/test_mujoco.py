@@ -7,8 +7,7 @@ import pytest
 
 mujoco = pytest.importorskip("mujoco", reason="the mujoco package is not installed (pip install 'swingup[mujoco]')")
 
-from swingup.models import double_pendulum, paper_pendulum, triple_pendulum  # noqa: E402
-from swingup.models.actuator import with_speed_loop  # noqa: E402
+from swingup.models import double_pendulum, paper_pendulum, triple_pendulum, with_speed_loop  # noqa: E402
 from swingup.pipeline import design  # noqa: E402
 from swingup.simulation.apparatus import Disturbance, Drive, Scenario, simulate_apparatus  # noqa: E402
 from swingup.simulation.backends.mujoco import MujocoPlant, mjcf, simulate_mujoco  # noqa: E402

@@ -6,8 +6,9 @@ import casadi as ca
 import numpy as np
 import pytest
 
-from swingup.codegen import StepLoop, compile_library, compiler_available
+from swingup.codegen import StepLoop, compiler_available
 from swingup.codegen import cache as _native
+from swingup.codegen.cache import compile_library
 
 
 def _step(name: str) -> ca.Function:

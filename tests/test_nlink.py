@@ -8,16 +8,8 @@ import pytest
 from scipy.integrate import solve_ivp
 
 from swingup.errors import ShapeError
-from swingup.models import (
-    Link,
-    System,
-    cart_pendulum,
-    double_pendulum,
-    link_positions,
-    paper_pendulum,
-    triple_pendulum,
-)
-from swingup.models.families.cart_pendulum import _one_link_rhs
+from swingup.models import Link, System, cart_pendulum, double_pendulum, paper_pendulum, triple_pendulum
+from swingup.models.families.cart_pendulum import _one_link_rhs, link_positions
 from swingup.models.families.lagrange import chain_points, chain_rhs
 from swingup.models.symbolic_twin import chain_equations, equations_latex
 

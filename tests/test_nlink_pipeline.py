@@ -9,10 +9,9 @@ from swingup.errors import ConfigError, SolverError
 from swingup.lqr import tvlqr
 from swingup.models import double_pendulum
 from swingup.pipeline import Case, design, get_case
-from swingup.trajectory import CollocationOptions, solve_transition
+from swingup.trajectory import CollocationOptions, RobustOptions, RobustTrajectory, solve_robust, solve_transition
 from swingup.trajectory.guesses import GUESSES, rate_pairs
 from swingup.trajectory.refine import dense_defect_report, refine_mesh
-from swingup.trajectory.retry import RobustOptions, RobustTrajectory, solve_robust
 from swingup.trajectory.transitions import equilibrium_transition, link_state
 
 

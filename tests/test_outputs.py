@@ -20,9 +20,10 @@ import pytest
 
 import swingup
 from swingup._util.files import atomic_open
-from swingup._util.outputs import LOCK_NAME, RunFolder, check_output_dir, ensure_dir, verify_manifest
+from swingup._util.outputs import LOCK_NAME, RunFolder, check_output_dir, ensure_dir
 from swingup.cli import main
 from swingup.errors import OutputError
+from swingup.io import verify_manifest
 
 SRC = str(Path(swingup.__file__).resolve().parents[1])
 _CSV_WRITER = csv.writer
@@ -357,7 +358,7 @@ def _copy(src: Path, tmp_path: Path) -> Path:
 
 
 def test_a_clean_run_matches_its_manifest(run_folder, caplog):
-    from swingup.io.tables import load_design
+    from swingup.io import load_design
 
     data = json.loads((run_folder / "summary.json").read_text())
     names = {e["name"] for e in data["manifest"]}
@@ -373,7 +374,7 @@ def test_a_clean_run_matches_its_manifest(run_folder, caplog):
 
 
 def test_a_tampered_design_is_reported_and_warned_on(run_folder, tmp_path, caplog, capsys):
-    from swingup.io.tables import load_design
+    from swingup.io import load_design
 
     out = _copy(run_folder, tmp_path)
     with open(out / "design.npz", "ab") as fh:  # still a valid archive, but not what the run wrote
@@ -411,8 +412,8 @@ class _FullDisk:
 @pytest.mark.parametrize("content", [b"[" * 100_000 + b"]" * 100_000, b'{"manifest": ' + b"[" * 500 + b"]" * 500 + b"}", b'{"a": ' * 3000 + b"1" + b"}" * 3000])
 def test_a_deeply_nested_summary_is_one_warning_for_every_reader(run_folder, tmp_path, caplog, capsys, content):
     """A summary.json nested 100,000 deep crashed every reader of the folder's design (RecursionError)."""
-    from swingup.io.tables import load_design
-    from swingup.viz.report import write_report
+    from swingup.io import load_design
+    from swingup.viz import write_report
 
     out = _copy(run_folder, tmp_path)
     (out / "summary.json").write_bytes(content)
@@ -485,10 +486,9 @@ def test_summary_is_removed_first_and_written_last(run_folder, tmp_path, monkeyp
 
 
 def test_library_writers_refuse_a_file_as_folder(tmp_path):
-    from swingup.io.c_controller import write_c_controller
-    from swingup.io.tables import write_design
+    from swingup.io import write_c_controller, write_design
     from swingup.pipeline import design
-    from swingup.viz.report import write_report
+    from swingup.viz import write_report
 
     f = tmp_path / "taken"
     f.write_text("x")

@@ -6,8 +6,7 @@ import numpy as np
 import pytest
 
 from swingup.errors import ConfigError, ResourceLimitError
-from swingup.io.config import load_config
-from swingup.io.config_apparatus import apparatus_requested, apparatus_setup
+from swingup.io import apparatus_requested, apparatus_setup, load_config
 from swingup.models import actuator
 from swingup.pipeline import (
     ApparatusSetup,

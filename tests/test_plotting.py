@@ -18,18 +18,9 @@ from swingup.models import System, double_pendulum
 from swingup.pipeline import Case, design, get_case
 from swingup.simulation import SimulationResult
 from swingup.trajectory import TransitionProblem
-from swingup.viz import (
-    DPI,
-    FIGURE_FILES,
-    frame_times,
-    gains_figure,
-    infer_horizon,
-    open_closed_figure,
-    reference_figure,
-    save_animation,
-    save_figures,
-    tracking_figure,
-)
+from swingup.viz import FIGURE_FILES, gains_figure, open_closed_figure, reference_figure, save_animation, save_figures, tracking_figure
+from swingup.viz.animation import frame_times
+from swingup.viz.figures import DPI, infer_horizon
 
 
 # ------------------------------------------------------------------------------------------ fixtures

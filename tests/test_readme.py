@@ -23,7 +23,7 @@ def test_python_examples_run(index, capsys):
 
 
 def test_toml_example_builds_its_case():
-    from swingup.io.config import load_config
+    from swingup.io import load_config
 
     (text,) = _blocks("toml")
     case = load_config(text).to_case()

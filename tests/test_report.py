@@ -17,7 +17,8 @@ from PIL import Image
 from swingup.cli import main
 from swingup.models import paper_pendulum, triple_pendulum
 from swingup.models.symbolic_twin import equation_lines
-from swingup.viz.report import flatten, render_report, write_report
+from swingup.viz import write_report
+from swingup.viz.report import flatten, render_report
 
 CHROMIUM = next((shutil.which(n) for n in ("chromium", "chromium-browser", "google-chrome") if shutil.which(n)), None)
 

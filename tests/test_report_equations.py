@@ -15,10 +15,10 @@ from PIL import Image
 
 import swingup.models.symbolic_twin as latex_mod
 from swingup.errors import ShapeError
-from swingup.models import System, double_pendulum, paper_pendulum, triple_pendulum
-from swingup.models.actuator import with_speed_loop
+from swingup.models import System, double_pendulum, paper_pendulum, triple_pendulum, with_speed_loop
 from swingup.models.symbolic_twin import equation_lines
-from swingup.viz.report import render_report, write_report
+from swingup.viz import write_report
+from swingup.viz.report import render_report
 
 _EQ_IMG = re.compile(r'<img class="equation" alt="([^"]*)"[^>]*src="data:image/png;base64,([^"]+)"')
 

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from rig_sim import sim_client, sim_pair
-from swingup.analysis.robust import Uncertainty, draw_specs
+from swingup.analysis import Uncertainty, draw_specs
 from swingup.models import paper_pendulum
 from swingup.pipeline import design
 from swingup.rig import ApparatusModel

@@ -9,7 +9,8 @@ import scipy.linalg as sla
 from scipy.integrate import solve_ivp
 
 from swingup.errors import NotStabilizableError, ShapeError, WeightError
-from swingup.lqr import equilibrium_lqr, riccati_rhs, tvlqr
+from swingup.lqr import equilibrium_lqr, tvlqr
+from swingup.lqr.riccati import riccati_rhs
 from swingup.models import System, paper_pendulum
 from swingup.trajectory import SampledReference, paper_problem, solve_transition
 

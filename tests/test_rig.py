@@ -20,11 +20,10 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from swingup.errors import ConfigError
+from swingup.errors import ConfigError, RigLinkError
 from swingup.pipeline import design
-from swingup.rig import ApparatusModel, LoopOptions, RigServer, run_realtime
+from swingup.rig import ApparatusModel, LoopOptions, RigServer, parse_address, run_realtime
 from swingup.rig import protocol as P
-from swingup.rig.client import RigLinkError, parse_address
 
 floats = st.floats(allow_nan=False, allow_infinity=False, width=64)
 KEY = b"0123456789abcdef0123456789abcdef"

@@ -17,9 +17,9 @@ from hypothesis import strategies as st
 
 from swingup.errors import ConfigError
 from swingup.pipeline import design
-from swingup.rig import ApparatusModel, FaultPlan, RigServer, RigStats
+from swingup.rig import ApparatusModel, FaultPlan, RigServer
 from swingup.rig import protocol as P
-from swingup.rig.server import SERVICE_WINDOW
+from swingup.rig.server import SERVICE_WINDOW, RigStats
 
 PEER = ("127.0.0.1", 40001)
 OTHER = ("127.0.0.1", 40002)

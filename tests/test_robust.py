@@ -8,9 +8,9 @@ import math
 import numpy as np
 import pytest
 
-from swingup.analysis.robust import Uncertainty, draw_specs, monte_carlo, replay, wilson_interval
+from swingup.analysis import Uncertainty, draw_specs, monte_carlo, replay, wilson_interval
 from swingup.errors import ConfigError
-from swingup.io.config import load_config
+from swingup.io import load_config
 from swingup.pipeline import design
 from swingup.simulation.apparatus import Scenario, Sensors, apparatus_for
 from swingup.simulation.batch import run_batch
@@ -73,7 +73,7 @@ def test_report_write_and_failures(paper_design, tmp_path):
     mc = monte_carlo(paper_design, sc, runs=8, seed=0)
     assert mc.successes == 0 and all(s.hit_stop for s in mc.summaries)
     assert not hasattr(mc, "write") and not hasattr(mc, "apparatus")  # results never write files, hold no live apparatus
-    from swingup.viz.robust import write_robust
+    from swingup.viz import write_robust
 
     files = write_robust(mc, tmp_path, figures=True)
     rep = json.loads(files["summary"].read_text())
@@ -98,7 +98,7 @@ def test_dask_matches_the_local_batch(paper_design):
 
 def test_config_sections_and_cli(tmp_path, capsys):
     from swingup.cli import main
-    from swingup.io.config_apparatus import scenario_from_config, uncertainty_from_config
+    from swingup.io import scenario_from_config, uncertainty_from_config
 
     text = (
         'preset = "paper"\n[plant]\ntau = 0.015\nmismatch = {m1 = 0.02}\n[sensors]\nvelocity = "filtered"\n'
@@ -130,7 +130,7 @@ def test_config_sections_and_cli(tmp_path, capsys):
 
 def test_robust_aware_writes_its_figures_and_design(tmp_path, capsys):
     from swingup.cli import main
-    from swingup.io.tables import load_design
+    from swingup.io import load_design
 
     out = tmp_path / "aw"
     assert main(["robust", "--preset", "paper", "--runs", "8", "--aware", "--workers", "1", "--worst", "1", "--out", str(out)]) == 0
@@ -144,7 +144,8 @@ def test_robust_aware_writes_its_figures_and_design(tmp_path, capsys):
 
 def test_a_blow_up_with_finite_numbers_counts_as_diverged():
     """A loop that blows up (rates of 1e200, still finite) is a divergence, not a track-end hit."""
-    from swingup.simulation.apparatus import DIVERGENCE_BOUND, ApparatusResult
+    from swingup.simulation.apparatus import ApparatusResult
+    from swingup.simulation.result import DIVERGENCE_BOUND
 
     assert DIVERGENCE_BOUND >= 1e6
     ok = np.zeros((5, 4))

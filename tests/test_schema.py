@@ -12,9 +12,8 @@ import numpy as np
 import pytest
 
 from swingup.errors import ConfigError
-from swingup.io import config
-from swingup.io.config import BUILTIN_SECTIONS, SECTIONS, load_config, register_section, transcription_schema
-from swingup.io.schema import schema_of
+from swingup.io import BUILTIN_SECTIONS, config, load_config, register_section, schema_of, transcription_schema
+from swingup.io.config import SECTIONS
 
 SRC = Path(__file__).resolve().parents[1] / "src"
 

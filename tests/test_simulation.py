@@ -12,7 +12,8 @@ from swingup.errors import NumericalError, ShapeError
 from swingup.lqr import tvlqr
 from swingup.models import double_pendulum, paper_pendulum
 from swingup.pipeline import design, get_case
-from swingup.simulation import SimulationResult, SuccessCriteria, closed_loop_step_function, simulate
+from swingup.simulation import SimulationResult, SuccessCriteria, simulate
+from swingup.simulation.ideal import closed_loop_step_function
 from swingup.trajectory import paper_problem, solve_transition
 
 NAMES = ("phi1", "dphi1", "x", "dx")
@@ -272,7 +273,7 @@ def test_case_checks_its_grids_and_track_before_solving() -> None:
 
 
 def test_success_criteria_are_checked_and_blow_ups_diverge() -> None:
-    from swingup.simulation.ideal import DIVERGENCE_BOUND
+    from swingup.simulation.result import DIVERGENCE_BOUND
 
     for bad in ({"angle_tol": -1.0}, {"rate_tol": 0.0}, {"position_tol": np.nan}, {"track": -0.5}):
         with pytest.raises(ShapeError, match="must be a positive"):

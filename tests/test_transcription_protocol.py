@@ -17,7 +17,7 @@ import numpy as np
 import pytest
 
 from swingup.errors import ConfigError, ShapeError
-from swingup.io.config import load_config
+from swingup.io import load_config
 from swingup.pipeline import design, get_case
 from swingup.trajectory import (
     TRANSCRIPTIONS,

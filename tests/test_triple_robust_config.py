@@ -12,9 +12,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from swingup.analysis.robust import STANDARD_UNCERTAINTY
-from swingup.io.config import load_config
-from swingup.io.config_apparatus import scenario_from_config, uncertainty_from_config
+from swingup.analysis import STANDARD_UNCERTAINTY
+from swingup.io import load_config, scenario_from_config, uncertainty_from_config
 from swingup.pipeline import Case, get_case
 
 FILE = Path(__file__).resolve().parents[1] / "examples" / "triple_robust.toml"

@@ -8,23 +8,13 @@ import numpy as np
 import pytest
 
 from swingup.errors import ConfigError, WeightError
-from swingup.io.config import ExperimentConfig
+from swingup.io import ExperimentConfig
 from swingup.lqr import tvlqr
 from swingup.pipeline import design, get_case
-from swingup.tuning import (
-    CostDefinition,
-    Evaluator,
-    SearchOptions,
-    TuningScenario,
-    WeightSpace,
-    closed_loop_cost,
-    mean_parts,
-    scenario_set,
-    table_1,
-    tune,
-    weight_names,
-)
+from swingup.tuning import CostDefinition, Evaluator, SearchOptions, TuningScenario, scenario_set, table_1, tune
+from swingup.tuning.cost import closed_loop_cost, mean_parts
 from swingup.tuning.evaluator import dumps, loads
+from swingup.tuning.search import WeightSpace, weight_names
 
 SMALL = SearchOptions(n_trial=16, n_local=2, local_maxfev=40)
 
@@ -62,7 +52,7 @@ def test_cost_definition_by_hand(paper_design):
 
 
 def test_mean_parts_weighted():
-    from swingup.tuning import CostParts
+    from swingup.tuning.cost import CostParts
 
     p1 = CostParts({"x": 1.0, "dx": 2.0}, 3.0)
     p2 = CostParts({"x": 3.0, "dx": 6.0}, 1.0)
@@ -311,8 +301,7 @@ def test_tuning_on_the_paper_rig_scenario():
 
 def test_cli_tune_exports_the_tuned_design_like_run(tmp_path):
     from swingup.cli import main
-    from swingup.io.config import load_config
-    from swingup.io.tables import load_design
+    from swingup.io import load_config, load_design
 
     cfg = tmp_path / "small.toml"
     cfg.write_text('preset = "paper"\n[tuning]\nn_trial = 6\nn_local = 1\nlocal_maxfev = 6\n', encoding="utf-8")

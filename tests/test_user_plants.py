@@ -12,8 +12,7 @@ from swingup.lqr import tvlqr
 from swingup.models import System
 from swingup.pipeline import Case, design
 from swingup.simulation import simulate
-from swingup.trajectory import CollocationOptions, SampledReference, TransitionProblem
-from swingup.trajectory.retry import RobustOptions
+from swingup.trajectory import CollocationOptions, RobustOptions, SampledReference, TransitionProblem
 
 
 def _lti_system(A: np.ndarray, B: np.ndarray) -> System:
@@ -132,7 +131,7 @@ def test_multi_input_design_exports_and_reloads(arm_design, tmp_path):
 
     import scipy.io
 
-    from swingup.io.tables import load_design, write_design
+    from swingup.io import load_design, write_design
 
     paths = write_design(arm_design, tmp_path)
     npz = load_design(paths["npz"])

@@ -5,8 +5,7 @@ from __future__ import annotations
 import pytest
 
 from rig_sim import sim_client, sim_pair
-from swingup.models import InputInfo, StateInfo, paper_pendulum
-from swingup.models.actuator import with_speed_loop
+from swingup.models import InputInfo, StateInfo, paper_pendulum, with_speed_loop
 from swingup.pipeline import design
 from swingup.rig import ApparatusModel
 from swingup.viz.labels import error_indices, gain_unit, input_labels, plot_indices, state_labels, unit_text

@@ -1,9 +1,11 @@
 """swingup: two-degree-of-freedom swing-up control with finite-horizon, time-varying LQR.
 
-The public API is what this package exports (``swingup.__all__``), plus the public names of its
-layer packages (``swingup.models``, ``swingup.trajectory``, ``swingup.lqr``, ``swingup.control``,
-``swingup.simulation``, ``swingup.pipeline``, ``swingup.tuning``, ``swingup.analysis``, ``swingup.io``,
-``swingup.viz``, ``swingup.rig``); every other module is an implementation detail that may change.
+The public API is what this package exports (``swingup.__all__``), plus the ``__all__`` of
+``swingup.errors`` and of the layer packages (``swingup.models``, ``swingup.trajectory``,
+``swingup.lqr``, ``swingup.control``, ``swingup.simulation``, ``swingup.simulation.apparatus``,
+``swingup.pipeline``, ``swingup.tuning``, ``swingup.analysis``, ``swingup.io``, ``swingup.viz``,
+``swingup.rig``, ``swingup.codegen``; listed in ``docs/architecture.md``); every other module is an
+implementation detail that may change.
 
 The stages, one after another (each takes the previous one's immutable result):
 
@@ -36,7 +38,7 @@ from .errors import (
     TransitionInfeasibleError,
     WeightError,
 )
-from .io.tables import load_design, write_design
+from .io import load_design, write_design
 from .lqr import GainSchedule, equilibrium_lqr, tvlqr
 from .models import InputInfo, Link, StateInfo, System, cart_pendulum, double_pendulum, paper_pendulum, triple_pendulum
 from .pipeline import Case, Design, design, get_case

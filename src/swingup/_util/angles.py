@@ -15,8 +15,6 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["PI", "TWO_PI", "wrap_with", "wrap_angle", "wrap_scalar", "wrap_sx"]
-
 PI = math.pi
 TWO_PI = 2.0 * math.pi
 

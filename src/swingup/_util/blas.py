@@ -9,8 +9,6 @@ from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
 
-__all__ = ["single_thread_blas"]
-
 _blas_lock = threading.Lock()
 _blas_setters: list = []
 _blas_scanned_at = -1  # len(sys.modules) at the last scan: new imports may load new libraries

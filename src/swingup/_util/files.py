@@ -16,8 +16,6 @@ from typing import IO
 
 from ..errors import OutputError
 
-__all__ = ["atomic_open", "atomic_write_bytes", "atomic_write_text", "current_umask"]
-
 
 def current_umask() -> int:
     """The process's umask, read without changing it where the system tells it (Linux's

@@ -14,7 +14,6 @@ import numpy as np
 from ..errors import ShapeError
 from .limits import check_budget, format_count
 
-__all__ = ["grid_steps", "uniform_grid", "lookup_row", "lookup_rows"]
 
 def grid_steps(T: float, dt: float, *, what: str = "the horizon", step: str = "step") -> int:
     """The number of steps of :func:`uniform_grid` ``(T, dt)``, checked, without building the grid.

@@ -32,18 +32,6 @@ from collections.abc import Callable, Iterator, Mapping
 
 from ..errors import ConfigError, ResourceLimitError
 
-__all__ = [
-    "DEFAULT_MAX_BYTES",
-    "DEFAULT_MAX_STEPS",
-    "COMPILE_BYTES_PER_OP",
-    "resource_limits",
-    "current_limit",
-    "check_budget",
-    "linear_ops",
-    "format_bytes",
-    "format_count",
-]
-
 DEFAULT_MAX_BYTES = 2 * 1024**3
 """Memory one request may allocate (bytes)."""
 

@@ -10,8 +10,6 @@ from __future__ import annotations
 import re
 from collections.abc import Iterable
 
-__all__ = ["IDENTIFIER", "MAX_NAME_LENGTH", "check_identifier", "check_identifiers"]
-
 MAX_NAME_LENGTH = 64
 """The longest accepted name (characters)."""
 

@@ -45,21 +45,6 @@ try:  # POSIX; elsewhere the lock relies on its O_EXCL file and the process id a
 except ImportError:  # pragma: no cover - not POSIX
     fcntl = None  # type: ignore[assignment]
 
-__all__ = [
-    "LOCK_NAME",
-    "SUMMARY_NAME",
-    "RunFolder",
-    "check_output_dir",
-    "ensure_dir",
-    "file_digest",
-    "json_document",
-    "read_json_file",
-    "save_figure",
-    "shortened",
-    "verify_manifest",
-    "warn_if_unverified",
-]
-
 _log = logging.getLogger(__name__)
 
 LOCK_NAME = ".swingup.lock"

@@ -1,5 +1,5 @@
-"""Analysis of designs on the apparatus: Monte Carlo robustness and its figures."""
+"""Analysis of designs on the apparatus: Monte Carlo robustness (its figures and files are :mod:`swingup.viz`)."""
 
-from .robust import RobustResult, Uncertainty, monte_carlo, replay, wilson_interval
+from .robust import STANDARD_UNCERTAINTY, RobustResult, Uncertainty, draw_specs, monte_carlo, replay, wilson_interval
 
-__all__ = ["Uncertainty", "RobustResult", "monte_carlo", "replay", "wilson_interval"]
+__all__ = ["monte_carlo", "replay", "Uncertainty", "STANDARD_UNCERTAINTY", "RobustResult", "draw_specs", "wilson_interval"]

@@ -43,17 +43,6 @@ from ..simulation.batch import (
 )
 from ..simulation.result import ClosedLoopRun
 
-__all__ = [
-    "Uncertainty",
-    "RobustResult",
-    "wilson_interval",
-    "draw_specs",
-    "draw_run",
-    "monte_carlo",
-    "replay",
-    "STANDARD_UNCERTAINTY",
-]
-
 _LINK_PARAM_PREFIXES = ("L", "a", "m", "J", "d")
 
 
@@ -401,7 +390,7 @@ def monte_carlo(
     Examples
     --------
     >>> from swingup.pipeline import design
-    >>> from swingup.analysis.robust import monte_carlo
+    >>> from swingup.analysis import monte_carlo
     >>> from swingup.simulation.apparatus import Scenario
     >>> mc = monte_carlo(design("paper"), Scenario.paper_rig(), runs=20, seed=1)
     >>> mc.success_rate

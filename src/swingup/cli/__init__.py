@@ -22,8 +22,6 @@ from collections.abc import Sequence
 from .._util.limits import DEFAULT_MAX_BYTES, DEFAULT_MAX_STEPS, format_bytes, resource_limits
 from ..errors import SwingupError
 
-__all__ = ["main", "build_parser", "SUBCOMMANDS", "EXIT_CODES", "EXIT_SUCCESS", "EXIT_FAILED", "EXIT_INPUT", "EXIT_INTERNAL"]
-
 SUBCOMMANDS: tuple[str, ...] = ("run", "model", "export", "rig", "realtime", "robust", "tune")
 """Modules of :mod:`swingup.cli` that define a subcommand."""
 

@@ -7,8 +7,6 @@ import re
 from pathlib import Path
 from typing import Any
 
-__all__ = ["json_safe", "images_in", "help_text", "load_experiment", "add_design_limit", "byte_count", "bound_or_none", "NO_BOUND", "check_common_options"]
-
 _BYTE_UNITS = {"": 1, "K": 1 << 10, "M": 1 << 20, "G": 1 << 30, "T": 1 << 40}
 
 
@@ -93,7 +91,7 @@ def load_experiment(args: Any) -> Any:
     (default ``paper``); ``--preset`` given with a file replaces the file's preset."""
     import dataclasses
 
-    from ..io.config import ExperimentConfig, load_config
+    from ..io import ExperimentConfig, load_config
 
     preset = getattr(args, "preset", None)
     if not args.config:

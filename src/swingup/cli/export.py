@@ -22,8 +22,6 @@ from typing import Any
 
 from ._common import NO_BOUND, add_design_limit, bound_or_none, help_text
 
-__all__ = ["register", "export"]
-
 
 def register(subparsers: Any) -> argparse.ArgumentParser:
     """Add the ``export`` subcommand."""
@@ -59,8 +57,7 @@ def export(args: argparse.Namespace) -> int:
     """Run the ``export`` subcommand; returns the exit status."""
     from .._util.checks import positive_finite
     from .._util.outputs import RunFolder
-    from ..io.c_controller import write_c_controller
-    from ..io.tables import load_design
+    from ..io import load_design, write_c_controller
 
     if isinstance(args.u_max, float):
         positive_finite(args.u_max, "--u-max")

@@ -16,8 +16,6 @@ import numpy as np
 
 from ._common import help_text, load_experiment
 
-__all__ = ["register", "model"]
-
 
 def register(subparsers: Any) -> argparse.ArgumentParser:
     """Add the ``model`` subcommand."""
@@ -62,7 +60,7 @@ def model(args: argparse.Namespace) -> int:
         return 0
 
     info = system.info
-    from ..models.families.cart_pendulum import is_cart_pendulum
+    from ..models import is_cart_pendulum
 
     cart = is_cart_pendulum(system)
     title = f"model {system.name!r}"

@@ -28,8 +28,6 @@ import numpy as np
 
 from ._common import NO_BOUND, add_design_limit, bound_or_none, help_text, images_in, json_safe
 
-__all__ = ["register", "realtime", "resolve_design", "ResolvedDesign"]
-
 
 @dataclass(frozen=True, eq=False)
 class ResolvedDesign:
@@ -64,9 +62,8 @@ def resolve_design(spec: str, *, max_bytes: int | None = None) -> ResolvedDesign
     path = Path(spec)
     if not path.exists():
         raise ConfigError(f"{spec!r} is neither a built-in case ({', '.join(CASES)}) nor a design file")
-    from ..io.tables import load_design
-    from ..models.actuator import SPEED_STATE, with_speed_loop
-    from ..models.families.cart_pendulum import Link, cart_pendulum
+    from ..io import load_design
+    from ..models import SPEED_STATE, Link, cart_pendulum, with_speed_loop
 
     tables = load_design(path, max_bytes=max_bytes)
     params = tables.params_dict
@@ -239,8 +236,7 @@ def _session(args: argparse.Namespace, rd: ResolvedDesign, folder: Any, address:
     import dataclasses
 
     from ..rig import rig_criteria, run_realtime
-    from ..viz.realtime import save_realtime_figures
-    from ..viz.report import write_report
+    from ..viz import save_realtime_figures, write_report
 
     safety = dataclasses.replace(
         safety,

@@ -19,8 +19,6 @@ from typing import Any
 
 from ._common import add_design_limit, help_text
 
-__all__ = ["register", "rig"]
-
 
 def register(subparsers: Any) -> argparse.ArgumentParser:
     """Add the ``rig`` subcommand."""

@@ -37,8 +37,6 @@ from typing import Any
 from .._util.outputs import SUMMARY_NAME, RunFolder
 from ._common import check_common_options, help_text, images_in, json_safe, load_experiment
 
-__all__ = ["register", "run"]
-
 
 def register(subparsers: Any) -> argparse.ArgumentParser:
     """Add the ``robust`` subcommand."""
@@ -65,11 +63,10 @@ def register(subparsers: Any) -> argparse.ArgumentParser:
     return p
 
 
-
 def run(args: argparse.Namespace) -> int:
     """Run the ``robust`` subcommand; returns the exit status."""
     from ..errors import ConfigError
-    from ..io.config_apparatus import apparatus_setup, uncertainty_from_config
+    from ..io import apparatus_setup, uncertainty_from_config
     from ..pipeline import check_apparatus, check_case_size
 
     t0 = time.perf_counter()
@@ -108,9 +105,9 @@ def _robust(
 ) -> int:
     from tqdm import tqdm
 
-    from ..analysis.robust import monte_carlo, replay
+    from ..analysis import monte_carlo, replay
     from ..pipeline import apparatus_design
-    from ..viz.robust import plot_apparatus_run, write_robust
+    from ..viz import plot_apparatus_run, write_robust
 
     base = case.name
     out_dir = folder.path
@@ -134,7 +131,7 @@ def _robust(
     finally:
         bar.close()
     files = folder.record(write_robust(mc, out_dir, figures=not args.no_figures, k_worst=max(args.worst, 1), summary=False))
-    from ..io.tables import write_design
+    from ..io import write_design
 
     # the design that was tested (for an actuator-aware one, with its extra state vsp), ready for the rig
     files.update({f"design_{k}": p for k, p in folder.record(write_design(d, out_dir)).items()})
@@ -153,7 +150,7 @@ def _robust(
     }
     data["timings_s"] = {"design": t_design, "monte_carlo": mc.wall_time, "total": time.perf_counter() - t0}
     # -- report.html: figures, tables and configuration in one offline file
-    from ..viz.report import write_report
+    from ..viz import write_report
 
     # the configuration that produced the batch (with the command's overrides), as swingup run writes it
     command = " ".join(["swingup", "robust", *(a for a in (args.config,) if a), f"--runs {runs}", f"--seed {seed}"])

@@ -35,8 +35,6 @@ from typing import Any
 from .._util.outputs import RunFolder
 from ._common import help_text, images_in, json_safe, load_experiment
 
-__all__ = ["register", "run"]
-
 STAGES: tuple[str, ...] = ("trajectory", "TV-LQR", "closed loop", "open loop", "figures", "export")
 """The stages of a run, in order (the keys of ``summary.json["timings_s"]``)."""
 
@@ -62,7 +60,6 @@ def register(subparsers: Any) -> argparse.ArgumentParser:
     return p
 
 
-
 def _fmt_s(seconds: float) -> str:
     return f"{seconds * 1e3:8.1f} ms" if seconds < 1.0 else f"{seconds:8.2f} s "
 
@@ -76,8 +73,8 @@ def run(args: argparse.Namespace) -> int:
     if args.no_animation:
         cfg = cfg.with_values("output", animation=False)
     case = cfg.to_case()
+    from ..io import apparatus_requested, apparatus_setup
     from ..io.config import OutputConfig
-    from ..io.config_apparatus import apparatus_requested, apparatus_setup
     from ..pipeline import check_apparatus, check_case_size
 
     setup = apparatus_setup(cfg, engine=args.plant) if apparatus_requested(cfg, args.plant) else None
@@ -101,7 +98,7 @@ def _run(cfg: Any, case: Any, setup: Any, resolved: Any, folder: RunFolder, t_st
     from tqdm import tqdm
 
     from .._version import __version__
-    from ..io.tables import write_design
+    from ..io import write_design
     from ..pipeline import design, solve_case
     from ..viz import save_figures
 
@@ -172,7 +169,7 @@ def _run(cfg: Any, case: Any, setup: Any, resolved: Any, folder: RunFolder, t_st
         "versions": _versions(__version__),
     }
     # -- report.html: figures, animation, tables, equations and configuration in one offline file
-    from ..viz.report import write_report
+    from ..viz import write_report
 
     folder.record(write_report(
         out_dir, title=f"swingup run: {case.name}", system=case.system, summary=json_safe(summary), images=images_in(figures)
@@ -193,9 +190,9 @@ def _apparatus(case: Any, d: Any, setup: Any, folder: RunFolder) -> dict[str, An
     """Run the design (or its actuator-aware variant) on the apparatus; write ``apparatus.png`` (what
     the controller saw next to the true state), ``apparatus.json`` and, for an actuator-aware design,
     its tables in ``aware/``; return what the summary prints."""
-    from ..io.tables import write_design
+    from ..io import write_design
     from ..pipeline import apparatus_design, run_on_apparatus
-    from ..viz.robust import plot_apparatus_run
+    from ..viz import plot_apparatus_run
 
     dd = apparatus_design(case, aware=setup.aware, tau=setup.design_tau, plain=d)
     res = run_on_apparatus(dd, setup.scenario)

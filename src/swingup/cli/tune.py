@@ -35,8 +35,6 @@ from typing import Any
 from .._util.outputs import RunFolder
 from ._common import check_common_options, help_text, images_in, json_safe, load_experiment
 
-__all__ = ["register", "tune"]
-
 
 def register(subparsers: Any) -> argparse.ArgumentParser:
     """Add the ``tune`` subcommand."""
@@ -61,7 +59,6 @@ def register(subparsers: Any) -> argparse.ArgumentParser:
     p.add_argument("--no-export", action="store_true", help="skip the export and figures of the tuned design")
     p.set_defaults(func=tune)
     return p
-
 
 
 def tune(args: argparse.Namespace) -> int:
@@ -128,7 +125,7 @@ def _tune(
 
     from ..pipeline import design
     from ..tuning import table_1
-    from ..viz.tuning import table_rows, write_tuning_outputs
+    from ..viz import table_rows, write_tuning_outputs
 
     out_dir = folder.path
     print(f"swingup tune: case {case.name!r}, reference {case.reference}, scenarios {', '.join(s.name for s in scenarios)}", file=sys.stderr)
@@ -164,7 +161,7 @@ def _tune(
     closed = tuned.simulate()
     if not args.no_export:
         try:
-            from ..io.tables import write_design
+            from ..io import write_design
             from ..viz import save_figures
         except ImportError:  # pragma: no cover - optional stages not installed
             pass
@@ -195,7 +192,7 @@ def _tune(
         "files": files,
     }
     # -- report.html: the table, the convergence plot, the tuned design's figures and the configuration
-    from ..viz.report import write_report
+    from ..viz import write_report
 
     table_md = out_dir / "table.md"
     folder.record(write_report(

@@ -42,8 +42,6 @@ from pathlib import Path
 from .._util.files import atomic_write_bytes, atomic_write_text
 from .compiler import _cc_words, arch_flags, compile_timeout, find_c_compiler, run_compiler
 
-__all__ = ["cache_dir", "compile_library", "compiler_available", "load_library"]
-
 log = logging.getLogger(__name__)
 
 

@@ -14,8 +14,6 @@ from pathlib import Path
 
 from ..errors import ConfigError
 
-__all__ = ["DEFAULT_COMPILE_TIMEOUT", "compile_timeout", "run_compiler", "find_c_compiler", "arch_flags"]
-
 DEFAULT_COMPILE_TIMEOUT = 120.0
 """Seconds a compilation may take unless ``$SWINGUP_COMPILE_TIMEOUT`` says otherwise."""
 

@@ -26,8 +26,6 @@ import numpy as np
 from ..errors import ShapeError
 from .cache import load_library
 
-__all__ = ["StepLoop"]
-
 _DRIVER = r"""
 #include <stdlib.h>
 #include <string.h>

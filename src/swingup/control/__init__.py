@@ -1,5 +1,5 @@
 """The two-degree-of-freedom controller ``u = u_ref(t) + K(t) (x - x_ref(t))`` and its table lookup rule."""
 
-from .tables import TwoDofController, lookup_row
+from .tables import TwoDofController
 
-__all__ = ["TwoDofController", "lookup_row"]
+__all__ = ["TwoDofController"]

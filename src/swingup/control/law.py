@@ -31,8 +31,6 @@ from typing import Any
 
 from .._util.angles import wrap_with
 
-__all__ = ["Arithmetic", "PYTHON", "CASADI", "tracking_error", "command", "law_function", "render_c", "CExpr"]
-
 
 @dataclass(frozen=True)
 class Arithmetic:

@@ -30,9 +30,6 @@ from .law import PYTHON, command, tracking_error
 if TYPE_CHECKING:  # pragma: no cover
     from ..lqr.riccati import GainSchedule
 
-__all__ = ["TwoDofController", "lookup_row", "lookup_rows"]
-
-
 @dataclass(frozen=True, eq=False)
 class TwoDofController:
     """Feed-forward plus time-varying state feedback on a uniform table grid.
@@ -55,7 +52,7 @@ class TwoDofController:
     Examples
     --------
     >>> import numpy as np
-    >>> from swingup.control.tables import TwoDofController
+    >>> from swingup.control import TwoDofController
     >>> t = np.linspace(0.0, 1.0, 3)
     >>> c = TwoDofController(t, np.zeros((3, 1)), np.ones((3, 1)), -2.0 * np.ones((3, 1, 1)), np.array([False]))
     >>> float(c(0.25, np.array([0.5]))[0])

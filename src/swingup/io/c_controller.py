@@ -55,28 +55,12 @@ from ..control.law import render_c
 from ..control.tables import TwoDofController
 from ..errors import CCompilerError, CCompilerNotFoundError, ConfigError, NumericalError, ShapeError
 
-__all__ = [
-    "CModule",
-    "CCompilerError",
-    "CCompilerNotFoundError",
-    "SharedController",
-    "PRECISIONS",
-    "write_c_controller",
-    "find_c_compiler",
-    "compile_shared",
-    "load_shared",
-]
-
 #: Valid names of the ``precision`` argument and the C type each one selects.
 PRECISIONS: Mapping[str, str] = {"double": "double", "float": "float", "single": "float"}
 
 _COMMENT_SAFE = re.compile(r"[ -~]")  # printable ASCII
 _COMMENT_DELIMITER = re.compile(r"\*(?=/)|/(?=\*)")
 _FLOAT_MAX = float(np.finfo(np.float32).max)
-
-
-
-
 
 
 @dataclass(frozen=True)
@@ -301,7 +285,7 @@ def write_c_controller(
     Examples
     --------
     >>> import numpy as np, tempfile
-    >>> from swingup.io.c_controller import write_c_controller
+    >>> from swingup.io import write_c_controller
     >>> N = 11
     >>> tables = {"t": np.linspace(0.0, 1.0, N), "x_ref": np.zeros((N, 2)), "u_ref": np.zeros((N, 1)),
     ...           "K": -np.ones((N, 1, 2)), "angle_mask": [True, False]}

@@ -63,7 +63,7 @@ configuration, so a run can save the exact configuration that produced it.
 
 Examples
 --------
->>> from swingup.io.config import load_config
+>>> from swingup.io import load_config
 >>> cfg = load_config('preset = "paper"\\n[problem]\\nT = 2.5\\n[lqr]\\nQ = [10, 10, 50, 180]')
 >>> case = cfg.to_case()
 >>> case.problem.T, case.collocation.n_intervals, case.t_end
@@ -96,25 +96,6 @@ from .schema import Schema, coerce, parse_section, plain, schema_of, section_to_
 
 if TYPE_CHECKING:  # pragma: no cover
     from ..pipeline import Case
-
-__all__ = [
-    "ExperimentConfig",
-    "ModelConfig",
-    "LinkConfig",
-    "ProblemConfig",
-    "LQRConfig",
-    "SimulationConfig",
-    "OutputConfig",
-    "TuningConfig",
-    "SECTIONS",
-    "BUILTIN_SECTIONS",
-    "TOP_LEVEL_KEYS",
-    "load_config",
-    "parse_section",
-    "register_section",
-    "section_to_dict",
-    "transcription_schema",
-]
 
 # ---------------------------------------------------------------------------------------------- checks
 def _require(cond: bool, message: str) -> None:
@@ -585,7 +566,7 @@ class ExperimentConfig:
 
         Examples
         --------
-        >>> from swingup.io.config import ExperimentConfig
+        >>> from swingup.io import ExperimentConfig
         >>> ExperimentConfig().with_values("problem", reference="paper").problem.reference
         'paper'
         """
@@ -794,7 +775,7 @@ def transcription_schema(name: str) -> Schema:
 
     Examples
     --------
-    >>> from swingup.io.config import transcription_schema
+    >>> from swingup.io import transcription_schema
     >>> transcription_schema("hermite_simpson").names
     ('tol', 'constr_viol_tol', 'max_iter', 'scaling')
     """

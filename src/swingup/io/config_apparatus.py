@@ -71,20 +71,6 @@ from typing import Any, Literal
 
 from ..errors import ConfigError
 
-__all__ = [
-    "PlantConfig",
-    "SensorsConfig",
-    "ScenarioConfig",
-    "UncertaintyConfig",
-    "DisturbanceConfig",
-    "scenario_from_config",
-    "uncertainty_from_config",
-    "apparatus_setup",
-    "apparatus_requested",
-    "refresh_apparatus_sections",
-    "member_keys",
-]
-
 
 def _pos(v: float | int | None, label: str) -> None:
     if v is not None and not (math.isfinite(v) and v > 0):
@@ -326,8 +312,10 @@ def scenario_from_config(cfg: Any, *, rig_defaults: bool = True, engine: str | N
         A key of a member other than the selected one (``tau`` with ``drive = "ideal"``, ``kalman_*``
         without ``velocity = "kalman"``).
     """
-    from ..simulation.apparatus import DRIVES, ESTIMATORS, Disturbance, Scenario, Sensors, SuccessCriteria, make_drive
-    from ..simulation.backends import BACKENDS, make_backend
+    from ..simulation import SuccessCriteria
+    from ..simulation.apparatus import BACKENDS, DRIVES, ESTIMATORS, Disturbance, Scenario, Sensors
+    from ..simulation.apparatus.drives import make_drive
+    from ..simulation.backends import make_backend
 
     pc = _section(cfg, "plant", PlantConfig)
     sc = _section(cfg, "sensors", SensorsConfig)

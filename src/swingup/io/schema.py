@@ -20,7 +20,7 @@ table's label and the key.
 Examples
 --------
 >>> from dataclasses import dataclass
->>> from swingup.io.schema import schema_of
+>>> from swingup.io import schema_of
 >>> @dataclass(frozen=True)
 ... class Lag:
 ...     '''A first-order lag.
@@ -65,8 +65,6 @@ from typing import Any, Literal, TypeVar
 import numpy as np
 
 from ..errors import ConfigError, SwingupError
-
-__all__ = ["Key", "Schema", "schema_of", "parse_section", "section_to_dict", "coerce", "describe_type", "shown", "plain", "toml_key", "toml_value"]
 
 _S = TypeVar("_S")
 _NONE = type(None)

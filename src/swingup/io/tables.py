@@ -101,7 +101,7 @@ Examples
 --------
 >>> import tempfile
 >>> from swingup.pipeline import design
->>> from swingup.io.tables import load_design, write_design
+>>> from swingup.io import load_design, write_design
 >>> files = write_design(design("paper"), tempfile.mkdtemp())
 >>> sorted(files)
 ['csv', 'mat', 'npz']
@@ -143,22 +143,6 @@ _log = logging.getLogger(__name__)
 
 if TYPE_CHECKING:  # pragma: no cover
     from ..pipeline import Design
-
-__all__ = [
-    "DesignTables",
-    "DesignBounds",
-    "symmetric_bound",
-    "CsvTables",
-    "NPZ_KEYS",
-    "DEFAULT_MAX_DESIGN_BYTES",
-    "FORMATS",
-    "FILE_STEM",
-    "design_tables",
-    "write_design",
-    "load_design",
-    "load_design_csv",
-    "angle_mask_from",
-]
 
 NPZ_KEYS: tuple[str, ...] = ("t", "x_ref", "u_ref", "K", "S", "Q", "R", "state_names", "input_names", "params")
 """The keys of ``design.npz`` and ``design.mat`` (no others)."""
@@ -1227,7 +1211,7 @@ def load_design(path: str | os.PathLike[str], *, max_bytes: int | None = None, v
     --------
     >>> import tempfile
     >>> from swingup.pipeline import design
-    >>> from swingup.io.tables import load_design, write_design
+    >>> from swingup.io import load_design, write_design
     >>> path = write_design(design("paper"), tempfile.mkdtemp(), formats=["npz"])["npz"]
     >>> ctrl = load_design(path).controller()
     >>> ctrl.horizon
@@ -1282,7 +1266,7 @@ def load_design_csv(path: str | os.PathLike[str], *, max_bytes: int | None = Non
     --------
     >>> import tempfile
     >>> from swingup.pipeline import design
-    >>> from swingup.io.tables import load_design_csv, write_design
+    >>> from swingup.io import load_design_csv, write_design
     >>> path = write_design(design("paper"), tempfile.mkdtemp(), formats=["csv"])["csv"]
     >>> tables = load_design_csv(path)
     >>> tables.K.shape, tables.angle_mask.tolist()

@@ -1,6 +1,6 @@
 """Linear-quadratic regulators: infinite horizon (CARE) and finite horizon along a reference."""
 
-from .care import LQRResult, equilibrium_lqr, is_stabilizable, lqr
-from .riccati import GainSchedule, riccati_rhs, tvlqr
+from .care import LQRResult, equilibrium_lqr, lqr
+from .riccati import GainSchedule, RiccatiSweep, tvlqr
 
-__all__ = ["LQRResult", "lqr", "equilibrium_lqr", "is_stabilizable", "GainSchedule", "tvlqr", "riccati_rhs"]
+__all__ = ["lqr", "equilibrium_lqr", "LQRResult", "tvlqr", "RiccatiSweep", "GainSchedule"]

@@ -11,8 +11,6 @@ from .._util.checks import as_matrix, as_vector, check_weights
 from ..errors import NotStabilizableError, ShapeError, WeightError
 from ..models.system import System
 
-__all__ = ["LQRResult", "lqr", "equilibrium_lqr", "is_stabilizable"]
-
 
 @dataclass(frozen=True, eq=False)
 class LQRResult:

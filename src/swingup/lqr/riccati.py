@@ -40,8 +40,6 @@ from ..models.system import InputInfo, StateInfo, System
 from ..trajectory.reference import Reference
 from .care import LQRResult, equilibrium_lqr
 
-__all__ = ["GainSchedule", "RiccatiSweep", "RiccatiBlowUpError", "check_sweep_size", "default_max_step", "MAX_STEP_CAP", "tvlqr", "riccati_rhs"]
-
 log = logging.getLogger(__name__)
 
 _METHODS = ("rk4", "scipy")
@@ -333,8 +331,6 @@ class RiccatiSweep:
         P = states[np.maximum(self._row, 0)].reshape(-1, n, n)
         P[self._row < 0] = S
         return P
-
-
 
 
 def _schedule(

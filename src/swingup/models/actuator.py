@@ -22,8 +22,6 @@ import numpy as np
 from ..errors import ConfigError, ShapeError
 from .system import System
 
-__all__ = ["with_speed_loop", "is_speed_loop_model", "base_model", "SPEED_STATE"]
-
 SPEED_STATE = "vsp"
 """Name of the appended state (the speed set-point, the integral of ``u``)."""
 
@@ -71,7 +69,7 @@ def with_speed_loop(system: System, tau: float, *, name: str | None = None) -> S
     Examples
     --------
     >>> from swingup.models import paper_pendulum
-    >>> from swingup.models.actuator import with_speed_loop
+    >>> from swingup.models import with_speed_loop
     >>> aug = with_speed_loop(paper_pendulum(), 0.01)
     >>> aug.state_names, aug.f([0, 0, 0, 0, 1.0], [0.0]).tolist()[-2:]
     (('phi1', 'dphi1', 'x', 'dx', 'vsp'), [100.0, 0.0])

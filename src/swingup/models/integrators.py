@@ -9,8 +9,6 @@ from __future__ import annotations
 from collections.abc import Callable
 from typing import Any, TypeVar
 
-__all__ = ["rk4_step", "RK4_NODES"]
-
 RK4_NODES = (0.0, 0.5, 0.5, 1.0)
 """Where in the step (fraction of ``h``) the four stages evaluate the derivative."""
 

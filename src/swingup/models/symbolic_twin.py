@@ -30,8 +30,6 @@ from .system import System
 
 _Term = tuple[int, tuple[sp.Expr, ...]]  # sign and factors of one printed term
 
-__all__ = ["ChainEquations", "chain_equations", "equations_latex", "equation_lines", "tex_escape"]
-
 _LINK_KEYS = ("L", "a", "m", "J", "d")
 
 

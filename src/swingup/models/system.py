@@ -24,8 +24,6 @@ from .._util.checks import as_vector, index_of
 from .._util.names import check_identifier
 from ..errors import ShapeError
 
-__all__ = ["System", "StateInfo", "InputInfo", "STATE_KINDS"]
-
 STATE_KINDS = ("angle", "position", "rate", "other")
 """What a state is: an ``angle`` (its errors are wrapped to (-pi, pi]), a ``position`` (a length or
 any coordinate that is not an angle), a ``rate`` (the time derivative of another state, or a

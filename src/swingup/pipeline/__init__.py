@@ -11,7 +11,7 @@ command line. It never plots and never writes a file.
 """
 
 from .apparatus import ApparatusSetup, actuator_aware_case, apparatus_design, check_apparatus, run_on_apparatus
-from .core import CASES, REFERENCE_MODES, Case, Design, check_case_size, design, get_case, solve_case
+from .core import CASES, Case, Design, check_case_size, design, get_case, solve_case
 
 __all__ = [
     "Case",
@@ -21,7 +21,6 @@ __all__ = [
     "check_case_size",
     "get_case",
     "CASES",
-    "REFERENCE_MODES",
     "ApparatusSetup",
     "actuator_aware_case",
     "apparatus_design",

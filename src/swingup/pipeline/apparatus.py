@@ -16,7 +16,7 @@ Nothing here plots or writes files; the figures are :mod:`swingup.viz.robust`'s.
 Examples
 --------
 >>> from swingup.pipeline import get_case
->>> from swingup.pipeline.apparatus import apparatus_design, run_on_apparatus
+>>> from swingup.pipeline import apparatus_design, run_on_apparatus
 >>> from swingup.simulation.apparatus import Scenario
 >>> d = apparatus_design(get_case("paper"))
 >>> run_on_apparatus(d, Scenario.paper_rig()).success
@@ -38,10 +38,6 @@ from .core import Case, Design, design
 if TYPE_CHECKING:  # pragma: no cover
     from ..simulation.apparatus import Scenario
     from ..simulation.result import ClosedLoopRun
-
-__all__ = ["ApparatusSetup", "actuator_aware_case", "apparatus_design", "check_apparatus", "run_on_apparatus"]
-
-
 
 @dataclass(frozen=True)
 class ApparatusSetup:
@@ -99,7 +95,7 @@ def actuator_aware_case(case: Case, tau: float, *, q_vsp: float | None = None, n
     Examples
     --------
     >>> from swingup.pipeline import get_case
-    >>> from swingup.pipeline.apparatus import actuator_aware_case
+    >>> from swingup.pipeline import actuator_aware_case
     >>> aware = actuator_aware_case(get_case("paper"), 0.01)
     >>> aware.name, aware.system.state_names[-1], aware.Q.shape
     ('paper_aware', 'vsp', (5, 5))
@@ -148,7 +144,7 @@ def check_apparatus(case: Case, scenario: Scenario, *, aware: bool = False, runs
         For a run or a batch over the limits (:func:`swingup.resource_limits`).
     """
     from .._util.grid import grid_steps
-    from ..simulation.apparatus import check_apparatus_size
+    from ..simulation.apparatus.loop import check_apparatus_size
     from ..simulation.batch import check_batch_size
 
     plant = case.system

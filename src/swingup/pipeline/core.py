@@ -33,8 +33,6 @@ from ..trajectory import (
 from ..trajectory.retry import RetryOptions, solve_robust
 from ..trajectory.transcription import get_transcription, transcription_options
 
-__all__ = ["Case", "Design", "design", "solve_case", "check_case_size", "get_case", "CASES", "REFERENCE_MODES"]
-
 REFERENCE_MODES = ("dense", "paper")
 """``dense``: the collocation interpolant; ``paper``: 10 ms samples interpolated linearly (as the paper)."""
 

@@ -19,34 +19,33 @@ from .client import (
     RealtimeResult,
     RigLinkError,
     Safety,
-    Step,
     check_run_length,
     parse_address,
     rig_criteria,
     run_realtime,
 )
 from .protocol import AuthError, ProtocolError, VersionError, read_key_file
-from .server import ApparatusModel, FaultPlan, RigPlant, RigServer, RigStats
+from .server import ApparatusModel, FaultPlan, RigServer
 
 __all__ = [
+    # the simulated rig
+    "RigServer",
     "ApparatusModel",
-    "AuthError",
-    "CommandGuard",
     "FaultPlan",
-    "LoopOptions",
-    "ProtocolError",
+    # the real-time loop
+    "run_realtime",
     "RealtimeClient",
     "RealtimeResult",
-    "RigLinkError",
-    "RigPlant",
-    "RigServer",
-    "RigStats",
+    "LoopOptions",
     "Safety",
-    "Step",
-    "VersionError",
+    "CommandGuard",
+    "rig_criteria",
     "check_run_length",
     "parse_address",
+    # the link
     "read_key_file",
-    "rig_criteria",
-    "run_realtime",
+    "ProtocolError",
+    "VersionError",
+    "AuthError",
+    "RigLinkError",
 ]

@@ -50,25 +50,6 @@ from ..models.system import InputInfo, StateInfo
 from ..simulation.result import ClosedLoopRun, SuccessCriteria
 from . import protocol as P
 
-__all__ = [
-    "LoopOptions",
-    "Safety",
-    "CommandGuard",
-    "Step",
-    "RealtimeResult",
-    "RigLinkError",
-    "RealtimeClient",
-    "run_realtime",
-    "parse_address",
-    "rig_criteria",
-    "check_run_length",
-    "hold_problem",
-    "MAX_TICKS",
-]
-
-
-
-
 MAX_TICKS = (0xFFFFFFFF - 64) // 2
 """The most ticks of one run: each takes two of the session's 2**32 sequence numbers (SAMPLE and
 COMMAND), which never wrap (about 24.8 days at 1 kHz)."""
@@ -653,8 +634,6 @@ def realtime_section(priority: int) -> Any:
         if old is not None:
             with suppress(OSError):  # pragma: no cover
                 os.sched_setscheduler(0, old[0], old[1])
-
-
 
 
 def _default_safety(controller: TwoDofController, track: float | None) -> Safety:

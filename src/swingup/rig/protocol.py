@@ -66,46 +66,6 @@ import numpy as np
 
 from ..errors import AuthError, ConfigError, ProtocolError, VersionError
 
-__all__ = [
-    "MAGIC",
-    "VERSION",
-    "HEADER",
-    "FLAG_MAC",
-    "MAC_SIZE",
-    "MAX_DATAGRAM",
-    "MIN_KEY_BYTES",
-    "HELLO_WINDOW",
-    "MsgType",
-    "Status",
-    "StopReason",
-    "ErrorCode",
-    "error_name",
-    "ProtocolError",
-    "VersionError",
-    "AuthError",
-    "Message",
-    "Hello",
-    "StateMsg",
-    "encode",
-    "decode",
-    "decode_message",
-    "version_reply",
-    "hello",
-    "welcome",
-    "reset",
-    "sample",
-    "state",
-    "command",
-    "stop",
-    "error",
-    "read_key_file",
-    "check_port",
-    "resolve_host",
-    "is_loopback",
-    "check_bind_host",
-    "wall_us",
-]
-
 MAGIC = b"SWRG"
 """First four bytes of every datagram."""
 
@@ -136,12 +96,6 @@ MAX_DATAGRAM = 1400
 _U32 = 0xFFFFFFFF
 _U64 = 0xFFFFFFFFFFFFFFFF
 _V1_HEADER = struct.Struct("<4sBBHIIQHH")  # version 1, only to answer its HELLO with ERROR VERSION
-
-
-
-
-
-
 
 
 class MsgType(enum.IntEnum):

@@ -65,20 +65,12 @@ from ..errors import ConfigError, ShapeError
 from ..models.actuator import base_model, is_speed_loop_model
 from ..models.integrators import rk4_step
 from ..models.system import System
-from ..simulation.apparatus import Backward, Drive, EncoderModel, Exact, Filtered, Sensors, SpeedLoop
+from ..simulation.apparatus import Drive, EncoderModel, Sensors
+from ..simulation.apparatus.drives.speed_loop import SpeedLoop
+from ..simulation.apparatus.estimators.backward import Backward
+from ..simulation.apparatus.estimators.exact import Exact
+from ..simulation.apparatus.estimators.filtered import Filtered
 from . import protocol as P
-
-__all__ = [
-    "ApparatusModel",
-    "FaultPlan",
-    "RigStats",
-    "RigPlant",
-    "RigServer",
-    "Transport",
-    "SERVICE_WINDOW",
-    "MAX_HELLO_NONCES",
-    "check_session_timeout",
-]
 
 logger = logging.getLogger(__name__)
 

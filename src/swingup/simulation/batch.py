@@ -27,22 +27,9 @@ import numpy as np
 from .._util.angles import wrap_angle
 from .._util.limits import check_budget, format_count
 from ..errors import ConfigError
-from .apparatus import Apparatus, RunRecord, loop_spec
+from .apparatus import Apparatus, RunRecord
+from .apparatus.loop import loop_spec
 from .result import ClosedLoopRun, bounded, judge, window_start
-
-__all__ = [
-    "RunSpec",
-    "RunSummary",
-    "run_batch",
-    "run_batch_dask",
-    "summarise",
-    "noise_rng",
-    "check_runs",
-    "check_seed",
-    "check_batch_size",
-    "check_scheduler_address",
-    "SCHEDULER_SCHEMES",
-]
 
 
 def _whole(value: object, what: str, low: int) -> int:

@@ -23,18 +23,7 @@ from ..control.tables import TwoDofController
 from ..errors import ShapeError
 from ..models.integrators import rk4_step
 from ..models.system import System
-from .result import DIVERGENCE_BOUND, ClosedLoopRun, SuccessCriteria, bounded
-
-__all__ = [
-    "SuccessCriteria",
-    "SimulationResult",
-    "simulate",
-    "closed_loop_step_function",
-    "check_simulation_size",
-    "check_substeps",
-    "DIVERGENCE_BOUND",
-    "bounded",
-]
+from .result import ClosedLoopRun, SuccessCriteria
 
 SimulationResult = ClosedLoopRun
 """The run of :func:`simulate`: a :class:`~swingup.simulation.result.ClosedLoopRun` (one type for every simulator)."""

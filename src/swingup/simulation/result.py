@@ -36,18 +36,6 @@ from .._util.angles import wrap_angle
 from ..errors import ShapeError
 from ..models.system import InputInfo, StateInfo
 
-__all__ = [
-    "ClosedLoopRun",
-    "SuccessCriteria",
-    "ApparatusCriteria",
-    "Outcome",
-    "judge",
-    "window_start",
-    "state_tolerances",
-    "DIVERGENCE_BOUND",
-    "bounded",
-]
-
 DIVERGENCE_BOUND = 1e6
 """A run whose state or command exceeds this magnitude anywhere has diverged (a blow-up of the loop,
 even while its numbers stay finite); no state of a real cart pendulum comes near it."""

@@ -10,9 +10,8 @@ refinement, written against the protocol).
 
 from .problem import TransitionProblem, paper_problem
 from .reference import Reference, SampledReference
-from .refine import DefectReport, dense_defect_report, refine_mesh
 from .result import SolveStats, Trajectory
-from .retry import Attempt, RetryOptions, RobustOptions, RobustTrajectory, SolveReport, solve_robust
+from .retry import RetryOptions, RobustOptions, RobustTrajectory, solve_robust
 from .transcription import (
     TRANSCRIPTIONS,
     Transcription,
@@ -21,32 +20,28 @@ from .transcription import (
     register_transcription,
 )
 from .transcription.hermite_simpson import CollocationOptions, HermiteSimpsonReference, solve_transition
-from .transitions import equilibrium_transition, link_state
 
 __all__ = [
+    # the problem and its solution
     "TransitionProblem",
     "paper_problem",
-    "CollocationOptions",
     "solve_transition",
+    "CollocationOptions",
     "Trajectory",
     "SolveStats",
+    # references
     "Reference",
     "SampledReference",
     "HermiteSimpsonReference",
+    # transcriptions: the protocol and its registry
     "Transcription",
     "TranscriptionOptions",
     "TRANSCRIPTIONS",
     "register_transcription",
     "get_transcription",
+    # retries, continuation and refinement
     "solve_robust",
     "RetryOptions",
     "RobustOptions",
     "RobustTrajectory",
-    "SolveReport",
-    "Attempt",
-    "DefectReport",
-    "dense_defect_report",
-    "refine_mesh",
-    "equilibrium_transition",
-    "link_state",
 ]

@@ -30,20 +30,6 @@ from ..models.system import System
 from .problem import TransitionProblem
 from .result import Trajectory
 
-__all__ = [
-    "Guess",
-    "GuessLike",
-    "rate_pairs",
-    "linear_guess",
-    "smooth_guess",
-    "swing_guess",
-    "trajectory_guess",
-    "GUESSES",
-    "get_guess",
-    "resolve_guess",
-    "initial_values",
-]
-
 Guess = Callable[[TransitionProblem, np.ndarray], tuple[np.ndarray, np.ndarray, np.ndarray]]
 """``guess(problem, mesh) -> (X, U, Uc)``: states and inputs at the knots, inputs at the midpoints."""
 

@@ -29,21 +29,6 @@ from ..errors import ShapeError, SolverError, TransitionInfeasibleError
 from .problem import TransitionProblem
 from .result import SolveStats
 
-__all__ = [
-    "INFEASIBLE_STATUSES",
-    "SUCCESS_STATUSES",
-    "NLPSolution",
-    "knot_mesh",
-    "knot_bounds",
-    "input_bounds",
-    "variable_scales",
-    "running_cost",
-    "ipopt_options",
-    "compile_kernels",
-    "run_ipopt",
-    "solve_stats",
-]
-
 log = logging.getLogger(__name__)
 
 INFEASIBLE_STATUSES = frozenset({"Infeasible_Problem_Detected", "Restoration_Failed", "Error_In_Step_Computation"})

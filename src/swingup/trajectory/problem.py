@@ -13,8 +13,6 @@ from .._util.checks import as_vector, index_of
 from ..errors import ShapeError, TransitionInfeasibleError
 from ..models.system import System
 
-__all__ = ["TransitionProblem", "paper_problem", "RunningCost"]
-
 RunningCost = Callable[[ca.SX, ca.SX, ca.SX], Any]
 """A running cost ``L(x, u, p)`` returning a scalar CasADi expression; the objective is its integral."""
 

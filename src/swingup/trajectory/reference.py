@@ -18,8 +18,6 @@ import numpy as np
 
 from ..errors import ShapeError
 
-__all__ = ["Reference", "SampledReference"]
-
 
 @runtime_checkable
 class Reference(Protocol):

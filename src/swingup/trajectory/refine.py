@@ -37,8 +37,6 @@ import numpy as np
 from .._util.grid import uniform_grid
 from .result import Trajectory
 
-__all__ = ["DefectReport", "dense_defect_report", "refine_mesh", "subdivide_options"]
-
 log = logging.getLogger(__name__)
 
 

@@ -14,9 +14,6 @@ from .reference import Reference, SampledReference
 if TYPE_CHECKING:  # pragma: no cover
     from .problem import TransitionProblem
 
-__all__ = ["SolveStats", "Trajectory"]
-
-
 @dataclass(frozen=True)
 class SolveStats:
     """How the trajectory was obtained.

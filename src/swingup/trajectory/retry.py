@@ -38,8 +38,6 @@ from .refine import DefectReport, dense_defect_report
 from .result import Trajectory
 from .transcription import Transcription, get_transcription, options_intervals, transcription_options
 
-__all__ = ["RetryOptions", "RobustOptions", "Attempt", "SolveReport", "RobustTrajectory", "solve_robust"]
-
 log = logging.getLogger(__name__)
 
 
@@ -296,7 +294,7 @@ def solve_robust(
     Examples
     --------
     >>> from swingup.trajectory import paper_problem
-    >>> from swingup.trajectory.retry import solve_robust
+    >>> from swingup.trajectory import solve_robust
     >>> traj = solve_robust(paper_problem())
     >>> traj.report.met_tolerance
     True

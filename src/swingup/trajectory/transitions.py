@@ -16,8 +16,6 @@ from ..errors import ConfigError, ShapeError
 from ..models.system import System
 from .problem import TransitionProblem
 
-__all__ = ["link_state", "equilibrium_transition"]
-
 _ANGLE = {"up": 0.0, "down": np.pi}
 
 

@@ -9,38 +9,22 @@
 * :mod:`~swingup.viz.tuning`: Table 1 as CSV and Markdown, the convergence plot.
 """
 
-from .backends import DaskBackend, ProcessBackend, SerialBackend, make_backend
-from .cost import DEFAULT_ENERGY_WEIGHT, CostDefinition, CostParts, closed_loop_cost, mean_parts
-from .evaluator import FAILURE_KINDS, Evaluation, Evaluator, GainSweep
-from .scenarios import SCENARIO_SETS, TuningScenario, scenario_set
-from .search import METHODS, VARIANTS, SearchOptions, Table1, TuningResult, WeightSpace, table_1, tune, weight_names
+from .cost import CostDefinition
+from .evaluator import Evaluation, Evaluator
+from .scenarios import TuningScenario, scenario_set
+from .search import SearchOptions, Table1, TuningResult, table_1, tune
 
 __all__ = [
-    "CostDefinition",
-    "CostParts",
-    "closed_loop_cost",
-    "mean_parts",
-    "DEFAULT_ENERGY_WEIGHT",
-    "TuningScenario",
-    "SCENARIO_SETS",
-    "scenario_set",
-    "Evaluator",
-    "Evaluation",
-    "GainSweep",
-    "FAILURE_KINDS",
-    "SerialBackend",
-    "ProcessBackend",
-    "DaskBackend",
-    "make_backend",
-    "WeightSpace",
+    "tune",
+    "table_1",
     "SearchOptions",
     "TuningResult",
     "Table1",
-    "tune",
-    "table_1",
-    "weight_names",
-    "VARIANTS",
-    "METHODS",
+    "CostDefinition",
+    "TuningScenario",
+    "scenario_set",
+    "Evaluator",
+    "Evaluation",
 ]
 
 

@@ -27,8 +27,6 @@ from typing import Any
 from ..errors import ConfigError
 from .evaluator import Evaluator, token
 
-__all__ = ["Backend", "SerialBackend", "ProcessBackend", "DaskBackend", "make_backend", "default_workers"]
-
 Task = Callable[[Evaluator, Any], Any]
 
 _CACHE: dict[str, Evaluator] = {}

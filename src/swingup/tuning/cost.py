@@ -40,8 +40,6 @@ import numpy as np
 from ..errors import ShapeError
 from ..simulation import SimulationResult
 
-__all__ = ["CostDefinition", "CostParts", "closed_loop_cost", "mean_parts", "DEFAULT_ENERGY_WEIGHT"]
-
 DEFAULT_ENERGY_WEIGHT = 1e-4
 """The weight ``w`` of the control-energy term."""
 

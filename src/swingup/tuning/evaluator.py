@@ -46,9 +46,6 @@ from ..simulation import SimulationResult, SuccessCriteria, simulate
 from .cost import CostDefinition, CostParts, closed_loop_cost, mean_parts
 from .scenarios import TuningScenario
 
-__all__ = ["Evaluator", "Evaluation", "FAILURE_KINDS", "GainSweep", "RiccatiBlowUpError"]
-
-
 FAILURE_KINDS = ("care", "riccati", "diverged", "track", "no-swing-up")
 """The ways a candidate design can fail (see the module docstring)."""
 

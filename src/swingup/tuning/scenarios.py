@@ -32,8 +32,6 @@ import numpy as np
 
 from ..errors import ConfigError
 
-__all__ = ["TuningScenario", "Simulator", "SCENARIO_SETS", "scenario_set", "parameter_vector", "rig_simulator"]
-
 Simulator = Callable[..., Any]
 """``simulator(plant, controller, x0, *, t_end, dt, params, criteria) -> SimulationResult``."""
 
@@ -131,11 +129,12 @@ def rig_simulator(
     The controller sees only what the sensors give; the result is the
     :class:`~swingup.simulation.result.ClosedLoopRun` of the apparatus (the true plant states, the
     command the drive received). Its success tolerances are the apparatus's (0.05 rad, 0.05 m, 0.5
-    per second; :func:`~swingup.simulation.apparatus.ApparatusCriteria`) judged at the last sample,
+    per second; :func:`~swingup.simulation.ApparatusCriteria`) judged at the last sample,
     since encoders of 2048 counts cannot meet the design model's 1e-3. Deterministic (no noise
     beyond the quantisation).
     """
-    from ..simulation.apparatus import Apparatus, ApparatusCriteria
+    from ..simulation import ApparatusCriteria
+    from ..simulation.apparatus import Apparatus
     from ..simulation.apparatus import Scenario as RigScenario
 
     track = criteria.track if criteria is not None else None

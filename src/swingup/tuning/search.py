@@ -55,18 +55,6 @@ from .cost import CostDefinition, CostParts
 from .evaluator import FAILURE_KINDS, Evaluation, Evaluator
 from .scenarios import TuningScenario
 
-__all__ = [
-    "WeightSpace",
-    "SearchOptions",
-    "TuningResult",
-    "Table1",
-    "tune",
-    "table_1",
-    "weight_names",
-    "VARIANTS",
-    "METHODS",
-]
-
 VARIANTS = ("all", "fixed-R")
 """The variants of the paper's Table 1."""
 

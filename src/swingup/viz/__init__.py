@@ -16,27 +16,28 @@ Examples
 ['fig10_tracking', 'fig7_8_reference', 'fig9_open_vs_closed', 'gains', 'swingup']
 """
 
-from .animation import frame_times, save_animation
-from .figures import (
-    DPI,
-    FIGURE_FILES,
-    gains_figure,
-    infer_horizon,
-    open_closed_figure,
-    reference_figure,
-    save_figures,
-    tracking_figure,
-)
+from .animation import save_animation
+from .figures import FIGURE_FILES, gains_figure, open_closed_figure, reference_figure, save_figures, tracking_figure
+from .realtime import save_realtime_figures
+from .report import write_report
+from .robust import plot_apparatus_run, write_robust
+from .tuning import table_rows, write_tuning_outputs
 
 __all__ = [
+    # a design's figures
+    "save_figures",
     "reference_figure",
     "open_closed_figure",
     "tracking_figure",
     "gains_figure",
-    "save_animation",
-    "save_figures",
-    "frame_times",
-    "infer_horizon",
     "FIGURE_FILES",
-    "DPI",
+    "save_animation",
+    # the other commands' outputs
+    "plot_apparatus_run",
+    "write_robust",
+    "write_tuning_outputs",
+    "table_rows",
+    "save_realtime_figures",
+    # the HTML report
+    "write_report",
 ]

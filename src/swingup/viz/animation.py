@@ -31,8 +31,6 @@ if TYPE_CHECKING:  # pragma: no cover
     from ..models.system import System
     from ..simulation import SimulationResult
 
-__all__ = ["save_animation", "frame_times", "animates", "ANIMATED_FAMILIES"]
-
 ANIMATED_FAMILIES = ("cart_pendulum",)
 """The model families :func:`save_animation` draws."""
 

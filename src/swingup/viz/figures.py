@@ -38,17 +38,6 @@ if TYPE_CHECKING:  # pragma: no cover
     from ..pipeline import Design
     from ..simulation import SimulationResult
 
-__all__ = [
-    "reference_figure",
-    "open_closed_figure",
-    "tracking_figure",
-    "gains_figure",
-    "save_figures",
-    "infer_horizon",
-    "FIGURE_FILES",
-    "DPI",
-]
-
 DPI = 120
 """Resolution of the PNG files written by :func:`save_figures`."""
 

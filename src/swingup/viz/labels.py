@@ -33,18 +33,6 @@ from ..models.system import InputInfo, StateInfo
 
 _REF = r"\mathrm{ref}"
 
-__all__ = [
-    "Label",
-    "state_labels",
-    "input_labels",
-    "inputs_of",
-    "gain_unit",
-    "unit_text",
-    "plot_indices",
-    "error_indices",
-]
-
-
 @dataclass(frozen=True)
 class Label:
     """How one state or input is written on a figure.

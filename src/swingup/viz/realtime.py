@@ -16,8 +16,6 @@ from .._util.outputs import ensure_dir, save_figure
 from ..rig.client import RealtimeResult
 from .labels import input_labels, inputs_of, state_labels
 
-__all__ = ["states_figure", "timing_figure", "save_realtime_figures"]
-
 
 def states_figure(res: RealtimeResult) -> Figure:
     """Measured states and command against the reference, one panel each; held ticks marked."""

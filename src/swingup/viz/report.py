@@ -41,8 +41,6 @@ from .._util.outputs import ensure_dir, read_json_file
 from ..errors import ConfigError, SwingupError
 from ..models.system import System
 
-__all__ = ["write_report", "render_report", "flatten"]
-
 _CSS = """
 body { font-family: system-ui, -apple-system, "Segoe UI", Roboto, sans-serif; margin: 2rem auto;
        max-width: 1100px; padding: 0 1rem; color: #1d1d1f; background: #fff; line-height: 1.45; }

@@ -21,9 +21,6 @@ from .labels import state_labels
 if TYPE_CHECKING:  # pragma: no cover
     from ..analysis.robust import RobustResult
 
-__all__ = ["plot_apparatus_run", "plot_envelope", "plot_distributions", "write_robust"]
-
-
 def _save(fig: Figure, path: str | Path) -> Path:
     p = Path(path)
     ensure_dir(p.parent)

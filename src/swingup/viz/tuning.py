@@ -17,17 +17,6 @@ from .._util.outputs import ensure_dir, save_figure
 from ..models.system import InputInfo, StateInfo
 from ..tuning.search import Table1, TuningResult
 
-__all__ = [
-    "PAPER_TABLE_1",
-    "table_columns",
-    "table_rows",
-    "weights_text",
-    "write_table_csv",
-    "write_table_md",
-    "plot_convergence",
-    "write_tuning_outputs",
-]
-
 PAPER_TABLE_1: list[dict[str, float | str]] = [
     {"variant": "initial", "q11": 10.0, "q22": 10.0, "q33": 50.0, "q44": 180.0, "R": 1.0, "J": 67.50},
     {"variant": "all", "q11": 78.7, "q22": 98.7, "q33": 417.6, "q44": 364.3, "R": 0.12, "J": 38.83},

@@ -38,17 +38,6 @@ from ..._util.names import check_identifier
 from ...errors import ConfigError, ShapeError
 from ..system import System
 
-__all__ = [
-    "Encoder",
-    "Family",
-    "FAMILIES",
-    "register_family",
-    "get_family",
-    "family_of",
-    "encoders_of",
-    "params_data",
-]
-
 
 @dataclass(frozen=True)
 class Encoder:

@@ -27,8 +27,6 @@ from ...errors import ShapeError
 from ..system import System
 from . import Encoder, family_of, register_family
 
-__all__ = ["Link", "cart_pendulum", "link_positions", "links_from_params", "is_cart_pendulum", "CartPendulumFamily", "FAMILY"]
-
 
 @dataclass(frozen=True)
 class Link:

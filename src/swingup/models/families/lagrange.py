@@ -27,8 +27,6 @@ import casadi as ca
 
 from ...errors import ShapeError
 
-__all__ = ["chain_rhs", "chain_points", "chain_energy"]
-
 _LINK_KEYS = ("L", "a", "m", "J", "d")
 
 

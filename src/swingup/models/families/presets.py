@@ -13,8 +13,6 @@ from __future__ import annotations
 from ..system import System
 from .cart_pendulum import Link, cart_pendulum
 
-__all__ = ["paper_pendulum", "double_pendulum", "triple_pendulum", "PAPER_L", "PAPER_B", "PAPER_G"]
-
 PAPER_L = 0.15  # pivot to centre of mass (m): the paper's l
 PAPER_B = 0.07  # the paper's friction term b (1/s)
 PAPER_G = 9.81  # m/s^2

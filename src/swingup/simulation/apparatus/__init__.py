@@ -34,99 +34,58 @@ the apparatus's criteria (:func:`ApparatusCriteria`: upright and balancing over 
 
 from __future__ import annotations
 
-from typing import Any
-
-from ...models.actuator import base_model
-from ...models.system import System
-from ..result import DIVERGENCE_BOUND, ApparatusCriteria, ClosedLoopRun, SuccessCriteria
-from .drives import DRIVES, Drive, get_drive, make_drive, register_drive
-from .drives.ideal import IdealDrive
-from .drives.speed_loop import SpeedLoop
-from .estimators import ESTIMATORS, Estimator, EstimatorContext, assemble_state, get_estimator, make_estimator, register_estimator
-from .estimators.backward import Backward
-from .estimators.exact import Exact
-from .estimators.filtered import Filtered
-from .estimators.kalman import ESTIMATOR_MODELS, KALMAN_RATE0_STD, KALMAN_VARIANCE_FLOOR, Kalman, estimator_model
-from .layout import Layout
+from ..backends import BACKENDS, PlantBackend, get_backend, register_backend
+from ..backends.compiled import CompiledBackend
+from ..result import ClosedLoopRun
+from .drives import DRIVES, Drive, register_drive
+from .estimators import ESTIMATORS, Estimator, EstimatorContext, assemble_state, register_estimator
 from .loop import (
     Apparatus,
     LoopSpec,
     RunInputs,
     RunRecord,
     apparatus_for,
-    apparatus_step_function,
-    check_apparatus_size,
     controller_function,
-    loop_spec,
+    input_values,
     run_sensors,
-    sensor_function,
     simulate_apparatus,
-    step_function,
 )
-from .scenario import DISTURBANCE_KINDS, Disturbance, Scenario
+from .scenario import Disturbance, Scenario
 from .sensors import EncoderModel, Sensors
 
 __all__ = [
-    "DRIVES",
-    "VELOCITY_ESTIMATORS",
-    "ESTIMATORS",
+    # a run on the apparatus
+    "Scenario",
+    "Disturbance",
     "Drive",
-    "IdealDrive",
-    "SpeedLoop",
-    "register_drive",
-    "get_drive",
-    "make_drive",
-    "Estimator",
-    "EstimatorContext",
-    "Exact",
-    "Backward",
-    "Filtered",
-    "Kalman",
-    "register_estimator",
-    "get_estimator",
-    "make_estimator",
-    "assemble_state",
     "Sensors",
     "EncoderModel",
-    "Disturbance",
-    "DISTURBANCE_KINDS",
-    "Scenario",
-    "SuccessCriteria",
-    "ApparatusCriteria",
+    "simulate_apparatus",
+    "Apparatus",
+    "apparatus_for",
     "ApparatusResult",
-    "ClosedLoopRun",
-    "Layout",
+    "run_sensors",
+    # drives
+    "DRIVES",
+    "register_drive",
+    # velocity estimators
+    "Estimator",
+    "EstimatorContext",
+    "ESTIMATORS",
+    "register_estimator",
+    "assemble_state",
+    # plant backends
+    "PlantBackend",
+    "CompiledBackend",
+    "BACKENDS",
+    "register_backend",
+    "get_backend",
     "LoopSpec",
-    "loop_spec",
-    "step_function",
-    "controller_function",
-    "sensor_function",
-    "sensor_step_function",
     "RunInputs",
     "RunRecord",
-    "Apparatus",
-    "apparatus_step_function",
-    "simulate_apparatus",
-    "apparatus_for",
-    "check_apparatus_size",
-    "run_sensors",
-    "estimator_model",
-    "ESTIMATOR_MODELS",
-    "KALMAN_RATE0_STD",
-    "KALMAN_VARIANCE_FLOOR",
-    "DIVERGENCE_BOUND",
+    "controller_function",
+    "input_values",
 ]
-
-VELOCITY_ESTIMATORS = ESTIMATORS
-"""The registered velocity estimators (``[sensors] velocity``)."""
 
 ApparatusResult = ClosedLoopRun
 """A run on the apparatus: a :class:`~swingup.simulation.result.ClosedLoopRun` (one type for every simulator)."""
-
-
-def sensor_step_function(plant: System, sensors: Sensors, **kw: Any) -> Any:
-    """The sensor side of ``plant``'s apparatus alone (:func:`sensor_function` of its :func:`loop_spec`;
-    keyword arguments as for :func:`loop_spec`, default the ideal drive)."""
-    base = base_model(plant)
-    kw.setdefault("drive", IdealDrive())
-    return sensor_function(loop_spec(base, n_ctrl=kw.pop("n_ctrl", base.n_states), sensors=sensors, **kw))

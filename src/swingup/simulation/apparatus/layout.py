@@ -21,8 +21,6 @@ from typing import Any
 import casadi as ca
 import numpy as np
 
-__all__ = ["Layout", "PARTS"]
-
 PARTS = ("x", "drive", "k", "failed", "estimator", "buffer")
 """The parts of the carried state, in order."""
 

@@ -56,23 +56,6 @@ from .layout import Layout
 from .scenario import Scenario
 from .sensors import EncoderModel, Sensors, delay_line
 
-__all__ = [
-    "LoopSpec",
-    "loop_spec",
-    "step_function",
-    "controller_function",
-    "sensor_function",
-    "apparatus_step_function",
-    "input_values",
-    "RunInputs",
-    "RunRecord",
-    "Apparatus",
-    "apparatus_for",
-    "simulate_apparatus",
-    "check_apparatus_size",
-    "run_sensors",
-]
-
 PlantRhs = Callable[[System, Any, Any, Any], Any]
 """``rhs(plant, x, a, p) -> xdot``: the plant's right-hand side under the applied input ``a``."""
 

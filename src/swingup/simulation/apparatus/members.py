@@ -16,8 +16,6 @@ from typing import Any
 from ..._util.names import check_identifier
 from ...errors import ConfigError
 
-__all__ = ["member_fields", "check_member_class", "build_member", "replace_member", "positive_or_none", "positive"]
-
 
 def member_fields(cls: type) -> tuple[dataclasses.Field, ...]:
     """The parameters of a member class: its dataclass fields that ``__init__`` takes."""

@@ -16,8 +16,6 @@ from .drives import Drive, make_drive
 from .members import member_fields
 from .sensors import Sensors
 
-__all__ = ["Scenario", "Disturbance", "DISTURBANCE_KINDS"]
-
 DISTURBANCE_KINDS = ("impulse", "step")
 """``impulse``: a rate jumps; ``step``: an acceleration is added."""
 

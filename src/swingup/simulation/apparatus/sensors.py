@@ -37,8 +37,6 @@ from ...models.families import Encoder, encoders_of
 from ...models.system import System
 from .members import positive_or_none
 
-__all__ = ["Sensors", "EncoderModel", "delay_line", "quantise"]
-
 
 @dataclass(frozen=True, init=False)
 class Sensors:

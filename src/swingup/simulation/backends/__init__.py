@@ -20,7 +20,7 @@ actuator) subclasses :class:`~.compiled.CompiledBackend` and overrides its ``pla
 
 Examples
 --------
->>> from swingup.simulation.backends import BACKENDS, get_backend
+>>> from swingup.simulation.apparatus import BACKENDS, get_backend
 >>> sorted(BACKENDS)
 ['mujoco', 'own']
 >>> get_backend("own").name
@@ -37,9 +37,6 @@ from ..apparatus.members import build_member, check_member_class, replace_member
 
 if TYPE_CHECKING:  # pragma: no cover
     from ..apparatus.loop import Apparatus, RunInputs, RunRecord
-
-__all__ = ["PlantBackend", "BACKENDS", "register_backend", "get_backend", "make_backend"]
-
 
 class PlantBackend(abc.ABC):
     """The protocol of a plant backend (see the module notes); members are frozen dataclasses."""

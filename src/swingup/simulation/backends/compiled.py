@@ -15,9 +15,6 @@ from . import PlantBackend, register_backend
 if TYPE_CHECKING:  # pragma: no cover
     from ..apparatus.loop import Apparatus, LoopSpec, RunInputs, RunRecord
 
-__all__ = ["CompiledBackend"]
-
-
 @dataclass(frozen=True)
 class CompiledBackend(PlantBackend):
     """The whole period (encoders, estimator, controller, drive, ``substeps`` RK4 steps of the plant)

@@ -32,8 +32,6 @@ from ...models.families.cart_pendulum import is_cart_pendulum, links_from_params
 from ...models.system import System
 from . import PlantBackend, register_backend
 
-__all__ = ["mujoco_available", "mjcf", "MujocoPlant", "MujocoBackend", "simulate_mujoco"]
-
 
 def mujoco_available() -> bool:
     """Whether the ``mujoco`` package can be imported."""

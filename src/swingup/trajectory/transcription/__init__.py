@@ -20,7 +20,7 @@ The built-in members: ``hermite_simpson``
 
 Examples
 --------
->>> from swingup.trajectory.transcription import TRANSCRIPTIONS, get_transcription
+>>> from swingup.trajectory import TRANSCRIPTIONS, get_transcription
 >>> sorted(TRANSCRIPTIONS)
 ['hermite_simpson']
 >>> get_transcription("hermite_simpson").options_type.__name__
@@ -42,17 +42,6 @@ if TYPE_CHECKING:  # pragma: no cover
     from ..problem import TransitionProblem
     from ..refine import DefectReport
     from ..result import Trajectory
-
-__all__ = [
-    "Transcription",
-    "TranscriptionOptions",
-    "TRANSCRIPTIONS",
-    "register_transcription",
-    "get_transcription",
-    "transcription_options",
-    "options_intervals",
-]
-
 
 @runtime_checkable
 class TranscriptionOptions(Protocol):

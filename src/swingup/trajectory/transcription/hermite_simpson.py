@@ -61,18 +61,6 @@ from ..refine import DefectReport, subdivide_options
 from ..result import Trajectory
 from . import register_transcription
 
-__all__ = [
-    "CollocationOptions",
-    "HermiteSimpsonReference",
-    "HermiteSimpson",
-    "HERMITE_SIMPSON",
-    "solve_transition",
-    "variable_scales",
-    "hs_midpoint_defects",
-    "check_nlp_size",
-    "NLP_BYTES_PER_INTERVAL",
-]
-
 log = logging.getLogger(__name__)
 
 

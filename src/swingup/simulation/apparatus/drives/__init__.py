@@ -22,7 +22,7 @@ same way). ``Drive(kind="speed_loop", tau=0.01)`` builds a registered member by 
 
 Examples
 --------
->>> from swingup.simulation.apparatus.drives import DRIVES, Drive
+>>> from swingup.simulation.apparatus import DRIVES, Drive
 >>> sorted(DRIVES)
 ['ideal', 'speed_loop']
 >>> d = Drive.speed_loop(0.02, v_max=1.5)
@@ -42,8 +42,6 @@ import numpy as np
 
 from ....errors import ConfigError
 from ..members import build_member, check_member_class, member_fields, replace_member
-
-__all__ = ["Drive", "DRIVES", "register_drive", "get_drive", "make_drive"]
 
 
 class _DriveMeta(abc.ABCMeta):

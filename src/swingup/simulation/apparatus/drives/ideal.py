@@ -12,8 +12,6 @@ import numpy as np
 from ..members import positive_or_none
 from . import Drive, clamp, register_drive
 
-__all__ = ["IdealDrive"]
-
 
 @dataclass(frozen=True)
 class IdealDrive(Drive):

@@ -14,8 +14,6 @@ from ....errors import ConfigError
 from ..members import positive_or_none
 from . import Drive, clamp, register_drive
 
-__all__ = ["SpeedLoop"]
-
 
 @dataclass(frozen=True)
 class SpeedLoop(Drive):

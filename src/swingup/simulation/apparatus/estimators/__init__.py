@@ -26,7 +26,7 @@ estimator is one module with a subclass of :class:`Estimator` decorated with
 
 Examples
 --------
->>> from swingup.simulation.apparatus.estimators import ESTIMATORS
+>>> from swingup.simulation.apparatus import ESTIMATORS
 >>> list(ESTIMATORS)
 ['exact', 'backward', 'filtered', 'kalman']
 """
@@ -48,9 +48,6 @@ from ..members import build_member, check_member_class, replace_member
 if TYPE_CHECKING:  # pragma: no cover
     from ..drives import Drive
     from ..sensors import EncoderModel, Sensors
-
-__all__ = ["Estimator", "EstimatorContext", "ESTIMATORS", "register_estimator", "get_estimator", "make_estimator", "assemble_state"]
-
 
 @dataclass(frozen=True)
 class EstimatorContext:

@@ -10,8 +10,6 @@ import numpy as np
 
 from . import Estimator, EstimatorContext, assemble_state, register_estimator
 
-__all__ = ["Backward"]
-
 
 @dataclass(frozen=True)
 class Backward(Estimator):

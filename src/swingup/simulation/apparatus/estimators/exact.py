@@ -8,8 +8,6 @@ from typing import Any, ClassVar
 
 from . import Estimator, EstimatorContext, assemble_state, register_estimator
 
-__all__ = ["Exact"]
-
 
 @dataclass(frozen=True)
 class Exact(Estimator):

@@ -13,8 +13,6 @@ import numpy as np
 from ....errors import ConfigError
 from . import Estimator, EstimatorContext, assemble_state, register_estimator
 
-__all__ = ["Filtered"]
-
 
 @dataclass(frozen=True)
 class Filtered(Estimator):

@@ -63,8 +63,6 @@ from ..drives.speed_loop import SpeedLoop
 from ..members import positive_or_none
 from . import Estimator, EstimatorContext, register_estimator
 
-__all__ = ["Kalman", "KALMAN_RATE0_STD", "KALMAN_VARIANCE_FLOOR", "ESTIMATOR_MODELS", "estimator_model", "packed_pairs"]
-
 KALMAN_RATE0_STD = 0.1
 """Standard deviation of the ``kalman`` filter's initial rates (rad/s, m/s): the rig starts at rest."""
 
