@@ -192,6 +192,13 @@ def test_bad_model_inputs_raise() -> None:
         cart_pendulum([])
 
 
+def test_a_right_hand_side_of_mx_expressions_is_refused_in_one_line():
+    """An MX expression cannot be turned into the model's SX (CasADi raised its own NotImplementedError)."""
+    for rhs in (lambda x, u, p: ca.MX.zeros(2), lambda x, u, p: [x[1], ca.MX(1.0)]):
+        with pytest.raises(ShapeError, match=r"^the right-hand side returned a CasADi MX expression; write it with"):
+            System.from_callable(rhs, states=["q", "dq"], inputs=["F"])
+
+
 def test_a_right_hand_side_written_as_for_pytrajectory():
     """Unpacked states and sympy's sin/cos, as PyTrajectory users write them, give the same model."""
     import casadi as ca

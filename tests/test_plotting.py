@@ -356,6 +356,17 @@ def test_save_animation_errors(paper, oscillator_design, tmp_path):
 
 
 # ------------------------------------------------------------------------------------------ save_figures
+def test_a_run_on_the_design_model_plots_like_one_on_the_apparatus(paper, tmp_path):
+    """A model run records neither what the controller saw nor the applied input (the plot failed on them)."""
+    from swingup.viz import plot_apparatus_run
+
+    _, closed, _ = paper
+    assert closed.xhat is None and closed.a is None
+    path = plot_apparatus_run(closed, tmp_path / "model_run.png")
+    with Image.open(path) as im:
+        assert im.format == "PNG" and im.size == (9 * 110, round(1.7 * 5 * 110))  # 9 in wide, 1.7 in per panel (4 states, u) at 110 dpi
+
+
 def test_save_figures_paper(paper, tmp_path):
     d, closed, open_ = paper
     out = tmp_path / "out" / "paper"

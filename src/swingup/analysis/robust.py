@@ -342,7 +342,7 @@ def monte_carlo(
     seed: int = 0,
     workers: int = 1,
     scheduler: str | None = None,
-    progress: Callable[[int], None] | None = None,
+    progress: Callable[[int], object] | None = None,
     envelope_every: int = 10,
     confidence: float = 0.95,
     max_bytes: float | None = None,

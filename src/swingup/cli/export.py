@@ -85,6 +85,6 @@ def export(args: argparse.Namespace) -> int:
         f"{_bytes_text(module.footprint_bytes)}"
     )
     print(f"saturation: {saturation}")
-    angles = [s for s, a in zip(tables.state_names, tables.angle_mask, strict=True) if a]
+    angles = [st.name for st in tables.states if st.kind == "angle"]
     print(f"angle states (errors wrapped to (-pi, pi]): {', '.join(angles) if angles else 'none'}")
     return 0

@@ -274,7 +274,7 @@ def _session(args: argparse.Namespace, rd: ResolvedDesign, folder: Any, address:
     out = folder.path
     summary = {"case": rd.name, "design": args.design, "rig_address": f"{address[0]}:{address[1]}", **res.summary()}
     with folder.open_file("realtime.npz", "wb") as fh:
-        np.savez(fh, **res.arrays())
+        np.savez(fh, allow_pickle=False, **res.arrays())
     figures = folder.record(save_realtime_figures(res, out))
     report = folder.record(
         write_report(out, title=f"swingup realtime: {rd.name}", system=rd.system, summary=json_safe(summary), images=images_in(figures),

@@ -218,17 +218,9 @@ def _apparatus(case: Any, d: Any, setup: Any, folder: RunFolder) -> dict[str, An
 
 
 def _versions(own: str) -> dict[str, str]:
-    import casadi
-    import numpy
-    import scipy
+    from importlib.metadata import version  # the installed distributions (casadi's stub has no __version__)
 
-    return {
-        "swingup": own,
-        "python": platform.python_version(),
-        "numpy": numpy.__version__,
-        "scipy": scipy.__version__,
-        "casadi": casadi.__version__,
-    }
+    return {"swingup": own, "python": platform.python_version(), **{name: version(name) for name in ("numpy", "scipy", "casadi")}}
 
 
 def _print_summary(

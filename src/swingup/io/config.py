@@ -575,7 +575,7 @@ class ExperimentConfig:
         table = section_to_dict(self.sections[section])
         table.update({k: plain(v) for k, v in changes.items()})
         table = {k: v for k, v in table.items() if v is not None}
-        new = parse_section(SECTIONS[section], table, section)
+        new: object = parse_section(SECTIONS[section], table, section)
         return dataclasses.replace(self, sections={**self.sections, section: new})
 
     # ------------------------------------------------------------------ output

@@ -85,12 +85,12 @@ def _nonneg(v: float | None, label: str) -> None:
 # ------------------------------------------------------------------------- keys from the members
 
 
-def _registries() -> dict[str, tuple[str, Mapping[str, type]]]:
+def _registries() -> dict[str, tuple[tuple[str, Mapping[str, type]], ...]]:
     """Section -> the registries whose members' fields are its keys: (selecting key, registry)."""
     from ..simulation.apparatus import DRIVES, ESTIMATORS
     from ..simulation.backends import BACKENDS
 
-    return {"plant": (("drive", DRIVES), ("engine", BACKENDS)), "sensors": (("velocity", ESTIMATORS),)}  # type: ignore[dict-item]
+    return {"plant": (("drive", DRIVES), ("engine", BACKENDS)), "sensors": (("velocity", ESTIMATORS),)}
 
 
 def member_keys(registry: Mapping[str, type]) -> dict[str, tuple[Any, tuple[str, ...]]]:
@@ -107,7 +107,7 @@ def member_keys(registry: Mapping[str, type]) -> dict[str, tuple[Any, tuple[str,
     for name, cls in registry.items():
         hints = typing.get_type_hints(cls)
         for f in member_fields(cls):
-            tp = typing.Optional[hints[f.name]]  # noqa: UP045 - any annotation, made optional
+            tp = hints[f.name] | None  # any annotation, made optional
             if f.name in out and out[f.name][0] != tp:
                 raise ConfigError(f"the members {', '.join(out[f.name][1])} and {name!r} give the key {f.name!r} different types")
             out[f.name] = (tp, (*out.get(f.name, (None, ()))[1], name))
@@ -380,7 +380,7 @@ def apparatus_setup(
     """
     from ..pipeline.apparatus import ApparatusSetup
 
-    pc: PlantConfig = _section(cfg, "plant", PlantConfig)
+    pc: _PlantConfig = _section(cfg, "plant", PlantConfig)
     return ApparatusSetup(
         scenario=scenario_from_config(cfg, rig_defaults=True, engine=engine),
         aware=(pc.design == "aware") if aware is None else bool(aware),

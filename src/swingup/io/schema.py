@@ -301,8 +301,8 @@ def schema_of(cls: type, *, toml_only: bool = False, exclude: tuple[str, ...] = 
             text = tp if isinstance(tp, str) else getattr(tp, "__name__", tp)
             raise ConfigError(f"{cls.__name__}.{f.name}: the type {text} cannot be read from TOML; see swingup.io.schema for the supported types")
         default: Any = f.default
-        if f.default_factory is not _MISSING:  # type: ignore[misc]
-            default = f.default_factory()  # type: ignore[misc]
+        if f.default_factory is not _MISSING:
+            default = f.default_factory()
         keys.append(Key(f.name, tp, default, docs.get(f.name, "")))
     excluded = tuple(f.name for f in dataclasses.fields(cls) if f.init and f.name in exclude)
     return Schema(cls, tuple(keys), _summary(cls), tuple(hidden), excluded)
@@ -326,7 +326,8 @@ def parse_section(cls: type[_S], table: Mapping[str, Any], section: str) -> _S:
     >>> parse_section(SimulationConfig, {"dt": 0.002}, "simulation")
     SimulationConfig(dt=0.002, t_end=None)
     """
-    return schema_of(cls).parse(table, f"[{section}]")
+    klass: type = cls  # as a plain class: the key of the schema cache
+    return schema_of(klass).parse(table, f"[{section}]")
 
 
 def section_to_dict(obj: Any) -> dict[str, Any]:
@@ -548,7 +549,7 @@ def coerce(value: Any, tp: Any, label: str) -> Any:
         if not isinstance(value, Mapping):
             raise ConfigError(f"{label} must be {describe_type(tp)}, got {shown(value)}")
         return {str(k): coerce(v, args[1], f"{label}.{k}") for k, v in value.items()}
-    if dataclasses.is_dataclass(tp):
+    if isinstance(tp, type) and dataclasses.is_dataclass(tp):
         return schema_of(tp).parse(value, label)
     if tp is bool:
         if isinstance(value, bool):

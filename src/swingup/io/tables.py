@@ -775,7 +775,7 @@ def write_design(
 # ---------------------------------------------------------------------------------------------- writers
 def _write_npz(tables: DesignTables, path: Path) -> None:
     with atomic_open(path, "wb") as fh:
-        np.savez(fh, **tables.arrays())
+        np.savez(fh, allow_pickle=False, **tables.arrays())  # data only: an object array is refused
 
 
 def _write_csv(tables: DesignTables, path: Path) -> None:
@@ -795,7 +795,8 @@ def _write_mat(tables: DesignTables, path: Path) -> None:
     data["input_names"] = np.array(list(tables.input_names), dtype=object)
     data["params"] = tables.params
     with atomic_open(path, "wb") as fh:
-        savemat(fh, data, oned_as="column", do_compression=True)
+        # scipy writes to an open file as its documentation says; the stub names paths only
+        savemat(fh, data, oned_as="column", do_compression=True)  # type: ignore[arg-type]
 
 
 _WRITERS = {"npz": _write_npz, "csv": _write_csv, "mat": _write_mat}

@@ -41,7 +41,7 @@ class LQRResult:
         """Relative residual of the algebraic Riccati equation."""
         A, B, Q, R, S = self.A, self.B, self.Q, self.R, self.S
         res = A.T @ S + S @ A - S @ B @ np.linalg.solve(R, B.T @ S) + Q
-        return float(np.linalg.norm(res) / max(1.0, np.linalg.norm(Q), np.linalg.norm(A.T @ S)))
+        return float(np.linalg.norm(res)) / max(1.0, float(np.linalg.norm(Q)), float(np.linalg.norm(A.T @ S)))
 
 
 def is_stabilizable(A: np.ndarray, B: np.ndarray, tol: float = 1e-9) -> bool:

@@ -22,6 +22,13 @@ def _axpy(y: Any, a: Any, k: Any) -> Any:
     return y + a * k
 
 
+def _rk4_sum(y: Any, h: Any, k1: Any, k2: Any, k3: Any, k4: Any) -> Any:
+    """``y + h/6 (k1 + 2 k2 + 2 k3 + k4)``, component by component for a tuple of vectors."""
+    if isinstance(y, tuple):
+        return tuple(yi + h / 6 * (a + 2 * b + 2 * c + d) for yi, a, b, c, d in zip(y, k1, k2, k3, k4, strict=True))
+    return y + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+
+
 def rk4_step(rhs: Callable[[float, Y], Y], y: Y, h: Any) -> Y:
     """One step ``y(t) -> y(t + h)`` of the classical Runge-Kutta method.
 
@@ -55,6 +62,4 @@ def rk4_step(rhs: Callable[[float, Y], Y], y: Y, h: Any) -> Y:
     k2 = rhs(RK4_NODES[1], _axpy(y, h / 2, k1))
     k3 = rhs(RK4_NODES[2], _axpy(y, h / 2, k2))
     k4 = rhs(RK4_NODES[3], _axpy(y, h, k3))
-    if isinstance(y, tuple):
-        return tuple(yi + h / 6 * (a + 2 * b + 2 * c + d) for yi, a, b, c, d in zip(y, k1, k2, k3, k4, strict=True))  # type: ignore[return-value]
-    return y + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)  # type: ignore[operator]
+    return _rk4_sum(y, h, k1, k2, k3, k4)

@@ -13,7 +13,7 @@ import json
 import math
 import sys
 import warnings
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -605,17 +605,17 @@ def _state_infos(
             raise ShapeError(f"state {name!r} is listed as an angle but declared of kind {kind!r}")
         kind_of[name] = kind
     for name in names:
-        q = rate_of.get(name)
+        of = rate_of.get(name)
         unit = units.get(name)
         if unit is None:
             if kind_of[name] == "angle":
                 unit = "rad"
-            elif q is not None:
-                base = units.get(q, "rad" if kind_of[q] == "angle" else "")
+            elif of is not None:
+                base = units.get(of, "rad" if kind_of[of] == "angle" else "")
                 unit = f"{base}/s" if base else ""
             else:
                 unit = ""
-        out.append(StateInfo(name, kind_of[name], str(unit), str(labels.get(name, "")), q if kind_of[name] == "rate" else None,
+        out.append(StateInfo(name, kind_of[name], str(unit), str(labels.get(name, "")), of if kind_of[name] == "rate" else None,
                              str(symbols.get(name, ""))))
     return tuple(out)
 
@@ -644,13 +644,13 @@ def _accelerated_states(
 
 
 def _angle_flags(angles: Sequence[str] | Sequence[bool], names: tuple[str, ...], n: int) -> tuple[bool, ...]:
-    angles = list(angles)
-    if angles and all(isinstance(a, (bool, np.bool_)) for a in angles):
-        if len(angles) != n:
-            raise ShapeError(f"angle flags must have one entry per state ({n}), got {len(angles)}")
-        return tuple(bool(a) for a in angles)
+    given: list[object] = list(angles)
+    if given and all(isinstance(a, (bool, np.bool_)) for a in given):
+        if len(given) != n:
+            raise ShapeError(f"angle flags must have one entry per state ({n}), got {len(given)}")
+        return tuple(bool(a) for a in given)
     flags = [False] * n
-    for a in angles:
+    for a in given:
         flags[index_of(names, str(a), "state")] = True
     return tuple(flags)
 
@@ -721,12 +721,12 @@ def _evaluate_rhs(rhs: Callable[..., Any], x: ca.SX, u: ca.SX, pmap: Mapping[str
             f"{WRITE_WITH_SYMBOLS}"
         ) from exc
     exprs = list(exprs.tolist() if hasattr(exprs, "tolist") else exprs)
-    args = [*sx, *su, *sp.values()]
-    fn = sympy.lambdify(args, [sympy.sympify(e) for e in exprs], modules=[_SYMPY_TO_CASADI, "math"])
+    symbols = [*sx, *su, *sp.values()]
+    fn = sympy.lambdify(symbols, [sympy.sympify(e) for e in exprs], modules=[_SYMPY_TO_CASADI, "math"])
     return fn(*xs, *us, *pmap.values())
 
 
-def _check_param_values(names: Sequence[str], values: Sequence[Any]) -> None:
+def _check_param_values(names: Sequence[str], values: Iterable[Any]) -> None:
     """Every parameter value is a finite number; else :class:`ShapeError` naming the parameter."""
     for name, v in zip(names, values, strict=True):
         try:
@@ -743,10 +743,15 @@ def _to_column(out: Any, n: int) -> ca.SX:
             f"the right-hand side returned {type(out).__name__ if out is not None else 'None'} instead of the {n} derivatives "
             f"(a list or a column of {n} expressions, one per state: did it miss a return?); {WRITE_WITH_SYMBOLS}"
         )
-    if isinstance(out, (ca.SX, ca.MX, ca.DM)):  # noqa: SIM108 - clearer than a long ternary
-        col = ca.SX(out)
-    else:
-        col = ca.vertcat(*[ca.SX(e) if not isinstance(e, ca.SX) else e for e in list(out)])
+    parts: list[ca.SX] = []
+    for e in [out] if isinstance(out, (ca.SX, ca.MX, ca.DM)) else list(out):
+        if isinstance(e, ca.MX):
+            raise ShapeError(
+                f"the right-hand side returned a CasADi MX expression; write it with the operations of the symbols it is given "
+                f"(SX: ca.sin, ca.vertcat, ...), not with MX; {WRITE_WITH_SYMBOLS}"
+            )
+        parts.append(e if isinstance(e, ca.SX) else ca.SX(e))
+    col = ca.vertcat(*parts)
     if col.shape == (1, n):
         col = col.T
     if col.shape != (n, 1):
@@ -760,13 +765,8 @@ RHS_TEST_POINTS = 8
 
 def _numbers(out: Any, n: int) -> np.ndarray:
     """The value of a right-hand side evaluated on numbers, as ``n`` floats."""
-    if isinstance(out, (ca.DM, ca.SX, ca.MX)):
-        vals = np.asarray(ca.DM(out)).reshape(-1)
-    else:
-        items = out.tolist() if isinstance(out, np.ndarray) else list(out)
-        vals = np.concatenate(
-            [np.asarray(ca.DM(e) if isinstance(e, (ca.SX, ca.MX)) else e, dtype=float).reshape(-1) for e in items]
-        )
+    items = [out] if isinstance(out, (ca.DM, ca.SX, ca.MX)) else out.tolist() if isinstance(out, np.ndarray) else list(out)
+    vals = np.concatenate([np.asarray(ca.evalf(e) if isinstance(e, (ca.SX, ca.MX)) else e, dtype=float).reshape(-1) for e in items])
     if vals.shape != (n,):
         raise ValueError(f"{vals.shape} values")
     return vals.astype(float)

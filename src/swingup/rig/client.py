@@ -289,9 +289,10 @@ class CommandGuard:
         m = int(n_inputs)
         self._u_max = None
         if safety.u_max is not None:
-            if len(safety.u_max) not in (1, m):
-                raise ConfigError(f"u_max has {len(safety.u_max)} entries for {m} inputs")
-            self._u_max = np.broadcast_to(np.asarray(safety.u_max, dtype=float), (m,)).copy()
+            u_max = np.atleast_1d(np.asarray(safety.u_max, dtype=float))
+            if u_max.size not in (1, m):
+                raise ConfigError(f"u_max has {u_max.size} entries for {m} inputs")
+            self._u_max = np.broadcast_to(u_max, (m,)).copy()
         self.u_last = np.zeros(m)
         self.hold = 0
         self.counters = {"missed": 0, "holds": 0, "max_hold": 0, "clipped": 0}

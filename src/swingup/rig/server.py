@@ -136,9 +136,9 @@ class ApparatusModel:
             )
 
     @classmethod
-    def ideal(cls, **kw: object) -> ApparatusModel:
+    def ideal(cls, **kw: Any) -> ApparatusModel:
         """The design model: ideal acceleration drive, exact sensors."""
-        return cls(drive=Drive(), sensors=Sensors(), **kw)  # type: ignore[arg-type]
+        return cls(drive=Drive.ideal(), sensors=Sensors(), **kw)
 
 
 @dataclass(frozen=True)

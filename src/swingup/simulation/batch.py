@@ -297,7 +297,7 @@ def run_batch(
     specs: Sequence[RunSpec],
     *,
     workers: int = 1,
-    progress: Callable[[int], None] | None = None,
+    progress: Callable[[int], object] | None = None,
     envelope_every: int = 10,
 ) -> list[RunSummary]:
     """Run every spec on the apparatus and summarise each run.
@@ -393,7 +393,7 @@ def run_batch_dask(
     address: str,
     *,
     chunk: int = 50,
-    progress: Callable[[int], None] | None = None,
+    progress: Callable[[int], object] | None = None,
     envelope_every: int = 10,
     client: Any = None,
 ) -> list[RunSummary]:

@@ -48,9 +48,16 @@ def bounded(arr: np.ndarray) -> bool:
 
 
 class _Tolerances(Protocol):
-    angle_tol: float
-    position_tol: float
-    rate_tol: float
+    """What :func:`state_tolerances` reads (read-only: the criteria are frozen)."""
+
+    @property
+    def angle_tol(self) -> float: ...
+
+    @property
+    def position_tol(self) -> float: ...
+
+    @property
+    def rate_tol(self) -> float: ...
 
 
 def state_tolerances(states: Sequence[StateInfo], criteria: _Tolerances) -> np.ndarray:

@@ -102,11 +102,11 @@ class TransitionProblem:
                         "move the boundary state or widen the bound"
                     )
         if self.u_bounds is not None:
-            lo, hi = self.u_bounds
+            u_lo, u_hi = self.u_bounds
             for label, uv in (("u0", self.u0), ("uT", self.uT)):
-                if uv is not None and (np.any(uv < lo) or np.any(uv > hi)):
+                if uv is not None and (np.any(uv < u_lo) or np.any(uv > u_hi)):
                     raise TransitionInfeasibleError(
-                        f"{label} = {uv} lies outside the input bounds [{lo}, {hi}]; change {label} or the bounds"
+                        f"{label} = {uv} lies outside the input bounds [{u_lo}, {u_hi}]; change {label} or the bounds"
                     )
 
     @property

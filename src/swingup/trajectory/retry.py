@@ -215,16 +215,22 @@ def _candidates(member: Transcription, problem: TransitionProblem, opts: Any, ro
     base = dataclasses.replace(opts, max_iter=min(int(opts.max_iter), int(ro.max_iter)))
     attempt = functools.partial(_try, member)
     out: list[tuple[str, str, _Run]] = []
+
+    def guessed(detail: str, guess: Any) -> _Run:
+        def run(lg: list[Attempt]) -> Trajectory | None:
+            return attempt("guess", detail, problem, base, guess, lg, True)
+
+        return run
+
     if opts.initial_guess is not None:
-        out.append(("guess", "given", lambda lg: attempt("guess", "given", problem, base, opts.initial_guess, lg, True)))
+        out.append(("guess", "given", guessed("given", opts.initial_guess)))
     for name in ro.guesses:
         if name == "swing":
             for seed in range(ro.swing_seeds):
-                g = functools.partial(swing_guess, seed=seed)
                 d = f"swing seed={seed}"
-                out.append(("guess", d, lambda lg, g=g, d=d: attempt("guess", d, problem, base, g, lg, True)))
+                out.append(("guess", d, guessed(d, functools.partial(swing_guess, seed=seed))))
         else:
-            out.append(("guess", name, lambda lg, name=name: attempt("guess", name, problem, base, name, lg, True)))
+            out.append(("guess", name, guessed(name, name)))
     first = _continuation_guess(ro)
     for fac in ro.continuation_T:
         def cont_T(lg: list[Attempt], fac: float = fac) -> Trajectory | None:
@@ -237,9 +243,11 @@ def _candidates(member: Transcription, problem: TransitionProblem, opts: Any, ro
 
         out.append(("continuation_T", f"x{fac:g}", cont_T))
     if ro.continuation_params:
+        start_params = dict(ro.continuation_params)
+
         def cont_p(lg: list[Attempt]) -> Trajectory | None:
             sys_ = problem.system
-            start = sys_.with_params(**dict(ro.continuation_params))
+            start = sys_.with_params(**start_params)
             p0, p1 = start.param_values, sys_.param_values
             prev = attempt("continuation_params", "start", problem.replace(system=start), base, first, lg, False)
             for k in range(1, ro.continuation_steps + 1):

@@ -44,7 +44,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
-from scipy.optimize import differential_evolution, minimize
+from scipy.optimize import Bounds, differential_evolution, minimize
 from scipy.stats import qmc
 
 from ..errors import ConfigError
@@ -412,13 +412,14 @@ def _batch(backend: Backend, space: WeightSpace, X: np.ndarray, counter: _Counte
 
 
 def _de(backend: Backend, space: WeightSpace, opts: SearchOptions, counter: _Counter) -> str:
-    def f(Xt: np.ndarray) -> np.ndarray:
+    def f(Xt: np.ndarray, /) -> np.ndarray:
         X = np.atleast_2d(np.asarray(Xt, float).T) if np.ndim(Xt) > 1 else np.asarray(Xt, float)[None]
         return _batch(backend, space, X, counter)
 
+    lo, hi = np.array(space.log_bounds).T
     res = differential_evolution(
-        f,
-        bounds=space.log_bounds,
+        f,  # type: ignore[arg-type]  # vectorized: a population in, its costs out; the stub knows the scalar form only
+        bounds=Bounds(lo, hi),
         x0=space.x0(),
         seed=int(opts.seed),
         popsize=int(opts.popsize),

@@ -26,7 +26,7 @@ import numpy as np
 from matplotlib.axes import Axes
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
-from matplotlib.gridspec import GridSpec
+from matplotlib.gridspec import GridSpec, SubplotSpec
 
 from .._util.outputs import ensure_dir, save_figure
 from ..errors import ShapeError
@@ -206,7 +206,7 @@ def reference_figure(design: Design, *, dt: float = 1e-3) -> Figure:
     axes: list[Axes] = []
     first: Axes | None = None
 
-    def panel(spec: object) -> Axes:
+    def panel(spec: SubplotSpec) -> Axes:
         nonlocal first
         ax = fig.add_subplot(spec, sharex=first)
         first = first or ax

@@ -33,7 +33,8 @@ def plot_apparatus_run(result: ClosedLoopRun, path: str | Path, *, title: str | 
     Parameters
     ----------
     result : ClosedLoopRun
-        A run on the apparatus (with what the controller saw, ``xhat``).
+        A run on the apparatus (with what the controller saw, ``xhat``, and the applied input); a run
+        on the design model records neither, and its panels show the true state and the reference.
     path : path-like
         PNG file.
     title : str, optional
@@ -44,16 +45,19 @@ def plot_apparatus_run(result: ClosedLoopRun, path: str | Path, *, title: str | 
     fig = Figure(figsize=(9, 1.7 * rows))
     axes = fig.subplots(rows, 1, sharex=True)
     t = result.t
+    xhat, applied = result.xhat, result.a  # what a run on the design model does not record
     for i, lab in enumerate(labels):
         ax = axes[i]
-        ax.plot(t, result.xhat[:, i], color="tab:orange", lw=0.7, label="seen by the controller")
+        if xhat is not None:
+            ax.plot(t, xhat[:, i], color="tab:orange", lw=0.7, label="seen by the controller")
         ax.plot(t, result.x[:, i], color="tab:blue", lw=1.0, label="true")
         ax.plot(t, result.x_ref[:, i], color="k", lw=0.6, ls="--", label="reference")
         ax.set_ylabel(lab.axis)
         ax.grid(alpha=0.3)
     ax = axes[n]
     ax.plot(t, result.u, lw=0.7, color="tab:green", label="u (command)")
-    ax.plot(t, result.a, lw=0.7, color="tab:red", label="cart acceleration")
+    if applied is not None:
+        ax.plot(t, applied, lw=0.7, color="tab:red", label="cart acceleration")
     ax.set_ylabel("m/s$^2$")
     ax.set_xlabel("t (s)")
     ax.grid(alpha=0.3)
@@ -71,7 +75,7 @@ def plot_envelope(mc: RobustResult, path: str | Path, *, k_worst: int = 3) -> Pa
     env = mc.envelope((0.0, 0.05, 0.5, 0.95, 1.0))
     nl = env.shape[2]
     fig = Figure(figsize=(9, 2.6 * nl))
-    axes = np.atleast_1d(fig.subplots(nl, 1, sharex=True))
+    axes = fig.subplots(nl, 1, sharex=True, squeeze=False)[:, 0]
     mask = mc.angle_mask
     angle_labels = [lab for lab, st in zip(state_labels(mc.states), mc.states, strict=True) if st.kind == "angle"]
     # the design's reference may carry more states than the plant (vsp of an actuator-aware design)

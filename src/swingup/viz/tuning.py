@@ -98,7 +98,7 @@ def weights_text(table: Table1) -> str:
     """``Weights: q11 on phi1 (angle of link 1, rad), ..., R on u (cart acceleration, m/s^2).``
     (empty when the table does not carry the design's states and inputs)."""
     names = table.initial.names
-    things = [*table.states, *table.inputs]
+    things: list[StateInfo | InputInfo] = [*table.states, *table.inputs]
     if len(things) != len(names):
         return ""
 

@@ -754,7 +754,7 @@ class Apparatus:
 
     def execute(self, ri: RunInputs) -> RunRecord:
         """Run the backend on prepared inputs."""
-        return self.backend.execute(self, ri)  # type: ignore[no-any-return]
+        return self.backend.execute(self, ri)
 
     def result(self, ri: RunInputs, record: RunRecord, wall: float = 0.0, **info: Any) -> ClosedLoopRun:
         """The :class:`~swingup.simulation.result.ClosedLoopRun` of a recorded run."""

@@ -264,7 +264,7 @@ class EncoderModel:
             r = ca.SX.sym("res", self.n)
             return StepLoop(ca.Function(name, [s, x, w, r], [s, self.measure(x, w, r)], ["s", "x", "noise", "res"], ["s_next", "y"]))
 
-        return self.plant.kernel(key, build)  # type: ignore[no-any-return]
+        return self.plant.kernel(key, build)
 
     def read(self, x: Any, res: np.ndarray, noise: np.ndarray | None = None) -> np.ndarray:
         """The readings of one state ``(n,)`` or of rows of states ``(N, n)``, with ``noise`` of the same rows

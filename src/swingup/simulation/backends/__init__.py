@@ -100,7 +100,7 @@ def make_backend(name: Any, **params: Any) -> PlantBackend:
     """The registered backend ``name`` with ``params``."""
     if isinstance(name, str) and name not in BACKENDS:
         raise ConfigError(f"unknown plant engine {name!r}; valid: {', '.join(BACKENDS)}")
-    return build_member(BACKENDS, name, params, "plant engine")  # type: ignore[no-any-return]
+    return build_member(BACKENDS, name, params, "plant engine")
 
 
 # the built-in members, each registered by its own module (this list is the only place they are imported)

@@ -45,7 +45,7 @@ class CompiledBackend(PlantBackend):
             apparatus.check_size(apparatus.n_steps)  # the compiled step, before it is built
             return StepLoop(self.step_function(spec))
 
-        return apparatus.plant.kernel(f"apparatus_{spec.key}_{self.structure_key()}", build)  # type: ignore[no-any-return]
+        return apparatus.plant.kernel(f"apparatus_{spec.key}_{self.structure_key()}", build)
 
     def execute(self, apparatus: Apparatus, inputs: RunInputs) -> RunRecord:
         """One call of the compiled loop."""

@@ -298,14 +298,15 @@ def _interval_kernels(
         lam = ca.SX.sym("lam", g.numel())
         H = ca.triu(ca.hessian(sigma * J + ca.dot(lam, g), zs)[0])
         tag = system.structure_key + "_" + hashlib.sha1(key.encode()).hexdigest()[:8]
-        funs = [
-            ca.Function(f"hs_ivl_{tag}", args, [g, J]),
-            ca.Function(f"hs_grad_{tag}", args, [J, ca.gradient(J, zs)]),
-            ca.Function(f"hs_jac_{tag}", args, [ca.vertcat(*Jg.nonzeros())]),
-            ca.Function(f"hs_hess_{tag}", args + [sigma, lam], [ca.vertcat(*H.nonzeros()) if H.nnz() else ca.SX(0, 1)]),
-        ]
-        funs = funs[:1] + _compile(funs[1:])  # the constraints stay differentiable (for IPOPT's own checks)
-        return (*funs, Jg.sparsity(), H.sparsity())
+        ivl = ca.Function(f"hs_ivl_{tag}", args, [g, J])  # not compiled: it stays differentiable (for IPOPT's own checks)
+        grad, jac, hess = _compile(
+            [
+                ca.Function(f"hs_grad_{tag}", args, [J, ca.gradient(J, zs)]),
+                ca.Function(f"hs_jac_{tag}", args, [Jg.get_nz(False, ca.Slice())]),  # the nonzeros as a column
+                ca.Function(f"hs_hess_{tag}", args + [sigma, lam], [H.get_nz(False, ca.Slice())]),
+            ]
+        )
+        return ivl, grad, jac, hess, Jg.sparsity(), H.sparsity()
 
     return system.kernel(key, build)
 
@@ -372,7 +373,7 @@ class _HSNLP:
         Hnz = hes.map(N)(Z, Hrow, pv, sxv, suv, sig, ca.reshape(LG, ng, N))
         Hglob = ca.MX(sp_hes, ca.mtimes(M_hes, ca.vec(Hnz)))
         Jglob = ca.MX(sp_jac, ca.vec(Jnz)[[int(v) for v in jac_perm]])
-        opts = {
+        opts: dict[str, Any] = {
             "ipopt": dict(ipopt),
             "print_time": False,
             "error_on_fail": False,

@@ -163,7 +163,7 @@ def make_drive(kind: Any = "ideal", **params: Any) -> Drive:
     """The registered drive ``kind`` with ``params`` (a :class:`Drive` member is returned as it is)."""
     if isinstance(kind, Drive):
         return kind.replace(**params) if params else kind
-    return build_member(DRIVES, kind, params, "drive")  # type: ignore[no-any-return]
+    return build_member(DRIVES, kind, params, "drive")
 
 
 def clamp(value: Any, limit: Any) -> Any:

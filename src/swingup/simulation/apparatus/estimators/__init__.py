@@ -168,7 +168,7 @@ def make_estimator(name: Any = "exact", **params: Any) -> Estimator:
     """The registered estimator ``name`` with ``params`` (a member is returned as it is)."""
     if isinstance(name, Estimator):
         return name.replace(**params) if params else name
-    return build_member(ESTIMATORS, name, params, "velocity estimator")  # type: ignore[no-any-return]
+    return build_member(ESTIMATORS, name, params, "velocity estimator")
 
 
 def assemble_state(ctx: EstimatorContext, q: Any, v: Any) -> Any:

@@ -197,13 +197,14 @@ class Kalman(Estimator):
         for j, i in enumerate(enc.positions):
             xe[i] = y0[j]
             P[enc.rates[j], enc.rates[j]] = KALMAN_RATE0_STD**2
-        chains = []
+        chains: list[set[int]] = []
         for j in range(enc.n):  # the encoders whose readings make up reading j
-            chain, k = [], j
+            chain: set[int] = set()
+            k: int | None = j
             while k is not None:
-                chain.append(k)
+                chain.add(k)
                 k = enc.references[k]
-            chains.append(set(chain))
+            chains.append(chain)
         for a, ia in enumerate(enc.positions):
             for b, ib in enumerate(enc.positions):
                 common = sorted(chains[a] & chains[b])
