@@ -5,7 +5,7 @@ BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed-stamp
 EXTRAS ?= dev
 
-.PHONY: setup run test bench clean
+.PHONY: setup run test test-fast lint bench clean
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -18,8 +18,16 @@ setup: $(STAMP)
 run: $(STAMP)
 	$(BIN)/swingup run
 
-test: $(STAMP)
-	$(BIN)/python -m pytest -q
+# the gates: lint, types, then the tests and every docstring example
+lint: $(STAMP)
+	$(BIN)/ruff check src tests benchmarks examples
+	$(BIN)/mypy src
+
+test: lint
+	$(BIN)/python -m pytest -q --doctest-modules src/swingup tests
+
+test-fast: $(STAMP)
+	$(BIN)/python -m pytest -q -m "not slow" --doctest-modules src/swingup tests
 
 bench: $(STAMP)
 	$(BIN)/python benchmarks/run.py

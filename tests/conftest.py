@@ -1,6 +1,45 @@
-"""Shared test configuration."""
+"""Shared test configuration: the designs and trajectories many test files use, built once per
+session (every one is immutable), the ``slow`` marker and the list of skipped tests."""
 
 from __future__ import annotations
+
+import pytest
+
+
+@pytest.fixture(scope="session")
+def paper_design():
+    """The paper's single pendulum, designed with the built-in case (``design("paper")``)."""
+    from swingup.pipeline import design
+
+    return design("paper")
+
+
+@pytest.fixture(scope="session")
+def paper(paper_design):
+    """The same design, under the short name the apparatus, export, rig and result tests use."""
+    return paper_design
+
+
+@pytest.fixture(scope="session")
+def double_design():
+    from swingup.pipeline import design
+
+    return design("double")
+
+
+@pytest.fixture(scope="session")
+def triple_design():
+    from swingup.pipeline import design
+
+    return design("triple")
+
+
+@pytest.fixture(scope="session")
+def paper_trajectory():
+    """The paper problem solved with the default options (``solve_transition(paper_problem())``)."""
+    from swingup.trajectory import paper_problem, solve_transition
+
+    return solve_transition(paper_problem())
 
 
 def pytest_terminal_summary(terminalreporter, exitstatus, config):  # noqa: ARG001 - pytest's hook signature

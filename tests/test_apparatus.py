@@ -24,11 +24,6 @@ from swingup.simulation.apparatus import (
 )
 
 
-@pytest.fixture(scope="module")
-def paper_design():
-    return design("paper")
-
-
 def _constant_controller(system, u: float, T: float = 1.0, dt: float = 1e-3, x_ref=None) -> TwoDofController:
     N = int(round(T / dt)) + 1
     n = system.n_states

@@ -18,7 +18,6 @@ from swingup.errors import ConfigError, ShapeError
 from swingup.io import load_config, refresh_apparatus_sections, scenario_from_config
 from swingup.lqr import equilibrium_lqr
 from swingup.models import FAMILIES, Encoder, System, paper_pendulum, register_family, with_speed_loop
-from swingup.pipeline import design
 from swingup.simulation.apparatus import (
     BACKENDS,
     DRIVES,
@@ -38,11 +37,6 @@ from swingup.simulation.apparatus import (
     run_sensors,
     simulate_apparatus,
 )
-
-
-@pytest.fixture(scope="module")
-def paper():
-    return design("paper")
 
 
 def _constant_controller(system, u: float, T: float = 1.0, dt: float = 1e-3, x_ref=None) -> TwoDofController:

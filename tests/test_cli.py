@@ -10,7 +10,6 @@ import pytest
 from swingup.cli import SUBCOMMANDS, build_parser, main
 from swingup.io import load_config, load_design, write_design
 from swingup.io.tables import NPZ_KEYS
-from swingup.pipeline import design
 
 FIGURES = ("fig7_8_reference.png", "fig9_open_vs_closed.png", "fig10_tracking.png", "gains.png")
 
@@ -75,10 +74,10 @@ def test_summary_json(paper_run):
     assert summary["config"]["lqr"]["Q"] == [10.0, 10.0, 50.0, 180.0]
 
 
-def test_design_file_of_the_run_equals_the_design(paper_run):
+def test_design_file_of_the_run_equals_the_design(paper_design, paper_run):
     _, out, _, _ = paper_run
     tables = load_design(out / "design.npz")
-    d = design("paper")
+    d = paper_design
     np.testing.assert_allclose(tables.K, d.gains.K, rtol=1e-9, atol=1e-9)
     np.testing.assert_allclose(tables.x_ref, d.gains.x_ref, rtol=1e-9, atol=1e-12)
 
@@ -141,8 +140,8 @@ def test_model_latex_triple(capsys):
 
 
 @pytest.mark.parametrize("precision, real", [("double", 8), ("single", 4)])
-def test_export_c(tmp_path, capsys, precision, real):
-    npz = write_design(design("paper"), tmp_path, formats=["npz"])["npz"]
+def test_export_c(paper_design, tmp_path, capsys, precision, real):
+    npz = write_design(paper_design, tmp_path, formats=["npz"])["npz"]
     cdir = tmp_path / "c"
     assert main(["export", str(npz), "--c", str(cdir), "--precision", precision, "--prefix", "pend"]) == 0
     out = capsys.readouterr().out
@@ -157,12 +156,12 @@ def test_export_c(tmp_path, capsys, precision, real):
     assert f"typedef {ctype} pend_real;" in header.read_text()
 
 
-def test_export_errors(tmp_path, capsys):
+def test_export_errors(paper_design, tmp_path, capsys):
     assert main(["export", str(tmp_path / "none.npz"), "--c", str(tmp_path)]) == 2
     assert "not found" in capsys.readouterr().err
     with pytest.raises(SystemExit):
         main(["export", "x.npz", "--c", str(tmp_path), "--precision", "half"])
-    npz = write_design(design("paper"), tmp_path, formats=["npz"])["npz"]
+    npz = write_design(paper_design, tmp_path, formats=["npz"])["npz"]
     assert main(["export", str(npz), "--c", str(tmp_path), "--prefix", "9bad"]) == 2
     assert "prefix must be a C identifier" in capsys.readouterr().err
 
@@ -249,6 +248,7 @@ def test_run_exports_the_actuator_aware_design_it_ran(tmp_path, capsys):
     assert "actuator-aware design (state vsp appended)" in capsys.readouterr().out
 
 
+@pytest.mark.slow
 def test_run_preset_double_writes_the_same_files_with_one_params_entry_per_link(tmp_path, monkeypatch, capsys):
     monkeypatch.chdir(tmp_path)
     assert main(["run", "--preset", "double", "--no-animation"]) == 0

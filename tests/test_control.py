@@ -10,16 +10,10 @@ from swingup.control.tables import lookup_row
 from swingup.errors import ShapeError
 from swingup.lqr import equilibrium_lqr
 from swingup.models import paper_pendulum
-from swingup.pipeline import design
 from swingup.simulation import simulate
 from swingup.simulation.ideal import closed_loop_step_function
 
 PAPER_Q = np.diag([10.0, 10.0, 50.0, 180.0])
-
-
-@pytest.fixture(scope="module")
-def paper_design():
-    return design("paper")
 
 
 def _toy(N: int = 5, T: float = 1.0) -> TwoDofController:

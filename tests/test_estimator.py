@@ -17,11 +17,6 @@ from swingup.simulation.apparatus.estimators.kalman import KALMAN_VARIANCE_FLOOR
 
 
 @pytest.fixture(scope="module")
-def paper_design():
-    return design("paper")
-
-
-@pytest.fixture(scope="module")
 def rig_runs(paper_design):
     """The paper design on the paper rig (tau = 10 ms, 2048 counts, 10 um), backward vs kalman."""
     return {

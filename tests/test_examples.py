@@ -26,6 +26,7 @@ def example_design(request):
     return mod, design(mod.build_case())
 
 
+@pytest.mark.slow
 def test_example_closed_loop_succeeds_open_loop_fails(example_design):
     _, d = example_design
     assert d.trajectory.report.met_tolerance

@@ -15,12 +15,6 @@ from swingup.control import TwoDofController
 from swingup.errors import ConfigError, DesignFileError, ShapeError
 from swingup.io import DesignTables, load_design, write_c_controller, write_design
 from swingup.io.tables import FORMATS, NPZ_KEYS, angle_mask_from, design_tables
-from swingup.pipeline import design
-
-
-@pytest.fixture(scope="module")
-def paper():
-    return design("paper")
 
 
 @pytest.fixture(scope="module")

@@ -27,13 +27,6 @@ from swingup._util.limits import (
 from swingup.errors import ConfigError, ResourceLimitError
 
 
-@pytest.fixture(scope="module")
-def paper():
-    from swingup.pipeline import design
-
-    return design("paper")
-
-
 # ------------------------------------------------------------------------------------------ the helper
 def test_check_budget_says_the_estimate_the_limit_and_what_to_change():
     check_budget("a grid (10 points)", 80, "use fewer points")  # under the limit: nothing

@@ -8,7 +8,6 @@ import pytest
 mujoco = pytest.importorskip("mujoco", reason="the mujoco package is not installed (pip install 'swingup[mujoco]')")
 
 from swingup.models import double_pendulum, paper_pendulum, triple_pendulum, with_speed_loop  # noqa: E402
-from swingup.pipeline import design  # noqa: E402
 from swingup.simulation.apparatus import Disturbance, Drive, Scenario, simulate_apparatus  # noqa: E402
 from swingup.simulation.backends.mujoco import MujocoPlant, mjcf, simulate_mujoco  # noqa: E402
 
@@ -62,8 +61,8 @@ def test_mjcf_uses_the_model_parameters():
     np.testing.assert_allclose(model.dof_damping[1:], [1e-4, 1e-4])
 
 
-def test_paper_design_on_mujoco():
-    d = design("paper")
+def test_paper_design_on_mujoco(paper_design):
+    d = paper_design
     sc = Scenario(drive=Drive.speed_loop(0.01), disturbances=(Disturbance("impulse", 3.0, "dphi1", 0.3),))
     own = simulate_apparatus(d, sc)
     mj = simulate_mujoco(d, sc)

@@ -15,16 +15,7 @@ from swingup.trajectory.refine import dense_defect_report, refine_mesh
 from swingup.trajectory.transitions import equilibrium_transition, link_state
 
 
-@pytest.fixture(scope="module")
-def double_design():
-    return design("double")
-
-
-@pytest.fixture(scope="module")
-def triple_design():
-    return design("triple")
-
-
+@pytest.mark.slow
 @pytest.mark.parametrize("name", ["double", "triple"])
 def test_swingup_closed_loop_succeeds_open_loop_fails(name, request):
     d = request.getfixturevalue(f"{name}_design")

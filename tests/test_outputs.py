@@ -485,14 +485,13 @@ def test_summary_is_removed_first_and_written_last(run_folder, tmp_path, monkeyp
     assert verify_manifest(out) == []
 
 
-def test_library_writers_refuse_a_file_as_folder(tmp_path):
+def test_library_writers_refuse_a_file_as_folder(paper_design, tmp_path):
     from swingup.io import write_c_controller, write_design
-    from swingup.pipeline import design
     from swingup.viz import write_report
 
     f = tmp_path / "taken"
     f.write_text("x")
-    d = design("paper")
+    d = paper_design
     with pytest.raises(OutputError, match="is a file, not a folder"):
         write_design(d, f)
     with pytest.raises(OutputError, match="cannot be created"):

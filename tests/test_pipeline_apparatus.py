@@ -13,16 +13,10 @@ from swingup.pipeline import (
     actuator_aware_case,
     apparatus_design,
     check_apparatus,
-    design,
     get_case,
     run_on_apparatus,
 )
 from swingup.simulation.apparatus import Scenario
-
-
-@pytest.fixture(scope="module")
-def paper():
-    return design("paper")
 
 
 def test_the_setup_of_a_configuration():

@@ -25,8 +25,8 @@ from swingup.viz.figures import DPI, infer_horizon
 
 # ------------------------------------------------------------------------------------------ fixtures
 @pytest.fixture(scope="module")
-def paper():
-    d = design("paper")
+def paper(paper_design):
+    d = paper_design
     return d, d.simulate(), d.simulate(closed_loop=False)
 
 

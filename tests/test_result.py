@@ -11,17 +11,11 @@ import pytest
 from rig_sim import sim_client, sim_pair
 from swingup.analysis import Uncertainty, draw_specs
 from swingup.models import paper_pendulum
-from swingup.pipeline import design
 from swingup.rig import ApparatusModel
 from swingup.simulation import ApparatusCriteria, ClosedLoopRun, SimulationResult, SuccessCriteria, judge, simulate
 from swingup.simulation.apparatus import ApparatusResult, Scenario, Sensors, apparatus_for, simulate_apparatus
 from swingup.simulation.batch import noise_rng, run_batch, summarise
 from swingup.simulation.result import state_tolerances
-
-
-@pytest.fixture(scope="module")
-def paper():
-    return design("paper")
 
 
 def _run(x, x_ref, *, t=None, criteria=None, horizon=None, **kw) -> ClosedLoopRun:

@@ -12,7 +12,7 @@ from swingup.errors import NotStabilizableError, ShapeError, WeightError
 from swingup.lqr import equilibrium_lqr, tvlqr
 from swingup.lqr.riccati import riccati_rhs
 from swingup.models import System, paper_pendulum
-from swingup.trajectory import SampledReference, paper_problem, solve_transition
+from swingup.trajectory import SampledReference
 
 PAPER_Q = np.diag([10.0, 10.0, 50.0, 180.0])
 METHODS = ("rk4", "scipy")
@@ -64,14 +64,9 @@ def _scalar_closed_form(a: float, b: float, q: float, r: float, s: float, tau: n
 
 
 @pytest.fixture(scope="module")
-def paper_traj():
-    return solve_transition(paper_problem())
-
-
-@pytest.fixture(scope="module")
-def paper_reference_solution(paper_traj):
+def paper_reference_solution(paper_trajectory):
     """The paper's TV-LQR along the dense reference by DOP853 at rtol 1e-11 (the accuracy reference)."""
-    return tvlqr(paper_pendulum(), paper_traj.reference, PAPER_Q, 1.0, method="scipy")
+    return tvlqr(paper_pendulum(), paper_trajectory.reference, PAPER_Q, 1.0, method="scipy")
 
 
 # ---------------------------------------------------------------------------------------- closed forms
@@ -223,9 +218,9 @@ def test_upright_equilibrium_with_care_terminal_stays_put() -> None:
 
 
 # ---------------------------------------------------------------------------------------- paper trajectory
-def test_paper_tvlqr_rk4_against_dop853(paper_traj, paper_reference_solution) -> None:
+def test_paper_tvlqr_rk4_against_dop853(paper_trajectory, paper_reference_solution) -> None:
     ref_sol = paper_reference_solution
-    g = tvlqr(paper_pendulum(), paper_traj.reference, PAPER_Q, 1.0)
+    g = tvlqr(paper_pendulum(), paper_trajectory.reference, PAPER_Q, 1.0)
     rel_K = np.max(np.abs(g.K - ref_sol.K)) / np.max(np.abs(ref_sol.K))
     rel_P = np.max(np.abs(g.P - ref_sol.P)) / np.max(np.abs(ref_sol.P))
     assert rel_K < 1e-8 and rel_P < 1e-8
@@ -237,27 +232,27 @@ def test_paper_tvlqr_rk4_against_dop853(paper_traj, paper_reference_solution) ->
     # K = -R^-1 B(t)^T P(t) with B on the reference
     _, B = paper_pendulum().linearize_many(g.x_ref, g.u_ref)
     np.testing.assert_allclose(g.K, -np.einsum("tkj,tkl->tjl", B, g.P), rtol=1e-12, atol=1e-12)
-    x_ref, u_ref = paper_traj.reference.evaluate(g.t)
+    x_ref, u_ref = paper_trajectory.reference.evaluate(g.t)
     np.testing.assert_array_equal(g.x_ref, x_ref)
     np.testing.assert_array_equal(g.u_ref, u_ref)
 
 
-def test_rk4_sweep_is_fourth_order(paper_traj, paper_reference_solution) -> None:
+def test_rk4_sweep_is_fourth_order(paper_trajectory, paper_reference_solution) -> None:
     ref_sol = paper_reference_solution
     errs = []
     for h in (1e-3, 5e-4):
-        g = tvlqr(paper_pendulum(), paper_traj.reference, PAPER_Q, 1.0, max_step=h)
+        g = tvlqr(paper_pendulum(), paper_trajectory.reference, PAPER_Q, 1.0, max_step=h)
         errs.append(np.max(np.abs(g.K - ref_sol.K)) / np.max(np.abs(ref_sol.K)))
     order = np.log2(errs[0] / errs[1])
     # observed about 4.0 (1.5e-7 -> 9e-9)
     assert 3.7 < order < 4.3
 
 
-def test_custom_output_grid_and_gain_lookup(paper_traj) -> None:
+def test_custom_output_grid_and_gain_lookup(paper_trajectory) -> None:
     sys1 = paper_pendulum()
-    fine = tvlqr(sys1, paper_traj.reference, PAPER_Q, 1.0)
+    fine = tvlqr(sys1, paper_trajectory.reference, PAPER_Q, 1.0)
     grid = np.concatenate([np.linspace(0.0, 1.0, 11), np.linspace(1.25, 2.0, 4)])
-    g = tvlqr(sys1, paper_traj.reference, PAPER_Q, 1.0, t_grid=grid)
+    g = tvlqr(sys1, paper_trajectory.reference, PAPER_Q, 1.0, t_grid=grid)
     idx = np.rint(grid / 1e-3).astype(int)
     np.testing.assert_allclose(g.K, fine.K[idx], rtol=1e-8, atol=1e-8 * np.max(np.abs(fine.K)))
     # gain_at interpolates linearly on the grid and holds outside it

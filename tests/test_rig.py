@@ -21,7 +21,6 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from swingup.errors import ConfigError, RigLinkError
-from swingup.pipeline import design
 from swingup.rig import ApparatusModel, LoopOptions, RigServer, parse_address, run_realtime
 from swingup.rig import protocol as P
 
@@ -31,11 +30,6 @@ KEY = b"0123456789abcdef0123456789abcdef"
 # the layout of docs/protocol.md, written out here independently of the implementation
 V2 = struct.Struct("<4sBBHQIIQHH")
 V1 = struct.Struct("<4sBBHIIQHH")
-
-
-@pytest.fixture(scope="module")
-def paper():
-    return design("paper")
 
 
 # ------------------------------------------------------------------------------------- protocol
@@ -302,6 +296,7 @@ def test_plant_integrates_in_time_with_speed_loop_and_encoders(paper):
 
 
 # ------------------------------------------------------------------------------------- real time (may skip)
+@pytest.mark.slow
 def test_realtime_swing_up_over_loopback(paper):
     """The one test in wall-clock time: the rig in its own process (as `swingup rig`), so the two
     loops do not share an interpreter. It skips, saying why, on a machine too busy to keep 1 kHz;

@@ -112,7 +112,7 @@ def test_a_run_too_short_to_swing_up_exits_1_and_says_why(tmp_path, capsys):
     assert summary["completed"] is True and summary["success"] is False
 
 
-def test_the_final_error_is_printed_in_four_significant_digits(tmp_path, capsys, monkeypatch):
+def test_the_final_error_is_printed_in_four_significant_digits(paper_design, tmp_path, capsys, monkeypatch):
     """A state of 1e300 printed 300 digits on the final-error line."""
     import dataclasses
 
@@ -120,9 +120,8 @@ def test_the_final_error_is_printed_in_four_significant_digits(tmp_path, capsys,
 
     import swingup.rig as rig
     from rig_sim import sim_client, sim_pair
-    from swingup.pipeline import design
 
-    paper = design("paper")
+    paper = paper_design
     clock, net, _ = sim_pair(paper.system)
     with sim_client(clock, net) as client:
         res = client.run(paper.controller(), t_end=0.05, states=paper.system.states)

@@ -18,16 +18,10 @@ from rig_sim import OTHER_ADDR, sim_client, sim_pair
 from swingup.control import TwoDofController
 from swingup.errors import ConfigError
 from swingup.models import StateInfo, paper_pendulum
-from swingup.pipeline import design
 from swingup.rig import ApparatusModel, CommandGuard, FaultPlan, LoopOptions, RigLinkError, Safety
 from swingup.rig import protocol as P
 
 KEY = b"0123456789abcdef0123456789abcdef"
-
-
-@pytest.fixture(scope="module")
-def paper():
-    return design("paper")
 
 
 def _run(paper, clock, net, controller=None, **kw):

@@ -16,7 +16,6 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from swingup.errors import ConfigError
-from swingup.pipeline import design
 from swingup.rig import ApparatusModel, FaultPlan, RigServer
 from swingup.rig import protocol as P
 from swingup.rig.server import SERVICE_WINDOW, RigStats
@@ -28,8 +27,8 @@ X0 = [np.pi, 0.0, 0.0, 0.0]
 
 
 @pytest.fixture(scope="module")
-def system():
-    return design("paper").system
+def system(paper_design):
+    return paper_design.system
 
 
 class Capture:

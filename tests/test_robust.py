@@ -11,14 +11,8 @@ import pytest
 from swingup.analysis import Uncertainty, draw_specs, monte_carlo, replay, wilson_interval
 from swingup.errors import ConfigError
 from swingup.io import load_config
-from swingup.pipeline import design
 from swingup.simulation.apparatus import Scenario, Sensors, apparatus_for
 from swingup.simulation.batch import run_batch
-
-
-@pytest.fixture(scope="module")
-def paper_design():
-    return design("paper")
 
 
 def test_wilson_interval_reference_values():

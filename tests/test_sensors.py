@@ -8,15 +8,14 @@ import numpy as np
 import pytest
 
 from swingup.models import double_pendulum, triple_pendulum
-from swingup.pipeline import design
 from swingup.rig import ApparatusModel
 from swingup.rig.server import RigPlant
 from swingup.simulation.apparatus import EncoderModel, Scenario, Sensors, apparatus_for, run_sensors
 
 
-def test_the_compiled_loop_and_the_numbers_read_alike():
+def test_the_compiled_loop_and_the_numbers_read_alike(paper_design):
     """The readings inside the compiled step and those of EncoderModel.read agree to the last bit."""
-    d = design("paper")
+    d = paper_design
     sc = Scenario.paper_rig(sensors=Sensors.paper_rig(velocity="exact"))
     app = apparatus_for(d, sc)
     res = app.run()
@@ -42,8 +41,8 @@ def test_joint_encoders_read_relative_angles_summed_back(factory):
     np.testing.assert_array_equal(one, Y[7])  # one state or rows: the same function
 
 
-def test_the_rig_reads_the_apparatus_encoders():
-    d = design("paper")
+def test_the_rig_reads_the_apparatus_encoders(paper_design):
+    d = paper_design
     plant = RigPlant(d.system, ApparatusModel(sensors=Sensors.paper_rig(velocity="exact")))
     x0 = np.array([math.pi - 0.123456, 0.4, 0.0123456, -0.2])
     plant.reset(x0, 0.0)
@@ -53,11 +52,11 @@ def test_the_rig_reads_the_apparatus_encoders():
     assert abs(y[0] - x0[0]) > 0 and abs(y[0] - x0[0]) <= math.pi / 2048  # quantised to the nearest count
 
 
-def test_mujoco_reads_the_apparatus_encoders():
+def test_mujoco_reads_the_apparatus_encoders(paper_design):
     pytest.importorskip("mujoco", reason="the mujoco package is not installed (pip install 'swingup[mujoco]')")
     from swingup.simulation.backends.mujoco import MujocoBackend
 
-    d = design("paper")
+    d = paper_design
     sc = Scenario.paper_rig(0.01, sensors=Sensors.paper_rig(velocity="exact"), x0_offset={"phi1": 0.0123})
     own = apparatus_for(d, sc).run()
     mj = apparatus_for(d, sc.replace(engine=MujocoBackend())).run()

@@ -14,14 +14,14 @@ from swingup.models import double_pendulum, paper_pendulum
 from swingup.pipeline import design, get_case
 from swingup.simulation import SimulationResult, SuccessCriteria, simulate
 from swingup.simulation.ideal import closed_loop_step_function
-from swingup.trajectory import paper_problem, solve_transition
+from swingup.trajectory import paper_problem
 
 NAMES = ("phi1", "dphi1", "x", "dx")
 
 
 @pytest.fixture(scope="module")
-def traj():
-    return solve_transition(paper_problem())
+def traj(paper_trajectory):
+    return paper_trajectory
 
 
 @pytest.fixture(scope="module")
@@ -258,7 +258,6 @@ def test_case_checks_its_grids_and_track_before_solving() -> None:
     """A case whose grids do not fit, or with an off-centre track, fails at once with what to change."""
     from swingup.errors import ConfigError
     from swingup.pipeline import get_case
-    from swingup.trajectory import paper_problem
 
     base = get_case("paper")
     with pytest.raises(ConfigError, match=r"the horizon T \(2.005 s\) is not a whole number of paper_sample_dt = 0.01 s"):

@@ -20,18 +20,19 @@ SMALL = SearchOptions(n_trial=16, n_local=2, local_maxfev=40)
 
 
 @pytest.fixture(scope="module")
-def paper_design():
+def paper_grid_design():
+    """The paper's case tracking the paper's own 10 ms grid (the scenario of its Table 1)."""
     return design(get_case("paper").replace(reference="paper"))
 
 
 @pytest.fixture(scope="module")
-def paper_eval(paper_design):
-    return Evaluator(paper_design)
+def paper_grid_eval(paper_grid_design):
+    return Evaluator(paper_grid_design)
 
 
 # ---------------------------------------------------------------------------------------------- cost
-def test_cost_definition_by_hand(paper_design):
-    res = paper_design.simulate()
+def test_cost_definition_by_hand(paper_grid_design):
+    res = paper_grid_design.simulate()
     assert res.t.size == 4001 and res.t[0] == 0.0 and res.t[-1] == pytest.approx(4.0)
     e = res.x - res.x_ref
     e[:, 0] = (e[:, 0] + np.pi) % (2 * np.pi) - np.pi
@@ -62,25 +63,25 @@ def test_mean_parts_weighted():
 
 
 # ---------------------------------------------------------------------------------------------- evaluator
-def test_fast_gains_equal_tvlqr(paper_design, paper_eval):
+def test_fast_gains_equal_tvlqr(paper_grid_design, paper_grid_eval):
     Q, R = np.diag([30.0, 5.0, 80.0, 20.0]), np.array([[0.3]])
-    g = paper_eval.gains(Q, R)
-    ref = tvlqr(paper_design.system, paper_design.reference, Q, R, dt=paper_design.case.dt, max_step=paper_design.case.max_step)
+    g = paper_grid_eval.gains(Q, R)
+    ref = tvlqr(paper_grid_design.system, paper_grid_design.reference, Q, R, dt=paper_grid_design.case.dt, max_step=paper_grid_design.case.max_step)
     np.testing.assert_allclose(g.P, ref.P, rtol=1e-11, atol=1e-12)
     np.testing.assert_allclose(g.K, ref.K, rtol=1e-11, atol=1e-11)
 
 
-def test_evaluation_matches_design_pipeline(paper_design, paper_eval):
+def test_evaluation_matches_design_pipeline(paper_grid_design, paper_grid_eval):
     Q, R = np.diag([20.0, 40.0, 100.0, 50.0]), np.array([[0.5]])
-    e = paper_eval.evaluate(Q, R)
-    res = paper_design.with_weights(Q, R).simulate()
+    e = paper_grid_eval.evaluate(Q, R)
+    res = paper_grid_design.with_weights(Q, R).simulate()
     assert e.failure is None and e.success and res.success
     assert e.J == pytest.approx(res.cost(1e-4, feedback_only=True), rel=1e-9)
     assert e.parts.as_dict() == pytest.approx(res.cost_parts(1e-4, feedback_only=True), rel=1e-9)
 
 
-def test_failures_get_a_finite_penalty(paper_design):
-    ev = Evaluator(paper_design, penalty=123.0)
+def test_failures_get_a_finite_penalty(paper_grid_design):
+    ev = Evaluator(paper_grid_design, penalty=123.0)
     # no weight on the unstable pendulum mode: (A, Q) not detectable -> CARE failure
     e = ev.evaluate(np.diag([0.0, 0.0, 1.0, 1.0]), np.array([[1.0]]))
     assert (e.failure, e.J, e.parts) == ("care", 123.0, None)
@@ -93,22 +94,22 @@ def test_failures_get_a_finite_penalty(paper_design):
     with pytest.raises(WeightError):
         ev.evaluate(np.diag([1.0, 1.0, 1.0, 1.0]), np.array([[-1.0]]))
     with pytest.raises(ConfigError):
-        Evaluator(paper_design, penalty=float("inf"))
+        Evaluator(paper_grid_design, penalty=float("inf"))
 
 
-def test_scenarios_average_and_differ(paper_design):
+def test_scenarios_average_and_differ(paper_grid_design):
     scen = scenario_set("robust")
-    ev = Evaluator(paper_design, scen)
-    Q, R = paper_design.case.Q, paper_design.case.R
+    ev = Evaluator(paper_grid_design, scen)
+    Q, R = paper_grid_design.case.Q, paper_grid_design.case.R
     e = ev.evaluate(Q, R)
-    singles = [Evaluator(paper_design, [s]).evaluate(Q, R).J for s in scen]
+    singles = [Evaluator(paper_grid_design, [s]).evaluate(Q, R).J for s in scen]
     assert len(set(singles)) == 3
     assert e.J == pytest.approx(np.mean(singles), rel=1e-12)
     # the offset scenario starts off the reference
     res = ev.simulate(ev.gains(Q, R), 1)
     np.testing.assert_allclose(res.x[0] - res.x_ref[0], [0.05, 0.0, 0.01, 0.0], atol=1e-15)
     with pytest.raises(ConfigError):
-        Evaluator(paper_design, [TuningScenario("bad", param_scale={"nope": 1.1})])
+        Evaluator(paper_grid_design, [TuningScenario("bad", param_scale={"nope": 1.1})])
     with pytest.raises(ConfigError):
         TuningScenario("bad", weight=0.0)
 
@@ -121,21 +122,21 @@ def _recording_simulator(plant, controller, x0, **kw):
     return res
 
 
-def test_simulator_hook(paper_design):
-    ev = Evaluator(paper_design, [TuningScenario("hooked", simulator=_recording_simulator)])
-    res = ev.simulate(ev.gains(paper_design.case.Q, paper_design.case.R), 0)
+def test_simulator_hook(paper_grid_design):
+    ev = Evaluator(paper_grid_design, [TuningScenario("hooked", simulator=_recording_simulator)])
+    res = ev.simulate(ev.gains(paper_grid_design.case.Q, paper_grid_design.case.R), 0)
     assert res.info.get("hook") is True
-    assert ev.evaluate(paper_design.case.Q, paper_design.case.R).J == pytest.approx(
-        Evaluator(paper_design).evaluate(paper_design.case.Q, paper_design.case.R).J, rel=1e-12
+    assert ev.evaluate(paper_grid_design.case.Q, paper_grid_design.case.R).J == pytest.approx(
+        Evaluator(paper_grid_design).evaluate(paper_grid_design.case.Q, paper_grid_design.case.R).J, rel=1e-12
     )
 
 
-def test_evaluator_round_trip(paper_design, paper_eval):
-    ev2 = Evaluator.from_bytes(paper_eval.to_bytes())
+def test_evaluator_round_trip(paper_grid_design, paper_grid_eval):
+    ev2 = Evaluator.from_bytes(paper_grid_eval.to_bytes())
     Q, R = np.diag([15.0, 8.0, 60.0, 100.0]), np.array([[2.0]])
-    assert ev2.evaluate(Q, R).J == paper_eval.evaluate(Q, R).J
-    sys2 = loads(dumps(paper_design.system))
-    np.testing.assert_array_equal(sys2.f([0.3, 0.1, 0.0, 0.0], [1.0]), paper_design.system.f([0.3, 0.1, 0.0, 0.0], [1.0]))
+    assert ev2.evaluate(Q, R).J == paper_grid_eval.evaluate(Q, R).J
+    sys2 = loads(dumps(paper_grid_design.system))
+    np.testing.assert_array_equal(sys2.f([0.3, 0.1, 0.0, 0.0], [1.0]), paper_grid_design.system.f([0.3, 0.1, 0.0, 0.0], [1.0]))
 
 
 # ---------------------------------------------------------------------------------------------- space
@@ -167,10 +168,10 @@ def test_weight_space():
 
 
 # ---------------------------------------------------------------------------------------------- search
-def test_paper_table_1(paper_design, tmp_path):
+def test_paper_table_1(paper_grid_design, tmp_path):
     """The issue's requirement on the paper's scenario, with a small search."""
     opts = SearchOptions(n_trial=32, n_local=2, local_maxfev=60)
-    tab = table_1(paper_design, options=opts, workers=1)
+    tab = table_1(paper_grid_design, options=opts, workers=1)
     J0 = tab.initial.J
     by = {r.variant: r for r in tab.results}
     assert by["all"].J <= 0.7 * J0
@@ -182,7 +183,7 @@ def test_paper_table_1(paper_design, tmp_path):
         assert r.J == pytest.approx(r.history.min(), rel=1e-12)
         assert np.all(np.diff(r.best_history) <= 0)
         # the reported weights reproduce the reported cost through the ordinary pipeline
-        res = paper_design.with_weights(r.Q, r.R).simulate()
+        res = paper_grid_design.with_weights(r.Q, r.R).simulate()
         assert res.success and res.cost(1e-4, feedback_only=True) == pytest.approx(r.J, rel=1e-9)
     # what each weight weighs, as the plant declares it
     from swingup.viz.tuning import weights_text, write_table_md
@@ -193,32 +194,32 @@ def test_paper_table_1(paper_design, tmp_path):
     assert expected in write_table_md(tab, tmp_path / "table.md").read_text(encoding="utf-8")
 
 
-def test_de_method_and_determinism(paper_design):
+def test_de_method_and_determinism(paper_grid_design):
     opts = SearchOptions(method="de", maxiter=2, popsize=4, seed=3)
-    a = tune(paper_design, "fixed-R", options=opts, workers=1)
-    b = tune(paper_design, "fixed-R", options=opts, workers=1)
+    a = tune(paper_grid_design, "fixed-R", options=opts, workers=1)
+    b = tune(paper_grid_design, "fixed-R", options=opts, workers=1)
     np.testing.assert_array_equal(a.history, b.history)
     np.testing.assert_array_equal(a.diagonal, b.diagonal)
     assert a.evaluations == 1 + 4 * 4 * 3  # initial + population 16 x (1 + 2 generations)
     assert a.J <= a.history[0]
 
 
-def test_failures_are_counted(paper_design):
+def test_failures_are_counted(paper_grid_design):
     # bounds far into the high-gain region where the 1 ms loop diverges
     opts = SearchOptions(n_trial=16, n_local=1, local_maxfev=20, bounds={"R": (1e-6, 1.0)})
-    r = tune(paper_design, ["R"], options=opts, workers=1)
+    r = tune(paper_grid_design, ["R"], options=opts, workers=1)
     assert sum(r.failures.values()) > 0
     assert np.all(np.isfinite(r.history))
     assert r.history.max() == pytest.approx(10.0 * r.history[0])  # the penalty: 10 x J(initial)
     assert r.success
 
 
-def test_dask_local_cluster_matches_serial(paper_design):
+def test_dask_local_cluster_matches_serial(paper_grid_design):
     distributed = pytest.importorskip("distributed")
-    local = tune(paper_design, "all", options=SMALL, workers=1)
+    local = tune(paper_grid_design, "all", options=SMALL, workers=1)
     cluster_options = dict(n_workers=2, threads_per_worker=1, processes=False, protocol="tcp", host="127.0.0.1", dashboard_address=None)
     with distributed.LocalCluster(**cluster_options) as cluster, distributed.Client(cluster) as client:
-        remote = tune(paper_design, "all", options=SMALL, scheduler=cluster.scheduler_address)
+        remote = tune(paper_grid_design, "all", options=SMALL, scheduler=cluster.scheduler_address)
         assert remote.evaluations == local.evaluations
         np.testing.assert_array_equal(remote.history, local.history)
         np.testing.assert_array_equal(remote.diagonal, local.diagonal)
@@ -226,10 +227,10 @@ def test_dask_local_cluster_matches_serial(paper_design):
         assert client.status == "running"
 
 
-def test_process_pool_matches_serial(paper_design):
+def test_process_pool_matches_serial(paper_grid_design):
     opts = SearchOptions(method="de", maxiter=1, popsize=3, seed=1)
-    local = tune(paper_design, "all", options=opts, workers=1)
-    pooled = tune(paper_design, "all", options=opts, workers=2)
+    local = tune(paper_grid_design, "all", options=opts, workers=1)
+    pooled = tune(paper_grid_design, "all", options=opts, workers=2)
     np.testing.assert_array_equal(pooled.history, local.history)
     np.testing.assert_array_equal(pooled.diagonal, local.diagonal)
 
@@ -273,22 +274,22 @@ def test_cli_tune(tmp_path):
     assert summary["table"][1]["J"] <= summary["table"][0]["J"]
 
 
-def test_triple_pendulum_q_of_size_8():
-    d = design(get_case("triple"))
+def test_triple_pendulum_q_of_size_8(triple_design):
+    d = triple_design
     r = tune(d, "fixed-R", options=SearchOptions(n_trial=4, n_local=1, local_maxfev=6), workers=1)
     assert r.Q.shape == (8, 8) and r.free == tuple(f"q{i}{i}" for i in range(1, 9))
     assert r.J <= r.history[0] and r.success
     assert d.with_weights(r.Q, r.R).simulate().cost(1e-4, feedback_only=True) == pytest.approx(r.J, rel=1e-9)
 
 
-def test_tuning_on_the_paper_rig_scenario():
+def test_tuning_on_the_paper_rig_scenario(paper_design):
     """The "rig" set scores a candidate on the speed loop and the encoders too; the search improves
     that cost, and the rig run is the apparatus's own (the controller sees only the sensors)."""
     from swingup.simulation.apparatus import Scenario as RigScenario
     from swingup.simulation.apparatus import apparatus_for
     from swingup.tuning import scenario_set
 
-    d = design(get_case("paper"))
+    d = paper_design
     ev = Evaluator(d, scenario_set("rig"))
     e0 = ev.evaluate(d.case.Q, d.case.R)
     assert e0.failure is None and e0.success

@@ -6,7 +6,6 @@ import pytest
 
 from rig_sim import sim_client, sim_pair
 from swingup.models import InputInfo, StateInfo, paper_pendulum, with_speed_loop
-from swingup.pipeline import design
 from swingup.rig import ApparatusModel
 from swingup.viz.labels import error_indices, gain_unit, input_labels, plot_indices, state_labels, unit_text
 
@@ -62,10 +61,10 @@ def test_which_states_a_figure_shows_follows_the_kinds():
     assert plot_indices(states[2:3] + states[3:]) == [1] and plot_indices([StateInfo("v", "other")]) == [0]
 
 
-def test_the_real_time_figure_labels_the_plant(tmp_path):
+def test_the_real_time_figure_labels_the_plant(paper_design, tmp_path):
     from swingup.viz.realtime import states_figure
 
-    d = design("paper")
+    d = paper_design
     clock, net, _ = sim_pair(d.system, apparatus=ApparatusModel())
     with sim_client(clock, net) as client:
         res = client.run(d.controller(), states=d.system.states, input_names=d.system.input_names, track=d.case.track, t_end=0.05)

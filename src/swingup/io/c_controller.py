@@ -74,8 +74,8 @@ class CModule:
     source : Path
         ``<prefix>_controller.c``.
     footprint_bytes : int
-        Size in bytes of all constant tables of the module (``x_ref``, ``u_ref``, ``K``, the angle mask
-        and the saturation bounds), as stored in the target's memory.
+        Size in bytes of all constant tables of the module (``x_ref``, ``u_ref``, ``K`` and the
+        saturation bounds), as stored in the target's memory; the angle states are in the code.
     precision : str
         ``"double"`` or ``"float"``: the C type of the tables and of the arithmetic.
     prefix : str
@@ -290,8 +290,8 @@ def write_c_controller(
     >>> tables = {"t": np.linspace(0.0, 1.0, N), "x_ref": np.zeros((N, 2)), "u_ref": np.zeros((N, 1)),
     ...           "K": -np.ones((N, 1, 2)), "angle_mask": [True, False]}
     >>> mod = write_c_controller(tables, tempfile.mkdtemp())
-    >>> mod.footprint_bytes  # 8 * (N*2 + N*1 + N*1*2) + 2 bytes of angle mask
-    442
+    >>> mod.footprint_bytes  # 8 * (N*2 + N*1 + N*1*2): x_ref, u_ref, K (which states are angles is in the code)
+    440
     """
     ctype = _precision(precision)
     try:
