@@ -33,15 +33,6 @@ from ...models.system import System
 from . import PlantBackend, register_backend
 
 
-def mujoco_available() -> bool:
-    """Whether the ``mujoco`` package can be imported."""
-    try:
-        import mujoco  # noqa: F401
-    except ImportError:
-        return False
-    return True
-
-
 def _mujoco() -> Any:
     try:
         import mujoco
