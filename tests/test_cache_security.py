@@ -19,8 +19,8 @@ import numpy as np
 import pytest
 
 import swingup
+from swingup.codegen import StepLoop
 from swingup.codegen import cache as _native
-from swingup.codegen.steploop import StepLoop
 from swingup.errors import ConfigError
 
 A = np.linspace(0.5, 1.5, 40)[:, None]
@@ -491,7 +491,8 @@ def test_the_compile_timeout_default_and_setting(monkeypatch):
 
 
 def test_the_c_export_kills_a_hanging_compiler(tmp_path, monkeypatch):
-    from swingup.io.c_controller import CCompilerError, compile_shared, write_c_controller
+    from swingup.errors import CCompilerError
+    from swingup.io import compile_shared, write_c_controller
 
     t = np.linspace(0.0, 1.0, 5)
     tables = {"t": t, "x_ref": np.zeros((5, 2)), "u_ref": np.zeros((5, 1)), "K": np.zeros((5, 1, 2))}
@@ -517,7 +518,7 @@ def test_the_collocation_kernels_load_verified_and_fall_back(tmp_path, cache, mo
     z = np.array([0.3, -1.2, 2.0])
     compiled = _compile(funs)
     assert [f.name() for f in compiled] == [f.name() for f in funs] and compiled[0] is not funs[0]
-    for f, g in zip(funs, compiled):
+    for f, g in zip(funs, compiled, strict=True):
         np.testing.assert_array_equal(np.asarray(f(z)), np.asarray(g(z)))
     (lib,) = cache.glob("hs_kernels_*.so")
     lib.write_bytes(lib.read_bytes()[:1000])  # truncated
@@ -529,5 +530,5 @@ def test_the_collocation_kernels_load_verified_and_fall_back(tmp_path, cache, mo
     monkeypatch.setenv("CC", shutil.which("true") or "true")
     monkeypatch.setenv("SWINGUP_CACHE_DIR", str(tmp_path / "fresh"))
     caplog.clear()
-    assert all(a is b for a, b in zip(_compile(funs), funs))  # the SX functions themselves
+    assert all(a is b for a, b in zip(_compile(funs), funs, strict=True))  # the SX functions themselves
     assert len(_warnings(caplog)) == 1

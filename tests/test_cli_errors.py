@@ -24,7 +24,7 @@ PAPER_DESIGN = "design/design.npz"  # written once per module by the fixture bel
 @pytest.fixture(scope="module")
 def workdir(tmp_path_factory):
     """A folder with every bad input of the table (and one good design file)."""
-    from swingup.io.tables import write_design
+    from swingup.io import write_design
     from swingup.pipeline import design
 
     d = tmp_path_factory.mktemp("bad-inputs")
@@ -141,7 +141,8 @@ ROWS = [
     ("tune --workers 0", ["tune", "--workers", "0", "--out", "o15"], 2, ["--workers must be >= 1, got 0"]),
     ("tune --free ''", ["tune", "--free", "", "--out", "o18"], 2, ["--free needs at least one weight name"]),
     ("tune --free ' , '", ["tune", "--free", " , ", "--out", "o19"], 2, ["--free needs at least one weight name"]),
-    ("model --digits 0", ["model", "--latex", "--numeric", "--digits", "0"], 2, ["--digits must be at least 1 (and at most 17, the digits of a double), got 0"]),
+    ("model --digits 0", ["model", "--latex", "--numeric", "--digits", "0"], 2,
+     ["--digits must be at least 1 (and at most 17, the digits of a double), got 0"]),
     ("unknown preset", ["model", "--preset", "quad"], 2, ["valid presets: paper, double, triple"]),
     ("no command", [], 2, []),
     # -- the weights: too large for the Riccati equation, not "not detectable"

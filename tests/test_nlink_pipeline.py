@@ -9,23 +9,13 @@ from swingup.errors import ConfigError, SolverError
 from swingup.lqr import tvlqr
 from swingup.models import double_pendulum
 from swingup.pipeline import Case, design, get_case
-from swingup.trajectory import CollocationOptions, solve_transition
+from swingup.trajectory import CollocationOptions, RobustOptions, RobustTrajectory, solve_robust, solve_transition
 from swingup.trajectory.guesses import GUESSES, rate_pairs
 from swingup.trajectory.refine import dense_defect_report, refine_mesh
-from swingup.trajectory.retry import RobustOptions, RobustTrajectory, solve_robust
 from swingup.trajectory.transitions import equilibrium_transition, link_state
 
 
-@pytest.fixture(scope="module")
-def double_design():
-    return design("double")
-
-
-@pytest.fixture(scope="module")
-def triple_design():
-    return design("triple")
-
-
+@pytest.mark.slow
 @pytest.mark.parametrize("name", ["double", "triple"])
 def test_swingup_closed_loop_succeeds_open_loop_fails(name, request):
     d = request.getfixturevalue(f"{name}_design")

@@ -20,9 +20,10 @@ import pytest
 
 import swingup
 from swingup._util.files import atomic_open
-from swingup._util.outputs import LOCK_NAME, RunFolder, check_output_dir, ensure_dir, verify_manifest
+from swingup._util.outputs import LOCK_NAME, RunFolder, check_output_dir, ensure_dir
 from swingup.cli import main
 from swingup.errors import OutputError
+from swingup.io import verify_manifest
 
 SRC = str(Path(swingup.__file__).resolve().parents[1])
 _CSV_WRITER = csv.writer
@@ -156,9 +157,8 @@ def _dead_pid() -> int:
 def test_a_stale_lock_of_a_dead_run_is_taken_over_with_a_warning(tmp_path, caplog):
     pid = _dead_pid()
     (tmp_path / LOCK_NAME).write_text(json.dumps({"pid": pid, "host": socket.gethostname(), "started": "then"}))
-    with caplog.at_level(logging.WARNING, logger="swingup._util.outputs"):
-        with RunFolder(tmp_path):
-            assert json.loads((tmp_path / LOCK_NAME).read_text())["pid"] == os.getpid()
+    with caplog.at_level(logging.WARNING, logger="swingup._util.outputs"), RunFolder(tmp_path):
+        assert json.loads((tmp_path / LOCK_NAME).read_text())["pid"] == os.getpid()
     assert f"taking over the lock of an earlier run that did not finish (pid {pid} on" in caplog.text
     (tmp_path / LOCK_NAME).write_text("")  # killed between creating the lock and writing it
     with RunFolder(tmp_path):
@@ -333,9 +333,8 @@ def test_kill_9_while_writing_leaves_no_partial_file_and_no_old_summary(tmp_path
     assert all(p.stat().st_size > 0 for p in tmp_path.iterdir() if not p.name.startswith("."))
     assert "did not finish" in verify_manifest(tmp_path / "design.npz")[0]
     assert list(tmp_path.glob(".design.csv.*.tmp"))  # what the kill left, removed by the next run:
-    with caplog.at_level(logging.WARNING, logger="swingup._util.outputs"):
-        with RunFolder(tmp_path):
-            assert not list(tmp_path.glob(".design.csv.*.tmp"))
+    with caplog.at_level(logging.WARNING, logger="swingup._util.outputs"), RunFolder(tmp_path):
+        assert not list(tmp_path.glob(".design.csv.*.tmp"))
     assert f"pid {proc.pid} on" in caplog.text
 
 
@@ -359,7 +358,7 @@ def _copy(src: Path, tmp_path: Path) -> Path:
 
 
 def test_a_clean_run_matches_its_manifest(run_folder, caplog):
-    from swingup.io.tables import load_design
+    from swingup.io import load_design
 
     data = json.loads((run_folder / "summary.json").read_text())
     names = {e["name"] for e in data["manifest"]}
@@ -375,7 +374,7 @@ def test_a_clean_run_matches_its_manifest(run_folder, caplog):
 
 
 def test_a_tampered_design_is_reported_and_warned_on(run_folder, tmp_path, caplog, capsys):
-    from swingup.io.tables import load_design
+    from swingup.io import load_design
 
     out = _copy(run_folder, tmp_path)
     with open(out / "design.npz", "ab") as fh:  # still a valid archive, but not what the run wrote
@@ -413,8 +412,8 @@ class _FullDisk:
 @pytest.mark.parametrize("content", [b"[" * 100_000 + b"]" * 100_000, b'{"manifest": ' + b"[" * 500 + b"]" * 500 + b"}", b'{"a": ' * 3000 + b"1" + b"}" * 3000])
 def test_a_deeply_nested_summary_is_one_warning_for_every_reader(run_folder, tmp_path, caplog, capsys, content):
     """A summary.json nested 100,000 deep crashed every reader of the folder's design (RecursionError)."""
-    from swingup.io.tables import load_design
-    from swingup.viz.report import write_report
+    from swingup.io import load_design
+    from swingup.viz import write_report
 
     out = _copy(run_folder, tmp_path)
     (out / "summary.json").write_bytes(content)
@@ -486,15 +485,13 @@ def test_summary_is_removed_first_and_written_last(run_folder, tmp_path, monkeyp
     assert verify_manifest(out) == []
 
 
-def test_library_writers_refuse_a_file_as_folder(tmp_path):
-    from swingup.io.c_controller import write_c_controller
-    from swingup.io.tables import write_design
-    from swingup.pipeline import design
-    from swingup.viz.report import write_report
+def test_library_writers_refuse_a_file_as_folder(paper_design, tmp_path):
+    from swingup.io import write_c_controller, write_design
+    from swingup.viz import write_report
 
     f = tmp_path / "taken"
     f.write_text("x")
-    d = design("paper")
+    d = paper_design
     with pytest.raises(OutputError, match="is a file, not a folder"):
         write_design(d, f)
     with pytest.raises(OutputError, match="cannot be created"):

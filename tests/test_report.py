@@ -17,7 +17,8 @@ from PIL import Image
 from swingup.cli import main
 from swingup.models import paper_pendulum, triple_pendulum
 from swingup.models.symbolic_twin import equation_lines
-from swingup.viz.report import flatten, render_report, write_report
+from swingup.viz import write_report
+from swingup.viz.report import flatten, render_report
 
 CHROMIUM = next((shutil.which(n) for n in ("chromium", "chromium-browser", "google-chrome") if shutil.which(n)), None)
 
@@ -140,7 +141,7 @@ def test_triple_equations_render_in_headless_chromium(tmp_path):
     assert all(w > 0 for w in info["eq_widths"]) and all(h > 0 for h in info["eq_heights"])
     sizes = [Image.open(io.BytesIO(base64.b64decode(b))).size for b in pngs]
     assert info["eq_widths"] == [w for w, _ in sizes]  # the browser decoded the PNGs themselves
-    assert all(0 < shown <= w for shown, w in zip(info["eq_shown"], info["eq_widths"]))  # laid out, at most 1:1
+    assert all(0 < shown <= w for shown, w in zip(info["eq_shown"], info["eq_widths"], strict=True))  # laid out, at most 1:1
 
 
 @pytest.mark.skipif(CHROMIUM is None, reason="chromium is not installed (apt-get install chromium)")

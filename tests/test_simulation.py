@@ -12,15 +12,16 @@ from swingup.errors import NumericalError, ShapeError
 from swingup.lqr import tvlqr
 from swingup.models import double_pendulum, paper_pendulum
 from swingup.pipeline import design, get_case
-from swingup.simulation import SimulationResult, SuccessCriteria, closed_loop_step_function, simulate
-from swingup.trajectory import paper_problem, solve_transition
+from swingup.simulation import SimulationResult, SuccessCriteria, simulate
+from swingup.simulation.ideal import closed_loop_step_function
+from swingup.trajectory import paper_problem
 
 NAMES = ("phi1", "dphi1", "x", "dx")
 
 
 @pytest.fixture(scope="module")
-def traj():
-    return solve_transition(paper_problem())
+def traj(paper_trajectory):
+    return paper_trajectory
 
 
 @pytest.fixture(scope="module")
@@ -168,7 +169,7 @@ def test_rk4_plant_integration_against_dop853() -> None:
     ref = [r.x[0]]
     for k in range(r.t.size - 1):
         uk = r.u[k]
-        sol = solve_ivp(lambda t, y: sys1.f(y, uk), (r.t[k], r.t[k + 1]), ref[-1], method="DOP853", rtol=1e-12, atol=1e-12)
+        sol = solve_ivp(lambda t, y, uk=uk: sys1.f(y, uk), (r.t[k], r.t[k + 1]), ref[-1], method="DOP853", rtol=1e-12, atol=1e-12)
         ref.append(sol.y[:, -1])
     ref = np.array(ref)
     e1, e2 = (np.max(np.abs(runs[s].x - ref)) for s in (1, 2))
@@ -257,7 +258,6 @@ def test_case_checks_its_grids_and_track_before_solving() -> None:
     """A case whose grids do not fit, or with an off-centre track, fails at once with what to change."""
     from swingup.errors import ConfigError
     from swingup.pipeline import get_case
-    from swingup.trajectory import paper_problem
 
     base = get_case("paper")
     with pytest.raises(ConfigError, match=r"the horizon T \(2.005 s\) is not a whole number of paper_sample_dt = 0.01 s"):
@@ -272,7 +272,7 @@ def test_case_checks_its_grids_and_track_before_solving() -> None:
 
 
 def test_success_criteria_are_checked_and_blow_ups_diverge() -> None:
-    from swingup.simulation.ideal import DIVERGENCE_BOUND
+    from swingup.simulation.result import DIVERGENCE_BOUND
 
     for bad in ({"angle_tol": -1.0}, {"rate_tol": 0.0}, {"position_tol": np.nan}, {"track": -0.5}):
         with pytest.raises(ShapeError, match="must be a positive"):

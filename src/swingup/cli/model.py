@@ -16,8 +16,6 @@ import numpy as np
 
 from ._common import help_text, load_experiment
 
-__all__ = ["register", "model"]
-
 
 def register(subparsers: Any) -> argparse.ArgumentParser:
     """Add the ``model`` subcommand."""
@@ -62,7 +60,7 @@ def model(args: argparse.Namespace) -> int:
         return 0
 
     info = system.info
-    from ..models.families.cart_pendulum import is_cart_pendulum
+    from ..models import is_cart_pendulum
 
     cart = is_cart_pendulum(system)
     title = f"model {system.name!r}"
@@ -70,7 +68,7 @@ def model(args: argparse.Namespace) -> int:
         n_links = int(info["n_links"])
         title += f": {n_links}-link pendulum on a cart driven by its acceleration"
     print(title)
-    states = ", ".join(f"{s} (angle)" if a else s for s, a in zip(system.state_names, system.angle_states))
+    states = ", ".join(f"{s} (angle)" if a else s for s, a in zip(system.state_names, system.angle_states, strict=True))
     print(f"states (n = {system.n_states}): {states}")
     print(f"inputs (m = {system.n_inputs}): {', '.join(system.input_names)}")
     if cart:

@@ -36,13 +36,11 @@ import stat
 import subprocess
 import tempfile
 import threading
+from collections.abc import Callable
 from pathlib import Path
-from typing import Callable
 
 from .._util.files import atomic_write_bytes, atomic_write_text
 from .compiler import _cc_words, arch_flags, compile_timeout, find_c_compiler, run_compiler
-
-__all__ = ["cache_dir", "compile_library", "compiler_available", "load_library"]
 
 log = logging.getLogger(__name__)
 

@@ -40,9 +40,10 @@ import shlex
 import subprocess
 import sys
 import tempfile
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Mapping, Sequence
+from typing import Any
 
 import numpy as np
 
@@ -54,28 +55,12 @@ from ..control.law import render_c
 from ..control.tables import TwoDofController
 from ..errors import CCompilerError, CCompilerNotFoundError, ConfigError, NumericalError, ShapeError
 
-__all__ = [
-    "CModule",
-    "CCompilerError",
-    "CCompilerNotFoundError",
-    "SharedController",
-    "PRECISIONS",
-    "write_c_controller",
-    "find_c_compiler",
-    "compile_shared",
-    "load_shared",
-]
-
 #: Valid names of the ``precision`` argument and the C type each one selects.
 PRECISIONS: Mapping[str, str] = {"double": "double", "float": "float", "single": "float"}
 
 _COMMENT_SAFE = re.compile(r"[ -~]")  # printable ASCII
 _COMMENT_DELIMITER = re.compile(r"\*(?=/)|/(?=\*)")
 _FLOAT_MAX = float(np.finfo(np.float32).max)
-
-
-
-
 
 
 @dataclass(frozen=True)
@@ -89,8 +74,8 @@ class CModule:
     source : Path
         ``<prefix>_controller.c``.
     footprint_bytes : int
-        Size in bytes of all constant tables of the module (``x_ref``, ``u_ref``, ``K``, the angle mask
-        and the saturation bounds), as stored in the target's memory.
+        Size in bytes of all constant tables of the module (``x_ref``, ``u_ref``, ``K`` and the
+        saturation bounds), as stored in the target's memory; the angle states are in the code.
     precision : str
         ``"double"`` or ``"float"``: the C type of the tables and of the arithmetic.
     prefix : str
@@ -174,7 +159,7 @@ def _units(value: Any, names: Sequence[str], kind: str, fallback: Sequence[str])
     if value is None:
         return tuple(fallback)
     if isinstance(value, Mapping):
-        return tuple(str(value.get(nm, fb)) for nm, fb in zip(names, fallback))
+        return tuple(str(value.get(nm, fb)) for nm, fb in zip(names, fallback, strict=True))
     units = tuple(str(v) for v in value)
     if len(units) != len(names):
         raise ShapeError(f"{len(units)} {kind} units for {len(names)} {kind}s")
@@ -226,10 +211,7 @@ def _precision(precision: str) -> str:
 # ---------------------------------------------------------------------------------------------- format
 def _literal(value: float, ctype: str) -> str:
     """A C floating literal that parses back to exactly ``value`` in ``ctype``."""
-    if ctype == "double":
-        s = format(float(value), ".17g")
-    else:
-        s = format(float(np.float32(value)), ".9g")
+    s = format(float(value), ".17g") if ctype == "double" else format(float(np.float32(value)), ".9g")
     if not any(c in s for c in ".en"):
         s += ".0"
     return s + ("f" if ctype == "float" else "")
@@ -303,13 +285,13 @@ def write_c_controller(
     Examples
     --------
     >>> import numpy as np, tempfile
-    >>> from swingup.io.c_controller import write_c_controller
+    >>> from swingup.io import write_c_controller
     >>> N = 11
     >>> tables = {"t": np.linspace(0.0, 1.0, N), "x_ref": np.zeros((N, 2)), "u_ref": np.zeros((N, 1)),
     ...           "K": -np.ones((N, 1, 2)), "angle_mask": [True, False]}
     >>> mod = write_c_controller(tables, tempfile.mkdtemp())
-    >>> mod.footprint_bytes  # 8 * (N*2 + N*1 + N*1*2) + 2 bytes of angle mask
-    442
+    >>> mod.footprint_bytes  # 8 * (N*2 + N*1 + N*1*2): x_ref, u_ref, K (which states are angles is in the code)
+    440
     """
     ctype = _precision(precision)
     try:
@@ -433,10 +415,10 @@ def _header_text(c: _Context) -> str:
     w = max(len(s) for s in c.state_names + c.input_names)
     state_lines = "\n".join(
         f" *     x[{i}]  {_c_name(s):<{w}}  [{_comment_text(u)}]{'  angle: error wrapped to (-pi, pi]' if a else ''}"
-        for i, (s, u, a) in enumerate(zip(c.state_names, c.state_units, c.angle_mask))
+        for i, (s, u, a) in enumerate(zip(c.state_names, c.state_units, c.angle_mask, strict=True))
     )
     input_lines = "\n".join(
-        f" *     u[{i}]  {_c_name(s):<{w}}  [{_comment_text(u)}]" for i, (s, u) in enumerate(zip(c.input_names, c.input_units))
+        f" *     u[{i}]  {_c_name(s):<{w}}  [{_comment_text(u)}]" for i, (s, u) in enumerate(zip(c.input_names, c.input_units, strict=True))
     )
     size_lines = "\n".join(f" *     {k:<10} {v:>12,d} bytes" for k, v in c.sizes.items())
     family_note = (

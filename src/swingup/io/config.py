@@ -63,7 +63,7 @@ configuration, so a run can save the exact configuration that produced it.
 
 Examples
 --------
->>> from swingup.io.config import load_config
+>>> from swingup.io import load_config
 >>> cfg = load_config('preset = "paper"\\n[problem]\\nT = 2.5\\n[lqr]\\nQ = [10, 10, 50, 180]')
 >>> case = cfg.to_case()
 >>> case.problem.T, case.collocation.n_intervals, case.t_end
@@ -82,9 +82,10 @@ import os
 import re
 import tomllib
 import types
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path, PurePath
-from typing import TYPE_CHECKING, Any, Literal, Mapping
+from typing import TYPE_CHECKING, Any, Literal
 
 import numpy as np
 
@@ -95,25 +96,6 @@ from .schema import Schema, coerce, parse_section, plain, schema_of, section_to_
 
 if TYPE_CHECKING:  # pragma: no cover
     from ..pipeline import Case
-
-__all__ = [
-    "ExperimentConfig",
-    "ModelConfig",
-    "LinkConfig",
-    "ProblemConfig",
-    "LQRConfig",
-    "SimulationConfig",
-    "OutputConfig",
-    "TuningConfig",
-    "SECTIONS",
-    "BUILTIN_SECTIONS",
-    "TOP_LEVEL_KEYS",
-    "load_config",
-    "parse_section",
-    "register_section",
-    "section_to_dict",
-    "transcription_schema",
-]
 
 # ---------------------------------------------------------------------------------------------- checks
 def _require(cond: bool, message: str) -> None:
@@ -189,7 +171,7 @@ class ModelConfig:
 
     g: float | None = None
     links: tuple[LinkConfig, ...] | None = None
-    l: float | None = None
+    l: float | None = None  # noqa: E741 - the paper's symbol, the TOML key [model] l
     b: float | None = None
 
     def __post_init__(self) -> None:
@@ -557,7 +539,7 @@ class ExperimentConfig:
 
     # ------------------------------------------------------------------ construction
     @classmethod
-    def from_dict(cls, data: Mapping[str, Any], *, source: str | None = None) -> "ExperimentConfig":
+    def from_dict(cls, data: Mapping[str, Any], *, source: str | None = None) -> ExperimentConfig:
         """Parse a decoded TOML document (top-level keys and section tables)."""
         if not isinstance(data, Mapping):
             raise ConfigError(f"a configuration must be a table, got {type(data).__name__}")
@@ -579,12 +561,12 @@ class ExperimentConfig:
                 )
         return cls(preset=top.get("preset", "paper"), name=top.get("name"), sections=sections, source=source)
 
-    def with_values(self, section: str, **changes: Any) -> "ExperimentConfig":
+    def with_values(self, section: str, **changes: Any) -> ExperimentConfig:
         """A copy with some keys of one section changed (values are type-checked like the file's).
 
         Examples
         --------
-        >>> from swingup.io.config import ExperimentConfig
+        >>> from swingup.io import ExperimentConfig
         >>> ExperimentConfig().with_values("problem", reference="paper").problem.reference
         'paper'
         """
@@ -593,7 +575,7 @@ class ExperimentConfig:
         table = section_to_dict(self.sections[section])
         table.update({k: plain(v) for k, v in changes.items()})
         table = {k: v for k, v in table.items() if v is not None}
-        new = parse_section(SECTIONS[section], table, section)
+        new: object = parse_section(SECTIONS[section], table, section)
         return dataclasses.replace(self, sections={**self.sections, section: new})
 
     # ------------------------------------------------------------------ output
@@ -629,7 +611,7 @@ class ExperimentConfig:
         return atomic_write_text(path, self.to_toml(comment=comment))
 
     # ------------------------------------------------------------------ case
-    def to_case(self) -> "Case":
+    def to_case(self) -> Case:
         """Build the :class:`~swingup.pipeline.Case`: the preset's case with this file's overrides.
 
         Raises
@@ -743,7 +725,7 @@ class ExperimentConfig:
         scenario_from_config(self, rig_defaults=True).check_names(case.system, case.t_end)
         return case
 
-    def resolved(self, case: "Case | None" = None) -> "ExperimentConfig":
+    def resolved(self, case: Case | None = None) -> ExperimentConfig:
         """This configuration with every value filled in from the case it builds.
 
         Writing the result with :meth:`to_toml` records exactly what a run used; loading that file
@@ -793,7 +775,7 @@ def transcription_schema(name: str) -> Schema:
 
     Examples
     --------
-    >>> from swingup.io.config import transcription_schema
+    >>> from swingup.io import transcription_schema
     >>> transcription_schema("hermite_simpson").names
     ('tol', 'constr_viol_tol', 'max_iter', 'scaling')
     """
@@ -866,10 +848,10 @@ def _build_system(system0: Any, model: ModelConfig, preset: str) -> Any:
                 "give links = [{L = .., a = .., m = .., J = .., d = ..}, ...] instead"
             )
         ln = links0[0]
-        l = model.l if model.l is not None else ln.a
+        a = model.l if model.l is not None else ln.a  # the paper's l: pivot to centre
         b = model.b if model.b is not None else (ln.d / ((4.0 / 3.0) * ln.m * ln.a**2) if ln.a > 0 else 0.0)
-        L = 2.0 * l
-        links = [Link(L=L, a=l, m=ln.m, J=ln.m * L**2 / 12.0, d=b * (4.0 / 3.0) * ln.m * l**2)]
+        L = 2.0 * a
+        links = [Link(L=L, a=a, m=ln.m, J=ln.m * L**2 / 12.0, d=b * (4.0 / 3.0) * ln.m * a**2)]
     elif model.links is not None:
         if len(model.links) != n:
             raise ConfigError(
@@ -877,7 +859,7 @@ def _build_system(system0: Any, model: ModelConfig, preset: str) -> Any:
                 "give one entry per link (or choose the preset with that many links: paper, double, triple)"
             )
         links = []
-        for i, (ln, ov) in enumerate(zip(links0, model.links)):
+        for i, (ln, ov) in enumerate(zip(links0, model.links, strict=True)):
             L = ov.L if ov.L is not None else ln.L
             m = ov.m if ov.m is not None else ln.m
             rod = _is_rod(ln.L, ln.a, ln.m, ln.J)

@@ -17,9 +17,10 @@ from __future__ import annotations
 
 import numbers
 import re
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from functools import lru_cache
-from typing import Any, Callable, Mapping
+from typing import Any
 
 import numpy as np
 import sympy as sp
@@ -28,8 +29,6 @@ from ..errors import ShapeError
 from .system import System
 
 _Term = tuple[int, tuple[sp.Expr, ...]]  # sign and factors of one printed term
-
-__all__ = ["ChainEquations", "chain_equations", "equations_latex", "equation_lines", "tex_escape"]
 
 _LINK_KEYS = ("L", "a", "m", "J", "d")
 

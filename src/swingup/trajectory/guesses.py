@@ -21,7 +21,7 @@ turns any of the three forms into checked arrays.
 
 from __future__ import annotations
 
-from typing import Callable
+from collections.abc import Callable
 
 import numpy as np
 
@@ -29,20 +29,6 @@ from ..errors import ConfigError, ShapeError
 from ..models.system import System
 from .problem import TransitionProblem
 from .result import Trajectory
-
-__all__ = [
-    "Guess",
-    "GuessLike",
-    "rate_pairs",
-    "linear_guess",
-    "smooth_guess",
-    "swing_guess",
-    "trajectory_guess",
-    "GUESSES",
-    "get_guess",
-    "resolve_guess",
-    "initial_values",
-]
 
 Guess = Callable[[TransitionProblem, np.ndarray], tuple[np.ndarray, np.ndarray, np.ndarray]]
 """``guess(problem, mesh) -> (X, U, Uc)``: states and inputs at the knots, inputs at the midpoints."""

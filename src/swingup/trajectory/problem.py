@@ -2,8 +2,9 @@
 
 from __future__ import annotations
 
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
-from typing import Any, Callable, Mapping
+from typing import Any
 
 import casadi as ca
 import numpy as np
@@ -11,8 +12,6 @@ import numpy as np
 from .._util.checks import as_vector, index_of
 from ..errors import ShapeError, TransitionInfeasibleError
 from ..models.system import System
-
-__all__ = ["TransitionProblem", "paper_problem", "RunningCost"]
 
 RunningCost = Callable[[ca.SX, ca.SX, ca.SX], Any]
 """A running cost ``L(x, u, p)`` returning a scalar CasADi expression; the objective is its integral."""
@@ -103,11 +102,11 @@ class TransitionProblem:
                         "move the boundary state or widen the bound"
                     )
         if self.u_bounds is not None:
-            lo, hi = self.u_bounds
+            u_lo, u_hi = self.u_bounds
             for label, uv in (("u0", self.u0), ("uT", self.uT)):
-                if uv is not None and (np.any(uv < lo) or np.any(uv > hi)):
+                if uv is not None and (np.any(uv < u_lo) or np.any(uv > u_hi)):
                     raise TransitionInfeasibleError(
-                        f"{label} = {uv} lies outside the input bounds [{lo}, {hi}]; change {label} or the bounds"
+                        f"{label} = {uv} lies outside the input bounds [{u_lo}, {u_hi}]; change {label} or the bounds"
                     )
 
     @property
@@ -126,7 +125,7 @@ class TransitionProblem:
             return ca.sumsqr(u)
         return ca.SX(self.running_cost(x, u, p))
 
-    def replace(self, **changes: Any) -> "TransitionProblem":
+    def replace(self, **changes: Any) -> TransitionProblem:
         """A copy with some fields changed."""
         kw = {k: getattr(self, k) for k in ("system", "x0", "xT", "T", "u0", "uT", "u_bounds", "state_bounds", "running_cost")}
         kw.update(changes)

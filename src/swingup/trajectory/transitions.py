@@ -8,15 +8,13 @@ at both ends. Examples: the full swing-up (``start="down", end="up"``), the swin
 
 from __future__ import annotations
 
-from typing import Sequence
+from collections.abc import Sequence
 
 import numpy as np
 
 from ..errors import ConfigError, ShapeError
 from ..models.system import System
 from .problem import TransitionProblem
-
-__all__ = ["link_state", "equilibrium_transition"]
 
 _ANGLE = {"up": 0.0, "down": np.pi}
 

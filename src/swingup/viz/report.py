@@ -30,8 +30,9 @@ import html
 import json
 import math
 import os
+from collections.abc import Mapping, Sequence
 from pathlib import Path
-from typing import Any, Mapping, Sequence
+from typing import Any
 
 import numpy as np
 
@@ -39,8 +40,6 @@ from .._util.files import atomic_write_text
 from .._util.outputs import ensure_dir, read_json_file
 from ..errors import ConfigError, SwingupError
 from ..models.system import System
-
-__all__ = ["write_report", "render_report", "flatten"]
 
 _CSS = """
 body { font-family: system-ui, -apple-system, "Segoe UI", Roboto, sans-serif; margin: 2rem auto;

@@ -24,8 +24,9 @@ from __future__ import annotations
 
 import hashlib
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass, field
-from typing import Any, Sequence
+from typing import Any
 
 import casadi as ca
 import numpy as np
@@ -35,8 +36,6 @@ from ...errors import ConfigError, ShapeError
 from ...models.families import Encoder, encoders_of
 from ...models.system import System
 from .members import positive_or_none
-
-__all__ = ["Sensors", "EncoderModel", "delay_line", "quantise"]
 
 
 @dataclass(frozen=True, init=False)
@@ -265,7 +264,7 @@ class EncoderModel:
             r = ca.SX.sym("res", self.n)
             return StepLoop(ca.Function(name, [s, x, w, r], [s, self.measure(x, w, r)], ["s", "x", "noise", "res"], ["s_next", "y"]))
 
-        return self.plant.kernel(key, build)  # type: ignore[no-any-return]
+        return self.plant.kernel(key, build)
 
     def read(self, x: Any, res: np.ndarray, noise: np.ndarray | None = None) -> np.ndarray:
         """The readings of one state ``(n,)`` or of rows of states ``(N, n)``, with ``noise`` of the same rows

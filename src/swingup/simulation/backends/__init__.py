@@ -20,7 +20,7 @@ actuator) subclasses :class:`~.compiled.CompiledBackend` and overrides its ``pla
 
 Examples
 --------
->>> from swingup.simulation.backends import BACKENDS, get_backend
+>>> from swingup.simulation.apparatus import BACKENDS, get_backend
 >>> sorted(BACKENDS)
 ['mujoco', 'own']
 >>> get_backend("own").name
@@ -38,9 +38,6 @@ from ..apparatus.members import build_member, check_member_class, replace_member
 if TYPE_CHECKING:  # pragma: no cover
     from ..apparatus.loop import Apparatus, RunInputs, RunRecord
 
-__all__ = ["PlantBackend", "BACKENDS", "register_backend", "get_backend", "make_backend"]
-
-
 class PlantBackend(abc.ABC):
     """The protocol of a plant backend (see the module notes); members are frozen dataclasses."""
 
@@ -50,7 +47,7 @@ class PlantBackend(abc.ABC):
         """What a compiled kernel of this backend depends on (its name, by default)."""
         return self.name
 
-    def check(self, apparatus: Apparatus) -> None:
+    def check(self, apparatus: Apparatus) -> None:  # noqa: B027 - an optional hook, a no-op by default
         """Raise :class:`ConfigError` for an apparatus this backend cannot simulate (nothing by default)."""
 
     @abc.abstractmethod
@@ -103,7 +100,7 @@ def make_backend(name: Any, **params: Any) -> PlantBackend:
     """The registered backend ``name`` with ``params``."""
     if isinstance(name, str) and name not in BACKENDS:
         raise ConfigError(f"unknown plant engine {name!r}; valid: {', '.join(BACKENDS)}")
-    return build_member(BACKENDS, name, params, "plant engine")  # type: ignore[no-any-return]
+    return build_member(BACKENDS, name, params, "plant engine")
 
 
 # the built-in members, each registered by its own module (this list is the only place they are imported)

@@ -62,18 +62,6 @@ from ..refine import DefectReport, subdivide_options
 from ..result import Trajectory
 from . import register_transcription
 
-__all__ = [
-    "CollocationOptions",
-    "HermiteSimpsonReference",
-    "HermiteSimpson",
-    "HERMITE_SIMPSON",
-    "solve_transition",
-    "variable_scales",
-    "hs_midpoint_defects",
-    "check_nlp_size",
-    "NLP_BYTES_PER_INTERVAL",
-]
-
 log = logging.getLogger(__name__)
 
 
@@ -131,7 +119,7 @@ class CollocationOptions:
         if not (self.tol > 0 and self.constr_viol_tol > 0):
             raise ShapeError(f"tol and constr_viol_tol must be positive, got {self.tol}, {self.constr_viol_tol}")
 
-    def replace(self, **changes: Any) -> "CollocationOptions":
+    def replace(self, **changes: Any) -> CollocationOptions:
         """A copy with some fields changed."""
         from dataclasses import replace
 
@@ -218,7 +206,7 @@ class HermiteSimpsonReference:
         uk, uc, uk1 = self.u[:-1], self.u_mid, self.u[1:]
         cx = [self.x[:-1], h * fk, h * (-3 * fk + 4 * fc - fk1) / 2, h * (2 * fk - 4 * fc + 2 * fk1) / 3]
         cu = [uk, -3 * uk + 4 * uc - uk1, 2 * uk - 4 * uc + 2 * uk1, np.zeros_like(uk)]
-        object.__setattr__(self, "_coef", tuple(np.ascontiguousarray(np.hstack([a, b])) for a, b in zip(cx, cu)))
+        object.__setattr__(self, "_coef", tuple(np.ascontiguousarray(np.hstack([a, b])) for a, b in zip(cx, cu, strict=True)))
 
     @property
     def horizon(self) -> float:
@@ -317,14 +305,15 @@ def _interval_kernels(
         lam = ca.SX.sym("lam", g.numel())
         tag = system.structure_key + "_" + hashlib.sha1(key.encode()).hexdigest()[:8]
         Jg, gradJ, H = _interval_derivatives(system, cost, tag, bounded, args, sigma, lam)
-        funs = [
-            ca.Function(f"hs_ivl_{tag}", args, [g, J]),
-            ca.Function(f"hs_grad_{tag}", args, [J, gradJ]),
-            ca.Function(f"hs_jac_{tag}", args, [ca.vertcat(*Jg.nonzeros())]),
-            ca.Function(f"hs_hess_{tag}", args + [sigma, lam], [ca.vertcat(*H.nonzeros()) if H.nnz() else ca.SX(0, 1)]),
-        ]
-        funs = funs[:1] + _compile(funs[1:])  # the constraints stay differentiable (for IPOPT's own checks)
-        return (*funs, Jg.sparsity(), H.sparsity())
+        ivl = ca.Function(f"hs_ivl_{tag}", args, [g, J])  # not compiled: it stays differentiable (for IPOPT's own checks)
+        grad, jac, hess = _compile(
+            [
+                ca.Function(f"hs_grad_{tag}", args, [J, gradJ]),
+                ca.Function(f"hs_jac_{tag}", args, [Jg.get_nz(False, ca.Slice())]),  # the nonzeros as a column
+                ca.Function(f"hs_hess_{tag}", args + [sigma, lam], [H.get_nz(False, ca.Slice())]),
+            ]
+        )
+        return ivl, grad, jac, hess, Jg.sparsity(), H.sparsity()
 
     return system.kernel(key, build)
 
@@ -449,7 +438,7 @@ class _HSNLP:
         Hnz = hes.map(N)(Z, Hrow, pv, sxv, suv, sig, ca.reshape(LG, ng, N))
         Hglob = ca.MX(sp_hes, ca.mtimes(M_hes, ca.vec(Hnz)))
         Jglob = ca.MX(sp_jac, ca.vec(Jnz)[[int(v) for v in jac_perm]])
-        opts = {
+        opts: dict[str, Any] = {
             "ipopt": dict(ipopt),
             "print_time": False,
             "error_on_fail": False,
@@ -494,7 +483,9 @@ def _nlp(problem: TransitionProblem, N: int, opts: CollocationOptions) -> _HSNLP
     return sys_.kernel(key, lambda: _HSNLP(sys_, N, cost, cost_key, bounded, ipopt))
 
 
-def hs_midpoint_defects(system: System, mesh: np.ndarray, X: np.ndarray, U: np.ndarray, Uc: np.ndarray, p: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+def hs_midpoint_defects(
+    system: System, mesh: np.ndarray, X: np.ndarray, U: np.ndarray, Uc: np.ndarray, p: np.ndarray | None = None
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Knot dynamics, midpoint states and dynamics, and the collocation defects of a solution.
 
     Returns ``(F, Xc, Fc, defect)`` with ``F`` (N+1, n) at the knots and the others (N, n).
