@@ -310,7 +310,7 @@ def test_bad_collocation_options(problem) -> None:
 # ---------------------------------------------------------------------------------------------- as a registered transcription
 def test_hermite_simpson_is_the_registered_member(traj, problem) -> None:
     member = get_transcription("hermite_simpson")
-    assert member.options_type is CollocationOptions and set(member.guesses) == {"linear", "smooth", "swing"}
+    assert member.options_type is CollocationOptions and set(member.guesses) == {"linear", "smooth", "swing", "rest"}
     assert traj.transcription == "hermite_simpson" and isinstance(traj.reference, HermiteSimpsonReference)
     np.testing.assert_array_equal(traj.knots, traj.reference.t)
     again = member.solve(problem)  # the same NLP (cached), the same numbers as solve_transition
@@ -327,7 +327,7 @@ def test_guess_argument_overrides_the_options(solutions, problem) -> None:
     small = solve_transition(TransitionProblem(other, [0.0, 0.0], [1.0, 0.0], 2.0), CollocationOptions(n_intervals=10))
     with pytest.raises(ShapeError, match=r"the initial guess has 2 states / 1 inputs, the problem 4 / 1: pass a trajectory of the same system"):
         solve_transition(problem, guess=small)
-    with pytest.raises(ConfigError, match=r"a guess is a name \(linear, smooth, swing\), a function .* or a Trajectory, got int"):
+    with pytest.raises(ConfigError, match=r"a guess is a name \(linear, smooth, swing, rest\), a function .* or a Trajectory, got int"):
         solve_transition(problem, guess=3)
 
 

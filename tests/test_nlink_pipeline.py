@@ -55,9 +55,9 @@ def test_attempts_are_reported_and_cached_solver_reused(double_design):
     case = get_case("double")
     again = solve_robust(case.problem, case.collocation, case.robust)
     first = again.attempts[0]
-    assert first.stage == "guess" and first.success and first.iterations > 0
+    assert first.stage == "multistart" and first.success and first.iterations > 0
     np.testing.assert_allclose(again.reference.x, double_design.trajectory.reference.x, atol=1e-8)
-    assert "guess[linear]" in again.report.summary()
+    assert "multistart[linear]" in again.report.summary()
 
 
 def test_other_transitions_by_start_and_end_states():

@@ -8,9 +8,12 @@ reuses the same compiled functions: :meth:`System.with_params` only swaps the nu
 
 from __future__ import annotations
 
+import dataclasses
 import hashlib
+import io
 import json
 import math
+import pickle
 import sys
 import warnings
 from collections.abc import Callable, Iterable, Mapping, Sequence
@@ -821,3 +824,31 @@ def _check_rhs(
             f"the right-hand side of {name!r} is NaN or infinite at every test point (x and u in [-1, 1]); "
             f"check it for a division by zero or a function of a symbol that became a number; {WRITE_WITH_SYMBOLS}"
         )
+
+
+# ---------------------------------------------------------------------------------------------- pickling
+def _rebuild_system(kwargs: dict[str, Any]) -> System:
+    return System(**kwargs)
+
+
+class _Pickler(pickle.Pickler):
+    def reducer_override(self, obj: Any) -> Any:
+        if isinstance(obj, System):
+            kw = {f.name: getattr(obj, f.name) for f in dataclasses.fields(obj) if f.init and f.name != "_kernels"}
+            return (_rebuild_system, (kw,))
+        return NotImplemented
+
+
+def dumps(obj: Any) -> bytes:
+    """Pickle objects holding :class:`System` models (their SX expressions in one CasADi context; the
+    compiled kernels are left out and rebuilt, from the disk cache, on the other side)."""
+    buf = io.BytesIO()
+    with ca.global_pickle_context():
+        _Pickler(buf, protocol=pickle.HIGHEST_PROTOCOL).dump(obj)
+    return buf.getvalue()
+
+
+def loads(payload: bytes) -> Any:
+    """The inverse of :func:`dumps`."""
+    with ca.global_unpickle_context():
+        return pickle.loads(payload)

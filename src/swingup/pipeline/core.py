@@ -30,6 +30,7 @@ from ..trajectory import (
     TransitionProblem,
     paper_problem,
 )
+from ..trajectory.multistart import MultiStartOptions
 from ..trajectory.retry import RetryOptions, solve_robust
 from ..trajectory.transcription import get_transcription, transcription_options
 
@@ -240,7 +241,14 @@ def solve_case(case: Case) -> Trajectory:
     refinement (:func:`~swingup.trajectory.solve_robust`) when ``case.robust`` is set, else one solve."""
     member = get_transcription(case.transcription)
     if case.robust is not None:
-        return solve_robust(case.problem, case.collocation, case.robust, transcription=member)
+        gain = None
+        if case.robust.multistart is not None:  # the multi-start's table and criteria see the feedback of each optimum
+
+            def gain(traj: Trajectory) -> float:
+                sched = tvlqr(case.system, _reference(case, traj), case.Q, case.R, dt=case.dt, max_step=case.max_step)
+                return float(np.max(np.abs(sched.K)))
+
+        return solve_robust(case.problem, case.collocation, case.robust, transcription=member, gain=gain)
     return member.solve(case.problem, case.collocation)
 
 
@@ -302,7 +310,9 @@ def _paper_case() -> Case:
     return Case(name="paper", problem=paper_problem(), Q=np.diag([10.0, 10.0, 50.0, 180.0]), R=np.array([[1.0]]))
 
 
-def _chain_case(name: str, factory_name: str, T: float, step: float) -> Callable[[], Case]:
+def _chain_case(
+    name: str, factory_name: str, T: float, step: float, multistart: MultiStartOptions | None = None
+) -> Callable[[], Case]:
     def build() -> Case:
         from ..models.families import presets
 
@@ -319,7 +329,7 @@ def _chain_case(name: str, factory_name: str, T: float, step: float) -> Callable
             R=np.array([[1.0]]),
             t_end=T + 2.0,
             collocation=CollocationOptions(n_intervals=int(round(T / step))),
-            robust=RetryOptions(),
+            robust=RetryOptions(multistart=multistart),
         )
 
     return build
@@ -327,7 +337,8 @@ def _chain_case(name: str, factory_name: str, T: float, step: float) -> Callable
 
 CASES: dict[str, Callable[[], Case]] = {
     "paper": _paper_case,
-    "double": _chain_case("double", "double_pendulum", 2.5, 0.02),
+    # the double's linear guess lands in an optimum of 46.1 (largest gain 331); the multi-start keeps 24.4
+    "double": _chain_case("double", "double_pendulum", 2.5, 0.02, MultiStartOptions(guesses=("linear", "smooth", "swing"))),
     "triple": _chain_case("triple", "triple_pendulum", 3.0, 0.01),
 }
 """Built-in cases by name."""

@@ -16,7 +16,6 @@ from __future__ import annotations
 
 import math
 import os
-import re
 from collections.abc import Callable, Sequence
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
@@ -26,6 +25,8 @@ import numpy as np
 
 from .._util.angles import wrap_angle
 from .._util.limits import check_budget, format_count
+from .._util.parallel import SCHEDULER_SCHEMES as SCHEDULER_SCHEMES  # the address check lives with the backends
+from .._util.parallel import check_scheduler_address as check_scheduler_address
 from ..errors import ConfigError
 from .apparatus import Apparatus, RunRecord
 from .apparatus.loop import loop_spec
@@ -48,49 +49,6 @@ def check_seed(seed: object, what: str = "the seed") -> int:
     """A seed as an ``int`` (a whole number >= 0, as NumPy's generators take), else :class:`ConfigError`
     (``what`` names it in the message)."""
     return _whole(seed, what, 0)
-
-
-SCHEDULER_SCHEMES: tuple[str, ...] = ("tcp", "tls", "ucx", "ws", "wss")
-"""Protocols of a Dask scheduler address (``tcp`` when none is given)."""
-
-_HOST = re.compile(r"[A-Za-z0-9_.-]+|\[[0-9A-Fa-f:.]+\]")
-
-
-def check_scheduler_address(address: object, what: str = "scheduler address") -> str:
-    """A Dask scheduler address: ``"local"`` or ``[PROTOCOL://]HOST:PORT``; else :class:`ConfigError`.
-
-    ``PROTOCOL`` is one of :data:`SCHEDULER_SCHEMES`, ``HOST`` a name, an IPv4 address or an IPv6
-    address in brackets, ``PORT`` 1 to 65535. The address is checked before anything runs, so that a
-    typo is not found after the design.
-
-    Examples
-    --------
-    >>> check_scheduler_address("tcp://10.0.0.5:8786")
-    'tcp://10.0.0.5:8786'
-    >>> check_scheduler_address("10.0.0.5")
-    Traceback (most recent call last):
-    ...
-    swingup.errors.ConfigError: scheduler address '10.0.0.5' has no port; write 'local' or [tcp://]HOST:PORT, e.g. tcp://127.0.0.1:8786
-    """
-    form = "write 'local' or [tcp://]HOST:PORT, e.g. tcp://127.0.0.1:8786"
-    if not isinstance(address, str):
-        raise ConfigError(f"{what} must be a string ('local' or [tcp://]HOST:PORT), got {type(address).__name__}")
-    text = address.strip()
-    if text == "local":
-        return text
-    scheme, sep, rest = text.partition("://")
-    if not sep:
-        scheme, rest = "tcp", text
-    if scheme not in SCHEDULER_SCHEMES:
-        raise ConfigError(f"{what} {address!r}: unknown protocol {scheme!r} (valid: {', '.join(SCHEDULER_SCHEMES)}); {form}")
-    host, colon, port = rest.rpartition(":")
-    if not colon:
-        raise ConfigError(f"{what} {address!r} has no port; {form}")
-    if _HOST.fullmatch(host) is None:
-        raise ConfigError(f"{what} {address!r}: {host!r} is not a host name or address; {form}")
-    if not port.isdigit() or not 1 <= int(port) <= 65535:
-        raise ConfigError(f"{what} {address!r}: the port {port!r} is not a number from 1 to 65535; {form}")
-    return text
 
 
 def check_batch_size(

@@ -5,9 +5,11 @@ The layer: :mod:`~swingup.trajectory.problem` (what to solve), :mod:`~swingup.tr
 :mod:`~swingup.trajectory.transcription` (the :class:`Transcription` protocol, its registry and one
 module per method), :mod:`~swingup.trajectory.nlp` (what the methods share),
 :mod:`~swingup.trajectory.retry` and :mod:`~swingup.trajectory.refine` (retries, continuation and
-refinement, written against the protocol).
+refinement, written against the protocol), :mod:`~swingup.trajectory.multistart` (every local
+optimum from many starts, the best kept).
 """
 
+from .multistart import CRITERIA, LocalOptimum, MultiStartOptions, MultiStartReport, register_criterion
 from .problem import TransitionProblem, paper_problem
 from .reference import Reference, SampledReference
 from .result import SolveStats, Trajectory
@@ -44,4 +46,10 @@ __all__ = [
     "RetryOptions",
     "RobustOptions",
     "RobustTrajectory",
+    # multi-start: every local optimum, the best kept
+    "MultiStartOptions",
+    "MultiStartReport",
+    "LocalOptimum",
+    "CRITERIA",
+    "register_criterion",
 ]

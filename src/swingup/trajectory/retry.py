@@ -6,6 +6,11 @@ member; default ``"hermite_simpson"``), and the refinement asks the member (``me
 
 :func:`solve_robust` tries, in order, until one attempt converges:
 
+0. for a long horizon (``T >= 2 short_horizon``), **a lead-in from a shorter horizon**: the problem
+   solved at ``short_horizon`` first, then the real one from that solution delayed to the end of the
+   horizon, at rest before it (:func:`~swingup.trajectory.guesses.delayed_guess`: an exact solution
+   of the dynamics when the start is an equilibrium); the paper's case at ``T = 8 s`` takes 39 + 18
+   IPOPT iterations so, against 200 from the ``linear`` guess, and finds a cheaper swing-up;
 1. the given ``initial_guess`` (if any), then each named guess of :class:`RetryOptions.guesses`
    (``smooth``, ``linear``, then ``swing`` with ``swing_seeds`` sign patterns);
 2. **continuation in the horizon**: solve with ``T * factor`` for each of ``continuation_T``
@@ -13,6 +18,11 @@ member; default ``"hermite_simpson"``), and the refinement asks the member (``me
 3. **continuation in the parameters** (when ``continuation_params`` is given): solve the model with
    those parameter values (e.g. the nominal ones), then walk in ``continuation_steps`` linear
    steps to the real parameters, each step starting from the previous solution.
+
+With ``multistart`` (:class:`~swingup.trajectory.multistart.MultiStartOptions`) the guesses are
+replaced by the multi-start (:func:`~swingup.trajectory.multistart.run_multistart`): every start is
+solved, in parallel where asked, every local optimum is reported and the best by the criterion is
+kept (the continuations still run if no start converges).
 
 The converged solution is then refined (:mod:`swingup.trajectory.refine`) until its dense
 reference meets ``defect_tol`` (or ``max_refinements`` passes, or the transcription cannot refine
@@ -32,7 +42,8 @@ from dataclasses import dataclass
 from typing import Any
 
 from ..errors import ConfigError, SolverError, SwingupError
-from .guesses import GuessLike, swing_guess
+from .guesses import GuessLike, delayed_guess, swing_guess
+from .multistart import MultiStartOptions, MultiStartReport, run_multistart
 from .problem import TransitionProblem
 from .refine import DefectReport, dense_defect_report
 from .result import Trajectory
@@ -67,6 +78,11 @@ class RetryOptions:
         IPOPT iteration limit of each attempt (refinement solves use the transcription options').
     dense_dt : float
         Grid of the dense-defect check (1 ms).
+    short_horizon : float, optional
+        Horizons of at least twice this (s) are first solved at this horizon (the lead-in, see the
+        module notes); ``None`` never.
+    multistart : MultiStartOptions, optional
+        Solve from every start of the multi-start instead of the first guess that converges.
     """
 
     defect_tol: float = 5e-2
@@ -79,6 +95,8 @@ class RetryOptions:
     continuation_steps: int = 3
     max_iter: int = 400
     dense_dt: float = 1e-3
+    short_horizon: float | None = 2.0
+    multistart: MultiStartOptions | None = None
 
     def __post_init__(self) -> None:
         if not self.defect_tol > 0:
@@ -87,6 +105,10 @@ class RetryOptions:
             raise ConfigError("max_refinements and swing_seeds must be >= 0 and continuation_steps >= 1")
         if any(f <= 1.0 for f in self.continuation_T):
             raise ConfigError(f"continuation_T factors must exceed 1 (longer horizons), got {self.continuation_T}")
+        if self.short_horizon is not None and not self.short_horizon > 0:
+            raise ConfigError(f"short_horizon must be a positive number of seconds (or None), got {self.short_horizon}")
+        if self.multistart is not None and not isinstance(self.multistart, MultiStartOptions):
+            raise ConfigError(f"multistart must be MultiStartOptions, got {type(self.multistart).__name__}")
         from .guesses import GUESSES
 
         bad = [g for g in self.guesses if g not in GUESSES]
@@ -143,6 +165,8 @@ class SolveReport:
     total_time : float
         Wall time of the whole call (s).
     total_iterations : int
+    multistart : MultiStartReport or None
+        Every local optimum the multi-start found (with ``RetryOptions.multistart``).
     """
 
     attempts: tuple[Attempt, ...]
@@ -151,6 +175,7 @@ class SolveReport:
     met_tolerance: bool
     total_time: float
     total_iterations: int
+    multistart: MultiStartReport | None = None
 
     def summary(self) -> str:
         """One line per attempt."""
@@ -224,6 +249,19 @@ def _candidates(member: Transcription, problem: TransitionProblem, opts: Any, ro
 
     if opts.initial_guess is not None:
         out.append(("guess", "given", guessed("given", opts.initial_guess)))
+    if ro.short_horizon is not None and problem.T >= 2.0 * ro.short_horizon:
+        Ts = float(ro.short_horizon)
+
+        def lead_in(lg: list[Attempt]) -> Trajectory | None:
+            n_s = max(2, int(round(options_intervals(base) * Ts / problem.T)))
+            short_opts = dataclasses.replace(base, n_intervals=n_s, mesh=None)
+            d = f"T={Ts:g}"
+            short = attempt("lead_in", d, problem.replace(T=Ts), short_opts, _continuation_guess(ro), lg, False)
+            if short is None:
+                return None
+            return attempt("lead_in", f"T={problem.T:g} from {d}", problem, base, delayed_guess(short), lg, True)
+
+        out.append(("lead_in", f"T={Ts:g}", lead_in))
     for name in ro.guesses:
         if name == "swing":
             for seed in range(ro.swing_seeds):
@@ -272,6 +310,7 @@ def solve_robust(
     robust: RetryOptions | None = None,
     *,
     transcription: str | Transcription = "hermite_simpson",
+    gain: Callable[[Trajectory], float] | None = None,
 ) -> RobustTrajectory:
     """Solve a transition problem with retries, continuation and mesh refinement.
 
@@ -284,6 +323,9 @@ def solve_robust(
     robust : RetryOptions, optional
     transcription : str or Transcription
         A name of :data:`~swingup.trajectory.transcription.TRANSCRIPTIONS` or a member.
+    gain : callable, optional
+        ``gain(trajectory) -> max |K|`` for the multi-start's table and criteria (the design passes
+        its TV-LQR); unused without ``robust.multistart``.
 
     Returns
     -------
@@ -322,10 +364,21 @@ def solve_robust(
     t0 = time.perf_counter()
     attempts: list[Attempt] = []
     tr: Trajectory | None = None
-    for _, _, run in _candidates(member, problem, opts, ro):
-        tr = run(attempts)
+    ms_report: MultiStartReport | None = None
+    candidates = _candidates(member, problem, opts, ro)
+    if ro.multistart is not None:
+        try:
+            tr, ms_report = run_multistart(member, problem, opts, ro.multistart, initial_guess=opts.initial_guess, gain=gain, dense_dt=ro.dense_dt)
+        except SolverError as exc:
+            log.info("multi-start: %s", exc)
+        else:
+            for st in ms_report.starts:
+                attempts.append(Attempt("multistart", st.label, options_intervals(opts), st.success, st.status, st.iterations, st.time, None, st.message))
+        candidates = [c for c in candidates if c[0] not in ("guess", "lead_in")]
+    for _, _, run in candidates:
         if tr is not None:
             break
+        tr = run(attempts)
     if tr is None:
         listing = "\n  ".join(
             f"{a.stage}[{a.detail}] N={a.n_intervals}: {a.status}" + (f" - {a.message}" if a.message else "")
@@ -368,6 +421,7 @@ def solve_robust(
         met_tolerance=met,
         total_time=total,
         total_iterations=int(sum(max(a.iterations, 0) for a in attempts)),
+        multistart=ms_report,
     )
     log.info("solve_robust: %d solves, %.2f s, defect %.3g", len(attempts), total, report.max_relative)
     return RobustTrajectory(

@@ -20,16 +20,11 @@ A finite cost above the penalty is clipped to it (not a failure).
 
 from __future__ import annotations
 
-import dataclasses
-import hashlib
-import io
-import pickle
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
 
-import casadi as ca
 import numpy as np
 
 from .._util.blas import single_thread_blas
@@ -40,7 +35,7 @@ from ..errors import ConfigError, NumericalError, SwingupError
 from ..lqr import GainSchedule
 from ..lqr.care import lqr
 from ..lqr.riccati import RiccatiBlowUpError, RiccatiSweep, _schedule, default_max_step
-from ..models.system import System
+from ..models.system import System, dumps, loads
 from ..pipeline import Design
 from ..simulation import SimulationResult, SuccessCriteria, simulate
 from .cost import CostDefinition, CostParts, closed_loop_cost, mean_parts
@@ -270,34 +265,3 @@ class Evaluator:
         return cls(
             state["design"], state["scenarios"], cost=state["cost"], penalty=state["penalty"], require_success=state["require_success"]
         )
-
-
-def _rebuild_system(kwargs: dict[str, Any]) -> System:
-    return System(**kwargs)
-
-
-class _Pickler(pickle.Pickler):
-    def reducer_override(self, obj: Any) -> Any:
-        if isinstance(obj, System):
-            kw = {f.name: getattr(obj, f.name) for f in dataclasses.fields(obj) if f.init and f.name != "_kernels"}
-            return (_rebuild_system, (kw,))
-        return NotImplemented
-
-
-def dumps(obj: Any) -> bytes:
-    """Pickle objects holding :class:`System` models (their SX expressions in one CasADi context)."""
-    buf = io.BytesIO()
-    with ca.global_pickle_context():
-        _Pickler(buf, protocol=pickle.HIGHEST_PROTOCOL).dump(obj)
-    return buf.getvalue()
-
-
-def loads(payload: bytes) -> Any:
-    """The inverse of :func:`dumps`."""
-    with ca.global_unpickle_context():
-        return pickle.loads(payload)
-
-
-def token(payload: bytes) -> str:
-    """A short content hash of a payload."""
-    return hashlib.sha1(payload).hexdigest()[:16]
