@@ -11,7 +11,8 @@ An experiment file names a built-in case (``preset``) and overrides parts of it,
     # or, for the paper's single pendulum: l = 0.15, b = 0.07
 
     [problem]                 # the transition
-    T = 2.0
+    T = 2.0                   # or "min": the shortest horizon, with T_bounds = [0.5, 6.0]
+    free_start = false        # u(0) free (the chains' default) or 0 (the paper's)
     track = 0.5               # |x| <= track along the reference
     u_max = 25.0              # |u| <= u_max
     n_intervals = 100         # collocation mesh
@@ -32,6 +33,12 @@ An experiment file names a built-in case (``preset``) and overrides parts of it,
     dir = "out/heavy"         # relative to the current working directory
     animation = true
     formats = ["npz", "csv", "mat"]
+
+    [trajectory]              # the multi-start: every local optimum, the best kept
+    multistart = true
+    guesses = ["linear", "smooth", "swing", "rest"]
+    criterion = "objective"
+    workers = 1
 
 Every key is optional; what is not given keeps the preset's value. The rules of the overrides:
 
@@ -71,12 +78,13 @@ Examples
 >>> load_config("[problem]\\nhorizon = 2")  # doctest: +ELLIPSIS
 Traceback (most recent call last):
 ...
-swingup.errors.ConfigError: unknown key 'horizon' in [problem]; valid keys: T, track, track_end, u_max, n_intervals, ..., x0, xT
+swingup.errors.ConfigError: unknown key 'horizon' in [problem]; valid keys: T, track, track_end, ..., xT, free_start, T_bounds, min_time_energy
 """
 
 from __future__ import annotations
 
 import dataclasses
+import logging
 import math
 import os
 import re
@@ -98,6 +106,9 @@ if TYPE_CHECKING:  # pragma: no cover
     from ..pipeline import Case
 
 # ---------------------------------------------------------------------------------------------- checks
+log = logging.getLogger(__name__)
+
+
 def _require(cond: bool, message: str) -> None:
     if not cond:
         raise ConfigError(message)
@@ -190,8 +201,10 @@ class ProblemConfig:
 
     Parameters
     ----------
-    T : float, optional
-        Horizon (s).
+    T : float or "min", optional
+        Horizon (s); ``"min"``: the shortest horizon within ``T_bounds`` on the controller's grid
+        (:func:`~swingup.trajectory.solve_min_time`, solved when the case is built; the mesh keeps the
+        preset's step).
     track : float, optional
         Bound on the cart position along the reference, ``|x| <= track`` (m).
     track_end : float, optional
@@ -217,9 +230,16 @@ class ProblemConfig:
         Sample spacing of the ``paper`` reference (s).
     x0, xT : tuple of float, optional
         Start and end states (default: the preset's, hanging to upright at rest).
+    free_start : bool, optional
+        Leave the input at ``t = 0`` free (default: the preset's; ``true`` for the chains, ``false``
+        for the paper's case); the end input stays 0.
+    T_bounds : (float, float), optional
+        ``T_min, T_max`` of ``T = "min"`` (default 0.5, 6 s).
+    min_time_energy : float, optional
+        The weight ``eps`` of ``T + eps * integral (u/u_max)^2 dt`` for ``T = "min"`` (default 1e-3).
     """
 
-    T: float | None = None
+    T: float | Literal["min"] | None = None
     track: float | None = None
     track_end: float | None = None
     u_max: float | None = None
@@ -230,10 +250,21 @@ class ProblemConfig:
     paper_sample_dt: float | None = None
     x0: tuple[float, ...] | None = None
     xT: tuple[float, ...] | None = None
+    free_start: bool | None = None
+    T_bounds: tuple[float, float] | None = None
+    min_time_energy: float | None = None
 
     def __post_init__(self) -> None:
-        for k in ("T", "track", "track_end", "u_max", "paper_sample_dt"):
+        for k in ("track", "track_end", "u_max", "paper_sample_dt"):
             _positive(getattr(self, k), f"[problem] {k}")
+        if self.T != "min":
+            _positive(self.T, "[problem] T")
+        elif self.T_bounds is not None:
+            _require(0 < self.T_bounds[0] < self.T_bounds[1], f"[problem] T_bounds need 0 < T_min < T_max, got {list(self.T_bounds)}")
+        if self.T != "min" and (self.T_bounds is not None or self.min_time_energy is not None):
+            raise ConfigError('[problem] T_bounds and min_time_energy belong to T = "min"; set T = "min" or remove them')
+        if self.min_time_energy is not None:
+            _require(math.isfinite(self.min_time_energy) and self.min_time_energy >= 0, f"[problem] min_time_energy must be >= 0, got {self.min_time_energy}")
         if self.track is not None and self.track_end is not None:
             _require(
                 self.track_end >= self.track,
@@ -319,6 +350,59 @@ class OutputConfig:
 
 
 @dataclass(frozen=True)
+class TrajectoryConfig:
+    """``[trajectory]``: how the transition is solved: the multi-start.
+
+    Parameters
+    ----------
+    multistart : bool, optional
+        Solve from every start and keep the best optimum (default: the preset's; on for ``double``).
+        Any other key of the section turns it on.
+    guesses : list of str, optional
+        The named guesses to start from (``linear``, ``smooth``, ``swing``, ``rest``).
+    swing_seeds : int, optional
+        Sign patterns of the ``swing`` guess.
+    horizons : list of float, optional
+        Horizon factors (``!= 1``): solved at ``factor * T``, then continued to ``T``.
+    criterion : str, optional
+        Which optimum is kept: ``objective`` (default), ``largest_gain``, ``peak_input``,
+        ``peak_rate`` or a registered one.
+    workers : int, optional
+        Processes (default 1).
+    scheduler : str, optional
+        A Dask scheduler address (``"local"`` or ``[tcp://]HOST:PORT``).
+    max_iter : int, optional
+        IPOPT iteration limit of each start.
+    """
+
+    multistart: bool | None = None
+    guesses: tuple[str, ...] | None = None
+    swing_seeds: int | None = None
+    horizons: tuple[float, ...] | None = None
+    criterion: str | None = None
+    workers: int | None = None
+    scheduler: str | None = None
+    max_iter: int | None = None
+
+    def options(self, base: Any) -> Any:
+        """The multi-start options: ``base`` (the preset's, or ``None``) with this section's changes."""
+        from ..trajectory.multistart import MultiStartOptions
+
+        given = {k: getattr(self, k) for k in ("guesses", "swing_seeds", "horizons", "criterion", "workers", "scheduler", "max_iter")}
+        given = {k: v for k, v in given.items() if v is not None}
+        if self.multistart is False:
+            if given:
+                raise ConfigError(f"[trajectory] multistart = false with {', '.join(sorted(given))}: remove them or the switch")
+            return None
+        if self.multistart is None and not given:
+            return base
+        try:
+            return dataclasses.replace(base or MultiStartOptions(), **given)
+        except ConfigError as exc:
+            raise ConfigError(f"[trajectory] {exc}") from None
+
+
+@dataclass(frozen=True)
 class TuningConfig:
     """``[tuning]``: the weight search of ``swingup tune`` (see :mod:`swingup.tuning`).
 
@@ -400,6 +484,7 @@ BUILTIN_SECTIONS: tuple[tuple[str, type], ...] = (
     ("lqr", LQRConfig),
     ("simulation", SimulationConfig),
     ("output", OutputConfig),
+    ("trajectory", TrajectoryConfig),
     ("tuning", TuningConfig),
     ("plant", PlantConfig),  # the apparatus (swingup.io.config_apparatus)
     ("sensors", SensorsConfig),
@@ -511,6 +596,11 @@ class ExperimentConfig:
     def problem(self) -> ProblemConfig:
         """``[problem]``."""
         return self.sections["problem"]
+
+    @property
+    def trajectory(self) -> TrajectoryConfig:
+        """``[trajectory]``."""
+        return self.sections["trajectory"]
 
     @property
     def lqr(self) -> LQRConfig:
@@ -627,8 +717,10 @@ class ExperimentConfig:
         pc = self.problem
         prob0 = base.problem
         T0 = prob0.T
-        T = pc.T if pc.T is not None else T0
+        T = pc.T if isinstance(pc.T, (int, float)) else T0
         changes: dict[str, Any] = {"system": system, "T": T}
+        if pc.free_start is not None:
+            changes["u0"] = None if pc.free_start else np.zeros(system.n_inputs)
         if pc.u_max is not None:
             m = system.n_inputs
             changes["u_bounds"] = (-pc.u_max * np.ones(m), pc.u_max * np.ones(m))
@@ -671,13 +763,21 @@ class ExperimentConfig:
 
         sc = self.simulation
         dt = sc.dt if sc.dt is not None else base.dt
+        reference = pc.reference if pc.reference is not None else base.reference
+        sample_dt = pc.paper_sample_dt if pc.paper_sample_dt is not None else base.paper_sample_dt
+        robust = base.robust
+        multistart = self.trajectory.options(None if robust is None else robust.multistart)
+        if robust is not None or multistart is not None:
+            from ..trajectory import RetryOptions
+
+            robust = dataclasses.replace(robust or RetryOptions(), multistart=multistart)
+        if pc.T == "min":
+            T, problem, coll = _min_time(problem, coll, transcription, pc, sample_dt if reference == "paper" else dt)
         t_end = sc.t_end if sc.t_end is not None else base.t_end - T0 + T
         _check_divides(T, dt, "[problem] T", "[simulation] dt")
         _check_divides(t_end, dt, "[simulation] t_end", "[simulation] dt")
         if t_end < T:
             raise ConfigError(f"[simulation] t_end = {t_end:g} s is shorter than the horizon T = {T:g} s; raise it")
-        reference = pc.reference if pc.reference is not None else base.reference
-        sample_dt = pc.paper_sample_dt if pc.paper_sample_dt is not None else base.paper_sample_dt
         if reference == "paper":
             _check_divides(T, sample_dt, "[problem] T", "[problem] paper_sample_dt")
         margin = base.track_margin
@@ -714,6 +814,7 @@ class ExperimentConfig:
                 collocation=coll,
                 track_margin=margin,
                 transcription=transcription,
+                robust=robust,
             )
         except (ConfigError, ResourceLimitError):
             raise
@@ -747,6 +848,7 @@ class ExperimentConfig:
         xb = prob.state_bounds.get("x")
         problem = ProblemConfig(
             T=prob.T,
+            free_start=prob.u0 is None,
             track=None if xb is None else float(min(-xb[0], xb[1])),
             track_end=c.track,
             u_max=None if prob.u_bounds is None else float(np.min(np.abs(np.concatenate(prob.u_bounds)))),
@@ -786,6 +888,23 @@ def transcription_schema(name: str) -> Schema:
     except ConfigError as exc:
         raise ConfigError(f"[problem] {exc}") from None
     return schema_of(member.options_type, toml_only=True, exclude=("n_intervals",))
+
+
+def _min_time(problem: Any, coll: Any, transcription: str, pc: ProblemConfig, grid: float) -> tuple[float, Any, Any]:
+    """``[problem] T = "min"``: the shortest horizon, the problem at it and options starting from its solution."""
+    from ..trajectory import MinTimeOptions, solve_min_time
+    from ..trajectory.transcription import options_intervals
+
+    h = problem.T / options_intervals(coll)
+    kw: dict[str, Any] = {"dt": grid, "interval": h}
+    if pc.T_bounds is not None:
+        kw["T_bounds"] = pc.T_bounds
+    if pc.min_time_energy is not None:
+        kw["energy_weight"] = pc.min_time_energy
+    res = solve_min_time(problem, coll, MinTimeOptions(**kw), transcription=transcription)
+    log.info("[problem] T = \"min\": %s", res.summary())
+    n = max(2, int(round(res.T / h)))
+    return res.T, problem.replace(T=res.T), dataclasses.replace(coll, n_intervals=n, mesh=None, initial_guess=res.trajectory)
 
 
 def _check_divides(T: float, dt: float, what: str, step: str) -> None:

@@ -307,7 +307,10 @@ def design(case: Case | str = "paper", *, trajectory: Trajectory | None = None) 
 
 
 def _paper_case() -> Case:
-    return Case(name="paper", problem=paper_problem(), Q=np.diag([10.0, 10.0, 50.0, 180.0]), R=np.array([[1.0]]))
+    # through the retries: the same solve from the linear guess, and a long horizon starts from a lead-in
+    return Case(
+        name="paper", problem=paper_problem(), Q=np.diag([10.0, 10.0, 50.0, 180.0]), R=np.array([[1.0]]), robust=RetryOptions()
+    )
 
 
 def _chain_case(
@@ -324,7 +327,7 @@ def _chain_case(
         q += [50.0, 1.0]
         return Case(
             name=name,
-            problem=paper_problem(system, T=T),
+            problem=paper_problem(system, T=T, free_start=True),  # u(0) free: docs/trajectory.md
             Q=np.diag(q),
             R=np.array([[1.0]]),
             t_end=T + 2.0,

@@ -6,9 +6,11 @@ The layer: :mod:`~swingup.trajectory.problem` (what to solve), :mod:`~swingup.tr
 module per method), :mod:`~swingup.trajectory.nlp` (what the methods share),
 :mod:`~swingup.trajectory.retry` and :mod:`~swingup.trajectory.refine` (retries, continuation and
 refinement, written against the protocol), :mod:`~swingup.trajectory.multistart` (every local
-optimum from many starts, the best kept).
+optimum from many starts, the best kept), :mod:`~swingup.trajectory.min_time` (the shortest
+horizon).
 """
 
+from .min_time import MinTimeOptions, MinTimeResult, solve_min_time
 from .multistart import CRITERIA, LocalOptimum, MultiStartOptions, MultiStartReport, register_criterion
 from .problem import TransitionProblem, paper_problem
 from .reference import Reference, SampledReference
@@ -52,4 +54,8 @@ __all__ = [
     "LocalOptimum",
     "CRITERIA",
     "register_criterion",
+    # minimum time
+    "solve_min_time",
+    "MinTimeOptions",
+    "MinTimeResult",
 ]

@@ -147,11 +147,16 @@ def paper_problem(
     T: float = 2.0,
     track: float = 0.5,
     u_max: float = 25.0,
+    free_start: bool = False,
 ) -> TransitionProblem:
     """The paper's swing-up: hanging at rest at ``x = 0`` to upright at rest at ``x = 0``.
 
     ``T = 2 s``, ``u(0) = u(T) = 0``, ``|x| <= 0.5 m``, ``|u| <= 25 m/s^2``; the running cost is
     ``u^2``. For a cart pendulum with N links all links start hanging and end upright.
+
+    ``free_start=True`` leaves ``u(0)`` free; ``u(T) = 0`` is always kept, as the controller holds the
+    reference's last input after ``T`` (docs/trajectory.md has the measurements behind the choice:
+    the chain presets start free, the paper's case keeps the paper's ``u(0) = 0``).
     """
     if system is None:
         from ..models.families.presets import paper_pendulum
@@ -172,8 +177,9 @@ def paper_problem(
         x0=x0,
         xT=np.zeros(n),
         T=T,
-        u0=np.zeros(m),
+        u0=None if free_start else np.zeros(m),
         uT=np.zeros(m),
         u_bounds=(-u_max * np.ones(m), u_max * np.ones(m)),
         state_bounds={"x": (-track, track)},
     )
+

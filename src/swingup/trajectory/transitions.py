@@ -45,10 +45,12 @@ def equilibrium_transition(
     T: float = 2.0,
     track: float = 0.5,
     u_max: float = 25.0,
+    free_start: bool = False,
 ) -> TransitionProblem:
     """A rest-to-rest transition between two equilibria of a cart pendulum.
 
     Bounds as the paper's: ``|x| <= track``, ``|u| <= u_max``, ``u(0) = u(T) = 0``; cost ``u^2``.
+    ``free_start=True`` leaves ``u(0)`` free (see :func:`~swingup.trajectory.problem.paper_problem`).
 
     Examples
     --------
@@ -67,7 +69,7 @@ def equilibrium_transition(
         x0=x0,
         xT=xT,
         T=T,
-        u0=np.zeros(m),
+        u0=None if free_start else np.zeros(m),
         uT=np.zeros(m),
         u_bounds=(-u_max * np.ones(m), u_max * np.ones(m)),
         state_bounds={"x": (-track, track)},
