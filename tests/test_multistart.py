@@ -1,5 +1,7 @@
 """Multi-start (every local optimum, the best kept), the rest guess and the lead-in of long horizons."""
 
+import json
+
 import numpy as np
 import pytest
 
@@ -172,3 +174,24 @@ def test_a_long_horizon_starts_from_a_lead_in_and_converges_fast():
     assert off.attempts[0].stage == "guess"
     with pytest.raises(ConfigError, match="short_horizon"):
         RetryOptions(short_horizon=0.0)
+
+
+def test_the_command_line_prints_and_reports_every_local_optimum(tmp_path, monkeypatch, capsys):
+    from swingup.cli import main
+
+    monkeypatch.chdir(tmp_path)
+    path = tmp_path / "ms.toml"
+    path.write_text('[trajectory]\nguesses = ["linear", "rest"]\n[output]\nformats = ["npz"]\nanimation = false\n')
+    assert main(["run", str(path), "--multistart", "--workers", "1"]) == 0
+    printed = capsys.readouterr().out
+    assert "multi-start: 2 starts (2 converged)" in printed and "| * | 16.373" in printed
+    out = tmp_path / "out" / "ms"
+    summary = json.loads((out / "summary.json").read_text())
+    rows = summary["multistart"]["optima"]
+    assert [r["kept"] for r in rows] == [True, False] and rows[0]["starts"] == "rest"
+    assert rows[0]["largest_gain"] == pytest.approx(summary["tvlqr"]["max_abs_K"], rel=1e-9)
+    assert summary["trajectory"]["objective"] == pytest.approx(rows[0]["objective"])
+    html = (out / "report.html").read_text()
+    assert 'id="optima"' in html and "Local optima" in html and "largest_gain" in html
+    assert main(["run", str(path), "--workers", "2", "--out", str(tmp_path / "o")]) == 2
+    assert "--workers sets the processes of the multi-start: add --multistart" in capsys.readouterr().err

@@ -33,6 +33,7 @@ from pathlib import Path
 from typing import Any
 
 from .._util.outputs import RunFolder
+from ..errors import ConfigError
 from ._common import help_text, images_in, json_safe, load_experiment
 
 STAGES: tuple[str, ...] = ("trajectory", "TV-LQR", "closed loop", "open loop", "figures", "export")
@@ -54,6 +55,13 @@ def register(subparsers: Any) -> argparse.ArgumentParser:
     p.add_argument("--out", metavar="DIR", help="write the files directly into DIR (default out/<case name>/)")
     p.add_argument("--reference", choices=("dense", "paper"), help="reference tracked by the controller")
     p.add_argument("--no-animation", action="store_true", help="skip the GIF of the closed loop")
+    # the trajectory: every local optimum from many starts; the shortest horizon
+    p.add_argument(
+        "--multistart", action="store_true",
+        help="solve from every start ([trajectory]: guesses, sign patterns, horizons), report every local optimum, keep the best",
+    )
+    p.add_argument("--workers", type=int, metavar="N", help="processes of the multi-start (with --multistart; default 1)")
+    p.add_argument("--min-time", action="store_true", help='the shortest horizon within [problem] T_bounds ([problem] T = "min")')
     # the apparatus stage (swingup.pipeline.apparatus): also run the design on the rig model or MuJoCo
     p.add_argument("--plant", choices=("own", "mujoco"), help="also run on the apparatus ([plant], [sensors]): own or mujoco")
     p.set_defaults(func=run)
@@ -72,6 +80,12 @@ def run(args: argparse.Namespace) -> int:
         cfg = cfg.with_values("problem", reference=args.reference)
     if args.no_animation:
         cfg = cfg.with_values("output", animation=False)
+    if args.workers is not None and not args.multistart:
+        raise ConfigError("--workers sets the processes of the multi-start: add --multistart")
+    if args.multistart:
+        cfg = cfg.with_values("trajectory", multistart=True, **({} if args.workers is None else {"workers": args.workers}))
+    if args.min_time:
+        cfg = cfg.with_values("problem", T="min")
     case = cfg.to_case()
     from ..io import apparatus_requested, apparatus_setup
     from ..io.config import OutputConfig
@@ -158,6 +172,7 @@ def _run(cfg: Any, case: Any, setup: Any, resolved: Any, folder: RunFolder, t_st
         },
         "closed_loop": closed.metrics(case.energy_weight),
         "open_loop": open_.metrics(case.energy_weight),
+        **_multistart(traj),
         "files": {
             **{k: p.name for k, p in figures.items()},
             **{f"design_{k}": p.name for k, p in files.items()},
@@ -217,6 +232,24 @@ def _apparatus(case: Any, d: Any, setup: Any, folder: RunFolder) -> dict[str, An
     }
 
 
+def _multistart(traj: Any) -> dict[str, Any]:
+    """The multi-start's block of the summary: every local optimum (``{}`` without a multi-start)."""
+    report = getattr(traj, "report", None)
+    ms = getattr(report, "multistart", None)
+    if ms is None:
+        return {}
+    return {
+        "multistart": {
+            "criterion": ms.criterion,
+            "backend": ms.backend,
+            "time_s": ms.total_time,
+            "starts": len(ms.starts),
+            "failed": [s.label for s in ms.starts if not s.success],
+            "optima": ms.rows(),
+        }
+    }
+
+
 def _versions(own: str) -> dict[str, str]:
     from importlib.metadata import version  # the installed distributions (casadi's stub has no __version__)
 
@@ -248,6 +281,10 @@ def _print_summary(
             "reference that satisfies the dynamics less well; more [problem] n_intervals may help"
         )
     width = max(10, *(len(n) + 2 for n in names))
+    ms = getattr(report, "multistart", None)
+    if ms is not None:
+        print(ms.summary())
+        print(ms.table())
     print("final error " + "".join(f"{n:>{width}}" for n in names) + "   result")
     for label, res in (("closed loop", closed), ("open loop", open_)):
         err = "".join(f"{v:>{width}.2e}" for v in res.final_error)

@@ -113,6 +113,21 @@ def _table(rows: Sequence[tuple[str, Any]], head: tuple[str, str] = ("quantity",
     return "".join(out)
 
 
+def _rows_table(rows: Sequence[Mapping[str, Any]]) -> str:
+    """A table with one row per mapping (the keys of the first as the columns)."""
+    cols = list(rows[0]) if rows else []
+    out = ["<table><thead><tr>" + "".join(f"<th>{html.escape(str(c))}</th>" for c in cols) + "</tr></thead><tbody>"]
+    for r in rows:
+        cells = []
+        for c in cols:
+            v = r.get(c)
+            cls = ' class="num"' if isinstance(v, (int, float)) and not isinstance(v, bool) else ""
+            cells.append(f"<td{cls}>{html.escape('-' if v is None else _fmt(v))}</td>")
+        out.append("<tr>" + "".join(cells) + "</tr>")
+    out.append("</tbody></table>")
+    return "".join(out)
+
+
 def _data_uri(path: Path) -> str:
     mime = {".png": "image/png", ".gif": "image/gif", ".jpg": "image/jpeg", ".jpeg": "image/jpeg", ".svg": "image/svg+xml"}
     kind = mime.get(path.suffix.lower(), "application/octet-stream")
@@ -390,9 +405,19 @@ def render_report(
     if isinstance(summary.get("timings_s"), Mapping):
         rows = [(k, float(v)) for k, v in summary["timings_s"].items() if isinstance(v, (int, float))]
         sections.append(("timings", "Timings (s)", _table(rows, ("stage", "seconds"))))
+    ms = summary.get("multistart")
+    if isinstance(ms, Mapping) and isinstance(ms.get("optima"), list):
+        failed = ms.get("failed") or []
+        head = (
+            f"<p>{ms.get('starts', '?')} starts on {html.escape(str(ms.get('backend', '?')))}, "
+            f"{len(ms['optima'])} local optima; kept by {html.escape(str(ms.get('criterion', '?')))}"
+            + (f"; failed: {html.escape(', '.join(map(str, failed)))}" if failed else "")
+            + ".</p>"
+        )
+        sections.append(("optima", "Local optima", head + _rows_table(ms["optima"])))
     metric_parts = []
     for key, block in summary.items():
-        if key in ("timings_s", "config", "versions", "files") or not isinstance(block, Mapping):
+        if key in ("timings_s", "config", "versions", "files", "multistart") or not isinstance(block, Mapping):
             continue
         metric_parts.append(f"<h3>{html.escape(str(key))}</h3>" + _table(flatten(block)))
     for name, block in (tables or {}).items():
