@@ -170,8 +170,10 @@ def test_a_long_horizon_starts_from_a_lead_in_and_converges_fast():
     alone = solve_transition(paper_problem(T=8.0), CollocationOptions(n_intervals=400), guess="linear")
     assert alone.stats.iterations > 3 * traj.report.total_iterations
     assert traj.stats.objective < alone.stats.objective
-    off = solve_robust(paper_problem(T=8.0), CollocationOptions(n_intervals=400), RetryOptions(short_horizon=None))
-    assert off.attempts[0].stage == "guess"
+    at_4 = CollocationOptions(n_intervals=100)
+    assert solve_robust(paper_problem(T=4.0), at_4).attempts[0].stage == "lead_in"  # T >= 2 short_horizon
+    assert solve_robust(paper_problem(T=4.0), at_4, RetryOptions(short_horizon=None)).attempts[0].stage == "guess"
+    assert solve_robust(paper_problem(T=3.9), at_4).attempts[0].stage == "guess"
     with pytest.raises(ConfigError, match="short_horizon"):
         RetryOptions(short_horizon=0.0)
 

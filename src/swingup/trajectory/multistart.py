@@ -167,7 +167,7 @@ class MultiStartOptions:
     guesses: tuple[str, ...] = ("linear", "smooth", "swing", "rest")
     swing_seeds: int = 2
     horizons: tuple[float, ...] = ()
-    criterion: Any = "objective"
+    criterion: str | Criterion = "objective"
     workers: int | None = 1
     scheduler: str | None = None
     max_iter: int = 200
@@ -431,8 +431,7 @@ def run_multistart(
                             dumps((given.reference, given.stats, given.knots, given.transcription))))
         except SwingupError as exc:
             results.append(("given", False, type(exc).__name__, -1, time.perf_counter() - t1, str(exc), None))
-    workers = 1 if ms.scheduler is None and ms.workers == 1 else ms.workers
-    with parallel.make_backend(ctx, lambda: dumps(ctx), _load_context, workers=workers, scheduler=ms.scheduler) as backend:
+    with parallel.make_backend(ctx, lambda: dumps(ctx), _load_context, workers=ms.workers, scheduler=ms.scheduler) as backend:
         results += backend.map(_run_start, starts)
         where = backend.describe()
     # group the converged starts into optima
