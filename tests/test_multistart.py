@@ -197,3 +197,15 @@ def test_the_command_line_prints_and_reports_every_local_optimum(tmp_path, monke
     assert 'id="optima"' in html and "Local optima" in html and "largest_gain" in html
     assert main(["run", str(path), "--workers", "2", "--out", str(tmp_path / "o")]) == 2
     assert "--workers sets the processes of the multi-start: add --multistart" in capsys.readouterr().err
+
+
+def test_a_dask_cluster_finds_the_same_optima_as_serial():
+    distributed = pytest.importorskip("distributed")
+    prob = paper_problem()
+    serial = _multi(prob, MultiStartOptions(guesses=("linear", "rest"))).report.multistart
+    cluster_options = dict(n_workers=2, threads_per_worker=1, processes=False, protocol="tcp", host="127.0.0.1", dashboard_address=None)
+    with distributed.LocalCluster(**cluster_options) as cluster:
+        remote = _multi(prob, MultiStartOptions(guesses=("linear", "rest"), scheduler=cluster.scheduler_address)).report.multistart
+    assert "Dask cluster" in remote.backend
+    np.testing.assert_allclose([o.objective for o in remote.optima], [o.objective for o in serial.optima], rtol=1e-9)
+    assert [o.starts for o in remote.optima] == [o.starts for o in serial.optima]

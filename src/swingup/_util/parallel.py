@@ -204,7 +204,8 @@ class DaskBackend(Backend):
     load : callable
         As for :class:`ProcessBackend`.
     scheduler : str or distributed.Client
-        The scheduler's address (``tcp://host:8786``) or a connected client (not closed here).
+        The scheduler's address (``tcp://host:8786``; ``"local"``: an in-process cluster of one
+        worker) or a connected client (not closed here).
     """
 
     def __init__(self, payload: bytes, load: Loader, scheduler: Any) -> None:
@@ -212,8 +213,14 @@ class DaskBackend(Backend):
             from distributed import Client
         except ImportError as exc:  # pragma: no cover - optional dependency
             raise ConfigError("a Dask scheduler needs the 'dask[distributed]' package (pip install 'swingup[dask]')") from exc
+        self._cluster: Any = None
         if isinstance(scheduler, Client):
             self._client, self._own = scheduler, False
+        elif scheduler == "local":  # an in-process cluster, for trying a Dask set-up out
+            from distributed import LocalCluster
+
+            self._cluster = LocalCluster(n_workers=1, threads_per_worker=1, processes=False, dashboard_address=None)
+            self._client, self._own = Client(self._cluster), True
         else:
             try:
                 self._client, self._own = Client(str(scheduler), timeout=30), True
@@ -236,6 +243,8 @@ class DaskBackend(Backend):
             self._client.cancel(self._payload)
         if self._own:
             self._client.close()
+        if self._cluster is not None:
+            self._cluster.close()
 
     def describe(self) -> str:
         return f"Dask cluster ({self.workers} threads)"

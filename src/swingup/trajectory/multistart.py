@@ -28,6 +28,7 @@ from __future__ import annotations
 
 import dataclasses
 import logging
+import threading
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -317,6 +318,10 @@ class _Context:
     options: Any
 
 
+_SOLVE_LOCK = threading.Lock()
+"""One solve at a time per process: the threads of a Dask worker share the built solvers."""
+
+
 def _load_context(payload: bytes) -> _Context:
     ctx: _Context = loads(payload)
     return ctx
@@ -339,6 +344,11 @@ def _run_start(ctx: _Context, start: tuple[str, str, float]) -> tuple[str, bool,
     The solution travels as the reference, the statistics and the knots only (pickled with
     :func:`~swingup.models.system.dumps`); the caller puts its own problem back around them.
     """
+    with _SOLVE_LOCK:
+        return _solve_start(ctx, start)
+
+
+def _solve_start(ctx: _Context, start: tuple[str, str, float]) -> tuple[str, bool, str, int, float, str, bytes | None]:
     label, guess, factor = start
     t0 = time.perf_counter()
     iters = 0
