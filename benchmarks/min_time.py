@@ -12,13 +12,15 @@ Part 2, multi-start: the double preset (125 intervals) and the triple (300) from
 and in two processes: every local optimum, the one kept, the wall times.
 
 Writes ``benchmarks/min_time.json`` and prints Markdown tables. Run from the repository root:
-``python benchmarks/min_time.py``.
+``python benchmarks/min_time.py`` (both parts), or ``... min_time`` / ``... multistart`` for one part
+(the other part of an existing ``min_time.json`` is kept).
 """
 
 from __future__ import annotations
 
 import json
 import platform
+import sys
 import time
 from pathlib import Path
 
@@ -93,9 +95,16 @@ def multistart() -> list[dict]:
 
 
 def main() -> None:
+    parts = sys.argv[1:] or ["min_time", "multistart"]
+    path = Path(__file__).with_name("min_time.json")
+    out = json.loads(path.read_text()) if path.is_file() else {}
     design("paper")  # warm-up: the compiled kernels are loaded once, as in any later call of a session
-    out = {"machine": platform.machine(), "python": platform.python_version(), "min_time": min_times(), "multistart": multistart()}
-    Path(__file__).with_name("min_time.json").write_text(json.dumps(out, indent=1) + "\n")
+    out.update({"machine": platform.machine(), "python": platform.python_version()})
+    if "min_time" in parts:
+        out["min_time"] = min_times()
+    if "multistart" in parts:
+        out["multistart"] = multistart()
+    path.write_text(json.dumps(out, indent=1) + "\n")
     print("| preset | mesh step | T_min | infeasible at | integral u^2 | dense defect | horizons | iterations | time |")
     print("| --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: |")
     for r in out["min_time"]:

@@ -8,9 +8,11 @@ feedback no authority). The horizon is an outer variable: every probe is a fixed
 chosen transcription (so every transcription supports it, and the mesh step stays the same: the
 number of intervals follows ``T``), and ``T`` lives on the controller's grid (a multiple of ``dt``):
 
-1. solve at ``T_max`` (the named guesses in turn);
+1. solve at the problem's own horizon (clipped to the bounds; the named guesses in turn) and, if
+   no start converges there, at longer ones (``T <- T / 0.8``) up to ``T_max``;
 2. **continuation downwards**: ``T <- 0.8 T`` (on the grid), each solve started from the last
-   feasible solution time-compressed, until a solve fails or ``T_min`` is reached;
+   feasible solution time-compressed, until ``T_min`` is reached or two steps in a row fail (a
+   single failure is stepped over: a long horizon's NLP can fail where a shorter one converges);
 3. **bisection** between the last feasible and the first failed horizon, to one grid step; a probe
    starts from the nearest feasible solution, then from the named guesses;
 4. ``J`` at the feasible grid horizons of ``[T_f, T_f (1 + eps)]``, the least kept.
@@ -239,19 +241,33 @@ def solve_min_time(
     def nearest(T: float) -> Trajectory:
         return feasible[min(feasible, key=lambda k: abs(k - T))]
 
-    if solve_at(hi, "start", None) is None:
-        raise TransitionInfeasibleError(
-            f"no transition found at T_max = {hi:g} s for {problem.describe()}; raise T_max or relax the bounds"
-        )
-    good, bad = hi, None
-    while good > lo:  # continuation downwards
-        T = max(lo, _on_grid(good * mt.shrink, mt.dt, up=False))
-        if T >= good:
-            T = round(good - mt.dt, 12)
-        if solve_at(T, "continuation", feasible[good]) is None:
+    def below(T: float) -> float:
+        nxt = max(lo, _on_grid(T * mt.shrink, mt.dt, up=False))
+        return nxt if nxt < T else round(T - mt.dt, 12)
+
+    start = min(hi, max(lo, _on_grid(problem.T, mt.dt, up=True)))
+    tried: list[float] = []
+    while solve_at(start, "start", None) is None:
+        tried.append(start)
+        if start >= hi:
+            raise TransitionInfeasibleError(
+                f"no transition found at T = {', '.join(f'{v:g}' for v in tried)} s (up to T_max) for {problem.describe()}; "
+                "raise T_max or relax the bounds"
+            )
+        start = min(hi, _on_grid(start / mt.shrink, mt.dt, up=True))
+    good: float = start
+    bad: float | None = tried[-1] if tried else None
+    if bad is None:
+        while good > lo:  # continuation downwards, stepping over a single failure
+            T = below(good)
+            if solve_at(T, "continuation", feasible[good]) is not None:
+                good = T
+                continue
+            if T > lo and solve_at(below(T), "continuation", feasible[good]) is not None:
+                good = below(T)
+                continue
             bad = T
             break
-        good = T
     while bad is not None and good - bad > mt.dt * (1 + 1e-9):  # bisection on the grid
         mid = _on_grid(0.5 * (good + bad), mt.dt, up=False)
         if mid <= bad or mid >= good:
