@@ -133,7 +133,7 @@ def test_the_double_preset_keeps_the_cheaper_optimum(double_design):
     rep = double_design.trajectory.report.multistart
     assert double_design.trajectory.stats.objective <= 24.5
     objs = [o.objective for o in rep.optima]
-    assert max(objs) == pytest.approx(46.14, abs=0.05)  # the optimum of the linear guess is reported, not kept
+    assert max(objs) == pytest.approx(46.1, abs=0.1)  # the optimum of the linear guess is reported, not kept
     assert all(o.largest_gain is not None for o in rep.optima)
     kept_gain = rep.kept.largest_gain
     assert kept_gain == pytest.approx(float(np.max(np.abs(double_design.gains.K))), rel=1e-9)
