@@ -217,6 +217,29 @@ def test_a_right_hand_side_written_as_for_pytrajectory():
     np.testing.assert_allclose(a.f([0.3, 0.1, 0, 0], [2.0]), paper_pendulum().f([0.3, 0.1, 0, 0], [2.0]), rtol=1e-12)
 
 
+def test_pytrajectorys_two_argument_right_hand_side():
+    """PyTrajectory's literal ``f(x, u)`` (numbers inside, sympy's sin/cos) builds the paper's pendulum."""
+    from sympy import cos, sin
+
+    from swingup.models import System
+
+    def f(x, u):
+        x1, x2, x3, x4 = x
+        (u1,) = u
+        g, l, b = 9.81, 0.15, 0.07
+        return [x2, 3 / 4 * g / l * sin(x1) + 3 / 4 / l * u1 * cos(x1) - b * x2, x4, u1]
+
+    sys_ = System.from_callable(f, states=["phi1", "dphi1", "x", "dx"], inputs=["u"], angles=["phi1"])
+    rng = np.random.default_rng(4)
+    for _ in range(5):
+        x, u = rng.normal(size=4), rng.normal(size=1)
+        np.testing.assert_allclose(sys_.f(x, u), paper_pendulum().f(x, u), rtol=1e-12, atol=1e-12)
+    with pytest.raises(ShapeError, match=r"f\(x, u\) takes no parameters.*g"):
+        System.from_callable(f, states=["phi1", "dphi1", "x", "dx"], inputs=["u"], params={"g": 9.81})
+    with pytest.raises(ShapeError, match=r"write it as f\(x, u, p\)"):
+        System.from_callable(lambda x: [x[1], x[0]], states=["q", "dq"], inputs=["F"])
+
+
 # ---------------------------------------------------------------------------------------- user plants that compute NaN
 def _pendulum(rhs, params=None):
     return System.from_callable(rhs, states=["q", "dq"], inputs=["F"], params={"g": 9.81} if params is None else params)

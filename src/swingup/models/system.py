@@ -9,6 +9,7 @@ reuses the same compiled functions: :meth:`System.with_params` only swaps the nu
 from __future__ import annotations
 
 import hashlib
+import inspect
 import json
 import math
 import sys
@@ -310,14 +311,16 @@ class System:
         name: str = "system",
         info: Mapping[str, Any] | None = None,
     ) -> "System":
-        """Build a system from a Python function ``rhs(x, u, p)``.
+        """Build a system from a Python function ``rhs(x, u, p)``, or ``rhs(x, u)`` for a model without parameters.
 
         ``angles``, ``rates``, ``units``, ``labels``, ``symbols``, ``kinds`` and ``accelerates`` declare
         what the states and inputs are, as for :meth:`from_expressions` (``units={"x": "m", "u": "N"}``,
         ``rates={"dx": "x"}``, ``accelerates={"u": "dx"}``); what is not declared is read off the model.
 
         ``x`` and ``u`` are CasADi SX column vectors (index them, ``x[0]``), ``p`` maps each parameter
-        name to its symbol. Use ``casadi.sin``/``casadi.cos`` (or ``numpy.sin``, which dispatches to
+        name to its symbol. A function of two arguments, ``f(x, u)`` as PyTrajectory writes it
+        (``x1, x2 = x`` and sympy's ``sin``/``cos`` work too), is called without ``p``; its numbers are
+        its own, so ``params`` must then be empty. Use ``casadi.sin``/``casadi.cos`` (or ``numpy.sin``, which dispatches to
         CasADi) inside. The function returns a list or a column of ``len(states)`` expressions.
 
         The built model is checked against the function itself: it must have no NaN in it, and at
@@ -336,6 +339,7 @@ class System:
         """
         params = dict(params or {})
         _check_param_values(list(params), list(params.values()))
+        rhs = _three_arguments(rhs, params)
         x = ca.SX.sym("x", len(states))
         u = ca.SX.sym("u", len(inputs))
         psyms = [ca.SX.sym(k) for k in params]
@@ -725,6 +729,46 @@ def _evaluate_rhs(rhs: Callable[..., Any], x: ca.SX, u: ca.SX, pmap: Mapping[str
     args = [*sx, *su, *sp.values()]
     fn = sympy.lambdify(args, [sympy.sympify(e) for e in exprs], modules=[_SYMPY_TO_CASADI, "math"])
     return fn(*xs, *us, *pmap.values())
+
+
+def _three_arguments(rhs: Callable[..., Any], params: Mapping[str, float]) -> Callable[..., Any]:
+    """``rhs`` as a function of ``(x, u, p)``: a function of exactly two positional arguments,
+    ``f(x, u)`` (PyTrajectory's form), is called without ``p``.
+
+    Raises
+    ------
+    ShapeError
+        For a function that cannot take ``(x, u)`` or ``(x, u, p)``, or a two-argument function given
+        ``params`` (it could not read them).
+    """
+    if not callable(rhs):
+        raise ShapeError(f"the right-hand side must be a function f(x, u, p) or f(x, u), got {type(rhs).__name__}")
+    try:
+        sig = inspect.signature(rhs)
+    except (TypeError, ValueError):  # a builtin or extension without a signature: called as f(x, u, p)
+        return rhs
+    kinds = [q.kind for q in sig.parameters.values()]
+    if inspect.Parameter.VAR_POSITIONAL in kinds:
+        return rhs
+    positional = [q for q in sig.parameters.values() if q.kind in (inspect.Parameter.POSITIONAL_ONLY, inspect.Parameter.POSITIONAL_OR_KEYWORD)]
+    required = [q for q in positional if q.default is inspect.Parameter.empty]
+    if len(required) > 3 or len(positional) < 2:
+        raise ShapeError(
+            f"the right-hand side takes {len(required)} required and {len(positional)} positional arguments; write it as "
+            "f(x, u, p) (p: the parameters by name) or f(x, u)"
+        )
+    if len(positional) >= 3:
+        return rhs
+    if params:
+        raise ShapeError(
+            f"the right-hand side f(x, u) takes no parameters, but params gives {', '.join(params)}; write it as f(x, u, p) "
+            "to read them from p, or leave params out"
+        )
+
+    def with_p(x: Any, u: Any, p: Mapping[str, Any]) -> Any:
+        return rhs(x, u)
+
+    return with_p
 
 
 def _check_param_values(names: Sequence[str], values: Sequence[Any]) -> None:
