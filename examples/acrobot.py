@@ -15,7 +15,9 @@ hanging), ``th2`` link 2's angle relative to link 1; input ``tau`` (N m) at the 
 The transition goes from hanging at rest to upright at rest in ``T = 4 s`` with ``|tau| <= 15 N m``.
 
 Run ``python examples/acrobot.py`` to solve, design and simulate; it prints the metrics and writes
-figures into ``out/acrobot/`` (:func:`swingup.viz.save_figures`).
+figures into ``out/acrobot/`` (:func:`swingup.viz.save_figures`). It is a plant file as well
+(``system()``, ``problem()``, ``Q``, ``R``): ``swingup run --plant-file examples/acrobot.py`` runs the
+same case end to end.
 """
 
 from __future__ import annotations
@@ -62,23 +64,38 @@ def acrobot() -> System:
     )
 
 
-def build_case() -> Case:
-    """The acrobot swing-up case: hanging -> upright, rest to rest."""
-    system = acrobot()
-    problem = TransitionProblem(
-        system=system,
+# what a plant file defines (`swingup run --plant-file examples/acrobot.py`, swingup.io.plant_file)
+Q = np.diag([10.0, 1.0, 10.0, 1.0])
+R = np.array([[0.1]])
+t_end = T + 3.0
+n_intervals = int(round(T / 0.02))
+
+
+def system() -> System:
+    """The plant of this plant file."""
+    return acrobot()
+
+
+def problem(plant: System | None = None) -> TransitionProblem:
+    """The transition: hanging -> upright, rest to rest, ``|tau| <= 15 N m``."""
+    return TransitionProblem(
+        system=plant if plant is not None else acrobot(),
         x0=[np.pi, 0.0, 0.0, 0.0],
         xT=[0.0, 0.0, 0.0, 0.0],
         T=T,
         u_bounds=(-TAU_MAX, TAU_MAX),
     )
+
+
+def build_case() -> Case:
+    """The acrobot swing-up case: hanging -> upright, rest to rest."""
     return Case(
         name="acrobot",
-        problem=problem,
-        Q=np.diag([10.0, 1.0, 10.0, 1.0]),
-        R=np.array([[0.1]]),
-        t_end=T + 3.0,
-        collocation=CollocationOptions(n_intervals=int(round(T / 0.02))),
+        problem=problem(),
+        Q=Q,
+        R=R,
+        t_end=t_end,
+        collocation=CollocationOptions(n_intervals=n_intervals),
         robust=RetryOptions(),
     )
 

@@ -17,7 +17,8 @@ acts on both joints.
 
 The transition: hanging at rest to upright at rest in ``T = 1.5 s``, ``|tau| <= 0.25 N m`` and the
 arm within ``|theta| <= 2.5 rad`` (cable). Run ``python examples/furuta.py``: it prints the metrics
-and writes figures into ``out/furuta/``.
+and writes figures into ``out/furuta/``; as a plant file, ``swingup run --plant-file
+examples/furuta.py`` runs the same case.
 """
 
 from __future__ import annotations
@@ -69,23 +70,39 @@ def furuta() -> System:
     )
 
 
-def build_case() -> Case:
-    """The Furuta swing-up case."""
-    problem = TransitionProblem(
-        system=furuta(),
+# what a plant file defines (`swingup run --plant-file examples/furuta.py`, swingup.io.plant_file)
+Q = np.diag([10.0, 0.1, 10.0, 0.1])
+R = np.array([[100.0]])
+t_end = T + 2.5
+n_intervals = int(round(T / 0.01))
+
+
+def system() -> System:
+    """The plant of this plant file."""
+    return furuta()
+
+
+def problem(plant: System | None = None) -> TransitionProblem:
+    """The transition: hanging -> upright, rest to rest, ``|tau| <= 0.25 N m``, ``|theta| <= 2.5 rad``."""
+    return TransitionProblem(
+        system=plant if plant is not None else furuta(),
         x0=[0.0, 0.0, np.pi, 0.0],
         xT=[0.0, 0.0, 0.0, 0.0],
         T=T,
         u_bounds=(-TAU_MAX, TAU_MAX),
         state_bounds={"theta": (-ARM_MAX, ARM_MAX)},
     )
+
+
+def build_case() -> Case:
+    """The Furuta swing-up case."""
     return Case(
         name="furuta",
-        problem=problem,
-        Q=np.diag([10.0, 0.1, 10.0, 0.1]),
-        R=np.array([[100.0]]),
-        t_end=T + 2.5,
-        collocation=CollocationOptions(n_intervals=int(round(T / 0.01))),
+        problem=problem(),
+        Q=Q,
+        R=R,
+        t_end=t_end,
+        collocation=CollocationOptions(n_intervals=n_intervals),
         robust=RetryOptions(),
     )
 

@@ -64,6 +64,8 @@ def test_npz_has_exactly_the_keys_and_shapes(paper, written):
             np.testing.assert_array_equal(z[key], arr)
     meaning = {"states": params.pop("states"), "inputs": params.pop("inputs")}
     assert params.pop("bounds") == {"u_min": [-25.0], "u_max": [25.0], "track": 0.52}  # the case's input bound and track
+    assert params.pop("plant") == {"name": paper.system.name, "family": "cart_pendulum"}  # rebuilt from the parameters
+    assert params.pop("run") == {"t_end": 4.0}
     assert params == json.loads(paper.system.params_json())
     assert set(params) == {"g", "links"} and set(params["links"][0]) == {"L", "a", "m", "J", "d"}
     assert [(d["name"], d["kind"], d["unit"], d["rate_of"]) for d in meaning["states"]] == [
@@ -85,7 +87,7 @@ def test_load_design_round_trip(paper, written, fmt):
         np.testing.assert_array_equal(getattr(tables, key), arr, err_msg=f"{fmt}: {key}")
     assert tables.state_names == ("phi1", "dphi1", "x", "dx")
     assert tables.input_names == ("u",)
-    assert {k: v for k, v in tables.params_dict.items() if k not in ("states", "inputs", "bounds")} == json.loads(paper.system.params_json())
+    assert {k: v for k, v in tables.params_dict.items() if k not in ("states", "inputs", "bounds", "plant", "run")} == json.loads(paper.system.params_json())
     assert tables.states == paper.system.states and tables.inputs == paper.system.inputs
     np.testing.assert_array_equal(tables.angle_mask, paper.system.angle_mask)
 

@@ -7,7 +7,10 @@ import re
 from pathlib import Path
 from typing import Any
 
-__all__ = ["json_safe", "images_in", "help_text", "load_experiment", "add_design_limit", "byte_count", "bound_or_none", "NO_BOUND", "check_common_options"]
+__all__ = [
+    "json_safe", "images_in", "help_text", "load_experiment", "add_design_limit", "add_plant_file", "byte_count", "bound_or_none",
+    "NO_BOUND", "check_common_options",
+]
 
 _BYTE_UNITS = {"": 1, "K": 1 << 10, "M": 1 << 20, "G": 1 << 30, "T": 1 << 40}
 
@@ -90,16 +93,33 @@ def add_design_limit(parser: Any) -> None:
 
 def load_experiment(args: Any) -> Any:
     """The experiment of a subcommand: ``args.config`` (a TOML file) or the preset ``args.preset``
-    (default ``paper``); ``--preset`` given with a file replaces the file's preset."""
+    (default ``paper``); ``--preset`` given with a file replaces the file's preset, ``--plant-file``
+    (``args.plant_file``) its ``[plant] file``."""
     import dataclasses
 
     from ..io.config import ExperimentConfig, load_config
 
     preset = getattr(args, "preset", None)
+    plant_file = getattr(args, "plant_file", None)
+    if plant_file is not None and preset is not None:
+        from ..errors import ConfigError
+
+        raise ConfigError("--preset and --plant-file both name the plant; give one")
     if not args.config:
-        return ExperimentConfig(preset=preset or "paper")
+        return ExperimentConfig(preset=preset or "paper", plant_file=plant_file)
     cfg = load_config(args.config)
+    if plant_file is not None:
+        cfg = dataclasses.replace(cfg, plant_file=plant_file)
     return dataclasses.replace(cfg, preset=preset) if preset else cfg
+
+
+def add_plant_file(parser: Any) -> None:
+    """The ``--plant-file`` option: the design model from a plant file (it is code, run as named)."""
+    parser.add_argument(
+        "--plant-file",
+        metavar="PLANT.py",
+        help="your own plant: a Python module defining system() and optionally problem(), Q, R (it runs: it is code)",
+    )
 
 
 def check_common_options(args: Any, *, min_workers: int = 0) -> None:

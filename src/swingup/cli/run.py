@@ -1,8 +1,11 @@
-"""``swingup run [CONFIG.toml] [--preset NAME] [--out DIR] [--reference dense|paper] [--no-animation]``.
+"""``swingup run [CONFIG.toml] [--preset NAME | --plant-file PLANT.py] [--out DIR] [--reference dense|paper] [--no-animation]``.
 
 Runs a case end to end: trajectory, TV-LQR, closed- and open-loop simulation, figures and export.
 Without a configuration file it runs the paper's case into ``out/paper/`` (``out/<case name>/`` in
-general; ``--out DIR`` writes the files directly into ``DIR``). Written files:
+general; ``--out DIR`` writes the files directly into ``DIR``). ``--plant-file PLANT.py`` (or
+``[plant] file`` in the configuration) designs your own plant: a Python module that defines
+``system()`` and optionally ``problem()``, ``Q``, ``R`` (swingup.io.plant_file; it is code and runs);
+the design files record its name and SHA-256. Written files:
 
 * the figures of :func:`swingup.viz.save_figures` (PNG, and the GIF unless ``--no-animation``);
 * ``design.npz``, ``design.csv``, ``design.mat`` (:func:`swingup.io.tables.write_design`);
@@ -32,7 +35,7 @@ from pathlib import Path
 from typing import Any, Iterator
 
 from .._util.outputs import RunFolder
-from ._common import help_text, images_in, json_safe, load_experiment
+from ._common import add_plant_file, help_text, images_in, json_safe, load_experiment
 
 __all__ = ["register", "run"]
 
@@ -52,6 +55,7 @@ def register(subparsers: Any) -> argparse.ArgumentParser:
     )
     p.add_argument("config", nargs="?", metavar="CONFIG.toml", help="experiment file (see swingup.io.config)")
     p.add_argument("--preset", metavar="NAME", help="built-in case: paper (default), double or triple")
+    add_plant_file(p)
     p.add_argument("--out", metavar="DIR", help="write the files directly into DIR (default out/<case name>/)")
     p.add_argument("--reference", choices=("dense", "paper"), help="reference tracked by the controller")
     p.add_argument("--no-animation", action="store_true", help="skip the GIF of the closed loop")
@@ -169,6 +173,7 @@ def _run(cfg: Any, case: Any, setup: Any, resolved: Any, folder: RunFolder, t_st
         },
         "config": resolved.to_dict(),
         "versions": _versions(__version__),
+        **_plant_file_entry(cfg, case),
     }
     # -- report.html: figures, animation, tables, equations and configuration in one offline file
     from ..viz.report import write_report
@@ -217,6 +222,15 @@ def _apparatus(case: Any, d: Any, setup: Any, folder: RunFolder) -> dict[str, An
         "engine": setup.engine,
         "design_files": metrics.get("design_files"),
     }
+
+
+def _plant_file_entry(cfg: Any, case: Any) -> dict[str, Any]:
+    """``{"plant_file": {"path", "sha256"}}`` for a design from a plant file (else nothing)."""
+    path = cfg.plant_file_path()
+    source = case.system.info.get("plant_file")
+    if path is None or source is None:
+        return {}
+    return {"plant_file": {"path": str(path), "sha256": source["sha256"]}}
 
 
 def _versions(own: str) -> dict[str, str]:

@@ -33,7 +33,7 @@ from pathlib import Path
 from typing import Any
 
 from .._util.outputs import RunFolder
-from ._common import check_common_options, help_text, images_in, json_safe, load_experiment
+from ._common import add_plant_file, check_common_options, help_text, images_in, json_safe, load_experiment
 
 __all__ = ["register", "tune"]
 
@@ -49,6 +49,7 @@ def register(subparsers: Any) -> argparse.ArgumentParser:
     )
     p.add_argument("config", nargs="?", metavar="CONFIG.toml", help="experiment file with an optional [tuning] section")
     p.add_argument("--preset", metavar="NAME", help="built-in case: paper (default), double or triple")
+    add_plant_file(p)
     p.add_argument("--variant", choices=("all", "fixed-R", "both"), help="Table 1 rows to search (default: both)")
     p.add_argument("--free", metavar="NAMES", help="comma-separated free weights instead of a variant (q11,q22,...,R)")
     p.add_argument("--workers", type=int, metavar="N", help="local worker processes (default: all CPUs; 1: in process)")

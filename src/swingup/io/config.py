@@ -480,8 +480,12 @@ class ExperimentConfig:
         Section name -> parsed section; missing sections are filled with their defaults.
     source : str, optional
         The file the configuration was read from (not part of equality).
+    plant_file : str, optional
+        A plant file named on the command line (``--plant-file``; not part of equality); it takes
+        the place of ``[plant] file``.
 
-    Sections are attributes: ``cfg.model``, ``cfg.problem``, ``cfg.lqr``, ``cfg.simulation``,
+    With a plant file (:mod:`swingup.io.plant_file`) the case is the plant file's, and ``preset``
+    and ``[model]`` do not apply (a ``[model]`` section is an error). Sections are attributes: ``cfg.model``, ``cfg.problem``, ``cfg.lqr``, ``cfg.simulation``,
     ``cfg.output`` and any registered section (``cfg.tuning``, ...).
     """
 
@@ -489,6 +493,7 @@ class ExperimentConfig:
     name: str | None = None
     sections: Mapping[str, Any] = field(default_factory=dict)
     source: str | None = field(default=None, compare=False)
+    plant_file: str | None = field(default=None, compare=False)
 
     def __post_init__(self) -> None:
         from ..pipeline import CASES
@@ -547,12 +552,13 @@ class ExperimentConfig:
 
     @property
     def case_name(self) -> str:
-        """``name``, else the stem of the source file, else the preset."""
+        """``name``, else the stem of the source file (or of the plant file), else the preset."""
         if self.name is not None:
             return self.name
-        if self.source is not None:
-            stem = Path(self.source).stem
-            return _folder_name(stem, f"the case name {stem!r} from the file name {Path(self.source).name!r}", fix="set name = \"...\" in the file")
+        named = Path(self.source) if self.source is not None else self.plant_file_path()
+        if named is not None:
+            stem = named.stem
+            return _folder_name(stem, f"the case name {stem!r} from the file name {named.name!r}", fix="set name = \"...\" in the file")
         return self.preset
 
     # ------------------------------------------------------------------ construction
@@ -629,6 +635,33 @@ class ExperimentConfig:
         return atomic_write_text(path, self.to_toml(comment=comment))
 
     # ------------------------------------------------------------------ case
+    def plant_file_path(self) -> Path | None:
+        """The plant file of this configuration: ``--plant-file``, else ``[plant] file`` relative to the
+        experiment file's folder (``None``: the preset's plant)."""
+        if self.plant_file is not None:
+            return Path(self.plant_file)
+        plant = self.sections.get("plant")
+        name = getattr(plant, "file", None)
+        if name is None:
+            return None
+        return (Path(self.source).parent if self.source else Path(".")) / name
+
+    def base_case(self) -> Case:
+        """The case the sections override: the plant file's (:meth:`plant_file_path`), else the preset's."""
+        from ..pipeline import get_case
+
+        path = self.plant_file_path()
+        if path is None:
+            return get_case(self.preset)
+        if self.model != ModelConfig():
+            raise ConfigError(
+                "[model] overrides the parameters of the cart-pendulum presets; a plant file's parameters are its own: "
+                "change them in the plant file"
+            )
+        from .plant_file import load_plant_file
+
+        return load_plant_file(path).case(self.name)
+
     def to_case(self) -> "Case":
         """Build the :class:`~swingup.pipeline.Case`: the preset's case with this file's overrides.
 
@@ -638,9 +671,7 @@ class ExperimentConfig:
             For overrides that do not fit the preset (number of links, size of ``Q``, a step that
             does not divide the horizon, ...).
         """
-        from ..pipeline import get_case
-
-        base = get_case(self.preset)
+        base = self.base_case()
         system = _build_system(base.system, self.model, self.preset)
         pc = self.problem
         prob0 = base.problem
@@ -779,7 +810,11 @@ class ExperimentConfig:
         lqr = LQRConfig(Q=_weight_out(c.Q), R=_weight_out(c.R))
         sim = SimulationConfig(dt=float(c.dt), t_end=float(c.t_end))
         sections = {**self.sections, "model": model, "problem": problem, "lqr": lqr, "simulation": sim}
-        return ExperimentConfig(preset=self.preset, name=c.name, sections=sections, source=self.source)
+        if getattr(self.sections.get("plant"), "file", None) is not None:
+            # a path relative to this file's folder means nothing next to the written copy: the run's
+            # summary records the plant file (name, SHA-256), and --plant-file names it again
+            sections["plant"] = dataclasses.replace(self.sections["plant"], file=None)
+        return ExperimentConfig(preset=self.preset, name=c.name, sections=sections, source=self.source, plant_file=self.plant_file)
 
 
 def transcription_schema(name: str) -> Schema:

@@ -3,6 +3,7 @@
 ::
 
     [plant]                      # the apparatus the design runs on
+    file = "plant.py"            # the design model from a plant file (swingup.io.plant_file; it is code)
     engine = "own"               # a plant backend: "own" (compiled simulator) or "mujoco"
     drive = "speed_loop"         # a drive: "speed_loop" or "ideal"
     tau = 0.01                   # speed_loop: time constant (s)
@@ -41,8 +42,8 @@
     angle_offset = 0.01
     cart_offset = 0.0
 
-Every key is optional. ``swingup run`` runs the apparatus only when ``[plant]`` or ``[sensors]`` is
-given (or ``--plant``); ``swingup robust`` uses the paper's rig (speed loop 10 ms, 2048-count and
+Every key is optional. ``swingup run`` runs the apparatus only when ``[plant]`` (other than its
+``file``) or ``[sensors]`` is given (or ``--plant``); ``swingup robust`` uses the paper's rig (speed loop 10 ms, 2048-count and
 10 um encoders, backward differences) for whatever is not given.
 
 The keys come from the members' own dataclasses: ``drive``, ``engine`` and ``velocity`` name members
@@ -82,6 +83,7 @@ __all__ = [
     "apparatus_requested",
     "refresh_apparatus_sections",
     "member_keys",
+    "plant_file_problem",
 ]
 
 
@@ -160,8 +162,24 @@ def _with_member_keys(name: str, base: type, doc: str) -> type:
     return cls
 
 
+def plant_file_problem(path: str) -> str | None:
+    """Why ``path`` cannot be a ``[plant] file`` (``None``: it can): a ``.py`` file named relative to
+    the experiment file's folder, without ``..`` (an experiment file does not reach elsewhere)."""
+    from pathlib import PurePath
+
+    p = PurePath(path)
+    if p.is_absolute() or p.anchor:
+        return "is absolute"
+    if ".." in p.parts:
+        return "leaves the experiment file's folder through '..'"
+    if p.suffix != ".py":
+        return "is not a Python module (.py)"
+    return None
+
+
 @dataclass(frozen=True)
 class _PlantConfig:
+    file: str | None = None
     engine: str | None = None
     drive: str | None = None
     track: float | None = None
@@ -171,6 +189,12 @@ class _PlantConfig:
     substeps: int | None = None
 
     def __post_init__(self) -> None:
+        if self.file is not None:
+            why = plant_file_problem(self.file)
+            if why is not None:
+                raise ConfigError(
+                    f"file = {self.file!r} {why}: name the plant file relative to the experiment file's folder, or pass --plant-file"
+                )
         for k in ("track", "design_tau"):
             _pos(getattr(self, k), k)
         if self.substeps is not None and self.substeps < 1:
@@ -289,7 +313,8 @@ def _section(cfg: Any, name: str, cls: type) -> Any:
 def apparatus_requested(cfg: Any, engine: str | None = None) -> bool:
     """Whether a run is asked for on the apparatus: an ``engine`` (``--plant``) is given, or the file
     gives ``[plant]`` or ``[sensors]`` (so ``swingup run`` runs the apparatus)."""
-    return engine is not None or _section(cfg, "plant", PlantConfig) != PlantConfig() or _section(cfg, "sensors", SensorsConfig) != SensorsConfig()
+    plant = dataclasses.replace(_section(cfg, "plant", PlantConfig), file=None)
+    return engine is not None or plant != PlantConfig() or _section(cfg, "sensors", SensorsConfig) != SensorsConfig()
 
 
 def _member_of(section: Any, name: str, selector: str, registry: Mapping[str, type], chosen: str) -> dict[str, Any]:

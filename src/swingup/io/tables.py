@@ -125,7 +125,7 @@ import zipfile
 import zlib
 from dataclasses import dataclass
 from pathlib import Path
-from typing import TYPE_CHECKING, Any, BinaryIO, Iterable, Iterator, Mapping, Sequence
+from typing import Any, BinaryIO, Iterable, Iterator, Mapping, Sequence
 
 import numpy as np
 from numpy.lib import format as npy_format
@@ -140,9 +140,6 @@ from ..models.system import InputInfo, StateInfo
 
 _log = logging.getLogger(__name__)
 
-if TYPE_CHECKING:  # pragma: no cover
-    from ..pipeline import Design
-
 __all__ = [
     "DesignTables",
     "DesignBounds",
@@ -153,6 +150,8 @@ __all__ = [
     "FORMATS",
     "FILE_STEM",
     "design_tables",
+    "plant_record",
+    "plant_of",
     "write_design",
     "load_design",
     "load_design_csv",
@@ -449,6 +448,70 @@ class DesignTables(_Schedule):
         """The design's input bounds and track, as recorded in the file (``None``: it records none)."""
         return bounds_from(self.params_dict, len(self.input_names))
 
+    @property
+    def plant_record(self) -> dict[str, Any] | None:
+        """What the plant is, as recorded (module notes, "The plant"): ``{"name", "family"}`` or
+        ``{"name", "file", "sha256"}``; ``None`` for a file that records none."""
+        rec = self.params_dict.get("plant")
+        return dict(rec) if rec is not None else None
+
+    @property
+    def t_end(self) -> float:
+        """The run length of the design's case (recorded), else the horizon plus 2 s."""
+        run = self.params_dict.get("run")
+        return float(run["t_end"]) if run is not None else self.horizon + 2.0
+
+    def plant(self, plant_file: str | os.PathLike[str] | None = None) -> Any:
+        """The design model, rebuilt from what the file records (module notes, "The plant").
+
+        A plant of a registered family is rebuilt from its parameters; nothing in the file is run.
+        A plant from a plant file is rebuilt only from ``plant_file``, which the caller names and
+        whose SHA-256 must be the recorded one (the file is then run: it is code).
+
+        Raises
+        ------
+        ConfigError
+            The file records no plant, or a plant of no family built in Python, or one from a plant
+            file that is not given or whose hash differs.
+        DesignFileError
+            The recorded parameters do not build a model with the file's states.
+        """
+        return plant_of(self, plant_file)
+
+    def simulate(
+        self,
+        *,
+        closed_loop: bool = True,
+        plant_file: str | os.PathLike[str] | None = None,
+        system: Any = None,
+        x0: object | None = None,
+        t_end: float | None = None,
+    ) -> Any:
+        """The design in the loop with its model (:func:`swingup.simulation.simulate`), as
+        :meth:`swingup.pipeline.Design.simulate` runs it: the run length and the track as recorded.
+
+        Parameters
+        ----------
+        closed_loop : bool
+            ``False``: the feed-forward alone.
+        plant_file : path-like, optional
+            The plant file of a design made from one (:meth:`plant`).
+        system : System, optional
+            The plant to simulate instead of the rebuilt design model.
+        x0 : array_like, optional
+            Start state (default: the reference's).
+        t_end : float, optional
+            Run length (default :attr:`t_end`).
+        """
+        from ..simulation import SuccessCriteria, simulate
+
+        plant = system if system is not None else self.plant(plant_file)
+        b = self.bounds
+        return simulate(
+            plant, self.controller(feedback=closed_loop), x0=x0, t_end=self.t_end if t_end is None else t_end, dt=self.dt,
+            criteria=SuccessCriteria(track=None if b is None else b.track),
+        )
+
     # ------------------------------------------------------------------ files
     def arrays(self) -> dict[str, np.ndarray]:
         """The NPZ content: exactly the keys of :data:`NPZ_KEYS`."""
@@ -598,11 +661,44 @@ def _decode_params(text: str) -> dict[str, Any]:
             _check_infos(value, "inputs", ("name", "unit", "label", "symbol"), optional=("accelerates",))
         elif key == "bounds":
             _check_bounds(value)
+        elif key == "plant":
+            _check_plant(value)
+        elif key == "run":
+            _check_run(value)
         elif key != "angle_states":  # checked against the state names by angle_mask_from
             _finite_number(value, f"params {key!r}")
     if "states" in decoded and "angle_states" in decoded:
         raise ConfigError('params has both "states" and "angle_states"; the kinds of "states" say which states are angles')
     return decoded
+
+
+_PLANT_KEYS = ("family", "name", "file", "sha256")
+_SHA256 = re.compile(r"[0-9a-f]{64}")
+
+
+def _check_plant(value: Any) -> None:
+    """The structure of a ``"plant"`` entry of ``params``: what the plant is (module notes, "The plant")."""
+    if not isinstance(value, dict) or not value or not set(value) <= set(_PLANT_KEYS):
+        raise ConfigError(f'params "plant" must be an object of {", ".join(_PLANT_KEYS)}, got {_short(value)}')
+    for key in ("name", "file"):
+        v = value.get(key)
+        if v is not None and (not isinstance(v, str) or not v or len(v) > _TEXT_MAX or not v.isprintable()):
+            raise ConfigError(f'params "plant" {key!r} must be printable text of at most {_TEXT_MAX} characters, got {_short(v)}')
+    if "family" in value:
+        check_identifier(value["family"], 'params "plant" family', error=ConfigError)
+    if ("file" in value) != ("sha256" in value):
+        raise ConfigError(f'params "plant" gives a plant file by its name and SHA-256 together, got {_short(value)}')
+    if "sha256" in value and not (isinstance(value["sha256"], str) and _SHA256.fullmatch(value["sha256"])):
+        raise ConfigError(f'params "plant" sha256 must be 64 lower-case hexadecimal digits, got {_short(value["sha256"])}')
+
+
+def _check_run(value: Any) -> None:
+    """The structure of a ``"run"`` entry of ``params``: ``{"t_end": seconds}``, the case's run length."""
+    if not isinstance(value, dict) or set(value) != {"t_end"}:
+        raise ConfigError(f'params "run" must be an object {{"t_end": seconds}}, got {_short(value)}')
+    _finite_number(value["t_end"], 'params "run" t_end')
+    if value["t_end"] <= 0:
+        raise ConfigError(f'params "run" t_end must be > 0 s, got {_short(value["t_end"])}')
 
 
 def _check_bounds(value: Any) -> None:
@@ -711,24 +807,116 @@ def _check_formats(formats: Iterable[str]) -> tuple[str, ...]:
     return tuple(out)
 
 
-def design_tables(design: "Design") -> DesignTables:
-    """The exported tables of a design (on the grid of ``design.gains``).
+def plant_record(system: Any) -> dict[str, Any]:
+    """The ``"plant"`` entry of a design file for ``system`` (module notes, "The plant")."""
+    from ..models.families import family_of
 
-    The ``params`` JSON is ``design.system.params_json()`` with the meaning of every state and input
-    (``"states"``, ``"inputs"``) and the case's input bounds and track (``"bounds"``), module notes.
+    rec: dict[str, Any] = {"name": str(system.name)}
+    fam = family_of(system)
+    if fam is not None:
+        rec["family"] = fam.name
+    source = system.info.get("plant_file")
+    if isinstance(source, Mapping):
+        rec["file"], rec["sha256"] = str(source["file"]), str(source["sha256"])
+    return rec
+
+
+_META_KEYS = ("states", "inputs", "bounds", "plant", "run", "angle_states", "actuator")
+
+
+def plant_of(tables: DesignTables, plant_file: str | os.PathLike[str] | None = None) -> Any:
+    """The design model of a loaded design file (:meth:`DesignTables.plant`)."""
+    from ..models.actuator import with_speed_loop
+    from ..models.families import get_family
+
+    params = tables.params_dict
+    rec = params.get("plant")
+    if rec is None:
+        raise ConfigError(
+            "the design file records no plant (written from the tables alone, or before plants were recorded); "
+            "pass the model: simulate(system=...)"
+        )
+    data = {k: v for k, v in params.items() if k not in _META_KEYS}
+    tau = data.pop("tau", None) if params.get("actuator") == "speed_loop" else None
+    name = rec.get("name", "the plant")
+    if "family" in rec:
+        family = get_family(rec["family"])
+        try:
+            system = family.from_params(data)
+        except (KeyError, TypeError, ValueError, SwingupError) as exc:
+            raise DesignFileError(f"the recorded parameters do not build a {rec['family']} plant ({_one_line(exc)})") from None
+    elif "file" in rec:
+        if plant_file is None:
+            raise ConfigError(
+                f"the design's plant {name!r} comes from the plant file {rec['file']!r}: pass that file (plant_file=..., "
+                "--plant-file) to rebuild it; a design file never runs code"
+            )
+        from .plant_file import load_plant_file
+
+        source = load_plant_file(plant_file, sha256=rec["sha256"])
+        try:
+            system = source.system.with_params(**data)
+        except SwingupError as exc:
+            raise DesignFileError(f"the recorded parameters do not fit the plant of {source.path.name} ({_one_line(exc)})") from None
+    else:
+        raise ConfigError(
+            f"the design's plant {name!r} was built in Python and is of no registered family, so the file cannot rebuild it; "
+            "pass the model: simulate(system=...)"
+        )
+    if tau is not None:
+        system = with_speed_loop(system, float(tau))
+    if tuple(system.state_names) != tuple(tables.state_names) or tuple(system.input_names) != tuple(tables.input_names):
+        raise DesignFileError(
+            f"the recorded plant has the states {list(system.state_names)} and inputs {list(system.input_names)}, "
+            f"the tables {list(tables.state_names)} and {list(tables.input_names)}"
+        )
+    return system
+
+
+def design_tables(design: Any, *, system: Any = None, bounds: DesignBounds | None = None) -> DesignTables:
+    """The exported tables of a design (on the grid of its gains).
+
+    Parameters
+    ----------
+    design : Design or GainSchedule
+        A :class:`~swingup.pipeline.Design`, or the :class:`~swingup.lqr.GainSchedule` of the
+        stage-by-stage API (``tvlqr(...)``).
+    system : System, optional
+        The design model of a gain schedule (a design brings its own): its parameters and what it is
+        are recorded, so :meth:`DesignTables.simulate` can run the loaded file. Without it the file
+        holds the tables and what the states are.
+    bounds : DesignBounds, optional
+        The limits of a gain schedule (a design's come from its case).
+
+    The ``params`` JSON is the model's ``params_json()`` with the meaning of every state and input
+    (``"states"``, ``"inputs"``), the plant (``"plant"``), the case's input bounds and track
+    (``"bounds"``) and its run length (``"run"``), module notes.
     """
-    gains = design.gains
-    system = design.system
-    names = tuple(gains.state_names)
-    params = _decode_params(system.params_json())
-    params.pop("angle_states", None)
-    params["states"] = [dataclasses.asdict(st) for st in system.states]
-    params["inputs"] = [dataclasses.asdict(i) for i in system.inputs]
-    bounds = _design_bounds(design).as_json()
-    if bounds:
-        params["bounds"] = bounds
-    params_text = json.dumps(params)
-    mask = np.asarray(gains.angle_mask, dtype=bool)
+    case = getattr(design, "case", None)
+    gains = design.gains if hasattr(design, "gains") else design
+    if system is None and gains is not design:
+        system = getattr(design, "system", None)
+    needed = ("t", "x_ref", "u_ref", "K", "S", "Q", "R") + (("states", "inputs") if system is None else ())
+    if not all(hasattr(gains, k) for k in needed):
+        raise ConfigError(
+            f"write_design takes a Design (swingup.pipeline.design) or a GainSchedule (swingup.lqr.tvlqr), got {type(design).__name__}"
+        )
+    if system is not None:
+        params = _decode_params(system.params_json())
+        params.pop("angle_states", None)
+        params["plant"] = plant_record(system)
+        states, inputs = system.states, system.inputs
+        if tuple(system.state_names) != tuple(gains.state_names):
+            raise ShapeError(f"the system has the states {list(system.state_names)}, the gains {list(gains.state_names)}")
+    else:
+        params, states, inputs = {}, gains.states, gains.inputs
+    params["states"] = [dataclasses.asdict(st) for st in states]
+    params["inputs"] = [dataclasses.asdict(i) for i in inputs]
+    limits = (_design_bounds(design) if bounds is None else bounds).as_json()
+    if limits:
+        params["bounds"] = limits
+    if case is not None:
+        params["run"] = {"t_end": float(case.t_end)}
     return DesignTables(
         t=gains.t,
         x_ref=gains.x_ref,
@@ -737,10 +925,10 @@ def design_tables(design: "Design") -> DesignTables:
         S=gains.S,
         Q=gains.Q,
         R=gains.R,
-        state_names=names,
+        state_names=tuple(gains.state_names),
         input_names=tuple(gains.input_names),
-        params=params_text,
-        angle_mask=mask,
+        params=json.dumps(params),
+        angle_mask=np.asarray(gains.angle_mask, dtype=bool),
     )
 
 
@@ -758,19 +946,29 @@ def _design_bounds(design: Any) -> DesignBounds:
 
 
 def write_design(
-    design: "Design", out_dir: str | os.PathLike[str], *, formats: Iterable[str] = FORMATS
+    design: Any,
+    out_dir: str | os.PathLike[str],
+    *,
+    formats: Iterable[str] = FORMATS,
+    system: Any = None,
+    bounds: DesignBounds | None = None,
 ) -> dict[str, Path]:
     """Write a design's tables to ``out_dir/design.npz``, ``design.csv`` and ``design.mat``.
 
     Parameters
     ----------
-    design : Design
-        A design from :func:`swingup.pipeline.design`.
+    design : Design or GainSchedule
+        A design from :func:`swingup.pipeline.design`, or the gains of the stage-by-stage API
+        (:func:`swingup.lqr.tvlqr`; pass its ``system`` to record the plant, :func:`design_tables`).
     out_dir : path-like
         Output folder (created if needed). Each file is written to a temporary name in it and renamed
         into place, so an existing file is replaced whole or not at all.
     formats : iterable of {"npz", "csv", "mat"}
         Which files to write.
+    system : System, optional
+        The design model of a gain schedule.
+    bounds : DesignBounds, optional
+        The input bounds and track of a gain schedule.
 
     Returns
     -------
@@ -780,11 +978,11 @@ def write_design(
     Raises
     ------
     ConfigError
-        For an unknown format.
+        For an unknown format, or an object that is neither a design nor a gain schedule.
     OutputError
         When ``out_dir`` names a file or cannot be written.
     """
-    return design_tables(design).write(out_dir, formats=formats)
+    return design_tables(design, system=system, bounds=bounds).write(out_dir, formats=formats)
 
 
 # ---------------------------------------------------------------------------------------------- writers

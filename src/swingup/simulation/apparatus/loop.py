@@ -183,7 +183,8 @@ def loop_spec(
     if drive.requires_rate and ctx.rate_index is None:
         raise ConfigError(
             f"the {drive.name!r} drive acts on the rate the plant's input accelerates; the input {plant.input_names[0]!r} of "
-            f"{plant.name!r} accelerates none (declare it: accelerates={{{plant.input_names[0]!r}: 'd...'}})"
+            f"{plant.name!r} accelerates none (declare it: accelerates={{{plant.input_names[0]!r}: 'd...'}}, or run it on the ideal drive: "
+            '[plant] drive = "ideal")'
         )
     estimator = sensors.estimator
     estimator.check(ctx)
