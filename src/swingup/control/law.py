@@ -6,7 +6,9 @@ The law is defined by two small functions over the arithmetic of the caller (:cl
   (:func:`swingup._util.angles.wrap_with`);
 * :func:`command`: ``u_k = u_ref_k + (K_k0 e_0 + K_k1 e_1 + ...)``, summed from ``j = 0`` on (the
   feed-forward alone when ``feedback`` is off), then saturated: below ``u_min`` it is ``u_min``, above
-  ``u_max`` it is ``u_max`` (a NaN stays NaN, so a broken state is never hidden by the bounds).
+  ``u_max`` it is ``u_max`` (a NaN stays NaN, so a broken state is never hidden by the bounds);
+* :func:`rate_limit`: the command kept within ``step`` of the last one sent (the same clamp), for a
+  rig's rate limit ``|u_k - u_{k-1}| <= du_max * period``.
 
 Three arithmetics evaluate them: Python floats (:data:`PYTHON`, the real-time controller
 :class:`~swingup.control.TwoDofController`), CasADi expressions (:data:`CASADI`, the compiled
@@ -19,6 +21,8 @@ Examples
 >>> tracking_error([3.0], [-3.0], [True], PYTHON)[0] == 6.0 - 2 * 3.141592653589793
 True
 >>> command([1.0], [[-2.0, 0.5]], [0.5, 2.0], None, [1.5], True, PYTHON)
+[1.0]
+>>> command([1.0], [[2.0, 0.5]], [0.5, 2.0], None, [1.5], True, PYTHON)
 [1.5]
 """
 
@@ -30,7 +34,7 @@ from typing import Any, Callable, Sequence
 
 from .._util.angles import wrap_with
 
-__all__ = ["Arithmetic", "PYTHON", "CASADI", "tracking_error", "command", "law_function", "render_c", "CExpr"]
+__all__ = ["Arithmetic", "PYTHON", "CASADI", "tracking_error", "command", "rate_limit", "law_function", "render_c", "render_c_rate_limit", "CExpr"]
 
 
 @dataclass(frozen=True)
@@ -103,12 +107,26 @@ def command(
             for Kkj, ej in zip(K[k], e):
                 acc = acc + Kkj * ej
             v = uk + acc
-        if u_min is not None:
-            v = ar.select(v, u_min[k], u_min[k], v)
-        if u_max is not None:
-            v = ar.select(u_max[k], v, u_max[k], v)
-        out.append(v)
+        out.append(_clamp(v, None if u_min is None else u_min[k], None if u_max is None else u_max[k], ar))
     return out
+
+
+def _clamp(v: Any, lo: Any, hi: Any, ar: Arithmetic) -> Any:
+    """``v`` below ``lo`` is ``lo``, above ``hi`` is ``hi`` (a NaN stays NaN); ``None``: no bound."""
+    if lo is not None:
+        v = ar.select(v, lo, lo, v)
+    if hi is not None:
+        v = ar.select(hi, v, hi, v)
+    return v
+
+
+def rate_limit(u: Sequence[Any], u_last: Sequence[Any], step: Any, ar: Arithmetic) -> list[Any]:
+    """Each ``u_k`` within ``[u_last_k - step, u_last_k + step]`` (the clamp of :func:`command`).
+
+    >>> rate_limit([1.0, -3.0], [0.0, 0.0], 0.5, PYTHON)
+    [0.5, -0.5]
+    """
+    return [_clamp(v, last - step, last + step, ar) for v, last in zip(u, u_last, strict=True)]
 
 
 def law_function(angle_flags: Sequence[bool], n_inputs: int, *, name: str = "two_dof_law") -> Any:
@@ -221,3 +239,13 @@ def render_c(
     )
     lines += [f"{out(k)} = {v};" for k, v in enumerate(uk)]
     return lines
+
+
+def render_c_rate_limit(
+    m: int, *, u: Callable[[int], str], last: Callable[[int], str], step: str, literal: Callable[[float], str]
+) -> list[str]:
+    """:func:`rate_limit` as C statements ``u[k] = ...;`` (``u(k)``, ``last(k)``: the C lvalues; ``step``
+    a C expression)."""
+    ar = Arithmetic(ceil=lambda v: v, select=lambda a, b, c, d: CExpr(f"({a} < {b} ? {c} : {d})", literal))
+    limited = rate_limit([CExpr(u(k), literal) for k in range(m)], [CExpr(last(k), literal) for k in range(m)], CExpr(step, literal), ar)
+    return [f"{u(k)} = {v};" for k, v in enumerate(limited)]

@@ -42,7 +42,7 @@ import sys
 import tempfile
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Mapping, Sequence
+from typing import Any, Callable, Mapping, Sequence
 
 import numpy as np
 
@@ -50,7 +50,7 @@ from .._util.files import atomic_write_text, current_umask
 from .._util.names import check_identifier, check_identifiers
 from .._util.outputs import ensure_dir
 from ..codegen.compiler import compile_timeout, find_c_compiler, run_compiler
-from ..control.law import render_c
+from ..control.law import render_c, render_c_rate_limit
 from ..control.tables import TwoDofController
 from ..errors import CCompilerError, CCompilerNotFoundError, ConfigError, NumericalError, ShapeError
 
@@ -97,6 +97,14 @@ class CModule:
         Prefix of every C identifier of the module.
     n_rows, n_states, n_inputs : int
         Number of table rows ``N``, of states ``n`` and of inputs ``m``.
+    extra_sources : tuple of Path
+        ``<prefix>_estimator.c`` (and its header beside it) for a module with a rig-side estimator.
+    estimator : RigEstimator, optional
+        The rig-side estimator (:mod:`swingup.io.c_estimator`).
+    n_in : int
+        Inputs of ``<prefix>_controller_step``: the state, or the readings and the drive's states.
+    period : float
+        The control period of the controller object (its rate limit and estimator).
     """
 
     header: Path
@@ -107,6 +115,10 @@ class CModule:
     n_rows: int = 0
     n_states: int = 0
     n_inputs: int = 0
+    extra_sources: tuple[Path, ...] = ()
+    estimator: Any = None
+    n_in: int = 0
+    period: float = 0.0
 
 
 # ---------------------------------------------------------------------------------------------- inputs
@@ -263,8 +275,18 @@ def write_c_controller(
     prefix: str = "swingup",
     u_min: Any = None,
     u_max: Any = None,
+    du_max: float | None = None,
+    estimator: Any = None,
+    period: float | None = None,
 ) -> CModule:
     """Write the controller as a C99 module ``<prefix>_controller.h`` / ``<prefix>_controller.c``.
+
+    Besides the pure step function the module has a *controller object* for the rig
+    (``<prefix>_controller``: ``_init``, ``_step``, ``_set_limits``): the saturation (changeable at
+    run time), an optional rate limit ``|u_k - u_{k-1}| <= du_max * period``
+    (:func:`swingup.control.law.rate_limit`, as ``swingup realtime --du-max`` has it) and, with
+    ``estimator``, the rig-side estimator of the apparatus (:mod:`swingup.io.c_estimator`): its
+    step takes the encoder readings (and the drive's states it uses) instead of the state.
 
     Parameters
     ----------
@@ -283,6 +305,12 @@ def write_c_controller(
         Prefix of the file names and of every C identifier (a C identifier itself).
     u_min, u_max : array_like, optional
         Saturation of the command; default: the bounds of ``tables`` (none for a plain table set).
+    du_max : float, optional
+        Rate limit of the controller object (units of ``u`` per second); default none.
+    estimator : RigEstimator, optional
+        The rig-side estimator (:func:`swingup.io.c_estimator.rig_estimator`); double precision only.
+    period : float, optional
+        The control period of the controller object (default: the estimator's, else the table step).
 
     Returns
     -------
@@ -321,6 +349,18 @@ def write_c_controller(
         ) from None
     ctrl = _controller_of(tables, u_min, u_max)
     N, n, m = ctrl.t.size, ctrl.n_states, ctrl.n_inputs
+    if du_max is not None and not (isinstance(du_max, (int, float)) and not isinstance(du_max, bool) and np.isfinite(du_max) and du_max > 0):
+        raise ConfigError(f"du_max (the rate limit, units of u per second) must be a positive number, got {du_max!r}")
+    if estimator is not None:
+        if ctype != "double":
+            raise ConfigError("a module with a rig-side estimator is generated in double precision only; use precision='double'")
+        if estimator.n_states + estimator.n_drive != n or (estimator.n_drive and estimator.n_states != n - estimator.n_drive):
+            raise ShapeError(f"the estimator gives {estimator.n_states} states (+ {estimator.n_drive} of the drive), the tables have {n}")
+        if period is not None and not np.isclose(period, estimator.period, rtol=1e-12, atol=0.0):
+            raise ConfigError(f"period = {period} s differs from the estimator's {estimator.period} s")
+    ctrl_period = float(estimator.period if estimator is not None else (period if period is not None else ctrl.dt))
+    if not (np.isfinite(ctrl_period) and ctrl_period > 0):
+        raise ConfigError(f"the control period must be a positive number of seconds, got {ctrl_period!r}")
     if ctrl.u_min is not None and ctrl.u_max is not None and np.any(ctrl.u_min > ctrl.u_max):
         raise ConfigError(f"u_min must not exceed u_max, got u_min={ctrl.u_min.tolist()}, u_max={ctrl.u_max.tolist()}")
     src_names = tables if not isinstance(tables, TwoDofController) else {}
@@ -342,6 +382,8 @@ def write_c_controller(
         arrays.append(("u_min", ctrl.u_min))
     if ctrl.u_max is not None:
         arrays.append(("u_max", ctrl.u_max))
+    if estimator is not None:
+        arrays.append(("init", np.hstack([estimator.init_constant[:, None], estimator.init_readings, estimator.init_drive])))
     if ctype == "float":
         for name, arr in arrays:
             if np.any(np.abs(arr) > _FLOAT_MAX):
@@ -376,8 +418,16 @@ def write_c_controller(
         sizes=sizes,
         footprint=footprint,
         family=family,
+        du_max=None if du_max is None else float(du_max),
+        period=ctrl_period,
+        estimator=estimator,
     )
     out = ensure_dir(out_dir)
+    extra: tuple[Path, ...] = ()
+    if estimator is not None:
+        est_h, est_c = estimator.c_sources(prefix, ctype)
+        atomic_write_text(out / f"{prefix}_estimator.h", est_h)
+        extra = (atomic_write_text(out / f"{prefix}_estimator.c", est_c),)
     header = atomic_write_text(out / f"{prefix}_controller.h", _header_text(ctx))
     source = atomic_write_text(out / f"{prefix}_controller.c", _source_text(ctx, ctrl))
     return CModule(
@@ -389,6 +439,10 @@ def write_c_controller(
         n_rows=N,
         n_states=n,
         n_inputs=m,
+        extra_sources=extra,
+        estimator=estimator,
+        n_in=ctx.n_in,
+        period=ctrl_period,
     )
 
 
@@ -416,6 +470,15 @@ class _Context:
     sizes: Mapping[str, int]
     footprint: int
     family: bool
+    du_max: float | None = None
+    period: float = 0.0
+    estimator: Any = None
+
+    @property
+    def n_in(self) -> int:
+        """Inputs of the controller object's step: the state, or the readings and the drive's states."""
+        est = self.estimator
+        return self.n if est is None else est.n_readings + est.n_drive
 
 
 def _version() -> str:
@@ -543,12 +606,66 @@ void {p}_step({r} t, const {r} x[{P}_N_STATES], {r} u[{P}_N_INPUTS]);
 
 /** Bytes of constant tables (equals {P}_FOOTPRINT_BYTES; computed with sizeof). */
 size_t {p}_footprint_bytes(void);
-
+{_object_header(c)}
 #ifdef __cplusplus
 }}
 #endif
 
 #endif /* {P}_CONTROLLER_H */
+"""
+
+
+def _object_header(c: _Context) -> str:
+    """The controller object's part of the header: sizes, the struct and its functions."""
+    p, P, r = c.prefix, c.P, f"{c.prefix}_real"
+    est = c.estimator
+    lit = lambda v: _literal(v, c.ctype)  # noqa: E731
+    if est is None:
+        what = f" * in: the measured state, {P}_N_STATES values in the order of x above.\n"
+        idx = ""
+        est_macros = f"#define {P}_ESTIMATOR_NONE 1\n"
+    else:
+        names = ", ".join(_c_name(s) for s in est.readings)
+        what = (
+            f" * in: the encoder readings of {names} ({P}_N_READINGS values: absolute positions, as the apparatus's encoders give\n"
+            f" *     them{', a joint angle as the sum of the readings below it' if est.n_readings > 1 else ''})"
+            + (f", then the drive's states {', '.join(_c_name(s) for s in est.drive_states)} ({P}_N_DRIVE values)" if est.n_drive else "")
+            + f";\n *     the {_comment_text(est.name)} estimator gives the state (xhat) the law uses.\n"
+        )
+        idx = "\n".join(f"#define {P}_READING_{_macro_suffix(s)} {j}" for j, s in enumerate(est.readings))
+        idx += "".join(f"\n#define {P}_DRIVE_{_macro_suffix(s)} {est.n_readings + j}" for j, s in enumerate(est.drive_states))
+        idx = "/* Indices into in. */\n" + idx + "\n"
+        est_macros = (
+            f"#define {P}_ESTIMATOR_{_macro_suffix(est.name)} 1\n#define {P}_N_READINGS {est.n_readings}\n#define {P}_N_DRIVE {est.n_drive}\n"
+        )
+    memory = max(1, est.memory_size if est is not None else 1)
+    du = lit(c.du_max) if c.du_max is not None else lit(0.0)
+    return f"""
+/* ---------------------------------------------------------------- the controller object (for the rig)
+ * {p}_controller_step(c, t, in, u, xhat) once per period of {P}_PERIOD s:
+{what} * The command is the law's, saturated to c->u_min, c->u_max (set with {p}_controller_set_limits; default
+ * the bounds above, +-INFINITY where there are none) and rate limited to |u_k - u_(k-1)| <= c->du_max * {P}_PERIOD
+ * (du_max <= 0: no rate limit; default {du}); u_(-1) = 0. xhat (may be NULL) receives the state the law used.
+ * {p}_controller_init(c) first, and again to restart a manoeuvre.
+ */
+#define {P}_PERIOD ({lit(c.period)})
+#define {P}_N_IN {c.n_in}
+#define {P}_MEMORY {memory}
+{est_macros}{idx}
+typedef struct {{
+    {r} u_min[{P}_N_INPUTS];
+    {r} u_max[{P}_N_INPUTS];
+    {r} du_max;
+    {r} u_last[{P}_N_INPUTS];
+    {r} memory[{P}_MEMORY];
+    int started;
+}} {p}_controller;
+
+void {p}_controller_init({p}_controller *c);
+void {p}_controller_set_limits({p}_controller *c, const {r} u_min[{P}_N_INPUTS], const {r} u_max[{P}_N_INPUTS], {r} du_max);
+void {p}_controller_step({p}_controller *c, {r} t, const {r} in[{P}_N_IN], {r} u[{P}_N_INPUTS], {r} xhat[{P}_N_STATES]);
+/** sizeof({p}_controller), for callers that allocate it. */
+size_t {p}_controller_size(void);
 """
 
 
@@ -580,14 +697,24 @@ def _source_text(c: _Context, ctrl: TwoDofController) -> str:
         parts += [f"static const {r} {p}_u_min[{P}_N_INPUTS] = {_row(ctrl.u_min, ct)};", ""]  # type: ignore[arg-type]
     if c.has_max:
         parts += [f"static const {r} {p}_u_max[{P}_N_INPUTS] = {_row(ctrl.u_max, ct)};", ""]  # type: ignore[arg-type]
+    est = c.estimator
+    if est is not None:
+        parts += [
+            f"/* The estimator's memory at the first sample: init[k][0] + sum_j init[k][1 + j] in[j] ({est.memory_size} x"
+            f" (1 + {est.n_readings} + {est.n_drive})); {c.sizes['init']} bytes. */",
+            _array_2d(f"{p}_init", r, ct, np.hstack([est.init_constant[:, None], est.init_readings, est.init_drive]),
+                      f"[{P}_MEMORY][1 + {P}_N_IN]"),
+            "",
+        ]
     sizeof_terms = " + ".join(
         f"sizeof({p}_{k})" for k in (["x_ref", "u_ref"] + (["K"] if c.feedback else []) + (["u_min"] if c.has_min else [])
-                                     + (["u_max"] if c.has_max else []))
+                                     + (["u_max"] if c.has_max else []) + (["init"] if est is not None else []))
     )
     parts += [f"size_t {p}_footprint_bytes(void)", "{", f"    return {sizeof_terms};", "}", ""]
 
-    def law(interp: bool) -> list[str]:
-        """The law of :mod:`swingup.control.law`, rendered on the row ``i`` (or between ``i`` and ``i + 1``)."""
+    def law(interp: bool, lo: Any = None, hi: Any = None, bounds: bool = False) -> list[str]:
+        """The law of :mod:`swingup.control.law`, rendered on the row ``i`` (or between ``i`` and ``i + 1``);
+        ``bounds``: with the bounds ``lo``, ``hi`` (C names) instead of the module's."""
 
         def tab(name: str, idx: str) -> str:
             return f"(v * {p}_{name}[i]{idx} + w * {p}_{name}[i + 1]{idx})" if interp else f"{p}_{name}[i]{idx}"
@@ -602,52 +729,181 @@ def _source_text(c: _Context, ctrl: TwoDofController) -> str:
             K=lambda k, j: tab("K", f"[{k}][{j}]"),
             e=lambda j: f"e[{j}]",
             out=lambda k: f"out[{k}]",
-            u_min=(lambda k: f"{p}_u_min[{k}]") if c.has_min else None,
-            u_max=(lambda k: f"{p}_u_max[{k}]") if c.has_max else None,
+            u_min=(lambda k: f"{lo}[{k}]") if bounds else ((lambda k: f"{p}_u_min[{k}]") if c.has_min else None),
+            u_max=(lambda k: f"{hi}[{k}]") if bounds else ((lambda k: f"{p}_u_max[{k}]") if c.has_max else None),
             feedback=c.feedback,
             literal=lambda v: _literal(v, ct),
             ceil=ceil,
         )
         return [f"        {ln}" for ln in lines]
 
-    decl = ["    size_t i, k;", "    (void)x; /* feed-forward only: the state is not used */"]
-    if c.feedback:
-        decl = ["    size_t i, k;", f"    {r} e[{P}_N_STATES];"]
+    def body(lo: Any = None, hi: Any = None, bounds: bool = False) -> list[str]:
+        decl = ["    size_t i;", "    (void)x; /* feed-forward only: the state is not used */"]
+        if c.feedback:
+            decl = ["    size_t i;", f"    {r} e[{P}_N_STATES];"]
+        return [
+            f"    const {r} s = (t - {P}_T0) / {P}_DT;",
+            f"    {r} w;",
+            *decl,
+            "",
+            "    /* Row and weight: first row before the grid (and for NaN), last row at and after T. */",
+            f"    if (!(s > {zero})) {{",
+            "        i = 0;",
+            f"        w = {zero};",
+            f"    }} else if (s >= ({r})({P}_N_ROWS - 1)) {{",
+            f"        i = {P}_N_ROWS - 1;",
+            f"        w = {zero};",
+            "    } else {",
+            "        i = (size_t)s;",
+            f"        w = s - ({r})i;",
+            "    }",
+            "",
+            "    /* The law (swingup.control.law): e = x - x_ref, angle errors wrapped to (-pi, pi] by",
+            "       e - 2 pi ceil((e - pi) / (2 pi)); out = u_ref + K e summed from the first state; bounds. */",
+            f"    if (w == {zero}) {{",
+            *law(False, lo, hi, bounds),
+            "    } else {",
+            f"        const {r} v = {one} - w;",
+            *law(True, lo, hi, bounds),
+            "    }",
+        ]
+
     parts += [
         f"void {p}_step({r} t, const {r} x[{P}_N_STATES], {r} u[{P}_N_INPUTS])",
         "{",
-        f"    const {r} s = (t - {P}_T0) / {P}_DT;",
-        f"    {r} w;",
         f"    {r} out[{P}_N_INPUTS];",
-        *decl,
-        "",
-        "    /* Row and weight: first row before the grid (and for NaN), last row at and after T. */",
-        f"    if (!(s > {zero})) {{",
-        "        i = 0;",
-        f"        w = {zero};",
-        f"    }} else if (s >= ({r})({P}_N_ROWS - 1)) {{",
-        f"        i = {P}_N_ROWS - 1;",
-        f"        w = {zero};",
-        "    } else {",
-        "        i = (size_t)s;",
-        f"        w = s - ({r})i;",
-        "    }",
-        "",
-        "    /* The law (swingup.control.law): e = x - x_ref, angle errors wrapped to (-pi, pi] by",
-        "       e - 2 pi ceil((e - pi) / (2 pi)); out = u_ref + K e summed from the first state; bounds. */",
-        f"    if (w == {zero}) {{",
-        *law(False),
-        "    } else {",
-        f"        const {r} v = {one} - w;",
-        *law(True),
-        "    }",
+        "    size_t k;",
+        *body(),
         f"    for (k = 0; k < {P}_N_INPUTS; ++k) {{",
         "        u[k] = out[k];",
         "    }",
         "}",
         "",
+        *_object_source(c, body),
     ]
     return "\n".join(parts)
+
+
+def _object_source(c: _Context, body: Callable[..., list[str]]) -> list[str]:
+    """The controller object: the law with its bounds, the rate limit, the estimator (module notes)."""
+    p, P, r, ct = c.prefix, c.P, f"{c.prefix}_real", c.ctype
+    est = c.estimator
+    zero = _literal(0.0, ct)
+    lo_default = [_literal(v, ct) for v in c.u_min] if c.u_min is not None else ["-INFINITY"] * c.m
+    hi_default = [_literal(v, ct) for v in c.u_max] if c.u_max is not None else ["INFINITY"] * c.m
+    du = _literal(c.du_max, ct) if c.du_max is not None else zero
+    out: list[str] = []
+    if est is not None:
+        out += [f'#include "{p}_estimator.h"', ""]
+    out += [
+        f"static void {p}_law({r} t, const {r} x[{P}_N_STATES], const {r} lo[{P}_N_INPUTS], const {r} hi[{P}_N_INPUTS], {r} out[{P}_N_INPUTS])",
+        "{",
+        *body("lo", "hi", True),
+        "}",
+        "",
+        f"size_t {p}_controller_size(void)",
+        "{",
+        f"    return sizeof({p}_controller);",
+        "}",
+        "",
+        f"void {p}_controller_init({p}_controller *c)",
+        "{",
+        f"    static const {r} lo[{P}_N_INPUTS] = {{{', '.join(lo_default)}}};",
+        f"    static const {r} hi[{P}_N_INPUTS] = {{{', '.join(hi_default)}}};",
+        "    size_t k;",
+        f"    for (k = 0; k < {P}_N_INPUTS; ++k) {{",
+        "        c->u_min[k] = lo[k];",
+        "        c->u_max[k] = hi[k];",
+        f"        c->u_last[k] = {zero};",
+        "    }",
+        f"    for (k = 0; k < {P}_MEMORY; ++k) {{",
+        f"        c->memory[k] = {zero};",
+        "    }",
+        f"    c->du_max = {du};",
+        "    c->started = 0;",
+        "}",
+        "",
+        f"void {p}_controller_set_limits({p}_controller *c, const {r} u_min[{P}_N_INPUTS], const {r} u_max[{P}_N_INPUTS], {r} du_max)",
+        "{",
+        "    size_t k;",
+        f"    for (k = 0; k < {P}_N_INPUTS; ++k) {{",
+        "        c->u_min[k] = u_min[k];",
+        "        c->u_max[k] = u_max[k];",
+        "    }",
+        "    c->du_max = du_max;",
+        "}",
+        "",
+        f"void {p}_controller_step({p}_controller *c, {r} t, const {r} in[{P}_N_IN], {r} u[{P}_N_INPUTS], {r} xhat[{P}_N_STATES])",
+        "{",
+        f"    {r} x[{P}_N_STATES];",
+        f"    {r} out[{P}_N_INPUTS];",
+        "    size_t k;",
+    ]
+    if est is None:
+        out += [f"    for (k = 0; k < {P}_N_STATES; ++k) {{", "        x[k] = in[k];", "    }"]
+    else:
+        fu, fc = est.update, est.command
+        sz = {
+            "arg": max(fu.sz_arg(), fc.sz_arg()), "res": max(fu.sz_res(), fc.sz_res()),
+            "iw": max(1, fu.sz_iw(), fc.sz_iw()), "w": max(1, fu.sz_w(), fc.sz_w()),
+        }
+        out += [
+            f"    {r} mid[{P}_MEMORY];",
+            f"    const {r} *arg[{sz['arg']}];",
+            f"    {r} *res[{sz['res']}];",
+            f"    long int iw[{sz['iw']}];",
+            f"    {r} w[{sz['w']}];",
+            "    if (!c->started) {",
+            "        size_t j;",
+            f"        for (k = 0; k < {P}_MEMORY; ++k) {{",
+            f"            {r} m = {p}_init[k][0];",
+            f"            for (j = 0; j < {P}_N_IN; ++j) {{",
+            f"                m += {p}_init[k][1 + j] * in[j];",
+            "            }",
+            "            c->memory[k] = m;",
+            "        }",
+            "    }",
+            "    /* the estimate from the readings (the apparatus's estimator, generated by CasADi) */",
+            "    arg[0] = c->memory;",
+            "    arg[1] = in;",
+            "    res[0] = x;",
+            "    res[1] = mid;",
+            f"    {p}_est_update(arg, res, iw, w, 0);",
+        ]
+        if est.n_drive and c.n > est.n_states:
+            out += [f"    for (k = 0; k < {P}_N_DRIVE; ++k) {{", f"        x[{est.n_states} + k] = in[{P}_N_READINGS + k];", "    }"]
+    out += [
+        f"    {p}_law(t, x, c->u_min, c->u_max, out);",
+        f"    if (c->du_max > {zero}) {{  /* the rate limit (swingup.control.law.rate_limit) */",
+        f"        const {r} step = c->du_max * {P}_PERIOD;",
+        *[f"        {ln}" for ln in render_c_rate_limit(c.m, u=lambda k: f"out[{k}]", last=lambda k: f"c->u_last[{k}]", step="step",
+                                                        literal=lambda v: _literal(v, ct))],
+        "    }",
+        f"    for (k = 0; k < {P}_N_INPUTS; ++k) {{",
+        "        u[k] = out[k];",
+        "        c->u_last[k] = out[k];",
+        "    }",
+    ]
+    if est is not None:
+        out += [
+            "    /* the estimator told the command it gave (a model-based one predicts with it) */",
+            "    arg[0] = mid;",
+            "    arg[1] = out;",
+            f"    arg[2] = in + {P}_N_READINGS;",
+            "    res[0] = c->memory;",
+            f"    {p}_est_command(arg, res, iw, w, 0);",
+        ]
+    out += [
+        "    if (xhat != NULL) {",
+        f"        for (k = 0; k < {P}_N_STATES; ++k) {{",
+        "            xhat[k] = x[k];",
+        "        }",
+        "    }",
+        "    c->started = 1;",
+        "}",
+        "",
+    ]
+    return out
 
 
 # ---------------------------------------------------------------------------------------------- build
@@ -729,6 +985,7 @@ def compile_shared(
         "-o",
         str(tmp),
         str(module.source),
+        *map(str, module.extra_sources),
         str(driver),
         "-lm",
     ]
@@ -786,6 +1043,43 @@ class SharedController:
     def footprint_bytes(self) -> int:
         """Table bytes as computed by the C compiler (``sizeof``)."""
         return int(self._fp())
+
+    def run_object(
+        self,
+        t: np.ndarray,
+        inputs: np.ndarray,
+        *,
+        u_min: Any = None,
+        u_max: Any = None,
+        du_max: float | None = None,
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """The controller object (``<prefix>_controller``) over a sequence: initialised, limits set when
+        given, then one ``_step`` per row. ``t`` (M,), ``inputs`` (M, n_in) -> ``u`` (M, m), ``xhat`` (M, n)."""
+        p, mod = self.module.prefix, self.module
+        ptr = ctypes.POINTER(self._ctype)
+        size = getattr(self._lib, f"{p}_controller_size")
+        size.restype = ctypes.c_size_t
+        obj = ctypes.create_string_buffer(int(size()))
+        init = getattr(self._lib, f"{p}_controller_init")
+        init.argtypes = [ctypes.c_void_p]
+        init(obj)
+        if u_min is not None or u_max is not None or du_max is not None:
+            lo = np.ascontiguousarray(np.broadcast_to(np.asarray(-np.inf if u_min is None else u_min, dtype=self._dtype), (mod.n_inputs,)))
+            hi = np.ascontiguousarray(np.broadcast_to(np.asarray(np.inf if u_max is None else u_max, dtype=self._dtype), (mod.n_inputs,)))
+            limits = getattr(self._lib, f"{p}_controller_set_limits")
+            limits.argtypes = [ctypes.c_void_p, ptr, ptr, self._ctype]
+            limits(obj, self._ptr(lo), self._ptr(hi), self._ctype(0.0 if du_max is None else du_max))
+        step = getattr(self._lib, f"{p}_controller_step")
+        step.argtypes = [ctypes.c_void_p, self._ctype, ptr, ptr, ptr]
+        ta = np.asarray(t, dtype=float).reshape(-1)
+        X = np.ascontiguousarray(np.asarray(inputs, dtype=self._dtype))
+        if X.shape != (ta.size, mod.n_in):
+            raise ShapeError(f"inputs must have shape ({ta.size}, {mod.n_in}), got {X.shape}")
+        U = np.zeros((ta.size, mod.n_inputs), dtype=self._dtype)
+        XH = np.zeros((ta.size, mod.n_states), dtype=self._dtype)
+        for k in range(ta.size):
+            step(obj, self._ctype(ta[k]), self._ptr(X[k]), self._ptr(U[k]), self._ptr(XH[k]))
+        return U.astype(float), XH.astype(float)
 
     def _ptr(self, a: np.ndarray) -> Any:
         return a.ctypes.data_as(ctypes.POINTER(self._ctype))

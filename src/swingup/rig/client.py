@@ -43,6 +43,7 @@ import numpy as np
 
 from .._util.checks import positive_finite
 from .._util.limits import check_budget, format_count
+from ..control.law import PYTHON, rate_limit
 from ..control.tables import TwoDofController
 from ..errors import ConfigError, RigLinkError
 from ..models.system import InputInfo, StateInfo
@@ -352,9 +353,8 @@ class CommandGuard:
         limited = u
         if self._u_max is not None:
             limited = np.clip(limited, -self._u_max, self._u_max)
-        if self.safety.du_max is not None:
-            step = self.safety.du_max * self.period
-            limited = np.clip(limited, self.u_last - step, self.u_last + step)
+        if self.safety.du_max is not None:  # the law's rate limit (swingup.control.law), as the C module has it
+            limited = np.array(rate_limit(limited.tolist(), self.u_last.tolist(), self.safety.du_max * self.period, PYTHON))
         if not np.array_equal(limited, u):
             self.counters["clipped"] += 1
         self.hold = 0
