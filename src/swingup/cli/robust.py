@@ -138,7 +138,7 @@ def _robust(
     from ..io.tables import write_design
 
     # the design that was tested (for an actuator-aware one, with its extra state vsp), ready for the rig
-    files.update({f"design_{k}": p for k, p in folder.record(write_design(d, out_dir)).items()})
+    files.update({f"design_{k}": p for k, p in folder.record(write_design(d, out_dir, sensors=scenario.sensors)).items()})
     if not args.no_figures:
         for s in mc.worst(args.worst):
             res = replay(d, scenario, mc.uncertainty, seed, s.index)

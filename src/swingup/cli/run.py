@@ -132,7 +132,8 @@ def _run(cfg: Any, case: Any, setup: Any, resolved: Any, folder: RunFolder, t_st
         with stage("figures"):
             figures = folder.record(save_figures(d, closed, open_, out_dir, animation=cfg.output.animation))
         with stage("export"):
-            files = folder.record(write_design(d, out_dir, formats=cfg.output.formats))
+            sensors = None if setup is None or setup.aware else setup.scenario.sensors  # the rig runs this design with them
+            files = folder.record(write_design(d, out_dir, formats=cfg.output.formats, sensors=sensors))
             config_path = folder.record(resolved.write_toml(
                 out_dir / "config.toml",
                 comment=f"Configuration of `swingup run` (swingup {__version__}); "
@@ -212,7 +213,7 @@ def _apparatus(case: Any, d: Any, setup: Any, folder: RunFolder) -> dict[str, An
         "scenario": dataclasses.asdict(setup.scenario),
     }
     if setup.aware:  # the design that ran on the apparatus, with its extra state vsp, for the rig
-        written = folder.record(write_design(dd, out_dir / "aware"))
+        written = folder.record(write_design(dd, out_dir / "aware", sensors=setup.scenario.sensors))
         metrics["design_files"] = {k: str(p.relative_to(out_dir)) for k, p in written.items()}
     folder.write_json("apparatus.json", json_safe(metrics))
     return {

@@ -456,6 +456,17 @@ class DesignTables(_Schedule):
         return dict(rec) if rec is not None else None
 
     @property
+    def sensors(self) -> Any:
+        """The rig's sensors the design was run with (:class:`~swingup.simulation.apparatus.Sensors`:
+        encoders, velocity estimator, delay), as recorded; ``None`` for a design made without them."""
+        data = self.params_dict.get("sensors")
+        if data is None:
+            return None
+        from ..simulation.apparatus import Sensors
+
+        return Sensors(**data)
+
+    @property
     def t_end(self) -> float:
         """The run length of the design's case (recorded), else the horizon plus 2 s."""
         run = self.params_dict.get("run")
@@ -665,6 +676,8 @@ def _decode_params(text: str) -> dict[str, Any]:
             _check_plant(value)
         elif key == "run":
             _check_run(value)
+        elif key == "sensors":
+            _check_sensors(value)
         elif key != "angle_states":  # checked against the state names by angle_mask_from
             _finite_number(value, f"params {key!r}")
     if "states" in decoded and "angle_states" in decoded:
@@ -690,6 +703,24 @@ def _check_plant(value: Any) -> None:
         raise ConfigError(f'params "plant" gives a plant file by its name and SHA-256 together, got {_short(value)}')
     if "sha256" in value and not (isinstance(value["sha256"], str) and _SHA256.fullmatch(value["sha256"])):
         raise ConfigError(f'params "plant" sha256 must be 64 lower-case hexadecimal digits, got {_short(value["sha256"])}')
+
+
+def _check_sensors(value: Any) -> None:
+    """A ``"sensors"`` entry of ``params``: the rig's encoders and estimator (``Sensors.as_dict()``),
+    numbers, ``null`` and the estimator's name; it must build the :class:`Sensors` it describes."""
+    if not isinstance(value, dict) or not value:
+        raise ConfigError(f'params "sensors" must be an object of the [sensors] keys, got {_short(value)}')
+    for key, v in value.items():
+        check_identifier(key, 'params "sensors" key', error=ConfigError)
+        if v is None or (isinstance(v, str) and key == "velocity"):
+            continue
+        _finite_number(v, f'params "sensors" {key!r}')
+    from ..simulation.apparatus import Sensors
+
+    try:
+        Sensors(**value)
+    except (SwingupError, TypeError) as exc:
+        raise ConfigError(f'params "sensors" do not describe sensors: {_one_line(exc)}') from None
 
 
 def _check_run(value: Any) -> None:
@@ -821,7 +852,7 @@ def plant_record(system: Any) -> dict[str, Any]:
     return rec
 
 
-_META_KEYS = ("states", "inputs", "bounds", "plant", "run", "angle_states", "actuator")
+_META_KEYS = ("states", "inputs", "bounds", "plant", "run", "sensors", "angle_states", "actuator")
 
 
 def plant_of(tables: DesignTables, plant_file: str | os.PathLike[str] | None = None) -> Any:
@@ -873,7 +904,7 @@ def plant_of(tables: DesignTables, plant_file: str | os.PathLike[str] | None = N
     return system
 
 
-def design_tables(design: Any, *, system: Any = None, bounds: DesignBounds | None = None) -> DesignTables:
+def design_tables(design: Any, *, system: Any = None, bounds: DesignBounds | None = None, sensors: Any = None) -> DesignTables:
     """The exported tables of a design (on the grid of its gains).
 
     Parameters
@@ -887,6 +918,9 @@ def design_tables(design: Any, *, system: Any = None, bounds: DesignBounds | Non
         holds the tables and what the states are.
     bounds : DesignBounds, optional
         The limits of a gain schedule (a design's come from its case).
+    sensors : Sensors, optional
+        The rig's sensors the design runs with (``"sensors"``: ``swingup export`` builds the C module's
+        estimator from them).
 
     The ``params`` JSON is the model's ``params_json()`` with the meaning of every state and input
     (``"states"``, ``"inputs"``), the plant (``"plant"``), the case's input bounds and track
@@ -917,6 +951,8 @@ def design_tables(design: Any, *, system: Any = None, bounds: DesignBounds | Non
         params["bounds"] = limits
     if case is not None:
         params["run"] = {"t_end": float(case.t_end)}
+    if sensors is not None:
+        params["sensors"] = sensors.as_dict()
     return DesignTables(
         t=gains.t,
         x_ref=gains.x_ref,
@@ -952,6 +988,7 @@ def write_design(
     formats: Iterable[str] = FORMATS,
     system: Any = None,
     bounds: DesignBounds | None = None,
+    sensors: Any = None,
 ) -> dict[str, Path]:
     """Write a design's tables to ``out_dir/design.npz``, ``design.csv`` and ``design.mat``.
 
@@ -969,6 +1006,8 @@ def write_design(
         The design model of a gain schedule.
     bounds : DesignBounds, optional
         The input bounds and track of a gain schedule.
+    sensors : Sensors, optional
+        The rig's sensors (recorded for the C module's estimator, :func:`design_tables`).
 
     Returns
     -------
@@ -982,7 +1021,7 @@ def write_design(
     OutputError
         When ``out_dir`` names a file or cannot be written.
     """
-    return design_tables(design, system=system, bounds=bounds).write(out_dir, formats=formats)
+    return design_tables(design, system=system, bounds=bounds, sensors=sensors).write(out_dir, formats=formats)
 
 
 # ---------------------------------------------------------------------------------------------- writers
