@@ -35,6 +35,10 @@ PARAMS = {"g": 9.81, "links": [{"L": 0.3, "a": 0.15, "m": 0.2, "J": 0.0015, "d":
 SPLICED = "phi1 *\\\r/ int evil(void) { return 42; } /\\\r*"
 
 
+OBJECT = ("init", "set_limits", "step", "size")
+"""The functions of the C module's controller object (after the prefix and ``_controller_``)."""
+
+
 def tables(**changes) -> DesignTables:
     rng = np.random.default_rng(0)
     base = dict(
@@ -115,7 +119,7 @@ def test_generator_rechecks_names_and_escapes_units(tmp_path, cc):
     header = mod.header.read_text()
     assert "\r" not in header and "\\" not in header and "??" not in header
     assert "<U+000D>" in header and "m/s* /" in header
-    assert exported_symbols(cc, mod.source) == {"rig_step", "rig_footprint_bytes"}
+    assert exported_symbols(cc, mod.source) == {"rig_step", "rig_footprint_bytes", *(f"rig_controller_{f}" for f in OBJECT)}
 
 
 NASTY = st.sampled_from(["\r", "\n", "\r\n", "*/", "/*", "\\", "\\\r", "??/", "'", '"', "\x00", "é", "\u2028", "#",
@@ -142,7 +146,7 @@ def test_fuzzed_names_are_refused_or_compile_to_the_expected_symbols(name, unit,
             assert isinstance(exc, ConfigError)
             assert any(w in str(exc) for w in ("is not an identifier", "appears twice", "collide as C macro names"))
             return
-        assert exported_symbols(cmd, mod.source) == {"fz_step", "fz_footprint_bytes"}
+        assert exported_symbols(cmd, mod.source) == {"fz_step", "fz_footprint_bytes", *(f"fz_controller_{f}" for f in OBJECT)}
 
 
 def test_system_names_must_be_identifiers():
