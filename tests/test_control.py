@@ -5,19 +5,15 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from swingup.control import TwoDofController, lookup_row
+from swingup.control import TwoDofController
+from swingup.control.tables import lookup_row
 from swingup.errors import ShapeError
 from swingup.lqr import equilibrium_lqr
 from swingup.models import paper_pendulum
-from swingup.pipeline import design
-from swingup.simulation import closed_loop_step_function, simulate
+from swingup.simulation import simulate
+from swingup.simulation.ideal import closed_loop_step_function
 
 PAPER_Q = np.diag([10.0, 10.0, 50.0, 180.0])
-
-
-@pytest.fixture(scope="module")
-def paper_design():
-    return design("paper")
 
 
 def _toy(N: int = 5, T: float = 1.0) -> TwoDofController:
@@ -166,7 +162,7 @@ def test_simulation_controller_matches_python_controller(paper_design, u_max: fl
     c = TwoDofController.from_schedule(d.gains, u_min=None if lim is None else lim[0], u_max=None if lim is None else lim[1])
     x0 = np.array([np.pi + 0.3, 1.0, 0.05, 0.0])  # off the reference, so the feedback term is active
     res = simulate(d.system, c, x0=x0, t_end=3.0)
-    u_py = np.array([c(tk, xk) for tk, xk in zip(res.t, res.x)])
+    u_py = np.array([c(tk, xk) for tk, xk in zip(res.t, res.x, strict=True)])
     np.testing.assert_allclose(res.u, u_py, rtol=1e-12, atol=1e-12)
     assert np.max(np.abs(res.u[:, 0] - res.u_ref[:, 0])[100:]) > 0.5  # the feedback is doing work in this run
     xr, ur, _ = c.sample(res.t)

@@ -12,13 +12,16 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from swingup.codegen import find_c_compiler
 from swingup.control.law import PYTHON, rate_limit
 from swingup.errors import ConfigError
-from swingup.io.c_controller import compile_shared, find_c_compiler, load_shared, write_c_controller
-from swingup.io.c_estimator import rig_estimator
+from swingup.io import compile_shared, rig_estimator, write_c_controller
+from swingup.io.c_controller import load_shared
 from swingup.models.actuator import base_model
 from swingup.pipeline import apparatus_design, design, get_case
-from swingup.simulation.apparatus import EncoderModel, Scenario, Sensors, SpeedLoop, simulate_apparatus
+from swingup.simulation.apparatus import DRIVES, EncoderModel, Scenario, Sensors, simulate_apparatus
+
+SpeedLoop = DRIVES["speed_loop"]
 
 STRICT = ("-Wall", "-Wextra", "-pedantic", "-Wconversion", "-Werror")
 ROUNDING = 1e-12

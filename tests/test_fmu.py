@@ -9,13 +9,16 @@ import json
 import numpy as np
 import pytest
 
+from swingup import load_design, write_design
 from swingup.cli import main
-from swingup.io.c_controller import find_c_compiler
-from swingup.io.fmu import write_controller_fmu, write_plant_fmu
-from swingup.io.tables import design_tables, load_design, write_design
+from swingup.codegen import find_c_compiler
+from swingup.io import write_controller_fmu, write_plant_fmu
+from swingup.io.tables import design_tables
 from swingup.pipeline import design
 from swingup.simulation import SuccessCriteria, simulate
-from swingup.simulation.apparatus import EncoderModel, Scenario, Sensors, SpeedLoop, simulate_apparatus
+from swingup.simulation.apparatus import DRIVES, EncoderModel, Scenario, Sensors, simulate_apparatus
+
+SpeedLoop = DRIVES["speed_loop"]
 
 fmpy = pytest.importorskip("fmpy", reason="FMPy (the dev extra) checks the FMUs")
 pytestmark = pytest.mark.skipif(not find_c_compiler(), reason="no C compiler")
@@ -136,7 +139,7 @@ def test_fmpy_simulates_the_controller_fmu(fmus, paper):
 
 def test_estimator_fmu_reads_encoders(paper, tmp_path):
     """The controller FMU with the rig-side Kalman filter: readings in, the apparatus's command out."""
-    from swingup.io.c_estimator import rig_estimator
+    from swingup.io import rig_estimator
 
     sensors = Sensors.paper_rig(velocity="kalman")
     run = simulate_apparatus(paper, Scenario(drive=SpeedLoop(tau=0.01), sensors=sensors))

@@ -6,24 +6,17 @@ import numpy as np
 import pytest
 
 from swingup.errors import ConfigError, ResourceLimitError
-from swingup.io.config import load_config
-from swingup.io.config_apparatus import apparatus_requested, apparatus_setup
+from swingup.io import apparatus_requested, apparatus_setup, load_config
 from swingup.models import actuator
 from swingup.pipeline import (
     ApparatusSetup,
     actuator_aware_case,
     apparatus_design,
     check_apparatus,
-    design,
     get_case,
     run_on_apparatus,
 )
 from swingup.simulation.apparatus import Scenario
-
-
-@pytest.fixture(scope="module")
-def paper():
-    return design("paper")
 
 
 def test_the_setup_of_a_configuration():

@@ -10,12 +10,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from swingup import load_design, write_design
 from swingup.cli import main
 from swingup.control import TwoDofController
 from swingup.errors import ConfigError
-from swingup.io.config import load_config
-from swingup.io.plant_file import load_plant_file
-from swingup.io.tables import load_design, write_design
+from swingup.io import load_config, load_plant_file
 from swingup.lqr import tvlqr
 from swingup.models import paper_pendulum
 from swingup.pipeline import design
@@ -118,7 +117,7 @@ def test_plant_file_in_toml_relative_to_the_file(tmp_path):
     case = cfg.to_case()
     assert case.system.name == "furuta" and case.name == "mine"
     assert case.R[0, 0] == 50.0 and case.t_end == 3.0 and case.problem.T == 1.5
-    from swingup.io.config_apparatus import apparatus_requested
+    from swingup.io import apparatus_requested
 
     assert not apparatus_requested(cfg)  # [plant] file alone runs no apparatus
     assert "file" not in cfg.resolved(case).to_dict().get("plant", {})

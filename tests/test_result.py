@@ -9,19 +9,13 @@ import numpy as np
 import pytest
 
 from rig_sim import sim_client, sim_pair
-from swingup.analysis.robust import Uncertainty, draw_specs
+from swingup.analysis import Uncertainty, draw_specs
 from swingup.models import paper_pendulum
-from swingup.pipeline import design
 from swingup.rig import ApparatusModel
 from swingup.simulation import ApparatusCriteria, ClosedLoopRun, SimulationResult, SuccessCriteria, judge, simulate
 from swingup.simulation.apparatus import ApparatusResult, Scenario, Sensors, apparatus_for, simulate_apparatus
 from swingup.simulation.batch import noise_rng, run_batch, summarise
 from swingup.simulation.result import state_tolerances
-
-
-@pytest.fixture(scope="module")
-def paper():
-    return design("paper")
 
 
 def _run(x, x_ref, *, t=None, criteria=None, horizon=None, **kw) -> ClosedLoopRun:
@@ -118,7 +112,7 @@ def test_the_batch_judges_like_the_full_run(paper):
         app = apparatus_for(paper, sc)
         specs = draw_specs(app, Uncertainty(), 4, seed=1)
         fast = run_batch(app, specs)
-        for s, spec in zip(fast, specs):
+        for s, spec in zip(fast, specs, strict=True):
             full = summarise(app, spec, app.run(params=spec.params, tau=spec.tau, x0=spec.x0, rng=noise_rng(1, spec.index)))
             assert (s.success, s.hit_stop, s.diverged) == (full.success, full.hit_stop, full.diverged)
             np.testing.assert_array_equal(s.failed_at, full.failed_at)  # NaN: no stop

@@ -10,11 +10,10 @@ to the last bit.
 from __future__ import annotations
 
 import math
-from typing import Any, Callable
+from collections.abc import Callable
+from typing import Any
 
 import numpy as np
-
-__all__ = ["PI", "TWO_PI", "wrap_with", "wrap_angle", "wrap_scalar", "wrap_sx"]
 
 PI = math.pi
 TWO_PI = 2.0 * math.pi

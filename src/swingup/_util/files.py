@@ -10,12 +10,11 @@ from __future__ import annotations
 import contextlib
 import os
 import tempfile
+from collections.abc import Iterator
 from pathlib import Path
-from typing import IO, Iterator
+from typing import IO
 
 from ..errors import OutputError
-
-__all__ = ["atomic_open", "atomic_write_bytes", "atomic_write_text", "current_umask"]
 
 
 def current_umask() -> int:

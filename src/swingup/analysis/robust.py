@@ -21,8 +21,9 @@ from __future__ import annotations
 
 import math
 import time
+from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass, field
-from typing import Any, Callable, Sequence
+from typing import Any
 
 import numpy as np
 
@@ -41,17 +42,6 @@ from ..simulation.batch import (
     run_batch_dask,
 )
 from ..simulation.result import ClosedLoopRun
-
-__all__ = [
-    "Uncertainty",
-    "RobustResult",
-    "wilson_interval",
-    "draw_specs",
-    "draw_run",
-    "monte_carlo",
-    "replay",
-    "STANDARD_UNCERTAINTY",
-]
 
 _LINK_PARAM_PREFIXES = ("L", "a", "m", "J", "d")
 
@@ -164,7 +154,7 @@ def draw_run(apparatus: Apparatus, uncertainty: Uncertainty, seed: int, index: i
     names = uncertainty.varied(plant.param_names)
     rel = rng.uniform(-uncertainty.param_rel, uncertainty.param_rel, size=len(names))
     mismatch = dict(apparatus.scenario.mismatch)
-    for k, r in zip(names, rel):
+    for k, r in zip(names, rel, strict=True):
         mismatch[k] = (1.0 + mismatch.get(k, 0.0)) * (1.0 + r) - 1.0
     params = apparatus.params_with(mismatch)
     tau: float | None = drive_params.get("tau")
@@ -312,8 +302,8 @@ class RobustResult:
                     "failed_at": None if math.isnan(s.failed_at) else s.failed_at,
                     "track_use": s.track_use,
                     "tau": spec.tau,
-                    "x0_offset": dict(zip(names, map(float, spec.x0 - self.x0))),
-                    "params": dict(zip(self.param_names, map(float, spec.params))),
+                    "x0_offset": dict(zip(names, map(float, spec.x0 - self.x0), strict=True)),
+                    "params": dict(zip(self.param_names, map(float, spec.params), strict=True)),
                     "replay": f"--seed {s.seed} --replay {s.index}",
                 }
             )
@@ -352,7 +342,7 @@ def monte_carlo(
     seed: int = 0,
     workers: int = 1,
     scheduler: str | None = None,
-    progress: Callable[[int], None] | None = None,
+    progress: Callable[[int], object] | None = None,
     envelope_every: int = 10,
     confidence: float = 0.95,
     max_bytes: float | None = None,
@@ -400,7 +390,7 @@ def monte_carlo(
     Examples
     --------
     >>> from swingup.pipeline import design
-    >>> from swingup.analysis.robust import monte_carlo
+    >>> from swingup.analysis import monte_carlo
     >>> from swingup.simulation.apparatus import Scenario
     >>> mc = monte_carlo(design("paper"), Scenario.paper_rig(), runs=20, seed=1)
     >>> mc.success_rate

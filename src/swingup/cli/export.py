@@ -38,8 +38,6 @@ from typing import Any
 
 from ._common import NO_BOUND, add_design_limit, add_plant_file, bound_or_none, help_text
 
-__all__ = ["register", "export"]
-
 ESTIMATOR_CHOICES = ("none", "backward", "filtered", "kalman")
 
 
@@ -115,7 +113,7 @@ def export(args: argparse.Namespace) -> int:
     from .._util.checks import positive_finite
     from .._util.outputs import RunFolder
     from ..errors import ConfigError
-    from ..io.tables import load_design
+    from ..io import load_design
 
     if not (args.c_dir or args.fmu or args.plant_fmu):
         raise ConfigError("nothing to export: give --c DIR, --fmu FILE.fmu and/or --plant-fmu FILE.fmu")
@@ -150,7 +148,8 @@ def export(args: argparse.Namespace) -> int:
                 tables, args.fmu, identifier=f"{args.prefix}_controller", u_min=u_min, u_max=u_max, du_max=args.du_max,
                 estimator=estimator, t_end=tables.t_end,
             )
-            lines.append(f"wrote {fmu.path} (FMI 2.0 co-simulation, step {fmu.step * 1e3:g} ms): inputs {', '.join(fmu.inputs)}; outputs "
+            step = f"step {fmu.step * 1e3:g} ms" if fmu.step else "any step"
+            lines.append(f"wrote {fmu.path} (FMI 2.0 co-simulation, {step}): inputs {', '.join(fmu.inputs)}; outputs "
                          f"{', '.join(fmu.outputs)}; parameters {', '.join(fmu.parameters)}")
         if args.plant_fmu:
             from ..io.fmu import write_plant_fmu
@@ -174,7 +173,7 @@ def export(args: argparse.Namespace) -> int:
         print("estimator: " + (f"{estimator.name} from the readings of {', '.join(estimator.readings)}"
                                + (f" and {', '.join(estimator.drive_states)}" if estimator.drive_states else "") if estimator else
                                "none (the measured state is the input)"))
-    angles = [s for s, a in zip(tables.state_names, tables.angle_mask, strict=True) if a]
+    angles = [st.name for st in tables.states if st.kind == "angle"]
     print(f"angle states (errors wrapped to (-pi, pi]): {', '.join(angles) if angles else 'none'}")
     return 0
 

@@ -40,8 +40,6 @@ import numpy as np
 from .._util.names import check_identifier
 from ..errors import ConfigError
 
-__all__ = ["RigEstimator", "rig_estimator", "RIG_ESTIMATORS"]
-
 RIG_ESTIMATORS = ("backward", "filtered", "kalman")
 """The built-in estimators a rig can run (``exact`` needs the true rates, which a rig does not measure)."""
 
@@ -107,7 +105,7 @@ class RigEstimator:
         ``<prefix>_est_update`` and ``<prefix>_est_command``)."""
         check_identifier(prefix, "prefix", error=ConfigError)
         name = f"{prefix}_estimator"
-        opts = {"with_header": True, "casadi_real": ctype, "casadi_int": "long int", "verbose": False}
+        opts: dict[str, Any] = {"with_header": True, "casadi_real": ctype, "casadi_int": "long int", "verbose": False}
         cg = ca.CodeGenerator(f"{name}.c", opts)
         for fun, tail in ((self.update, "est_update"), (self.command, "est_command")):
             ins = fun.sx_in()
@@ -129,7 +127,8 @@ def _design_drives(plant: Any, sensors: Any) -> tuple[Any, Any]:
     """``(drive, design_drive)`` of the estimator's context on a rig: the speed loop when the design model
     or the Kalman filter's model has one, else the ideal drive."""
     from ..models.actuator import is_speed_loop_model
-    from ..simulation.apparatus import IdealDrive, SpeedLoop
+    from ..simulation.apparatus.drives.ideal import IdealDrive
+    from ..simulation.apparatus.drives.speed_loop import SpeedLoop
 
     if is_speed_loop_model(plant):
         loop = SpeedLoop(tau=float(plant.params["tau"]))
@@ -163,7 +162,7 @@ def rig_estimator(plant: Any, sensors: Any, *, n_ctrl: int, period: float, seed:
         start is not affine in the first reading and the drive's states.
     """
     from ..models.actuator import base_model
-    from ..simulation.apparatus import loop_spec
+    from ..simulation.apparatus.loop import loop_spec
 
     if not (isinstance(period, (int, float)) and math.isfinite(period) and period > 0):
         raise ConfigError(f"the estimator's period must be a positive number of seconds, got {period!r}")

@@ -45,9 +45,10 @@ import sys
 import tempfile
 import uuid
 import zipfile
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Sequence
+from typing import Any
 from xml.sax.saxutils import quoteattr
 
 import casadi as ca
@@ -57,8 +58,6 @@ from .._util.files import atomic_open
 from .._util.names import check_identifier
 from ..codegen.compiler import compile_timeout, find_c_compiler, run_compiler
 from ..errors import CCompilerError, CCompilerNotFoundError, ConfigError
-
-__all__ = ["FmuFile", "write_controller_fmu", "write_plant_fmu", "fmi_headers", "fmi_platform", "NO_BOUND_VALUE"]
 
 NO_BOUND_VALUE = 1.7976931348623157e308
 """The start value of a saturation parameter without a bound (the largest double: no bound)."""
@@ -164,7 +163,7 @@ def _model_description(
     out_lines = "\n".join(f'      <Unknown index="{i}" dependencies="{deps}"/>' for i in outputs)
     init_lines = "\n".join(f'      <Unknown index="{i}"/>' for i in outputs)
     files = "\n".join(f"        <File name={quoteattr(f)}/>" for f in sources)
-    now = datetime.datetime.now(datetime.timezone.utc).strftime("%Y-%m-%dT%H:%M:%SZ")
+    now = datetime.datetime.now(datetime.UTC).strftime("%Y-%m-%dT%H:%M:%SZ")
     return f"""<?xml version="1.0" encoding="UTF-8"?>
 <fmiModelDescription
   fmiVersion="2.0"

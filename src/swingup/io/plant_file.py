@@ -48,8 +48,6 @@ import numpy as np
 
 from ..errors import ConfigError, SwingupError
 
-__all__ = ["PlantFile", "load_plant_file", "MAX_PLANT_FILE_BYTES"]
-
 _log = logging.getLogger(__name__)
 
 MAX_PLANT_FILE_BYTES = 4 * 1024**2

@@ -20,7 +20,7 @@ table's label and the key.
 Examples
 --------
 >>> from dataclasses import dataclass
->>> from swingup.io.schema import schema_of
+>>> from swingup.io import schema_of
 >>> @dataclass(frozen=True)
 ... class Lag:
 ...     '''A first-order lag.
@@ -58,14 +58,13 @@ import re
 import sys
 import types
 import typing
+from collections.abc import Mapping
 from dataclasses import dataclass
-from typing import Any, Literal, Mapping, TypeVar
+from typing import Any, Literal, TypeVar
 
 import numpy as np
 
 from ..errors import ConfigError, SwingupError
-
-__all__ = ["Key", "Schema", "schema_of", "parse_section", "section_to_dict", "coerce", "describe_type", "shown", "plain", "toml_key", "toml_value"]
 
 _S = TypeVar("_S")
 _NONE = type(None)
@@ -302,8 +301,8 @@ def schema_of(cls: type, *, toml_only: bool = False, exclude: tuple[str, ...] = 
             text = tp if isinstance(tp, str) else getattr(tp, "__name__", tp)
             raise ConfigError(f"{cls.__name__}.{f.name}: the type {text} cannot be read from TOML; see swingup.io.schema for the supported types")
         default: Any = f.default
-        if f.default_factory is not _MISSING:  # type: ignore[misc]
-            default = f.default_factory()  # type: ignore[misc]
+        if f.default_factory is not _MISSING:
+            default = f.default_factory()
         keys.append(Key(f.name, tp, default, docs.get(f.name, "")))
     excluded = tuple(f.name for f in dataclasses.fields(cls) if f.init and f.name in exclude)
     return Schema(cls, tuple(keys), _summary(cls), tuple(hidden), excluded)
@@ -327,7 +326,8 @@ def parse_section(cls: type[_S], table: Mapping[str, Any], section: str) -> _S:
     >>> parse_section(SimulationConfig, {"dt": 0.002}, "simulation")
     SimulationConfig(dt=0.002, t_end=None)
     """
-    return schema_of(cls).parse(table, f"[{section}]")
+    klass: type = cls  # as a plain class: the key of the schema cache
+    return schema_of(klass).parse(table, f"[{section}]")
 
 
 def section_to_dict(obj: Any) -> dict[str, Any]:
@@ -544,12 +544,12 @@ def coerce(value: Any, tp: Any, label: str) -> Any:
             return tuple(coerce(v, args[0], f"{label}[{i}]") for i, v in enumerate(value))
         if len(value) != len(args):
             raise ConfigError(f"{label} must be a list of {len(args)} entries, got {shown(value)}")
-        return tuple(coerce(v, a, f"{label}[{i}]") for i, (v, a) in enumerate(zip(value, args)))
+        return tuple(coerce(v, a, f"{label}[{i}]") for i, (v, a) in enumerate(zip(value, args, strict=True)))
     if origin is dict:
         if not isinstance(value, Mapping):
             raise ConfigError(f"{label} must be {describe_type(tp)}, got {shown(value)}")
         return {str(k): coerce(v, args[1], f"{label}.{k}") for k, v in value.items()}
-    if dataclasses.is_dataclass(tp):
+    if isinstance(tp, type) and dataclasses.is_dataclass(tp):
         return schema_of(tp).parse(value, label)
     if tp is bool:
         if isinstance(value, bool):

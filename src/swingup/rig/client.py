@@ -35,9 +35,10 @@ import os
 import secrets
 import socket
 import time
-from contextlib import contextmanager
+from collections.abc import Callable, Sequence
+from contextlib import contextmanager, suppress
 from dataclasses import dataclass, field
-from typing import Any, Callable, Sequence
+from typing import Any
 
 import numpy as np
 
@@ -49,25 +50,6 @@ from ..errors import ConfigError, RigLinkError
 from ..models.system import InputInfo, StateInfo
 from ..simulation.result import ClosedLoopRun, SuccessCriteria
 from . import protocol as P
-
-__all__ = [
-    "LoopOptions",
-    "Safety",
-    "CommandGuard",
-    "Step",
-    "RealtimeResult",
-    "RigLinkError",
-    "RealtimeClient",
-    "run_realtime",
-    "parse_address",
-    "rig_criteria",
-    "check_run_length",
-    "hold_problem",
-    "MAX_TICKS",
-]
-
-
-
 
 MAX_TICKS = (0xFFFFFFFF - 64) // 2
 """The most ticks of one run: each takes two of the session's 2**32 sequence numbers (SAMPLE and
@@ -308,9 +290,10 @@ class CommandGuard:
         m = int(n_inputs)
         self._u_max = None
         if safety.u_max is not None:
-            if len(safety.u_max) not in (1, m):
-                raise ConfigError(f"u_max has {len(safety.u_max)} entries for {m} inputs")
-            self._u_max = np.broadcast_to(np.asarray(safety.u_max, dtype=float), (m,)).copy()
+            u_max = np.atleast_1d(np.asarray(safety.u_max, dtype=float))
+            if u_max.size not in (1, m):
+                raise ConfigError(f"u_max has {u_max.size} entries for {m} inputs")
+            self._u_max = np.broadcast_to(u_max, (m,)).copy()
         self.u_last = np.zeros(m)
         self.hold = 0
         self.counters = {"missed": 0, "holds": 0, "max_hold": 0, "clipped": 0}
@@ -601,8 +584,8 @@ class RealtimeResult:
             m = sim.metrics()
             for key in ("wall_time_s", "success"):
                 m.pop(key, None)
-            m["final_error_mean_100ms"] = dict(zip(self.state_names, map(float, self.final_error())))
-            m["window_error"] = dict(zip(self.state_names, map(float, self.window_error())))
+            m["final_error_mean_100ms"] = dict(zip(self.state_names, map(float, self.final_error()), strict=True))
+            m["window_error"] = dict(zip(self.state_names, map(float, self.window_error()), strict=True))
             m["hit_stop"] = self.hit_stop
             out["metrics"] = m
         return out
@@ -650,12 +633,8 @@ def realtime_section(priority: int) -> Any:
         if was:
             gc.enable()
         if old is not None:
-            try:
+            with suppress(OSError):  # pragma: no cover
                 os.sched_setscheduler(0, old[0], old[1])
-            except OSError:  # pragma: no cover
-                pass
-
-
 
 
 def _default_safety(controller: TwoDofController, track: float | None) -> Safety:
@@ -736,7 +715,7 @@ class RealtimeClient:
         if close is not None:
             close()
 
-    def __enter__(self) -> "RealtimeClient":
+    def __enter__(self) -> RealtimeClient:
         return self
 
     def __exit__(self, *exc: object) -> None:
@@ -785,7 +764,7 @@ class RealtimeClient:
             sock.settimeout(max(0.0, until - self._clock()))
             try:
                 nbytes, addr = sock.recvfrom_into(self._buf)
-            except (socket.timeout, BlockingIOError):
+            except (TimeoutError, BlockingIOError):
                 return None
             except OSError:
                 self.counters["errors"] += 1

@@ -17,31 +17,19 @@ from __future__ import annotations
 import math
 import os
 import re
+from collections.abc import Callable, Sequence
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
-from typing import Any, Callable, Sequence
+from typing import Any
 
 import numpy as np
 
 from .._util.angles import wrap_angle
 from .._util.limits import check_budget, format_count
 from ..errors import ConfigError
-from .apparatus import Apparatus, RunRecord, loop_spec
+from .apparatus import Apparatus, RunRecord
+from .apparatus.loop import loop_spec
 from .result import ClosedLoopRun, bounded, judge, window_start
-
-__all__ = [
-    "RunSpec",
-    "RunSummary",
-    "run_batch",
-    "run_batch_dask",
-    "summarise",
-    "noise_rng",
-    "check_runs",
-    "check_seed",
-    "check_batch_size",
-    "check_scheduler_address",
-    "SCHEDULER_SCHEMES",
-]
 
 
 def _whole(value: object, what: str, low: int) -> int:
@@ -309,7 +297,7 @@ def run_batch(
     specs: Sequence[RunSpec],
     *,
     workers: int = 1,
-    progress: Callable[[int], None] | None = None,
+    progress: Callable[[int], object] | None = None,
     envelope_every: int = 10,
 ) -> list[RunSummary]:
     """Run every spec on the apparatus and summarise each run.
@@ -405,7 +393,7 @@ def run_batch_dask(
     address: str,
     *,
     chunk: int = 50,
-    progress: Callable[[int], None] | None = None,
+    progress: Callable[[int], object] | None = None,
     envelope_every: int = 10,
     client: Any = None,
 ) -> list[RunSummary]:

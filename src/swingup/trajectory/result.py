@@ -14,9 +14,6 @@ from .reference import Reference, SampledReference
 if TYPE_CHECKING:  # pragma: no cover
     from .problem import TransitionProblem
 
-__all__ = ["SolveStats", "Trajectory"]
-
-
 @dataclass(frozen=True)
 class SolveStats:
     """How the trajectory was obtained.
@@ -72,7 +69,7 @@ class Trajectory:
     ((2001, 4), (2001, 1), 'hermite_simpson')
     """
 
-    problem: "TransitionProblem"
+    problem: TransitionProblem
     reference: Reference
     stats: SolveStats
     transcription: str | None = None

@@ -25,8 +25,9 @@ import hashlib
 import io
 import pickle
 import time
+from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Any, Sequence
+from typing import Any
 
 import casadi as ca
 import numpy as np
@@ -44,9 +45,6 @@ from ..pipeline import Design
 from ..simulation import SimulationResult, SuccessCriteria, simulate
 from .cost import CostDefinition, CostParts, closed_loop_cost, mean_parts
 from .scenarios import TuningScenario
-
-__all__ = ["Evaluator", "Evaluation", "FAILURE_KINDS", "GainSweep", "RiccatiBlowUpError"]
-
 
 FAILURE_KINDS = ("care", "riccati", "diverged", "track", "no-swing-up")
 """The ways a candidate design can fail (see the module docstring)."""
@@ -266,7 +264,7 @@ class Evaluator:
         return dumps(state)
 
     @classmethod
-    def from_bytes(cls, payload: bytes) -> "Evaluator":
+    def from_bytes(cls, payload: bytes) -> Evaluator:
         """Rebuild an evaluator from :meth:`to_bytes`."""
         state = loads(payload)
         return cls(

@@ -39,11 +39,12 @@ from __future__ import annotations
 
 import math
 import time
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
-from typing import Any, Callable, Mapping, Sequence
+from typing import Any
 
 import numpy as np
-from scipy.optimize import differential_evolution, minimize
+from scipy.optimize import Bounds, differential_evolution, minimize
 from scipy.stats import qmc
 
 from ..errors import ConfigError
@@ -53,18 +54,6 @@ from .backends import Backend, make_backend
 from .cost import CostDefinition, CostParts
 from .evaluator import FAILURE_KINDS, Evaluation, Evaluator
 from .scenarios import TuningScenario
-
-__all__ = [
-    "WeightSpace",
-    "SearchOptions",
-    "TuningResult",
-    "Table1",
-    "tune",
-    "table_1",
-    "weight_names",
-    "VARIANTS",
-    "METHODS",
-]
 
 VARIANTS = ("all", "fixed-R")
 """The variants of the paper's Table 1."""
@@ -116,7 +105,7 @@ class WeightSpace:
         lower: float = 0.01,
         upper: float = 10.0,
         bounds: Mapping[str, tuple[float, float]] | None = None,
-    ) -> "WeightSpace":
+    ) -> WeightSpace:
         """The space of a variant (``"all"``, ``"fixed-R"``) or of a list of free weight names.
 
         Raises
@@ -179,7 +168,7 @@ class WeightSpace:
     @property
     def log_bounds(self) -> list[tuple[float, float]]:
         """Bounds of the search variables ``log10 w``."""
-        return list(zip(np.log10(self.lower), np.log10(self.upper)))
+        return list(zip(np.log10(self.lower), np.log10(self.upper), strict=True))
 
     def x0(self) -> np.ndarray:
         """The initial weights as search variables, clipped into the bounds."""
@@ -311,7 +300,7 @@ class TuningResult:
     @property
     def weights(self) -> dict[str, float]:
         """``{name: value}`` of the diagonal weights."""
-        return dict(zip(self.names, map(float, self.diagonal)))
+        return dict(zip(self.names, map(float, self.diagonal), strict=True))
 
 
 @dataclass(frozen=True, eq=False)
@@ -397,7 +386,7 @@ class _Counter:
         self.progress = progress
 
     def add(self, xs: Sequence[np.ndarray], Js: Sequence[float], fails: Sequence[str | None]) -> None:
-        for x, J, fl in zip(xs, Js, fails):
+        for x, J, fl in zip(xs, Js, fails, strict=True):
             self.history.append(float(J))
             if fl is not None:
                 self.failures[fl] += 1
@@ -423,13 +412,14 @@ def _batch(backend: Backend, space: WeightSpace, X: np.ndarray, counter: _Counte
 
 
 def _de(backend: Backend, space: WeightSpace, opts: SearchOptions, counter: _Counter) -> str:
-    def f(Xt: np.ndarray) -> np.ndarray:
+    def f(Xt: np.ndarray, /) -> np.ndarray:
         X = np.atleast_2d(np.asarray(Xt, float).T) if np.ndim(Xt) > 1 else np.asarray(Xt, float)[None]
         return _batch(backend, space, X, counter)
 
+    lo, hi = np.array(space.log_bounds).T
     res = differential_evolution(
-        f,
-        bounds=space.log_bounds,
+        f,  # type: ignore[arg-type]  # vectorized: a population in, its costs out; the stub knows the scalar form only
+        bounds=Bounds(lo, hi),
         x0=space.x0(),
         seed=int(opts.seed),
         popsize=int(opts.popsize),

@@ -30,23 +30,13 @@ Examples
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from dataclasses import dataclass
-from typing import Any, Mapping, Protocol, runtime_checkable
+from typing import Any, Protocol, runtime_checkable
 
 from ..._util.names import check_identifier
 from ...errors import ConfigError, ShapeError
 from ..system import System
-
-__all__ = [
-    "Encoder",
-    "Family",
-    "FAMILIES",
-    "register_family",
-    "get_family",
-    "family_of",
-    "encoders_of",
-    "params_data",
-]
 
 
 @dataclass(frozen=True)

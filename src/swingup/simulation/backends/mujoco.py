@@ -20,8 +20,9 @@ MuJoCo's RK4.
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
 from dataclasses import dataclass
-from typing import Any, ClassVar, Mapping
+from typing import Any, ClassVar
 
 import numpy as np
 
@@ -30,17 +31,6 @@ from ...models.actuator import base_model
 from ...models.families.cart_pendulum import is_cart_pendulum, links_from_params
 from ...models.system import System
 from . import PlantBackend, register_backend
-
-__all__ = ["mujoco_available", "mjcf", "MujocoPlant", "MujocoBackend", "simulate_mujoco"]
-
-
-def mujoco_available() -> bool:
-    """Whether the ``mujoco`` package can be imported."""
-    try:
-        import mujoco  # noqa: F401
-    except ImportError:
-        return False
-    return True
 
 
 def _mujoco() -> Any:
@@ -149,7 +139,7 @@ class MujocoPlant:
             raise ShapeError(f"the MuJoCo plant builds cart pendulums; {system.name!r} is not one")
         pv = base.param_values if params is None else np.asarray(params, dtype=float)
         self.system = base
-        self.params = dict(zip(base.param_names, map(float, pv)))
+        self.params = dict(zip(base.param_names, map(float, pv), strict=True))
         self.n_links = int(base.info["n_links"])
         self.timestep = float(timestep)
         self.model = mj.MjModel.from_xml_string(mjcf(self.params, tau=tau, timestep=timestep, cart_mass=cart_mass, v_max=v_max))

@@ -22,7 +22,7 @@ same way). ``Drive(kind="speed_loop", tau=0.01)`` builds a registered member by 
 
 Examples
 --------
->>> from swingup.simulation.apparatus.drives import DRIVES, Drive
+>>> from swingup.simulation.apparatus import DRIVES, Drive
 >>> sorted(DRIVES)
 ['ideal', 'speed_loop']
 >>> d = Drive.speed_loop(0.02, v_max=1.5)
@@ -34,15 +34,14 @@ from __future__ import annotations
 
 import abc
 import math
-from typing import Any, ClassVar, Mapping
+from collections.abc import Mapping
+from typing import Any, ClassVar
 
 import casadi as ca
 import numpy as np
 
 from ....errors import ConfigError
 from ..members import build_member, check_member_class, member_fields, replace_member
-
-__all__ = ["Drive", "DRIVES", "register_drive", "get_drive", "make_drive"]
 
 
 class _DriveMeta(abc.ABCMeta):
@@ -164,7 +163,7 @@ def make_drive(kind: Any = "ideal", **params: Any) -> Drive:
     """The registered drive ``kind`` with ``params`` (a :class:`Drive` member is returned as it is)."""
     if isinstance(kind, Drive):
         return kind.replace(**params) if params else kind
-    return build_member(DRIVES, kind, params, "drive")  # type: ignore[no-any-return]
+    return build_member(DRIVES, kind, params, "drive")
 
 
 def clamp(value: Any, limit: Any) -> Any:

@@ -3,8 +3,9 @@
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
 from dataclasses import dataclass
-from typing import Any, ClassVar, Mapping
+from typing import Any, ClassVar
 
 import casadi as ca
 import numpy as np
@@ -12,8 +13,6 @@ import numpy as np
 from ....errors import ConfigError
 from ..members import positive_or_none
 from . import Drive, clamp, register_drive
-
-__all__ = ["SpeedLoop"]
 
 
 @dataclass(frozen=True)

@@ -26,7 +26,7 @@ estimator is one module with a subclass of :class:`Estimator` decorated with
 
 Examples
 --------
->>> from swingup.simulation.apparatus.estimators import ESTIMATORS
+>>> from swingup.simulation.apparatus import ESTIMATORS
 >>> list(ESTIMATORS)
 ['exact', 'backward', 'filtered', 'kalman']
 """
@@ -34,8 +34,9 @@ Examples
 from __future__ import annotations
 
 import abc
+from collections.abc import Mapping
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Any, ClassVar, Mapping
+from typing import TYPE_CHECKING, Any, ClassVar
 
 import casadi as ca
 import numpy as np
@@ -47,9 +48,6 @@ from ..members import build_member, check_member_class, replace_member
 if TYPE_CHECKING:  # pragma: no cover
     from ..drives import Drive
     from ..sensors import EncoderModel, Sensors
-
-__all__ = ["Estimator", "EstimatorContext", "ESTIMATORS", "register_estimator", "get_estimator", "make_estimator", "assemble_state"]
-
 
 @dataclass(frozen=True)
 class EstimatorContext:
@@ -96,7 +94,7 @@ class Estimator(abc.ABC):
         """The states of the drive (by name) that :meth:`with_command` reads (none by default)."""
         return ()
 
-    def check(self, ctx: EstimatorContext) -> None:
+    def check(self, ctx: EstimatorContext) -> None:  # noqa: B027 - an optional hook, a no-op by default
         """Raise :class:`ConfigError` for an apparatus this estimator cannot serve (nothing by default)."""
 
     def structure_key(self, ctx: EstimatorContext) -> str:
@@ -170,14 +168,14 @@ def make_estimator(name: Any = "exact", **params: Any) -> Estimator:
     """The registered estimator ``name`` with ``params`` (a member is returned as it is)."""
     if isinstance(name, Estimator):
         return name.replace(**params) if params else name
-    return build_member(ESTIMATORS, name, params, "velocity estimator")  # type: ignore[no-any-return]
+    return build_member(ESTIMATORS, name, params, "velocity estimator")
 
 
 def assemble_state(ctx: EstimatorContext, q: Any, v: Any) -> Any:
     """The plant state from the measured positions ``q`` and their rates ``v`` (one of each per encoder)."""
     enc = ctx.encoders
     xhat: list[Any] = [None] * ctx.plant.n_states
-    for j, (i, iv) in enumerate(zip(enc.positions, enc.rates)):
+    for j, (i, iv) in enumerate(zip(enc.positions, enc.rates, strict=True)):
         xhat[i] = q[j]
         xhat[iv] = v[j]
     return ca.vertcat(*xhat)

@@ -2,12 +2,11 @@
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from dataclasses import dataclass
-from typing import Any, ClassVar, Mapping
+from typing import Any, ClassVar
 
 from . import Estimator, EstimatorContext, assemble_state, register_estimator
-
-__all__ = ["Exact"]
 
 
 @dataclass(frozen=True)

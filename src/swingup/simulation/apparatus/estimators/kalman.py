@@ -46,8 +46,9 @@ history (d + 1) per state of the model drive]``. Everything is deterministic (no
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
 from dataclasses import dataclass
-from typing import Any, ClassVar, Mapping
+from typing import Any, ClassVar
 
 import casadi as ca
 import numpy as np
@@ -61,8 +62,6 @@ from ..drives.ideal import IdealDrive
 from ..drives.speed_loop import SpeedLoop
 from ..members import positive_or_none
 from . import Estimator, EstimatorContext, register_estimator
-
-__all__ = ["Kalman", "KALMAN_RATE0_STD", "KALMAN_VARIANCE_FLOOR", "ESTIMATOR_MODELS", "estimator_model", "packed_pairs"]
 
 KALMAN_RATE0_STD = 0.1
 """Standard deviation of the ``kalman`` filter's initial rates (rad/s, m/s): the rig starts at rest."""
@@ -198,13 +197,14 @@ class Kalman(Estimator):
         for j, i in enumerate(enc.positions):
             xe[i] = y0[j]
             P[enc.rates[j], enc.rates[j]] = KALMAN_RATE0_STD**2
-        chains = []
+        chains: list[set[int]] = []
         for j in range(enc.n):  # the encoders whose readings make up reading j
-            chain, k = [], j
+            chain: set[int] = set()
+            k: int | None = j
             while k is not None:
-                chain.append(k)
+                chain.add(k)
                 k = enc.references[k]
-            chains.append(set(chain))
+            chains.append(chain)
         for a, ia in enumerate(enc.positions):
             for b, ib in enumerate(enc.positions):
                 common = sorted(chains[a] & chains[b])
