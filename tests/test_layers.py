@@ -23,7 +23,7 @@ LAYERS: tuple[tuple[str, ...], ...] = (
     ("simulation",),
     ("pipeline",),
     ("tuning", "analysis"),
-    ("io", "viz", "rig"),
+    ("io", "viz", "rig", "interop"),
     ("cli",),
 )
 RANK = {name: i for i, group in enumerate(LAYERS) for name in group}

@@ -31,6 +31,7 @@ PUBLIC = (
     "swingup.viz",
     "swingup.rig",
     "swingup.codegen",
+    "swingup.interop",
 )
 
 
