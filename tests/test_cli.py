@@ -240,12 +240,19 @@ def test_run_exports_the_actuator_aware_design_it_ran(tmp_path, capsys):
     from swingup.io import load_design
 
     cfg = tmp_path / "aware.toml"
-    cfg.write_text('[plant]\ndrive = "speed_loop"\ntau = 0.01\ndesign = "aware"\n[output]\nanimation = false\n')
+    cfg.write_text('[plant]\ndrive = "speed_loop"\ntau = 0.01\ndesign = "aware"\n[sensors]\nvelocity = "kalman"\n'
+                   '[output]\nanimation = false\n')
     out = tmp_path / "aware"
     assert main(["run", str(cfg), "--out", str(out)]) == 0
     tables = load_design(out / "aware" / "design.npz")
     assert tables.state_names[-1] == "vsp" and tables.K.shape[1:] == (1, 5)
     assert "actuator-aware design (state vsp appended)" in capsys.readouterr().out
+    # the design file records the sensors the rig ran it with, and export builds the C module's estimator from them
+    assert tables.sensors.velocity == "kalman"
+    assert main(["export", str(out / "aware" / "design.npz"), "--c", str(tmp_path / "c")]) == 0
+    printed = capsys.readouterr().out
+    assert "estimator: kalman from the readings of phi1, x and vsp" in printed and "saturation: u in [-25; 25]" in printed
+    assert (tmp_path / "c" / "swingup_estimator.c").is_file()
 
 
 @pytest.mark.slow

@@ -18,7 +18,7 @@ from swingup.errors import ConfigError
 from swingup.io import compile_shared, rig_estimator, write_c_controller
 from swingup.io.c_controller import load_shared
 from swingup.models.actuator import base_model
-from swingup.pipeline import apparatus_design, design, get_case
+from swingup.pipeline import apparatus_design, get_case
 from swingup.simulation.apparatus import DRIVES, EncoderModel, Scenario, Sensors, simulate_apparatus
 
 SpeedLoop = DRIVES["speed_loop"]
@@ -27,11 +27,6 @@ STRICT = ("-Wall", "-Wextra", "-pedantic", "-Wconversion", "-Werror")
 ROUNDING = 1e-12
 
 pytestmark = pytest.mark.skipif(not find_c_compiler(), reason="no C compiler")
-
-
-@pytest.fixture(scope="module")
-def paper():
-    return design("paper")
 
 
 @pytest.fixture(scope="module")

@@ -1,6 +1,6 @@
 """FMI 2.0 co-simulation FMUs of a design, checked with FMPy: each validates, the controller FMU
 computes the Python controller's command, and the closed loop of the controller and plant FMUs is
-the closed loop of :func:`swingup.simulation.simulate` (measured: 7e-15 in the states)."""
+the closed loop of :func:`swingup.simulation.simulate` (measured: 5e-15 in the states)."""
 
 from __future__ import annotations
 
@@ -14,7 +14,6 @@ from swingup.cli import main
 from swingup.codegen import find_c_compiler
 from swingup.io import write_controller_fmu, write_plant_fmu
 from swingup.io.tables import design_tables
-from swingup.pipeline import design
 from swingup.simulation import SuccessCriteria, simulate
 from swingup.simulation.apparatus import DRIVES, EncoderModel, Scenario, Sensors, simulate_apparatus
 
@@ -28,11 +27,6 @@ from fmpy.fmi2 import FMU2Slave  # noqa: E402
 from fmpy.validation import validate_fmu  # noqa: E402
 
 TOL = 1e-9
-
-
-@pytest.fixture(scope="module")
-def paper():
-    return design("paper")
 
 
 @pytest.fixture(scope="module")

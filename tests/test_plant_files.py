@@ -101,6 +101,13 @@ def test_run_with_a_plant_file_records_it_and_the_design_reloads_only_with_it(tm
         tables.plant()
     run = tables.simulate(plant_file=plant)
     assert run.success
+    # export builds the rig-side estimator on the plant, so it needs the plant file too
+    capsys.readouterr()
+    assert main(["export", str(out / "design.npz"), "--c", str(tmp_path / "c"), "--estimator", "backward"]) == 2
+    assert "pass that file" in capsys.readouterr().err
+    assert main(["export", str(out / "design.npz"), "--c", str(tmp_path / "c"), "--estimator", "backward", "--plant-file", str(plant)]) == 0
+    assert "estimator: backward from the readings of th1, th2" in capsys.readouterr().out
+    assert (tmp_path / "c" / "swingup_estimator.c").is_file()
     recorded = summary["closed_loop"]["final_error"]
     np.testing.assert_array_equal(run.final_error, [recorded[n] for n in tables.state_names] if isinstance(recorded, dict) else recorded)
     # another file of the same name is refused before it runs
