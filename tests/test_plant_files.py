@@ -175,3 +175,12 @@ def test_tune_and_robust_take_a_plant_file(tmp_path):
     rob = json.loads((tmp_path / "robust" / "summary.json").read_text())
     assert rob["runs"] == 3
     assert load_design(tmp_path / "robust" / "design.npz").plant_record["file"] == "furuta.py"
+
+
+def test_robust_figures_of_a_plant_without_a_cart(tmp_path):
+    """The acrobot has no state of kind position: its distributions figure has the angle panel alone."""
+    plant = _copy_example(tmp_path, "acrobot")
+    cfg = tmp_path / "acrobot_rig.toml"
+    cfg.write_text('[plant]\ndrive = "ideal"\n[sensors]\nvelocity = "exact"\n[scenario.uncertainty]\nruns = 2\nparam_rel = 0.01\n')
+    assert main(["robust", str(cfg), "--plant-file", str(plant), "--out", str(tmp_path / "robust"), "--workers", "1"]) == 0
+    assert (tmp_path / "robust" / "distributions.png").is_file() and (tmp_path / "robust" / "envelope.png").is_file()

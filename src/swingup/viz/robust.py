@@ -104,20 +104,22 @@ def plot_envelope(mc: RobustResult, path: str | Path, *, k_worst: int = 3) -> Pa
 
 
 def plot_distributions(mc: RobustResult, path: str | Path) -> Path:
-    """Histograms of the final angle error, the final cart error and the track use."""
+    """Histograms of the final angle error and, for a plant with a cart (a state of kind ``position``),
+    the final cart error and the track use."""
     fe = np.abs(mc.array("final_error"))
     ang = mc.angle_mask
-    xi = [i for i, st in enumerate(mc.states) if st.kind == "position"][0]  # the cart's position
-    cart = state_labels(mc.states)[xi]
     angle_unit = next((st.unit for st in mc.states if st.kind == "angle"), "")
-    track_use = mc.array("track_use")
-    fig = Figure(figsize=(11, 3.2))
-    axes = fig.subplots(1, 3)
-    data = [
-        (np.max(fe[:, ang], axis=1), "final |angle error| (max over links" + (f", {angle_unit})" if angle_unit else ")")),
-        (fe[:, xi], f"final |{cart.symbol} error|" + (f" ({cart.unit})" if cart.unit else "")),
-        (track_use, f"track use max|{cart.symbol}| / track"),
-    ]
+    data = [(np.max(fe[:, ang], axis=1), "final |angle error| (max over links" + (f", {angle_unit})" if angle_unit else ")"))]
+    positions = [i for i, st in enumerate(mc.states) if st.kind == "position"]
+    if positions:  # the cart's position
+        xi = positions[0]
+        cart = state_labels(mc.states)[xi]
+        data += [
+            (fe[:, xi], f"final |{cart.symbol} error|" + (f" ({cart.unit})" if cart.unit else "")),
+            (mc.array("track_use"), f"track use max|{cart.symbol}| / track"),
+        ]
+    fig = Figure(figsize=(11 * len(data) / 3, 3.2))
+    axes = list(np.atleast_1d(fig.subplots(1, len(data))))
     for ax, (vals, label) in zip(axes, data, strict=True):
         vals = vals[np.isfinite(vals)]
         if vals.size:
@@ -131,7 +133,8 @@ def plot_distributions(mc: RobustResult, path: str | Path) -> Path:
         ax.set_xlabel(label, fontsize=8)
         ax.grid(alpha=0.3)
     axes[0].set_ylabel("runs")
-    axes[2].axvline(1.0, color="tab:red", lw=1.0)
+    if positions:
+        axes[2].axvline(1.0, color="tab:red", lw=1.0)
     fig.suptitle(f"{mc.info.get('case', '')}: distributions over {mc.runs} runs")
     fig.tight_layout()
     return _save(fig, path)
