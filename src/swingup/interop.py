@@ -55,9 +55,8 @@ import numpy as np
 
 from .control.tables import TwoDofController
 from .errors import ConfigError
-from .models.integrators import rk4_step
 from .models.system import System
-from .simulation.ideal import check_substeps
+from .simulation.ideal import check_substeps, held_input_step
 
 __all__ = ["to_control"]
 
@@ -93,14 +92,9 @@ def _plant(system: System, dt: float, substeps: object, name: str | None) -> Any
             return np.asarray(f(x, u, params_of(params))).reshape(-1)
 
     else:
-        n_sub = check_substeps(substeps)
         xs, us = ca.SX.sym("x", system.n_states), ca.SX.sym("u", system.n_inputs)
         ps = ca.SX.sym("p", int(system.p_sym.numel()))
-        h = dt / n_sub
-        xk = xs
-        for _ in range(n_sub):  # the step of swingup.simulation.simulate: RK4 with u held
-            xk = rk4_step(lambda c, xx: f(xx, us, ps), xk, h)
-        step = ca.Function("zoh_rk4", [xs, us, ps], [xk])
+        step = ca.Function("zoh_rk4", [xs, us, ps], [held_input_step(system, xs, us, ps, dt, check_substeps(substeps))])
 
         def update(t: float, x: np.ndarray, u: np.ndarray, params: Mapping[str, Any] | None) -> np.ndarray:
             return np.asarray(step(x, u, params_of(params))).reshape(-1)

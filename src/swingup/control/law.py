@@ -20,9 +20,7 @@ Examples
 --------
 >>> tracking_error([3.0], [-3.0], [True], PYTHON)[0] == 6.0 - 2 * 3.141592653589793
 True
->>> command([1.0], [[-2.0, 0.5]], [0.5, 2.0], None, [1.5], True, PYTHON)
-[1.0]
->>> command([1.0], [[2.0, 0.5]], [0.5, 2.0], None, [1.5], True, PYTHON)
+>>> command([1.0], [[-2.0, 0.5]], [0.5, 4.0], None, [1.5], True, PYTHON)  # 1 - 1 + 2, saturated at 1.5
 [1.5]
 """
 

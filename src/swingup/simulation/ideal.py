@@ -46,13 +46,20 @@ def closed_loop_step_function(system: System, substeps: int = 1) -> ca.Function:
     umin = ca.SX.sym("umin", m)
     umax = ca.SX.sym("umax", m)
     u = system.kernel("two_dof_law", lambda: law_function(system.angle_states, m))(x, xr, ur, Kv, fb, umin, umax)
+    xk = held_input_step(system, x, u, p, dt, substeps)
+    name = f"closed_loop_{system.structure_key}_{substeps}"
+    return ca.Function(name, [x, xr, ur, Kv, p, dt, fb, umin, umax], [xk, u])
+
+
+def held_input_step(system: System, x: ca.SX, u: ca.SX, p: ca.SX, dt: ca.SX | float, substeps: int) -> ca.SX:
+    """The plant's state after one control period ``dt`` with ``u`` held (zero-order hold):
+    ``substeps`` RK4 steps of ``dt / substeps``, the plant step of :func:`simulate`."""
     f = system.casadi_f
     h = dt / substeps
     xk = x
-    for _ in range(substeps):  # u held over the period (zero-order hold)
+    for _ in range(substeps):
         xk = rk4_step(lambda c, xx: f(xx, u, p), xk, h)
-    name = f"closed_loop_{system.structure_key}_{substeps}"
-    return ca.Function(name, [x, xr, ur, Kv, p, dt, fb, umin, umax], [xk, u])
+    return xk
 
 
 def check_simulation_size(
