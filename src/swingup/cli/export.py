@@ -4,15 +4,15 @@ Loads a design file written by ``swingup run`` (``design.npz`` or ``design.mat``
 rig or a simulation tool runs:
 
 * ``--c DIR``: the 2-DOF controller as a dependency-free C99 module ``DIR/<prefix>_controller.h`` and
-  ``.c`` (:func:`swingup.io.c_controller.write_c_controller`): the reference and gain tables on the
+  ``.c`` (:func:`swingup.io.write_c_controller`): the reference and gain tables on the
   design grid, a step function computing exactly what :class:`swingup.control.TwoDofController`
   computes, and a controller object for the rig with the saturation, the rate limit ``--du-max`` and,
   with an estimator, the rig-side estimator (``DIR/<prefix>_estimator.c``, generated from the
   apparatus's estimator): it then takes the encoder readings instead of the state;
 * ``--fmu FILE.fmu``: the same controller as an FMI 2.0 co-simulation FMU for Simulink, OpenModelica
-  or any FMI tool (:func:`swingup.io.fmu.write_controller_fmu`; the saturation and the rate limit
+  or any FMI tool (:func:`swingup.io.write_controller_fmu`; the saturation and the rate limit
   are its parameters);
-* ``--plant-fmu FILE.fmu``: the design model as an FMU (:func:`swingup.io.fmu.write_plant_fmu`), with
+* ``--plant-fmu FILE.fmu``: the design model as an FMU (:func:`swingup.io.write_plant_fmu`), with
   ``--speed-loop TAU`` behind the speed loop of time constant TAU.
 
 The command is saturated to the design's input bounds recorded in the file (``u_min``, ``u_max``), or
@@ -26,7 +26,7 @@ none`` none. A design from a plant file needs ``--plant-file`` for an estimator 
 DIR is checked (a writable folder, not a file) and locked before the design file is read; every file
 is written under a temporary name and renamed, so an existing module or FMU is replaced whole. A
 design file whose folder has no ``summary.json``, or does not match its manifest, is loaded with a
-warning. The design file is checked before it is used (:func:`swingup.io.tables.load_design`);
+warning. The design file is checked before it is used (:func:`swingup.io.load_design`);
 ``--max-design-bytes`` raises its size limit (default 1G).
 """
 
