@@ -160,6 +160,7 @@ def test_plant_file_errors_are_one_line(tmp_path):
         load_plant_file(nop).case()
 
 
+@pytest.mark.slow  # a search and a batch on the Furuta pendulum: about 25 s
 def test_tune_and_robust_take_a_plant_file(tmp_path):
     plant = _copy_example(tmp_path, "furuta")
     cfg = tmp_path / "furuta_rig.toml"
