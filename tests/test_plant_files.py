@@ -54,6 +54,18 @@ def test_load_design_of_a_case_simulates_as_the_design(tmp_path):
     assert tables.simulate().success and not tables.simulate(closed_loop=False).success
 
 
+def test_an_actuator_aware_design_reloads_with_its_speed_loop(tmp_path):
+    """The design model with the speed loop (state vsp) is rebuilt from the family and the recorded tau."""
+    from swingup.pipeline import apparatus_design, get_case
+
+    d = apparatus_design(get_case("paper"), aware=True, tau=0.01)
+    tables = load_design(write_design(d, tmp_path, formats=["npz"])["npz"], verify=False)
+    assert tables.state_names[-1] == "vsp" and tables.plant().params["tau"] == 0.01
+    run = tables.simulate()
+    np.testing.assert_array_equal(run.x, d.simulate().x)
+    assert run.success
+
+
 def test_a_recorded_plant_is_checked_before_it_is_used(tmp_path):
     d = design("paper")
     tables = load_design(write_design(d, tmp_path, formats=["npz"])["npz"], verify=False)
