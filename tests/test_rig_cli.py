@@ -104,10 +104,12 @@ def test_a_safe_stop_exits_1_with_its_reason(tmp_path, capsys):
 
 
 def test_a_run_too_short_to_swing_up_exits_1_and_says_why(tmp_path, capsys):
+    # the run's last time depends on how many ticks a loaded machine keeps within 1 ms: 0.0009 s or 4.2e-05 s
     out = tmp_path / "rt"
     assert main(["realtime", "paper", "--rig", "local", "--t-end", "0.001", "--out", str(out)]) == 1
     text = capsys.readouterr().out
-    assert re.search(r"swing-up FAILED \(not a swing-up: the run ended at t = 0\.00\d+ s, before the end of the horizon \(T = 2 s\)\)", text), text
+    ended = r"the run ended at t = (0\.00\d*|\d(\.\d+)?e-0\d) s"
+    assert re.search(r"swing-up FAILED \(not a swing-up: " + ended + r", before the end of the horizon \(T = 2 s\)\)", text), text
     summary = json.loads((out / "realtime.json").read_text())
     assert summary["completed"] is True and summary["success"] is False
 
