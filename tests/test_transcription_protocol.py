@@ -150,7 +150,8 @@ def problem():
 
 @pytest.fixture(scope="module")
 def toy_design(toy):
-    case = get_case("paper").replace(transcription="toy", collocation=None)
+    # one solve on the toy's default mesh (the paper case's retries would name the swing guess, which the toy lacks)
+    case = get_case("paper").replace(transcription="toy", collocation=None, robust=None)
     return design(case)
 
 

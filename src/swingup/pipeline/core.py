@@ -340,7 +340,7 @@ def _chain_case(
 
 CASES: dict[str, Callable[[], Case]] = {
     "paper": _paper_case,
-    # the double's linear guess lands in an optimum of 46.1 (largest gain 331); the multi-start keeps 24.4
+    # the double's linear guess lands in an optimum of 46.1 (largest gain 332); the multi-start keeps 24.4
     "double": _chain_case("double", "double_pendulum", 2.5, 0.02, MultiStartOptions(guesses=("linear", "smooth", "swing"))),
     "triple": _chain_case("triple", "triple_pendulum", 3.0, 0.01),
 }

@@ -182,4 +182,3 @@ def paper_problem(
         u_bounds=(-u_max * np.ones(m), u_max * np.ones(m)),
         state_bounds={"x": (-track, track)},
     )
-
