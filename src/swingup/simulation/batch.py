@@ -2,8 +2,11 @@
 
 Every run of a batch shares the controller tables and the compiled loop of one
 :class:`~swingup.simulation.apparatus.Apparatus`; a run differs only in its :class:`RunSpec` (plant
-parameters, ``tau``, start state, noise seed). A run is one call of the compiled C loop (no Python per
-step); the loop releases the GIL, so ``workers > 1`` runs in threads of one process. With a Dask
+parameters, ``tau``, start state, noise seed). The compiled backend runs several runs per call of
+its compiled C, in vector lanes (:mod:`swingup.codegen.lanes`: 8 runs a vector with AVX-512, 4 with
+AVX2, 2 elsewhere), each run's numbers exactly those of the run alone; ``lanes=False`` (or a backend
+without lanes) makes one call of the compiled step loop a run. No Python runs per step; the compiled
+code releases the GIL, so ``workers > 1`` runs in threads of one process. With a Dask
 scheduler address the batch is cut into chunks that run on the cluster's workers
 (:func:`run_batch_dask`); each worker rebuilds the apparatus from plain data (the controller tables,
 the scenario and the plant parameters) and compiles the loop once (cached on disk).
@@ -26,8 +29,9 @@ import numpy as np
 
 from .._util.angles import wrap_angle
 from .._util.limits import check_budget, format_count
+from ..codegen.lanes import ISAS
 from ..errors import ConfigError
-from .apparatus import Apparatus, RunRecord
+from .apparatus import Apparatus
 from .apparatus.loop import loop_spec
 from .result import ClosedLoopRun, bounded, judge, window_start
 
@@ -134,7 +138,8 @@ def check_batch_size(
     samples = math.ceil((n_steps + 1) / max(1, int(envelope_every)))
     # measured with tracemalloc: 5.8 KiB per run of the paper's case, 13.7 KiB for the triple
     per_run = 4096 + 200 * (q + n) + 4 * samples * int(plant.angle_mask.sum())
-    one_run = 8.0 * (n_steps + 1) * (2 * size + 4 * n_ctrl + 8)
+    nexo = 3 * n  # the noise of at most one encoder a state, the velocity jumps and added accelerations
+    one_run = max(_run_bytes(n_steps, size, n_ctrl), MAX_LANES * _lane_bytes(n_steps, n, nexo, scenario.sensors.noisy))
     at_once = _workers(workers)
     what = f"the batch ({format_count(runs)} runs of {format_count(n_steps)} steps"
     kept, running = runs * per_run, at_once * one_run
@@ -149,11 +154,36 @@ def check_batch_size(
     )
 
 
+def _run_bytes(n_steps: int, size: int, n_ctrl: int) -> float:
+    """The arrays of one recorded run (one at a time)."""
+    return 8.0 * (n_steps + 1) * (2 * size + 4 * n_ctrl + 8)
+
+
+def _lane_bytes(n_steps: int, n: int, n_exo: int, noisy: bool) -> float:
+    """The arrays of one run in lanes: its states and commands (twice), its noise (twice) when there is noise."""
+    return 8.0 * (n_steps + 1) * (2 * (n + 1) + (2 * n_exo if noisy else 0))
+
+
+def _lane_chunk(apparatus: Apparatus, width: int, runs: int, workers: int) -> int:
+    """Runs per call of the lanes: whole vectors, within the memory of a recorded run (at least one vector),
+    and at least two calls per worker."""
+    lay, n = apparatus.layout, apparatus.plant.n_states
+    nexo = apparatus.spec.encoders.n + 2 * n
+    budget = _run_bytes(apparatus.n_steps, lay.size, apparatus.n_ctrl)
+    per_vector = width * _lane_bytes(apparatus.n_steps, n, nexo, apparatus.sensors.noisy)
+    groups = max(1, min(int(budget // per_vector), math.ceil(runs / (2 * workers * width))))
+    return groups * width
+
+
 def _check_batch(apparatus: Apparatus, runs: int, workers: int, envelope_every: int) -> None:
     check_batch_size(
         apparatus.plant, apparatus.scenario, runs, n_steps=apparatus.n_steps, n_ctrl=apparatus.n_ctrl, workers=workers,
         envelope_every=envelope_every, max_bytes=apparatus.max_bytes, max_steps=apparatus.max_steps,
     )
+
+
+MAX_LANES = max(w for w, _ in ISAS.values())
+"""The most runs a vector of the lanes holds (what the memory check of a batch assumes)."""
 
 
 def noise_rng(seed: int, index: int) -> np.random.Generator:
@@ -247,24 +277,33 @@ def summarise(apparatus: Apparatus, spec: RunSpec, result: ClosedLoopRun, envelo
 
 def _run_one(apparatus: Apparatus, spec: RunSpec, envelope_every: int) -> RunSummary:
     ri = apparatus.run_inputs(params=spec.params, tau=spec.tau, x0=spec.x0, rng=noise_rng(spec.seed, spec.index))
-    return _fast_summary(apparatus, spec, apparatus.execute(ri), envelope_every)
+    record = apparatus.execute(ri)
+    return _fast_summary(apparatus, spec, record.x, record.u, record.failed_step, envelope_every)
 
 
-def _fast_summary(app: Apparatus, spec: RunSpec, record: RunRecord, envelope_every: int) -> RunSummary:
+def _run_lanes(apparatus: Apparatus, specs: Sequence[RunSpec], envelope_every: int) -> list[RunSummary]:
+    """:func:`_run_one` of several specs in one call of the backend's lanes (the same numbers)."""
+    ris = [apparatus.run_inputs(params=s.params, tau=s.tau, x0=s.x0, rng=noise_rng(s.seed, s.index)) for s in specs]
+    rec = apparatus.backend.execute_lanes(apparatus, ris)
+    return [
+        _fast_summary(apparatus, s, rec.x[i], rec.u[i], int(rec.failed_step[i]), envelope_every) for i, s in enumerate(specs)
+    ]
+
+
+def _fast_summary(app: Apparatus, spec: RunSpec, x: np.ndarray, u: np.ndarray, failed_step: int, envelope_every: int) -> RunSummary:
     """:func:`summarise` without assembling the full run (the same judgement,
     :func:`~swingup.simulation.result.judge`, on the rows of the final window)."""
     plant = app.plant
     n = plant.n_states
     crit = app.scenario.criteria
     t = app.t
-    x = record.x
     k0 = window_start(t, crit, app.dt)
-    diverged = not (bounded(record.u) and bounded(x))
-    hit = record.failed_step != 0
+    diverged = not (bounded(u) and bounded(x))
+    hit = failed_step != 0
     x_end = app.controller.x_ref[-1, :n]
     out = judge(
         t=t[k0:], x=x[k0:], x_end=x_end, states=plant.states, criteria=crit, diverged=diverged,
-        horizon=app.controller.horizon, failed_at=float(t[record.failed_step]) if hit else None, dt=app.dt,
+        horizon=app.controller.horizon, failed_at=float(t[failed_step]) if hit else None, dt=app.dt,
     )
     pos = plant.states_of_kind("position")  # what the track bounds: the cart's x
     track_use = float(np.max(np.abs(x[:, pos])) / app.track) if pos and np.isfinite(app.track) else 0.0
@@ -277,14 +316,14 @@ def _fast_summary(app: Apparatus, spec: RunSpec, record: RunRecord, envelope_eve
         seed=spec.seed,
         success=out.success,
         hit_stop=out.hit_stop,
-        failed_at=float(t[record.failed_step]) if hit else float("nan"),
+        failed_at=float(t[failed_step]) if hit else float("nan"),
         diverged=out.diverged,
         track_use=track_use,
         final_error=e_last,
         window_error=np.array(out.window_error),
         score=out.score,
         angles=ang32,
-        max_abs_u=float(np.max(np.abs(record.u))) if not out.diverged else float("inf"),
+        max_abs_u=float(np.max(np.abs(u))) if not out.diverged else float("inf"),
     )
 
 
@@ -299,6 +338,7 @@ def run_batch(
     workers: int = 1,
     progress: Callable[[int], object] | None = None,
     envelope_every: int = 10,
+    lanes: bool = True,
 ) -> list[RunSummary]:
     """Run every spec on the apparatus and summarise each run.
 
@@ -312,21 +352,27 @@ def run_batch(
         Called with the number of runs just finished (e.g. ``tqdm.update``).
     envelope_every : int
         Keep the link angles every this many samples.
+    lanes : bool
+        Run several runs per call where the backend can (:meth:`PlantBackend.execute_lanes`: the
+        compiled backend's vector lanes, every run's numbers those of a run alone); ``False`` runs
+        one at a time.
 
     Returns
     -------
     list of RunSummary
-        In the order of ``specs`` (the results do not depend on ``workers``).
+        In the order of ``specs`` (the results do not depend on ``workers`` nor ``lanes``).
     """
     workers = _workers(workers)
     if envelope_every < 1:
         raise ConfigError(f"envelope_every must be >= 1, got {envelope_every}")
     specs = list(specs)
     _check_batch(apparatus, max(1, len(specs)), workers, envelope_every)
-    chunk = max(1, min(50, math.ceil(len(specs) / max(1, 4 * workers))))
+    width = apparatus.backend.lane_width(apparatus) if lanes and len(specs) > 1 else 0
+    one_chunk = max(1, min(50, math.ceil(len(specs) / max(1, 4 * workers))))
+    chunk = _lane_chunk(apparatus, width, len(specs), workers) if width else one_chunk
 
     def work(part: Sequence[RunSpec]) -> list[RunSummary]:
-        out = [_run_one(apparatus, s, envelope_every) for s in part]
+        out = _run_lanes(apparatus, part, envelope_every) if width else [_run_one(apparatus, s, envelope_every) for s in part]
         if progress is not None:
             progress(len(part))
         return out

@@ -431,6 +431,26 @@ class RunRecord:
     failed_step: int = 0
 
 
+@dataclass(frozen=True)
+class LaneRecord:
+    """What a plant backend returns for several runs at once (:meth:`PlantBackend.execute_lanes`): what a
+    batch summarises of each run.
+
+    Attributes
+    ----------
+    x : ndarray (L, M+1, n)
+        The true plant state of every run at the samples.
+    u : ndarray (L, M, 1)
+        The command of every run and period.
+    failed_step : ndarray (L,) of int
+        The sample at which each run hit a track end (0: none).
+    """
+
+    x: np.ndarray
+    u: np.ndarray
+    failed_step: np.ndarray
+
+
 def check_apparatus_size(
     plant: System,
     scenario: Scenario,

@@ -30,13 +30,14 @@ Examples
 from __future__ import annotations
 
 import abc
+from collections.abc import Sequence
 from typing import TYPE_CHECKING, Any, ClassVar
 
 from ...errors import ConfigError
 from ..apparatus.members import build_member, check_member_class, replace_member
 
 if TYPE_CHECKING:  # pragma: no cover
-    from ..apparatus.loop import Apparatus, RunInputs, RunRecord
+    from ..apparatus.loop import Apparatus, LaneRecord, RunInputs, RunRecord
 
 class PlantBackend(abc.ABC):
     """The protocol of a plant backend (see the module notes); members are frozen dataclasses."""
@@ -53,6 +54,15 @@ class PlantBackend(abc.ABC):
     @abc.abstractmethod
     def execute(self, apparatus: Apparatus, inputs: RunInputs) -> RunRecord:
         """One run of ``apparatus`` on ``inputs``."""
+
+    def lane_width(self, apparatus: Apparatus) -> int:
+        """Runs that :meth:`execute_lanes` advances together (0, the default: it runs one at a time)."""
+        return 0
+
+    def execute_lanes(self, apparatus: Apparatus, inputs: Sequence[RunInputs]) -> LaneRecord:
+        """Several runs of ``apparatus`` in one call, each exactly as :meth:`execute` would run it
+        (a backend with a :meth:`lane_width` above 0 provides it)."""
+        raise ConfigError(f"the {self.name!r} plant backend runs one run at a time (lane_width is 0)")
 
     def run_info(self) -> dict[str, Any]:
         """What the backend adds to the ``info`` of a run (nothing by default)."""

@@ -2,18 +2,20 @@
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any, ClassVar
 
 import casadi as ca
 import numpy as np
 
+from ...codegen.lanes import LaneLoop
 from ...codegen.steploop import StepLoop
 from ...models.system import System
 from . import PlantBackend, register_backend
 
 if TYPE_CHECKING:  # pragma: no cover
-    from ..apparatus.loop import Apparatus, LoopSpec, RunInputs, RunRecord
+    from ..apparatus.loop import Apparatus, LaneRecord, LoopSpec, RunInputs, RunRecord
 
 @dataclass(frozen=True)
 class CompiledBackend(PlantBackend):
@@ -23,6 +25,10 @@ class CompiledBackend(PlantBackend):
 
     A variant of the plant model subclasses this and overrides :meth:`plant_rhs` (give it another
     ``name``: the compiled kernel is kept per backend).
+
+    Several runs also go in lanes (:meth:`execute_lanes`, :class:`~swingup.codegen.lanes.LaneLoop`):
+    the same period generated as vector C, several runs per vector, every run's numbers those of
+    :meth:`execute` to the last bit.
     """
 
     name: ClassVar[str] = "own"
@@ -37,15 +43,69 @@ class CompiledBackend(PlantBackend):
 
         return step_function(spec, rhs=self.plant_rhs, name=self.structure_key())
 
-    def loop(self, apparatus: Apparatus) -> StepLoop:
-        """The compiled loop of an apparatus (built once per model structure and members, cached on the plant)."""
+    def _step(self, apparatus: Apparatus) -> ca.Function:
+        """The period's function (built once per model structure and members, cached on the plant)."""
         spec = apparatus.spec
 
-        def build() -> StepLoop:
+        def build() -> ca.Function:
             apparatus.check_size(apparatus.n_steps)  # the compiled step, before it is built
-            return StepLoop(self.step_function(spec))
+            return self.step_function(spec)
 
-        return apparatus.plant.kernel(f"apparatus_{spec.key}_{self.structure_key()}", build)
+        return apparatus.plant.kernel(f"apparatus_step_{spec.key}_{self.structure_key()}", build)
+
+    def loop(self, apparatus: Apparatus) -> StepLoop:
+        """The compiled loop of an apparatus (built once per model structure and members, cached on the plant)."""
+        name = f"apparatus_{apparatus.spec.key}_{self.structure_key()}"
+        return apparatus.plant.kernel(name, lambda: StepLoop(self._step(apparatus)))
+
+    def lane_loop(self, apparatus: Apparatus) -> LaneLoop:
+        """The compiled lane loop of an apparatus (built once, cached on the plant; see :attr:`LaneLoop.compiled`)."""
+        name = f"apparatus_lanes_{apparatus.spec.key}_{self.structure_key()}"
+        return apparatus.plant.kernel(name, lambda: LaneLoop(self._step(apparatus)))
+
+    def lane_width(self, apparatus: Apparatus) -> int:
+        """Runs per vector of the lane loop (0 without a C compiler: then one run at a time)."""
+        loop = self.lane_loop(apparatus)
+        return loop.width if loop.compiled else 0
+
+    def execute_lanes(self, apparatus: Apparatus, inputs: Sequence[RunInputs]) -> LaneRecord:
+        """Several runs in one call of the lane loop; an input equal in every run is passed once."""
+        from ..apparatus.loop import LaneRecord
+
+        loop = self.lane_loop(apparatus)
+        n_steps = apparatus.n_steps
+        names = loop.step.name_in()[1:]
+        shared = {**apparatus.tables}
+        values: list[np.ndarray] = []
+        per_lane: list[bool] = []
+        for name in names:
+            if name in shared:
+                values.append(shared[name])
+                per_lane.append(False)
+                continue
+            if name == "exo":
+                exos = [ri.exo for ri in inputs]
+                if all(e is exos[0] for e in exos):
+                    values.append(apparatus.exo_array(inputs[0]))
+                    per_lane.append(False)
+                else:
+                    zero = np.zeros((n_steps, apparatus.exo_array(inputs[0]).shape[-1]))
+                    values.append(np.stack([zero if e is None else e for e in exos]))
+                    per_lane.append(True)
+                continue
+            vs = [np.asarray(ri.values[name], dtype=float) for ri in inputs]
+            if all(np.array_equal(vs[0], v) for v in vs[1:]):
+                values.append(vs[0])
+                per_lane.append(False)
+            else:
+                values.append(np.stack([v.reshape(-1) for v in vs]))
+                per_lane.append(True)
+        sl = apparatus.layout.slices()
+        x_index = list(range(sl["x"].start, sl["x"].stop))
+        S0 = np.stack([ri.S0 for ri in inputs])
+        final, rec, kept = loop(S0, values, per_lane, n_steps, record=x_index, outputs=[1])
+        x = np.concatenate([S0[:, None, sl["x"]], rec], axis=1)
+        return LaneRecord(x=x, u=kept[1], failed_step=final[:, sl["failed"]][:, 0].astype(int))
 
     def execute(self, apparatus: Apparatus, inputs: RunInputs) -> RunRecord:
         """One call of the compiled loop."""

@@ -1,0 +1,389 @@
+"""Compiled step loops over lanes: several independent runs of one step function per call (internal).
+
+:class:`~swingup.codegen.steploop.StepLoop` runs one sequence of steps per call. A Monte Carlo batch
+runs the same step function many times on different numbers; here ``W`` runs (the *lanes* of a
+group) advance together, every value of the step being a vector of ``W`` doubles (GCC's vector
+extension: ``W`` = 8 with AVX-512, 4 with AVX2, 2 on any other machine, where the compiler lowers the
+vectors to its SSE2 or scalar code). The C is generated from the step function's own operations
+(an SX function's algorithm), one vector operation for each of them, in the same order; every
+operation is the IEEE operation of the one-run code (``+ - * /`` and the comparisons lane by
+lane, the C library's ``sin``, ``fmin`` ... called on every lane, no contraction to fused
+multiply-adds), so every lane's numbers are those of the one-run loop to the last bit.
+
+Layout: input 0 / output 0 is the carried state; every other input is *shared* (the same for all
+lanes: ``(size,)`` or per step ``(n_steps, size)``) or *per lane* (``(L, size)`` or
+``(L, n_steps, size)``), as the caller says. Outputs and the recorded states come back per lane,
+``(L, n_steps, size)``. Without a C compiler (or ``SWINGUP_NO_COMPILE=1``), or for a function that is
+not an SX function of the supported operations, no lane loop is built (:func:`lane_loop` returns
+``None``) and the caller runs one run at a time.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import hashlib
+import logging
+import math
+import platform
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import casadi as ca
+import numpy as np
+
+from ..errors import ShapeError
+from .cache import load_library
+from .compiler import arch_flags
+
+log = logging.getLogger(__name__)
+
+ISAS: dict[str, tuple[int, str]] = {
+    "avx512": (8, "avx512f"),
+    "avx2": (4, "avx2"),
+    "portable": (2, ""),
+}
+"""The instruction sets of a lane loop: name -> (lanes of a group, the compiler's target)."""
+
+_BINARY = {ca.OP_ADD: "+", ca.OP_SUB: "-", ca.OP_MUL: "*", ca.OP_DIV: "/"}
+_COMPARE = {ca.OP_LT: "<", ca.OP_LE: "<=", ca.OP_EQ: "==", ca.OP_NE: "!="}
+# the C library's functions, called on every lane as the one-run code calls them
+_UNARY_CALL = {
+    getattr(ca, f"OP_{name.upper()}"): name
+    for name in (
+        "sin", "cos", "tan", "asin", "acos", "atan", "sinh", "cosh", "tanh", "asinh", "acosh", "atanh",
+        "exp", "log", "sqrt", "floor", "ceil", "erf", "log1p", "expm1",
+    )
+    if hasattr(ca, f"OP_{name.upper()}")
+}
+_BINARY_CALL = {
+    getattr(ca, f"OP_{name.upper()}"): name
+    for name in ("fmin", "fmax", "pow", "atan2", "fmod", "copysign", "hypot")
+    if hasattr(ca, f"OP_{name.upper()}")
+}
+_BINARY_CALL[ca.OP_CONSTPOW] = "pow"
+
+
+def cpu_isa() -> str:
+    """The widest lane instruction set of this machine (:data:`ISAS`), found from the CPU's flags.
+
+    Vector targets are used only where the compile flags forbid contracting to fused multiply-adds
+    (:func:`~swingup.codegen.compiler.arch_flags`), so the lanes round as the one-run code does.
+    """
+    if "-ffp-contract=off" not in arch_flags() or platform.machine().lower() not in ("x86_64", "amd64"):
+        return "portable"
+    try:
+        info = Path("/proc/cpuinfo").read_text(errors="replace")
+    except OSError:
+        return "portable"
+    for line in info.splitlines():
+        if line.startswith("flags"):
+            flags = set(line.split(":", 1)[1].split())
+            if "avx512f" in flags:
+                return "avx512"
+            if "avx2" in flags:
+                return "avx2"
+            break
+    return "portable"
+
+
+def _const(v: float) -> str:
+    if math.isnan(v):
+        return "NAN"
+    if math.isinf(v):
+        return "INFINITY" if v > 0 else "(-INFINITY)"
+    return repr(float(v))
+
+
+_PRELUDE = r"""
+#include <math.h>
+#include <string.h>
+typedef long long sw_int;
+#define SW_W %(w)d
+#define SW_T %(target)s
+typedef double swv __attribute__((vector_size(SW_W * 8)));
+typedef long long swi __attribute__((vector_size(SW_W * 8)));
+static inline SW_T swv sw_b(double x) { swv r; int i; for (i = 0; i < SW_W; ++i) r[i] = x; return r; }
+static inline SW_T swv sw_t(swi m) { return (swv) (m & (swi) sw_b(1.0)); }
+static inline SW_T swv sw_nz(swv c, swv x) { return (swv) ((swi) (c != sw_b(0.0)) & (swi) x); }
+static inline SW_T swv sw_fabs(swv x) { swi m; int i; for (i = 0; i < SW_W; ++i) m[i] = 0x7fffffffffffffffLL; return (swv) ((swi) x & m); }
+static inline SW_T swv sw_sign(swv x) {
+  swv r; int i;
+  for (i = 0; i < SW_W; ++i) r[i] = x[i] < 0 ? -1 : x[i] > 0 ? 1 : x[i];
+  return r;
+}
+static inline SW_T swv sw_ld(const double* p, sw_int ls) {
+  swv r; int i;
+  if (ls == 0) return sw_b(*p);
+  if (ls == 1) { memcpy(&r, p, sizeof r); return r; }
+  for (i = 0; i < SW_W; ++i) r[i] = p[i * ls];
+  return r;
+}
+static inline SW_T void sw_st(double* p, sw_int ls, swv v) { int i; for (i = 0; i < SW_W; ++i) p[i * ls] = v[i]; }
+"""
+
+_CALL1 = "static inline SW_T swv sw_%(f)s(swv x) { swv r; int i; for (i = 0; i < SW_W; ++i) r[i] = %(f)s(x[i]); return r; }\n"
+_CALL2 = "static inline SW_T swv sw_%(f)s(swv x, swv y) { swv r; int i; for (i = 0; i < SW_W; ++i) r[i] = %(f)s(x[i], y[i]); return r; }\n"
+
+_DRIVER = r"""
+SW_T int %(prefix)s_lanes(sw_int n_steps, sw_int g0, sw_int g1, sw_int n_in, sw_int n_out,
+                           const double** base_in, const sw_int* in_step, const sw_int* in_elem, const sw_int* in_lane,
+                           double** base_out, const sw_int* out_step, const sw_int* out_lane,
+                           sw_int n_rec, const sw_int* rec_index, double* rec, sw_int rec_lane,
+                           double* state, sw_int n_lanes) {
+  swv S[%(ss)d + 1], N[%(ss)d + 1];
+  const double* P[%(n_in)d];
+  double* O[%(n_out)d];
+  sw_int g, k, i, j;
+  if (n_in != %(n_in)d || n_out != %(n_out)d) return 2;
+  for (g = g0; g < g1; ++g) {
+    sw_int lane0 = g * SW_W;
+    for (j = 0; j < %(ss)d; ++j) S[j] = sw_ld(state + j * n_lanes + lane0, 1);
+    for (k = 0; k < n_steps; ++k) {
+      for (i = 1; i < %(n_in)d; ++i) P[i] = base_in[i] + k * in_step[i] + (in_lane[i] ? lane0 * in_lane[i] : 0);
+      for (i = 1; i < %(n_out)d; ++i) O[i] = base_out[i] ? base_out[i] + lane0 * out_lane[i] + k * out_step[i] : 0;
+      {
+%(body)s
+      }
+      for (j = 0; j < %(ss)d; ++j) S[j] = N[j];
+      if (rec) for (j = 0; j < n_rec; ++j) sw_st(rec + lane0 * rec_lane + k * n_rec + j, rec_lane, S[rec_index[j]]);
+    }
+    for (j = 0; j < %(ss)d; ++j) sw_st(state + j * n_lanes + lane0, 1, S[j]);
+  }
+  return 0;
+}
+"""
+
+
+def lane_source(fun: ca.Function, prefix: str, isa: str) -> str | None:
+    """The C of the lane loop of an SX step function, or ``None`` for an operation it cannot run in lanes."""
+    if not fun.is_a("SXFunction"):
+        return None
+    dense = all(fun.sparsity_in(i).is_dense() for i in range(fun.n_in())) and all(
+        fun.sparsity_out(j).is_dense() for j in range(fun.n_out())
+    )
+    if not dense:
+        return None
+    width, target = ISAS[isa]
+    lines: list[str] = []
+    used1: set[str] = set()
+    used2: set[str] = set()
+    n_w = int(fun.sz_w())
+    for k in range(fun.n_instructions()):
+        op = fun.instruction_id(k)
+        ins = list(fun.instruction_input(k))
+        outs = list(fun.instruction_output(k))
+        if op == ca.OP_INPUT:
+            i, nz = ins
+            src = f"S[{nz}]" if i == 0 else f"sw_ld(P[{i}] + {nz} * in_elem[{i}], in_lane[{i}])"
+            lines.append(f"w{outs[0]} = {src};")
+            continue
+        if op == ca.OP_OUTPUT:
+            j, nz = outs
+            if j == 0:
+                lines.append(f"N[{nz}] = w{ins[0]};")
+            else:
+                lines.append(f"if (O[{j}]) sw_st(O[{j}] + {nz}, out_lane[{j}], w{ins[0]});")
+            continue
+        r = f"w{outs[0]}"
+        a = f"w{ins[0]}" if ins else ""
+        b = f"w{ins[1]}" if len(ins) > 1 else ""
+        if op == ca.OP_CONST:
+            expr = f"sw_b({_const(fun.instruction_constant(k))})"
+        elif op in _BINARY:
+            expr = f"{a} {_BINARY[op]} {b}"
+        elif op in _COMPARE:
+            expr = f"sw_t({a} {_COMPARE[op]} {b})"
+        elif op == ca.OP_ASSIGN:
+            expr = a
+        elif op == ca.OP_NEG:
+            expr = f"-{a}"
+        elif op == ca.OP_TWICE:
+            expr = f"sw_b(2.) * {a}"
+        elif op == ca.OP_SQ:
+            expr = f"{a} * {a}"
+        elif op == ca.OP_INV:
+            expr = f"sw_b(1.) / {a}"
+        elif op == ca.OP_NOT:
+            expr = f"sw_t({a} == sw_b(0.))"
+        elif op == ca.OP_AND:
+            expr = f"sw_t(({a} != sw_b(0.)) & ({b} != sw_b(0.)))"
+        elif op == ca.OP_OR:
+            expr = f"sw_t(({a} != sw_b(0.)) | ({b} != sw_b(0.)))"
+        elif op == ca.OP_IF_ELSE_ZERO:
+            expr = f"sw_nz({a}, {b})"
+        elif op == ca.OP_FABS:
+            expr = f"sw_fabs({a})"
+        elif op == ca.OP_SIGN:
+            expr = f"sw_sign({a})"
+        elif op in _UNARY_CALL:
+            used1.add(_UNARY_CALL[op])
+            expr = f"sw_{_UNARY_CALL[op]}({a})"
+        elif op in _BINARY_CALL:
+            used2.add(_BINARY_CALL[op])
+            expr = f"sw_{_BINARY_CALL[op]}({a}, {b})"
+        else:
+            log.info("operation %d of %s has no lane form; its runs go one at a time", op, fun.name())
+            return None
+        lines.append(f"{r} = {expr};")
+    decl = [f"swv {', '.join(f'w{i}' for i in range(j, min(n_w, j + 16)))};" for j in range(0, n_w, 16)]
+    body = "\n".join("        " + s for s in decl + lines)
+    head = _PRELUDE % {"w": width, "target": f'__attribute__((target("{target}")))' if target else ""}
+    head += "".join(_CALL1 % {"f": f} for f in sorted(used1)) + "".join(_CALL2 % {"f": f} for f in sorted(used2))
+    ss = int(fun.numel_in(0))
+    return head + _DRIVER % {"prefix": prefix, "ss": ss, "n_in": fun.n_in(), "n_out": fun.n_out(), "body": body}
+
+
+def _declare(dll: ctypes.CDLL, prefix: str) -> Any:
+    """Declare a lane loop's entry point."""
+    ll, vp = ctypes.c_longlong, ctypes.c_void_p
+    pll, pvp = ctypes.POINTER(ctypes.c_longlong), ctypes.POINTER(ctypes.c_void_p)
+    fn = getattr(dll, f"{prefix}_lanes")
+    fn.restype = ctypes.c_int
+    fn.argtypes = [ll, ll, ll, ll, ll, pvp, pll, pll, pll, pvp, pll, pll, ll, pll, vp, ll, vp, ll]
+    return fn
+
+
+class LaneLoop:
+    """Run ``L`` independent copies of ``state_{k+1}, out_k = step(state_k, in_k...)`` in lanes.
+
+    Parameters
+    ----------
+    step : casadi.Function
+        An SX function; input 0 / output 0: the carried state. Other inputs shared or per lane,
+        constant or per step (decided at call time); other outputs per step.
+    isa : str, optional
+        A key of :data:`ISAS` (default: :func:`cpu_isa`, the widest this machine runs).
+
+    Attributes
+    ----------
+    width : int
+        Lanes of a group (runs that advance together).
+    compiled : bool
+        Whether the loop was built; if not, the caller runs the copies one at a time.
+    """
+
+    def __init__(self, step: ca.Function, *, isa: str | None = None) -> None:
+        self.step = step
+        self.isa = cpu_isa() if isa is None else isa
+        if self.isa not in ISAS:
+            raise ShapeError(f"unknown lane instruction set {self.isa!r}; valid: {', '.join(ISAS)}")
+        self.width = ISAS[self.isa][0]
+        self.n_in, self.n_out = step.n_in(), step.n_out()
+        self.state_size = int(step.numel_in(0))
+        self.in_sizes = [int(step.numel_in(i)) for i in range(self.n_in)]
+        self.out_sizes = [int(step.numel_out(j)) for j in range(self.n_out)]
+        prefix = "swln_" + hashlib.sha1(f"{step.name()}|{self.isa}".encode()).hexdigest()[:8]
+        src = lane_source(step, prefix, self.isa)
+        dll = None
+        if src is not None:
+            opt = "-O2" if step.n_instructions() < 20000 else "-O1"
+            dll = load_library(src, prefix, opt=opt)
+        self._fn = _declare(dll, prefix) if dll is not None else None  # type: ignore[arg-type]
+
+    @property
+    def compiled(self) -> bool:
+        """Whether the lane loop runs as compiled C."""
+        return self._fn is not None
+
+    def __call__(
+        self,
+        state0: np.ndarray,
+        inputs: Sequence[np.ndarray],
+        per_lane: Sequence[bool],
+        n_steps: int,
+        *,
+        record: Sequence[int] = (),
+        outputs: Sequence[int] = (),
+    ) -> tuple[np.ndarray, np.ndarray, dict[int, np.ndarray]]:
+        """Run the lanes.
+
+        Parameters
+        ----------
+        state0 : ndarray (L, state_size)
+            The carried state of every lane at step 0.
+        inputs : sequence of ndarray
+            Inputs ``1 ..``: shared ``(size,)`` or ``(n_steps, size)``; per lane ``(L, size)`` or
+            ``(L, n_steps, size)``.
+        per_lane : sequence of bool
+            For every input, whether it is per lane.
+        n_steps : int
+        record : sequence of int
+            Indices of the carried state to record after every step.
+        outputs : sequence of int
+            The per-step outputs to keep (indices ``>= 1``).
+
+        Returns
+        -------
+        final : ndarray (L, state_size)
+        recorded : ndarray (L, n_steps, len(record))
+        kept : dict of int to ndarray (L, n_steps, size)
+        """
+        if self._fn is None:
+            raise RuntimeError("the lane loop was not built (no C compiler, or an operation without a lane form)")
+        if len(inputs) != self.n_in - 1 or len(per_lane) != self.n_in - 1:
+            raise ShapeError(f"the step function takes {self.n_in - 1} inputs besides the state, got {len(inputs)}")
+        S0 = np.asarray(state0, dtype=float)
+        if S0.ndim != 2 or S0.shape[1] != self.state_size:
+            raise ShapeError(f"state0 must have shape (L, {self.state_size}), got {S0.shape}")
+        n_lanes = S0.shape[0]
+        w = self.width
+        pad = -n_lanes % w
+        lp = n_lanes + pad
+
+        def padded(a: np.ndarray) -> np.ndarray:
+            return np.concatenate([a, np.repeat(a[:1], pad, axis=0)]) if pad else a
+
+        keep: list[np.ndarray] = []
+        steps, elems, lanes = [0], [0], [0]
+        for i, (a, lane) in enumerate(zip(inputs, per_lane, strict=True), start=1):
+            a = np.asarray(a, dtype=float)
+            size = self.in_sizes[i]
+            if lane:
+                if a.ndim >= 1 and a.shape[0] == n_lanes and a.size == n_lanes * size:
+                    soa = np.ascontiguousarray(padded(a.reshape(n_lanes, size)).T)  # (size, lp)
+                    steps.append(0)
+                elif a.shape == (n_lanes, n_steps, size):
+                    soa = np.ascontiguousarray(padded(a).transpose(1, 2, 0))  # (n_steps, size, lp)
+                    steps.append(size * lp)
+                else:
+                    raise ShapeError(f"per-lane input {i} must be ({n_lanes}, {size}) or ({n_lanes}, {n_steps}, {size}), got {a.shape}")
+                elems.append(lp)
+                lanes.append(1)
+                keep.append(soa)
+            else:
+                if a.ndim == 2 and a.shape == (n_steps, size):
+                    steps.append(size)
+                elif a.size == size:
+                    steps.append(0)
+                else:
+                    raise ShapeError(f"shared input {i} must be ({n_steps}, {size}) or ({size},), got {a.shape}")
+                elems.append(1)
+                lanes.append(0)
+                keep.append(np.ascontiguousarray(a).reshape(-1) if steps[-1] == 0 else np.ascontiguousarray(a))
+        state = np.ascontiguousarray(padded(S0).T)  # (state_size, lp)
+        rec_index = np.asarray(list(record), dtype=np.int64)
+        if rec_index.size and (rec_index.min() < 0 or rec_index.max() >= self.state_size):
+            raise ShapeError(f"recorded state indices must be within 0 .. {self.state_size - 1}")
+        rec = np.zeros((lp, n_steps, rec_index.size))
+        kept = {}
+        for j in outputs:
+            if not 1 <= j < self.n_out:
+                raise ShapeError(f"output {j} is not a per-step output (1 .. {self.n_out - 1})")
+            kept[j] = np.zeros((lp, n_steps, self.out_sizes[j]))
+        if n_steps > 0 and lp > 0:
+            c_ll = ctypes.c_longlong
+            base_in = (ctypes.c_void_p * self.n_in)(None, *[a.ctypes.data for a in keep])
+            base_out = (ctypes.c_void_p * self.n_out)(None, *[kept[j].ctypes.data if j in kept else None for j in range(1, self.n_out)])
+            out_step = (c_ll * self.n_out)(0, *self.out_sizes[1:])
+            out_lane = (c_ll * self.n_out)(0, *[n_steps * s for s in self.out_sizes[1:]])
+            flag = self._fn(
+                n_steps, 0, lp // w, self.n_in, self.n_out,
+                base_in, (c_ll * self.n_in)(*steps), (c_ll * self.n_in)(*elems), (c_ll * self.n_in)(*lanes),
+                base_out, out_step, out_lane,
+                rec_index.size, rec_index.ctypes.data_as(ctypes.POINTER(c_ll)), rec.ctypes.data if rec_index.size else None,
+                n_steps * rec_index.size, state.ctypes.data, lp,
+            )
+            if flag != 0:
+                raise RuntimeError(f"the compiled lane loop failed with code {flag}")
+        return state.T[:n_lanes].copy(), rec[:n_lanes], {j: v[:n_lanes] for j, v in kept.items()}

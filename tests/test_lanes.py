@@ -1,0 +1,172 @@
+"""Monte Carlo in lanes: several runs per compiled call, every run's numbers those of the run alone."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import casadi as ca
+import numpy as np
+import pytest
+
+from swingup.analysis import Uncertainty, draw_specs
+from swingup.codegen.lanes import ISAS, LaneLoop, cpu_isa, lane_source
+from swingup.codegen.steploop import StepLoop
+from swingup.errors import ConfigError, ShapeError
+from swingup.simulation.apparatus import Scenario, Sensors, apparatus_for
+from swingup.simulation.apparatus.loop import input_values
+from swingup.simulation.batch import run_batch
+
+ESTIMATORS = ("exact", "backward", "filtered", "kalman")
+
+
+def _same(a: object, b: object) -> bool:
+    """Every field of two summaries equal to the last bit (NaN where NaN)."""
+    return all(
+        np.array_equal(np.asarray(getattr(a, f.name)), np.asarray(getattr(b, f.name)), equal_nan=True)
+        for f in dataclasses.fields(a)  # type: ignore[arg-type]
+    )
+
+
+def _isas() -> list[str]:
+    """The portable lanes and the widest this machine runs (and AVX2 between them where the CPU has it)."""
+    best = cpu_isa()
+    order = list(ISAS)  # widest first
+    return order[order.index(best) :]
+
+
+def _compiled_or_skip(loop: LaneLoop) -> None:
+    if not loop.compiled:
+        pytest.skip("no C compiler: the lanes are not built (runs go one at a time)")
+
+
+@pytest.mark.parametrize("velocity", ESTIMATORS)
+def test_batch_in_lanes_is_bit_identical_to_one_at_a_time(paper_design, velocity):
+    # the rig with encoder noise (per-run noise in every lane), the standard draws (per-run parameters and tau)
+    sensors = Sensors.paper_rig().replace(velocity=velocity, angle_noise=2e-3, cart_noise=2e-5)
+    app = apparatus_for(paper_design, Scenario.paper_rig(sensors=sensors, t_end=1.5))
+    width = app.backend.lane_width(app)
+    if width == 0:
+        pytest.skip("no C compiler: the lanes are not built (runs go one at a time)")
+    specs = draw_specs(app, Uncertainty(), 2 * width + 3, seed=5)  # two whole vectors and a padded one
+    alone = run_batch(app, specs, lanes=False)
+    lanes = run_batch(app, specs, lanes=True, workers=2)
+    assert [s.index for s in lanes] == [s.index for s in alone]
+    assert all(_same(a, b) for a, b in zip(alone, lanes, strict=True))
+    assert len({float(s.final_error[0]) for s in lanes}) > 1  # the runs differ from each other
+
+
+def test_batch_in_lanes_with_a_failing_run_is_bit_identical(paper_design):
+    # a short track: some runs hit it, their state freezes at different steps in different lanes
+    app = apparatus_for(paper_design, Scenario.paper_rig(track=0.309))
+    if app.backend.lane_width(app) == 0:
+        pytest.skip("no C compiler")
+    specs = draw_specs(app, Uncertainty(param_rel=0.2), 12, seed=0)
+    alone = run_batch(app, specs, lanes=False)
+    lanes = run_batch(app, specs)
+    assert any(s.hit_stop for s in alone) and not all(s.hit_stop for s in alone)
+    assert all(_same(a, b) for a, b in zip(alone, lanes, strict=True))
+
+
+@pytest.mark.parametrize("isa", _isas())
+def test_every_instruction_set_matches_the_step_loop(paper_design, isa):
+    app = apparatus_for(paper_design, Scenario.paper_rig(sensors=Sensors.paper_rig().replace(angle_noise=1e-3)))
+    step = app.backend.loop(app).step
+    lanes = LaneLoop(step, isa=isa)
+    _compiled_or_skip(lanes)
+    specs = draw_specs(app, Uncertainty(), 5, seed=3)
+    ris = [app.run_inputs(params=s.params, tau=s.tau, x0=s.x0, rng=np.random.default_rng(s.index)) for s in specs]
+    names = step.name_in()[1:]
+    per_lane = [n in ("p", "drive_tau", "exo") for n in names]
+    values = []
+    for name, lane in zip(names, per_lane, strict=True):
+        vals = [{**app.tables, "exo": app.exo_array(ri), **ri.values}[name] for ri in ris]
+        values.append(np.stack([np.asarray(v, dtype=float) for v in vals]) if lane else np.asarray(vals[0], dtype=float))
+    S0 = np.stack([ri.S0 for ri in ris])
+    final, rec, kept = lanes(S0, values, per_lane, app.n_steps, record=range(app.layout.size), outputs=[1, 2, 3])
+    one = StepLoop(step)
+    for i, ri in enumerate(ris):
+        values_i = {**app.tables, "exo": app.exo_array(ri), **ri.values}
+        fin, states, outs = one(ri.S0, input_values(step, values_i, 1), app.n_steps)
+        np.testing.assert_array_equal(final[i], fin)
+        np.testing.assert_array_equal(rec[i], states)
+        for j in (1, 2, 3):
+            np.testing.assert_array_equal(kept[j][i], outs[j - 1])
+
+
+def _ops_function() -> ca.Function:
+    """A step that uses every operation the lanes write, on special values too."""
+    s = ca.SX.sym("s", 3)
+    v = ca.SX.sym("v", 4)
+    a, b = v[0], v[1]
+    parts = [
+        a + b, a - b, a * b, a / b, -a, 2 * a, a * a, 1 / a, ca.sqrt(ca.fabs(a)), ca.fabs(b), ca.sign(a),
+        ca.sin(a), ca.cos(b), ca.tan(a), ca.atan(b), ca.atan2(a, b), ca.exp(-ca.fabs(a)), ca.log(1 + a * a),
+        ca.floor(a), ca.ceil(b), ca.fmin(a, b), ca.fmax(a, b), ca.power(ca.fabs(a), b), ca.power(a, 3),
+        a < b, a <= b, a == b, a != b, ca.logic_not(a), ca.logic_and(a, b), ca.logic_or(a, b),
+        ca.if_else(a > b, a, b), ca.fmod(a, 0.7), ca.copysign(a, b), ca.tanh(a), ca.erf(b), ca.inf * a,
+    ]
+    acc = ca.vertcat(*parts)
+    s_next = ca.vertcat(s[1], s[2], ca.sum1(ca.if_else(ca.fabs(acc) < 1e6, acc, 0)) * 1e-3 + s[0] * v[2] + v[3])
+    return ca.Function("ops_lanes_probe", [s, v], [s_next, acc])
+
+
+@pytest.mark.parametrize("isa", _isas())
+def test_every_operation_is_bit_identical_on_special_values(isa):
+    fun = _ops_function()
+    lanes = LaneLoop(fun, isa=isa)
+    _compiled_or_skip(lanes)
+    special = [0.0, -0.0, 1.0, -1.5, 0.5, 1e-310, -3.0, np.inf, -np.inf, np.nan, 2.0, 7.25]
+    rng = np.random.default_rng(0)
+    n_lanes, n_steps = 11, 6
+    V = np.empty((n_lanes, n_steps, 4))
+    for i in range(n_lanes):
+        V[i, :, 0] = rng.choice(special, n_steps)
+        V[i, :, 1] = rng.choice(special, n_steps)
+        V[i, :, 2:] = rng.uniform(-1, 1, (n_steps, 2))
+    S0 = rng.uniform(-1, 1, (n_lanes, 3))
+    final, rec, kept = lanes(S0, [V], [True], n_steps, record=[0, 1, 2], outputs=[1])
+    one = StepLoop(fun)
+    for i in range(n_lanes):
+        fin, states, outs = one(S0[i], [V[i]], n_steps)
+        assert np.array_equal(final[i], fin, equal_nan=True)
+        assert np.array_equal(rec[i], states, equal_nan=True)
+        assert np.array_equal(kept[1][i].view(np.int64), outs[0].view(np.int64))  # the bits, signed zeros too
+
+
+def test_shared_inputs_and_lane_padding():
+    s = ca.SX.sym("s", 2)
+    k = ca.SX.sym("k", 1)
+    c = ca.SX.sym("c", 1)
+    fun = ca.Function("pad_lanes_probe", [s, k, c], [ca.vertcat(s[1], s[0] * k + c), s[0]])
+    lanes = LaneLoop(fun, isa="portable")
+    _compiled_or_skip(lanes)
+    S0 = np.arange(6.0).reshape(3, 2)  # 3 lanes in vectors of 2: one padded
+    K = np.linspace(0.5, 1.5, 4)[:, None]  # shared, per step
+    final, rec, kept = lanes(S0, [K, np.array([1.0, 2.0, 3.0])], [False, True], 4, outputs=[1])
+    assert rec.shape == (3, 4, 0) and kept[1].shape == (3, 4, 1)
+    for i in range(3):
+        fin, _, outs = StepLoop(fun)(S0[i], [K, np.array([1.0 + i])], 4)
+        np.testing.assert_array_equal(final[i], fin)
+        np.testing.assert_array_equal(kept[1][i], outs[0])
+    with pytest.raises(ShapeError, match="per-lane input 1"):
+        lanes(S0, [np.zeros((2, 4, 1)), np.zeros(3)], [True, True], 4)
+    with pytest.raises(ShapeError, match="shared input 2"):
+        lanes(S0, [K, np.zeros(3)], [False, False], 4)
+    with pytest.raises(ShapeError, match="recorded state indices"):
+        lanes(S0, [K, np.zeros(3)], [False, True], 4, record=[2])
+    with pytest.raises(ShapeError, match="unknown lane instruction set"):
+        LaneLoop(fun, isa="sse9")
+
+
+def test_a_function_without_lane_form_runs_one_at_a_time(paper_design, monkeypatch):
+    x = ca.MX.sym("x", 2)
+    assert lane_source(ca.Function("mx_probe", [x], [2 * x]), "probe", "portable") is None
+    assert not LaneLoop(ca.Function("mx_probe", [x], [2 * x]), isa="portable").compiled
+    # a backend without lanes: the batch goes one run at a time, same results
+    app = apparatus_for(paper_design, Scenario.paper_rig(t_end=1.0))
+    specs = draw_specs(app, Uncertainty(), 3, seed=1)
+    expected = run_batch(app, specs, lanes=False)
+    monkeypatch.setattr(type(app.backend), "lane_width", lambda self, apparatus: 0)
+    assert all(_same(a, b) for a, b in zip(expected, run_batch(app, specs), strict=True))
+    with pytest.raises(ConfigError, match="one run at a time"):
+        super(type(app.backend), app.backend).execute_lanes(app, [])
