@@ -347,6 +347,7 @@ def monte_carlo(
     confidence: float = 0.95,
     max_bytes: float | None = None,
     max_steps: float | None = None,
+    lanes: bool = True,
 ) -> RobustResult:
     """Run a design ``runs`` times on the apparatus under random draws.
 
@@ -375,6 +376,10 @@ def monte_carlo(
         Limits of one run and of the whole batch (default: the limits in force,
         :func:`swingup.resource_limits`); a batch over them is refused before any run is drawn
         (:func:`~swingup.simulation.batch.check_batch_size`).
+    lanes : bool
+        Several runs per call of the compiled code, in vector lanes (default; the results are those
+        of one run at a time to the last bit); ``False``: one run per call
+        (:func:`~swingup.simulation.batch.run_batch`).
 
     Returns
     -------
@@ -410,7 +415,7 @@ def monte_carlo(
     if scheduler:
         summaries = run_batch_dask(app, specs, scheduler, progress=progress, envelope_every=envelope_every)
     else:
-        summaries = run_batch(app, specs, workers=workers, progress=progress, envelope_every=envelope_every)
+        summaries = run_batch(app, specs, workers=workers, progress=progress, envelope_every=envelope_every, lanes=lanes)
     return RobustResult(
         summaries=summaries,
         specs=specs,
