@@ -11,9 +11,11 @@ backward-difference velocities and with the Kalman filter. Every batch is
   (:mod:`swingup.codegen.lanes`).
 
 Both with 1 and 2 threads (``--workers``), in the same process, after a warm-up that compiles both
-kernels; every batch is timed ``--repeat`` times and the best kept (the machine is shared). The lanes'
-summaries are checked to be bit-identical to those of one run at a time. The machine (CPU, cores, the
-lanes' instruction set, the load average before and after) is recorded.
+kernels; every batch is timed ``--repeat`` times and the best kept. The machine is shared: besides the
+wall time, the CPU time of the process (every thread) is recorded, and ``cpu_s / workers`` is what the
+batch takes on otherwise idle cores. The lanes' summaries are checked to be bit-identical to those of
+one run at a time. The machine (CPU, cores, the lanes' instruction set, the load average before and
+after) is recorded.
 
 Usage: ``python benchmarks/bench_lanes.py [--runs 1000] [--repeat 2] [--velocity backward kalman]
 [--preset triple] [--json FILE]``.
@@ -87,19 +89,24 @@ def main(argv: list[str] | None = None) -> int:
             row: dict[str, Any] = {"velocity": velocity, "workers": workers}
             results = {}
             for lanes in (False, True):
-                best = float("inf")
+                best, best_cpu = float("inf"), float("inf")
                 for _ in range(max(1, args.repeat)):
-                    t0 = time.perf_counter()
+                    t0, c0 = time.perf_counter(), time.process_time()
                     mc = monte_carlo(d, scenario, runs=args.runs, seed=0, workers=workers, lanes=lanes)
                     best = min(best, time.perf_counter() - t0)
+                    best_cpu = min(best_cpu, time.process_time() - c0)
                 results[lanes] = mc
-                row["lanes_s" if lanes else "one_at_a_time_s"] = best
+                key = "lanes" if lanes else "one_at_a_time"
+                row[f"{key}_s"] = best
+                row[f"{key}_cpu_s"] = best_cpu
             row["speedup"] = row["one_at_a_time_s"] / row["lanes_s"]
+            row["cpu_speedup"] = row["one_at_a_time_cpu_s"] / row["lanes_cpu_s"]
             row["bit_identical"] = _identical(results[False], results[True])
             row["success_rate"] = results[True].success_rate
             print(
-                f"{velocity:9s} workers {workers}: one at a time {row['one_at_a_time_s']:.2f} s, lanes {row['lanes_s']:.2f} s "
-                f"(x{row['speedup']:.2f}), bit-identical {row['bit_identical']}",
+                f"{velocity:9s} workers {workers}: one at a time {row['one_at_a_time_s']:.2f} s (CPU {row['one_at_a_time_cpu_s']:.2f} s), "
+                f"lanes {row['lanes_s']:.2f} s (CPU {row['lanes_cpu_s']:.2f} s), x{row['speedup']:.2f} (CPU x{row['cpu_speedup']:.2f}), "
+                f"bit-identical {row['bit_identical']}",
                 file=sys.stderr,
                 flush=True,
             )

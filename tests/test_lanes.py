@@ -170,3 +170,11 @@ def test_a_function_without_lane_form_runs_one_at_a_time(paper_design, monkeypat
     assert all(_same(a, b) for a, b in zip(expected, run_batch(app, specs), strict=True))
     with pytest.raises(ConfigError, match="one run at a time"):
         super(type(app.backend), app.backend).execute_lanes(app, [])
+
+
+def test_lanes_only_where_they_are_exact(paper_design, monkeypatch):
+    import swingup.simulation.backends.compiled as compiled
+
+    app = apparatus_for(paper_design, Scenario.paper_rig(t_end=1.0))
+    monkeypatch.setattr(compiled, "lanes_exact", lambda: False)
+    assert app.backend.lane_width(app) == 0

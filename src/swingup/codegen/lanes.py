@@ -64,13 +64,22 @@ _BINARY_CALL = {
 _BINARY_CALL[ca.OP_CONSTPOW] = "pow"
 
 
+def lanes_exact() -> bool:
+    """Whether lanes give the one-run numbers on this machine: on x86-64, where the compiled code has
+    no fused multiply-adds (SSE2 has none; with AVX the flags forbid contracting), so both round every
+    operation alone. Elsewhere (e.g. AArch64, where the compiler may contract ``a * b + c`` in one
+    code and not in the other) a batch runs one run at a time.
+    """
+    return platform.machine().lower() in ("x86_64", "amd64")
+
+
 def cpu_isa() -> str:
     """The widest lane instruction set of this machine (:data:`ISAS`), found from the CPU's flags.
 
     Vector targets are used only where the compile flags forbid contracting to fused multiply-adds
     (:func:`~swingup.codegen.compiler.arch_flags`), so the lanes round as the one-run code does.
     """
-    if "-ffp-contract=off" not in arch_flags() or platform.machine().lower() not in ("x86_64", "amd64"):
+    if "-ffp-contract=off" not in arch_flags() or not lanes_exact():
         return "portable"
     try:
         info = Path("/proc/cpuinfo").read_text(errors="replace")
@@ -131,21 +140,32 @@ SW_T int %(prefix)s_lanes(sw_int n_steps, sw_int g0, sw_int g1, sw_int n_in, sw_
                            double** base_out, const sw_int* out_step, const sw_int* out_lane,
                            sw_int n_rec, const sw_int* rec_index, double* rec, sw_int rec_lane,
                            double* state, sw_int n_lanes) {
-  swv S[%(ss)d + 1], N[%(ss)d + 1];
-  const double* P[%(n_in)d];
-  double* O[%(n_out)d];
+  static const sw_int in_size[%(n_in)d] = {%(in_sizes)s}, in_off[%(n_in)d] = {%(in_offs)s};
+  static const sw_int out_size[%(n_out)d] = {%(out_sizes)s}, out_off[%(n_out)d] = {%(out_offs)s};
+  swv S[%(ss)d + 1], N[%(ss)d + 1], I[%(n_iv)d + 1], Y[%(n_yv)d + 1];
   sw_int g, k, i, j;
   if (n_in != %(n_in)d || n_out != %(n_out)d) return 2;
   for (g = g0; g < g1; ++g) {
     sw_int lane0 = g * SW_W;
     for (j = 0; j < %(ss)d; ++j) S[j] = sw_ld(state + j * n_lanes + lane0, 1);
+    for (i = 1; i < %(n_in)d; ++i)  /* the constant inputs, once */
+      if (in_step[i] == 0)
+        for (j = 0; j < in_size[i]; ++j) I[in_off[i] + j] = sw_ld(base_in[i] + j * in_elem[i] + lane0 * in_lane[i], in_lane[i]);
     for (k = 0; k < n_steps; ++k) {
-      for (i = 1; i < %(n_in)d; ++i) P[i] = base_in[i] + k * in_step[i] + (in_lane[i] ? lane0 * in_lane[i] : 0);
-      for (i = 1; i < %(n_out)d; ++i) O[i] = base_out[i] ? base_out[i] + lane0 * out_lane[i] + k * out_step[i] : 0;
+      for (i = 1; i < %(n_in)d; ++i)
+        if (in_step[i] != 0) {
+          const double* p = base_in[i] + k * in_step[i] + lane0 * in_lane[i];
+          for (j = 0; j < in_size[i]; ++j) I[in_off[i] + j] = sw_ld(p + j * in_elem[i], in_lane[i]);
+        }
       {
 %(body)s
       }
       for (j = 0; j < %(ss)d; ++j) S[j] = N[j];
+      for (i = 1; i < %(n_out)d; ++i)
+        if (base_out[i]) {
+          double* p = base_out[i] + lane0 * out_lane[i] + k * out_step[i];
+          for (j = 0; j < out_size[i]; ++j) sw_st(p + j, out_lane[i], Y[out_off[i] + j]);
+        }
       if (rec) for (j = 0; j < n_rec; ++j) sw_st(rec + lane0 * rec_lane + k * n_rec + j, rec_lane, S[rec_index[j]]);
     }
     for (j = 0; j < %(ss)d; ++j) sw_st(state + j * n_lanes + lane0, 1, S[j]);
@@ -165,6 +185,10 @@ def lane_source(fun: ca.Function, prefix: str, isa: str) -> str | None:
     if not dense:
         return None
     width, target = ISAS[isa]
+    in_sizes = [int(fun.numel_in(i)) for i in range(fun.n_in())]
+    out_sizes = [int(fun.numel_out(j)) for j in range(fun.n_out())]
+    in_off = [0, *np.cumsum([0, *in_sizes[1:]])[:-1].tolist()]
+    out_off = [0, *np.cumsum([0, *out_sizes[1:]])[:-1].tolist()]
     lines: list[str] = []
     used1: set[str] = set()
     used2: set[str] = set()
@@ -175,7 +199,7 @@ def lane_source(fun: ca.Function, prefix: str, isa: str) -> str | None:
         outs = list(fun.instruction_output(k))
         if op == ca.OP_INPUT:
             i, nz = ins
-            src = f"S[{nz}]" if i == 0 else f"sw_ld(P[{i}] + {nz} * in_elem[{i}], in_lane[{i}])"
+            src = f"S[{nz}]" if i == 0 else f"I[{in_off[i] + nz}]"
             lines.append(f"w{outs[0]} = {src};")
             continue
         if op == ca.OP_OUTPUT:
@@ -183,7 +207,7 @@ def lane_source(fun: ca.Function, prefix: str, isa: str) -> str | None:
             if j == 0:
                 lines.append(f"N[{nz}] = w{ins[0]};")
             else:
-                lines.append(f"if (O[{j}]) sw_st(O[{j}] + {nz}, out_lane[{j}], w{ins[0]});")
+                lines.append(f"Y[{out_off[j] + nz}] = w{ins[0]};")
             continue
         r = f"w{outs[0]}"
         a = f"w{ins[0]}" if ins else ""
@@ -231,7 +255,14 @@ def lane_source(fun: ca.Function, prefix: str, isa: str) -> str | None:
     head = _PRELUDE % {"w": width, "target": f'__attribute__((target("{target}")))' if target else ""}
     head += "".join(_CALL1 % {"f": f} for f in sorted(used1)) + "".join(_CALL2 % {"f": f} for f in sorted(used2))
     ss = int(fun.numel_in(0))
-    return head + _DRIVER % {"prefix": prefix, "ss": ss, "n_in": fun.n_in(), "n_out": fun.n_out(), "body": body}
+    def ints(v: Sequence[int]) -> str:
+        return ", ".join(str(int(x)) for x in v)
+
+    return head + _DRIVER % {
+        "prefix": prefix, "ss": ss, "n_in": fun.n_in(), "n_out": fun.n_out(), "body": body,
+        "in_sizes": ints(in_sizes), "in_offs": ints(in_off), "out_sizes": ints(out_sizes), "out_offs": ints(out_off),
+        "n_iv": sum(in_sizes[1:]), "n_yv": sum(out_sizes[1:]),
+    }
 
 
 def _declare(dll: ctypes.CDLL, prefix: str) -> Any:

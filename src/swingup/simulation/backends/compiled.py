@@ -9,7 +9,7 @@ from typing import TYPE_CHECKING, Any, ClassVar
 import casadi as ca
 import numpy as np
 
-from ...codegen.lanes import LaneLoop
+from ...codegen.lanes import LaneLoop, lanes_exact
 from ...codegen.steploop import StepLoop
 from ...models.system import System
 from . import PlantBackend, register_backend
@@ -64,7 +64,10 @@ class CompiledBackend(PlantBackend):
         return apparatus.plant.kernel(name, lambda: LaneLoop(self._step(apparatus)))
 
     def lane_width(self, apparatus: Apparatus) -> int:
-        """Runs per vector of the lane loop (0 without a C compiler: then one run at a time)."""
+        """Runs per vector of the lane loop (0 without a C compiler, or where lanes would not give the
+        one-run numbers, :func:`~swingup.codegen.lanes.lanes_exact`: then one run at a time)."""
+        if not lanes_exact():
+            return 0
         loop = self.lane_loop(apparatus)
         return loop.width if loop.compiled else 0
 
