@@ -9,11 +9,10 @@ import numpy as np
 import pytest
 
 from swingup.analysis import Uncertainty, draw_specs
+from swingup.codegen import StepLoop
 from swingup.codegen.lanes import ISAS, LaneLoop, cpu_isa, lane_source
-from swingup.codegen.steploop import StepLoop
 from swingup.errors import ConfigError, ShapeError
-from swingup.simulation.apparatus import Scenario, Sensors, apparatus_for
-from swingup.simulation.apparatus.loop import input_values
+from swingup.simulation.apparatus import Scenario, Sensors, apparatus_for, input_values
 from swingup.simulation.batch import run_batch
 
 ESTIMATORS = ("exact", "backward", "filtered", "kalman")

@@ -430,6 +430,8 @@ def _dask_chunk(spec: _ApparatusSpec, runs: Sequence[RunSpec], envelope_every: i
         _WORKER_CACHE["app"] = _apparatus_from_spec(spec)
         _WORKER_CACHE["spec"] = spec
     app: Apparatus = _WORKER_CACHE["app"]
+    if len(runs) > 1 and app.backend.lane_width(app):
+        return _run_lanes(app, runs, envelope_every)
     return [_run_one(app, s, envelope_every) for s in runs]
 
 
