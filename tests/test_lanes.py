@@ -177,3 +177,24 @@ def test_lanes_only_where_they_are_exact(paper_design, monkeypatch):
     app = apparatus_for(paper_design, Scenario.paper_rig(t_end=1.0))
     monkeypatch.setattr(compiled, "lanes_exact", lambda: False)
     assert app.backend.lane_width(app) == 0
+
+
+def test_the_memory_check_counts_a_vector_of_lanes(paper_design):
+    from swingup.errors import ResourceLimitError
+    from swingup.simulation.batch import MAX_LANES, _lane_chunk, check_batch_size
+
+    noisy = Sensors.paper_rig().replace(angle_noise=1e-3)
+    scenario = Scenario.paper_rig(sensors=noisy)
+    app = apparatus_for(paper_design, scenario)
+    n, m = app.plant.n_states, app.n_steps
+    # by hand: a run in lanes keeps its states and command twice and its per-step noise twice (at most 3 n a step)
+    lane_run = 8.0 * (m + 1) * (2 * (n + 1) + 2 * 3 * n)
+    vector = MAX_LANES * lane_run
+    kw = {"n_steps": m, "n_ctrl": app.n_ctrl, "workers": 1}
+    check_batch_size(app.plant, scenario, 1, max_bytes=vector + 64 * 1024, **kw)
+    with pytest.raises(ResourceLimitError, match="the batch"):
+        check_batch_size(app.plant, scenario, 1, max_bytes=vector, **kw)
+    # a call of the lanes holds whole vectors within that allowance, and leaves work for every worker
+    chunk = _lane_chunk(app, 8, 1000, 2)
+    assert chunk % 8 == 0 and chunk * lane_run <= max(vector, 8 * lane_run)
+    assert _lane_chunk(app, 8, 20, 2) == 8
