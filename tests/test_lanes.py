@@ -103,6 +103,7 @@ def _ops_function() -> ca.Function:
         ca.floor(a), ca.ceil(b), ca.fmin(a, b), ca.fmax(a, b), ca.power(ca.fabs(a), b), ca.power(a, 3),
         a < b, a <= b, a == b, a != b, ca.logic_not(a), ca.logic_and(a, b), ca.logic_or(a, b),
         ca.if_else(a > b, a, b), ca.fmod(a, 0.7), ca.copysign(a, b), ca.tanh(a), ca.erf(b), ca.inf * a,
+        a * (1.0 / 3.0), b + 0.30000000000000004, a * 1e-300 * 1e-10, 5e-324 + b,  # constants to the last bit
     ]
     acc = ca.vertcat(*parts)
     s_next = ca.vertcat(s[1], s[2], ca.sum1(ca.if_else(ca.fabs(acc) < 1e6, acc, 0)) * 1e-3 + s[0] * v[2] + v[3])

@@ -14,8 +14,8 @@ Layout: input 0 / output 0 is the carried state; every other input is *shared* (
 lanes: ``(size,)`` or per step ``(n_steps, size)``) or *per lane* (``(L, size)`` or
 ``(L, n_steps, size)``), as the caller says. Outputs and the recorded states come back per lane,
 ``(L, n_steps, size)``. Without a C compiler (or ``SWINGUP_NO_COMPILE=1``), or for a function that is
-not an SX function of the supported operations, no lane loop is built (:func:`lane_loop` returns
-``None``) and the caller runs one run at a time.
+not an SX function of dense inputs and outputs and the supported operations, no lane loop is built
+(:attr:`LaneLoop.compiled` is false) and the caller runs one run at a time.
 """
 
 from __future__ import annotations
@@ -255,6 +255,7 @@ def lane_source(fun: ca.Function, prefix: str, isa: str) -> str | None:
     head = _PRELUDE % {"w": width, "target": f'__attribute__((target("{target}")))' if target else ""}
     head += "".join(_CALL1 % {"f": f} for f in sorted(used1)) + "".join(_CALL2 % {"f": f} for f in sorted(used2))
     ss = int(fun.numel_in(0))
+
     def ints(v: Sequence[int]) -> str:
         return ", ".join(str(int(x)) for x in v)
 
