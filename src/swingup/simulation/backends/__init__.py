@@ -9,6 +9,9 @@ dataclass (its fields are its parameters) with
 * :meth:`PlantBackend.execute`: one run on prepared inputs
   (:class:`~swingup.simulation.apparatus.loop.RunInputs`), returned as a
   :class:`~swingup.simulation.apparatus.loop.RunRecord`;
+* :meth:`PlantBackend.lane_width` and :meth:`PlantBackend.execute_lanes` (optional): several runs
+  in one call, each with the numbers :meth:`PlantBackend.execute` gives it (the compiled backend's
+  vector lanes; by default a backend runs one run at a time);
 * :meth:`PlantBackend.run_info`: what it adds to a run's ``info``.
 
 The built-in members: ``own`` (:mod:`.compiled`: the project's model in the compiled loop, the
