@@ -1,5 +1,17 @@
-"""Analysis of designs on the apparatus: Monte Carlo robustness (its figures and files are :mod:`swingup.viz`)."""
+"""Analysis of designs on the apparatus: Monte Carlo robustness, the region of attraction (their figures and files are :mod:`swingup.viz`)."""
 
+from .roa import DEFAULT_BOUNDS, RoaResult, region_of_attraction
 from .robust import STANDARD_UNCERTAINTY, RobustResult, Uncertainty, draw_specs, monte_carlo, replay, wilson_interval
 
-__all__ = ["monte_carlo", "replay", "Uncertainty", "STANDARD_UNCERTAINTY", "RobustResult", "draw_specs", "wilson_interval"]
+__all__ = [
+    "monte_carlo",
+    "replay",
+    "Uncertainty",
+    "STANDARD_UNCERTAINTY",
+    "RobustResult",
+    "draw_specs",
+    "wilson_interval",
+    "region_of_attraction",
+    "RoaResult",
+    "DEFAULT_BOUNDS",
+]

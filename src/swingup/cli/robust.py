@@ -59,6 +59,10 @@ def register(subparsers: Any) -> argparse.ArgumentParser:
     p.add_argument("--out", metavar="DIR", help="output folder (default out/<case>/robust/)")
     p.add_argument("--worst", type=int, default=3, metavar="K", help="worst runs to replay and plot (default 3)")
     p.add_argument("--no-figures", action="store_true", help="write only summary.json and runs.csv")
+    p.add_argument("--roa", action="store_true", help="estimate the region of attraction instead (out/<case>/roa/)")
+    p.add_argument("--roa-samples", type=int, default=100, metavar="M",
+                   help="successful uniform starts required inside the level set (default 100)")
+    p.add_argument("--roa-validate", type=int, default=100, metavar="N", help="fresh starts run inside the final set (default 100)")
     p.set_defaults(func=run)
     return p
 
@@ -87,16 +91,27 @@ def run(args: argparse.Namespace) -> int:
     uncertainty, cfg_runs, cfg_seed = uncertainty_from_config(cfg)
     runs = args.runs if args.runs is not None else (cfg_runs or 1000)
     seed = args.seed if args.seed is not None else (cfg_seed or 0)
+    if args.roa and args.replay is not None:
+        raise ConfigError("--roa estimates the region of attraction; --replay replays a Monte Carlo run: give one of them")
+    if args.roa:
+        from ..simulation.batch import check_runs
+
+        check_runs(args.roa_samples, "--roa-samples")
+        if args.roa_validate < 0:
+            raise ConfigError(f"--roa-validate must be >= 0, got {args.roa_validate}")
     if args.replay is not None and not 0 <= args.replay < runs:
         raise ConfigError(f"--replay {args.replay} is not a run of the batch (0 .. {runs - 1}); pick one of those or raise --runs")
-    sub = "robust-aware" if setup.aware else "robust"
+    sub = ("roa" if args.roa else "robust") + ("-aware" if setup.aware else "")
     # sizes, before the design: the case's stages, one run on the apparatus, the batch
     check_case_size(case)
-    check_apparatus(case, setup.scenario, aware=setup.aware, runs=None if args.replay is not None else runs, workers=args.workers)
+    batch = None if args.replay is not None else (20 * args.roa_samples if args.roa else runs)
+    check_apparatus(case, setup.scenario, aware=setup.aware, runs=batch, workers=args.workers)
     out_dir = Path(args.out) if args.out else Path("out") / case.name / sub
     # checked and locked before the design; a replay adds to its batch's folder and keeps its summary
     summary = None if args.replay is not None else SUMMARY_NAME
     with RunFolder(out_dir, what="--out" if args.out else "output folder", summary=summary) as folder:
+        if args.roa:
+            return _roa(args, cfg, case, setup, seed, folder, t0)
         return _robust(args, cfg, case, setup, uncertainty, runs, seed, folder, t0)
 
 
@@ -170,3 +185,58 @@ def _robust(
     print(f"  {mc.runs} runs in {mc.wall_time:.2f} s; worst: " + ", ".join(f"#{s.index} ({s.score:.3g})" for s in mc.worst(3)))
     print(f"  files in {out_dir}/: " + ", ".join(sorted(p.name for p in files.values())))
     return 0
+
+
+def _roa(args: argparse.Namespace, cfg: Any, case: Any, setup: Any, seed: int, folder: RunFolder, t0: float) -> int:
+    from tqdm import tqdm
+
+    from ..analysis import region_of_attraction
+    from ..io import write_design
+    from ..pipeline import apparatus_design
+    from ..viz import roa_table, write_report, write_roa
+
+    base = case.name
+    out_dir = folder.path
+    scenario = setup.scenario
+    print(f"swingup robust --roa: designing {base!r}{' (actuator-aware)' if setup.aware else ''} ...", file=sys.stderr)
+    d = apparatus_design(case, aware=setup.aware, tau=setup.design_tau)
+    t_design = time.perf_counter() - t0
+    bar = tqdm(file=sys.stderr, unit="run", desc=f"{base} region of attraction", dynamic_ncols=True, leave=False)
+    try:
+        roa = region_of_attraction(
+            d, scenario, samples=args.roa_samples, seed=seed, validate=args.roa_validate, workers=args.workers,
+            scheduler=args.scheduler, progress=bar.update,
+        )
+    finally:
+        bar.close()
+    files = folder.record(write_roa(roa, out_dir, figures=not args.no_figures))
+    files.update({f"design_{k}": p for k, p in folder.record(write_design(d, out_dir)).items()})
+    data = json_safe(roa.report())
+    data["scenario"] = json_safe(scenario.as_dict())
+    data["design"] = {"aware": setup.aware, "design_tau": setup.design_tau if setup.aware else None, "state_names": list(d.gains.state_names)}
+    data["timings_s"] = {"design": t_design, "region_of_attraction": roa.wall_time, "total": time.perf_counter() - t0}
+    command = " ".join(["swingup", "robust", *(a for a in (args.config,) if a), "--roa", f"--roa-samples {roa.samples}", f"--seed {seed}"])
+    files["config"] = folder.record(cfg.resolved(case).write_toml(out_dir / "config.toml", comment=f"configuration of `{command}`"))
+    files["report"] = folder.record(write_report(
+        out_dir, title=f"swingup robust --roa: {base}", system=d.system, summary=data, images=images_in(files),
+        tables={"region of attraction per state": roa_table(roa)},
+        config_text=(out_dir / "config.toml").read_text(encoding="utf-8"),
+    ))
+    files["summary"] = folder.finish(data)
+
+    print(f"swingup robust --roa: {base}{' (actuator-aware)' if setup.aware else ''} on {scenario.drive.name}, {scenario.sensors.velocity} velocities")
+    if roa.rho <= 0:
+        print("  the nominal start does not swing up: the region of attraction is empty")
+    else:
+        cap = " (at the search bound)" if roa.at_cap else ""
+        print(f"  level set e' P(0) e < {roa.rho:.4g}{cap}: {roa.samples} successful uniform starts inside, "
+              f"failing share <= {100 * roa.failure_bound:.1f} % at {100 * roa.confidence:g} %"
+              + ("" if roa.converged else f"; NOT converged within {roa.runs} runs"))
+        ok, n_val = roa.validation
+        if n_val:
+            print(f"  validation: {ok}/{n_val} fresh starts inside the set swung up")
+        for name, row in roa_table(roa):
+            print(f"  {name}: {row}")
+    print(f"  {roa.runs} runs in {roa.wall_time:.2f} s")
+    print(f"  files in {out_dir}/: " + ", ".join(sorted(p.name for p in files.values())))
+    return 0 if roa.rho > 0 else 1

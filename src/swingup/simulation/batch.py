@@ -19,7 +19,7 @@ import os
 import re
 from collections.abc import Callable, Sequence
 from concurrent.futures import ThreadPoolExecutor
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any
 
 import numpy as np
@@ -209,6 +209,8 @@ class RunSummary:
     angles : ndarray (E, n_links)
         Link angles every ``envelope_every`` samples.
     max_abs_u : float
+    measure : ndarray or None
+        What the batch's ``measure`` (:data:`Measure`) made of the run's record (``None`` without one).
     """
 
     index: int
@@ -223,6 +225,12 @@ class RunSummary:
     score: float
     angles: np.ndarray
     max_abs_u: float
+    measure: np.ndarray | None = None
+
+
+Measure = Callable[[RunRecord], np.ndarray]
+"""A reduction of a run's record kept in :attr:`RunSummary.measure` (picklable for a Dask batch: a
+module-level function or an instance of a module-level class)."""
 
 
 def summarise(apparatus: Apparatus, spec: RunSpec, result: ClosedLoopRun, envelope_every: int = 10) -> RunSummary:
@@ -245,9 +253,13 @@ def summarise(apparatus: Apparatus, spec: RunSpec, result: ClosedLoopRun, envelo
     )
 
 
-def _run_one(apparatus: Apparatus, spec: RunSpec, envelope_every: int) -> RunSummary:
+def _run_one(apparatus: Apparatus, spec: RunSpec, envelope_every: int, measure: Measure | None = None) -> RunSummary:
     ri = apparatus.run_inputs(params=spec.params, tau=spec.tau, x0=spec.x0, rng=noise_rng(spec.seed, spec.index))
-    return _fast_summary(apparatus, spec, apparatus.execute(ri), envelope_every)
+    record = apparatus.execute(ri)
+    out = _fast_summary(apparatus, spec, record, envelope_every)
+    if measure is not None:
+        out = replace(out, measure=np.asarray(measure(record)))
+    return out
 
 
 def _fast_summary(app: Apparatus, spec: RunSpec, record: RunRecord, envelope_every: int) -> RunSummary:
@@ -299,6 +311,7 @@ def run_batch(
     workers: int = 1,
     progress: Callable[[int], object] | None = None,
     envelope_every: int = 10,
+    measure: Measure | None = None,
 ) -> list[RunSummary]:
     """Run every spec on the apparatus and summarise each run.
 
@@ -312,6 +325,8 @@ def run_batch(
         Called with the number of runs just finished (e.g. ``tqdm.update``).
     envelope_every : int
         Keep the link angles every this many samples.
+    measure : callable, optional
+        A reduction of each run's record, kept in :attr:`RunSummary.measure`.
 
     Returns
     -------
@@ -326,7 +341,7 @@ def run_batch(
     chunk = max(1, min(50, math.ceil(len(specs) / max(1, 4 * workers))))
 
     def work(part: Sequence[RunSpec]) -> list[RunSummary]:
-        out = [_run_one(apparatus, s, envelope_every) for s in part]
+        out = [_run_one(apparatus, s, envelope_every, measure) for s in part]
         if progress is not None:
             progress(len(part))
         return out
@@ -379,12 +394,12 @@ def _apparatus_from_spec(spec: _ApparatusSpec) -> Apparatus:
 _WORKER_CACHE: dict[str, Any] = {}
 
 
-def _dask_chunk(spec: _ApparatusSpec, runs: Sequence[RunSpec], envelope_every: int) -> list[RunSummary]:
+def _dask_chunk(spec: _ApparatusSpec, runs: Sequence[RunSpec], envelope_every: int, measure: Measure | None = None) -> list[RunSummary]:
     if _WORKER_CACHE.get("spec") is not spec:  # one apparatus per scattered spec on this worker
         _WORKER_CACHE["app"] = _apparatus_from_spec(spec)
         _WORKER_CACHE["spec"] = spec
     app: Apparatus = _WORKER_CACHE["app"]
-    return [_run_one(app, s, envelope_every) for s in runs]
+    return [_run_one(app, s, envelope_every, measure) for s in runs]
 
 
 def run_batch_dask(
@@ -396,6 +411,7 @@ def run_batch_dask(
     progress: Callable[[int], object] | None = None,
     envelope_every: int = 10,
     client: Any = None,
+    measure: Measure | None = None,
 ) -> list[RunSummary]:
     """Run a batch on a Dask distributed cluster (``pip install swingup[dask]``).
 
@@ -414,6 +430,8 @@ def run_batch_dask(
     envelope_every : int
     client : dask.distributed.Client, optional
         Use this client instead of connecting to ``address``.
+    measure : callable, optional
+        As in :func:`run_batch` (it is sent to the workers: it must pickle).
 
     Returns
     -------
@@ -468,7 +486,7 @@ def run_batch_dask(
     try:
         parts = _chunks(specs, max(1, int(chunk)))
         fspec = client.scatter(spec, broadcast=True)
-        futures = [client.submit(_dask_chunk, fspec, part, envelope_every, pure=False) for part in parts]
+        futures = [client.submit(_dask_chunk, fspec, part, envelope_every, measure, pure=False) for part in parts]
         index = {f.key: i for i, f in enumerate(futures)}
         results: list[list[RunSummary] | None] = [None] * len(futures)
         for fut in as_completed(futures):

@@ -20,6 +20,7 @@ from .animation import save_animation
 from .figures import FIGURE_FILES, gains_figure, open_closed_figure, reference_figure, save_figures, tracking_figure
 from .realtime import save_realtime_figures
 from .report import write_report
+from .roa import plot_funnel, roa_table, write_roa
 from .robust import plot_apparatus_run, write_robust
 from .tuning import table_rows, write_tuning_outputs
 
@@ -35,6 +36,9 @@ __all__ = [
     # the other commands' outputs
     "plot_apparatus_run",
     "write_robust",
+    "write_roa",
+    "plot_funnel",
+    "roa_table",
     "write_tuning_outputs",
     "table_rows",
     "save_realtime_figures",
