@@ -1,4 +1,4 @@
-"""``swingup robust [CONFIG.toml] [--preset NAME] [--runs N] [--seed S] [--workers N] [--scheduler ADDRESS]``.
+"""``swingup robust [CONFIG.toml] [--preset NAME] [--runs N] [--seed S] [--workers N] [--scheduler ADDRESS] [--roa]``.
 
 Monte Carlo robustness of a design on the apparatus (drive, encoders, velocity estimation): every
 run draws the plant parameters, ``tau``, the initial offset and the measurement noise
@@ -19,6 +19,12 @@ criteria (upright and balancing over the final window, no track end hit). Writte
 checked and locked before the design starts. ``--replay INDEX`` runs one draw of the batch again
 (same ``--seed``) and adds its figure and metrics (``run_<index>.png``, ``.json``) to the folder,
 leaving the batch's summary as it is.
+``--roa`` estimates the region of attraction instead (:mod:`swingup.analysis.roa`, ``docs/apparatus.md``):
+the largest level set ``e' P(0) e < rho`` of start errors from which the loop swings up (``--roa-samples``
+successful uniform starts inside it), the box per state, the funnel ``rho(t)`` and ``--roa-validate``
+fresh starts inside the set, at the nominal parameters, through the same batch engine; written to
+``out/<case>/roa/`` (``roa-aware/``): ``summary.json``, ``starts.csv``, ``funnel.csv``, ``funnel.png``,
+the design, ``config.toml`` and ``report.html``. The exit status is 1 when the nominal start fails.
 Without a configuration the apparatus is the paper's rig (speed loop 10 ms, 2048 counts per revolution,
 10 um per count, backward differences) and the draws are the standard ones (+/-5 % parameters, ``tau``
 in [5, 20] ms, 0.01 rad initial offsets).
