@@ -105,6 +105,8 @@ def run(args: argparse.Namespace) -> int:
         check_runs(args.roa_samples, "--roa-samples")
         if args.roa_validate < 0:
             raise ConfigError(f"--roa-validate must be >= 0, got {args.roa_validate}")
+        if any(setup.scenario.x0_offset.values()):
+            raise ConfigError("--roa draws the start errors itself; remove [scenario] x0_offset from the experiment file")
     if args.replay is not None and not 0 <= args.replay < runs:
         raise ConfigError(f"--replay {args.replay} is not a run of the batch (0 .. {runs - 1}); pick one of those or raise --runs")
     sub = ("roa" if args.roa else "robust") + ("-aware" if setup.aware else "")
