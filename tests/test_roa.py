@@ -117,8 +117,17 @@ def test_box_per_state_bounds_the_axis_starts(paper_design):
     assert app.run(x0=x0 + e, rng=np.random.default_rng(0)).success
     e[ix] = roa.box_cap[ix]
     assert not app.run(x0=x0 + e, rng=np.random.default_rng(0)).success
-    # a failed axis start falsifies the level set as well
-    assert roa.rho <= roa.box_cap[ix] ** 2 * roa.P0[ix, ix] < roa.rho_cap
+    # a failed axis start falsifies the level set as well: the first failing start along +x on the
+    # documented grid (6 points geometric from cap/1000 to the cap, then 6 between the last success
+    # and the first failure) bounds rho
+    def fails(a):
+        e[ix] = a
+        return not app.run(x0=x0 + e).success
+
+    grid = roa.box_cap[ix] * np.geomspace(1e-3, 1.0, 6)
+    k = next(j for j, a in enumerate(grid) if fails(a))
+    first = next((a for a in np.linspace(grid[k - 1], grid[k], 8)[1:-1] if fails(a)), grid[k])
+    assert roa.box_plus[ix] < first and roa.rho <= first**2 * roa.P0[ix, ix]
 
 
 def test_aware_design_level_set_on_the_plant_errors():
