@@ -186,3 +186,31 @@ def test_cli_roa_refuses_replay(tmp_path):
 
     rc = main(["robust", "--roa", "--replay", "1", "--out", str(tmp_path / "x")])
     assert rc == 2
+
+
+def test_batch_measure_is_the_reduction_of_each_run(paper_design):
+    from swingup.simulation.batch import RunSpec, run_batch
+
+    app = apparatus_for(paper_design, Scenario.paper_rig())
+    x0 = app.x0_with()
+    specs = [RunSpec(index=i, seed=0, params=app.params_with(), tau=None, x0=x0 + 0.01 * i) for i in range(3)]
+
+    def last_cart(record):  # a reduction of the record: the cart's position every 100 samples
+        return np.asarray(record.x)[::100, 2]
+
+    out = run_batch(app, specs, workers=2, measure=last_cart)
+    for spec, summary in zip(specs, out, strict=True):
+        np.testing.assert_array_equal(summary.measure, app.run(x0=spec.x0).x[::100, 2])
+    assert run_batch(app, specs[:1])[0].measure is None
+
+
+def test_cli_roa_aware_without_figures(tmp_path, capsys):
+    from swingup.cli import main
+
+    out = tmp_path / "aware"
+    rc = main(["robust", "--roa", "--aware", "--preset", "paper", "--roa-samples", "5", "--roa-validate", "0", "--no-figures",
+               "--workers", "1", "--out", str(out)])
+    assert rc == 0 and "actuator-aware" in capsys.readouterr().out
+    data = json.loads((out / "summary.json").read_text())
+    assert data["design"]["aware"] and "vsp" in data["design"]["state_names"] and "validation" not in data
+    assert not (out / "funnel.png").exists() and (out / "funnel.csv").is_file()
