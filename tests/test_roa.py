@@ -214,3 +214,15 @@ def test_cli_roa_aware_without_figures(tmp_path, capsys):
     data = json.loads((out / "summary.json").read_text())
     assert data["design"]["aware"] and "vsp" in data["design"]["state_names"] and "validation" not in data
     assert not (out / "funnel.png").exists() and (out / "funnel.csv").is_file()
+
+
+def test_level_measure_pickles_for_dask_workers(paper_design):
+    import pickle
+
+    from swingup.analysis.roa import LevelMeasure
+
+    app = apparatus_for(paper_design, Scenario.paper_rig())
+    P = np.repeat(paper_design.gains.P[:1], app.x_ref[::50].shape[0], axis=0)
+    m = LevelMeasure(every=50, x_ref=np.array(app.x_ref[::50]), P=P, angles=np.array(app.controller.angle_mask), n=4)
+    record = app.execute(app.run_inputs())
+    np.testing.assert_array_equal(pickle.loads(pickle.dumps(m))(record), m(record))
