@@ -19,11 +19,14 @@ ESTIMATORS = ("exact", "backward", "filtered", "kalman")
 
 
 def _same(a: object, b: object) -> bool:
-    """Every field of two summaries equal to the last bit (NaN where NaN)."""
-    return all(
-        np.array_equal(np.asarray(getattr(a, f.name)), np.asarray(getattr(b, f.name)), equal_nan=True)
-        for f in dataclasses.fields(a)  # type: ignore[arg-type]
-    )
+    """Every field of two summaries equal to the last bit (NaN where NaN; a field that is None in both)."""
+
+    def same(x: object, y: object) -> bool:
+        if x is None or y is None:
+            return x is y
+        return np.array_equal(np.asarray(x), np.asarray(y), equal_nan=True)
+
+    return all(same(getattr(a, f.name), getattr(b, f.name)) for f in dataclasses.fields(a))  # type: ignore[arg-type]
 
 
 def _isas() -> list[str]:
