@@ -33,6 +33,7 @@ from .._util.blas import single_thread_blas
 from .._util.checks import check_weights
 from .._util.grid import lookup_row, uniform_grid
 from .._util.limits import check_budget, format_count
+from ..codegen.riccati import RiccatiKernel
 from ..codegen.steploop import StepLoop
 from ..errors import NumericalError, RiccatiBlowUpError, ShapeError
 from ..models.integrators import rk4_step
@@ -122,8 +123,26 @@ def riccati_rhs(P: np.ndarray, A: np.ndarray, B: np.ndarray, Q: np.ndarray, R: n
     return -(P @ A + A.T @ P - PB @ np.linalg.solve(R, PB.T) + Q)
 
 
+def _jacobian_nonzeros(system: System) -> tuple[ca.Function, ca.Sparsity, ca.Sparsity]:
+    """``(x, u, p) -> (nonzeros of A, nonzeros of B)`` and the sparsity of ``A`` and ``B``."""
+    A_e = ca.jacobian(system.f_expr, system.x_sym)
+    B_e = ca.jacobian(system.f_expr, system.u_sym)
+    name = f"riccati_ab_{system.structure_key}"
+    fun = ca.Function(name, [system.x_sym, system.u_sym, system.p_sym], [A_e.nz[:], B_e.nz[:]])
+    return fun, A_e.sparsity(), B_e.sparsity()
+
+
+def _sweep_kernel(system: System) -> tuple[RiccatiKernel | None, ca.Function]:
+    """The compiled sweep of the model (:mod:`swingup.codegen.riccati`), or ``None``; the Jacobian function."""
+    ab, sp_a, sp_b = _jacobian_nonzeros(system)
+    return RiccatiKernel.build(ab, sp_a, sp_b), ab
+
+
 def _rk4_carry_step_function(system: System) -> tuple[StepLoop, ca.Function]:
-    """Compiled backward RK4 step of the Riccati equation, the Jacobians evaluated inside.
+    """The backward RK4 step of the Riccati equation for CasADi's VM, the Jacobians evaluated inside.
+
+    It runs where no compiled sweep is available (no C compiler, ``SWINGUP_NO_COMPILE=1``, a
+    compiler fault): the same integration as :mod:`swingup.codegen.riccati`, to rounding.
 
     Each step goes from node ``t_{j+1}`` back to ``t_j`` with the Jacobians at ``t_{j+1}``, the
     midpoint and ``t_j``. The end node of one backward step is the start node of the next, so its
@@ -161,7 +180,7 @@ def _rk4_carry_step_function(system: System) -> tuple[StepLoop, ca.Function]:
     name = f"riccati_rk4c_{system.structure_key}"
     state = ca.vertcat(ca.vec(Pn), A3.nz[:], B3.nz[:])
     step = ca.Function(name, [Zv, xs[0], us[0], xs[1], us[1], p, Qv, Rv, h], [state, ca.vec(Pn)])
-    return StepLoop(step), AB_nz
+    return StepLoop(step, compile=False), AB_nz
 
 
 def _gain_step_function(system: System) -> StepLoop:
@@ -307,19 +326,46 @@ class RiccatiSweep:
         Xr, Ur = X_all[idx], U_all[idx]
         Xr[~on_node], Ur[~on_node] = X_all[2 * N1 - 1 :], U_all[2 * N1 - 1 :]
         self.x_ref, self.u_ref = Xr, Ur
-        self._loop, ab_nz = system.kernel("riccati_rk4_carry", lambda: _rk4_carry_step_function(system))
-        rev = slice(None, None, -1)
-        self._per_step = [Xm[rev], Um[rev], Xn[:-1][rev], Un[:-1][rev]]
-        self._h = np.diff(nodes)[rev][:, None]
+        self._kernel, ab_nz = system.kernel("riccati_sweep", lambda: _sweep_kernel(system))
         A_T, B_T = ab_nz(Xn[-1], Un[-1], p)  # the Jacobians at the last node start the carry
         self._AB_T = np.concatenate([np.asarray(A_T).ravel(), np.asarray(B_T).ravel()])
         self._n_steps = N1 - 1
+        self._h_fwd = np.diff(nodes)
+        self._n_out = t_out.size
+        if self._kernel is not None:
+            self._nodes = (Xn, Un, Xm, Um)
+            # out_row[j]: the output row that takes P at node j (the last node holds S)
+            self._out_row = np.full(N1 - 1, -1, dtype=np.int64)
+            inner = idx < N1 - 1
+            self._out_row[idx[inner]] = np.nonzero(inner)[0]
+            self._at_end = ~inner
+            return
+        self._loop, _ = system.kernel("riccati_rk4_carry", lambda: _rk4_carry_step_function(system))
+        rev = slice(None, None, -1)
+        self._per_step = [Xm[rev], Um[rev], Xn[:-1][rev], Un[:-1][rev]]
+        self._h = self._h_fwd[rev][:, None]
         # states[j] of the loop is P at node N1 - 2 - j; the last node holds S
         self._row = N1 - 2 - idx
 
-    def solve(self, S: np.ndarray, Q: np.ndarray, Rinv: np.ndarray) -> np.ndarray:
-        """``P`` at the output times, shape (N, n, n), for terminal cost ``S`` and weights ``Q, R``."""
+    @property
+    def compiled(self) -> bool:
+        """Whether the sweep runs as compiled C (:mod:`swingup.codegen.riccati`), else in CasADi's VM."""
+        return self._kernel is not None
+
+    def solve(self, S: np.ndarray, Q: np.ndarray, Rinv: np.ndarray, *, isa: int | None = None) -> np.ndarray:
+        """``P`` at the output times, shape (N, n, n), for terminal cost ``S`` and weights ``Q, R``.
+
+        ``isa`` chooses the compiled sweep's instruction set (0 portable, 1 AVX2, 2 AVX-512; default
+        the best the CPU has); the VM sweep ignores it.
+        """
         n = self.system.n_states
+        if self._kernel is not None:
+            Xn, Un, Xm, Um = self._nodes
+            P = self._kernel.sweep(
+                Xn, Un, Xm, Um, self._h_fwd, self._p, S, Q, Rinv, self._AB_T, self._out_row, self._n_out, isa=isa
+            )
+            P[self._at_end] = S
+            return P
         z0 = np.concatenate([S.reshape(-1, order="F"), self._AB_T])
         _, _, (states,) = self._loop(
             z0,

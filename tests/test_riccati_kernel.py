@@ -1,0 +1,123 @@
+"""The compiled Riccati sweep (swingup.codegen.riccati): its instruction-set paths against the
+portable one, against the VM sweep, the Jacobians in lanes and point by point, its code size."""
+
+from __future__ import annotations
+
+import os
+import stat
+
+import casadi as ca
+import numpy as np
+import pytest
+
+from swingup.codegen import compiler_available
+from swingup.codegen import riccati as kr
+from swingup.errors import ShapeError
+from swingup.lqr import riccati as lr
+from swingup.models import Link, cart_pendulum, paper_pendulum
+
+pytestmark = pytest.mark.skipif(not compiler_available(), reason="needs a C compiler")
+
+PAPER_Q = np.diag([10.0, 10.0, 50.0, 180.0])
+
+
+def _sweep(system, reference, monkeypatch=None, *, lanes: bool = True, compiled: bool = True) -> lr.RiccatiSweep:
+    """A sweep on a fresh kernel (never the model's shared one)."""
+    system._kernels.pop("riccati_sweep", None)
+    if monkeypatch is not None and not lanes:
+        monkeypatch.setattr(kr, "_lane_source", lambda ab: None)
+    if monkeypatch is not None and not compiled:
+        monkeypatch.setattr(kr.RiccatiKernel, "build", classmethod(lambda cls, *a: None))
+    t = np.linspace(0.0, reference.horizon, 201)
+    sweep = lr.RiccatiSweep(system, reference, t, max_step=5e-4, p=system.param_values)
+    system._kernels.pop("riccati_sweep", None)
+    return sweep
+
+
+def _weights(system):
+    n = system.n_states
+    S = lr.equilibrium_lqr(system, np.zeros(n), np.zeros(system.n_inputs), np.eye(n), np.eye(1)).S
+    return S, np.diag(np.linspace(1.0, 5.0, n)), np.array([[0.7]])
+
+
+def test_every_instruction_set_matches_the_portable_path(paper_trajectory) -> None:
+    system = paper_pendulum()
+    sweep = _sweep(system, paper_trajectory.reference)
+    assert sweep.compiled
+    S, Q, Rinv = _weights(system)
+    portable = sweep.solve(S, Q, Rinv, isa=0)
+    np.testing.assert_array_equal(portable, portable.transpose(0, 2, 1))  # symmetric bit for bit
+    assert np.all(np.isfinite(portable)) and np.max(np.abs(portable - S)) > 1e-3  # P moved away from S
+    for isa in range(sweep._kernel.best_isa + 1):
+        P = sweep.solve(S, Q, Rinv, isa=isa)
+        np.testing.assert_array_equal(P, P.transpose(0, 2, 1))
+        np.testing.assert_allclose(P, portable, rtol=1e-12, atol=1e-12 * np.max(np.abs(portable)))
+    np.testing.assert_array_equal(sweep.solve(S, Q, Rinv), sweep.solve(S, Q, Rinv, isa=sweep._kernel.best_isa))
+
+
+def test_unknown_instruction_set_is_refused(paper_trajectory) -> None:
+    system = paper_pendulum()
+    sweep = _sweep(system, paper_trajectory.reference)
+    S, Q, Rinv = _weights(system)
+    with pytest.raises(ShapeError, match="isa must be in 0"):
+        sweep.solve(S, Q, Rinv, isa=3)
+
+
+def test_compiled_sweep_matches_the_vm_sweep(monkeypatch) -> None:
+    system = cart_pendulum([Link.rod(0.3, m=0.2, d=1e-3)] * 2)  # a chain: sparse A, sines and cosines
+    from swingup.trajectory import SampledReference
+
+    t = np.linspace(0.0, 1.0, 41)
+    X = np.zeros((t.size, system.n_states))
+    X[:, 0] = 0.3 * np.sin(2 * t)
+    X[:, 1] = -0.2 * np.cos(3 * t)
+    X[:, 3] = 0.6 * np.cos(2 * t)
+    X[:, 4] = 0.1 * t
+    ref = SampledReference(t, X, 0.5 * np.sin(5 * t)[:, None])
+    S, Q, Rinv = _weights(system)
+    compiled = _sweep(system, ref).solve(S, Q, Rinv)
+    with monkeypatch.context() as mp:
+        point = _sweep(system, ref, mp, lanes=False)
+        assert point.compiled and not point._kernel.lanes
+        by_point = point.solve(S, Q, Rinv)
+    with monkeypatch.context() as mp:
+        vm = _sweep(system, ref, mp, compiled=False)
+        assert not vm.compiled
+        by_vm = vm.solve(S, Q, Rinv)
+    scale = np.max(np.abs(by_vm))
+    np.testing.assert_allclose(compiled, by_vm, rtol=1e-12, atol=1e-12 * scale)
+    np.testing.assert_allclose(by_point, by_vm, rtol=1e-12, atol=1e-12 * scale)
+    np.testing.assert_array_equal(by_point, compiled)  # the same arithmetic, lane by lane or point by point
+
+
+def test_jacobians_in_lanes_only_for_plain_arithmetic() -> None:
+    x, u, p = ca.SX.sym("x", 2), ca.SX.sym("u"), ca.SX.sym("p", 1)
+    plain = ca.Function("plain", [x, u, p], [ca.vertcat(ca.sin(x[0]) * p, x[1] ** 2), u * ca.cos(x[1])])
+    assert kr._lane_source(plain) is not None
+    branchy = ca.Function("branchy", [x, u, p], [ca.vertcat(ca.if_else(x[0] > 0, x[1], -x[1]), x[0]), u])
+    assert kr._lane_source(branchy) is None
+
+
+def test_code_of_the_sweep_does_not_grow_with_the_model() -> None:
+    sizes = []
+    for n_links in (1, 3, 5):
+        system = cart_pendulum([Link.rod(0.25, m=0.1)] * n_links)
+        ab, sp_a, sp_b = lr._jacobian_nonzeros(system)
+        src, lanes = kr._source(ab, "swr_size")
+        assert lanes
+        sweep_part = src[src.index("typedef long long sw_int;") :]  # after the generated Jacobians
+        sizes.append(len(sweep_part.replace(ab.name(), "AB")))
+    assert sizes[0] == sizes[1] == sizes[2]
+
+
+def test_compiled_sweep_is_kept_like_every_cached_library(paper_trajectory, tmp_path, monkeypatch) -> None:
+    from swingup.codegen import cache
+
+    monkeypatch.setenv("SWINGUP_CACHE_DIR", str(tmp_path / "c"))
+    system = paper_pendulum()
+    assert _sweep(system, paper_trajectory.reference).compiled
+    libs = [f for f in cache.cache_dir().iterdir() if f.name.startswith("swr_") and f.suffix == ".so"]
+    assert len(libs) == 1
+    assert stat.S_IMODE(os.stat(libs[0]).st_mode) == 0o600
+    assert stat.S_IMODE(os.stat(cache.cache_dir()).st_mode) == 0o700
+    assert (libs[0].parent / (libs[0].name + ".json")).is_file()
