@@ -103,7 +103,7 @@ def test_code_of_the_sweep_does_not_grow_with_the_model() -> None:
     for n_links in (1, 3, 5):
         system = cart_pendulum([Link.rod(0.25, m=0.1)] * n_links)
         ab, sp_a, sp_b = lr._jacobian_nonzeros(system)
-        src, lanes = kr._source(ab, "swr_size")
+        src, lanes = kr._source(ab, "swr_size", sp_a, sp_b)
         assert lanes
         sweep_part = src[src.index("typedef long long sw_int;") :]  # after the generated Jacobians
         sizes.append(len(sweep_part.replace(ab.name(), "AB")))

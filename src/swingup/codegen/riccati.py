@@ -10,8 +10,10 @@ for any ``n`` and ``m``, with loops over the matrices' columns and over the nonz
 
 * ``P`` and every stage matrix are kept exactly symmetric: each right-hand side is computed as whole
   columns and its upper triangle copied onto its lower one, so ``P(t)`` is symmetric bit for bit.
-* Matrices are stored column-major with the leading dimension rounded up to 8 doubles (64 bytes)
-  and zero padding, so every inner loop is a whole number of SIMD vectors.
+* Matrices are stored column-major with the leading dimension rounded up to 8 doubles (64 bytes;
+  4 for a model of at most 4 states) and zero padding, so every inner loop is a whole number of
+  SIMD vectors; the sizes and the sparsity are compile-time constants, so the compiler keeps a
+  column chunk in registers, and the loops stay loops.
 * The loop exists three times in the library: portable C, AVX2 with fused multiply-add and AVX-512
   with fused multiply-add (x86-64 with GCC or Clang), chosen at run time from what the CPU reports
   (``__builtin_cpu_supports``); ``isa`` picks one by hand (the tests compare them). The portable path
@@ -38,7 +40,7 @@ ISA_NAMES = ("portable", "avx2", "avx512")
 """The paths of the compiled sweep by their number (``isa`` argument)."""
 
 LANE = 8
-"""Doubles per padded column (the leading dimension is a multiple of this)."""
+"""Points whose Jacobians are evaluated in one call (vector lanes); doubles per column chunk."""
 
 _HEADER = r"""
 #include <stdlib.h>
@@ -88,49 +90,49 @@ typedef struct {
 _BODY = r"""
 %(attr)s static void sw_rhs_%(sfx)s(const sw_job_t* J, const double* restrict Y, const double* restrict a,
                                     double* restrict G) {
-  const sw_int n = J->n, m = J->m, ld = J->ld;
+  const sw_int n = SW_N, m = SW_M, ld = SW_LD;
   double* restrict M = J->M; double* restrict T = J->T; double* restrict W = J->W; double* restrict V = J->V;
-  const double* restrict b = a + SW_LANE * J->a_col[n];
+  const double* restrict b = a + SW_LANE * SW_NA;
   sw_int i, j, c, d, q, i0;
-  double t[SW_LANE];                      /* one column chunk, kept in registers */
-  for (i0 = 0; i0 < ld; i0 += SW_LANE) {
+  double t[SW_CH];                      /* one column chunk, kept in registers */
+  for (i0 = 0; i0 < ld; i0 += SW_CH) {
     for (j = 0; j < n; ++j) {             /* M = Y A, column by column over the nonzeros of A */
-      for (i = 0; i < SW_LANE; ++i) t[i] = 0.0;
-      for (q = J->a_col[j]; q < J->a_col[j + 1]; ++q) {
-        const double s = a[SW_LANE * q]; const double* restrict y = Y + ld * J->a_row[q] + i0;
-        for (i = 0; i < SW_LANE; ++i) t[i] = FMA(s, y[i], t[i]);
+      for (i = 0; i < SW_CH; ++i) t[i] = 0.0;
+      for (q = sw_a_col[j]; q < sw_a_col[j + 1]; ++q) {
+        const double s = a[SW_LANE * q]; const double* restrict y = Y + ld * sw_a_row[q] + i0;
+        for (i = 0; i < SW_CH; ++i) t[i] = FMA(s, y[i], t[i]);
       }
-      for (i = 0; i < SW_LANE; ++i) M[i0 + ld * j + i] = t[i];
+      for (i = 0; i < SW_CH; ++i) M[i0 + ld * j + i] = t[i];
     }
     for (c = 0; c < m; ++c) {             /* W = Y B */
-      for (i = 0; i < SW_LANE; ++i) t[i] = 0.0;
-      for (q = J->b_col[c]; q < J->b_col[c + 1]; ++q) {
-        const double s = b[SW_LANE * q]; const double* restrict y = Y + ld * J->b_row[q] + i0;
-        for (i = 0; i < SW_LANE; ++i) t[i] = FMA(s, y[i], t[i]);
+      for (i = 0; i < SW_CH; ++i) t[i] = 0.0;
+      for (q = sw_b_col[c]; q < sw_b_col[c + 1]; ++q) {
+        const double s = b[SW_LANE * q]; const double* restrict y = Y + ld * sw_b_row[q] + i0;
+        for (i = 0; i < SW_CH; ++i) t[i] = FMA(s, y[i], t[i]);
       }
-      for (i = 0; i < SW_LANE; ++i) W[i0 + ld * c + i] = t[i];
+      for (i = 0; i < SW_CH; ++i) W[i0 + ld * c + i] = t[i];
     }
     for (c = 0; c < m; ++c) {             /* V = W R^-1 */
-      for (i = 0; i < SW_LANE; ++i) t[i] = 0.0;
+      for (i = 0; i < SW_CH; ++i) t[i] = 0.0;
       for (d = 0; d < m; ++d) {
         const double s = J->Ri[d + m * c]; const double* restrict w = W + ld * d + i0;
-        for (i = 0; i < SW_LANE; ++i) t[i] = FMA(w[i], s, t[i]);
+        for (i = 0; i < SW_CH; ++i) t[i] = FMA(w[i], s, t[i]);
       }
-      for (i = 0; i < SW_LANE; ++i) V[i0 + ld * c + i] = t[i];
+      for (i = 0; i < SW_CH; ++i) V[i0 + ld * c + i] = t[i];
     }
   }
   for (j = 0; j < n; ++j)                 /* T = M^T */
     for (i = 0; i < n; ++i) T[i + ld * j] = M[j + ld * i];
   for (j = 0; j < n; ++j) {               /* G = M + M^T + Q - V W^T */
-    for (i0 = 0; i0 < ld; i0 += SW_LANE) {
+    for (i0 = 0; i0 < ld; i0 += SW_CH) {
       const double* restrict mj = M + ld * j + i0; const double* restrict tj = T + ld * j + i0;
       const double* restrict qj = J->Q + ld * j + i0;
-      for (i = 0; i < SW_LANE; ++i) t[i] = (mj[i] + tj[i]) + qj[i];
+      for (i = 0; i < SW_CH; ++i) t[i] = (mj[i] + tj[i]) + qj[i];
       for (c = 0; c < m; ++c) {
         const double s = -W[j + ld * c]; const double* restrict v = V + ld * c + i0;
-        for (i = 0; i < SW_LANE; ++i) t[i] = FMA(v[i], s, t[i]);
+        for (i = 0; i < SW_CH; ++i) t[i] = FMA(v[i], s, t[i]);
       }
-      for (i = 0; i < SW_LANE; ++i) G[i0 + ld * j + i] = t[i];
+      for (i = 0; i < SW_CH; ++i) G[i0 + ld * j + i] = t[i];
     }
   }
   for (j = 1; j < n; ++j)                 /* exactly symmetric: the upper triangle onto the lower */
@@ -143,7 +145,7 @@ _BODY = r"""
 }
 
 %(attr)s static int sw_sweep_%(sfx)s(sw_job_t* J) {
-  const sw_int n = J->n, m = J->m, ld = J->ld, len = ld * n;
+  const sw_int n = SW_N, m = SW_M, ld = SW_LD, len = ld * n;
   sw_int k, i, j, l, r, kk;
   const double *a1 = J->ab0, *a2 = 0, *a3 = 0;
   double* restrict P = J->P; double* restrict Y = J->Y; double* restrict acc = J->acc; double* restrict K = J->K;
@@ -206,9 +208,10 @@ int %(prefix)s_sweep(int isa, sw_int n, sw_int m, sw_int n_steps,
                      const double* abT, const sw_int* out_row, double* P_out) {
   casadi_int sz_arg, sz_res, sz_iw, sz_w, sz_wv;
   sw_job_t J; sw_ab_t ab;
-  const sw_int ld = (n + SW_LANE - 1) / SW_LANE * SW_LANE, na = a_col[n], nb = b_col[m], nz = na + nb;
+  const sw_int ld = SW_LD, na = a_col[n], nb = b_col[m], nz = na + nb;
   const sw_int np = SW_NP;
   double* mem; void* raw; sw_int i, j, l, total; int flag = 0;
+  if (n != SW_N || m != SW_M) return -2;
 #ifdef SW_VEC
   sz_arg = 3; sz_res = 2; sz_iw = 0; sz_w = 0;
 #else
@@ -231,7 +234,8 @@ int %(prefix)s_sweep(int isa, sw_int n, sw_int m, sw_int n_steps,
   J.xn = xn; J.un = un; J.xm = xm; J.um = um; J.hs = hs; J.Ri = Ri; J.out_row = out_row; J.P_out = P_out;
   J.P = mem; J.Y = J.P + ld * n; J.acc = J.Y + ld * n; J.K = J.acc + ld * n; J.M = J.K + ld * n;
   J.T = J.M + ld * n; J.Q = J.T + ld * n; J.W = (double*) J.Q + ld * n; J.V = J.W + ld * m;
-  J.ab0 = J.V + ld * m; J.abm = J.ab0 + SW_LANE * nz; J.abn[0] = J.abm + SW_LANE * nz; J.abn[1] = J.abn[0] + SW_LANE * nz;
+  J.ab0 = mem + (7 * ld * n + 2 * ld * m + 7) / 8 * 8;  /* the lanes 64-byte aligned */
+  J.abm = J.ab0 + SW_LANE * nz; J.abn[0] = J.abm + SW_LANE * nz; J.abn[1] = J.abn[0] + SW_LANE * nz;
   J.xs = J.abn[1] + SW_LANE * nz; J.us = J.xs + SW_LANE * n;
   ab.pv = J.us + SW_LANE * m; ab.w = (void*) (ab.pv + SW_LANE * np);
   for (i = 0; i < np; ++i)
@@ -303,14 +307,21 @@ def _lane_source(ab: ca.Function) -> str | None:
     return src[:start] + body + "\n}\n"  # the function alone (CasADi's wrappers return scalars)
 
 
-def _source(ab: ca.Function, prefix: str) -> tuple[str, bool]:
+def _source(ab: ca.Function, prefix: str, sp_a: ca.Sparsity, sp_b: ca.Sparsity) -> tuple[str, bool]:
     """The library's C: the generated Jacobian function, then the sweep in its three instances;
     whether the Jacobians are evaluated on vectors of points."""
     lanes = _lane_source(ab)
+    n, m = sp_a.size1(), sp_b.size2()
+    chunk = 4 if n <= 4 else LANE  # doubles a column chunk: one AVX2 register for small models, else 8
     sizes = (
         f"#define SW_LANE {LANE}\n#define SW_NX {ab.nnz_in(0)}\n#define SW_NU {ab.nnz_in(1)}\n"
         f"#define SW_NP {max(ab.nnz_in(2), 1)}\n#define SW_NZ {ab.nnz_out(0) + ab.nnz_out(1)}\n"
+        f"#define SW_N {n}\n#define SW_M {m}\n#define SW_CH {chunk}\n#define SW_LD {-(-n // chunk) * chunk}\n#define SW_NA {sp_a.nnz()}\n"
     )
+    # the sparsity of A and B (CSC), so the loops over their nonzeros have constant bounds
+    for name, sp in (("a", sp_a), ("b", sp_b)):
+        for part, vals in (("col", sp.colind()), ("row", sp.row() or [0])):
+            sizes += f"static const long long sw_{name}_{part}[{len(vals)}] = {{{', '.join(map(str, vals))}}};\n"
     if lanes is not None:
         gen = "#define SW_VEC 1\n" + sizes + _VEC_HEADER + lanes
     else:
@@ -370,8 +381,8 @@ class RiccatiKernel:
     def build(cls, ab: ca.Function, sp_a: ca.Sparsity, sp_b: ca.Sparsity) -> RiccatiKernel | None:
         """Compile (or load from the verified cache) the sweep for the Jacobian function ``ab``."""
         prefix = "swr_" + hashlib.sha1(ab.name().encode()).hexdigest()[:8]
-        src, lanes = _source(ab, prefix)
-        dll = load_library(src, prefix, opt="-O3")
+        src, lanes = _source(ab, prefix, sp_a, sp_b)
+        dll = load_library(src, prefix, opt="-O2")
         if dll is None:
             return None
         kernel = cls(ab, sp_a, sp_b, dll, prefix)  # type: ignore[arg-type]
