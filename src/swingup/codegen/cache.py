@@ -36,6 +36,7 @@ import stat
 import subprocess
 import tempfile
 import threading
+import time
 from collections.abc import Callable
 from pathlib import Path
 
@@ -362,6 +363,7 @@ def _compile_into(where: Path, lib: Path, src: str, prefix: str, cc: list[str], 
         _write_new(Path(tmp) / f"{prefix}.c", src.encode())
         out = Path(tmp) / lib.name
         limit = compile_timeout()
+        started = time.perf_counter()
         try:
             proc = run_compiler([*cc, *flags, f"{prefix}.c", "-o", out.name, "-lm"], timeout=limit, cwd=tmp)
         except subprocess.TimeoutExpired:
@@ -392,7 +394,7 @@ def _compile_into(where: Path, lib: Path, src: str, prefix: str, cc: list[str], 
     atomic_write_bytes(lib, data, perms=0o600)
     record = {"sha256": hashlib.sha256(data).hexdigest(), "size": len(data), "compiler": cc_id, "flags": flags}
     atomic_write_text(_sidecar(lib), json.dumps(record, indent=1) + "\n", perms=0o600)
-    log.info("compiled %s into %s", prefix, lib)
+    log.info("compiled %s into %s in %.2f s", prefix, lib, time.perf_counter() - started)
     return data
 
 
