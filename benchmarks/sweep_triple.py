@@ -1,4 +1,4 @@
-"""Sweep of the triple-pendulum swing-up over the horizon and the link masses and lengths.
+"""Sweep of the triple-pendulum swing-up (and of 4 and 5 links) over the horizon and the link masses and lengths.
 
 Varied: the horizon ``T`` in {2.5, 3.0, 3.5, 4.0} s, and, independently, a mass factor and a length
 factor in {0.8, 1.0, 1.2} applied to all three links of the ``triple`` preset (``m = 0.1 kg * f_m``,
@@ -8,12 +8,19 @@ factor in {0.8, 1.0, 1.2} applied to all three links of the ``triple`` preset (`
 (``T / 0.01`` intervals, dense-defect tolerance 5 %), then the TV-LQR is designed and the closed
 loop simulated for ``T + 2 s``.
 
-Writes ``benchmarks/sweep_triple.json`` and prints a Markdown table. Run from the repository
-root: ``python benchmarks/sweep_triple.py``.
+``--links 4 5`` runs the same sweep on chains of 4 and 5 such links (the triple case's settings
+and weights, 10 and 1 per link, 50 and 1 for the cart); ``--factors 1.0`` keeps the nominal links
+only (4 horizons). Each chain's summary holds the trajectory time's median and maximum and their
+ratio (an outlier is a case above 3x the median).
+
+Writes ``benchmarks/sweep_triple.json`` (``sweep_chain4.json``, ``sweep_chain5.json`` for 4 and 5
+links) and prints a Markdown table. Run from the repository root: ``python benchmarks/sweep_triple.py
+[--links 3 4 5] [--factors 0.8 1.0 1.2]``.
 """
 
 from __future__ import annotations
 
+import argparse
 import json
 import platform
 import time
@@ -21,6 +28,7 @@ from pathlib import Path
 
 import numpy as np
 
+from swingup.models import Link, cart_pendulum
 from swingup.models.families import presets
 from swingup.pipeline import design, get_case
 from swingup.trajectory import CollocationOptions, paper_problem
@@ -29,17 +37,21 @@ HORIZONS = (2.5, 3.0, 3.5, 4.0)
 FACTORS = (0.8, 1.0, 1.2)
 
 
-def run() -> dict:
+def run(n_links: int = 3, factors: tuple[float, ...] = FACTORS) -> dict:
     base = get_case("triple")
-    nominal = presets.triple_pendulum()
+    if n_links == 3:
+        nominal = presets.triple_pendulum()
+    else:
+        nominal = cart_pendulum([Link.rod(presets.CHAIN_L, m=presets.CHAIN_MASS, d=presets.CHAIN_D)] * n_links, name=f"chain{n_links}")
+        base = base.replace(problem=paper_problem(nominal, T=base.problem.T), Q=np.diag([10.0, 1.0] * n_links + [50.0, 1.0]))
     rows = []
     design(base)  # warm-up: loads the compiled kernels once, as any later call in a session would
     for T in HORIZONS:
-        for fm in FACTORS:
-            for fl in FACTORS:
+        for fm in factors:
+            for fl in factors:
                 L, m = presets.CHAIN_L * fl, presets.CHAIN_MASS * fm
                 vals = {}
-                for i in range(1, 4):
+                for i in range(1, n_links + 1):
                     vals.update({f"L{i}": L, f"a{i}": L / 2, f"m{i}": m, f"J{i}": m * L**2 / 12})
                 sys_ = nominal.with_params(**vals)
                 case = base.replace(
@@ -75,8 +87,11 @@ def run() -> dict:
                 )
                 rows.append(row)
     solved = [r for r in rows if r["solved"]]
+    times = [r["trajectory_time_s"] for r in solved]
     return {
-        "what": "triple swing-up: T x mass factor x length factor (all links), cold robust solve, TV-LQR, closed loop",
+        "what": f"{n_links}-link swing-up: T x mass factor x length factor (all links), cold robust solve, TV-LQR, closed loop",
+        "n_links": n_links,
+        "max_over_median_trajectory_time": float(np.max(times) / np.median(times)) if solved else None,
         "machine": {"python": platform.python_version(), "processor": platform.processor(), "cores": __import__("os").cpu_count()},
         "cases": len(rows),
         "fraction_solved": len(solved) / len(rows),
@@ -92,7 +107,7 @@ def run() -> dict:
 
 def markdown(res: dict) -> str:
     lines = [
-        f"Triple swing-up sweep: {res['cases']} cases, solved {res['fraction_solved']:.0%}, "
+        f"{res.get('n_links', 3)}-link swing-up sweep: {res['cases']} cases, solved {res['fraction_solved']:.0%}, "
         f"closed-loop success {res['fraction_closed_loop_success']:.0%}, "
         f"defect tolerance met {res['fraction_met_defect_tolerance']:.0%}; trajectory time median "
         f"{res['trajectory_time_s']['median']:.2f} s, max {res['trajectory_time_s']['max']:.2f} s.",
@@ -113,8 +128,13 @@ def markdown(res: dict) -> str:
 
 
 if __name__ == "__main__":
-    result = run()
-    out = Path(__file__).with_name("sweep_triple.json")
-    out.write_text(json.dumps(result, indent=1))
-    result_md = markdown(result)
-    print(result_md)
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--links", type=int, nargs="+", default=[3])
+    ap.add_argument("--factors", type=float, nargs="+", default=list(FACTORS))
+    args = ap.parse_args()
+    for n in args.links:
+        result = run(n, tuple(args.factors))
+        out = Path(__file__).with_name("sweep_triple.json" if n == 3 else f"sweep_chain{n}.json")
+        out.write_text(json.dumps(result, indent=1))
+        print(markdown(result))
+        print(f"max / median trajectory time: {result['max_over_median_trajectory_time']:.2f}\n")

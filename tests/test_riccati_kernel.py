@@ -23,14 +23,16 @@ PAPER_Q = np.diag([10.0, 10.0, 50.0, 180.0])
 
 def _sweep(system, reference, monkeypatch=None, *, lanes: bool = True, compiled: bool = True) -> lr.RiccatiSweep:
     """A sweep on a fresh kernel (never the model's shared one)."""
-    system._kernels.pop("riccati_sweep", None)
+    for name in ("riccati_sweep", "riccati_source"):
+        system._kernels.pop(name, None)
     if monkeypatch is not None and not lanes:
         monkeypatch.setattr(kr, "_lane_source", lambda ab: None)
     if monkeypatch is not None and not compiled:
         monkeypatch.setattr(kr.RiccatiKernel, "build", classmethod(lambda cls, *a: None))
     t = np.linspace(0.0, reference.horizon, 201)
     sweep = lr.RiccatiSweep(system, reference, t, max_step=5e-4, p=system.param_values)
-    system._kernels.pop("riccati_sweep", None)
+    for name in ("riccati_sweep", "riccati_source"):
+        system._kernels.pop(name, None)
     return sweep
 
 
@@ -121,3 +123,30 @@ def test_compiled_sweep_is_kept_like_every_cached_library(paper_trajectory, tmp_
     assert stat.S_IMODE(os.stat(libs[0]).st_mode) == 0o600
     assert stat.S_IMODE(os.stat(cache.cache_dir()).st_mode) == 0o700
     assert (libs[0].parent / (libs[0].name + ".json")).is_file()
+
+
+def test_sweep_built_in_the_background_is_the_one_loaded(paper_trajectory, tmp_path, monkeypatch) -> None:
+    from swingup.codegen import cache
+
+    monkeypatch.setenv("SWINGUP_CACHE_DIR", str(tmp_path / "c"))
+    system = paper_pendulum()
+    fut = lr.prepare_sweep(system)
+    assert fut is not None
+    lib = fut.result(timeout=120)
+    assert lib is not None and lib.parent == cache.cache_dir() and lib.name.startswith("swr_")
+    record = lib.parent / (lib.name + ".json")
+    assert record.is_file() and stat.S_IMODE(os.stat(lib).st_mode) == 0o600
+    built = lib.stat().st_mtime_ns
+    assert lr.RiccatiSweep(system, paper_trajectory.reference, np.linspace(0, 1, 11), max_step=1e-3, p=system.param_values).compiled
+    assert lib.stat().st_mtime_ns == built  # loaded from the cache, not built again
+    assert sorted(f.name for f in cache.cache_dir().iterdir()) == sorted([lib.name, record.name])
+
+
+def test_libraries_built_in_background_threads_are_each_cached(tmp_path, monkeypatch) -> None:
+    from swingup.codegen import cache
+
+    monkeypatch.setenv("SWINGUP_CACHE_DIR", str(tmp_path / "c"))
+    futs = [cache.compile_in_background(f"int f{i}(void) {{ return {i}; }}\n", f"bg{i}") for i in range(3)]
+    libs = [f.result(timeout=120) for f in futs]
+    assert all(lib is not None and lib.is_file() for lib in libs)
+    assert len({lib.name for lib in libs}) == 3

@@ -38,6 +38,7 @@ import tempfile
 import threading
 import time
 from collections.abc import Callable
+from concurrent.futures import Future
 from pathlib import Path
 
 from .._util.files import atomic_write_bytes, atomic_write_text
@@ -53,7 +54,25 @@ _SIDECAR_MAX = 4096  # bytes: a hash record is a short JSON object
 _LIBRARY_MAGIC = (b"\x7fELF", b"\xcf\xfa\xed\xfe", b"\xce\xfa\xed\xfe", b"\xfe\xed\xfa\xcf", b"\xfe\xed\xfa\xce", b"\xca\xfe\xba\xbe", b"MZ")
 _GROUP_OTHER_WRITE = stat.S_IWGRP | stat.S_IWOTH
 
-_lock = threading.RLock()
+_lock = threading.RLock()  # the process's state (_state)
+_lib_locks: dict[str, threading.Lock] = {}  # one per library file: its check and its build
+
+
+def _after_fork_in_child() -> None:
+    """A forked child starts with fresh locks (a build thread of the parent does not exist there)."""
+    global _lock
+    _lock = threading.RLock()
+    _lib_locks.clear()
+
+
+if hasattr(os, "register_at_fork"):
+    os.register_at_fork(after_in_child=_after_fork_in_child)
+
+
+def _lib_lock(lib: Path) -> threading.Lock:
+    """The lock of one library file: different libraries are checked and built concurrently."""
+    with _lock:
+        return _lib_locks.setdefault(str(lib), threading.Lock())
 
 
 class _State:
@@ -506,7 +525,7 @@ def _ensure_in(
     for attempt, flags in enumerate(candidates, start=1):
         key = hashlib.sha256((src + " ".join(flags) + cc_id).encode()).hexdigest()[:20]
         lib = where / f"{prefix}_{key}.so"
-        with _lock:
+        with _lib_lock(lib):
             if not rebuild:
                 if str(lib) in _state.loaded:
                     return lib, None, False
@@ -556,6 +575,26 @@ def compile_library(src: str, prefix: str, *, opt: str = "-O2") -> Path | None:
     """
     got = _ensure(src, prefix, opt, None)
     return None if got is None else got[0]
+
+
+def compile_in_background(src: str, prefix: str, *, opt: str = "-O2") -> Future[Path | None]:
+    """Start :func:`compile_library` in a thread of its own; its future.
+
+    The compiler is a separate process, so the caller goes on working (solving a trajectory) while
+    it runs; a later :func:`load_library` of the same source waits for the build and loads the
+    verified file, with every check as usual. Different libraries are built concurrently. The
+    thread is not a daemon: the interpreter waits for a build at exit rather than leave it half done.
+    """
+    fut: Future[Path | None] = Future()
+
+    def work() -> None:
+        try:
+            fut.set_result(compile_library(src, prefix, opt=opt))
+        except BaseException as exc:  # noqa: BLE001 - handed to whoever waits
+            fut.set_exception(exc)
+
+    threading.Thread(target=work, name=f"swingup-compile-{prefix}").start()
+    return fut
 
 
 def load_library(src: str, prefix: str, *, opt: str = "-O2", loader: Callable[[str], object] = ctypes.CDLL) -> object | None:

@@ -340,6 +340,17 @@ def _source(ab: ca.Function, prefix: str, sp_a: ca.Sparsity, sp_b: ca.Sparsity) 
     return "".join(parts), lanes is not None
 
 
+OPT = "-O2"
+"""The optimisation flag the sweep's library is built with."""
+
+
+def sweep_source(ab: ca.Function, sp_a: ca.Sparsity, sp_b: ca.Sparsity) -> tuple[str, str, bool]:
+    """``(prefix, C source, Jacobians in lanes)`` of the sweep's library for the Jacobian function ``ab``."""
+    prefix = "swr_" + hashlib.sha1(ab.name().encode()).hexdigest()[:8]
+    src, lanes = _source(ab, prefix, sp_a, sp_b)
+    return prefix, src, lanes
+
+
 def _csc(sp: ca.Sparsity) -> tuple[np.ndarray, np.ndarray]:
     return np.asarray(sp.colind(), dtype=np.int64), np.asarray(sp.row(), dtype=np.int64)
 
@@ -378,11 +389,13 @@ class RiccatiKernel:
         log.info("Riccati sweep: %s path", ISA_NAMES[self.best_isa])
 
     @classmethod
-    def build(cls, ab: ca.Function, sp_a: ca.Sparsity, sp_b: ca.Sparsity) -> RiccatiKernel | None:
-        """Compile (or load from the verified cache) the sweep for the Jacobian function ``ab``."""
-        prefix = "swr_" + hashlib.sha1(ab.name().encode()).hexdigest()[:8]
-        src, lanes = _source(ab, prefix, sp_a, sp_b)
-        dll = load_library(src, prefix, opt="-O2")
+    def build(cls, ab: ca.Function, sp_a: ca.Sparsity, sp_b: ca.Sparsity, source: tuple[str, str, bool] | None = None) -> RiccatiKernel | None:
+        """Compile (or load from the verified cache) the sweep for the Jacobian function ``ab``.
+
+        ``source`` is :func:`sweep_source` of the same arguments, if already made.
+        """
+        prefix, src, lanes = sweep_source(ab, sp_a, sp_b) if source is None else source
+        dll = load_library(src, prefix, opt=OPT)
         if dll is None:
             return None
         kernel = cls(ab, sp_a, sp_b, dll, prefix)  # type: ignore[arg-type]

@@ -22,7 +22,9 @@ from __future__ import annotations
 
 import logging
 import time
+from concurrent.futures import Future
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Any
 
 import casadi as ca
@@ -33,7 +35,9 @@ from .._util.blas import single_thread_blas
 from .._util.checks import check_weights
 from .._util.grid import lookup_row, uniform_grid
 from .._util.limits import check_budget, format_count
-from ..codegen.riccati import RiccatiKernel
+from ..codegen.cache import compile_in_background, compiler_available
+from ..codegen.riccati import OPT as SWEEP_OPT
+from ..codegen.riccati import RiccatiKernel, sweep_source
 from ..codegen.steploop import StepLoop
 from ..errors import NumericalError, RiccatiBlowUpError, ShapeError
 from ..models.integrators import rk4_step
@@ -132,10 +136,33 @@ def _jacobian_nonzeros(system: System) -> tuple[ca.Function, ca.Sparsity, ca.Spa
     return fun, A_e.sparsity(), B_e.sparsity()
 
 
+def _sweep_source(system: System) -> tuple[ca.Function, ca.Sparsity, ca.Sparsity, tuple[str, str, bool]]:
+    ab, sp_a, sp_b = _jacobian_nonzeros(system)
+    return ab, sp_a, sp_b, sweep_source(ab, sp_a, sp_b)
+
+
 def _sweep_kernel(system: System) -> tuple[RiccatiKernel | None, ca.Function]:
     """The compiled sweep of the model (:mod:`swingup.codegen.riccati`), or ``None``; the Jacobian function."""
-    ab, sp_a, sp_b = _jacobian_nonzeros(system)
-    return RiccatiKernel.build(ab, sp_a, sp_b), ab
+    ab, sp_a, sp_b, src = system.kernel("riccati_source", lambda: _sweep_source(system))
+    return RiccatiKernel.build(ab, sp_a, sp_b, src), ab
+
+
+def prepare_sweep(system: System) -> Future[Path | None] | None:
+    """Start compiling the model's Riccati sweep in the background (``None``: nothing to do).
+
+    :func:`swingup.pipeline.design` calls it before it solves the trajectory: on a first run the
+    sweep's library is then built by the compiler while IPOPT works, and the TV-LQR finds it in
+    the compile cache (verified as always, :func:`swingup.codegen.load_library`). The symbolic work
+    happens here, in the caller's thread; the thread runs only the compiler.
+    """
+    if not compiler_available():
+        return None
+    try:
+        _, _, _, (prefix, src, _) = system.kernel("riccati_source", lambda: _sweep_source(system))
+    except (RuntimeError, ValueError) as exc:  # CasADi refuses the model: the TV-LQR will say why, if it runs
+        log.debug("the Riccati sweep of %s is not prepared: %s", system.name, exc)
+        return None
+    return compile_in_background(src, prefix, opt=SWEEP_OPT)
 
 
 def _rk4_carry_step_function(system: System) -> tuple[StepLoop, ca.Function]:

@@ -21,6 +21,7 @@ from .._util.grid import uniform_grid
 from ..control.tables import TwoDofController
 from ..errors import ConfigError, ShapeError
 from ..lqr import GainSchedule, LQRResult, tvlqr
+from ..lqr.riccati import prepare_sweep
 from ..models.system import System
 from ..simulation import SimulationResult, SuccessCriteria, simulate
 from ..trajectory import (
@@ -237,8 +238,12 @@ def _reference(case: Case, traj: Trajectory) -> Reference:
 
 def solve_case(case: Case) -> Trajectory:
     """The trajectory of a case by its transcription (looked up in the registry): with retries and
-    refinement (:func:`~swingup.trajectory.solve_robust`) when ``case.robust`` is set, else one solve."""
+    refinement (:func:`~swingup.trajectory.solve_robust`) when ``case.robust`` is set, else one solve.
+
+    The case's Riccati sweep starts compiling in the background first
+    (:func:`swingup.lqr.riccati.prepare_sweep`; nothing to do once it is in the compile cache)."""
     member = get_transcription(case.transcription)
+    prepare_sweep(case.system)  # a first run compiles the TV-LQR's sweep while the trajectory is solved
     if case.robust is not None:
         return solve_robust(case.problem, case.collocation, case.robust, transcription=member)
     return member.solve(case.problem, case.collocation)
