@@ -127,7 +127,7 @@ def main() -> None:
     ap.add_argument("--links", type=int, nargs="+", default=[1, 2, 3, 4, 5])
     ap.add_argument("--horizons", type=float, nargs="+", default=[2.0, 4.0, 8.0])
     ap.add_argument("--repeats", type=int, default=3)
-    ap.add_argument("--out", default=str(HERE / "scaling.json"))
+    ap.add_argument("--out", default=str(HERE / "scaling.json"), help="written after every cell, complete at the end")
     ap.add_argument("--one", type=float, nargs=2, metavar=("N", "T"), help=argparse.SUPPRESS)
     args = ap.parse_args()
     if args.one is not None:
@@ -149,6 +149,7 @@ def main() -> None:
                 row = {"N": n_links, "T": T, "error": f"the run failed: {proc.stderr.strip()[-300:]}"}
             rows.append(row)
             print(f"N = {n_links}, T = {T:g}: {row.get('cold_total_s', float('nan')):.1f} s cold", file=sys.stderr, flush=True)
+            Path(args.out).write_text(json.dumps({"machine": machine_info(), "cells": rows, "partial": True}, indent=1) + "\n")
     fits = {f"{key}_{stage}": fit(rows, key, stage) for key in ("cold", "warm") for stage in STAGES}
     Path(args.out).write_text(json.dumps({"machine": machine_info(), "cells": rows, "fits": fits}, indent=1) + "\n")
     print("| N | T (s) | trajectory cold / warm (s) | TV-LQR cold / warm (ms) | simulation cold / warm (ms) | compile (s) | closed loop |")
