@@ -72,8 +72,7 @@ class _Compiles(logging.Handler):
 
 
 def _stages(case: Any) -> tuple[dict[str, float], Any]:
-    from swingup.pipeline import design
-    from swingup.pipeline.core import solve_case
+    from swingup.pipeline import design, solve_case
 
     t: dict[str, float] = {}
     t0 = time.perf_counter()
