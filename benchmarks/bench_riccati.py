@@ -41,8 +41,8 @@ sys.path.insert(0, str(HERE))
 
 from run import machine_info  # noqa: E402
 
-from swingup.codegen.riccati import ISA_NAMES  # noqa: E402
 from swingup.codegen import StepLoop  # noqa: E402
+from swingup.codegen.riccati import ISA_NAMES  # noqa: E402
 from swingup.lqr import RiccatiSweep, tvlqr  # noqa: E402
 from swingup.lqr.riccati import _rk4_carry_step_function, default_max_step  # noqa: E402
 from swingup.models import Link, cart_pendulum  # noqa: E402
