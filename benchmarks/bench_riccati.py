@@ -56,12 +56,13 @@ def _synthetic_case(n_links: int) -> tuple[Any, Any, np.ndarray, np.ndarray]:
     t = np.linspace(0.0, T, 301)
     n = system.n_states
     X = np.zeros((t.size, n))
+    s = 1.0 - t / T  # the swing dies out: at rest upright at T (the CARE's equilibrium)
     for i in range(n_links):
         w = 2.0 + i
-        X[:, i] = 0.4 * np.sin(w * t) * (1.0 - t / T)
-        X[:, n_links + 1 + i] = 0.4 * (w * np.cos(w * t) * (1.0 - t / T) - np.sin(w * t) / T)
-    X[:, n_links] = 0.1 * np.sin(t) * (1 - t / T)
-    X[:, -1] = 0.1 * (np.cos(t) * (1 - t / T) - np.sin(t) / T)
+        X[:, i] = 0.4 * np.sin(w * t) * s**2
+        X[:, n_links + 1 + i] = 0.4 * (w * np.cos(w * t) * s**2 - 2.0 * np.sin(w * t) * s / T)
+    X[:, n_links] = 0.1 * np.sin(t) * s**2
+    X[:, -1] = 0.1 * (np.cos(t) * s**2 - 2.0 * np.sin(t) * s / T)
     q = [10.0, 1.0] * n_links + [50.0, 1.0]
     return system, SampledReference(t, X, np.zeros((t.size, 1))), np.diag(q), np.array([[1.0]])
 
