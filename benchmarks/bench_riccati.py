@@ -3,8 +3,10 @@
 For each case, the whole ``tvlqr`` call on the 1 ms grid (CARE, the sweep, the gains) and the sweep
 alone (:meth:`swingup.lqr.RiccatiSweep.solve`) are timed, interleaved in rounds, for:
 
-* ``new``: the hand-written C sweep (:mod:`swingup.codegen.riccati`) on each instruction-set path
-  the CPU has (portable, AVX2, AVX-512; the default is the best);
+* ``new``: ``tvlqr`` as it is now (the hand-written C sweep, :mod:`swingup.codegen.riccati`, from
+  5 states on; CasADi's unrolled step below), and the hand-written sweep alone on each
+  instruction-set path the CPU has (portable, AVX2, AVX-512; the default is the best), for every
+  model, the paper's too;
 * ``previous``: the CasADi-generated RK4 step in the compiled step loop (the implementation before
   this sweep, rebuilt here from the VM fallback's step function, compiled the way it was).
 
@@ -42,9 +44,9 @@ sys.path.insert(0, str(HERE))
 from run import machine_info  # noqa: E402
 
 from swingup.codegen import StepLoop  # noqa: E402
-from swingup.codegen.riccati import ISA_NAMES  # noqa: E402
+from swingup.codegen.riccati import ISA_NAMES, RiccatiKernel  # noqa: E402
 from swingup.lqr import RiccatiSweep, tvlqr  # noqa: E402
-from swingup.lqr.riccati import _rk4_carry_step_function, default_max_step  # noqa: E402
+from swingup.lqr.riccati import _rk4_carry_step_function, _sweep_source, default_max_step  # noqa: E402
 from swingup.models import Link, cart_pendulum  # noqa: E402
 from swingup.pipeline import design, get_case  # noqa: E402
 from swingup.trajectory import SampledReference  # noqa: E402
@@ -73,6 +75,14 @@ def _previous(system: Any) -> Any:
     loop, ab_nz = _rk4_carry_step_function(twin)
     twin._kernels["riccati_sweep"] = (None, ab_nz)
     twin._kernels["riccati_rk4_carry"] = (StepLoop(loop.step), ab_nz)
+    return twin
+
+
+def _hand_written(system: Any) -> Any:
+    """A copy of the model that runs the hand-written sweep whatever its size."""
+    twin = dataclasses.replace(system, _kernels={})
+    ab, sp_a, sp_b, src = _sweep_source(twin)
+    twin._kernels["riccati_sweep"] = (RiccatiKernel.build(ab, sp_a, sp_b, src), ab)
     return twin
 
 
@@ -109,7 +119,7 @@ def bench_case(name: str, system: Any, ref: Any, Q: np.ndarray, R: np.ndarray, r
     g = tvlqr(system, ref, Q, R)  # loads the compiled sweep
     tvlqr(old, ref, Q, R)
     step = default_max_step(system, ref)
-    sweep = RiccatiSweep(system, ref, g.t, max_step=step, p=system.param_values)
+    sweep = RiccatiSweep(_hand_written(system), ref, g.t, max_step=step, p=system.param_values)
     sweep_old = RiccatiSweep(old, ref, g.t, max_step=step, p=system.param_values)
     Rinv = np.linalg.inv(R)
     kernel = sweep._kernel

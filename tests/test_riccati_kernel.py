@@ -36,16 +36,30 @@ def _sweep(system, reference, monkeypatch=None, *, lanes: bool = True, compiled:
     return sweep
 
 
+def _double_and_reference():
+    """A double pendulum (6 states: the hand-written sweep) along a smooth swing that ends at rest."""
+    from swingup.trajectory import SampledReference
+
+    system = cart_pendulum([Link.rod(0.3, m=0.2, d=1e-3)] * 2)  # a chain: sparse A, sines and cosines
+    t = np.linspace(0.0, 1.0, 41)
+    X = np.zeros((t.size, system.n_states))
+    X[:, 0] = 0.3 * np.sin(2 * t)
+    X[:, 1] = -0.2 * np.cos(3 * t)
+    X[:, 3] = 0.6 * np.cos(2 * t)
+    X[:, 4] = 0.1 * t
+    return system, SampledReference(t, X, 0.5 * np.sin(5 * t)[:, None])
+
+
 def _weights(system):
     n = system.n_states
     S = lr.equilibrium_lqr(system, np.zeros(n), np.zeros(system.n_inputs), np.eye(n), np.eye(1)).S
     return S, np.diag(np.linspace(1.0, 5.0, n)), np.array([[0.7]])
 
 
-def test_every_instruction_set_matches_the_portable_path(paper_trajectory) -> None:
-    system = paper_pendulum()
-    sweep = _sweep(system, paper_trajectory.reference)
-    assert sweep.compiled
+def test_every_instruction_set_matches_the_portable_path() -> None:
+    system, ref = _double_and_reference()
+    sweep = _sweep(system, ref)
+    assert sweep.hand_written
     S, Q, Rinv = _weights(system)
     portable = sweep.solve(S, Q, Rinv, isa=0)
     np.testing.assert_array_equal(portable, portable.transpose(0, 2, 1))  # symmetric bit for bit
@@ -57,34 +71,25 @@ def test_every_instruction_set_matches_the_portable_path(paper_trajectory) -> No
     np.testing.assert_array_equal(sweep.solve(S, Q, Rinv), sweep.solve(S, Q, Rinv, isa=sweep._kernel.best_isa))
 
 
-def test_unknown_instruction_set_is_refused(paper_trajectory) -> None:
-    system = paper_pendulum()
-    sweep = _sweep(system, paper_trajectory.reference)
+def test_unknown_instruction_set_is_refused() -> None:
+    system, ref = _double_and_reference()
+    sweep = _sweep(system, ref)
     S, Q, Rinv = _weights(system)
     with pytest.raises(ShapeError, match="isa must be in 0"):
         sweep.solve(S, Q, Rinv, isa=3)
 
 
-def test_compiled_sweep_matches_the_vm_sweep(monkeypatch) -> None:
-    system = cart_pendulum([Link.rod(0.3, m=0.2, d=1e-3)] * 2)  # a chain: sparse A, sines and cosines
-    from swingup.trajectory import SampledReference
-
-    t = np.linspace(0.0, 1.0, 41)
-    X = np.zeros((t.size, system.n_states))
-    X[:, 0] = 0.3 * np.sin(2 * t)
-    X[:, 1] = -0.2 * np.cos(3 * t)
-    X[:, 3] = 0.6 * np.cos(2 * t)
-    X[:, 4] = 0.1 * t
-    ref = SampledReference(t, X, 0.5 * np.sin(5 * t)[:, None])
+def test_compiled_sweep_matches_the_casadi_step(monkeypatch) -> None:
+    system, ref = _double_and_reference()
     S, Q, Rinv = _weights(system)
     compiled = _sweep(system, ref).solve(S, Q, Rinv)
     with monkeypatch.context() as mp:
         point = _sweep(system, ref, mp, lanes=False)
-        assert point.compiled and not point._kernel.lanes
+        assert point.hand_written and not point._kernel.lanes
         by_point = point.solve(S, Q, Rinv)
     with monkeypatch.context() as mp:
         vm = _sweep(system, ref, mp, compiled=False)
-        assert not vm.compiled
+        assert not vm.hand_written
         by_vm = vm.solve(S, Q, Rinv)
     scale = np.max(np.abs(by_vm))
     np.testing.assert_allclose(compiled, by_vm, rtol=1e-12, atol=1e-12 * scale)
@@ -112,12 +117,12 @@ def test_code_of_the_sweep_does_not_grow_with_the_model() -> None:
     assert sizes[0] == sizes[1] == sizes[2]
 
 
-def test_compiled_sweep_is_kept_like_every_cached_library(paper_trajectory, tmp_path, monkeypatch) -> None:
+def test_compiled_sweep_is_kept_like_every_cached_library(tmp_path, monkeypatch) -> None:
     from swingup.codegen import cache
 
     monkeypatch.setenv("SWINGUP_CACHE_DIR", str(tmp_path / "c"))
-    system = paper_pendulum()
-    assert _sweep(system, paper_trajectory.reference).compiled
+    system, ref = _double_and_reference()
+    assert _sweep(system, ref).hand_written
     libs = [f for f in cache.cache_dir().iterdir() if f.name.startswith("swr_") and f.suffix == ".so"]
     assert len(libs) == 1
     assert stat.S_IMODE(os.stat(libs[0]).st_mode) == 0o600
@@ -125,11 +130,11 @@ def test_compiled_sweep_is_kept_like_every_cached_library(paper_trajectory, tmp_
     assert (libs[0].parent / (libs[0].name + ".json")).is_file()
 
 
-def test_sweep_built_in_the_background_is_the_one_loaded(paper_trajectory, tmp_path, monkeypatch) -> None:
+def test_sweep_built_in_the_background_is_the_one_loaded(tmp_path, monkeypatch) -> None:
     from swingup.codegen import cache
 
     monkeypatch.setenv("SWINGUP_CACHE_DIR", str(tmp_path / "c"))
-    system = paper_pendulum()
+    system, ref = _double_and_reference()
     fut = lr.prepare_sweep(system)
     assert fut is not None
     lib = fut.result(timeout=120)
@@ -137,7 +142,7 @@ def test_sweep_built_in_the_background_is_the_one_loaded(paper_trajectory, tmp_p
     record = lib.parent / (lib.name + ".json")
     assert record.is_file() and stat.S_IMODE(os.stat(lib).st_mode) == 0o600
     built = lib.stat().st_mtime_ns
-    assert lr.RiccatiSweep(system, paper_trajectory.reference, np.linspace(0, 1, 11), max_step=1e-3, p=system.param_values).compiled
+    assert lr.RiccatiSweep(system, ref, np.linspace(0, 1, 11), max_step=1e-3, p=system.param_values).hand_written
     assert lib.stat().st_mtime_ns == built  # loaded from the cache, not built again
     assert sorted(f.name for f in cache.cache_dir().iterdir()) == sorted([lib.name, record.name])
 
@@ -150,3 +155,10 @@ def test_libraries_built_in_background_threads_are_each_cached(tmp_path, monkeyp
     libs = [f.result(timeout=120) for f in futs]
     assert all(lib is not None and lib.is_file() for lib in libs)
     assert len({lib.name for lib in libs}) == 3
+
+
+def test_small_models_run_casadis_unrolled_step(paper_trajectory) -> None:
+    system = paper_pendulum()
+    assert system.n_states < lr.C_SWEEP_MIN_STATES and lr.prepare_sweep(system) is None
+    sweep = _sweep(system, paper_trajectory.reference)
+    assert not sweep.hand_written and sweep._loop.compiled

@@ -141,9 +141,22 @@ def _sweep_source(system: System) -> tuple[ca.Function, ca.Sparsity, ca.Sparsity
     return ab, sp_a, sp_b, sweep_source(ab, sp_a, sp_b)
 
 
+C_SWEEP_MIN_STATES = 5
+"""Models with at least this many states run the hand-written sweep (:mod:`swingup.codegen.riccati`).
+
+Smaller ones run CasADi's C of the whole RK4 step, fully unrolled over the structural nonzeros:
+for the paper's pendulum (4 states, 745 operations a step) that is faster (1.26 ms against 1.9 ms
+for its 8000 steps, ``benchmarks/bench_riccati.py``), and its code is small. From 6 states on the
+hand-written sweep is 1.4x (double) to 2.4x (5 links) faster and its code does not grow.
+"""
+
+
 def _sweep_kernel(system: System) -> tuple[RiccatiKernel | None, ca.Function]:
-    """The compiled sweep of the model (:mod:`swingup.codegen.riccati`), or ``None``; the Jacobian function."""
+    """The compiled sweep of the model (:mod:`swingup.codegen.riccati`), or ``None`` (small models,
+    see :data:`C_SWEEP_MIN_STATES`, or no compiler); the Jacobian function."""
     ab, sp_a, sp_b, src = system.kernel("riccati_source", lambda: _sweep_source(system))
+    if system.n_states < C_SWEEP_MIN_STATES:
+        return None, ab
     return RiccatiKernel.build(ab, sp_a, sp_b, src), ab
 
 
@@ -155,7 +168,7 @@ def prepare_sweep(system: System) -> Future[Path | None] | None:
     the compile cache (verified as always, :func:`swingup.codegen.load_library`). The symbolic work
     happens here, in the caller's thread; the thread runs only the compiler.
     """
-    if not compiler_available():
+    if not compiler_available() or system.n_states < C_SWEEP_MIN_STATES:
         return None
     try:
         _, _, _, (prefix, src, _) = system.kernel("riccati_source", lambda: _sweep_source(system))
@@ -166,10 +179,11 @@ def prepare_sweep(system: System) -> Future[Path | None] | None:
 
 
 def _rk4_carry_step_function(system: System) -> tuple[StepLoop, ca.Function]:
-    """The backward RK4 step of the Riccati equation for CasADi's VM, the Jacobians evaluated inside.
+    """The backward RK4 step of the Riccati equation as one CasADi function, the Jacobians evaluated inside.
 
-    It runs where no compiled sweep is available (no C compiler, ``SWINGUP_NO_COMPILE=1``, a
-    compiler fault): the same integration as :mod:`swingup.codegen.riccati`, to rounding.
+    It runs for the small models (:data:`C_SWEEP_MIN_STATES`), compiled in the step loop, and
+    wherever the hand-written sweep is not available (in CasADi's VM without a compiler): the same
+    integration as :mod:`swingup.codegen.riccati`, to rounding.
 
     Each step goes from node ``t_{j+1}`` back to ``t_j`` with the Jacobians at ``t_{j+1}``, the
     midpoint and ``t_j``. The end node of one backward step is the start node of the next, so its
@@ -207,7 +221,7 @@ def _rk4_carry_step_function(system: System) -> tuple[StepLoop, ca.Function]:
     name = f"riccati_rk4c_{system.structure_key}"
     state = ca.vertcat(ca.vec(Pn), A3.nz[:], B3.nz[:])
     step = ca.Function(name, [Zv, xs[0], us[0], xs[1], us[1], p, Qv, Rv, h], [state, ca.vec(Pn)])
-    return StepLoop(step, compile=False), AB_nz
+    return StepLoop(step), AB_nz
 
 
 def _gain_step_function(system: System) -> StepLoop:
@@ -375,8 +389,9 @@ class RiccatiSweep:
         self._row = N1 - 2 - idx
 
     @property
-    def compiled(self) -> bool:
-        """Whether the sweep runs as compiled C (:mod:`swingup.codegen.riccati`), else in CasADi's VM."""
+    def hand_written(self) -> bool:
+        """Whether the hand-written C sweep runs (:mod:`swingup.codegen.riccati`), else CasADi's step
+        (compiled in the step loop, or in the VM without a compiler)."""
         return self._kernel is not None
 
     def solve(self, S: np.ndarray, Q: np.ndarray, Rinv: np.ndarray, *, isa: int | None = None) -> np.ndarray:
