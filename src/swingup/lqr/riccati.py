@@ -147,23 +147,24 @@ C_SWEEP_MIN_STATES = 5
 Smaller ones run CasADi's C of the whole RK4 step, fully unrolled over the structural nonzeros:
 for the paper's pendulum (4 states, 745 operations a step) that is faster (1.26 ms against 1.9 ms
 for its 8000 steps, ``benchmarks/bench_riccati.py``), and its code is small. From 6 states on the
-hand-written sweep is 1.4x (double) to 2.4x (5 links) faster and its code does not grow.
+hand-written sweep is the faster (about 1.2x for the double, 2-3x for 4 and 5 links) and its code
+does not grow.
 """
 
 
 def _sweep_kernel(system: System) -> tuple[RiccatiKernel | None, ca.Function]:
     """The compiled sweep of the model (:mod:`swingup.codegen.riccati`), or ``None`` (small models,
     see :data:`C_SWEEP_MIN_STATES`, or no compiler); the Jacobian function."""
-    ab, sp_a, sp_b, src = system.kernel("riccati_source", lambda: _sweep_source(system))
     if system.n_states < C_SWEEP_MIN_STATES:
-        return None, ab
+        return None, _jacobian_nonzeros(system)[0]
+    ab, sp_a, sp_b, src = system.kernel("riccati_source", lambda: _sweep_source(system))
     return RiccatiKernel.build(ab, sp_a, sp_b, src), ab
 
 
 def prepare_sweep(system: System) -> Future[Path | None] | None:
     """Start compiling the model's Riccati sweep in the background (``None``: nothing to do).
 
-    :func:`swingup.pipeline.design` calls it before it solves the trajectory: on a first run the
+    :func:`swingup.pipeline.solve_case` calls it before it solves the trajectory: on a first run the
     sweep's library is then built by the compiler while IPOPT works, and the TV-LQR finds it in
     the compile cache (verified as always, :func:`swingup.codegen.load_library`). The symbolic work
     happens here, in the caller's thread; the thread runs only the compiler.
@@ -397,8 +398,8 @@ class RiccatiSweep:
     def solve(self, S: np.ndarray, Q: np.ndarray, Rinv: np.ndarray, *, isa: int | None = None) -> np.ndarray:
         """``P`` at the output times, shape (N, n, n), for terminal cost ``S`` and weights ``Q, R``.
 
-        ``isa`` chooses the compiled sweep's instruction set (0 portable, 1 AVX2, 2 AVX-512; default
-        the best the CPU has); the VM sweep ignores it.
+        ``isa`` chooses the hand-written sweep's instruction set (0 portable, 1 AVX2, 2 AVX-512;
+        default the best the CPU has); CasADi's step (:attr:`hand_written` false) ignores it.
         """
         n = self.system.n_states
         if self._kernel is not None:
