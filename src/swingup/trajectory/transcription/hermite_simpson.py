@@ -548,11 +548,15 @@ class HermiteSimpson:
         :class:`CollocationOptions`.
     guesses : tuple of str
         Every named guess of :data:`~swingup.trajectory.guesses.GUESSES`.
+    defect_order : int
+        The order in the mesh step of the dense defect (3: the state's derivative is the quadratic
+        through the model at the knots and the midpoint).
     """
 
     name: str = "hermite_simpson"
     options_type: type = CollocationOptions
     guesses: tuple[str, ...] = tuple(GUESSES)
+    defect_order: int = 3
 
     def solve(
         self, problem: TransitionProblem, options: CollocationOptions | None = None, *, guess: GuessLike | None = None
