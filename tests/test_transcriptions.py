@@ -103,7 +103,9 @@ def test_knot_defect(name, default_solutions, problem) -> None:
     for k in range(0, knots.size - 1, max(1, (knots.size - 1) // 40)):  # 40 intervals along the horizon
         a, b = knots[k], knots[k + 1]
         # the input of the interval, from its inside (a held input jumps at the knot)
-        rhs = lambda t, x: sys_.f(x, ref.evaluate(np.array([min(max(t, a + 1e-12), b - 1e-12)]))[1][0])  # noqa: E731
+        def rhs(t: float, x: np.ndarray, a: float = a, b: float = b) -> np.ndarray:
+            return sys_.f(x, ref.evaluate(np.array([min(max(t, a + 1e-12), b - 1e-12)]))[1][0])
+
         x_a = ref.evaluate(np.array([a]))[0][0]
         sol = solve_ivp(rhs, (a, b), x_a, method="DOP853", rtol=1e-12, atol=1e-12)
         x_b = ref.evaluate(np.array([b - 1e-12]))[0][0]
