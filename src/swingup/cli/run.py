@@ -54,6 +54,8 @@ def register(subparsers: Any) -> argparse.ArgumentParser:
     p.add_argument("--out", metavar="DIR", help="write the files directly into DIR (default out/<case name>/)")
     p.add_argument("--reference", choices=("dense", "paper"), help="reference tracked by the controller")
     p.add_argument("--no-animation", action="store_true", help="skip the GIF of the closed loop")
+    p.add_argument("--transcription", metavar="NAME", help="the trajectory's method ([problem] transcription), e.g. multiple_shooting")
+    p.add_argument("--discrete-lqr", action="store_true", help="design the gains in discrete time per sample ([lqr] discrete)")
     # the apparatus stage (swingup.pipeline.apparatus): also run the design on the rig model or MuJoCo
     p.add_argument("--plant", choices=("own", "mujoco"), help="also run on the apparatus ([plant], [sensors]): own or mujoco")
     p.set_defaults(func=run)
@@ -72,6 +74,10 @@ def run(args: argparse.Namespace) -> int:
         cfg = cfg.with_values("problem", reference=args.reference)
     if args.no_animation:
         cfg = cfg.with_values("output", animation=False)
+    if args.transcription:
+        cfg = cfg.with_values("problem", transcription=args.transcription)
+    if args.discrete_lqr:
+        cfg = cfg.with_values("lqr", discrete=True)
     case = cfg.to_case()
     from ..io import apparatus_requested, apparatus_setup
     from ..io.config import OutputConfig

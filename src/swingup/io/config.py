@@ -23,6 +23,7 @@ An experiment file names a built-in case (``preset``) and overrides parts of it,
     [lqr]
     Q = [10, 10, 50, 180]     # the diagonal, or a full matrix [[...], ...]
     R = 1.0                   # a number (m = 1), the diagonal or a full matrix
+    discrete = false          # true: gains designed in discrete time, one per controller sample
 
     [simulation]
     dt = 0.001                # grid of the gain tables and of the simulation
@@ -246,7 +247,7 @@ class ProblemConfig:
 
 @dataclass(frozen=True)
 class LQRConfig:
-    """``[lqr]``: the weights.
+    """``[lqr]``: the weights and the design.
 
     Parameters
     ----------
@@ -254,10 +255,13 @@ class LQRConfig:
         The diagonal of ``Q`` (one entry per state) or the full ``n x n`` matrix.
     R : float, list of float or list of lists, optional
         A number (one input), the diagonal or the full ``m x m`` matrix.
+    discrete : bool, optional
+        Design the gains in discrete time, one per controller sample (default: the continuous sweep).
     """
 
     Q: tuple[float, ...] | tuple[tuple[float, ...], ...] | None = None
     R: float | tuple[float, ...] | tuple[tuple[float, ...], ...] | None = None
+    discrete: bool | None = None
 
 
 @dataclass(frozen=True)
@@ -714,6 +718,7 @@ class ExperimentConfig:
                 collocation=coll,
                 track_margin=margin,
                 transcription=transcription,
+                discrete=base.discrete if self.lqr.discrete is None else bool(self.lqr.discrete),
             )
         except (ConfigError, ResourceLimitError):
             raise
@@ -758,7 +763,7 @@ class ExperimentConfig:
             x0=tuple(float(v) for v in prob.x0),
             xT=tuple(float(v) for v in prob.xT),
         )
-        lqr = LQRConfig(Q=_weight_out(c.Q), R=_weight_out(c.R))
+        lqr = LQRConfig(Q=_weight_out(c.Q), R=_weight_out(c.R), discrete=c.discrete or None)
         sim = SimulationConfig(dt=float(c.dt), t_end=float(c.t_end))
         sections = {**self.sections, "model": model, "problem": problem, "lqr": lqr, "simulation": sim}
         return ExperimentConfig(preset=self.preset, name=c.name, sections=sections, source=self.source)

@@ -390,6 +390,9 @@ def tvlqr(
     method: str = "rk4",
     rtol: float = 1e-11,
     p: object | None = None,
+    discrete: bool = False,
+    substeps: int = 1,
+    discretisation: str = "rk4",
 ) -> GainSchedule:
     """Finite-horizon LQR gains along a reference.
 
@@ -417,6 +420,12 @@ def tvlqr(
         Relative tolerance of ``method="scipy"`` (DOP853).
     p : array_like, optional
         Model parameters (default: the system's).
+    discrete : bool
+        The discrete-time design per controller sample of ``dt`` instead
+        (:func:`swingup.lqr.discrete.discrete_tvlqr`, with ``substeps`` and ``discretisation``;
+        ``max_step``, ``method`` and ``rtol`` do not apply).
+    substeps, discretisation
+        Of the discrete design.
 
     Returns
     -------
@@ -433,6 +442,12 @@ def tvlqr(
     >>> bool(np.allclose(g.K[0], g.terminal.K, rtol=1e-8))   # at an equilibrium P stays at S
     True
     """
+    if discrete:
+        from .discrete import discrete_tvlqr
+
+        return discrete_tvlqr(
+            system, reference, Q, R, S, dt=dt, t_grid=t_grid, substeps=substeps, discretisation=discretisation, p=p
+        )
     if method not in _METHODS:
         raise ShapeError(f"unknown Riccati method {method!r}; valid: {', '.join(_METHODS)}")
     t0 = time.perf_counter()

@@ -76,6 +76,9 @@ class Case:
     transcription : str
         The method that solves the transition: a name of
         :data:`~swingup.trajectory.transcription.TRANSCRIPTIONS` (default ``"hermite_simpson"``).
+    discrete : bool
+        Design the gains in discrete time per sample of ``dt``
+        (:func:`swingup.lqr.discrete.discrete_tvlqr`) instead of by the continuous Riccati sweep.
 
     Any :class:`~swingup.models.System` works: build its :class:`TransitionProblem` (start and end
     states, horizon, bounds) and pass it as ``problem``; ``track`` is ``None`` unless the problem
@@ -96,6 +99,7 @@ class Case:
     track_margin: float = 0.02
     robust: RetryOptions | None = None
     transcription: str = "hermite_simpson"
+    discrete: bool = False
 
     def __post_init__(self) -> None:
         if self.reference not in REFERENCE_MODES:
@@ -222,7 +226,7 @@ class Design:
         """The same trajectory with new weights: only the CARE and the Riccati sweep are redone."""
         case = self.case.replace(Q=Q, R=R)
         t0 = time.perf_counter()
-        gains = tvlqr(case.system, self.reference, case.Q, case.R, dt=case.dt, max_step=case.max_step)
+        gains = tvlqr(case.system, self.reference, case.Q, case.R, dt=case.dt, max_step=case.max_step, discrete=case.discrete)
         timings = dict(self.timings, tvlqr=time.perf_counter() - t0)
         if gains.terminal is None:  # pragma: no cover - S is always from CARE here
             raise ConfigError("internal: the terminal LQR is missing")
@@ -291,7 +295,7 @@ def design(case: Case | str = "paper", *, trajectory: Trajectory | None = None) 
     traj = trajectory if trajectory is not None else solve_case(c)
     t1 = time.perf_counter()
     ref = _reference(c, traj)
-    gains = tvlqr(c.system, ref, c.Q, c.R, dt=c.dt, max_step=c.max_step)
+    gains = tvlqr(c.system, ref, c.Q, c.R, dt=c.dt, max_step=c.max_step, discrete=c.discrete)
     t2 = time.perf_counter()
     if gains.terminal is None:  # pragma: no cover
         raise ConfigError("internal: the terminal LQR is missing")
