@@ -73,10 +73,10 @@ def test_refinement_halves_the_integration_step(ms_design) -> None:
 
 def test_fatrop_detects_the_stages_and_solves_the_same_nlp() -> None:
     prob = paper_problem()
-    opts = ShootingOptions(n_intervals=100, solver="fatrop")
+    opts = ShootingOptions(n_intervals=200, solver="fatrop")
     traj = get_transcription("multiple_shooting").solve(prob, opts)
-    st = ms._nlp(prob, 100, 20, opts).solver.stats()
-    assert list(st["nx"]) == [4] * 101 and list(st["nu"]) == [1] * 100 + [0]
+    st = ms._nlp(prob, 200, 10, opts).solver.stats()
+    assert list(st["nx"]) == [4] * 201 and list(st["nu"]) == [1] * 200 + [0]
     assert traj.stats.success and traj.stats.max_knot_defect < 1e-8
     X, U = traj.evaluate(np.array([0.0, 2.0]))
     np.testing.assert_allclose(X, [prob.x0, prob.xT], atol=1e-12)

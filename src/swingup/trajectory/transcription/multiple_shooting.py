@@ -298,11 +298,15 @@ class ShootingReference:
 
 
 # ---------------------------------------------------------------------------------------------- the NLP
-def sample_step_function(system: System, cost: ca.Function | None, substeps: int) -> ca.Function:
+def sample_step_function(system: System, cost: ca.Function | None, substeps: int, *, calls: bool = False) -> ca.Function:
     """One controller sample: ``substeps`` RK4 steps with the input held, ``(x, u, p, dt) -> x_next``
     (and, with a running cost, ``(x, u, p, dt) -> (x_next, integral of L over the sample)``).
 
     The same operations as the step of :func:`swingup.simulation.ideal.closed_loop_step_function`.
+    With ``calls=True`` the model is called, never inlined, at each stage: the derivatives of the
+    step (and of several steps in a row) are then calls of the model's derivative functions, and
+    the generated code grows with the number of stages, not with their products (the double
+    pendulum's Hessian of ten samples: 0.76 MB of C instead of 4.8 MB).
     """
     n, m, q = system.n_states, system.n_inputs, int(system.p_sym.numel())
     x = ca.SX.sym("x", n)
@@ -310,6 +314,13 @@ def sample_step_function(system: System, cost: ca.Function | None, substeps: int
     p = ca.SX.sym("p", q)
     dt = ca.SX.sym("dt")
     f = system.casadi_f
+    if calls:
+        f = ca.Function(f"ms_f_{system.structure_key}", [system.x_sym, system.u_sym, system.p_sym], [system.f_expr], {"never_inline": True})
+        if cost is not None:
+            cost = ca.Function(
+                f"ms_L_{system.structure_key}", [system.x_sym, system.u_sym, system.p_sym],
+                [cost(system.x_sym, system.u_sym, system.p_sym)], {"never_inline": True},
+            )
     h = dt / substeps
     xk: Any = x
     if cost is None:
@@ -322,50 +333,72 @@ def sample_step_function(system: System, cost: ca.Function | None, substeps: int
     return ca.Function("ms_sample_q", [x, u, p, dt], [xk, qk])
 
 
+def _interval_expressions(
+    system: System, cost: ca.Function, bounded: tuple[int, ...], c: int, substeps: int, *, calls: bool
+) -> tuple[list[ca.SX], ca.SX, ca.SX]:
+    """The arguments ``[z, dt, p, sx, su]`` of an interval and its constraints ``g`` (the scaled gap,
+    then the bounded states at the inner samples) and cost ``J``, as SX."""
+    n, m, q = system.n_states, system.n_inputs, int(system.p_sym.numel())
+    step = sample_step_function(system, cost, substeps, calls=calls)
+    zs = ca.SX.sym("z", 2 * n + m)
+    dt = ca.SX.sym("dt")
+    p = ca.SX.sym("p", q)
+    sx = ca.SX.sym("sx", n)
+    su = ca.SX.sym("su", m)
+    z = zs * ca.vertcat(sx, su, sx)
+    xk, uk, xn = z[:n], z[n : n + m], z[n + m :]
+    xi: Any = xk
+    J: Any = ca.SX(0)
+    inner = []
+    for j in range(c):
+        xi, qj = step(xi, uk, p, dt)
+        J = J + qj
+        if j < c - 1:
+            inner += [xi[i] for i in bounded]
+    return [zs, dt, p, sx, su], ca.vertcat((xn - xi) / sx, *inner), J
+
+
+def _symbolic_interval(system: System, cost: ca.Function, cost_key: str, bounded: tuple[int, ...], c: int, substeps: int) -> ca.Function:
+    """The interval's ``(g, J)`` as one inlined SX function, which CasADi differentiates itself (for fatrop)."""
+
+    def build() -> ca.Function:
+        args, g, J = _interval_expressions(system, cost, bounded, c, substeps, calls=False)
+        return ca.Function("ms_ivl", args, [g, J])
+
+    return system.kernel(f"ms_symbolic|{bounded}|{cost_key}|{c}|{substeps}", build)
+
+
 def _interval_kernels(
     system: System, cost: ca.Function, cost_key: str, bounded: tuple[int, ...], c: int, substeps: int
 ) -> tuple[ca.Function, ca.Function, ca.Function, ca.Function, ca.Sparsity, ca.Sparsity]:
-    """The per-interval functions of the window ``z = [x_k, u_k, x_{k+1}]`` (scaled): constraints and
-    cost; cost and its gradient; the Jacobian's nonzeros; the Hessian's (upper triangle) nonzeros."""
+    """The per-interval functions of the window ``z = [x_k, u_k, x_{k+1}]`` (scaled), compiled:
+    constraints and cost; cost and its gradient; the Jacobian's nonzeros; the Hessian's (upper
+    triangle) nonzeros."""
     key = f"ms_kernels|{bounded}|{cost_key}|{c}|{substeps}"
 
     def build() -> tuple[ca.Function, ca.Function, ca.Function, ca.Function, ca.Sparsity, ca.Sparsity]:
-        n, m, q = system.n_states, system.n_inputs, int(system.p_sym.numel())
-        nz = 2 * n + m
-        step = sample_step_function(system, cost, substeps)
-        zs = ca.SX.sym("z", nz)
-        dt = ca.SX.sym("dt")
-        p = ca.SX.sym("p", q)
-        sx = ca.SX.sym("sx", n)
-        su = ca.SX.sym("su", m)
-        z = zs * ca.vertcat(sx, su, sx)
-        xk, uk, xn = z[:n], z[n : n + m], z[n + m :]
-        xi: Any = xk
-        J: Any = ca.SX(0)
-        inner = []
-        for j in range(c):
-            xi, qj = step(xi, uk, p, dt)
-            J = J + qj
-            if j < c - 1:
-                inner += [xi[i] for i in bounded]
-        g = ca.vertcat((xn - xi) / sx, *inner)
-        args = [zs, dt, p, sx, su]
+        args, g, J = _interval_expressions(system, cost, bounded, c, substeps, calls=True)
+        zs = args[0]
         sigma = ca.SX.sym("sigma")
         lam = ca.SX.sym("lam", g.numel())
         Jg = ca.jacobian(g, zs)
         gradJ = ca.gradient(J, zs)
         H = ca.triu(ca.hessian(sigma * J + ca.dot(lam, g), zs)[0])
         tag = system.structure_key + "_" + hashlib.sha1(key.encode()).hexdigest()[:8]
-        ivl = ca.Function(f"ms_ivl_{tag}", args, [g, J])
-        grad, jac, hess = compile_kernels(
+        ivl_c0 = ca.Function(f"ms_ivlc_{tag}", args, [g, J])
+        # its reverse derivative in the same library (``adj1_<name>``) lets CasADi differentiate the
+        # compiled function once, for the multipliers it reports at the solution
+        ivl_c, _, grad, jac, hess = compile_kernels(
             [
+                ivl_c0,
+                ivl_c0.reverse(1),
                 ca.Function(f"ms_grad_{tag}", args, [J, gradJ]),
                 ca.Function(f"ms_jac_{tag}", args, [Jg.get_nz(False, ca.Slice())]),
                 ca.Function(f"ms_hess_{tag}", args + [sigma, lam], [H.get_nz(False, ca.Slice())]),
             ],
             "ms_kernels",
         )
-        return ivl, grad, jac, hess, Jg.sparsity(), H.sparsity()
+        return ivl_c, grad, jac, hess, Jg.sparsity(), H.sparsity()
 
     return system.kernel(key, build)
 
@@ -392,6 +425,8 @@ class _MSNLP:
         self.N, self.c, self.n, self.m, self.s, self.ng = N, c, n, m, s, ng
         self.nw = N * s + n
         ivl, grad_k, jac, hes, spJ, spH = _interval_kernels(system, cost, cost_key, bounded, c, substeps)
+        if solver == "fatrop":
+            ivl = _symbolic_interval(system, cost, cost_key, bounded, c, substeps)
         ks = np.arange(N)
         rJ, cJ = (np.asarray(v) for v in spJ.get_triplet())
         rows = (ks[:, None] * ng + rJ[None, :]).reshape(-1)
