@@ -35,7 +35,7 @@ from swingup.lqr import tvlqr
 from swingup.pipeline import Design, design, get_case
 from swingup.simulation import SuccessCriteria, simulate
 from swingup.simulation.apparatus import Scenario, simulate_apparatus
-from swingup.trajectory.transcription.multiple_shooting import ShootingOptions
+from swingup.trajectory import ShootingOptions
 from swingup.tuning.cost import closed_loop_cost
 
 OUT = Path(__file__).with_name("discrete_lqr_study.json")

@@ -7,13 +7,12 @@ import numpy as np
 import pytest
 
 from swingup.errors import NotStabilizableError, ShapeError
-from swingup.lqr import equilibrium_lqr, tvlqr
-from swingup.lqr.discrete import dare, discrete_tvlqr, sampled_linearisation
+from swingup.lqr import discrete_tvlqr, equilibrium_lqr, tvlqr
+from swingup.lqr.discrete import dare, sampled_linearisation
 from swingup.models import paper_pendulum
 from swingup.pipeline import design, get_case
 from swingup.simulation.ideal import closed_loop_step_function
-from swingup.trajectory import SampledReference
-from swingup.trajectory.transcription.multiple_shooting import ShootingOptions
+from swingup.trajectory import SampledReference, ShootingOptions
 
 Q = np.diag([10.0, 10.0, 50.0, 180.0])
 

@@ -13,9 +13,8 @@ from swingup.cli import main
 from swingup.errors import ConfigError, ShapeError
 from swingup.io import load_config
 from swingup.pipeline import design, get_case
-from swingup.trajectory import get_transcription, paper_problem
+from swingup.trajectory import ShootingOptions, get_transcription, paper_problem
 from swingup.trajectory.transcription import multiple_shooting as ms
-from swingup.trajectory.transcription.multiple_shooting import ShootingOptions
 
 
 @pytest.fixture(scope="module")

@@ -20,6 +20,7 @@ from .transcription import (
     register_transcription,
 )
 from .transcription.hermite_simpson import CollocationOptions, HermiteSimpsonReference, solve_transition
+from .transcription.multiple_shooting import ShootingOptions, ShootingReference
 
 __all__ = [
     # the problem and its solution
@@ -33,6 +34,8 @@ __all__ = [
     "Reference",
     "SampledReference",
     "HermiteSimpsonReference",
+    "ShootingOptions",
+    "ShootingReference",
     # transcriptions: the protocol and its registry
     "Transcription",
     "TranscriptionOptions",
