@@ -21,7 +21,11 @@ CasADi's ``fatrop`` plugin (Riccati-based linear algebra) with ``structure_detec
 As in :mod:`~swingup.trajectory.transcription.hermite_simpson`, the interval's constraints, cost and
 their exact first and second derivatives are small SX functions of one window
 ``z_k = [x_k, u_k, x_{k+1}]`` (compiled to C and cached), mapped over the intervals and assembled by
-constant sparse matrices into the NLP's Jacobian, gradient and exact Hessian of the Lagrangian.
+constant sparse matrices into the NLP's Jacobian, gradient and exact Hessian of the Lagrangian. The
+interval's Runge-Kutta steps inline the model when they are few and the model small
+(:data:`INLINE_OPS`), else they call it, so that the code grows with the steps and not with their
+products. The cost grows with the samples per interval: a long hold is a large kernel (the
+benchmark in the README has the numbers).
 
 Boundary inputs: ``problem.u0`` (where given) is the first held input, the command of the samples
 of the first interval, so the reference's input at ``t = 0`` is ``u0`` exactly; ``problem.uT`` is the
@@ -74,6 +78,13 @@ SOLVERS = ("ipopt", "fatrop")
 
 MAX_SUBSTEPS = 16
 """The refinement doubles ``substeps`` up to this."""
+
+INLINE_OPS = 2500
+"""An interval's model evaluations (4 per Runge-Kutta step) times the model's instructions up to
+which the interval kernels inline the model: faster to evaluate (about twice, the paper's pendulum
+held over 20 samples), but the generated C grows with the product of the steps, so a longer
+interval or a larger model calls the model instead (the double pendulum over 10 samples inlined is
+4.8 MB of C, which did not compile within two minutes; with calls 0.76 MB)."""
 
 
 @dataclass(frozen=True)
@@ -377,7 +388,8 @@ def _interval_kernels(
     key = f"ms_kernels|{bounded}|{cost_key}|{c}|{substeps}"
 
     def build() -> tuple[ca.Function, ca.Function, ca.Function, ca.Function, ca.Sparsity, ca.Sparsity]:
-        args, g, J = _interval_expressions(system, cost, bounded, c, substeps, calls=True)
+        calls = 4 * c * substeps * system.casadi_f.n_instructions() > INLINE_OPS
+        args, g, J = _interval_expressions(system, cost, bounded, c, substeps, calls=calls)
         zs = args[0]
         sigma = ca.SX.sym("sigma")
         lam = ca.SX.sym("lam", g.numel())
