@@ -154,7 +154,7 @@ def table(result: dict[str, Any]) -> str:
     lines = [head, "|" + "---|" * 12]
     for r in result["rows"]:
         if "error" in r:
-            lines.append(f"| {r['case']} | {r['transcription']} | | failed: {r['error']} |" + " |" * 8)
+            lines.append(f"| {r['case']} | {r['transcription']} | failed: {r['error']} |" + " |" * 9)
             continue
         lines.append(
             f"| {r['case']} | {r['transcription']} | {r['intervals']} | {r['cold_s']:.2f} s ({r['compile_s']:.2f} s) | "

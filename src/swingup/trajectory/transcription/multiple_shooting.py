@@ -436,29 +436,57 @@ class _MSNLP:
         ng = n + len(bounded) * (c - 1)
         self.N, self.c, self.n, self.m, self.s, self.ng = N, c, n, m, s, ng
         self.nw = N * s + n
-        ivl, grad_k, jac, hes, spJ, spH = _interval_kernels(system, cost, cost_key, bounded, c, substeps)
-        if solver == "fatrop":
+        W = ca.MX.sym("w", self.nw)
+        self.n_p = 1 + q + n + m
+        Pp = ca.MX.sym("p", self.n_p)
+        dtv, pv, sxv, suv = Pp[0], Pp[1 : 1 + q], Pp[1 + q : 1 + q + n], Pp[1 + q + n :]
+        ks = np.arange(N)
+        gcols = (ks[:, None] * s + np.arange(nz)[None, :]).reshape(-1)
+        Z = ca.reshape(W[[int(v) for v in gcols]], nz, N)
+        opts: dict[str, Any] = {"print_time": False, "error_on_fail": False}
+        if solver == "fatrop":  # the plugin takes no derivative functions: CasADi differentiates the mapped intervals
             ivl = _symbolic_interval(system, cost, cost_key, bounded, c, substeps)
+            G, Jk = ivl.map(N)(Z, dtv, pv, sxv, suv)
+            opts.update(structure_detection="auto", equality=([True] * n + [False] * (ng - n)) * N, fatrop=dict(solver_opts))
+        else:
+            G, Jk, derivatives = self._derivatives(system, cost, cost_key, bounded, c, substeps, W, Pp, Z, gcols)
+            opts.update(derivatives, ipopt=dict(solver_opts))
+        nlp = {"x": W, "p": Pp, "f": ca.sum2(Jk), "g": ca.vec(G)}
+        self.solver_name = solver
+        self.solver = ca.nlpsol("multiple_shooting", solver, nlp, opts)
+        self.build_time = time.perf_counter() - t0
+        log.debug("built the multiple-shooting NLP (%d intervals of %d samples, %s) in %.3f s", N, c, solver, self.build_time)
+
+    def _derivatives(
+        self,
+        system: System,
+        cost: ca.Function,
+        cost_key: str,
+        bounded: tuple[int, ...],
+        c: int,
+        substeps: int,
+        W: ca.MX,
+        Pp: ca.MX,
+        Z: ca.MX,
+        gcols: np.ndarray,
+    ) -> tuple[ca.MX, ca.MX, dict[str, ca.Function]]:
+        """The constraints, the interval costs and IPOPT's derivative functions from the compiled kernels."""
+        N, s, ng, nw, q, n = self.N, self.s, self.ng, self.nw, int(system.p_sym.numel()), self.n
+        ivl, grad_k, jac, hes, spJ, spH = _interval_kernels(system, cost, cost_key, bounded, c, substeps)
         ks = np.arange(N)
         rJ, cJ = (np.asarray(v) for v in spJ.get_triplet())
         rows = (ks[:, None] * ng + rJ[None, :]).reshape(-1)
         cols = (ks[:, None] * s + cJ[None, :]).reshape(-1)
-        sp_jac, mapping = ca.Sparsity.triplet(N * ng, self.nw, [int(v) for v in rows], [int(v) for v in cols], True)
+        sp_jac, mapping = ca.Sparsity.triplet(N * ng, nw, [int(v) for v in rows], [int(v) for v in cols], True)
         jac_perm = np.empty(len(mapping), dtype=int)
         jac_perm[np.asarray(mapping)] = np.arange(len(mapping))
         rH, cH = (np.asarray(v) for v in spH.get_triplet())
         hrows = (ks[:, None] * s + rH[None, :]).reshape(-1)
         hcols = (ks[:, None] * s + cH[None, :]).reshape(-1)
-        sp_hes, hmap = ca.Sparsity.triplet(self.nw, self.nw, [int(v) for v in hrows], [int(v) for v in hcols], True)
+        sp_hes, hmap = ca.Sparsity.triplet(nw, nw, [int(v) for v in hrows], [int(v) for v in hcols], True)
         M_hes = _sum_matrix(sp_hes.nnz(), np.asarray(hmap))
-        gcols = (ks[:, None] * s + np.arange(nz)[None, :]).reshape(-1)
-        M_grad = _sum_matrix(self.nw, gcols)
-
-        W = ca.MX.sym("w", self.nw)
-        self.n_p = 1 + q + n + m
-        Pp = ca.MX.sym("p", self.n_p)
+        M_grad = _sum_matrix(nw, gcols)
         dtv, pv, sxv, suv = Pp[0], Pp[1 : 1 + q], Pp[1 + q : 1 + q + n], Pp[1 + q + n :]
-        Z = ca.reshape(W[[int(v) for v in gcols]], nz, N)
         G, Jk = ivl.map(N)(Z, dtv, pv, sxv, suv)
         Jnz = jac.map(N)(Z, dtv, pv, sxv, suv)
         Jk2, Gr = grad_k.map(N)(Z, dtv, pv, sxv, suv)
@@ -467,7 +495,6 @@ class _MSNLP:
         Hnz = hes.map(N)(Z, dtv, pv, sxv, suv, sig, ca.reshape(LG, ng, N))
         Hglob = ca.MX(sp_hes, ca.mtimes(M_hes, ca.vec(Hnz)))
         Jglob = ca.MX(sp_jac, ca.vec(Jnz)[[int(v) for v in jac_perm]])
-        opts: dict[str, Any] = {"print_time": False, "error_on_fail": False}
         derivatives = {
             "grad_f": ca.Function("nlp_grad_f", [W, Pp], [ca.sum2(Jk2), ca.mtimes(M_grad, ca.vec(Gr))], ["x", "p"], ["f", "grad_f_x"]),
             "jac_g": ca.Function("nlp_jac_g", [W, Pp], [ca.vec(G), Jglob], ["x", "p"], ["g", "jac_g_x"]),
@@ -475,19 +502,7 @@ class _MSNLP:
                 "nlp_hess_l", [W, Pp, sig, LG], [Hglob], ["x", "p", "lam_f", "lam_g"], ["triu_hess_gamma_x_x"]
             ),
         }
-        if solver == "fatrop":  # the plugin takes no derivative functions: CasADi differentiates the mapped intervals
-            opts.update(
-                structure_detection="auto",
-                equality=([True] * n + [False] * (ng - n)) * N,
-                fatrop=dict(solver_opts),
-            )
-        else:
-            opts.update(derivatives, ipopt=dict(solver_opts))
-        nlp = {"x": W, "p": Pp, "f": ca.sum2(Jk), "g": ca.vec(G)}
-        self.solver_name = solver
-        self.solver = ca.nlpsol("multiple_shooting", solver, nlp, opts)
-        self.build_time = time.perf_counter() - t0
-        log.debug("built the multiple-shooting NLP (%d intervals of %d samples, %s) in %.3f s", N, c, solver, self.build_time)
+        return G, Jk, derivatives
 
     def scales(self, sx: np.ndarray, su: np.ndarray) -> np.ndarray:
         """The variable scale vector ``D`` of ``w = D w_s``."""
