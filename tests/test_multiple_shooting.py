@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from swingup.cli import main
-from swingup.errors import ConfigError, ShapeError
+from swingup.errors import ConfigError, ResourceLimitError, ShapeError
 from swingup.io import load_config
 from swingup.pipeline import design, get_case
 from swingup.trajectory import ShootingOptions, get_transcription, paper_problem
@@ -57,6 +57,8 @@ def test_the_options_are_checked() -> None:
         ShootingOptions(substeps=0)
     with pytest.raises(ShapeError, match=r"sample_time must be a positive number"):
         ShootingOptions(sample_time=0.0)
+    with pytest.raises(ResourceLimitError, match=r"the multiple-shooting optimisation \(2e\+08 samples of 4 states\) would need about 1.16 TiB"):
+        member.solve(prob, ShootingOptions(n_intervals=2, sample_time=1e-8))
     mesh = np.concatenate([np.linspace(0.0, 1.0, 11), np.linspace(1.0, 2.0, 21)[1:]])
     with pytest.raises(ConfigError, match=r"multiple shooting needs a uniform mesh"):
         member.solve(prob, ShootingOptions(mesh=mesh))

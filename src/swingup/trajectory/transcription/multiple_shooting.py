@@ -157,9 +157,10 @@ class ShootingOptions:
         return replace(self, **changes)
 
 
-NLP_BYTES_PER_SAMPLE = 2048
-"""Memory per controller sample per squared number of states and inputs (the interval kernels' work
-arrays and the solver's factorisation; a bound, not a measurement of every model)."""
+NLP_BYTES_PER_STEP = 256
+"""Memory per Runge-Kutta step of the horizon per squared number of states and inputs (the knots'
+share of the solver's factorisation and the interval kernels' work arrays; an estimate that
+refuses a horizon of millions of steps before it is built, not a measurement of every model)."""
 
 
 def samples_per_interval(problem: TransitionProblem, opts: ShootingOptions) -> tuple[int, int]:
@@ -187,7 +188,7 @@ def samples_per_interval(problem: TransitionProblem, opts: ShootingOptions) -> t
     c = int(round(c))
     check_budget(
         f"the multiple-shooting optimisation ({format_count(N * c)} samples of {problem.n_states} states)",
-        float(N * c * int(opts.substeps)) * NLP_BYTES_PER_SAMPLE * (problem.n_states + problem.n_inputs) ** 2 / 8,
+        float(N * c * int(opts.substeps)) * NLP_BYTES_PER_STEP * (problem.n_states + problem.n_inputs) ** 2,
         "raise sample_time or lower substeps",
     )
     return N, c
