@@ -7,8 +7,7 @@ import casadi as ca
 import numpy as np
 import pytest
 
-from swingup.models import paper_pendulum
-from swingup.models.families.presets import double_pendulum
+from swingup.models import double_pendulum, paper_pendulum
 from swingup.trajectory import paper_problem
 from swingup.trajectory.nlp import running_cost
 from swingup.trajectory.transcription import hermite_simpson as hs
