@@ -6,11 +6,16 @@
 * :mod:`~swingup.io.tables`: a design's tables written (:func:`write_design`) and read back, checked
   as data (:func:`load_design`, :func:`load_design_csv`);
 * :mod:`~swingup.io.c_controller`: the controller as a dependency-free C99 module
-  (:func:`write_c_controller`) and its shared-library build (:func:`compile_shared`).
+  (:func:`write_c_controller`) and its shared-library build (:func:`compile_shared`), with the
+  rig-side estimator (:mod:`~swingup.io.c_estimator`, :func:`rig_estimator`);
+* :mod:`~swingup.io.fmu`: the controller and the design model as FMI 2.0 co-simulation FMUs
+  (:func:`write_controller_fmu`, :func:`write_plant_fmu`);
+* :mod:`~swingup.io.plant_file`: a user's plant file (:func:`load_plant_file`; it is code and runs).
 """
 
 from .._util.outputs import verify_manifest
 from .c_controller import BASE_FLAGS, CModule, compile_shared, write_c_controller
+from .c_estimator import RIG_ESTIMATORS, RigEstimator, rig_estimator
 from .config import BUILTIN_SECTIONS, ExperimentConfig, load_config, register_section, transcription_schema
 from .config_apparatus import (
     apparatus_requested,
@@ -19,6 +24,8 @@ from .config_apparatus import (
     scenario_from_config,
     uncertainty_from_config,
 )
+from .fmu import FmuFile, write_controller_fmu, write_plant_fmu
+from .plant_file import PlantFile, load_plant_file
 from .schema import Schema, schema_of
 from .tables import CsvTables, DesignTables, load_design, load_design_csv, write_design
 
@@ -48,4 +55,14 @@ __all__ = [
     "CModule",
     "compile_shared",
     "BASE_FLAGS",
+    "rig_estimator",
+    "RigEstimator",
+    "RIG_ESTIMATORS",
+    # FMUs
+    "write_controller_fmu",
+    "write_plant_fmu",
+    "FmuFile",
+    # user plants
+    "load_plant_file",
+    "PlantFile",
 ]

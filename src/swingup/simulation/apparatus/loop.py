@@ -167,7 +167,8 @@ def loop_spec(
     if drive.requires_rate and ctx.rate_index is None:
         raise ConfigError(
             f"the {drive.name!r} drive acts on the rate the plant's input accelerates; the input {plant.input_names[0]!r} of "
-            f"{plant.name!r} accelerates none (declare it: accelerates={{{plant.input_names[0]!r}: 'd...'}})"
+            f"{plant.name!r} accelerates none (declare it: accelerates={{{plant.input_names[0]!r}: 'd...'}}, or run it on the ideal drive: "
+            '[plant] drive = "ideal")'
         )
     estimator = sensors.estimator
     estimator.check(ctx)
@@ -429,6 +430,26 @@ class RunRecord:
     xhat: np.ndarray
     applied: np.ndarray
     failed_step: int = 0
+
+
+@dataclass(frozen=True)
+class LaneRecord:
+    """What a plant backend returns for several runs at once (:meth:`PlantBackend.execute_lanes`): what a
+    batch summarises of each run.
+
+    Attributes
+    ----------
+    x : ndarray (L, M+1, n)
+        The true plant state of every run at the samples.
+    u : ndarray (L, M, 1)
+        The command of every run and period.
+    failed_step : ndarray (L,) of int
+        The sample at which each run hit a track end (0: none).
+    """
+
+    x: np.ndarray
+    u: np.ndarray
+    failed_step: np.ndarray
 
 
 def check_apparatus_size(
