@@ -66,6 +66,8 @@ def register(subparsers: Any) -> argparse.ArgumentParser:
     )
     p.add_argument("--workers", type=int, metavar="N", help="processes of the multi-start (with --multistart; default 1)")
     p.add_argument("--min-time", action="store_true", help='the shortest horizon within [problem] T_bounds ([problem] T = "min")')
+    p.add_argument("--transcription", metavar="NAME", help="the trajectory's method ([problem] transcription), e.g. multiple_shooting")
+    p.add_argument("--discrete-lqr", action="store_true", help="design the gains in discrete time per sample ([lqr] discrete)")
     # the apparatus stage (swingup.pipeline.apparatus): also run the design on the rig model or MuJoCo
     p.add_argument("--plant", choices=("own", "mujoco"), help="also run on the apparatus ([plant], [sensors]): own or mujoco")
     p.set_defaults(func=run)
@@ -90,6 +92,10 @@ def run(args: argparse.Namespace) -> int:
         cfg = cfg.with_values("trajectory", multistart=True, **({} if args.workers is None else {"workers": args.workers}))
     if args.min_time:
         cfg = cfg.with_values("problem", T="min")
+    if args.transcription:
+        cfg = cfg.with_values("problem", transcription=args.transcription)
+    if args.discrete_lqr:
+        cfg = cfg.with_values("lqr", discrete=True)
     case = cfg.to_case()
     from ..io import apparatus_requested, apparatus_setup
     from ..io.config import OutputConfig
