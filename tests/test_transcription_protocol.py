@@ -166,9 +166,9 @@ def test_the_registry_lists_the_toy_and_refuses_unknown_names(toy) -> None:
     assert TRANSCRIPTIONS["toy"] is toy and get_transcription("toy") is toy
     assert get_transcription(toy) is toy
     assert "hermite_simpson" in TRANSCRIPTIONS and "toy" in TRANSCRIPTIONS
-    with pytest.raises(ConfigError, match=r"^unknown transcription 'nope'; valid: hermite_simpson, toy$"):
+    with pytest.raises(ConfigError, match=r"^unknown transcription 'nope'; valid: hermite_simpson, lgr, toy$"):
         get_transcription("nope")
-    with pytest.raises(ConfigError, match=r"unknown transcription 'nope'; valid: hermite_simpson, toy"):
+    with pytest.raises(ConfigError, match=r"unknown transcription 'nope'; valid: hermite_simpson, lgr, toy"):
         get_case("paper").replace(transcription="nope")
 
 
@@ -269,7 +269,7 @@ def test_toml_selects_the_transcription(toy) -> None:
     assert again.problem.transcription == "toy" and again.to_case().collocation == ToyOptions(n_intervals=40)
     plain = load_config('preset = "paper"\n[problem]\nT = 2.0\n').to_case()
     assert plain.transcription == "hermite_simpson" and isinstance(plain.collocation, CollocationOptions)
-    with pytest.raises(ConfigError, match=r"^\[problem\] unknown transcription 'trap'; valid: hermite_simpson, toy$"):
+    with pytest.raises(ConfigError, match=r"^\[problem\] unknown transcription 'trap'; valid: hermite_simpson, lgr, toy$"):
         load_config('preset = "paper"\n[problem]\ntranscription = "trap"\n').to_case()
 
 
@@ -334,11 +334,12 @@ def test_every_transcription_meets_the_protocol(name, solved, problem) -> None:
     # breakpoints and knots: sorted, from 0 to T
     for times in (ref.breakpoints, traj.knots):
         assert np.all(np.diff(times) > 0) and times[0] == 0.0 and times[-1] == pytest.approx(T, abs=1e-12)
-    # continuous: across each interior breakpoint the state moves by at most |x'| d (|x'| < 100 here)
+    # continuous: across each interior breakpoint the state moves by at most |x'| d (|x'| < 100 here);
+    # the input may jump at a breakpoint, where the reference takes the value on its right
     b = ref.breakpoints[1:-1]
     d = 1e-7
-    (XL, UL), (XR, UR) = ref.evaluate(b - d), ref.evaluate(b + d)
-    assert np.max(np.abs(XR - XL)) < 100 * 2 * d and np.max(np.abs(UR - UL)) < 1e3 * 2 * d
+    (XL, _), (XR, UR), (_, Ub) = ref.evaluate(b - d), ref.evaluate(b + d), ref.evaluate(b)
+    assert np.max(np.abs(XR - XL)) < 100 * 2 * d and np.max(np.abs(UR - Ub)) < 1e3 * d
     # derivative: central differences of evaluate at points between the breakpoints
     s = np.array([0.2, 0.5, 0.8])
     t = (ref.breakpoints[:-1, None] + np.diff(ref.breakpoints)[:, None] * s[None, :]).reshape(-1)

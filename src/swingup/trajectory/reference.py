@@ -33,7 +33,8 @@ class Reference(Protocol):
 
     @property
     def breakpoints(self) -> np.ndarray:  # pragma: no cover - protocol
-        """Increasing times in ``[0, T]``, ``0`` and ``T`` included, where the reference's derivatives jump."""
+        """Increasing times in ``[0, T]``, ``0`` and ``T`` included, where the reference's derivatives
+        jump (and where its input may jump: the state is continuous, the input need not be)."""
 
     def evaluate(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:  # pragma: no cover - protocol
         """State (M, n) and input (M, m) at the times ``t`` (M,); held constant outside ``[0, T]``."""

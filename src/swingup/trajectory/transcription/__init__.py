@@ -16,13 +16,14 @@ through :class:`Transcription`, so a new method is one file:
    user's script or a test, registers itself the same way, without touching this package).
 
 The built-in members: ``hermite_simpson``
-(:mod:`~swingup.trajectory.transcription.hermite_simpson`).
+(:mod:`~swingup.trajectory.transcription.hermite_simpson`) and ``lgr``, Legendre-Gauss-Radau
+collocation with hp mesh refinement (:mod:`~swingup.trajectory.transcription.lgr`).
 
 Examples
 --------
 >>> from swingup.trajectory import TRANSCRIPTIONS, get_transcription
 >>> sorted(TRANSCRIPTIONS)
-['hermite_simpson']
+['hermite_simpson', 'lgr']
 >>> get_transcription("hermite_simpson").options_type.__name__
 'CollocationOptions'
 """
@@ -223,4 +224,4 @@ def options_intervals(options: TranscriptionOptions) -> int:
 
 
 # the built-in members, each registered by its own module (this list is the only place they are imported)
-from . import hermite_simpson  # noqa: E402,F401
+from . import hermite_simpson, lgr  # noqa: E402,F401
