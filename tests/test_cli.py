@@ -59,6 +59,7 @@ def test_run_prints_a_summary(paper_run):
     assert any(line.startswith("closed loop") and line.rstrip().endswith("success") for line in lines)
     assert any(line.startswith("open loop") and "failed" in line for line in lines)
     assert "final error" in stdout
+    assert "hermite_simpson" in stdout and "dense defect" in stdout
 
 
 def test_summary_json(paper_run):
@@ -72,6 +73,10 @@ def test_summary_json(paper_run):
     assert abs(summary["closed_loop"]["final_error"]["phi1"]) < 1e-3
     assert summary["config"]["preset"] == "paper"
     assert summary["config"]["lqr"]["Q"] == [10.0, 10.0, 50.0, 180.0]
+    # the dense defect (relative, the measure of the refinement) is reported, and meets the bar
+    assert summary["trajectory"]["transcription"] == "hermite_simpson"
+    assert 0 < summary["trajectory"]["dense_defect"] <= 1e-3
+    assert "dense_defect" in (out / "report.html").read_text()
 
 
 def test_design_file_of_the_run_equals_the_design(paper_design, paper_run):

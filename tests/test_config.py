@@ -126,7 +126,7 @@ def test_start_and_end_states():
         ("[lqr]\nQ = [1, 2, 3, 4]\nS = 1\nW = 2", r"unknown keys 'S', 'W' in \[lqr\]; valid keys: Q, R"),
         ("[model]\nlinks = [{L = 1, q = 2}]", r"unknown key 'q' in \[model\] links\[0\]; valid keys: L, a, m, J, d"),
         ("[plants]\nm = 1", r"unknown section \[plants\]; valid sections: model, problem, lqr, simulation, output"),
-        ("seed = 3", r"unknown top-level key 'seed'; valid top-level keys: preset, name"),
+        ("seed = 3", r"unknown top-level key 'seed'; valid top-level keys: preset, links, name"),
         ('[problem]\nT = "2"', r"\[problem\] T must be a number, got \"2\""),
         ("[problem]\nn_intervals = 2.5", r"\[problem\] n_intervals must be an integer, got 2.5"),
         ("[simulation]\ndt = true", r"\[simulation\] dt must be a number, got true"),

@@ -86,18 +86,32 @@ def add_design_limit(parser: Any) -> None:
     )
 
 
+def add_preset_options(parser: Any) -> None:
+    """The ``--preset`` and ``--links`` options of the subcommands that design a case."""
+    parser.add_argument(
+        "--preset", metavar="NAME", help="built-in case: paper (default), double, triple, quadruple, quintuple or chain"
+    )
+    parser.add_argument("--links", type=int, metavar="N", help="the number of links of --preset chain (default 4)")
+
+
 def load_experiment(args: Any) -> Any:
     """The experiment of a subcommand: ``args.config`` (a TOML file) or the preset ``args.preset``
-    (default ``paper``); ``--preset`` given with a file replaces the file's preset."""
+    (default ``paper``); ``--preset`` given with a file replaces the file's preset, ``--links`` its
+    number of links (for the ``chain`` preset)."""
     import dataclasses
 
     from ..io import ExperimentConfig, load_config
 
     preset = getattr(args, "preset", None)
+    links = getattr(args, "links", None)
     if not args.config:
-        return ExperimentConfig(preset=preset or "paper")
+        return ExperimentConfig(preset=preset or "paper", links=links)
     cfg = load_config(args.config)
-    return dataclasses.replace(cfg, preset=preset) if preset else cfg
+    if preset:
+        cfg = dataclasses.replace(cfg, preset=preset, links=links)
+    elif links is not None:
+        cfg = dataclasses.replace(cfg, links=links)
+    return cfg
 
 
 def check_common_options(args: Any, *, min_workers: int = 0) -> None:

@@ -1,4 +1,4 @@
-"""``swingup model [CONFIG.toml] [--preset NAME] [--latex] [--numeric]``: describe a case's plant.
+"""``swingup model [CONFIG.toml] [--preset NAME [--links N]] [--latex] [--numeric]``: describe a case's plant.
 
 Prints the states (in order, angles marked), the inputs and the parameter values of the plant of a
 built-in case (``--preset``, default ``paper``) or of an experiment file, the links of a cart
@@ -14,7 +14,7 @@ from typing import Any
 
 import numpy as np
 
-from ._common import help_text, load_experiment
+from ._common import add_preset_options, help_text, load_experiment
 
 
 def register(subparsers: Any) -> argparse.ArgumentParser:
@@ -26,7 +26,7 @@ def register(subparsers: Any) -> argparse.ArgumentParser:
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     p.add_argument("config", nargs="?", metavar="CONFIG.toml", help="experiment file whose plant to describe")
-    p.add_argument("--preset", metavar="NAME", help="built-in case: paper (default), double or triple")
+    add_preset_options(p)
     p.add_argument("--latex", action="store_true", help="print the equations of motion as LaTeX")
     p.add_argument("--numeric", action="store_true", help="with --latex: substitute the parameter values")
     p.add_argument("--digits", type=int, default=4, help="with --numeric: significant digits (default 4)")

@@ -1,4 +1,4 @@
-"""``swingup robust [CONFIG.toml] [--preset NAME] [--runs N] [--seed S] [--workers N] [--scheduler ADDRESS]``.
+"""``swingup robust [CONFIG.toml] [--preset NAME [--links N]] [--runs N] [--seed S] [--workers N] [--scheduler ADDRESS]``.
 
 Monte Carlo robustness of a design on the apparatus (drive, encoders, velocity estimation): every
 run draws the plant parameters, ``tau``, the initial offset and the measurement noise
@@ -35,7 +35,7 @@ from pathlib import Path
 from typing import Any
 
 from .._util.outputs import SUMMARY_NAME, RunFolder
-from ._common import check_common_options, help_text, images_in, json_safe, load_experiment
+from ._common import add_preset_options, check_common_options, help_text, images_in, json_safe, load_experiment
 
 
 def register(subparsers: Any) -> argparse.ArgumentParser:
@@ -47,7 +47,7 @@ def register(subparsers: Any) -> argparse.ArgumentParser:
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     p.add_argument("config", nargs="?", metavar="CONFIG.toml", help="experiment file ([plant], [sensors], [scenario])")
-    p.add_argument("--preset", metavar="NAME", help="built-in case: paper (default), double or triple")
+    add_preset_options(p)
     p.add_argument("--runs", type=int, metavar="N", help="number of runs (default 1000)")
     p.add_argument("--seed", type=int, metavar="S", help="seed of the draws (default 0)")
     p.add_argument("--workers", type=int, default=0, metavar="N", help="local threads (default: one per CPU)")

@@ -1,4 +1,4 @@
-"""``swingup run [CONFIG.toml] [--preset NAME] [--out DIR] [--reference dense|paper] [--no-animation]``.
+"""``swingup run [CONFIG.toml] [--preset NAME [--links N]] [--out DIR] [--reference dense|paper] [--no-animation]``.
 
 Runs a case end to end: trajectory, TV-LQR, closed- and open-loop simulation, figures and export.
 Without a configuration file it runs the paper's case into ``out/paper/`` (``out/<case name>/`` in
@@ -33,7 +33,7 @@ from pathlib import Path
 from typing import Any
 
 from .._util.outputs import RunFolder
-from ._common import help_text, images_in, json_safe, load_experiment
+from ._common import add_preset_options, help_text, images_in, json_safe, load_experiment
 
 STAGES: tuple[str, ...] = ("trajectory", "TV-LQR", "closed loop", "open loop", "figures", "export")
 """The stages of a run, in order (the keys of ``summary.json["timings_s"]``)."""
@@ -50,7 +50,7 @@ def register(subparsers: Any) -> argparse.ArgumentParser:
         "2 on bad input, 3 on an internal error.",
     )
     p.add_argument("config", nargs="?", metavar="CONFIG.toml", help="experiment file (see swingup.io.config)")
-    p.add_argument("--preset", metavar="NAME", help="built-in case: paper (default), double or triple")
+    add_preset_options(p)
     p.add_argument("--out", metavar="DIR", help="write the files directly into DIR (default out/<case name>/)")
     p.add_argument("--reference", choices=("dense", "paper"), help="reference tracked by the controller")
     p.add_argument("--no-animation", action="store_true", help="skip the GIF of the closed loop")
@@ -138,6 +138,10 @@ def _run(cfg: Any, case: Any, setup: Any, resolved: Any, folder: RunFolder, t_st
 
     stats = traj.stats
     defect = traj.dense_defect(case.dt)
+    from ..trajectory.refine import dense_defect_report
+
+    robust_report = getattr(traj, "report", None)
+    relative = robust_report.defect if robust_report is not None else dense_defect_report(traj, case.dt)
     summary: dict[str, Any] = {
         "case": case.name,
         "preset": cfg.preset,
@@ -145,7 +149,10 @@ def _run(cfg: Any, case: Any, setup: Any, resolved: Any, folder: RunFolder, t_st
         "timings_s": timings,
         "trajectory": {
             **dataclasses.asdict(stats),
+            "transcription": traj.transcription,
             "n_intervals": int(traj.knots.size - 1),
+            "dense_defect": relative.max_relative,
+            "dense_defect_tol": None if robust_report is None else robust_report.defect_tol,
             "max_dense_defect": dict(zip(case.system.state_names, map(float, defect), strict=True)),
         },
         "tvlqr": {
@@ -236,8 +243,13 @@ def _print_summary(
         "closed loop": f"{closed.t.size - 1} steps",
     }
     report = getattr(d.trajectory, "report", None)
+    notes["trajectory"] = f"{d.trajectory.transcription}, " + notes["trajectory"]
     if report is not None:
-        notes["trajectory"] += f"; dense defect {100 * report.defect.max_relative:.2g} % (tolerance {100 * report.defect_tol:g} %)"
+        notes["trajectory"] += f"; dense defect {report.defect.max_relative:.2g} (tolerance {report.defect_tol:g})"
+    else:
+        from ..trajectory.refine import dense_defect_report
+
+        notes["trajectory"] += f"; dense defect {dense_defect_report(d.trajectory, case.dt).max_relative:.2g}"
     for name, sec in timings.items():
         note = notes.get(name, "")
         print(f"  {name:<12} {_fmt_s(sec)}" + (f"  {note}" if note else ""))

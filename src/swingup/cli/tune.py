@@ -1,4 +1,4 @@
-"""``swingup tune [CONFIG] [--preset NAME] [--variant all|fixed-R|both] [--workers N] [--scheduler ADDRESS] [--seed S] [--out DIR]``.
+"""``swingup tune [CONFIG] [--preset NAME [--links N]] [--variant all|fixed-R|both] [--workers N] [--scheduler ADDRESS] [--seed S] [--out DIR]``.
 
 Searches the diagonal LQR weights that minimise the closed-loop cost of the paper's eq. (23) (the
 paper's Table 1; see :mod:`swingup.tuning` for the cost definition and the search). By default it
@@ -33,7 +33,7 @@ from pathlib import Path
 from typing import Any
 
 from .._util.outputs import RunFolder
-from ._common import check_common_options, help_text, images_in, json_safe, load_experiment
+from ._common import add_preset_options, check_common_options, help_text, images_in, json_safe, load_experiment
 
 
 def register(subparsers: Any) -> argparse.ArgumentParser:
@@ -46,7 +46,7 @@ def register(subparsers: Any) -> argparse.ArgumentParser:
         epilog="Exit status: 0 if the tuned controller swings up, 1 if not, 2 on bad input, 3 on an internal error.",
     )
     p.add_argument("config", nargs="?", metavar="CONFIG.toml", help="experiment file with an optional [tuning] section")
-    p.add_argument("--preset", metavar="NAME", help="built-in case: paper (default), double or triple")
+    add_preset_options(p)
     p.add_argument("--variant", choices=("all", "fixed-R", "both"), help="Table 1 rows to search (default: both)")
     p.add_argument("--free", metavar="NAMES", help="comma-separated free weights instead of a variant (q11,q22,...,R)")
     p.add_argument("--workers", type=int, metavar="N", help="local worker processes (default: all CPUs; 1: in process)")

@@ -2,7 +2,8 @@
 
 An experiment file names a built-in case (``preset``) and overrides parts of it, section by section::
 
-    preset = "paper"          # "paper", "double" or "triple"
+    preset = "paper"          # "paper", "double", "triple", "quadruple", "quintuple" or "chain"
+    links = 6                 # only with preset = "chain": the number of links
     name = "heavy"            # optional: the output folder out/<name>/ (default: the file's stem)
 
     [model]                   # the plant
@@ -407,7 +408,7 @@ BUILTIN_SECTIONS: tuple[tuple[str, type], ...] = (
 )
 """Every built-in section of an experiment file, in the order a file is written: the one list of them."""
 
-TOP_LEVEL_KEYS: tuple[str, ...] = ("preset", "name")
+TOP_LEVEL_KEYS: tuple[str, ...] = ("preset", "links", "name")
 """Keys allowed outside any section."""
 
 SECTIONS: dict[str, type] = {}
@@ -455,7 +456,10 @@ class ExperimentConfig:
     Parameters
     ----------
     preset : str
-        A built-in case of :data:`swingup.pipeline.CASES` (``paper``, ``double``, ``triple``).
+        A built-in case of :data:`swingup.pipeline.CASES` (``paper``, ``double``, ``triple``,
+        ``quadruple``, ``quintuple``, ``chain``).
+    links : int, optional
+        The number of links of the ``chain`` preset (default 4); another preset takes only its own.
     name : str, optional
         Case name, used for the output folder ``out/<name>/``.
     sections : mapping of str to dataclass
@@ -470,6 +474,7 @@ class ExperimentConfig:
     preset: str = "paper"
     name: str | None = None
     sections: Mapping[str, Any] = field(default_factory=dict)
+    links: int | None = None
     source: str | None = field(default=None, compare=False)
 
     def __post_init__(self) -> None:
@@ -477,6 +482,11 @@ class ExperimentConfig:
 
         if not isinstance(self.preset, str) or self.preset not in CASES:
             raise ConfigError(f"unknown preset {self.preset!r}; valid presets: {', '.join(CASES)}")
+        if self.links is not None:
+            from ..models.families.presets import MAX_CHAIN_LINKS
+
+            if isinstance(self.links, bool) or not isinstance(self.links, int) or not 2 <= self.links <= MAX_CHAIN_LINKS:
+                raise ConfigError(f"links must be a whole number from 2 to {MAX_CHAIN_LINKS}, got {self.links!r}")
         if self.name is not None:
             _folder_name(self.name, "name")
         given = dict(self.sections)
@@ -529,12 +539,16 @@ class ExperimentConfig:
 
     @property
     def case_name(self) -> str:
-        """``name``, else the stem of the source file, else the preset."""
+        """``name``, else the stem of the source file, else the preset (a chain: by its number of links)."""
         if self.name is not None:
             return self.name
         if self.source is not None:
             stem = Path(self.source).stem
             return _folder_name(stem, f"the case name {stem!r} from the file name {Path(self.source).name!r}", fix="set name = \"...\" in the file")
+        if self.preset == "chain" and self.links is not None:
+            from ..models.families.presets import CHAIN_NAMES
+
+            return CHAIN_NAMES.get(self.links, f"chain{self.links}")
         return self.preset
 
     # ------------------------------------------------------------------ construction
@@ -546,7 +560,9 @@ class ExperimentConfig:
         top: dict[str, Any] = {}
         sections: dict[str, Any] = {}
         for key, value in data.items():
-            if key in TOP_LEVEL_KEYS:
+            if key == "links":
+                top[key] = coerce(value, int, key)
+            elif key in TOP_LEVEL_KEYS:
                 top[key] = coerce(value, str, key)
             elif key in SECTIONS:
                 if not isinstance(value, Mapping):
@@ -559,7 +575,7 @@ class ExperimentConfig:
                     f"unknown top-level key {key!r}; valid top-level keys: {', '.join(TOP_LEVEL_KEYS)}; "
                     f"sections: {', '.join(SECTIONS)}"
                 )
-        return cls(preset=top.get("preset", "paper"), name=top.get("name"), sections=sections, source=source)
+        return cls(preset=top.get("preset", "paper"), name=top.get("name"), sections=sections, source=source, links=top.get("links"))
 
     def with_values(self, section: str, **changes: Any) -> ExperimentConfig:
         """A copy with some keys of one section changed (values are type-checked like the file's).
@@ -582,6 +598,8 @@ class ExperimentConfig:
     def to_dict(self) -> dict[str, Any]:
         """The configuration as plain data (``None`` values and empty sections left out)."""
         out: dict[str, Any] = {"preset": self.preset}
+        if self.links is not None:
+            out["links"] = self.links
         if self.name is not None:
             out["name"] = self.name
         for key, obj in self.sections.items():
@@ -622,7 +640,7 @@ class ExperimentConfig:
         """
         from ..pipeline import get_case
 
-        base = get_case(self.preset)
+        base = get_case(self.preset, links=self.links)
         system = _build_system(base.system, self.model, self.preset)
         pc = self.problem
         prob0 = base.problem
@@ -761,7 +779,7 @@ class ExperimentConfig:
         lqr = LQRConfig(Q=_weight_out(c.Q), R=_weight_out(c.R))
         sim = SimulationConfig(dt=float(c.dt), t_end=float(c.t_end))
         sections = {**self.sections, "model": model, "problem": problem, "lqr": lqr, "simulation": sim}
-        return ExperimentConfig(preset=self.preset, name=c.name, sections=sections, source=self.source)
+        return ExperimentConfig(preset=self.preset, name=c.name, sections=sections, source=self.source, links=self.links)
 
 
 def transcription_schema(name: str) -> Schema:

@@ -2,9 +2,10 @@
 
 A :class:`Case` bundles what defines an experiment (plant, transition problem, weights, reference
 mode, simulation time); :func:`design` turns it into a :class:`Design` holding every stage's result
-and its timing. The built-in cases are listed in :data:`CASES` (``paper``; ``double`` and ``triple``
-where their presets exist). Nothing here plots or writes files: figures are :mod:`swingup.viz`'s,
-files :mod:`swingup.io`'s, and the command line puts them together.
+and its timing. The built-in cases are listed in :data:`CASES` (``paper``; the chains ``double``,
+``triple``, ``quadruple``, ``quintuple`` and ``chain`` of any number of links, :func:`chain_case`).
+Nothing here plots or writes files: figures are :mod:`swingup.viz`'s, files :mod:`swingup.io`'s,
+and the command line puts them together.
 """
 
 from __future__ import annotations
@@ -24,12 +25,12 @@ from ..lqr import GainSchedule, LQRResult, tvlqr
 from ..models.system import System
 from ..simulation import SimulationResult, SuccessCriteria, simulate
 from ..trajectory import (
-    CollocationOptions,
     Reference,
     Trajectory,
     TransitionProblem,
     paper_problem,
 )
+from ..trajectory.refine import dense_defect_report
 from ..trajectory.retry import RetryOptions, solve_robust
 from ..trajectory.transcription import get_transcription, transcription_options
 
@@ -214,8 +215,7 @@ class Design:
             "open_loop_success": opened.success,
             "closed_final_error": closed.final_error.tolist(),
         }
-        if report is not None:
-            metrics["dense_defect"] = report.defect.max_relative
+        metrics["dense_defect"] = (report.defect if report is not None else dense_defect_report(self.trajectory)).max_relative
         return metrics
 
     def with_weights(self, Q: object, R: object) -> Design:
@@ -298,44 +298,103 @@ def design(case: Case | str = "paper", *, trajectory: Trajectory | None = None) 
     return Design(c, traj, ref, gains, gains.terminal, {"trajectory": t1 - t0, "tvlqr": t2 - t1})
 
 
+DEFECT_TOL = 1e-3
+"""The dense-defect tolerance of the built-in chains' references (relative, see
+:mod:`swingup.trajectory.refine`): each state equation is met to 0.1 % of its peak everywhere."""
+
+CHAIN_MESHES: dict[int, tuple[int, int, int, str]] = {
+    2: (20, 5, 10, "linear"),
+    3: (100, 3, 6, "smooth"),
+    4: (120, 3, 6, "smooth"),
+    5: (140, 3, 6, "smooth"),
+}
+"""The starting LGR mesh of the built-in chains by number of links, ``(n_intervals, degree,
+max_degree, first guess)``, chosen from measurements (``benchmarks/presets.py``); longer chains take
+the last one, with the number of intervals growing with the horizon."""
+
+
+def chain_horizon(n_links: int) -> float:
+    """The swing-up horizon of the built-in chain of ``n_links`` links: ``1.5 + 0.5 N`` seconds."""
+    return 1.5 + 0.5 * n_links
+
+
 def _paper_case() -> Case:
     return Case(name="paper", problem=paper_problem(), Q=np.diag([10.0, 10.0, 50.0, 180.0]), R=np.array([[1.0]]))
 
 
-def _chain_case(name: str, factory_name: str, T: float, step: float) -> Callable[[], Case]:
-    def build() -> Case:
-        from ..models.families import presets
+def chain_case(n_links: int) -> Case:
+    """The built-in case of a chain of ``n_links`` identical rods on a cart (``double`` for 2, ...).
 
-        system = getattr(presets, factory_name)()
-        n_links = int(system.info["n_links"])
-        q = []
-        for _ in range(n_links):
-            q += [10.0, 1.0]
-        q += [50.0, 1.0]
-        return Case(
-            name=name,
-            problem=paper_problem(system, T=T),
-            Q=np.diag(q),
-            R=np.array([[1.0]]),
-            t_end=T + 2.0,
-            collocation=CollocationOptions(n_intervals=int(round(T / step))),
-            robust=RetryOptions(),
-        )
+    Hanging to upright in :func:`chain_horizon` seconds, within the paper's bounds; the reference by
+    Legendre-Gauss-Radau collocation with hp refinement to a dense defect of :data:`DEFECT_TOL`
+    (the mesh and the first guess of :data:`CHAIN_MESHES`).
 
-    return build
+    Raises
+    ------
+    ConfigError
+        ``n_links`` outside 2 .. :data:`~swingup.models.families.presets.MAX_CHAIN_LINKS`.
+    """
+    from ..models.families import presets
+    from ..trajectory.transcription.lgr import LGROptions
+
+    if isinstance(n_links, bool) or not isinstance(n_links, int) or not 2 <= n_links <= presets.MAX_CHAIN_LINKS:
+        raise ConfigError(f"a chain preset has 2 to {presets.MAX_CHAIN_LINKS} links, got {n_links!r}; set links to one of them")
+    system = presets.chain_pendulum(n_links)
+    T = chain_horizon(n_links)
+    K, degree, max_degree, first = CHAIN_MESHES.get(n_links, CHAIN_MESHES[max(CHAIN_MESHES)])
+    if n_links > max(CHAIN_MESHES):
+        K = int(round(K * T / chain_horizon(max(CHAIN_MESHES))))
+    q = []
+    for _ in range(n_links):
+        q += [10.0, 1.0]
+    q += [50.0, 1.0]
+    return Case(
+        name=system.name,
+        problem=paper_problem(system, T=T),
+        Q=np.diag(q),
+        R=np.array([[1.0]]),
+        t_end=T + 2.0,
+        transcription="lgr",
+        collocation=LGROptions(n_intervals=K, degree=degree, max_degree=max_degree),
+        robust=RetryOptions(
+            defect_tol=DEFECT_TOL, max_refinements=12, guesses=(first, *[g for g in ("linear", "smooth", "swing") if g != first])
+        ),
+    )
+
+
+def _chain(n_links: int) -> Callable[[], Case]:
+    return lambda: chain_case(n_links)
 
 
 CASES: dict[str, Callable[[], Case]] = {
     "paper": _paper_case,
-    "double": _chain_case("double", "double_pendulum", 2.5, 0.02),
-    "triple": _chain_case("triple", "triple_pendulum", 3.0, 0.01),
+    "double": _chain(2),
+    "triple": _chain(3),
+    "quadruple": _chain(4),
+    "quintuple": _chain(5),
+    "chain": _chain(4),
 }
-"""Built-in cases by name."""
+"""Built-in cases by name; ``chain`` is :func:`chain_case` of any number of links (``get_case("chain",
+links=N)``, 4 by default)."""
 
 
-def get_case(name: str) -> Case:
-    """A built-in case by name (``paper``, ``double``, ``triple``)."""
-    try:
-        return CASES[name]()
-    except KeyError:
-        raise ConfigError(f"unknown case {name!r}; valid: {', '.join(CASES)}") from None
+def get_case(name: str, *, links: int | None = None) -> Case:
+    """A built-in case by name (``paper``, ``double``, ``triple``, ``quadruple``, ``quintuple``, or
+    ``chain`` with ``links``).
+
+    Raises
+    ------
+    ConfigError
+        An unknown name, or ``links`` that contradicts the name (only ``chain`` takes any number).
+    """
+    if name not in CASES:
+        raise ConfigError(f"unknown case {name!r}; valid: {', '.join(CASES)}")
+    if links is not None:
+        if name == "chain":
+            return chain_case(links)
+        built = CASES[name]()
+        n = int(built.system.info.get("n_links", 0))
+        if n != links:
+            raise ConfigError(f"preset {name!r} has {n} links, not {links}; use preset chain for another number of links")
+        return built
+    return CASES[name]()
