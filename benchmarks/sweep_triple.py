@@ -23,7 +23,7 @@ import numpy as np
 
 from swingup.models.families import presets
 from swingup.pipeline import design, get_case
-from swingup.trajectory import CollocationOptions, paper_problem
+from swingup.trajectory import CollocationOptions, RetryOptions, paper_problem
 
 HORIZONS = (2.5, 3.0, 3.5, 4.0)
 FACTORS = (0.8, 1.0, 1.2)
@@ -45,7 +45,9 @@ def run() -> dict:
                 case = base.replace(
                     problem=paper_problem(sys_, T=T),
                     t_end=T + 2.0,
+                    transcription="hermite_simpson",  # the study's method (the triple now defaults to LGR)
                     collocation=CollocationOptions(n_intervals=int(round(T / 0.01))),
+                    robust=RetryOptions(),
                 )
                 row = {"T": T, "mass_factor": fm, "length_factor": fl}
                 t0 = time.perf_counter()

@@ -59,9 +59,16 @@ def test_experiment_files_name_the_chains(tmp_path):
     assert load_config('preset = "quadruple"').to_case().system.n_states == 10
     with pytest.raises(ConfigError, match=r"links must be"):
         load_config('preset = "chain"\nlinks = "six"\n')
-    # the resolved configuration of a case records its method and options
+    # the resolved configuration of a case records its method, options and tolerance
     resolved = load_config('preset = "double"').resolved()
-    assert resolved.problem.transcription == "lgr"
+    assert resolved.problem.transcription == "lgr" and resolved.problem.defect_tol == 1e-3
+    # [problem] defect_tol sets the refinement's tolerance; the paper's case then refines too
+    assert load_config('preset = "triple"\n[problem]\ndefect_tol = 0.05').to_case().robust.defect_tol == 0.05
+    paper = load_config('[problem]\ndefect_tol = 1e-4').to_case()
+    assert paper.robust is not None and paper.robust.defect_tol == 1e-4
+    assert load_config("").to_case().robust is None
+    with pytest.raises(ConfigError, match=r"defect_tol"):
+        load_config('[problem]\ndefect_tol = -1')
 
 
 def test_the_command_line_takes_preset_chain_and_links(tmp_path):

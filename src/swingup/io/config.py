@@ -18,6 +18,7 @@ An experiment file names a built-in case (``preset``) and overrides parts of it,
     n_intervals = 100         # collocation mesh
     transcription = "hermite_simpson"   # the method (a registered transcription)
     transcription_options = {tol = 1e-10, max_iter = 1000}   # its options (see transcription_schema)
+    defect_tol = 1e-3         # refine until the reference meets the dynamics to this (relative dense defect)
     reference = "dense"       # or "paper": 10 ms samples interpolated linearly
     paper_sample_dt = 0.01
 
@@ -206,11 +207,15 @@ class ProblemConfig:
     transcription : str, optional
         The method that solves the transition, a name of
         :data:`~swingup.trajectory.transcription.TRANSCRIPTIONS` (default: the preset's,
-        ``"hermite_simpson"``).
+        ``"hermite_simpson"`` for the paper's case, ``"lgr"`` for the chains).
     transcription_options : table, optional
         Options of the transcription: the fields of its options dataclass that TOML can express, but
         ``n_intervals`` (for ``hermite_simpson``, :class:`~swingup.trajectory.CollocationOptions`:
         ``tol``, ``constr_viol_tol``, ``max_iter``, ``scaling``); the others keep their defaults.
+    defect_tol : float, optional
+        The tolerance on the relative dense defect that the refinement meets (default: the
+        preset's, ``1e-3`` for the chains; the paper's case is solved once on its mesh, and a
+        tolerance makes it refine too).
     reference : {"dense", "paper"}, optional
         What the controller tracks: the collocation interpolant, or the paper's 10 ms samples
         interpolated linearly.
@@ -227,13 +232,14 @@ class ProblemConfig:
     n_intervals: int | None = None
     transcription: str | None = None
     transcription_options: dict[str, Any] | None = None
+    defect_tol: float | None = None
     reference: Literal["dense", "paper"] | None = None
     paper_sample_dt: float | None = None
     x0: tuple[float, ...] | None = None
     xT: tuple[float, ...] | None = None
 
     def __post_init__(self) -> None:
-        for k in ("T", "track", "track_end", "u_max", "paper_sample_dt"):
+        for k in ("T", "track", "track_end", "u_max", "paper_sample_dt", "defect_tol"):
             _positive(getattr(self, k), f"[problem] {k}")
         if self.track is not None and self.track_end is not None:
             _require(
@@ -639,6 +645,7 @@ class ExperimentConfig:
             does not divide the horizon, ...).
         """
         from ..pipeline import get_case
+        from ..trajectory.retry import RetryOptions
 
         base = get_case(self.preset, links=self.links)
         system = _build_system(base.system, self.model, self.preset)
@@ -732,6 +739,7 @@ class ExperimentConfig:
                 collocation=coll,
                 track_margin=margin,
                 transcription=transcription,
+                robust=base.robust if pc.defect_tol is None else dataclasses.replace(base.robust or RetryOptions(), defect_tol=pc.defect_tol),
             )
         except (ConfigError, ResourceLimitError):
             raise
@@ -771,6 +779,7 @@ class ExperimentConfig:
             n_intervals=int(c.collocation.n_intervals) if c.collocation.mesh is None else None,
             transcription=c.transcription,
             transcription_options=transcription_schema(c.transcription).to_dict(c.collocation, changed_only=True) or None,
+            defect_tol=None if c.robust is None else float(c.robust.defect_tol),
             reference=c.reference,  # type: ignore[arg-type]
             paper_sample_dt=float(c.paper_sample_dt),
             x0=tuple(float(v) for v in prob.x0),
