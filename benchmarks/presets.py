@@ -99,15 +99,27 @@ def main() -> None:
     ap.add_argument("--out", default=str(Path(__file__).with_name("presets.json")))
     args = ap.parse_args()
     load0 = os.getloadavg()
-    rows = [measure(name) for name in args.cases]
-    uniform = [] if args.no_uniform else [uniform_triple(n) for n in (600, 900)]
-    load1 = os.getloadavg()
-    out = {
-        "machine": {"cpu_count": os.cpu_count(), "platform": platform.platform(), "loadavg_start": load0, "loadavg_end": load1},
-        "presets": rows,
-        "uniform_triple": uniform,
-    }
-    Path(args.out).write_text(json.dumps(out, indent=2) + "\n", encoding="utf-8")
+    rows: list[dict[str, Any]] = []
+    uniform: list[dict[str, Any]] = []
+
+    def write() -> tuple[float, float, float]:  # after every measurement: a long run keeps what it measured
+        load1 = os.getloadavg()
+        out = {
+            "machine": {"cpu_count": os.cpu_count(), "platform": platform.platform(), "loadavg_start": load0, "loadavg_end": load1},
+            "presets": rows,
+            "uniform_triple": uniform,
+        }
+        Path(args.out).write_text(json.dumps(out, indent=2) + "\n", encoding="utf-8")
+        return load1
+
+    if not args.no_uniform:
+        for n in (600, 900):
+            uniform.append(uniform_triple(n))
+            write()
+    for name in args.cases:
+        rows.append(measure(name))
+        write()
+    load1 = write()
     print(f"load average {load0[0]:.1f} at the start, {load1[0]:.1f} at the end ({os.cpu_count()} cores)\n")
     print("| case | method | first call | warm | iterations (solves) | dense defect | objective | intervals / points | max abs K |")
     print("|---|---|---|---|---|---|---|---|---|")
