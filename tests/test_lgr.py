@@ -8,11 +8,17 @@ from numpy.polynomial import legendre as npleg
 
 from swingup import paper_pendulum
 from swingup.errors import ShapeError
-from swingup.trajectory import RetryOptions, TransitionProblem, get_transcription, paper_problem, solve_robust
-from swingup.trajectory.refine import dense_defect_report
-from swingup.trajectory.transcription.lgr import (
+from swingup.trajectory import (
     LGROptions,
     LGRReference,
+    RetryOptions,
+    TransitionProblem,
+    get_transcription,
+    paper_problem,
+    solve_robust,
+)
+from swingup.trajectory.refine import dense_defect_report
+from swingup.trajectory.transcription.lgr import (
     hp_refine,
     lgr_differentiation_matrix,
     lgr_nodes,

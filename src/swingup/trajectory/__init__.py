@@ -20,6 +20,7 @@ from .transcription import (
     register_transcription,
 )
 from .transcription.hermite_simpson import CollocationOptions, HermiteSimpsonReference, solve_transition
+from .transcription.lgr import LGROptions, LGRReference
 
 __all__ = [
     # the problem and its solution
@@ -27,12 +28,14 @@ __all__ = [
     "paper_problem",
     "solve_transition",
     "CollocationOptions",
+    "LGROptions",
     "Trajectory",
     "SolveStats",
     # references
     "Reference",
     "SampledReference",
     "HermiteSimpsonReference",
+    "LGRReference",
     # transcriptions: the protocol and its registry
     "Transcription",
     "TranscriptionOptions",
