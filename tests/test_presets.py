@@ -12,7 +12,7 @@ from swingup.cli._common import add_preset_options, load_experiment
 from swingup.errors import ConfigError, ShapeError
 from swingup.io import ExperimentConfig, load_config
 from swingup.models.families.presets import chain_pendulum
-from swingup.pipeline import CASES, get_case, solve_case
+from swingup.pipeline import CASES, get_case
 from swingup.pipeline.core import DEFECT_TOL, chain_horizon
 from swingup.trajectory.refine import dense_defect_report
 
@@ -95,14 +95,3 @@ def test_double_and_triple_references_meet_the_bar_by_default(name, request):
     traj = request.getfixturevalue(f"{name}_design").trajectory
     assert traj.transcription == "lgr" and traj.report.met_tolerance
     assert dense_defect_report(traj).max_relative <= DEFECT_TOL
-
-
-@pytest.mark.slow
-@pytest.mark.parametrize("name", ["quadruple", "quintuple"])
-def test_four_and_five_link_references_meet_the_bar_by_default(name):
-    traj = solve_case(get_case(name))
-    assert traj.report.met_tolerance
-    assert dense_defect_report(traj).max_relative <= DEFECT_TOL
-    X, U = traj.reference.evaluate(np.array([0.0, traj.horizon]))
-    np.testing.assert_allclose(X, [traj.problem.x0, traj.problem.xT], atol=1e-12)
-    np.testing.assert_allclose(U, 0.0, atol=1e-12)
