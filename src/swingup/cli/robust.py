@@ -35,7 +35,7 @@ from pathlib import Path
 from typing import Any
 
 from .._util.outputs import SUMMARY_NAME, RunFolder
-from ._common import add_preset_options, check_common_options, help_text, images_in, json_safe, load_experiment
+from ._common import add_plant_file, add_preset_options, check_common_options, help_text, images_in, json_safe, load_experiment
 
 
 def register(subparsers: Any) -> argparse.ArgumentParser:
@@ -48,6 +48,7 @@ def register(subparsers: Any) -> argparse.ArgumentParser:
     )
     p.add_argument("config", nargs="?", metavar="CONFIG.toml", help="experiment file ([plant], [sensors], [scenario])")
     add_preset_options(p)
+    add_plant_file(p)
     p.add_argument("--runs", type=int, metavar="N", help="number of runs (default 1000)")
     p.add_argument("--seed", type=int, metavar="S", help="seed of the draws (default 0)")
     p.add_argument("--workers", type=int, default=0, metavar="N", help="local threads (default: one per CPU)")
@@ -134,7 +135,7 @@ def _robust(
     from ..io import write_design
 
     # the design that was tested (for an actuator-aware one, with its extra state vsp), ready for the rig
-    files.update({f"design_{k}": p for k, p in folder.record(write_design(d, out_dir)).items()})
+    files.update({f"design_{k}": p for k, p in folder.record(write_design(d, out_dir, sensors=scenario.sensors)).items()})
     if not args.no_figures:
         for s in mc.worst(args.worst):
             res = replay(d, scenario, mc.uncertainty, seed, s.index)

@@ -1,8 +1,11 @@
-"""``swingup run [CONFIG.toml] [--preset NAME [--links N]] [--out DIR] [--reference dense|paper] [--no-animation]``.
+"""``swingup run [CONFIG.toml] [--preset NAME [--links N] | --plant-file PLANT.py] [--out DIR] [--reference dense|paper] [--no-animation]``.
 
 Runs a case end to end: trajectory, TV-LQR, closed- and open-loop simulation, figures and export.
 Without a configuration file it runs the paper's case into ``out/paper/`` (``out/<case name>/`` in
-general; ``--out DIR`` writes the files directly into ``DIR``). Written files:
+general; ``--out DIR`` writes the files directly into ``DIR``). ``--plant-file PLANT.py`` (or
+``[plant] file`` in the configuration) designs your own plant: a Python module that defines
+``system()`` and optionally ``problem()``, ``Q``, ``R`` (swingup.io.plant_file; it is code and runs);
+the design files record its name and SHA-256. Written files:
 
 * the figures of :func:`swingup.viz.save_figures` (PNG, and the GIF unless ``--no-animation``);
 * ``design.npz``, ``design.csv``, ``design.mat`` (:func:`swingup.io.tables.write_design`);
@@ -33,7 +36,7 @@ from pathlib import Path
 from typing import Any
 
 from .._util.outputs import RunFolder
-from ._common import add_preset_options, help_text, images_in, json_safe, load_experiment
+from ._common import add_plant_file, add_preset_options, help_text, images_in, json_safe, load_experiment
 
 STAGES: tuple[str, ...] = ("trajectory", "TV-LQR", "closed loop", "open loop", "figures", "export")
 """The stages of a run, in order (the keys of ``summary.json["timings_s"]``)."""
@@ -51,6 +54,7 @@ def register(subparsers: Any) -> argparse.ArgumentParser:
     )
     p.add_argument("config", nargs="?", metavar="CONFIG.toml", help="experiment file (see swingup.io.config)")
     add_preset_options(p)
+    add_plant_file(p)
     p.add_argument("--out", metavar="DIR", help="write the files directly into DIR (default out/<case name>/)")
     p.add_argument("--reference", choices=("dense", "paper"), help="reference tracked by the controller")
     p.add_argument("--no-animation", action="store_true", help="skip the GIF of the closed loop")
@@ -126,7 +130,8 @@ def _run(cfg: Any, case: Any, setup: Any, resolved: Any, folder: RunFolder, t_st
         with stage("figures"):
             figures = folder.record(save_figures(d, closed, open_, out_dir, animation=cfg.output.animation))
         with stage("export"):
-            files = folder.record(write_design(d, out_dir, formats=cfg.output.formats))
+            sensors = None if setup is None or setup.aware else setup.scenario.sensors  # the rig runs this design with them
+            files = folder.record(write_design(d, out_dir, formats=cfg.output.formats, sensors=sensors))
             config_path = folder.record(resolved.write_toml(
                 out_dir / "config.toml",
                 comment=f"Configuration of `swingup run` (swingup {__version__}); "
@@ -174,6 +179,7 @@ def _run(cfg: Any, case: Any, setup: Any, resolved: Any, folder: RunFolder, t_st
         },
         "config": resolved.to_dict(),
         "versions": _versions(__version__),
+        **_plant_file_entry(cfg, case),
     }
     # -- report.html: figures, animation, tables, equations and configuration in one offline file
     from ..viz import write_report
@@ -212,7 +218,7 @@ def _apparatus(case: Any, d: Any, setup: Any, folder: RunFolder) -> dict[str, An
         "scenario": dataclasses.asdict(setup.scenario),
     }
     if setup.aware:  # the design that ran on the apparatus, with its extra state vsp, for the rig
-        written = folder.record(write_design(dd, out_dir / "aware"))
+        written = folder.record(write_design(dd, out_dir / "aware", sensors=setup.scenario.sensors))
         metrics["design_files"] = {k: str(p.relative_to(out_dir)) for k, p in written.items()}
     folder.write_json("apparatus.json", json_safe(metrics))
     return {
@@ -222,6 +228,15 @@ def _apparatus(case: Any, d: Any, setup: Any, folder: RunFolder) -> dict[str, An
         "engine": setup.engine,
         "design_files": metrics.get("design_files"),
     }
+
+
+def _plant_file_entry(cfg: Any, case: Any) -> dict[str, Any]:
+    """``{"plant_file": {"path", "sha256"}}`` for a design from a plant file (else nothing)."""
+    path = cfg.plant_file_path()
+    source = case.system.info.get("plant_file")
+    if path is None or source is None:
+        return {}
+    return {"plant_file": {"path": str(path), "sha256": source["sha256"]}}
 
 
 def _versions(own: str) -> dict[str, str]:
