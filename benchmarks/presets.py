@@ -9,8 +9,8 @@ number of solves, the relative dense defect (:func:`~swingup.trajectory.refine.d
 the objective, the mesh (intervals, collocation points) and the largest feedback gain of the TV-LQR.
 
 For comparison, in the same run, the triple on uniform Hermite-Simpson meshes of 600 and 900
-intervals (one solve each from the triple's previous default mesh of 300 intervals, as a warm
-refinement would), which is what meeting the bar cost before.
+intervals (the retries' guesses, no refinement; first call and warm), what meeting the bar cost
+before.
 
 Writes ``benchmarks/presets.json`` (with the load average of the machine at the start and the end:
 the times are wall times on a shared machine) and prints a Markdown table. Run from the repository
@@ -29,9 +29,10 @@ from typing import Any
 
 import numpy as np
 
+from swingup.errors import SwingupError
 from swingup.lqr import tvlqr
 from swingup.pipeline import get_case, solve_case
-from swingup.trajectory import CollocationOptions, get_transcription
+from swingup.trajectory import CollocationOptions, RetryOptions, solve_robust
 from swingup.trajectory.refine import dense_defect_report
 
 CASES = ("paper", "double", "triple", "quadruple", "quintuple")
@@ -72,19 +73,24 @@ def measure(name: str) -> dict[str, Any]:
 
 
 def uniform_triple(n_intervals: int) -> dict[str, Any]:
-    """The triple on a uniform Hermite-Simpson mesh, from its solution on 300 intervals."""
+    """The triple on a uniform Hermite-Simpson mesh of ``n_intervals``: the retries' guesses, no
+    refinement (the NLP built by a first solve, then timed warm)."""
     case = get_case("triple")
-    hs = get_transcription("hermite_simpson")
-    start = hs.solve(case.problem, CollocationOptions(n_intervals=300), guess="smooth")
     opts = CollocationOptions(n_intervals=n_intervals)
-    hs.solve(case.problem, opts, guess=start)  # builds the NLP of this size
-    t0 = time.perf_counter()
-    traj = hs.solve(case.problem, opts, guess=start)
+    ro = RetryOptions(max_refinements=0)
+    row: dict[str, Any] = {"case": f"triple, Hermite-Simpson {n_intervals} uniform", "transcription": "hermite_simpson"}
+    try:
+        t0 = time.perf_counter()
+        solve_robust(case.problem, opts, ro)
+        t1 = time.perf_counter()
+        traj = solve_robust(case.problem, opts, ro)
+    except SwingupError as exc:
+        return {**row, "error": str(exc)}
     return {
-        "case": f"triple, Hermite-Simpson {n_intervals} uniform",
-        "transcription": "hermite_simpson",
-        "warm_s": time.perf_counter() - t0,
-        "iterations": traj.stats.iterations,
+        **row,
+        "first_s": t1 - t0,
+        "warm_s": time.perf_counter() - t1,
+        "iterations": traj.report.total_iterations if traj.report is not None else traj.stats.iterations,
         "dense_defect": dense_defect_report(traj).max_relative,
         "objective": traj.stats.objective,
         "intervals": n_intervals,
@@ -112,13 +118,13 @@ def main() -> None:
         Path(args.out).write_text(json.dumps(out, indent=2) + "\n", encoding="utf-8")
         return load1
 
-    if not args.no_uniform:
-        for n in (600, 900):
-            uniform.append(uniform_triple(n))
-            write()
     for name in args.cases:
         rows.append(measure(name))
         write()
+        if name == "triple" and not args.no_uniform:
+            for n in (600, 900):
+                uniform.append(uniform_triple(n))
+                write()
     load1 = write()
     print(f"load average {load0[0]:.1f} at the start, {load1[0]:.1f} at the end ({os.cpu_count()} cores)\n")
     print("| case | method | first call | warm | iterations (solves) | dense defect | objective | intervals / points | max abs K |")
@@ -129,9 +135,12 @@ def main() -> None:
             f"| {r['dense_defect']:.1e} | {r['objective']:.2f} | {r['intervals']} / {r['points']} | {r['max_abs_K']:.0f} |"
         )
     for r in uniform:
+        if "error" in r:
+            print(f"| {r['case']} | {r['transcription']} | failed: {r['error']} |")
+            continue
         print(
-            f"| {r['case']} | {r['transcription']} | | {r['warm_s']:.2f} s | {r['iterations']} (1) | {r['dense_defect']:.1e} "
-            f"| {r['objective']:.2f} | {r['intervals']} / {r['points']} | |"
+            f"| {r['case']} | {r['transcription']} | {r['first_s']:.2f} s | {r['warm_s']:.2f} s | {r['iterations']} | "
+            f"{r['dense_defect']:.1e} | {r['objective']:.2f} | {r['intervals']} / {r['points']} | |"
         )
 
 
