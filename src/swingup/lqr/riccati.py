@@ -22,7 +22,9 @@ from __future__ import annotations
 
 import logging
 import time
+from concurrent.futures import Future
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Any
 
 import casadi as ca
@@ -33,6 +35,9 @@ from .._util.blas import single_thread_blas
 from .._util.checks import check_weights
 from .._util.grid import lookup_row, uniform_grid
 from .._util.limits import check_budget, format_count
+from ..codegen.cache import compile_in_background, compiler_available
+from ..codegen.riccati import OPT as SWEEP_OPT
+from ..codegen.riccati import RiccatiKernel, sweep_source
 from ..codegen.steploop import StepLoop
 from ..errors import NumericalError, RiccatiBlowUpError, ShapeError
 from ..models.integrators import rk4_step
@@ -122,8 +127,64 @@ def riccati_rhs(P: np.ndarray, A: np.ndarray, B: np.ndarray, Q: np.ndarray, R: n
     return -(P @ A + A.T @ P - PB @ np.linalg.solve(R, PB.T) + Q)
 
 
+def _jacobian_nonzeros(system: System) -> tuple[ca.Function, ca.Sparsity, ca.Sparsity]:
+    """``(x, u, p) -> (nonzeros of A, nonzeros of B)`` and the sparsity of ``A`` and ``B``."""
+    A_e = ca.jacobian(system.f_expr, system.x_sym)
+    B_e = ca.jacobian(system.f_expr, system.u_sym)
+    name = f"riccati_ab_{system.structure_key}"
+    fun = ca.Function(name, [system.x_sym, system.u_sym, system.p_sym], [A_e.nz[:], B_e.nz[:]])
+    return fun, A_e.sparsity(), B_e.sparsity()
+
+
+def _sweep_source(system: System) -> tuple[ca.Function, ca.Sparsity, ca.Sparsity, tuple[str, str, bool]]:
+    ab, sp_a, sp_b = _jacobian_nonzeros(system)
+    return ab, sp_a, sp_b, sweep_source(ab, sp_a, sp_b)
+
+
+C_SWEEP_MIN_STATES = 5
+"""Models with at least this many states run the hand-written sweep (:mod:`swingup.codegen.riccati`).
+
+Smaller ones run CasADi's C of the whole RK4 step, fully unrolled over the structural nonzeros:
+for the paper's pendulum (4 states, 745 operations a step) that is faster (1.26 ms against 1.9 ms
+for its 8000 steps, ``benchmarks/bench_riccati.py``), and its code is small. From 6 states on the
+hand-written sweep is the faster (about 1.2x for the double, 2-3x for 4 and 5 links) and its code
+does not grow.
+"""
+
+
+def _sweep_kernel(system: System) -> tuple[RiccatiKernel | None, ca.Function]:
+    """The compiled sweep of the model (:mod:`swingup.codegen.riccati`), or ``None`` (small models,
+    see :data:`C_SWEEP_MIN_STATES`, or no compiler); the Jacobian function."""
+    if system.n_states < C_SWEEP_MIN_STATES:
+        return None, _jacobian_nonzeros(system)[0]
+    ab, sp_a, sp_b, src = system.kernel("riccati_source", lambda: _sweep_source(system))
+    return RiccatiKernel.build(ab, sp_a, sp_b, src), ab
+
+
+def prepare_sweep(system: System) -> Future[Path | None] | None:
+    """Start compiling the model's Riccati sweep in the background (``None``: nothing to do).
+
+    :func:`swingup.pipeline.solve_case` calls it before it solves the trajectory: on a first run the
+    sweep's library is then built by the compiler while IPOPT works, and the TV-LQR finds it in
+    the compile cache (verified as always, :func:`swingup.codegen.load_library`). The symbolic work
+    happens here, in the caller's thread; the thread runs only the compiler.
+    """
+    if not compiler_available() or system.n_states < C_SWEEP_MIN_STATES:
+        return None
+    try:
+        _, _, _, (prefix, src, _) = system.kernel("riccati_source", lambda: _sweep_source(system))
+    except (RuntimeError, ValueError) as exc:  # CasADi refuses the model: the TV-LQR will say why, if it runs
+        log.debug("the Riccati sweep of %s is not prepared: %s", system.name, exc)
+        return None
+    return compile_in_background(src, prefix, opt=SWEEP_OPT)
+
+
 def _rk4_carry_step_function(system: System) -> tuple[StepLoop, ca.Function]:
-    """Compiled backward RK4 step of the Riccati equation, the Jacobians evaluated inside.
+    """The backward RK4 step of the Riccati equation as one CasADi function, the Jacobians evaluated inside.
+
+    It runs for the small models (:data:`C_SWEEP_MIN_STATES`), compiled in the step loop, and
+    wherever the hand-written sweep is not available (in CasADi's VM without a compiler): the same
+    integration as :mod:`swingup.codegen.riccati`, to rounding.
 
     Each step goes from node ``t_{j+1}`` back to ``t_j`` with the Jacobians at ``t_{j+1}``, the
     midpoint and ``t_j``. The end node of one backward step is the start node of the next, so its
@@ -307,19 +368,47 @@ class RiccatiSweep:
         Xr, Ur = X_all[idx], U_all[idx]
         Xr[~on_node], Ur[~on_node] = X_all[2 * N1 - 1 :], U_all[2 * N1 - 1 :]
         self.x_ref, self.u_ref = Xr, Ur
-        self._loop, ab_nz = system.kernel("riccati_rk4_carry", lambda: _rk4_carry_step_function(system))
-        rev = slice(None, None, -1)
-        self._per_step = [Xm[rev], Um[rev], Xn[:-1][rev], Un[:-1][rev]]
-        self._h = np.diff(nodes)[rev][:, None]
+        self._kernel, ab_nz = system.kernel("riccati_sweep", lambda: _sweep_kernel(system))
         A_T, B_T = ab_nz(Xn[-1], Un[-1], p)  # the Jacobians at the last node start the carry
         self._AB_T = np.concatenate([np.asarray(A_T).ravel(), np.asarray(B_T).ravel()])
         self._n_steps = N1 - 1
+        self._h_fwd = np.diff(nodes)
+        self._n_out = t_out.size
+        if self._kernel is not None:
+            self._nodes = (Xn, Un, Xm, Um)
+            # out_row[j]: the output row that takes P at node j (the last node holds S)
+            self._out_row = np.full(N1 - 1, -1, dtype=np.int64)
+            inner = idx < N1 - 1
+            self._out_row[idx[inner]] = np.nonzero(inner)[0]
+            self._at_end = ~inner
+            return
+        self._loop, _ = system.kernel("riccati_rk4_carry", lambda: _rk4_carry_step_function(system))
+        rev = slice(None, None, -1)
+        self._per_step = [Xm[rev], Um[rev], Xn[:-1][rev], Un[:-1][rev]]
+        self._h = self._h_fwd[rev][:, None]
         # states[j] of the loop is P at node N1 - 2 - j; the last node holds S
         self._row = N1 - 2 - idx
 
-    def solve(self, S: np.ndarray, Q: np.ndarray, Rinv: np.ndarray) -> np.ndarray:
-        """``P`` at the output times, shape (N, n, n), for terminal cost ``S`` and weights ``Q, R``."""
+    @property
+    def hand_written(self) -> bool:
+        """Whether the hand-written C sweep runs (:mod:`swingup.codegen.riccati`), else CasADi's step
+        (compiled in the step loop, or in the VM without a compiler)."""
+        return self._kernel is not None
+
+    def solve(self, S: np.ndarray, Q: np.ndarray, Rinv: np.ndarray, *, isa: int | None = None) -> np.ndarray:
+        """``P`` at the output times, shape (N, n, n), for terminal cost ``S`` and weights ``Q, R``.
+
+        ``isa`` chooses the hand-written sweep's instruction set (0 portable, 1 AVX2, 2 AVX-512;
+        default the best the CPU has); CasADi's step (:attr:`hand_written` false) ignores it.
+        """
         n = self.system.n_states
+        if self._kernel is not None:
+            Xn, Un, Xm, Um = self._nodes
+            P = self._kernel.sweep(
+                Xn, Un, Xm, Um, self._h_fwd, self._p, S, Q, Rinv, self._AB_T, self._out_row, self._n_out, isa=isa
+            )
+            P[self._at_end] = S
+            return P
         z0 = np.concatenate([S.reshape(-1, order="F"), self._AB_T])
         _, _, (states,) = self._loop(
             z0,
@@ -390,6 +479,9 @@ def tvlqr(
     method: str = "rk4",
     rtol: float = 1e-11,
     p: object | None = None,
+    discrete: bool = False,
+    substeps: int = 1,
+    discretisation: str = "rk4",
 ) -> GainSchedule:
     """Finite-horizon LQR gains along a reference.
 
@@ -417,6 +509,12 @@ def tvlqr(
         Relative tolerance of ``method="scipy"`` (DOP853).
     p : array_like, optional
         Model parameters (default: the system's).
+    discrete : bool
+        The discrete-time design per controller sample of ``dt`` instead
+        (:func:`swingup.lqr.discrete.discrete_tvlqr`, with ``substeps`` and ``discretisation``;
+        ``max_step``, ``method`` and ``rtol`` do not apply).
+    substeps, discretisation
+        Of the discrete design.
 
     Returns
     -------
@@ -433,6 +531,12 @@ def tvlqr(
     >>> bool(np.allclose(g.K[0], g.terminal.K, rtol=1e-8))   # at an equilibrium P stays at S
     True
     """
+    if discrete:
+        from .discrete import discrete_tvlqr
+
+        return discrete_tvlqr(
+            system, reference, Q, R, S, dt=dt, t_grid=t_grid, substeps=substeps, discretisation=discretisation, p=p
+        )
     if method not in _METHODS:
         raise ShapeError(f"unknown Riccati method {method!r}; valid: {', '.join(_METHODS)}")
     t0 = time.perf_counter()

@@ -21,6 +21,7 @@ from .transcription import (
 )
 from .transcription.hermite_simpson import CollocationOptions, HermiteSimpsonReference, solve_transition
 from .transcription.lgr import LGROptions, LGRReference
+from .transcription.multiple_shooting import ShootingOptions, ShootingReference
 
 __all__ = [
     # the problem and its solution
@@ -35,6 +36,8 @@ __all__ = [
     "Reference",
     "SampledReference",
     "HermiteSimpsonReference",
+    "ShootingOptions",
+    "ShootingReference",
     "LGRReference",
     # transcriptions: the protocol and its registry
     "Transcription",

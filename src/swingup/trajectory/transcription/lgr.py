@@ -698,6 +698,9 @@ class LegendreGaussRadau:
         :class:`LGROptions`.
     guesses : tuple of str
         Every named guess of :data:`~swingup.trajectory.guesses.GUESSES`.
+    defect_order : int
+        The order in the mesh step of the dense defect at degree 3, the smallest default degree (in
+        general the degree ``N``: the derivative of the degree-``N`` interpolant errs by ``O(h^N)``).
 
     Examples
     --------
@@ -710,6 +713,7 @@ class LegendreGaussRadau:
     name: str = "lgr"
     options_type: type = LGROptions
     guesses: tuple[str, ...] = tuple(GUESSES)
+    defect_order: int = 3
 
     def solve(self, problem: TransitionProblem, options: LGROptions | None = None, *, guess: GuessLike | None = None) -> Trajectory:
         """Solve ``problem`` on the options' mesh and degrees.
