@@ -48,9 +48,10 @@ HALVE = {"multiple_shooting": _halve_substeps}
 """How to halve a member's step (default: twice ``n_intervals``). Multiple shooting's reference is
 its integrator's, so its step is the Runge-Kutta step (``substeps`` per sample)."""
 
-START = {"multiple_shooting": {"n_intervals": 2000}}
+START = {"multiple_shooting": {"n_intervals": 2000}, "lgr": {"degree": 3}}
 """The options the convergence starts from (default: the member's defaults). Held over one sample,
-the input changes at every 1 ms, so the defect is not at the rounding floor from the start."""
+the input changes at every 1 ms, so the defect is not at the rounding floor from the start. LGR
+at degree 3, the degree its ``defect_order`` is declared for (its order in the step is the degree)."""
 
 FINE = {"multiple_shooting": {"n_intervals": 2000}}
 """The options of the objective comparison (default: the member's defaults)."""
@@ -58,6 +59,8 @@ FINE = {"multiple_shooting": {"n_intervals": 2000}}
 BOUND_XFAIL = {
     "hermite_simpson": "collocation bounds the path at knots and midpoints only: between them the cubic state "
     "passes the track bound by 7.9e-5 m and the quadratic input the input bound by 0.012 m/s^2 (on the 1 ms grid)",
+    "lgr": "collocation bounds the path at its points only: between them the degree-5 polynomials of the default "
+    "mesh pass the track bound by 1.2e-3 m and the input bound by 0.21 m/s^2 (on the 1 ms grid)",
 }
 """Members that do not yet keep the bounds between their points (the test is a strict xfail: it
 fails when they start to)."""

@@ -86,26 +86,39 @@ def add_design_limit(parser: Any) -> None:
     )
 
 
+def add_preset_options(parser: Any) -> None:
+    """The ``--preset`` and ``--links`` options of the subcommands that design a case."""
+    parser.add_argument(
+        "--preset", metavar="NAME", help="built-in case: paper (default), double, triple, quadruple, quintuple or chain"
+    )
+    parser.add_argument("--links", type=int, metavar="N", help="the number of links of --preset chain (default 4)")
+
+
 def load_experiment(args: Any) -> Any:
     """The experiment of a subcommand: ``args.config`` (a TOML file) or the preset ``args.preset``
-    (default ``paper``); ``--preset`` given with a file replaces the file's preset, ``--plant-file``
-    (``args.plant_file``) its ``[plant] file``."""
+    (default ``paper``); ``--preset`` given with a file replaces the file's preset, ``--links`` its
+    number of links (for the ``chain`` preset), ``--plant-file`` (``args.plant_file``) its ``[plant] file``."""
     import dataclasses
 
     from ..io import ExperimentConfig, load_config
 
     preset = getattr(args, "preset", None)
+    links = getattr(args, "links", None)
     plant_file = getattr(args, "plant_file", None)
     if plant_file is not None and preset is not None:
         from ..errors import ConfigError
 
         raise ConfigError("--preset and --plant-file both name the plant; give one")
     if not args.config:
-        return ExperimentConfig(preset=preset or "paper", plant_file=plant_file)
+        return ExperimentConfig(preset=preset or "paper", plant_file=plant_file, links=links)
     cfg = load_config(args.config)
     if plant_file is not None:
         cfg = dataclasses.replace(cfg, plant_file=plant_file)
-    return dataclasses.replace(cfg, preset=preset) if preset else cfg
+    if preset:
+        cfg = dataclasses.replace(cfg, preset=preset, links=links)
+    elif links is not None:
+        cfg = dataclasses.replace(cfg, links=links)
+    return cfg
 
 
 def add_plant_file(parser: Any) -> None:

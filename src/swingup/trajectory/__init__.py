@@ -24,6 +24,7 @@ from .transcription import (
     register_transcription,
 )
 from .transcription.hermite_simpson import CollocationOptions, HermiteSimpsonReference, solve_transition
+from .transcription.lgr import LGROptions, LGRReference
 from .transcription.multiple_shooting import ShootingOptions, ShootingReference
 
 __all__ = [
@@ -32,6 +33,7 @@ __all__ = [
     "paper_problem",
     "solve_transition",
     "CollocationOptions",
+    "LGROptions",
     "Trajectory",
     "SolveStats",
     # references
@@ -40,6 +42,7 @@ __all__ = [
     "HermiteSimpsonReference",
     "ShootingOptions",
     "ShootingReference",
+    "LGRReference",
     # transcriptions: the protocol and its registry
     "Transcription",
     "TranscriptionOptions",
