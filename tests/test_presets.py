@@ -66,7 +66,8 @@ def test_experiment_files_name_the_chains(tmp_path):
     assert load_config('preset = "triple"\n[problem]\ndefect_tol = 0.05').to_case().robust.defect_tol == 0.05
     paper = load_config('[problem]\ndefect_tol = 1e-4').to_case()
     assert paper.robust is not None and paper.robust.defect_tol == 1e-4
-    assert load_config("").to_case().robust is None
+    # the paper's case goes through the retries (the lead-in of long horizons) at their default tolerance
+    assert load_config("").to_case().robust.defect_tol == 5e-2
     with pytest.raises(ConfigError, match=r"defect_tol"):
         load_config('[problem]\ndefect_tol = -1')
 
