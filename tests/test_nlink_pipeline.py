@@ -36,16 +36,7 @@ def test_swingup_closed_loop_succeeds_open_loop_fails(name, request):
     assert np.all(np.abs(ang) < 1e-3)
 
 
-_LGR_JUMPS = pytest.mark.xfail(
-    strict=True,
-    reason="the LGR reference's input jumps at its interval boundaries; the compiled sweep shares the Jacobians "
-    "at a node between the two steps beside it, so one step sees the other side's input: a first-order error "
-    "(5e-8 for the double, 1.5e-7 for the triple against a tenth of the step) until the sweep evaluates a "
-    "breakpoint from each side",
-)
-
-
-@pytest.mark.parametrize("name", [pytest.param("double", marks=_LGR_JUMPS), pytest.param("triple", marks=_LGR_JUMPS)])
+@pytest.mark.parametrize("name", ["double", "triple"])
 def test_riccati_rk4_matches_scipy_with_large_gains(name, request):
     d = request.getfixturevalue(f"{name}_design")
     g = d.gains

@@ -280,12 +280,14 @@ MAX_STEP_CAP = 2.5e-4
 def default_max_step(system: System, reference: Reference, p: np.ndarray | None = None, *, cap: float = MAX_STEP_CAP) -> float:
     """The default Runge-Kutta step of the sweep: ``min(cap, STEP_TIMES_RHO / rho)``.
 
-    ``rho`` is the largest spectral radius of ``A(t) = df/dx`` at 51 times along the reference. The
-    sweep's relative gain error behaves like ``(max_step * rho)^4``; the constant keeps it below 1e-8
-    on the single, double and triple pendulum (measured: 5.6e-10, 3.4e-9, 6.5e-9).
+    ``rho`` is the largest spectral radius of ``A(t) = df/dx`` along the reference, sampled every
+    5 ms (at least 51, at most 4001 times: a coarser sampling missed the triple's peak, 44 instead of
+    76, on a Legendre-Gauss-Radau reference). The sweep's relative gain error behaves like
+    ``(max_step * rho)^4``; the constant keeps it below 1e-8 on the single, double and triple
+    pendulum (tests/test_nlink_pipeline.py, tests/test_riccati.py).
     """
     T = float(reference.horizon)
-    X, U = reference.evaluate(np.linspace(0.0, T, 51))
+    X, U = reference.evaluate(np.linspace(0.0, T, min(4001, max(51, int(np.ceil(T / 5e-3)) + 1))))
     A, _ = system.linearize_many(X, U, p)
     rho = float(np.max(np.abs(np.linalg.eigvals(A))))
     return cap if rho <= 0 else min(cap, STEP_TIMES_RHO / rho)
@@ -310,6 +312,39 @@ def _integration_nodes(t_out: np.ndarray, breaks: np.ndarray, max_step: float) -
     if np.max(np.abs(nodes_arr[idx] - t_out)) > 1e-9:
         raise NumericalError("internal error: output times are not integration nodes")
     return nodes_arr, idx
+
+
+def _split_jumps(
+    reference: Reference, nodes: np.ndarray, breaks: np.ndarray, t_out: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, dict[int, tuple[np.ndarray, np.ndarray]]]:
+    """Nodes with every breakpoint where the reference's input jumps taken twice, a step of length 0
+    between the copies; the first copy evaluated from the left, the second from the right.
+
+    The sweep evaluates the Jacobians once per node and uses them for the steps on both sides of
+    it; at a jump of the input (a reference whose input is not continuous at its breakpoints, such
+    as Legendre-Gauss-Radau collocation's) one of those steps would see the other side's input, a
+    first-order error. A step of length 0 leaves ``P`` exactly as it is, so each side's step sees
+    its own input and nothing else changes. Returns the nodes, the output indices in them (the same
+    rule as :func:`_integration_nodes`) and, per copied node, the values ``(x, u)`` of its side.
+    """
+    T = float(t_out[-1])
+    inner = breaks[(breaks > 0) & (breaks < T)]
+    if inner.size == 0:
+        return nodes, np.clip(np.searchsorted(nodes, t_out - 1e-10), 0, nodes.size - 1), {}
+    xl, ul = reference.evaluate(np.nextafter(inner, -np.inf))
+    xr, ur = reference.evaluate(np.nextafter(inner, np.inf))
+    scale = np.maximum(1.0, np.maximum(np.abs(ul), np.abs(ur)))
+    jump = np.any(np.abs(ul - ur) > 1e-12 * scale, axis=1)
+    if not np.any(jump):
+        return nodes, np.clip(np.searchsorted(nodes, t_out - 1e-10), 0, nodes.size - 1), {}
+    at = np.clip(np.searchsorted(nodes, inner[jump] - 1e-10), 0, nodes.size - 1)
+    nodes = np.insert(nodes, at + 1, nodes[at])  # the copies sit at at[k] + k and at[k] + k + 1
+    sides: dict[int, tuple[np.ndarray, np.ndarray]] = {}
+    for k, (i, b) in enumerate(zip(at, np.flatnonzero(jump), strict=True)):
+        sides[int(i) + k] = (xl[b], ul[b])
+        sides[int(i) + k + 1] = (xr[b], ur[b])
+    idx = np.clip(np.searchsorted(nodes, t_out - 1e-10), 0, nodes.size - 1)
+    return nodes, idx, sides
 
 
 def check_sweep_size(system: System, T: float, max_step: float, n_out: int, n_breaks: int = 0, *, max_bytes: float | None = None) -> None:
@@ -357,6 +392,7 @@ class RiccatiSweep:
         breaks = np.asarray(reference.breakpoints, dtype=float)
         check_sweep_size(system, float(t_out[-1]) if t_out.size else 0.0, max_step, t_out.size, breaks.size)
         nodes, idx = _integration_nodes(t_out, breaks, max_step)
+        nodes, idx, sides = _split_jumps(reference, nodes, breaks, t_out)
         mids = 0.5 * (nodes[:-1] + nodes[1:])
         # one evaluation (it is pointwise): the nodes, the midpoints, and the output times that are not
         # bit for bit a node (the others are read off the nodes)
@@ -365,6 +401,8 @@ class RiccatiSweep:
         N1 = nodes.size
         X_all, U_all = reference.evaluate(np.concatenate([nodes, mids, off]))
         Xn, Un, Xm, Um = X_all[:N1], U_all[:N1], X_all[N1 : 2 * N1 - 1], U_all[N1 : 2 * N1 - 1]
+        for j, (xs, us) in sides.items():  # a node where the input jumps: each copy takes its side's values
+            Xn[j], Un[j] = xs, us
         Xr, Ur = X_all[idx], U_all[idx]
         Xr[~on_node], Ur[~on_node] = X_all[2 * N1 - 1 :], U_all[2 * N1 - 1 :]
         self.x_ref, self.u_ref = Xr, Ur
