@@ -401,10 +401,10 @@ class RiccatiSweep:
         N1 = nodes.size
         X_all, U_all = reference.evaluate(np.concatenate([nodes, mids, off]))
         Xn, Un, Xm, Um = X_all[:N1], U_all[:N1], X_all[N1 : 2 * N1 - 1], U_all[N1 : 2 * N1 - 1]
-        for j, (xs, us) in sides.items():  # a node where the input jumps: each copy takes its side's values
-            Xn[j], Un[j] = xs, us
-        Xr, Ur = X_all[idx], U_all[idx]
+        Xr, Ur = X_all[idx], U_all[idx]  # copies: the outputs take the reference's own values
         Xr[~on_node], Ur[~on_node] = X_all[2 * N1 - 1 :], U_all[2 * N1 - 1 :]
+        for j, (xs, us) in sides.items():  # a node where the input jumps: each copy takes its side's limit
+            Xn[j], Un[j] = xs, us
         self.x_ref, self.u_ref = Xr, Ur
         self._kernel, ab_nz = system.kernel("riccati_sweep", lambda: _sweep_kernel(system))
         A_T, B_T = ab_nz(Xn[-1], Un[-1], p)  # the Jacobians at the last node start the carry
