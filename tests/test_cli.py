@@ -259,3 +259,23 @@ def test_run_preset_double_writes_the_same_files_with_one_params_entry_per_link(
     with np.load(out / "design.npz") as z:
         assert len(json.loads(str(z["params"]))["links"]) == 2 and z["K"].shape[1:] == (1, 6)
     assert "dense defect" in capsys.readouterr().out
+
+
+def test_version_is_printed_from_the_one_source(capsys):
+    import re
+    import subprocess
+    import sys
+    import tomllib
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parents[1]
+    source = (root / "src" / "swingup" / "_version.py").read_text(encoding="utf-8")
+    (version,) = re.findall(r'^__version__ = "([^"]+)"$', source, re.M)
+    meta = tomllib.loads((root / "pyproject.toml").read_text(encoding="utf-8"))
+    assert "version" in meta["project"]["dynamic"]  # pyproject reads it from the package, no second copy
+    assert meta["tool"]["setuptools"]["dynamic"]["version"] == {"attr": "swingup._version.__version__"}
+    with pytest.raises(SystemExit) as exc:
+        main(["--version"])
+    assert exc.value.code == 0 and capsys.readouterr().out == f"swingup {version}\n"
+    proc = subprocess.run([sys.executable, "-m", "swingup", "--version"], capture_output=True, text=True, timeout=60)
+    assert proc.returncode == 0 and proc.stdout == f"swingup {version}\n"

@@ -20,6 +20,7 @@ import traceback
 from typing import Sequence
 
 from .._util.limits import DEFAULT_MAX_BYTES, DEFAULT_MAX_STEPS, format_bytes, resource_limits
+from .._version import __version__
 from ..errors import SwingupError
 
 __all__ = ["main", "build_parser", "SUBCOMMANDS", "EXIT_CODES", "EXIT_SUCCESS", "EXIT_FAILED", "EXIT_INPUT", "EXIT_INTERNAL"]
@@ -75,6 +76,7 @@ def build_parser() -> argparse.ArgumentParser:
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     parser.add_argument("-v", "--verbose", action="count", default=0, help="more log output (-vv for debug)")
+    parser.add_argument("--version", action="version", version=f"%(prog)s {__version__}", help="print the version of swingup and exit")
     _add_common(parser, False)
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     for name in SUBCOMMANDS:
