@@ -27,8 +27,10 @@
     trajectory of ``design("double")`` and ``design("triple")`` and their TV-LQR on the 1 ms grid.
 
 Every timing is repeated (project and baseline interleaved, in rounds) and reported as the minimum
-and the median; targets are judged on the median. Results go to ``benchmarks/results.json``
-together with the machine information; a table is printed.
+and the median; targets are judged on the median. Results go to ``out/bench/results.json`` (not
+tracked), or with ``--update`` to the tracked ``benchmarks/results.json``, together with the machine
+information; a table is printed. The exit status is 0 when every measured target is met, 1 when a
+target fails or a section could not run.
 """
 
 from __future__ import annotations
@@ -572,10 +574,35 @@ def print_table(b: Bench, targets: list[dict[str, Any]]) -> None:
     print("\n".join(lines))
 
 
+TRACKED_RESULTS = HERE / "results.json"
+"""The results the README quotes (tracked; written only with ``--update``)."""
+
+LOCAL_RESULTS = HERE.parent / "out" / "bench" / "results.json"
+"""Where a plain run writes (``out/`` is not tracked)."""
+
+
+def results_path(out: Path | None, update: bool) -> Path:
+    """Where to write the JSON: ``--out``, else the tracked file with ``--update``, else the local one."""
+    if out is not None:
+        return out
+    return TRACKED_RESULTS if update else LOCAL_RESULTS
+
+
+def exit_status(targets: list[dict[str, Any]], errors: dict[str, str]) -> int:
+    """0 when no section failed and every measured target is met (on the medians), else 1.
+
+    A target that was not measured (``pass`` is ``None``, e.g. the chains with ``--skip-chains``)
+    does not fail the run; a section that raised does.
+    """
+    failed = [t["key"] for t in targets if t["pass"] is False]
+    return 1 if failed or errors else 0
+
+
 def main(argv: list[str] | None = None) -> int:
-    """Run the benchmarks, write the JSON and print the table."""
+    """Run the benchmarks, write the JSON and print the table; returns :func:`exit_status`."""
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--out", type=Path, default=HERE / "results.json", help="where to write the JSON")
+    ap.add_argument("--out", type=Path, help="where to write the JSON (default out/bench/results.json, not tracked)")
+    ap.add_argument("--update", action="store_true", help="write the tracked benchmarks/results.json that the README quotes")
     ap.add_argument("--quick", action="store_true", help="fewer repeats")
     ap.add_argument("--skip-chains", action="store_true", help="skip the double and triple pendulum cases")
     args = ap.parse_args(argv)
@@ -606,10 +633,16 @@ def main(argv: list[str] | None = None) -> int:
         "errors": b.errors,
         "total_wall_s": time.perf_counter() - t_start,
     }
-    args.out.write_text(json.dumps(out, indent=2) + "\n", encoding="utf-8")
+    path = results_path(args.out, args.update)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(json.dumps(out, indent=2) + "\n", encoding="utf-8")
     print_table(b, targets)
-    print(f"\nwritten {args.out} in {out['total_wall_s']:.1f} s")
-    return 0 if not b.errors else 1
+    status = exit_status(targets, b.errors)
+    failed = [t["target"] for t in targets if t["pass"] is False]
+    print(f"\nwritten {path} in {out['total_wall_s']:.1f} s")
+    if failed:
+        print("targets FAILED: " + "; ".join(failed))
+    return status
 
 
 if __name__ == "__main__":
