@@ -416,3 +416,33 @@ def test_save_figures_without_animation_and_for_other_plants(paper, oscillator_d
     for p in paths.values():
         with Image.open(p) as im:
             im.verify()
+
+
+# ------------------------------------------------------------------------------------------ formats and resolution
+def test_save_figures_in_svg_and_pdf_and_at_a_resolution(paper, tmp_path):
+    d, closed, open_ = paper
+    paths = save_figures(d, closed, open_, tmp_path, animation=False, formats=("svg", "pdf"))
+    stems = [Path(FIGURE_FILES[k]).stem for k in ("fig7_8_reference", "fig9_open_vs_closed", "fig10_tracking", "gains")]
+    assert sorted(paths) == sorted([*(s for s in stems), *(f"{s}_pdf" for s in stems)])
+    for s in stems:
+        assert paths[s].name == f"{s}.svg" and b"<svg" in paths[s].read_bytes()[:2000]
+        assert paths[f"{s}_pdf"].name == f"{s}.pdf" and paths[f"{s}_pdf"].read_bytes().startswith(b"%PDF-")
+    assert not list(tmp_path.glob("*.png"))
+    low = save_figures(d, closed, open_, tmp_path / "low", animation=False, dpi=60)
+    w, h = gains_figure(d.gains).get_size_inches()
+    with Image.open(low["gains"]) as im:
+        assert im.size == (round(w * 60), round(h * 60))  # half the default 120 dpi
+
+
+def test_figure_formats_and_resolutions_are_checked():
+    from swingup.errors import ConfigError
+    from swingup.viz import check_dpi, figure_formats
+
+    assert figure_formats("png") == ("png",) and figure_formats(["PDF", "svg", "pdf"]) == ("pdf", "svg")
+    for bad in ("jpeg", "", "png,eps"):
+        with pytest.raises(ConfigError, match="png, svg, pdf"):
+            figure_formats(bad)
+    assert check_dpi(None) is None and check_dpi(300) == 300.0
+    for bad in (0, -5, float("nan"), 5000, "many"):
+        with pytest.raises(ConfigError, match="dots per inch"):
+            check_dpi(bad)

@@ -20,6 +20,9 @@ from .animation import frame_times, save_animation
 from .figures import (
     DPI,
     FIGURE_FILES,
+    FIGURE_FORMATS,
+    check_dpi,
+    figure_formats,
     gains_figure,
     infer_horizon,
     open_closed_figure,
@@ -38,5 +41,8 @@ __all__ = [
     "frame_times",
     "infer_horizon",
     "FIGURE_FILES",
+    "FIGURE_FORMATS",
+    "figure_formats",
+    "check_dpi",
     "DPI",
 ]

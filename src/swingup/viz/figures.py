@@ -3,7 +3,8 @@
 Every function here builds a new :class:`~matplotlib.figure.Figure` with an Agg canvas attached and
 returns it; nothing touches :mod:`matplotlib.pyplot` or the global ``rcParams``, so the functions
 are safe in threads and on headless machines. Save a figure with ``fig.savefig(path, dpi=120)``
-or write all of them at once with :func:`save_figures`.
+or write all of them at once with :func:`save_figures`, in PNG, SVG or PDF (:data:`FIGURE_FORMATS`,
+at the resolution you choose).
 
 Lines that carry data have a ``gid`` (``"reference"``, ``"knots"``, ``"samples"``, ``"open"``,
 ``"closed"``, ``"simulated"``, ``"error"``, ``"gain"``, ``"K_inf"``, ``"horizon"``) so that scripts
@@ -18,8 +19,9 @@ inputs' units per the states' units.
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
-from typing import TYPE_CHECKING, Sequence
+from typing import TYPE_CHECKING, Any, Callable, Sequence
 
 import numpy as np
 from matplotlib.axes import Axes
@@ -28,7 +30,7 @@ from matplotlib.figure import Figure
 from matplotlib.gridspec import GridSpec
 
 from .._util.outputs import ensure_dir, save_figure
-from ..errors import ShapeError
+from ..errors import ConfigError, ShapeError
 from .animation import animates
 from .labels import error_indices, gain_unit, input_labels, plot_indices, state_labels
 
@@ -46,10 +48,22 @@ __all__ = [
     "infer_horizon",
     "FIGURE_FILES",
     "DPI",
+    "FIGURE_FORMATS",
+    "MAX_DPI",
+    "figure_formats",
+    "check_dpi",
+    "save_in_formats",
+    "draw_in_formats",
 ]
 
 DPI = 120
-"""Resolution of the PNG files written by :func:`save_figures`."""
+"""Resolution of the PNG files written by :func:`save_figures` (the default of ``dpi``)."""
+
+FIGURE_FORMATS: tuple[str, ...] = ("png", "svg", "pdf")
+"""The file formats the figure writers take (``formats=``; ``--format`` on the command line)."""
+
+MAX_DPI = 1200.0
+"""The largest resolution accepted (a 9 x 8 inch figure at 1200 dpi is already 100 megapixels)."""
 
 FIGURE_FILES: dict[str, str] = {
     "fig7_8_reference": "fig7_8_reference.png",
@@ -70,6 +84,107 @@ _FS = 9  # base font size
 
 def _panel_letter(i: int) -> str:
     return f"({chr(ord('a') + i)})" if i < 26 else f"({i + 1})"
+
+
+# ---------------------------------------------------------------------------------------- formats
+def figure_formats(formats: str | Sequence[str]) -> tuple[str, ...]:
+    """The figure formats asked for, checked: ``"png"``, ``"svg,pdf"`` or a sequence of names.
+
+    Parameters
+    ----------
+    formats : str or sequence of str
+        Names from :data:`FIGURE_FORMATS`, as a sequence or separated by commas (any case).
+
+    Returns
+    -------
+    tuple of str
+        The formats in the order given, each once.
+
+    Raises
+    ------
+    ConfigError
+        On an empty list or a format that is not one of :data:`FIGURE_FORMATS`.
+
+    Examples
+    --------
+    >>> figure_formats("SVG, pdf")
+    ('svg', 'pdf')
+    """
+    items = formats.split(",") if isinstance(formats, str) else list(formats)
+    out: list[str] = []
+    for item in items:
+        name = str(item).strip().lower().lstrip(".")
+        if name not in FIGURE_FORMATS:
+            raise ConfigError(f"figure format {str(item).strip()!r} is not one of {', '.join(FIGURE_FORMATS)} (e.g. 'png' or 'svg,pdf')")
+        if name not in out:
+            out.append(name)
+    if not out:
+        raise ConfigError(f"no figure format given: name one or more of {', '.join(FIGURE_FORMATS)}")
+    return tuple(out)
+
+
+def check_dpi(dpi: float | None) -> float | None:
+    """``dpi`` checked: ``None`` (each figure's default) or a finite resolution in (0, :data:`MAX_DPI`].
+
+    Raises
+    ------
+    ConfigError
+        On a resolution that is not a number, not finite, not positive or above :data:`MAX_DPI`.
+    """
+    if dpi is None:
+        return None
+    try:
+        value = float(dpi)
+    except (TypeError, ValueError):
+        raise ConfigError(f"the figure resolution must be a number of dots per inch, got {dpi!r}") from None
+    if not (math.isfinite(value) and 0 < value <= MAX_DPI):
+        raise ConfigError(f"the figure resolution must be in (0, {MAX_DPI:g}] dots per inch, got {dpi!r}")
+    return value
+
+
+def _format_key(key: str, index: int, fmt: str) -> str:
+    return key if index == 0 else f"{key}_{fmt}"
+
+
+def save_in_formats(
+    fig: Figure, path: str | Path, *, key: str, formats: Sequence[str] = ("png",), dpi: float | None = None, **kwargs: Any
+) -> dict[str, Path]:
+    """Save one figure in every format of ``formats``: ``path`` with its suffix replaced by each.
+
+    Parameters
+    ----------
+    fig : Figure
+    path : path-like
+        The file; its suffix is replaced by the format's.
+    key : str
+        The key of the first format in the result; each further format gets ``f"{key}_{fmt}"``.
+    formats : sequence of str
+        From :data:`FIGURE_FORMATS` (checked with :func:`figure_formats`).
+    dpi : float, optional
+        The resolution (of the PNG; of the raster parts of SVG and PDF); ``None``: the figure's own.
+    **kwargs
+        Passed on to :meth:`matplotlib.figure.Figure.savefig`.
+
+    Returns
+    -------
+    dict of str -> Path
+        The files written, each written whole or not at all.
+    """
+    p = Path(path)
+    res = check_dpi(dpi)
+    if res is not None:
+        kwargs["dpi"] = res
+    return {
+        _format_key(key, i, fmt): save_figure(fig, p.with_suffix(f".{fmt}"), **kwargs)
+        for i, fmt in enumerate(figure_formats(formats))
+    }
+
+
+def draw_in_formats(draw: Callable[[Path], Path], path: str | Path, *, key: str, formats: Sequence[str] = ("png",)) -> dict[str, Path]:
+    """Call a function that writes one figure file (``draw(path) -> path``, the format from the
+    suffix) once per format of ``formats``; the keys as in :func:`save_in_formats`."""
+    p = Path(path)
+    return {_format_key(key, i, fmt): draw(p.with_suffix(f".{fmt}")) for i, fmt in enumerate(figure_formats(formats))}
 
 
 # ---------------------------------------------------------------------------------------- helpers
@@ -507,10 +622,13 @@ def save_figures(
     out_dir: str | Path,
     *,
     animation: bool = True,
+    formats: Sequence[str] = ("png",),
+    dpi: float | None = None,
 ) -> dict[str, Path]:
     """Write the report's figures (and the swing-up animation) into a folder.
 
-    Files (the folder is created if needed):
+    Files (the folder is created if needed; the suffix is that of each format of ``formats``,
+    ``.png`` by default):
 
     ``fig7_8_reference.png``
         :func:`reference_figure`
@@ -533,11 +651,17 @@ def save_figures(
     out_dir : str or Path
     animation : bool
         Also write the GIF.
+    formats : sequence of str
+        The figure formats, from :data:`FIGURE_FORMATS` (``("svg", "pdf")``: both); the animation
+        is a GIF whatever they are.
+    dpi : float, optional
+        The resolution of the figures (default :data:`DPI`).
 
     Returns
     -------
     dict of str -> Path
-        File stem (the keys of :data:`FIGURE_FILES`) -> path of the written file.
+        File stem (the keys of :data:`FIGURE_FILES`) -> path of the written file; the second and
+        further formats as ``f"{stem}_{format}"`` (``"gains_pdf"``).
 
     Examples
     --------
@@ -550,6 +674,8 @@ def save_figures(
     >>> sorted(paths)
     ['fig10_tracking', 'fig7_8_reference', 'fig9_open_vs_closed', 'gains']
     """
+    formats = figure_formats(formats)
+    res = check_dpi(dpi)
     out = ensure_dir(out_dir)
     T = float(design.trajectory.horizon)
     figures = {
@@ -560,7 +686,7 @@ def save_figures(
     }
     paths: dict[str, Path] = {}
     for key, build in figures.items():
-        paths[key] = save_figure(build(), out / FIGURE_FILES[key], dpi=DPI, facecolor="white")
+        paths.update(save_in_formats(build(), out / FIGURE_FILES[key], key=key, formats=formats, dpi=res or DPI, facecolor="white"))
     if animation and animates(design.system):
         from .animation import save_animation
 

@@ -6,14 +6,16 @@ The panels are labelled with the symbols and units the plant declares (:mod:`swi
 from __future__ import annotations
 
 import os
+from collections.abc import Sequence
 from pathlib import Path
 
 import numpy as np
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
-from .._util.outputs import ensure_dir, save_figure
+from .._util.outputs import ensure_dir
 from ..rig.client import RealtimeResult
+from .figures import save_in_formats
 from .labels import input_labels, inputs_of, state_labels
 
 __all__ = ["states_figure", "timing_figure", "save_realtime_figures"]
@@ -75,10 +77,14 @@ def timing_figure(res: RealtimeResult) -> Figure:
     return fig
 
 
-def save_realtime_figures(res: RealtimeResult, out_dir: str | os.PathLike[str]) -> dict[str, Path]:
-    """Write ``realtime_states.png`` and ``realtime_timing.png`` (each whole or not at all); returns the paths."""
+def save_realtime_figures(
+    res: RealtimeResult, out_dir: str | os.PathLike[str], *, formats: Sequence[str] = ("png",), dpi: float | None = None
+) -> dict[str, Path]:
+    """Write ``realtime_states.png`` and ``realtime_timing.png`` (each whole or not at all; in each
+    format of ``formats``, at ``dpi``, default 100); returns the paths (keys as in
+    :func:`swingup.viz.figures.save_in_formats`)."""
     out = ensure_dir(out_dir)
-    return {
-        key: save_figure(fig, out / f"{key}.png", dpi=100)
-        for key, fig in (("realtime_states", states_figure(res)), ("realtime_timing", timing_figure(res)))
-    }
+    paths: dict[str, Path] = {}
+    for key, fig in (("realtime_states", states_figure(res)), ("realtime_timing", timing_figure(res))):
+        paths.update(save_in_formats(fig, out / f"{key}.png", key=key, formats=formats, dpi=dpi or 100))
+    return paths

@@ -7,6 +7,7 @@ envelopes show its angle states and the distributions its position state, by kin
 from __future__ import annotations
 
 import json
+from collections.abc import Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -16,6 +17,7 @@ from matplotlib.figure import Figure
 from .._util.files import atomic_open, atomic_write_text
 from .._util.outputs import ensure_dir, save_figure
 from ..simulation.result import ClosedLoopRun
+from .figures import check_dpi, draw_in_formats
 from .labels import state_labels
 
 if TYPE_CHECKING:  # pragma: no cover
@@ -24,13 +26,17 @@ if TYPE_CHECKING:  # pragma: no cover
 __all__ = ["plot_apparatus_run", "plot_envelope", "plot_distributions", "write_robust"]
 
 
-def _save(fig: Figure, path: str | Path) -> Path:
+DPI = 110
+"""The default resolution of these figures."""
+
+
+def _save(fig: Figure, path: str | Path, dpi: float | None) -> Path:
     p = Path(path)
     ensure_dir(p.parent)
-    return save_figure(fig, p, dpi=110)
+    return save_figure(fig, p, dpi=check_dpi(dpi) or DPI)
 
 
-def plot_apparatus_run(result: ClosedLoopRun, path: str | Path, *, title: str | None = None) -> Path:
+def plot_apparatus_run(result: ClosedLoopRun, path: str | Path, *, title: str | None = None, dpi: float | None = None) -> Path:
     """What the controller saw next to the true state, every state in its own panel, plus ``u``.
 
     Parameters
@@ -38,8 +44,10 @@ def plot_apparatus_run(result: ClosedLoopRun, path: str | Path, *, title: str | 
     result : ClosedLoopRun
         A run on the apparatus (with what the controller saw, ``xhat``).
     path : path-like
-        PNG file.
+        The file; its suffix gives the format (``.png``, ``.svg``, ``.pdf``).
     title : str, optional
+    dpi : float, optional
+        The resolution (default :data:`DPI`).
     """
     labels = state_labels(result.states)
     n = len(labels)
@@ -65,11 +73,12 @@ def plot_apparatus_run(result: ClosedLoopRun, path: str | Path, *, title: str | 
     status = "swing-up" if result.success else ("hit a track end" if result.hit_stop else "failed")
     fig.suptitle(title or f"apparatus run: {status}")
     fig.tight_layout()
-    return _save(fig, path)
+    return _save(fig, path, dpi)
 
 
-def plot_envelope(mc: "RobustResult", path: str | Path, *, k_worst: int = 3) -> Path:
-    """Envelope of the link angles over the runs (min-max and 5-95 % bands, median, worst runs)."""
+def plot_envelope(mc: "RobustResult", path: str | Path, *, k_worst: int = 3, dpi: float | None = None) -> Path:
+    """Envelope of the link angles over the runs (min-max and 5-95 % bands, median, worst runs); the
+    format from the suffix of ``path``."""
     t = mc.envelope_t
     env = mc.envelope((0.0, 0.05, 0.5, 0.95, 1.0))
     nl = env.shape[2]
@@ -99,11 +108,12 @@ def plot_envelope(mc: "RobustResult", path: str | Path, *, k_worst: int = 3) -> 
         f"({100 * mc.success_rate:.1f} %, {100 * mc.confidence:g} % CI [{100 * lo:.1f}, {100 * hi:.1f}] %)"
     )
     fig.tight_layout()
-    return _save(fig, path)
+    return _save(fig, path, dpi)
 
 
-def plot_distributions(mc: "RobustResult", path: str | Path) -> Path:
-    """Histograms of the final angle error, the final cart error and the track use."""
+def plot_distributions(mc: "RobustResult", path: str | Path, *, dpi: float | None = None) -> Path:
+    """Histograms of the final angle error, the final cart error and the track use; the format from
+    the suffix of ``path``."""
     fe = np.abs(mc.array("final_error"))
     ang = mc.angle_mask
     xi = [i for i, st in enumerate(mc.states) if st.kind == "position"][0]  # the cart's position
@@ -133,12 +143,22 @@ def plot_distributions(mc: "RobustResult", path: str | Path) -> Path:
     axes[2].axvline(1.0, color="tab:red", lw=1.0)
     fig.suptitle(f"{mc.info.get('case', '')}: distributions over {mc.runs} runs")
     fig.tight_layout()
-    return _save(fig, path)
+    return _save(fig, path, dpi)
 
 
-def write_robust(mc: "RobustResult", out_dir: str | Path, *, figures: bool = True, k_worst: int = 5, summary: bool = True) -> dict[str, Path]:
+def write_robust(
+    mc: "RobustResult",
+    out_dir: str | Path,
+    *,
+    figures: bool = True,
+    k_worst: int = 5,
+    summary: bool = True,
+    formats: Sequence[str] = ("png",),
+    dpi: float | None = None,
+) -> dict[str, Path]:
     """Write a Monte Carlo batch: ``summary.json`` (:meth:`RobustResult.report`), ``runs.csv`` (one row per
-    run: its draws and outcome) and, with ``figures``, ``envelope.png`` and ``distributions.png``.
+    run: its draws and outcome) and, with ``figures``, ``envelope.png`` and ``distributions.png`` (in
+    each format of ``formats``, at ``dpi``; see :func:`swingup.viz.figures.save_in_formats` for the keys).
 
     Every file is written to a temporary name and renamed into place. ``summary=False`` leaves
     ``summary.json`` to the caller: ``swingup robust`` writes it last, with the manifest of the folder.
@@ -165,8 +185,8 @@ def write_robust(mc: "RobustResult", out_dir: str | Path, *, figures: bool = Tru
             fh.write(",".join(_fmt(v) for v in row) + "\n")
     files["runs"] = path
     if figures:
-        files["envelope"] = plot_envelope(mc, out / "envelope.png", k_worst=min(k_worst, 3))
-        files["distributions"] = plot_distributions(mc, out / "distributions.png")
+        files.update(draw_in_formats(lambda p: plot_envelope(mc, p, k_worst=min(k_worst, 3), dpi=dpi), out / "envelope.png", key="envelope", formats=formats))
+        files.update(draw_in_formats(lambda p: plot_distributions(mc, p, dpi=dpi), out / "distributions.png", key="distributions", formats=formats))
     return files
 
 

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import csv
 import os
+from collections.abc import Sequence
 from pathlib import Path
 
 import numpy as np
@@ -16,6 +17,7 @@ from .._util.files import atomic_open, atomic_write_text
 from .._util.outputs import ensure_dir, save_figure
 from ..models.system import InputInfo, StateInfo
 from ..tuning.search import Table1, TuningResult
+from .figures import check_dpi, draw_in_formats
 
 __all__ = [
     "PAPER_TABLE_1",
@@ -119,8 +121,9 @@ def weights_text(table: Table1) -> str:
     return "Weights: " + ", ".join(f"{w} on {what(info)}" for w, info in zip(names, things)) + "."
 
 
-def plot_convergence(table: Table1, path: str | os.PathLike[str]) -> Path:
-    """Best J so far against evaluations, one line per variant, the initial J dashed."""
+def plot_convergence(table: Table1, path: str | os.PathLike[str], *, dpi: float | None = None) -> Path:
+    """Best J so far against evaluations, one line per variant, the initial J dashed; the format from
+    the suffix of ``path``, at ``dpi`` (default 120)."""
     import matplotlib
 
     matplotlib.use("Agg", force=False)
@@ -138,14 +141,17 @@ def plot_convergence(table: Table1, path: str | os.PathLike[str]) -> Path:
     ax.grid(True, which="both", alpha=0.3)
     ax.legend()
     fig.tight_layout()
-    return save_figure(fig, path)
+    return save_figure(fig, path, dpi=check_dpi(dpi) or 120)
 
 
-def write_tuning_outputs(table: Table1, out_dir: str | os.PathLike[str], *, title: str = "Table 1") -> dict[str, Path]:
-    """``table.csv``, ``table.md`` and ``convergence.png`` in ``out_dir`` (created if needed)."""
+def write_tuning_outputs(
+    table: Table1, out_dir: str | os.PathLike[str], *, title: str = "Table 1", formats: Sequence[str] = ("png",), dpi: float | None = None
+) -> dict[str, Path]:
+    """``table.csv``, ``table.md`` and ``convergence.png`` in ``out_dir`` (created if needed); the plot in
+    each format of ``formats`` at ``dpi`` (keys as in :func:`swingup.viz.figures.save_in_formats`)."""
     d = ensure_dir(out_dir)
     return {
         "table_csv": write_table_csv(table, d / "table.csv"),
         "table_md": write_table_md(table, d / "table.md", title=title),
-        "convergence": plot_convergence(table, d / "convergence.png"),
+        **draw_in_formats(lambda p: plot_convergence(table, p, dpi=dpi), d / "convergence.png", key="convergence", formats=formats),
     }
