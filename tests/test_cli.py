@@ -279,3 +279,25 @@ def test_version_is_printed_from_the_one_source(capsys):
     assert exc.value.code == 0 and capsys.readouterr().out == f"swingup {version}\n"
     proc = subprocess.run([sys.executable, "-m", "swingup", "--version"], capture_output=True, text=True, timeout=60)
     assert proc.returncode == 0 and proc.stdout == f"swingup {version}\n"
+
+
+def test_run_writes_its_figures_in_the_formats_asked_for(tmp_path, capsys):
+    out = tmp_path / "vec"
+    assert main(["run", "--out", str(out), "--no-animation", "--format", "svg,pdf", "--dpi", "200"]) == 0
+    for stem in FIGURES:
+        stem = stem.removesuffix(".png")
+        assert (out / f"{stem}.svg").is_file() and (out / f"{stem}.pdf").is_file() and not (out / f"{stem}.png").exists()
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["files"]["gains"] == "gains.svg" and summary["files"]["gains_pdf"] == "gains.pdf"
+    assert {"gains.svg", "gains.pdf"} <= {e["name"] for e in summary["manifest"]}
+    html = (out / "report.html").read_text()
+    assert html.count('<img class="figure"') == 4 and "data:image/svg+xml;base64," in html
+
+
+@pytest.mark.parametrize("option", [["--format", "jpeg"], ["--dpi", "0"], ["--dpi", "abc"]])
+def test_bad_figure_options_are_refused(option, capsys):
+    with pytest.raises(SystemExit) as exc:
+        main(["run", *option])
+    assert exc.value.code == 2
+    err = capsys.readouterr().err
+    assert ("png, svg, pdf" in err) if option[0] == "--format" else ("dots per inch" in err)

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import math
+import re
 
 import numpy as np
 import pytest
@@ -155,3 +156,19 @@ def test_a_blow_up_with_finite_numbers_counts_as_diverged():
         object.__setattr__(r, "x", x)
         object.__setattr__(r, "u", np.zeros((5, 1)))
         assert r.diverged is expected
+
+
+def test_robust_report_states_the_success_rate_without_figures(tmp_path, capsys):
+    from swingup.cli import main
+
+    out = tmp_path / "nofig"
+    assert main(["robust", "--runs", "12", "--seed", "3", "--workers", "1", "--no-figures", "--out", str(out)]) == 0
+    data = json.loads((out / "summary.json").read_text())
+    lo, hi = data["wilson_interval"]
+    html = (out / "report.html").read_text(encoding="utf-8")
+    assert not list(out.glob("*.png")) and '<img class="figure"' not in html
+    headline = re.search(r'<p class="headline">(.*?)</p>', html).group(1)
+    assert headline == (f"{data['successes']} of 12 runs swing up: {100 * data['success_rate']:.1f} % "
+                        f"(95 % Wilson interval {100 * lo:.1f} to {100 * hi:.1f} %)")
+    assert html.index('id="verdict"') < html.index("<nav>")
+    assert "<h3>Final |error| over the runs</h3>" in html and "<td>rad/s</td>" in html  # the quantiles with units

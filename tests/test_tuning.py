@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import re
 
 import numpy as np
 import pytest
@@ -275,6 +276,16 @@ def test_cli_tune(tmp_path):
         assert (out / f).is_file()
     html = (out / "report.html").read_text(encoding="utf-8")
     assert "data:image/png;base64," in html and "fixed-R" in html  # the plot and the table inside
+    summary = json.loads((out / "summary.json").read_text())
+    J0, J1 = summary["table"][0]["J"], summary["table"][1]["J"]
+    # the verdict first: J before and after; Table 1 as an HTML table with the units of what each weight weighs
+    assert html.index('id="verdict"') < html.index('id="figures"') < html.index('id="results"')
+    assert f"J {J0:.4g} -&gt; {J1:.4g}, {J1 / J0:.3f} of the initial; the tuned design swings up" in html
+    table = re.search(r'<table class="result table1">(.*?)</table>', html).group(1)
+    assert "q11<br><span class=\"unit\">on phi1 (rad)</span>" in table and "on x (m)" in table and "on u (m/s^2)" in table
+    assert "<th>Σ e² of dphi1<br><span class=\"unit\">(rad/s)²</span></th>" in table
+    assert table.count("<tr>") == 3 and "<td>fixed-R</td>" in table  # the header, the initial and the tuned row
+    assert "|---|" not in html  # no Markdown left in the page
     rows = (out / "table.csv").read_text().splitlines()
     assert rows[0].startswith("variant,q11,q22,q33,q44,R,J,J_ratio,track_phi1")
     assert [r.split(",")[0] for r in rows[1:]] == ["initial", "fixed-R"]

@@ -7,7 +7,21 @@ import re
 from pathlib import Path
 from typing import Any
 
-__all__ = ["json_safe", "images_in", "help_text", "load_experiment", "add_design_limit", "byte_count", "bound_or_none", "NO_BOUND", "check_common_options"]
+__all__ = [
+    "json_safe",
+    "images_in",
+    "help_text",
+    "load_experiment",
+    "add_design_limit",
+    "add_figure_options",
+    "byte_count",
+    "bound_or_none",
+    "NO_BOUND",
+    "check_common_options",
+]
+
+IMAGE_SUFFIXES = (".png", ".svg", ".pdf", ".gif")
+"""The files of a run that its report shows (figures in every format, the animation)."""
 
 _BYTE_UNITS = {"": 1, "K": 1 << 10, "M": 1 << 20, "G": 1 << 30, "T": 1 << 40}
 
@@ -32,10 +46,49 @@ def json_safe(value: Any) -> Any:
 
 
 def images_in(files: Any) -> list[str]:
-    """The names of the PNG and GIF files among the values of a ``name -> path`` mapping (or a
-    sequence of paths), all in the run's folder: what a run wrote, for :func:`swingup.viz.report.write_report`."""
+    """The names of the figures (PNG, SVG, PDF) and animations (GIF) among the values of a
+    ``name -> path`` mapping (or a sequence of paths), all in the run's folder, in the order written:
+    what a run wrote, for :func:`swingup.viz.report.write_report`."""
     values = files.values() if hasattr(files, "values") else files
-    return [Path(v).name for v in values if isinstance(v, (str, Path)) and Path(v).suffix in (".png", ".gif")]
+    return [Path(v).name for v in values if isinstance(v, (str, Path)) and Path(v).suffix in IMAGE_SUFFIXES]
+
+
+def _formats_arg(text: str) -> tuple[str, ...]:
+    import argparse
+
+    from ..errors import ConfigError
+    from ..viz.figures import figure_formats
+
+    try:
+        return figure_formats(text)
+    except ConfigError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
+
+
+def _dpi_arg(text: str) -> float:
+    import argparse
+
+    from ..errors import ConfigError
+    from ..viz.figures import check_dpi
+
+    try:
+        value = check_dpi(float(text))
+    except (ValueError, ConfigError):
+        raise argparse.ArgumentTypeError(f"{text!r} is not a resolution in dots per inch (a number in (0, 1200], e.g. 300)") from None
+    return float(value or 0.0)
+
+
+def add_figure_options(parser: Any) -> None:
+    """``--format`` (one or more of png, svg, pdf) and ``--dpi`` of the subcommands that write figures."""
+    parser.add_argument(
+        "--format",
+        dest="formats",
+        type=_formats_arg,
+        default=("png",),
+        metavar="FMT",
+        help="figure format: png (default), svg or pdf, or several separated by commas (svg,pdf)",
+    )
+    parser.add_argument("--dpi", type=_dpi_arg, metavar="N", help="resolution of the figures in dots per inch (default: each figure's, 100-120)")
 
 
 def help_text(doc: str | None) -> str | None:

@@ -26,7 +26,7 @@ from typing import Any
 
 import numpy as np
 
-from ._common import NO_BOUND, add_design_limit, bound_or_none, help_text, images_in, json_safe
+from ._common import NO_BOUND, add_design_limit, add_figure_options, bound_or_none, help_text, images_in, json_safe
 
 __all__ = ["register", "realtime", "resolve_design", "ResolvedDesign"]
 
@@ -149,6 +149,7 @@ def register(subparsers: Any) -> argparse.ArgumentParser:
     p.add_argument("--rt-priority", type=int, default=0, metavar="P", help="run the loop (and a local rig) under SCHED_FIFO priority P (Linux, privileged)")
     p.add_argument("--ideal", action="store_true", help="with --rig local: ideal drive and exact sensors (the design model)")
     add_design_limit(p)
+    add_figure_options(p)
     p.add_argument("--key-file", metavar="FILE", help="shared key of an authenticated link (the rig's --key-file)")
     p.add_argument(
         "--u-max", type=bound_or_none, metavar="A",
@@ -278,7 +279,7 @@ def _session(args: argparse.Namespace, rd: ResolvedDesign, folder: Any, address:
     summary = {"case": rd.name, "design": args.design, "rig_address": f"{address[0]}:{address[1]}", **res.summary()}
     with folder.open_file("realtime.npz", "wb") as fh:
         np.savez(fh, **res.arrays())
-    figures = folder.record(save_realtime_figures(res, out))
+    figures = folder.record(save_realtime_figures(res, out, formats=args.formats, dpi=args.dpi))
     report = folder.record(
         write_report(out, title=f"swingup realtime: {rd.name}", system=rd.system, summary=json_safe(summary), images=images_in(figures),
                      config_text=" ".join(["swingup", "realtime", args.design, "--rig", args.rig]) + "\n" + json.dumps(json_safe(options.__dict__), indent=2))
@@ -295,5 +296,5 @@ def _session(args: argparse.Namespace, rd: ResolvedDesign, folder: Any, address:
     print("  final error (mean of the last 100 ms): " + ", ".join(f"{n} {v:+.4g}" for n, v in zip(res.state_names, fe)))
     why = res.failure()
     print(f"  {'swing-up succeeded' if why is None else 'swing-up FAILED'}" + ("" if why is None else f" ({why})"))
-    print(f"files in {out}/: realtime.json, realtime.npz, realtime_states.png, realtime_timing.png, {report.name}")
+    print(f"files in {out}/: realtime.json, realtime.npz, {', '.join(p.name for p in figures.values())}, {report.name}")
     return 0 if res.success else 1

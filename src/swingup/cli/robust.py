@@ -28,6 +28,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import functools
 import math
 import sys
 import time
@@ -35,7 +36,7 @@ from pathlib import Path
 from typing import Any
 
 from .._util.outputs import SUMMARY_NAME, RunFolder
-from ._common import check_common_options, help_text, images_in, json_safe, load_experiment
+from ._common import add_figure_options, check_common_options, help_text, images_in, json_safe, load_experiment
 
 __all__ = ["register", "run"]
 
@@ -60,7 +61,8 @@ def register(subparsers: Any) -> argparse.ArgumentParser:
     p.add_argument("--replay", type=int, metavar="INDEX", help="replay one run of the batch and plot it")
     p.add_argument("--out", metavar="DIR", help="output folder (default out/<case>/robust/)")
     p.add_argument("--worst", type=int, default=3, metavar="K", help="worst runs to replay and plot (default 3)")
-    p.add_argument("--no-figures", action="store_true", help="write only summary.json and runs.csv")
+    p.add_argument("--no-figures", action="store_true", help="write no figures (the report still states the result)")
+    add_figure_options(p)
     p.set_defaults(func=run)
     return p
 
@@ -110,6 +112,7 @@ def _robust(
 
     from ..analysis.robust import monte_carlo, replay
     from ..pipeline import apparatus_design
+    from ..viz.figures import draw_in_formats
     from ..viz.robust import plot_apparatus_run, write_robust
 
     base = case.name
@@ -121,9 +124,12 @@ def _robust(
 
     if args.replay is not None:
         res = replay(d, scenario, uncertainty, seed, args.replay)
-        fig = plot_apparatus_run(res, out_dir / f"run_{args.replay}.png", title=f"{base}: run {args.replay} (seed {seed})")
+        title = f"{base}: run {args.replay} (seed {seed})"
+        figs = folder.record(draw_in_formats(
+            lambda p: plot_apparatus_run(res, p, title=title, dpi=args.dpi), out_dir / f"run_{args.replay}.png", key=f"run_{args.replay}", formats=args.formats
+        ))
         folder.write_json(f"run_{args.replay}.json", json_safe(res.metrics()))
-        print(f"run {args.replay} (seed {seed}): {'success' if res.success else 'FAILED'}; figure {fig}")
+        print(f"run {args.replay} (seed {seed}): {'success' if res.success else 'FAILED'}; figure {', '.join(map(str, figs.values()))}")
         return 0 if res.success else 1
 
     bar = tqdm(total=runs, file=sys.stderr, unit="run", desc=f"{base} robust", dynamic_ncols=True, leave=False)
@@ -133,7 +139,9 @@ def _robust(
         )
     finally:
         bar.close()
-    files = folder.record(write_robust(mc, out_dir, figures=not args.no_figures, k_worst=max(args.worst, 1), summary=False))
+    files = folder.record(write_robust(
+        mc, out_dir, figures=not args.no_figures, k_worst=max(args.worst, 1), summary=False, formats=args.formats, dpi=args.dpi
+    ))
     from ..io.tables import write_design
 
     # the design that was tested (for an actuator-aware one, with its extra state vsp), ready for the rig
@@ -141,9 +149,9 @@ def _robust(
     if not args.no_figures:
         for s in mc.worst(args.worst):
             res = replay(d, scenario, mc.uncertainty, seed, s.index)
-            files[f"worst_{s.index}"] = folder.record(plot_apparatus_run(
-                res, out_dir / f"worst_{s.index}.png", title=f"{base}: run {s.index} (seed {seed}), score {s.score:.3g}"
-            ))
+            title = f"{base}: run {s.index} (seed {seed}), score {s.score:.3g}"
+            draw = functools.partial(plot_apparatus_run, res, title=title, dpi=args.dpi)
+            files.update(folder.record(draw_in_formats(draw, out_dir / f"worst_{s.index}.png", key=f"worst_{s.index}", formats=args.formats)))
     data = json_safe(mc.report(max(args.worst, 1)))
     data["scenario"] = json_safe(scenario.as_dict())
     data["design"] = {

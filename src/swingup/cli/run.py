@@ -32,12 +32,13 @@ from pathlib import Path
 from typing import Any, Iterator
 
 from .._util.outputs import RunFolder
-from ._common import help_text, images_in, json_safe, load_experiment
+from ._common import add_figure_options, help_text, images_in, json_safe, load_experiment
 
 __all__ = ["register", "run"]
 
 STAGES: tuple[str, ...] = ("trajectory", "TV-LQR", "closed loop", "open loop", "figures", "export")
-"""The stages of a run, in order (the keys of ``summary.json["timings_s"]``)."""
+"""The stages of a run, in order (the keys of ``summary.json["timings_s"]``, with ``apparatus`` when
+the design also ran on the apparatus, and ``total``)."""
 
 
 def register(subparsers: Any) -> argparse.ArgumentParser:
@@ -55,6 +56,7 @@ def register(subparsers: Any) -> argparse.ArgumentParser:
     p.add_argument("--out", metavar="DIR", help="write the files directly into DIR (default out/<case name>/)")
     p.add_argument("--reference", choices=("dense", "paper"), help="reference tracked by the controller")
     p.add_argument("--no-animation", action="store_true", help="skip the GIF of the closed loop")
+    add_figure_options(p)
     # the apparatus stage (swingup.pipeline.apparatus): also run the design on the rig model or MuJoCo
     p.add_argument("--plant", choices=("own", "mujoco"), help="also run on the apparatus ([plant], [sensors]): own or mujoco")
     p.set_defaults(func=run)
@@ -93,10 +95,10 @@ def run(args: argparse.Namespace) -> int:
     cfg = cfg.with_values("output", dir=str(out_dir) if OutputConfig.dir_problem(out_dir) is None else None)
     resolved = cfg.resolved(case)
     with RunFolder(out_dir, what=what) as folder:  # checked and locked before anything runs
-        return _run(cfg, case, setup, resolved, folder, t_start)
+        return _run(cfg, case, setup, resolved, folder, t_start, args)
 
 
-def _run(cfg: Any, case: Any, setup: Any, resolved: Any, folder: RunFolder, t_start: float) -> int:
+def _run(cfg: Any, case: Any, setup: Any, resolved: Any, folder: RunFolder, t_start: float, args: argparse.Namespace) -> int:
     from tqdm import tqdm
 
     from .._version import __version__
@@ -126,7 +128,9 @@ def _run(cfg: Any, case: Any, setup: Any, resolved: Any, folder: RunFolder, t_st
         with stage("open loop"):
             open_ = d.simulate(closed_loop=False)
         with stage("figures"):
-            figures = folder.record(save_figures(d, closed, open_, out_dir, animation=cfg.output.animation))
+            figures = folder.record(
+                save_figures(d, closed, open_, out_dir, animation=cfg.output.animation, formats=args.formats, dpi=args.dpi)
+            )
         with stage("export"):
             files = folder.record(write_design(d, out_dir, formats=cfg.output.formats))
             config_path = folder.record(resolved.write_toml(
@@ -136,6 +140,12 @@ def _run(cfg: Any, case: Any, setup: Any, resolved: Any, folder: RunFolder, t_st
             ))
     finally:
         bar.close()
+    # --- the apparatus ([plant], [sensors], --plant): before the report, which shows its outcome and figure
+    app = None
+    if setup is not None:
+        t0 = time.perf_counter()
+        app = _apparatus(case, d, setup, folder, args)
+        timings["apparatus"] = time.perf_counter() - t0
     timings["total"] = time.perf_counter() - t_start
 
     stats = traj.stats
@@ -160,8 +170,10 @@ def _run(cfg: Any, case: Any, setup: Any, resolved: Any, folder: RunFolder, t_st
         },
         "closed_loop": closed.metrics(case.energy_weight),
         "open_loop": open_.metrics(case.energy_weight),
+        **({} if app is None else {"apparatus": {k: app[k] for k in ("success", "failure", "engine", "design")}}),
         "files": {
             **{k: p.name for k, p in figures.items()},
+            **({} if app is None else {k: p.name for k, p in app["figures"].items()}),
             **{f"design_{k}": p.name for k, p in files.items()},
             "config": config_path.name,
             "report": "report.html",
@@ -173,12 +185,9 @@ def _run(cfg: Any, case: Any, setup: Any, resolved: Any, folder: RunFolder, t_st
     # -- report.html: figures, animation, tables, equations and configuration in one offline file
     from ..viz.report import write_report
 
-    folder.record(write_report(
-        out_dir, title=f"swingup run: {case.name}", system=case.system, summary=json_safe(summary), images=images_in(figures)
-    ))
+    images = images_in(figures) + ([] if app is None else images_in(app["figures"]))
+    folder.record(write_report(out_dir, title=f"swingup run: {case.name}", system=case.system, summary=json_safe(summary), images=images))
     _print_summary(case, out_dir, timings, d, closed, open_, summary["files"])
-    # --- the apparatus ([plant], [sensors], --plant)
-    app = None if setup is None else _apparatus(case, d, setup, folder)
     if app is not None:
         verdict = "success" if app["success"] else f"FAILED ({app['failure']})"
         print(f"apparatus ({app['engine']}): {verdict}; {app['figure']}, apparatus.json")
@@ -188,18 +197,22 @@ def _run(cfg: Any, case: Any, setup: Any, resolved: Any, folder: RunFolder, t_st
     return 0 if closed.success and (app is None or app["success"]) else 1
 
 
-def _apparatus(case: Any, d: Any, setup: Any, folder: RunFolder) -> dict[str, Any]:
+def _apparatus(case: Any, d: Any, setup: Any, folder: RunFolder, args: argparse.Namespace) -> dict[str, Any]:
     """Run the design (or its actuator-aware variant) on the apparatus; write ``apparatus.png`` (what
     the controller saw next to the true state), ``apparatus.json`` and, for an actuator-aware design,
     its tables in ``aware/``; return what the summary prints."""
     from ..io.tables import write_design
     from ..pipeline import apparatus_design, run_on_apparatus
+    from ..viz.figures import draw_in_formats
     from ..viz.robust import plot_apparatus_run
 
     dd = apparatus_design(case, aware=setup.aware, tau=setup.design_tau, plain=d)
     res = run_on_apparatus(dd, setup.scenario)
     out_dir = folder.path
-    fig = folder.record(plot_apparatus_run(res, out_dir / "apparatus.png", title=f"{case.name} on the {setup.engine} apparatus"))
+    title = f"{case.name} on the {setup.engine} apparatus"
+    figs = folder.record(
+        draw_in_formats(lambda p: plot_apparatus_run(res, p, title=title, dpi=args.dpi), out_dir / "apparatus.png", key="apparatus", formats=args.formats)
+    )
     metrics = {
         "engine": setup.engine,
         "design": "aware" if setup.aware else "plain",
@@ -213,8 +226,10 @@ def _apparatus(case: Any, d: Any, setup: Any, folder: RunFolder) -> dict[str, An
     return {
         "success": res.success,
         "failure": res.failure(),
-        "figure": fig.name,
+        "figure": ", ".join(p.name for p in figs.values()),
+        "figures": figs,
         "engine": setup.engine,
+        "design": metrics["design"],
         "design_files": metrics.get("design_files"),
     }
 

@@ -33,7 +33,7 @@ from pathlib import Path
 from typing import Any
 
 from .._util.outputs import RunFolder
-from ._common import check_common_options, help_text, images_in, json_safe, load_experiment
+from ._common import add_figure_options, check_common_options, help_text, images_in, json_safe, load_experiment
 
 __all__ = ["register", "tune"]
 
@@ -59,6 +59,7 @@ def register(subparsers: Any) -> argparse.ArgumentParser:
     p.add_argument("--maxiter", type=int, metavar="N", help="generations of differential evolution")
     p.add_argument("--out", metavar="DIR", help="write the files directly into DIR (default out/<case>/tuning/)")
     p.add_argument("--no-export", action="store_true", help="skip the export and figures of the tuned design")
+    add_figure_options(p)
     p.set_defaults(func=tune)
     return p
 
@@ -157,7 +158,8 @@ def _tune(
         for bar in bars.values():
             bar.total = bar.n
             bar.close()
-    files = {k: p.name for k, p in folder.record(write_tuning_outputs(table, out_dir, title=f"Table 1: {case.name}")).items()}
+    outputs = write_tuning_outputs(table, out_dir, title=f"Table 1: {case.name}", formats=args.formats, dpi=args.dpi)
+    files = {k: p.name for k, p in folder.record(outputs).items()}
 
     best = table.best()
     tuned = d.with_weights(best.Q, best.R)
@@ -170,7 +172,8 @@ def _tune(
             pass
         else:
             open_ = tuned.simulate(closed_loop=False)
-            files.update({k: p.name for k, p in folder.record(save_figures(tuned, closed, open_, out_dir, animation=False)).items()})
+            figures = save_figures(tuned, closed, open_, out_dir, animation=False, formats=args.formats, dpi=args.dpi)
+            files.update({k: p.name for k, p in folder.record(figures).items()})
             files.update({f"design_{k}": p.name for k, p in folder.record(write_design(tuned, out_dir, formats=cfg.output.formats)).items()})
     resolved = dataclasses.replace(cfg, sections={**cfg.sections, "tuning": tc}).resolved(tuned.case)
     files["config"] = folder.record(resolved.write_toml(
@@ -197,15 +200,7 @@ def _tune(
     # -- report.html: the table, the convergence plot, the tuned design's figures and the configuration
     from ..viz.report import write_report
 
-    table_md = out_dir / "table.md"
-    folder.record(write_report(
-        out_dir,
-        images=images_in(files),
-        title=f"swingup tune: {case.name}",
-        system=case.system,
-        summary=json_safe(summary),
-        notes=table_md.read_text(encoding="utf-8") if table_md.exists() else None,
-    ))
+    folder.record(write_report(out_dir, images=images_in(files), title=f"swingup tune: {case.name}", system=case.system, summary=json_safe(summary)))
     folder.finish(json_safe(summary))  # last: summary.json with the manifest marks the run complete
     _print_table(table)
     print(f"tuned design ({best.variant}): {'swings up' if closed.success else 'FAILS to swing up'}; files in {out_dir}/")

@@ -3,10 +3,13 @@
 :func:`write_report` collects what a run left in its folder and writes one HTML file that opens
 offline in any browser: no script, no stylesheet or font from the network, every image inline.
 
-* **figures**: every ``*.png`` of the folder, embedded as base64 data URIs;
+* **verdict** first: success (or the success rate with its Wilson interval), the errors, costs and
+  timings a user checks first (:mod:`swingup.viz.verdict`);
+* **figures** in the paper's order (Figs. 7/8, 9, 10, then the others): SVG and PNG embedded as
+  base64 data URIs, a figure written only as PDF linked;
 * **animation**: every ``*.gif`` (the closed-loop animation), embedded the same way;
-* **tables**: the timings (``timings_s``) and every other table of ``summary.json`` (nested entries are
-  flattened to dotted keys), plus tables given by the caller;
+* **results**: the command's result tables with units (:mod:`swingup.viz.report_tables`), plus
+  tables given by the caller;
 * **states and inputs**: what each state and input of the plant is, as it declares it
   (:class:`~swingup.models.StateInfo`, :class:`~swingup.models.InputInfo`): its symbol typeset with
   mathtext, kind, unit, label and, for a rate, the state it is the rate of;
@@ -15,6 +18,7 @@ offline in any browser: no script, no stylesheet or font from the network, every
   the LaTeX source (:func:`swingup.models.symbolic_twin.equations_latex`) in a collapsible block and the
   parameter values in a table. An equation mathtext cannot typeset is shown as text. A plant outside
   the cart-pendulum family gets its right-hand side printed from the CasADi expression instead;
+* **details**: every entry of ``summary.json`` (nested entries flattened to dotted keys), folded;
 * **configuration**: ``config.toml`` verbatim (or the ``config`` entry of ``summary.json``).
 
 The file names it looks for are those written by ``swingup run``, ``tune``, ``robust`` and
@@ -30,6 +34,7 @@ import html
 import json
 import math
 import os
+import re
 from pathlib import Path
 from typing import Any, Mapping, Sequence
 
@@ -39,8 +44,10 @@ from .._util.files import atomic_write_text
 from .._util.outputs import ensure_dir, read_json_file
 from ..errors import ConfigError, SwingupError
 from ..models.system import System
+from .report_tables import result_tables
+from .verdict import Verdict, format_seconds, verdict_of
 
-__all__ = ["write_report", "render_report", "flatten"]
+__all__ = ["write_report", "render_report", "flatten", "figure_order", "FIGURE_CAPTIONS"]
 
 _CSS = """
 body { font-family: system-ui, -apple-system, "Segoe UI", Roboto, sans-serif; margin: 2rem auto;
@@ -66,6 +73,20 @@ img.symbol { vertical-align: middle; }
 pre.equation-text { margin: 0.35rem 0; }
 .ok { color: #137333; font-weight: 600; }
 .fail { color: #b3261e; font-weight: 600; }
+section.verdict { border: 1px solid #ccd; border-left: 0.5rem solid #5b6b8c; border-radius: 6px; padding: 0.6rem 1rem;
+                  margin: 1rem 0; background: #f6f7fb; }
+section.verdict.passed { border-left-color: #137333; background: #f1f8f3; }
+section.verdict.failed { border-left-color: #b3261e; background: #fcf1f0; }
+section.verdict.passed p.headline { color: #137333; }
+section.verdict.failed p.headline { color: #b3261e; }
+section.verdict p.headline { font-size: 1.15rem; font-weight: 600; margin: 0.2rem 0 0.6rem 0; }
+section.verdict .panels { display: flex; flex-wrap: wrap; gap: 1.5rem; align-items: flex-start; }
+section.verdict table { margin: 0; background: #fff; }
+section.verdict th { font-weight: normal; color: #444; }
+section.verdict caption { text-align: left; color: #555; font-size: 0.85rem; }
+table.result th { vertical-align: bottom; }
+span.unit { color: #666; font-weight: normal; font-size: 0.8rem; }
+figure.file p.pdf { border: 1px dashed #bbb; padding: 1rem; background: #fafafa; }
 """
 
 
@@ -118,10 +139,6 @@ def _data_uri(path: Path) -> str:
     mime = {".png": "image/png", ".gif": "image/gif", ".jpg": "image/jpeg", ".jpeg": "image/jpeg", ".svg": "image/svg+xml"}
     kind = mime.get(path.suffix.lower(), "application/octet-stream")
     return f"data:{kind};base64," + base64.b64encode(path.read_bytes()).decode("ascii")
-
-
-def _caption(path: Path) -> str:
-    return path.stem.replace("_", " ")
 
 
 _MATH_SIZE = 13.0  # font size of the typeset equations (pt)
@@ -332,6 +349,79 @@ def _equations(system: System | None) -> str | None:
     return "".join(parts)
 
 
+FIGURE_CAPTIONS: dict[str, str] = {
+    "fig7_8_reference": "Figs. 7 and 8: the reference states and control",
+    "fig9_open_vs_closed": "Fig. 9: open loop (feed-forward alone) vs closed loop",
+    "fig10_tracking": "Fig. 10: reference vs simulated angles and control, and the tracking errors",
+    "gains": "The gains K(t) of the time-varying LQR, with K_inf",
+    "apparatus": "On the apparatus: what the controller saw next to the true state",
+    "convergence": "The weight search: best J against evaluations",
+    "envelope": "The angles over all runs (bands) and the worst runs",
+    "distributions": "Final errors and track use over the runs",
+    "realtime_states": "The real-time run: measured states and command against the reference",
+    "realtime_timing": "The real-time loop: period, round trip and compute time",
+    "swingup": "The closed-loop swing-up",
+}
+"""Captions of the figures the commands write, by file stem (other figures are captioned by their stem)."""
+
+_SHOWN = (".svg", ".png")  # the figure formats an <img> shows, in the order preferred
+_FIG_NUMBER = re.compile(r"^fig(\d+)")
+
+
+def _caption(stem: str) -> str:
+    if stem in FIGURE_CAPTIONS:
+        return FIGURE_CAPTIONS[stem]
+    m = re.fullmatch(r"(worst|run)_(\d+)", stem)
+    if m:
+        return f"{'A worst run' if m.group(1) == 'worst' else 'Run'} {m.group(2)}, replayed: what the controller saw next to the true state"
+    return stem.replace("_", " ")
+
+
+def figure_order(paths: Sequence[Path]) -> list[list[Path]]:
+    """The figures grouped by file stem (the formats of one figure together) in the paper's order:
+    its Figs. 7/8, 9 and 10 by number, then the others in the order given (the order a run wrote them)."""
+    groups: dict[str, list[Path]] = {}
+    for p in paths:
+        groups.setdefault(p.stem, []).append(p)
+    stems = list(groups)
+
+    def key(stem: str) -> tuple[int, int, int]:
+        m = _FIG_NUMBER.match(stem)
+        return (0, int(m.group(1)), stems.index(stem)) if m else (1, 0, stems.index(stem))
+
+    return [groups[s] for s in sorted(stems, key=key)]
+
+
+def _figure_html(group: Sequence[Path]) -> str:
+    """One figure: the first browser-shown format (SVG, else PNG) inline; a PDF-only figure as a link."""
+    by_suffix = {p.suffix.lower(): p for p in group}
+    stem = group[0].stem
+    names = ", ".join(html.escape(p.name) for p in group)
+    shown = next((by_suffix[s] for s in _SHOWN if s in by_suffix), None)
+    caption = f"{html.escape(_caption(stem))} ({names})"
+    if shown is None:  # PDF only: browsers do not show a PDF in an image
+        links = " ".join(f'<a href="{html.escape(p.name, quote=True)}">{html.escape(p.name)}</a>' for p in group)
+        return (
+            f'<figure class="file"><p class="pdf">Written as PDF, next to this report: {links}. '
+            "Add png or svg to <code>--format</code> (<code>--format pdf,png</code>) to see it here.</p>"
+            f"<figcaption>{caption}</figcaption></figure>"
+        )
+    return f'<figure><img class="figure" alt="{html.escape(shown.name, quote=True)}" src="{_data_uri(shown)}"><figcaption>{caption}</figcaption></figure>'
+
+
+def _verdict_html(v: Verdict) -> str:
+    state = "neutral" if v.success is None else ("passed" if v.success else "failed")
+    facts = "".join(f"<tr><th>{html.escape(k)}</th><td>{html.escape(t)}</td></tr>" for k, t in v.facts)
+    timings = "".join(f"<tr><th>{html.escape(k)}</th><td class=\"num\">{html.escape(format_seconds(t))}</td></tr>" for k, t in v.timings)
+    parts = [f'<p class="headline">{html.escape(v.headline)}</p>', '<div class="panels">']
+    if facts:
+        parts.append(f'<table class="facts"><tbody>{facts}</tbody></table>')
+    if timings:
+        parts.append(f'<table class="timings"><caption>wall time, measured</caption><tbody>{timings}</tbody></table>')
+    parts.append("</div>")
+    return f'<section id="verdict" class="verdict {state}">{"".join(parts)}</section>'
+
+
 def render_report(
     folder: str | os.PathLike[str],
     *,
@@ -342,6 +432,7 @@ def render_report(
     tables: Mapping[str, Mapping[str, Any] | Sequence[tuple[str, Any]]] | None = None,
     notes: str | None = None,
     images: Sequence[str | os.PathLike[str]] | None = None,
+    verdict: Verdict | None = None,
 ) -> str:
     """The HTML text of the report of ``folder`` (see :func:`write_report`)."""
     root = Path(folder)
@@ -365,66 +456,53 @@ def render_report(
             config_text = json.dumps(summary["config"], indent=2)
     title = title or f"swingup report: {summary.get('case', root.name)}"
     if images is None:
-        found = [p for p in root.glob("*") if p.suffix in (".png", ".gif") and p.is_file()]
+        found = sorted(p for p in root.glob("*") if p.suffix.lower() in (*_SHOWN, ".pdf", ".gif") and p.is_file())
     else:  # only what the run wrote: a folder reused by several runs may hold older figures
         found = [p if p.is_absolute() else root / p for p in map(Path, images)]
         missing = [str(p) for p in found if not p.is_file()]
         if missing:
             raise ConfigError(f"report images not found: {', '.join(missing)}")
-    pngs = sorted(p for p in found if p.suffix == ".png")
-    gifs = sorted(p for p in found if p.suffix == ".gif")
+    figures = figure_order([p for p in found if p.suffix.lower() != ".gif"])
+    gifs = [p for p in found if p.suffix.lower() == ".gif"]
     eq = _equations(system)
 
     sections: list[tuple[str, str, str]] = []  # id, heading, body
-    outcome: list[tuple[str, Any]] = []
-    for key in ("case", "preset", "success", "completed"):
-        if key in summary:
-            outcome.append((key, summary[key]))
-    for key in ("closed_loop", "open_loop", "metrics"):
-        block = summary.get(key)
-        if isinstance(block, Mapping) and "success" in block:
-            outcome.append((f"{key} success", block["success"]))
     if notes:
         sections.append(("notes", "Notes", f"<p>{html.escape(notes)}</p>"))
-    if outcome:
-        sections.append(("outcome", "Outcome", _table(outcome)))
-    if isinstance(summary.get("timings_s"), Mapping):
-        rows = [(k, float(v)) for k, v in summary["timings_s"].items() if isinstance(v, (int, float))]
-        sections.append(("timings", "Timings (s)", _table(rows, ("stage", "seconds"))))
-    metric_parts = []
-    for key, block in summary.items():
-        if key in ("timings_s", "config", "versions", "files") or not isinstance(block, Mapping):
-            continue
-        metric_parts.append(f"<h3>{html.escape(str(key))}</h3>" + _table(flatten(block)))
-    for name, block in (tables or {}).items():
-        rows = flatten(block) if isinstance(block, Mapping) else list(block)
-        metric_parts.append(f"<h3>{html.escape(str(name))}</h3>" + _table(rows))
-    if metric_parts:
-        sections.append(("metrics", "Metrics", "".join(metric_parts)))
-    if pngs:
-        figs = "".join(
-            f'<figure><img class="figure" alt="{html.escape(p.name)}" src="{_data_uri(p)}">'
-            f"<figcaption>{html.escape(_caption(p))} ({html.escape(p.name)})</figcaption></figure>"
-            for p in pngs
-        )
-        sections.append(("figures", "Figures", figs))
+    if figures:
+        sections.append(("figures", "Figures", "".join(_figure_html(g) for g in figures)))
     if gifs:
         anim = "".join(
             f'<figure><img class="animation" alt="{html.escape(p.name)}" src="{_data_uri(p)}">'
-            f"<figcaption>{html.escape(_caption(p))} ({html.escape(p.name)})</figcaption></figure>"
+            f"<figcaption>{html.escape(_caption(p.stem))} ({html.escape(p.name)})</figcaption></figure>"
             for p in gifs
         )
         sections.append(("animation", "Animation", anim))
+    results = result_tables(summary, system)
+    extra = [(str(name), _table(flatten(block) if isinstance(block, Mapping) else list(block))) for name, block in (tables or {}).items()]
+    if results or extra:
+        sections.append(("results", "Results", "".join(f"<h3>{html.escape(h)}</h3>{t}" for h, t in [*results, *extra])))
     if system is not None:
         sections.append(("states", "States and inputs", _states_table(system)))
     if eq:
         sections.append(("equations", "Model equations", eq))
+    detail_parts = []
+    if isinstance(summary.get("timings_s"), Mapping):
+        rows = [(k, float(v)) for k, v in summary["timings_s"].items() if isinstance(v, (int, float))]
+        detail_parts.append("<h3>Timings (wall time, s)</h3>" + _table(rows, ("stage", "seconds")))
+    for key, block in summary.items():
+        if key in ("timings_s", "config", "versions", "files") or not isinstance(block, Mapping):
+            continue
+        detail_parts.append(f"<h3>{html.escape(str(key))}</h3>" + _table(flatten(block)))
+    if detail_parts:
+        sections.append(("details", "Details", "<details><summary>every entry of the summary</summary>" + "".join(detail_parts) + "</details>"))
     if config_text:
         sections.append(("configuration", "Configuration", f"<pre>{html.escape(config_text)}</pre>"))
     other = {k: summary[k] for k in ("files", "versions") if isinstance(summary.get(k), Mapping)}
     if other:
         sections.append(("files", "Files and versions", "".join(f"<h3>{html.escape(k)}</h3>" + _table(flatten(v)) for k, v in other.items())))
 
+    panel = _verdict_html(verdict if verdict is not None else verdict_of(summary, system))
     stamp = _dt.datetime.now().strftime("%Y-%m-%d %H:%M:%S")
     nav = "".join(f'<a href="#{sid}">{html.escape(head)}</a>' for sid, head, _ in sections)
     body = "".join(f'<section id="{sid}"><h2>{html.escape(head)}</h2>{content}</section>' for sid, head, content in sections)
@@ -432,7 +510,7 @@ def render_report(
         "<!DOCTYPE html>\n<html lang=\"en\"><head><meta charset=\"utf-8\">"
         '<meta name="viewport" content="width=device-width, initial-scale=1">'
         f"<title>{html.escape(title)}</title><style>{_CSS}</style></head><body>"
-        f"<h1>{html.escape(title)}</h1><p class=\"meta\">Folder {html.escape(str(root))} &middot; written {stamp}</p>"
+        f"<h1>{html.escape(title)}</h1>{panel}<p class=\"meta\">Folder {html.escape(str(root))} &middot; written {stamp}</p>"
         f"<nav>{nav}</nav>{body}</body></html>\n"
     )
 
@@ -447,18 +525,26 @@ def write_report(
     tables: Mapping[str, Mapping[str, Any] | Sequence[tuple[str, Any]]] | None = None,
     notes: str | None = None,
     images: Sequence[str | os.PathLike[str]] | None = None,
+    verdict: Verdict | None = None,
     filename: str = "report.html",
 ) -> Path:
     """Write the self-contained ``report.html`` of an output folder.
 
+    The report opens with the verdict (:func:`swingup.viz.verdict.verdict_of`: success, or the
+    success rate with its interval; the errors and costs a user checks first; the measured wall
+    times), then the figures in the paper's order (its Figs. 7/8, 9 and 10, then the others), the
+    result tables with units, what each state and input is, the model's equations, every entry of
+    the summary (folded), the configuration, and the files and versions.
+
     Parameters
     ----------
     folder : path-like
-        The output folder (its ``*.png``, ``*.gif``, ``summary.json`` and ``config.toml`` are used;
+        The output folder (its figures, ``*.gif``, ``summary.json`` and ``config.toml`` are used;
         created if missing). The report is written to a temporary name in it and renamed.
     title : str, optional
     system : System, optional
-        The plant, for its states and inputs (as it declares them) and its equations of motion.
+        The plant, for its states and inputs (as it declares them), their units in the tables and
+        its equations of motion.
     summary : mapping, optional
         Used instead of ``summary.json`` (the commands pass theirs: they write ``summary.json`` last).
     config_text : str, optional
@@ -466,11 +552,15 @@ def write_report(
     tables : mapping, optional
         Extra tables: name -> mapping (flattened) or ``(key, value)`` rows.
     notes : str, optional
-        A paragraph shown first.
+        A paragraph shown after the verdict.
     images : sequence of path-like, optional
-        The figures and animations to embed (names in ``folder`` or paths). Default: every ``*.png``
-        and ``*.gif`` in the folder; the commands pass what their run wrote, so that figures left in a
-        reused folder by an earlier run never appear in this run's report.
+        The figures (PNG, SVG, PDF; the formats of one figure are shown as one) and animations
+        (GIF) to embed (names in ``folder`` or paths). Default: every such file in the folder; the
+        commands pass what their run wrote, so that figures left in a reused folder by an earlier
+        run never appear in this run's report. An SVG or PNG is shown inline; a figure written only
+        as PDF is linked.
+    verdict : Verdict, optional
+        The panel the report opens with; default :func:`~swingup.viz.verdict.verdict_of` of the summary.
     filename : str
 
     Returns
@@ -487,6 +577,6 @@ def write_report(
     """
     ensure_dir(folder, what="report folder")
     text = render_report(
-        folder, title=title, system=system, summary=summary, config_text=config_text, tables=tables, notes=notes, images=images
+        folder, title=title, system=system, summary=summary, config_text=config_text, tables=tables, notes=notes, images=images, verdict=verdict
     )
     return atomic_write_text(Path(folder) / filename, text)
