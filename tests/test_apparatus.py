@@ -9,8 +9,8 @@ import pytest
 
 from swingup.control import TwoDofController
 from swingup.errors import ConfigError, ShapeError
-from swingup.models import double_pendulum, paper_pendulum
-from swingup.models.actuator import base_model, with_speed_loop
+from swingup.models import double_pendulum, paper_pendulum, with_speed_loop
+from swingup.models.actuator import base_model
 from swingup.pipeline import actuator_aware_case, design
 from swingup.simulation.apparatus import (
     Apparatus,
@@ -22,11 +22,6 @@ from swingup.simulation.apparatus import (
     run_sensors,
     simulate_apparatus,
 )
-
-
-@pytest.fixture(scope="module")
-def paper_design():
-    return design("paper")
 
 
 def _constant_controller(system, u: float, T: float = 1.0, dt: float = 1e-3, x_ref=None) -> TwoDofController:
@@ -181,7 +176,7 @@ def test_impulse_and_step_disturbances_on_the_cart():
 def test_mismatch_offset_and_validation(paper_design):
     app = apparatus_for(paper_design, Scenario(mismatch={"m1": 0.1, "a1": -0.05}, x0_offset={"phi1": 0.01}))
     p0 = paper_design.system.params
-    p = dict(zip(app.plant.param_names, app.params_with()))
+    p = dict(zip(app.plant.param_names, app.params_with(), strict=True))
     assert p["m1"] == pytest.approx(1.1 * p0["m1"]) and p["a1"] == pytest.approx(0.95 * p0["a1"])
     assert app.x0_with()[0] == pytest.approx(math.pi + 0.01)
     with pytest.raises(ConfigError):
@@ -214,7 +209,7 @@ def test_a_run_that_ends_before_the_horizon_is_not_a_swing_up(paper_design):
 
 
 def test_the_monte_carlo_success_needs_the_horizon_and_the_end_state(paper_design):
-    from swingup.analysis.robust import Uncertainty, draw_specs
+    from swingup.analysis import Uncertainty, draw_specs
     from swingup.simulation.batch import run_batch, summarise
 
     for t_end, ok in ((1.0, False), (4.0, True)):

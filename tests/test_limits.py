@@ -27,13 +27,6 @@ from swingup._util.limits import (
 from swingup.errors import ConfigError, ResourceLimitError
 
 
-@pytest.fixture(scope="module")
-def paper():
-    from swingup.pipeline import design
-
-    return design("paper")
-
-
 # ------------------------------------------------------------------------------------------ the helper
 def test_check_budget_says_the_estimate_the_limit_and_what_to_change():
     check_budget("a grid (10 points)", 80, "use fewer points")  # under the limit: nothing
@@ -62,9 +55,8 @@ def test_resource_limits_set_and_restore_the_limits():
     assert current_limit("memory") == DEFAULT_MAX_BYTES
     assert current_limit("memory", 5.0) == 5.0  # an explicit limit wins over the one in force
     for bad in (0, -1, float("nan"), "2 GiB", True):
-        with pytest.raises(ConfigError, match="must be a positive number"):
-            with resource_limits(max_bytes=bad):
-                pass
+        with pytest.raises(ConfigError, match="must be a positive number"), resource_limits(max_bytes=bad):
+            pass
 
 
 def test_format_bytes():
@@ -76,7 +68,7 @@ def test_format_bytes():
 def test_linear_ops_predicts_the_size_of_a_real_step_function(paper):
     """The compiled steps unroll their substeps and the delay: the size at large sizes follows from
     builds at the smallest ones (compared with the real build)."""
-    from swingup.simulation.apparatus import apparatus_step_function
+    from swingup.simulation.apparatus.loop import apparatus_step_function
     from swingup.simulation.ideal import closed_loop_step_function
 
     system = paper.system
@@ -89,7 +81,7 @@ def test_linear_ops_predicts_the_size_of_a_real_step_function(paper):
         assert real <= linear_ops(sim, {"substeps": 1}, {"substeps": substeps}) <= 1.02 * real
     for velocity in ("backward", "kalman"):
 
-        def app(delay, substeps):
+        def app(delay, substeps, velocity=velocity):
             return apparatus_step_function(
                 system, n_ctrl=4, drive="speed_loop", velocity=velocity, delay=delay, substeps=substeps
             ).n_instructions()
@@ -157,31 +149,33 @@ def test_apparatus_refuses_a_delay_longer_than_the_run_and_a_run_over_the_limits
 
 
 def test_the_compiled_apparatus_step_is_checked_before_it_is_built(paper):
-    from swingup.simulation.apparatus import Scenario, check_apparatus_size
+    from swingup.simulation.apparatus import Scenario
+    from swingup.simulation.apparatus.loop import check_apparatus_size
 
     rig = Scenario.paper_rig()
     kalman = rig.replace(sensors=dataclasses.replace(rig.sensors, velocity="kalman", delay=300))
     # under the memory limit as a run, over it as a compiled step (about 33,000 operations, 190 MiB to compile)
     check_apparatus_size(paper.system, kalman, n_ctrl=4, n_steps=4000, kernel=False, max_bytes=100 * 1024**2)
-    with pytest.raises(ResourceLimitError, match=r"the compiled step of the apparatus \(delay 300 samples, 1 substeps, kalman velocities: about \d+ operations\)"):
+    step = r"the compiled step of the apparatus \(delay 300 samples, 1 substeps, kalman velocities: about \d+ operations\)"
+    with pytest.raises(ResourceLimitError, match=step):
         check_apparatus_size(paper.system, kalman, n_ctrl=4, n_steps=4000, max_bytes=100 * 1024**2)
 
 
 def test_the_riccati_sweep_and_the_mesh_are_checked_before_they_are_built(paper):
     from swingup.lqr import tvlqr
-    from swingup.trajectory import solve_transition
-    from swingup.trajectory.transcription.hermite_simpson import CollocationOptions
+    from swingup.trajectory import CollocationOptions, solve_transition
 
     case = paper.case
-    with resource_limits(max_bytes=1e6):  # the 2001-point output grid fits, the 8000-step sweep does not
-        with pytest.raises(ResourceLimitError, match=r"the Riccati sweep \(T = 2 s in steps of at most 0.00025 s and 2001 output times, 4 states\)"):
-            tvlqr(paper.system, paper.reference, case.Q, case.R, dt=case.dt)
+    sweep = r"the Riccati sweep \(T = 2 s in steps of at most 0.00025 s and 2001 output times, 4 states\)"
+    # the 2001-point output grid fits, the 8000-step sweep does not
+    with resource_limits(max_bytes=1e6), pytest.raises(ResourceLimitError, match=sweep):
+        tvlqr(paper.system, paper.reference, case.Q, case.R, dt=case.dt)
     with pytest.raises(ResourceLimitError, match=r"the trajectory optimisation \(9.22e\+18 mesh intervals of 4 states and 1 inputs\)"):
         solve_transition(case.problem, CollocationOptions(n_intervals=2**63 - 1))
 
 
 def test_a_batch_is_refused_before_its_runs_are_drawn(paper):
-    from swingup.analysis.robust import monte_carlo
+    from swingup.analysis import monte_carlo
     from swingup.simulation.apparatus import Scenario
 
     rig = Scenario.paper_rig()
@@ -235,7 +229,7 @@ def test_the_estimates_of_a_run_cover_what_it_allocates(paper):
     app = apparatus_for(paper, Scenario.paper_rig())
     res = app.run(seed=0)
     held = sum(np.asarray(getattr(res, k)).nbytes for k in ("t", "x", "vsp", "xhat", "u", "a", "x_ref"))
-    from swingup.simulation.apparatus import check_apparatus_size
+    from swingup.simulation.apparatus.loop import check_apparatus_size
 
     check_apparatus_size(app.plant, app.scenario, n_ctrl=app.n_ctrl, n_steps=app.n_steps, kernel=False, max_bytes=10 * held)
     with pytest.raises(ResourceLimitError):

@@ -18,24 +18,15 @@ from swingup.models import System, double_pendulum
 from swingup.pipeline import Case, design, get_case
 from swingup.simulation import SimulationResult
 from swingup.trajectory import TransitionProblem
-from swingup.viz import (
-    DPI,
-    FIGURE_FILES,
-    frame_times,
-    gains_figure,
-    infer_horizon,
-    open_closed_figure,
-    reference_figure,
-    save_animation,
-    save_figures,
-    tracking_figure,
-)
+from swingup.viz import FIGURE_FILES, gains_figure, open_closed_figure, reference_figure, save_animation, save_figures, tracking_figure
+from swingup.viz.animation import frame_times
+from swingup.viz.figures import DPI, infer_horizon
 
 
 # ------------------------------------------------------------------------------------------ fixtures
 @pytest.fixture(scope="module")
-def paper():
-    d = design("paper")
+def paper(paper_design):
+    d = paper_design
     return d, d.simulate(), d.simulate(closed_loop=False)
 
 
@@ -365,6 +356,17 @@ def test_save_animation_errors(paper, oscillator_design, tmp_path):
 
 
 # ------------------------------------------------------------------------------------------ save_figures
+def test_a_run_on_the_design_model_plots_like_one_on_the_apparatus(paper, tmp_path):
+    """A model run records neither what the controller saw nor the applied input (the plot failed on them)."""
+    from swingup.viz import plot_apparatus_run
+
+    _, closed, _ = paper
+    assert closed.xhat is None and closed.a is None
+    path = plot_apparatus_run(closed, tmp_path / "model_run.png")
+    with Image.open(path) as im:
+        assert im.format == "PNG" and im.size == (9 * 110, round(1.7 * 5 * 110))  # 9 in wide, 1.7 in per panel (4 states, u) at 110 dpi
+
+
 def test_save_figures_paper(paper, tmp_path):
     d, closed, open_ = paper
     out = tmp_path / "out" / "paper"
@@ -436,7 +438,7 @@ def test_save_figures_in_svg_and_pdf_and_at_a_resolution(paper, tmp_path):
 
 def test_figure_formats_and_resolutions_are_checked():
     from swingup.errors import ConfigError
-    from swingup.viz import check_dpi, figure_formats
+    from swingup.viz.figures import check_dpi, figure_formats
 
     assert figure_formats("png") == ("png",) and figure_formats(["PDF", "svg", "pdf"]) == ("pdf", "svg")
     for bad in ("jpeg", "", "png,eps"):

@@ -20,11 +20,9 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from swingup.errors import ConfigError
-from swingup.pipeline import design
-from swingup.rig import ApparatusModel, LoopOptions, RigServer, run_realtime
+from swingup.errors import ConfigError, RigLinkError
+from swingup.rig import ApparatusModel, LoopOptions, RigServer, parse_address, run_realtime
 from swingup.rig import protocol as P
-from swingup.rig.client import RigLinkError, parse_address
 
 floats = st.floats(allow_nan=False, allow_infinity=False, width=64)
 KEY = b"0123456789abcdef0123456789abcdef"
@@ -32,11 +30,6 @@ KEY = b"0123456789abcdef0123456789abcdef"
 # the layout of docs/protocol.md, written out here independently of the implementation
 V2 = struct.Struct("<4sBBHQIIQHH")
 V1 = struct.Struct("<4sBBHIIQHH")
-
-
-@pytest.fixture(scope="module")
-def paper():
-    return design("paper")
 
 
 # ------------------------------------------------------------------------------------- protocol
@@ -88,7 +81,8 @@ def test_header_layout():
 
 
 def test_the_example_of_the_specification_is_what_is_sent():
-    doc = open(os.path.join(os.path.dirname(__file__), "..", "docs", "protocol.md"), encoding="utf-8").read()
+    with open(os.path.join(os.path.dirname(__file__), "..", "docs", "protocol.md"), encoding="utf-8") as fh:
+        doc = fh.read()
     block = doc.split("SAMPLE with `seq = 5`", 1)[1].split("```", 2)[1]
     assert bytes.fromhex(" ".join(block.split())) == P.sample(5, nonce=0x0123456789ABCDEF, time_us=7)
 
@@ -302,6 +296,7 @@ def test_plant_integrates_in_time_with_speed_loop_and_encoders(paper):
 
 
 # ------------------------------------------------------------------------------------- real time (may skip)
+@pytest.mark.slow
 def test_realtime_swing_up_over_loopback(paper):
     """The one test in wall-clock time: the rig in its own process (as `swingup rig`), so the two
     loops do not share an interpreter. It skips, saying why, on a machine too busy to keep 1 kHz;

@@ -32,9 +32,10 @@ import re
 import socket
 import stat
 import tempfile
+from collections.abc import Iterable, Iterator, Mapping
 from pathlib import Path, PurePosixPath
 from types import TracebackType
-from typing import IO, Any, Iterable, Iterator, Mapping, TypeVar
+from typing import IO, Any, TypeVar
 
 from ..errors import OutputError
 from .files import atomic_open, atomic_write_text
@@ -43,21 +44,6 @@ try:  # POSIX; elsewhere the lock relies on its O_EXCL file and the process id a
     import fcntl
 except ImportError:  # pragma: no cover - not POSIX
     fcntl = None  # type: ignore[assignment]
-
-__all__ = [
-    "LOCK_NAME",
-    "SUMMARY_NAME",
-    "RunFolder",
-    "check_output_dir",
-    "ensure_dir",
-    "file_digest",
-    "json_document",
-    "read_json_file",
-    "save_figure",
-    "shortened",
-    "verify_manifest",
-    "warn_if_unverified",
-]
 
 _log = logging.getLogger(__name__)
 
@@ -383,7 +369,7 @@ class RunFolder:
         self._finished = False
 
     # ------------------------------------------------------------------ lifetime
-    def open(self) -> "RunFolder":
+    def open(self) -> RunFolder:
         """Check the folder, take its lock, clear what a killed run left and the previous summary.
 
         Raises
@@ -412,7 +398,7 @@ class RunFolder:
             self._lock.release()
             self._lock = None
 
-    def __enter__(self) -> "RunFolder":
+    def __enter__(self) -> RunFolder:
         return self.open()
 
     def __exit__(self, exc_type: type[BaseException] | None, exc: BaseException | None, tb: TracebackType | None) -> None:

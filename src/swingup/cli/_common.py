@@ -7,19 +7,6 @@ import re
 from pathlib import Path
 from typing import Any
 
-__all__ = [
-    "json_safe",
-    "images_in",
-    "help_text",
-    "load_experiment",
-    "add_design_limit",
-    "add_figure_options",
-    "byte_count",
-    "bound_or_none",
-    "NO_BOUND",
-    "check_common_options",
-]
-
 IMAGE_SUFFIXES = (".png", ".svg", ".pdf", ".gif")
 """The files of a run that its report shows (figures in every format, the animation)."""
 
@@ -146,7 +133,7 @@ def load_experiment(args: Any) -> Any:
     (default ``paper``); ``--preset`` given with a file replaces the file's preset."""
     import dataclasses
 
-    from ..io.config import ExperimentConfig, load_config
+    from ..io import ExperimentConfig, load_config
 
     preset = getattr(args, "preset", None)
     if not args.config:

@@ -22,8 +22,6 @@ from typing import Any
 
 from ._common import NO_BOUND, add_design_limit, bound_or_none, help_text
 
-__all__ = ["register", "export"]
-
 
 def register(subparsers: Any) -> argparse.ArgumentParser:
     """Add the ``export`` subcommand."""
@@ -59,8 +57,7 @@ def export(args: argparse.Namespace) -> int:
     """Run the ``export`` subcommand; returns the exit status."""
     from .._util.checks import positive_finite
     from .._util.outputs import RunFolder
-    from ..io.c_controller import write_c_controller
-    from ..io.tables import load_design
+    from ..io import load_design, write_c_controller
 
     if isinstance(args.u_max, float):
         positive_finite(args.u_max, "--u-max")
@@ -88,6 +85,6 @@ def export(args: argparse.Namespace) -> int:
         f"{_bytes_text(module.footprint_bytes)}"
     )
     print(f"saturation: {saturation}")
-    angles = [s for s, a in zip(tables.state_names, tables.angle_mask) if a]
+    angles = [st.name for st in tables.states if st.kind == "angle"]
     print(f"angle states (errors wrapped to (-pi, pi]): {', '.join(angles) if angles else 'none'}")
     return 0

@@ -28,8 +28,6 @@ import numpy as np
 
 from ._common import NO_BOUND, add_design_limit, add_figure_options, bound_or_none, help_text, images_in, json_safe
 
-__all__ = ["register", "realtime", "resolve_design", "ResolvedDesign"]
-
 
 @dataclass(frozen=True, eq=False)
 class ResolvedDesign:
@@ -64,9 +62,8 @@ def resolve_design(spec: str, *, max_bytes: int | None = None) -> ResolvedDesign
     path = Path(spec)
     if not path.exists():
         raise ConfigError(f"{spec!r} is neither a built-in case ({', '.join(CASES)}) nor a design file")
-    from ..io.tables import load_design
-    from ..models.actuator import SPEED_STATE, with_speed_loop
-    from ..models.families.cart_pendulum import Link, cart_pendulum
+    from ..io import load_design
+    from ..models import SPEED_STATE, Link, cart_pendulum, with_speed_loop
 
     tables = load_design(path, max_bytes=max_bytes)
     params = tables.params_dict
@@ -166,7 +163,8 @@ def register(subparsers: Any) -> argparse.ArgumentParser:
 def _spawn_rig(args: argparse.Namespace, track: float | None) -> tuple[subprocess.Popen[str], tuple[str, int]]:
     from ..errors import ConfigError
 
-    cmd = [sys.executable, "-c", "import sys; from swingup.cli import main; sys.exit(main(sys.argv[1:]))", "rig", "--plant", args.design, "--port", "0", "--once", "--duration", "600"]
+    entry = "import sys; from swingup.cli import main; sys.exit(main(sys.argv[1:]))"
+    cmd = [sys.executable, "-c", entry, "rig", "--plant", args.design, "--port", "0", "--once", "--duration", "600"]
     if track is not None:
         cmd += ["--track", repr(track)]
     if args.key_file:
@@ -239,8 +237,7 @@ def _session(args: argparse.Namespace, rd: ResolvedDesign, folder: Any, address:
     import dataclasses
 
     from ..rig import rig_criteria, run_realtime
-    from ..viz.realtime import save_realtime_figures
-    from ..viz.report import write_report
+    from ..viz import save_realtime_figures, write_report
 
     safety = dataclasses.replace(
         safety,
@@ -278,7 +275,7 @@ def _session(args: argparse.Namespace, rd: ResolvedDesign, folder: Any, address:
     out = folder.path
     summary = {"case": rd.name, "design": args.design, "rig_address": f"{address[0]}:{address[1]}", **res.summary()}
     with folder.open_file("realtime.npz", "wb") as fh:
-        np.savez(fh, **res.arrays())
+        np.savez(fh, allow_pickle=False, **res.arrays())
     figures = folder.record(save_realtime_figures(res, out, formats=args.formats, dpi=args.dpi))
     report = folder.record(
         write_report(out, title=f"swingup realtime: {rd.name}", system=rd.system, summary=json_safe(summary), images=images_in(figures),
@@ -288,12 +285,16 @@ def _session(args: argparse.Namespace, rd: ResolvedDesign, folder: Any, address:
     s = res.stats()
     c = s["counters"]
     print(f"real-time run of {rd.name} against {address[0]}:{address[1]}: {c['ticks']} ticks of {options.period * 1e3:g} ms ({res.rig_info.get('priority')})")
-    for key, label in (("period_us", "period"), ("jitter_us", "|period - dt|"), ("wake_lateness_us", "wake-up lateness"), ("rtt_us", "round trip"), ("compute_us", "compute")):
+    timings = (
+        ("period_us", "period"), ("jitter_us", "|period - dt|"), ("wake_lateness_us", "wake-up lateness"), ("rtt_us", "round trip"), ("compute_us", "compute")
+    )
+    for key, label in timings:
         q = s[key]
         print(f"  {label:<17} p50 {q['p50']:8.1f} us   p99 {q['p99']:8.1f} us   max {q['max']:8.1f} us")
-    print(f"  missed {c['missed']} (late {c['late']}), malformed {c['malformed']}, overruns {c['overruns']} (skipped {c['skipped']}), longest hold {c['max_hold']} periods, clipped {c['clipped']}")
+    print(f"  missed {c['missed']} (late {c['late']}), malformed {c['malformed']}, overruns {c['overruns']} (skipped {c['skipped']}), "
+          f"longest hold {c['max_hold']} periods, clipped {c['clipped']}")
     fe = res.final_error()
-    print("  final error (mean of the last 100 ms): " + ", ".join(f"{n} {v:+.4g}" for n, v in zip(res.state_names, fe)))
+    print("  final error (mean of the last 100 ms): " + ", ".join(f"{n} {v:+.4g}" for n, v in zip(res.state_names, fe, strict=True)))
     why = res.failure()
     print(f"  {'swing-up succeeded' if why is None else 'swing-up FAILED'}" + ("" if why is None else f" ({why})"))
     print(f"files in {out}/: realtime.json, realtime.npz, {', '.join(p.name for p in figures.values())}, {report.name}")

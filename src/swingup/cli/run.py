@@ -27,14 +27,13 @@ import dataclasses
 import platform
 import sys
 import time
+from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
-from typing import Any, Iterator
+from typing import Any
 
 from .._util.outputs import RunFolder
 from ._common import add_figure_options, help_text, images_in, json_safe, load_experiment
-
-__all__ = ["register", "run"]
 
 STAGES: tuple[str, ...] = ("trajectory", "TV-LQR", "closed loop", "open loop", "figures", "export")
 """The stages of a run, in order (the keys of ``summary.json["timings_s"]``, with ``apparatus`` when
@@ -63,7 +62,6 @@ def register(subparsers: Any) -> argparse.ArgumentParser:
     return p
 
 
-
 def _fmt_s(seconds: float) -> str:
     return f"{seconds * 1e3:8.1f} ms" if seconds < 1.0 else f"{seconds:8.2f} s "
 
@@ -77,8 +75,8 @@ def run(args: argparse.Namespace) -> int:
     if args.no_animation:
         cfg = cfg.with_values("output", animation=False)
     case = cfg.to_case()
+    from ..io import apparatus_requested, apparatus_setup
     from ..io.config import OutputConfig
-    from ..io.config_apparatus import apparatus_requested, apparatus_setup
     from ..pipeline import check_apparatus, check_case_size
 
     setup = apparatus_setup(cfg, engine=args.plant) if apparatus_requested(cfg, args.plant) else None
@@ -102,7 +100,7 @@ def _run(cfg: Any, case: Any, setup: Any, resolved: Any, folder: RunFolder, t_st
     from tqdm import tqdm
 
     from .._version import __version__
-    from ..io.tables import write_design
+    from ..io import write_design
     from ..pipeline import design, solve_case
     from ..viz import save_figures
 
@@ -158,7 +156,7 @@ def _run(cfg: Any, case: Any, setup: Any, resolved: Any, folder: RunFolder, t_st
         "trajectory": {
             **dataclasses.asdict(stats),
             "n_intervals": int(traj.knots.size - 1),
-            "max_dense_defect": dict(zip(case.system.state_names, map(float, defect))),
+            "max_dense_defect": dict(zip(case.system.state_names, map(float, defect), strict=True)),
         },
         "tvlqr": {
             "n_points": int(d.gains.t.size),
@@ -183,7 +181,7 @@ def _run(cfg: Any, case: Any, setup: Any, resolved: Any, folder: RunFolder, t_st
         "versions": _versions(__version__),
     }
     # -- report.html: figures, animation, tables, equations and configuration in one offline file
-    from ..viz.report import write_report
+    from ..viz import write_report
 
     images = images_in(figures) + ([] if app is None else images_in(app["figures"]))
     folder.record(write_report(out_dir, title=f"swingup run: {case.name}", system=case.system, summary=json_safe(summary), images=images))
@@ -201,10 +199,10 @@ def _apparatus(case: Any, d: Any, setup: Any, folder: RunFolder, args: argparse.
     """Run the design (or its actuator-aware variant) on the apparatus; write ``apparatus.png`` (what
     the controller saw next to the true state), ``apparatus.json`` and, for an actuator-aware design,
     its tables in ``aware/``; return what the summary prints."""
-    from ..io.tables import write_design
+    from ..io import write_design
     from ..pipeline import apparatus_design, run_on_apparatus
+    from ..viz import plot_apparatus_run
     from ..viz.figures import draw_in_formats
-    from ..viz.robust import plot_apparatus_run
 
     dd = apparatus_design(case, aware=setup.aware, tau=setup.design_tau, plain=d)
     res = run_on_apparatus(dd, setup.scenario)
@@ -235,17 +233,9 @@ def _apparatus(case: Any, d: Any, setup: Any, folder: RunFolder, args: argparse.
 
 
 def _versions(own: str) -> dict[str, str]:
-    import casadi
-    import numpy
-    import scipy
+    from importlib.metadata import version  # the installed distributions (casadi's stub has no __version__)
 
-    return {
-        "swingup": own,
-        "python": platform.python_version(),
-        "numpy": numpy.__version__,
-        "scipy": scipy.__version__,
-        "casadi": casadi.__version__,
-    }
+    return {"swingup": own, "python": platform.python_version(), **{name: version(name) for name in ("numpy", "scipy", "casadi")}}
 
 
 def _print_summary(

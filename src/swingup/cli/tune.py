@@ -35,8 +35,6 @@ from typing import Any
 from .._util.outputs import RunFolder
 from ._common import add_figure_options, check_common_options, help_text, images_in, json_safe, load_experiment
 
-__all__ = ["register", "tune"]
-
 
 def register(subparsers: Any) -> argparse.ArgumentParser:
     """Add the ``tune`` subcommand."""
@@ -62,7 +60,6 @@ def register(subparsers: Any) -> argparse.ArgumentParser:
     add_figure_options(p)
     p.set_defaults(func=tune)
     return p
-
 
 
 def tune(args: argparse.Namespace) -> int:
@@ -129,7 +126,7 @@ def _tune(
 
     from ..pipeline import design
     from ..tuning import table_1
-    from ..viz.tuning import table_rows, write_tuning_outputs
+    from ..viz import table_rows, write_tuning_outputs
 
     out_dir = folder.path
     print(f"swingup tune: case {case.name!r}, reference {case.reference}, scenarios {', '.join(s.name for s in scenarios)}", file=sys.stderr)
@@ -166,7 +163,7 @@ def _tune(
     closed = tuned.simulate()
     if not args.no_export:
         try:
-            from ..io.tables import write_design
+            from ..io import write_design
             from ..viz import save_figures
         except ImportError:  # pragma: no cover - optional stages not installed
             pass
@@ -198,7 +195,7 @@ def _tune(
         "files": files,
     }
     # -- report.html: the table, the convergence plot, the tuned design's figures and the configuration
-    from ..viz.report import write_report
+    from ..viz import write_report
 
     folder.record(write_report(out_dir, images=images_in(files), title=f"swingup tune: {case.name}", system=case.system, summary=json_safe(summary)))
     folder.finish(json_safe(summary))  # last: summary.json with the manifest marks the run complete

@@ -9,12 +9,10 @@ import shlex
 import shutil
 import signal
 import subprocess
+from collections.abc import Sequence
 from pathlib import Path
-from typing import Sequence
 
 from ..errors import ConfigError
-
-__all__ = ["DEFAULT_COMPILE_TIMEOUT", "compile_timeout", "run_compiler", "find_c_compiler", "arch_flags"]
 
 DEFAULT_COMPILE_TIMEOUT = 120.0
 """Seconds a compilation may take unless ``$SWINGUP_COMPILE_TIMEOUT`` says otherwise."""
@@ -112,9 +110,8 @@ def find_c_compiler() -> list[str] | None:
         The compiler command split into words (``$CC`` may carry flags).
     """
     words = _cc_words()
-    if words:
-        if shutil.which(words[0]):
-            return [shutil.which(words[0]) or words[0], *words[1:]]
+    if words and shutil.which(words[0]):
+        return [shutil.which(words[0]) or words[0], *words[1:]]
     for name in ("cc", "gcc", "clang"):
         path = shutil.which(name)
         if path:

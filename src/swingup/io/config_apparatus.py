@@ -65,24 +65,11 @@ from __future__ import annotations
 import dataclasses
 import math
 import typing
+from collections.abc import Mapping
 from dataclasses import dataclass
-from typing import Any, Literal, Mapping
+from typing import Any, Literal
 
 from ..errors import ConfigError
-
-__all__ = [
-    "PlantConfig",
-    "SensorsConfig",
-    "ScenarioConfig",
-    "UncertaintyConfig",
-    "DisturbanceConfig",
-    "scenario_from_config",
-    "uncertainty_from_config",
-    "apparatus_setup",
-    "apparatus_requested",
-    "refresh_apparatus_sections",
-    "member_keys",
-]
 
 
 def _pos(v: float | int | None, label: str) -> None:
@@ -98,12 +85,12 @@ def _nonneg(v: float | None, label: str) -> None:
 # ------------------------------------------------------------------------- keys from the members
 
 
-def _registries() -> dict[str, tuple[str, Mapping[str, type]]]:
+def _registries() -> dict[str, tuple[tuple[str, Mapping[str, type]], ...]]:
     """Section -> the registries whose members' fields are its keys: (selecting key, registry)."""
     from ..simulation.apparatus import DRIVES, ESTIMATORS
     from ..simulation.backends import BACKENDS
 
-    return {"plant": (("drive", DRIVES), ("engine", BACKENDS)), "sensors": (("velocity", ESTIMATORS),)}  # type: ignore[dict-item]
+    return {"plant": (("drive", DRIVES), ("engine", BACKENDS)), "sensors": (("velocity", ESTIMATORS),)}
 
 
 def member_keys(registry: Mapping[str, type]) -> dict[str, tuple[Any, tuple[str, ...]]]:
@@ -120,7 +107,7 @@ def member_keys(registry: Mapping[str, type]) -> dict[str, tuple[Any, tuple[str,
     for name, cls in registry.items():
         hints = typing.get_type_hints(cls)
         for f in member_fields(cls):
-            tp = typing.Optional[hints[f.name]]  # noqa: UP045 - any annotation, made optional
+            tp = hints[f.name] | None  # any annotation, made optional
             if f.name in out and out[f.name][0] != tp:
                 raise ConfigError(f"the members {', '.join(out[f.name][1])} and {name!r} give the key {f.name!r} different types")
             out[f.name] = (tp, (*out.get(f.name, (None, ()))[1], name))
@@ -325,8 +312,10 @@ def scenario_from_config(cfg: Any, *, rig_defaults: bool = True, engine: str | N
         A key of a member other than the selected one (``tau`` with ``drive = "ideal"``, ``kalman_*``
         without ``velocity = "kalman"``).
     """
-    from ..simulation.apparatus import DRIVES, ESTIMATORS, Disturbance, Scenario, Sensors, SuccessCriteria, make_drive
-    from ..simulation.backends import BACKENDS, make_backend
+    from ..simulation import SuccessCriteria
+    from ..simulation.apparatus import BACKENDS, DRIVES, ESTIMATORS, Disturbance, Scenario, Sensors
+    from ..simulation.apparatus.drives import make_drive
+    from ..simulation.backends import make_backend
 
     pc = _section(cfg, "plant", PlantConfig)
     sc = _section(cfg, "sensors", SensorsConfig)
@@ -391,7 +380,7 @@ def apparatus_setup(
     """
     from ..pipeline.apparatus import ApparatusSetup
 
-    pc: PlantConfig = _section(cfg, "plant", PlantConfig)
+    pc: _PlantConfig = _section(cfg, "plant", PlantConfig)
     return ApparatusSetup(
         scenario=scenario_from_config(cfg, rig_defaults=True, engine=engine),
         aware=(pc.design == "aware") if aware is None else bool(aware),

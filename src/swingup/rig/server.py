@@ -52,8 +52,9 @@ import socket
 import threading
 import time
 from collections import deque
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
-from typing import Any, Callable, Protocol, Sequence
+from typing import Any, Protocol
 
 import casadi as ca
 import numpy as np
@@ -64,20 +65,12 @@ from ..errors import ConfigError, ShapeError
 from ..models.actuator import base_model, is_speed_loop_model
 from ..models.integrators import rk4_step
 from ..models.system import System
-from ..simulation.apparatus import Backward, Drive, EncoderModel, Exact, Filtered, Sensors, SpeedLoop
+from ..simulation.apparatus import Drive, EncoderModel, Sensors
+from ..simulation.apparatus.drives.speed_loop import SpeedLoop
+from ..simulation.apparatus.estimators.backward import Backward
+from ..simulation.apparatus.estimators.exact import Exact
+from ..simulation.apparatus.estimators.filtered import Filtered
 from . import protocol as P
-
-__all__ = [
-    "ApparatusModel",
-    "FaultPlan",
-    "RigStats",
-    "RigPlant",
-    "RigServer",
-    "Transport",
-    "SERVICE_WINDOW",
-    "MAX_HELLO_NONCES",
-    "check_session_timeout",
-]
 
 logger = logging.getLogger(__name__)
 
@@ -143,9 +136,9 @@ class ApparatusModel:
             )
 
     @classmethod
-    def ideal(cls, **kw: object) -> "ApparatusModel":
+    def ideal(cls, **kw: Any) -> ApparatusModel:
         """The design model: ideal acceleration drive, exact sensors."""
-        return cls(drive=Drive(), sensors=Sensors(), **kw)  # type: ignore[arg-type]
+        return cls(drive=Drive.ideal(), sensors=Sensors(), **kw)
 
 
 @dataclass(frozen=True)
@@ -623,7 +616,7 @@ class RigServer:
         if close is not None:
             close()
 
-    def __enter__(self) -> "RigServer":
+    def __enter__(self) -> RigServer:
         return self
 
     def __exit__(self, *exc: object) -> None:
@@ -650,7 +643,7 @@ class RigServer:
         while not self._stop.is_set():
             try:
                 nbytes, addr = self._sock.recvfrom_into(buf)
-            except (socket.timeout, BlockingIOError):
+            except (TimeoutError, BlockingIOError):
                 nbytes, addr = -1, None
             except OSError:
                 break

@@ -25,24 +25,13 @@ from __future__ import annotations
 
 import functools
 import re
+from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Any, Sequence
+from typing import Any
 
 from ..models.system import InputInfo, StateInfo
 
 _REF = r"\mathrm{ref}"
-
-__all__ = [
-    "Label",
-    "state_labels",
-    "input_labels",
-    "inputs_of",
-    "gain_unit",
-    "unit_text",
-    "plot_indices",
-    "error_indices",
-]
-
 
 @dataclass(frozen=True)
 class Label:

@@ -18,8 +18,6 @@ from ..rig.client import RealtimeResult
 from .figures import save_in_formats
 from .labels import input_labels, inputs_of, state_labels
 
-__all__ = ["states_figure", "timing_figure", "save_realtime_figures"]
-
 
 def states_figure(res: RealtimeResult) -> Figure:
     """Measured states and command against the reference, one panel each; held ticks marked."""

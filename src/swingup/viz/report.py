@@ -35,8 +35,9 @@ import json
 import math
 import os
 import re
+from collections.abc import Mapping, Sequence
 from pathlib import Path
-from typing import Any, Mapping, Sequence
+from typing import Any
 
 import numpy as np
 
@@ -46,8 +47,6 @@ from ..errors import ConfigError, SwingupError
 from ..models.system import System
 from .report_tables import result_tables
 from .verdict import Verdict, format_seconds, verdict_of
-
-__all__ = ["write_report", "render_report", "flatten", "figure_order", "FIGURE_CAPTIONS"]
 
 _CSS = """
 body { font-family: system-ui, -apple-system, "Segoe UI", Roboto, sans-serif; margin: 2rem auto;

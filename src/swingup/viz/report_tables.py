@@ -16,8 +16,6 @@ from typing import Any
 from ..models.system import System
 from .verdict import format_value, report_kind
 
-__all__ = ["html_table", "result_tables"]
-
 _QUANTILES = (("p0", "min"), ("p5", "5 %"), ("p50", "median"), ("p95", "95 %"), ("p100", "max"))
 
 

@@ -23,9 +23,6 @@ from .labels import state_labels
 if TYPE_CHECKING:  # pragma: no cover
     from ..analysis.robust import RobustResult
 
-__all__ = ["plot_apparatus_run", "plot_envelope", "plot_distributions", "write_robust"]
-
-
 DPI = 110
 """The default resolution of these figures."""
 
@@ -42,7 +39,8 @@ def plot_apparatus_run(result: ClosedLoopRun, path: str | Path, *, title: str | 
     Parameters
     ----------
     result : ClosedLoopRun
-        A run on the apparatus (with what the controller saw, ``xhat``).
+        A run on the apparatus (with what the controller saw, ``xhat``, and the applied input); a run
+        on the design model records neither, and its panels show the true state and the reference.
     path : path-like
         The file; its suffix gives the format (``.png``, ``.svg``, ``.pdf``).
     title : str, optional
@@ -55,16 +53,19 @@ def plot_apparatus_run(result: ClosedLoopRun, path: str | Path, *, title: str | 
     fig = Figure(figsize=(9, 1.7 * rows))
     axes = fig.subplots(rows, 1, sharex=True)
     t = result.t
+    xhat, applied = result.xhat, result.a  # what a run on the design model does not record
     for i, lab in enumerate(labels):
         ax = axes[i]
-        ax.plot(t, result.xhat[:, i], color="tab:orange", lw=0.7, label="seen by the controller")
+        if xhat is not None:
+            ax.plot(t, xhat[:, i], color="tab:orange", lw=0.7, label="seen by the controller")
         ax.plot(t, result.x[:, i], color="tab:blue", lw=1.0, label="true")
         ax.plot(t, result.x_ref[:, i], color="k", lw=0.6, ls="--", label="reference")
         ax.set_ylabel(lab.axis)
         ax.grid(alpha=0.3)
     ax = axes[n]
     ax.plot(t, result.u, lw=0.7, color="tab:green", label="u (command)")
-    ax.plot(t, result.a, lw=0.7, color="tab:red", label="cart acceleration")
+    if applied is not None:
+        ax.plot(t, applied, lw=0.7, color="tab:red", label="cart acceleration")
     ax.set_ylabel("m/s$^2$")
     ax.set_xlabel("t (s)")
     ax.grid(alpha=0.3)
@@ -76,16 +77,16 @@ def plot_apparatus_run(result: ClosedLoopRun, path: str | Path, *, title: str | 
     return _save(fig, path, dpi)
 
 
-def plot_envelope(mc: "RobustResult", path: str | Path, *, k_worst: int = 3, dpi: float | None = None) -> Path:
+def plot_envelope(mc: RobustResult, path: str | Path, *, k_worst: int = 3, dpi: float | None = None) -> Path:
     """Envelope of the link angles over the runs (min-max and 5-95 % bands, median, worst runs); the
     format from the suffix of ``path``."""
     t = mc.envelope_t
     env = mc.envelope((0.0, 0.05, 0.5, 0.95, 1.0))
     nl = env.shape[2]
     fig = Figure(figsize=(9, 2.6 * nl))
-    axes = np.atleast_1d(fig.subplots(nl, 1, sharex=True))
+    axes = fig.subplots(nl, 1, sharex=True, squeeze=False)[:, 0]
     mask = mc.angle_mask
-    angle_labels = [lab for lab, st in zip(state_labels(mc.states), mc.states) if st.kind == "angle"]
+    angle_labels = [lab for lab, st in zip(state_labels(mc.states), mc.states, strict=True) if st.kind == "angle"]
     # the design's reference may carry more states than the plant (vsp of an actuator-aware design)
     ref = mc.x_ref[:: mc.envelope_every, : mask.size][:, mask]
     worst = mc.worst(k_worst)
@@ -111,7 +112,7 @@ def plot_envelope(mc: "RobustResult", path: str | Path, *, k_worst: int = 3, dpi
     return _save(fig, path, dpi)
 
 
-def plot_distributions(mc: "RobustResult", path: str | Path, *, dpi: float | None = None) -> Path:
+def plot_distributions(mc: RobustResult, path: str | Path, *, dpi: float | None = None) -> Path:
     """Histograms of the final angle error, the final cart error and the track use; the format from
     the suffix of ``path``."""
     fe = np.abs(mc.array("final_error"))
@@ -127,7 +128,7 @@ def plot_distributions(mc: "RobustResult", path: str | Path, *, dpi: float | Non
         (fe[:, xi], f"final |{cart.symbol} error|" + (f" ({cart.unit})" if cart.unit else "")),
         (track_use, f"track use max|{cart.symbol}| / track"),
     ]
-    for ax, (vals, label) in zip(axes, data):
+    for ax, (vals, label) in zip(axes, data, strict=True):
         vals = vals[np.isfinite(vals)]
         if vals.size:
             pos = vals[vals > 0]
@@ -147,7 +148,7 @@ def plot_distributions(mc: "RobustResult", path: str | Path, *, dpi: float | Non
 
 
 def write_robust(
-    mc: "RobustResult",
+    mc: RobustResult,
     out_dir: str | Path,
     *,
     figures: bool = True,
@@ -179,7 +180,7 @@ def write_robust(
         head += [f"final_{k}" for k in names] + [f"window_{k}" for k in names] + [f"x0_{k}" for k in names]
         head += [f"p_{k}" for k in mc.param_names]
         fh.write(",".join(head) + "\n")
-        for s, spec in zip(mc.summaries, mc.specs):
+        for s, spec in zip(mc.summaries, mc.specs, strict=True):
             row: list[Any] = [s.index, s.seed, int(s.success), int(s.hit_stop), s.failed_at, int(s.diverged)]
             row += [s.track_use, s.score, spec.tau, *s.final_error, *s.window_error, *spec.x0, *spec.params]
             fh.write(",".join(_fmt(v) for v in row) + "\n")

@@ -19,17 +19,6 @@ from ..models.system import InputInfo, StateInfo
 from ..tuning.search import Table1, TuningResult
 from .figures import check_dpi, draw_in_formats
 
-__all__ = [
-    "PAPER_TABLE_1",
-    "table_columns",
-    "table_rows",
-    "weights_text",
-    "write_table_csv",
-    "write_table_md",
-    "plot_convergence",
-    "write_tuning_outputs",
-]
-
 PAPER_TABLE_1: list[dict[str, float | str]] = [
     {"variant": "initial", "q11": 10.0, "q22": 10.0, "q33": 50.0, "q44": 180.0, "R": 1.0, "J": 67.50},
     {"variant": "all", "q11": 78.7, "q22": 98.7, "q33": 417.6, "q44": 364.3, "R": 0.12, "J": 38.83},
@@ -47,7 +36,7 @@ def table_columns(table: Table1) -> list[str]:
 
 def _row(r: TuningResult, J0: float) -> dict[str, object]:
     out: dict[str, object] = {"variant": r.variant}
-    out.update({k: float(v) for k, v in zip(r.names, r.diagonal)})
+    out.update({k: float(v) for k, v in zip(r.names, r.diagonal, strict=True)})
     out["J"] = r.J
     out["J_ratio"] = r.J / J0
     out.update({f"track_{k}": float(v) for k, v in r.parts.tracking.items()})
@@ -98,7 +87,8 @@ def write_table_md(table: Table1, path: str | os.PathLike[str], *, title: str = 
         lines.append("| " + " | ".join(_fmt(row[c]) for c in cols) + " |")
     names = table.initial.names
     if tuple(names) == ("q11", "q22", "q33", "q44", "R"):
-        lines += ["", "The paper's Table 1 (its own cost scale):", "", "| variant | q11 | q22 | q33 | q44 | R | J | J_ratio |", "|---|---|---|---|---|---|---|---|"]
+        lines += ["", "The paper's Table 1 (its own cost scale):", ""]
+        lines += ["| variant | q11 | q22 | q33 | q44 | R | J | J_ratio |", "|---|---|---|---|---|---|---|---|"]
         J0 = float(PAPER_TABLE_1[0]["J"])
         for r in PAPER_TABLE_1:
             lines.append("| " + " | ".join(_fmt(r[c]) for c in ("variant", "q11", "q22", "q33", "q44", "R", "J")) + f" | {float(r['J']) / J0:.3f} |")
@@ -110,7 +100,7 @@ def weights_text(table: Table1) -> str:
     """``Weights: q11 on phi1 (angle of link 1, rad), ..., R on u (cart acceleration, m/s^2).``
     (empty when the table does not carry the design's states and inputs)."""
     names = table.initial.names
-    things = [*table.states, *table.inputs]
+    things: list[StateInfo | InputInfo] = [*table.states, *table.inputs]
     if len(things) != len(names):
         return ""
 
@@ -118,7 +108,7 @@ def weights_text(table: Table1) -> str:
         extra = [t for t in (info.label if info.label != info.name else "", info.unit) if t]
         return info.name + (f" ({', '.join(extra)})" if extra else "")
 
-    return "Weights: " + ", ".join(f"{w} on {what(info)}" for w, info in zip(names, things)) + "."
+    return "Weights: " + ", ".join(f"{w} on {what(info)}" for w, info in zip(names, things, strict=True)) + "."
 
 
 def plot_convergence(table: Table1, path: str | os.PathLike[str], *, dpi: float | None = None) -> Path:

@@ -17,8 +17,6 @@ from typing import Any
 
 from ..models.system import System
 
-__all__ = ["Verdict", "verdict_of", "report_kind", "REPORT_KINDS", "format_seconds", "format_value"]
-
 REPORT_KINDS: tuple[str, ...] = ("run", "tune", "robust", "realtime")
 """The commands whose summaries :func:`verdict_of` reads."""
 

@@ -13,15 +13,13 @@ from __future__ import annotations
 from ..system import System
 from .cart_pendulum import Link, cart_pendulum
 
-__all__ = ["paper_pendulum", "double_pendulum", "triple_pendulum", "PAPER_L", "PAPER_B", "PAPER_G"]
-
 PAPER_L = 0.15  # pivot to centre of mass (m): the paper's l
 PAPER_B = 0.07  # the paper's friction term b (1/s)
 PAPER_G = 9.81  # m/s^2
 PAPER_MASS = 0.1  # kg: any value gives the same equation (20)
 
 
-def paper_pendulum(*, l: float = PAPER_L, b: float = PAPER_B, g: float = PAPER_G, m: float = PAPER_MASS) -> System:
+def paper_pendulum(*, l: float = PAPER_L, b: float = PAPER_B, g: float = PAPER_G, m: float = PAPER_MASS) -> System:  # noqa: E741 - the paper's l
     """The paper's single inverted pendulum on a cart, eq. (19)-(22).
 
     ``x2' = 3/4 g/l sin x1 + 3/4 (1/l) u cos x1 - b x2``, ``x4' = u``.

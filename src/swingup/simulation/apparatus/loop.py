@@ -30,8 +30,9 @@ from __future__ import annotations
 
 import hashlib
 import time
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
-from typing import Any, Callable, Mapping, Sequence
+from typing import Any
 
 import casadi as ca
 import numpy as np
@@ -54,23 +55,6 @@ from .estimators import Estimator, EstimatorContext
 from .layout import Layout
 from .scenario import Scenario
 from .sensors import EncoderModel, Sensors, delay_line
-
-__all__ = [
-    "LoopSpec",
-    "loop_spec",
-    "step_function",
-    "controller_function",
-    "sensor_function",
-    "apparatus_step_function",
-    "input_values",
-    "RunInputs",
-    "RunRecord",
-    "Apparatus",
-    "apparatus_for",
-    "simulate_apparatus",
-    "check_apparatus_size",
-    "run_sensors",
-]
 
 PlantRhs = Callable[[System, Any, Any, Any], Any]
 """``rhs(plant, x, a, p) -> xdot``: the plant's right-hand side under the applied input ``a``."""
@@ -228,7 +212,7 @@ def _constants(spec: LoopSpec, sym: _Symbols, *, plant: bool = True) -> dict[str
         c["u_min"] = sym.add("u_min")
         c["u_max"] = sym.add("u_max")
     c["res"] = sym.add("res", spec.encoders.n)
-    drive = {k: sym.add(name)[0] for k, name in zip(spec.drive.parameter_names(), spec.drive_inputs())} if plant else {}
+    drive = {k: sym.add(name)[0] for k, name in zip(spec.drive.parameter_names(), spec.drive_inputs(), strict=True)} if plant else {}
     est_syms = sym.add_many(spec.estimator_inputs())
     c["drive"] = drive
     c["est"] = {k[len("est_") :]: v for k, v in est_syms.items()}
@@ -770,7 +754,7 @@ class Apparatus:
 
     def execute(self, ri: RunInputs) -> RunRecord:
         """Run the backend on prepared inputs."""
-        return self.backend.execute(self, ri)  # type: ignore[no-any-return]
+        return self.backend.execute(self, ri)
 
     def result(self, ri: RunInputs, record: RunRecord, wall: float = 0.0, **info: Any) -> ClosedLoopRun:
         """The :class:`~swingup.simulation.result.ClosedLoopRun` of a recorded run."""

@@ -10,12 +10,11 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from typing import Any, Mapping
+from collections.abc import Mapping
+from typing import Any
 
 from ..._util.names import check_identifier
 from ...errors import ConfigError
-
-__all__ = ["member_fields", "check_member_class", "build_member", "replace_member", "positive_or_none", "positive"]
 
 
 def member_fields(cls: type) -> tuple[dataclasses.Field, ...]:

@@ -2,16 +2,15 @@
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from dataclasses import dataclass
-from typing import Any, ClassVar, Mapping
+from typing import Any, ClassVar
 
 import casadi as ca
 import numpy as np
 
 from ..members import positive_or_none
 from . import Drive, clamp, register_drive
-
-__all__ = ["IdealDrive"]
 
 
 @dataclass(frozen=True)

@@ -2,14 +2,13 @@
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from dataclasses import dataclass
-from typing import Any, ClassVar, Mapping
+from typing import Any, ClassVar
 
 import numpy as np
 
 from . import Estimator, EstimatorContext, assemble_state, register_estimator
-
-__all__ = ["Backward"]
 
 
 @dataclass(frozen=True)

@@ -3,16 +3,15 @@
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
 from dataclasses import dataclass
-from typing import Any, ClassVar, Mapping
+from typing import Any, ClassVar
 
 import casadi as ca
 import numpy as np
 
 from ....errors import ConfigError
 from . import Estimator, EstimatorContext, assemble_state, register_estimator
-
-__all__ = ["Filtered"]
 
 
 @dataclass(frozen=True)
