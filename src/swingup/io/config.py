@@ -463,6 +463,8 @@ class ExperimentConfig:
     source : str, optional
         The file the configuration was read from (not part of equality).
 
+    Notes
+    -----
     Sections are attributes: ``cfg.model``, ``cfg.problem``, ``cfg.lqr``, ``cfg.simulation``,
     ``cfg.output`` and any registered section (``cfg.tuning``, ...).
     """

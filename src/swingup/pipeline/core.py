@@ -77,6 +77,8 @@ class Case:
         The method that solves the transition: a name of
         :data:`~swingup.trajectory.transcription.TRANSCRIPTIONS` (default ``"hermite_simpson"``).
 
+    Notes
+    -----
     Any :class:`~swingup.models.System` works: build its :class:`TransitionProblem` (start and end
     states, horizon, bounds) and pass it as ``problem``; ``track`` is ``None`` unless the problem
     bounds a state named ``x``.

@@ -95,6 +95,8 @@ class CollocationOptions:
         The initial guess when ``initial_guess`` is not given: a name of
         :data:`swingup.trajectory.guesses.GUESSES` or a function ``(problem, mesh) -> (X, U, Uc)``.
 
+    Notes
+    -----
     ``n_intervals``, ``mesh``, ``max_iter`` and ``initial_guess`` are the fields every
     transcription's options have (:class:`~swingup.trajectory.transcription.TranscriptionOptions`).
     """
