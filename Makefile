@@ -5,7 +5,7 @@ BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed-stamp
 EXTRAS ?= dev
 
-.PHONY: setup run test test-fast lint bench docs clean
+.PHONY: setup run test test-fast lint bench docs wheel-check clean
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -42,5 +42,9 @@ $(DOCS_STAMP): $(STAMP)
 docs: $(DOCS_STAMP)
 	NO_MKDOCS_2_WARNING=1 $(BIN)/mkdocs build --strict
 
+# the wheel: python -m build, twine check, installed into a new venv and run from outside the checkout
+wheel-check: $(STAMP)
+	PY=$(BIN)/python tools/check_wheel.sh
+
 clean:
-	rm -rf $(VENV) out build site *.egg-info src/*.egg-info
+	rm -rf $(VENV) out build dist site *.egg-info src/*.egg-info
