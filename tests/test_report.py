@@ -280,3 +280,17 @@ def test_robust_report_without_figures_shows_its_verdict_in_chromium(tmp_path, c
     assert len(rects["tables"]) >= 3  # final-error quantiles, track use, the worst runs
     for region in [rects["verdict"], *rects["tables"]]:
         assert _ink(shot, region) > 0.01, region
+
+
+@pytest.mark.skipif(CHROMIUM is None, reason="chromium is not installed (apt-get install chromium)")
+def test_tune_report_renders_its_verdict_figures_and_table_in_chromium(tmp_path, capsys):
+    cfg = tmp_path / "small.toml"
+    cfg.write_text('preset = "paper"\n[tuning]\nn_trial = 8\nn_local = 1\nlocal_maxfev = 10\n', encoding="utf-8")
+    out = tmp_path / "tuning"
+    assert main(["tune", str(cfg), "--variant", "fixed-R", "--workers", "1", "--out", str(out), "--no-export"]) == 0
+    capsys.readouterr()
+    shot, rects = _screenshot(out / "report.html", tmp_path)
+    assert rects["verdict"]["top"] < 200 and rects["figures"] and rects["tables"]
+    assert all(rects["verdict"]["top"] < r["top"] for r in [*rects["figures"], *rects["tables"]])
+    for region in [rects["verdict"], *rects["figures"], *rects["tables"]]:
+        assert _ink(shot, region) > 0.01, region
