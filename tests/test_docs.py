@@ -118,3 +118,14 @@ def test_sphinx_roles_become_references_or_code():
     )
     assert hooks.plain_roles(html) == "a <code>Design</code> from <code>design</code>"
     assert hooks.plain_roles("no role: <code>x</code>") == "no role: <code>x</code>"
+
+
+def test_a_tutorial_page_links_its_notebook():
+    class Page:
+        class file:  # noqa: N801 - the shape of MkDocs' page.file
+            src_path = "tutorials/03_tuning.ipynb"
+
+    out = hooks.on_page_content("<h1>Tuning</h1>", Page(), None, None)
+    assert out.startswith('<p class="notebook-download"><a href="03_tuning.ipynb" download>')
+    Page.file.src_path = "method.md"
+    assert hooks.on_page_content("<p>x</p>", Page(), None, None) == "<p>x</p>"

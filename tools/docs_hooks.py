@@ -160,9 +160,18 @@ def plain_roles(output: str) -> str:
     return _ROLE.sub(lambda m: f"<code>{_role_target(m)[1]}</code>", output)
 
 
+def download_link(src_path: str) -> str:
+    """The link to a tutorial's notebook, copied next to its page (``use_directory_urls: false``)."""
+    name = html.escape(src_path.rsplit("/", 1)[-1], quote=True)
+    return f'<p class="notebook-download"><a href="{name}" download>Download this notebook ({name})</a> and run it yourself.</p>\n'
+
+
 def on_page_content(html_text: str, page: Any, config: Any, files: Any) -> str:
-    """Cross-references for the Sphinx roles of the docstrings (:func:`link_roles`)."""
-    return link_roles(html_text)
+    """Cross-references for the Sphinx roles of the docstrings (:func:`link_roles`); a tutorial's
+    page starts with the link to its notebook."""
+    src = str(getattr(getattr(page, "file", None), "src_path", ""))
+    head = download_link(src) if src.endswith(".ipynb") else ""
+    return head + link_roles(html_text)
 
 
 def on_post_page(output: str, page: Any, config: Any) -> str:
