@@ -91,4 +91,5 @@ nav:
       - Figures and reports: reference/viz.md
       - Rig: reference/rig.md
       - Code generation: reference/codegen.md
+      - python-control: reference/interop.md
       - Errors: reference/errors.md
