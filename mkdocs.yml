@@ -71,7 +71,7 @@ nav:
       - Your own plant: tutorials/02_own_plant.ipynb
       - Tuning the weights: tutorials/03_tuning.ipynb
       - The apparatus and Monte Carlo: tutorials/04_apparatus.ipynb
-      - Export to C for the rig: tutorials/05_export.ipynb
+      - Export to C and FMUs: tutorials/05_export.ipynb
       - The rig in real time: tutorials/06_rig.ipynb
   - Command line: cli.md
   - Guides:
