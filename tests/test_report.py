@@ -236,7 +236,7 @@ def test_the_report_opens_with_the_verdict(tmp_path):
     assert body.index('id="verdict"') < body.index('<nav>') and 'class="verdict passed"' in body
     assert "Swing-up: success" in body and "does not (as in the paper&#x27;s Fig. 9)" in body
     assert "phi1 2e-06 rad" in body and "x 7.7e-05 m" in body and "7 m/s^2" in body  # errors with their units
-    assert "total (the whole command)" in body and "1.90 s" in body  # measured wall time
+    assert "total (after Python&#x27;s start-up and imports)" in body and "1.90 s" in body  # measured wall time, and what it leaves out
     # the final errors as an HTML table with units
     table = re.search(r'<h3>Final errors</h3><table class="result">(.*?)</table>', body).group(1)
     assert "<th>unit</th>" in table and "<td>rad/s</td>" in table and '<td class="num">-0.55</td>' in table

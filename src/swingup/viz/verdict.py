@@ -20,6 +20,10 @@ from ..models.system import System
 REPORT_KINDS: tuple[str, ...] = ("run", "tune", "robust", "realtime")
 """The commands whose summaries :func:`verdict_of` reads."""
 
+TOTAL_LABEL = "total (after Python's start-up and imports)"
+"""How the panel names ``timings_s["total"]``: the command's own clock starts once the interpreter
+is up and the command's modules are imported, so the wall time of the whole process is longer."""
+
 
 @dataclass(frozen=True)
 class Verdict:
@@ -36,7 +40,7 @@ class Verdict:
         The numbers a user checks first, each as a label and a text with its unit.
     timings : tuple of (str, float)
         Measured wall times in seconds (``perf_counter`` around each stage; ``total``: the command
-        from its start to the report).
+        from its start, after the interpreter's start-up and imports, to the report).
     """
 
     headline: str
@@ -127,7 +131,7 @@ def _timings(summary: Mapping[str, Any], keys: Sequence[str] | None = None) -> t
     names = [k for k in (keys or block) if isinstance(block.get(k), (int, float)) and not isinstance(block.get(k), bool)]
     if "total" in block and "total" not in names and isinstance(block["total"], (int, float)):
         names.append("total")
-    return tuple(("total (the whole command)" if k == "total" else k, float(block[k])) for k in names)
+    return tuple((TOTAL_LABEL if k == "total" else k, float(block[k])) for k in names)
 
 
 def _run(summary: Mapping[str, Any], units: Mapping[str, str], u_unit: str) -> Verdict:
