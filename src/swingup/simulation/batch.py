@@ -22,7 +22,7 @@ import os
 import re
 from collections.abc import Callable, Sequence
 from concurrent.futures import ThreadPoolExecutor
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any
 
 import numpy as np
@@ -32,7 +32,7 @@ from .._util.limits import check_budget, format_count
 from ..codegen.lanes import ISAS
 from ..errors import ConfigError
 from .apparatus import Apparatus
-from .apparatus.loop import loop_spec
+from .apparatus.loop import RunRecord, loop_spec
 from .result import ClosedLoopRun, bounded, judge, window_start
 
 
@@ -239,6 +239,8 @@ class RunSummary:
     angles : ndarray (E, n_links)
         Link angles every ``envelope_every`` samples.
     max_abs_u : float
+    measure : ndarray or None
+        What the batch's ``measure`` (:data:`Measure`) made of the run's record (``None`` without one).
     """
 
     index: int
@@ -253,6 +255,12 @@ class RunSummary:
     score: float
     angles: np.ndarray
     max_abs_u: float
+    measure: np.ndarray | None = None
+
+
+Measure = Callable[[RunRecord], np.ndarray]
+"""A reduction of a run's record kept in :attr:`RunSummary.measure` (picklable for a Dask batch: a
+module-level function or an instance of a module-level class)."""
 
 
 def summarise(apparatus: Apparatus, spec: RunSpec, result: ClosedLoopRun, envelope_every: int = 10) -> RunSummary:
@@ -275,10 +283,13 @@ def summarise(apparatus: Apparatus, spec: RunSpec, result: ClosedLoopRun, envelo
     )
 
 
-def _run_one(apparatus: Apparatus, spec: RunSpec, envelope_every: int) -> RunSummary:
+def _run_one(apparatus: Apparatus, spec: RunSpec, envelope_every: int, measure: Measure | None = None) -> RunSummary:
     ri = apparatus.run_inputs(params=spec.params, tau=spec.tau, x0=spec.x0, rng=noise_rng(spec.seed, spec.index))
     record = apparatus.execute(ri)
-    return _fast_summary(apparatus, spec, record.x, record.u, record.failed_step, envelope_every)
+    out = _fast_summary(apparatus, spec, record.x, record.u, record.failed_step, envelope_every)
+    if measure is not None:
+        out = replace(out, measure=np.asarray(measure(record)))
+    return out
 
 
 def _run_lanes(apparatus: Apparatus, specs: Sequence[RunSpec], envelope_every: int) -> list[RunSummary]:
@@ -339,6 +350,7 @@ def run_batch(
     progress: Callable[[int], object] | None = None,
     envelope_every: int = 10,
     lanes: bool = True,
+    measure: Measure | None = None,
 ) -> list[RunSummary]:
     """Run every spec on the apparatus and summarise each run.
 
@@ -356,6 +368,9 @@ def run_batch(
         Run several runs per call where the backend can (:meth:`PlantBackend.execute_lanes`: the
         compiled backend's vector lanes, every run's numbers those of a run alone); ``False`` runs
         one at a time.
+    measure : callable, optional
+        A reduction of each run's record, kept in :attr:`RunSummary.measure`; a batch with a measure
+        runs one run at a time (the lanes keep only the states and commands of their runs).
 
     Returns
     -------
@@ -367,12 +382,15 @@ def run_batch(
         raise ConfigError(f"envelope_every must be >= 1, got {envelope_every}")
     specs = list(specs)
     _check_batch(apparatus, max(1, len(specs)), workers, envelope_every)
-    width = apparatus.backend.lane_width(apparatus) if lanes and len(specs) > 1 else 0
+    # a measure reads the whole record of a run (the drive's states among them), which lanes do not keep
+    width = apparatus.backend.lane_width(apparatus) if lanes and measure is None and len(specs) > 1 else 0
     one_chunk = max(1, min(50, math.ceil(len(specs) / max(1, 4 * workers))))
     chunk = _lane_chunk(apparatus, width, len(specs), workers) if width else one_chunk
 
     def work(part: Sequence[RunSpec]) -> list[RunSummary]:
-        out = _run_lanes(apparatus, part, envelope_every) if width else [_run_one(apparatus, s, envelope_every) for s in part]
+        out = (
+            _run_lanes(apparatus, part, envelope_every) if width else [_run_one(apparatus, s, envelope_every, measure) for s in part]
+        )
         if progress is not None:
             progress(len(part))
         return out
@@ -425,14 +443,14 @@ def _apparatus_from_spec(spec: _ApparatusSpec) -> Apparatus:
 _WORKER_CACHE: dict[str, Any] = {}
 
 
-def _dask_chunk(spec: _ApparatusSpec, runs: Sequence[RunSpec], envelope_every: int) -> list[RunSummary]:
+def _dask_chunk(spec: _ApparatusSpec, runs: Sequence[RunSpec], envelope_every: int, measure: Measure | None = None) -> list[RunSummary]:
     if _WORKER_CACHE.get("spec") is not spec:  # one apparatus per scattered spec on this worker
         _WORKER_CACHE["app"] = _apparatus_from_spec(spec)
         _WORKER_CACHE["spec"] = spec
     app: Apparatus = _WORKER_CACHE["app"]
-    if len(runs) > 1 and app.backend.lane_width(app):
+    if measure is None and len(runs) > 1 and app.backend.lane_width(app):
         return _run_lanes(app, runs, envelope_every)
-    return [_run_one(app, s, envelope_every) for s in runs]
+    return [_run_one(app, s, envelope_every, measure) for s in runs]
 
 
 def run_batch_dask(
@@ -444,6 +462,7 @@ def run_batch_dask(
     progress: Callable[[int], object] | None = None,
     envelope_every: int = 10,
     client: Any = None,
+    measure: Measure | None = None,
 ) -> list[RunSummary]:
     """Run a batch on a Dask distributed cluster (``pip install swingup[dask]``).
 
@@ -462,6 +481,8 @@ def run_batch_dask(
     envelope_every : int
     client : dask.distributed.Client, optional
         Use this client instead of connecting to ``address``.
+    measure : callable, optional
+        As in :func:`run_batch` (it is sent to the workers: it must pickle).
 
     Returns
     -------
@@ -516,7 +537,7 @@ def run_batch_dask(
     try:
         parts = _chunks(specs, max(1, int(chunk)))
         fspec = client.scatter(spec, broadcast=True)
-        futures = [client.submit(_dask_chunk, fspec, part, envelope_every, pure=False) for part in parts]
+        futures = [client.submit(_dask_chunk, fspec, part, envelope_every, measure, pure=False) for part in parts]
         index = {f.key: i for i, f in enumerate(futures)}
         results: list[list[RunSummary] | None] = [None] * len(futures)
         for fut in as_completed(futures):
