@@ -31,7 +31,7 @@ import numpy as np
 from swingup.models import Link, cart_pendulum
 from swingup.models.families import presets
 from swingup.pipeline import design, get_case
-from swingup.trajectory import CollocationOptions, paper_problem
+from swingup.trajectory import CollocationOptions, RetryOptions, paper_problem
 
 HORIZONS = (2.5, 3.0, 3.5, 4.0)
 FACTORS = (0.8, 1.0, 1.2)
@@ -57,7 +57,9 @@ def run(n_links: int = 3, factors: tuple[float, ...] = FACTORS) -> dict:
                 case = base.replace(
                     problem=paper_problem(sys_, T=T),
                     t_end=T + 2.0,
+                    transcription="hermite_simpson",  # the study's method (the triple now defaults to LGR)
                     collocation=CollocationOptions(n_intervals=int(round(T / 0.01))),
+                    robust=RetryOptions(),
                 )
                 row = {"T": T, "mass_factor": fm, "length_factor": fl}
                 t0 = time.perf_counter()

@@ -53,7 +53,7 @@ def test_riccati_rk4_matches_scipy_with_large_gains(name, request):
 
 def test_attempts_are_reported_and_cached_solver_reused(double_design):
     case = get_case("double")
-    again = solve_robust(case.problem, case.collocation, case.robust)
+    again = solve_robust(case.problem, case.collocation, case.robust, transcription=case.transcription)
     first = again.attempts[0]
     assert first.stage == "guess" and first.success and first.iterations > 0
     np.testing.assert_allclose(again.reference.x, double_design.trajectory.reference.x, atol=1e-8)

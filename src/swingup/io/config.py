@@ -2,7 +2,8 @@
 
 An experiment file names a built-in case (``preset``) and overrides parts of it, section by section::
 
-    preset = "paper"          # "paper", "double" or "triple"
+    preset = "paper"          # "paper", "double", "triple", "quadruple", "quintuple" or "chain"
+    links = 6                 # only with preset = "chain": the number of links
     name = "heavy"            # optional: the output folder out/<name>/ (default: the file's stem)
 
     [model]                   # the plant
@@ -17,6 +18,7 @@ An experiment file names a built-in case (``preset``) and overrides parts of it,
     n_intervals = 100         # collocation mesh
     transcription = "hermite_simpson"   # the method (a registered transcription)
     transcription_options = {tol = 1e-10, max_iter = 1000}   # its options (see transcription_schema)
+    defect_tol = 1e-3         # refine until the reference meets the dynamics to this (relative dense defect)
     reference = "dense"       # or "paper": 10 ms samples interpolated linearly
     paper_sample_dt = 0.01
 
@@ -206,11 +208,15 @@ class ProblemConfig:
     transcription : str, optional
         The method that solves the transition, a name of
         :data:`~swingup.trajectory.transcription.TRANSCRIPTIONS` (default: the preset's,
-        ``"hermite_simpson"``).
+        ``"hermite_simpson"`` for the paper's case, ``"lgr"`` for the chains).
     transcription_options : table, optional
         Options of the transcription: the fields of its options dataclass that TOML can express, but
         ``n_intervals`` (for ``hermite_simpson``, :class:`~swingup.trajectory.CollocationOptions`:
         ``tol``, ``constr_viol_tol``, ``max_iter``, ``scaling``); the others keep their defaults.
+    defect_tol : float, optional
+        The tolerance on the relative dense defect that the refinement meets (default: the
+        preset's, ``1e-3`` for the chains; the paper's case is solved once on its mesh, and a
+        tolerance makes it refine too).
     reference : {"dense", "paper"}, optional
         What the controller tracks: the collocation interpolant, or the paper's 10 ms samples
         interpolated linearly.
@@ -227,13 +233,14 @@ class ProblemConfig:
     n_intervals: int | None = None
     transcription: str | None = None
     transcription_options: dict[str, Any] | None = None
+    defect_tol: float | None = None
     reference: Literal["dense", "paper"] | None = None
     paper_sample_dt: float | None = None
     x0: tuple[float, ...] | None = None
     xT: tuple[float, ...] | None = None
 
     def __post_init__(self) -> None:
-        for k in ("T", "track", "track_end", "u_max", "paper_sample_dt"):
+        for k in ("T", "track", "track_end", "u_max", "paper_sample_dt", "defect_tol"):
             _positive(getattr(self, k), f"[problem] {k}")
         if self.track is not None and self.track_end is not None:
             _require(
@@ -411,7 +418,7 @@ BUILTIN_SECTIONS: tuple[tuple[str, type], ...] = (
 )
 """Every built-in section of an experiment file, in the order a file is written: the one list of them."""
 
-TOP_LEVEL_KEYS: tuple[str, ...] = ("preset", "name")
+TOP_LEVEL_KEYS: tuple[str, ...] = ("preset", "links", "name")
 """Keys allowed outside any section."""
 
 SECTIONS: dict[str, type] = {}
@@ -459,7 +466,10 @@ class ExperimentConfig:
     Parameters
     ----------
     preset : str
-        A built-in case of :data:`swingup.pipeline.CASES` (``paper``, ``double``, ``triple``).
+        A built-in case of :data:`swingup.pipeline.CASES` (``paper``, ``double``, ``triple``,
+        ``quadruple``, ``quintuple``, ``chain``).
+    links : int, optional
+        The number of links of the ``chain`` preset (default 4); another preset takes only its own.
     name : str, optional
         Case name, used for the output folder ``out/<name>/``.
     sections : mapping of str to dataclass
@@ -480,6 +490,7 @@ class ExperimentConfig:
     preset: str = "paper"
     name: str | None = None
     sections: Mapping[str, Any] = field(default_factory=dict)
+    links: int | None = None
     source: str | None = field(default=None, compare=False)
     plant_file: str | None = field(default=None, compare=False)
 
@@ -488,6 +499,11 @@ class ExperimentConfig:
 
         if not isinstance(self.preset, str) or self.preset not in CASES:
             raise ConfigError(f"unknown preset {self.preset!r}; valid presets: {', '.join(CASES)}")
+        if self.links is not None:
+            from ..models.families.presets import MAX_CHAIN_LINKS
+
+            if isinstance(self.links, bool) or not isinstance(self.links, int) or not 2 <= self.links <= MAX_CHAIN_LINKS:
+                raise ConfigError(f"links must be a whole number from 2 to {MAX_CHAIN_LINKS}, got {self.links!r}")
         if self.name is not None:
             _folder_name(self.name, "name")
         given = dict(self.sections)
@@ -540,13 +556,18 @@ class ExperimentConfig:
 
     @property
     def case_name(self) -> str:
-        """``name``, else the stem of the source file (or of the plant file), else the preset."""
+        """``name``, else the stem of the source file (or of the plant file), else the preset (a chain:
+        by its number of links)."""
         if self.name is not None:
             return self.name
         named = Path(self.source) if self.source is not None else self.plant_file_path()
         if named is not None:
             stem = named.stem
             return _folder_name(stem, f"the case name {stem!r} from the file name {named.name!r}", fix="set name = \"...\" in the file")
+        if self.preset == "chain" and self.links is not None:
+            from ..models.families.presets import CHAIN_NAMES
+
+            return CHAIN_NAMES.get(self.links, f"chain{self.links}")
         return self.preset
 
     # ------------------------------------------------------------------ construction
@@ -558,7 +579,9 @@ class ExperimentConfig:
         top: dict[str, Any] = {}
         sections: dict[str, Any] = {}
         for key, value in data.items():
-            if key in TOP_LEVEL_KEYS:
+            if key == "links":
+                top[key] = coerce(value, int, key)
+            elif key in TOP_LEVEL_KEYS:
                 top[key] = coerce(value, str, key)
             elif key in SECTIONS:
                 if not isinstance(value, Mapping):
@@ -571,7 +594,7 @@ class ExperimentConfig:
                     f"unknown top-level key {key!r}; valid top-level keys: {', '.join(TOP_LEVEL_KEYS)}; "
                     f"sections: {', '.join(SECTIONS)}"
                 )
-        return cls(preset=top.get("preset", "paper"), name=top.get("name"), sections=sections, source=source)
+        return cls(preset=top.get("preset", "paper"), name=top.get("name"), sections=sections, source=source, links=top.get("links"))
 
     def with_values(self, section: str, **changes: Any) -> ExperimentConfig:
         """A copy with some keys of one section changed (values are type-checked like the file's).
@@ -594,6 +617,8 @@ class ExperimentConfig:
     def to_dict(self) -> dict[str, Any]:
         """The configuration as plain data (``None`` values and empty sections left out)."""
         out: dict[str, Any] = {"preset": self.preset}
+        if self.links is not None:
+            out["links"] = self.links
         if self.name is not None:
             out["name"] = self.name
         for key, obj in self.sections.items():
@@ -640,7 +665,7 @@ class ExperimentConfig:
 
         path = self.plant_file_path()
         if path is None:
-            return get_case(self.preset)
+            return get_case(self.preset, links=self.links)
         if self.model != ModelConfig():
             raise ConfigError(
                 "[model] overrides the parameters of the cart-pendulum presets; a plant file's parameters are its own: "
@@ -659,6 +684,8 @@ class ExperimentConfig:
             For overrides that do not fit the preset (number of links, size of ``Q``, a step that
             does not divide the horizon, ...).
         """
+        from ..trajectory.retry import RetryOptions
+
         base = self.base_case()
         system = _build_system(base.system, self.model, self.preset)
         pc = self.problem
@@ -752,6 +779,7 @@ class ExperimentConfig:
                 track_margin=margin,
                 transcription=transcription,
                 discrete=base.discrete if self.lqr.discrete is None else bool(self.lqr.discrete),
+                robust=base.robust if pc.defect_tol is None else dataclasses.replace(base.robust or RetryOptions(), defect_tol=pc.defect_tol),
             )
         except (ConfigError, ResourceLimitError):
             raise
@@ -791,6 +819,7 @@ class ExperimentConfig:
             n_intervals=int(c.collocation.n_intervals) if c.collocation.mesh is None else None,
             transcription=c.transcription,
             transcription_options=transcription_schema(c.transcription).to_dict(c.collocation, changed_only=True) or None,
+            defect_tol=None if c.robust is None else float(c.robust.defect_tol),
             reference=c.reference,  # type: ignore[arg-type]
             paper_sample_dt=float(c.paper_sample_dt),
             x0=tuple(float(v) for v in prob.x0),
@@ -803,7 +832,9 @@ class ExperimentConfig:
             # a path relative to this file's folder means nothing next to the written copy: the run's
             # summary records the plant file (name, SHA-256), and --plant-file names it again
             sections["plant"] = dataclasses.replace(self.sections["plant"], file=None)
-        return ExperimentConfig(preset=self.preset, name=c.name, sections=sections, source=self.source, plant_file=self.plant_file)
+        return ExperimentConfig(
+            preset=self.preset, name=c.name, sections=sections, source=self.source, plant_file=self.plant_file, links=self.links
+        )
 
 
 def transcription_schema(name: str) -> Schema:

@@ -20,6 +20,7 @@ from .transcription import (
     register_transcription,
 )
 from .transcription.hermite_simpson import CollocationOptions, HermiteSimpsonReference, solve_transition
+from .transcription.lgr import LGROptions, LGRReference
 from .transcription.multiple_shooting import ShootingOptions, ShootingReference
 
 __all__ = [
@@ -28,6 +29,7 @@ __all__ = [
     "paper_problem",
     "solve_transition",
     "CollocationOptions",
+    "LGROptions",
     "Trajectory",
     "SolveStats",
     # references
@@ -36,6 +38,7 @@ __all__ = [
     "HermiteSimpsonReference",
     "ShootingOptions",
     "ShootingReference",
+    "LGRReference",
     # transcriptions: the protocol and its registry
     "Transcription",
     "TranscriptionOptions",
