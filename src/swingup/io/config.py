@@ -480,6 +480,8 @@ class ExperimentConfig:
         A plant file named on the command line (``--plant-file``; not part of equality); it takes
         the place of ``[plant] file``.
 
+    Notes
+    -----
     With a plant file (:mod:`swingup.io.plant_file`) the case is the plant file's, and ``preset``
     and ``[model]`` do not apply (a ``[model]`` section is an error). Sections are attributes: ``cfg.model``, ``cfg.problem``, ``cfg.lqr``, ``cfg.simulation``,
     ``cfg.output`` and any registered section (``cfg.tuning``, ...).

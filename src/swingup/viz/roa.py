@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -10,13 +11,14 @@ from matplotlib.figure import Figure
 
 from .._util.files import atomic_open
 from .._util.outputs import ensure_dir, save_figure
+from .figures import check_dpi, draw_in_formats
 from .labels import state_labels
 
 if TYPE_CHECKING:  # pragma: no cover
     from ..analysis.roa import RoaResult
 
 
-def plot_funnel(roa: RoaResult, path: str | Path, *, title: str | None = None) -> Path:
+def plot_funnel(roa: RoaResult, path: str | Path, *, title: str | None = None, dpi: float | None = None) -> Path:
     """The funnel ``rho(t)`` with ``V(t)`` of the sampled successful runs (top), the sampled starts'
     levels and the falsified ``rho`` per round (bottom left), the box and the set's extent per state
     (bottom right).
@@ -25,8 +27,10 @@ def plot_funnel(roa: RoaResult, path: str | Path, *, title: str | None = None) -
     ----------
     roa : RoaResult
     path : path-like
-        PNG file.
+        The file; its suffix gives the format (``.png``, ``.svg``, ``.pdf``).
     title : str, optional
+    dpi : float, optional
+        The resolution (default 110).
     """
     fig = Figure(figsize=(10, 7.5))
     grid = fig.add_gridspec(2, 2, height_ratios=(1.3, 1.0))
@@ -71,7 +75,7 @@ def plot_funnel(roa: RoaResult, path: str | Path, *, title: str | None = None) -
     fig.tight_layout()
     p = Path(path)
     ensure_dir(p.parent)
-    return save_figure(fig, p, dpi=110)
+    return save_figure(fig, p, dpi=check_dpi(dpi) or 110)
 
 
 def roa_table(roa: RoaResult) -> list[tuple[str, Any]]:
@@ -83,9 +87,12 @@ def roa_table(roa: RoaResult) -> list[tuple[str, Any]]:
     return rows
 
 
-def write_roa(roa: RoaResult, out_dir: str | Path, *, figures: bool = True) -> dict[str, Path]:
+def write_roa(
+    roa: RoaResult, out_dir: str | Path, *, figures: bool = True, formats: Sequence[str] = ("png",), dpi: float | None = None
+) -> dict[str, Path]:
     """Write an estimate: ``starts.csv`` (every sampled start: its error, level and outcome),
-    ``funnel.csv`` (``t``, ``rho(t)``) and, with ``figures``, ``funnel.png``.
+    ``funnel.csv`` (``t``, ``rho(t)``) and, with ``figures``, ``funnel.png`` (in each format of
+    ``formats``, at ``dpi``; keys as in :func:`swingup.viz.figures.save_in_formats`).
 
     Returns
     -------
@@ -107,5 +114,5 @@ def write_roa(roa: RoaResult, out_dir: str | Path, *, figures: bool = True) -> d
             fh.write(f"{float(t)!r},{float(r)!r}\n")
     files["funnel"] = path
     if figures:
-        files["funnel_figure"] = plot_funnel(roa, out / "funnel.png")
+        files.update(draw_in_formats(lambda p: plot_funnel(roa, p, dpi=dpi), out / "funnel.png", key="funnel_figure", formats=formats))
     return files
