@@ -17,7 +17,7 @@ Examples
 """
 
 from .animation import save_animation
-from .figures import FIGURE_FILES, gains_figure, open_closed_figure, reference_figure, save_figures, tracking_figure
+from .figures import FIGURE_FILES, FIGURE_FORMATS, gains_figure, open_closed_figure, reference_figure, save_figures, tracking_figure
 from .realtime import save_realtime_figures
 from .report import write_report
 from .roa import plot_funnel, roa_table, write_roa
@@ -32,6 +32,7 @@ __all__ = [
     "tracking_figure",
     "gains_figure",
     "FIGURE_FILES",
+    "FIGURE_FORMATS",
     "save_animation",
     # the other commands' outputs
     "plot_apparatus_run",
