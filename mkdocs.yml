@@ -76,6 +76,7 @@ nav:
   - Command line: cli.md
   - Guides:
       - Architecture: architecture.md
+      - The reference, multi-start and minimum time: trajectory.md
       - The apparatus: apparatus.md
       - The rig protocol: protocol.md
   - API reference:
