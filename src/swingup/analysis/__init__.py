@@ -1,5 +1,7 @@
-"""Analysis of designs on the apparatus: Monte Carlo robustness, the region of attraction (their figures and files are :mod:`swingup.viz`)."""
+"""Analysis of designs on the apparatus: Monte Carlo robustness, the region of attraction, parameter identification
+from recorded data (their figures and files are :mod:`swingup.viz`)."""
 
+from .identify import IdentLog, IdentResult, default_fit, identify, read_log
 from .roa import DEFAULT_BOUNDS, RoaResult, region_of_attraction
 from .robust import STANDARD_UNCERTAINTY, RobustResult, Uncertainty, draw_specs, monte_carlo, replay, wilson_interval
 
@@ -14,4 +16,9 @@ __all__ = [
     "region_of_attraction",
     "RoaResult",
     "DEFAULT_BOUNDS",
+    "identify",
+    "IdentLog",
+    "IdentResult",
+    "read_log",
+    "default_fit",
 ]

@@ -22,7 +22,7 @@ from collections.abc import Sequence
 from .._util.limits import DEFAULT_MAX_BYTES, DEFAULT_MAX_STEPS, format_bytes, resource_limits
 from ..errors import SwingupError
 
-SUBCOMMANDS: tuple[str, ...] = ("run", "model", "export", "rig", "realtime", "robust", "tune")
+SUBCOMMANDS: tuple[str, ...] = ("run", "model", "export", "rig", "realtime", "robust", "tune", "identify")
 """Modules of :mod:`swingup.cli` that define a subcommand."""
 
 EXIT_SUCCESS, EXIT_FAILED, EXIT_INPUT, EXIT_INTERNAL = 0, 1, 2, 3

@@ -18,6 +18,7 @@ Examples
 
 from .animation import save_animation
 from .figures import FIGURE_FILES, gains_figure, open_closed_figure, reference_figure, save_figures, tracking_figure
+from .identify import plot_identification
 from .realtime import save_realtime_figures
 from .report import write_report
 from .roa import plot_funnel, roa_table, write_roa
@@ -38,6 +39,7 @@ __all__ = [
     "write_robust",
     "write_roa",
     "plot_funnel",
+    "plot_identification",
     "roa_table",
     "write_tuning_outputs",
     "table_rows",
