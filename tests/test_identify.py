@@ -125,15 +125,26 @@ def test_driven_run_with_speed_loop_recovers_tau_within_the_intervals():
     assert "tau = " in res.to_toml().split("[plant]")[1]
 
 
-def test_double_pendulum_quantised_within_the_intervals():
+@pytest.fixture(scope="module")
+def double():
     model = double_pendulum()
     p = model.params
-    true = model.with_params(J1=p["J1"] * 1.05, d1=p["d1"] * 0.9 if p["d1"] else 1e-4, J2=p["J2"] * 0.96, d2=p["d2"] * 1.1 if p["d2"] else 5e-5)
+    true = model.with_params(J1=p["J1"] * 1.05, d1=p["d1"] * 0.9, J2=p["J2"] * 0.96, d2=p["d2"] * 1.1)
     t, X = _free_swing(true, [math.pi - 0.5, 0.0, math.pi + 0.4, 0.0, 0.0, 0.0], T=3.0)
-    Y = _read(true, X, RES)
+    return model, true, t, _read(true, X, RES)
+
+
+def test_double_pendulum_quantised_within_the_intervals(double):
+    model, true, t, Y = double
     res = identify(model, IdentLog(t=t, angles=Y[:, :2]))
     assert res.names == ("J1", "d1", "J2", "d2")
     _within(res, true, res.names)
+
+
+def test_double_pendulum_a_j_d_of_both_links_leave_one_combination(double):
+    model, _, t, Y = double
+    with pytest.raises(ConfigError, match="rank 9 of 10"):
+        identify(model, IdentLog(t=t, angles=Y[:, :2]), ["a1", "J1", "d1", "a2", "J2", "d2"])
 
 
 # ---------------------------------------------------------------------------------------------- files

@@ -489,7 +489,10 @@ def identify(
     fitted = {k: float(v) for k, v in zip(fit, theta, strict=True)}
     bad = [k for k, v in fitted.items() if v < 0 and (k == "tau" or k.rstrip("0123456789") in ("L", "a", "m", "J", "d"))]
     if bad:
-        raise SolverError(f"the fit gives negative {', '.join(bad)}: the log does not support the model (check the angle signs and units)")
+        raise SolverError(
+            f"the fit gives negative {', '.join(bad)}: the log does not support the model with the held values "
+            "(check them, the angle signs and units)"
+        )
     r = ((X[:, rows] - meas) * weight).ravel()
     S = W * _sensitivity(F, X, U, H, p, idx, free, rows, scale)
     rank = _refuse_if_unidentifiable(S, labels, fit)
