@@ -104,7 +104,7 @@ def test_unidentifiable_set_is_refused_by_the_jacobian_rank(single):
 def test_tau_of_a_held_cart_is_refused(single):
     model, _, t, X = single
     aug = with_speed_loop(model, 0.01)
-    with pytest.raises(ConfigError, match="not identifiable"):
+    with pytest.raises(ConfigError, match="does not depend on tau"):
         identify(aug, IdentLog(t=t, angles=X[:, [0]]), ["J1", "d1", "tau"])
 
 
@@ -123,6 +123,26 @@ def test_driven_run_with_speed_loop_recovers_tau_within_the_intervals():
     _within(res, true, res.names)
     assert res.values["tau"] == pytest.approx(0.013, rel=0.01)
     assert "tau = " in res.to_toml().split("[plant]")[1]
+
+
+def test_closed_loop_apparatus_run_recovers_links_and_tau(paper_design):
+    """A swing-up on the apparatus simulator (speed loop 13 ms, the paper's encoders, J1 +6 %, d1 -10 %):
+    the first second of what the controller read and commanded, fitted with the speed-loop model."""
+    from swingup.simulation.apparatus import Scenario, simulate_apparatus
+
+    model = paper_design.system
+    p = model.params
+    true = model.with_params(J1=p["J1"] * 1.06, d1=p["d1"] * 0.9)
+    run = simulate_apparatus(paper_design, Scenario.paper_rig(tau=0.013), params=true.param_values, seed=0)
+    names = list(run.ctrl_names)
+    K = int(np.searchsorted(run.t, 1.0)) + 1
+    phi = run.xhat[:K, names.index("phi1")]
+    assert np.allclose(phi / RES[0], np.round(phi / RES[0]))  # encoder counts
+    log = IdentLog(t=run.t[:K], angles=phi[:, None], u=run.u[:K, 0], x=run.xhat[:K, names.index("x")])
+    res = identify(with_speed_loop(model, 0.01), log, ["J1", "d1", "tau"], substeps=1)
+    _within(res, true, ["J1", "d1"])
+    lo, hi = res.interval("tau")
+    assert lo <= 0.013 <= hi and hi - lo < 1e-4
 
 
 @pytest.fixture(scope="module")

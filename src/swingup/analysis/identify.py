@@ -333,10 +333,14 @@ def _sensitivity(F: ca.Function, X: np.ndarray, U: np.ndarray, H: np.ndarray, p:
     return out.reshape(K * len(rows), nf)
 
 
-def _refuse_if_unidentifiable(S: np.ndarray, labels: Sequence[str], fit: Sequence[str]) -> int:
-    sv, vt = np.linalg.svd(S, full_matrices=False)[1:]
-    if sv[0] == 0:
-        raise ConfigError(f"the log does not depend on {', '.join(fit)}: nothing can be identified (does the pendulum move?)")
+def _refuse_if_unidentifiable(S: np.ndarray, labels: Sequence[str], fit: Sequence[str]) -> tuple[int, np.ndarray]:
+    """Check that ``S`` has full column rank (its columns normalised first: an unstable response makes
+    their sizes differ by orders of magnitude); returns the rank and ``(S' S)^-1``."""
+    norms = np.linalg.norm(S, axis=0)
+    dead = [labels[j] for j in range(len(labels)) if not norms[j] > 0]
+    if dead:
+        raise ConfigError(f"the log does not depend on {', '.join(dead)}: it cannot be identified from it (fit fewer; does the link move?)")
+    sv, vt = np.linalg.svd(S / norms, full_matrices=False)[1:]
     rank = int(np.sum(sv > RANK_TOL * sv[0]))
     if rank < len(labels):
         null = vt[-1]
@@ -345,11 +349,19 @@ def _refuse_if_unidentifiable(S: np.ndarray, labels: Sequence[str], fit: Sequenc
             f"{', '.join(fit)} are not identifiable together from this log (sensitivity rank {rank} of {len(labels)}; "
             f"{', '.join(big)} change the response only together): fit fewer, e.g. hold a and m of each link and fit J and d"
         )
-    return rank
+    inv = (vt.T / sv**2) @ vt
+    return rank, inv / np.outer(norms, norms)
 
 
-def _rate_guess(t: np.ndarray, y: np.ndarray) -> np.ndarray:
-    return np.gradient(y, t, axis=0)
+def _rate_guess(t: np.ndarray, y: np.ndarray, window: float = 0.01) -> np.ndarray:
+    """Rates of the positions ``y`` (K, ...) by differences over about ``window`` seconds (counts do not
+    become spikes at fast sampling)."""
+    K = t.shape[0]
+    w = max(1, int(round(window / max(float(np.median(np.diff(t))), 1e-12) / 2)))
+    lo = np.clip(np.arange(K) - w, 0, K - 1)
+    hi = np.clip(np.arange(K) + w, 0, K - 1)
+    dt = (t[hi] - t[lo]).reshape((K,) + (1,) * (y.ndim - 1))
+    return (y[hi] - y[lo]) / dt
 
 
 def _simulate(F: ca.Function, x0: np.ndarray, U: np.ndarray, H: np.ndarray, p: np.ndarray) -> np.ndarray:
@@ -495,10 +507,10 @@ def identify(
         )
     r = ((X[:, rows] - meas) * weight).ravel()
     S = W * _sensitivity(F, X, U, H, p, idx, free, rows, scale)
-    rank = _refuse_if_unidentifiable(S, labels, fit)
+    rank, info_inv = _refuse_if_unidentifiable(S, labels, fit)
     s2 = float(r @ r) / max(r.size - S.shape[1], 1)
     m = len(free)
-    cov = s2 * np.linalg.inv(S.T @ S)[m:, m:] * np.outer(scale, scale)
+    cov = s2 * info_inv[m:, m:] * np.outer(scale, scale)
     se = np.sqrt(np.diag(cov))
     ang = (X[:, rows[:nl]] - Y).ravel()
     rms = math.sqrt(float(ang @ ang) / ang.size)
