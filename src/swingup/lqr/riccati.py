@@ -22,7 +22,9 @@ from __future__ import annotations
 
 import logging
 import time
+from concurrent.futures import Future
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Any
 
 import casadi as ca
@@ -33,6 +35,9 @@ from .._util.blas import single_thread_blas
 from .._util.checks import check_weights
 from .._util.grid import lookup_row, uniform_grid
 from .._util.limits import check_budget, format_count
+from ..codegen.cache import compile_in_background, compiler_available
+from ..codegen.riccati import OPT as SWEEP_OPT
+from ..codegen.riccati import RiccatiKernel, sweep_source
 from ..codegen.steploop import StepLoop
 from ..errors import NumericalError, RiccatiBlowUpError, ShapeError
 from ..models.integrators import rk4_step
@@ -122,8 +127,64 @@ def riccati_rhs(P: np.ndarray, A: np.ndarray, B: np.ndarray, Q: np.ndarray, R: n
     return -(P @ A + A.T @ P - PB @ np.linalg.solve(R, PB.T) + Q)
 
 
+def _jacobian_nonzeros(system: System) -> tuple[ca.Function, ca.Sparsity, ca.Sparsity]:
+    """``(x, u, p) -> (nonzeros of A, nonzeros of B)`` and the sparsity of ``A`` and ``B``."""
+    A_e = ca.jacobian(system.f_expr, system.x_sym)
+    B_e = ca.jacobian(system.f_expr, system.u_sym)
+    name = f"riccati_ab_{system.structure_key}"
+    fun = ca.Function(name, [system.x_sym, system.u_sym, system.p_sym], [A_e.nz[:], B_e.nz[:]])
+    return fun, A_e.sparsity(), B_e.sparsity()
+
+
+def _sweep_source(system: System) -> tuple[ca.Function, ca.Sparsity, ca.Sparsity, tuple[str, str, bool]]:
+    ab, sp_a, sp_b = _jacobian_nonzeros(system)
+    return ab, sp_a, sp_b, sweep_source(ab, sp_a, sp_b)
+
+
+C_SWEEP_MIN_STATES = 5
+"""Models with at least this many states run the hand-written sweep (:mod:`swingup.codegen.riccati`).
+
+Smaller ones run CasADi's C of the whole RK4 step, fully unrolled over the structural nonzeros:
+for the paper's pendulum (4 states, 745 operations a step) that is faster (1.26 ms against 1.9 ms
+for its 8000 steps, ``benchmarks/bench_riccati.py``), and its code is small. From 6 states on the
+hand-written sweep is the faster (about 1.2x for the double, 2-3x for 4 and 5 links) and its code
+does not grow.
+"""
+
+
+def _sweep_kernel(system: System) -> tuple[RiccatiKernel | None, ca.Function]:
+    """The compiled sweep of the model (:mod:`swingup.codegen.riccati`), or ``None`` (small models,
+    see :data:`C_SWEEP_MIN_STATES`, or no compiler); the Jacobian function."""
+    if system.n_states < C_SWEEP_MIN_STATES:
+        return None, _jacobian_nonzeros(system)[0]
+    ab, sp_a, sp_b, src = system.kernel("riccati_source", lambda: _sweep_source(system))
+    return RiccatiKernel.build(ab, sp_a, sp_b, src), ab
+
+
+def prepare_sweep(system: System) -> Future[Path | None] | None:
+    """Start compiling the model's Riccati sweep in the background (``None``: nothing to do).
+
+    :func:`swingup.pipeline.solve_case` calls it before it solves the trajectory: on a first run the
+    sweep's library is then built by the compiler while IPOPT works, and the TV-LQR finds it in
+    the compile cache (verified as always, :func:`swingup.codegen.load_library`). The symbolic work
+    happens here, in the caller's thread; the thread runs only the compiler.
+    """
+    if not compiler_available() or system.n_states < C_SWEEP_MIN_STATES:
+        return None
+    try:
+        _, _, _, (prefix, src, _) = system.kernel("riccati_source", lambda: _sweep_source(system))
+    except (RuntimeError, ValueError) as exc:  # CasADi refuses the model: the TV-LQR will say why, if it runs
+        log.debug("the Riccati sweep of %s is not prepared: %s", system.name, exc)
+        return None
+    return compile_in_background(src, prefix, opt=SWEEP_OPT)
+
+
 def _rk4_carry_step_function(system: System) -> tuple[StepLoop, ca.Function]:
-    """Compiled backward RK4 step of the Riccati equation, the Jacobians evaluated inside.
+    """The backward RK4 step of the Riccati equation as one CasADi function, the Jacobians evaluated inside.
+
+    It runs for the small models (:data:`C_SWEEP_MIN_STATES`), compiled in the step loop, and
+    wherever the hand-written sweep is not available (in CasADi's VM without a compiler): the same
+    integration as :mod:`swingup.codegen.riccati`, to rounding.
 
     Each step goes from node ``t_{j+1}`` back to ``t_j`` with the Jacobians at ``t_{j+1}``, the
     midpoint and ``t_j``. The end node of one backward step is the start node of the next, so its
@@ -219,12 +280,14 @@ MAX_STEP_CAP = 2.5e-4
 def default_max_step(system: System, reference: Reference, p: np.ndarray | None = None, *, cap: float = MAX_STEP_CAP) -> float:
     """The default Runge-Kutta step of the sweep: ``min(cap, STEP_TIMES_RHO / rho)``.
 
-    ``rho`` is the largest spectral radius of ``A(t) = df/dx`` at 51 times along the reference. The
-    sweep's relative gain error behaves like ``(max_step * rho)^4``; the constant keeps it below 1e-8
-    on the single, double and triple pendulum (measured: 5.6e-10, 3.4e-9, 6.5e-9).
+    ``rho`` is the largest spectral radius of ``A(t) = df/dx`` along the reference, sampled every
+    5 ms (at least 51, at most 4001 times: a coarser sampling missed the triple's peak, 44 instead of
+    76, on a Legendre-Gauss-Radau reference). The sweep's relative gain error behaves like
+    ``(max_step * rho)^4``; the constant keeps it below 1e-8 on the single, double and triple
+    pendulum (tests/test_nlink_pipeline.py, tests/test_riccati.py).
     """
     T = float(reference.horizon)
-    X, U = reference.evaluate(np.linspace(0.0, T, 51))
+    X, U = reference.evaluate(np.linspace(0.0, T, min(4001, max(51, int(np.ceil(T / 5e-3)) + 1))))
     A, _ = system.linearize_many(X, U, p)
     rho = float(np.max(np.abs(np.linalg.eigvals(A))))
     return cap if rho <= 0 else min(cap, STEP_TIMES_RHO / rho)
@@ -249,6 +312,39 @@ def _integration_nodes(t_out: np.ndarray, breaks: np.ndarray, max_step: float) -
     if np.max(np.abs(nodes_arr[idx] - t_out)) > 1e-9:
         raise NumericalError("internal error: output times are not integration nodes")
     return nodes_arr, idx
+
+
+def _split_jumps(
+    reference: Reference, nodes: np.ndarray, breaks: np.ndarray, t_out: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, dict[int, tuple[np.ndarray, np.ndarray]]]:
+    """Nodes with every breakpoint where the reference's input jumps taken twice, a step of length 0
+    between the copies; the first copy evaluated from the left, the second from the right.
+
+    The sweep evaluates the Jacobians once per node and uses them for the steps on both sides of
+    it; at a jump of the input (a reference whose input is not continuous at its breakpoints, such
+    as Legendre-Gauss-Radau collocation's) one of those steps would see the other side's input, a
+    first-order error. A step of length 0 leaves ``P`` exactly as it is, so each side's step sees
+    its own input and nothing else changes. Returns the nodes, the output indices in them (the same
+    rule as :func:`_integration_nodes`) and, per copied node, the values ``(x, u)`` of its side.
+    """
+    T = float(t_out[-1])
+    inner = breaks[(breaks > 0) & (breaks < T)]
+    if inner.size == 0:
+        return nodes, np.clip(np.searchsorted(nodes, t_out - 1e-10), 0, nodes.size - 1), {}
+    xl, ul = reference.evaluate(np.nextafter(inner, -np.inf))
+    xr, ur = reference.evaluate(np.nextafter(inner, np.inf))
+    scale = np.maximum(1.0, np.maximum(np.abs(ul), np.abs(ur)))
+    jump = np.any(np.abs(ul - ur) > 1e-12 * scale, axis=1)
+    if not np.any(jump):
+        return nodes, np.clip(np.searchsorted(nodes, t_out - 1e-10), 0, nodes.size - 1), {}
+    at = np.clip(np.searchsorted(nodes, inner[jump] - 1e-10), 0, nodes.size - 1)
+    nodes = np.insert(nodes, at + 1, nodes[at])  # the copies sit at at[k] + k and at[k] + k + 1
+    sides: dict[int, tuple[np.ndarray, np.ndarray]] = {}
+    for k, (i, b) in enumerate(zip(at, np.flatnonzero(jump), strict=True)):
+        sides[int(i) + k] = (xl[b], ul[b])
+        sides[int(i) + k + 1] = (xr[b], ur[b])
+    idx = np.clip(np.searchsorted(nodes, t_out - 1e-10), 0, nodes.size - 1)
+    return nodes, idx, sides
 
 
 def check_sweep_size(system: System, T: float, max_step: float, n_out: int, n_breaks: int = 0, *, max_bytes: float | None = None) -> None:
@@ -296,6 +392,7 @@ class RiccatiSweep:
         breaks = np.asarray(reference.breakpoints, dtype=float)
         check_sweep_size(system, float(t_out[-1]) if t_out.size else 0.0, max_step, t_out.size, breaks.size)
         nodes, idx = _integration_nodes(t_out, breaks, max_step)
+        nodes, idx, sides = _split_jumps(reference, nodes, breaks, t_out)
         mids = 0.5 * (nodes[:-1] + nodes[1:])
         # one evaluation (it is pointwise): the nodes, the midpoints, and the output times that are not
         # bit for bit a node (the others are read off the nodes)
@@ -304,22 +401,52 @@ class RiccatiSweep:
         N1 = nodes.size
         X_all, U_all = reference.evaluate(np.concatenate([nodes, mids, off]))
         Xn, Un, Xm, Um = X_all[:N1], U_all[:N1], X_all[N1 : 2 * N1 - 1], U_all[N1 : 2 * N1 - 1]
+        for j, (xs, us) in sides.items():  # a node where the input jumps: each copy takes its side's values
+            Xn[j], Un[j] = xs, us
         Xr, Ur = X_all[idx], U_all[idx]
         Xr[~on_node], Ur[~on_node] = X_all[2 * N1 - 1 :], U_all[2 * N1 - 1 :]
         self.x_ref, self.u_ref = Xr, Ur
-        self._loop, ab_nz = system.kernel("riccati_rk4_carry", lambda: _rk4_carry_step_function(system))
-        rev = slice(None, None, -1)
-        self._per_step = [Xm[rev], Um[rev], Xn[:-1][rev], Un[:-1][rev]]
-        self._h = np.diff(nodes)[rev][:, None]
+        self._kernel, ab_nz = system.kernel("riccati_sweep", lambda: _sweep_kernel(system))
         A_T, B_T = ab_nz(Xn[-1], Un[-1], p)  # the Jacobians at the last node start the carry
         self._AB_T = np.concatenate([np.asarray(A_T).ravel(), np.asarray(B_T).ravel()])
         self._n_steps = N1 - 1
+        self._h_fwd = np.diff(nodes)
+        self._n_out = t_out.size
+        if self._kernel is not None:
+            self._nodes = (Xn, Un, Xm, Um)
+            # out_row[j]: the output row that takes P at node j (the last node holds S)
+            self._out_row = np.full(N1 - 1, -1, dtype=np.int64)
+            inner = idx < N1 - 1
+            self._out_row[idx[inner]] = np.nonzero(inner)[0]
+            self._at_end = ~inner
+            return
+        self._loop, _ = system.kernel("riccati_rk4_carry", lambda: _rk4_carry_step_function(system))
+        rev = slice(None, None, -1)
+        self._per_step = [Xm[rev], Um[rev], Xn[:-1][rev], Un[:-1][rev]]
+        self._h = self._h_fwd[rev][:, None]
         # states[j] of the loop is P at node N1 - 2 - j; the last node holds S
         self._row = N1 - 2 - idx
 
-    def solve(self, S: np.ndarray, Q: np.ndarray, Rinv: np.ndarray) -> np.ndarray:
-        """``P`` at the output times, shape (N, n, n), for terminal cost ``S`` and weights ``Q, R``."""
+    @property
+    def hand_written(self) -> bool:
+        """Whether the hand-written C sweep runs (:mod:`swingup.codegen.riccati`), else CasADi's step
+        (compiled in the step loop, or in the VM without a compiler)."""
+        return self._kernel is not None
+
+    def solve(self, S: np.ndarray, Q: np.ndarray, Rinv: np.ndarray, *, isa: int | None = None) -> np.ndarray:
+        """``P`` at the output times, shape (N, n, n), for terminal cost ``S`` and weights ``Q, R``.
+
+        ``isa`` chooses the hand-written sweep's instruction set (0 portable, 1 AVX2, 2 AVX-512;
+        default the best the CPU has); CasADi's step (:attr:`hand_written` false) ignores it.
+        """
         n = self.system.n_states
+        if self._kernel is not None:
+            Xn, Un, Xm, Um = self._nodes
+            P = self._kernel.sweep(
+                Xn, Un, Xm, Um, self._h_fwd, self._p, S, Q, Rinv, self._AB_T, self._out_row, self._n_out, isa=isa
+            )
+            P[self._at_end] = S
+            return P
         z0 = np.concatenate([S.reshape(-1, order="F"), self._AB_T])
         _, _, (states,) = self._loop(
             z0,
@@ -390,6 +517,9 @@ def tvlqr(
     method: str = "rk4",
     rtol: float = 1e-11,
     p: object | None = None,
+    discrete: bool = False,
+    substeps: int = 1,
+    discretisation: str = "rk4",
 ) -> GainSchedule:
     """Finite-horizon LQR gains along a reference.
 
@@ -417,6 +547,12 @@ def tvlqr(
         Relative tolerance of ``method="scipy"`` (DOP853).
     p : array_like, optional
         Model parameters (default: the system's).
+    discrete : bool
+        The discrete-time design per controller sample of ``dt`` instead
+        (:func:`swingup.lqr.discrete.discrete_tvlqr`, with ``substeps`` and ``discretisation``;
+        ``max_step``, ``method`` and ``rtol`` do not apply).
+    substeps, discretisation
+        Of the discrete design.
 
     Returns
     -------
@@ -433,6 +569,12 @@ def tvlqr(
     >>> bool(np.allclose(g.K[0], g.terminal.K, rtol=1e-8))   # at an equilibrium P stays at S
     True
     """
+    if discrete:
+        from .discrete import discrete_tvlqr
+
+        return discrete_tvlqr(
+            system, reference, Q, R, S, dt=dt, t_grid=t_grid, substeps=substeps, discretisation=discretisation, p=p
+        )
     if method not in _METHODS:
         raise ShapeError(f"unknown Riccati method {method!r}; valid: {', '.join(_METHODS)}")
     t0 = time.perf_counter()

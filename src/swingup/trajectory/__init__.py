@@ -20,6 +20,8 @@ from .transcription import (
     register_transcription,
 )
 from .transcription.hermite_simpson import CollocationOptions, HermiteSimpsonReference, solve_transition
+from .transcription.lgr import LGROptions, LGRReference
+from .transcription.multiple_shooting import ShootingOptions, ShootingReference
 
 __all__ = [
     # the problem and its solution
@@ -27,12 +29,16 @@ __all__ = [
     "paper_problem",
     "solve_transition",
     "CollocationOptions",
+    "LGROptions",
     "Trajectory",
     "SolveStats",
     # references
     "Reference",
     "SampledReference",
     "HermiteSimpsonReference",
+    "ShootingOptions",
+    "ShootingReference",
+    "LGRReference",
     # transcriptions: the protocol and its registry
     "Transcription",
     "TranscriptionOptions",
