@@ -215,6 +215,9 @@ def test_missing_file_and_wrong_link_count(tmp_path, single):
         identify(model, IdentLog(t=t, angles=np.column_stack([X[:, 0], X[:, 0]])))
     with pytest.raises(ConfigError, match="not parameters of"):
         identify(model, IdentLog(t=t, angles=X[:, [0]]), ["J9"])
+    long = np.arange(50_001) * 1e-3
+    with pytest.raises(ConfigError, match="at most 50000"):
+        identify(model, IdentLog(t=long, angles=np.zeros((long.size, 1))))
 
 
 def test_realtime_npz_is_read_and_held_ticks_refused(tmp_path, single):

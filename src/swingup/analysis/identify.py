@@ -59,6 +59,9 @@ log = logging.getLogger(__name__)
 MIN_SAMPLES = 20
 """The fewest samples a log may have."""
 
+MAX_SAMPLES = 50_000
+"""The most samples one fit takes (every sample's state is a decision variable): cut or thin longer logs."""
+
 RANK_TOL = 1e-7
 """A singular value of the scaled sensitivity below this fraction of the largest counts as zero."""
 
@@ -423,6 +426,8 @@ def identify(
         raise ConfigError(f"{data.source}: {data.n_links} link angles, the model {system.name!r} has {nl} links: give phi1 ... phi{nl}")
     if substeps < 1:
         raise ConfigError(f"substeps must be at least 1, got {substeps}")
+    if data.t.shape[0] > MAX_SAMPLES:
+        raise ConfigError(f"{data.source}: {data.t.shape[0]} samples; one fit takes at most {MAX_SAMPLES}: cut the log to the swings or thin it")
     if not (angle_resolution > 0 and cart_resolution > 0):
         raise ConfigError("the encoder resolutions must be positive")
     fit = tuple(fit) if fit is not None else default_fit(system)
