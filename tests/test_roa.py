@@ -167,7 +167,7 @@ def test_cli_roa_writes_funnel_table_and_report(tmp_path, capsys):
 
     out = tmp_path / "roa"
     rc = main(["robust", "--roa", "--preset", "paper", "--roa-samples", "10", "--roa-validate", "5", "--seed", "2",
-               "--workers", "1", "--out", str(out)])
+               "--workers", "1", "--format", "png,svg", "--dpi", "60", "--out", str(out)])
     text = capsys.readouterr().out
     assert rc == 0 and "level set e' P(0) e <" in text and "validation: " in text
     data = json.loads((out / "summary.json").read_text())
@@ -175,6 +175,11 @@ def test_cli_roa_writes_funnel_table_and_report(tmp_path, capsys):
     assert set(data["box"]) == {"phi1", "dphi1", "x", "dx"}
     for name in ("funnel.png", "funnel.csv", "starts.csv", "report.html", "design.npz"):
         assert (out / name).is_file(), name
+    assert (out / "funnel.svg").read_text().lstrip().startswith("<?xml")  # --format: the funnel in both formats
+    from PIL import Image
+
+    with Image.open(out / "funnel.png") as im:
+        assert im.info["dpi"][0] == pytest.approx(60, abs=0.5)  # --dpi
     html = (out / "report.html").read_text()
     assert "region of attraction per state" in html and "funnel.png" in html
     rows = (out / "funnel.csv").read_text().splitlines()

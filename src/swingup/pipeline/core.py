@@ -82,6 +82,8 @@ class Case:
         Design the gains in discrete time per sample of ``dt``
         (:func:`swingup.lqr.discrete.discrete_tvlqr`) instead of by the continuous Riccati sweep.
 
+    Notes
+    -----
     Any :class:`~swingup.models.System` works: build its :class:`TransitionProblem` (start and end
     states, horizon, bounds) and pass it as ``problem``; ``track`` is ``None`` unless the problem
     bounds a state named ``x``.
