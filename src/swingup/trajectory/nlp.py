@@ -10,6 +10,7 @@ constraints and the interpolant; this module holds the rest, so that each method
 * :func:`running_cost`: the running cost as a CasADi function (and the key that identifies it);
 * :func:`point_functions`: the model and the cost at one point with their first and (weighted)
   second derivatives, called (never inlined) from the per-interval kernels;
+* :func:`check_solver_options`: the checks every transcription's options share;
 * :func:`ipopt_options`: IPOPT's options from the tolerances and the extra ones a user passes;
 * :func:`compile_kernels`: small CasADi functions as compiled C (cached and verified);
 * :func:`run_ipopt`: one IPOPT solve, its status mapped to :class:`~swingup.errors.SolverError` /
@@ -32,6 +33,17 @@ from .problem import TransitionProblem
 from .result import SolveStats
 
 log = logging.getLogger(__name__)
+
+def check_solver_options(opts: Any) -> None:
+    """The checks every transcription's options share: a mesh or at least 2 intervals, a positive
+    iteration limit and positive tolerances (raises :class:`~swingup.errors.ShapeError`)."""
+    if opts.mesh is None and int(opts.n_intervals) < 2:
+        raise ShapeError(f"n_intervals must be at least 2, got {opts.n_intervals}")
+    if opts.max_iter < 1:
+        raise ShapeError(f"max_iter must be positive, got {opts.max_iter}")
+    if not (opts.tol > 0 and opts.constr_viol_tol > 0):
+        raise ShapeError(f"tol and constr_viol_tol must be positive, got {opts.tol}, {opts.constr_viol_tol}")
+
 
 INFEASIBLE_STATUSES = frozenset({"Infeasible_Problem_Detected", "Restoration_Failed", "Error_In_Step_Computation"})
 """IPOPT statuses reported as :class:`~swingup.errors.TransitionInfeasibleError`."""

@@ -64,6 +64,7 @@ from ...errors import ShapeError
 from ...models.system import System
 from ..guesses import GUESSES, GuessLike, initial_values
 from ..nlp import (
+    check_solver_options,
     compile_kernels,
     input_bounds,
     ipopt_options,
@@ -232,8 +233,7 @@ class LGROptions:
     guess: Any = "linear"
 
     def __post_init__(self) -> None:
-        if self.mesh is None and int(self.n_intervals) < 2:
-            raise ShapeError(f"n_intervals must be at least 2, got {self.n_intervals}")
+        check_solver_options(self)
         if not 1 <= int(self.min_degree) <= int(self.max_degree) <= MAX_DEGREE:
             raise ShapeError(
                 f"LGR degrees need 1 <= min_degree <= max_degree <= {MAX_DEGREE}, got {self.min_degree} and {self.max_degree}"
@@ -245,10 +245,6 @@ class LGROptions:
             if any(not 1 <= d <= MAX_DEGREE for d in degs):
                 raise ShapeError(f"every LGR degree must be between 1 and {MAX_DEGREE}, got {degs}")
             object.__setattr__(self, "degrees", degs)
-        if self.max_iter < 1:
-            raise ShapeError(f"max_iter must be positive, got {self.max_iter}")
-        if not (self.tol > 0 and self.constr_viol_tol > 0):
-            raise ShapeError(f"tol and constr_viol_tol must be positive, got {self.tol}, {self.constr_viol_tol}")
 
     def replace(self, **changes: Any) -> LGROptions:
         """A copy with some fields changed."""

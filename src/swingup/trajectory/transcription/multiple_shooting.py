@@ -56,6 +56,7 @@ from ...models.system import System
 from ..guesses import GUESSES, GuessLike, initial_values
 from ..nlp import (
     NLPSolution,
+    check_solver_options,
     compile_kernels,
     input_bounds,
     ipopt_options,
@@ -137,12 +138,7 @@ class ShootingOptions:
     guess: Any = "linear"
 
     def __post_init__(self) -> None:
-        if self.mesh is None and int(self.n_intervals) < 2:
-            raise ShapeError(f"n_intervals must be at least 2, got {self.n_intervals}")
-        if self.max_iter < 1:
-            raise ShapeError(f"max_iter must be positive, got {self.max_iter}")
-        if not (self.tol > 0 and self.constr_viol_tol > 0):
-            raise ShapeError(f"tol and constr_viol_tol must be positive, got {self.tol}, {self.constr_viol_tol}")
+        check_solver_options(self)
         if not (math.isfinite(self.sample_time) and self.sample_time > 0):
             raise ShapeError(f"sample_time must be a positive number of seconds, got {self.sample_time}")
         if isinstance(self.substeps, bool) or int(self.substeps) != self.substeps or self.substeps < 1:
