@@ -23,7 +23,7 @@ table length).
 Names and text are data, never code: the prefix and the state and input names must be identifiers
 (``[A-Za-z_][A-Za-z0-9_]*``, at most 64 characters) and reach the C text only through one function
 that checks them again; free text such as units is printed into comments as printable ASCII without
-``\\`` or ``?`` (anything else as ``<U+XXXX>``), with ``/*`` and ``*/`` broken apart, so no name or unit
+``\\`` or ``?`` (anything else as ``<U+hhhh>``, hhhh its hexadecimal code point), with ``/*`` and ``*/`` broken apart, so no name or unit
 can end a comment, splice a line or add code.
 
 :func:`compile_shared` builds the module plus a small batch driver into a shared library with the
@@ -138,7 +138,7 @@ def _macro_suffix(name: str) -> str:
 
 def _comment_text(text: str) -> str:
     """Free text for a C block comment: printable ASCII except ``\\`` and ``?``, anything else as
-    ``<U+XXXX>``; ``/*`` and ``*/`` are broken apart. Nothing in the result can end the comment or
+    ``<U+hhhh>``; ``/*`` and ``*/`` are broken apart. Nothing in the result can end the comment or
     splice lines (no backslash, no ``??/`` trigraph, no line break)."""
     out = "".join(
         ch if _COMMENT_SAFE.fullmatch(ch) and ch not in "\\?" else f"<U+{ord(ch):04X}>" for ch in str(text)
