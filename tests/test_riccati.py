@@ -293,3 +293,31 @@ def test_bad_tvlqr_inputs() -> None:
     frozen = System.from_callable(lambda x, u, p: [x[0] + 0 * u[0]], states=["x"], inputs=["u"])
     with pytest.raises(NotStabilizableError, match="not stabilisable"):
         tvlqr(frozen, _rest_reference(1, 1, 1.0), [[1.0]], 1.0)
+
+
+def test_a_node_where_the_input_jumps_is_taken_twice_each_copy_from_its_side():
+    """The sweep shares a node's Jacobians between the steps beside it; at a jump of the input each
+    step must see its own side: the node is copied (a step of length 0) and each copy gets its limit."""
+    from swingup.lqr.riccati import _split_jumps
+
+    class Step:  # x = t, u = 0 before 0.5 and 1 from 0.5 on
+        def evaluate(self, t):
+            t = np.atleast_1d(np.asarray(t, dtype=float))
+            return t[:, None].copy(), (t >= 0.5).astype(float)[:, None]
+
+    nodes = np.array([0.0, 0.25, 0.5, 0.75, 1.0])
+    t_out = np.array([0.0, 0.5, 1.0])
+    new, idx, sides = _split_jumps(Step(), nodes, np.array([0.0, 0.5, 1.0]), t_out)
+    np.testing.assert_array_equal(new, [0.0, 0.25, 0.5, 0.5, 0.75, 1.0])
+    assert sorted(sides) == [2, 3]
+    assert sides[2][1][0] == 0.0 and sides[3][1][0] == 1.0  # left limit, right limit
+    np.testing.assert_array_equal(new[idx], t_out)
+    # a continuous input (a breakpoint of the derivatives only) leaves the nodes as they were
+    class Ramp(Step):
+        def evaluate(self, t):
+            t = np.atleast_1d(np.asarray(t, dtype=float))
+            return t[:, None].copy(), np.abs(t - 0.5)[:, None]
+
+    same, idx2, none = _split_jumps(Ramp(), nodes, np.array([0.5]), t_out)
+    np.testing.assert_array_equal(same, nodes)
+    assert none == {} and np.array_equal(same[idx2], t_out)

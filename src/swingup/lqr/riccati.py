@@ -338,9 +338,11 @@ def _split_jumps(
     if not np.any(jump):
         return nodes, np.clip(np.searchsorted(nodes, t_out - 1e-10), 0, nodes.size - 1), {}
     at = np.clip(np.searchsorted(nodes, inner[jump] - 1e-10), 0, nodes.size - 1)
+    at, first = np.unique(at, return_index=True)  # breakpoints closer than the node rule are one node
+    which = np.flatnonzero(jump)[first]
     nodes = np.insert(nodes, at + 1, nodes[at])  # the copies sit at at[k] + k and at[k] + k + 1
     sides: dict[int, tuple[np.ndarray, np.ndarray]] = {}
-    for k, (i, b) in enumerate(zip(at, np.flatnonzero(jump), strict=True)):
+    for k, (i, b) in enumerate(zip(at, which, strict=True)):
         sides[int(i) + k] = (xl[b], ul[b])
         sides[int(i) + k + 1] = (xr[b], ur[b])
     idx = np.clip(np.searchsorted(nodes, t_out - 1e-10), 0, nodes.size - 1)
