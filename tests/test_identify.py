@@ -256,6 +256,26 @@ def test_cli_writes_the_fragment_figure_and_summary(tmp_path, single, capsys):
         assert fitted[k] != pytest.approx(model.params[k], rel=1e-3)
 
 
+def test_cli_figure_formats_and_dpi(tmp_path, single, capsys):
+    _, true, t, X = single
+    log = _write_csv(tmp_path / "swing.csv", t, _read(true, X, RES)[:, [0]])
+    out = tmp_path / "ident"
+    assert main(["identify", str(log), "--out", str(out), "--format", "svg,pdf", "--dpi", "50"]) == 0
+    assert "identify.svg, identify.pdf" in capsys.readouterr().out
+    assert (out / "identify.svg").read_text().lstrip().startswith("<?xml")
+    assert (out / "identify.pdf").read_bytes()[:5] == b"%PDF-"
+    assert not (out / "identify.png").exists()
+    main(["identify", str(log), "--out", str(tmp_path / "lo"), "--dpi", "40"])
+    main(["identify", str(log), "--out", str(tmp_path / "hi"), "--dpi", "80"])
+    from PIL import Image
+
+    with Image.open(tmp_path / "lo" / "identify.png") as lo, Image.open(tmp_path / "hi" / "identify.png") as hi:
+        assert hi.size[0] == pytest.approx(2 * lo.size[0], abs=2)
+    with pytest.raises(SystemExit):
+        main(["identify", str(log), "--format", "gif"])
+    assert "not one of png, svg, pdf" in capsys.readouterr().err
+
+
 def test_cli_bad_log_and_unidentifiable_fit_exit_2(tmp_path, single, capsys):
     bad = tmp_path / "bad.csv"
     bad.write_text("time,angle\n1,2\n")

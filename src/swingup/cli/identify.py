@@ -11,7 +11,8 @@ the sensitivity matrix is checked). Written to ``out/<case>/identify/`` (or ``--
 
 * ``identified.toml``: a ``[model]`` fragment for an experiment file (``[plant] tau`` too with
   ``--speed-loop``), the intervals as comments;
-* ``identify.png``: the log against the fitted response, and the residuals;
+* ``identify.png``: the log against the fitted response, and the residuals (``--format svg,pdf``
+  for other formats, ``--dpi N`` for the resolution);
 * ``summary.json``: every fitted value with its standard error, interval and starting value.
 """
 
@@ -23,7 +24,7 @@ from pathlib import Path
 from typing import Any
 
 from .._util.outputs import RunFolder
-from ._common import help_text, json_safe
+from ._common import add_figure_options, help_text, json_safe
 
 
 def register(subparsers: Any) -> argparse.ArgumentParser:
@@ -44,6 +45,7 @@ def register(subparsers: Any) -> argparse.ArgumentParser:
     p.add_argument("--angle-counts", type=int, metavar="N", help="counts per revolution of the joint encoders (default [sensors], else 2048)")
     p.add_argument("--cart-resolution", type=float, metavar="M", help="metres per count of the cart encoder (default [sensors], else 1e-5)")
     p.add_argument("--out", metavar="DIR", help="output folder (default out/<case>/identify/)")
+    add_figure_options(p)
     p.set_defaults(func=run)
     return p
 
@@ -62,6 +64,7 @@ def run(args: argparse.Namespace) -> int:
     from ..errors import ConfigError
     from ..models import with_speed_loop
     from ..viz import plot_identification
+    from ..viz.figures import draw_in_formats
 
     data = read_log(args.log)
     cfg = _experiment(args.model)
@@ -82,11 +85,13 @@ def run(args: argparse.Namespace) -> int:
     out = Path(args.out) if args.out else Path("out") / cfg.case_name / "identify"
     with RunFolder(out, what="--out" if args.out else "output folder") as folder:
         folder.write_text("identified.toml", res.to_toml())
-        folder.record(plot_identification(res, folder.path / "identify.png"))
+        figures = folder.record(draw_in_formats(
+            lambda p: plot_identification(res, p, dpi=args.dpi), folder.path / "identify.png", key="identify", formats=args.formats
+        ))
         folder.finish(json_safe({"model": system.name, **res.summary()}))
     for k in res.names:
         lo, hi = res.interval(k)
         print(f"{k:>6} = {res.values[k]:.6g}   95 % [{lo:.6g}, {hi:.6g}]   (start {res.nominal[k]:.6g})")
     print(f"angle residual rms {res.rms:.3g} rad over {res.t.size} samples")
-    print(f"files in {out}/: identified.toml, identify.png, summary.json")
+    print(f"files in {out}/: identified.toml, {', '.join(Path(f).name for f in figures.values())}, summary.json")
     return 0

@@ -8,20 +8,23 @@ from typing import TYPE_CHECKING
 from matplotlib.figure import Figure
 
 from .._util.outputs import save_figure
+from .figures import check_dpi
 
 if TYPE_CHECKING:  # pragma: no cover
     from ..analysis.identify import IdentResult
 
 
-def plot_identification(result: IdentResult, path: str | Path, *, title: str | None = None) -> Path:
+def plot_identification(result: IdentResult, path: str | Path, *, title: str | None = None, dpi: float | None = None) -> Path:
     """Per link, the logged angle and the fitted response (left) and their difference (right).
 
     Parameters
     ----------
     result : IdentResult
     path : path-like
-        PNG file.
+        The file; its suffix gives the format (``.png``, ``.svg``, ``.pdf``).
     title : str, optional
+    dpi : float, optional
+        The resolution (default: the figure's own).
     """
     n = result.data.shape[1]
     fig = Figure(figsize=(10, 2.6 * n + 0.6))
@@ -43,4 +46,5 @@ def plot_identification(result: IdentResult, path: str | Path, *, title: str | N
     names = ", ".join(f"{k} = {result.values[k]:.4g} ± {half[k]:.2g}" for k in result.names)
     fig.suptitle(title or f"identified {names}", fontsize=9)
     fig.tight_layout()
-    return save_figure(fig, path)
+    res = check_dpi(dpi)
+    return save_figure(fig, path, **({} if res is None else {"dpi": res}))
