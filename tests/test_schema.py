@@ -260,3 +260,23 @@ def test_a_file_written_by_the_previous_release_loads():
     case = cfg.to_case()
     assert case.collocation.n_intervals == 100 and case.collocation.max_iter == 1000
     assert load_config(cfg.resolved().to_toml()) == cfg.resolved()
+
+
+def test_a_field_read_under_another_key():
+    import dataclasses
+
+    from swingup.io.schema import schema_of, section_to_dict
+
+    @dataclasses.dataclass(frozen=True)
+    class Source:
+        from_file: str | None = dataclasses.field(default=None, metadata={"key": "from"})
+        n: int = 1
+
+    s = schema_of(Source)
+    assert s.names == ("from", "n")
+    obj = s.parse({"from": "a.toml"}, "[t]")
+    assert obj.from_file == "a.toml"
+    assert s.to_dict(obj) == {"from": "a.toml", "n": 1} and section_to_dict(obj) == {"from": "a.toml", "n": 1}
+    assert s.replace(obj, {"from": "b.toml"}, "[t]").from_file == "b.toml"
+    with pytest.raises(ConfigError, match="unknown key 'from_file' in \\[t\\]; valid keys: from, n"):
+        s.parse({"from_file": "a.toml"}, "[t]")

@@ -79,6 +79,8 @@ class Key:
     Attributes
     ----------
     name : str
+        The key in the table: the field's name, or its ``metadata["key"]`` (for a key that is a
+        Python keyword, such as ``from``).
     type : object
         The field's annotation (resolved).
     default : object
@@ -92,6 +94,13 @@ class Key:
     type: Any
     default: Any = _MISSING
     doc: str = ""
+    field: str = ""
+    """The dataclass field (empty: the same as :attr:`name`)."""
+
+    @property
+    def attr(self) -> str:
+        """The name of the dataclass field the key sets."""
+        return self.field or self.name
 
     @property
     def required(self) -> bool:
@@ -199,8 +208,8 @@ class Schema:
             raise ConfigError(f"{label} must be a table ({describe_type(self.cls)}), got {shown(table)}")
         self.check_keys(table, label)
         sep = " " if " " not in label else "."
-        kinds = {k.name: k.type for k in self.keys}
-        return {k: coerce(v, kinds[k], f"{label}{sep}{k}") for k, v in table.items()}
+        kinds = {k.name: k for k in self.keys}
+        return {kinds[k].attr: coerce(v, kinds[k].type, f"{label}{sep}{k}") for k, v in table.items()}
 
     def parse(self, table: Any, label: str) -> Any:
         """The dataclass of a TOML table (see :meth:`values`); the keys not given keep their defaults.
@@ -212,7 +221,7 @@ class Schema:
             dataclass refuses.
         """
         kwargs = self.values(table, label)
-        missing = [k.name for k in self.keys if k.required and k.name not in kwargs]
+        missing = [k.name for k in self.keys if k.required and k.attr not in kwargs]
         if missing:
             raise ConfigError(f"{label} needs the key{'s' if len(missing) > 1 else ''} {', '.join(missing)}")
         return _build(lambda: self.cls(**kwargs), label)
@@ -235,7 +244,7 @@ class Schema:
         """
         out: dict[str, Any] = {}
         for k in self.keys:
-            value = getattr(obj, k.name)
+            value = getattr(obj, k.attr)
             if changed_only and not k.required and _equal(value, k.default):
                 continue
             v = plain(value)
@@ -303,7 +312,8 @@ def schema_of(cls: type, *, toml_only: bool = False, exclude: tuple[str, ...] = 
         default: Any = f.default
         if f.default_factory is not _MISSING:
             default = f.default_factory()
-        keys.append(Key(f.name, tp, default, docs.get(f.name, "")))
+        key = str(f.metadata.get("key", f.name))
+        keys.append(Key(key, tp, default, docs.get(f.name, ""), "" if key == f.name else f.name))
     excluded = tuple(f.name for f in dataclasses.fields(cls) if f.init and f.name in exclude)
     return Schema(cls, tuple(keys), _summary(cls), tuple(hidden), excluded)
 
@@ -338,7 +348,7 @@ def section_to_dict(obj: Any) -> dict[str, Any]:
             continue
         v = plain(getattr(obj, f.name))
         if v is not None:
-            out[f.name] = v
+            out[str(f.metadata.get("key", f.name))] = v
     return out
 
 
