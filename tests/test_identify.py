@@ -254,6 +254,15 @@ def test_cli_writes_the_fragment_figure_and_summary(tmp_path, single, capsys):
     for k in ("J1", "d1"):
         assert fitted[k] == pytest.approx(summary["parameters"][k]["value"], rel=1e-12)
         assert fitted[k] != pytest.approx(model.params[k], rel=1e-3)
+    # the Monte Carlo's `from` reads the estimates and their 95 % half-widths
+    from swingup.analysis.identify import identified_intervals
+
+    ident = identified_intervals(out / "identified.toml")
+    assert set(ident) == {"J1", "d1"}
+    for k, (c, h) in ident.items():
+        lo, hi = summary["parameters"][k]["ci95"]
+        assert c == summary["parameters"][k]["value"] and c - h == pytest.approx(lo, rel=1e-12) and c + h == pytest.approx(hi, rel=1e-12)
+    assert identified_intervals(out) == ident
 
 
 def test_cli_figure_formats_and_dpi(tmp_path, single, capsys):

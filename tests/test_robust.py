@@ -167,3 +167,65 @@ def test_robust_report_states_the_success_rate_without_figures(tmp_path, capsys)
                         f"(95 % Wilson interval {100 * lo:.1f} to {100 * hi:.1f} %)")
     assert html.index('id="verdict"') < html.index("<nav>")
     assert "<h3>Final |error| over the runs</h3>" in html and "<td>rad/s</td>" in html  # the quantiles with units
+
+
+def _identify_output(folder, parameters):
+    """The files ``swingup identify`` writes that ``from`` reads (the summary with value and ci95)."""
+    folder.mkdir()
+    (folder / "identified.toml").write_text("[model]\n")
+    params = {k: {"value": v, "stderr": h / 1.96, "ci95": [v - h, v + h], "nominal": v} for k, (v, h) in parameters.items()}
+    (folder / "summary.json").write_text(json.dumps({"source": "swing.csv", "parameters": params}))
+
+
+def test_uncertainty_from_identified_draws_inside_the_intervals(paper_design, tmp_path):
+    from swingup.io import scenario_from_config, uncertainty_from_config
+
+    J1, hJ, d1, hd, tau, ht = 7.5e-4, 2e-6, 4e-4, 3e-5, 0.013, 4e-4
+    _identify_output(tmp_path / "ident", {"J1": (J1, hJ), "d1": (d1, hd), "tau": (tau, ht)})
+    exp = tmp_path / "exp.toml"
+    exp.write_text('preset = "paper"\n[scenario.uncertainty]\nparam_rel = 0.05\nfrom = "ident/identified.toml"\n')
+    cfg = load_config(exp)
+    unc, _, _ = uncertainty_from_config(cfg)
+    app = apparatus_for(paper_design, scenario_from_config(cfg))
+    specs = draw_specs(app, unc, 400, seed=5)
+    names = app.plant.param_names
+    P = np.array([s.params for s in specs])
+    for k, c, h in (("J1", J1, hJ), ("d1", d1, hd)):
+        v = P[:, names.index(k)]
+        assert np.all(np.abs(v - c) <= h * (1 + 1e-12)) and np.max(np.abs(v - c)) > 0.9 * h
+        assert np.mean(v) == pytest.approx(c, abs=0.1 * h)  # centred at the estimate
+    taus = np.array([s.tau for s in specs])
+    assert np.all(np.abs(taus - tau) <= ht * (1 + 1e-12)) and np.mean(taus) == pytest.approx(tau, abs=0.1 * ht)
+    others = [i for i, k in enumerate(names) if k not in ("g", "J1", "d1")]
+    rel = P[:, others] / app.nominal_params[others] - 1
+    assert np.all(np.abs(rel) <= 0.05 + 1e-12) and np.max(np.abs(rel)) > 0.045  # the rest by param_rel
+    assert "J1, d1, tau uniform in their identified intervals" in unc.describe()
+    # the draws of a batch without identified values are unchanged
+    plain = draw_specs(app, Uncertainty(param_rel=0.05), 3, seed=5)
+    assert all(np.array_equal(a.params, b.params) for a, b in zip(plain, draw_specs(app, Uncertainty(param_rel=0.05, identified={}), 3, seed=5), strict=True))
+
+
+def test_uncertainty_from_identified_refuses_bad_files_and_names(paper_design, tmp_path):
+    from swingup.io import uncertainty_from_config
+
+    exp = tmp_path / "exp.toml"
+    exp.write_text('preset = "paper"\n[scenario.uncertainty]\nfrom = "nowhere/identified.toml"\n')
+    with pytest.raises(ConfigError, match=r"^\[scenario.uncertainty\] from: .*summary.json: no such file; name the folder") as err:
+        uncertainty_from_config(load_config(exp))
+    assert "\n" not in str(err.value)
+    (tmp_path / "bad.json").write_text('{"parameters": {"J1": {"value": 1}}}')
+    exp.write_text('preset = "paper"\n[scenario.uncertainty]\nfrom = "bad.json"\n')
+    with pytest.raises(ConfigError, match="not the summary of swingup identify"):
+        uncertainty_from_config(load_config(exp))
+    with pytest.raises(ConfigError, match="unknown key 'from_file'"):
+        load_config('[scenario.uncertainty]\nfrom_file = "x"\n')
+    _identify_output(tmp_path / "other", {"Q7": (1.0, 0.1)})
+    exp.write_text('preset = "paper"\n[scenario.uncertainty]\nfrom = "other"\n')
+    unc, _, _ = uncertainty_from_config(load_config(exp))
+    assert 'from = "other"' in load_config(exp).to_toml()  # written back under its TOML key
+    assert load_config(load_config(exp).to_toml()).sections["scenario"].uncertainty.from_file == "other"
+    app = apparatus_for(paper_design, Scenario.paper_rig())
+    with pytest.raises(ConfigError, match="unknown parameter 'Q7' in the identified values; valid: .*J1"):
+        draw_specs(app, unc, 2, seed=0)
+    with pytest.raises(ConfigError, match=r"identified interval of d1, \[-1e-05, 3e-05\], reaches below 0"):
+        Uncertainty(identified={"d1": (1e-5, 2e-5)})

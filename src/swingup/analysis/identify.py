@@ -39,6 +39,7 @@ True
 from __future__ import annotations
 
 import csv
+import json
 import logging
 import math
 import os
@@ -278,6 +279,43 @@ class IdentResult:
         if "tau" in self.system.param_names:
             lines += ["[plant]", 'drive = "speed_loop"', f"tau = {self.system.params['tau']!r}", ""]
         return "\n".join(lines)
+
+
+def identified_intervals(path: str | os.PathLike[str]) -> dict[str, tuple[float, float]]:
+    """The identified values of a ``swingup identify`` run as ``name -> (estimate, half-width of its
+    95 % interval)``: the draws of :class:`~swingup.analysis.Uncertainty` ``identified``.
+
+    Parameters
+    ----------
+    path : path-like
+        The run's folder, its ``identified.toml`` or its ``summary.json`` (the values are read from
+        the ``summary.json``: :meth:`IdentResult.summary`).
+
+    Raises
+    ------
+    ConfigError
+        No such file, or a file that is not the summary of an identification.
+    """
+    p = Path(path)
+    where = p / "summary.json" if p.is_dir() else p.with_name("summary.json") if p.suffix.lower() == ".toml" else p
+    fix = "name the folder (or identified.toml) that swingup identify wrote"
+    try:
+        doc = json.loads(where.read_text(encoding="utf-8"))
+    except FileNotFoundError:
+        raise ConfigError(f"{where}: no such file; {fix}") from None
+    except (OSError, UnicodeDecodeError, ValueError) as exc:
+        raise ConfigError(f"{where}: not a readable JSON file ({exc}); {fix}") from None
+    params = doc.get("parameters") if isinstance(doc, dict) else None
+    out: dict[str, tuple[float, float]] = {}
+    try:
+        for k, e in (params or {}).items():
+            lo, hi = (float(v) for v in e["ci95"])
+            out[str(k)] = (float(e["value"]), 0.5 * (hi - lo))
+    except (TypeError, ValueError, KeyError, AttributeError):
+        out = {}
+    if not out:
+        raise ConfigError(f"{where}: not the summary of swingup identify (no parameters with value and ci95); {fix}")
+    return out
 
 
 def _rk4(system: System, substeps: int) -> ca.Function:

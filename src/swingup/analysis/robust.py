@@ -4,6 +4,9 @@ A run draws, independently and uniformly (:class:`Uncertainty`):
 
 * every varied plant parameter ``p_i = p_i,design (1 + r_i)``, ``r_i ~ U[-param_rel, param_rel]``
   (default: every link parameter ``L, a, m, J, d`` of every link; ``g`` is not varied);
+* every identified parameter (``Uncertainty.identified``, e.g. the 95 % intervals of
+  ``swingup identify``) ``p_i ~ U[c_i - h_i, c_i + h_i]`` instead (its centre replaces the design
+  value and the scenario's mismatch of it; ``tau`` so replaces ``tau_range``);
 * the drive's time constant ``tau ~ U[tau_range]`` (with a drive that has one: the speed loop);
 * an initial offset of every angle ``~ U[-angle_offset, angle_offset]`` (and of every position
   state, the cart's, ``~ U[-cart_offset, cart_offset]``);
@@ -99,6 +102,11 @@ class Uncertainty:
         Half-width of the initial offset of every link angle (rad).
     cart_offset : float
         Half-width of the initial offset of the cart position (m).
+    identified : dict of str -> (float, float), optional
+        Per parameter (a plant parameter or the drive's ``tau``) the centre and half-width of its
+        uniform draw, in the parameter's units: these replace ``param_rel`` (and ``tau_range``) for
+        them. :func:`~swingup.analysis.identify.identified_intervals` reads them from the output of
+        ``swingup identify``.
     """
 
     param_rel: float = 0.05
@@ -106,6 +114,7 @@ class Uncertainty:
     tau_range: tuple[float, float] | None = (0.005, 0.02)
     angle_offset: float = 0.01
     cart_offset: float = 0.0
+    identified: dict[str, tuple[float, float]] | None = None
 
     def __post_init__(self) -> None:
         if not (math.isfinite(self.param_rel) and 0 <= self.param_rel < 1):
@@ -121,6 +130,8 @@ class Uncertainty:
             v = float(getattr(self, k))
             if not (math.isfinite(v) and v >= 0):
                 raise ConfigError(f"{k} must be >= 0, got {v}")
+        if self.identified is not None:
+            object.__setattr__(self, "identified", {str(k): _check_identified(str(k), c, h) for k, (c, h) in self.identified.items()})
 
     def varied(self, param_names: Sequence[str]) -> list[str]:
         """The parameter names that are drawn."""
@@ -131,15 +142,45 @@ class Uncertainty:
                 raise ConfigError(f"unknown parameter {p!r} to vary; valid: {', '.join(param_names)}")
         return list(self.params)
 
+    def identified_of(self, param_names: Sequence[str]) -> dict[str, tuple[float, float]]:
+        """The identified draws, each a parameter of ``param_names`` or ``tau``.
+
+        Raises
+        ------
+        ConfigError
+            For a name that is neither.
+        """
+        ident = dict(self.identified or {})
+        for p in ident:
+            if p not in param_names and p != "tau":
+                raise ConfigError(f"unknown parameter {p!r} in the identified values; valid: {', '.join([*param_names, 'tau'])}")
+        return ident
+
     def describe(self) -> str:
         """One line for reports."""
         parts = [f"parameters +/-{100 * self.param_rel:g} % (uniform)"]
+        if self.identified:
+            parts.append(f"{', '.join(self.identified)} uniform in their identified intervals")
         if self.tau_range is not None:
             parts.append(f"tau in [{1e3 * self.tau_range[0]:g}, {1e3 * self.tau_range[1]:g}] ms")
         parts.append(f"initial angle offsets within +/-{self.angle_offset:g} rad")
         if self.cart_offset:
             parts.append(f"cart offset within +/-{self.cart_offset:g} m")
         return ", ".join(parts)
+
+
+def _check_identified(name: str, centre: float, half: float) -> tuple[float, float]:
+    """``(centre, half-width)`` of an identified draw, checked: finite, ``half >= 0``, and the interval
+    of a length, mass, inertia or time constant above 0 (of a damping at or above 0)."""
+    c, h = float(centre), float(half)
+    if not (math.isfinite(c) and math.isfinite(h) and h >= 0):
+        raise ConfigError(f"the identified draw of {name} needs a finite centre and half-width >= 0, got ({centre}, {half})")
+    kind = name.rstrip("0123456789")
+    if (kind in ("L", "m", "J", "tau") and not c - h > 0) or (kind == "d" and not c - h >= 0):
+        raise ConfigError(
+            f"the identified interval of {name}, [{c - h:.6g}, {c + h:.6g}], reaches below 0: identify it from a longer log or hold it"
+        )
+    return c, h
 
 
 STANDARD_UNCERTAINTY = Uncertainty()
@@ -151,7 +192,8 @@ def draw_run(apparatus: Apparatus, uncertainty: Uncertainty, seed: int, index: i
     rng = np.random.default_rng([check_seed(seed), int(index), 0])
     plant = apparatus.plant
     drive_params = apparatus.drive.parameters()
-    names = uncertainty.varied(plant.param_names)
+    ident = uncertainty.identified_of(plant.param_names)
+    names = [k for k in uncertainty.varied(plant.param_names) if k not in ident]
     rel = rng.uniform(-uncertainty.param_rel, uncertainty.param_rel, size=len(names))
     mismatch = dict(apparatus.scenario.mismatch)
     for k, r in zip(names, rel, strict=True):
@@ -167,6 +209,13 @@ def draw_run(apparatus: Apparatus, uncertainty: Uncertainty, seed: int, index: i
     for i in plant.states_of_kind("position"):  # the cart's x
         off[i] = rng.uniform(-uncertainty.cart_offset, uncertainty.cart_offset)
     x0 = apparatus.x0_with() + off
+    # the identified draws last: a batch without them keeps its streams
+    for k, (c, h) in ident.items():
+        v = c + h * float(rng.uniform(-1.0, 1.0))
+        if k != "tau":
+            params[plant.param_names.index(k)] = v
+        elif tau is not None:
+            tau = v
     return RunSpec(index=int(index), seed=int(seed), params=params, tau=tau, x0=x0)
 
 
@@ -328,8 +377,10 @@ class RobustResult:
 
 def _without_tau(uncertainty: Uncertainty, scenario: Scenario) -> Uncertainty:
     """``uncertainty`` without its ``tau`` draws for a drive without a time constant."""
-    if uncertainty.tau_range is not None and "tau" not in scenario.drive.parameter_names():
-        return Uncertainty(**{**asdict(uncertainty), "tau_range": None})
+    if "tau" not in scenario.drive.parameter_names():
+        ident = {k: v for k, v in (uncertainty.identified or {}).items() if k != "tau"}
+        if uncertainty.tau_range is not None or ident != (uncertainty.identified or {}):
+            return Uncertainty(**{**asdict(uncertainty), "tau_range": None, "identified": ident or None})
     return uncertainty
 
 

@@ -41,6 +41,7 @@
     tau_range = [0.005, 0.02]
     angle_offset = 0.01
     cart_offset = 0.0
+    from = "identify/identified.toml"   # draw the identified parameters in their 95 % intervals
 
 Every key is optional. ``swingup run`` runs the apparatus only when ``[plant]`` (other than its
 ``file``) or ``[sensors]`` is given (or ``--plant``); ``swingup robust`` uses the paper's rig (speed loop 10 ms, 2048-count and
@@ -68,6 +69,7 @@ import math
 import typing
 from collections.abc import Mapping
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any, Literal
 
 from ..errors import ConfigError
@@ -249,7 +251,15 @@ class DisturbanceConfig:
 
 @dataclass(frozen=True)
 class UncertaintyConfig:
-    """``[scenario.uncertainty]``: the Monte Carlo draws (see :class:`swingup.analysis.Uncertainty`)."""
+    """``[scenario.uncertainty]``: the Monte Carlo draws (see :class:`swingup.analysis.Uncertainty`).
+
+    Parameters
+    ----------
+    from_file : str, optional
+        The TOML key ``from``: the output of ``swingup identify`` (its folder, ``identified.toml`` or
+        ``summary.json``; relative to the experiment file's folder); its parameters are drawn
+        uniformly in their 95 % intervals instead of ``param_rel`` (``tau`` instead of ``tau_range``).
+    """
 
     runs: int | None = None
     seed: int | None = None
@@ -258,6 +268,7 @@ class UncertaintyConfig:
     tau_range: tuple[float, float] | None = None
     angle_offset: float | None = None
     cart_offset: float | None = None
+    from_file: str | None = dataclasses.field(default=None, metadata={"key": "from"})
 
     def __post_init__(self) -> None:
         if self.runs is not None and self.runs < 1:
@@ -381,6 +392,15 @@ def uncertainty_from_config(cfg: Any) -> tuple[Any, int | None, int | None]:
         v = getattr(uc, k)
         if v is not None:
             kw[k] = v
+    if uc.from_file is not None:
+        from ..analysis.identify import identified_intervals
+
+        source = getattr(cfg, "source", None)
+        base = Path(source).parent if source else Path(".")
+        try:
+            kw["identified"] = identified_intervals(base / uc.from_file)
+        except ConfigError as exc:
+            raise ConfigError(f"[scenario.uncertainty] from: {exc}") from None
     return Uncertainty(**kw), uc.runs, uc.seed
 
 
