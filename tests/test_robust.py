@@ -199,7 +199,7 @@ def test_uncertainty_from_identified_draws_inside_the_intervals(paper_design, tm
     others = [i for i, k in enumerate(names) if k not in ("g", "J1", "d1")]
     rel = P[:, others] / app.nominal_params[others] - 1
     assert np.all(np.abs(rel) <= 0.05 + 1e-12) and np.max(np.abs(rel)) > 0.045  # the rest by param_rel
-    assert "J1, d1, tau uniform in their identified intervals" in unc.describe()
+    assert "J1, d1, tau uniform in their identified intervals" in unc.describe() and "tau in [" not in unc.describe()
     # the draws of a batch without identified values are unchanged
     plain = draw_specs(app, Uncertainty(param_rel=0.05), 3, seed=5)
     assert all(np.array_equal(a.params, b.params) for a, b in zip(plain, draw_specs(app, Uncertainty(param_rel=0.05, identified={}), 3, seed=5), strict=True))

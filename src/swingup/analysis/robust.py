@@ -161,7 +161,7 @@ class Uncertainty:
         parts = [f"parameters +/-{100 * self.param_rel:g} % (uniform)"]
         if self.identified:
             parts.append(f"{', '.join(self.identified)} uniform in their identified intervals")
-        if self.tau_range is not None:
+        if self.tau_range is not None and "tau" not in (self.identified or {}):
             parts.append(f"tau in [{1e3 * self.tau_range[0]:g}, {1e3 * self.tau_range[1]:g}] ms")
         parts.append(f"initial angle offsets within +/-{self.angle_offset:g} rad")
         if self.cart_offset:
