@@ -265,7 +265,7 @@ def test_a_file_written_by_the_previous_release_loads():
 def test_a_field_read_under_another_key():
     import dataclasses
 
-    from swingup.io.schema import schema_of, section_to_dict
+    from swingup.io.schema import section_to_dict
 
     @dataclasses.dataclass(frozen=True)
     class Source:
