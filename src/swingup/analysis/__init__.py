@@ -4,6 +4,7 @@ from recorded data (their figures and files are :mod:`swingup.viz`)."""
 from .identify import IdentLog, IdentResult, default_fit, identify, read_log
 from .roa import DEFAULT_BOUNDS, RoaResult, region_of_attraction
 from .robust import STANDARD_UNCERTAINTY, RobustResult, Uncertainty, draw_specs, monte_carlo, replay, wilson_interval
+from .robustness import RobustCriterion, RobustnessScore, robustness_score, score_of
 
 __all__ = [
     "monte_carlo",
@@ -13,6 +14,10 @@ __all__ = [
     "RobustResult",
     "draw_specs",
     "wilson_interval",
+    "robustness_score",
+    "RobustnessScore",
+    "RobustCriterion",
+    "score_of",
     "region_of_attraction",
     "RoaResult",
     "DEFAULT_BOUNDS",

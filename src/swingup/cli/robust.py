@@ -135,6 +135,7 @@ def _robust(
     from ..pipeline import apparatus_design
     from ..viz import plot_apparatus_run, write_robust
     from ..viz.figures import draw_in_formats
+    from .run import _multistart
 
     base = case.name
     out_dir = folder.path
@@ -180,6 +181,7 @@ def _robust(
         "design_tau": setup.design_tau if setup.aware else None,
         "state_names": list(d.gains.state_names),
     }
+    data.update(_multistart(d.trajectory))  # each local optimum (with its robustness score by criterion "robust")
     data["timings_s"] = {"design": t_design, "monte_carlo": mc.wall_time, "total": time.perf_counter() - t0}
     # -- report.html: figures, tables and configuration in one offline file
     from ..viz import write_report

@@ -384,6 +384,16 @@ class TrajectoryConfig:
         A Dask scheduler address (``"local"`` or ``[tcp://]HOST:PORT``).
     max_iter : int, optional
         IPOPT iteration limit of each start.
+    robust_runs : int, optional
+        With ``criterion = "robust"``: Monte Carlo runs of each optimum's score (default 200).
+    robust_seed : int, optional
+        With ``criterion = "robust"``: the seed of the common draws of the scores (default 1).
+
+    Notes
+    -----
+    ``criterion = "robust"`` scores each local optimum on the apparatus of the file's ``[plant]``,
+    ``[sensors]`` and ``[scenario]`` (the paper's rig for what is not given) under its
+    ``[scenario.uncertainty]`` (:class:`swingup.analysis.RobustCriterion`).
     """
 
     multistart: bool | None = None
@@ -394,6 +404,8 @@ class TrajectoryConfig:
     workers: int | None = None
     scheduler: str | None = None
     max_iter: int | None = None
+    robust_runs: int | None = None
+    robust_seed: int | None = None
 
     def options(self, base: Any) -> Any:
         """The multi-start options: ``base`` (the preset's, or ``None``) with this section's changes."""
@@ -401,6 +413,8 @@ class TrajectoryConfig:
 
         given = {k: getattr(self, k) for k in ("guesses", "swing_seeds", "horizons", "criterion", "workers", "scheduler", "max_iter")}
         given = {k: v for k, v in given.items() if v is not None}
+        if (self.robust_runs is not None or self.robust_seed is not None) and given.get("criterion", getattr(base, "criterion", None)) != "robust":
+            raise ConfigError('[trajectory] robust_runs and robust_seed belong to criterion = "robust"; set it or remove them')
         if self.multistart is False:
             if given:
                 raise ConfigError(f"[trajectory] multistart = false with {', '.join(sorted(given))}: remove them or the switch")
@@ -765,6 +779,19 @@ class ExperimentConfig:
 
         return load_plant_file(path).case(self.name)
 
+    def _robust_criterion(self) -> Any:
+        """The multi-start criterion ``robust`` on this file's apparatus and uncertainty."""
+        from ..analysis.robustness import SCORE_RUNS, SCORE_SEED, RobustCriterion
+        from .config_apparatus import scenario_from_config, uncertainty_from_config
+
+        tc = self.trajectory
+        return RobustCriterion(
+            scenario=scenario_from_config(self, rig_defaults=True),
+            uncertainty=uncertainty_from_config(self)[0],
+            runs=SCORE_RUNS if tc.robust_runs is None else tc.robust_runs,
+            seed=SCORE_SEED if tc.robust_seed is None else tc.robust_seed,
+        )
+
     def to_case(self) -> Case:
         """Build the :class:`~swingup.pipeline.Case`: the preset's case with this file's overrides.
 
@@ -831,6 +858,8 @@ class ExperimentConfig:
         sample_dt = pc.paper_sample_dt if pc.paper_sample_dt is not None else base.paper_sample_dt
         robust = base.robust
         multistart = self.trajectory.options(None if robust is None else robust.multistart)
+        if multistart is not None and multistart.criterion == "robust":  # scored on this file's apparatus
+            multistart = dataclasses.replace(multistart, criterion=self._robust_criterion())
         if robust is not None or multistart is not None:
             robust = dataclasses.replace(robust or RetryOptions(), multistart=multistart)
         if pc.defect_tol is not None:

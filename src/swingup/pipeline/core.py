@@ -259,7 +259,11 @@ def solve_case(case: Case) -> Trajectory:
                 sched = tvlqr(case.system, _reference(case, traj), case.Q, case.R, dt=case.dt, max_step=case.max_step)
                 return float(np.max(np.abs(sched.K)))
 
-        return solve_robust(case.problem, case.collocation, case.robust, transcription=member, gain=gain)
+        ro = case.robust
+        bind = getattr(ro.multistart.criterion, "for_case", None) if ro.multistart is not None else None
+        if ro.multistart is not None and callable(bind):  # a criterion that designs on each optimum (``robust``)
+            ro = replace(ro, multistart=replace(ro.multistart, criterion=bind(case)))
+        return solve_robust(case.problem, case.collocation, ro, transcription=member, gain=gain)
     return member.solve(case.problem, case.collocation)
 
 

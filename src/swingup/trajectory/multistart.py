@@ -17,7 +17,11 @@ local optima (objectives equal to ``same_tol``), measures each (objective, peak 
 track use and, when the caller gives a gain function, the largest feedback gain) and keeps the best
 by a :data:`Criterion`: a function ``LocalOptimum -> float``, lower is better (``"objective"`` by
 default; registered by name in :data:`CRITERIA`, so a robustness criterion plugs in with
-:func:`register_criterion`).
+:func:`register_criterion`). A criterion may also have a method ``details(optimum) -> dict`` (its
+values go into the report's rows) and one ``for_case(case) -> Criterion``, with which
+:func:`swingup.pipeline.solve_case` binds it to the case being designed: so does ``"robust"``
+(:class:`swingup.analysis.robustness.RobustCriterion`, registered when :mod:`swingup.analysis` is
+imported), the Monte Carlo success on common draws of each optimum's TV-LQR design.
 
 :func:`~swingup.trajectory.retry.solve_robust` runs it in place of its guesses when
 ``RetryOptions.multistart`` is set, then refines the best as usual; the returned trajectory
@@ -249,6 +253,11 @@ class MultiStartReport:
     criterion : str
     backend : str
     total_time : float
+    scores : tuple of float
+        Each optimum's score by the criterion (lower is better).
+    details : tuple of dict
+        Each optimum's plain values from the criterion's ``details(optimum)`` method, when it has
+        one (the ``robust`` criterion: success rate, interval, cost, failures); else empty dicts.
     """
 
     starts: tuple[StartOutcome, ...]
@@ -257,6 +266,8 @@ class MultiStartReport:
     criterion: str
     backend: str
     total_time: float
+    scores: tuple[float, ...] = ()
+    details: tuple[dict[str, Any], ...] = ()
 
     @property
     def kept(self) -> LocalOptimum:
@@ -277,22 +288,30 @@ class MultiStartReport:
                     "track_use": o.track_use,
                     "iterations": o.iterations,
                     "starts": ", ".join(o.starts),
+                    **({"score": self.scores[i]} if self.scores else {}),
+                    **(self.details[i] if self.details else {}),
                 }
             )
         return out
 
     def table(self) -> str:
         """The optima as a Markdown table, then the starts that failed."""
+        robust = any("robust_success" in d for d in self.details)
         lines = [
-            "| kept | objective | peak input | peak rate | largest gain | track use | iterations | starts |",
-            "| --- | ---: | ---: | ---: | ---: | ---: | ---: | --- |",
+            "| kept | objective | peak input | peak rate | largest gain | track use |" + (" robust success | cost |" if robust else "")
+            + " iterations | starts |",
+            "| --- | ---: | ---: | ---: | ---: | ---: |" + (" ---: | ---: |" if robust else "") + " ---: | --- |",
         ]
         for r in self.rows():
             gain = "-" if r["largest_gain"] is None else f"{r['largest_gain']:.4g}"
             track = "-" if r["track_use"] is None else f"{100 * r['track_use']:.0f} %"
+            score = ""
+            if robust:
+                score = (f" {100 * r['robust_success']:.1f} % [{100 * r['robust_low']:.1f}, {100 * r['robust_high']:.1f}] of {r['robust_runs']} |"
+                         f" {r['robust_mean_cost']:.3g} |")
             lines.append(
                 f"| {'*' if r['kept'] else ''} | {r['objective']:.6g} | {r['peak_input']:.4g} | {r['peak_rate']:.4g} | "
-                f"{gain} | {track} | {r['iterations']} | {r['starts']} |"
+                f"{gain} | {track} |{score} {r['iterations']} | {r['starts']} |"
             )
         failed = [s for s in self.starts if not s.success]
         if failed:
@@ -479,6 +498,8 @@ def run_multistart(
     crit = get_criterion(ms.criterion)
     scores = [float(crit(o)) for o in optima]
     best = int(np.argmin(scores))
+    describe = getattr(crit, "details", None)
+    details = tuple(dict(describe(o)) for o in optima) if callable(describe) else ()
     outcomes = tuple(
         StartOutcome(
             label=r[0], success=r[1], status=r[2], iterations=r[3], time=r[4],
@@ -486,8 +507,8 @@ def run_multistart(
         )
         for r in results
     )
-    crit_name = ms.criterion if isinstance(ms.criterion, str) else getattr(ms.criterion, "__name__", "custom")
-    report = MultiStartReport(outcomes, tuple(optima), best, str(crit_name), where, time.perf_counter() - t0)
+    crit_name = ms.criterion if isinstance(ms.criterion, str) else getattr(ms.criterion, "name", None) or getattr(ms.criterion, "__name__", "custom")
+    report = MultiStartReport(outcomes, tuple(optima), best, str(crit_name), where, time.perf_counter() - t0, tuple(scores), details)
     log.info("%s", report.summary())
     return optima[best].trajectory, report
 

@@ -1,0 +1,155 @@
+"""The robustness score on common draws and the multi-start criterion ``robust``."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from swingup.analysis import (
+    STANDARD_UNCERTAINTY,
+    RobustCriterion,
+    Uncertainty,
+    draw_specs,
+    monte_carlo,
+    robustness_score,
+    score_of,
+    wilson_interval,
+)
+from swingup.analysis.robustness import SCORE_SEED
+from swingup.errors import ConfigError
+from swingup.simulation.apparatus import Scenario, apparatus_for
+from swingup.trajectory import CRITERIA, LocalOptimum
+from swingup.trajectory.multistart import get_criterion
+
+RIG = Scenario.paper_rig()
+
+
+def _optimum(traj, objective):
+    return LocalOptimum(objective=objective, peak_input=0.0, peak_rates=(), rate_names=(), track_use=None, largest_gain=None,
+                        starts=("hand",), iterations=0, trajectory=traj)
+
+
+@pytest.fixture(scope="module")
+def tight_case(paper):
+    """The paper's case on a track that ends at 0.31 m: its reference peaks at |x| = 0.307 m, which
+    leaves 3 mm for the tracking error of a mismatched plant."""
+    return paper.case.replace(problem=paper.case.problem.replace(state_bounds={"x": (-0.31, 0.31)}), track_margin=0.0)
+
+
+@pytest.fixture(scope="module")
+def reserved_trajectory(tight_case):
+    """The paper's transition planned within |x| <= 0.22 m: a 9 cm reserve before the track's end."""
+    from swingup.trajectory import solve_robust
+
+    return solve_robust(tight_case.problem.replace(state_bounds={"x": (-0.22, 0.22)}), tight_case.collocation)
+
+
+def test_common_draws_are_the_same_for_two_candidates(paper):
+    """Two candidates (other weights, so other gains) see the same plants, time constants and starts."""
+    other = paper.with_weights(paper.case.Q * 10.0, paper.case.R)
+    assert not np.allclose(other.gains.K, paper.gains.K)
+    a = draw_specs(apparatus_for(paper, RIG), STANDARD_UNCERTAINTY, 30, SCORE_SEED)
+    b = draw_specs(apparatus_for(other, RIG), STANDARD_UNCERTAINTY, 30, SCORE_SEED)
+    for sa, sb in zip(a, b, strict=True):
+        np.testing.assert_array_equal(sa.params, sb.params)
+        np.testing.assert_array_equal(sa.x0, sb.x0)
+        assert sa.tau == sb.tau
+    # and the draws do vary between runs (a check that could not fail otherwise)
+    assert len({s.tau for s in a}) == 30
+    assert len({tuple(s.params) for s in a}) == 30
+
+
+def test_score_is_the_monte_carlo_of_the_same_seed(paper):
+    unc = Uncertainty(param_rel=0.3)  # enough mismatch for some runs to fail
+    s = robustness_score(paper, RIG, unc, runs=40, seed=5)
+    mc = monte_carlo(paper, RIG, unc, runs=40, seed=5)
+    ok = [r for r in mc.summaries if r.success]
+    assert 0 < len(ok) < 40, "the check needs successes and failures"
+    assert (s.runs, s.successes, s.seed) == (40, len(ok), 5)
+    assert s.interval == wilson_interval(len(ok), 40)
+    assert s.mean_cost == pytest.approx(np.mean([r.score for r in ok]), rel=1e-12)
+    assert s.p90_cost == pytest.approx(np.quantile([r.score for r in ok], 0.9), rel=1e-12)
+    failed = [r for r in mc.summaries if not r.success]
+    assert sum(s.failures.values()) == len(failed)
+    assert s.failures["track_end"] == sum(r.hit_stop for r in failed)
+    assert s == score_of(mc)
+
+
+def test_score_key_orders_success_first_then_cost():
+    from swingup.analysis import RobustnessScore
+
+    def score(successes, cost):
+        return RobustnessScore(runs=100, successes=successes, interval=(0.0, 1.0), mean_cost=cost, p90_cost=cost)
+
+    # one more success beats any cost; at equal success the lower cost wins; no success is worst
+    assert score(91, 1e9).key < score(90, 0.0).key
+    assert score(90, 0.1).key < score(90, 0.2).key
+    assert score(1, 0.5).key < score(0, math.inf).key
+    assert score(0, math.inf).key == pytest.approx(1.0 + 1.0 / 101)
+
+
+def test_reproducible_by_seed_with_threads_and_dask(paper):
+    unc = Uncertainty(param_rel=0.3)
+    base = robustness_score(paper, RIG, unc, runs=24, seed=3)
+    assert robustness_score(paper, RIG, unc, runs=24, seed=3, workers=2) == base
+    assert robustness_score(paper, RIG, unc, runs=24, seed=3, lanes=False) == base
+    assert robustness_score(paper, RIG, unc, runs=24, seed=3, scheduler="local") == base
+    assert robustness_score(paper, RIG, unc, runs=24, seed=4) != base
+
+
+def test_criterion_keeps_the_more_robust_of_two_candidates(tight_case, paper, reserved_trajectory):
+    """The paper's reference comes within 3 mm of the track's end; the other one keeps 9 cm. By
+    objective the first is better; under the standard mismatch it hits the track's end, and
+    ``robust`` keeps the other."""
+    full = _optimum(paper.trajectory, paper.trajectory.stats.objective)
+    reserved = _optimum(reserved_trajectory, reserved_trajectory.stats.objective)
+    assert full.objective < reserved.objective
+    crit = RobustCriterion(scenario=RIG, runs=60).for_case(tight_case)
+    s_full, s_res = crit.score(full), crit.score(reserved)
+    assert s_full.failures["track_end"] > 0
+    assert s_res.success_rate > s_full.success_rate
+    optima = [full, reserved]
+    assert int(np.argmin([CRITERIA["objective"](o) for o in optima])) == 0
+    assert int(np.argmin([crit(o) for o in optima])) == 1
+    assert crit.details(reserved)["robust_success"] == s_res.success_rate
+
+
+def test_the_registered_criterion_needs_the_case(paper):
+    crit = get_criterion("robust")
+    assert isinstance(crit, RobustCriterion)
+    with pytest.raises(ConfigError, match="needs the case"):
+        crit(_optimum(paper.trajectory, 1.0))
+    with pytest.raises(ConfigError, match="runs of the robustness score"):
+        RobustCriterion(runs=0)
+
+
+def test_multistart_through_the_design_reports_each_score():
+    """``criterion = "robust"`` in a file: the design binds the case, every optimum is scored on the
+    file's apparatus, the table and the rows show it, the kept one has the lowest score."""
+    from swingup.io import load_config
+    from swingup.pipeline import design
+
+    cfg = load_config(
+        'preset = "paper"\n[trajectory]\ncriterion = "robust"\nguesses = ["linear", "rest"]\nrobust_runs = 20\nrobust_seed = 2\n'
+        "[sensors]\nangle_counts = 4096\n"
+    )
+    crit = cfg.to_case().robust.multistart.criterion
+    assert isinstance(crit, RobustCriterion)
+    assert (crit.runs, crit.seed, crit.scenario.sensors.angle_counts) == (20, 2, 4096)
+    d = design(cfg.to_case())
+    ms = d.trajectory.report.multistart
+    assert ms.criterion == "robust"
+    assert len(ms.scores) == len(ms.optima) == len(ms.details)
+    assert ms.best == int(np.argmin(ms.scores))
+    rows = ms.rows()
+    assert all(r["robust_runs"] == 20 and r["robust_seed"] == 2 for r in rows)
+    assert "robust success" in ms.table()
+
+
+def test_robust_keys_need_the_robust_criterion():
+    from swingup.io import load_config
+
+    with pytest.raises(ConfigError, match="robust_runs"):
+        load_config('preset = "paper"\n[trajectory]\nrobust_runs = 20\n').to_case()
