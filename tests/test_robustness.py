@@ -153,3 +153,29 @@ def test_robust_keys_need_the_robust_criterion():
 
     with pytest.raises(ConfigError, match="robust_runs"):
         load_config('preset = "paper"\n[trajectory]\nrobust_runs = 20\n').to_case()
+
+
+# ------------------------------------------------------------------ the defaults of swingup robust --preset
+def _robust_args(*argv):
+    from swingup.cli import build_parser
+
+    return build_parser().parse_args(["robust", *argv])
+
+
+def test_robust_preset_is_the_apparatus_design_and_plain_preset_the_old_one():
+    from swingup.cli.robust import _experiment
+    from swingup.io import ROBUST_PRESETS, robust_preset_config
+
+    cfg = _experiment(_robust_args("--preset", "triple"))
+    assert cfg == robust_preset_config("triple")
+    case = cfg.to_case()
+    assert case.name == "triple" and case.problem.T == 4.0 and case.problem.state_bounds["x"] == (-0.30, 0.30)
+    assert isinstance(case.robust.multistart.criterion, RobustCriterion)
+    assert case.track == pytest.approx(0.52)
+    plain = _experiment(_robust_args("--preset", "triple", "--plain-preset")).to_case()
+    assert plain.problem.T == 3.0 and plain.robust.multistart is None
+    # a preset without an entry is tested as swingup run designs it
+    assert "double" not in ROBUST_PRESETS
+    assert _experiment(_robust_args("--preset", "double")).to_case().problem.T == 2.5
+    with pytest.raises(ConfigError, match="--plain-preset"):
+        _experiment(_robust_args("--plain-preset"))

@@ -1,4 +1,4 @@
-"""``swingup robust [CONFIG.toml] [--preset NAME [--links N]] [--runs N] [--seed S] [--workers N] [--scheduler ADDRESS] [--roa]``.
+"""``swingup robust [CONFIG.toml] [--preset NAME [--links N] [--plain-preset]] [--runs N] [--seed S] [--workers N] [--scheduler ADDRESS] [--roa]``.
 
 Monte Carlo robustness of a design on the apparatus (drive, encoders, velocity estimation): every
 run draws the plant parameters, ``tau``, the initial offset and the measurement noise
@@ -25,6 +25,12 @@ successful uniform starts inside it), the box per state, the funnel ``rho(t)`` a
 fresh starts inside the set, at the nominal parameters, through the same batch engine; written to
 ``out/<case>/roa/`` (``roa-aware/``): ``summary.json``, ``starts.csv``, ``funnel.csv``, ``funnel.png``,
 the design, ``config.toml`` and ``report.html``. The exit status is 1 when the nominal start fails.
+``--preset NAME`` without a configuration tests the preset's design for the apparatus where it has
+one (:data:`swingup.io.ROBUST_PRESETS`; ``triple``: a 4 s swing-up planned within 0.30 m of the
+0.52 m track, weights for the quantised rates, the local optimum of the multi-start kept by its
+Monte Carlo success on common draws of seed 1, ``[trajectory] criterion = "robust"``);
+``--plain-preset`` tests the preset as ``swingup run`` designs it. The multi-start's optima, with
+their scores, are in ``summary.json`` and the report.
 Without a configuration the apparatus is the paper's rig (speed loop 10 ms, 2048 counts per revolution,
 10 um per count, backward differences) and the draws are the standard ones (+/-5 % parameters, ``tau``
 in [5, 20] ms, 0.01 rad initial offsets).
@@ -60,6 +66,8 @@ def register(subparsers: Any) -> argparse.ArgumentParser:
     p.add_argument("--seed", type=int, metavar="S", help="seed of the draws (default 0)")
     p.add_argument("--workers", type=int, default=0, metavar="N", help="local threads (default: one per CPU)")
     p.add_argument("--scheduler", metavar="ADDRESS", help="Dask scheduler address ('local': in-process cluster)")
+    p.add_argument("--plain-preset", action="store_true",
+                   help="test --preset as `swingup run` designs it, not its design for the apparatus (ROBUST_PRESETS)")
     p.add_argument("--aware", action="store_true", help="design on the speed-loop model (state vsp)")
     p.add_argument("--design-tau", type=float, metavar="TAU", help="tau of the aware design model (s)")
     p.add_argument("--tau", type=float, metavar="TAU", help="nominal speed-loop time constant of the plant (s)")
@@ -89,7 +97,7 @@ def run(args: argparse.Namespace) -> int:
             raise ConfigError(f"{flag} must be a positive time constant in seconds, got {value}")
     if args.worst < 0:
         raise ConfigError(f"--worst must be >= 0, got {args.worst}")
-    cfg = load_experiment(args)
+    cfg = _experiment(args)
     case = cfg.to_case()
     setup = apparatus_setup(cfg, design_tau=args.design_tau)
     if args.tau is not None:
@@ -124,6 +132,20 @@ def run(args: argparse.Namespace) -> int:
         if args.roa:
             return _roa(args, cfg, case, setup, seed, folder, t0)
         return _robust(args, cfg, case, setup, uncertainty, runs, seed, folder, t0)
+
+
+def _experiment(args: argparse.Namespace) -> Any:
+    """The experiment: the file, else the preset's design for the apparatus
+    (:data:`~swingup.io.ROBUST_PRESETS`), else (``--plain-preset``, or a preset without one) the preset."""
+    from ..errors import ConfigError
+    from ..io import robust_preset_config
+
+    if args.plain_preset and (args.config or not args.preset):
+        raise ConfigError("--plain-preset applies to --preset NAME without an experiment file; remove it or give --preset")
+    if args.config or args.plain_preset or not args.preset or getattr(args, "plant_file", None) or args.links is not None:
+        return load_experiment(args)
+    cfg = robust_preset_config(args.preset)
+    return load_experiment(args) if cfg is None else cfg
 
 
 def _robust(

@@ -26,6 +26,7 @@ from .config_apparatus import (
 )
 from .fmu import FmuFile, write_controller_fmu, write_plant_fmu
 from .plant_file import PlantFile, load_plant_file
+from .robust_presets import ROBUST_PRESETS, robust_preset_config
 from .schema import Schema, schema_of
 from .tables import CsvTables, DesignTables, load_design, load_design_csv, write_design
 
@@ -42,6 +43,8 @@ __all__ = [
     "apparatus_requested",
     "scenario_from_config",
     "uncertainty_from_config",
+    "ROBUST_PRESETS",
+    "robust_preset_config",
     "refresh_apparatus_sections",
     # design tables
     "write_design",

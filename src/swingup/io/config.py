@@ -377,7 +377,8 @@ class TrajectoryConfig:
         Horizon factors (``!= 1``): solved at ``factor * T``, then continued to ``T``.
     criterion : str, optional
         Which optimum is kept: ``objective`` (default), ``largest_gain``, ``peak_input``,
-        ``peak_rate`` or a registered one.
+        ``peak_rate``, ``robust`` (the Monte Carlo success on the apparatus, see Notes) or a
+        registered one.
     workers : int, optional
         Processes (default 1).
     scheduler : str, optional

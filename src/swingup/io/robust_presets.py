@@ -1,0 +1,53 @@
+"""The designs ``swingup robust --preset NAME`` tests by default: each preset made for the apparatus.
+
+``swingup run --preset NAME`` designs the built-in case (:data:`swingup.pipeline.CASES`) for the
+design model. On the paper's rig (speed loop, 2048-count encoders, backward differences) under the
+standard uncertainty some of them need more than that; :data:`ROBUST_PRESETS` holds, per preset, the
+experiment file that ``swingup robust --preset NAME`` uses instead (``--plain-preset`` tests the
+built-in case as ``swingup run`` designs it). A preset without an entry is tested as it is. The
+measurements behind each entry are in ``benchmarks/robust_ablation.py`` and the README.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+ROBUST_PRESETS: dict[str, str] = {
+    "triple": """\
+# The triple preset made for the apparatus (swingup robust --preset triple).
+preset = "triple"
+name = "triple"
+
+[problem]
+T = 4.0                             # s (the preset's 3 s lands in aggressive local optima)
+track = 0.30                        # m, planning bound |x| <= 0.30: a 22 cm reserve for the tracking error
+track_end = 0.52                    # m, the physical track stays the rig's
+n_intervals = 600                   # a 6.7 ms mesh
+transcription = "hermite_simpson"
+defect_tol = 0.05
+
+[lqr]
+#     phi1  dphi1 phi2  dphi2 phi3  dphi3 x     dx
+Q = [13.8, 1.93, 23.5, 1.09, 29.0, 8.33, 110.0, 4.03]
+R = 9.14
+
+[simulation]
+t_end = 6.0
+
+[trajectory]                        # every start; the optimum kept by its Monte Carlo success on the rig
+criterion = "robust"
+guesses = ["linear", "smooth", "swing"]
+swing_seeds = 2
+max_iter = 800
+""",
+}
+"""Per preset name, the experiment file (TOML text) of ``swingup robust --preset NAME``."""
+
+
+def robust_preset_config(name: str) -> Any:
+    """The :class:`~swingup.io.ExperimentConfig` ``swingup robust --preset name`` tests (``None``:
+    the preset as it is, it has no entry in :data:`ROBUST_PRESETS`)."""
+    from .config import load_config
+
+    text = ROBUST_PRESETS.get(name)
+    return None if text is None else load_config(text)
