@@ -116,6 +116,15 @@ def test_criterion_keeps_the_more_robust_of_two_candidates(tight_case, paper, re
     assert crit.details(reserved)["robust_success"] == s_res.success_rate
 
 
+def test_criterion_reports_progress_and_scores_each_optimum_once(paper):
+    done = []
+    crit = RobustCriterion(scenario=RIG, runs=12, progress=done.append).for_case(paper.case)
+    o = _optimum(paper.trajectory, 1.0)
+    first = crit(o)
+    assert sum(done) == 12
+    assert crit(o) == first and sum(done) == 12  # remembered, not run again
+
+
 def test_the_registered_criterion_needs_the_case(paper):
     crit = get_criterion("robust")
     assert isinstance(crit, RobustCriterion)
@@ -179,3 +188,24 @@ def test_robust_preset_is_the_apparatus_design_and_plain_preset_the_old_one():
     assert _experiment(_robust_args("--preset", "double")).to_case().problem.T == 2.5
     with pytest.raises(ConfigError, match="--plain-preset"):
         _experiment(_robust_args("--plain-preset"))
+
+
+def test_swingup_robust_shows_each_optimum_score(tmp_path, monkeypatch, capsys):
+    """The multi-start's optima with their robust scores reach summary.json and the HTML report."""
+    import json
+
+    from swingup.cli import main
+
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "case.toml").write_text(
+        'preset = "paper"\n[trajectory]\ncriterion = "robust"\nguesses = ["linear", "rest"]\nrobust_runs = 10\n', encoding="utf-8"
+    )
+    assert main(["robust", "case.toml", "--runs", "10", "--no-figures", "--workers", "1", "--out", "o"]) == 0
+    data = json.loads((tmp_path / "o" / "summary.json").read_text(encoding="utf-8"))
+    optima = data["multistart"]["optima"]
+    assert data["multistart"]["criterion"] == "robust"
+    assert optima and all(r["robust_runs"] == 10 and 0 <= r["robust_success"] <= 1 for r in optima)
+    assert sum(r["kept"] for r in optima) == 1
+    html = (tmp_path / "o" / "report.html").read_text(encoding="utf-8")
+    assert "Local optima" in html and "robust_success" in html
+    capsys.readouterr()

@@ -208,6 +208,8 @@ class RobustCriterion:
         A Dask scheduler address for the batches.
     case : Case, optional
         Bound by :meth:`for_case`.
+    progress : callable, optional
+        Called with the number of runs just finished, over all the scores (e.g. ``tqdm.update``).
 
     Notes
     -----
@@ -222,6 +224,7 @@ class RobustCriterion:
     workers: int = 1
     scheduler: str | None = None
     case: Any = None
+    progress: Callable[[int], object] | None = None
     _scores: dict[int, RobustnessScore] = field(default_factory=dict, init=False, repr=False)
 
     def __post_init__(self) -> None:
@@ -251,7 +254,8 @@ class RobustCriterion:
 
             d = design(self.case, trajectory=optimum.trajectory)
             scenario = self.scenario if self.scenario is not None else Scenario.paper_rig()
-            s = robustness_score(d, scenario, self.uncertainty, runs=self.runs, seed=self.seed, workers=self.workers, scheduler=self.scheduler)
+            s = robustness_score(d, scenario, self.uncertainty, runs=self.runs, seed=self.seed, workers=self.workers, scheduler=self.scheduler,
+                                 progress=self.progress)
             log.info("robust criterion: objective %.6g: %s", optimum.objective, s.describe())
             self._scores[key] = s
         return self._scores[key]

@@ -2,8 +2,11 @@
 
 from __future__ import annotations
 
+import contextlib
 import math
 import re
+import sys
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
@@ -188,3 +191,24 @@ def check_common_options(args: Any, *, min_workers: int = 0) -> None:
         raise ConfigError(f"--workers must be >= {min_workers}{meaning}, got {workers}")
     if getattr(args, "scheduler", None) is not None:
         args.scheduler = check_scheduler_address(args.scheduler, "--scheduler")
+
+
+@contextlib.contextmanager
+def score_progress(case: Any, desc: str) -> Iterator[Any]:
+    """``case`` with a progress bar (stderr) on the Monte Carlo scores of its multi-start criterion
+    ``robust``; the case as it is for any other criterion."""
+    import dataclasses
+
+    ms = case.robust.multistart if case.robust is not None else None
+    crit: Any = getattr(ms, "criterion", None)
+    if ms is None or not hasattr(crit, "for_case") or not hasattr(crit, "progress"):
+        yield case
+        return
+    from tqdm import tqdm
+
+    bar = tqdm(file=sys.stderr, unit="run", desc=desc, dynamic_ncols=True, leave=False)
+    try:
+        scored = dataclasses.replace(ms, criterion=dataclasses.replace(crit, progress=bar.update))
+        yield case.replace(robust=dataclasses.replace(case.robust, multistart=scored))
+    finally:
+        bar.close()

@@ -48,7 +48,17 @@ from pathlib import Path
 from typing import Any
 
 from .._util.outputs import SUMMARY_NAME, RunFolder
-from ._common import add_figure_options, add_plant_file, add_preset_options, check_common_options, help_text, images_in, json_safe, load_experiment
+from ._common import (
+    add_figure_options,
+    add_plant_file,
+    add_preset_options,
+    check_common_options,
+    help_text,
+    images_in,
+    json_safe,
+    load_experiment,
+    score_progress,
+)
 
 
 def register(subparsers: Any) -> argparse.ArgumentParser:
@@ -163,7 +173,8 @@ def _robust(
     out_dir = folder.path
     scenario = setup.scenario
     print(f"swingup robust: designing {base!r}{' (actuator-aware)' if setup.aware else ''} ...", file=sys.stderr)
-    d = apparatus_design(case, aware=setup.aware, tau=setup.design_tau)
+    with score_progress(case, f"{base}: scoring the local optima") as scored:
+        d = apparatus_design(scored, aware=setup.aware, tau=setup.design_tau)
     t_design = time.perf_counter() - t0
 
     if args.replay is not None:

@@ -37,7 +37,16 @@ from typing import Any
 
 from .._util.outputs import RunFolder
 from ..errors import ConfigError
-from ._common import add_figure_options, add_plant_file, add_preset_options, help_text, images_in, json_safe, load_experiment
+from ._common import (
+    add_figure_options,
+    add_plant_file,
+    add_preset_options,
+    help_text,
+    images_in,
+    json_safe,
+    load_experiment,
+    score_progress,
+)
 
 STAGES: tuple[str, ...] = ("trajectory", "TV-LQR", "closed loop", "open loop", "figures", "export")
 """The stages of a run, in order (the keys of ``summary.json["timings_s"]``, with ``apparatus`` when
@@ -141,8 +150,8 @@ def _run(cfg: Any, case: Any, setup: Any, resolved: Any, folder: RunFolder, t_st
         bar.update(1)
 
     try:
-        with stage("trajectory"):
-            traj = solve_case(case)
+        with stage("trajectory"), score_progress(case, f"{case.name}: scoring the local optima") as scored:
+            traj = solve_case(scored)
         with stage("TV-LQR"):
             d = design(case, trajectory=traj)
         with stage("closed loop"):
