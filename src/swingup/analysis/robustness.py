@@ -203,9 +203,9 @@ class RobustCriterion:
     runs, seed : int
         Of each score (the same draws for every optimum).
     workers : int
-        Threads of each batch.
+        Threads of each batch (0: one per CPU; ``swingup robust`` passes its ``--workers``).
     scheduler : str, optional
-        A Dask scheduler address for the batches.
+        A Dask scheduler address for the batches (``swingup robust`` passes its ``--scheduler``).
     case : Case, optional
         Bound by :meth:`for_case`.
     progress : callable, optional

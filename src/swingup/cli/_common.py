@@ -194,9 +194,10 @@ def check_common_options(args: Any, *, min_workers: int = 0) -> None:
 
 
 @contextlib.contextmanager
-def score_progress(case: Any, desc: str) -> Iterator[Any]:
+def score_progress(case: Any, desc: str, *, workers: int | None = None, scheduler: str | None = None) -> Iterator[Any]:
     """``case`` with a progress bar (stderr) on the Monte Carlo scores of its multi-start criterion
-    ``robust``; the case as it is for any other criterion."""
+    ``robust`` (and, where given, their threads ``workers`` or Dask ``scheduler``); the case as it
+    is for any other criterion."""
     import dataclasses
 
     ms = case.robust.multistart if case.robust is not None else None
@@ -208,7 +209,8 @@ def score_progress(case: Any, desc: str) -> Iterator[Any]:
 
     bar = tqdm(file=sys.stderr, unit="run", desc=desc, dynamic_ncols=True, leave=False)
     try:
-        scored = dataclasses.replace(ms, criterion=dataclasses.replace(crit, progress=bar.update))
+        where = {k: v for k, v in (("workers", workers), ("scheduler", scheduler)) if v is not None}
+        scored = dataclasses.replace(ms, criterion=dataclasses.replace(crit, progress=bar.update, **where))
         yield case.replace(robust=dataclasses.replace(case.robust, multistart=scored))
     finally:
         bar.close()

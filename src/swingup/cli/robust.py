@@ -173,7 +173,7 @@ def _robust(
     out_dir = folder.path
     scenario = setup.scenario
     print(f"swingup robust: designing {base!r}{' (actuator-aware)' if setup.aware else ''} ...", file=sys.stderr)
-    with score_progress(case, f"{base}: scoring the local optima") as scored:
+    with score_progress(case, f"{base}: scoring the local optima", workers=args.workers, scheduler=args.scheduler) as scored:
         d = apparatus_design(scored, aware=setup.aware, tau=setup.design_tau)
     t_design = time.perf_counter() - t0
 
