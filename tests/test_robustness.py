@@ -209,3 +209,46 @@ def test_swingup_robust_shows_each_optimum_score(tmp_path, monkeypatch, capsys):
     html = (tmp_path / "o" / "report.html").read_text(encoding="utf-8")
     assert "Local optima" in html and "robust_success" in html
     capsys.readouterr()
+
+
+def test_the_triple_default_is_scored_on_the_standard_rig_and_uncertainty():
+    from swingup.io import robust_preset_config
+
+    crit = robust_preset_config("triple").to_case().robust.multistart.criterion
+    s = crit.scenario.sensors
+    assert (s.angle_counts, s.cart_resolution, s.velocity) == (2048, 1e-5, "backward")
+    assert crit.scenario.drive.name == "speed_loop" and crit.scenario.drive.tau == pytest.approx(0.01)
+    assert crit.uncertainty == STANDARD_UNCERTAINTY
+    assert (crit.runs, crit.seed) == (200, SCORE_SEED)
+
+
+def test_the_ablation_rows_are_valid_experiments(monkeypatch):
+    """benchmarks/robust_ablation.py: every row's file builds a case (no solve), each ingredient on its own."""
+    import importlib.util
+    import sys
+    from pathlib import Path
+
+    from swingup.io import ROBUST_PRESETS, load_config
+
+    bench = Path(__file__).resolve().parents[1] / "benchmarks"
+    sys.path.insert(0, str(bench))
+    try:
+        spec = importlib.util.spec_from_file_location("robust_ablation", bench / "robust_ablation.py")
+        mod = importlib.util.module_from_spec(spec)
+        monkeypatch.setitem(sys.modules, "robust_ablation", mod)  # its dataclass looks its module up
+        spec.loader.exec_module(mod)
+    finally:
+        sys.path.remove(str(bench))
+    cases = {}
+    for row in mod.rows("triple"):
+        text = ROBUST_PRESETS["triple"] if row.toml == "@all" else row.toml
+        cases[row.label] = load_config(text).to_case()
+    preset = cases["preset"]
+    assert preset.problem.T == 3.0 and preset.robust.multistart is None
+    assert cases["+ horizon and mesh (T 4 s, 600 intervals)"].problem.T == 4.0
+    reserve = cases["+ track reserve (0.30 m planned, stops at 0.52 m)"]
+    assert reserve.problem.state_bounds["x"] == (-0.30, 0.30) and reserve.track == pytest.approx(0.52)
+    assert cases["+ weights of the robust design"].R[0, 0] == pytest.approx(9.14)
+    assert isinstance(cases["+ robust criterion over the multi-start"].robust.multistart.criterion, RobustCriterion)
+    assert cases["all but the robust criterion (the preset's retries)"].robust.multistart is None
+    assert [r.label for r in mod.rows("double")][0].startswith("preset")
