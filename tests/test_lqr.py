@@ -10,7 +10,7 @@ from hypothesis import strategies as st
 
 from swingup.errors import NotStabilizableError, NumericalError, ShapeError, WeightError
 from swingup.lqr import equilibrium_lqr, lqr
-from swingup.lqr.care import is_stabilizable
+from swingup.lqr.care import _care_schur, is_stabilizable
 from swingup.models import paper_pendulum
 
 PAPER_Q = np.diag([10.0, 10.0, 50.0, 180.0])
@@ -231,3 +231,53 @@ def test_equilibrium_lqr_needs_an_equilibrium() -> None:
         equilibrium_lqr(sys1, [0.0, 0.0, 0.0], [0.0], PAPER_Q, 1.0)
     with pytest.raises(ShapeError, match=r"Q must have shape \(4, 4\)"):
         equilibrium_lqr(sys1, np.zeros(4), [0.0], np.eye(3), 1.0)
+
+
+# ------------------------------------------------------------------------- the fast Hamiltonian-Schur path
+def test_fast_care_agrees_with_scipy_on_the_presets(paper_design, double_design, triple_design) -> None:
+    """The ordered Schur form of the Hamiltonian with one Newton step (what ``lqr`` solves first)
+    against SciPy's balanced generalised solver, at the upright end of each preset's swing-up."""
+    for d in (paper_design, double_design, triple_design):
+        T = float(d.reference.horizon)
+        X, U = d.reference.evaluate(np.array([T]))
+        A, B = d.system.linearize(X[0], U[0])
+        Q, R = np.asarray(d.case.Q, dtype=float), np.atleast_2d(d.case.R)
+        S = _care_schur(A, B, Q, R)
+        assert S is not None, d.system.name
+        S_ref = sla.solve_continuous_are(A, B, Q, R)
+        assert np.linalg.norm(S - S_ref) <= 1e-12 * np.linalg.norm(S_ref), d.system.name
+        np.testing.assert_array_equal(S, S.T)
+        np.testing.assert_array_equal(lqr(A, B, Q, R).S, S)  # lqr returns it
+
+
+def test_fast_care_random_stabilisable_systems_against_scipy() -> None:
+    """Random systems of 1 to 12 states and 1 to 3 inputs away from uncontrollability: where the fast
+    path keeps its result (its residual below FAST_RESIDUAL_TOL) it agrees with SciPy to 1e-12; where
+    it does not, ``lqr`` returns SciPy's solution itself."""
+    kept = 0
+    for seed in range(60):
+        rng = np.random.default_rng(seed)
+        n, m = 1 + seed % 12, 1 + seed % 3
+        A, B = rng.normal(size=(n, n)), rng.normal(size=(n, m))
+        C, D = rng.normal(size=(n, n)), rng.normal(size=(m, m))
+        Q, R = C.T @ C + 0.1 * np.eye(n), D @ D.T + 0.5 * np.eye(m)
+        if _pbh_margin(A, B) <= 0.05:
+            continue
+        S_ref = sla.solve_continuous_are(A, B, Q, R)
+        S = _care_schur(A, B, Q, R)
+        if S is None:
+            np.testing.assert_array_equal(lqr(A, B, Q, R).S, 0.5 * (S_ref + S_ref.T))
+            continue
+        kept += 1
+        assert np.linalg.norm(S - S_ref) <= 1e-12 * np.linalg.norm(S_ref), (seed, n, m)
+    assert kept >= 45  # 53 of the 57 systems tried (4 fall back)
+
+
+def test_badly_scaled_weights_fall_back_to_scipy() -> None:
+    """Weights 1e6 times too large with a tiny R: the fast path's residual is above its bound, so
+    ``lqr`` solves with SciPy's balanced solver, bit for bit its (symmetrised) solution."""
+    A, B = paper_pendulum().linearize(np.zeros(4), [0.0])
+    Q, R = 1e6 * PAPER_Q, np.array([[1e-6]])
+    assert _care_schur(A, B, Q, R) is None
+    S_ref = sla.solve_continuous_are(A, B, Q, R)
+    np.testing.assert_array_equal(lqr(A, B, Q, R).S, 0.5 * (S_ref + S_ref.T))

@@ -321,3 +321,35 @@ def test_a_node_where_the_input_jumps_is_taken_twice_each_copy_from_its_side():
     same, idx2, none = _split_jumps(Ramp(), nodes, np.array([0.5]), t_out)
     np.testing.assert_array_equal(same, nodes)
     assert none == {} and np.array_equal(same[idx2], t_out)
+
+
+def test_the_tvlqr_evaluates_the_reference_twice_with_the_same_gains(triple_design) -> None:
+    """A piecewise-polynomial reference costs a fixed time per evaluation (it visits its intervals):
+    the end point, the step's samples and the breakpoints' sides are taken in one call, the sweep's
+    nodes in another; the gains are those of the one-call-per-use path."""
+    from swingup.lqr.riccati import MAX_STEP_CAP, RiccatiSweep, _gains, _max_step_at, _step_samples
+
+    ref = triple_design.reference
+    system, Q, R = triple_design.system, triple_design.case.Q, triple_design.case.R
+
+    class Counting:
+        calls = 0
+        horizon, breakpoints = ref.horizon, ref.breakpoints
+
+        def evaluate(self, t):
+            Counting.calls += 1
+            return ref.evaluate(t)
+
+    g = tvlqr(system, Counting(), Q, R)
+    assert Counting.calls == 2
+    # the same design from the reference's own calls, one per use
+    T, pv = float(ref.horizon), system.param_values
+    xT, uT = (v[-1] for v in ref.evaluate(np.array([T])))
+    S = equilibrium_lqr(system, xT, uT, Q, R, pv).S
+    step = _max_step_at(system, *ref.evaluate(_step_samples(T)), pv, MAX_STEP_CAP)
+    assert step == g.info["max_step"]
+    sweep = RiccatiSweep(system, ref, g.t, max_step=step, p=pv)
+    P = sweep.solve(S, np.asarray(Q, dtype=float), np.linalg.inv(np.atleast_2d(R)))
+    np.testing.assert_array_equal(P, g.P)
+    K = _gains(system, P, sweep.x_ref, sweep.u_ref, pv, np.linalg.inv(np.atleast_2d(R)), symmetric=True)
+    np.testing.assert_array_equal(K, g.K)

@@ -121,12 +121,14 @@ def lqr(A: object, B: object, Q: object, R: object) -> LQRResult:
         )
     # (A, B) stabilisable and (A, Q) detectable: a stabilising solution exists, and a failure from here
     # on is one of double precision, from data (in practice: weights) that are too badly scaled
-    try:
-        with np.errstate(all="ignore"):
-            S = sla.solve_continuous_are(A, B, Qa, Ra)
-    except (np.linalg.LinAlgError, ValueError) as exc:
-        raise _badly_scaled(A, B, Qa, Ra, f"the solver failed: {str(exc).rstrip('.')}") from exc
-    S = 0.5 * (S + S.T)
+    S = _care_schur(A, B, Qa, Ra)
+    if S is None:
+        try:
+            with np.errstate(all="ignore"):
+                S = sla.solve_continuous_are(A, B, Qa, Ra)
+        except (np.linalg.LinAlgError, ValueError) as exc:
+            raise _badly_scaled(A, B, Qa, Ra, f"the solver failed: {str(exc).rstrip('.')}") from exc
+        S = 0.5 * (S + S.T)
     if not np.all(np.isfinite(S)):
         raise _badly_scaled(A, B, Qa, Ra, "its solution contains NaN or Inf")
     K = -np.linalg.solve(Ra, B.T @ S)
@@ -137,6 +139,47 @@ def lqr(A: object, B: object, Q: object, R: object) -> LQRResult:
     if not result.residual <= RESIDUAL_TOL:
         raise _badly_scaled(A, B, Qa, Ra, f"its solution has a relative residual of {result.residual:.1e}")
     return result
+
+
+FAST_RESIDUAL_TOL = 1e-13
+"""The relative residual (:attr:`LQRResult.residual`) below which :func:`lqr` keeps the solution of
+the Hamiltonian's ordered Schur form (:func:`_care_schur`); above it, SciPy's balanced solver runs."""
+
+
+def _care_schur(A: np.ndarray, B: np.ndarray, Q: np.ndarray, R: np.ndarray) -> np.ndarray | None:
+    """The stabilising solution from the ordered real Schur form of the Hamiltonian, or ``None``.
+
+    ``H = [[A, -B R^-1 B^T], [-Q, -A^T]]`` has ``n`` eigenvalues in the open left half plane when a
+    stabilising solution exists; with the Schur vectors of that invariant subspace ``[U1; U2]``,
+    ``S = U2 U1^-1`` (Laub's method), then refined by one Newton (Kleinman) step, a Lyapunov
+    equation of the closed loop. It is the method of SciPy's ``solve_continuous_are`` without its
+    balancing and its generalised (QZ) form, which cost most of its time for a few states; the
+    Newton step restores the accuracy they give (relative residual 1e-15 on the presets, against
+    1e-13 to 1e-10 without it). The result is kept only when its residual is below
+    :data:`FAST_RESIDUAL_TOL` (``None`` otherwise: the caller runs SciPy's).
+    """
+    n = A.shape[0]
+    try:
+        G = B @ np.linalg.solve(R, B.T)
+        H = np.block([[A, -G], [-Q, -A.T]])
+        with np.errstate(all="ignore"):
+            _, Z, sdim = sla.schur(H, output="real", sort="lhp", check_finite=False)
+            if sdim != n:
+                return None
+            U1, U2 = Z[:n, :n], Z[n:, :n]
+            S = np.linalg.solve(U1.T, U2.T).T
+            S = 0.5 * (S + S.T)
+            # one Newton (Kleinman) step: (A - G S)^T X + X (A - G S) = -residual(S), S + X
+            X = sla.solve_continuous_lyapunov((A - G @ S).T, -(A.T @ S + S @ A - S @ G @ S + Q))
+            S = S + 0.5 * (X + X.T)
+            if not np.all(np.isfinite(S)):
+                return None
+            res = A.T @ S + S @ A - S @ G @ S + Q
+            scale = max(1.0, float(np.linalg.norm(Q)), float(np.linalg.norm(A.T @ S)))
+            ok = float(np.linalg.norm(res)) / scale <= FAST_RESIDUAL_TOL
+    except (np.linalg.LinAlgError, ValueError):
+        return None
+    return S if ok else None
 
 
 RESIDUAL_TOL = 1e-6

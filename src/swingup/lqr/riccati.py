@@ -286,11 +286,46 @@ def default_max_step(system: System, reference: Reference, p: np.ndarray | None 
     ``(max_step * rho)^4``; the constant keeps it below 1e-8 on the single, double and triple
     pendulum (tests/test_nlink_pipeline.py, tests/test_riccati.py).
     """
-    T = float(reference.horizon)
-    X, U = reference.evaluate(np.linspace(0.0, T, min(4001, max(51, int(np.ceil(T / 5e-3)) + 1))))
+    X, U = reference.evaluate(_step_samples(float(reference.horizon)))
+    return _max_step_at(system, X, U, p, cap)
+
+
+def _step_samples(T: float) -> np.ndarray:
+    """The times at which :func:`default_max_step` looks at the reference."""
+    return np.linspace(0.0, T, min(4001, max(51, int(np.ceil(T / 5e-3)) + 1)))
+
+
+def _max_step_at(system: System, X: np.ndarray, U: np.ndarray, p: np.ndarray | None, cap: float) -> float:
+    """:func:`default_max_step` from the reference at :func:`_step_samples`."""
     A, _ = system.linearize_many(X, U, p)
     rho = float(np.max(np.abs(np.linalg.eigvals(A))))
     return cap if rho <= 0 else min(cap, STEP_TIMES_RHO / rho)
+
+
+@dataclass(frozen=True, eq=False)
+class _Probe:
+    """The reference where the TV-LQR looks at it before the sweep, from one evaluation.
+
+    A reference's evaluation can have a large fixed cost per call (a piecewise polynomial visits
+    each of its intervals); the end point, the samples of :func:`default_max_step` and the two
+    sides of every inner breakpoint (:func:`_split_jumps`) are therefore taken in one call.
+    """
+
+    xT: np.ndarray
+    uT: np.ndarray
+    X: np.ndarray  # at _step_samples(T)
+    U: np.ndarray
+    inner: np.ndarray  # the inner breakpoints
+    sides: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]  # x, u from the left; x, u from the right
+
+
+def _probe(reference: Reference, T: float) -> _Probe:
+    breaks = np.asarray(reference.breakpoints, dtype=float)
+    inner = breaks[(breaks > 0) & (breaks < T)]
+    ts = _step_samples(T)
+    X, U = reference.evaluate(np.concatenate([[T], ts, np.nextafter(inner, -np.inf), np.nextafter(inner, np.inf)]))
+    a, b, c = 1 + ts.size, 1 + ts.size + inner.size, 1 + ts.size + 2 * inner.size
+    return _Probe(X[0], U[0], X[1:a], U[1:a], inner, (X[a:b], U[a:b], X[b:c], U[b:c]))
 
 
 def _integration_nodes(t_out: np.ndarray, breaks: np.ndarray, max_step: float) -> tuple[np.ndarray, np.ndarray]:
@@ -315,7 +350,7 @@ def _integration_nodes(t_out: np.ndarray, breaks: np.ndarray, max_step: float) -
 
 
 def _split_jumps(
-    reference: Reference, nodes: np.ndarray, breaks: np.ndarray, t_out: np.ndarray
+    reference: Reference, nodes: np.ndarray, breaks: np.ndarray, t_out: np.ndarray, probe: _Probe | None = None
 ) -> tuple[np.ndarray, np.ndarray, dict[int, tuple[np.ndarray, np.ndarray]]]:
     """Nodes with every breakpoint where the reference's input jumps taken twice, a step of length 0
     between the copies; the first copy evaluated from the left, the second from the right.
@@ -326,13 +361,17 @@ def _split_jumps(
     first-order error. A step of length 0 leaves ``P`` exactly as it is, so each side's step sees
     its own input and nothing else changes. Returns the nodes, the output indices in them (the same
     rule as :func:`_integration_nodes`) and, per copied node, the values ``(x, u)`` of its side.
+    ``probe`` holds the two sides of the breakpoints already (:func:`_probe`).
     """
     T = float(t_out[-1])
     inner = breaks[(breaks > 0) & (breaks < T)]
     if inner.size == 0:
         return nodes, np.clip(np.searchsorted(nodes, t_out - 1e-10), 0, nodes.size - 1), {}
-    xl, ul = reference.evaluate(np.nextafter(inner, -np.inf))
-    xr, ur = reference.evaluate(np.nextafter(inner, np.inf))
+    if probe is not None and np.array_equal(probe.inner, inner):
+        xl, ul, xr, ur = probe.sides
+    else:
+        X2, U2 = reference.evaluate(np.concatenate([np.nextafter(inner, -np.inf), np.nextafter(inner, np.inf)]))
+        xl, ul, xr, ur = X2[: inner.size], U2[: inner.size], X2[inner.size :], U2[inner.size :]
     scale = np.maximum(1.0, np.maximum(np.abs(ul), np.abs(ur)))
     jump = np.any(np.abs(ul - ur) > 1e-12 * scale, axis=1)
     if not np.any(jump):
@@ -385,7 +424,9 @@ class RiccatiSweep:
         Model parameters.
     """
 
-    def __init__(self, system: System, reference: Reference, t_out: np.ndarray, *, max_step: float, p: np.ndarray) -> None:
+    def __init__(
+        self, system: System, reference: Reference, t_out: np.ndarray, *, max_step: float, p: np.ndarray, _probe: _Probe | None = None
+    ) -> None:
         if not (max_step > 0):
             raise ShapeError(f"max_step must be positive, got {max_step}")
         self.system = system
@@ -394,7 +435,7 @@ class RiccatiSweep:
         breaks = np.asarray(reference.breakpoints, dtype=float)
         check_sweep_size(system, float(t_out[-1]) if t_out.size else 0.0, max_step, t_out.size, breaks.size)
         nodes, idx = _integration_nodes(t_out, breaks, max_step)
-        nodes, idx, sides = _split_jumps(reference, nodes, breaks, t_out)
+        nodes, idx, sides = _split_jumps(reference, nodes, breaks, t_out, _probe)
         mids = 0.5 * (nodes[:-1] + nodes[1:])
         # one evaluation (it is pointwise): the nodes, the midpoints, and the output times that are not
         # bit for bit a node (the others are read off the nodes)
@@ -593,7 +634,8 @@ def tvlqr(
                 raise ShapeError("t_grid must be increasing with at least two times")
             if abs(t_out[0]) > 1e-12 or abs(t_out[-1] - T) > 1e-9 * max(1.0, T):
                 raise ShapeError(f"t_grid must run from 0 to the reference horizon {T}")
-        xT, uT = (np.asarray(v)[-1] for v in reference.evaluate(np.array([T])))
+        probe = _probe(reference, T)
+        xT, uT = probe.xT, probe.uT
         terminal: LQRResult | None = None
         if S is None:
             terminal = equilibrium_lqr(system, xT, uT, Qa, Ra, pv)
@@ -602,8 +644,8 @@ def tvlqr(
             Sa, _ = check_weights(S, Ra, n, m, q_name="S")
     Rinv = np.linalg.inv(Ra)
     if method == "rk4":
-        step = default_max_step(system, reference, pv) if max_step is None else float(max_step)
-        sweep = RiccatiSweep(system, reference, t_out, max_step=step, p=pv)
+        step = _max_step_at(system, probe.X, probe.U, pv, MAX_STEP_CAP) if max_step is None else float(max_step)
+        sweep = RiccatiSweep(system, reference, t_out, max_step=step, p=pv, _probe=probe)
         P = sweep.solve(Sa, Qa, Rinv)
         Xr, Ur = sweep.x_ref, sweep.u_ref
         symmetric = bool(np.array_equal(Sa, Sa.T))
