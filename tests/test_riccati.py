@@ -353,3 +353,29 @@ def test_the_tvlqr_evaluates_the_reference_twice_with_the_same_gains(triple_desi
     np.testing.assert_array_equal(P, g.P)
     K = _gains(system, P, sweep.x_ref, sweep.u_ref, pv, np.linalg.inv(np.atleast_2d(R)), symmetric=True)
     np.testing.assert_array_equal(K, g.K)
+
+
+def test_largest_spectral_radius_is_that_of_all_eigenvalues(paper_design, double_design, triple_design) -> None:
+    """The default step's spectral radius from a few eigenvalue problems (a norm bound prunes the
+    rest) is bit for bit the largest of all the eigenvalues: on the presets' references, on random
+    stacks, and on diagonal matrices, where the bound is exact."""
+    from swingup.lqr.riccati import _step_samples, largest_spectral_radius
+
+    def every(A):
+        return float(np.max(np.abs(np.linalg.eigvals(A))))
+
+    for d in (paper_design, double_design, triple_design):
+        X, U = d.reference.evaluate(_step_samples(float(d.reference.horizon)))
+        A, _ = d.system.linearize_many(X, U)
+        assert largest_spectral_radius(A) == every(A)
+    rng = np.random.default_rng(3)
+    for n in (1, 2, 5, 9):
+        A = rng.normal(size=(200, n, n)) * rng.uniform(0.1, 10.0, size=(200, 1, 1))
+        assert largest_spectral_radius(A) == every(A)
+        assert largest_spectral_radius(A, chunk=1) == every(A)
+        D = np.zeros((50, n, n))
+        D[:, np.arange(n), np.arange(n)] = rng.normal(size=(50, n))
+        assert largest_spectral_radius(D) == every(D)
+    assert largest_spectral_radius(np.zeros((3, 4, 4))) == 0.0
+    with pytest.raises(np.linalg.LinAlgError):  # NaN: as the eigenvalues of all of them
+        largest_spectral_radius(np.full((2, 3, 3), np.nan))

@@ -162,3 +162,31 @@ def test_small_models_run_casadis_unrolled_step(paper_trajectory) -> None:
     assert system.n_states < lr.C_SWEEP_MIN_STATES and lr.prepare_sweep(system) is None
     sweep = _sweep(system, paper_trajectory.reference)
     assert not sweep.hand_written and sweep._loop.compiled
+
+
+@pytest.mark.parametrize("lanes", [True, False])
+def test_compiled_jacobians_at_many_points_are_the_models(monkeypatch, lanes: bool) -> None:
+    """The sweep library's Jacobians at many points (in lanes, or point by point) are bit for bit
+    those of System.linearize_many, for a number of points that is not a multiple of the lanes."""
+    system, ref = _double_and_reference()
+    for name in ("riccati_sweep", "riccati_source"):
+        system._kernels.pop(name, None)
+    if not lanes:
+        monkeypatch.setattr(kr, "_lane_source", lambda ab: None)
+    kernel, _ = lr._sweep_kernel(system)
+    assert kernel is not None and kernel.lanes == lanes
+    X, U = ref.evaluate(np.linspace(0.0, 1.0, 3 * kr.LANE + 5))
+    A, B = kernel.jacobians(X, U, system.param_values)
+    A0, B0 = system.linearize_many(X, U)
+    np.testing.assert_array_equal(A, A0)
+    np.testing.assert_array_equal(B, B0)
+    assert kernel.jacobians(X[:0], U[:0], system.param_values)[0].shape == (0, system.n_states, system.n_states)
+    with pytest.raises(ShapeError, match="X must have shape"):
+        kernel.jacobians(X[:, :3], U, system.param_values)
+    # the default step from them: that of the Jacobians from CasADi
+    from swingup.lqr.riccati import MAX_STEP_CAP, _max_step_at, largest_spectral_radius
+
+    rho = largest_spectral_radius(A0)
+    system._kernels["riccati_sweep"] = (kernel, None)
+    assert _max_step_at(system, X, U, None, MAX_STEP_CAP) == min(MAX_STEP_CAP, lr.STEP_TIMES_RHO / rho)
+    system._kernels.pop("riccati_sweep")

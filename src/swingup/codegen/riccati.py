@@ -52,7 +52,13 @@ typedef long long sw_int;
 
 /* The Jacobians at SW_LANE points at once, in lanes: out[q * SW_LANE + l] is nonzero q at point l
    (the nonzeros of A, then those of B). In vector types where the model allows it, else point by point. */
-typedef struct { const void** arg; void** res; casadi_int* iw; void* w; const double* p; const double* pv; sw_int na, nb, nx, nu; } sw_ab_t;
+typedef struct { const void** arg; void** res; casadi_int* iw; void* w; const double* p; const double* pv; sw_int na, nb, nx, nu; void* raw; } sw_ab_t;
+
+/* n doubles aligned to 64 bytes from malloc; *raw is what to free */
+static double* sw_alloc(sw_int n, void** raw) {
+  *raw = malloc(sizeof(double) * (size_t) n + 64);
+  return *raw ? (double*) (((size_t) *raw + 63) & ~(size_t) 63) : 0;
+}
 
 static int sw_ab8(sw_ab_t* ab, const double* x, const double* u, double* out) {
 #ifdef SW_VEC
@@ -71,6 +77,33 @@ static int sw_ab8(sw_ab_t* ab, const double* x, const double* u, double* out) {
   }
   return 0;
 #endif
+}
+
+/* The call's buffers: CasADi's argument, result, integer and real work arrays, the parameters in
+   lanes. Returns 0, or -1 when out of memory (sw_ab_close frees what was taken either way). */
+static int sw_ab_open(sw_ab_t* ab, const double* p, sw_int na, sw_int nb, sw_int n, sw_int m) {
+  casadi_int sz_arg, sz_res, sz_iw, sz_w;
+  sw_int i, l;
+  double* pv;
+#ifdef SW_VEC
+  sz_arg = 3; sz_res = 2; sz_iw = 0; sz_w = 0;
+#else
+  %(ab)s_work(&sz_arg, &sz_res, &sz_iw, &sz_w);
+#endif
+  ab->arg = (const void**) malloc(sizeof(void*) * (size_t) (sz_arg > 3 ? sz_arg : 3));
+  ab->res = (void**) malloc(sizeof(void*) * (size_t) (sz_res > 2 ? sz_res : 2));
+  ab->iw = (casadi_int*) malloc(sizeof(casadi_int) * (size_t) (sz_iw > 0 ? sz_iw : 1));
+  pv = sw_alloc(SW_LANE * SW_NP + sz_w + 8, &ab->raw);
+  ab->pv = pv; ab->w = (void*) (pv ? pv + SW_LANE * SW_NP : 0);
+  ab->p = p; ab->na = na; ab->nb = nb; ab->nx = n; ab->nu = m;
+  if (!ab->arg || !ab->res || !ab->iw || !pv) return -1;
+  for (i = 0; i < SW_NP; ++i)
+    for (l = 0; l < SW_LANE; ++l) pv[i * SW_LANE + l] = (i < SW_NP_REAL) ? p[i] : 0.0;
+  return 0;
+}
+
+static void sw_ab_close(sw_ab_t* ab) {
+  free(ab->arg); free(ab->res); free(ab->iw); free(ab->raw);
 }
 
 typedef struct {
@@ -206,27 +239,14 @@ int %(prefix)s_sweep(int isa, sw_int n, sw_int m, sw_int n_steps,
                      const double* xn, const double* un, const double* xm, const double* um, const double* hs,
                      const double* p, const double* S, const double* Q, const double* Ri,
                      const double* abT, const sw_int* out_row, double* P_out) {
-  casadi_int sz_arg, sz_res, sz_iw, sz_w, sz_wv;
   sw_job_t J; sw_ab_t ab;
   const sw_int ld = SW_LD, na = a_col[n], nb = b_col[m], nz = na + nb;
-  const sw_int np = SW_NP;
-  double* mem; void* raw; sw_int i, j, l, total; int flag = 0;
+  double* mem; void* raw = 0; sw_int i, j, total; int flag = 0;
   if (n != SW_N || m != SW_M) return -2;
-#ifdef SW_VEC
-  sz_arg = 3; sz_res = 2; sz_iw = 0; sz_w = 0;
-#else
-  %(ab)s_work(&sz_arg, &sz_res, &sz_iw, &sz_w);
-#endif
-  sz_wv = 0;
-  ab.arg = (const void**) malloc(sizeof(void*) * (size_t) (sz_arg > 3 ? sz_arg : 3));
-  ab.res = (void**) malloc(sizeof(void*) * (size_t) (sz_res > 2 ? sz_res : 2));
-  ab.iw = (casadi_int*) malloc(sizeof(casadi_int) * (size_t) (sz_iw > 0 ? sz_iw : 1));
-  ab.p = p; ab.na = na; ab.nb = nb; ab.nx = n; ab.nu = m;
   /* P, Y, acc, K, M, T, Q (ld x n each), W, V (ld x m each), the lanes: nonzeros at the start, at
-     the midpoints and (two blocks) at the nodes, the points and the parameters, the work array */
-  total = 7 * ld * n + 2 * ld * m + SW_LANE * (4 * nz + n + m + np) + SW_LANE * sz_wv + sz_w + 8;
-  raw = malloc(sizeof(double) * (size_t) total + 64);
-  if (!ab.arg || !ab.res || !ab.iw || !raw) { flag = -1; goto done; }
+     the midpoints and (two blocks) at the nodes, the points */
+  total = 7 * ld * n + 2 * ld * m + SW_LANE * (4 * nz + n + m) + 8;
+  if (sw_ab_open(&ab, p, na, nb, n, m) || !(raw = malloc(sizeof(double) * (size_t) total + 64))) { flag = -1; goto done; }
   mem = (double*) (((size_t) raw + 63) & ~(size_t) 63);
   memset(mem, 0, sizeof(double) * (size_t) total);
   J.n = n; J.m = m; J.ld = ld; J.n_steps = n_steps;
@@ -237,9 +257,6 @@ int %(prefix)s_sweep(int isa, sw_int n, sw_int m, sw_int n_steps,
   J.ab0 = mem + (7 * ld * n + 2 * ld * m + 7) / 8 * 8;  /* the lanes 64-byte aligned */
   J.abm = J.ab0 + SW_LANE * nz; J.abn[0] = J.abm + SW_LANE * nz; J.abn[1] = J.abn[0] + SW_LANE * nz;
   J.xs = J.abn[1] + SW_LANE * nz; J.us = J.xs + SW_LANE * n;
-  ab.pv = J.us + SW_LANE * m; ab.w = (void*) (ab.pv + SW_LANE * np);
-  for (i = 0; i < np; ++i)
-    for (l = 0; l < SW_LANE; ++l) ((double*) ab.pv)[i * SW_LANE + l] = p[i];
   for (j = 0; j < n; ++j)
     for (i = 0; i < n; ++i) {
       J.P[i + ld * j] = 0.5 * (S[i + n * j] + S[j + n * i]);
@@ -254,7 +271,32 @@ int %(prefix)s_sweep(int isa, sw_int n, sw_int m, sw_int n_steps,
 #endif
   flag = sw_sweep_portable(&J);
 done:
-  free(ab.arg); free(ab.res); free(ab.iw); free(raw);
+  sw_ab_close(&ab); free(raw);
+  return flag;
+}
+
+/* The Jacobians' nonzeros (those of A, then those of B) at n_pts points, SW_LANE at a time in lanes:
+   x (n_pts, n) and u (n_pts, m) row by row, out (n_pts, nz). */
+int %(prefix)s_ab_many(sw_int n_pts, const double* x, const double* u, const double* p, sw_int na, sw_int nb, double* out) {
+  sw_ab_t ab;
+  const sw_int n = SW_N, m = SW_M, nz = na + nb;
+  double *xs = 0, *us = 0, *o = 0; void* raw = 0; sw_int k0, r, i, kk; int flag = 0;
+  if (nz != SW_NZ) return -2;
+  xs = sw_alloc(SW_LANE * (n + m + nz), &raw);
+  if (sw_ab_open(&ab, p, na, nb, n, m) || !xs) { flag = -1; goto done; }
+  us = xs + SW_LANE * n; o = us + SW_LANE * m;
+  for (k0 = 0; k0 < n_pts; k0 += SW_LANE) {
+    for (r = 0; r < SW_LANE; ++r) {
+      kk = k0 + r < n_pts ? k0 + r : n_pts - 1;
+      for (i = 0; i < n; ++i) xs[i * SW_LANE + r] = x[n * kk + i];
+      for (i = 0; i < m; ++i) us[i * SW_LANE + r] = u[m * kk + i];
+    }
+    if (sw_ab8(&ab, xs, us, o)) { flag = 1; goto done; }
+    for (r = 0; r < SW_LANE && k0 + r < n_pts; ++r)
+      for (i = 0; i < nz; ++i) out[nz * (k0 + r) + i] = o[i * SW_LANE + r];
+  }
+done:
+  sw_ab_close(&ab); free(raw);
   return flag;
 }
 """
@@ -315,7 +357,7 @@ def _source(ab: ca.Function, prefix: str, sp_a: ca.Sparsity, sp_b: ca.Sparsity) 
     chunk = 4 if n <= 4 else LANE  # doubles a column chunk: one AVX2 register for small models, else 8
     sizes = (
         f"#define SW_LANE {LANE}\n#define SW_NX {ab.nnz_in(0)}\n#define SW_NU {ab.nnz_in(1)}\n"
-        f"#define SW_NP {max(ab.nnz_in(2), 1)}\n#define SW_NZ {ab.nnz_out(0) + ab.nnz_out(1)}\n"
+        f"#define SW_NP {max(ab.nnz_in(2), 1)}\n#define SW_NP_REAL {ab.nnz_in(2)}\n#define SW_NZ {ab.nnz_out(0) + ab.nnz_out(1)}\n"
         f"#define SW_N {n}\n#define SW_M {m}\n#define SW_CH {chunk}\n#define SW_LD {-(-n // chunk) * chunk}\n#define SW_NA {sp_a.nnz()}\n"
     )
     # the sparsity of A and B (CSC), so the loops over their nonzeros have constant bounds
@@ -381,6 +423,9 @@ class RiccatiKernel:
         self._sweep = getattr(dll, f"{prefix}_sweep")
         self._sweep.restype = ctypes.c_int
         self._sweep.argtypes = [ctypes.c_int, _I, _I, _I, *([_P] * 4), *([_P] * 5), *([_P] * 4), _P, _P, _P]
+        self._ab_many = getattr(dll, f"{prefix}_ab_many")
+        self._ab_many.restype = ctypes.c_int
+        self._ab_many.argtypes = [_I, _P, _P, _P, _I, _I, _P]
         isa = getattr(dll, f"{prefix}_isa")
         isa.restype = ctypes.c_int
         self.best_isa = int(isa())
@@ -401,6 +446,30 @@ class RiccatiKernel:
         kernel = cls(ab, sp_a, sp_b, dll, prefix)  # type: ignore[arg-type]
         kernel.lanes = lanes
         return kernel
+
+    def jacobians(self, X: np.ndarray, U: np.ndarray, p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """``A = df/dx`` (N, n, n) and ``B = df/du`` (N, n, m) at the rows of ``X`` (N, n) and ``U`` (N, m).
+
+        The model's compiled Jacobian function, several points a call (in vector lanes where the
+        model allows it), the same arithmetic as :meth:`swingup.models.System.linearize_many`.
+        """
+        n, m = self.n, self.m
+        X = np.ascontiguousarray(X, dtype=float)
+        U = np.ascontiguousarray(U, dtype=float).reshape(X.shape[0], m)
+        pv = np.ascontiguousarray(p, dtype=float)
+        if X.ndim != 2 or X.shape[1] != n:
+            raise ShapeError(f"X must have shape (N, {n}), got {X.shape}")
+        na, nb = self.nnz
+        nz = np.empty((X.shape[0], na + nb))
+        if X.shape[0] and self._ab_many(X.shape[0], X.ctypes.data, U.ctypes.data, pv.ctypes.data, na, nb, nz.ctypes.data):
+            raise NumericalError("the compiled Jacobians failed")
+        A = np.zeros((X.shape[0], n, n))
+        B = np.zeros((X.shape[0], n, m))
+        cols_a = np.repeat(np.arange(n), np.diff(self._a_col))
+        cols_b = np.repeat(np.arange(m), np.diff(self._b_col))
+        A[:, self._a_row, cols_a] = nz[:, :na]
+        B[:, self._b_row, cols_b] = nz[:, na:]
+        return A, B
 
     def sweep(
         self,
