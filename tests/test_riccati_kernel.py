@@ -135,16 +135,21 @@ def test_sweep_built_in_the_background_is_the_one_loaded(tmp_path, monkeypatch) 
 
     monkeypatch.setenv("SWINGUP_CACHE_DIR", str(tmp_path / "c"))
     system, ref = _double_and_reference()
-    fut = lr.prepare_sweep(system)
-    assert fut is not None
-    lib = fut.result(timeout=120)
+    futs = lr.prepare_sweep(system)
+    assert len(futs) == 2  # the sweep and the gains' loop
+    lib, gains = (f.result(timeout=120) for f in futs)
     assert lib is not None and lib.parent == cache.cache_dir() and lib.name.startswith("swr_")
-    record = lib.parent / (lib.name + ".json")
-    assert record.is_file() and stat.S_IMODE(os.stat(lib).st_mode) == 0o600
-    built = lib.stat().st_mtime_ns
-    assert lr.RiccatiSweep(system, ref, np.linspace(0, 1, 11), max_step=1e-3, p=system.param_values).hand_written
-    assert lib.stat().st_mtime_ns == built  # loaded from the cache, not built again
-    assert sorted(f.name for f in cache.cache_dir().iterdir()) == sorted([lib.name, record.name])
+    assert gains is not None and gains.parent == cache.cache_dir() and gains.name.startswith("swl_")
+    files = []
+    for built_lib in (lib, gains):
+        record = built_lib.parent / (built_lib.name + ".json")
+        assert record.is_file() and stat.S_IMODE(os.stat(built_lib).st_mode) == 0o600
+        files += [built_lib.name, record.name]
+    built = {p: p.stat().st_mtime_ns for p in (lib, gains)}
+    g = lr.tvlqr(system, ref, np.eye(system.n_states), 1.0, S=np.eye(system.n_states), max_step=1e-3)
+    assert lr.RiccatiSweep(system, ref, g.t, max_step=1e-3, p=system.param_values).hand_written
+    assert {p: p.stat().st_mtime_ns for p in (lib, gains)} == built  # loaded from the cache, not built again
+    assert sorted(f.name for f in cache.cache_dir().iterdir()) == sorted(files)
 
 
 def test_libraries_built_in_background_threads_are_each_cached(tmp_path, monkeypatch) -> None:
@@ -157,11 +162,22 @@ def test_libraries_built_in_background_threads_are_each_cached(tmp_path, monkeyp
     assert len({lib.name for lib in libs}) == 3
 
 
-def test_small_models_run_casadis_unrolled_step(paper_trajectory) -> None:
+def test_small_models_run_casadis_unrolled_step(paper_trajectory, tmp_path, monkeypatch) -> None:
+    """Below C_SWEEP_MIN_STATES the sweep is CasADi's step in its loop; prepare_sweep builds that
+    loop's library and the gains' in the background, and the TV-LQR loads both from the cache."""
+    from swingup.codegen import cache
+
+    monkeypatch.setenv("SWINGUP_CACHE_DIR", str(tmp_path / "c"))
     system = paper_pendulum()
-    assert system.n_states < lr.C_SWEEP_MIN_STATES and lr.prepare_sweep(system) is None
+    assert system.n_states < lr.C_SWEEP_MIN_STATES
+    libs = [f.result(timeout=120) for f in lr.prepare_sweep(system)]
+    assert len(libs) == 2 and all(lib is not None and lib.name.startswith("swl_") for lib in libs)
+    built = {lib: lib.stat().st_mtime_ns for lib in libs}
     sweep = _sweep(system, paper_trajectory.reference)
     assert not sweep.hand_written and sweep._loop.compiled
+    lr.tvlqr(system, paper_trajectory.reference, PAPER_Q, 1.0)
+    assert {lib: lib.stat().st_mtime_ns for lib in libs} == built
+    assert len([f for f in cache.cache_dir().iterdir() if f.suffix == ".so"]) == 2
 
 
 @pytest.mark.parametrize("lanes", [True, False])

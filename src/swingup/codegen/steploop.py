@@ -19,12 +19,14 @@ from __future__ import annotations
 import ctypes
 import hashlib
 from collections.abc import Sequence
+from concurrent.futures import Future
+from pathlib import Path
 
 import casadi as ca
 import numpy as np
 
 from ..errors import ShapeError
-from .cache import load_library
+from .cache import compile_in_background, compiler_available, load_library
 
 _DRIVER = r"""
 #include <stdlib.h>
@@ -71,14 +73,37 @@ done:
 """
 
 
-def _build(fun: ca.Function, prefix: str) -> ctypes.CDLL | None:
-    """The step function with its driver loop as a loaded library, or ``None`` (the VM runs it)."""
+def _prefix(fun: ca.Function) -> str:
+    return "swl_" + hashlib.sha1(fun.name().encode()).hexdigest()[:8]
+
+
+def _loop_source(fun: ca.Function, prefix: str) -> tuple[str, str]:
+    """The C of the step function with its driver loop, and its optimisation flag."""
     cg = ca.CodeGenerator(f"{prefix}.c", {"with_header": False, "casadi_int": "long long int"})
     cg.add(fun)
     src = cg.dump() + (_DRIVER % {"prefix": prefix, "fun": fun.name()})
     n_instr = fun.n_instructions() if hasattr(fun, "n_instructions") else 0
-    dll = load_library(src, prefix, opt="-O2" if n_instr < 20000 else "-O1")
+    return src, "-O2" if n_instr < 20000 else "-O1"
+
+
+def _build(fun: ca.Function, prefix: str) -> ctypes.CDLL | None:
+    """The step function with its driver loop as a loaded library, or ``None`` (the VM runs it)."""
+    src, opt = _loop_source(fun, prefix)
+    dll = load_library(src, prefix, opt=opt)
     return None if dll is None else _declare(dll, prefix)  # type: ignore[arg-type]
+
+
+def prepare_loop(step: ca.Function) -> Future[Path | None] | None:
+    """Start compiling the :class:`StepLoop` of ``step`` in the background (``None``: no compiler).
+
+    A later ``StepLoop(step)`` finds the library in the compile cache, verified as always (or waits
+    for the build that is still running).
+    """
+    if not compiler_available():
+        return None
+    prefix = _prefix(step)
+    src, opt = _loop_source(step, prefix)
+    return compile_in_background(src, prefix, opt=opt)
 
 
 def _declare(dll: ctypes.CDLL, prefix: str) -> ctypes.CDLL:
@@ -121,7 +146,7 @@ class StepLoop:
             raise ShapeError("the step function's first output must have the size of its first input")
         self.in_sizes = [int(step.numel_in(i)) for i in range(self.n_in)]
         self.out_sizes = [int(step.numel_out(j)) for j in range(self.n_out)]
-        prefix = "swl_" + hashlib.sha1(step.name().encode()).hexdigest()[:8]
+        prefix = _prefix(step)
         self._dll = _build(step, prefix) if compile else None
         self._loop = getattr(self._dll, f"{prefix}_loop") if self._dll is not None else None
         self._vm_cache: dict[int, ca.Function] = {}

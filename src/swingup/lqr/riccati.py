@@ -38,7 +38,7 @@ from .._util.limits import check_budget, format_count
 from ..codegen.cache import compile_in_background, compiler_available
 from ..codegen.riccati import OPT as SWEEP_OPT
 from ..codegen.riccati import RiccatiKernel, sweep_source
-from ..codegen.steploop import StepLoop
+from ..codegen.steploop import StepLoop, prepare_loop
 from ..errors import NumericalError, RiccatiBlowUpError, ShapeError
 from ..models.integrators import rk4_step
 from ..models.system import InputInfo, StateInfo, System
@@ -161,25 +161,39 @@ def _sweep_kernel(system: System) -> tuple[RiccatiKernel | None, ca.Function]:
     return RiccatiKernel.build(ab, sp_a, sp_b, src), ab
 
 
-def prepare_sweep(system: System) -> Future[Path | None] | None:
-    """Start compiling the model's Riccati sweep in the background (``None``: nothing to do).
+def prepare_sweep(system: System) -> list[Future[Path | None]]:
+    """Start compiling the model's TV-LQR libraries in the background; their builds' futures
+    (none without a compiler).
 
-    :func:`swingup.pipeline.solve_case` calls it before it solves the trajectory: on a first run the
-    sweep's library is then built by the compiler while IPOPT works, and the TV-LQR finds it in
-    the compile cache (verified as always, :func:`swingup.codegen.load_library`). The symbolic work
-    happens here, in the caller's thread; the thread runs only the compiler.
+    Those are the Riccati sweep (:mod:`swingup.codegen.riccati` from :data:`C_SWEEP_MIN_STATES`
+    states on, else CasADi's step in its loop) and the gains' loop. :func:`swingup.pipeline.solve_case`
+    calls it before it solves the trajectory: on a first run the libraries are then built by the
+    compiler while IPOPT works, and the TV-LQR finds them in the compile cache (verified as always,
+    :func:`swingup.codegen.load_library`). The symbolic work happens here, in the caller's thread;
+    the threads run only the compiler.
     """
-    if not compiler_available() or system.n_states < C_SWEEP_MIN_STATES:
-        return None
+    if not compiler_available():
+        return []
     try:
-        _, _, _, (prefix, src, _) = system.kernel("riccati_source", lambda: _sweep_source(system))
+        gains = prepare_loop(_gain_function(system))
+        if system.n_states < C_SWEEP_MIN_STATES:
+            sweep = prepare_loop(_rk4_carry_step(system)[0])
+        else:
+            _, _, _, (prefix, src, _) = system.kernel("riccati_source", lambda: _sweep_source(system))
+            sweep = compile_in_background(src, prefix, opt=SWEEP_OPT)
     except (RuntimeError, ValueError) as exc:  # CasADi refuses the model: the TV-LQR will say why, if it runs
         log.debug("the Riccati sweep of %s is not prepared: %s", system.name, exc)
-        return None
-    return compile_in_background(src, prefix, opt=SWEEP_OPT)
+        return []
+    return [f for f in (sweep, gains) if f is not None]
 
 
 def _rk4_carry_step_function(system: System) -> tuple[StepLoop, ca.Function]:
+    """:func:`_rk4_carry_step` in its step loop, and the Jacobians' nonzeros."""
+    step, AB_nz = _rk4_carry_step(system)
+    return StepLoop(step), AB_nz
+
+
+def _rk4_carry_step(system: System) -> tuple[ca.Function, ca.Function]:
     """The backward RK4 step of the Riccati equation as one CasADi function, the Jacobians evaluated inside.
 
     It runs for the small models (:data:`C_SWEEP_MIN_STATES`), compiled in the step loop, and
@@ -222,11 +236,16 @@ def _rk4_carry_step_function(system: System) -> tuple[StepLoop, ca.Function]:
     name = f"riccati_rk4c_{system.structure_key}"
     state = ca.vertcat(ca.vec(Pn), A3.nz[:], B3.nz[:])
     step = ca.Function(name, [Zv, xs[0], us[0], xs[1], us[1], p, Qv, Rv, h], [state, ca.vec(Pn)])
-    return StepLoop(step), AB_nz
+    return step, AB_nz
 
 
 def _gain_step_function(system: System) -> StepLoop:
     """Compiled ``K = -R^-1 B(x, u)^T P`` at many points (the loop's carried state is a dummy)."""
+    return StepLoop(_gain_function(system))
+
+
+def _gain_function(system: System) -> ca.Function:
+    """The step function of :func:`_gain_step_function`."""
     n, m, q = system.n_states, system.n_inputs, int(system.p_sym.numel())
     B_e = ca.jacobian(system.f_expr, system.u_sym)
     Bf = ca.Function("B", [system.x_sym, system.u_sym, system.p_sym], [B_e])
@@ -249,7 +268,7 @@ def _gain_step_function(system: System) -> StepLoop:
                     acc = acc + Ri[i, j] * B[k, j] * P[k, c]
             K[i, c] = -acc
     name = f"riccati_gain_{system.structure_key}"
-    return StepLoop(ca.Function(name, [z, Pv, x, u, p, Rv], [z, ca.vec(K)]))
+    return ca.Function(name, [z, Pv, x, u, p, Rv], [z, ca.vec(K)])
 
 
 def _gains(
