@@ -379,3 +379,13 @@ def test_largest_spectral_radius_is_that_of_all_eigenvalues(paper_design, double
     assert largest_spectral_radius(np.zeros((3, 4, 4))) == 0.0
     with pytest.raises(np.linalg.LinAlgError):  # NaN: as the eigenvalues of all of them
         largest_spectral_radius(np.full((2, 3, 3), np.nan))
+
+
+def test_the_package_does_not_import_the_ode_solvers() -> None:
+    """scipy.integrate (about 0.1 s of the command line's start) is imported only by the
+    method="scipy" check of tvlqr, when it runs."""
+    import subprocess
+    import sys
+
+    code = "import sys, swingup.cli, swingup.lqr; sys.exit('scipy.integrate' in sys.modules)"
+    assert subprocess.run([sys.executable, "-c", code], check=False, timeout=60).returncode == 0

@@ -29,7 +29,6 @@ from typing import Any
 
 import casadi as ca
 import numpy as np
-from scipy.integrate import solve_ivp
 
 from .._util.blas import single_thread_blas
 from .._util.checks import check_weights
@@ -699,6 +698,7 @@ def tvlqr(
         Xr, Ur = sweep.x_ref, sweep.u_ref
         symmetric = bool(np.array_equal(Sa, Sa.T))
     else:
+        from scipy.integrate import solve_ivp  # only this check needs it: kept off the import of the package
 
         def rhs(t: float, y: np.ndarray) -> np.ndarray:
             Xr, Ur = reference.evaluate(np.array([t]))
