@@ -206,3 +206,23 @@ def test_compiled_jacobians_at_many_points_are_the_models(monkeypatch, lanes: bo
     system._kernels["riccati_sweep"] = (kernel, None)
     assert _max_step_at(system, X, U, None, MAX_STEP_CAP) == min(MAX_STEP_CAP, lr.STEP_TIMES_RHO / rho)
     system._kernels.pop("riccati_sweep")
+
+
+def test_solve_case_starts_the_tv_lqr_and_closed_loop_builds_first(monkeypatch) -> None:
+    """solve_case hands the sweep's and the closed loop's libraries to the compiler before it solves;
+    the closed loop's is the one Design.simulate loads (the same step function, so the same library)."""
+    from swingup.pipeline import core, get_case
+    from swingup.simulation.ideal import closed_loop_step_function
+
+    case = get_case("triple")
+    seen: list[str] = []
+    monkeypatch.setattr(core, "prepare_sweep", lambda system: seen.append(f"sweep {system.name}"))
+    monkeypatch.setattr(core, "prepare_loop", lambda step: seen.append(step.name()))
+
+    def solved(*args, **kwargs):
+        seen.append("solve")
+        return "trajectory"
+
+    monkeypatch.setattr(core, "solve_robust", solved)
+    assert core.solve_case(case) == "trajectory"
+    assert seen == [f"sweep {case.system.name}", closed_loop_step_function(case.system).name(), "solve"]

@@ -19,12 +19,14 @@ import numpy as np
 
 from .._util.checks import check_weights
 from .._util.grid import uniform_grid
+from ..codegen.steploop import prepare_loop
 from ..control.tables import TwoDofController
 from ..errors import ConfigError, ShapeError
 from ..lqr import GainSchedule, LQRResult, tvlqr
 from ..lqr.riccati import prepare_sweep
 from ..models.system import System
 from ..simulation import SimulationResult, SuccessCriteria, simulate
+from ..simulation.ideal import closed_loop_step_function
 from ..trajectory import (
     Reference,
     Trajectory,
@@ -247,10 +249,12 @@ def solve_case(case: Case) -> Trajectory:
     """The trajectory of a case by its transcription (looked up in the registry): with retries and
     refinement (:func:`~swingup.trajectory.solve_robust`) when ``case.robust`` is set, else one solve.
 
-    The case's Riccati sweep starts compiling in the background first
-    (:func:`swingup.lqr.riccati.prepare_sweep`; nothing to do once it is in the compile cache)."""
+    The case's Riccati sweep and the loop of :meth:`Design.simulate` start compiling in the
+    background first (:func:`swingup.lqr.riccati.prepare_sweep`,
+    :func:`swingup.codegen.steploop.prepare_loop`; nothing to do once they are in the compile cache)."""
     member = get_transcription(case.transcription)
     prepare_sweep(case.system)  # a first run compiles the TV-LQR's sweep while the trajectory is solved
+    prepare_loop(closed_loop_step_function(case.system))  # and the closed loop's (the design model, one substep)
     if case.robust is not None:
         gain = None
         if case.robust.multistart is not None:  # the multi-start's table and criteria see the feedback of each optimum
