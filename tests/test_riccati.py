@@ -342,6 +342,9 @@ def test_the_tvlqr_evaluates_the_reference_twice_with_the_same_gains(triple_desi
 
     g = tvlqr(system, Counting(), Q, R)
     assert Counting.calls == 2
+    g_step = tvlqr(system, Counting(), Q, R, max_step=g.info["max_step"])  # a given step: no samples for it
+    assert Counting.calls == 4
+    np.testing.assert_array_equal(g_step.K, g.K)
     # the same design from the reference's own calls, one per use
     T, pv = float(ref.horizon), system.param_values
     xT, uT = (v[-1] for v in ref.evaluate(np.array([T])))

@@ -367,10 +367,11 @@ class _Probe:
     sides: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]  # x, u from the left; x, u from the right
 
 
-def _probe(reference: Reference, T: float) -> _Probe:
+def _probe(reference: Reference, T: float, *, samples: bool = True) -> _Probe:
+    """:class:`_Probe` of ``reference`` (without the default step's samples if not ``samples``)."""
     breaks = np.asarray(reference.breakpoints, dtype=float)
     inner = breaks[(breaks > 0) & (breaks < T)]
-    ts = _step_samples(T)
+    ts = _step_samples(T) if samples else np.zeros(0)
     X, U = reference.evaluate(np.concatenate([[T], ts, np.nextafter(inner, -np.inf), np.nextafter(inner, np.inf)]))
     a, b, c = 1 + ts.size, 1 + ts.size + inner.size, 1 + ts.size + 2 * inner.size
     return _Probe(X[0], U[0], X[1:a], U[1:a], inner, (X[a:b], U[a:b], X[b:c], U[b:c]))
@@ -682,7 +683,7 @@ def tvlqr(
                 raise ShapeError("t_grid must be increasing with at least two times")
             if abs(t_out[0]) > 1e-12 or abs(t_out[-1] - T) > 1e-9 * max(1.0, T):
                 raise ShapeError(f"t_grid must run from 0 to the reference horizon {T}")
-        probe = _probe(reference, T)
+        probe = _probe(reference, T, samples=method == "rk4" and max_step is None)
         xT, uT = probe.xT, probe.uT
         terminal: LQRResult | None = None
         if S is None:
