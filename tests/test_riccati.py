@@ -327,7 +327,8 @@ def test_the_tvlqr_evaluates_the_reference_twice_with_the_same_gains(triple_desi
     """A piecewise-polynomial reference costs a fixed time per evaluation (it visits its intervals):
     the end point, the step's samples and the breakpoints' sides are taken in one call, the sweep's
     nodes in another; the gains are those of the one-call-per-use path."""
-    from swingup.lqr.riccati import MAX_STEP_CAP, RiccatiSweep, _gains, _max_step_at, _step_samples
+    from swingup.lqr import RiccatiSweep
+    from swingup.lqr.riccati import MAX_STEP_CAP, _gains, _max_step_at, _step_samples
 
     ref = triple_design.reference
     system, Q, R = triple_design.system, triple_design.case.Q, triple_design.case.R

@@ -127,7 +127,9 @@ def test_box_per_state_bounds_the_axis_starts(paper_design):
     grid = roa.box_cap[ix] * np.geomspace(1e-3, 1.0, 6)
     k = next(j for j, a in enumerate(grid) if fails(a))
     first = next((a for a in np.linspace(grid[k - 1], grid[k], 8)[1:-1] if fails(a)), grid[k])
-    assert roa.box_plus[ix] < first and roa.rho <= first**2 * roa.P0[ix, ix]
+    e[:] = 0.0
+    e[ix] = first
+    assert roa.box_plus[ix] < first and roa.rho <= float(e @ roa.P0 @ e)  # its level, as the search computes it
 
 
 def test_aware_design_level_set_on_the_plant_errors():

@@ -87,6 +87,12 @@ def lqr(A: object, B: object, Q: object, R: object) -> LQRResult:
     NotStabilizableError
         ``(A, B)`` not stabilisable or ``(A, Q)`` not detectable (no stabilising solution).
 
+    Notes
+    -----
+    The equation is solved from the ordered real Schur form of the Hamiltonian with one Newton step
+    (Laub's method, refined); when that result's residual is above :data:`FAST_RESIDUAL_TOL` (badly
+    scaled data), SciPy's balanced ``solve_continuous_are`` solves it instead.
+
     Examples
     --------
     >>> res = lqr([[0.0]], [[1.0]], [[4.0]], [[1.0]])   # scalar: S = sqrt(Q R)
