@@ -359,6 +359,16 @@ def test_the_tvlqr_evaluates_the_reference_twice_with_the_same_gains(triple_desi
     np.testing.assert_array_equal(K, g.K)
 
 
+def test_the_default_steps_jacobians_are_the_models(paper_design, double_design) -> None:
+    """Compiled (a loop of their own below 5 states, the sweep's library from 5 on), the Jacobians
+    of the default step are bit for bit those of System.linearize_many."""
+    from swingup.lqr.riccati import _state_jacobians, _step_samples
+
+    for d in (paper_design, double_design):
+        X, U = d.reference.evaluate(_step_samples(float(d.reference.horizon)))
+        np.testing.assert_array_equal(_state_jacobians(d.system, X, U, d.system.param_values), d.system.linearize_many(X, U)[0])
+
+
 def test_largest_spectral_radius_is_that_of_all_eigenvalues(paper_design, double_design, triple_design) -> None:
     """The default step's spectral radius from a few eigenvalue problems (a norm bound prunes the
     rest) is bit for bit the largest of all the eigenvalues: on the presets' references, on random

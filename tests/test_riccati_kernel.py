@@ -136,7 +136,7 @@ def test_sweep_built_in_the_background_is_the_one_loaded(tmp_path, monkeypatch) 
     monkeypatch.setenv("SWINGUP_CACHE_DIR", str(tmp_path / "c"))
     system, ref = _double_and_reference()
     futs = lr.prepare_sweep(system)
-    assert len(futs) == 2  # the sweep and the gains' loop
+    assert len(futs) == 2  # the sweep (its library also gives the default step's Jacobians) and the gains' loop
     lib, gains = (f.result(timeout=120) for f in futs)
     assert lib is not None and lib.parent == cache.cache_dir() and lib.name.startswith("swr_")
     assert gains is not None and gains.parent == cache.cache_dir() and gains.name.startswith("swl_")
@@ -171,13 +171,14 @@ def test_small_models_run_casadis_unrolled_step(paper_trajectory, tmp_path, monk
     system = paper_pendulum()
     assert system.n_states < lr.C_SWEEP_MIN_STATES
     libs = [f.result(timeout=120) for f in lr.prepare_sweep(system)]
-    assert len(libs) == 2 and all(lib is not None and lib.name.startswith("swl_") for lib in libs)
+    assert len(libs) == 3 and all(lib is not None and lib.name.startswith("swl_") for lib in libs)  # sweep, Jacobians, gains
     built = {lib: lib.stat().st_mtime_ns for lib in libs}
     sweep = _sweep(system, paper_trajectory.reference)
     assert not sweep.hand_written and sweep._loop.compiled
     lr.tvlqr(system, paper_trajectory.reference, PAPER_Q, 1.0)
+    assert system.kernel("riccati_jac", lambda: None).compiled  # the default step's Jacobians, compiled
     assert {lib: lib.stat().st_mtime_ns for lib in libs} == built
-    assert len([f for f in cache.cache_dir().iterdir() if f.suffix == ".so"]) == 2
+    assert len([f for f in cache.cache_dir().iterdir() if f.suffix == ".so"]) == 3
 
 
 @pytest.mark.parametrize("lanes", [True, False])

@@ -165,7 +165,8 @@ def prepare_sweep(system: System) -> list[Future[Path | None]]:
     (none without a compiler).
 
     Those are the Riccati sweep (:mod:`swingup.codegen.riccati` from :data:`C_SWEEP_MIN_STATES`
-    states on, else CasADi's step in its loop) and the gains' loop. :func:`swingup.pipeline.solve_case`
+    states on; else CasADi's step in its loop and the default step's Jacobians in theirs) and the
+    gains' loop. :func:`swingup.pipeline.solve_case`
     calls it before it solves the trajectory: on a first run the libraries are then built by the
     compiler while IPOPT works, and the TV-LQR finds them in the compile cache (verified as always,
     :func:`swingup.codegen.load_library`). The symbolic work happens here, in the caller's thread;
@@ -174,16 +175,16 @@ def prepare_sweep(system: System) -> list[Future[Path | None]]:
     if not compiler_available():
         return []
     try:
-        gains = prepare_loop(_gain_function(system))
-        if system.n_states < C_SWEEP_MIN_STATES:
-            sweep = prepare_loop(_rk4_carry_step(system)[0])
+        if system.n_states < C_SWEEP_MIN_STATES:  # CasADi's step, and the default step's Jacobians
+            futs = [prepare_loop(_rk4_carry_step(system)[0]), prepare_loop(_state_jacobian_function(system))]
         else:
             _, _, _, (prefix, src, _) = system.kernel("riccati_source", lambda: _sweep_source(system))
-            sweep = compile_in_background(src, prefix, opt=SWEEP_OPT)
+            futs = [compile_in_background(src, prefix, opt=SWEEP_OPT)]
+        futs.append(prepare_loop(_gain_function(system)))
     except (RuntimeError, ValueError) as exc:  # CasADi refuses the model: the TV-LQR will say why, if it runs
         log.debug("the Riccati sweep of %s is not prepared: %s", system.name, exc)
         return []
-    return [f for f in (sweep, gains) if f is not None]
+    return [f for f in futs if f is not None]
 
 
 def _rk4_carry_step_function(system: System) -> tuple[StepLoop, ca.Function]:
@@ -314,15 +315,31 @@ def _step_samples(T: float) -> np.ndarray:
 
 
 def _max_step_at(system: System, X: np.ndarray, U: np.ndarray, p: np.ndarray | None, cap: float) -> float:
-    """:func:`default_max_step` from the reference at :func:`_step_samples`; the Jacobians from the
-    compiled sweep's library where the model has one."""
+    """:func:`default_max_step` from the reference at :func:`_step_samples`."""
+    rho = largest_spectral_radius(_state_jacobians(system, X, U, system.param_values if p is None else p))
+    return cap if rho <= 0 else min(cap, STEP_TIMES_RHO / rho)
+
+
+def _state_jacobians(system: System, X: np.ndarray, U: np.ndarray, p: np.ndarray) -> np.ndarray:
+    """``A = df/dx`` (N, n, n) at the rows of ``X, U``, compiled: from the hand-written sweep's library
+    where the model has one, else from a loop of its own (:func:`_state_jacobian_function`); in
+    CasADi's VM without a compiler. The same arithmetic as :meth:`System.linearize_many` either way."""
     kernel, _ = system.kernel("riccati_sweep", lambda: _sweep_kernel(system))
     if kernel is not None:
-        A, _ = kernel.jacobians(X, U, system.param_values if p is None else p)
-    else:
-        A, _ = system.linearize_many(X, U, p)
-    rho = largest_spectral_radius(A)
-    return cap if rho <= 0 else min(cap, STEP_TIMES_RHO / rho)
+        return kernel.jacobians(X, U, p)[0]
+    loop = system.kernel("riccati_jac", lambda: StepLoop(_state_jacobian_function(system)))
+    if not loop.compiled:
+        return system.linearize_many(X, U, p)[0]
+    n = system.n_states
+    _, _, (Af,) = loop(np.zeros(1), [X, U, np.asarray(p, dtype=float)], X.shape[0], record=False)
+    return Af.reshape(-1, n, n).transpose(0, 2, 1)  # column-major rows
+
+
+def _state_jacobian_function(system: System) -> ca.Function:
+    """``(dummy, x, u, p) -> (dummy, vec(df/dx))``, a step of :class:`StepLoop` (the dummy is its carried state)."""
+    z = ca.SX.sym("z")
+    A = ca.densify(ca.jacobian(system.f_expr, system.x_sym))
+    return ca.Function(f"riccati_jac_{system.structure_key}", [z, system.x_sym, system.u_sym, system.p_sym], [z, ca.vec(A)])
 
 
 def largest_spectral_radius(A: np.ndarray, *, chunk: int = 16) -> float:
