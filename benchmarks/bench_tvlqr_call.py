@@ -140,7 +140,8 @@ def main() -> None:
             c: {p: float(np.median([r["cases"][c]["median_ms"][p] for r in rs])) for p in cases[c]["median_ms"]} for c in cases
         }
         summary[k + "_min"] = {c: {p: min(r["cases"][c]["min_ms"][p] for r in rs) for p in cases[c]["min_ms"]} for c in cases}
-    result = {"versions": versions, "loadavg": {k: [r["loadavg"] for r in rs] for k, rs in runs.items()}, "median_ms": summary, "runs": runs}
+    labels = {"this": "src", **({"against": args.against} if args.against else {})}  # as given, not this machine's paths
+    result = {"versions": labels, "loadavg": {k: [r["loadavg"] for r in rs] for k, rs in runs.items()}, "median_ms": summary, "runs": runs}
     Path(args.out).write_text(json.dumps(result, indent=1) + "\n")
     parts = ("whole", "care", "step", "sweep_setup", "sweep", "gains")
     print("| case | version | " + " | ".join(f"{p} (ms)" for p in parts) + " |")
