@@ -321,3 +321,85 @@ def test_a_node_where_the_input_jumps_is_taken_twice_each_copy_from_its_side():
     same, idx2, none = _split_jumps(Ramp(), nodes, np.array([0.5]), t_out)
     np.testing.assert_array_equal(same, nodes)
     assert none == {} and np.array_equal(same[idx2], t_out)
+
+
+def test_the_tvlqr_evaluates_the_reference_twice_with_the_same_gains(triple_design) -> None:
+    """A piecewise-polynomial reference costs a fixed time per evaluation (it visits its intervals):
+    the end point, the step's samples and the breakpoints' sides are taken in one call, the sweep's
+    nodes in another; the gains are those of the one-call-per-use path."""
+    from swingup.lqr import RiccatiSweep
+    from swingup.lqr.riccati import MAX_STEP_CAP, _gains, _max_step_at, _step_samples
+
+    ref = triple_design.reference
+    system, Q, R = triple_design.system, triple_design.case.Q, triple_design.case.R
+
+    class Counting:
+        calls = 0
+        horizon, breakpoints = ref.horizon, ref.breakpoints
+
+        def evaluate(self, t):
+            Counting.calls += 1
+            return ref.evaluate(t)
+
+    g = tvlqr(system, Counting(), Q, R)
+    assert Counting.calls == 2
+    g_step = tvlqr(system, Counting(), Q, R, max_step=g.info["max_step"])  # a given step: no samples for it
+    assert Counting.calls == 4
+    np.testing.assert_array_equal(g_step.K, g.K)
+    # the same design from the reference's own calls, one per use
+    T, pv = float(ref.horizon), system.param_values
+    xT, uT = (v[-1] for v in ref.evaluate(np.array([T])))
+    S = equilibrium_lqr(system, xT, uT, Q, R, pv).S
+    step = _max_step_at(system, *ref.evaluate(_step_samples(T)), pv, MAX_STEP_CAP)
+    assert step == g.info["max_step"]
+    sweep = RiccatiSweep(system, ref, g.t, max_step=step, p=pv)
+    P = sweep.solve(S, np.asarray(Q, dtype=float), np.linalg.inv(np.atleast_2d(R)))
+    np.testing.assert_array_equal(P, g.P)
+    K = _gains(system, P, sweep.x_ref, sweep.u_ref, pv, np.linalg.inv(np.atleast_2d(R)), symmetric=True)
+    np.testing.assert_array_equal(K, g.K)
+
+
+def test_the_default_steps_jacobians_are_the_models(paper_design, double_design) -> None:
+    """Compiled (a loop of their own below 5 states, the sweep's library from 5 on), the Jacobians
+    of the default step are bit for bit those of System.linearize_many."""
+    from swingup.lqr.riccati import _state_jacobians, _step_samples
+
+    for d in (paper_design, double_design):
+        X, U = d.reference.evaluate(_step_samples(float(d.reference.horizon)))
+        np.testing.assert_array_equal(_state_jacobians(d.system, X, U, d.system.param_values), d.system.linearize_many(X, U)[0])
+
+
+def test_largest_spectral_radius_is_that_of_all_eigenvalues(paper_design, double_design, triple_design) -> None:
+    """The default step's spectral radius from a few eigenvalue problems (a norm bound prunes the
+    rest) is bit for bit the largest of all the eigenvalues: on the presets' references, on random
+    stacks, and on diagonal matrices, where the bound is exact."""
+    from swingup.lqr.riccati import _step_samples, largest_spectral_radius
+
+    def every(A):
+        return float(np.max(np.abs(np.linalg.eigvals(A))))
+
+    for d in (paper_design, double_design, triple_design):
+        X, U = d.reference.evaluate(_step_samples(float(d.reference.horizon)))
+        A, _ = d.system.linearize_many(X, U)
+        assert largest_spectral_radius(A) == every(A)
+    rng = np.random.default_rng(3)
+    for n in (1, 2, 5, 9):
+        A = rng.normal(size=(200, n, n)) * rng.uniform(0.1, 10.0, size=(200, 1, 1))
+        assert largest_spectral_radius(A) == every(A)
+        assert largest_spectral_radius(A, chunk=1) == every(A)
+        D = np.zeros((50, n, n))
+        D[:, np.arange(n), np.arange(n)] = rng.normal(size=(50, n))
+        assert largest_spectral_radius(D) == every(D)
+    assert largest_spectral_radius(np.zeros((3, 4, 4))) == 0.0
+    with pytest.raises(np.linalg.LinAlgError):  # NaN: as the eigenvalues of all of them
+        largest_spectral_radius(np.full((2, 3, 3), np.nan))
+
+
+def test_the_package_does_not_import_the_ode_solvers() -> None:
+    """scipy.integrate (about 0.1 s of the command line's start) is imported only by the
+    method="scipy" check of tvlqr, when it runs."""
+    import subprocess
+    import sys
+
+    code = "import sys, swingup.cli, swingup.lqr; sys.exit('scipy.integrate' in sys.modules)"
+    assert subprocess.run([sys.executable, "-c", code], check=False, timeout=60).returncode == 0
