@@ -135,16 +135,21 @@ def test_sweep_built_in_the_background_is_the_one_loaded(tmp_path, monkeypatch) 
 
     monkeypatch.setenv("SWINGUP_CACHE_DIR", str(tmp_path / "c"))
     system, ref = _double_and_reference()
-    fut = lr.prepare_sweep(system)
-    assert fut is not None
-    lib = fut.result(timeout=120)
+    futs = lr.prepare_sweep(system)
+    assert len(futs) == 2  # the sweep (its library also gives the default step's Jacobians) and the gains' loop
+    lib, gains = (f.result(timeout=120) for f in futs)
     assert lib is not None and lib.parent == cache.cache_dir() and lib.name.startswith("swr_")
-    record = lib.parent / (lib.name + ".json")
-    assert record.is_file() and stat.S_IMODE(os.stat(lib).st_mode) == 0o600
-    built = lib.stat().st_mtime_ns
-    assert lr.RiccatiSweep(system, ref, np.linspace(0, 1, 11), max_step=1e-3, p=system.param_values).hand_written
-    assert lib.stat().st_mtime_ns == built  # loaded from the cache, not built again
-    assert sorted(f.name for f in cache.cache_dir().iterdir()) == sorted([lib.name, record.name])
+    assert gains is not None and gains.parent == cache.cache_dir() and gains.name.startswith("swl_")
+    files = []
+    for built_lib in (lib, gains):
+        record = built_lib.parent / (built_lib.name + ".json")
+        assert record.is_file() and stat.S_IMODE(os.stat(built_lib).st_mode) == 0o600
+        files += [built_lib.name, record.name]
+    built = {p: p.stat().st_mtime_ns for p in (lib, gains)}
+    g = lr.tvlqr(system, ref, np.eye(system.n_states), 1.0, S=np.eye(system.n_states), max_step=1e-3)
+    assert lr.RiccatiSweep(system, ref, g.t, max_step=1e-3, p=system.param_values).hand_written
+    assert {p: p.stat().st_mtime_ns for p in (lib, gains)} == built  # loaded from the cache, not built again
+    assert sorted(f.name for f in cache.cache_dir().iterdir()) == sorted(files)
 
 
 def test_libraries_built_in_background_threads_are_each_cached(tmp_path, monkeypatch) -> None:
@@ -157,8 +162,68 @@ def test_libraries_built_in_background_threads_are_each_cached(tmp_path, monkeyp
     assert len({lib.name for lib in libs}) == 3
 
 
-def test_small_models_run_casadis_unrolled_step(paper_trajectory) -> None:
+def test_small_models_run_casadis_unrolled_step(paper_trajectory, tmp_path, monkeypatch) -> None:
+    """Below C_SWEEP_MIN_STATES the sweep is CasADi's step in its loop; prepare_sweep builds that
+    loop's library and the gains' in the background, and the TV-LQR loads both from the cache."""
+    from swingup.codegen import cache
+
+    monkeypatch.setenv("SWINGUP_CACHE_DIR", str(tmp_path / "c"))
     system = paper_pendulum()
-    assert system.n_states < lr.C_SWEEP_MIN_STATES and lr.prepare_sweep(system) is None
+    assert system.n_states < lr.C_SWEEP_MIN_STATES
+    libs = [f.result(timeout=120) for f in lr.prepare_sweep(system)]
+    assert len(libs) == 3 and all(lib is not None and lib.name.startswith("swl_") for lib in libs)  # sweep, Jacobians, gains
+    built = {lib: lib.stat().st_mtime_ns for lib in libs}
     sweep = _sweep(system, paper_trajectory.reference)
     assert not sweep.hand_written and sweep._loop.compiled
+    lr.tvlqr(system, paper_trajectory.reference, PAPER_Q, 1.0)
+    assert system.kernel("riccati_jac", lambda: None).compiled  # the default step's Jacobians, compiled
+    assert {lib: lib.stat().st_mtime_ns for lib in libs} == built
+    assert len([f for f in cache.cache_dir().iterdir() if f.suffix == ".so"]) == 3
+
+
+@pytest.mark.parametrize("lanes", [True, False])
+def test_compiled_jacobians_at_many_points_are_the_models(monkeypatch, lanes: bool) -> None:
+    """The sweep library's Jacobians at many points (in lanes, or point by point) are bit for bit
+    those of System.linearize_many, for a number of points that is not a multiple of the lanes."""
+    system, ref = _double_and_reference()
+    for name in ("riccati_sweep", "riccati_source"):
+        system._kernels.pop(name, None)
+    if not lanes:
+        monkeypatch.setattr(kr, "_lane_source", lambda ab: None)
+    kernel, _ = lr._sweep_kernel(system)
+    assert kernel is not None and kernel.lanes == lanes
+    X, U = ref.evaluate(np.linspace(0.0, 1.0, 3 * kr.LANE + 5))
+    A, B = kernel.jacobians(X, U, system.param_values)
+    A0, B0 = system.linearize_many(X, U)
+    np.testing.assert_array_equal(A, A0)
+    np.testing.assert_array_equal(B, B0)
+    assert kernel.jacobians(X[:0], U[:0], system.param_values)[0].shape == (0, system.n_states, system.n_states)
+    with pytest.raises(ShapeError, match="X must have shape"):
+        kernel.jacobians(X[:, :3], U, system.param_values)
+    # the default step from them: that of the Jacobians from CasADi
+    from swingup.lqr.riccati import MAX_STEP_CAP, _max_step_at, largest_spectral_radius
+
+    rho = largest_spectral_radius(A0)
+    system._kernels["riccati_sweep"] = (kernel, None)
+    assert _max_step_at(system, X, U, None, MAX_STEP_CAP) == min(MAX_STEP_CAP, lr.STEP_TIMES_RHO / rho)
+    system._kernels.pop("riccati_sweep")
+
+
+def test_solve_case_starts_the_tv_lqr_and_closed_loop_builds_first(monkeypatch) -> None:
+    """solve_case hands the sweep's and the closed loop's libraries to the compiler before it solves;
+    the closed loop's is the one Design.simulate loads (the same step function, so the same library)."""
+    from swingup.pipeline import core, get_case
+    from swingup.simulation.ideal import closed_loop_step_function
+
+    case = get_case("triple")
+    seen: list[str] = []
+    monkeypatch.setattr(core, "prepare_sweep", lambda system: seen.append(f"sweep {system.name}"))
+    monkeypatch.setattr(core, "prepare_loop", lambda step: seen.append(step.name()))
+
+    def solved(*args, **kwargs):
+        seen.append("solve")
+        return "trajectory"
+
+    monkeypatch.setattr(core, "solve_robust", solved)
+    assert core.solve_case(case) == "trajectory"
+    assert seen == [f"sweep {case.system.name}", closed_loop_step_function(case.system).name(), "solve"]
