@@ -209,8 +209,9 @@ def test_paper_reference_samples_every_10ms_and_is_linear_between(traj) -> None:
 @pytest.mark.parametrize("bounds", [{"track": 0.25}, {"u_max": 6.5}, {"track": 0.25, "u_max": 6.5}])
 def test_active_bounds_are_respected(traj, bounds: dict) -> None:
     """Tighter than the free solution (|x| <= 0.31, |u| <= 7): the bounds become active and hold at the nodes,
-    and the optimum cannot be cheaper than the less constrained one."""
-    t = solve_transition(paper_problem(**bounds))
+    and the optimum cannot be cheaper than the less constrained one (bounded at the nodes: the
+    interpolant between them is tests/test_path_bounds.py's)."""
+    t = solve_transition(paper_problem(**bounds), CollocationOptions(path_bounds="points"))
     ref = t.reference
     h = np.diff(ref.t)[:, None]
     Xc = 0.5 * (ref.x[:-1] + ref.x[1:]) + h / 8 * (ref.f[:-1] - ref.f[1:])

@@ -128,7 +128,7 @@ def test_objective_agrees_with_hermite_simpson_on_the_paper_case():
 def test_hp_refinement_splits_where_the_track_bound_becomes_active_and_raises_the_degree_elsewhere():
     member = get_transcription("lgr")
     prob = paper_problem(track=0.25)  # the paper's swing-up uses 0.3 m of the track: bound it below that
-    opts = LGROptions(n_intervals=8, degree=5)
+    opts = LGROptions(n_intervals=8, degree=5, path_bounds="points")  # the bound active at the points themselves
     tr = member.solve(prob, opts)
     ref = tr.reference
     i = prob.system.state_index("x")

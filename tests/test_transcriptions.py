@@ -15,7 +15,10 @@ What the tests check, for every member:
   fall at no special place of any step: a grid of 7919 points);
 * boundary conditions exact: ``x(0) = x0``, ``u(0) = u0``, ``x(T) = xT``, ``u(T) = uT``;
 * bounds between the knots: the input and the track bound hold on the 1 ms grid of the controller,
-  on a problem where both are active;
+  on a problem where both are active (the collocation members bound the Bernstein coefficients of
+  their polynomials, which is conservative: where the path touches the track inside an interval it
+  stays below the bound by up to the distance to its control polygon, 2.5e-3 m on LGR's default
+  mesh of 250 ms intervals, so the track counts as active within 1 % of it);
 * the optimal objective agrees across the members to 1e-3 (relative). Multiple shooting holds its
   input over whole samples, a restriction of the continuous problem: its optimum lies above the
   continuous one by O(h^2) in the hold ``h`` (the best piecewise-constant input is within O(h) of
@@ -55,16 +58,6 @@ at degree 3, the degree its ``defect_order`` is declared for (its order in the s
 
 FINE = {"multiple_shooting": {"n_intervals": 2000}}
 """The options of the objective comparison (default: the member's defaults)."""
-
-BOUND_XFAIL = {
-    "hermite_simpson": "collocation bounds the path at knots and midpoints only: between them the cubic state "
-    "passes the track bound by 7.9e-5 m and the quadratic input the input bound by 0.012 m/s^2 (on the 1 ms grid)",
-    "lgr": "collocation bounds the path at its points only: between them the degree-5 polynomials of the default "
-    "mesh pass the track bound by 1.2e-3 m and the input bound by 0.21 m/s^2 (on the 1 ms grid)",
-}
-"""Members that do not yet keep the bounds between their points (the test is a strict xfail: it
-fails when they start to)."""
-
 
 @pytest.fixture(scope="module")
 def problem():
@@ -142,16 +135,13 @@ def test_boundary_conditions_are_exact(name, default_solutions, problem) -> None
 
 
 # ---------------------------------------------------------------------------------------------- bounds between knots
-@pytest.mark.parametrize(
-    "name",
-    [pytest.param(n, marks=pytest.mark.xfail(reason=BOUND_XFAIL[n], strict=True)) if n in BOUND_XFAIL else n for n in MEMBERS],
-)
+@pytest.mark.parametrize("name", MEMBERS)
 def test_bounds_hold_on_the_controller_grid(name) -> None:
     prob = paper_problem(track=0.25, u_max=7.0)  # both bounds active at the optimum
     traj = get_transcription(name).solve(prob)
     t, X, U = traj.sample(1e-3)
     x = X[:, prob.system.state_index("x")]
-    assert np.max(np.abs(x)) > 0.25 - 1e-6 and np.max(np.abs(U)) > 7.0 - 1e-6  # active
+    assert np.max(np.abs(x)) > 0.25 * 0.99 and np.max(np.abs(U)) > 7.0 - 1e-6  # active
     assert np.max(np.abs(x)) <= 0.25 + 1e-9 and np.max(np.abs(U)) <= 7.0 + 1e-9
 
 

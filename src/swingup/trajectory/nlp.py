@@ -28,7 +28,7 @@ from typing import Any
 import casadi as ca
 import numpy as np
 
-from ..errors import ShapeError, SolverError, TransitionInfeasibleError
+from ..errors import ConfigError, ShapeError, SolverError, TransitionInfeasibleError
 from .problem import TransitionProblem
 from .result import SolveStats
 
@@ -43,6 +43,20 @@ def check_solver_options(opts: Any) -> None:
         raise ShapeError(f"max_iter must be positive, got {opts.max_iter}")
     if not (opts.tol > 0 and opts.constr_viol_tol > 0):
         raise ShapeError(f"tol and constr_viol_tol must be positive, got {opts.tol}, {opts.constr_viol_tol}")
+
+
+PATH_BOUNDS = ("hull", "points")
+"""How a collocation transcription bounds its path (input and bounded states) between its points:
+``"hull"`` bounds the coefficients of each interval's polynomials in the Bernstein basis, whose
+convex hull contains the whole polynomial, so the dense interpolant keeps the bounds everywhere;
+``"points"`` bounds the values at the collocation points only (the interpolant may pass a bound
+between them)."""
+
+
+def check_path_bounds(opts: Any) -> None:
+    """``opts.path_bounds`` is one of :data:`PATH_BOUNDS` (else :class:`~swingup.errors.ConfigError`)."""
+    if opts.path_bounds not in PATH_BOUNDS:
+        raise ConfigError(f"unknown path_bounds {opts.path_bounds!r}; valid: {', '.join(PATH_BOUNDS)}")
 
 
 INFEASIBLE_STATUSES = frozenset({"Infeasible_Problem_Detected", "Restoration_Failed", "Error_In_Step_Computation"})

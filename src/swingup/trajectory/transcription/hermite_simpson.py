@@ -4,7 +4,13 @@ Decision variables on a mesh ``t_0 = 0 < ... < t_N = T``: the knot states ``x_k`
 ``u_k`` and the midpoint inputs ``u_c``. With ``f_k = f(x_k, u_k)`` and the midpoint state
 ``x_c = (x_k + x_{k+1})/2 + h/8 (f_k - f_{k+1})``, the collocation (defect) constraints are
 ``x_{k+1} - x_k - h/6 (f_k + 4 f(x_c, u_c) + f_{k+1}) = 0``, and the objective is Simpson's rule of
-the running cost. Path bounds (input, track) hold at knots and midpoints.
+the running cost. Path bounds (input, track) hold on the whole interpolant by default
+(``path_bounds="hull"``): on each interval the input is a quadratic with the Bernstein coefficients
+``u_k, 2 u_c - (u_k + u_{k+1}) / 2, u_{k+1}`` and the state the cubic Hermite polynomial with the
+coefficients ``x_k, x_k + h f_k / 3, x_{k+1} - h f_{k+1} / 3, x_{k+1}``; a polynomial lies in the
+convex hull of its Bernstein coefficients, so bounding them bounds it between the knots too (the
+input's middle coefficient is linear in the variables, the state's two inner ones need the model at
+the knots). With ``path_bounds="points"`` the bounds hold at knots and midpoints only.
 
 How the NLP is built (this is what makes the N-link problems fast):
 
@@ -46,6 +52,7 @@ from ...errors import ShapeError
 from ...models.system import System
 from ..guesses import GUESSES, GuessLike, initial_values
 from ..nlp import (
+    check_path_bounds,
     check_solver_options,
     compile_kernels,
     input_bounds,
@@ -95,6 +102,9 @@ class CollocationOptions:
     guess : str or callable
         The initial guess when ``initial_guess`` is not given: a name of
         :data:`swingup.trajectory.guesses.GUESSES` or a function ``(problem, mesh) -> (X, U, Uc)``.
+    path_bounds : {"hull", "points"}
+        ``"hull"``: the input and state bounds hold on the whole interpolant (its Bernstein
+        coefficients are bounded, see the module notes); ``"points"``: at knots and midpoints only.
 
     Notes
     -----
@@ -113,9 +123,11 @@ class CollocationOptions:
     state_scale: np.ndarray | None = None
     input_scale: np.ndarray | None = None
     guess: Any = "linear"
+    path_bounds: str = "hull"
 
     def __post_init__(self) -> None:
         check_solver_options(self)
+        check_path_bounds(self)
 
     def replace(self, **changes: Any) -> CollocationOptions:
         """A copy with some fields changed."""
@@ -263,12 +275,13 @@ def _sum_matrix(n_out: int, targets: np.ndarray) -> ca.DM:
 
 
 def _interval_kernels(
-    system: System, cost: ca.Function, cost_key: str, bounded: tuple[int, ...]
+    system: System, cost: ca.Function, cost_key: str, bounded: tuple[int, ...], hull: bool = True
 ) -> tuple[ca.Function, ca.Function, ca.Function, ca.Function, ca.Sparsity, ca.Sparsity]:
     """The per-interval functions (constraints and cost, gradient, Jacobian, Hessian), compiled.
 
     Inputs of each: the scaled window ``z``, the step ``h``, the parameters, the state and input
-    scales (and, for the Hessian, the objective factor and the interval's multipliers). They do not
+    scales (and, for the Hessian, the objective factor and the interval's multipliers). The
+    constraints are the defects, then the path rows (:func:`_path_rows`). They do not
     depend on the number of intervals, so they are built (and compiled) once per model structure.
 
     The derivatives are written through the interpolation by hand (:func:`_interval_derivatives`),
@@ -278,7 +291,7 @@ def _interval_kernels(
     composition. For the triple pendulum that is 221 kB of C instead of 885 kB, compiled in 0.8 s
     instead of 7.8 s (N = 5: 3.8 s instead of 25 s), and the Hessian evaluates twice as fast.
     """
-    key = f"hs_kernels|{bounded}|{cost_key}"
+    key = f"hs_kernels|{bounded}|{cost_key}" + ("|hull" if hull else "")
 
     def build() -> tuple[ca.Function, ca.Function, ca.Function, ca.Function, ca.Sparsity, ca.Sparsity]:
         n, m, q = system.n_states, system.n_inputs, int(system.p_sym.numel())
@@ -296,13 +309,13 @@ def _interval_kernels(
         xc = 0.5 * (xk + xn) + h / 8.0 * (fk - fn)
         fc = f(xc, uc, p)
         d = (xn - xk - h / 6.0 * (fk + 4.0 * fc + fn)) / sx
-        g = ca.vertcat(d, *[xc[i] for i in bounded]) if bounded else d
+        g = ca.vertcat(d, *_path_rows(bounded, hull, xk, uk, uc, xn, un, xc, fk, fn, h))
         J = h / 6.0 * (cost(xk, uk, p) + 4.0 * cost(xc, uc, p) + cost(xn, un, p))
         args = [zs, h, p, sx, su]
         sigma = ca.SX.sym("sigma")
         lam = ca.SX.sym("lam", g.numel())
         tag = system.structure_key + "_" + hashlib.sha1(key.encode()).hexdigest()[:8]
-        Jg, gradJ, H = _interval_derivatives(system, cost, tag, bounded, args, sigma, lam)
+        Jg, gradJ, H = _interval_derivatives(system, cost, tag, bounded, hull, args, sigma, lam)
         ivl = ca.Function(f"hs_ivl_{tag}", args, [g, J])  # not compiled: it stays differentiable (for IPOPT's own checks)
         grad, jac, hess = _compile(
             [
@@ -316,8 +329,22 @@ def _interval_kernels(
     return system.kernel(key, build)
 
 
+def _path_rows(
+    bounded: tuple[int, ...], hull: bool, xk: Any, uk: Any, uc: Any, xn: Any, un: Any, xc: Any, fk: Any, fn: Any, h: Any
+) -> list[Any]:
+    """An interval's path-constraint rows after its defects (bounded like the quantity they bound).
+
+    ``hull``: the bounded states' inner Bernstein coefficients ``x_k + h f_k / 3`` (all bounded
+    states), then ``x_{k+1} - h f_{k+1} / 3``, then the input's middle coefficient
+    ``2 u_c - (u_k + u_{k+1}) / 2``; else the bounded states at the midpoint.
+    """
+    if not hull:
+        return [xc[i] for i in bounded]
+    return [xk[i] + h / 3.0 * fk[i] for i in bounded] + [xn[i] - h / 3.0 * fn[i] for i in bounded] + [2.0 * uc - 0.5 * (uk + un)]
+
+
 def _interval_derivatives(
-    system: System, cost: ca.Function, tag: str, bounded: tuple[int, ...], args: list[ca.SX], sigma: ca.SX, lam: ca.SX
+    system: System, cost: ca.Function, tag: str, bounded: tuple[int, ...], hull: bool, args: list[ca.SX], sigma: ca.SX, lam: ca.SX
 ) -> tuple[ca.SX, ca.SX, ca.SX]:
     """The Jacobian of an interval's constraints, the gradient of its cost and the upper triangle of
     the Hessian of its Lagrangian ``sigma J + lam . g``, all in the scaled window ``z``.
@@ -332,9 +359,11 @@ def _interval_derivatives(
 
         ``H = H_k(-h/6 w + h/8 gamma) + H_n(-h/6 w - h/8 gamma) + E_c^T H_c(-4 h/6 w) E_c``,
 
-    each ``H_.(weights)`` the weighted Hessian of the model and the cost at its point (``hw``). The
-    results equal the derivatives of the composed expression to rounding (1e-15 relative) and have
-    the same sparsity.
+    each ``H_.(weights)`` the weighted Hessian of the model and the cost at its point (``hw``). With
+    ``hull`` the path rows are not ``x_c`` but ``x_k + h/3 f_k``, ``x_n - h/3 f_n`` (their multipliers
+    ``mu_k``, ``mu_n`` add ``h/3 mu_k`` to the weights at ``k`` and ``-h/3 mu_n`` at ``n``; ``gamma``
+    has no ``lam_b``) and the input's middle coefficient (linear). The results equal the derivatives
+    of the composed expression to rounding (1e-15 relative) and have the same sparsity.
     """
     zs, h, p, sx, su = args
     n, m = system.n_states, system.n_inputs
@@ -354,18 +383,32 @@ def _interval_derivatives(
     at_n = ca.horzcat(ca.SX(n, nz - nv), Jn)
     linear = ca.horzcat(-eye, ca.SX(n, 2 * m), eye, ca.SX(n, m))
     dd = ca.diag(1.0 / sx) @ (linear - h / 6.0 * (at_k + 4.0 * (Jc @ Ec) + at_n))
-    Jg = (ca.vertcat(dd, Dxc[list(bounded), :]) if bounded else dd) @ ca.diag(D)
+    nb = len(bounded)
+    wk, wn = ca.SX(n, 1), ca.SX(n, 1)  # the path rows' curvature weights on the model at k and n
+    if hull:
+        ek = ca.horzcat(eye, ca.SX(n, nz - n)) + h / 3.0 * at_k
+        en = ca.horzcat(ca.SX(n, n + 2 * m), eye, ca.SX(n, m)) - h / 3.0 * at_n
+        half = 0.5 * ca.SX.eye(m)
+        eu = ca.horzcat(ca.SX(m, n), -half, 2.0 * ca.SX.eye(m), ca.SX(m, n), -half)
+        rows = ca.vertcat(dd, ek[list(bounded), :], en[list(bounded), :], eu) if bounded else ca.vertcat(dd, eu)
+        for j, i in enumerate(bounded):
+            wk[i] += h / 3.0 * lam[n + j]
+            wn[i] -= h / 3.0 * lam[n + nb + j]
+    else:
+        rows = ca.vertcat(dd, Dxc[list(bounded), :]) if bounded else dd
+    Jg = rows @ ca.diag(D)
     gradJ = D * (h / 6.0 * (ca.vertcat(gLk, ca.SX(nz - nv, 1)) + 4.0 * (Ec.T @ gLc) + ca.vertcat(ca.SX(nz - nv, 1), gLn)))
     w = lam[:n] / sx
     gamma = 4.0 * h / 6.0 * (sigma * gLc[:n] - Jc[:, :n].T @ w)
-    for j, i in enumerate(bounded):
-        gamma[i] += lam[n + j]
+    if not hull:
+        for j, i in enumerate(bounded):
+            gamma[i] += lam[n + j]
 
     def full(upper: ca.SX) -> ca.SX:
         return upper + ca.triu(upper, False).T
 
-    Hk = full(hw(xk, uk, p, -h / 6.0 * w + h / 8.0 * gamma, sigma * h / 6.0))
-    Hn = full(hw(xn, un, p, -h / 6.0 * w - h / 8.0 * gamma, sigma * h / 6.0))
+    Hk = full(hw(xk, uk, p, -h / 6.0 * w + h / 8.0 * gamma + wk, sigma * h / 6.0))
+    Hn = full(hw(xn, un, p, -h / 6.0 * w - h / 8.0 * gamma + wn, sigma * h / 6.0))
     Hc = full(hw(xc, uc, p, -4.0 * h / 6.0 * w, 4.0 * sigma * h / 6.0))
     Hz = Ec.T @ Hc @ Ec
     Hz[:nv, :nv] += Hk
@@ -390,16 +433,18 @@ class _HSNLP:
         cost_key: str,
         bounded: tuple[int, ...],
         ipopt: dict[str, Any],
+        hull: bool = True,
     ) -> None:
         t0 = time.perf_counter()
         n, m, q = system.n_states, system.n_inputs, int(system.p_sym.numel())
         s = n + 2 * m
         nz = 2 * n + 3 * m
         nb = len(bounded)
-        ng = n + nb
+        ng = n + (2 * nb + m if hull else nb)
         self.N, self.n, self.m, self.s, self.nz, self.nb, self.ng = N, n, m, s, nz, nb, ng
+        self.hull = hull
         self.nw = N * s + n + m
-        ivl, grad_k, jac, hes, spJ, spH = _interval_kernels(system, cost, cost_key, bounded)
+        ivl, grad_k, jac, hes, spJ, spH = _interval_kernels(system, cost, cost_key, bounded, hull)
         self.kernels = (ivl, grad_k, jac, hes)
 
         # ---- assembly patterns
@@ -477,8 +522,9 @@ def _nlp(problem: TransitionProblem, N: int, opts: CollocationOptions) -> _HSNLP
     bounded = tuple(sys_.state_index(k) for k in problem.state_bounds)
     ipopt = ipopt_options(opts.tol, opts.constr_viol_tol, opts.max_iter, opts.ipopt_options)
     cost, cost_key = running_cost(problem)
-    key = f"hs_nlp|{N}|{bounded}|{cost_key}|{sorted((k, repr(v)) for k, v in ipopt.items())}"
-    return sys_.kernel(key, lambda: _HSNLP(sys_, N, cost, cost_key, bounded, ipopt))
+    hull = opts.path_bounds == "hull"
+    key = f"hs_nlp|{N}|{bounded}|{cost_key}|{hull}|{sorted((k, repr(v)) for k, v in ipopt.items())}"
+    return sys_.kernel(key, lambda: _HSNLP(sys_, N, cost, cost_key, bounded, ipopt, hull))
 
 
 def hs_midpoint_defects(
@@ -519,8 +565,13 @@ def _solve(problem: TransitionProblem, opts: CollocationOptions, guess: GuessLik
     w0 = np.clip(tr.pack(X0, U0, Uc0) / D, lbw, ubw)
     lbg = np.zeros((N, tr.ng))
     ubg = np.zeros((N, tr.ng))
+    nb = tr.nb
     for j, name in enumerate(problem.state_bounds):
         lbg[:, n + j], ubg[:, n + j] = problem.state_bounds[name]
+        if tr.hull:
+            lbg[:, n + nb + j], ubg[:, n + nb + j] = problem.state_bounds[name]
+    if tr.hull:
+        lbg[:, n + 2 * nb :], ubg[:, n + 2 * nb :] = ulo, uhi
     pp = np.concatenate([h, sys_.param_values, sx, su])
 
     sol = run_ipopt(

@@ -15,7 +15,12 @@ degree ``N_k`` (its own *degree*) in the local time ``tau in [-1, 1]``,
   the differentiation matrix ``D_ij = l_j'(tau_i)`` of the Lagrange basis of the support points
   (:func:`lgr_differentiation_matrix`, barycentric, rows summing to zero);
 * the objective is the LGR quadrature ``sum_k h_k / 2 sum_i w_i L(x_i, u_i)`` (exact for
-  polynomials of degree ``2 N_k - 2``).
+  polynomials of degree ``2 N_k - 2``);
+* the **path bounds** (input, bounded states) hold on the whole interpolant by default
+  (``path_bounds="hull"``): an interval's polynomials have Bernstein coefficients that are a fixed
+  linear map of their values at the points (:func:`bernstein_matrix`), and a polynomial lies in the
+  convex hull of its coefficients, so linear constraints on the inner coefficients bound it between
+  the points too; ``path_bounds="points"`` bounds the values at the points only.
 
 For the tracking controller:
 
@@ -64,6 +69,7 @@ from ...errors import ShapeError
 from ...models.system import System
 from ..guesses import GUESSES, GuessLike, initial_values
 from ..nlp import (
+    check_path_bounds,
     check_solver_options,
     compile_kernels,
     input_bounds,
@@ -180,6 +186,24 @@ def lagrange_matrix(s: np.ndarray, tau: np.ndarray, b: np.ndarray | None = None)
     return L
 
 
+def bernstein_matrix(s: np.ndarray) -> np.ndarray:
+    """The matrix ``B`` with ``b = B p(s)``: the Bernstein coefficients on ``[-1, 1]`` of the polynomial of
+    degree ``len(s) - 1`` through its values at the distinct points ``s`` (``b_0 = p(-1)``, ``b_N = p(1)``).
+
+    Examples
+    --------
+    >>> s = lgr_support(3)
+    >>> bool(np.allclose(bernstein_matrix(s) @ (s**2), [1.0, -1.0 / 3.0, -1.0 / 3.0, 1.0]))
+    True
+    """
+    s = np.asarray(s, dtype=float)
+    N = s.size - 1
+    r = (s + 1.0) / 2.0
+    j = np.arange(N + 1)
+    A = np.array([math.comb(N, int(k)) for k in j])[None, :] * r[:, None] ** j[None, :] * (1.0 - r[:, None]) ** (N - j)[None, :]
+    return np.linalg.inv(A)
+
+
 # ---------------------------------------------------------------------------------------------- options
 @dataclass(frozen=True)
 class LGROptions:
@@ -214,6 +238,9 @@ class LGROptions:
         The initial guess when ``initial_guess`` is not given (a name of
         :data:`~swingup.trajectory.guesses.GUESSES` or a function ``(problem, times) -> (X, U, Uc)``,
         called on the times of the points).
+    path_bounds : {"hull", "points"}
+        ``"hull"``: the bounds hold on the whole interpolant (its Bernstein coefficients are bounded,
+        see the module notes); ``"points"``: at the points only.
     """
 
     n_intervals: int = 16
@@ -231,9 +258,11 @@ class LGROptions:
     state_scale: np.ndarray | None = None
     input_scale: np.ndarray | None = None
     guess: Any = "linear"
+    path_bounds: str = "hull"
 
     def __post_init__(self) -> None:
         check_solver_options(self)
+        check_path_bounds(self)
         if not 1 <= int(self.min_degree) <= int(self.max_degree) <= MAX_DEGREE:
             raise ShapeError(
                 f"LGR degrees need 1 <= min_degree <= max_degree <= {MAX_DEGREE}, got {self.min_degree} and {self.max_degree}"
@@ -454,10 +483,46 @@ def _linear_part(degrees: tuple[int, ...], n: int, m: int) -> tuple[np.ndarray, 
     return np.concatenate(rows), np.concatenate(cols), np.concatenate(vals)
 
 
+def _hull_part(degrees: tuple[int, ...], n: int, m: int, bounded: tuple[int, ...]) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Triplets ``(row, col, value)`` of the hull rows (physical units) and, per row, which bound it
+    takes (``0 .. nb - 1``: the bounded states, then the inputs).
+
+    The rows are the inner Bernstein coefficients of each interval's polynomials: of the bounded
+    states (degree ``N``, through the support points; ``b_0``, ``b_N`` are point values, bounded as
+    variables) and of the inputs (degree ``N - 1`` through the collocation points, every coefficient
+    but ``b_0``; on the last interval degree ``N`` through ``u(T)`` too, ``b_N`` excluded).
+    """
+    rows: list[np.ndarray] = []
+    cols: list[np.ndarray] = []
+    vals: list[np.ndarray] = []
+    which: list[int] = []
+    nv, nb, K = n + m, len(bounded), len(degrees)
+    start = 0
+    for k, N in enumerate(degrees):
+        sup = lgr_support(N)
+        last = k == K - 1
+        Bx = bernstein_matrix(sup)[1:N]
+        Bu = bernstein_matrix(sup if last else sup[:-1])[1 : N if last else N + 1]
+        for B, offsets in ((Bx, [(q, i) for q, i in enumerate(bounded)]), (Bu, [(nb + j, n + j) for j in range(m)])):
+            for q, off in offsets:
+                for row in B:
+                    rows.append(np.full(row.size, len(which)))
+                    cols.append((start + np.arange(row.size)) * nv + off)
+                    vals.append(row)
+                    which.append(q)
+        start += N
+    if not which:
+        empty = np.zeros(0, dtype=int)
+        return empty, empty, np.zeros(0), empty
+    return np.concatenate(rows), np.concatenate(cols), np.concatenate(vals), np.asarray(which, dtype=int)
+
+
 class _LGRNLP:
     """The LGR NLP of one model structure and degree pattern, with its IPOPT solver."""
 
-    def __init__(self, system: System, degrees: tuple[int, ...], cost: ca.Function, cost_key: str, ipopt: dict[str, Any]) -> None:
+    def __init__(
+        self, system: System, degrees: tuple[int, ...], cost: ca.Function, cost_key: str, ipopt: dict[str, Any], hull: tuple[int, ...] | None = None
+    ) -> None:
         t0 = time.perf_counter()
         n, m, qn = system.n_states, system.n_inputs, int(system.p_sym.numel())
         nv = n + m
@@ -498,10 +563,19 @@ class _LGRNLP:
         Jglob = ca.MX(sp_jac, ca.mtimes(M_jac, ca.vertcat(lin_nz, ca.vec(Jnz))))
         g2 = lin_g + ca.vec(NL2)
 
+        # the hull rows (of the bounded states ``hull``), linear: appended to g and to its Jacobian
+        hr, hc, hv, self.hull_which = _hull_part(degrees, n, m, hull) if hull is not None else _hull_part((), n, m, ())
+        if self.hull_which.size:
+            Hm = _dm(self.hull_which.size, self.nw, hr, hc, hv)
+            hcc = np.asarray(Hm.sparsity().get_triplet()[1])
+            gh = ca.mtimes(Hm, W * scale)
+            Jh = ca.MX(Hm.sparsity(), ca.DM(np.asarray(Hm.nonzeros(), dtype=float)) * scale[[int(v) for v in hcc]])
+            g, g2, Jglob = ca.vertcat(g, gh), ca.vertcat(g2, gh), ca.vertcat(Jglob, Jh)
+
         Obj2, Gr = grad_k.map(P)(V, C, Q, pv, sxv, suv)
         sig = ca.MX.sym("lam_f")
-        LG = ca.MX.sym("lam_g", ng)
-        Hnz = hess_k.map(P)(V, C, Q, pv, sxv, suv, sig, ca.reshape(LG, n, P))
+        LG = ca.MX.sym("lam_g", ng + self.hull_which.size)
+        Hnz = hess_k.map(P)(V, C, Q, pv, sxv, suv, sig, ca.reshape(LG[:ng], n, P))
         rH, cH = (np.asarray(v) for v in spH.get_triplet())
         hr = (ps[:, None] * nv + rH[None, :]).reshape(-1)
         hc = (ps[:, None] * nv + cH[None, :]).reshape(-1)
@@ -540,8 +614,9 @@ def _nlp(problem: TransitionProblem, degrees: tuple[int, ...], opts: LGROptions)
     sys_ = problem.system
     ipopt = ipopt_options(opts.tol, opts.constr_viol_tol, opts.max_iter, opts.ipopt_options)
     cost, cost_key = running_cost(problem)
-    key = f"lgr_nlp|{degrees}|{cost_key}|{sorted((k, repr(v)) for k, v in ipopt.items())}"
-    return sys_.kernel(key, lambda: _LGRNLP(sys_, degrees, cost, cost_key, ipopt))
+    hull = tuple(sys_.state_index(k) for k in problem.state_bounds) if opts.path_bounds == "hull" else None
+    key = f"lgr_nlp|{degrees}|{cost_key}|{hull}|{sorted((k, repr(v)) for k, v in ipopt.items())}"
+    return sys_.kernel(key, lambda: _LGRNLP(sys_, degrees, cost, cost_key, ipopt, hull))
 
 
 def _point_weights(mesh: np.ndarray, degrees: tuple[int, ...]) -> tuple[np.ndarray, np.ndarray]:
@@ -584,9 +659,14 @@ def _solve(problem: TransitionProblem, opts: LGROptions, guess: GuessLike) -> Tr
     w0 = np.clip(np.hstack([X0, U0]).reshape(-1) / scale, lbw, ubw)
     c, q = _point_weights(mesh, degrees)
     pp = np.concatenate([c, q, sys_.param_values, sx, su])
+    ulo, uhi = input_bounds(problem)
+    lo = np.concatenate([[b[0] for b in problem.state_bounds.values()], ulo])
+    hi = np.concatenate([[b[1] for b in problem.state_bounds.values()], uhi])
+    lbg = np.concatenate([np.zeros(tr.ng), lo[tr.hull_which]])
+    ubg = np.concatenate([np.zeros(tr.ng), hi[tr.hull_which]])
     sol = run_ipopt(
         tr.solver, problem=problem, n_intervals=mesh.size - 1, max_iter=opts.max_iter, method="lgr",
-        x0=w0, lbx=lbw, ubx=ubw, lbg=np.zeros(tr.ng), ubg=np.zeros(tr.ng), p=pp,
+        x0=w0, lbx=lbw, ubx=ubw, lbg=lbg, ubg=ubg, p=pp,
     )
     V = (sol.x * scale).reshape(P, tr.n + tr.m)
     Xs, Us = V[:, : tr.n], V[:, tr.n :]
