@@ -37,6 +37,33 @@ def test_the_feed_forward_reproduces_the_reference_at_every_sample(ms_design, pa
     assert ms_design.simulate().success
 
 
+@pytest.fixture(scope="module")
+def foh_design():
+    opts = ShootingOptions(n_intervals=200, input_hold="foh")
+    return design(get_case("paper").replace(transcription="multiple_shooting", collocation=opts))
+
+
+def test_the_first_order_hold_feed_forward_reproduces_the_reference_at_every_sample(foh_design, ms_design) -> None:
+    """The controller looks the reference up at each sample and holds the command (the simulation's
+    plant step): the first-order-hold reference, whose commands are held per sample, is its response
+    to rounding; and the input runs on the line between the knots (10 ms apart)."""
+    d = foh_design
+    run = d.simulate(closed_loop=False, t_end=d.case.problem.T)
+    t, X, U = d.trajectory.sample(d.case.dt)
+    assert np.max(np.abs(run.x[: t.size] - X)) < 1e-10
+    assert d.simulate().success
+    knots = U[::10]  # the knot inputs, the samples on the line between them
+    line = knots[:-1, None, :] + (np.arange(10) / 10.0)[None, :, None] * (knots[1:] - knots[:-1])[:, None, :]
+    np.testing.assert_allclose(U[:-1], line.reshape(-1, 1), rtol=0, atol=1e-12)
+    assert np.max(np.abs(np.diff(U[:-1, 0]))) < 0.5 * np.max(np.abs(np.diff(ms_design.trajectory.sample(1e-3)[2][:-1, 0])))
+    assert U[0, 0] == 0.0 and U[-1, 0] == 0.0  # u0 at the first knot, uT at the last
+    # the input changes at every sample: the reference's breakpoints are the samples
+    np.testing.assert_allclose(d.trajectory.reference.breakpoints, t, atol=1e-12)
+    # linear between 10 ms knots the optimum is the continuous one's to 1e-5; held over 10 ms 7e-4 above
+    assert d.trajectory.stats.objective < ms_design.trajectory.stats.objective
+    assert d.trajectory.stats.objective == pytest.approx(17.512724, rel=1e-5)
+
+
 def test_the_held_input_is_constant_over_its_samples(ms_design) -> None:
     traj = ms_design.trajectory
     t, _, U = traj.sample(1e-3)
@@ -57,6 +84,10 @@ def test_the_options_are_checked() -> None:
         ShootingOptions(substeps=0)
     with pytest.raises(ShapeError, match=r"sample_time must be a positive number"):
         ShootingOptions(sample_time=0.0)
+    with pytest.raises(ConfigError, match=r"unknown input_hold 'linear' for multiple shooting; valid: zoh, foh"):
+        ShootingOptions(input_hold="linear")
+    with pytest.raises(ConfigError, match=r"fatrop needs the stage form .* use input_hold = 'zoh' with it"):
+        ShootingOptions(input_hold="foh", solver="fatrop")
     with pytest.raises(ResourceLimitError, match=r"the multiple-shooting optimisation \(2e\+08 samples of 4 states\) would need about 1.16 TiB"):
         member.solve(prob, ShootingOptions(n_intervals=2, sample_time=1e-8))
     mesh = np.concatenate([np.linspace(0.0, 1.0, 11), np.linspace(1.0, 2.0, 21)[1:]])

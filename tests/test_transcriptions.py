@@ -1,7 +1,9 @@
 """The same tests for every registered transcription, on the paper's swing-up.
 
 Each test is parametrised over :data:`swingup.trajectory.TRANSCRIPTIONS` as it stands when the
-tests are collected, so a member added to the package is tested here without a change. A member
+tests are collected, so a member added to the package is tested here without a change, and over
+the variants of :data:`VARIANTS` (a member with options that change its method, e.g. multiple
+shooting with a first-order hold). A member
 declares ``defect_order`` (the order in its step of the dense defect of its reference); how to halve
 its step and which options compare its optimum with the others' are in :data:`HALVE` and
 :data:`FINE` when they are not the defaults (twice ``n_intervals``, the default options).
@@ -25,8 +27,9 @@ What the tests check, for every member:
   the optimal one, and at an optimum the cost grows with the square of the perturbation). It is
   compared with the input held over one controller sample (1 ms), where that gap is 5e-6 relative
   on the paper case (measured: 17.512814 against the collocation's 17.512724 at 100 intervals; held
-  over 10 ms it is 17.524564, 7e-4 above). The others are compared at their defaults. All start
-  from the same guess, so they reach the same local optimum.
+  over 10 ms it is 17.524564, 7e-4 above). With the first-order hold the input is linear between
+  knots 10 ms apart, within O(h^4) of the continuous optimum (17.512819): it is compared at its
+  defaults, as the others. All start from the same guess, so they reach the same local optimum.
 """
 
 from __future__ import annotations
@@ -42,18 +45,24 @@ from swingup.trajectory import TRANSCRIPTIONS, get_transcription, paper_problem
 
 MEMBERS = sorted(TRANSCRIPTIONS)
 
+VARIANTS = {"multiple_shooting[foh]": ("multiple_shooting", {"input_hold": "foh"})}
+"""Further cases: ``id -> (member name, option changes)``; the tables below are keyed by the id."""
+
+CASES = MEMBERS + sorted(VARIANTS)
+
 
 def _halve_substeps(opts: Any) -> Any:
     return dataclasses.replace(opts, substeps=2 * opts.substeps)
 
 
-HALVE = {"multiple_shooting": _halve_substeps}
+HALVE = {"multiple_shooting": _halve_substeps, "multiple_shooting[foh]": _halve_substeps}
 """How to halve a member's step (default: twice ``n_intervals``). Multiple shooting's reference is
 its integrator's, so its step is the Runge-Kutta step (``substeps`` per sample)."""
 
-START = {"multiple_shooting": {"n_intervals": 2000}, "lgr": {"degree": 3}}
+START = {"multiple_shooting": {"n_intervals": 2000}, "multiple_shooting[foh]": {"n_intervals": 1000}, "lgr": {"degree": 3}}
 """The options the convergence starts from (default: the member's defaults). Held over one sample,
-the input changes at every 1 ms, so the defect is not at the rounding floor from the start. LGR
+the input changes at every 1 ms, so the defect is not at the rounding floor from the start (with
+the first-order hold over two samples too: each sample's command is on the line). LGR
 at degree 3, the degree its ``defect_order`` is declared for (its order in the step is the degree)."""
 
 FINE = {"multiple_shooting": {"n_intervals": 2000}}
@@ -64,14 +73,18 @@ def problem():
     return paper_problem()
 
 
-def _options(name: str, changes: dict[str, dict[str, Any]]) -> Any:
-    member = get_transcription(name)
-    return dataclasses.replace(member.options_type(), **changes.get(name, {}))
+def _member(case: str) -> Any:
+    return get_transcription(VARIANTS[case][0] if case in VARIANTS else case)
+
+
+def _options(case: str, changes: dict[str, dict[str, Any]]) -> Any:
+    base = dataclasses.replace(_member(case).options_type(), **(VARIANTS[case][1] if case in VARIANTS else {}))
+    return dataclasses.replace(base, **changes.get(case, {}))
 
 
 @pytest.fixture(scope="module")
 def default_solutions(problem):
-    return {name: get_transcription(name).solve(problem) for name in MEMBERS}
+    return {case: _member(case).solve(problem, _options(case, {})) for case in CASES}
 
 
 def _generic_defect(traj: Any) -> float:
@@ -86,7 +99,7 @@ def _generic_defect(traj: Any) -> float:
 
 
 # ---------------------------------------------------------------------------------------------- knot defect
-@pytest.mark.parametrize("name", MEMBERS)
+@pytest.mark.parametrize("name", CASES)
 def test_knot_defect(name, default_solutions, problem) -> None:
     traj = default_solutions[name]
     assert traj.stats.success and traj.stats.max_knot_defect < 1e-8
@@ -96,22 +109,26 @@ def test_knot_defect(name, default_solutions, problem) -> None:
     tq = np.linspace(0.0, problem.T, 4001)
     Xq, Uq = ref.evaluate(tq)
     resid = np.max(np.abs(ref.derivative(tq) - sys_.f_many(Xq, Uq)), axis=0)
+    bp = np.asarray(ref.breakpoints)
     for k in range(0, knots.size - 1, max(1, (knots.size - 1) // 40)):  # 40 intervals along the horizon
         a, b = knots[k], knots[k + 1]
-        # the input of the interval, from its inside (a held input jumps at the knot)
-        def rhs(t: float, x: np.ndarray, a: float = a, b: float = b) -> np.ndarray:
-            return sys_.f(x, ref.evaluate(np.array([min(max(t, a + 1e-12), b - 1e-12)]))[1][0])
+        x = ref.evaluate(np.array([a]))[0][0]
+        # piece by piece between the reference's breakpoints (where its input may jump), each piece's
+        # input from its inside
+        cuts = np.concatenate([[a], bp[(bp > a + 1e-12) & (bp < b - 1e-12)], [b]])
+        for a_, b_ in zip(cuts[:-1], cuts[1:], strict=True):
+            def rhs(t: float, x: np.ndarray, a: float = a_, b: float = b_) -> np.ndarray:
+                return sys_.f(x, ref.evaluate(np.array([min(max(t, a + 1e-12), b - 1e-12)]))[1][0])
 
-        x_a = ref.evaluate(np.array([a]))[0][0]
-        sol = solve_ivp(rhs, (a, b), x_a, method="DOP853", rtol=1e-12, atol=1e-12)
+            x = solve_ivp(rhs, (a_, b_), x, method="DOP853", rtol=1e-12, atol=1e-12).y[:, -1]
         x_b = ref.evaluate(np.array([b - 1e-12]))[0][0]
-        assert np.all(np.abs(sol.y[:, -1] - x_b) <= 2 * (b - a) * resid + 1e-9), (k, sol.y[:, -1] - x_b)
+        assert np.all(np.abs(x - x_b) <= 2 * (b - a) * resid + 1e-9), (k, x - x_b)
 
 
 # ---------------------------------------------------------------------------------------------- dense defect order
-@pytest.mark.parametrize("name", MEMBERS)
+@pytest.mark.parametrize("name", CASES)
 def test_dense_defect_converges_at_its_order(name, problem) -> None:
-    member = get_transcription(name)
+    member = _member(name)
     order = member.defect_order  # every member declares it
     halve = HALVE.get(name, lambda o: dataclasses.replace(o, n_intervals=2 * o.n_intervals))
     opts = _options(name, START)
@@ -126,7 +143,7 @@ def test_dense_defect_converges_at_its_order(name, problem) -> None:
 
 
 # ---------------------------------------------------------------------------------------------- boundary conditions
-@pytest.mark.parametrize("name", MEMBERS)
+@pytest.mark.parametrize("name", CASES)
 def test_boundary_conditions_are_exact(name, default_solutions, problem) -> None:
     ref = default_solutions[name].reference
     X, U = ref.evaluate(np.array([0.0, problem.T]))
@@ -135,10 +152,10 @@ def test_boundary_conditions_are_exact(name, default_solutions, problem) -> None
 
 
 # ---------------------------------------------------------------------------------------------- bounds between knots
-@pytest.mark.parametrize("name", MEMBERS)
+@pytest.mark.parametrize("name", CASES)
 def test_bounds_hold_on_the_controller_grid(name) -> None:
     prob = paper_problem(track=0.25, u_max=7.0)  # both bounds active at the optimum
-    traj = get_transcription(name).solve(prob)
+    traj = _member(name).solve(prob, _options(name, {}))
     t, X, U = traj.sample(1e-3)
     x = X[:, prob.system.state_index("x")]
     assert np.max(np.abs(x)) > 0.25 * 0.99 and np.max(np.abs(U)) > 7.0 - 1e-6  # active
@@ -147,7 +164,7 @@ def test_bounds_hold_on_the_controller_grid(name) -> None:
 
 # ---------------------------------------------------------------------------------------------- objective
 def test_the_optimal_objectives_agree(problem) -> None:
-    objectives = {name: get_transcription(name).solve(problem, _options(name, FINE)).stats.objective for name in MEMBERS}
+    objectives = {name: _member(name).solve(problem, _options(name, FINE)).stats.objective for name in CASES}
     ref = objectives["hermite_simpson"]
     for name, J in objectives.items():
         assert abs(J - ref) <= 1e-3 * ref, (name, objectives)

@@ -1,7 +1,10 @@
 """Direct multiple shooting at the controller's sample time, with the simulation's own integrator.
 
 The input is held (zero-order hold) over each shooting interval, and every interval is a whole
-number ``c`` of controller samples (``sample_time``, 1 ms by default). Inside an interval the model
+number ``c`` of controller samples (``sample_time``, 1 ms by default). With
+``input_hold="foh"`` the input is piecewise linear instead: the command of sample ``j`` of
+interval ``k`` is ``u_k + (j / c) (u_{k+1} - u_k)``, on the line through the knot inputs, and it is
+held over its sample (see *First-order hold* below). Inside an interval the model
 is integrated exactly as :func:`swingup.simulation.simulate` integrates the plant: ``substeps``
 classical Runge-Kutta steps (:func:`~swingup.models.integrators.rk4_step`) of
 ``sample_time / substeps`` per sample. The reference is therefore the model's own zero-order-hold
@@ -35,6 +38,21 @@ rest); the last held input, on ``[T - h, T)``, is free.
 The dense interpolant (:class:`ShootingReference`) is, on every Runge-Kutta step, the cubic Hermite
 polynomial through the step's ends and the model's derivatives there (with the step's held input).
 Its defect against the dynamics falls as the third power of the step (``defect_order = 3``).
+
+First-order hold (``input_hold="foh"``): the decision inputs are the knot values ``u_0 .. u_N``
+(``u_N`` at ``T``, which is ``problem.uT`` where given), the window of interval ``k`` is
+``[x_k, u_k, x_{k+1}, u_{k+1}]``, and every sample's command lies on the line between the interval's
+knot inputs, as a controller that interpolates a table with rows at the knots computes it. Inside a
+sample the command is held, because that is what the digital controller and
+:func:`swingup.simulation.simulate` do (the law is evaluated at the sample and held over it; the
+plant's Runge-Kutta stages all see that one command): an input linear *within* a sample, with the
+Runge-Kutta stages at ``t, t + h/2, t + h`` seeing ``u(t)``, ``u(t + h/2)``, ``u(t + h)``, is an input no
+sampled controller applies, and its reference would drift from the simulated feed-forward by the
+difference. The dense reference's input is therefore the held command of each sample (its values at
+the samples are the line's), and the feed-forward reproduces the reference at every sample to
+rounding, as with the zero-order hold. ``fatrop`` needs the stage form ``x_{k+1} = F(x_k, u_k)`` and is
+refused with it. Over intervals of several samples the first-order hold is the better input
+parametrisation: its optimum lies within O(h^4) of the continuous problem's instead of O(h^2).
 """
 
 from __future__ import annotations
@@ -77,6 +95,10 @@ log = logging.getLogger(__name__)
 SOLVERS = ("ipopt", "fatrop")
 """The NLP solvers a multiple-shooting solve can use."""
 
+INPUT_HOLDS = ("zoh", "foh")
+"""How the input runs between the knots: held (``"zoh"``) or linear between the knot inputs, sampled
+and held per controller sample (``"foh"``)."""
+
 MAX_SUBSTEPS = 16
 """The refinement doubles ``substeps`` up to this."""
 
@@ -106,6 +128,9 @@ class ShootingOptions:
         Runge-Kutta steps per sample (as :func:`swingup.simulation.simulate`'s ``substeps``).
     solver : {"ipopt", "fatrop"}
         The NLP solver.
+    input_hold : {"zoh", "foh"}
+        The input held over each interval (``"zoh"``), or linear between the knot inputs with each
+        sample's command held over its sample (``"foh"``, see the module notes).
     tol, constr_viol_tol : float
         The solver's convergence and constraint-violation tolerances.
     max_iter : int
@@ -127,6 +152,7 @@ class ShootingOptions:
     sample_time: float = 1e-3
     substeps: int = 1
     solver: str = "ipopt"
+    input_hold: str = "zoh"
     tol: float = 1e-10
     constr_viol_tol: float = 1e-11
     max_iter: int = 1000
@@ -145,6 +171,10 @@ class ShootingOptions:
             raise ShapeError(f"substeps must be a whole number >= 1, got {self.substeps!r}")
         if self.solver not in SOLVERS:
             raise ConfigError(f"unknown solver {self.solver!r} for multiple shooting; valid: {', '.join(SOLVERS)}")
+        if self.input_hold not in INPUT_HOLDS:
+            raise ConfigError(f"unknown input_hold {self.input_hold!r} for multiple shooting; valid: {', '.join(INPUT_HOLDS)}")
+        if self.input_hold == "foh" and self.solver == "fatrop":
+            raise ConfigError("fatrop needs the stage form x_{k+1} = F(x_k, u_k): use input_hold = 'zoh' with it, or solver = 'ipopt'")
 
     def replace(self, **changes: Any) -> ShootingOptions:
         """A copy with some fields changed."""
@@ -216,7 +246,7 @@ class ShootingReference:
     f_end : ndarray, shape (n,)
         The model's derivative at the end state with ``u_end`` (the derivative at ``T``).
     switches : ndarray
-        The knot times, where the held input changes.
+        The times where the held input changes: the knots (with a first-order hold every sample).
     """
 
     t: np.ndarray
@@ -258,7 +288,7 @@ class ShootingReference:
 
     @property
     def breakpoints(self) -> np.ndarray:
-        """The knots: the held input changes there."""
+        """Where the held input changes (:attr:`switches`)."""
         return self.switches
 
     def _locate(self, tq: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -342,28 +372,41 @@ def sample_step_function(system: System, cost: ca.Function | None, substeps: int
 
 
 def _interval_expressions(
-    system: System, cost: ca.Function, bounded: tuple[int, ...], c: int, substeps: int, *, calls: bool
+    system: System, cost: ca.Function, bounded: tuple[int, ...], c: int, substeps: int, *, calls: bool, foh: bool = False
 ) -> tuple[list[ca.SX], ca.SX, ca.SX]:
     """The arguments ``[z, dt, p, sx, su]`` of an interval and its constraints ``g`` (the scaled gap,
-    then the bounded states at the inner samples) and cost ``J``, as SX."""
+    then the bounded states at the inner samples) and cost ``J``, as SX. The window ``z`` is
+    ``[x_k, u_k, x_{k+1}]``, with ``foh`` ``[x_k, u_k, x_{k+1}, u_{k+1}]`` (sample ``j`` commands
+    :func:`sample_commands`' line)."""
     n, m, q = system.n_states, system.n_inputs, int(system.p_sym.numel())
     step = sample_step_function(system, cost, substeps, calls=calls)
-    zs = ca.SX.sym("z", 2 * n + m)
+    zs = ca.SX.sym("z", 2 * (n + m) if foh else 2 * n + m)
     dt = ca.SX.sym("dt")
     p = ca.SX.sym("p", q)
     sx = ca.SX.sym("sx", n)
     su = ca.SX.sym("su", m)
-    z = zs * ca.vertcat(sx, su, sx)
-    xk, uk, xn = z[:n], z[n : n + m], z[n + m :]
+    z = zs * (ca.vertcat(sx, su, sx, su) if foh else ca.vertcat(sx, su, sx))
+    xk, uk, xn = z[:n], z[n : n + m], z[n + m : 2 * n + m]
+    un = z[2 * n + m :] if foh else uk
     xi: Any = xk
     J: Any = ca.SX(0)
     inner = []
     for j in range(c):
-        xi, qj = step(xi, uk, p, dt)
+        xi, qj = step(xi, uk + (j / c) * (un - uk) if foh else uk, p, dt)
         J = J + qj
         if j < c - 1:
             inner += [xi[i] for i in bounded]
     return [zs, dt, p, sx, su], ca.vertcat((xn - xi) / sx, *inner), J
+
+
+def sample_commands(Uk: np.ndarray, c: int, foh: bool) -> np.ndarray:
+    """The command of every sample (N c, m) from the knot inputs: ``Uk`` (N, m) held over ``c``
+    samples each, or with ``foh`` ``Uk`` (N+1, m) and sample ``j`` of interval ``k`` commanding
+    ``u_k + (j / c) (u_{k+1} - u_k)``."""
+    if not foh:
+        return np.repeat(Uk, c, axis=0)
+    w = (np.arange(c) / c)[None, :, None]
+    return (Uk[:-1, None, :] + w * (Uk[1:] - Uk[:-1])[:, None, :]).reshape(-1, Uk.shape[1])
 
 
 def _symbolic_interval(system: System, cost: ca.Function, cost_key: str, bounded: tuple[int, ...], c: int, substeps: int) -> ca.Function:
@@ -377,16 +420,16 @@ def _symbolic_interval(system: System, cost: ca.Function, cost_key: str, bounded
 
 
 def _interval_kernels(
-    system: System, cost: ca.Function, cost_key: str, bounded: tuple[int, ...], c: int, substeps: int
+    system: System, cost: ca.Function, cost_key: str, bounded: tuple[int, ...], c: int, substeps: int, foh: bool = False
 ) -> tuple[ca.Function, ca.Function, ca.Function, ca.Function, ca.Sparsity, ca.Sparsity]:
-    """The per-interval functions of the window ``z = [x_k, u_k, x_{k+1}]`` (scaled), compiled:
-    constraints and cost; cost and its gradient; the Jacobian's nonzeros; the Hessian's (upper
-    triangle) nonzeros."""
-    key = f"ms_kernels|{bounded}|{cost_key}|{c}|{substeps}"
+    """The per-interval functions of the window ``z = [x_k, u_k, x_{k+1}]`` (scaled; with ``foh``
+    ``u_{k+1}`` too), compiled: constraints and cost; cost and its gradient; the Jacobian's nonzeros;
+    the Hessian's (upper triangle) nonzeros."""
+    key = f"ms_kernels|{bounded}|{cost_key}|{c}|{substeps}" + ("|foh" if foh else "")
 
     def build() -> tuple[ca.Function, ca.Function, ca.Function, ca.Function, ca.Sparsity, ca.Sparsity]:
         calls = 4 * c * substeps * system.casadi_f.n_instructions() > INLINE_OPS
-        args, g, J = _interval_expressions(system, cost, bounded, c, substeps, calls=calls)
+        args, g, J = _interval_expressions(system, cost, bounded, c, substeps, calls=calls, foh=foh)
         zs = args[0]
         sigma = ca.SX.sym("sigma")
         lam = ca.SX.sym("lam", g.numel())
@@ -426,13 +469,15 @@ class _MSNLP:
         bounded: tuple[int, ...],
         solver: str,
         solver_opts: dict[str, Any],
+        foh: bool = False,
     ) -> None:
         t0 = time.perf_counter()
         n, m, q = system.n_states, system.n_inputs, int(system.p_sym.numel())
-        s, nz = n + m, 2 * n + m
+        s = n + m
+        nz = 2 * s if foh else 2 * n + m
         ng = n + len(bounded) * (c - 1)
-        self.N, self.c, self.n, self.m, self.s, self.ng = N, c, n, m, s, ng
-        self.nw = N * s + n
+        self.N, self.c, self.n, self.m, self.s, self.ng, self.foh = N, c, n, m, s, ng, foh
+        self.nw = N * s + n + (m if foh else 0)
         W = ca.MX.sym("w", self.nw)
         self.n_p = 1 + q + n + m
         Pp = ca.MX.sym("p", self.n_p)
@@ -446,7 +491,7 @@ class _MSNLP:
             G, Jk = ivl.map(N)(Z, dtv, pv, sxv, suv)
             opts.update(structure_detection="auto", equality=([True] * n + [False] * (ng - n)) * N, fatrop=dict(solver_opts))
         else:
-            G, Jk, derivatives = self._derivatives(system, cost, cost_key, bounded, c, substeps, W, Pp, Z, gcols)
+            G, Jk, derivatives = self._derivatives(system, cost, cost_key, bounded, c, substeps, W, Pp, Z, gcols, foh)
             opts.update(derivatives, ipopt=dict(solver_opts))
         nlp = {"x": W, "p": Pp, "f": ca.sum2(Jk), "g": ca.vec(G)}
         self.solver_name = solver
@@ -466,10 +511,11 @@ class _MSNLP:
         Pp: ca.MX,
         Z: ca.MX,
         gcols: np.ndarray,
+        foh: bool,
     ) -> tuple[ca.MX, ca.MX, dict[str, ca.Function]]:
         """The constraints, the interval costs and IPOPT's derivative functions from the compiled kernels."""
         N, s, ng, nw, q, n = self.N, self.s, self.ng, self.nw, int(system.p_sym.numel()), self.n
-        ivl, grad_k, jac, hes, spJ, spH = _interval_kernels(system, cost, cost_key, bounded, c, substeps)
+        ivl, grad_k, jac, hes, spJ, spH = _interval_kernels(system, cost, cost_key, bounded, c, substeps, foh)
         ks = np.arange(N)
         rJ, cJ = (np.asarray(v) for v in spJ.get_triplet())
         rows = (ks[:, None] * ng + rJ[None, :]).reshape(-1)
@@ -503,17 +549,22 @@ class _MSNLP:
 
     def scales(self, sx: np.ndarray, su: np.ndarray) -> np.ndarray:
         """The variable scale vector ``D`` of ``w = D w_s``."""
-        return np.concatenate([np.tile(np.concatenate([sx, su]), self.N), sx])
+        return np.concatenate([np.tile(np.concatenate([sx, su]), self.N), sx, su if self.foh else su[:0]])
 
     def pack(self, X: np.ndarray, U: np.ndarray) -> np.ndarray:
-        """Stage-by-stage layout of the knot states (N+1, n) and held inputs (N, m)."""
-        return np.concatenate([np.hstack([X[: self.N], U[: self.N]]).reshape(-1), X[self.N]])
+        """Stage-by-stage layout of the knot states (N+1, n) and the inputs (N, m held; with ``foh``
+        the N+1 knot inputs)."""
+        tail = np.concatenate([X[self.N], U[self.N]]) if self.foh else X[self.N]
+        return np.concatenate([np.hstack([X[: self.N], U[: self.N]]).reshape(-1), tail])
 
     def unpack(self, w: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Inverse of :meth:`pack`."""
         N, n, s = self.N, self.n, self.s
         body = w[: N * s].reshape(N, s)
-        return np.vstack([body[:, :n], w[N * s :]]), body[:, n:].copy()
+        U = body[:, n:].copy()
+        if self.foh:
+            U = np.vstack([U, w[N * s + n :]])
+        return np.vstack([body[:, :n], w[N * s : N * s + n]]), U
 
 
 def _solver_options(opts: ShootingOptions) -> dict[str, Any]:
@@ -529,8 +580,9 @@ def _nlp(problem: TransitionProblem, N: int, c: int, opts: ShootingOptions) -> _
     bounded = tuple(sys_.state_index(k) for k in problem.state_bounds)
     sopts = _solver_options(opts)
     cost, cost_key = running_cost(problem)
-    key = f"ms_nlp|{N}|{c}|{opts.substeps}|{bounded}|{cost_key}|{opts.solver}|{sorted((k, repr(v)) for k, v in sopts.items())}"
-    return sys_.kernel(key, lambda: _MSNLP(sys_, N, c, int(opts.substeps), cost, cost_key, bounded, opts.solver, sopts))
+    foh = opts.input_hold == "foh"
+    key = f"ms_nlp|{N}|{c}|{opts.substeps}|{bounded}|{cost_key}|{opts.solver}|{foh}|{sorted((k, repr(v)) for k, v in sopts.items())}"
+    return sys_.kernel(key, lambda: _MSNLP(sys_, N, c, int(opts.substeps), cost, cost_key, bounded, opts.solver, sopts, foh))
 
 
 def _run_fatrop(solver: ca.Function, *, problem: TransitionProblem, n_intervals: int, max_iter: int, **args: Any) -> NLPSolution:
@@ -565,12 +617,14 @@ def _solve(problem: TransitionProblem, opts: ShootingOptions, guess: GuessLike) 
     mesh = np.linspace(0.0, problem.T, N + 1)
     tr = _nlp(problem, N, c, opts)
     X0, U0, Uc0 = initial_values(problem, mesh, guess)
-    Uh0 = Uc0  # the guess's input at the interval midpoints: the held value
+    Uh0 = U0 if tr.foh else Uc0  # the knot inputs, or the guess's input at the interval midpoints: the held value
     sx, su = variable_scales(problem, X0, Uh0, opts)
     D = tr.scales(sx, su)
-    lbX, ubX, _, _ = knot_bounds(problem, N + 1)
+    lbX, ubX, lbK, ubK = knot_bounds(problem, N + 1)
     ulo, uhi = input_bounds(problem)
     lbU, ubU = np.tile(ulo, (N, 1)), np.tile(uhi, (N, 1))
+    if tr.foh:  # the knot inputs, u_0 = u0 and u_N = uT where given
+        lbU, ubU = lbK, ubK
     if problem.u0 is not None:
         lbU[0] = ubU[0] = problem.u0
     lbw = tr.pack(lbX, lbU) / D
@@ -601,26 +655,29 @@ def shooting_reference(
     """The reference of knot states ``Xk`` (N+1, n) and held inputs ``Uk`` (N, m): each interval
     integrated from its knot by the simulation's steps; and the gaps at the knots (N, n).
 
-    The states at the samples inside interval ``k`` are ``Phi`` applied to ``x_k`` (not the next knot),
+    With ``opts.input_hold == "foh"`` ``Uk`` holds the N+1 knot inputs and each sample's command is
+    :func:`sample_commands`'. The states at the samples inside interval ``k`` are ``Phi`` applied to ``x_k`` (not the next knot),
     so the reference is continuous only to the solver's gap tolerance at the knots (the gaps are
     returned, and the end state is the problem's ``xT`` exactly).
     """
     sys_ = problem.system
     n, m = sys_.n_states, sys_.n_inputs
-    N = Uk.shape[0]
+    N = Xk.shape[0] - 1
+    foh = opts.input_hold == "foh"
     sub = int(opts.substeps)
     step = sys_.kernel("ms_rk4_step", lambda: sample_step_function(sys_, None, 1))
     h = float(opts.sample_time) / sub
     M = N * c * sub
     X = np.empty((M + 1, n))
-    Us = np.repeat(Uk, c * sub, axis=0)
+    Uc = sample_commands(Uk, c, foh).reshape(N, c, m)  # interval, sample, input
+    Us = np.repeat(Uc, sub, axis=1).reshape(M, m)
     # all intervals advance together, one Runge-Kutta step at a time
     cur = Xk[:-1].copy()
     X[0 : M : c * sub] = cur
     pv = sys_.param_values
     stepper = sys_.kernel(f"ms_rk4_map_{N}", lambda: step.map(N))
     for j in range(1, c * sub + 1):
-        cur = np.asarray(stepper(cur.T, Uk.T, pv, h)).T
+        cur = np.asarray(stepper(cur.T, Uc[:, (j - 1) // sub].T, pv, h)).T
         if j < c * sub:
             X[j : M : c * sub] = cur
     gaps = Xk[1:] - cur
@@ -633,7 +690,7 @@ def shooting_reference(
     u_end = np.asarray(problem.uT if problem.uT is not None else Uk[-1], dtype=float).reshape(m)
     f_end = sys_.f_many(X[-1:], u_end[None, :])[0]
     ref = ShootingReference(
-        t=t, x=X, u=Us, fa=Fa, fb=Fb, u_end=u_end, f_end=f_end, switches=np.linspace(0.0, problem.T, N + 1)
+        t=t, x=X, u=Us, fa=Fa, fb=Fb, u_end=u_end, f_end=f_end, switches=np.linspace(0.0, problem.T, (N * c if foh else N) + 1)
     )
     return ref, gaps
 
