@@ -3,7 +3,7 @@
 For each preset (``paper``, ``double``, ``triple``) the reference of ``solve_case`` with its default
 settings, once with the bounds at the collocation points only and once on the Bernstein
 coefficients (the hull, the default), in the same run: the warm wall time (a first call builds and
-compiles; it is made and not recorded), IPOPT's iterations, the objective, the relative dense
+compiles; it is made and not recorded; the faster of two warm calls), IPOPT's iterations, the mesh, the objective, the relative dense
 defect, and how far the dense interpolant passes the input and the track bound on the controller's
 1 ms grid (negative: inside). Then the paper case's minimum-time swing-up under |u| <= 25 m/s^2 and
 |x| <= 0.5 m (mesh step 20 ms), where the input rides its bound, both ways.
@@ -51,16 +51,21 @@ def measure(name: str, mode: str) -> dict[str, Any]:
     base = get_case(name)
     case = base.replace(collocation=base.collocation.replace(path_bounds=mode))
     solve_case(case)  # builds the NLPs of every mesh
-    t0 = time.perf_counter()
-    traj = solve_case(case)
-    wall = time.perf_counter() - t0
+    walls = []
+    for _ in range(2):
+        t0 = time.perf_counter()
+        traj = solve_case(case)
+        walls.append(time.perf_counter() - t0)
+    degrees = getattr(traj.reference, "degrees", None)
     report = getattr(traj, "report", None)
     du, dx = excess(traj)
     return {
         "case": name,
         "path_bounds": mode,
         "transcription": case.transcription,
-        "warm_s": wall,
+        "warm_s": min(walls),
+        "intervals": int(traj.knots.size - 1),
+        "points": int(sum(degrees)) if degrees is not None else int(2 * (traj.knots.size - 1) + 1),
         "iterations": report.total_iterations if report is not None else traj.stats.iterations,
         "objective": traj.stats.objective,
         "dense_defect": dense_defect_report(traj).max_relative,
@@ -107,16 +112,16 @@ def main() -> None:
         write()
     load1 = write()
     print(f"load average {load0[0]:.1f} at the start, {load1[0]:.1f} at the end ({os.cpu_count()} cores)\n")
-    print("| case | method | path bounds | warm | iterations | objective | dense defect | input excess | track excess |")
-    print("|---|---|---|---|---|---|---|---|---|")
+    print("| case | method | path bounds | warm | iterations | points | objective | dense defect | input excess | track excess |")
+    print("|---|---|---|---|---|---|---|---|---|---|")
     for r in rows:
         print(
-            f"| {r['case']} | {r['transcription']} | {r['path_bounds']} | {r['warm_s']:.2f} s | {r['iterations']} | {r['objective']:.4f} "
+            f"| {r['case']} | {r['transcription']} | {r['path_bounds']} | {r['warm_s']:.2f} s | {r['iterations']} | {r['points']} | {r['objective']:.4f} "
             f"| {r['dense_defect']:.1e} | {r['input_excess']:.1e} | {r['track_excess']:.1e} |"
         )
     for r in extra:
         print(
-            f"| {r['case']} | | {r['path_bounds']} | {r['time_s']:.2f} s | T = {r['T_min_s']:.3f} s | | "
+            f"| {r['case']} | | {r['path_bounds']} | {r['time_s']:.2f} s | T = {r['T_min_s']:.3f} s | | | "
             f"| {r['input_excess']:.1e} | {r['track_excess']:.1e} |"
         )
 

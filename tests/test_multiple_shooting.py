@@ -13,6 +13,7 @@ from swingup.cli import main
 from swingup.errors import ConfigError, ResourceLimitError, ShapeError
 from swingup.io import load_config
 from swingup.pipeline import design, get_case
+from swingup.simulation import simulate
 from swingup.trajectory import ShootingOptions, get_transcription, paper_problem
 from swingup.trajectory.transcription import multiple_shooting as ms
 
@@ -136,3 +137,17 @@ def test_toml_and_the_command_line_select_it(tmp_path, monkeypatch) -> None:
     assert main(["run", str(path), "--transcription", "multiple_shooting", "--discrete-lqr"]) == 0
     saved = load_config(tmp_path / "out" / "ms" / "config.toml")
     assert saved.problem.transcription == "multiple_shooting" and saved.lqr.discrete is True
+
+
+def test_the_closed_loop_integrates_with_the_references_substeps() -> None:
+    """A reference integrated with 2 Runge-Kutta steps per sample (as the refinement makes it) is
+    simulated with 2: the feed-forward reproduces it at every sample to rounding (with one step per
+    sample it drifts by the integrators' difference: 5.9e-9 rad/s measured, at 1 ms RK4 is accurate)."""
+    opts = ShootingOptions(n_intervals=400, substeps=2)  # 5 samples per interval: small kernels
+    d = design(get_case("paper").replace(transcription="multiple_shooting", collocation=opts))
+    assert d.trajectory.reference.substeps == 2 and d.trajectory.reference.sample_time == d.case.dt
+    t, X, _ = d.trajectory.sample(d.case.dt)
+    run = d.simulate(closed_loop=False, t_end=d.case.problem.T)
+    assert np.max(np.abs(run.x[: t.size] - X)) < 1e-10
+    one = simulate(d.system, d.controller(feedback=False), t_end=d.case.problem.T, dt=d.case.dt)
+    assert np.max(np.abs(one.x[: t.size] - X)) > 1e-9

@@ -27,6 +27,7 @@ from ..models.system import System
 from ..simulation import SimulationResult, SuccessCriteria, simulate
 from ..trajectory import (
     Reference,
+    ShootingReference,
     Trajectory,
     TransitionProblem,
     paper_problem,
@@ -196,7 +197,14 @@ class Design:
         t_end: float | None = None,
         params: object | None = None,
     ) -> SimulationResult:
-        """Simulate on the design model (or ``plant``) for ``case.t_end`` seconds."""
+        """Simulate on the design model (or ``plant``) for ``case.t_end`` seconds.
+
+        The plant is integrated by as many Runge-Kutta steps per sample as a multiple-shooting
+        reference at the case's ``dt`` was integrated with (its ``substeps``, raised by the
+        refinement), so that the feed-forward stays its response at every sample; else one.
+        """
+        ref = self.trajectory.reference
+        substeps = ref.substeps if isinstance(ref, ShootingReference) and abs(ref.sample_time - self.case.dt) <= 1e-12 * self.case.dt else 1
         return simulate(
             plant or self.system,
             self.controller(feedback=closed_loop),
@@ -205,6 +213,7 @@ class Design:
             dt=self.case.dt,
             params=params,
             criteria=SuccessCriteria(track=self.case.track),
+            substeps=substeps,
         )
 
     def verify(self) -> dict[str, Any]:

@@ -247,6 +247,11 @@ class ShootingReference:
         The model's derivative at the end state with ``u_end`` (the derivative at ``T``).
     switches : ndarray
         The times where the held input changes: the knots (with a first-order hold every sample).
+    sample_time : float
+        The controller sample the reference was solved for.
+    substeps : int
+        Runge-Kutta steps per sample of its integration: a simulation at ``sample_time`` with as many
+        ``substeps`` reproduces the reference (:meth:`swingup.pipeline.Design.simulate` uses them).
     """
 
     t: np.ndarray
@@ -257,6 +262,8 @@ class ShootingReference:
     u_end: np.ndarray
     f_end: np.ndarray
     switches: np.ndarray
+    sample_time: float = 1e-3
+    substeps: int = 1
     _h: np.ndarray = field(init=False, repr=False)
     _t0: float = field(init=False, repr=False)
     _step: float = field(init=False, repr=False)
@@ -690,7 +697,8 @@ def shooting_reference(
     u_end = np.asarray(problem.uT if problem.uT is not None else Uk[-1], dtype=float).reshape(m)
     f_end = sys_.f_many(X[-1:], u_end[None, :])[0]
     ref = ShootingReference(
-        t=t, x=X, u=Us, fa=Fa, fb=Fb, u_end=u_end, f_end=f_end, switches=np.linspace(0.0, problem.T, (N * c if foh else N) + 1)
+        t=t, x=X, u=Us, fa=Fa, fb=Fb, u_end=u_end, f_end=f_end, switches=np.linspace(0.0, problem.T, (N * c if foh else N) + 1),
+        sample_time=float(opts.sample_time), substeps=sub,
     )
     return ref, gaps
 
