@@ -53,3 +53,16 @@ def test_bernstein_coefficients_bound_the_polynomial() -> None:
 def test_an_unknown_mode_is_refused(options) -> None:
     with pytest.raises(ConfigError, match=r"unknown path_bounds 'convex'; valid: hull, points"):
         options(path_bounds="convex")
+
+
+def test_the_config_keys_reach_the_options() -> None:
+    from swingup.io import load_config
+
+    hs = load_config('preset = "paper"\n[problem]\ntranscription_options = {path_bounds = "points"}\n').to_case()
+    assert hs.collocation.path_bounds == "points" and CollocationOptions().path_bounds == "hull"
+    ms = load_config(
+        'preset = "paper"\n[problem]\ntranscription = "multiple_shooting"\ntranscription_options = {input_hold = "foh"}\n'
+    ).to_case()
+    assert ms.collocation.input_hold == "foh"
+    with pytest.raises(ConfigError, match=r"transcription_options.unknown path_bounds 'x'; valid: hull, points"):
+        load_config('preset = "paper"\n[problem]\ntranscription_options = {path_bounds = "x"}\n').to_case()
