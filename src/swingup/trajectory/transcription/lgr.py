@@ -564,13 +564,15 @@ class _LGRNLP:
         g2 = lin_g + ca.vec(NL2)
 
         # the hull rows (of the bounded states ``hull``), linear: appended to g and to its Jacobian
-        hr, hc, hv, self.hull_which = _hull_part(degrees, n, m, hull) if hull is not None else _hull_part((), n, m, ())
-        if self.hull_which.size:
-            Hm = _dm(self.hull_which.size, self.nw, hr, hc, hv)
-            hcc = np.asarray(Hm.sparsity().get_triplet()[1])
-            gh = ca.mtimes(Hm, W * scale)
-            Jh = ca.MX(Hm.sparsity(), ca.DM(np.asarray(Hm.nonzeros(), dtype=float)) * scale[[int(v) for v in hcc]])
-            g, g2, Jglob = ca.vertcat(g, gh), ca.vertcat(g2, gh), ca.vertcat(Jglob, Jh)
+        self.hull_which = np.zeros(0, dtype=int)
+        if hull is not None:
+            hr, hc, hv, self.hull_which = _hull_part(degrees, n, m, hull)
+            if self.hull_which.size:
+                Hm = _dm(self.hull_which.size, self.nw, hr, hc, hv)
+                hcc = np.asarray(Hm.sparsity().get_triplet()[1])
+                gh = ca.mtimes(Hm, W * scale)
+                Jh = ca.MX(Hm.sparsity(), ca.DM(np.asarray(Hm.nonzeros(), dtype=float)) * scale[[int(v) for v in hcc]])
+                g, g2, Jglob = ca.vertcat(g, gh), ca.vertcat(g2, gh), ca.vertcat(Jglob, Jh)
 
         Obj2, Gr = grad_k.map(P)(V, C, Q, pv, sxv, suv)
         sig = ca.MX.sym("lam_f")

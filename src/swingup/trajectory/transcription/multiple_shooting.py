@@ -52,7 +52,9 @@ difference. The dense reference's input is therefore the held command of each sa
 the samples are the line's), and the feed-forward reproduces the reference at every sample to
 rounding, as with the zero-order hold. ``fatrop`` needs the stage form ``x_{k+1} = F(x_k, u_k)`` and is
 refused with it. Over intervals of several samples the first-order hold is the better input
-parametrisation: its optimum lies within O(h^4) of the continuous problem's instead of O(h^2).
+parametrisation: the best line through knots ``h`` apart is within O(h^2) of the optimal input, so
+the optimum lies above the one of commands free at every sample by O(h^4) instead of O(h^2) (paper
+case, knots 10 ms apart: 17.512819 against 17.512814 free at every 1 ms; held over 10 ms 17.524564).
 """
 
 from __future__ import annotations
