@@ -27,9 +27,9 @@ What the tests check, for every member:
   the optimal one, and at an optimum the cost grows with the square of the perturbation). It is
   compared with the input held over one controller sample (1 ms), where that gap is 5e-6 relative
   on the paper case (measured: 17.512814 against the collocation's 17.512724 at 100 intervals; held
-  over 10 ms it is 17.524564, 7e-4 above). With the first-order hold the input is linear between
-  knots 10 ms apart, within O(h^4) of the continuous optimum (17.512819): it is compared at its
-  defaults, as the others. All start from the same guess, so they reach the same local optimum.
+  over 10 ms it is 17.524564, 7e-4 above). With the first-order hold the commands lie on lines
+  between knots 10 ms apart, O(h^4) above the optimum of commands free at every sample (measured:
+  17.512819): it is compared at its defaults, as the others. All start from the same guess, so they reach the same local optimum.
 """
 
 from __future__ import annotations
