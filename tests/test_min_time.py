@@ -19,12 +19,11 @@ def test_min_time_is_feasible_and_one_grid_step_above_an_infeasible_horizon(coar
     res = coarse_min
     assert res.T_infeasible is not None and res.T - res.T_infeasible == pytest.approx(0.05)
     assert res.trajectory.horizon == pytest.approx(res.T)
-    # the kept solution meets the bounds where the transcription imposes them (knots and midpoints;
-    # between them the quadratic input may overshoot a bound it rides) and the boundary conditions
-    k = res.trajectory.knots
-    t = np.sort(np.concatenate([k, 0.5 * (k[:-1] + k[1:])]))
-    X, U = res.trajectory.evaluate(t)
-    assert np.max(np.abs(U)) <= 25 + 1e-6 and np.max(np.abs(X[:, 2])) <= 0.5 + 1e-6
+    # the kept solution meets the bounds on the whole interpolant (path_bounds = "hull": with
+    # "points" its quadratic input passed 25 m/s^2 between the knots, 26.8 at this mesh) and the
+    # boundary conditions
+    _, X, U = res.trajectory.sample(1e-3)
+    assert np.max(np.abs(U)) <= 25 + 1e-9 and np.max(np.abs(X[:, 2])) <= 0.5 + 1e-9
     assert np.max(np.abs(U)) > 24.9  # a minimum-time input rides its bound
     np.testing.assert_allclose(X[-1], np.zeros(4), atol=1e-8)
     # every probe below T failed; the search started at the problem's horizon (2 s) and went down
