@@ -2,7 +2,7 @@
 
 For each preset (``paper``, ``double``, ``triple``) the reference of ``solve_case`` with its default
 settings, once with the bounds at the collocation points only and once on the Bernstein
-coefficients (the hull, the default), in the same run: the warm wall time (a first call builds and
+coefficients (the hull; Hermite-Simpson's default, LGR's is the points), in the same run: the warm wall time (a first call builds and
 compiles; it is made and not recorded; the faster of two warm calls), IPOPT's iterations, the mesh, the objective, the relative dense
 defect, and how far the dense interpolant passes the input and the track bound on the controller's
 1 ms grid (negative: inside). Then the paper case's minimum-time swing-up under |u| <= 25 m/s^2 and

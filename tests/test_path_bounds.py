@@ -1,4 +1,4 @@
-"""Path bounds of the collocation transcriptions: ``path_bounds="hull"`` (the default) bounds the
+"""Path bounds of the collocation transcriptions: ``path_bounds="hull"`` (Hermite-Simpson's default) bounds the
 Bernstein coefficients of each interval's polynomials, so the dense interpolant keeps the bounds
 between the points; ``"points"`` bounds the values at the points only, and its interpolant passes
 them (the check of the shared bound test can fail)."""

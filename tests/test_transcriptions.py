@@ -68,6 +68,11 @@ at degree 3, the degree its ``defect_order`` is declared for (its order in the s
 FINE = {"multiple_shooting": {"n_intervals": 2000}}
 """The options of the objective comparison (default: the member's defaults)."""
 
+BOUNDED = {"lgr": {"path_bounds": "hull"}}
+"""The options of the bound test (default: the member's defaults): LGR keeps its bounds between its
+points with ``path_bounds="hull"``, which is not its default (``tests/test_path_bounds.py`` shows
+that its default passes them)."""
+
 @pytest.fixture(scope="module")
 def problem():
     return paper_problem()
@@ -155,7 +160,7 @@ def test_boundary_conditions_are_exact(name, default_solutions, problem) -> None
 @pytest.mark.parametrize("name", CASES)
 def test_bounds_hold_on_the_controller_grid(name) -> None:
     prob = paper_problem(track=0.25, u_max=7.0)  # both bounds active at the optimum
-    traj = _member(name).solve(prob, _options(name, {}))
+    traj = _member(name).solve(prob, _options(name, BOUNDED))
     t, X, U = traj.sample(1e-3)
     x = X[:, prob.system.state_index("x")]
     assert np.max(np.abs(x)) > 0.25 * 0.99 and np.max(np.abs(U)) > 7.0 - 1e-6  # active

@@ -951,7 +951,7 @@ def transcription_schema(name: str) -> Schema:
     --------
     >>> from swingup.io import transcription_schema
     >>> transcription_schema("hermite_simpson").names
-    ('tol', 'constr_viol_tol', 'max_iter', 'scaling')
+    ('tol', 'constr_viol_tol', 'max_iter', 'scaling', 'path_bounds')
     """
     from ..trajectory.transcription import get_transcription
 

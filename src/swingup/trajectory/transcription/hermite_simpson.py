@@ -560,6 +560,8 @@ def _solve(problem: TransitionProblem, opts: CollocationOptions, guess: GuessLik
     lbX, ubX, lbU, ubU = knot_bounds(problem, N + 1)
     ulo, uhi = input_bounds(problem)
     lbUc, ubUc = np.tile(ulo, (N, 1)), np.tile(uhi, (N, 1))
+    if tr.hull:  # u_c is a convex combination of the input's coefficients: bounding it too would make them degenerate
+        lbUc, ubUc = np.full_like(lbUc, -np.inf), np.full_like(ubUc, np.inf)
     lbw = tr.pack(lbX, lbU, lbUc) / D
     ubw = tr.pack(ubX, ubU, ubUc) / D
     w0 = np.clip(tr.pack(X0, U0, Uc0) / D, lbw, ubw)

@@ -16,11 +16,14 @@ degree ``N_k`` (its own *degree*) in the local time ``tau in [-1, 1]``,
   (:func:`lgr_differentiation_matrix`, barycentric, rows summing to zero);
 * the objective is the LGR quadrature ``sum_k h_k / 2 sum_i w_i L(x_i, u_i)`` (exact for
   polynomials of degree ``2 N_k - 2``);
-* the **path bounds** (input, bounded states) hold on the whole interpolant by default
-  (``path_bounds="hull"``): an interval's polynomials have Bernstein coefficients that are a fixed
-  linear map of their values at the points (:func:`bernstein_matrix`), and a polynomial lies in the
-  convex hull of its coefficients, so linear constraints on the inner coefficients bound it between
-  the points too; ``path_bounds="points"`` bounds the values at the points only.
+* the **path bounds** (input, bounded states) hold at the points by default
+  (``path_bounds="points"``); with ``path_bounds="hull"`` on the whole interpolant: an interval's
+  polynomials have Bernstein coefficients that are a fixed linear map of their values at the points
+  (:func:`bernstein_matrix`), and a polynomial lies in the convex hull of its coefficients, so linear
+  constraints on the inner coefficients (one quantity per row: constant rows in the scaled
+  variables) bound it between the points too. The hull is not the default here: on the presets it
+  changes which local solution IPOPT reaches, and the triple's then misses the TV-LQR sweep's
+  accuracy at its default step (see docs/trajectory.md).
 
 For the tracking controller:
 
@@ -238,9 +241,9 @@ class LGROptions:
         The initial guess when ``initial_guess`` is not given (a name of
         :data:`~swingup.trajectory.guesses.GUESSES` or a function ``(problem, times) -> (X, U, Uc)``,
         called on the times of the points).
-    path_bounds : {"hull", "points"}
-        ``"hull"``: the bounds hold on the whole interpolant (its Bernstein coefficients are bounded,
-        see the module notes); ``"points"``: at the points only.
+    path_bounds : {"points", "hull"}
+        ``"points"`` (default): the bounds hold at the points; ``"hull"``: on the whole interpolant
+        (its Bernstein coefficients are bounded, see the module notes).
     """
 
     n_intervals: int = 16
@@ -258,7 +261,7 @@ class LGROptions:
     state_scale: np.ndarray | None = None
     input_scale: np.ndarray | None = None
     guess: Any = "linear"
-    path_bounds: str = "hull"
+    path_bounds: str = "points"
 
     def __post_init__(self) -> None:
         check_solver_options(self)
@@ -563,16 +566,16 @@ class _LGRNLP:
         Jglob = ca.MX(sp_jac, ca.mtimes(M_jac, ca.vertcat(lin_nz, ca.vec(Jnz))))
         g2 = lin_g + ca.vec(NL2)
 
-        # the hull rows (of the bounded states ``hull``), linear: appended to g and to its Jacobian
+        # the hull rows (of the bounded states ``hull``), linear: appended to g and to its Jacobian.
+        # Each row holds one quantity, so in the scaled variables it is a constant row (its bounds
+        # are divided by the quantity's scale, see :func:`_solve`)
         self.hull_which = np.zeros(0, dtype=int)
         if hull is not None:
             hr, hc, hv, self.hull_which = _hull_part(degrees, n, m, hull)
             if self.hull_which.size:
                 Hm = _dm(self.hull_which.size, self.nw, hr, hc, hv)
-                hcc = np.asarray(Hm.sparsity().get_triplet()[1])
-                gh = ca.mtimes(Hm, W * scale)
-                Jh = ca.MX(Hm.sparsity(), ca.DM(np.asarray(Hm.nonzeros(), dtype=float)) * scale[[int(v) for v in hcc]])
-                g, g2, Jglob = ca.vertcat(g, gh), ca.vertcat(g2, gh), ca.vertcat(Jglob, Jh)
+                gh = ca.mtimes(ca.MX(Hm), W)
+                g, g2, Jglob = ca.vertcat(g, gh), ca.vertcat(g2, gh), ca.vertcat(Jglob, ca.MX(Hm))
 
         Obj2, Gr = grad_k.map(P)(V, C, Q, pv, sxv, suv)
         sig = ca.MX.sym("lam_f")
@@ -664,8 +667,9 @@ def _solve(problem: TransitionProblem, opts: LGROptions, guess: GuessLike) -> Tr
     ulo, uhi = input_bounds(problem)
     lo = np.concatenate([[b[0] for b in problem.state_bounds.values()], ulo])
     hi = np.concatenate([[b[1] for b in problem.state_bounds.values()], uhi])
-    lbg = np.concatenate([np.zeros(tr.ng), lo[tr.hull_which]])
-    ubg = np.concatenate([np.zeros(tr.ng), hi[tr.hull_which]])
+    qs = np.concatenate([[sx[sys_.state_index(k)] for k in problem.state_bounds], su])  # the hull rows are scaled
+    lbg = np.concatenate([np.zeros(tr.ng), lo[tr.hull_which] / qs[tr.hull_which]])
+    ubg = np.concatenate([np.zeros(tr.ng), hi[tr.hull_which] / qs[tr.hull_which]])
     sol = run_ipopt(
         tr.solver, problem=problem, n_intervals=mesh.size - 1, max_iter=opts.max_iter, method="lgr",
         x0=w0, lbx=lbw, ubx=ubw, lbg=lbg, ubg=ubg, p=pp,
