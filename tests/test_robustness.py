@@ -181,6 +181,7 @@ def test_robust_preset_is_the_apparatus_design_and_plain_preset_the_old_one():
     assert case.name == "triple" and case.problem.T == 4.0 and case.problem.state_bounds["x"] == (-0.30, 0.30)
     assert isinstance(case.robust.multistart.criterion, RobustCriterion)
     assert case.track == pytest.approx(0.52)
+    assert case.collocation.path_bounds == "points"
     plain = _experiment(_robust_args("--preset", "triple", "--plain-preset")).to_case()
     assert plain.problem.T == 3.0 and plain.robust.multistart is None
     # a preset without an entry is tested as swingup run designs it

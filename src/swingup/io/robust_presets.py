@@ -25,6 +25,9 @@ track_end = 0.52                    # m, the physical track stays the rig's
 n_intervals = 600                   # a 6.7 ms mesh
 transcription = "hermite_simpson"
 defect_tol = 0.05
+# the bounds at the knots and midpoints, as the weights were tuned (the 22 cm reserve covers what
+# the path does between them); the convex-hull bounds land the multi-start in other, less robust optima
+transcription_options = { path_bounds = "points" }
 
 [lqr]
 #     phi1  dphi1 phi2  dphi2 phi3  dphi3 x     dx
