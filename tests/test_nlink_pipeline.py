@@ -11,7 +11,7 @@ from swingup.models import double_pendulum
 from swingup.pipeline import Case, design, get_case
 from swingup.trajectory import CollocationOptions, RobustOptions, RobustTrajectory, solve_robust, solve_transition
 from swingup.trajectory.guesses import GUESSES, rate_pairs
-from swingup.trajectory.refine import dense_defect_report, refine_mesh
+from swingup.trajectory.refine import MAX_PARTS, dense_defect_report, refine_mesh
 from swingup.trajectory.transitions import equilibrium_transition, link_state
 
 
@@ -92,6 +92,16 @@ def test_refine_mesh_subdivides_uniformly():
     np.testing.assert_allclose(out, np.linspace(0.0, 1.0, 9))
     out3 = refine_mesh(mesh, np.array([0.0, 0.5, 0.0, 0.0]), tol=0.1)
     assert out3.size == 13
+
+
+def test_refine_mesh_by_the_defect_order_meets_the_tolerance_in_one_pass():
+    mesh = np.linspace(0.0, 1.0, 5)
+    # a defect 32 times the tolerance falling as h^3: 3 parts leave 32 / 27 > 1, 4 parts 32 / 64 < 1
+    np.testing.assert_allclose(refine_mesh(mesh, np.array([0.0, 3.2e-2, 0.0, 0.0]), tol=1e-3, order=3), np.linspace(0.0, 1.0, 17))
+    assert refine_mesh(mesh, np.array([0.0, 3.2e-2, 0.0, 0.0]), tol=1e-3).size == 13  # without the order: 3 parts
+    # never fewer parts than the halving rule, never more than MAX_PARTS
+    assert refine_mesh(mesh, np.array([0.0, 5e-3, 0.0, 0.0]), tol=1e-3, order=3).size == 13  # 5 > 4 tol: 3 parts
+    assert refine_mesh(mesh, np.array([0.0, 1e3, 0.0, 0.0]), tol=1e-3, order=3).size == 4 * MAX_PARTS + 1
 
 
 def test_guesses_keep_boundaries_and_rates_are_consistent():

@@ -26,6 +26,7 @@ from ..lqr.riccati import prepare_sweep
 from ..models.system import System
 from ..simulation import SimulationResult, SuccessCriteria, simulate
 from ..trajectory import (
+    CollocationOptions,
     Reference,
     Trajectory,
     TransitionProblem,
@@ -321,15 +322,21 @@ DEFECT_TOL = 1e-3
 """The dense-defect tolerance of the built-in chains' references (relative, see
 :mod:`swingup.trajectory.refine`): each state equation is met to 0.1 % of its peak everywhere."""
 
+DOUBLE_INTERVALS = 125
+"""The double preset's starting mesh: Hermite-Simpson intervals of its multi-start (20 ms), refined
+by the defect order to the tolerance (500 intervals, one pass). Its 4 starts on this mesh find the
+objective 24.38 (the LGR multi-start on its coarse mesh of 20 intervals found only 26.65, which its
+hp refinement carried to the neighbouring optimum 24.98); ``benchmarks/presets.py`` measures both."""
+
 CHAIN_MESHES: dict[int, tuple[int, int, int, str]] = {
-    2: (20, 5, 10, "linear"),
     3: (100, 3, 6, "smooth"),
     4: (120, 3, 6, "smooth"),
     5: (140, 3, 6, "smooth"),
 }
-"""The starting LGR mesh of the built-in chains by number of links, ``(n_intervals, degree,
-max_degree, first guess)``, chosen from measurements (``benchmarks/presets.py``); longer chains take
-the last one, with the number of intervals growing with the horizon."""
+"""The starting LGR mesh of the built-in chains of 3 links or more by number of links,
+``(n_intervals, degree, max_degree, first guess)``, chosen from measurements
+(``benchmarks/presets.py``); longer chains take the last one, with the number of intervals growing
+with the horizon. The double is a Hermite-Simpson case (:data:`DOUBLE_INTERVALS`)."""
 
 
 def chain_horizon(n_links: int) -> float:
@@ -347,9 +354,10 @@ def _paper_case() -> Case:
 def chain_case(n_links: int) -> Case:
     """The built-in case of a chain of ``n_links`` identical rods on a cart (``double`` for 2, ...).
 
-    Hanging to upright in :func:`chain_horizon` seconds, within the paper's bounds; the reference by
-    Legendre-Gauss-Radau collocation with hp refinement to a dense defect of :data:`DEFECT_TOL`
-    (the mesh and the first guess of :data:`CHAIN_MESHES`).
+    Hanging to upright in :func:`chain_horizon` seconds, within the paper's bounds; the reference to
+    a dense defect of :data:`DEFECT_TOL`: by Legendre-Gauss-Radau collocation with hp refinement
+    (the mesh and the first guess of :data:`CHAIN_MESHES`), the double by the multi-start on
+    Hermite-Simpson's :data:`DOUBLE_INTERVALS` intervals and refinement.
 
     Raises
     ------
@@ -363,9 +371,15 @@ def chain_case(n_links: int) -> Case:
         raise ConfigError(f"a chain preset has 2 to {presets.MAX_CHAIN_LINKS} links, got {n_links!r}; set links to one of them")
     system = presets.chain_pendulum(n_links)
     T = chain_horizon(n_links)
-    K, degree, max_degree, first = CHAIN_MESHES.get(n_links, CHAIN_MESHES[max(CHAIN_MESHES)])
-    if n_links > max(CHAIN_MESHES):
-        K = int(round(K * T / chain_horizon(max(CHAIN_MESHES))))
+    collocation: CollocationOptions | LGROptions
+    if n_links == 2:
+        transcription, first = "hermite_simpson", "linear"
+        collocation = CollocationOptions(n_intervals=DOUBLE_INTERVALS)
+    else:
+        K, degree, max_degree, first = CHAIN_MESHES.get(n_links, CHAIN_MESHES[max(CHAIN_MESHES)])
+        if n_links > max(CHAIN_MESHES):
+            K = int(round(K * T / chain_horizon(max(CHAIN_MESHES))))
+        transcription, collocation = "lgr", LGROptions(n_intervals=K, degree=degree, max_degree=max_degree)
     q = []
     for _ in range(n_links):
         q += [10.0, 1.0]
@@ -376,8 +390,8 @@ def chain_case(n_links: int) -> Case:
         Q=np.diag(q),
         R=np.array([[1.0]]),
         t_end=T + 2.0,
-        transcription="lgr",
-        collocation=LGROptions(n_intervals=K, degree=degree, max_degree=max_degree),
+        transcription=transcription,
+        collocation=collocation,
         robust=RetryOptions(
             defect_tol=DEFECT_TOL, max_refinements=12, guesses=(first, *[g for g in ("linear", "smooth", "swing") if g != first]),
             # the double's first guess alone lands in a costlier optimum: every start, the best kept

@@ -14,7 +14,11 @@ reference satisfies each state equation to 5 % of that equation's peak magnitude
 
 Each refinement pass splits *every* interval into 2 parts (3 when the defect is more than 4 times
 the tolerance) and solves again from the previous solution, which takes a few dozen IPOPT
-iterations. Splitting only the intervals that fail does not work for these problems: the swing-up
+iterations. When the transcription's dense defect falls as ``h^p`` (its ``defect_order``), a defect
+far above the tolerance splits into ``ceil((e / tol)^(1/p))`` parts at once (at most
+:data:`MAX_PARTS`), the split that meets the tolerance in one pass by that order: the double
+preset's 125 Hermite-Simpson intervals at a defect of 3.2e-2 go to 500 in one pass (6.0e-4),
+where halving took two passes. Splitting only the intervals that fail does not work for these problems: the swing-up
 optimum has non-smooth points (where the input or the track bound becomes active), the optimum
 moves and sharpens when the mesh changes locally, and the defect reappears next to the refined
 region; on a uniformly subdivided mesh it decreases steadily (triple pendulum, ``T = 3 s``: 8.8 %
@@ -29,6 +33,7 @@ from __future__ import annotations
 
 import dataclasses
 import logging
+import math
 from dataclasses import dataclass
 from typing import Any
 
@@ -95,14 +100,25 @@ def dense_defect_report(traj: Trajectory, dt: float = 1e-3) -> DefectReport:
     )
 
 
-def refine_mesh(mesh: np.ndarray, per_interval: np.ndarray, tol: float, *, min_step: float = 2.5e-4) -> np.ndarray:
+MAX_PARTS = 4
+"""The most parts :func:`refine_mesh` splits an interval into in one pass."""
+
+
+def refine_mesh(
+    mesh: np.ndarray, per_interval: np.ndarray, tol: float, *, min_step: float = 2.5e-4, order: int | None = None
+) -> np.ndarray:
     """Subdivide every interval into 2 (3 if the defect exceeds ``4 tol``) equal parts.
 
-    Intervals are not split below ``min_step`` seconds.
+    With ``order`` (the defect falls as ``h**order``), into ``ceil((e / tol)**(1 / order))`` parts
+    when that is more (``e`` the largest defect), at most :data:`MAX_PARTS`. Intervals are not
+    split below ``min_step`` seconds.
     """
     mesh = np.asarray(mesh, dtype=float)
     h = np.diff(mesh)
-    k = 3 if float(np.max(per_interval)) > 4 * tol else 2
+    worst = float(np.max(per_interval))
+    k = 3 if worst > 4 * tol else 2
+    if order is not None and worst > tol:
+        k = max(k, min(MAX_PARTS, math.ceil((worst / tol) ** (1.0 / order) - 1e-9)))
     parts = np.minimum(k, np.maximum(1, np.floor(h / min_step)).astype(int))
     pieces = [mesh[:1]]
     for i in range(h.size):
@@ -112,13 +128,14 @@ def refine_mesh(mesh: np.ndarray, per_interval: np.ndarray, tol: float, *, min_s
     return out
 
 
-def subdivide_options(traj: Trajectory, options: Any, defect: DefectReport, tol: float) -> Any | None:
+def subdivide_options(traj: Trajectory, options: Any, defect: DefectReport, tol: float, *, order: int | None = None) -> Any | None:
     """``options`` with ``mesh`` set to :func:`refine_mesh` of ``traj.knots``; ``None`` if that changes nothing.
 
     ``options`` is a dataclass with a ``mesh`` field (every transcription's options have one); the
-    mesh stays as it is when every interval is already at the smallest step.
+    mesh stays as it is when every interval is already at the smallest step. ``order`` is passed to
+    :func:`refine_mesh`.
     """
-    mesh = refine_mesh(traj.knots, defect.per_interval, tol)
+    mesh = refine_mesh(traj.knots, defect.per_interval, tol, order=order)
     if mesh.size == traj.knots.size:
         log.info("the mesh cannot be refined further (%d intervals at the smallest step)", mesh.size - 1)
         return None

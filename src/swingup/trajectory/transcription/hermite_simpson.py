@@ -572,8 +572,9 @@ class HermiteSimpson:
     def refine(
         self, traj: Trajectory, options: CollocationOptions, defect: DefectReport, tol: float
     ) -> CollocationOptions | None:
-        """The options on the subdivided mesh (:func:`~swingup.trajectory.refine.subdivide_options`)."""
-        return subdivide_options(traj, options, defect, tol)
+        """The options on the subdivided mesh (:func:`~swingup.trajectory.refine.subdivide_options`, split
+        by the defect order)."""
+        return subdivide_options(traj, options, defect, tol, order=self.defect_order)
 
     def __repr__(self) -> str:
         return "HermiteSimpson()"
