@@ -140,6 +140,16 @@ def test_the_double_preset_keeps_the_cheaper_optimum(double_design):
     assert rep.kept.largest_gain == pytest.approx(164, rel=0.01)
 
 
+def test_the_triple_preset_keeps_the_cheaper_optimum(triple_design):
+    # the finest solve of it (Hermite-Simpson, 900 intervals) ends at 31.873; the former default (hp-LGR
+    # from the smooth guess alone) ended at 40.65 with a largest gain of 1215
+    traj = triple_design.trajectory
+    rep = traj.report.multistart
+    assert rep is not None and len(rep.optima) >= 2
+    assert traj.stats.objective <= 32.0 and rep.kept.objective == min(o.objective for o in rep.optima)
+    assert rep.kept.largest_gain is not None and rep.kept.largest_gain < 1000
+
+
 def test_rest_guess_is_the_start_state_everywhere():
     prob = paper_problem()
     mesh = np.linspace(0, 2, 11)

@@ -96,9 +96,10 @@ def test_refine_mesh_subdivides_uniformly():
 
 def test_refine_mesh_by_the_defect_order_meets_the_tolerance_in_one_pass():
     mesh = np.linspace(0.0, 1.0, 5)
-    # a defect 32 times the tolerance falling as h^3: 3 parts leave 32 / 27 > 1, 4 parts 32 / 64 < 1
-    np.testing.assert_allclose(refine_mesh(mesh, np.array([0.0, 3.2e-2, 0.0, 0.0]), tol=1e-3, order=3), np.linspace(0.0, 1.0, 17))
-    assert refine_mesh(mesh, np.array([0.0, 3.2e-2, 0.0, 0.0]), tol=1e-3).size == 13  # without the order: 3 parts
+    e = np.array([0.0, 3.0e-2, 0.0, 0.0])
+    # aiming at tol / 2 with a defect falling as h^3: 3 parts leave 2 * 30 / 27 > 1, 4 parts 60 / 64 < 1
+    np.testing.assert_allclose(refine_mesh(mesh, e, tol=1e-3, order=3), np.linspace(0.0, 1.0, 17))
+    assert refine_mesh(mesh, e, tol=1e-3).size == 13  # without the order: 3 parts
     # never fewer parts than the halving rule, never more than MAX_PARTS
     assert refine_mesh(mesh, np.array([0.0, 5e-3, 0.0, 0.0]), tol=1e-3, order=3).size == 13  # 5 > 4 tol: 3 parts
     assert refine_mesh(mesh, np.array([0.0, 1e3, 0.0, 0.0]), tol=1e-3, order=3).size == 4 * MAX_PARTS + 1

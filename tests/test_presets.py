@@ -24,7 +24,7 @@ def test_the_chain_presets_by_name_and_by_number_of_links():
         assert case.name == name and case.system.info["n_links"] == links
         assert case.system.n_states == 2 * links + 2 and case.Q.shape == (2 * links + 2,) * 2
         assert case.problem.T == chain_horizon(links) == 1.5 + 0.5 * links
-        assert case.transcription == ("hermite_simpson" if links == 2 else "lgr")
+        assert case.transcription == "hermite_simpson"
         assert case.robust is not None and case.robust.defect_tol == DEFECT_TOL == 1e-3
         assert get_case(name, links=links).system.n_states == case.system.n_states
     six = get_case("chain", links=6)
@@ -52,7 +52,7 @@ def test_experiment_files_name_the_chains(tmp_path):
     cfg = load_config('preset = "chain"\nlinks = 5\n[problem]\nT = 4.5\n')
     case = cfg.to_case()
     assert case.system.info["n_links"] == 5 and case.problem.T == 4.5 and case.name == "quintuple"
-    assert case.transcription == "lgr"
+    assert case.transcription == "hermite_simpson"
     # written back and read again: the same experiment
     path = cfg.write_toml(tmp_path / "c.toml")
     again = load_config(path)
@@ -63,7 +63,6 @@ def test_experiment_files_name_the_chains(tmp_path):
     # the resolved configuration of a case records its method, options and tolerance
     resolved = load_config('preset = "double"').resolved()
     assert resolved.problem.transcription == "hermite_simpson" and resolved.problem.defect_tol == 1e-3
-    assert load_config('preset = "triple"').resolved().problem.transcription == "lgr"
     # [problem] defect_tol sets the refinement's tolerance; the paper's case then refines too
     assert load_config('preset = "triple"\n[problem]\ndefect_tol = 0.05').to_case().robust.defect_tol == 0.05
     paper = load_config('[problem]\ndefect_tol = 1e-4').to_case()
@@ -96,6 +95,6 @@ def test_paper_reference_meets_the_bar_by_default(paper_design):
 @pytest.mark.parametrize("name", ["double", "triple"])
 def test_double_and_triple_references_meet_the_bar_by_default(name, request):
     traj = request.getfixturevalue(f"{name}_design").trajectory
-    assert traj.transcription == ("hermite_simpson" if name == "double" else "lgr") and traj.report.met_tolerance
+    assert traj.transcription == "hermite_simpson" and traj.report.met_tolerance
     assert dense_defect_report(traj).max_relative <= DEFECT_TOL
 

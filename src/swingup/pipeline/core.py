@@ -322,21 +322,17 @@ DEFECT_TOL = 1e-3
 """The dense-defect tolerance of the built-in chains' references (relative, see
 :mod:`swingup.trajectory.refine`): each state equation is met to 0.1 % of its peak everywhere."""
 
-DOUBLE_INTERVALS = 125
-"""The double preset's starting mesh: Hermite-Simpson intervals of its multi-start (20 ms), refined
-by the defect order to the tolerance (500 intervals, one pass). Its 4 starts on this mesh find the
-objective 24.38 (the LGR multi-start on its coarse mesh of 20 intervals found only 26.65, which its
-hp refinement carried to the neighbouring optimum 24.98); ``benchmarks/presets.py`` measures both."""
+CHAIN_STEP = 0.02
+"""The built-in chains' starting mesh step (s): Hermite-Simpson intervals of 20 ms (125 for the
+double's 2.5 s, 200 for the quintuple's 4 s), where the starts are solved; the refinement then
+splits them by the defect order (:func:`~swingup.trajectory.refine.refine_mesh`) to the tolerance,
+in one pass for 2 to 5 links (to 500, 750, 1050 and 1200 intervals)."""
 
-CHAIN_MESHES: dict[int, tuple[int, int, int, str]] = {
-    3: (100, 3, 6, "smooth"),
-    4: (120, 3, 6, "smooth"),
-    5: (140, 3, 6, "smooth"),
-}
-"""The starting LGR mesh of the built-in chains of 3 links or more by number of links,
-``(n_intervals, degree, max_degree, first guess)``, chosen from measurements
-(``benchmarks/presets.py``); longer chains take the last one, with the number of intervals growing
-with the horizon. The double is a Hermite-Simpson case (:data:`DOUBLE_INTERVALS`)."""
+MULTISTART_LINKS = 4
+"""The chains up to this many links run the multi-start (``linear``, ``smooth`` and ``swing``; the
+double with two swing patterns) and keep the cheapest optimum; longer chains take the first guess
+that converges, ``swing``, the start of the cheapest optimum for 3 to 5 links
+(``benchmarks/presets.py``)."""
 
 
 def chain_horizon(n_links: int) -> float:
@@ -354,10 +350,9 @@ def _paper_case() -> Case:
 def chain_case(n_links: int) -> Case:
     """The built-in case of a chain of ``n_links`` identical rods on a cart (``double`` for 2, ...).
 
-    Hanging to upright in :func:`chain_horizon` seconds, within the paper's bounds; the reference to
-    a dense defect of :data:`DEFECT_TOL`: by Legendre-Gauss-Radau collocation with hp refinement
-    (the mesh and the first guess of :data:`CHAIN_MESHES`), the double by the multi-start on
-    Hermite-Simpson's :data:`DOUBLE_INTERVALS` intervals and refinement.
+    Hanging to upright in :func:`chain_horizon` seconds, within the paper's bounds; the reference by
+    Hermite-Simpson collocation on a mesh of :data:`CHAIN_STEP`, from the multi-start up to
+    :data:`MULTISTART_LINKS` links, refined to a dense defect of :data:`DEFECT_TOL`.
 
     Raises
     ------
@@ -365,37 +360,31 @@ def chain_case(n_links: int) -> Case:
         ``n_links`` outside 2 .. :data:`~swingup.models.families.presets.MAX_CHAIN_LINKS`.
     """
     from ..models.families import presets
-    from ..trajectory.transcription.lgr import LGROptions
 
     if isinstance(n_links, bool) or not isinstance(n_links, int) or not 2 <= n_links <= presets.MAX_CHAIN_LINKS:
         raise ConfigError(f"a chain preset has 2 to {presets.MAX_CHAIN_LINKS} links, got {n_links!r}; set links to one of them")
     system = presets.chain_pendulum(n_links)
     T = chain_horizon(n_links)
-    collocation: CollocationOptions | LGROptions
-    if n_links == 2:
-        transcription, first = "hermite_simpson", "linear"
-        collocation = CollocationOptions(n_intervals=DOUBLE_INTERVALS)
-    else:
-        K, degree, max_degree, first = CHAIN_MESHES.get(n_links, CHAIN_MESHES[max(CHAIN_MESHES)])
-        if n_links > max(CHAIN_MESHES):
-            K = int(round(K * T / chain_horizon(max(CHAIN_MESHES))))
-        transcription, collocation = "lgr", LGROptions(n_intervals=K, degree=degree, max_degree=max_degree)
     q = []
     for _ in range(n_links):
         q += [10.0, 1.0]
     q += [50.0, 1.0]
+    multistart = None
+    if n_links <= MULTISTART_LINKS:
+        # swing seed 1 converges for the double only (43 iterations); 3 to 5 links: not in 200
+        multistart = MultiStartOptions(guesses=("linear", "smooth", "swing"), swing_seeds=2 if n_links == 2 else 1, max_iter=100)
     return Case(
         name=system.name,
         problem=paper_problem(system, T=T, free_start=True),  # u(0) free: docs/trajectory.md
         Q=np.diag(q),
         R=np.array([[1.0]]),
         t_end=T + 2.0,
-        transcription=transcription,
-        collocation=collocation,
+        transcription="hermite_simpson",
+        collocation=CollocationOptions(n_intervals=int(round(T / CHAIN_STEP))),
+        # no lead-in from a 2 s horizon: the chains' horizons are their swing-up times (the quintuple's
+        # infeasible at 2 s, 367 iterations to find out)
         robust=RetryOptions(
-            defect_tol=DEFECT_TOL, max_refinements=12, guesses=(first, *[g for g in ("linear", "smooth", "swing") if g != first]),
-            # the double's first guess alone lands in a costlier optimum: every start, the best kept
-            multistart=MultiStartOptions(guesses=("linear", "smooth", "swing")) if n_links == 2 else None,
+            defect_tol=DEFECT_TOL, max_refinements=12, guesses=("swing", "linear", "smooth"), short_horizon=None, multistart=multistart
         ),
     )
 

@@ -15,10 +15,13 @@ reference satisfies each state equation to 5 % of that equation's peak magnitude
 Each refinement pass splits *every* interval into 2 parts (3 when the defect is more than 4 times
 the tolerance) and solves again from the previous solution, which takes a few dozen IPOPT
 iterations. When the transcription's dense defect falls as ``h^p`` (its ``defect_order``), a defect
-far above the tolerance splits into ``ceil((e / tol)^(1/p))`` parts at once (at most
-:data:`MAX_PARTS`), the split that meets the tolerance in one pass by that order: the double
-preset's 125 Hermite-Simpson intervals at a defect of 3.2e-2 go to 500 in one pass (6.0e-4),
-where halving took two passes. Splitting only the intervals that fail does not work for these problems: the swing-up
+far above the tolerance splits into ``ceil((2 e / tol)^(1/p))`` parts at once (at most
+:data:`MAX_PARTS`): the split that brings the defect to half the tolerance by that order, in one
+pass. The margin of 2 is measured: from a coarse mesh the defect falls slower than the order says
+(the optimum sharpens as the mesh is refined: the triple's 150 Hermite-Simpson intervals at 4.4e-2
+give 1.6e-3 at 600, 27 times less where ``h^3`` says 64). The chain presets' 20 ms meshes go to
+their final meshes in one pass this way (the double 125 -> 500 intervals, 3.2e-2 -> 6.0e-4), where
+halving took two to four passes. Splitting only the intervals that fail does not work for these problems: the swing-up
 optimum has non-smooth points (where the input or the track bound becomes active), the optimum
 moves and sharpens when the mesh changes locally, and the defect reappears next to the refined
 region; on a uniformly subdivided mesh it decreases steadily (triple pendulum, ``T = 3 s``: 8.8 %
@@ -100,8 +103,11 @@ def dense_defect_report(traj: Trajectory, dt: float = 1e-3) -> DefectReport:
     )
 
 
-MAX_PARTS = 4
+MAX_PARTS = 6
 """The most parts :func:`refine_mesh` splits an interval into in one pass."""
+
+ORDER_MARGIN = 2.0
+""":func:`refine_mesh` with an order aims at ``tol / ORDER_MARGIN`` (see the module notes)."""
 
 
 def refine_mesh(
@@ -109,8 +115,8 @@ def refine_mesh(
 ) -> np.ndarray:
     """Subdivide every interval into 2 (3 if the defect exceeds ``4 tol``) equal parts.
 
-    With ``order`` (the defect falls as ``h**order``), into ``ceil((e / tol)**(1 / order))`` parts
-    when that is more (``e`` the largest defect), at most :data:`MAX_PARTS`. Intervals are not
+    With ``order`` (the defect falls as ``h**order``), into ``ceil((ORDER_MARGIN e / tol)**(1 / order))``
+    parts when that is more (``e`` the largest defect), at most :data:`MAX_PARTS`. Intervals are not
     split below ``min_step`` seconds.
     """
     mesh = np.asarray(mesh, dtype=float)
@@ -118,7 +124,7 @@ def refine_mesh(
     worst = float(np.max(per_interval))
     k = 3 if worst > 4 * tol else 2
     if order is not None and worst > tol:
-        k = max(k, min(MAX_PARTS, math.ceil((worst / tol) ** (1.0 / order) - 1e-9)))
+        k = max(k, min(MAX_PARTS, math.ceil((ORDER_MARGIN * worst / tol) ** (1.0 / order) - 1e-9)))
     parts = np.minimum(k, np.maximum(1, np.floor(h / min_step)).astype(int))
     pieces = [mesh[:1]]
     for i in range(h.size):
