@@ -13,9 +13,13 @@ and weights, 10 and 1 per link, 50 and 1 for the cart); ``--factors 1.0`` keeps 
 only (4 horizons). Each chain's summary holds the trajectory time's median and maximum and their
 ratio (an outlier is a case above 3x the median).
 
+``--preset`` solves every case with the chain preset's own settings instead (``get_case("chain",
+links=N)``: its mesh step, multi-start, free start input and dense-defect tolerance of 1e-3, at
+each horizon ``T``); its results go to ``sweep_chain<N>_preset.json``.
+
 Writes ``benchmarks/sweep_triple.json`` (``sweep_chain4.json``, ``sweep_chain5.json`` for 4 and 5
 links) and prints a Markdown table. Run from the repository root: ``python benchmarks/sweep_triple.py
-[--links 3 4 5] [--factors 0.8 1.0 1.2]``.
+[--links 3 4 5] [--factors 0.8 1.0 1.2] [--preset]``.
 """
 
 from __future__ import annotations
@@ -31,15 +35,19 @@ import numpy as np
 from swingup.models import Link, cart_pendulum
 from swingup.models.families import presets
 from swingup.pipeline import design, get_case
+from swingup.pipeline.core import CHAIN_STEP
 from swingup.trajectory import CollocationOptions, RetryOptions, paper_problem
 
 HORIZONS = (2.5, 3.0, 3.5, 4.0)
 FACTORS = (0.8, 1.0, 1.2)
 
 
-def run(n_links: int = 3, factors: tuple[float, ...] = FACTORS) -> dict:
+def run(n_links: int = 3, factors: tuple[float, ...] = FACTORS, preset: bool = False) -> dict:
     base = get_case("triple")
-    if n_links == 3:
+    if preset:
+        base = get_case("chain", links=n_links)
+        nominal = base.system
+    elif n_links == 3:
         nominal = presets.triple_pendulum()
     else:
         nominal = cart_pendulum([Link.rod(presets.CHAIN_L, m=presets.CHAIN_MASS, d=presets.CHAIN_D)] * n_links, name=f"chain{n_links}")
@@ -54,14 +62,21 @@ def run(n_links: int = 3, factors: tuple[float, ...] = FACTORS) -> dict:
                 for i in range(1, n_links + 1):
                     vals.update({f"L{i}": L, f"a{i}": L / 2, f"m{i}": m, f"J{i}": m * L**2 / 12})
                 sys_ = nominal.with_params(**vals)
-                case = base.replace(
-                    problem=paper_problem(sys_, T=T),
-                    t_end=T + 2.0,
-                    transcription="hermite_simpson",  # the study's method (the triple now defaults to LGR)
-                    collocation=CollocationOptions(n_intervals=int(round(T / 0.01))),
-                    robust=RetryOptions(),
-                )
-                row = {"T": T, "mass_factor": fm, "length_factor": fl}
+                if preset:
+                    case = base.replace(
+                        problem=paper_problem(sys_, T=T, free_start=True),
+                        t_end=T + 2.0,
+                        collocation=CollocationOptions(n_intervals=int(round(T / CHAIN_STEP))),
+                    )
+                else:
+                    case = base.replace(
+                        problem=paper_problem(sys_, T=T),
+                        t_end=T + 2.0,
+                        transcription="hermite_simpson",  # the study's method
+                        collocation=CollocationOptions(n_intervals=int(round(T / 0.01))),
+                        robust=RetryOptions(),
+                    )
+                row = {"T": T, "mass_factor": fm, "length_factor": fl, "loadavg": __import__("os").getloadavg()[0]}
                 t0 = time.perf_counter()
                 try:
                     d = design(case)
@@ -91,7 +106,8 @@ def run(n_links: int = 3, factors: tuple[float, ...] = FACTORS) -> dict:
     solved = [r for r in rows if r["solved"]]
     times = [r["trajectory_time_s"] for r in solved]
     return {
-        "what": f"{n_links}-link swing-up: T x mass factor x length factor (all links), cold robust solve, TV-LQR, closed loop",
+        "what": f"{n_links}-link swing-up: T x mass factor x length factor (all links), cold robust solve, TV-LQR, closed loop"
+        + (" (the chain preset's settings)" if preset else ""),
         "n_links": n_links,
         "max_over_median_trajectory_time": float(np.max(times) / np.median(times)) if solved else None,
         "machine": {"python": platform.python_version(), "processor": platform.processor(), "cores": __import__("os").cpu_count()},
@@ -133,10 +149,12 @@ if __name__ == "__main__":
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--links", type=int, nargs="+", default=[3])
     ap.add_argument("--factors", type=float, nargs="+", default=list(FACTORS))
+    ap.add_argument("--preset", action="store_true", help="the chain preset's settings (mesh step, multi-start, tolerance 1e-3)")
     args = ap.parse_args()
     for n in args.links:
-        result = run(n, tuple(args.factors))
-        out = Path(__file__).with_name("sweep_triple.json" if n == 3 else f"sweep_chain{n}.json")
+        result = run(n, tuple(args.factors), args.preset)
+        stem = "sweep_triple" if n == 3 else f"sweep_chain{n}"
+        out = Path(__file__).with_name(f"{stem}_preset.json" if args.preset else f"{stem}.json")
         out.write_text(json.dumps(result, indent=1))
         print(markdown(result))
         print(f"max / median trajectory time: {result['max_over_median_trajectory_time']:.2f}\n")
