@@ -19,7 +19,7 @@ from swingup.trajectory import (
     paper_problem,
     solve_transition,
 )
-from swingup.trajectory.refine import dense_defect_report, subdivide_options
+from swingup.trajectory.refine import DefectReport, dense_defect_report, subdivide_options
 
 MESHES = (25, 50, 100, 200)
 
@@ -346,3 +346,13 @@ def test_refinement_stops_at_the_smallest_step(problem) -> None:
     coarse = Trajectory(problem=problem, reference=SampledReference(t=fine[::500], x=np.zeros((11, 4)), u=np.zeros((11, 1))), stats=None)  # type: ignore[arg-type]
     finer = subdivide_options(coarse, CollocationOptions(n_intervals=10), dense_defect_report(coarse), 1.0)
     np.testing.assert_allclose(finer.mesh, np.linspace(0.0, 2.0, 21), rtol=0, atol=1e-15)
+
+
+def test_hermite_simpson_refines_by_its_defect_order(problem) -> None:
+    t = np.linspace(0.0, 2.0, 11)
+    coarse = Trajectory(problem=problem, reference=SampledReference(t=t, x=np.zeros((11, 4)), u=np.zeros((11, 1))), stats=None)  # type: ignore[arg-type]
+    e = np.full(10, 3.0e-2)
+    report = DefectReport(absolute=np.zeros(4), scale=np.ones(4), relative=np.zeros(4), per_interval=e, max_relative=3.0e-2)
+    # 30 times the tolerance at order 3, aiming at half of it: (60)^(1/3) = 3.9, so 4 parts (halving: 3)
+    finer = get_transcription("hermite_simpson").refine(coarse, CollocationOptions(n_intervals=10), report, 1e-3)
+    np.testing.assert_allclose(finer.mesh, np.linspace(0.0, 2.0, 41), rtol=0, atol=1e-15)
