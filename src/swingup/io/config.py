@@ -221,7 +221,7 @@ class ProblemConfig:
     transcription : str, optional
         The method that solves the transition, a name of
         :data:`~swingup.trajectory.transcription.TRANSCRIPTIONS` (default: the preset's,
-        ``"hermite_simpson"`` for the paper's case, ``"lgr"`` for the chains).
+        ``"hermite_simpson"`` for every built-in case).
     transcription_options : table, optional
         Options of the transcription: the fields of its options dataclass that TOML can express, but
         ``n_intervals`` (for ``hermite_simpson``, :class:`~swingup.trajectory.CollocationOptions`:
