@@ -58,20 +58,21 @@ def test_interval_derivatives_equal_those_of_the_composed_expression(make) -> No
 
 def test_the_interval_values_are_compiled_with_their_first_derivatives() -> None:
     """IPOPT evaluates the values at every trial point: compiled C, not CasADi's virtual machine, and
-    their derivatives (asked for by the NLP's checks) from the same library, equal to the composed ones."""
+    their reverse derivative (which building the NLP asks for) from the same library, equal to the
+    hand-written Jacobian kernel."""
     system = double_pendulum()
     problem = paper_problem(system, T=2.0)
     cost, key = running_cost(problem)
     bounded = tuple(system.state_index(k) for k in problem.state_bounds)
     ivl, grad, jac, _, spJ, _ = hs._interval_kernels(system, cost, key, bounded)
     assert ivl.class_name() == "External"
-    assert ivl.forward(1).class_name() == "External" and ivl.reverse(1).class_name() == "External"
+    assert ivl.reverse(1).class_name() == "External"
     rng = np.random.default_rng(5)
     n, m = system.n_states, system.n_inputs
     args = [rng.normal(size=2 * n + 3 * m), 0.02, system.param_values, 0.3 + rng.random(n), 25.0 * (0.5 + rng.random(m))]
     g, J = (np.asarray(v).ravel() for v in ivl(*args))
     np.testing.assert_allclose(J, np.asarray(grad(*args)[0]).ravel(), rtol=1e-14)
-    # the Jacobian of the values through the compiled forward derivative equals the hand-written kernel's
+    # the Jacobian of the values through the compiled reverse derivative equals the hand-written kernel's
     zs = ca.MX.sym("z", 2 * n + 3 * m)
     G = ca.Function("G", [zs], [ivl(zs, *args[1:])[0]])
     jac_fd = np.asarray(ca.Function("JG", [zs], [ca.jacobian(G(zs), zs)])(args[0]))

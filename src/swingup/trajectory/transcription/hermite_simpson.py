@@ -304,12 +304,11 @@ def _interval_kernels(
         tag = system.structure_key + "_" + hashlib.sha1(key.encode()).hexdigest()[:8]
         Jg, gradJ, H = _interval_derivatives(system, cost, tag, bounded, args, sigma, lam)
         ivl_f = ca.Function(f"hs_ivl_{tag}", args, [g, J])
-        # the values are compiled with their first derivatives (``fwd1_``/``adj1_``, found by name), which
-        # the NLP's own derivative checks ask for: in CasADi's virtual machine they took a sixth of a solve
-        ivl, _, _, grad, jac, hess = _compile(
+        # the values are compiled too (in CasADi's virtual machine they took a sixth of a solve), with
+        # their reverse derivative (``adj1_``, found by name), which building the NLP asks for
+        ivl, _, grad, jac, hess = _compile(
             [
                 ivl_f,
-                ivl_f.forward(1),
                 ivl_f.reverse(1),
                 ca.Function(f"hs_grad_{tag}", args, [J, gradJ]),
                 ca.Function(f"hs_jac_{tag}", args, [Jg.get_nz(False, ca.Slice())]),  # the nonzeros as a column
