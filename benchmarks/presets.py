@@ -35,8 +35,7 @@ import numpy as np
 
 from swingup.lqr import tvlqr
 from swingup.pipeline import Case, get_case, solve_case
-from swingup.trajectory import LGROptions, RetryOptions
-from swingup.trajectory.multistart import MultiStartOptions
+from swingup.trajectory import LGROptions, MultiStartOptions, RetryOptions
 from swingup.trajectory.refine import dense_defect_report
 
 CASES = ("paper", "double", "triple", "quadruple", "quintuple")

@@ -56,7 +56,7 @@ def test_interval_derivatives_equal_those_of_the_composed_expression(make) -> No
             assert np.max(np.abs(got - want)) <= 1e-13 * np.max(np.abs(want))
 
 
-def test_the_interval_values_are_compiled_with_their_first_derivatives() -> None:
+def test_the_interval_values_are_compiled_with_their_reverse_derivative() -> None:
     """IPOPT evaluates the values at every trial point: compiled C, not CasADi's virtual machine, and
     their reverse derivative (which building the NLP asks for) from the same library, equal to the
     hand-written Jacobian kernel."""
@@ -75,10 +75,10 @@ def test_the_interval_values_are_compiled_with_their_first_derivatives() -> None
     # the Jacobian of the values through the compiled reverse derivative equals the hand-written kernel's
     zs = ca.MX.sym("z", 2 * n + 3 * m)
     G = ca.Function("G", [zs], [ivl(zs, *args[1:])[0]])
-    jac_fd = np.asarray(ca.Function("JG", [zs], [ca.jacobian(G(zs), zs)])(args[0]))
+    jac_ad = np.asarray(ca.Function("JG", [zs], [ca.jacobian(G(zs), zs)])(args[0]))
     want = np.asarray(ca.DM(spJ, np.asarray(jac(*args)).ravel()))
     assert g.size == want.shape[0]
-    np.testing.assert_allclose(jac_fd, want, rtol=1e-12, atol=1e-12 * np.max(np.abs(want)))
+    np.testing.assert_allclose(jac_ad, want, rtol=1e-12, atol=1e-12 * np.max(np.abs(want)))
 
 
 def test_the_model_derivatives_are_called_not_inlined() -> None:

@@ -21,10 +21,12 @@ pass. The margin of 2 is measured: from a coarse mesh the defect falls slower th
 (the optimum sharpens as the mesh is refined: the triple's 150 Hermite-Simpson intervals at 4.4e-2
 give 1.6e-3 at 600, 27 times less where ``h^3`` says 64). The chain presets' 20 ms meshes go to
 their final meshes in one pass this way (the double 125 -> 500 intervals, 3.2e-2 -> 6.0e-4), where
-halving took two to four passes. Splitting only the intervals that fail does not work for these problems: the swing-up
-optimum has non-smooth points (where the input or the track bound becomes active), the optimum
-moves and sharpens when the mesh changes locally, and the defect reappears next to the refined
-region; on a uniformly subdivided mesh it decreases steadily (triple pendulum, ``T = 3 s``: 8.8 %
+2 or 3 parts a pass need at least two (their defects are 32 to 88 times the tolerance).
+
+Splitting only the intervals that fail does not work for these problems: the swing-up optimum has
+non-smooth points (where the input or the track bound becomes active), the optimum moves and
+sharpens when the mesh changes locally, and the defect reappears next to the refined region; on a
+uniformly subdivided mesh it decreases steadily (triple pendulum, ``T = 3 s``: 8.8 %
 with 150 intervals, 4.0 % with 300, 1.5 % with 450).
 
 A transcription decides how it refines (its ``refine``, see
