@@ -29,7 +29,6 @@ from typing import Any
 
 import casadi as ca
 import numpy as np
-from scipy.integrate import solve_ivp
 
 from .._util.blas import single_thread_blas
 from .._util.checks import check_weights
@@ -38,7 +37,7 @@ from .._util.limits import check_budget, format_count
 from ..codegen.cache import compile_in_background, compiler_available
 from ..codegen.riccati import OPT as SWEEP_OPT
 from ..codegen.riccati import RiccatiKernel, sweep_source
-from ..codegen.steploop import StepLoop
+from ..codegen.steploop import StepLoop, prepare_loop
 from ..errors import NumericalError, RiccatiBlowUpError, ShapeError
 from ..models.integrators import rk4_step
 from ..models.system import InputInfo, StateInfo, System
@@ -161,25 +160,40 @@ def _sweep_kernel(system: System) -> tuple[RiccatiKernel | None, ca.Function]:
     return RiccatiKernel.build(ab, sp_a, sp_b, src), ab
 
 
-def prepare_sweep(system: System) -> Future[Path | None] | None:
-    """Start compiling the model's Riccati sweep in the background (``None``: nothing to do).
+def prepare_sweep(system: System) -> list[Future[Path | None]]:
+    """Start compiling the model's TV-LQR libraries in the background; their builds' futures
+    (none without a compiler).
 
-    :func:`swingup.pipeline.solve_case` calls it before it solves the trajectory: on a first run the
-    sweep's library is then built by the compiler while IPOPT works, and the TV-LQR finds it in
-    the compile cache (verified as always, :func:`swingup.codegen.load_library`). The symbolic work
-    happens here, in the caller's thread; the thread runs only the compiler.
+    Those are the Riccati sweep (:mod:`swingup.codegen.riccati` from :data:`C_SWEEP_MIN_STATES`
+    states on; else CasADi's step in its loop and the default step's Jacobians in theirs) and the
+    gains' loop. :func:`swingup.pipeline.solve_case`
+    calls it before it solves the trajectory: on a first run the libraries are then built by the
+    compiler while IPOPT works, and the TV-LQR finds them in the compile cache (verified as always,
+    :func:`swingup.codegen.load_library`). The symbolic work happens here, in the caller's thread;
+    the threads run only the compiler.
     """
-    if not compiler_available() or system.n_states < C_SWEEP_MIN_STATES:
-        return None
+    if not compiler_available():
+        return []
     try:
-        _, _, _, (prefix, src, _) = system.kernel("riccati_source", lambda: _sweep_source(system))
+        if system.n_states < C_SWEEP_MIN_STATES:  # CasADi's step, and the default step's Jacobians
+            futs = [prepare_loop(_rk4_carry_step(system)[0]), prepare_loop(_state_jacobian_function(system))]
+        else:
+            _, _, _, (prefix, src, _) = system.kernel("riccati_source", lambda: _sweep_source(system))
+            futs = [compile_in_background(src, prefix, opt=SWEEP_OPT)]
+        futs.append(prepare_loop(_gain_function(system)))
     except (RuntimeError, ValueError) as exc:  # CasADi refuses the model: the TV-LQR will say why, if it runs
         log.debug("the Riccati sweep of %s is not prepared: %s", system.name, exc)
-        return None
-    return compile_in_background(src, prefix, opt=SWEEP_OPT)
+        return []
+    return [f for f in futs if f is not None]
 
 
 def _rk4_carry_step_function(system: System) -> tuple[StepLoop, ca.Function]:
+    """:func:`_rk4_carry_step` in its step loop, and the Jacobians' nonzeros."""
+    step, AB_nz = _rk4_carry_step(system)
+    return StepLoop(step), AB_nz
+
+
+def _rk4_carry_step(system: System) -> tuple[ca.Function, ca.Function]:
     """The backward RK4 step of the Riccati equation as one CasADi function, the Jacobians evaluated inside.
 
     It runs for the small models (:data:`C_SWEEP_MIN_STATES`), compiled in the step loop, and
@@ -222,11 +236,16 @@ def _rk4_carry_step_function(system: System) -> tuple[StepLoop, ca.Function]:
     name = f"riccati_rk4c_{system.structure_key}"
     state = ca.vertcat(ca.vec(Pn), A3.nz[:], B3.nz[:])
     step = ca.Function(name, [Zv, xs[0], us[0], xs[1], us[1], p, Qv, Rv, h], [state, ca.vec(Pn)])
-    return StepLoop(step), AB_nz
+    return step, AB_nz
 
 
 def _gain_step_function(system: System) -> StepLoop:
     """Compiled ``K = -R^-1 B(x, u)^T P`` at many points (the loop's carried state is a dummy)."""
+    return StepLoop(_gain_function(system))
+
+
+def _gain_function(system: System) -> ca.Function:
+    """The step function of :func:`_gain_step_function`."""
     n, m, q = system.n_states, system.n_inputs, int(system.p_sym.numel())
     B_e = ca.jacobian(system.f_expr, system.u_sym)
     Bf = ca.Function("B", [system.x_sym, system.u_sym, system.p_sym], [B_e])
@@ -249,7 +268,7 @@ def _gain_step_function(system: System) -> StepLoop:
                     acc = acc + Ri[i, j] * B[k, j] * P[k, c]
             K[i, c] = -acc
     name = f"riccati_gain_{system.structure_key}"
-    return StepLoop(ca.Function(name, [z, Pv, x, u, p, Rv], [z, ca.vec(K)]))
+    return ca.Function(name, [z, Pv, x, u, p, Rv], [z, ca.vec(K)])
 
 
 def _gains(
@@ -286,11 +305,93 @@ def default_max_step(system: System, reference: Reference, p: np.ndarray | None 
     ``(max_step * rho)^4``; the constant keeps it below 1e-8 on the single, double and triple
     pendulum (tests/test_nlink_pipeline.py, tests/test_riccati.py).
     """
-    T = float(reference.horizon)
-    X, U = reference.evaluate(np.linspace(0.0, T, min(4001, max(51, int(np.ceil(T / 5e-3)) + 1))))
-    A, _ = system.linearize_many(X, U, p)
-    rho = float(np.max(np.abs(np.linalg.eigvals(A))))
+    X, U = reference.evaluate(_step_samples(float(reference.horizon)))
+    return _max_step_at(system, X, U, p, cap)
+
+
+def _step_samples(T: float) -> np.ndarray:
+    """The times at which :func:`default_max_step` looks at the reference."""
+    return np.linspace(0.0, T, min(4001, max(51, int(np.ceil(T / 5e-3)) + 1)))
+
+
+def _max_step_at(system: System, X: np.ndarray, U: np.ndarray, p: np.ndarray | None, cap: float) -> float:
+    """:func:`default_max_step` from the reference at :func:`_step_samples`."""
+    rho = largest_spectral_radius(_state_jacobians(system, X, U, system.param_values if p is None else p))
     return cap if rho <= 0 else min(cap, STEP_TIMES_RHO / rho)
+
+
+def _state_jacobians(system: System, X: np.ndarray, U: np.ndarray, p: np.ndarray) -> np.ndarray:
+    """``A = df/dx`` (N, n, n) at the rows of ``X, U``, compiled: from the hand-written sweep's library
+    where the model has one, else from a loop of its own (:func:`_state_jacobian_function`); in
+    CasADi's VM without a compiler. The same arithmetic as :meth:`System.linearize_many` either way."""
+    kernel, _ = system.kernel("riccati_sweep", lambda: _sweep_kernel(system))
+    if kernel is not None:
+        return kernel.jacobians(X, U, p)[0]
+    loop = system.kernel("riccati_jac", lambda: StepLoop(_state_jacobian_function(system)))
+    if not loop.compiled:
+        return system.linearize_many(X, U, p)[0]
+    n = system.n_states
+    _, _, (Af,) = loop(np.zeros(1), [X, U, np.asarray(p, dtype=float)], X.shape[0], record=False)
+    return Af.reshape(-1, n, n).transpose(0, 2, 1)  # column-major rows
+
+
+def _state_jacobian_function(system: System) -> ca.Function:
+    """``(dummy, x, u, p) -> (dummy, vec(df/dx))``, a step of :class:`StepLoop` (the dummy is its carried state)."""
+    z = ca.SX.sym("z")
+    A = ca.densify(ca.jacobian(system.f_expr, system.x_sym))
+    return ca.Function(f"riccati_jac_{system.structure_key}", [z, system.x_sym, system.u_sym, system.p_sym], [z, ca.vec(A)])
+
+
+def largest_spectral_radius(A: np.ndarray, *, chunk: int = 16) -> float:
+    """``max_k rho(A[k])`` over a stack of square matrices ``A`` (N, n, n), the eigenvalues of few.
+
+    ``rho(A) <= ||A^4||_inf^(1/4)`` (any induced norm bounds the spectral radius); the matrices are
+    visited from the largest bound down, ``chunk`` at a time, and the visit stops when the next bound
+    (with a margin of 1e-8 for rounding) is below the largest spectral radius found: the result is
+    that of ``np.abs(np.linalg.eigvals(A)).max()``, for which the triple's 601 samples need 28
+    eigenvalue problems instead of 601. A stack with a non-finite entry takes the eigenvalues of all.
+    """
+    if A.shape[0] == 0:
+        return 0.0
+    with np.errstate(all="ignore"):
+        A2 = A @ A
+        bound = np.max(np.sum(np.abs(A2 @ A2), axis=2), axis=1) ** 0.25 * (1.0 + 1e-8)
+    if not np.all(np.isfinite(bound)):
+        return float(np.max(np.abs(np.linalg.eigvals(A))))
+    order = np.argsort(-bound, kind="stable")
+    best = 0.0
+    for i in range(0, order.size, chunk):
+        if bound[order[i]] < best:
+            break
+        best = max(best, float(np.max(np.abs(np.linalg.eigvals(A[order[i : i + chunk]])))))
+    return best
+
+
+@dataclass(frozen=True, eq=False)
+class _Probe:
+    """The reference where the TV-LQR looks at it before the sweep, from one evaluation.
+
+    A reference's evaluation can have a large fixed cost per call (a piecewise polynomial visits
+    each of its intervals); the end point, the samples of :func:`default_max_step` and the two
+    sides of every inner breakpoint (:func:`_split_jumps`) are therefore taken in one call.
+    """
+
+    xT: np.ndarray
+    uT: np.ndarray
+    X: np.ndarray  # at _step_samples(T)
+    U: np.ndarray
+    inner: np.ndarray  # the inner breakpoints
+    sides: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]  # x, u from the left; x, u from the right
+
+
+def _probe(reference: Reference, T: float, *, samples: bool = True) -> _Probe:
+    """:class:`_Probe` of ``reference`` (without the default step's samples if not ``samples``)."""
+    breaks = np.asarray(reference.breakpoints, dtype=float)
+    inner = breaks[(breaks > 0) & (breaks < T)]
+    ts = _step_samples(T) if samples else np.zeros(0)
+    X, U = reference.evaluate(np.concatenate([[T], ts, np.nextafter(inner, -np.inf), np.nextafter(inner, np.inf)]))
+    a, b, c = 1 + ts.size, 1 + ts.size + inner.size, 1 + ts.size + 2 * inner.size
+    return _Probe(X[0], U[0], X[1:a], U[1:a], inner, (X[a:b], U[a:b], X[b:c], U[b:c]))
 
 
 def _integration_nodes(t_out: np.ndarray, breaks: np.ndarray, max_step: float) -> tuple[np.ndarray, np.ndarray]:
@@ -315,7 +416,7 @@ def _integration_nodes(t_out: np.ndarray, breaks: np.ndarray, max_step: float) -
 
 
 def _split_jumps(
-    reference: Reference, nodes: np.ndarray, breaks: np.ndarray, t_out: np.ndarray
+    reference: Reference, nodes: np.ndarray, breaks: np.ndarray, t_out: np.ndarray, probe: _Probe | None = None
 ) -> tuple[np.ndarray, np.ndarray, dict[int, tuple[np.ndarray, np.ndarray]]]:
     """Nodes with every breakpoint where the reference's input jumps taken twice, a step of length 0
     between the copies; the first copy evaluated from the left, the second from the right.
@@ -326,13 +427,17 @@ def _split_jumps(
     first-order error. A step of length 0 leaves ``P`` exactly as it is, so each side's step sees
     its own input and nothing else changes. Returns the nodes, the output indices in them (the same
     rule as :func:`_integration_nodes`) and, per copied node, the values ``(x, u)`` of its side.
+    ``probe`` holds the two sides of the breakpoints already (:func:`_probe`).
     """
     T = float(t_out[-1])
     inner = breaks[(breaks > 0) & (breaks < T)]
     if inner.size == 0:
         return nodes, np.clip(np.searchsorted(nodes, t_out - 1e-10), 0, nodes.size - 1), {}
-    xl, ul = reference.evaluate(np.nextafter(inner, -np.inf))
-    xr, ur = reference.evaluate(np.nextafter(inner, np.inf))
+    if probe is not None and np.array_equal(probe.inner, inner):
+        xl, ul, xr, ur = probe.sides
+    else:
+        X2, U2 = reference.evaluate(np.concatenate([np.nextafter(inner, -np.inf), np.nextafter(inner, np.inf)]))
+        xl, ul, xr, ur = X2[: inner.size], U2[: inner.size], X2[inner.size :], U2[inner.size :]
     scale = np.maximum(1.0, np.maximum(np.abs(ul), np.abs(ur)))
     jump = np.any(np.abs(ul - ur) > 1e-12 * scale, axis=1)
     if not np.any(jump):
@@ -385,7 +490,9 @@ class RiccatiSweep:
         Model parameters.
     """
 
-    def __init__(self, system: System, reference: Reference, t_out: np.ndarray, *, max_step: float, p: np.ndarray) -> None:
+    def __init__(
+        self, system: System, reference: Reference, t_out: np.ndarray, *, max_step: float, p: np.ndarray, _probe: _Probe | None = None
+    ) -> None:
         if not (max_step > 0):
             raise ShapeError(f"max_step must be positive, got {max_step}")
         self.system = system
@@ -394,7 +501,7 @@ class RiccatiSweep:
         breaks = np.asarray(reference.breakpoints, dtype=float)
         check_sweep_size(system, float(t_out[-1]) if t_out.size else 0.0, max_step, t_out.size, breaks.size)
         nodes, idx = _integration_nodes(t_out, breaks, max_step)
-        nodes, idx, sides = _split_jumps(reference, nodes, breaks, t_out)
+        nodes, idx, sides = _split_jumps(reference, nodes, breaks, t_out, _probe)
         mids = 0.5 * (nodes[:-1] + nodes[1:])
         # one evaluation (it is pointwise): the nodes, the midpoints, and the output times that are not
         # bit for bit a node (the others are read off the nodes)
@@ -593,7 +700,8 @@ def tvlqr(
                 raise ShapeError("t_grid must be increasing with at least two times")
             if abs(t_out[0]) > 1e-12 or abs(t_out[-1] - T) > 1e-9 * max(1.0, T):
                 raise ShapeError(f"t_grid must run from 0 to the reference horizon {T}")
-        xT, uT = (np.asarray(v)[-1] for v in reference.evaluate(np.array([T])))
+        probe = _probe(reference, T, samples=method == "rk4" and max_step is None)
+        xT, uT = probe.xT, probe.uT
         terminal: LQRResult | None = None
         if S is None:
             terminal = equilibrium_lqr(system, xT, uT, Qa, Ra, pv)
@@ -602,12 +710,13 @@ def tvlqr(
             Sa, _ = check_weights(S, Ra, n, m, q_name="S")
     Rinv = np.linalg.inv(Ra)
     if method == "rk4":
-        step = default_max_step(system, reference, pv) if max_step is None else float(max_step)
-        sweep = RiccatiSweep(system, reference, t_out, max_step=step, p=pv)
+        step = _max_step_at(system, probe.X, probe.U, pv, MAX_STEP_CAP) if max_step is None else float(max_step)
+        sweep = RiccatiSweep(system, reference, t_out, max_step=step, p=pv, _probe=probe)
         P = sweep.solve(Sa, Qa, Rinv)
         Xr, Ur = sweep.x_ref, sweep.u_ref
         symmetric = bool(np.array_equal(Sa, Sa.T))
     else:
+        from scipy.integrate import solve_ivp  # only this check needs it: kept off the import of the package
 
         def rhs(t: float, y: np.ndarray) -> np.ndarray:
             Xr, Ur = reference.evaluate(np.array([t]))
