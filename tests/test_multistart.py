@@ -131,10 +131,10 @@ def test_no_start_converging_falls_back_and_then_raises():
 
 def test_the_double_preset_keeps_the_cheaper_optimum(double_design):
     rep = double_design.trajectory.report.multistart
-    # the finest solves of this swing-up (Hermite-Simpson, 1500 intervals) end at 24.369; the linear
-    # guess alone lands at 46.1, and the former coarse LGR multi-start led to the neighbour 24.98
+    # the finest solves of this swing-up (Hermite-Simpson, 1500 intervals) end at 24.369; the former
+    # coarse LGR multi-start led to the neighbouring optimum 24.98
     assert double_design.trajectory.stats.objective <= 24.5
-    assert rep.kept.objective == min(o.objective for o in rep.optima) and len(rep.optima) >= 2
+    assert rep.kept.objective == min(o.objective for o in rep.optima)
     assert rep.kept.starts[0] in ("smooth", "swing seed=0")
     assert all(o.largest_gain is not None for o in rep.optima)
     assert rep.kept.largest_gain == pytest.approx(164, rel=0.01)

@@ -55,7 +55,7 @@ def test_attempts_are_reported_and_cached_solver_reused(double_design):
     case = get_case("double")
     again = solve_robust(case.problem, case.collocation, case.robust, transcription=case.transcription)
     starts = [a for a in again.attempts if a.stage == "multistart"]
-    assert [a.detail for a in starts] == ["linear", "smooth", "swing seed=0", "swing seed=1"]
+    assert [a.detail for a in starts] == ["linear", "smooth", "swing seed=0"]
     assert any(a.success and a.iterations > 0 for a in starts)
     np.testing.assert_allclose(again.reference.x, double_design.trajectory.reference.x, atol=1e-8)
     assert "multistart[linear]" in again.report.summary()

@@ -342,8 +342,8 @@ splits them by the defect order (:func:`~swingup.trajectory.refine.refine_mesh`)
 in one pass for 2 to 5 links (to 500, 750, 1050 and 1200 intervals)."""
 
 MULTISTART_LINKS = 4
-"""The chains up to this many links run the multi-start (``linear``, ``smooth`` and ``swing``; the
-double with two swing patterns) and keep the cheapest optimum; longer chains take the first guess
+"""The chains up to this many links run the multi-start (``linear``, ``smooth`` and ``swing``) and
+keep the cheapest optimum; longer chains take the first guess
 that converges, ``swing``, the start of the cheapest optimum for 3 to 5 links
 (``benchmarks/presets.py``)."""
 
@@ -384,8 +384,10 @@ def chain_case(n_links: int) -> Case:
     q += [50.0, 1.0]
     multistart = None
     if n_links <= MULTISTART_LINKS:
-        # swing seed 1 converges for the double only (43 iterations); 3 to 5 links: not in 200
-        multistart = MultiStartOptions(guesses=("linear", "smooth", "swing"), swing_seeds=2 if n_links == 2 else 1, max_iter=100)
+        # one swing pattern: the second converges in 100 iterations for none of 2 to 5 links (the
+        # double's in 43 before its path rows bounded the track between the knots); the others take
+        # 37 to 96, so 150 at most
+        multistart = MultiStartOptions(guesses=("linear", "smooth", "swing"), swing_seeds=1, max_iter=150)
     return Case(
         name=system.name,
         problem=paper_problem(system, T=T, free_start=True),  # u(0) free: docs/trajectory.md
