@@ -28,6 +28,7 @@ from ..models.system import System
 from ..simulation import SimulationResult, SuccessCriteria, simulate
 from ..simulation.ideal import closed_loop_step_function
 from ..trajectory import (
+    CollocationOptions,
     Reference,
     ShootingReference,
     Trajectory,
@@ -334,15 +335,17 @@ DEFECT_TOL = 1e-3
 """The dense-defect tolerance of the built-in chains' references (relative, see
 :mod:`swingup.trajectory.refine`): each state equation is met to 0.1 % of its peak everywhere."""
 
-CHAIN_MESHES: dict[int, tuple[int, int, int, str]] = {
-    2: (20, 5, 10, "linear"),
-    3: (100, 3, 6, "smooth"),
-    4: (120, 3, 6, "smooth"),
-    5: (140, 3, 6, "smooth"),
-}
-"""The starting LGR mesh of the built-in chains by number of links, ``(n_intervals, degree,
-max_degree, first guess)``, chosen from measurements (``benchmarks/presets.py``); longer chains take
-the last one, with the number of intervals growing with the horizon."""
+CHAIN_STEP = 0.02
+"""The built-in chains' starting mesh step (s): Hermite-Simpson intervals of 20 ms (125 for the
+double's 2.5 s, 200 for the quintuple's 4 s), where the starts are solved; the refinement then
+splits them by the defect order (:func:`~swingup.trajectory.refine.refine_mesh`) to the tolerance,
+in one pass for 2 to 5 links (to 500, 750, 1050 and 1200 intervals)."""
+
+MULTISTART_LINKS = 4
+"""The chains up to this many links run the multi-start (``linear``, ``smooth`` and ``swing``) and
+keep the cheapest optimum; longer chains take the first guess
+that converges, ``swing``, the start of the cheapest optimum for 3 to 5 links
+(``benchmarks/presets.py``)."""
 
 
 def chain_horizon(n_links: int) -> float:
@@ -361,8 +364,8 @@ def chain_case(n_links: int) -> Case:
     """The built-in case of a chain of ``n_links`` identical rods on a cart (``double`` for 2, ...).
 
     Hanging to upright in :func:`chain_horizon` seconds, within the paper's bounds; the reference by
-    Legendre-Gauss-Radau collocation with hp refinement to a dense defect of :data:`DEFECT_TOL`
-    (the mesh and the first guess of :data:`CHAIN_MESHES`).
+    Hermite-Simpson collocation on a mesh of :data:`CHAIN_STEP`, from the multi-start up to
+    :data:`MULTISTART_LINKS` links, refined to a dense defect of :data:`DEFECT_TOL`.
 
     Raises
     ------
@@ -370,31 +373,33 @@ def chain_case(n_links: int) -> Case:
         ``n_links`` outside 2 .. :data:`~swingup.models.families.presets.MAX_CHAIN_LINKS`.
     """
     from ..models.families import presets
-    from ..trajectory.transcription.lgr import LGROptions
 
     if isinstance(n_links, bool) or not isinstance(n_links, int) or not 2 <= n_links <= presets.MAX_CHAIN_LINKS:
         raise ConfigError(f"a chain preset has 2 to {presets.MAX_CHAIN_LINKS} links, got {n_links!r}; set links to one of them")
     system = presets.chain_pendulum(n_links)
     T = chain_horizon(n_links)
-    K, degree, max_degree, first = CHAIN_MESHES.get(n_links, CHAIN_MESHES[max(CHAIN_MESHES)])
-    if n_links > max(CHAIN_MESHES):
-        K = int(round(K * T / chain_horizon(max(CHAIN_MESHES))))
     q = []
     for _ in range(n_links):
         q += [10.0, 1.0]
     q += [50.0, 1.0]
+    multistart = None
+    if n_links <= MULTISTART_LINKS:
+        # one swing pattern: the second converges in 100 iterations for none of 2 to 5 links (the
+        # double's in 43 before its path rows bounded the track between the knots); the others take
+        # 37 to 96, so 150 at most
+        multistart = MultiStartOptions(guesses=("linear", "smooth", "swing"), swing_seeds=1, max_iter=150)
     return Case(
         name=system.name,
         problem=paper_problem(system, T=T, free_start=True),  # u(0) free: docs/trajectory.md
         Q=np.diag(q),
         R=np.array([[1.0]]),
         t_end=T + 2.0,
-        transcription="lgr",
-        collocation=LGROptions(n_intervals=K, degree=degree, max_degree=max_degree),
+        transcription="hermite_simpson",
+        collocation=CollocationOptions(n_intervals=int(round(T / CHAIN_STEP))),
+        # no lead-in from a 2 s horizon: the chains' horizons are their swing-up times (the quintuple's
+        # infeasible at 2 s, 367 iterations to find out)
         robust=RetryOptions(
-            defect_tol=DEFECT_TOL, max_refinements=12, guesses=(first, *[g for g in ("linear", "smooth", "swing") if g != first]),
-            # the double's first guess alone lands in a costlier optimum: every start, the best kept
-            multistart=MultiStartOptions(guesses=("linear", "smooth", "swing")) if n_links == 2 else None,
+            defect_tol=DEFECT_TOL, max_refinements=12, guesses=("swing", "linear", "smooth"), short_horizon=None, multistart=multistart
         ),
     )
 
