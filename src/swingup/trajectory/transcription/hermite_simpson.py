@@ -316,9 +316,13 @@ def _interval_kernels(
         lam = ca.SX.sym("lam", g.numel())
         tag = system.structure_key + "_" + hashlib.sha1(key.encode()).hexdigest()[:8]
         Jg, gradJ, H = _interval_derivatives(system, cost, tag, bounded, hull, args, sigma, lam)
-        ivl = ca.Function(f"hs_ivl_{tag}", args, [g, J])  # not compiled: it stays differentiable (for IPOPT's own checks)
-        grad, jac, hess = _compile(
+        ivl_f = ca.Function(f"hs_ivl_{tag}", args, [g, J])
+        # the values are compiled too (in CasADi's virtual machine they took a sixth of a solve), with
+        # their reverse derivative (``adj1_``, found by name), which building the NLP asks for
+        ivl, _, grad, jac, hess = _compile(
             [
+                ivl_f,
+                ivl_f.reverse(1),
                 ca.Function(f"hs_grad_{tag}", args, [J, gradJ]),
                 ca.Function(f"hs_jac_{tag}", args, [Jg.get_nz(False, ca.Slice())]),  # the nonzeros as a column
                 ca.Function(f"hs_hess_{tag}", args + [sigma, lam], [H.get_nz(False, ca.Slice())]),
@@ -625,8 +629,9 @@ class HermiteSimpson:
     def refine(
         self, traj: Trajectory, options: CollocationOptions, defect: DefectReport, tol: float
     ) -> CollocationOptions | None:
-        """The options on the subdivided mesh (:func:`~swingup.trajectory.refine.subdivide_options`)."""
-        return subdivide_options(traj, options, defect, tol)
+        """The options on the subdivided mesh (:func:`~swingup.trajectory.refine.subdivide_options`, split
+        by the defect order)."""
+        return subdivide_options(traj, options, defect, tol, order=self.defect_order)
 
     def __repr__(self) -> str:
         return "HermiteSimpson()"
