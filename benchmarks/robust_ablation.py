@@ -103,7 +103,7 @@ def rows(preset: str) -> list[Row]:
         Row("+ robust criterion over the multi-start", _merge(base, CRITERION)),
         Row("+ Kalman filter", base, velocity="kalman"),
         Row("+ actuator-aware design", base, aware=True),
-        Row("all but the robust criterion (the preset's retries)", ROBUST_PRESETS[preset].split("[trajectory]")[0]),
+        Row("all but the robust criterion (the cheapest optimum kept)", ROBUST_PRESETS[preset].replace('criterion = "robust"', 'criterion = "objective"')),
         Row("all (the default of swingup robust)", "@all"),
         Row("all + Kalman filter", "@all", velocity="kalman"),
         Row("all + actuator-aware design", "@all", aware=True),

@@ -183,7 +183,7 @@ def test_robust_preset_is_the_apparatus_design_and_plain_preset_the_old_one():
     assert case.track == pytest.approx(0.52)
     assert case.collocation.path_bounds == "points"
     plain = _experiment(_robust_args("--preset", "triple", "--plain-preset")).to_case()
-    assert plain.problem.T == 3.0 and plain.robust.multistart is None
+    assert plain.problem.T == 3.0 and not isinstance(plain.robust.multistart.criterion, RobustCriterion)
     # a preset without an entry is tested as swingup run designs it
     assert "double" not in ROBUST_PRESETS
     assert _experiment(_robust_args("--preset", "double")).to_case().problem.T == 2.5
@@ -245,11 +245,11 @@ def test_the_ablation_rows_are_valid_experiments(monkeypatch):
         text = ROBUST_PRESETS["triple"] if row.toml == "@all" else row.toml
         cases[row.label] = load_config(text).to_case()
     preset = cases["preset"]
-    assert preset.problem.T == 3.0 and preset.robust.multistart is None
+    assert preset.problem.T == 3.0 and not isinstance(preset.robust.multistart.criterion, RobustCriterion)
     assert cases["+ horizon and mesh (T 4 s, 600 intervals)"].problem.T == 4.0
     reserve = cases["+ track reserve (0.30 m planned, stops at 0.52 m)"]
     assert reserve.problem.state_bounds["x"] == (-0.30, 0.30) and reserve.track == pytest.approx(0.52)
     assert cases["+ weights of the robust design"].R[0, 0] == pytest.approx(9.14)
     assert isinstance(cases["+ robust criterion over the multi-start"].robust.multistart.criterion, RobustCriterion)
-    assert cases["all but the robust criterion (the preset's retries)"].robust.multistart is None
+    assert cases["all but the robust criterion (the cheapest optimum kept)"].robust.multistart.criterion == "objective"
     assert [r.label for r in mod.rows("double")][0].startswith("preset")
