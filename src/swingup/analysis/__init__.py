@@ -4,6 +4,7 @@ from recorded data (their figures and files are :mod:`swingup.viz`)."""
 from .identify import IdentLog, IdentResult, default_fit, identify, read_log
 from .roa import DEFAULT_BOUNDS, RoaResult, region_of_attraction
 from .robust import STANDARD_UNCERTAINTY, RobustResult, Uncertainty, draw_specs, monte_carlo, replay, wilson_interval
+from .robust_reference import RobustReferenceResult, ensemble_draws, robust_reference
 
 __all__ = [
     "monte_carlo",
@@ -21,4 +22,7 @@ __all__ = [
     "IdentResult",
     "read_log",
     "default_fit",
+    "robust_reference",
+    "RobustReferenceResult",
+    "ensemble_draws",
 ]

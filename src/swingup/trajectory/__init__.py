@@ -7,9 +7,10 @@ module per method), :mod:`~swingup.trajectory.nlp` (what the methods share),
 :mod:`~swingup.trajectory.retry` and :mod:`~swingup.trajectory.refine` (retries, continuation and
 refinement, written against the protocol), :mod:`~swingup.trajectory.multistart` (every local
 optimum from many starts, the best kept), :mod:`~swingup.trajectory.min_time` (the shortest
-horizon).
+horizon), :mod:`~swingup.trajectory.ensemble` (one input for several parameter draws).
 """
 
+from .ensemble import EnsembleFeedback, EnsembleOptions, EnsembleTrajectory, solve_ensemble
 from .min_time import MinTimeOptions, MinTimeResult, solve_min_time
 from .multistart import CRITERIA, LocalOptimum, MultiStartOptions, MultiStartReport, register_criterion
 from .problem import TransitionProblem, paper_problem
@@ -64,4 +65,9 @@ __all__ = [
     "solve_min_time",
     "MinTimeOptions",
     "MinTimeResult",
+    # ensemble (scenario) optimisation: one input for several parameter draws
+    "solve_ensemble",
+    "EnsembleOptions",
+    "EnsembleFeedback",
+    "EnsembleTrajectory",
 ]
