@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import json
+
 import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
@@ -196,3 +198,34 @@ def test_robust_reference_keeps_the_weights_and_swings_up(paper_design):
     assert rep["draws"] == 2 and len(rep["iterations"]) == 2
     with pytest.raises(ConfigError, match="iterations"):
         robust_reference(paper_design, iterations=0)
+
+
+def test_ensemble_section_of_the_experiment_file():
+    from swingup.io import load_config
+
+    assert load_config('preset = "paper"\n').ensemble.options() is None
+    assert load_config('preset = "paper"\n').ensemble.options(force=True) == {"draws": 4, "weight": 10.0}
+    opts = load_config("[ensemble]\ndraws = 6\nn_intervals = 50\n").ensemble.options()
+    assert opts == {"draws": 6, "weight": 10.0, "n_intervals": 50}
+    assert load_config("[ensemble]\nenabled = true\n").ensemble.options() == {"draws": 4, "weight": 10.0}
+    for text, msg in (
+        ("[ensemble]\ndraws = 3\n", "even number >= 2"),
+        ("[ensemble]\nweight = -1.0\n", "weight must be a number >= 0"),
+        ("[ensemble]\niterations = 0\n", "iterations must be >= 1"),
+        ("[ensemble]\nenabled = false\ndraws = 4\n", "remove them or the switch"),
+        ("[ensemble]\ndrawz = 4\n", "unknown key"),
+    ):
+        with pytest.raises(ConfigError, match=msg):
+            load_config(text).ensemble.options()
+
+
+def test_cli_robust_with_the_ensemble_reference(tmp_path, capsys):
+    from swingup.cli import main
+
+    path = tmp_path / "exp.toml"
+    path.write_text('preset = "paper"\n[scenario.uncertainty]\nruns = 4\n[ensemble]\ndraws = 2\nn_intervals = 40\n')
+    out = tmp_path / "rob"
+    assert main(["robust", str(path), "--out", str(out), "--workers", "1", "--worst", "0"]) == 0
+    err = capsys.readouterr().err
+    assert "ensemble reference (2 draws, weight 10)" in err and "mean draw cost" in err
+    assert json.loads((out / "summary.json").read_text())["runs"] == 4

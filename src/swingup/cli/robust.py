@@ -61,6 +61,9 @@ def register(subparsers: Any) -> argparse.ArgumentParser:
     p.add_argument("--workers", type=int, default=0, metavar="N", help="local threads (default: one per CPU)")
     p.add_argument("--scheduler", metavar="ADDRESS", help="Dask scheduler address ('local': in-process cluster)")
     p.add_argument("--aware", action="store_true", help="design on the speed-loop model (state vsp)")
+    p.add_argument(
+        "--ensemble", action="store_true", help="shape the reference for robustness: the ensemble transcription over parameter draws ([ensemble])"
+    )
     p.add_argument("--design-tau", type=float, metavar="TAU", help="tau of the aware design model (s)")
     p.add_argument("--tau", type=float, metavar="TAU", help="nominal speed-loop time constant of the plant (s)")
     p.add_argument("--replay", type=int, metavar="INDEX", help="replay one run of the batch and plot it")
@@ -126,6 +129,25 @@ def run(args: argparse.Namespace) -> int:
         return _robust(args, cfg, case, setup, uncertainty, runs, seed, folder, t0)
 
 
+def _ensemble(args: argparse.Namespace, cfg: Any, d: Any, uncertainty: Any) -> Any:
+    """The design on the ensemble reference when ``[ensemble]`` or ``--ensemble`` asks for it (the draws
+    from the Monte Carlo's uncertainty), else ``d``."""
+    kw = cfg.ensemble.options(force=bool(getattr(args, "ensemble", False)))
+    if kw is None:
+        return d
+    from ..analysis import robust_reference
+
+    print(f"swingup robust: ensemble reference ({kw['draws']} draws, weight {kw['weight']:g}) ...", file=sys.stderr)
+    res = robust_reference(d, uncertainty, **kw)
+    last = res.trajectories[-1]
+    print(
+        f"ensemble reference: nominal cost {last.nominal_cost:.4g}, mean draw cost {float(last.draw_cost.mean()):.4g}, "
+        f"{res.wall_time:.1f} s",
+        file=sys.stderr,
+    )
+    return res.design
+
+
 def _robust(
     args: argparse.Namespace, cfg: Any, case: Any, setup: Any, uncertainty: Any, runs: int, seed: int, folder: RunFolder, t0: float
 ) -> int:
@@ -141,6 +163,7 @@ def _robust(
     scenario = setup.scenario
     print(f"swingup robust: designing {base!r}{' (actuator-aware)' if setup.aware else ''} ...", file=sys.stderr)
     d = apparatus_design(case, aware=setup.aware, tau=setup.design_tau)
+    d = _ensemble(args, cfg, d, uncertainty)
     t_design = time.perf_counter() - t0
 
     if args.replay is not None:
@@ -208,7 +231,7 @@ def _roa(args: argparse.Namespace, cfg: Any, case: Any, setup: Any, seed: int, f
     from tqdm import tqdm
 
     from ..analysis import region_of_attraction
-    from ..io import write_design
+    from ..io import uncertainty_from_config, write_design
     from ..pipeline import apparatus_design
     from ..viz import roa_table, write_report, write_roa
 
@@ -217,6 +240,7 @@ def _roa(args: argparse.Namespace, cfg: Any, case: Any, setup: Any, seed: int, f
     scenario = setup.scenario
     print(f"swingup robust --roa: designing {base!r}{' (actuator-aware)' if setup.aware else ''} ...", file=sys.stderr)
     d = apparatus_design(case, aware=setup.aware, tau=setup.design_tau)
+    d = _ensemble(args, cfg, d, uncertainty_from_config(cfg)[0])
     t_design = time.perf_counter() - t0
     bar = tqdm(file=sys.stderr, unit="run", desc=f"{base} region of attraction", dynamic_ncols=True, leave=False)
     try:

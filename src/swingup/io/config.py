@@ -414,6 +414,66 @@ class TrajectoryConfig:
 
 
 @dataclass(frozen=True)
+class EnsembleConfig:
+    """``[ensemble]``: the reference shaped for robustness (:func:`swingup.analysis.robust_reference`).
+
+    The design's reference is re-solved by the ensemble transcription: one input for the nominal
+    model and parameter draws from the Monte Carlo's uncertainty, each draw in closed loop with the
+    design's gains, their tracking cost in the objective. Used by ``swingup robust``.
+
+    Parameters
+    ----------
+    enabled : bool, optional
+        Turn it on (``--ensemble`` does the same); any other key of the section turns it on too.
+    draws : int, optional
+        Even number of parameter draws (antithetic pairs; default 4).
+    weight : float, optional
+        Weight of the draws' mean tracking cost (default 10).
+    iterations : int, optional
+        Ensemble solves, each with the gains of the previous design (default 1).
+    n_intervals : int, optional
+        Uniform Hermite-Simpson intervals (default: the design's mesh size).
+    seed : int, optional
+        Seed of the draws (default 0).
+    open_loop : bool, optional
+        Draws without feedback (for comparison; over-constrains an unstable swing-up).
+    """
+
+    enabled: bool | None = None
+    draws: int | None = None
+    weight: float | None = None
+    iterations: int | None = None
+    n_intervals: int | None = None
+    seed: int | None = None
+    open_loop: bool | None = None
+
+    def __post_init__(self) -> None:
+        if self.draws is not None and (self.draws < 2 or self.draws % 2):
+            raise ConfigError(f"[ensemble] draws must be an even number >= 2 (antithetic pairs), got {self.draws}")
+        if self.weight is not None and not (math.isfinite(self.weight) and self.weight >= 0):
+            raise ConfigError(f"[ensemble] weight must be a number >= 0, got {self.weight}")
+        if self.iterations is not None and self.iterations < 1:
+            raise ConfigError(f"[ensemble] iterations must be >= 1, got {self.iterations}")
+        if self.n_intervals is not None and self.n_intervals < 2:
+            raise ConfigError(f"[ensemble] n_intervals must be >= 2, got {self.n_intervals}")
+        if self.seed is not None and self.seed < 0:
+            raise ConfigError(f"[ensemble] seed must be >= 0, got {self.seed}")
+
+    def options(self, *, force: bool = False) -> dict[str, Any] | None:
+        """The keyword arguments of :func:`~swingup.analysis.robust_reference`, or ``None`` when off
+        (``force``: on, as ``--ensemble`` asks)."""
+        given = {k: getattr(self, k) for k in ("draws", "weight", "iterations", "n_intervals", "seed", "open_loop")}
+        given = {k: v for k, v in given.items() if v is not None}
+        if self.enabled is False and not force:
+            if given:
+                raise ConfigError(f"[ensemble] enabled = false with {', '.join(sorted(given))}: remove them or the switch")
+            return None
+        if not (force or self.enabled or given):
+            return None
+        return {"draws": 4, "weight": 10.0, **given}
+
+
+@dataclass(frozen=True)
 class TuningConfig:
     """``[tuning]``: the weight search of ``swingup tune`` (see :mod:`swingup.tuning`).
 
@@ -496,6 +556,7 @@ BUILTIN_SECTIONS: tuple[tuple[str, type], ...] = (
     ("simulation", SimulationConfig),
     ("output", OutputConfig),
     ("trajectory", TrajectoryConfig),
+    ("ensemble", EnsembleConfig),
     ("tuning", TuningConfig),
     ("plant", PlantConfig),  # the apparatus (swingup.io.config_apparatus)
     ("sensors", SensorsConfig),
