@@ -77,6 +77,7 @@ nav:
   - Guides:
       - Architecture: architecture.md
       - The reference, multi-start and minimum time: trajectory.md
+      - A reference shaped for robustness: robust_reference.md
       - The apparatus: apparatus.md
       - The rig protocol: protocol.md
   - API reference:
