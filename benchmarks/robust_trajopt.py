@@ -143,12 +143,19 @@ def roa_study(spec: str, samples: int, validate: int) -> dict[str, Any]:
     name, k, w = spec.split(":")
     d0 = design(get_case(name))
     res = robust_reference(d0, n_intervals=INTERVALS[name], draws=int(k), weight=float(w))
+    q = d0.system.param_values.size
+    basin = solve_ensemble(d0.case.problem, np.zeros((0, q)), None, EnsembleOptions(n_intervals=INTERVALS[name]), guess=res.design.trajectory)
     rows = []
-    for label, d in (("nominal", d0), (f"ensemble, {k} draws, weight {w}", res.design)):
+    designs = (
+        ("nominal", d0),
+        ("nominal optimum in the ensemble's basin", design(d0.case, trajectory=basin)),
+        (f"ensemble, {k} draws, weight {w}", res.design),
+    )
+    for label, d in designs:
         print(f"{name}: region of attraction, {label} ...", file=sys.stderr, flush=True)
         roa = region_of_attraction(d, Scenario.paper_rig(tau=0.01), samples=samples, seed=0, validate=validate, workers=1)
         rep = roa.report()
-        rows.append({"design": label, "time_s": roa.wall_time, "load": _loadavg(), **rep})
+        rows.append({"design": label, "time_s": roa.wall_time, "load": _loadavg(), "objective": float(d.trajectory.stats.objective), **rep})
     return {"preset": name, "samples": samples, "validate": validate, "rows": rows}
 
 
