@@ -26,8 +26,11 @@ others only through the input), as in ensemble trajectory optimisation (Mordatch
 Todorov, IROS 2015). The gains are those of the design the ensemble starts from; the design layer
 recomputes them on the new reference (:func:`swingup.analysis.robust_reference`).
 
-The derivatives are CasADi's exact ones of the mapped per-interval functions (the hand-written
-kernels of the nominal transcription are not reused); the problem has ``(K + 1) n`` states per knot.
+The nominal intervals use the compiled Hermite-Simpson kernels of the nominal transcription; a
+draw's interval has its own kernel (values, exact gradient, Jacobian and Hessian by CasADi, compiled
+once per model structure); the NLP's derivatives are assembled from the blocks (see
+:class:`_EnsembleNLP`). The problem has ``(K + 1) n`` states per knot. docs/robust_reference.md has
+the measurements.
 """
 
 from __future__ import annotations
