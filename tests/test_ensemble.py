@@ -228,4 +228,24 @@ def test_cli_robust_with_the_ensemble_reference(tmp_path, capsys):
     assert main(["robust", str(path), "--out", str(out), "--workers", "1", "--worst", "0"]) == 0
     err = capsys.readouterr().err
     assert "ensemble reference (2 draws, weight 10)" in err and "mean draw cost" in err
-    assert json.loads((out / "summary.json").read_text())["runs"] == 4
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["runs"] == 4 and summary["design"]["ensemble"]["draws"] == 2
+    from swingup.io import load_config
+
+    saved = load_config(out / "config.toml").ensemble  # the written configuration runs the same ensemble
+    assert saved.options() == {"draws": 2, "weight": 10.0, "n_intervals": 40}
+
+
+def test_cli_robust_ensemble_off_and_the_flag(tmp_path, capsys):
+    from swingup.cli import main
+
+    path = tmp_path / "exp.toml"
+    path.write_text('preset = "paper"\n[scenario.uncertainty]\nruns = 2\n[ensemble]\nenabled = false\n')
+    out = tmp_path / "rob"
+    assert main(["robust", str(path), "--out", str(out), "--workers", "1", "--worst", "0"]) == 0
+    assert "ensemble reference" not in capsys.readouterr().err
+    assert json.loads((out / "summary.json").read_text())["design"]["ensemble"] is None
+    out2 = tmp_path / "rob2"
+    assert main(["robust", str(path), "--out", str(out2), "--workers", "1", "--worst", "0", "--ensemble"]) == 0
+    assert "ensemble reference (4 draws, weight 10)" in capsys.readouterr().err
+    assert json.loads((out2 / "summary.json").read_text())["design"]["ensemble"]["draws"] == 4

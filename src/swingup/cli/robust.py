@@ -129,12 +129,13 @@ def run(args: argparse.Namespace) -> int:
         return _robust(args, cfg, case, setup, uncertainty, runs, seed, folder, t0)
 
 
-def _ensemble(args: argparse.Namespace, cfg: Any, d: Any, uncertainty: Any) -> Any:
+def _ensemble(args: argparse.Namespace, cfg: Any, d: Any, uncertainty: Any) -> tuple[Any, Any, dict[str, Any] | None]:
     """The design on the ensemble reference when ``[ensemble]`` or ``--ensemble`` asks for it (the draws
-    from the Monte Carlo's uncertainty), else ``d``."""
+    from the Monte Carlo's uncertainty), the configuration that records it and the ensemble's numbers;
+    else ``d``, ``cfg`` and ``None``."""
     kw = cfg.ensemble.options(force=bool(getattr(args, "ensemble", False)))
     if kw is None:
-        return d
+        return d, cfg, None
     from ..analysis import robust_reference
 
     print(f"swingup robust: ensemble reference ({kw['draws']} draws, weight {kw['weight']:g}) ...", file=sys.stderr)
@@ -145,7 +146,8 @@ def _ensemble(args: argparse.Namespace, cfg: Any, d: Any, uncertainty: Any) -> A
         f"{res.wall_time:.1f} s",
         file=sys.stderr,
     )
-    return res.design
+    section = dataclasses.replace(cfg.ensemble, enabled=True, **{k: v for k, v in kw.items() if k in ("draws", "weight")})
+    return res.design, dataclasses.replace(cfg, sections={**cfg.sections, "ensemble": section}), res.report()
 
 
 def _robust(
@@ -163,7 +165,7 @@ def _robust(
     scenario = setup.scenario
     print(f"swingup robust: designing {base!r}{' (actuator-aware)' if setup.aware else ''} ...", file=sys.stderr)
     d = apparatus_design(case, aware=setup.aware, tau=setup.design_tau)
-    d = _ensemble(args, cfg, d, uncertainty)
+    d, cfg, ensemble = _ensemble(args, cfg, d, uncertainty)
     t_design = time.perf_counter() - t0
 
     if args.replay is not None:
@@ -202,6 +204,7 @@ def _robust(
         "aware": setup.aware,
         "design_tau": setup.design_tau if setup.aware else None,
         "state_names": list(d.gains.state_names),
+        "ensemble": ensemble,
     }
     data["timings_s"] = {"design": t_design, "monte_carlo": mc.wall_time, "total": time.perf_counter() - t0}
     # -- report.html: figures, tables and configuration in one offline file
@@ -240,7 +243,7 @@ def _roa(args: argparse.Namespace, cfg: Any, case: Any, setup: Any, seed: int, f
     scenario = setup.scenario
     print(f"swingup robust --roa: designing {base!r}{' (actuator-aware)' if setup.aware else ''} ...", file=sys.stderr)
     d = apparatus_design(case, aware=setup.aware, tau=setup.design_tau)
-    d = _ensemble(args, cfg, d, uncertainty_from_config(cfg)[0])
+    d, cfg, _ = _ensemble(args, cfg, d, uncertainty_from_config(cfg)[0])
     t_design = time.perf_counter() - t0
     bar = tqdm(file=sys.stderr, unit="run", desc=f"{base} region of attraction", dynamic_ncols=True, leave=False)
     try:
