@@ -204,10 +204,10 @@ def test_ensemble_section_of_the_experiment_file():
     from swingup.io import load_config
 
     assert load_config('preset = "paper"\n').ensemble.options() is None
-    assert load_config('preset = "paper"\n').ensemble.options(force=True) == {"draws": 4, "weight": 10.0}
+    assert load_config('preset = "paper"\n').ensemble.options(force=True) == {"draws": 4, "weight": 3.0}
     opts = load_config("[ensemble]\ndraws = 6\nn_intervals = 50\n").ensemble.options()
-    assert opts == {"draws": 6, "weight": 10.0, "n_intervals": 50}
-    assert load_config("[ensemble]\nenabled = true\n").ensemble.options() == {"draws": 4, "weight": 10.0}
+    assert opts == {"draws": 6, "weight": 3.0, "n_intervals": 50}
+    assert load_config("[ensemble]\nenabled = true\n").ensemble.options() == {"draws": 4, "weight": 3.0}
     for text, msg in (
         ("[ensemble]\ndraws = 3\n", "even number >= 2"),
         ("[ensemble]\nweight = -1.0\n", "weight must be a number >= 0"),
@@ -227,13 +227,13 @@ def test_cli_robust_with_the_ensemble_reference(tmp_path, capsys):
     out = tmp_path / "rob"
     assert main(["robust", str(path), "--out", str(out), "--workers", "1", "--worst", "0"]) == 0
     err = capsys.readouterr().err
-    assert "ensemble reference (2 draws, weight 10)" in err and "mean draw cost" in err
+    assert "ensemble reference (2 draws, weight 3)" in err and "mean draw cost" in err
     summary = json.loads((out / "summary.json").read_text())
     assert summary["runs"] == 4 and summary["design"]["ensemble"]["draws"] == 2
     from swingup.io import load_config
 
     saved = load_config(out / "config.toml").ensemble  # the written configuration runs the same ensemble
-    assert saved.options() == {"draws": 2, "weight": 10.0, "n_intervals": 40}
+    assert saved.options() == {"draws": 2, "weight": 3.0, "n_intervals": 40}
 
 
 def test_cli_robust_ensemble_off_and_the_flag(tmp_path, capsys):
@@ -247,5 +247,5 @@ def test_cli_robust_ensemble_off_and_the_flag(tmp_path, capsys):
     assert json.loads((out / "summary.json").read_text())["design"]["ensemble"] is None
     out2 = tmp_path / "rob2"
     assert main(["robust", str(path), "--out", str(out2), "--workers", "1", "--worst", "0", "--ensemble"]) == 0
-    assert "ensemble reference (4 draws, weight 10)" in capsys.readouterr().err
+    assert "ensemble reference (4 draws, weight 3)" in capsys.readouterr().err
     assert json.loads((out2 / "summary.json").read_text())["design"]["ensemble"]["draws"] == 4

@@ -110,7 +110,7 @@ def robust_reference(
     uncertainty: Uncertainty = STANDARD_UNCERTAINTY,
     *,
     draws: int = 4,
-    weight: float = 1.0,
+    weight: float = 3.0,
     iterations: int = 1,
     n_intervals: int | None = None,
     seed: int = 0,

@@ -428,7 +428,7 @@ class EnsembleConfig:
     draws : int, optional
         Even number of parameter draws (antithetic pairs; default 4).
     weight : float, optional
-        Weight of the draws' mean tracking cost (default 10).
+        Weight of the draws' mean tracking cost (default 3).
     iterations : int, optional
         Ensemble solves, each with the gains of the previous design (default 1).
     n_intervals : int, optional
@@ -470,7 +470,7 @@ class EnsembleConfig:
             return None
         if not (force or self.enabled or given):
             return None
-        return {"draws": 4, "weight": 10.0, **given}
+        return {"draws": 4, "weight": 3.0, **given}
 
 
 @dataclass(frozen=True)

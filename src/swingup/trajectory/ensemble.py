@@ -82,7 +82,8 @@ class EnsembleOptions:
         Knot times from 0 to ``T``.
     weight : float
         Weight of the draws' mean closed-loop tracking cost against the nominal running cost
-        (``>= 0``; 0 solves the nominal problem with the draws carried along).
+        (``>= 0``; 0 solves the nominal problem with the draws carried along; default 3, the best of
+        ``benchmarks/robust_trajopt.py`` on every preset).
     tol, constr_viol_tol : float
         IPOPT's tolerances.
     max_iter : int
@@ -97,7 +98,7 @@ class EnsembleOptions:
 
     n_intervals: int = 100
     mesh: np.ndarray | None = None
-    weight: float = 1.0
+    weight: float = 3.0
     tol: float = 1e-8
     constr_viol_tol: float = 1e-9
     max_iter: int = 1000
