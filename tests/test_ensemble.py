@@ -167,6 +167,24 @@ def test_ensemble_draws_are_antithetic_and_within_the_spread(paper_design):
     np.testing.assert_array_equal(P, ensemble_draws(sys_, Uncertainty(param_rel=0.05), 6, seed=3))
 
 
+def test_ensemble_draws_of_an_aware_model_draw_tau_in_its_range():
+    from swingup.models import paper_pendulum, with_speed_loop
+
+    sys_ = with_speed_loop(paper_pendulum(), 0.01)
+    names = list(sys_.param_names)
+    assert "tau" in names
+    P = ensemble_draws(sys_, Uncertainty(tau_range=(0.005, 0.02)), 6, seed=1)
+    tau = P[:, names.index("tau")]
+    assert np.all((tau >= 0.005) & (tau <= 0.02))
+    for a, b in zip(tau[0::2], tau[1::2], strict=True):  # a pair lies on both sides of the nominal, at one fraction
+        assert (a - 0.01) * (b - 0.01) <= 0
+        fa = (a - 0.01) / (0.01 if a > 0.01 else 0.005)
+        fb = (b - 0.01) / (0.01 if b > 0.01 else 0.005)
+        assert fa == pytest.approx(-fb, rel=1e-12)
+    without = ensemble_draws(sys_, Uncertainty(tau_range=None), 2, seed=1)
+    assert np.all(without[:, names.index("tau")] == 0.01)
+
+
 @pytest.mark.parametrize("bad", [3, -2, 2.0, True])
 def test_ensemble_draws_refuse_odd_counts(paper_design, bad):
     with pytest.raises(ConfigError, match="even number of draws"):
@@ -249,3 +267,13 @@ def test_cli_robust_ensemble_off_and_the_flag(tmp_path, capsys):
     assert main(["robust", str(path), "--out", str(out2), "--workers", "1", "--worst", "0", "--ensemble"]) == 0
     assert "ensemble reference (4 draws, weight 3)" in capsys.readouterr().err
     assert json.loads((out2 / "summary.json").read_text())["design"]["ensemble"]["draws"] == 4
+
+
+def test_robust_reference_on_an_actuator_aware_design_varies_tau():
+    from swingup.pipeline import apparatus_design, get_case
+
+    d = apparatus_design(get_case("paper"), aware=True, tau=0.01)
+    res = robust_reference(d, STANDARD_UNCERTAINTY, draws=2, n_intervals=N)
+    i = list(d.system.param_names).index("tau")
+    assert res.params[0, i] != 0.01 and (res.params[0, i] - 0.01) * (res.params[1, i] - 0.01) < 0
+    assert "vsp" in res.design.system.state_names and res.design.simulate().success

@@ -72,6 +72,10 @@ def ensemble_draws(system: Any, uncertainty: Uncertainty = STANDARD_UNCERTAINTY,
     """``draws`` parameter vectors of ``system``: the varied parameters of ``uncertainty`` uniform in
     ``+/- param_rel``, in antithetic pairs (draw ``2i + 1`` mirrors draw ``2i`` about the nominal values).
 
+    A model with the speed loop in it (a parameter ``tau``, :func:`swingup.models.with_speed_loop`)
+    also draws ``tau`` within ``uncertainty.tau_range``: a draw at the fraction ``z`` of the way from
+    the nominal ``tau`` to one end of the range, its mirror at ``z`` towards the other end.
+
     Parameters
     ----------
     system : System
@@ -97,11 +101,20 @@ def ensemble_draws(system: Any, uncertainty: Uncertainty = STANDARD_UNCERTAINTY,
     varied = uncertainty.varied(names)
     mask = np.array([nm in varied for nm in names], dtype=bool)
     p0 = np.asarray(system.param_values, dtype=float)
+    tau_range = uncertainty.tau_range
+    i_tau = names.index("tau") if "tau" in names and tau_range is not None else None
     rng = np.random.default_rng([int(seed), 3])
     out = []
     for _ in range(int(draws) // 2):
-        dev = np.where(mask, rng.uniform(-1.0, 1.0, p0.size), 0.0) * uncertainty.param_rel
-        out += [p0 * (1.0 + dev), p0 * (1.0 - dev)]
+        z = rng.uniform(-1.0, 1.0, p0.size)
+        dev = np.where(mask, z, 0.0) * uncertainty.param_rel
+        pair = [p0 * (1.0 + dev), p0 * (1.0 - dev)]
+        if i_tau is not None and tau_range is not None:  # the speed loop of an aware model: both sides of the nominal
+            lo, hi = tau_range
+            t0 = p0[i_tau]
+            for p, zz in zip(pair, (z[i_tau], -z[i_tau]), strict=True):
+                p[i_tau] = t0 + zz * ((hi - t0) if zz > 0 else (t0 - lo))
+        out += pair
     return np.array(out).reshape(int(draws), p0.size)
 
 
