@@ -27,7 +27,9 @@ Usage: ``python benchmarks/robust_trajopt.py [--presets paper,double,triple] [--
 ``benchmarks/robust_trajopt.json`` and prints Markdown tables. ``--roa PRESET:DRAWS:WEIGHT``
 instead estimates the region of attraction (:func:`swingup.analysis.region_of_attraction`, on the
 paper's rig at nominal parameters) of the preset's nominal design and of that ensemble design
-(``benchmarks/robust_trajopt_roa.json``).
+(``benchmarks/robust_trajopt_roa.json``). ``--aware`` makes every design actuator-aware (the model
+with the speed loop, ``tau`` = 10 ms), whose draws vary ``tau`` within [5, 20] ms as well
+(``benchmarks/robust_trajopt_aware.json``: ``--presets triple --aware --weights 3 --draws 4``).
 """
 
 from __future__ import annotations
@@ -43,7 +45,7 @@ import numpy as np
 from apparatus_study import write_study
 
 from swingup.analysis import STANDARD_UNCERTAINTY, Uncertainty, monte_carlo, region_of_attraction, robust_reference
-from swingup.pipeline import Design, design, get_case
+from swingup.pipeline import Design, apparatus_design, design, get_case
 from swingup.simulation.apparatus import Scenario, Sensors
 from swingup.trajectory import EnsembleOptions, solve_ensemble
 
@@ -80,10 +82,10 @@ def _mc(d: Design, runs: int, seed: int, scenario: Scenario | None = None, uncer
     return {"runs": runs, "seed": seed, "success": r.success_rate, "ci95": [lo, hi], "time_s": time.perf_counter() - t0, "load": _loadavg()}
 
 
-def study(name: str, weights: list[float], draws: list[int], screen_runs: int, runs: list[int]) -> dict[str, Any]:
+def study(name: str, weights: list[float], draws: list[int], screen_runs: int, runs: list[int], aware: bool = False) -> dict[str, Any]:
     print(f"{name}: nominal design ...", file=sys.stderr, flush=True)
     t0 = time.perf_counter()
-    d0 = design(get_case(name))
+    d0 = apparatus_design(get_case(name), aware=True, tau=0.01) if aware else design(get_case(name))
     rows: list[dict[str, Any]] = [{"key": "nominal", "label": f"{name} preset as shipped", "design_s": time.perf_counter() - t0, **_info(d0)}]
     designs: dict[str, Design] = {"nominal": d0}
     N = INTERVALS[name]
@@ -133,7 +135,9 @@ def study(name: str, weights: list[float], draws: list[int], screen_runs: int, r
         if row["key"] in final_keys and row["key"] in designs:
             row["final"] = [_mc(designs[row["key"]], n, FINAL_SEED) for n in runs]
             row["final_exact_sensors"] = _mc(designs[row["key"]], runs[-1], FINAL_SEED, Scenario.paper_rig(tau=0.01).replace(sensors=Sensors()))
-            row["final_params_only"] = _mc(designs[row["key"]], runs[-1], FINAL_SEED, Scenario(), PARAMS_ONLY)
+            # the parameters alone: an ideal drive, or for an aware design its speed loop at the nominal tau
+            ideal = Scenario.paper_rig(tau=0.01).replace(sensors=Sensors()) if aware else Scenario()
+            row["final_params_only"] = _mc(designs[row["key"]], runs[-1], FINAL_SEED, ideal, PARAMS_ONLY)
     return {"preset": name, "intervals": N, "best": best["key"] if best else None, "rows": rows}
 
 
@@ -198,9 +202,10 @@ def _markdown(data: dict[str, Any]) -> str:
             )
         out.append(f"\nFinal (seed {FINAL_SEED}):\n")
         n_last = data["runs"][-1]
+        drive = "speed loop at the nominal tau" if data.get("aware") else "ideal drive"
         out.append(
             "| design | " + " | ".join(f"paper's rig, {n} runs" for n in data["runs"])
-            + f" | exact sensors, {n_last} runs | link parameters only (ideal drive, exact sensors), {n_last} runs |"
+            + f" | exact sensors, {n_last} runs | link parameters only ({drive}, exact sensors), {n_last} runs |"
         )
         out.append("|---|" + "---|" * (len(data["runs"]) + 2))
         for r in st["rows"]:
@@ -218,6 +223,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--screen-runs", type=int, default=200)
     ap.add_argument("--runs", type=int, default=200)
     ap.add_argument("--final-runs", type=int, default=1000)
+    ap.add_argument("--aware", action="store_true", help="actuator-aware designs (tau = 10 ms); the draws then vary tau too")
     ap.add_argument("--roa", metavar="PRESET:DRAWS:WEIGHT", help="only the region of attraction of the nominal and this ensemble design")
     ap.add_argument("--roa-samples", type=int, default=100)
     ap.add_argument("--out", default=None, help="JSON output (default robust_trajopt.json, with --roa robust_trajopt_roa.json)")
@@ -230,8 +236,9 @@ def main(argv: list[str] | None = None) -> int:
     draws = [int(v) for v in args.draws.split(",")]
     runs = [args.runs, args.final_runs]
     t0 = time.perf_counter()
-    studies = [study(p, weights, draws, args.screen_runs, runs) for p in args.presets.split(",")]
+    studies = [study(p, weights, draws, args.screen_runs, runs, args.aware) for p in args.presets.split(",")]
     data = {
+        "aware": args.aware,
         "screen_runs": args.screen_runs, "runs": runs, "weights": weights, "draws": draws,
         "uncertainty": STANDARD_UNCERTAINTY.describe(), "studies": studies, "wall_time_s": time.perf_counter() - t0,
     }
