@@ -19,14 +19,17 @@ import numpy as np
 
 from .._util.checks import check_weights
 from .._util.grid import uniform_grid
+from ..codegen.steploop import prepare_loop
 from ..control.tables import TwoDofController
 from ..errors import ConfigError, ShapeError
 from ..lqr import GainSchedule, LQRResult, tvlqr
 from ..lqr.riccati import prepare_sweep
 from ..models.system import System
 from ..simulation import SimulationResult, SuccessCriteria, simulate
+from ..simulation.ideal import closed_loop_step_function
 from ..trajectory import (
     Reference,
+    ShootingReference,
     Trajectory,
     TransitionProblem,
     paper_problem,
@@ -196,7 +199,14 @@ class Design:
         t_end: float | None = None,
         params: object | None = None,
     ) -> SimulationResult:
-        """Simulate on the design model (or ``plant``) for ``case.t_end`` seconds."""
+        """Simulate on the design model (or ``plant``) for ``case.t_end`` seconds.
+
+        The plant is integrated by as many Runge-Kutta steps per sample as a multiple-shooting
+        reference at the case's ``dt`` was integrated with (its ``substeps``, raised by the
+        refinement), so that the feed-forward stays its response at every sample; else one.
+        """
+        ref = self.trajectory.reference
+        substeps = ref.substeps if isinstance(ref, ShootingReference) and abs(ref.sample_time - self.case.dt) <= 1e-12 * self.case.dt else 1
         return simulate(
             plant or self.system,
             self.controller(feedback=closed_loop),
@@ -205,6 +215,7 @@ class Design:
             dt=self.case.dt,
             params=params,
             criteria=SuccessCriteria(track=self.case.track),
+            substeps=substeps,
         )
 
     def verify(self) -> dict[str, Any]:
@@ -247,10 +258,12 @@ def solve_case(case: Case) -> Trajectory:
     """The trajectory of a case by its transcription (looked up in the registry): with retries and
     refinement (:func:`~swingup.trajectory.solve_robust`) when ``case.robust`` is set, else one solve.
 
-    The case's Riccati sweep starts compiling in the background first
-    (:func:`swingup.lqr.riccati.prepare_sweep`; nothing to do once it is in the compile cache)."""
+    The case's Riccati sweep and the loop of :meth:`Design.simulate` start compiling in the
+    background first (:func:`swingup.lqr.riccati.prepare_sweep`,
+    :func:`swingup.codegen.steploop.prepare_loop`; nothing to do once they are in the compile cache)."""
     member = get_transcription(case.transcription)
     prepare_sweep(case.system)  # a first run compiles the TV-LQR's sweep while the trajectory is solved
+    prepare_loop(closed_loop_step_function(case.system))  # and the closed loop's (the design model, one substep)
     if case.robust is not None:
         gain = None
         if case.robust.multistart is not None:  # the multi-start's table and criteria see the feedback of each optimum
