@@ -26,7 +26,7 @@ N = 40  # intervals: the paper's swing-up on a coarse mesh keeps every solve wel
 def setting(paper_design):
     prob = paper_problem()
     fb = EnsembleFeedback.from_schedule(paper_design.gains)
-    nominal = solve_transition(prob, CollocationOptions(n_intervals=N))
+    nominal = solve_transition(prob, CollocationOptions(n_intervals=N, path_bounds="points"))  # as the ensemble
     P = ensemble_draws(prob.system, STANDARD_UNCERTAINTY, 4, seed=0)
     return prob, fb, nominal, P
 

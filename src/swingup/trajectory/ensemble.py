@@ -16,7 +16,8 @@ draw's closed-loop tracking cost is added to the objective,
 
 with ``e_s = x_s - x`` and ``v_s = K e_s`` (the feedback's share of the input): the draws' end
 conditions are softened into the terminal cost ``S`` of the design. The track bound holds for every
-draw at the knots and midpoints; the input bound for the shared (nominal) input.
+draw (the nominal one included) at the knots and midpoints (the ``"points"`` path bounds of the
+nominal transcription, not its ``"hull"``); the input bound for the shared input at its points.
 
 This is the sampled counterpart of the DIRTREL objective (Manchester and Kuindersma, RSS 2017),
 whose ellipsoid recursion propagates one constant parameter error through the closed-loop
@@ -276,7 +277,7 @@ class _EnsembleNLP:
         s_blk = S * n + 2 * m
         self.nw = nw = N * s_blk + S * n + m
         cost, cost_key = running_cost(problem)
-        hs_ivl, hs_grad, hs_jac, hs_hess, spJn, spHn = _interval_kernels(sys_, cost, cost_key, bounded)
+        hs_ivl, hs_grad, hs_jac, hs_hess, spJn, spHn = _interval_kernels(sys_, cost, cost_key, bounded, hull=False)
         d_ivl, d_grad, d_jac, d_hess, spJd, spHd = _draw_kernels(problem, bounded)
 
         def xs(k: int, s: int) -> np.ndarray:
