@@ -131,11 +131,23 @@ def test_no_start_converging_falls_back_and_then_raises():
 
 def test_the_double_preset_keeps_the_cheaper_optimum(double_design):
     rep = double_design.trajectory.report.multistart
-    # the preset's first guess alone lands at 43.35 (hp-LGR, README); the multi-start's basin refines to 24.98
-    assert double_design.trajectory.stats.objective <= 25.0
+    # the finest solves of this swing-up (Hermite-Simpson, 1500 intervals) end at 24.369; the former
+    # coarse LGR multi-start led to the neighbouring optimum 24.98
+    assert double_design.trajectory.stats.objective <= 24.5
+    assert rep.kept.objective == min(o.objective for o in rep.optima)
     assert rep.kept.starts[0] in ("smooth", "swing seed=0")
     assert all(o.largest_gain is not None for o in rep.optima)
     assert rep.kept.largest_gain == pytest.approx(164, rel=0.01)
+
+
+def test_the_triple_preset_keeps_the_cheaper_optimum(triple_design):
+    # the finest solve of it (Hermite-Simpson, 900 intervals) ends at 31.873; the former default (hp-LGR
+    # from the smooth guess alone) ended at 40.65 with a largest gain of 1215
+    traj = triple_design.trajectory
+    rep = traj.report.multistart
+    assert rep is not None and len(rep.optima) >= 2
+    assert traj.stats.objective <= 32.0 and rep.kept.objective == min(o.objective for o in rep.optima)
+    assert rep.kept.largest_gain is not None and rep.kept.largest_gain < 1000
 
 
 def test_rest_guess_is_the_start_state_everywhere():
