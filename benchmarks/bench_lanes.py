@@ -51,9 +51,16 @@ def _cpu() -> str:
     return platform.processor() or platform.machine()
 
 
+def _same(u: Any, v: Any) -> bool:
+    """Equal values, NaN equal to NaN where the values are numbers (text fields compare as they are)."""
+    x, y = np.asarray(u), np.asarray(v)
+    numeric = x.dtype.kind in "biufc" and y.dtype.kind in "biufc"
+    return bool(np.array_equal(x, y, equal_nan=numeric))
+
+
 def _identical(a: Any, b: Any) -> bool:
     return all(
-        all(np.array_equal(np.asarray(getattr(x, f.name)), np.asarray(getattr(y, f.name)), equal_nan=True) for f in dataclasses.fields(x))
+        all(_same(getattr(x, f.name), getattr(y, f.name)) for f in dataclasses.fields(x))
         for x, y in zip(a.summaries, b.summaries, strict=True)
     )
 
