@@ -1,4 +1,4 @@
-"""``swingup robust [CONFIG.toml] [--preset NAME [--links N]] [--runs N] [--seed S] [--workers N] [--scheduler ADDRESS] [--roa]``.
+"""``swingup robust [CONFIG.toml] [--preset NAME [--links N] [--plain-preset]] [--runs N] [--seed S] [--workers N] [--scheduler ADDRESS] [--roa]``.
 
 Monte Carlo robustness of a design on the apparatus (drive, encoders, velocity estimation): every
 run draws the plant parameters, ``tau``, the initial offset and the measurement noise
@@ -25,6 +25,12 @@ successful uniform starts inside it), the box per state, the funnel ``rho(t)`` a
 fresh starts inside the set, at the nominal parameters, through the same batch engine; written to
 ``out/<case>/roa/`` (``roa-aware/``): ``summary.json``, ``starts.csv``, ``funnel.csv``, ``funnel.png``,
 the design, ``config.toml`` and ``report.html``. The exit status is 1 when the nominal start fails.
+``--preset NAME`` without a configuration tests the preset's design for the apparatus where it has
+one (:data:`swingup.io.ROBUST_PRESETS`; ``triple``: a 4 s swing-up planned within 0.30 m of the
+0.52 m track, weights for the quantised rates, the local optimum of the multi-start kept by its
+Monte Carlo success on common draws of seed 1, ``[trajectory] criterion = "robust"``);
+``--plain-preset`` tests the preset as ``swingup run`` designs it. The multi-start's optima, with
+their scores, are in ``summary.json`` and the report.
 Without a configuration the apparatus is the paper's rig (speed loop 10 ms, 2048 counts per revolution,
 10 um per count, backward differences) and the draws are the standard ones (+/-5 % parameters, ``tau``
 in [5, 20] ms, 0.01 rad initial offsets).
@@ -42,7 +48,17 @@ from pathlib import Path
 from typing import Any
 
 from .._util.outputs import SUMMARY_NAME, RunFolder
-from ._common import add_figure_options, add_plant_file, add_preset_options, check_common_options, help_text, images_in, json_safe, load_experiment
+from ._common import (
+    add_figure_options,
+    add_plant_file,
+    add_preset_options,
+    check_common_options,
+    help_text,
+    images_in,
+    json_safe,
+    load_experiment,
+    score_progress,
+)
 
 
 def register(subparsers: Any) -> argparse.ArgumentParser:
@@ -60,6 +76,8 @@ def register(subparsers: Any) -> argparse.ArgumentParser:
     p.add_argument("--seed", type=int, metavar="S", help="seed of the draws (default 0)")
     p.add_argument("--workers", type=int, default=0, metavar="N", help="local threads (default: one per CPU)")
     p.add_argument("--scheduler", metavar="ADDRESS", help="Dask scheduler address ('local': in-process cluster)")
+    p.add_argument("--plain-preset", action="store_true",
+                   help="test --preset as `swingup run` designs it, not its design for the apparatus (ROBUST_PRESETS)")
     p.add_argument("--aware", action="store_true", help="design on the speed-loop model (state vsp)")
     p.add_argument(
         "--ensemble", action="store_true", help="shape the reference for robustness: the ensemble transcription over parameter draws ([ensemble])"
@@ -92,7 +110,7 @@ def run(args: argparse.Namespace) -> int:
             raise ConfigError(f"{flag} must be a positive time constant in seconds, got {value}")
     if args.worst < 0:
         raise ConfigError(f"--worst must be >= 0, got {args.worst}")
-    cfg = load_experiment(args)
+    cfg = _experiment(args)
     case = cfg.to_case()
     setup = apparatus_setup(cfg, design_tau=args.design_tau)
     if args.tau is not None:
@@ -129,6 +147,20 @@ def run(args: argparse.Namespace) -> int:
         return _robust(args, cfg, case, setup, uncertainty, runs, seed, folder, t0)
 
 
+def _experiment(args: argparse.Namespace) -> Any:
+    """The experiment: the file, else the preset's design for the apparatus
+    (:data:`~swingup.io.ROBUST_PRESETS`), else (``--plain-preset``, or a preset without one) the preset."""
+    from ..errors import ConfigError
+    from ..io import robust_preset_config
+
+    if args.plain_preset and (args.config or not args.preset):
+        raise ConfigError("--plain-preset applies to --preset NAME without an experiment file; remove it or give --preset")
+    if args.config or args.plain_preset or not args.preset or getattr(args, "plant_file", None) or args.links is not None:
+        return load_experiment(args)
+    cfg = robust_preset_config(args.preset)
+    return load_experiment(args) if cfg is None else cfg
+
+
 def _ensemble(args: argparse.Namespace, cfg: Any, d: Any, uncertainty: Any) -> tuple[Any, Any, dict[str, Any] | None]:
     """The design on the ensemble reference when ``[ensemble]`` or ``--ensemble`` asks for it (the draws
     from the Monte Carlo's uncertainty), the configuration that records it and the ensemble's numbers;
@@ -159,12 +191,14 @@ def _robust(
     from ..pipeline import apparatus_design
     from ..viz import plot_apparatus_run, write_robust
     from ..viz.figures import draw_in_formats
+    from .run import _multistart
 
     base = case.name
     out_dir = folder.path
     scenario = setup.scenario
     print(f"swingup robust: designing {base!r}{' (actuator-aware)' if setup.aware else ''} ...", file=sys.stderr)
-    d = apparatus_design(case, aware=setup.aware, tau=setup.design_tau)
+    with score_progress(case, f"{base}: scoring the local optima", workers=args.workers, scheduler=args.scheduler) as scored:
+        d = apparatus_design(scored, aware=setup.aware, tau=setup.design_tau)
     d, cfg, ensemble = _ensemble(args, cfg, d, uncertainty)
     t_design = time.perf_counter() - t0
 
@@ -206,6 +240,7 @@ def _robust(
         "state_names": list(d.gains.state_names),
         "ensemble": ensemble,
     }
+    data.update(_multistart(d.trajectory))  # each local optimum (with its robustness score by criterion "robust")
     data["timings_s"] = {"design": t_design, "monte_carlo": mc.wall_time, "total": time.perf_counter() - t0}
     # -- report.html: figures, tables and configuration in one offline file
     from ..viz import write_report
