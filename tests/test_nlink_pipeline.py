@@ -97,12 +97,16 @@ def test_refine_mesh_subdivides_uniformly():
 def test_refine_mesh_by_the_defect_order_meets_the_tolerance_in_one_pass():
     mesh = np.linspace(0.0, 1.0, 5)
     e = np.array([0.0, 3.0e-2, 0.0, 0.0])
-    # aiming at tol / 2 with a defect falling as h^3: 3 parts leave 2 * 30 / 27 > 1, 4 parts 60 / 64 < 1
-    np.testing.assert_allclose(refine_mesh(mesh, e, tol=1e-3, order=3), np.linspace(0.0, 1.0, 17))
-    assert refine_mesh(mesh, e, tol=1e-3).size == 13  # without the order: 3 parts
-    # never fewer parts than the halving rule, never more than MAX_PARTS
-    assert refine_mesh(mesh, np.array([0.0, 5e-3, 0.0, 0.0]), tol=1e-3, order=3).size == 13  # 5 > 4 tol: 3 parts
-    assert refine_mesh(mesh, np.array([0.0, 1e3, 0.0, 0.0]), tol=1e-3, order=3).size == 4 * MAX_PARTS + 1
+    # aiming at tol / 2 with a defect falling as h^3: 3 parts leave 2 * 30 / 27 > 1, 4 parts 60 / 64 < 1;
+    # the intervals without a defect stay whole
+    expected = np.concatenate([[0.0], 0.25 + 0.25 * np.arange(5) / 4, [0.75, 1.0]])
+    np.testing.assert_allclose(refine_mesh(mesh, e, tol=1e-3, order=3), expected)
+    assert refine_mesh(mesh, e, tol=1e-3).size == 13  # without the order: every interval in 3 parts
+    # each interval by its own defect: 5e-3 -> ceil(10^(1/3)) = 3 parts, 6e-4 -> ceil(1.2^(1/3)) = 2,
+    # 4e-4 (within tol / 2) stays whole, NaN and 1e3 -> MAX_PARTS
+    sizes = np.diff(refine_mesh(mesh, np.array([5e-3, 6e-4, 4e-4, np.nan]), tol=1e-3, order=3))
+    np.testing.assert_allclose(sizes, np.repeat([0.25 / 3, 0.125, 0.25, 0.25 / MAX_PARTS], [3, 2, 1, MAX_PARTS]))
+    assert refine_mesh(mesh, np.array([0.0, 1e3, 0.0, 0.0]), tol=1e-3, order=3).size == 4 + MAX_PARTS
 
 
 def test_guesses_keep_boundaries_and_rates_are_consistent():

@@ -342,8 +342,9 @@ DEFECT_TOL = 1e-3
 CHAIN_STEP = 0.02
 """The built-in chains' starting mesh step (s): Hermite-Simpson intervals of 20 ms (125 for the
 double's 2.5 s, 200 for the quintuple's 4 s), where the starts are solved; the refinement then
-splits them by the defect order (:func:`~swingup.trajectory.refine.refine_mesh`) to the tolerance,
-in one pass for 2 to 5 links (to 500, 750, 1050 and 1200 intervals)."""
+splits each interval by its own defect and the defect order
+(:func:`~swingup.trajectory.refine.refine_mesh`) to the tolerance, in one or two passes for 2 to 5
+links (to 146, 213, 231 and 291 intervals)."""
 
 MULTISTART_LINKS = 4
 """The chains up to this many links run the multi-start (``linear``, ``smooth`` and ``swing``) and

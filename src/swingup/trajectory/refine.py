@@ -12,22 +12,25 @@ trajectory (``floor_i`` keeps states that barely move from dividing by zero: ``1
 largest ``s``). The tolerance is met when ``max_{i,t} e_i(t) <= defect_tol`` (default ``5e-2``: the
 reference satisfies each state equation to 5 % of that equation's peak magnitude everywhere).
 
-Each refinement pass splits *every* interval into 2 parts (3 when the defect is more than 4 times
-the tolerance) and solves again from the previous solution, which takes a few dozen IPOPT
-iterations. When the transcription's dense defect falls as ``h^p`` (its ``defect_order``), a defect
-far above the tolerance splits into ``ceil((2 e / tol)^(1/p))`` parts at once (at most
-:data:`MAX_PARTS`): the split that brings the defect to half the tolerance by that order, in one
-pass. The margin of 2 is measured: from a coarse mesh the defect falls slower than the order says
-(the optimum sharpens as the mesh is refined: the triple's 150 Hermite-Simpson intervals at 4.4e-2
-give 1.6e-3 at 600, 27 times less where ``h^3`` says 64). The chain presets' 20 ms meshes go to
-their final meshes in one pass this way (the double 125 -> 500 intervals, 3.2e-2 -> 6.0e-4), where
-2 or 3 parts a pass need at least two (their defects are 32 to 88 times the tolerance).
+Without a known order, each refinement pass splits *every* interval into 2 parts (3 when the
+defect is more than 4 times the tolerance) and solves again from the previous solution, which takes
+a few dozen IPOPT iterations. When the transcription's dense defect falls as ``h^p`` (its
+``defect_order``, Hermite-Simpson's 3), each interval is split by its own defect ``e_i``: into
+``ceil((2 e_i / tol)^(1/p))`` parts (at most :data:`MAX_PARTS`), the split that brings it to half the
+tolerance by that order, and an interval already within half the tolerance stays whole. The margin
+of 2 is measured: from a coarse mesh the defect falls slower than the order says (the optimum
+sharpens as the mesh is refined: the triple's 150 Hermite-Simpson intervals at 4.4e-2 give 1.6e-3
+at 600, 27 times less where ``h^3`` says 64).
 
-Splitting only the intervals that fail does not work for these problems: the swing-up optimum has
-non-smooth points (where the input or the track bound becomes active), the optimum moves and
-sharpens when the mesh changes locally, and the defect reappears next to the refined region; on a
-uniformly subdivided mesh it decreases steadily (triple pendulum, ``T = 3 s``: 8.8 %
-with 150 intervals, 4.0 % with 300, 1.5 % with 450).
+Splitting only where the defect is large was tried first with the halving rule and a 5 %
+tolerance, and did not work: the swing-up optimum has non-smooth points (where the input or the
+track bound becomes active), it moves and sharpens when the mesh changes locally, and the defect
+reappeared next to the refined region, where a uniformly subdivided mesh decreased steadily
+(triple, ``T = 3 s``: 8.8 % with 150 intervals, 4.0 % with 300, 1.5 % with 450). Split by the
+defect order it does: the chain presets' 20 ms meshes meet 1e-3 in one or two passes on a fraction
+of the uniform meshes' intervals (double 125 -> 146, triple 150 -> 194 -> 213, quadruple
+175 -> 220 -> 231, quintuple 200 -> 260 -> 291, against 500, 750, 1050 and 1200 split uniformly
+by the largest defect), in the same optima (objectives within 0.02 %; ``benchmarks/presets.py``).
 
 A transcription decides how it refines (its ``refine``, see
 :class:`~swingup.trajectory.transcription.Transcription`); :func:`subdivide_options` is the rule
@@ -38,7 +41,6 @@ from __future__ import annotations
 
 import dataclasses
 import logging
-import math
 from dataclasses import dataclass
 from typing import Any
 
@@ -115,18 +117,22 @@ ORDER_MARGIN = 2.0
 def refine_mesh(
     mesh: np.ndarray, per_interval: np.ndarray, tol: float, *, min_step: float = 2.5e-4, order: int | None = None
 ) -> np.ndarray:
-    """Subdivide every interval into 2 (3 if the defect exceeds ``4 tol``) equal parts.
+    """The mesh refined for the dense defects ``per_interval`` (one per interval of ``mesh``).
 
-    With ``order`` (the defect falls as ``h**order``), into ``ceil((ORDER_MARGIN e / tol)**(1 / order))``
-    parts when that is more (``e`` the largest defect), at most :data:`MAX_PARTS`. Intervals are not
-    split below ``min_step`` seconds.
+    Without ``order``: every interval into 2 equal parts (3 if the largest defect exceeds ``4 tol``).
+    With ``order`` (the defect falls as ``h**order``): interval ``i`` into
+    ``ceil((ORDER_MARGIN e_i / tol)**(1 / order))`` equal parts, at most :data:`MAX_PARTS`, so an
+    interval within ``tol / ORDER_MARGIN`` stays whole (a defect that is not a number counts as
+    the largest). Intervals are not split below ``min_step`` seconds.
     """
     mesh = np.asarray(mesh, dtype=float)
     h = np.diff(mesh)
-    worst = float(np.max(per_interval))
-    k = 3 if worst > 4 * tol else 2
-    if order is not None and worst > tol:
-        k = max(k, min(MAX_PARTS, math.ceil((ORDER_MARGIN * worst / tol) ** (1.0 / order) - 1e-9)))
+    e = np.nan_to_num(np.asarray(per_interval, dtype=float), nan=np.inf)
+    if order is None:
+        k = np.full(h.size, 3 if float(np.max(e)) > 4 * tol else 2)
+    else:
+        ratio = np.minimum(ORDER_MARGIN * np.maximum(e, 0.0) / tol, float(MAX_PARTS) ** order)
+        k = np.clip(np.ceil(ratio ** (1.0 / order) - 1e-9), 1, MAX_PARTS).astype(int)
     parts = np.minimum(k, np.maximum(1, np.floor(h / min_step)).astype(int))
     pieces = [mesh[:1]]
     for i in range(h.size):
