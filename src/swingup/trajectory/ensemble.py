@@ -65,6 +65,8 @@ from .transcription.hermite_simpson import (
     _interval_kernels,
     _sum_matrix,
     check_nlp_size,
+    hs_defect,
+    hs_midpoint,
     hs_midpoint_defects,
 )
 
@@ -219,7 +221,7 @@ def _draw_kernels(problem: TransitionProblem, bounded: tuple[int, ...]) -> tuple
 
         def mid(xa: ca.SX, xb: ca.SX, ua: ca.SX, ub: ca.SX, pp: ca.SX) -> tuple[ca.SX, ca.SX, ca.SX]:
             fa, fb = f(xa, ua, pp), f(xb, ub, pp)
-            return fa, fb, 0.5 * (xa + xb) + h / 8.0 * (fa - fb)
+            return fa, fb, hs_midpoint(xa, xb, fa, fb, h)
 
         _, _, x0c = mid(x0k, x0n, uk, un, p0)
         ek, en = xk - x0k, xn - x0n
@@ -228,7 +230,7 @@ def _draw_kernels(problem: TransitionProblem, bounded: tuple[int, ...]) -> tuple
         ec = xc - x0c
         vc = Kc @ ec
         fc = f(xc, uc + vc, p)
-        d = (xn - xk - h / 6.0 * (fk + 4.0 * fc + fn)) / sx
+        d = hs_defect(xk, xn, fk, fc, fn, h) / sx
 
         def ell(e: ca.SX, v: ca.SX) -> ca.SX:
             return ca.bilin(Q, e, e) + ca.bilin(R, v, v)

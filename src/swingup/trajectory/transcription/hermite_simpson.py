@@ -306,9 +306,9 @@ def _interval_kernels(
         z = zs * ca.vertcat(sx, su, su, sx, su)
         xk, uk, uc, xn, un = z[:n], z[n : n + m], z[n + m : s], z[s : s + n], z[s + n :]
         fk, fn = f(xk, uk, p), f(xn, un, p)
-        xc = 0.5 * (xk + xn) + h / 8.0 * (fk - fn)
+        xc = hs_midpoint(xk, xn, fk, fn, h)
         fc = f(xc, uc, p)
-        d = (xn - xk - h / 6.0 * (fk + 4.0 * fc + fn)) / sx
+        d = hs_defect(xk, xn, fk, fc, fn, h) / sx
         g = ca.vertcat(d, *_path_rows(bounded, hull, xk, uk, uc, xn, un, xc, fk, fn, h))
         J = h / 6.0 * (cost(xk, uk, p) + 4.0 * cost(xc, uc, p) + cost(xn, un, p))
         args = [zs, h, p, sx, su]
@@ -378,7 +378,7 @@ def _interval_derivatives(
     xk, uk, uc, xn, un = z[:n], z[n : n + m], z[n + m : n + 2 * m], z[n + 2 * m : 2 * n + 2 * m], z[2 * n + 2 * m :]
     fk, _, Jk, gLk = pt(xk, uk, p)
     fn, _, Jn, gLn = pt(xn, un, p)
-    xc = 0.5 * (xk + xn) + h / 8.0 * (fk - fn)
+    xc = hs_midpoint(xk, xn, fk, fn, h)
     _, _, Jc, gLc = pt(xc, uc, p)
     eye = ca.SX.eye(n)
     Dxc = ca.horzcat(0.5 * eye + h / 8.0 * Jk[:, :n], h / 8.0 * Jk[:, n:], ca.SX(n, m), 0.5 * eye - h / 8.0 * Jn[:, :n], -h / 8.0 * Jn[:, n:])
@@ -531,6 +531,20 @@ def _nlp(problem: TransitionProblem, N: int, opts: CollocationOptions) -> _HSNLP
     return sys_.kernel(key, lambda: _HSNLP(sys_, N, cost, cost_key, bounded, ipopt, hull))
 
 
+def hs_midpoint(xk: Any, xn: Any, fk: Any, fn: Any, h: Any) -> Any:
+    """The Hermite-Simpson midpoint state: the cubic through both knots with their slopes, at ``t + h/2``.
+
+    Written once for NumPy arrays and CasADi expressions alike (the NLP's kernels, the ensemble's,
+    and the numerical defects of a solution).
+    """
+    return 0.5 * (xk + xn) + h / 8.0 * (fk - fn)
+
+
+def hs_defect(xk: Any, xn: Any, fk: Any, fc: Any, fn: Any, h: Any) -> Any:
+    """The Hermite-Simpson (Simpson's rule) collocation defect of one interval, unscaled."""
+    return xn - xk - h / 6.0 * (fk + 4.0 * fc + fn)
+
+
 def hs_midpoint_defects(
     system: System, mesh: np.ndarray, X: np.ndarray, U: np.ndarray, Uc: np.ndarray, p: np.ndarray | None = None
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
@@ -540,9 +554,9 @@ def hs_midpoint_defects(
     """
     h = np.diff(mesh)[:, None]
     F = system.f_many(X, U, p)
-    Xc = 0.5 * (X[:-1] + X[1:]) + (F[:-1] - F[1:]) * (h / 8.0)
+    Xc = hs_midpoint(X[:-1], X[1:], F[:-1], F[1:], h)
     Fc = system.f_many(Xc, Uc, p)
-    defect = X[1:] - X[:-1] - (F[:-1] + 4 * Fc + F[1:]) * (h / 6.0)
+    defect = hs_defect(X[:-1], X[1:], F[:-1], Fc, F[1:], h)
     return F, Xc, Fc, defect
 
 
