@@ -166,8 +166,8 @@ def test_the_riccati_sweep_and_the_mesh_are_checked_before_they_are_built(paper)
     from swingup.trajectory import CollocationOptions, solve_transition
 
     case = paper.case
-    sweep = r"the Riccati sweep \(T = 2 s in steps of at most 0.00025 s and 2001 output times, 4 states\)"
-    # the 2001-point output grid fits, the 8000-step sweep does not
+    sweep = r"the Riccati sweep \(T = 2 s in 6000 steps and 2001 output times, 4 states\)"
+    # the 2001-point output grid fits, the 6000-step sweep does not
     with resource_limits(max_bytes=1e6), pytest.raises(ResourceLimitError, match=sweep):
         tvlqr(paper.system, paper.reference, case.Q, case.R, dt=case.dt)
     with pytest.raises(ResourceLimitError, match=r"the trajectory optimisation \(9.22e\+18 mesh intervals of 4 states and 1 inputs\)"):

@@ -328,7 +328,7 @@ def test_the_tvlqr_evaluates_the_reference_twice_with_the_same_gains(triple_desi
     the end point, the step's samples and the breakpoints' sides are taken in one call, the sweep's
     nodes in another; the gains are those of the one-call-per-use path."""
     from swingup.lqr import RiccatiSweep
-    from swingup.lqr.riccati import MAX_STEP_CAP, _gains, _max_step_at, _step_samples
+    from swingup.lqr.riccati import _gains
 
     ref = triple_design.reference
     system, Q, R = triple_design.system, triple_design.case.Q, triple_design.case.R
@@ -343,20 +343,20 @@ def test_the_tvlqr_evaluates_the_reference_twice_with_the_same_gains(triple_desi
 
     g = tvlqr(system, Counting(), Q, R)
     assert Counting.calls == 2
-    g_step = tvlqr(system, Counting(), Q, R, max_step=g.info["max_step"])  # a given step: no samples for it
+    g_step = tvlqr(system, Counting(), Q, R, max_step=2e-4)  # a given step: no samples for it
     assert Counting.calls == 4
-    np.testing.assert_array_equal(g_step.K, g.K)
     # the same design from the reference's own calls, one per use
     T, pv = float(ref.horizon), system.param_values
     xT, uT = (v[-1] for v in ref.evaluate(np.array([T])))
     S = equilibrium_lqr(system, xT, uT, Q, R, pv).S
-    step = _max_step_at(system, *ref.evaluate(_step_samples(T)), pv, MAX_STEP_CAP)
-    assert step == g.info["max_step"]
-    sweep = RiccatiSweep(system, ref, g.t, max_step=step, p=pv)
-    P = sweep.solve(S, np.asarray(Q, dtype=float), np.linalg.inv(np.atleast_2d(R)))
-    np.testing.assert_array_equal(P, g.P)
-    K = _gains(system, P, sweep.x_ref, sweep.u_ref, pv, np.linalg.inv(np.atleast_2d(R)), symmetric=True)
-    np.testing.assert_array_equal(K, g.K)
+    Rinv = np.linalg.inv(np.atleast_2d(R))
+    for gain, step in ((g, None), (g_step, 2e-4)):
+        sweep = RiccatiSweep(system, ref, g.t, max_step=step, p=pv)
+        assert sweep.max_step == gain.info["max_step"] and sweep.n_steps == gain.info["steps"]
+        P = sweep.solve(S, np.asarray(Q, dtype=float), Rinv)
+        np.testing.assert_array_equal(P, gain.P)
+        K = _gains(system, P, sweep.x_ref, sweep.u_ref, pv, Rinv, symmetric=True)
+        np.testing.assert_array_equal(K, gain.K)
 
 
 def test_the_default_steps_jacobians_are_the_models(paper_design, double_design) -> None:
@@ -403,3 +403,77 @@ def test_the_package_does_not_import_the_ode_solvers() -> None:
 
     code = "import sys, swingup.cli, swingup.lqr; sys.exit('scipy.integrate' in sys.modules)"
     assert subprocess.run([sys.executable, "-c", code], check=False, timeout=60).returncode == 0
+
+
+def test_spectral_radius_bounds_bound_and_approach_the_spectral_radius(paper_design, double_design, triple_design) -> None:
+    """``||A^64||_F^(1/64)`` is above every spectral radius and within 10 % of it on the presets'
+    references; a matrix below ``floor`` early keeps a bound below it; powers that vanish give 0; a
+    non-finite Jacobian is refused."""
+    from swingup.errors import NumericalError
+    from swingup.lqr.riccati import _step_samples, spectral_radius_bounds
+
+    for d in (paper_design, double_design, triple_design):
+        X, U = d.reference.evaluate(_step_samples(float(d.reference.horizon)))
+        A, _ = d.system.linearize_many(X, U)
+        rho = np.max(np.abs(np.linalg.eigvals(A)), axis=1)
+        bound = spectral_radius_bounds(A)
+        assert np.all(bound >= rho) and np.max(bound / rho) < 1.1
+    rng = np.random.default_rng(4)
+    A = rng.normal(size=(300, 6, 6)) * rng.uniform(0.1, 100.0, size=(300, 1, 1))
+    rho = np.max(np.abs(np.linalg.eigvals(A)), axis=1)
+    full = spectral_radius_bounds(A)
+    early = spectral_radius_bounds(A, floor=float(np.median(rho)))
+    assert np.all(full >= rho) and np.all(early >= rho)
+    stopped = early != full
+    assert 0 < np.sum(stopped) < A.shape[0] and np.all(early[stopped] <= np.median(rho))
+    nil = np.zeros((2, 3, 3))
+    nil[0, 0, 1] = nil[0, 1, 2] = 5.0  # nilpotent: A^4 = 0
+    np.testing.assert_array_equal(spectral_radius_bounds(nil), [0.0, 0.0])
+    np.testing.assert_allclose(spectral_radius_bounds(np.diag([1e100, 2.0])[None]), [1e100], rtol=1e-10)  # no overflow
+    A[7, 2, 3] = np.nan
+    with pytest.raises(NumericalError, match="not finite .* sample 7"):
+        spectral_radius_bounds(A)
+
+
+def test_step_rule_bounds_by_the_samples_around_each_interval() -> None:
+    """An interval's step is ``min(cap, STEP_TIMES_RHO / r)`` with ``r`` the largest ``rho`` of the
+    samples from the one at or before its start to the one at or after its end."""
+    from swingup.lqr.riccati import STEP_TIMES_RHO, StepRule
+
+    rule = StepRule(t0=0.0, ds=1.0, rho=np.array([10.0, 0.0, 0.0, 80.0, 40.0, 0.0]), cap=1e-3)
+    pts = np.array([0.0, 0.5, 1.0, 1.5, 2.2, 4.0, 4.5, 5.0])
+    # samples [0, 1], [0, 1], [1, 2], [2, 3], [2, 4], [4, 5], [4, 5]
+    r = np.array([10.0, 10.0, 0.0, 80.0, 80.0, 40.0, 40.0])
+    expected = np.where(r > 0, np.minimum(1e-3, STEP_TIMES_RHO / np.where(r > 0, r, 1.0)), 1e-3)
+    np.testing.assert_array_equal(rule.bounds(pts), expected)
+    assert rule.bounds(pts)[2] == 1e-3  # no stiffness: the cap
+
+
+def test_default_steps_follow_the_stiffness_along_the_triple(triple_design) -> None:
+    """Every step of the default rule is at most ``STEP_TIMES_RHO / rho`` for the exact spectral radius
+    at the samples around it, and at most the cap; the rule takes fewer steps than a uniform step
+    of the stiffest sample's size (:func:`default_max_step`), at gains within 1e-8 of it."""
+    from swingup.lqr import RiccatiSweep
+    from swingup.lqr.riccati import MAX_STEP_CAP, STEP_TIMES_RHO, _step_samples, default_max_step
+
+    d = triple_design
+    ref, system, pv = d.reference, d.system, d.system.param_values
+    T = float(ref.horizon)
+    ts = _step_samples(T)
+    A, _ = system.linearize_many(*ref.evaluate(ts))
+    rho = np.max(np.abs(np.linalg.eigvals(A)), axis=1)
+    sweep = RiccatiSweep(system, ref, d.gains.t, p=pv)
+    h = sweep._h_fwd
+    nodes = np.concatenate([[0.0], np.cumsum(h)])
+    ds = ts[1] - ts[0]
+    for k in np.flatnonzero(h > 0):
+        i0, i1 = int(np.floor(nodes[k] / ds + 1e-9)), int(np.ceil(nodes[k + 1] / ds - 1e-9))
+        assert h[k] * np.max(rho[i0 : i1 + 1]) <= STEP_TIMES_RHO * (1 + 1e-6)
+    assert np.max(h) <= MAX_STEP_CAP * (1 + 1e-9) and np.min(h[h > 0]) < 0.6 * MAX_STEP_CAP
+    uniform = RiccatiSweep(system, ref, d.gains.t, max_step=default_max_step(system, ref, pv), p=pv)
+    assert sweep.n_steps < 0.7 * uniform.n_steps
+    S, Q, Rinv = d.gains.S, np.asarray(d.case.Q, dtype=float), np.linalg.inv(np.atleast_2d(d.case.R))
+    K_rule = d.gains.K
+    K_uni = tvlqr(system, ref, d.case.Q, d.case.R, S=S, max_step=default_max_step(system, ref, pv)).K
+    assert np.max(np.abs(K_rule - K_uni) / np.max(np.abs(K_uni), axis=0)) < 1e-8
+    np.testing.assert_array_equal(sweep.solve(S, Q, Rinv), d.gains.P)

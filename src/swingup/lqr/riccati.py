@@ -11,11 +11,14 @@ The default integrator is the classical 4th-order Runge-Kutta method, run backwa
 boundaries include every output time and every breakpoint of the reference (where its derivatives
 jump), so it keeps its full order; the Jacobians are evaluated inside the compiled step at the
 stage times. Its error falls 16-fold per halving of the step and grows with the stiffness of the
-model along the reference, so the default step is ``min(0.25 ms, 1e-2 / rho)`` with ``rho`` the largest
-spectral radius of ``A(t)`` over the reference (:func:`default_max_step`): 0.25 ms for the paper's and
-the double pendulum, 0.13 ms for the triple; the largest relative gain errors are then 5.6e-10,
-3.4e-9 and 6.5e-9 against a 1e-13-tolerance solution (``benchmarks/results.json`` for the paper's). ``method="scipy"`` integrates with
-``scipy.integrate.solve_ivp`` instead (slower; an independent check).
+model along the reference, so the default step is chosen interval by interval (between output
+times and breakpoints): ``min(1/3 ms, 8e-3 / rho)`` with ``rho`` the largest spectral radius of
+``A(t)`` sampled around the interval (:func:`step_rule`). Three steps a millisecond where the model
+is mild, more where it is stiff (the triple's peak, 54 /s, takes 0.15 ms steps for a few tenths of
+a second): the largest relative gain errors are then 1.8e-9, 3.9e-10 and 3.4e-9 for the paper's,
+the double and the triple pendulum against a sweep at a tenth of the step, with 6000, 7700 and
+9800 steps instead of 8000, 10000 and 18000 for the previous uniform ``min(0.25 ms, 1e-2 / max rho)``.
+``method="scipy"`` integrates with ``scipy.integrate.solve_ivp`` instead (slower; an independent check).
 """
 
 from __future__ import annotations
@@ -288,22 +291,21 @@ def _gains(
     return Kf.reshape(N, n, m).transpose(0, 2, 1)
 
 
-STEP_TIMES_RHO = 1e-2
-"""``max_step * rho`` of the default step (see :func:`default_max_step`)."""
+STEP_TIMES_RHO = 8e-3
+"""``max_step * rho`` of the default step rule (see :func:`step_rule`)."""
 
 
-MAX_STEP_CAP = 2.5e-4
-"""The largest default Runge-Kutta step of the sweep (s), see :func:`default_max_step`."""
+MAX_STEP_CAP = 1e-3 / 3
+"""The largest default Runge-Kutta step of the sweep (s): three steps a millisecond (:func:`step_rule`)."""
 
 
 def default_max_step(system: System, reference: Reference, p: np.ndarray | None = None, *, cap: float = MAX_STEP_CAP) -> float:
-    """The default Runge-Kutta step of the sweep: ``min(cap, STEP_TIMES_RHO / rho)``.
+    """The smallest step of the default rule: ``min(cap, STEP_TIMES_RHO / rho)`` with ``rho`` the
+    largest spectral radius of ``A(t) = df/dx`` along the reference.
 
-    ``rho`` is the largest spectral radius of ``A(t) = df/dx`` along the reference, sampled every
-    5 ms (at least 51, at most 4001 times: a coarser sampling missed the triple's peak, 44 instead of
-    76, on a Legendre-Gauss-Radau reference). The sweep's relative gain error behaves like
-    ``(max_step * rho)^4``; the constant keeps it below 1e-8 on the single, double and triple
-    pendulum (tests/test_nlink_pipeline.py, tests/test_riccati.py).
+    A uniform ``max_step`` of this size is at least as fine as :func:`step_rule` everywhere. ``rho``
+    is sampled every 5 ms (at least 51, at most 4001 times: a coarser sampling missed the triple's
+    peak, 44 instead of 76, on a Legendre-Gauss-Radau reference).
     """
     X, U = reference.evaluate(_step_samples(float(reference.horizon)))
     return _max_step_at(system, X, U, p, cap)
@@ -318,6 +320,103 @@ def _max_step_at(system: System, X: np.ndarray, U: np.ndarray, p: np.ndarray | N
     """:func:`default_max_step` from the reference at :func:`_step_samples`."""
     rho = largest_spectral_radius(_state_jacobians(system, X, U, system.param_values if p is None else p))
     return cap if rho <= 0 else min(cap, STEP_TIMES_RHO / rho)
+
+
+@dataclass(frozen=True, eq=False)
+class StepRule:
+    """The default Runge-Kutta step of the sweep, interval by interval (see :func:`step_rule`).
+
+    Attributes
+    ----------
+    t0, ds : float
+        The first sample time and the samples' spacing.
+    rho : ndarray
+        Per sample, the largest of the bounds of ``A``'s spectral radius at it and its two neighbours
+        (:func:`spectral_radius_bounds`).
+    cap : float
+        The largest step.
+    """
+
+    t0: float
+    ds: float
+    rho: np.ndarray
+    cap: float
+
+    def bounds(self, pts: np.ndarray) -> np.ndarray:
+        """The largest step on each interval ``pts[k] .. pts[k + 1]`` (increasing times): ``min(cap,
+        STEP_TIMES_RHO / r)`` with ``r`` the largest ``rho`` of the samples within and beside it."""
+        last = self.rho.size - 1
+        lo = np.clip(np.floor((pts[:-1] - self.t0) / self.ds), 0, last).astype(np.int64)
+        hi = np.clip(np.ceil((pts[1:] - self.t0) / self.ds), 0, last).astype(np.int64)
+        r = np.maximum(np.maximum.reduceat(self.rho, lo), self.rho[hi]) if lo.size else np.zeros(0)
+        with np.errstate(divide="ignore"):
+            return np.where(r > 0, np.minimum(self.cap, STEP_TIMES_RHO / np.where(r > 0, r, 1.0)), self.cap)
+
+
+def step_rule(system: System, reference: Reference, p: np.ndarray | None = None, *, cap: float = MAX_STEP_CAP) -> StepRule:
+    """The default step of the sweep: ``min(cap, STEP_TIMES_RHO / rho)`` on each interval between
+    output times and breakpoints, ``rho`` the largest spectral radius of ``A(t) = df/dx`` (an upper
+    bound of it within a few percent, :func:`spectral_radius_bounds`) at the samples of
+    :func:`default_max_step` within and next to the interval.
+
+    The sweep's relative gain error behaves like ``(h rho)^4`` where the model is stiff and like
+    ``h^4`` (the reference's own variation) where it is not; the cap (three steps a millisecond) and
+    the constant keep it below 4e-9 on the single, double and triple pendulum
+    (tests/test_nlink_pipeline.py, tests/test_riccati.py), with a uniform step of the stiffest
+    interval's size taking up to twice the steps (:func:`default_max_step`).
+    """
+    T = float(reference.horizon)
+    X, U = reference.evaluate(_step_samples(T))
+    return _rule_at(system, X, U, system.param_values if p is None else p, T, cap)
+
+
+def _rule_at(system: System, X: np.ndarray, U: np.ndarray, p: np.ndarray, T: float, cap: float) -> StepRule:
+    """:func:`step_rule` from the reference at :func:`_step_samples` ``(T)``."""
+    # where the bound is below STEP_TIMES_RHO / cap the step is the cap: no need to sharpen it there
+    rho = spectral_radius_bounds(_state_jacobians(system, X, U, p), floor=STEP_TIMES_RHO / cap)
+    if rho.size > 1:
+        rho = np.maximum(rho, np.maximum(np.r_[rho[1:], rho[-1]], np.r_[rho[0], rho[:-1]]))  # and its neighbours
+    return StepRule(0.0, T / max(rho.size - 1, 1), rho, float(cap))
+
+
+SQUARINGS = 6
+"""The default rule bounds ``rho(A)`` by ``||A^(2^SQUARINGS)||_inf^(2^-SQUARINGS)`` (:func:`spectral_radius_bounds`)."""
+
+
+def spectral_radius_bounds(A: np.ndarray, *, squarings: int = SQUARINGS, floor: float = 0.0) -> np.ndarray:
+    """Upper bounds of ``rho(A[k])`` for a stack of square matrices (N, n, n): ``||A^q||_F^(1/q)``,
+    ``q = 2^squarings``, by repeated squaring, each square scaled to norm 1 (no overflow).
+
+    The Frobenius norm of ``A^q`` bounds ``rho(A)^q``, and the bound falls to ``rho`` as ``q`` grows:
+    with ``q = 64`` it is 2-8 % above the largest spectral radius along the presets' references,
+    in a tenth of the eigenvalues' time or less. A matrix whose bound is at most ``floor`` after
+    fewer squarings keeps that bound.
+
+    Raises
+    ------
+    NumericalError
+        For a matrix with a non-finite entry (or one beyond 1e150).
+    """
+    log_floor = np.log(floor) if floor > 0 else -np.inf
+    log_bound = np.zeros(A.shape[0])
+    live = np.arange(A.shape[0])  # the matrices still squared
+    B = A
+    for k in range(squarings + 1):
+        norm = np.sqrt(np.einsum("nij,nij->n", B, B))
+        if k == 0 and not np.all(np.isfinite(norm)):
+            i = int(np.argmin(np.isfinite(norm)))
+            raise NumericalError(f"the model's Jacobian df/dx is not finite (or beyond 1e150) at sample {i} of the reference")
+        zero = norm == 0.0  # a power that vanishes: rho = 0
+        safe = np.where(zero, 1.0, norm)
+        # the bound so far: the product of the scaled norms' roots, ||A^(2^k)||^(2^-k)
+        log_bound[live] = np.where(zero, -np.inf, log_bound[live] + np.log(safe) / 2.0**k)
+        go = ~zero & (log_bound[live] > log_floor)
+        if k == squarings or not np.any(go):
+            break
+        B = B[go] / safe[go, None, None]
+        B = B @ B
+        live = live[go]
+    return np.exp(log_bound) * (1.0 + 1e-12)
 
 
 def _state_jacobians(system: System, X: np.ndarray, U: np.ndarray, p: np.ndarray) -> np.ndarray:
@@ -394,15 +493,25 @@ def _probe(reference: Reference, T: float, *, samples: bool = True) -> _Probe:
     return _Probe(X[0], U[0], X[1:a], U[1:a], inner, (X[a:b], U[a:b], X[b:c], U[b:c]))
 
 
-def _integration_nodes(t_out: np.ndarray, breaks: np.ndarray, max_step: float) -> tuple[np.ndarray, np.ndarray]:
-    """Step boundaries containing every output time and breakpoint; index of each output in them."""
+def _segments(t_out: np.ndarray, breaks: np.ndarray) -> np.ndarray:
+    """The output times and the inner breakpoints, sorted, closer ones than 1e-10 s taken once."""
     T = t_out[-1]
     pts = np.concatenate([t_out, breaks[(breaks > 0) & (breaks < T)]])
     pts = np.unique(np.round(pts, 12))
     keep = np.concatenate([[True], np.diff(pts) > 1e-10])
-    pts = pts[keep]
+    return pts[keep]
+
+
+def _substeps(pts: np.ndarray, max_step: float | StepRule) -> np.ndarray:
+    """Steps on each interval of ``pts``: of at most ``max_step``, or of the rule's bound there."""
+    bound = max_step.bounds(pts) if isinstance(max_step, StepRule) else max_step
+    return np.maximum(1, np.ceil(np.diff(pts) / bound - 1e-9).astype(int))
+
+
+def _integration_nodes(t_out: np.ndarray, pts: np.ndarray, nsub: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Step boundaries, ``nsub[k]`` equal steps on each interval of ``pts`` (:func:`_segments`);
+    index of each output time in them."""
     seg = np.diff(pts)
-    nsub = np.maximum(1, np.ceil(seg / max_step - 1e-9).astype(int))
     owner = np.repeat(np.arange(seg.size), nsub)
     within = np.arange(owner.size) - np.repeat(np.cumsum(nsub) - nsub, nsub) + 1
     nodes_arr = np.concatenate([pts[:1], pts[owner] + seg[owner] * within / nsub[owner]])
@@ -454,17 +563,27 @@ def _split_jumps(
     return nodes, idx, sides
 
 
-def check_sweep_size(system: System, T: float, max_step: float, n_out: int, n_breaks: int = 0, *, max_bytes: float | None = None) -> None:
+def check_sweep_size(
+    system: System,
+    T: float,
+    max_step: float,
+    n_out: int,
+    n_breaks: int = 0,
+    *,
+    n_steps: int | None = None,
+    max_bytes: float | None = None,
+) -> None:
     """Refuse a Riccati sweep larger than the memory limit, from its sizes alone.
 
     The sweep holds the reference at every step boundary, midpoint and output time and ``P`` at every
-    boundary (``T / max_step`` steps plus one per output time and breakpoint), then ``P``, ``K`` and the
-    reference at the ``n_out`` output times.
+    boundary (``T / max_step`` steps plus one per output time, or ``n_steps`` when they are counted,
+    and one per breakpoint), then ``P``, ``K`` and the reference at the ``n_out`` output times.
     """
     n, m = system.n_states, system.n_inputs
-    n_nodes = T / max_step + n_out + n_breaks
+    n_nodes = (T / max_step + n_out if n_steps is None else n_steps + 1.0) + n_breaks  # a copy per breakpoint at most
+    steps = f"in steps of at most {max_step:g} s" if n_steps is None else f"in {format_count(n_steps)} steps"
     check_budget(
-        f"the Riccati sweep (T = {T:g} s in steps of at most {max_step:g} s and {format_count(n_out)} output times, {n} states)",
+        f"the Riccati sweep (T = {T:g} s {steps} and {format_count(n_out)} output times, {n} states)",
         8.0 * (n_nodes * (3 * (n + m) + n * n + 2) + n_out * (2 * n * n + 2 * m * n + 2 * (n + m) + 1)),
         "shorten the horizon T or raise dt (or max_step)",
         limit=max_bytes,
@@ -484,23 +603,44 @@ class RiccatiSweep:
     reference : Reference
     t_out : ndarray
         Output times from 0 to the horizon.
-    max_step : float
-        Largest RK4 step.
+    max_step : float, optional
+        Largest RK4 step; default: the rule of :func:`step_rule`, interval by interval.
     p : ndarray
         Model parameters.
     """
 
     def __init__(
-        self, system: System, reference: Reference, t_out: np.ndarray, *, max_step: float, p: np.ndarray, _probe: _Probe | None = None
+        self,
+        system: System,
+        reference: Reference,
+        t_out: np.ndarray,
+        *,
+        max_step: float | None = None,
+        p: np.ndarray,
+        _probe: _Probe | None = None,
     ) -> None:
-        if not (max_step > 0):
+        if max_step is not None and not (max_step > 0):
             raise ShapeError(f"max_step must be positive, got {max_step}")
         self.system = system
         self.t = t_out
         self._p = p
+        T = float(t_out[-1]) if t_out.size else 0.0
         breaks = np.asarray(reference.breakpoints, dtype=float)
-        check_sweep_size(system, float(t_out[-1]) if t_out.size else 0.0, max_step, t_out.size, breaks.size)
-        nodes, idx = _integration_nodes(t_out, breaks, max_step)
+        if max_step is None:
+            if _probe is not None and _probe.X.shape[0]:
+                Xs, Us = _probe.X, _probe.U
+            else:
+                Xs, Us = reference.evaluate(_step_samples(float(reference.horizon)))
+            with single_thread_blas():  # stacks of small matrices
+                bound: float | StepRule = _rule_at(system, Xs, Us, p, float(reference.horizon), MAX_STEP_CAP)
+        else:
+            bound = float(max_step)
+            check_sweep_size(system, T, bound, t_out.size, breaks.size)  # before the steps are counted
+        pts = _segments(t_out, breaks)
+        nsub = _substeps(pts, bound)
+        if max_step is None:
+            check_sweep_size(system, T, MAX_STEP_CAP, t_out.size, breaks.size, n_steps=int(nsub.sum()))
+        nodes, idx = _integration_nodes(t_out, pts, nsub)
         nodes, idx, sides = _split_jumps(reference, nodes, breaks, t_out, _probe)
         mids = 0.5 * (nodes[:-1] + nodes[1:])
         # one evaluation (it is pointwise): the nodes, the midpoints, and the output times that are not
@@ -535,6 +675,16 @@ class RiccatiSweep:
         self._h = self._h_fwd[rev][:, None]
         # states[j] of the loop is P at node N1 - 2 - j; the last node holds S
         self._row = N1 - 2 - idx
+
+    @property
+    def max_step(self) -> float:
+        """The largest step taken (s)."""
+        return float(np.max(self._h_fwd)) if self._h_fwd.size else 0.0
+
+    @property
+    def n_steps(self) -> int:
+        """The number of Runge-Kutta steps (steps of length 0 at a jump of the input included)."""
+        return self._n_steps
 
     @property
     def hand_written(self) -> bool:
@@ -650,7 +800,8 @@ def tvlqr(
     t_grid : ndarray, optional
         Output times from 0 to ``T`` (increasing).
     max_step : float, optional
-        Largest Runge-Kutta step (``method="rk4"``); default :func:`default_max_step`.
+        Largest Runge-Kutta step (``method="rk4"``); default: the step of :func:`step_rule`, interval by
+        interval (``info["max_step"]`` is the largest step taken, ``info["steps"]`` their number).
     method : {"rk4", "scipy"}
     rtol : float
         Relative tolerance of ``method="scipy"`` (DOP853).
@@ -710,8 +861,7 @@ def tvlqr(
             Sa, _ = check_weights(S, Ra, n, m, q_name="S")
     Rinv = np.linalg.inv(Ra)
     if method == "rk4":
-        step = _max_step_at(system, probe.X, probe.U, pv, MAX_STEP_CAP) if max_step is None else float(max_step)
-        sweep = RiccatiSweep(system, reference, t_out, max_step=step, p=pv, _probe=probe)
+        sweep = RiccatiSweep(system, reference, t_out, max_step=max_step, p=pv, _probe=probe)
         P = sweep.solve(Sa, Qa, Rinv)
         Xr, Ur = sweep.x_ref, sweep.u_ref
         symmetric = bool(np.array_equal(Sa, Sa.T))
@@ -745,5 +895,5 @@ def tvlqr(
         Xr, Ur = reference.evaluate(t_out)
     return _schedule(
         system, t_out, P, Xr, Ur, pv, Qa, Ra, Sa, Rinv, terminal, symmetric=symmetric, t0=t0, method=method,
-        info={"max_step": step} if method == "rk4" else {},
+        info={"max_step": sweep.max_step, "steps": sweep.n_steps} if method == "rk4" else {},
     )

@@ -34,7 +34,7 @@ from ..control.tables import TwoDofController
 from ..errors import ConfigError, NumericalError, SwingupError
 from ..lqr import GainSchedule
 from ..lqr.care import lqr
-from ..lqr.riccati import RiccatiBlowUpError, RiccatiSweep, _schedule, default_max_step
+from ..lqr.riccati import RiccatiBlowUpError, RiccatiSweep, _schedule
 from ..models.system import System, dumps, loads
 from ..pipeline import Design
 from ..simulation import SimulationResult, SuccessCriteria, simulate
@@ -76,8 +76,8 @@ class GainSweep:
     reference : Reference
     dt : float
         Gain grid spacing.
-    max_step : float
-        Largest backward RK4 step.
+    max_step : float, optional
+        Largest backward RK4 step (default: the rule of :func:`swingup.lqr.riccati.step_rule`, as ``tvlqr``).
     """
 
     def __init__(self, system: System, reference: Any, *, dt: float = 1e-3, max_step: float | None = None) -> None:
@@ -86,8 +86,7 @@ class GainSweep:
         pv = system.param_values
         self._p = pv
         T = float(reference.horizon)
-        step = default_max_step(system, reference, pv) if max_step is None else max_step
-        self._sweep = RiccatiSweep(system, reference, uniform_grid(T, dt), max_step=step, p=pv)
+        self._sweep = RiccatiSweep(system, reference, uniform_grid(T, dt), max_step=max_step, p=pv)
         self.t = self._sweep.t
         self.x_ref, self.u_ref = self._sweep.x_ref, self._sweep.u_ref
         xT, uT = (np.asarray(v)[-1] for v in reference.evaluate(np.array([T])))
