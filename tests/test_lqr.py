@@ -281,3 +281,25 @@ def test_badly_scaled_weights_fall_back_to_scipy() -> None:
     assert _care_schur(A, B, Q, R) is None
     S_ref = sla.solve_continuous_are(A, B, Q, R)
     np.testing.assert_array_equal(lqr(A, B, Q, R).S, 0.5 * (S_ref + S_ref.T))
+
+
+def test_a_definite_q_makes_every_pair_detectable_as_the_pbh_test_says() -> None:
+    """``lqr`` skips the detectability test when ``Q`` is definite (and ``||A|| < 1e8``): the PBH test
+    on the dual passes then for any ``A``, unstable, with marginal or repeated modes, and for ``Q``
+    as badly conditioned as 1e-14 (its columns are normalised)."""
+    from swingup.lqr.care import is_stabilizable
+
+    rng = np.random.default_rng(11)
+    for n in (1, 2, 4, 8, 12):
+        for _ in range(40):
+            A = rng.normal(size=(n, n)) * rng.uniform(0.01, 1e3)
+            if rng.uniform() < 0.3:
+                A = np.diag(np.repeat(rng.normal(size=1), n))  # one repeated mode
+            U, _ = np.linalg.qr(rng.normal(size=(n, n)))
+            Q = U @ np.diag(10.0 ** rng.uniform(-14, 2, size=n)) @ U.T
+            Q = 0.5 * (Q + Q.T)
+            w, V = np.linalg.eigh(Q)
+            if not np.all(w > 0):
+                continue
+            Ch = (V * np.sqrt(w)).T
+            assert is_stabilizable(A.T, Ch.T)

@@ -13,6 +13,7 @@ import pytest
 from swingup.codegen import compiler_available
 from swingup.codegen import riccati as kr
 from swingup.errors import ShapeError
+from swingup.lqr import equilibrium_lqr
 from swingup.lqr import riccati as lr
 from swingup.models import Link, cart_pendulum, paper_pendulum
 
@@ -52,7 +53,7 @@ def _double_and_reference():
 
 def _weights(system):
     n = system.n_states
-    S = lr.equilibrium_lqr(system, np.zeros(n), np.zeros(system.n_inputs), np.eye(n), np.eye(1)).S
+    S = equilibrium_lqr(system, np.zeros(n), np.zeros(system.n_inputs), np.eye(n), np.eye(1)).S
     return S, np.diag(np.linspace(1.0, 5.0, n)), np.array([[0.7]])
 
 

@@ -447,12 +447,10 @@ class RiccatiKernel:
         kernel.lanes = lanes
         return kernel
 
-    def jacobians(self, X: np.ndarray, U: np.ndarray, p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """``A = df/dx`` (N, n, n) and ``B = df/du`` (N, n, m) at the rows of ``X`` (N, n) and ``U`` (N, m).
-
-        The model's compiled Jacobian function, several points a call (in vector lanes where the
-        model allows it), the same arithmetic as :meth:`swingup.models.System.linearize_many`.
-        """
+    def nonzeros(self, X: np.ndarray, U: np.ndarray, p: np.ndarray) -> np.ndarray:
+        """The nonzeros of ``A`` then those of ``B`` (N, nnz) at the rows of ``X`` (N, n) and ``U`` (N, m):
+        the model's compiled Jacobian function, several points a call (in vector lanes where the
+        model allows it), the same arithmetic as :meth:`swingup.models.System.linearize_many`."""
         n, m = self.n, self.m
         X = np.ascontiguousarray(X, dtype=float)
         U = np.ascontiguousarray(U, dtype=float).reshape(X.shape[0], m)
@@ -463,8 +461,16 @@ class RiccatiKernel:
         nz = np.empty((X.shape[0], na + nb))
         if X.shape[0] and self._ab_many(X.shape[0], X.ctypes.data, U.ctypes.data, pv.ctypes.data, na, nb, nz.ctypes.data):
             raise NumericalError("the compiled Jacobians failed")
-        A = np.zeros((X.shape[0], n, n))
-        B = np.zeros((X.shape[0], n, m))
+        return nz
+
+    def jacobians(self, X: np.ndarray, U: np.ndarray, p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """``A = df/dx`` (N, n, n) and ``B = df/du`` (N, n, m) at the rows of ``X`` (N, n) and ``U`` (N, m),
+        from :meth:`nonzeros`."""
+        n, m = self.n, self.m
+        na = self.nnz[0]
+        nz = self.nonzeros(X, U, p)
+        A = np.zeros((nz.shape[0], n, n))
+        B = np.zeros((nz.shape[0], n, m))
         cols_a = np.repeat(np.arange(n), np.diff(self._a_col))
         cols_b = np.repeat(np.arange(m), np.diff(self._b_col))
         A[:, self._a_row, cols_a] = nz[:, :na]

@@ -112,15 +112,22 @@ def lqr(A: object, B: object, Q: object, R: object) -> LQRResult:
     A = as_matrix(A, (n, n), "A")
     B = as_matrix(B, (n, m), "B")
     Qa, Ra = check_weights(Q, R, n, m)
+    return _lqr(A, B, Qa, Ra)
+
+
+def _lqr(A: np.ndarray, B: np.ndarray, Qa: np.ndarray, Ra: np.ndarray) -> LQRResult:
+    """:func:`lqr` of finite ``A`` (n, n), ``B`` (n, m) and weights checked by :func:`check_weights`."""
     if not is_stabilizable(A, B):
         raise NotStabilizableError(
             "the pair (A, B) is not stabilisable: an unstable or marginal mode cannot be moved by the input; "
             "check the linearisation point and the input matrix"
         )
-    # detectability of (A, Q^(1/2)): PBH on the dual
+    # detectability of (A, Q^(1/2)): PBH on the dual. With Q definite its columns, normalised, are
+    # orthonormal, so every [A^T - lambda I, Q^(1/2)] has singular values of at least 1, above the
+    # test's threshold while ||A|| < 1e8: it passes, and is skipped
     w, V = np.linalg.eigh(Qa)
     Ch = (V * np.sqrt(np.clip(w, 0.0, None))).T
-    if not is_stabilizable(A.T, Ch.T):
+    if not (np.all(w > 0.0) and float(np.linalg.norm(A)) < 1e8) and not is_stabilizable(A.T, Ch.T):
         raise NotStabilizableError(
             "the pair (A, Q) is not detectable: an unstable or marginal mode has no weight in Q, so no "
             "stabilising LQR solution exists; give that state (or a combination) a positive weight"
@@ -128,6 +135,7 @@ def lqr(A: object, B: object, Q: object, R: object) -> LQRResult:
     # (A, B) stabilisable and (A, Q) detectable: a stabilising solution exists, and a failure from here
     # on is one of double precision, from data (in practice: weights) that are too badly scaled
     S = _care_schur(A, B, Qa, Ra)
+    fast = S is not None  # its residual is below FAST_RESIDUAL_TOL
     if S is None:
         try:
             with np.errstate(all="ignore"):
@@ -142,7 +150,7 @@ def lqr(A: object, B: object, Q: object, R: object) -> LQRResult:
     result = LQRResult(K=K, S=S, eigenvalues=eig, A=A, B=B, Q=Qa, R=Ra)
     if np.max(eig.real) >= 0:
         raise _badly_scaled(A, B, Qa, Ra, f"its solution leaves a closed-loop eigenvalue with real part {np.max(eig.real):.3g}")
-    if not result.residual <= RESIDUAL_TOL:
+    if not fast and not result.residual <= RESIDUAL_TOL:
         raise _badly_scaled(A, B, Qa, Ra, f"its solution has a relative residual of {result.residual:.1e}")
     return result
 
@@ -215,10 +223,23 @@ def equilibrium_lqr(system: System, x_eq: object, u_eq: object, Q: object, R: ob
     ShapeError
         If ``(x_eq, u_eq)`` is not an equilibrium (``|f| > 1e-8``).
     """
+    A, B = _linearised_at_equilibrium(system, x_eq, u_eq, p)
+    return lqr(A, B, Q, R)
+
+
+def _linearised_at_equilibrium(system: System, x_eq: object, u_eq: object, p: object | None) -> tuple[np.ndarray, np.ndarray]:
+    """``A, B`` of ``system`` at ``(x_eq, u_eq)``, which must be an equilibrium (see :func:`equilibrium_lqr`)."""
     x_eq = as_vector(x_eq, system.n_states, "x_eq")
     u_eq = as_vector(u_eq, system.n_inputs, "u_eq")
     fx = system.f(x_eq, u_eq, p)
     if np.max(np.abs(fx)) > 1e-8:
         raise ShapeError(f"(x_eq, u_eq) is not an equilibrium: f = {fx}; use an end state at rest")
-    A, B = system.linearize(x_eq, u_eq, p)
-    return lqr(A, B, Q, R)
+    return system.linearize(x_eq, u_eq, p)
+
+
+def _equilibrium_lqr(system: System, x_eq: object, u_eq: object, Qa: np.ndarray, Ra: np.ndarray, p: object | None) -> LQRResult:
+    """:func:`equilibrium_lqr` with weights already checked by :func:`check_weights` (not again)."""
+    A, B = _linearised_at_equilibrium(system, x_eq, u_eq, p)
+    if not (np.all(np.isfinite(A)) and np.all(np.isfinite(B))):
+        return lqr(A, B, Qa, Ra)  # its message
+    return _lqr(A, B, Qa, Ra)

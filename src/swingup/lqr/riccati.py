@@ -45,7 +45,7 @@ from ..errors import NumericalError, RiccatiBlowUpError, ShapeError
 from ..models.integrators import rk4_step
 from ..models.system import InputInfo, StateInfo, System
 from ..trajectory.reference import Reference
-from .care import LQRResult, equilibrium_lqr
+from .care import LQRResult, _equilibrium_lqr
 
 log = logging.getLogger(__name__)
 
@@ -525,7 +525,12 @@ def _integration_nodes(t_out: np.ndarray, pts: np.ndarray, nsub: np.ndarray) -> 
 
 
 def _split_jumps(
-    reference: Reference, nodes: np.ndarray, breaks: np.ndarray, t_out: np.ndarray, probe: _Probe | None = None
+    reference: Reference,
+    nodes: np.ndarray,
+    breaks: np.ndarray,
+    t_out: np.ndarray,
+    probe: _Probe | None = None,
+    idx: np.ndarray | None = None,
 ) -> tuple[np.ndarray, np.ndarray, dict[int, tuple[np.ndarray, np.ndarray]]]:
     """Nodes with every breakpoint where the reference's input jumps taken twice, a step of length 0
     between the copies; the first copy evaluated from the left, the second from the right.
@@ -536,12 +541,15 @@ def _split_jumps(
     first-order error. A step of length 0 leaves ``P`` exactly as it is, so each side's step sees
     its own input and nothing else changes. Returns the nodes, the output indices in them (the same
     rule as :func:`_integration_nodes`) and, per copied node, the values ``(x, u)`` of its side.
-    ``probe`` holds the two sides of the breakpoints already (:func:`_probe`).
+    ``probe`` holds the two sides of the breakpoints already (:func:`_probe`); ``idx``, the output
+    indices in ``nodes`` (returned as they are when nothing jumps).
     """
+    if idx is None:
+        idx = np.clip(np.searchsorted(nodes, t_out - 1e-10), 0, nodes.size - 1)
     T = float(t_out[-1])
     inner = breaks[(breaks > 0) & (breaks < T)]
     if inner.size == 0:
-        return nodes, np.clip(np.searchsorted(nodes, t_out - 1e-10), 0, nodes.size - 1), {}
+        return nodes, idx, {}
     if probe is not None and np.array_equal(probe.inner, inner):
         xl, ul, xr, ur = probe.sides
     else:
@@ -550,7 +558,7 @@ def _split_jumps(
     scale = np.maximum(1.0, np.maximum(np.abs(ul), np.abs(ur)))
     jump = np.any(np.abs(ul - ur) > 1e-12 * scale, axis=1)
     if not np.any(jump):
-        return nodes, np.clip(np.searchsorted(nodes, t_out - 1e-10), 0, nodes.size - 1), {}
+        return nodes, idx, {}
     at = np.clip(np.searchsorted(nodes, inner[jump] - 1e-10), 0, nodes.size - 1)
     at, first = np.unique(at, return_index=True)  # breakpoints closer than the node rule are one node
     which = np.flatnonzero(jump)[first]
@@ -641,7 +649,7 @@ class RiccatiSweep:
         if max_step is None:
             check_sweep_size(system, T, MAX_STEP_CAP, t_out.size, breaks.size, n_steps=int(nsub.sum()))
         nodes, idx = _integration_nodes(t_out, pts, nsub)
-        nodes, idx, sides = _split_jumps(reference, nodes, breaks, t_out, _probe)
+        nodes, idx, sides = _split_jumps(reference, nodes, breaks, t_out, _probe, idx)
         mids = 0.5 * (nodes[:-1] + nodes[1:])
         # one evaluation (it is pointwise): the nodes, the midpoints, and the output times that are not
         # bit for bit a node (the others are read off the nodes)
@@ -656,8 +664,12 @@ class RiccatiSweep:
             Xn[j], Un[j] = xs, us
         self.x_ref, self.u_ref = Xr, Ur
         self._kernel, ab_nz = system.kernel("riccati_sweep", lambda: _sweep_kernel(system))
-        A_T, B_T = ab_nz(Xn[-1], Un[-1], p)  # the Jacobians at the last node start the carry
-        self._AB_T = np.concatenate([np.asarray(A_T).ravel(), np.asarray(B_T).ravel()])
+        # the Jacobians at the last node start the carry (compiled where the sweep is)
+        if self._kernel is not None:
+            self._AB_T = self._kernel.nonzeros(Xn[-1:], Un[-1:], p)[0]
+        else:
+            A_T, B_T = ab_nz(Xn[-1], Un[-1], p)
+            self._AB_T = np.concatenate([np.asarray(A_T).ravel(), np.asarray(B_T).ravel()])
         self._n_steps = N1 - 1
         self._h_fwd = np.diff(nodes)
         self._n_out = t_out.size
@@ -855,7 +867,7 @@ def tvlqr(
         xT, uT = probe.xT, probe.uT
         terminal: LQRResult | None = None
         if S is None:
-            terminal = equilibrium_lqr(system, xT, uT, Qa, Ra, pv)
+            terminal = _equilibrium_lqr(system, xT, uT, Qa, Ra, pv)
             Sa = terminal.S
         else:
             Sa, _ = check_weights(S, Ra, n, m, q_name="S")
