@@ -6,8 +6,10 @@ triple preset (their designed swing-ups) and 4 and 5 links (the synthetic refere
 
 * ``care``: the terminal design (:func:`swingup.lqr.equilibrium_lqr`: checks, stabilisability,
   the algebraic Riccati equation, the closed loop);
-* ``step``: the default Runge-Kutta step (:func:`swingup.lqr.riccati.default_max_step`);
-* ``sweep_setup``: the sweep's nodes and the reference on them (:class:`swingup.lqr.RiccatiSweep`);
+* ``step``: the default Runge-Kutta step (:func:`swingup.lqr.riccati.step_rule`, interval by
+  interval; in a version without it, the one step of :func:`swingup.lqr.riccati.default_max_step`);
+* ``sweep_setup``: the sweep's nodes (by that default) and the reference on them
+  (:class:`swingup.lqr.RiccatiSweep`);
 * ``sweep``: the backward sweep (:meth:`swingup.lqr.RiccatiSweep.solve`);
 * ``gains``: ``K = -R^-1 B^T P`` on the output grid.
 
@@ -71,22 +73,32 @@ def _best(fn: Any, reps: int) -> list[float]:
 
 
 def _time_case(system: Any, ref: Any, Q: np.ndarray, R: np.ndarray, reps: int) -> dict[str, Any]:
+    import inspect
+
     from swingup._util.blas import single_thread_blas
     from swingup.lqr import RiccatiSweep, equilibrium_lqr, tvlqr
-    from swingup.lqr.riccati import _gains, default_max_step
+    from swingup.lqr import riccati as lr
 
     g = tvlqr(system, ref, Q, R)  # loads the compiled kernels
     pv, T, Rinv = system.param_values, float(ref.horizon), np.linalg.inv(R)
     xT, uT = (v[-1] for v in ref.evaluate(np.array([T])))
-    step = default_max_step(system, ref, pv)
-    sweep = RiccatiSweep(system, ref, g.t, max_step=step, p=pv)
+    # the default step: interval by interval (step_rule) where the version has it, else one step
+    by_interval = inspect.signature(RiccatiSweep).parameters["max_step"].default is None
+    if by_interval:
+        step_fn = lambda: lr.step_rule(system, ref, pv)  # noqa: E731
+        setup = lambda: RiccatiSweep(system, ref, g.t, p=pv)  # noqa: E731
+    else:
+        step = lr.default_max_step(system, ref, pv)
+        step_fn = lambda: lr.default_max_step(system, ref, pv)  # noqa: E731
+        setup = lambda: RiccatiSweep(system, ref, g.t, max_step=step, p=pv)  # noqa: E731
+    sweep = setup()
     parts = {
         "whole": lambda: tvlqr(system, ref, Q, R),
         "care": lambda: equilibrium_lqr(system, xT, uT, Q, R, pv),
-        "step": lambda: default_max_step(system, ref, pv),
-        "sweep_setup": lambda: RiccatiSweep(system, ref, g.t, max_step=step, p=pv),
+        "step": step_fn,
+        "sweep_setup": setup,
         "sweep": lambda: sweep.solve(g.S, Q, Rinv),
-        "gains": lambda: _gains(system, g.P, g.x_ref, g.u_ref, pv, Rinv, symmetric=True),
+        "gains": lambda: lr._gains(system, g.P, g.x_ref, g.u_ref, pv, Rinv, symmetric=True),
     }
     ts: dict[str, list[float]] = {k: [] for k in parts}
     with single_thread_blas():
@@ -95,6 +107,7 @@ def _time_case(system: Any, ref: Any, Q: np.ndarray, R: np.ndarray, reps: int) -
                 ts[k] += _best(fn, 1)
     return {
         "n_states": system.n_states,
+        "steps": int(sweep._n_steps),
         "min_ms": {k: 1e3 * min(v) for k, v in ts.items()},
         "median_ms": {k: 1e3 * float(np.median(v)) for k, v in ts.items()},
     }
@@ -149,7 +162,7 @@ def main() -> None:
     for c in summary["this"]:
         for k in versions:
             cells = " | ".join(f"{summary[k][c][p]:.2f} (min {summary[k + '_min'][c][p]:.2f})" for p in parts)
-            print(f"| {c} | {k} | {cells} |")
+            print(f"| {c} | {k} ({runs[k][0]['cases'][c].get('steps', '?')} steps) | {cells} |")
         if "against" in versions:
             ratios = " | ".join(f"{summary['against'][c][p] / summary['this'][c][p]:.2f}x" for p in parts)
             print(f"| {c} | against / this | {ratios} |")
