@@ -228,3 +228,17 @@ def test_solve_case_starts_the_tv_lqr_and_closed_loop_builds_first(monkeypatch) 
     monkeypatch.setattr(core, "solve_robust", solved)
     assert core.solve_case(case) == "trajectory"
     assert seen == [f"sweep {case.system.name}", closed_loop_step_function(case.system).name(), "solve"]
+
+
+def test_the_sweep_has_the_same_bits_at_o2_and_at_its_o3(monkeypatch) -> None:
+    """The library is built with -O3 (faster); IEEE arithmetic without contraction either way, so the
+    same P to the last bit as the -O2 build, on every instruction-set path."""
+    assert kr.OPT == "-O3"
+    system, ref = _double_and_reference()
+    S, Q, Rinv = _weights(system)
+    o3 = _sweep(system, ref)
+    with monkeypatch.context() as mp:
+        mp.setattr(kr, "OPT", "-O2")
+        o2 = _sweep(system, ref)
+    for isa in range(o3._kernel.best_isa + 1):
+        np.testing.assert_array_equal(o3.solve(S, Q, Rinv, isa=isa), o2.solve(S, Q, Rinv, isa=isa))

@@ -382,8 +382,10 @@ def _source(ab: ca.Function, prefix: str, sp_a: ca.Sparsity, sp_b: ca.Sparsity) 
     return "".join(parts), lanes is not None
 
 
-OPT = "-O2"
-"""The optimisation flag the sweep's library is built with."""
+OPT = "-O3"
+"""The optimisation flag the sweep's library is built with: ``-O3`` made the sweep 1.2x (triple) and
+1.15x (5 links) as fast as ``-O2``, with the same bits (IEEE arithmetic either way, no contraction),
+for 0.8 s and 0.5 s more compile time (1.9 s and 2.6 s at a load average of 4)."""
 
 
 def sweep_source(ab: ca.Function, sp_a: ca.Sparsity, sp_b: ca.Sparsity) -> tuple[str, str, bool]:

@@ -14,10 +14,11 @@ stage times. Its error falls 16-fold per halving of the step and grows with the 
 model along the reference, so the default step is chosen interval by interval (between output
 times and breakpoints): ``min(1/3 ms, 8e-3 / rho)`` with ``rho`` the largest spectral radius of
 ``A(t)`` sampled around the interval (:func:`step_rule`). Three steps a millisecond where the model
-is mild, more where it is stiff (the triple's peak, 54 /s, takes 0.15 ms steps for a few tenths of
-a second): the largest relative gain errors are then 1.8e-9, 3.9e-10 and 3.4e-9 for the paper's,
-the double and the triple pendulum against a sweep at a tenth of the step, with 6000, 7700 and
-9800 steps instead of 8000, 10000 and 18000 for the previous uniform ``min(0.25 ms, 1e-2 / max rho)``.
+is mild, more where it is stiff (the triple's stiffest half second takes steps of 0.11-0.25 ms):
+the largest relative gain errors are then 1.8e-9, 3.6e-10 and 3.1e-9 for the paper's, the double
+and the triple pendulum against a sweep at a tenth of the step (the first two the same against
+DOP853 at ``rtol=1e-12``), with 6000, 7700 and 9900 steps instead of 8000, 10000 and 18000 for
+the previous uniform ``min(0.25 ms, 1e-2 / max rho)`` (5.6e-10, 8.4e-10, 2.2e-9).
 ``method="scipy"`` integrates with ``scipy.integrate.solve_ivp`` instead (slower; an independent check).
 """
 
