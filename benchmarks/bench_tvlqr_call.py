@@ -17,7 +17,10 @@ The parts are timed on their own, with the public functions both versions have, 
 not the whole call (which shares work between them). ``--against SRC`` (a ``src`` folder, e.g. the
 main checkout's) runs the same measurement with that code: the two alternate in fresh processes,
 ``--rounds`` times each, and the ratios ``against / this`` of the medians are reported. Every
-process records ``/proc/loadavg``; under load the absolute times grow, the ratios much less.
+process records ``/proc/loadavg``; under load the absolute times grow, the ratios much less. The
+whole call's CPU time on the calling thread (``time.thread_time``; the compiled code and the
+single-threaded BLAS run there) is recorded too: time spent waiting for a core under load is not in
+it, so it is close to what an idle machine takes.
 Writes ``benchmarks/tvlqr_call.json`` and prints a table.
 
 Run from the repository root: ``python benchmarks/bench_tvlqr_call.py [--against ../main/src] [--quick]``.
@@ -101,15 +104,20 @@ def _time_case(system: Any, ref: Any, Q: np.ndarray, R: np.ndarray, reps: int) -
         "gains": lambda: lr._gains(system, g.P, g.x_ref, g.u_ref, pv, Rinv, symmetric=True),
     }
     ts: dict[str, list[float]] = {k: [] for k in parts}
+    cpu: list[float] = []  # the whole call's CPU time on this thread: what an idle core would take
     with single_thread_blas():
         for _ in range(reps):  # interleaved
             for k, fn in parts.items():
+                c0 = time.thread_time()
                 ts[k] += _best(fn, 1)
+                if k == "whole":
+                    cpu.append(time.thread_time() - c0)
     return {
         "n_states": system.n_states,
         "steps": int(sweep._n_steps),
         "min_ms": {k: 1e3 * min(v) for k, v in ts.items()},
         "median_ms": {k: 1e3 * float(np.median(v)) for k, v in ts.items()},
+        "whole_cpu_ms": {"min": 1e3 * min(cpu), "median": 1e3 * float(np.median(cpu))},
     }
 
 
@@ -166,6 +174,9 @@ def main() -> None:
         if "against" in versions:
             ratios = " | ".join(f"{summary['against'][c][p] / summary['this'][c][p]:.2f}x" for p in parts)
             print(f"| {c} | against / this | {ratios} |")
+    print("whole call, CPU time of the calling thread (ms, median of the processes' medians):")
+    for c in summary["this"]:
+        print(f"  {c}: " + ", ".join(f"{k} {np.median([r['cases'][c]['whole_cpu_ms']['median'] for r in runs[k]]):.2f}" for k in versions))
     print("load average per process:", {k: [r[0] for r in v] for k, v in result["loadavg"].items()})
 
 

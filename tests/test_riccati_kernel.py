@@ -231,10 +231,17 @@ def test_solve_case_starts_the_tv_lqr_and_closed_loop_builds_first(monkeypatch) 
 
 
 def test_the_sweep_has_the_same_bits_at_o2_and_at_its_o3(monkeypatch) -> None:
-    """The library is built with -O3 (faster); IEEE arithmetic without contraction either way, so the
-    same P to the last bit as the -O2 build, on every instruction-set path."""
-    assert kr.OPT == "-O3"
-    system, ref = _double_and_reference()
+    """From 8 states on the library is built with -O3 (faster), below with -O2; IEEE arithmetic
+    without contraction either way, so a 3-link chain's P is the same to the last bit at -O2, on
+    every instruction-set path."""
+    from swingup.trajectory import SampledReference
+
+    assert (kr.sweep_opt(6), kr.sweep_opt(8), kr.sweep_opt(12)) == ("-O2", "-O3", "-O3")
+    system = cart_pendulum([Link.rod(0.25, m=0.1, d=1e-4)] * 3)
+    t = np.linspace(0.0, 0.5, 21)
+    X = np.zeros((t.size, system.n_states))
+    X[:, 0], X[:, 2] = 0.2 * np.sin(3 * t), -0.1 * np.cos(2 * t)
+    ref = SampledReference(t, X, 0.3 * np.sin(4 * t)[:, None])
     S, Q, Rinv = _weights(system)
     o3 = _sweep(system, ref)
     with monkeypatch.context() as mp:

@@ -383,9 +383,19 @@ def _source(ab: ca.Function, prefix: str, sp_a: ca.Sparsity, sp_b: ca.Sparsity) 
 
 
 OPT = "-O3"
-"""The optimisation flag the sweep's library is built with: ``-O3`` made the sweep 1.2x (triple) and
-1.15x (5 links) as fast as ``-O2``, with the same bits (IEEE arithmetic either way, no contraction),
-for 0.8 s and 0.5 s more compile time (1.9 s and 2.6 s at a load average of 4)."""
+"""The optimisation flag the sweep's library is built with from :data:`OPT_MIN_STATES` states on
+(:func:`sweep_opt`): ``-O3`` made the sweep 1.25x (triple, 8 states), 1.27x (4 links) and 1.15x
+(5 links) as fast as ``-O2``, with the same bits (IEEE arithmetic either way, no contraction), for
+up to 0.8 s more compile time (1.9 s and 2.6 s for the triple and 5 links at a load average of 4)."""
+
+OPT_MIN_STATES = 8
+"""Below this many states the library is built with ``-O2``: at ``-O3`` GCC 12 made the double's
+(6 states) sweep 1.8x as slow (6.0 against 3.4 ms)."""
+
+
+def sweep_opt(n_states: int) -> str:
+    """The optimisation flag of the sweep's library for a model of ``n_states`` states."""
+    return OPT if n_states >= OPT_MIN_STATES else "-O2"
 
 
 def sweep_source(ab: ca.Function, sp_a: ca.Sparsity, sp_b: ca.Sparsity) -> tuple[str, str, bool]:
@@ -442,7 +452,7 @@ class RiccatiKernel:
         ``source`` is :func:`sweep_source` of the same arguments, if already made.
         """
         prefix, src, lanes = sweep_source(ab, sp_a, sp_b) if source is None else source
-        dll = load_library(src, prefix, opt=OPT)
+        dll = load_library(src, prefix, opt=sweep_opt(int(sp_a.size1())))
         if dll is None:
             return None
         kernel = cls(ab, sp_a, sp_b, dll, prefix)  # type: ignore[arg-type]

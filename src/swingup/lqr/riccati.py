@@ -39,8 +39,7 @@ from .._util.checks import check_weights
 from .._util.grid import lookup_row, uniform_grid
 from .._util.limits import check_budget, format_count
 from ..codegen.cache import compile_in_background, compiler_available
-from ..codegen.riccati import OPT as SWEEP_OPT
-from ..codegen.riccati import RiccatiKernel, sweep_source
+from ..codegen.riccati import RiccatiKernel, sweep_opt, sweep_source
 from ..codegen.steploop import StepLoop, prepare_loop
 from ..errors import NumericalError, RiccatiBlowUpError, ShapeError
 from ..models.integrators import rk4_step
@@ -183,7 +182,7 @@ def prepare_sweep(system: System) -> list[Future[Path | None]]:
             futs = [prepare_loop(_rk4_carry_step(system)[0]), prepare_loop(_state_jacobian_function(system))]
         else:
             _, _, _, (prefix, src, _) = system.kernel("riccati_source", lambda: _sweep_source(system))
-            futs = [compile_in_background(src, prefix, opt=SWEEP_OPT)]
+            futs = [compile_in_background(src, prefix, opt=sweep_opt(system.n_states))]
         futs.append(prepare_loop(_gain_function(system)))
     except (RuntimeError, ValueError) as exc:  # CasADi refuses the model: the TV-LQR will say why, if it runs
         log.debug("the Riccati sweep of %s is not prepared: %s", system.name, exc)
