@@ -249,3 +249,31 @@ def test_the_sweep_has_the_same_bits_at_o2_and_at_its_o3(monkeypatch) -> None:
         o2 = _sweep(system, ref)
     for isa in range(o3._kernel.best_isa + 1):
         np.testing.assert_array_equal(o3.solve(S, Q, Rinv, isa=isa), o2.solve(S, Q, Rinv, isa=isa))
+
+
+def test_the_tvlqr_after_prepare_sweep_builds_no_function_and_no_c_again(paper_trajectory, monkeypatch) -> None:
+    """prepare_sweep keeps the symbolic step functions with the model and the step loops' C by
+    function, so the TV-LQR's first call (in ``swingup run``, after the trajectory) only loads the
+    libraries: no CasADi function of the sweep is built again and no C is generated again; a new
+    function of the same name gets its own C."""
+    from swingup.codegen import steploop
+
+    system = paper_pendulum()
+    for f in lr.prepare_sweep(system):
+        f.result(timeout=120)
+    built: list[str] = []
+    generated: list[str] = []
+    for name in ("_rk4_carry_step", "_state_jacobian_function", "_gain_function"):
+        real = getattr(lr, name)
+        monkeypatch.setattr(lr, name, lambda s, real=real, name=name: built.append(name) or real(s))
+    real_cg = steploop.ca.CodeGenerator
+    monkeypatch.setattr(steploop.ca, "CodeGenerator", lambda *a: generated.append(a[0]) or real_cg(*a))
+    g = lr.tvlqr(system, paper_trajectory.reference, PAPER_Q, 1.0)
+    assert built == [] and generated == []
+    np.testing.assert_array_equal(g.K, lr.tvlqr(paper_pendulum(), paper_trajectory.reference, PAPER_Q, 1.0).K)
+    generated.clear()
+    z = ca.SX.sym("z")
+    funs = [ca.Function("same_name", [z], [k * z]) for k in (1.0, 2.0)]
+    sources = [steploop._loop_source(f, "p")[0] for f in funs]  # two functions, one name: two sources
+    assert len(generated) == 2 and sources[0] != sources[1]
+    assert steploop._loop_source(funs[0], "p")[0] == sources[0] and len(generated) == 2  # kept

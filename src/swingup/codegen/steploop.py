@@ -18,6 +18,8 @@ from __future__ import annotations
 
 import ctypes
 import hashlib
+import threading
+from collections import OrderedDict
 from collections.abc import Sequence
 from concurrent.futures import Future
 from pathlib import Path
@@ -77,13 +79,30 @@ def _prefix(fun: ca.Function) -> str:
     return "swl_" + hashlib.sha1(fun.name().encode()).hexdigest()[:8]
 
 
+_SOURCES: OrderedDict[int, tuple[ca.Function, str, str]] = OrderedDict()
+_SOURCES_KEPT = 32
+_sources_lock = threading.Lock()
+
+
 def _loop_source(fun: ca.Function, prefix: str) -> tuple[str, str]:
-    """The C of the step function with its driver loop, and its optimisation flag."""
+    """The C of the step function with its driver loop, and its optimisation flag.
+
+    The last few are kept by function object, so a loop prepared in the background
+    (:func:`prepare_loop`) and then built (:class:`StepLoop`) generates its C once."""
+    with _sources_lock:
+        hit = _SOURCES.get(id(fun))
+        if hit is not None and hit[0] is fun:
+            return hit[1], hit[2]
     cg = ca.CodeGenerator(f"{prefix}.c", {"with_header": False, "casadi_int": "long long int"})
     cg.add(fun)
     src = cg.dump() + (_DRIVER % {"prefix": prefix, "fun": fun.name()})
     n_instr = fun.n_instructions() if hasattr(fun, "n_instructions") else 0
-    return src, "-O2" if n_instr < 20000 else "-O1"
+    opt = "-O2" if n_instr < 20000 else "-O1"
+    with _sources_lock:
+        _SOURCES[id(fun)] = (fun, src, opt)  # the function is kept with it: its id is not reused meanwhile
+        while len(_SOURCES) > _SOURCES_KEPT:
+            _SOURCES.popitem(last=False)
+    return src, opt
 
 
 def _build(fun: ca.Function, prefix: str) -> ctypes.CDLL | None:

@@ -172,18 +172,19 @@ def prepare_sweep(system: System) -> list[Future[Path | None]]:
     gains' loop. :func:`swingup.pipeline.solve_case`
     calls it before it solves the trajectory: on a first run the libraries are then built by the
     compiler while IPOPT works, and the TV-LQR finds them in the compile cache (verified as always,
-    :func:`swingup.codegen.load_library`). The symbolic work happens here, in the caller's thread;
-    the threads run only the compiler.
+    :func:`swingup.codegen.load_library`). The symbolic work happens here, in the caller's thread,
+    and its functions are kept with the model for the TV-LQR (not built twice); the threads run
+    only the compiler.
     """
     if not compiler_available():
         return []
     try:
         if system.n_states < C_SWEEP_MIN_STATES:  # CasADi's step, and the default step's Jacobians
-            futs = [prepare_loop(_rk4_carry_step(system)[0]), prepare_loop(_state_jacobian_function(system))]
+            futs = [prepare_loop(_rk4_carry_fn(system)[0]), prepare_loop(_state_jacobian_fn(system))]
         else:
             _, _, _, (prefix, src, _) = system.kernel("riccati_source", lambda: _sweep_source(system))
             futs = [compile_in_background(src, prefix, opt=sweep_opt(system.n_states))]
-        futs.append(prepare_loop(_gain_function(system)))
+        futs.append(prepare_loop(_gain_fn(system)))
     except (RuntimeError, ValueError) as exc:  # CasADi refuses the model: the TV-LQR will say why, if it runs
         log.debug("the Riccati sweep of %s is not prepared: %s", system.name, exc)
         return []
@@ -192,8 +193,23 @@ def prepare_sweep(system: System) -> list[Future[Path | None]]:
 
 def _rk4_carry_step_function(system: System) -> tuple[StepLoop, ca.Function]:
     """:func:`_rk4_carry_step` in its step loop, and the Jacobians' nonzeros."""
-    step, AB_nz = _rk4_carry_step(system)
+    step, AB_nz = _rk4_carry_fn(system)
     return StepLoop(step), AB_nz
+
+
+def _rk4_carry_fn(system: System) -> tuple[ca.Function, ca.Function]:
+    """:func:`_rk4_carry_step` of the model, built once (:func:`prepare_sweep` and the sweep share it)."""
+    return system.kernel("riccati_rk4_carry_fn", lambda: _rk4_carry_step(system))
+
+
+def _state_jacobian_fn(system: System) -> ca.Function:
+    """:func:`_state_jacobian_function` of the model, built once."""
+    return system.kernel("riccati_jac_fn", lambda: _state_jacobian_function(system))
+
+
+def _gain_fn(system: System) -> ca.Function:
+    """:func:`_gain_function` of the model, built once."""
+    return system.kernel("riccati_gain_fn", lambda: _gain_function(system))
 
 
 def _rk4_carry_step(system: System) -> tuple[ca.Function, ca.Function]:
@@ -244,7 +260,7 @@ def _rk4_carry_step(system: System) -> tuple[ca.Function, ca.Function]:
 
 def _gain_step_function(system: System) -> StepLoop:
     """Compiled ``K = -R^-1 B(x, u)^T P`` at many points (the loop's carried state is a dummy)."""
-    return StepLoop(_gain_function(system))
+    return StepLoop(_gain_fn(system))
 
 
 def _gain_function(system: System) -> ca.Function:
@@ -426,7 +442,7 @@ def _state_jacobians(system: System, X: np.ndarray, U: np.ndarray, p: np.ndarray
     kernel, _ = system.kernel("riccati_sweep", lambda: _sweep_kernel(system))
     if kernel is not None:
         return kernel.jacobians(X, U, p)[0]
-    loop = system.kernel("riccati_jac", lambda: StepLoop(_state_jacobian_function(system)))
+    loop = system.kernel("riccati_jac", lambda: StepLoop(_state_jacobian_fn(system)))
     if not loop.compiled:
         return system.linearize_many(X, U, p)[0]
     n = system.n_states
