@@ -253,3 +253,39 @@ def test_the_ablation_rows_are_valid_experiments(monkeypatch):
     assert isinstance(cases["+ robust criterion over the multi-start"].robust.multistart.criterion, RobustCriterion)
     assert cases["all but the robust criterion (the cheapest optimum kept)"].robust.multistart.criterion == "objective"
     assert [r.label for r in mod.rows("double")][0].startswith("preset")
+
+
+def test_the_limit_study_rows_are_valid_scenarios(triple_design):
+    """benchmarks/robust_limit.py: every row's sensors and uncertainty build; the upright weights keep
+    the gains continuous at the horizon (the sweep's terminal gain is the stabilising LQR's)."""
+    import importlib.util
+    import sys
+    from dataclasses import replace
+    from pathlib import Path
+
+    from swingup.simulation.apparatus import Sensors
+
+    bench = Path(__file__).resolve().parents[1] / "benchmarks"
+    sys.path.insert(0, str(bench))
+    try:
+        spec = importlib.util.spec_from_file_location("robust_limit", bench / "robust_limit.py")
+        mod = importlib.util.module_from_spec(spec)
+        sys.modules["robust_limit"] = mod  # its dataclass looks its module up
+        spec.loader.exec_module(mod)
+    finally:
+        sys.path.remove(str(bench))
+        sys.modules.pop("robust_limit", None)
+    n = triple_design.system.n_states
+    table = mod.rows(n)
+    assert len({r.label for r in table}) == len(table)
+    base = Sensors(angle_counts=2048, cart_resolution=1e-5, velocity="backward")
+    for row in table:
+        kw = dict(row.sensors)
+        s = Sensors() if kw.pop("exact", False) else base.replace(**kw)
+        assert s.velocity in ("backward", "kalman", "exact")
+        replace(STANDARD_UNCERTAINTY, **row.uncertainty)
+        if row.upright_q is not None:
+            assert len(row.upright_q) == n
+            d = mod._with_upright_weights(triple_design, row.upright_q)
+            np.testing.assert_allclose(d.gains.K[-1], d.terminal.K, rtol=1e-9, atol=1e-9)
+            assert not np.allclose(d.terminal.K, triple_design.terminal.K, rtol=1e-6)
