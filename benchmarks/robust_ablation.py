@@ -1,9 +1,10 @@
 """Each ingredient's share of the success of ``swingup robust --preset double|triple`` (ablation).
 
 For the double and the triple, Monte Carlo runs on the paper's rig (speed loop, ``tau`` = 10 ms
-nominal, 2048 counts per revolution, 10 um per count, backward-difference velocities unless a row
-says otherwise) under the standard uncertainty (+/-5 % on every link parameter, ``tau`` uniform in
-[5, 20] ms, 0.01 rad initial angle offsets), seed 0, judged by the apparatus criteria. Rows:
+nominal, 2048 counts per revolution, 10 um per count; backward-difference velocities, except the
+triple's default, whose experiment file has a Kalman filter, and where a row says otherwise) under
+the standard uncertainty (+/-5 % on every link parameter, ``tau`` uniform in [5, 20] ms, 0.01 rad
+initial angle offsets), seed 0, judged by the apparatus criteria. Rows:
 
 * ``preset``: the built-in case as ``swingup run`` designs it (``swingup robust --preset NAME
   --plain-preset``);
@@ -11,9 +12,13 @@ says otherwise) under the standard uncertainty (+/-5 % on every link parameter, 
   mesh (``T`` = 4 s, 600 Hermite-Simpson intervals), the track reserve (the reference planned
   within 0.30 m, the stops kept at 0.52 m), the weights of the robust design, the robust criterion
   over the multi-start (the optimum kept by its success on common draws of seed 1, not of the seed 0
-  measured here), the Kalman filter, the actuator-aware design;
+  measured here), the Kalman filter (the double: at its defaults; the triple: the robust design's
+  ``[sensors]``), the actuator-aware design;
 * ``all``: the default of ``swingup robust --preset NAME`` (:data:`swingup.io.ROBUST_PRESETS`; a
-  preset without an entry: the preset itself);
+  preset without an entry: the preset itself); ``all but`` one ingredient: the Kalman filter
+  (backward differences on the same design), the filter with the cart weights raised for it (the
+  default before the filter: its weights, its criterion scored on backward differences), the
+  filter's tuning (its defaults);
 * ``all`` with other sensors (4096- and 8192-count angle encoders, exact sensors): what limits it.
 
 Every row runs through the batch engine (lanes; ``--workers`` threads, ``--scheduler`` for Dask) and
@@ -80,10 +85,23 @@ def _merge(*parts: str) -> str:
     return "\n".join(out) + "\n"
 
 
-def _weights(preset: str) -> str:
+def _section(preset: str, name: str) -> str:
+    """The ``[name]`` section of the preset's ROBUST_PRESETS entry (up to the next section)."""
     text = ROBUST_PRESETS[preset]
-    start = text.index("[lqr]")
+    start = text.index(f"[{name}]")
     return text[start : text.index("\n[", start + 1) + 1]
+
+
+FORMER_CART_WEIGHTS = ("1100.0, 23.0]", "110.0, 4.03]")  # the default's x and dx weights, and those before the filter
+
+
+def _without_filter(preset: str) -> str:
+    """The preset's ROBUST_PRESETS entry with backward differences and the cart weights tuned for them
+    (the default before the Kalman filter; its criterion then scores on backward differences too)."""
+    text = ROBUST_PRESETS[preset].replace(*FORMER_CART_WEIGHTS).replace(_section(preset, "sensors"), "")
+    if "[sensors]" in text or FORMER_CART_WEIGHTS[1] not in text:  # pragma: no cover - the entry changed
+        raise SystemExit("ROBUST_PRESETS changed: update _without_filter")
+    return text
 
 
 def rows(preset: str) -> list[Row]:
@@ -99,13 +117,15 @@ def rows(preset: str) -> list[Row]:
         Row("preset", base),
         Row("+ horizon and mesh (T 4 s, 600 intervals)", _merge(base, HORIZON)),
         Row("+ track reserve (0.30 m planned, stops at 0.52 m)", _merge(base, RESERVE)),
-        Row("+ weights of the robust design", _merge(base, _weights(preset))),
+        Row("+ weights of the robust design", _merge(base, _section(preset, "lqr"))),
         Row("+ robust criterion over the multi-start", _merge(base, CRITERION)),
-        Row("+ Kalman filter", base, velocity="kalman"),
+        Row("+ Kalman filter of the robust design", _merge(base, _section(preset, "sensors"))),
         Row("+ actuator-aware design", base, aware=True),
         Row("all but the robust criterion (the cheapest optimum kept)", ROBUST_PRESETS[preset].replace('criterion = "robust"', 'criterion = "objective"')),
         Row("all (the default of swingup robust)", "@all"),
-        Row("all + Kalman filter", "@all", velocity="kalman"),
+        Row("all but the Kalman filter (backward differences)", "@all", velocity="backward"),
+        Row("all but the Kalman filter and its cart weights (Q x 110, dx 4.03)", _without_filter(preset)),
+        Row("all, the Kalman filter at its defaults", "@all", velocity="kalman-defaults"),
         Row("all + actuator-aware design", "@all", aware=True),
         Row("all, 4096-count angle encoders", "@all", sensors="4096"),
         Row("all, 8192-count angle encoders", "@all", sensors="8192"),
@@ -119,7 +139,9 @@ def _scenario(scenario: Any, row: Row) -> Any:
         return scenario.replace(sensors=Sensors())
     if row.sensors:
         sensors = sensors.replace(angle_counts=int(row.sensors))
-    if row.velocity:
+    if row.velocity == "kalman-defaults":
+        sensors = sensors.replace(velocity="backward").replace(velocity="kalman")
+    elif row.velocity:
         sensors = sensors.replace(velocity=row.velocity)
     return scenario.replace(sensors=sensors)
 

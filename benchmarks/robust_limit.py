@@ -1,22 +1,25 @@
-"""What limits the triple's default robust design on the paper's encoders: the upright phase's chatter.
+"""What limits the triple's robust designs on the paper's encoders: the chatter once balanced, the filter's model.
 
-``swingup robust --preset triple`` reaches 63 % of 1000 runs with the paper's 2048-count angle
-encoders and 92 % with exact sensors (``benchmarks/robust_ablation.py``). This study measures where
-the final-error failures come from. Every row runs the same reference (the default design of
-``swingup robust --preset triple``, :data:`swingup.io.ROBUST_PRESETS`) on the paper's rig (speed
-loop, 10 um cart encoder), seed 0, and reports, besides the success rate, for each state the
-fraction of runs (those that did not hit a track end) whose largest error over the final 0.5 s
-window exceeds its tolerance, and the median and 90th percentile of that largest error for the rate
-of link 1 (``dphi1``, tolerance 0.5 rad/s), the state that fails. Rows:
+With backward-difference rates, the robust design of the triple reached 63 % of 1000 runs with the
+paper's 2048-count angle encoders and 92 % with exact sensors; its successor, the default of
+``swingup robust --preset triple`` (:data:`swingup.io.ROBUST_PRESETS`), adds a Kalman filter that
+trusts its model for the links and stiffer cart weights (``benchmarks/robust_ablation.py``). This
+study measures where the failures of each come from, on the paper's rig (speed loop, 10 um cart
+encoder), seed 0. Per row: the success rate, for each state the fraction of runs (those that did
+not hit a track end) whose largest error over the final 0.5 s window exceeds its tolerance, and the
+median and 90th percentile of that largest error for the rate of link 1 (``dphi1``, tolerance
+0.5 rad/s). Rows, on two designs of the same reference:
 
-* ``2048 / 4096 counts, exact sensors``: the angle encoders' resolution (backward differences;
-  exact sensors: exact rates);
-* ``nominal plant``: no parameter mismatch and ``tau`` = 10 ms (the design's), with backward
-  differences and with the Kalman filter at its defaults and trusting its model more
-  (``kalman_accel_angle`` = ``kalman_accel_cart`` = 0.3): does an estimator remove the chatter?
-* ``upright gains``: the stabilising LQR after the horizon (and the sweep's terminal cost, so the
-  gains stay continuous at ``T``) from other state weights: the angles' ``Q`` x 0.03 (the smallest
-  gains, near the minimum-energy stabiliser) and the link rates' ``Q`` x 30 (more damping).
+* ``backward design`` (the default before the filter: its weights, backward differences):
+  * ``2048 / 4096 counts, exact sensors``: the angle encoders' resolution;
+  * ``nominal plant``: no parameter mismatch and ``tau`` = 10 ms (the design's), with backward
+    differences and with the Kalman filter at its defaults: does an estimator remove the chatter?
+  * ``upright gains``: the stabilising LQR after the horizon (and the sweep's terminal cost, so the
+    gains stay continuous at ``T``) from other state weights: the angles' ``Q`` x 0.03 (the smallest
+    gains, near the minimum-energy stabiliser) and the link rates' ``Q`` x 30 (more damping);
+* ``filter design`` (the default): under the standard uncertainty, with ``tau`` exact, with the link
+  parameters exact, on the nominal plant, and with the links known to +/-2 % and ``tau`` to +/-2 ms
+  (what an identification of the rig leaves, ``swingup identify``).
 
 Usage: ``python benchmarks/robust_limit.py [--runs 300] [--seed 0] [--workers N]``; writes
 ``benchmarks/robust_limit.json`` and prints a Markdown table.
@@ -45,15 +48,27 @@ from swingup.simulation.result import state_tolerances
 
 HERE = Path(__file__).resolve().parent
 NOMINAL = {"param_rel": 0.0, "tau_range": (0.01, 0.01)}
-TRUSTING = {"velocity": "kalman", "kalman_accel_angle": 0.3, "kalman_accel_cart": 0.3}
+FORMER_CART_WEIGHTS = ("1100.0, 23.0]", "110.0, 4.03]")  # the default's x and dx weights, and those before the filter
 
 
 @dataclass(frozen=True)
 class Row:
     label: str
+    design: str = "backward"  # "backward" (the default before the filter) or "filter" (the default)
     sensors: dict[str, Any] = field(default_factory=dict)  # Sensors.replace keywords; {"exact": True}
     uncertainty: dict[str, Any] = field(default_factory=dict)
     upright_q: tuple[float, ...] | None = None  # factors on Q of the stabilising LQR (per state)
+
+
+def experiments() -> dict[str, str]:
+    """The experiment file of each design: the default, and the default before its Kalman filter."""
+    text = ROBUST_PRESETS["triple"]
+    start = text.index("[sensors]")
+    sensors = text[start : text.index("\n[", start + 1) + 1]
+    former = text.replace(*FORMER_CART_WEIGHTS).replace(sensors, "")
+    if "[sensors]" in former or FORMER_CART_WEIGHTS[1] not in former:  # pragma: no cover - the entry changed
+        raise SystemExit("ROBUST_PRESETS changed: update experiments()")
+    return {"backward": former, "filter": text}
 
 
 def rows(n: int) -> list[Row]:
@@ -61,15 +76,18 @@ def rows(n: int) -> list[Row]:
     angles = tuple([0.03, 1.0] * links + [1.0, 1.0])
     rates = tuple([1.0, 30.0] * links + [1.0, 1.0])
     return [
-        Row("2048 counts (the paper's rig, the default)"),
-        Row("4096 counts", {"angle_counts": 4096}),
-        Row("exact sensors", {"exact": True}),
-        Row("nominal plant, backward differences", {}, NOMINAL),
-        Row("nominal plant, Kalman filter", {"velocity": "kalman"}, NOMINAL),
-        Row("nominal plant, Kalman filter trusting its model", TRUSTING, NOMINAL),
-        Row("Kalman filter trusting its model", TRUSTING),
-        Row("upright gains: Q of the angles x 0.03", upright_q=angles),
-        Row("upright gains: Q of the link rates x 30", upright_q=rates),
+        Row("backward design, 2048 counts (the paper's rig)"),
+        Row("backward design, 4096 counts", sensors={"angle_counts": 4096}),
+        Row("backward design, exact sensors", sensors={"exact": True}),
+        Row("backward design, nominal plant", uncertainty=NOMINAL),
+        Row("backward design, nominal plant, Kalman filter at its defaults", sensors={"velocity": "kalman"}, uncertainty=NOMINAL),
+        Row("backward design, upright gains: Q of the angles x 0.03", upright_q=angles),
+        Row("backward design, upright gains: Q of the link rates x 30", upright_q=rates),
+        Row("filter design (the default), 2048 counts", "filter"),
+        Row("filter design, tau exact", "filter", uncertainty={"tau_range": (0.01, 0.01)}),
+        Row("filter design, link parameters exact", "filter", uncertainty={"param_rel": 0.0}),
+        Row("filter design, nominal plant", "filter", uncertainty=NOMINAL),
+        Row("filter design, links +/-2 %, tau +/-2 ms", "filter", uncertainty={"param_rel": 0.02, "tau_range": (0.008, 0.012)}),
     ]
 
 
@@ -86,21 +104,26 @@ def _with_upright_weights(d: Any, factors: tuple[float, ...]) -> Any:
 
 
 def measure(runs: int, seed: int, workers: int) -> tuple[list[dict[str, Any]], dict[str, Any]]:
-    cfg = load_config(ROBUST_PRESETS["triple"])
-    setup = apparatus_setup(cfg)
-    t0 = time.perf_counter()
-    base = apparatus_design(cfg.to_case(), tau=setup.design_tau)
-    t_design = time.perf_counter() - t0
-    unc = uncertainty_from_config(cfg)[0]
-    system = base.system
+    made: dict[str, tuple[Any, Any, Any]] = {}
+    info: dict[str, Any] = {}
+    for key, text in experiments().items():
+        cfg = load_config(text)
+        setup = apparatus_setup(cfg)
+        t0 = time.perf_counter()
+        d = apparatus_design(cfg.to_case(), tau=setup.design_tau)
+        made[key] = (d, setup.scenario, uncertainty_from_config(cfg)[0])
+        info[key] = {"design_time_s": time.perf_counter() - t0, "objective": float(d.trajectory.stats.objective)}
+    system = made["filter"][0].system
     names = [s.name for s in system.states]
     rate1 = names.index("dphi1")
     out = []
     for row in rows(system.n_states):
+        base, scenario0, unc = made[row.design]
         d = base if row.upright_q is None else _with_upright_weights(base, row.upright_q)
         kw = dict(row.sensors)
-        sensors = Sensors() if kw.pop("exact", False) else setup.scenario.sensors.replace(**kw)
-        scenario = setup.scenario.replace(sensors=sensors)
+        # exact sensors, or the design's with some fields changed (a new estimator from its defaults)
+        sensors = Sensors() if kw.pop("exact", False) else scenario0.sensors.replace(**kw)
+        scenario = scenario0.replace(sensors=sensors)
         u = replace(unc, **row.uncertainty)
         with tqdm(total=runs, desc=row.label, unit="run", leave=False, file=sys.stderr) as bar:
             mc = monte_carlo(d, scenario, u, runs=runs, seed=seed, workers=workers, progress=bar.update)
@@ -113,6 +136,8 @@ def measure(runs: int, seed: int, workers: int) -> tuple[list[dict[str, Any]], d
         out.append(
             {
                 "label": row.label,
+                "design": row.design,
+                "velocity": sensors.velocity,
                 **s.as_dict(),
                 "outside_tolerance": dict(zip(names, map(float, over), strict=True)),
                 "dphi1_peak_median": float(peak[0]),
@@ -123,13 +148,13 @@ def measure(runs: int, seed: int, workers: int) -> tuple[list[dict[str, Any]], d
             }
         )
         print(f"{row.label}: {s.describe()}; dphi1 peak median {peak[0]:.3f} p90 {peak[1]:.3f}", file=sys.stderr)
-    return out, {"design_time_s": t_design, "objective": float(base.trajectory.stats.objective), "states": names}
+    return out, {**info, "states": names}
 
 
 def _markdown(data: dict[str, Any]) -> str:
     names = data["design"]["states"]
     lines = [
-        f"triple, default robust design ({data['runs']} runs, seed {data['seed']}):",
+        f"triple, the robust designs ({data['runs']} runs, seed {data['seed']}):",
         "",
         "| row | success [95 % Wilson] | track end | final error | dphi1 peak median / p90 (rad/s) | outside tolerance |",
         "| --- | --- | ---: | ---: | --- | --- |",
@@ -142,8 +167,10 @@ def _markdown(data: dict[str, Any]) -> str:
             f"| {r['label']} | {100 * r['success_rate']:.1f} % [{100 * lo:.1f}, {100 * hi:.1f}] | {f['track_end']} | "
             f"{f['final_error']} | {r['dphi1_peak_median']:.3f} / {r['dphi1_peak_p90']:.3f} | {over} |"
         )
-    k = np.asarray(data["rows"][0]["upright_gain"]).ravel()
-    lines += ["", "upright gain (default): " + ", ".join(f"{n} {v:.1f}" for n, v in zip(names, k, strict=True)), ""]
+    for design in ("backward", "filter"):
+        k = np.asarray(next(r for r in data["rows"] if r["design"] == design)["upright_gain"]).ravel()
+        lines += ["", f"upright gain ({design} design): " + ", ".join(f"{n} {v:.1f}" for n, v in zip(names, k, strict=True))]
+    lines.append("")
     return "\n".join(lines)
 
 

@@ -216,8 +216,9 @@ def test_the_triple_default_is_scored_on_the_standard_rig_and_uncertainty():
     from swingup.io import robust_preset_config
 
     crit = robust_preset_config("triple").to_case().robust.multistart.criterion
-    s = crit.scenario.sensors
-    assert (s.angle_counts, s.cart_resolution, s.velocity) == (2048, 1e-5, "backward")
+    s = crit.scenario.sensors  # the encoders of the rig, the rates from the file's Kalman filter
+    assert (s.angle_counts, s.cart_resolution, s.velocity) == (2048, 1e-5, "kalman")
+    assert (s.estimator.kalman_accel_angle, s.estimator.kalman_accel_cart) == (0.5, 100.0)
     assert crit.scenario.drive.name == "speed_loop" and crit.scenario.drive.tau == pytest.approx(0.01)
     assert crit.uncertainty == STANDARD_UNCERTAINTY
     assert (crit.runs, crit.seed) == (200, SCORE_SEED)
@@ -253,6 +254,23 @@ def test_the_ablation_rows_are_valid_experiments(monkeypatch):
     assert isinstance(cases["+ robust criterion over the multi-start"].robust.multistart.criterion, RobustCriterion)
     assert cases["all but the robust criterion (the cheapest optimum kept)"].robust.multistart.criterion == "objective"
     assert [r.label for r in mod.rows("double")][0].startswith("preset")
+    # the filter's rows: its [sensors] on the preset; the default before it (backward differences
+    # scored by its criterion, the cart weights tuned for them)
+    from swingup.io import apparatus_setup
+
+    label = "+ Kalman filter of the robust design"
+    row = next(r for r in mod.rows("triple") if r.label == label)
+    est = apparatus_setup(load_config(row.toml)).scenario.sensors.estimator
+    assert (est.name, est.kalman_accel_angle, est.kalman_accel_cart) == ("kalman", 0.5, 100.0)
+    assert cases[label].problem.T == 3.0
+    former = next(r for r in mod.rows("triple") if r.label.startswith("all but the Kalman filter and"))
+    cfg = load_config(former.toml)
+    assert apparatus_setup(cfg).scenario.sensors.velocity == "backward"
+    assert cfg.to_case().robust.multistart.criterion.scenario.sensors.velocity == "backward"
+    assert np.diag(cfg.to_case().Q)[-2:].tolist() == [110.0, 4.03]
+    assert np.diag(cases["all (the default of swingup robust)"].Q)[-2:].tolist() == [1100.0, 23.0]
+    defaults = mod._scenario(apparatus_setup(load_config(ROBUST_PRESETS["triple"])).scenario, mod.Row("x", "@all", velocity="kalman-defaults"))
+    assert (defaults.sensors.estimator.kalman_accel_angle, defaults.sensors.estimator.kalman_accel_cart) == (5.0, 1.0)
 
 
 def test_the_limit_study_rows_are_valid_scenarios(triple_design):
@@ -278,11 +296,17 @@ def test_the_limit_study_rows_are_valid_scenarios(triple_design):
     n = triple_design.system.n_states
     table = mod.rows(n)
     assert len({r.label for r in table}) == len(table)
-    base = Sensors(angle_counts=2048, cart_resolution=1e-5, velocity="backward")
+    from swingup.io import apparatus_setup, load_config
+
+    scenarios = {k: apparatus_setup(load_config(t)).scenario for k, t in mod.experiments().items()}
+    assert scenarios["backward"].sensors.velocity == "backward" and scenarios["filter"].sensors.velocity == "kalman"
+    assert {r.design for r in table} == {"backward", "filter"}
     for row in table:
         kw = dict(row.sensors)
-        s = Sensors() if kw.pop("exact", False) else base.replace(**kw)
+        s = Sensors() if kw.pop("exact", False) else scenarios[row.design].sensors.replace(**kw)
         assert s.velocity in ("backward", "kalman", "exact")
+        if row.sensors.get("velocity") == "kalman":  # a new estimator starts from its defaults
+            assert s.estimator.kalman_accel_angle == 5.0
         replace(STANDARD_UNCERTAINTY, **row.uncertainty)
         if row.upright_q is not None:
             assert len(row.upright_q) == n

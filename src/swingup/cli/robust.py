@@ -27,8 +27,9 @@ fresh starts inside the set, at the nominal parameters, through the same batch e
 the design, ``config.toml`` and ``report.html``. The exit status is 1 when the nominal start fails.
 ``--preset NAME`` without a configuration tests the preset's design for the apparatus where it has
 one (:data:`swingup.io.ROBUST_PRESETS`; ``triple``: a 4 s swing-up planned within 0.30 m of the
-0.52 m track, weights for the quantised rates, the local optimum of the multi-start kept by its
-Monte Carlo success on common draws of seed 1, ``[trajectory] criterion = "robust"``);
+0.52 m track, weights for the quantised rates, the rates from a Kalman filter that trusts its model
+for the links, the local optimum of the multi-start kept by its Monte Carlo success on common draws
+of seed 1, ``[trajectory] criterion = "robust"``);
 ``--plain-preset`` tests the preset as ``swingup run`` designs it. The multi-start's optima, with
 their scores, are in ``summary.json`` and the report.
 Without a configuration the apparatus is the paper's rig (speed loop 10 ms, 2048 counts per revolution,

@@ -4,7 +4,8 @@
 design model. On the paper's rig (speed loop, 2048-count encoders, backward differences) under the
 standard uncertainty some of them need more than that; :data:`ROBUST_PRESETS` holds, per preset, the
 experiment file that ``swingup robust --preset NAME`` uses instead (``--plain-preset`` tests the
-built-in case as ``swingup run`` designs it). A preset without an entry is tested as it is. The
+built-in case as ``swingup run`` designs it). An entry may choose the velocity estimator in its
+``[sensors]`` (the encoders stay the rig's). A preset without an entry is tested as it is. The
 measurements behind each entry are in ``benchmarks/robust_ablation.py`` and the README.
 """
 
@@ -29,10 +30,17 @@ defect_tol = 0.05
 # the path does between them); the convex-hull bounds land the multi-start in other, less robust optima
 transcription_options = { path_bounds = "points" }
 
-[lqr]
-#     phi1  dphi1 phi2  dphi2 phi3  dphi3 x     dx
-Q = [13.8, 1.93, 23.5, 1.09, 29.0, 8.33, 110.0, 4.03]
+[lqr]                               # searched on Monte Carlo success, then the cart's weights
+#     phi1  dphi1 phi2  dphi2 phi3  dphi3 x       dx   raised for the filter (x 10, dx x 5.7)
+Q = [13.8, 1.93, 23.5, 1.09, 29.0, 8.33, 1100.0, 23.0]
 R = 9.14
+
+[sensors]                           # the paper's encoders, the rates from a Kalman filter that
+angle_counts = 2048                 # trusts its model for the links (0.5 rad/s^2) and the cart
+cart_resolution = 1e-5              # encoder for the cart's acceleration (100 m/s^2: the speed
+velocity = "kalman"                 # loop's tau is not known)
+kalman_accel_angle = 0.5
+kalman_accel_cart = 100.0
 
 [simulation]
 t_end = 6.0
