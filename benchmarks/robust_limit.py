@@ -19,7 +19,10 @@ median and 90th percentile of that largest error for the rate of link 1 (``dphi1
     gains, near the minimum-energy stabiliser) and the link rates' ``Q`` x 30 (more damping);
 * ``filter design`` (the default): under the standard uncertainty, with ``tau`` exact, with the link
   parameters exact, on the nominal plant, and with the links known to +/-2 % and ``tau`` to +/-2 ms
-  (what an identification of the rig leaves, ``swingup identify``).
+  (what an identification of the rig leaves, ``swingup identify``); and its actuator-aware design
+  (on the speed-loop model of ``tau`` = 12.5 and 11.5 ms).
+
+Every row also gives the success of its runs by the speed loop's ``tau`` (5-10, 10-15, 15-20 ms).
 
 Usage: ``python benchmarks/robust_limit.py [--runs 300] [--seed 0] [--workers N]``; writes
 ``benchmarks/robust_limit.json`` and prints a Markdown table.
@@ -58,6 +61,7 @@ class Row:
     sensors: dict[str, Any] = field(default_factory=dict)  # Sensors.replace keywords; {"exact": True}
     uncertainty: dict[str, Any] = field(default_factory=dict)
     upright_q: tuple[float, ...] | None = None  # factors on Q of the stabilising LQR (per state)
+    aware_tau: float | None = None  # the design on the speed-loop model of this tau instead
 
 
 def experiments() -> dict[str, str]:
@@ -88,7 +92,24 @@ def rows(n: int) -> list[Row]:
         Row("filter design, link parameters exact", "filter", uncertainty={"param_rel": 0.0}),
         Row("filter design, nominal plant", "filter", uncertainty=NOMINAL),
         Row("filter design, links +/-2 %, tau +/-2 ms", "filter", uncertainty={"param_rel": 0.02, "tau_range": (0.008, 0.012)}),
+        Row("filter design, actuator-aware (tau 12.5 ms)", "filter", aware_tau=0.0125),
+        Row("filter design, actuator-aware (tau 11.5 ms)", "filter", aware_tau=0.0115),
     ]
+
+
+TAU_BINS = ((0.005, 0.010), (0.010, 0.015), (0.015, 0.020))
+"""The speed loop's ``tau`` ranges of the success by ``tau`` (s; the last one includes 20 ms)."""
+
+
+def _success_by_tau(mc: Any) -> list[float | None]:
+    """The success rate of the runs whose speed loop's ``tau`` is in each of :data:`TAU_BINS`."""
+    ok = mc.array("success").astype(bool)
+    tau = np.array([np.nan if spec.tau is None else spec.tau for spec in mc.specs])
+    out: list[float | None] = []
+    for i, (lo, hi) in enumerate(TAU_BINS):
+        m = (tau >= lo) & ((tau <= hi) if i == len(TAU_BINS) - 1 else (tau < hi))
+        out.append(float(ok[m].mean()) if m.any() else None)
+    return out
 
 
 def _with_upright_weights(d: Any, factors: tuple[float, ...]) -> Any:
@@ -106,11 +127,13 @@ def _with_upright_weights(d: Any, factors: tuple[float, ...]) -> Any:
 def measure(runs: int, seed: int, workers: int) -> tuple[list[dict[str, Any]], dict[str, Any]]:
     made: dict[str, tuple[Any, Any, Any]] = {}
     info: dict[str, Any] = {}
+    cases = {}
     for key, text in experiments().items():
         cfg = load_config(text)
         setup = apparatus_setup(cfg)
+        cases[key] = cfg.to_case()
         t0 = time.perf_counter()
-        d = apparatus_design(cfg.to_case(), tau=setup.design_tau)
+        d = apparatus_design(cases[key], tau=setup.design_tau)
         made[key] = (d, setup.scenario, uncertainty_from_config(cfg)[0])
         info[key] = {"design_time_s": time.perf_counter() - t0, "objective": float(d.trajectory.stats.objective)}
     system = made["filter"][0].system
@@ -119,6 +142,10 @@ def measure(runs: int, seed: int, workers: int) -> tuple[list[dict[str, Any]], d
     out = []
     for row in rows(system.n_states):
         base, scenario0, unc = made[row.design]
+        if row.aware_tau is not None:
+            t0 = time.perf_counter()
+            base = apparatus_design(cases[row.design], aware=True, tau=row.aware_tau)
+            info[row.label] = {"design_time_s": time.perf_counter() - t0, "objective": float(base.trajectory.stats.objective)}
         d = base if row.upright_q is None else _with_upright_weights(base, row.upright_q)
         kw = dict(row.sensors)
         # exact sensors, or the design's with some fields changed (a new estimator from its defaults)
@@ -133,6 +160,7 @@ def measure(runs: int, seed: int, workers: int) -> tuple[list[dict[str, Any]], d
         tol = state_tolerances(system.states, scenario.criteria)
         over = (we > tol).mean(axis=0) if we.size else np.full(len(names), np.nan)
         peak = np.quantile(we[:, rate1], [0.5, 0.9]) if we.size else np.full(2, np.nan)
+        by_tau = _success_by_tau(mc)
         out.append(
             {
                 "label": row.label,
@@ -142,6 +170,8 @@ def measure(runs: int, seed: int, workers: int) -> tuple[list[dict[str, Any]], d
                 "outside_tolerance": dict(zip(names, map(float, over), strict=True)),
                 "dphi1_peak_median": float(peak[0]),
                 "dphi1_peak_p90": float(peak[1]),
+                "success_by_tau": by_tau,
+                "objective": float(d.trajectory.stats.objective),
                 "upright_gain": d.terminal.K.tolist(),
                 "monte_carlo_s": mc.wall_time,
                 "loadavg": os.getloadavg()[0],
@@ -156,15 +186,16 @@ def _markdown(data: dict[str, Any]) -> str:
     lines = [
         f"triple, the robust designs ({data['runs']} runs, seed {data['seed']}):",
         "",
-        "| row | success [95 % Wilson] | track end | final error | dphi1 peak median / p90 (rad/s) | outside tolerance |",
-        "| --- | --- | ---: | ---: | --- | --- |",
+        "| row | success [95 % Wilson] | by tau 5-10 / 10-15 / 15-20 ms | track end | final error | dphi1 peak median / p90 (rad/s) | outside tolerance |",
+        "| --- | --- | --- | ---: | ---: | --- | --- |",
     ]
     for r in data["rows"]:
         lo, hi = r["wilson_interval"]
         f = r["failures"]
         over = ", ".join(f"{k} {100 * v:.0f} %" for k, v in r["outside_tolerance"].items() if v >= 0.005) or "none"
+        by = " / ".join("-" if v is None else f"{100 * v:.0f} %" for v in r["success_by_tau"])
         lines.append(
-            f"| {r['label']} | {100 * r['success_rate']:.1f} % [{100 * lo:.1f}, {100 * hi:.1f}] | {f['track_end']} | "
+            f"| {r['label']} | {100 * r['success_rate']:.1f} % [{100 * lo:.1f}, {100 * hi:.1f}] | {by} | {f['track_end']} | "
             f"{f['final_error']} | {r['dphi1_peak_median']:.3f} / {r['dphi1_peak_p90']:.3f} | {over} |"
         )
     for design in ("backward", "filter"):
