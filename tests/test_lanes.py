@@ -102,7 +102,8 @@ def _ops_function() -> ca.Function:
     a, b = v[0], v[1]
     parts = [
         a + b, a - b, a * b, a / b, -a, 2 * a, a * a, 1 / a, ca.sqrt(ca.fabs(a)), ca.fabs(b), ca.sign(a),
-        ca.sin(a), ca.cos(b), ca.tan(a), ca.atan(b), ca.atan2(a, b), ca.exp(-ca.fabs(a)), ca.log(1 + a * a),
+        # sin and cos of a, and of b: computed in pairs
+        ca.sin(a), ca.cos(b), ca.tan(a), ca.cos(a) * ca.sin(b), ca.atan(b), ca.atan2(a, b), ca.exp(-ca.fabs(a)), ca.log(1 + a * a),
         ca.floor(a), ca.ceil(b), ca.fmin(a, b), ca.fmax(a, b), ca.power(ca.fabs(a), b), ca.power(a, 3),
         a < b, a <= b, a == b, a != b, ca.logic_not(a), ca.logic_and(a, b), ca.logic_or(a, b),
         ca.if_else(a > b, a, b), ca.fmod(a, 0.7), ca.copysign(a, b), ca.tanh(a), ca.erf(b), ca.inf * a,
@@ -202,3 +203,50 @@ def test_the_memory_check_counts_a_vector_of_lanes(paper_design):
     chunk = _lane_chunk(app, 8, 1000, 2)
     assert chunk % 8 == 0 and chunk * lane_run <= max(vector, 8 * lane_run)
     assert _lane_chunk(app, 8, 20, 2) == 8
+
+
+def test_sin_and_cos_of_one_value_are_computed_together():
+    src = lane_source(_ops_function(), "probe", "portable")
+    assert src is not None
+    # a and b each have a sin and a cos: two pairs, each one loop over the lanes, no lone sin or cos of them
+    assert src.count("sw_sincos(v") == 2
+    assert "sw_sin(" not in src and "sw_cos(" not in src
+
+
+@pytest.mark.parametrize("isa", _isas())
+def test_fmin_and_fmax_on_ties_and_nans_match_the_library(isa):
+    s = ca.SX.sym("s", 1)
+    v = ca.SX.sym("v", 2)
+    fun = ca.Function("minmax_lanes_probe", [s, v], [s, ca.vertcat(ca.fmin(v[0], v[1]), ca.fmax(v[0], v[1]))])
+    lanes = LaneLoop(fun, isa=isa)
+    _compiled_or_skip(lanes)
+    # (the sign of fmin(+0, -0) is left open by C, and compilers take either operand: not compared)
+    pairs = [(0.0, 0.0), (-0.0, -0.0), (np.nan, 1.0), (1.0, np.nan), (np.nan, np.nan), (np.inf, np.inf),
+             (2.0, 2.0), (-1.0, 3.0), (3.0, -1.0), (-np.inf, np.nan), (5e-324, -0.0), (-np.inf, np.inf)]
+    V = np.array(pairs)[:, None, :]  # a lane per pair, one step
+    _, _, kept = lanes(np.zeros((len(pairs), 1)), [V], [True], 1, outputs=[1])
+    one = StepLoop(fun)
+    for i in range(len(pairs)):
+        _, _, outs = one(np.zeros(1), [V[i]], 1)
+        assert np.array_equal(kept[1][i].view(np.int64), outs[0].view(np.int64)), pairs[i]
+
+
+def test_the_start_row_and_the_layout_of_what_the_lanes_return():
+    s = ca.SX.sym("s", 2)
+    c = ca.SX.sym("c", 1)
+    fun = ca.Function("start_lanes_probe", [s, c], [ca.vertcat(s[1] + c, s[0] * 0.5), ca.vertcat(s[0], -s[1])])
+    lanes = LaneLoop(fun, isa="portable")
+    _compiled_or_skip(lanes)
+    S0 = np.arange(10.0).reshape(5, 2)  # 5 lanes: a padded vector
+    C = np.array([1.0, 2.0, 3.0, 4.0, 5.0])
+    final, rec, kept = lanes(S0, [C], [True], 3, record=[1, 0], outputs=[1])
+    final2, rec2, _ = lanes(S0, [C], [True], 3, record=[1, 0], start=True)
+    assert rec.shape == (5, 3, 2) and rec2.shape == (5, 4, 2) and kept[1].shape == (5, 3, 2)
+    np.testing.assert_array_equal(rec2[:, 0], S0[:, [1, 0]])  # the state at step 0, in the recorded order
+    np.testing.assert_array_equal(rec2[:, 1:], rec)
+    np.testing.assert_array_equal(final2, final)
+    for i in range(5):
+        fin, states, outs = StepLoop(fun)(S0[i], [C[i : i + 1]], 3)
+        np.testing.assert_array_equal(final[i], fin)
+        np.testing.assert_array_equal(rec[i], states[:, [1, 0]])
+        np.testing.assert_array_equal(kept[1][i], outs[0])

@@ -7,8 +7,16 @@ extension: ``W`` = 8 with AVX-512, 4 with AVX2, 2 on any other machine, where th
 vectors to its SSE2 or scalar code). The C is generated from the step function's own operations
 (an SX function's algorithm), one vector operation for each of them, in the same order; every
 operation is the IEEE operation of the one-run code (``+ - * /`` and the comparisons lane by
-lane, the C library's ``sin``, ``fmin`` ... called on every lane, no contraction to fused
-multiply-adds), so every lane's numbers are those of the one-run loop to the last bit.
+lane, the C library's ``sin``, ``exp`` ... called on every lane, no contraction to fused
+multiply-adds), so every lane's numbers are those of the one-run loop to the last bit. Two
+exceptions keep those numbers and save calls: the ``sin`` and ``cos`` of one value are computed in
+one loop over the lanes (where the C library has ``sincos`` the compiler calls it, as it does in the
+one-run code), and ``fmin`` / ``fmax`` of two ordered unequal values (the only result any library
+can give) is a compare and a select, a tie or a NaN going to the library.
+
+The outputs and the recorded states are written step by step with the lanes of a value side by side
+(whole vectors, no strided stores); :meth:`LaneLoop.__call__` returns them as ``(L, steps, size)``
+views of those arrays.
 
 Layout: input 0 / output 0 is the carried state; every other input is *shared* (the same for all
 lanes: ``(size,)`` or per step ``(n_steps, size)``) or *per lane* (``(L, size)`` or
@@ -62,6 +70,7 @@ _BINARY_CALL = {
     if hasattr(ca, f"OP_{name.upper()}")
 }
 _BINARY_CALL[ca.OP_CONSTPOW] = "pow"
+_MINMAX_OP = {"fmin": "<", "fmax": ">"}
 
 
 def lanes_exact() -> bool:
@@ -128,17 +137,37 @@ static inline SW_T swv sw_ld(const double* p, sw_int ls) {
   for (i = 0; i < SW_W; ++i) r[i] = p[i * ls];
   return r;
 }
-static inline SW_T void sw_st(double* p, sw_int ls, swv v) { int i; for (i = 0; i < SW_W; ++i) p[i * ls] = v[i]; }
+static inline SW_T void sw_st(double* p, swv v) { memcpy(p, &v, sizeof v); }
 """
 
 _CALL1 = "static inline SW_T swv sw_%(f)s(swv x) { swv r; int i; for (i = 0; i < SW_W; ++i) r[i] = %(f)s(x[i]); return r; }\n"
+_SINCOS = (
+    "static inline SW_T void sw_sincos(swv x, swv* s, swv* c) {\n"
+    "  swv a, b; int i;\n"
+    "  for (i = 0; i < SW_W; ++i) { a[i] = sin(x[i]); b[i] = cos(x[i]); }\n"
+    "  *s = a; *c = b;\n"
+    "}\n"
+)
+# fmin / fmax: of two ordered unequal values every C library returns the smaller / the larger, so
+# those lanes are a compare and a select; a tie or a NaN goes to the library, lane by lane
+_MINMAX = r"""
+static inline SW_T swv sw_%(f)s(swv x, swv y) {
+  swi pick = x %(op)s y, tie = ~(pick | (y %(op)s x));
+  swv r = (swv) ((pick & (swi) x) | (~pick & (swi) y));
+  int i, any = 0;
+  for (i = 0; i < SW_W; ++i) any |= tie[i] != 0;
+  if (any)
+    for (i = 0; i < SW_W; ++i)
+      if (tie[i]) r[i] = %(f)s(x[i], y[i]);
+  return r;
+}
+"""
 _CALL2 = "static inline SW_T swv sw_%(f)s(swv x, swv y) { swv r; int i; for (i = 0; i < SW_W; ++i) r[i] = %(f)s(x[i], y[i]); return r; }\n"
 
 _DRIVER = r"""
 SW_T int %(prefix)s_lanes(sw_int n_steps, sw_int g0, sw_int g1, sw_int n_in, sw_int n_out,
                            const double** base_in, const sw_int* in_step, const sw_int* in_elem, const sw_int* in_lane,
-                           double** base_out, const sw_int* out_step, const sw_int* out_lane,
-                           sw_int n_rec, const sw_int* rec_index, double* rec, sw_int rec_lane,
+                           double** base_out, sw_int n_rec, const sw_int* rec_index, double* rec,
                            double* state, sw_int n_lanes) {
   static const sw_int in_size[%(n_in)d] = {%(in_sizes)s}, in_off[%(n_in)d] = {%(in_offs)s};
   static const sw_int out_size[%(n_out)d] = {%(out_sizes)s}, out_off[%(n_out)d] = {%(out_offs)s};
@@ -161,22 +190,47 @@ SW_T int %(prefix)s_lanes(sw_int n_steps, sw_int g0, sw_int g1, sw_int n_in, sw_
 %(body)s
       }
       for (j = 0; j < %(ss)d; ++j) S[j] = N[j];
+      /* outputs and recorded states step by step, the lanes of a value side by side: whole vectors */
       for (i = 1; i < %(n_out)d; ++i)
         if (base_out[i]) {
-          double* p = base_out[i] + lane0 * out_lane[i] + k * out_step[i];
-          for (j = 0; j < out_size[i]; ++j) sw_st(p + j, out_lane[i], Y[out_off[i] + j]);
+          double* p = base_out[i] + k * out_size[i] * n_lanes + lane0;
+          for (j = 0; j < out_size[i]; ++j) sw_st(p + j * n_lanes, Y[out_off[i] + j]);
         }
-      if (rec) for (j = 0; j < n_rec; ++j) sw_st(rec + lane0 * rec_lane + k * n_rec + j, rec_lane, S[rec_index[j]]);
+      if (rec) for (j = 0; j < n_rec; ++j) sw_st(rec + (k * n_rec + j) * n_lanes + lane0, S[rec_index[j]]);
     }
-    for (j = 0; j < %(ss)d; ++j) sw_st(state + j * n_lanes + lane0, 1, S[j]);
+    for (j = 0; j < %(ss)d; ++j) sw_st(state + j * n_lanes + lane0, S[j]);
   }
   return 0;
 }
 """
 
 
+def _sincos_pairs(fun: ca.Function) -> set[int]:
+    """The instructions ``sin(v)`` whose argument value ``v`` has a ``cos`` too (or the reverse): the
+    first of each pair, where both are computed (the C library's ``sincos`` on every lane)."""
+    version: dict[int, int] = {}  # work slot -> instruction that wrote its current value
+    seen: dict[tuple[int, int], int] = {}  # (value, op) -> first instruction
+    first: set[int] = set()
+    for k in range(fun.n_instructions()):
+        op = fun.instruction_id(k)
+        if op in (ca.OP_SIN, ca.OP_COS):
+            value = version.get(int(fun.instruction_input(k)[0]), -1)
+            other = seen.get((value, ca.OP_COS if op == ca.OP_SIN else ca.OP_SIN))
+            if other is not None:
+                first.add(other)
+            seen.setdefault((value, op), k)
+        if op != ca.OP_OUTPUT:
+            version[int(fun.instruction_output(k)[0])] = k
+    return first
+
+
 def lane_source(fun: ca.Function, prefix: str, isa: str) -> str | None:
-    """The C of the lane loop of an SX step function, or ``None`` for an operation it cannot run in lanes."""
+    """The C of the lane loop of an SX step function, or ``None`` for an operation it cannot run in lanes.
+
+    Every operation's result is a new variable (single assignment), so the ``sin`` and ``cos`` of one
+    value are found and computed together, lane by lane in one loop (the compiler's ``sincos`` where
+    the C library has it, the same numbers as the two calls).
+    """
     if not fun.is_a("SXFunction"):
         return None
     dense = all(fun.sparsity_in(i).is_dense() for i in range(fun.n_in())) and all(
@@ -192,26 +246,38 @@ def lane_source(fun: ca.Function, prefix: str, isa: str) -> str | None:
     lines: list[str] = []
     used1: set[str] = set()
     used2: set[str] = set()
-    n_w = int(fun.sz_w())
+    pairs = _sincos_pairs(fun)
+    slot: dict[int, str] = {}  # work slot -> the variable holding its current value
+    done: dict[tuple[str, int], str] = {}  # (argument, op) of a pair's second half -> its variable
     for k in range(fun.n_instructions()):
         op = fun.instruction_id(k)
         ins = list(fun.instruction_input(k))
         outs = list(fun.instruction_output(k))
-        if op == ca.OP_INPUT:
-            i, nz = ins
-            src = f"S[{nz}]" if i == 0 else f"I[{in_off[i] + nz}]"
-            lines.append(f"w{outs[0]} = {src};")
-            continue
         if op == ca.OP_OUTPUT:
             j, nz = outs
-            if j == 0:
-                lines.append(f"N[{nz}] = w{ins[0]};")
-            else:
-                lines.append(f"Y[{out_off[j] + nz}] = w{ins[0]};")
+            dst = f"N[{nz}]" if j == 0 else f"Y[{out_off[j] + nz}]"
+            lines.append(f"{dst} = {slot[ins[0]]};")
             continue
-        r = f"w{outs[0]}"
-        a = f"w{ins[0]}" if ins else ""
-        b = f"w{ins[1]}" if len(ins) > 1 else ""
+        r = f"v{k}"
+        if op == ca.OP_INPUT:
+            i, nz = ins
+            expr = f"S[{nz}]" if i == 0 else f"I[{in_off[i] + nz}]"
+            lines.append(f"swv {r} = {expr};")
+            slot[outs[0]] = r
+            continue
+        a = slot[ins[0]] if ins else ""
+        b = slot[ins[1]] if len(ins) > 1 else ""
+        if op in (ca.OP_SIN, ca.OP_COS) and (a, op) in done:
+            slot[outs[0]] = done.pop((a, op))
+            continue
+        if k in pairs:
+            other = ca.OP_COS if op == ca.OP_SIN else ca.OP_SIN
+            mine, theirs = r, f"v{k}_{'c' if op == ca.OP_SIN else 's'}"
+            s_var, c_var = (mine, theirs) if op == ca.OP_SIN else (theirs, mine)
+            lines.append(f"swv {s_var}, {c_var}; sw_sincos({a}, &{s_var}, &{c_var});")
+            done[(a, other)] = theirs
+            slot[outs[0]] = r
+            continue
         if op == ca.OP_CONST:
             expr = f"sw_b({_const(fun.instruction_constant(k))})"
         elif op in _BINARY:
@@ -249,11 +315,14 @@ def lane_source(fun: ca.Function, prefix: str, isa: str) -> str | None:
         else:
             log.info("operation %d of %s has no lane form; its runs go one at a time", op, fun.name())
             return None
-        lines.append(f"{r} = {expr};")
-    decl = [f"swv {', '.join(f'w{i}' for i in range(j, min(n_w, j + 16)))};" for j in range(0, n_w, 16)]
-    body = "\n".join("        " + s for s in decl + lines)
+        lines.append(f"swv {r} = {expr};")
+        slot[outs[0]] = r
+    body = "\n".join("        " + s for s in lines)
     head = _PRELUDE % {"w": width, "target": f'__attribute__((target("{target}")))' if target else ""}
-    head += "".join(_CALL1 % {"f": f} for f in sorted(used1)) + "".join(_CALL2 % {"f": f} for f in sorted(used2))
+    head += "".join(_CALL1 % {"f": f} for f in sorted(used1))
+    head += "".join(_MINMAX % {"f": f, "op": _MINMAX_OP[f]} if f in _MINMAX_OP else _CALL2 % {"f": f} for f in sorted(used2))
+    if pairs:
+        head += _SINCOS
     ss = int(fun.numel_in(0))
 
     def ints(v: Sequence[int]) -> str:
@@ -272,7 +341,7 @@ def _declare(dll: ctypes.CDLL, prefix: str) -> Any:
     pll, pvp = ctypes.POINTER(ctypes.c_longlong), ctypes.POINTER(ctypes.c_void_p)
     fn = getattr(dll, f"{prefix}_lanes")
     fn.restype = ctypes.c_int
-    fn.argtypes = [ll, ll, ll, ll, ll, pvp, pll, pll, pll, pvp, pll, pll, ll, pll, vp, ll, vp, ll]
+    fn.argtypes = [ll, ll, ll, ll, ll, pvp, pll, pll, pll, pvp, ll, pll, vp, vp, ll]
     return fn
 
 
@@ -327,6 +396,7 @@ class LaneLoop:
         *,
         record: Sequence[int] = (),
         outputs: Sequence[int] = (),
+        start: bool = False,
     ) -> tuple[np.ndarray, np.ndarray, dict[int, np.ndarray]]:
         """Run the lanes.
 
@@ -344,12 +414,16 @@ class LaneLoop:
             Indices of the carried state to record after every step.
         outputs : sequence of int
             The per-step outputs to keep (indices ``>= 1``).
+        start : bool
+            Record the state at step 0 too, as the first row of ``recorded``.
 
         Returns
         -------
         final : ndarray (L, state_size)
-        recorded : ndarray (L, n_steps, len(record))
+        recorded : ndarray (L, n_steps + start, len(record))
         kept : dict of int to ndarray (L, n_steps, size)
+            ``recorded`` and ``kept`` are views of arrays laid out step by step, the lanes innermost
+            (``(steps, size, L)``, what the compiled loop writes in whole vectors).
         """
         if self._fn is None:
             raise RuntimeError("the lane loop was not built (no C compiler, or an operation without a lane form)")
@@ -360,11 +434,14 @@ class LaneLoop:
             raise ShapeError(f"state0 must have shape (L, {self.state_size}), got {S0.shape}")
         n_lanes = S0.shape[0]
         w = self.width
-        pad = -n_lanes % w
-        lp = n_lanes + pad
+        lp = n_lanes + (-n_lanes % w)
 
-        def padded(a: np.ndarray) -> np.ndarray:
-            return np.concatenate([a, np.repeat(a[:1], pad, axis=0)]) if pad else a
+        def soa(a: np.ndarray, shape: tuple[int, ...]) -> np.ndarray:
+            """``a`` (L, ...) with the lanes last, padded with copies of lane 0 to whole vectors."""
+            out = np.empty((*shape, lp))
+            out[..., :n_lanes] = np.moveaxis(a, 0, -1)
+            out[..., n_lanes:] = out[..., :1]
+            return out
 
         keep: list[np.ndarray] = []
         steps, elems, lanes = [0], [0], [0]
@@ -373,16 +450,15 @@ class LaneLoop:
             size = self.in_sizes[i]
             if lane:
                 if a.ndim >= 1 and a.shape[0] == n_lanes and a.size == n_lanes * size:
-                    soa = np.ascontiguousarray(padded(a.reshape(n_lanes, size)).T)  # (size, lp)
+                    keep.append(soa(a.reshape(n_lanes, size), (size,)))
                     steps.append(0)
                 elif a.shape == (n_lanes, n_steps, size):
-                    soa = np.ascontiguousarray(padded(a).transpose(1, 2, 0))  # (n_steps, size, lp)
+                    keep.append(soa(a, (n_steps, size)))
                     steps.append(size * lp)
                 else:
                     raise ShapeError(f"per-lane input {i} must be ({n_lanes}, {size}) or ({n_lanes}, {n_steps}, {size}), got {a.shape}")
                 elems.append(lp)
                 lanes.append(1)
-                keep.append(soa)
             else:
                 if a.ndim == 2 and a.shape == (n_steps, size):
                     steps.append(size)
@@ -393,29 +469,32 @@ class LaneLoop:
                 elems.append(1)
                 lanes.append(0)
                 keep.append(np.ascontiguousarray(a).reshape(-1) if steps[-1] == 0 else np.ascontiguousarray(a))
-        state = np.ascontiguousarray(padded(S0).T)  # (state_size, lp)
         rec_index = np.asarray(list(record), dtype=np.int64)
         if rec_index.size and (rec_index.min() < 0 or rec_index.max() >= self.state_size):
             raise ShapeError(f"recorded state indices must be within 0 .. {self.state_size - 1}")
-        rec = np.zeros((lp, n_steps, rec_index.size))
+        state = soa(S0, (self.state_size,))
+        rec = np.empty((n_steps + bool(start), rec_index.size, lp))
+        if start:
+            rec[0] = state[rec_index]
         kept = {}
         for j in outputs:
             if not 1 <= j < self.n_out:
                 raise ShapeError(f"output {j} is not a per-step output (1 .. {self.n_out - 1})")
-            kept[j] = np.zeros((lp, n_steps, self.out_sizes[j]))
+            kept[j] = np.empty((n_steps, self.out_sizes[j], lp))
         if n_steps > 0 and lp > 0:
             c_ll = ctypes.c_longlong
             base_in = (ctypes.c_void_p * self.n_in)(None, *[a.ctypes.data for a in keep])
             base_out = (ctypes.c_void_p * self.n_out)(None, *[kept[j].ctypes.data if j in kept else None for j in range(1, self.n_out)])
-            out_step = (c_ll * self.n_out)(0, *self.out_sizes[1:])
-            out_lane = (c_ll * self.n_out)(0, *[n_steps * s for s in self.out_sizes[1:]])
             flag = self._fn(
                 n_steps, 0, lp // w, self.n_in, self.n_out,
                 base_in, (c_ll * self.n_in)(*steps), (c_ll * self.n_in)(*elems), (c_ll * self.n_in)(*lanes),
-                base_out, out_step, out_lane,
-                rec_index.size, rec_index.ctypes.data_as(ctypes.POINTER(c_ll)), rec.ctypes.data if rec_index.size else None,
-                n_steps * rec_index.size, state.ctypes.data, lp,
+                base_out, rec_index.size, rec_index.ctypes.data_as(ctypes.POINTER(c_ll)),
+                rec[int(bool(start)):].ctypes.data if rec_index.size else None, state.ctypes.data, lp,
             )
             if flag != 0:
                 raise RuntimeError(f"the compiled lane loop failed with code {flag}")
-        return state.T[:n_lanes].copy(), rec[:n_lanes], {j: v[:n_lanes] for j, v in kept.items()}
+
+        def lanes_first(a: np.ndarray) -> np.ndarray:
+            return np.moveaxis(a[..., :n_lanes], -1, 0)
+
+        return lanes_first(state).copy(), lanes_first(rec), {j: lanes_first(v) for j, v in kept.items()}

@@ -106,8 +106,7 @@ class CompiledBackend(PlantBackend):
         sl = apparatus.layout.slices()
         x_index = list(range(sl["x"].start, sl["x"].stop))
         S0 = np.stack([ri.S0 for ri in inputs])
-        final, rec, kept = loop(S0, values, per_lane, n_steps, record=x_index, outputs=[1])
-        x = np.concatenate([S0[:, None, sl["x"]], rec], axis=1)
+        final, x, kept = loop(S0, values, per_lane, n_steps, record=x_index, outputs=[1], start=True)
         return LaneRecord(x=x, u=kept[1], failed_step=final[:, sl["failed"]][:, 0].astype(int))
 
     def execute(self, apparatus: Apparatus, inputs: RunInputs) -> RunRecord:
