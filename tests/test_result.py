@@ -141,3 +141,24 @@ def test_the_real_time_loop_records_into_the_one_type(paper):
     assert not res.success  # it ran as planned, but stopped before the end of the horizon: no swing-up
     assert "before the end of the horizon" in res.failure()
     assert res.summary()["success"] is False
+
+
+def test_window_errors_of_many_runs_are_those_of_each_run_alone():
+    from swingup.simulation.result import window_errors
+
+    rng = np.random.default_rng(4)
+    t = np.arange(60) * 1e-3
+    runs = rng.normal(0.0, 0.02, (5, 60, 4))
+    runs[1, :, 0] += 2 * np.pi  # a wrapped angle
+    runs[2, 50, 3] = np.nan  # not finite inside the window: inf
+    runs[3, 5, 1] = np.inf  # before the window: not read
+    states = paper_pendulum().states
+    x_end = np.array([0.0, 0.01, 0.0, -0.01])
+    for crit in (SuccessCriteria.apparatus(window=0.02), SuccessCriteria.rig(window=0.02, rate_smoothing=0.004)):
+        many = window_errors(t, runs, x_end, states, crit, 1e-3)
+        assert many.shape == (5, 4)
+        for i in range(5):
+            alone = judge(t=t, x=runs[i], x_end=x_end, states=states, criteria=crit, diverged=False, dt=1e-3).window_error
+            np.testing.assert_array_equal(many[i], alone)
+            np.testing.assert_array_equal(window_errors(t, runs[i], x_end, states, crit, 1e-3), alone)
+        assert np.all(np.isinf(many[2])) and np.all(np.isfinite(many[3]))

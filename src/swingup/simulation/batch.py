@@ -34,7 +34,7 @@ from ..codegen.lanes import ISAS
 from ..errors import ConfigError
 from .apparatus import Apparatus
 from .apparatus.loop import RunRecord, loop_spec
-from .result import ClosedLoopRun, bounded, judge, window_start
+from .result import ClosedLoopRun, bounded, judge, window_errors, window_start
 
 
 def _whole(value: object, what: str, low: int) -> int:
@@ -244,7 +244,7 @@ def summarise(apparatus: Apparatus, spec: RunSpec, result: ClosedLoopRun, envelo
 def _run_one(apparatus: Apparatus, spec: RunSpec, envelope_every: int, measure: Measure | None = None) -> RunSummary:
     ri = apparatus.run_inputs(params=spec.params, tau=spec.tau, x0=spec.x0, rng=noise_rng(spec.seed, spec.index))
     record = apparatus.execute(ri)
-    out = _fast_summary(apparatus, spec, record.x, record.u, record.failed_step, envelope_every)
+    (out,) = _summaries(apparatus, [spec], record.x[None], record.u[None], np.array([record.failed_step]), envelope_every)
     if measure is not None:
         out = replace(out, measure=np.asarray(measure(record)))
     return out
@@ -254,46 +254,57 @@ def _run_lanes(apparatus: Apparatus, specs: Sequence[RunSpec], envelope_every: i
     """:func:`_run_one` of several specs in one call of the backend's lanes (the same numbers)."""
     ris = [apparatus.run_inputs(params=s.params, tau=s.tau, x0=s.x0, rng=noise_rng(s.seed, s.index)) for s in specs]
     rec = apparatus.backend.execute_lanes(apparatus, ris)
-    return [
-        _fast_summary(apparatus, s, rec.x[i], rec.u[i], int(rec.failed_step[i]), envelope_every) for i, s in enumerate(specs)
-    ]
+    return _summaries(apparatus, specs, rec.x, rec.u, rec.failed_step, envelope_every)
 
 
-def _fast_summary(app: Apparatus, spec: RunSpec, x: np.ndarray, u: np.ndarray, failed_step: int, envelope_every: int) -> RunSummary:
-    """:func:`summarise` without assembling the full run (the same judgement,
-    :func:`~swingup.simulation.result.judge`, on the rows of the final window)."""
+def _summaries(
+    app: Apparatus, specs: Sequence[RunSpec], x: np.ndarray, u: np.ndarray, failed_step: np.ndarray, envelope_every: int
+) -> list[RunSummary]:
+    """:func:`summarise` of several runs without assembling them: ``x`` (L, M+1, n), ``u`` (L, M, m) and
+    ``failed_step`` (L,) of ``L`` runs, reduced across the runs at once (maxima, the window errors,
+    :func:`~swingup.simulation.result.window_errors`), then judged one by one
+    (:func:`~swingup.simulation.result.judge`). Each run's numbers are those of the run alone."""
     plant = app.plant
     n = plant.n_states
     crit = app.scenario.criteria
     t = app.t
     k0 = window_start(t, crit, app.dt)
-    diverged = not (bounded(u) and bounded(x))
-    hit = failed_step != 0
     x_end = app.controller.x_ref[-1, :n]
-    out = judge(
-        t=t[k0:], x=x[k0:], x_end=x_end, states=plant.states, criteria=crit, diverged=diverged,
-        horizon=app.controller.horizon, failed_at=float(t[failed_step]) if hit else None, dt=app.dt,
-    )
+    peak_x = np.max(np.abs(x), axis=1)  # (L, n): a NaN stays NaN
+    peak_u = np.max(np.abs(u), axis=(1, 2))
+    we = window_errors(t[k0:], x[:, k0:], x_end, plant.states, crit, app.dt)
     pos = plant.states_of_kind("position")  # what the track bounds: the cart's x
-    track_use = float(np.max(np.abs(x[:, pos])) / app.track) if pos and np.isfinite(app.track) else 0.0
+    track_use = np.max(peak_x[:, pos], axis=1) / app.track if pos and np.isfinite(app.track) else np.zeros(len(specs))
     with np.errstate(over="ignore", invalid="ignore"):
-        ang32 = x[::envelope_every][:, plant.angle_mask].astype(np.float32)
-    e_last = x[-1] - x_end  # the final error to the reference's end state
-    e_last[plant.angle_mask] = wrap_angle(e_last[plant.angle_mask])
-    return RunSummary(
-        index=spec.index,
-        seed=spec.seed,
-        success=out.success,
-        hit_stop=out.hit_stop,
-        failed_at=float(t[failed_step]) if hit else float("nan"),
-        diverged=out.diverged,
-        track_use=track_use,
-        final_error=e_last,
-        window_error=np.array(out.window_error),
-        score=out.score,
-        angles=ang32,
-        max_abs_u=float(np.max(np.abs(u))) if not out.diverged else float("inf"),
-    )
+        ang32 = x[:, ::envelope_every][:, :, plant.angle_mask].astype(np.float32)
+    e_last = x[:, -1] - x_end  # the final error to the reference's end state
+    e_last[:, plant.angle_mask] = wrap_angle(e_last[:, plant.angle_mask])
+    out = []
+    for i, spec in enumerate(specs):
+        diverged = not (bounded(peak_u[i]) and bounded(peak_x[i]))  # bounded everywhere: the largest magnitudes are
+        hit = int(failed_step[i]) != 0
+        failed_at = float(t[int(failed_step[i])]) if hit else None
+        res = judge(
+            t=t[k0:], x=x[i, k0:], x_end=x_end, states=plant.states, criteria=crit, diverged=diverged,
+            horizon=app.controller.horizon, failed_at=failed_at, dt=app.dt, window_error=we[i],
+        )
+        out.append(
+            RunSummary(
+                index=spec.index,
+                seed=spec.seed,
+                success=res.success,
+                hit_stop=res.hit_stop,
+                failed_at=float("nan") if failed_at is None else failed_at,
+                diverged=res.diverged,
+                track_use=float(track_use[i]),
+                final_error=e_last[i],
+                window_error=np.array(res.window_error),
+                score=res.score,
+                angles=ang32[i],
+                max_abs_u=float(peak_u[i]) if not res.diverged else float("inf"),
+            )
+        )
+    return out
 
 
 def _chunks(items: Sequence[Any], size: int) -> list[Sequence[Any]]:

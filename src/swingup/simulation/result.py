@@ -237,26 +237,51 @@ def window_start(t: np.ndarray, criteria: SuccessCriteria, dt: float | None = No
 
 def _end_error(x: np.ndarray, x_end: np.ndarray, states: Sequence[StateInfo]) -> np.ndarray:
     n = len(states)
-    e = np.asarray(x, dtype=float)[:, :n] - np.asarray(x_end, dtype=float)[:n]
+    e = np.asarray(x, dtype=float)[..., :n] - np.asarray(x_end, dtype=float)[:n]
     mask = np.array([st.kind == "angle" for st in states], dtype=bool)
-    e[:, mask] = wrap_angle(e[:, mask])
+    e[..., mask] = wrap_angle(e[..., mask])
     return e
 
 
-def _window_error(t: np.ndarray, x: np.ndarray, x_end: np.ndarray, states: Sequence[StateInfo], criteria: SuccessCriteria, dt: float | None) -> np.ndarray:
+def window_errors(
+    t: np.ndarray, x: np.ndarray, x_end: np.ndarray, states: Sequence[StateInfo], criteria: SuccessCriteria, dt: float | None
+) -> np.ndarray:
+    """What :func:`judge` compares with the tolerances: every state's largest absolute error to ``x_end``
+    over the final window (the rates first smoothed when the criteria say so; ``inf`` for a run with a
+    value that is not finite there).
+
+    Parameters
+    ----------
+    t : ndarray (M,)
+        The sample times (or their rows from :func:`window_start` on).
+    x : ndarray (..., M, n)
+        The states of one run, or of several runs along the leading axes (each judged alone).
+    x_end : ndarray (n,)
+    states : sequence of StateInfo
+    criteria : SuccessCriteria
+    dt : float, optional
+
+    Returns
+    -------
+    ndarray (..., n)
+    """
     n = len(states)
+    lead = np.shape(x)[:-2]
     if t.size == 0:
-        return np.full(n, np.inf)
+        return np.full((*lead, n), np.inf)
     e = _end_error(x, x_end, states)
     w = _smooth_rows(criteria, dt)
     rate = _rates(states)
-    if w > 1 and rate.any() and e.shape[0] >= w:
+    if w > 1 and rate.any() and e.shape[-2] >= w:
         kern = np.ones(w) / w
-        for i in np.flatnonzero(rate):
-            e[w - 1 :, i] = np.convolve(e[:, i], kern, mode="valid")
+        for run in np.ndindex(*lead):
+            er = e[run]
+            for i in np.flatnonzero(rate):
+                er[w - 1 :, i] = np.convolve(er[:, i], kern, mode="valid")
     k0 = max(0, int(np.searchsorted(t, t[-1] - criteria.window - 1e-12)))
-    ew = e[k0:]
-    return np.max(np.abs(ew), axis=0) if np.all(np.isfinite(ew)) else np.full(n, np.inf)
+    ew = e[..., k0:, :]
+    finite = np.all(np.isfinite(ew), axis=(-2, -1))
+    return np.where(finite[..., None], np.max(np.abs(ew), axis=-2), np.inf)
 
 
 def judge(
@@ -272,6 +297,7 @@ def judge(
     left_track: bool = False,
     stop_reason: str | None = None,
     dt: float | None = None,
+    window_error: np.ndarray | None = None,
 ) -> Outcome:
     """The one success definition (see the module notes).
 
@@ -296,6 +322,8 @@ def judge(
         Why the run was stopped before its planned end (``None``: it was not).
     dt : float, optional
         The sample period (for the rate smoothing).
+    window_error : ndarray (n,), optional
+        :func:`window_errors` of ``x`` when it is already computed (e.g. for many runs at once).
 
     Returns
     -------
@@ -303,7 +331,7 @@ def judge(
     """
     t = np.asarray(t, dtype=float)
     tol = state_tolerances(states, criteria)
-    we = _window_error(t, x, x_end, states, criteria, dt)
+    we = window_errors(t, x, x_end, states, criteria, dt) if window_error is None else np.asarray(window_error, dtype=float)
     hit = failed_at is not None or bool(left_track)
     t_last = float(t[-1]) if t.size else -math.inf
     reached = horizon is None or t_last >= float(horizon) - 1e-9
