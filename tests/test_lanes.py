@@ -108,6 +108,7 @@ def _ops_function() -> ca.Function:
         a < b, a <= b, a == b, a != b, ca.logic_not(a), ca.logic_and(a, b), ca.logic_or(a, b),
         ca.if_else(a > b, a, b), ca.fmod(a, 0.7), ca.copysign(a, b), ca.tanh(a), ca.erf(b), ca.inf * a,
         a * (1.0 / 3.0), b + 0.30000000000000004, a * 1e-300 * 1e-10, 5e-324 + b,  # constants to the last bit
+        a / 2.0, b / -0.25, a / 3.0, (a * 1e-300) / 2.0**-1000, (b * 1e-300) / 2.0**1000,  # by powers of two: multiplied
     ]
     acc = ca.vertcat(*parts)
     s_next = ca.vertcat(s[1], s[2], ca.sum1(ca.if_else(ca.fabs(acc) < 1e6, acc, 0)) * 1e-3 + s[0] * v[2] + v[3])
@@ -205,12 +206,15 @@ def test_the_memory_check_counts_a_vector_of_lanes(paper_design):
     assert _lane_chunk(app, 8, 20, 2) == 8
 
 
-def test_sin_and_cos_of_one_value_are_computed_together():
+def test_sin_and_cos_of_one_value_are_computed_together_and_divisions_by_powers_of_two_multiplied():
     src = lane_source(_ops_function(), "probe", "portable")
     assert src is not None
     # a and b each have a sin and a cos: two pairs, each one loop over the lanes, no lone sin or cos of them
     assert src.count("sw_sincos(v") == 2
     assert "sw_sin(" not in src and "sw_cos(" not in src
+    # the divisions by powers of two are multiplications by their reciprocals, the one by 3 stays
+    assert src.count(" / sw_b(") == 0 and src.count(" / v") >= 2
+    assert "* sw_b(0.5)" in src and "* sw_b(-4.0)" in src
 
 
 @pytest.mark.parametrize("isa", _isas())

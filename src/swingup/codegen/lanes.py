@@ -224,12 +224,22 @@ def _sincos_pairs(fun: ca.Function) -> set[int]:
     return first
 
 
+def _exact_reciprocal(c: float | None) -> bool:
+    """Whether ``x / c`` is ``x * (1 / c)`` for every ``x``, to the last bit: ``c`` a power of two whose
+    reciprocal is a normal number (both round the same exact value ``x 2^-k``)."""
+    if c is None or not math.isfinite(c) or c == 0.0:
+        return False
+    mantissa, exp = math.frexp(c)
+    return abs(mantissa) == 0.5 and -1022 <= 1 - exp <= 1023  # c = 2^(exp - 1), 1 / c = 2^(1 - exp)
+
+
 def lane_source(fun: ca.Function, prefix: str, isa: str) -> str | None:
     """The C of the lane loop of an SX step function, or ``None`` for an operation it cannot run in lanes.
 
     Every operation's result is a new variable (single assignment), so the ``sin`` and ``cos`` of one
     value are found and computed together, lane by lane in one loop (the compiler's ``sincos`` where
-    the C library has it, the same numbers as the two calls).
+    the C library has it, the same numbers as the two calls), and a division by a constant power of
+    two is the multiplication by its reciprocal (the same rounding of the same exact value).
     """
     if not fun.is_a("SXFunction"):
         return None
@@ -248,6 +258,7 @@ def lane_source(fun: ca.Function, prefix: str, isa: str) -> str | None:
     used2: set[str] = set()
     pairs = _sincos_pairs(fun)
     slot: dict[int, str] = {}  # work slot -> the variable holding its current value
+    consts: dict[str, float] = {}  # variable -> its value, for the constants
     done: dict[tuple[str, int], str] = {}  # (argument, op) of a pair's second half -> its variable
     for k in range(fun.n_instructions()):
         op = fun.instruction_id(k)
@@ -279,7 +290,10 @@ def lane_source(fun: ca.Function, prefix: str, isa: str) -> str | None:
             slot[outs[0]] = r
             continue
         if op == ca.OP_CONST:
-            expr = f"sw_b({_const(fun.instruction_constant(k))})"
+            consts[r] = float(fun.instruction_constant(k))
+            expr = f"sw_b({_const(consts[r])})"
+        elif op == ca.OP_DIV and _exact_reciprocal(consts.get(b)):
+            expr = f"{a} * sw_b({_const(1.0 / consts[b])})"
         elif op in _BINARY:
             expr = f"{a} {_BINARY[op]} {b}"
         elif op in _COMPARE:
