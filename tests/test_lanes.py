@@ -254,3 +254,29 @@ def test_the_start_row_and_the_layout_of_what_the_lanes_return():
         np.testing.assert_array_equal(final[i], fin)
         np.testing.assert_array_equal(rec[i], states[:, [1, 0]])
         np.testing.assert_array_equal(kept[1][i], outs[0])
+
+
+@pytest.mark.parametrize("isa", _isas())
+def test_the_peaks_kept_in_the_loop_are_the_largest_magnitudes(isa):
+    s = ca.SX.sym("s", 2)
+    c = ca.SX.sym("c", 1)
+    # s0 follows the per-step input (NaN or infinite at some steps in some lanes), s1 grows; the output is -2 s0
+    fun = ca.Function("peak_lanes_probe", [s, c], [ca.vertcat(c, s[1] * -1.5 + 0.25), -2 * s[0]])
+    lanes = LaneLoop(fun, isa=isa)
+    _compiled_or_skip(lanes)
+    rng = np.random.default_rng(2)
+    n_lanes, n_steps = 11, 7
+    C = rng.uniform(-3, 3, (n_lanes, n_steps, 1))
+    C[1, 2, 0] = np.nan  # NaN, then finite values again: the peak stays NaN
+    C[2, 6, 0] = np.nan  # NaN at the last step
+    C[3, 0, 0] = -np.inf
+    C[4] = -0.0
+    peaks: dict = {}
+    _, rec, kept = lanes(rng.uniform(-1, 1, (n_lanes, 2)), [C], [True], n_steps, record=[1, 0], outputs=[1], peaks=peaks)
+    assert peaks["record"].shape == (n_lanes, 2) and peaks[1].shape == (n_lanes, 1)
+    np.testing.assert_array_equal(peaks["record"], np.max(np.abs(rec), axis=1))
+    np.testing.assert_array_equal(peaks[1], np.max(np.abs(kept[1]), axis=1))
+    assert np.isnan(peaks["record"][1, 1]) and np.isnan(peaks["record"][2, 1]) and peaks[1][3, 0] == np.inf
+    assert peaks["record"][4, 1] == 0.0 and not np.signbit(peaks["record"][4, 1])
+    with pytest.raises(ShapeError, match="peaks"):
+        lanes(np.zeros((2, 2)), [C[:2]], [True], n_steps, record=[0, 1, 0], peaks={})

@@ -138,6 +138,12 @@ static inline SW_T swv sw_ld(const double* p, sw_int ls) {
   return r;
 }
 static inline SW_T void sw_st(double* p, swv v) { memcpy(p, &v, sizeof v); }
+/* the largest magnitude so far: NaN once a value was NaN */
+static inline SW_T swv sw_peak(swv m, swv v) {
+  swv a = sw_fabs(v);
+  swi up = ~((swi) (a <= m)) & (swi) (m == m);
+  return (swv) ((up & (swi) a) | (~up & (swi) m));
+}
 """
 
 _CALL1 = "static inline SW_T swv sw_%(f)s(swv x) { swv r; int i; for (i = 0; i < SW_W; ++i) r[i] = %(f)s(x[i]); return r; }\n"
@@ -168,14 +174,16 @@ _DRIVER = r"""
 SW_T int %(prefix)s_lanes(sw_int n_steps, sw_int g0, sw_int g1, sw_int n_in, sw_int n_out,
                            const double** base_in, const sw_int* in_step, const sw_int* in_elem, const sw_int* in_lane,
                            double** base_out, sw_int n_rec, const sw_int* rec_index, double* rec,
-                           double* state, sw_int n_lanes) {
+                           double* state, sw_int n_lanes, double* peak) {
   static const sw_int in_size[%(n_in)d] = {%(in_sizes)s}, in_off[%(n_in)d] = {%(in_offs)s};
   static const sw_int out_size[%(n_out)d] = {%(out_sizes)s}, out_off[%(n_out)d] = {%(out_offs)s};
-  swv S[%(ss)d + 1], N[%(ss)d + 1], I[%(n_iv)d + 1], Y[%(n_yv)d + 1];
+  swv S[%(ss)d + 1], N[%(ss)d + 1], I[%(n_iv)d + 1], Y[%(n_yv)d + 1], PR[%(ss)d + 1], PY[%(n_yv)d + 1];
   sw_int g, k, i, j;
   if (n_in != %(n_in)d || n_out != %(n_out)d) return 2;
   for (g = g0; g < g1; ++g) {
     sw_int lane0 = g * SW_W;
+    for (j = 0; j < %(ss)d; ++j) PR[j] = sw_b(0.);
+    for (j = 0; j < %(n_yv)d; ++j) PY[j] = sw_b(0.);
     for (j = 0; j < %(ss)d; ++j) S[j] = sw_ld(state + j * n_lanes + lane0, 1);
     for (i = 1; i < %(n_in)d; ++i)  /* the constant inputs, once */
       if (in_step[i] == 0)
@@ -197,8 +205,18 @@ SW_T int %(prefix)s_lanes(sw_int n_steps, sw_int g0, sw_int g1, sw_int n_in, sw_
           for (j = 0; j < out_size[i]; ++j) sw_st(p + j * n_lanes, Y[out_off[i] + j]);
         }
       if (rec) for (j = 0; j < n_rec; ++j) sw_st(rec + (k * n_rec + j) * n_lanes + lane0, S[rec_index[j]]);
+      if (peak) {
+        for (j = 0; j < n_rec; ++j) PR[j] = sw_peak(PR[j], S[rec_index[j]]);
+        for (i = 1; i < %(n_out)d; ++i)
+          if (base_out[i])
+            for (j = 0; j < out_size[i]; ++j) PY[out_off[i] + j] = sw_peak(PY[out_off[i] + j], Y[out_off[i] + j]);
+      }
     }
     for (j = 0; j < %(ss)d; ++j) sw_st(state + j * n_lanes + lane0, S[j]);
+    if (peak) {  /* (n_rec + outputs, lanes): the recorded states, then every output by its offset */
+      for (j = 0; j < n_rec; ++j) sw_st(peak + j * n_lanes + lane0, PR[j]);
+      for (j = 0; j < %(n_yv)d; ++j) sw_st(peak + (n_rec + j) * n_lanes + lane0, PY[j]);
+    }
   }
   return 0;
 }
@@ -355,7 +373,7 @@ def _declare(dll: ctypes.CDLL, prefix: str) -> Any:
     pll, pvp = ctypes.POINTER(ctypes.c_longlong), ctypes.POINTER(ctypes.c_void_p)
     fn = getattr(dll, f"{prefix}_lanes")
     fn.restype = ctypes.c_int
-    fn.argtypes = [ll, ll, ll, ll, ll, pvp, pll, pll, pll, pvp, ll, pll, vp, vp, ll]
+    fn.argtypes = [ll, ll, ll, ll, ll, pvp, pll, pll, pll, pvp, ll, pll, vp, vp, ll, vp]
     return fn
 
 
@@ -411,6 +429,7 @@ class LaneLoop:
         record: Sequence[int] = (),
         outputs: Sequence[int] = (),
         start: bool = False,
+        peaks: dict[int | str, np.ndarray] | None = None,
     ) -> tuple[np.ndarray, np.ndarray, dict[int, np.ndarray]]:
         """Run the lanes.
 
@@ -430,6 +449,11 @@ class LaneLoop:
             The per-step outputs to keep (indices ``>= 1``).
         start : bool
             Record the state at step 0 too, as the first row of ``recorded``.
+        peaks : dict, optional
+            Filled with the largest magnitude over the steps (NaN once a value was NaN, 0 without a
+            step) of every recorded state, ``peaks["record"]`` ``(L, len(record))``, and of every
+            kept output ``j``, ``peaks[j]`` ``(L, size)``: computed in the loop, without a pass over
+            the recorded arrays.
 
         Returns
         -------
@@ -486,6 +510,10 @@ class LaneLoop:
         rec_index = np.asarray(list(record), dtype=np.int64)
         if rec_index.size and (rec_index.min() < 0 or rec_index.max() >= self.state_size):
             raise ShapeError(f"recorded state indices must be within 0 .. {self.state_size - 1}")
+        if peaks is not None and rec_index.size > self.state_size:
+            raise ShapeError(f"the peaks are kept for at most {self.state_size} recorded states, got {rec_index.size}")
+        n_y = sum(self.out_sizes[1:])
+        peak = np.zeros((rec_index.size + n_y, lp)) if peaks is not None else None
         state = soa(S0, (self.state_size,))
         rec = np.empty((n_steps + bool(start), rec_index.size, lp))
         if start:
@@ -504,6 +532,7 @@ class LaneLoop:
                 base_in, (c_ll * self.n_in)(*steps), (c_ll * self.n_in)(*elems), (c_ll * self.n_in)(*lanes),
                 base_out, rec_index.size, rec_index.ctypes.data_as(ctypes.POINTER(c_ll)),
                 rec[int(bool(start)):].ctypes.data if rec_index.size else None, state.ctypes.data, lp,
+                None if peak is None else peak.ctypes.data,
             )
             if flag != 0:
                 raise RuntimeError(f"the compiled lane loop failed with code {flag}")
@@ -511,4 +540,11 @@ class LaneLoop:
         def lanes_first(a: np.ndarray) -> np.ndarray:
             return np.moveaxis(a[..., :n_lanes], -1, 0)
 
+        if peaks is not None and peak is not None:
+            peaks["record"] = lanes_first(peak[: rec_index.size])
+            off = rec_index.size
+            for j in range(1, self.n_out):
+                if j in kept:
+                    peaks[j] = lanes_first(peak[off : off + self.out_sizes[j]])
+                off += self.out_sizes[j]
         return lanes_first(state).copy(), lanes_first(rec), {j: lanes_first(v) for j, v in kept.items()}

@@ -254,24 +254,34 @@ def _run_lanes(apparatus: Apparatus, specs: Sequence[RunSpec], envelope_every: i
     """:func:`_run_one` of several specs in one call of the backend's lanes (the same numbers)."""
     ris = [apparatus.run_inputs(params=s.params, tau=s.tau, x0=s.x0, rng=noise_rng(s.seed, s.index)) for s in specs]
     rec = apparatus.backend.execute_lanes(apparatus, ris)
-    return _summaries(apparatus, specs, rec.x, rec.u, rec.failed_step, envelope_every)
+    return _summaries(apparatus, specs, rec.x, rec.u, rec.failed_step, envelope_every, x_peak=rec.x_peak, u_peak=rec.u_peak)
 
 
 def _summaries(
-    app: Apparatus, specs: Sequence[RunSpec], x: np.ndarray, u: np.ndarray, failed_step: np.ndarray, envelope_every: int
+    app: Apparatus,
+    specs: Sequence[RunSpec],
+    x: np.ndarray,
+    u: np.ndarray,
+    failed_step: np.ndarray,
+    envelope_every: int,
+    *,
+    x_peak: np.ndarray | None = None,
+    u_peak: np.ndarray | None = None,
 ) -> list[RunSummary]:
     """:func:`summarise` of several runs without assembling them: ``x`` (L, M+1, n), ``u`` (L, M, m) and
     ``failed_step`` (L,) of ``L`` runs, reduced across the runs at once (maxima, the window errors,
     :func:`~swingup.simulation.result.window_errors`), then judged one by one
-    (:func:`~swingup.simulation.result.judge`). Each run's numbers are those of the run alone."""
+    (:func:`~swingup.simulation.result.judge`). Each run's numbers are those of the run alone.
+    ``x_peak`` (L, n) and ``u_peak`` (L, m), the largest magnitudes (NaN for a NaN), where the
+    backend kept them; otherwise they are found here."""
     plant = app.plant
     n = plant.n_states
     crit = app.scenario.criteria
     t = app.t
     k0 = window_start(t, crit, app.dt)
     x_end = app.controller.x_ref[-1, :n]
-    peak_x = np.max(np.abs(x), axis=1)  # (L, n): a NaN stays NaN
-    peak_u = np.max(np.abs(u), axis=(1, 2))
+    peak_x = np.max(np.abs(x), axis=1) if x_peak is None else x_peak  # (L, n): a NaN stays NaN
+    peak_u = np.max(np.abs(u), axis=(1, 2)) if u_peak is None else np.max(u_peak, axis=1)
     we = window_errors(t[k0:], x[:, k0:], x_end, plant.states, crit, app.dt)
     pos = plant.states_of_kind("position")  # what the track bounds: the cart's x
     track_use = np.max(peak_x[:, pos], axis=1) / app.track if pos and np.isfinite(app.track) else np.zeros(len(specs))

@@ -445,11 +445,16 @@ class LaneRecord:
         The command of every run and period.
     failed_step : ndarray (L,) of int
         The sample at which each run hit a track end (0: none).
+    x_peak, u_peak : ndarray (L, n) and (L, 1), optional
+        The largest magnitude of every state over the samples and of the command over the periods
+        (NaN once a value was NaN), where the backend keeps them as it runs.
     """
 
     x: np.ndarray
     u: np.ndarray
     failed_step: np.ndarray
+    x_peak: np.ndarray | None = None
+    u_peak: np.ndarray | None = None
 
 
 def check_apparatus_size(

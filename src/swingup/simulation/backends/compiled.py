@@ -106,8 +106,10 @@ class CompiledBackend(PlantBackend):
         sl = apparatus.layout.slices()
         x_index = list(range(sl["x"].start, sl["x"].stop))
         S0 = np.stack([ri.S0 for ri in inputs])
-        final, x, kept = loop(S0, values, per_lane, n_steps, record=x_index, outputs=[1], start=True)
-        return LaneRecord(x=x, u=kept[1], failed_step=final[:, sl["failed"]][:, 0].astype(int))
+        peaks: dict[int | str, np.ndarray] = {}
+        final, x, kept = loop(S0, values, per_lane, n_steps, record=x_index, outputs=[1], start=True, peaks=peaks)
+        x_peak = np.maximum(peaks["record"], np.abs(S0[:, sl["x"]]))  # and the start: NaN stays NaN
+        return LaneRecord(x=x, u=kept[1], failed_step=final[:, sl["failed"]][:, 0].astype(int), x_peak=x_peak, u_peak=peaks[1])
 
     def execute(self, apparatus: Apparatus, inputs: RunInputs) -> RunRecord:
         """One call of the compiled loop."""
