@@ -8,15 +8,16 @@ vectors to its SSE2 or scalar code). The C is generated from the step function's
 (an SX function's algorithm), one vector operation for each of them, in the same order; every
 operation is the IEEE operation of the one-run code (``+ - * /`` and the comparisons lane by
 lane, the C library's ``sin``, ``exp`` ... called on every lane, no contraction to fused
-multiply-adds), so every lane's numbers are those of the one-run loop to the last bit. Two
-exceptions keep those numbers and save calls: the ``sin`` and ``cos`` of one value are computed in
-one loop over the lanes (where the C library has ``sincos`` the compiler calls it, as it does in the
-one-run code), and ``fmin`` / ``fmax`` of two ordered unequal values (the only result any library
-can give) is a compare and a select, a tie or a NaN going to the library.
+multiply-adds), so every lane's numbers are those of the one-run loop to the last bit. Three
+rewrites keep those numbers and save work: the ``sin`` and ``cos`` of one value are computed in one
+loop over the lanes (where the C library has ``sincos`` the compiler calls it, as it does in the
+one-run code); a division by a constant power of two is the multiplication by its reciprocal (the
+same rounding of the same exact value); ``fmin`` / ``fmax`` of two ordered unequal values (the only
+result any library can give) is a compare and a select, a tie or a NaN going to the library.
 
 The outputs and the recorded states are written step by step with the lanes of a value side by side
 (whole vectors, no strided stores); :meth:`LaneLoop.__call__` returns them as ``(L, steps, size)``
-views of those arrays.
+views of those arrays, and can keep the largest magnitude of each of them as the loop runs.
 
 Layout: input 0 / output 0 is the carried state; every other input is *shared* (the same for all
 lanes: ``(size,)`` or per step ``(n_steps, size)``) or *per lane* (``(L, size)`` or
