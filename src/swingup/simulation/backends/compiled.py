@@ -72,7 +72,8 @@ class CompiledBackend(PlantBackend):
         return loop.width if loop.compiled else 0
 
     def execute_lanes(self, apparatus: Apparatus, inputs: Sequence[RunInputs]) -> LaneRecord:
-        """Several runs in one call of the lane loop; an input equal in every run is passed once."""
+        """Several runs in one call of the lane loop; an input equal in every run is passed once. The
+        record holds the loop's arrays as views (no copy) and the peaks the loop kept."""
         from ..apparatus.loop import LaneRecord
 
         loop = self.lane_loop(apparatus)
