@@ -95,7 +95,7 @@ def _section(preset: str, name: str) -> str:
 FORMER_CART_WEIGHTS = ("1100.0, 23.0]", "110.0, 4.03]")  # the default's x and dx weights, and those before the filter
 
 
-def _without_filter(preset: str) -> str:
+def without_filter(preset: str) -> str:
     """The preset's ROBUST_PRESETS entry with backward differences and the cart weights tuned for them
     (the default before the Kalman filter; its criterion then scores on backward differences too)."""
     text = ROBUST_PRESETS[preset].replace(*FORMER_CART_WEIGHTS).replace(_section(preset, "sensors"), "")
@@ -124,7 +124,7 @@ def rows(preset: str) -> list[Row]:
         Row("all but the robust criterion (the cheapest optimum kept)", ROBUST_PRESETS[preset].replace('criterion = "robust"', 'criterion = "objective"')),
         Row("all (the default of swingup robust)", "@all"),
         Row("all but the Kalman filter (backward differences)", "@all", velocity="backward"),
-        Row("all but the Kalman filter and its cart weights (Q x 110, dx 4.03)", _without_filter(preset)),
+        Row("all but the Kalman filter and its cart weights (Q x 110, dx 4.03)", without_filter(preset)),
         Row("all, the Kalman filter at its defaults", "@all", velocity="kalman-defaults"),
         Row("all + actuator-aware design", "@all", aware=True),
         Row("all, 4096-count angle encoders", "@all", sensors="4096"),

@@ -40,6 +40,7 @@ from typing import Any
 
 import numpy as np
 from apparatus_study import write_study
+from robust_ablation import without_filter
 from tqdm import tqdm
 
 from swingup.analysis import monte_carlo, score_of
@@ -51,7 +52,6 @@ from swingup.simulation.result import state_tolerances
 
 HERE = Path(__file__).resolve().parent
 NOMINAL = {"param_rel": 0.0, "tau_range": (0.01, 0.01)}
-FORMER_CART_WEIGHTS = ("1100.0, 23.0]", "110.0, 4.03]")  # the default's x and dx weights, and those before the filter
 
 
 @dataclass(frozen=True)
@@ -66,13 +66,7 @@ class Row:
 
 def experiments() -> dict[str, str]:
     """The experiment file of each design: the default, and the default before its Kalman filter."""
-    text = ROBUST_PRESETS["triple"]
-    start = text.index("[sensors]")
-    sensors = text[start : text.index("\n[", start + 1) + 1]
-    former = text.replace(*FORMER_CART_WEIGHTS).replace(sensors, "")
-    if "[sensors]" in former or FORMER_CART_WEIGHTS[1] not in former:  # pragma: no cover - the entry changed
-        raise SystemExit("ROBUST_PRESETS changed: update experiments()")
-    return {"backward": former, "filter": text}
+    return {"backward": without_filter("triple"), "filter": ROBUST_PRESETS["triple"]}
 
 
 def rows(n: int) -> list[Row]:
