@@ -357,3 +357,52 @@ def test_hermite_simpson_refines_by_its_defect_order(problem) -> None:
     # 30 times the tolerance at order 3, aiming at half of it: (60)^(1/3) = 3.9, so 4 parts (halving: 3)
     finer = get_transcription("hermite_simpson").refine(coarse, CollocationOptions(n_intervals=10), report, 1e-3)
     np.testing.assert_allclose(finer.mesh, np.linspace(0.0, 2.0, 41), rtol=0, atol=1e-15)
+
+
+# ---------------------------------------------------------------------------------------------- warm starts
+def test_multipliers_are_carried_to_a_finer_mesh() -> None:
+    from swingup.trajectory.transcription.hermite_simpson import HSMultipliers
+
+    # two intervals of 1 s and 2 s, one state: each interval's rows are its defect, then one path row
+    old = HSMultipliers(
+        t=np.array([0.0, 1.0, 3.0]),
+        x=np.array([[1.0], [3.0], [2.0]]),  # a density of 2 per second: knot weights 0.5, 1.5, 1
+        u=np.array([[0.5], [1.5], [1.0]]),  # a density of 1
+        uc=np.array([[4.0], [8.0]]),  # 4 per second
+        rows=np.array([[10.0, 4.0], [20.0, 6.0]]),
+    )
+    new = old.on_mesh(np.array([0.0, 0.5, 1.0, 2.0, 3.0]), 1)  # each interval halved
+    # knot weights 0.25, 0.5, 0.75, 1, 0.5 times the densities
+    np.testing.assert_allclose(new.x[:, 0], [0.5, 1.0, 1.5, 2.0, 1.0], rtol=1e-15)
+    np.testing.assert_allclose(new.u[:, 0], [0.25, 0.5, 0.75, 1.0, 0.5], rtol=1e-15)
+    np.testing.assert_allclose(new.uc[:, 0], [2.0, 2.0, 4.0, 4.0], rtol=1e-15)
+    # a defect's multiplier (the costate) is kept, a path row's halves with its interval
+    np.testing.assert_allclose(new.rows, [[10.0, 2.0], [10.0, 2.0], [20.0, 3.0], [20.0, 3.0]], rtol=1e-15)
+
+
+def test_a_solve_from_its_own_solution_starts_warm(traj, problem) -> None:
+    assert traj.duals is not None
+    warm = solve_transition(problem, CollocationOptions(), guess=traj)
+    cold = solve_transition(problem, CollocationOptions(warm_start=False), guess=traj)
+    assert warm.stats.iterations <= 2 < cold.stats.iterations
+    assert warm.stats.objective == pytest.approx(traj.stats.objective, rel=1e-10)
+    # another horizon: the multipliers do not apply, the start is cold whatever the option says
+    longer = problem.replace(T=2.5)
+    np.testing.assert_equal(
+        solve_transition(longer, CollocationOptions(), guess=traj).stats.iterations,
+        solve_transition(longer, CollocationOptions(warm_start=False), guess=traj).stats.iterations,
+    )
+
+
+def test_a_refinement_pass_starts_warm_in_the_same_optimum() -> None:
+    from swingup.trajectory import RetryOptions, solve_robust
+
+    p = paper_problem(u_max=6.5)  # the input bound active: a cold start leaves it and comes back
+    runs = {
+        w: solve_robust(p, CollocationOptions(n_intervals=50, warm_start=w), RetryOptions(defect_tol=1e-3)) for w in (True, False)
+    }
+    passes = {w: [a.iterations for a in r.attempts if a.stage == "refine"] for w, r in runs.items()}
+    assert len(passes[True]) == len(passes[False]) >= 1
+    assert sum(passes[True]) < sum(passes[False]) / 2
+    assert runs[True].report.met_tolerance and runs[True].duals is not None
+    assert runs[True].stats.objective == pytest.approx(runs[False].stats.objective, rel=1e-8)

@@ -103,6 +103,9 @@ def test_processes_find_the_same_optima_as_serial():
     np.testing.assert_allclose([o.objective for o in pooled.optima], [o.objective for o in serial.optima], rtol=1e-9)
     np.testing.assert_allclose(pooled.kept.trajectory.reference.x, serial.kept.trajectory.reference.x, atol=1e-9)
     assert pooled.kept.trajectory.problem is prob
+    # the optima travel with their multipliers, from which the refinement starts warm
+    for o in pooled.optima:
+        np.testing.assert_allclose(o.trajectory.duals.rows, next(s for s in serial.optima if s.starts == o.starts).trajectory.duals.rows, atol=1e-6)
 
 
 def test_bad_multistart_options_are_refused():

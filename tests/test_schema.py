@@ -165,7 +165,7 @@ def test_register_section_refuses_what_toml_cannot_hold(monkeypatch):
 # ---------------------------------------------------------------------------------------------- [problem] transcription_options
 def test_transcription_options_come_from_the_options_dataclass():
     s = transcription_schema("hermite_simpson")
-    assert s.names == ("tol", "constr_viol_tol", "max_iter", "scaling", "path_bounds")
+    assert s.names == ("tol", "constr_viol_tol", "max_iter", "scaling", "path_bounds", "warm_start")
     assert {"mesh", "initial_guess"} <= set(s.hidden) and s.excluded == ("n_intervals",)
     cfg = load_config("[problem]\ntranscription_options = {max_iter = 400, scaling = false}\n")
     case = cfg.to_case()

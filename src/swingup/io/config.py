@@ -1042,7 +1042,7 @@ def transcription_schema(name: str) -> Schema:
     --------
     >>> from swingup.io import transcription_schema
     >>> transcription_schema("hermite_simpson").names
-    ('tol', 'constr_viol_tol', 'max_iter', 'scaling', 'path_bounds')
+    ('tol', 'constr_viol_tol', 'max_iter', 'scaling', 'path_bounds', 'warm_start')
     """
     from ..trajectory.transcription import get_transcription
 

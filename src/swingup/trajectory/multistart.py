@@ -360,7 +360,7 @@ def _guess_of(name: str) -> GuessLike:
 def _run_start(ctx: _Context, start: tuple[str, str, float]) -> tuple[str, bool, str, int, float, str, bytes | None]:
     """One start in a worker: ``(label, success, status, iterations, time, message, solution)``.
 
-    The solution travels as the reference, the statistics and the knots only (pickled with
+    The solution travels as the reference, the statistics, the knots and the multipliers only (pickled with
     :func:`~swingup.models.system.dumps`); the caller puts its own problem back around them.
     """
     with _SOLVE_LOCK:
@@ -383,7 +383,7 @@ def _solve_start(ctx: _Context, start: tuple[str, str, float]) -> tuple[str, boo
     except SwingupError as exc:  # the iterations of a failed solve are unknown
         return label, False, type(exc).__name__, -1, time.perf_counter() - t0, str(exc), None
     iters += tr.stats.iterations
-    payload = dumps((tr.reference, tr.stats, tr.knots, tr.transcription))
+    payload = dumps((tr.reference, tr.stats, tr.knots, tr.transcription, tr.duals))
     return label, True, tr.stats.status, iters, time.perf_counter() - t0, "", payload
 
 
@@ -457,7 +457,7 @@ def run_multistart(
         try:
             given = member.solve(problem, opts, guess=initial_guess)
             results.append(("given", True, given.stats.status, given.stats.iterations, time.perf_counter() - t1, "",
-                            dumps((given.reference, given.stats, given.knots, given.transcription))))
+                            dumps((given.reference, given.stats, given.knots, given.transcription, given.duals))))
         except SwingupError as exc:
             results.append(("given", False, type(exc).__name__, -1, time.perf_counter() - t1, str(exc), None))
     with parallel.make_backend(ctx, lambda: dumps(ctx), _load_context, workers=ms.workers, scheduler=ms.scheduler) as backend:
@@ -467,8 +467,8 @@ def run_multistart(
     solved: list[tuple[str, int, Trajectory]] = []
     for label, ok, _status, iters, _t, _msg, payload in results:
         if ok and payload is not None:
-            ref, stats, knots, name = loads(payload)
-            solved.append((label, iters, Trajectory(problem=problem, reference=ref, stats=stats, transcription=name, knots=knots)))
+            ref, stats, knots, name, duals = loads(payload)
+            solved.append((label, iters, Trajectory(problem=problem, reference=ref, stats=stats, transcription=name, knots=knots, duals=duals)))
     if not solved:
         listing = "\n  ".join(f"{r[0]}: {r[2]}" + (f" - {r[5]}" if r[5] else "") for r in results)
         raise SolverError(

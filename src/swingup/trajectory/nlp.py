@@ -254,6 +254,9 @@ class NLPSolution:
     iterations : int
     solve_time : float
         IPOPT's wall time (s).
+    lam_x, lam_g : ndarray, optional
+        The multipliers of the variable bounds and of the constraints at the solution (as the
+        solver sees them).
     """
 
     x: np.ndarray
@@ -261,6 +264,8 @@ class NLPSolution:
     status: str
     iterations: int
     solve_time: float
+    lam_x: np.ndarray | None = None
+    lam_g: np.ndarray | None = None
 
 
 def run_ipopt(
@@ -310,7 +315,10 @@ def run_ipopt(
                 "give an initial guess, or refine the mesh"
             )
         raise SolverError(f"IPOPT failed with status {status} after {iters} iterations for {what}")
-    return NLPSolution(x=x, f=float(sol["f"]), status=status, iterations=iters, solve_time=solve_time)
+    return NLPSolution(
+        x=x, f=float(sol["f"]), status=status, iterations=iters, solve_time=solve_time,
+        lam_x=np.asarray(sol["lam_x"]).reshape(-1), lam_g=np.asarray(sol["lam_g"]).reshape(-1),
+    )
 
 
 def solve_stats(sol: NLPSolution, t_start: float, max_knot_defect: float) -> SolveStats:

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
@@ -59,6 +59,11 @@ class Trajectory:
     knots : ndarray, optional
         The mesh knot times from 0 to ``T``: the intervals the per-interval defect of the refinement
         is measured on. Default: the reference's breakpoints.
+    duals : object, optional
+        The solver's multipliers at the solution, in the transcription's own form, from which a
+        refined solve of the same problem starts warm (Hermite-Simpson's
+        :class:`~swingup.trajectory.transcription.hermite_simpson.HSMultipliers`); ``None`` when
+        unknown.
 
     Examples
     --------
@@ -74,6 +79,7 @@ class Trajectory:
     stats: SolveStats
     transcription: str | None = None
     knots: np.ndarray = None  # type: ignore[assignment]  # filled in by __post_init__
+    duals: Any = field(default=None, repr=False)
 
     def __post_init__(self) -> None:
         T = self.reference.horizon

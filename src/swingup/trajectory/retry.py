@@ -425,5 +425,5 @@ def solve_robust(
     )
     log.info("solve_robust: %d solves, %.2f s, defect %.3g", len(attempts), total, report.max_relative)
     return RobustTrajectory(
-        problem=tr.problem, reference=tr.reference, stats=tr.stats, transcription=tr.transcription, knots=tr.knots, report=rep
+        problem=tr.problem, reference=tr.reference, stats=tr.stats, transcription=tr.transcription, knots=tr.knots, duals=tr.duals, report=rep
     )

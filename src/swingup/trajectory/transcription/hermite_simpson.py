@@ -105,6 +105,12 @@ class CollocationOptions:
     path_bounds : {"hull", "points"}
         ``"hull"``: the input and state bounds hold on the whole interpolant (its Bernstein
         coefficients are bounded, see the module notes); ``"points"``: at knots and midpoints only.
+    warm_start : bool
+        When the guess is a Hermite-Simpson solution of the same horizon that carries its
+        multipliers (``Trajectory.duals``: a refinement pass's previous solution, or a given
+        ``initial_guess``), start IPOPT from them too, carried to this mesh, with a small barrier
+        parameter (:data:`WARM_START_IPOPT`); ``False``, or any other guess: a cold start from the
+        guess's values.
 
     Notes
     -----
@@ -124,6 +130,7 @@ class CollocationOptions:
     input_scale: np.ndarray | None = None
     guess: Any = "linear"
     path_bounds: str = "hull"
+    warm_start: bool = True
 
     def __post_init__(self) -> None:
         check_solver_options(self)
@@ -333,6 +340,11 @@ def _interval_kernels(
     return system.kernel(key, build)
 
 
+def _rows_per_interval(n: int, m: int, nb: int, hull: bool) -> int:
+    """An interval's constraint rows: ``n`` defects, then the path rows of ``nb`` bounded states (:func:`_path_rows`)."""
+    return n + (2 * nb + m if hull else nb)
+
+
 def _path_rows(
     bounded: tuple[int, ...], hull: bool, xk: Any, uk: Any, uc: Any, xn: Any, un: Any, xc: Any, fk: Any, fn: Any, h: Any
 ) -> list[Any]:
@@ -444,7 +456,7 @@ class _HSNLP:
         s = n + 2 * m
         nz = 2 * n + 3 * m
         nb = len(bounded)
-        ng = n + (2 * nb + m if hull else nb)
+        ng = _rows_per_interval(n, m, nb, hull)
         self.N, self.n, self.m, self.s, self.nz, self.nb, self.ng = N, n, m, s, nz, nb, ng
         self.hull = hull
         self.nw = N * s + n + m
@@ -520,11 +532,25 @@ class _HSNLP:
         return X, U, body[:, n + m :].copy()
 
 
-def _nlp(problem: TransitionProblem, N: int, opts: CollocationOptions) -> _HSNLP:
+WARM_START_IPOPT: dict[str, Any] = {
+    "warm_start_init_point": "yes",
+    "mu_init": 1e-6,
+    "warm_start_bound_push": 1e-9,
+    "warm_start_bound_frac": 1e-9,
+    "warm_start_slack_bound_push": 1e-9,
+    "warm_start_slack_bound_frac": 1e-9,
+    "warm_start_mult_bound_push": 1e-9,
+}
+"""IPOPT's options of a warm start (``CollocationOptions.warm_start``): the multipliers given, the
+barrier parameter small and the start hardly pushed off its bounds (the user's ``ipopt_options``
+win)."""
+
+
+def _nlp(problem: TransitionProblem, N: int, opts: CollocationOptions, warm: bool = False) -> _HSNLP:
     """The built NLP of the problem's model structure, ``N`` intervals, cost, bounded states and IPOPT options."""
     sys_ = problem.system
     bounded = tuple(sys_.state_index(k) for k in problem.state_bounds)
-    ipopt = ipopt_options(opts.tol, opts.constr_viol_tol, opts.max_iter, opts.ipopt_options)
+    ipopt = ipopt_options(opts.tol, opts.constr_viol_tol, opts.max_iter, {**(WARM_START_IPOPT if warm else {}), **(opts.ipopt_options or {})})
     cost, cost_key = running_cost(problem)
     hull = opts.path_bounds == "hull"
     key = f"hs_nlp|{N}|{bounded}|{cost_key}|{hull}|{sorted((k, repr(v)) for k, v in ipopt.items())}"
@@ -560,6 +586,68 @@ def hs_midpoint_defects(
     return F, Xc, Fc, defect
 
 
+# ---------------------------------------------------------------------------------------------- multipliers
+@dataclass(frozen=True)
+class HSMultipliers:
+    """The multipliers of a Hermite-Simpson solution in physical units, for a warm start on another mesh.
+
+    Attributes
+    ----------
+    t : ndarray (N+1,)
+        The knots.
+    x, u : ndarray (N+1, n), (N+1, m)
+        The bound multipliers of the knot states and inputs.
+    uc : ndarray (N, m)
+        The bound multipliers of the midpoint inputs.
+    rows : ndarray (N, ng)
+        Each interval's constraint multipliers: its defects (of the unscaled defect), then its path rows.
+    """
+
+    t: np.ndarray
+    x: np.ndarray
+    u: np.ndarray
+    uc: np.ndarray
+    rows: np.ndarray
+
+    def on_mesh(self, mesh: np.ndarray, n: int) -> HSMultipliers:
+        """The multipliers carried to ``mesh`` (a mesh of the same horizon), ``n`` states.
+
+        A defect's multiplier approximates the costate, whatever the step, and is taken from the
+        interval that holds the new interval's midpoint; the multipliers of inequalities scale with
+        the step they stand for (an interval's path rows with its length, a knot's bounds with half
+        the steps beside it), so their densities are carried (linearly between the knots for the
+        knots' bounds) and multiplied by the new steps.
+        """
+        mesh = np.asarray(mesh, dtype=float)
+        h_old, h_new = np.diff(self.t), np.diff(mesh)
+        i = np.clip(np.searchsorted(self.t, 0.5 * (mesh[:-1] + mesh[1:]), side="right") - 1, 0, h_old.size - 1)
+        ratio = (h_new / h_old[i])[:, None]
+        rows = self.rows[i].copy()
+        rows[:, n:] *= ratio
+
+        def knot_weights(t: np.ndarray) -> np.ndarray:
+            h = np.diff(t)
+            return 0.5 * (np.concatenate([[0.0], h]) + np.concatenate([h, [0.0]]))[:, None]
+
+        w_old, w_new = knot_weights(self.t), knot_weights(mesh)
+
+        def at_knots(v: np.ndarray) -> np.ndarray:
+            dens = v / w_old
+            return np.column_stack([np.interp(mesh, self.t, dens[:, j]) for j in range(v.shape[1])]) * w_new
+
+        return HSMultipliers(t=mesh, x=at_knots(self.x), u=at_knots(self.u), uc=self.uc[i] * ratio, rows=rows)
+
+
+def _warm_multipliers(guess: GuessLike, problem: TransitionProblem, mesh: np.ndarray, ng: int) -> HSMultipliers | None:
+    """The guess's multipliers on ``mesh`` when it is a Hermite-Simpson solution of the same horizon and shape."""
+    duals = getattr(guess, "duals", None)
+    if not isinstance(duals, HSMultipliers) or not isinstance(guess, Trajectory):
+        return None
+    if abs(guess.horizon - problem.T) > 1e-9 * problem.T or duals.rows.shape[1] != ng or duals.x.shape[1] != problem.n_states:
+        return None
+    return duals.on_mesh(mesh, problem.n_states)
+
+
 # ---------------------------------------------------------------------------------------------- solve
 def _solve(problem: TransitionProblem, opts: CollocationOptions, guess: GuessLike) -> Trajectory:
     t_start = time.perf_counter()
@@ -568,7 +656,9 @@ def _solve(problem: TransitionProblem, opts: CollocationOptions, guess: GuessLik
     mesh = _mesh(problem, opts)
     N = mesh.size - 1
     h = np.diff(mesh)
-    tr = _nlp(problem, N, opts)
+    ng = _rows_per_interval(n, problem.n_inputs, len(problem.state_bounds), opts.path_bounds == "hull")
+    warm = _warm_multipliers(guess, problem, mesh, ng) if opts.warm_start else None
+    tr = _nlp(problem, N, opts, warm is not None)
 
     X0, U0, Uc0 = initial_values(problem, mesh, guess)
     sx, su = variable_scales(problem, X0, np.vstack([U0, Uc0]), opts)
@@ -593,16 +683,24 @@ def _solve(problem: TransitionProblem, opts: CollocationOptions, guess: GuessLik
     if tr.hull:
         lbg[:, n + 2 * nb :], ubg[:, n + 2 * nb :] = ulo, uhi
     pp = np.concatenate([h, sys_.param_values, sx, su])
+    row_scale = np.concatenate([sx, np.ones(tr.ng - n)])  # the defect rows are divided by the state scales
+    start: dict[str, np.ndarray] = {}
+    if warm is not None:
+        start = {"lam_x0": tr.pack(warm.x, warm.u, warm.uc) * D, "lam_g0": (warm.rows * row_scale).reshape(-1)}
 
     sol = run_ipopt(
         tr.solver, problem=problem, n_intervals=N, max_iter=opts.max_iter, method="hermite_simpson",
-        x0=w0, lbx=lbw, ubx=ubw, lbg=lbg.reshape(-1), ubg=ubg.reshape(-1), p=pp,
+        x0=w0, lbx=lbw, ubx=ubw, lbg=lbg.reshape(-1), ubg=ubg.reshape(-1), p=pp, **start,
     )
     Xs, Us, Ucs = tr.unpack(sol.x * D)
     Fk, _, Fcs, knot_defect = hs_midpoint_defects(sys_, mesh, Xs, Us, Ucs)
     ref = HermiteSimpsonReference(t=mesh, x=Xs, u=Us, f=Fk, f_mid=Fcs, u_mid=Ucs)
     stats = solve_stats(sol, t_start, float(np.max(np.abs(knot_defect))))
-    return Trajectory(problem=problem, reference=ref, stats=stats, transcription=HermiteSimpson.name, knots=mesh)
+    duals = None
+    if sol.lam_x is not None and sol.lam_g is not None:
+        lx, lu, luc = tr.unpack(sol.lam_x / D)
+        duals = HSMultipliers(t=mesh, x=lx, u=lu, uc=luc, rows=sol.lam_g.reshape(N, tr.ng) / row_scale)
+    return Trajectory(problem=problem, reference=ref, stats=stats, transcription=HermiteSimpson.name, knots=mesh, duals=duals)
 
 
 class HermiteSimpson:
