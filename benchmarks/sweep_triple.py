@@ -66,7 +66,7 @@ def run(n_links: int = 3, factors: tuple[float, ...] = FACTORS, preset: bool = F
                     case = base.replace(
                         problem=paper_problem(sys_, T=T, free_start=True),
                         t_end=T + 2.0,
-                        collocation=CollocationOptions(n_intervals=int(round(T / CHAIN_STEP))),
+                        collocation=base.collocation.replace(n_intervals=int(round(T / CHAIN_STEP))),
                     )
                 else:
                     case = base.replace(

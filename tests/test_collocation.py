@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import re
+
 import casadi as ca
 import numpy as np
 import pytest
@@ -253,6 +255,19 @@ def test_too_short_horizon_is_infeasible() -> None:
     with pytest.raises(TransitionInfeasibleError, match=r"no feasible transition found .* T = 0\.2 s, u in \[-25; 25\], x in \[-0\.5, 0\.5\]") as exc:
         solve_transition(paper_problem(T=0.2))
     assert "horizon may be too short for the input and track bounds" in str(exc.value)
+
+
+def test_a_start_that_stays_in_the_restoration_phase_stops_early() -> None:
+    from swingup.pipeline import get_case
+    from swingup.pipeline.core import CHAIN_IPOPT
+
+    # infeasible: IPOPT says so after 381 iterations; the chains' option stops it after 25 in restoration
+    with pytest.raises(SolverError, match=r"IPOPT stopped in its restoration phase after (\d+) iterations .* T = 0\.2 s") as exc:
+        solve_transition(paper_problem(T=0.2), CollocationOptions(ipopt_options=CHAIN_IPOPT))
+    assert "start from another guess" in str(exc.value)
+    assert int(re.search(r"after (\d+) iterations", str(exc.value)).group(1)) < 100
+    quintuple = get_case("quintuple")  # the chains take it, and one swing pattern in their retries
+    assert quintuple.collocation.ipopt_options == CHAIN_IPOPT and quintuple.robust.swing_seeds == 1
 
 
 def test_iteration_limit_is_a_solver_error(problem) -> None:

@@ -353,6 +353,15 @@ that converges, ``swing``, the start of the cheapest optimum for 3 to 5 links
 (``benchmarks/presets.py``)."""
 
 
+CHAIN_IPOPT: dict[str, Any] = {"max_resto_iter": 25}
+"""IPOPT options of the built-in chains' solves: a solve that spends 25 successive iterations in
+IPOPT's restoration phase (looking for any feasible point) stops there as failed, and the next
+guess is tried. The 5-link chain's ``swing`` start at ``T = 2.5 s`` enters it after about 110
+iterations and never leaves it (declared infeasible after 386 iterations, 3.1 s); no solve of
+the chain presets' horizon sweeps that converges stays in it that long
+(``benchmarks/sweep_triple.py --preset``)."""
+
+
 def chain_horizon(n_links: int) -> float:
     """The swing-up horizon of the built-in chain of ``n_links`` links: ``1.5 + 0.5 N`` seconds."""
     return 1.5 + 0.5 * n_links
@@ -400,11 +409,14 @@ def chain_case(n_links: int) -> Case:
         R=np.array([[1.0]]),
         t_end=T + 2.0,
         transcription="hermite_simpson",
-        collocation=CollocationOptions(n_intervals=int(round(T / CHAIN_STEP))),
+        collocation=CollocationOptions(n_intervals=int(round(T / CHAIN_STEP)), ipopt_options=dict(CHAIN_IPOPT)),
         # no lead-in from a 2 s horizon: the chains' horizons are their swing-up times (the quintuple's
-        # infeasible at 2 s, 367 iterations to find out)
+        # infeasible at 2 s, 367 iterations to find out); one swing pattern, as in the multi-start
+        # (the second converged for none of the 5-link horizons 2.5 to 4 s, and took 400 iterations
+        # to fail at 2.5 s before linear converged)
         robust=RetryOptions(
-            defect_tol=DEFECT_TOL, max_refinements=12, guesses=("swing", "linear", "smooth"), short_horizon=None, multistart=multistart
+            defect_tol=DEFECT_TOL, max_refinements=12, guesses=("swing", "linear", "smooth"), swing_seeds=1, short_horizon=None,
+            multistart=multistart,
         ),
     )
 

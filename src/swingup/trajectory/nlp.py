@@ -291,8 +291,8 @@ def run_ipopt(
     TransitionInfeasibleError
         IPOPT found no feasible trajectory (the message names the bounds and the horizon).
     SolverError
-        IPOPT stopped for another reason (iteration limit, numerical trouble), or returned
-        non-finite values.
+        IPOPT stopped for another reason (iteration limit, too many successive iterations in its
+        restoration phase, numerical trouble), or returned non-finite values.
     """
     t0 = time.perf_counter()
     sol = solver(**args)
@@ -308,6 +308,12 @@ def run_ipopt(
             raise TransitionInfeasibleError(
                 f"no feasible transition found (IPOPT: {status} after {iters} iterations) for {what}. "
                 "The horizon may be too short for the input and track bounds: lengthen T or relax the bounds."
+            )
+        if status == "Maximum_Iterations_Exceeded" and 0 <= iters < max_iter:  # IPOPT's max_resto_iter
+            raise SolverError(
+                f"IPOPT stopped in its restoration phase after {iters} iterations (its max_resto_iter successive "
+                f"iterations without a feasible step) for {what}: no feasible point found from this start; "
+                "start from another guess, lengthen T or relax the bounds"
             )
         if status == "Maximum_Iterations_Exceeded":
             raise SolverError(
