@@ -421,3 +421,20 @@ def test_a_refinement_pass_starts_warm_in_the_same_optimum() -> None:
     assert sum(passes[True]) < sum(passes[False]) / 2
     assert runs[True].report.met_tolerance and runs[True].duals is not None
     assert runs[True].stats.objective == pytest.approx(runs[False].stats.objective, rel=1e-8)
+
+
+def test_the_assembly_patterns_match_casadis_triplets() -> None:
+    from swingup.trajectory.nlp import sparsity_triplet, sum_matrix
+
+    rng = np.random.default_rng(3)
+    rows, cols = rng.integers(0, 40, 500), rng.integers(0, 30, 500)  # with repeated entries
+    sp, mapping = sparsity_triplet(40, 30, rows, cols)
+    ref = ca.Sparsity.triplet(40, 30, [int(v) for v in rows], [int(v) for v in cols], True)
+    assert sp == ref[0] and sp.nnz() < 500
+    np.testing.assert_array_equal(mapping, np.asarray(ref[1]))
+    targets = rng.integers(0, 12, 50)
+    M = sum_matrix(12, targets)
+    v = rng.standard_normal(50)
+    expected = np.zeros(12)
+    np.add.at(expected, targets, v)
+    np.testing.assert_allclose(np.asarray(ca.mtimes(M, ca.DM(v))).reshape(-1), expected, rtol=1e-15, atol=1e-15)

@@ -56,6 +56,8 @@ from .nlp import (
     run_ipopt,
     running_cost,
     solve_stats,
+    sparsity_triplet,
+    sum_matrix,
     variable_scales,
 )
 from .problem import TransitionProblem
@@ -63,7 +65,6 @@ from .result import Trajectory
 from .transcription.hermite_simpson import (
     HermiteSimpsonReference,
     _interval_kernels,
-    _sum_matrix,
     check_nlp_size,
     hs_defect,
     hs_midpoint,
@@ -314,13 +315,13 @@ class _EnsembleNLP:
             row0 += idx.shape[0] * rows_per
         self.ng_total = row0
         jr_, jc_ = np.concatenate(jr), np.concatenate(jc)
-        sp_jac, mapping = ca.Sparsity.triplet(row0, nw, [int(v) for v in jr_], [int(v) for v in jc_], True)
+        sp_jac, mapping = sparsity_triplet(row0, nw, jr_, jc_)
         jac_perm = np.empty(len(mapping), dtype=int)
-        jac_perm[np.asarray(mapping)] = np.arange(len(mapping))
+        jac_perm[mapping] = np.arange(len(mapping))
         hr_, hc_ = np.concatenate(hr), np.concatenate(hc)
-        sp_hes, hmap = ca.Sparsity.triplet(nw, nw, [int(v) for v in hr_], [int(v) for v in hc_], True)
-        M_hes = _sum_matrix(sp_hes.nnz(), np.asarray(hmap))
-        M_grad = _sum_matrix(nw, np.concatenate([idx.reshape(-1) for idx, _, _ in calls]))
+        sp_hes, hmap = sparsity_triplet(nw, nw, hr_, hc_)
+        M_hes = sum_matrix(sp_hes.nnz(), hmap)
+        M_grad = sum_matrix(nw, np.concatenate([idx.reshape(-1) for idx, _, _ in calls]))
 
         # parameters: per interval h; per draw call the gains, the draw's parameters and the last flag
         W = ca.MX.sym("w", nw)

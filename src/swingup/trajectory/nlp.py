@@ -215,6 +215,24 @@ def ipopt_options(tol: float, constr_viol_tol: float, max_iter: int, extra: dict
     return ipopt
 
 
+def sparsity_triplet(nrow: int, ncol: int, rows: np.ndarray, cols: np.ndarray) -> tuple[ca.Sparsity, np.ndarray]:
+    """The sparsity of the entries ``(rows[t], cols[t])`` and, per entry, the index of its nonzero
+    (repeated entries share one): what ``casadi.Sparsity.triplet(nrow, ncol, rows, cols, mapping, True)``
+    gives, sorted by NumPy (the NLPs' assembly patterns have 10^5 entries; CasADi's own takes them as
+    Python lists)."""
+    r = np.asarray(rows, dtype=np.int64).reshape(-1)
+    c = np.asarray(cols, dtype=np.int64).reshape(-1)
+    uniq, mapping = np.unique(c * int(nrow) + r, return_inverse=True)
+    colind = np.searchsorted(uniq // int(nrow), np.arange(int(ncol) + 1))
+    return ca.Sparsity(int(nrow), int(ncol), colind.tolist(), (uniq % int(nrow)).tolist()), mapping.reshape(-1)
+
+
+def sum_matrix(n_out: int, targets: np.ndarray) -> ca.DM:
+    """The 0/1 matrix that adds entry ``t`` of a vector into position ``targets[t]``."""
+    t = np.asarray(targets, dtype=np.int64).reshape(-1)
+    return ca.DM(ca.Sparsity(int(n_out), t.size, np.arange(t.size + 1).tolist(), t.tolist()), 1.0)
+
+
 def compile_kernels(funs: list[ca.Function], stem: str) -> list[ca.Function]:
     """The functions as compiled C (cached on disk and verified, :func:`swingup.codegen.cache.load_library`).
 

@@ -32,6 +32,12 @@ of the uniform meshes' intervals (double 125 -> 146, triple 150 -> 194 -> 213, q
 175 -> 220 -> 231, quintuple 200 -> 260 -> 291, against 500, 750, 1050 and 1200 split uniformly
 by the largest defect), in the same optima (objectives within 0.02 %; ``benchmarks/presets.py``).
 
+Each pass solves again from the previous solution. Hermite-Simpson starts that solve warm: the
+previous solution's multipliers, carried to the finer mesh, and a small barrier parameter
+(``CollocationOptions.warm_start``). A cold start from the same point re-entered the barrier at
+IPOPT's initial ``mu = 0.1``, left the active bounds and walked back to them: the 4-link chain at
+``T = 4 s`` took 99, 95, 84 and 213 iterations in four passes, warm 48 and 23 in two.
+
 A transcription decides how it refines (its ``refine``, see
 :class:`~swingup.trajectory.transcription.Transcription`); :func:`subdivide_options` is the rule
 above applied to the options' ``mesh``, and what Hermite-Simpson uses.

@@ -63,6 +63,8 @@ from ..nlp import (
     run_ipopt,
     running_cost,
     solve_stats,
+    sparsity_triplet,
+    sum_matrix,
     variable_scales,
 )
 from ..problem import TransitionProblem
@@ -274,13 +276,6 @@ class HermiteSimpsonReference:
 
 
 # ---------------------------------------------------------------------------------------------- the NLP
-def _sum_matrix(n_out: int, targets: np.ndarray) -> ca.DM:
-    """The 0/1 matrix that adds entry ``t`` of a vector into position ``targets[t]``."""
-    cols = np.arange(targets.size)
-    sp = ca.Sparsity.triplet(n_out, targets.size, [int(v) for v in targets], [int(v) for v in cols])
-    return ca.DM(sp, 1.0)
-
-
 def _interval_kernels(
     system: System, cost: ca.Function, cost_key: str, bounded: tuple[int, ...], hull: bool = True
 ) -> tuple[ca.Function, ca.Function, ca.Function, ca.Function, ca.Sparsity, ca.Sparsity]:
@@ -468,16 +463,16 @@ class _HSNLP:
         rJ, cJ = (np.asarray(v) for v in spJ.get_triplet())
         rows = (ks[:, None] * ng + rJ[None, :]).reshape(-1)
         cols = (ks[:, None] * s + cJ[None, :]).reshape(-1)
-        sp_jac, mapping = ca.Sparsity.triplet(N * ng, self.nw, [int(v) for v in rows], [int(v) for v in cols], True)
+        sp_jac, mapping = sparsity_triplet(N * ng, self.nw, rows, cols)
         jac_perm = np.empty(len(mapping), dtype=int)
-        jac_perm[np.asarray(mapping)] = np.arange(len(mapping))  # no duplicates: a permutation
+        jac_perm[mapping] = np.arange(len(mapping))  # no duplicates: a permutation
         rH, cH = (np.asarray(v) for v in spH.get_triplet())
         hrows = (ks[:, None] * s + rH[None, :]).reshape(-1)
         hcols = (ks[:, None] * s + cH[None, :]).reshape(-1)
-        sp_hes, hmap = ca.Sparsity.triplet(self.nw, self.nw, [int(v) for v in hrows], [int(v) for v in hcols], True)
-        M_hes = _sum_matrix(sp_hes.nnz(), np.asarray(hmap))
+        sp_hes, hmap = sparsity_triplet(self.nw, self.nw, hrows, hcols)
+        M_hes = sum_matrix(sp_hes.nnz(), hmap)
         gcols = (ks[:, None] * s + np.arange(nz)[None, :]).reshape(-1)
-        M_grad = _sum_matrix(self.nw, gcols)
+        M_grad = sum_matrix(self.nw, gcols)
 
         # ---- MX graph
         W = ca.MX.sym("w", self.nw)
@@ -485,7 +480,7 @@ class _HSNLP:
         Pp = ca.MX.sym("p", self.n_p)
         Hrow = Pp[:N].T
         pv, sxv, suv = Pp[N : N + q], Pp[N + q : N + q + n], Pp[N + q + n :]
-        Z = ca.reshape(W[[int(v) for v in gcols]], nz, N)
+        Z = ca.reshape(W[gcols.tolist()], nz, N)
         G, Jk = ivl.map(N)(Z, Hrow, pv, sxv, suv)
         Jsum = ca.sum2(Jk)
         Gv = ca.vec(G)
@@ -496,7 +491,7 @@ class _HSNLP:
         LG = ca.MX.sym("lam_g", N * ng)
         Hnz = hes.map(N)(Z, Hrow, pv, sxv, suv, sig, ca.reshape(LG, ng, N))
         Hglob = ca.MX(sp_hes, ca.mtimes(M_hes, ca.vec(Hnz)))
-        Jglob = ca.MX(sp_jac, ca.vec(Jnz)[[int(v) for v in jac_perm]])
+        Jglob = ca.MX(sp_jac, ca.vec(Jnz)[jac_perm.tolist()])
         opts: dict[str, Any] = {
             "ipopt": dict(ipopt),
             "print_time": False,

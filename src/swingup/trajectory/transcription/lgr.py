@@ -83,6 +83,8 @@ from ..nlp import (
     run_ipopt,
     running_cost,
     solve_stats,
+    sparsity_triplet,
+    sum_matrix,
     variable_scales,
 )
 from ..problem import TransitionProblem
@@ -559,8 +561,8 @@ class _LGRNLP:
         bc = (ps[:, None] * nv + cJ[None, :]).reshape(-1)
         all_r = np.concatenate([lrr, br])
         all_c = np.concatenate([lcc, bc])
-        sp_jac, mapping = ca.Sparsity.triplet(ng, self.nw, [int(v) for v in all_r], [int(v) for v in all_c], True)
-        M_jac = _sum_matrix(sp_jac.nnz(), np.asarray(mapping))
+        sp_jac, mapping = sparsity_triplet(ng, self.nw, all_r, all_c)
+        M_jac = sum_matrix(sp_jac.nnz(), mapping)
         lin_nz = ca.DM(lin_vals) * inv_sx[[int(v) for v in lrr]] * scale[[int(v) for v in lcc]]
         NL2, Jnz = jac_k.map(P)(V, C, Q, pv, sxv, suv)
         Jglob = ca.MX(sp_jac, ca.mtimes(M_jac, ca.vertcat(lin_nz, ca.vec(Jnz))))
@@ -584,9 +586,9 @@ class _LGRNLP:
         rH, cH = (np.asarray(v) for v in spH.get_triplet())
         hr = (ps[:, None] * nv + rH[None, :]).reshape(-1)
         hc = (ps[:, None] * nv + cH[None, :]).reshape(-1)
-        sp_hes, hmap = ca.Sparsity.triplet(self.nw, self.nw, [int(v) for v in hr], [int(v) for v in hc], True)
+        sp_hes, hmap = sparsity_triplet(self.nw, self.nw, hr, hc)
         perm = np.empty(len(hmap), dtype=int)
-        perm[np.asarray(hmap)] = np.arange(len(hmap))
+        perm[hmap] = np.arange(len(hmap))
         Hglob = ca.MX(sp_hes, ca.vec(Hnz)[[int(v) for v in perm]])
         opts: dict[str, Any] = {
             "ipopt": dict(ipopt),
@@ -602,17 +604,10 @@ class _LGRNLP:
 
 
 def _dm(nr: int, nc: int, r: np.ndarray, c: np.ndarray, v: np.ndarray) -> ca.DM:
-    sp, mapping = ca.Sparsity.triplet(nr, nc, [int(a) for a in r], [int(a) for a in c], True)
+    sp, mapping = sparsity_triplet(nr, nc, r, c)
     vals = np.zeros(sp.nnz())
-    np.add.at(vals, np.asarray(mapping), v)
+    np.add.at(vals, mapping, v)
     return ca.DM(sp, vals)
-
-
-def _sum_matrix(n_out: int, targets: np.ndarray) -> ca.DM:
-    """The 0/1 matrix that adds entry ``t`` of a vector into position ``targets[t]``."""
-    cols = np.arange(targets.size)
-    sp = ca.Sparsity.triplet(n_out, targets.size, [int(v) for v in targets], [int(v) for v in cols])
-    return ca.DM(sp, 1.0)
 
 
 def _nlp(problem: TransitionProblem, degrees: tuple[int, ...], opts: LGROptions) -> _LGRNLP:

@@ -84,13 +84,14 @@ from ..nlp import (
     run_ipopt,
     running_cost,
     solve_stats,
+    sparsity_triplet,
+    sum_matrix,
     variable_scales,
 )
 from ..problem import TransitionProblem
 from ..refine import DefectReport
 from ..result import Trajectory
 from . import register_transcription
-from .hermite_simpson import _sum_matrix
 
 log = logging.getLogger(__name__)
 
@@ -529,15 +530,15 @@ class _MSNLP:
         rJ, cJ = (np.asarray(v) for v in spJ.get_triplet())
         rows = (ks[:, None] * ng + rJ[None, :]).reshape(-1)
         cols = (ks[:, None] * s + cJ[None, :]).reshape(-1)
-        sp_jac, mapping = ca.Sparsity.triplet(N * ng, nw, [int(v) for v in rows], [int(v) for v in cols], True)
+        sp_jac, mapping = sparsity_triplet(N * ng, nw, rows, cols)
         jac_perm = np.empty(len(mapping), dtype=int)
-        jac_perm[np.asarray(mapping)] = np.arange(len(mapping))
+        jac_perm[mapping] = np.arange(len(mapping))
         rH, cH = (np.asarray(v) for v in spH.get_triplet())
         hrows = (ks[:, None] * s + rH[None, :]).reshape(-1)
         hcols = (ks[:, None] * s + cH[None, :]).reshape(-1)
-        sp_hes, hmap = ca.Sparsity.triplet(nw, nw, [int(v) for v in hrows], [int(v) for v in hcols], True)
-        M_hes = _sum_matrix(sp_hes.nnz(), np.asarray(hmap))
-        M_grad = _sum_matrix(nw, gcols)
+        sp_hes, hmap = sparsity_triplet(nw, nw, hrows, hcols)
+        M_hes = sum_matrix(sp_hes.nnz(), hmap)
+        M_grad = sum_matrix(nw, gcols)
         dtv, pv, sxv, suv = Pp[0], Pp[1 : 1 + q], Pp[1 + q : 1 + q + n], Pp[1 + q + n :]
         G, Jk = ivl.map(N)(Z, dtv, pv, sxv, suv)
         Jnz = jac.map(N)(Z, dtv, pv, sxv, suv)
