@@ -109,6 +109,18 @@ def test_refine_mesh_by_the_defect_order_meets_the_tolerance_in_one_pass():
     assert refine_mesh(mesh, np.array([0.0, 1e3, 0.0, 0.0]), tol=1e-3, order=3).size == 4 + MAX_PARTS
 
 
+def test_a_graded_refinement_splits_the_neighbours_too():
+    mesh = np.linspace(0.0, 5.0, 6)
+    e = np.array([0.0, 0.0, 1e3, 0.0, 0.0])  # the middle interval into MAX_PARTS = 6, the others whole
+    assert refine_mesh(mesh, e, tol=1e-3, order=3).size == 5 + MAX_PARTS
+    # steps within a factor 2 of their neighbours: 1/6 beside 1 -> 3 parts (1/3), then 2 (1/2), then stop
+    expected = np.concatenate([np.linspace(0.0, 1.0, 3), np.linspace(1.0, 2.0, 4)[1:], np.linspace(2.0, 3.0, 7)[1:],
+                               np.linspace(3.0, 4.0, 4)[1:], np.linspace(4.0, 5.0, 3)[1:]])
+    np.testing.assert_allclose(refine_mesh(mesh, e, tol=1e-3, order=3, grade=2.0), expected, rtol=0, atol=1e-15)
+    with pytest.raises(ConfigError, match="grade must exceed 1"):
+        refine_mesh(mesh, e, tol=1e-3, order=3, grade=1.0)
+
+
 def test_guesses_keep_boundaries_and_rates_are_consistent():
     prob = equilibrium_transition(double_pendulum(), "down", "up", T=2.0)
     mesh = np.linspace(0.0, 2.0, 201)

@@ -53,6 +53,7 @@ from typing import Any
 import numpy as np
 
 from .._util.grid import uniform_grid
+from ..errors import ConfigError
 from .result import Trajectory
 
 log = logging.getLogger(__name__)
@@ -120,8 +121,18 @@ ORDER_MARGIN = 2.0
 """:func:`refine_mesh` with an order aims at ``tol / ORDER_MARGIN`` (see the module notes)."""
 
 
+GRADE = 2.0
+"""The largest ratio of neighbouring steps that :func:`refine_mesh` with ``grade`` leaves."""
+
+
 def refine_mesh(
-    mesh: np.ndarray, per_interval: np.ndarray, tol: float, *, min_step: float = 2.5e-4, order: int | None = None
+    mesh: np.ndarray,
+    per_interval: np.ndarray,
+    tol: float,
+    *,
+    min_step: float = 2.5e-4,
+    order: int | None = None,
+    grade: float | None = None,
 ) -> np.ndarray:
     """The mesh refined for the dense defects ``per_interval`` (one per interval of ``mesh``).
 
@@ -129,7 +140,9 @@ def refine_mesh(
     With ``order`` (the defect falls as ``h**order``): interval ``i`` into
     ``ceil((ORDER_MARGIN e_i / tol)**(1 / order))`` equal parts, at most :data:`MAX_PARTS`, so an
     interval within ``tol / ORDER_MARGIN`` stays whole (a defect that is not a number counts as
-    the largest). Intervals are not split below ``min_step`` seconds.
+    the largest). With ``grade`` (> 1), the neighbours of a split interval are split too, until no
+    new step is more than ``grade`` times the one beside it. Intervals are not split below
+    ``min_step`` seconds.
     """
     mesh = np.asarray(mesh, dtype=float)
     h = np.diff(mesh)
@@ -139,6 +152,16 @@ def refine_mesh(
     else:
         ratio = np.minimum(ORDER_MARGIN * np.maximum(e, 0.0) / tol, float(MAX_PARTS) ** order)
         k = np.clip(np.ceil(ratio ** (1.0 / order) - 1e-9), 1, MAX_PARTS).astype(int)
+    if grade is not None:
+        if not grade > 1.0:
+            raise ConfigError(f"grade must exceed 1 (the largest ratio of neighbouring steps), got {grade}")
+        for _ in range(h.size):  # each round spreads the split one interval further
+            step = h / k
+            beside = np.minimum(np.concatenate([[np.inf], step[:-1]]), np.concatenate([step[1:], [np.inf]]))
+            graded = np.maximum(k, np.ceil(h / (grade * beside) - 1e-9).astype(int))
+            if np.array_equal(graded, k):
+                break
+            k = graded
     parts = np.minimum(k, np.maximum(1, np.floor(h / min_step)).astype(int))
     pieces = [mesh[:1]]
     for i in range(h.size):
@@ -148,14 +171,16 @@ def refine_mesh(
     return out
 
 
-def subdivide_options(traj: Trajectory, options: Any, defect: DefectReport, tol: float, *, order: int | None = None) -> Any | None:
+def subdivide_options(
+    traj: Trajectory, options: Any, defect: DefectReport, tol: float, *, order: int | None = None, grade: float | None = None
+) -> Any | None:
     """``options`` with ``mesh`` set to :func:`refine_mesh` of ``traj.knots``; ``None`` if that changes nothing.
 
     ``options`` is a dataclass with a ``mesh`` field (every transcription's options have one); the
-    mesh stays as it is when every interval is already at the smallest step. ``order`` is passed to
-    :func:`refine_mesh`.
+    mesh stays as it is when every interval is already at the smallest step. ``order`` and
+    ``grade`` are passed to :func:`refine_mesh`.
     """
-    mesh = refine_mesh(traj.knots, defect.per_interval, tol, order=order)
+    mesh = refine_mesh(traj.knots, defect.per_interval, tol, order=order, grade=grade)
     if mesh.size == traj.knots.size:
         log.info("the mesh cannot be refined further (%d intervals at the smallest step)", mesh.size - 1)
         return None

@@ -68,7 +68,7 @@ from ..nlp import (
     variable_scales,
 )
 from ..problem import TransitionProblem
-from ..refine import DefectReport, subdivide_options
+from ..refine import GRADE, DefectReport, subdivide_options
 from ..result import Trajectory
 from . import register_transcription
 
@@ -737,8 +737,8 @@ class HermiteSimpson:
         self, traj: Trajectory, options: CollocationOptions, defect: DefectReport, tol: float
     ) -> CollocationOptions | None:
         """The options on the subdivided mesh (:func:`~swingup.trajectory.refine.subdivide_options`, split
-        by the defect order)."""
-        return subdivide_options(traj, options, defect, tol, order=self.defect_order)
+        by the defect order, neighbouring steps within a factor :data:`~swingup.trajectory.refine.GRADE`)."""
+        return subdivide_options(traj, options, defect, tol, order=self.defect_order, grade=GRADE)
 
     def __repr__(self) -> str:
         return "HermiteSimpson()"
