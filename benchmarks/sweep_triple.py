@@ -11,7 +11,9 @@ loop simulated for ``T + 2 s``.
 ``--links 4 5`` runs the same sweep on chains of 4 and 5 such links (the triple case's settings
 and weights, 10 and 1 per link, 50 and 1 for the cart); ``--factors 1.0`` keeps the nominal links
 only (4 horizons). Each chain's summary holds the trajectory time's median and maximum and their
-ratio (an outlier is a case above 3x the median).
+ratio (an outlier is a case above 3x the median), of the wall time and of the CPU time of this
+process (``time.process_time``: on a machine shared with other work the wall time also measures
+how much of a core the process got).
 
 ``--preset`` solves every case with the chain preset's own settings instead (``get_case("chain",
 links=N)``: its mesh step, multi-start, free start input and dense-defect tolerance of 1e-3, at
@@ -34,7 +36,7 @@ import numpy as np
 
 from swingup.models import Link, cart_pendulum
 from swingup.models.families import presets
-from swingup.pipeline import design, get_case
+from swingup.pipeline import design, get_case, solve_case
 from swingup.pipeline.core import CHAIN_STEP
 from swingup.trajectory import CollocationOptions, RetryOptions, paper_problem
 
@@ -77,9 +79,11 @@ def run(n_links: int = 3, factors: tuple[float, ...] = FACTORS, preset: bool = F
                         robust=RetryOptions(),
                     )
                 row = {"T": T, "mass_factor": fm, "length_factor": fl, "loadavg": __import__("os").getloadavg()[0]}
-                t0 = time.perf_counter()
+                t0, c0 = time.perf_counter(), time.process_time()
                 try:
-                    d = design(case)
+                    traj = solve_case(case)
+                    t1, c1 = time.perf_counter(), time.process_time()
+                    d = design(case, trajectory=traj)
                 except Exception as exc:  # noqa: BLE001 - a failed case is a result of the sweep
                     row.update(solved=False, error=f"{type(exc).__name__}: {exc}"[:500], time_s=time.perf_counter() - t0)
                     rows.append(row)
@@ -88,7 +92,8 @@ def run(n_links: int = 3, factors: tuple[float, ...] = FACTORS, preset: bool = F
                 closed = d.simulate()
                 row.update(
                     solved=True,
-                    trajectory_time_s=d.timings["trajectory"],
+                    trajectory_time_s=t1 - t0,
+                    trajectory_cpu_s=c1 - c0,
                     tvlqr_time_s=d.timings["tvlqr"],
                     time_s=time.perf_counter() - t0,
                     solves=len(rep.attempts),
@@ -105,11 +110,13 @@ def run(n_links: int = 3, factors: tuple[float, ...] = FACTORS, preset: bool = F
                 rows.append(row)
     solved = [r for r in rows if r["solved"]]
     times = [r["trajectory_time_s"] for r in solved]
+    cpu = [r["trajectory_cpu_s"] for r in solved]
     return {
         "what": f"{n_links}-link swing-up: T x mass factor x length factor (all links), cold robust solve, TV-LQR, closed loop"
         + (" (the chain preset's settings)" if preset else ""),
         "n_links": n_links,
         "max_over_median_trajectory_time": float(np.max(times) / np.median(times)) if solved else None,
+        "max_over_median_trajectory_cpu": float(np.max(cpu) / np.median(cpu)) if solved else None,
         "machine": {"python": platform.python_version(), "processor": platform.processor(), "cores": __import__("os").cpu_count()},
         "cases": len(rows),
         "fraction_solved": len(solved) / len(rows),
@@ -130,17 +137,18 @@ def markdown(res: dict) -> str:
         f"defect tolerance met {res['fraction_met_defect_tolerance']:.0%}; trajectory time median "
         f"{res['trajectory_time_s']['median']:.2f} s, max {res['trajectory_time_s']['max']:.2f} s.",
         "",
-        "| T (s) | mass x | length x | solved | closed loop | solves | IPOPT it | N | defect | trajectory (s) | TV-LQR (s) |",
-        "|---|---|---|---|---|---|---|---|---|---|---|",
+        "| T (s) | mass x | length x | solved | closed loop | solves | IPOPT it | N | defect | trajectory (s) | CPU (s) | TV-LQR (s) |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for r in res["rows"]:
         if not r["solved"]:
-            lines.append(f"| {r['T']:g} | {r['mass_factor']:g} | {r['length_factor']:g} | no | - | - | - | - | - | {r['time_s']:.2f} | - |")
+            lines.append(f"| {r['T']:g} | {r['mass_factor']:g} | {r['length_factor']:g} | no | - | - | - | - | - | {r['time_s']:.2f} | - | - |")
             continue
         lines.append(
             f"| {r['T']:g} | {r['mass_factor']:g} | {r['length_factor']:g} | yes | "
             f"{'yes' if r['closed_loop_success'] else 'no'} | {r['solves']} | {r['ipopt_iterations']} | "
-            f"{r['n_intervals']} | {r['dense_defect']:.3f} | {r['trajectory_time_s']:.2f} | {r['tvlqr_time_s']:.3f} |"
+            f"{r['n_intervals']} | {r['dense_defect']:.3f} | {r['trajectory_time_s']:.2f} | {r['trajectory_cpu_s']:.2f} | "
+            f"{r['tvlqr_time_s']:.3f} |"
         )
     return "\n".join(lines)
 
@@ -157,4 +165,7 @@ if __name__ == "__main__":
         out = Path(__file__).with_name(f"{stem}_preset.json" if args.preset else f"{stem}.json")
         out.write_text(json.dumps(result, indent=1))
         print(markdown(result))
-        print(f"max / median trajectory time: {result['max_over_median_trajectory_time']:.2f}\n")
+        print(
+            f"max / median trajectory time: {result['max_over_median_trajectory_time']:.2f} (wall), "
+            f"{result['max_over_median_trajectory_cpu']:.2f} (CPU)\n"
+        )

@@ -344,7 +344,7 @@ CHAIN_STEP = 0.02
 double's 2.5 s, 200 for the quintuple's 4 s), where the starts are solved; the refinement then
 splits each interval by its own defect and the defect order
 (:func:`~swingup.trajectory.refine.refine_mesh`) to the tolerance, in one or two passes for 2 to 5
-links (to 146, 213, 231 and 291 intervals)."""
+links (to 146, 214, 232 and 291 intervals)."""
 
 MULTISTART_LINKS = 4
 """The chains up to this many links run the multi-start (``linear``, ``smooth`` and ``swing``) and

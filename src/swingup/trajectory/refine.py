@@ -31,6 +31,11 @@ defect order it does: the chain presets' 20 ms meshes meet 1e-3 in one or two pa
 of the uniform meshes' intervals (double 125 -> 146, triple 150 -> 194 -> 213, quadruple
 175 -> 220 -> 231, quintuple 200 -> 260 -> 291, against 500, 750, 1050 and 1200 split uniformly
 by the largest defect), in the same optima (objectives within 0.02 %; ``benchmarks/presets.py``).
+Hermite-Simpson also grades the split (``grade``, :data:`GRADE`): the neighbours of a split
+interval are split too, until neighbouring steps are within a factor 2, because an optimum's sharp
+point (an input switch) can move by an interval per pass into the coarse neighbour; the 5-link
+chain at ``T = 2.5 s`` met the tolerance in 5 passes instead of 6, the presets in the same passes
+on at most one more interval (214 for the triple, 232 for the quadruple).
 
 Each pass solves again from the previous solution. Hermite-Simpson starts that solve warm: the
 previous solution's multipliers, carried to the finer mesh, and a small barrier parameter
