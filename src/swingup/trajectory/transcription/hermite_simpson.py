@@ -108,11 +108,11 @@ class CollocationOptions:
         ``"hull"``: the input and state bounds hold on the whole interpolant (its Bernstein
         coefficients are bounded, see the module notes); ``"points"``: at knots and midpoints only.
     warm_start : bool
-        When the guess is a Hermite-Simpson solution of the same horizon that carries its
-        multipliers (``Trajectory.duals``: a refinement pass's previous solution, or a given
-        ``initial_guess``), start IPOPT from them too, carried to this mesh, with a small barrier
-        parameter (:data:`WARM_START_IPOPT`); ``False``, or any other guess: a cold start from the
-        guess's values.
+        When the guess is a Hermite-Simpson solution of the same horizon and shape (states,
+        inputs, bounded states) that carries its multipliers (``Trajectory.duals``: a refinement pass's previous solution,
+        or a given ``initial_guess``, of this problem or a nearby one), start IPOPT from them too,
+        carried to this mesh, with a small barrier parameter (:data:`WARM_START_IPOPT`); ``False``,
+        or any other guess: a cold start from the guess's values.
 
     Notes
     -----
@@ -638,7 +638,8 @@ def _warm_multipliers(guess: GuessLike, problem: TransitionProblem, mesh: np.nda
     duals = getattr(guess, "duals", None)
     if not isinstance(duals, HSMultipliers) or not isinstance(guess, Trajectory):
         return None
-    if abs(guess.horizon - problem.T) > 1e-9 * problem.T or duals.rows.shape[1] != ng or duals.x.shape[1] != problem.n_states:
+    shape = (duals.rows.shape[1], duals.x.shape[1], duals.u.shape[1])
+    if abs(guess.horizon - problem.T) > 1e-9 * problem.T or shape != (ng, problem.n_states, problem.n_inputs):
         return None
     return duals.on_mesh(mesh, problem.n_states)
 
