@@ -39,9 +39,9 @@ on at most one more interval (214 for the triple, 232 for the quadruple).
 
 Each pass solves again from the previous solution. Hermite-Simpson starts that solve warm: the
 previous solution's multipliers, carried to the finer mesh, and a small barrier parameter
-(``CollocationOptions.warm_start``). A cold start from the same point re-entered the barrier at
-IPOPT's initial ``mu = 0.1``, left the active bounds and walked back to them: the 4-link chain at
-``T = 4 s`` took 99, 95, 84 and 213 iterations in four passes, warm 48 and 23 in two.
+(``CollocationOptions.warm_start``). A cold start from the same values is pushed off the active
+bounds, with every bound multiplier at 1, and walks back to them: the 4-link chain at ``T = 4 s``
+took 99, 95, 84 and 213 iterations in four passes, warm 48 and 23 in two.
 
 A transcription decides how it refines (its ``refine``, see
 :class:`~swingup.trajectory.transcription.Transcription`); :func:`subdivide_options` is the rule
