@@ -102,11 +102,13 @@ def _ops_function() -> ca.Function:
     a, b = v[0], v[1]
     parts = [
         a + b, a - b, a * b, a / b, -a, 2 * a, a * a, 1 / a, ca.sqrt(ca.fabs(a)), ca.fabs(b), ca.sign(a),
-        ca.sin(a), ca.cos(b), ca.tan(a), ca.atan(b), ca.atan2(a, b), ca.exp(-ca.fabs(a)), ca.log(1 + a * a),
+        # sin and cos of a, and of b: computed in pairs
+        ca.sin(a), ca.cos(b), ca.tan(a), ca.cos(a) * ca.sin(b), ca.atan(b), ca.atan2(a, b), ca.exp(-ca.fabs(a)), ca.log(1 + a * a),
         ca.floor(a), ca.ceil(b), ca.fmin(a, b), ca.fmax(a, b), ca.power(ca.fabs(a), b), ca.power(a, 3),
         a < b, a <= b, a == b, a != b, ca.logic_not(a), ca.logic_and(a, b), ca.logic_or(a, b),
         ca.if_else(a > b, a, b), ca.fmod(a, 0.7), ca.copysign(a, b), ca.tanh(a), ca.erf(b), ca.inf * a,
         a * (1.0 / 3.0), b + 0.30000000000000004, a * 1e-300 * 1e-10, 5e-324 + b,  # constants to the last bit
+        a / 2.0, b / -0.25, a / 3.0, (a * 1e-300) / 2.0**-1000, (b * 1e-300) / 2.0**1000,  # by powers of two: multiplied
     ]
     acc = ca.vertcat(*parts)
     s_next = ca.vertcat(s[1], s[2], ca.sum1(ca.if_else(ca.fabs(acc) < 1e6, acc, 0)) * 1e-3 + s[0] * v[2] + v[3])
@@ -202,3 +204,79 @@ def test_the_memory_check_counts_a_vector_of_lanes(paper_design):
     chunk = _lane_chunk(app, 8, 1000, 2)
     assert chunk % 8 == 0 and chunk * lane_run <= max(vector, 8 * lane_run)
     assert _lane_chunk(app, 8, 20, 2) == 8
+
+
+def test_sin_and_cos_of_one_value_are_computed_together_and_divisions_by_powers_of_two_multiplied():
+    src = lane_source(_ops_function(), "probe", "portable")
+    assert src is not None
+    # a and b each have a sin and a cos: two pairs, each one loop over the lanes, no lone sin or cos of them
+    assert src.count("sw_sincos(v") == 2
+    assert "sw_sin(" not in src and "sw_cos(" not in src
+    # the divisions by powers of two are multiplications by their reciprocals, the one by 3 stays
+    assert src.count(" / sw_b(") == 0 and src.count(" / v") >= 2
+    assert "* sw_b(0.5)" in src and "* sw_b(-4.0)" in src
+
+
+@pytest.mark.parametrize("isa", _isas())
+def test_fmin_and_fmax_on_ties_and_nans_match_the_library(isa):
+    s = ca.SX.sym("s", 1)
+    v = ca.SX.sym("v", 2)
+    fun = ca.Function("minmax_lanes_probe", [s, v], [s, ca.vertcat(ca.fmin(v[0], v[1]), ca.fmax(v[0], v[1]))])
+    lanes = LaneLoop(fun, isa=isa)
+    _compiled_or_skip(lanes)
+    # (the sign of fmin(+0, -0) is left open by C, and compilers take either operand: not compared)
+    pairs = [(0.0, 0.0), (-0.0, -0.0), (np.nan, 1.0), (1.0, np.nan), (np.nan, np.nan), (np.inf, np.inf),
+             (2.0, 2.0), (-1.0, 3.0), (3.0, -1.0), (-np.inf, np.nan), (5e-324, -0.0), (-np.inf, np.inf)]
+    V = np.array(pairs)[:, None, :]  # a lane per pair, one step
+    _, _, kept = lanes(np.zeros((len(pairs), 1)), [V], [True], 1, outputs=[1])
+    one = StepLoop(fun)
+    for i in range(len(pairs)):
+        _, _, outs = one(np.zeros(1), [V[i]], 1)
+        assert np.array_equal(kept[1][i].view(np.int64), outs[0].view(np.int64)), pairs[i]
+
+
+def test_the_start_row_and_the_layout_of_what_the_lanes_return():
+    s = ca.SX.sym("s", 2)
+    c = ca.SX.sym("c", 1)
+    fun = ca.Function("start_lanes_probe", [s, c], [ca.vertcat(s[1] + c, s[0] * 0.5), ca.vertcat(s[0], -s[1])])
+    lanes = LaneLoop(fun, isa="portable")
+    _compiled_or_skip(lanes)
+    S0 = np.arange(10.0).reshape(5, 2)  # 5 lanes: a padded vector
+    C = np.array([1.0, 2.0, 3.0, 4.0, 5.0])
+    final, rec, kept = lanes(S0, [C], [True], 3, record=[1, 0], outputs=[1])
+    final2, rec2, _ = lanes(S0, [C], [True], 3, record=[1, 0], start=True)
+    assert rec.shape == (5, 3, 2) and rec2.shape == (5, 4, 2) and kept[1].shape == (5, 3, 2)
+    np.testing.assert_array_equal(rec2[:, 0], S0[:, [1, 0]])  # the state at step 0, in the recorded order
+    np.testing.assert_array_equal(rec2[:, 1:], rec)
+    np.testing.assert_array_equal(final2, final)
+    for i in range(5):
+        fin, states, outs = StepLoop(fun)(S0[i], [C[i : i + 1]], 3)
+        np.testing.assert_array_equal(final[i], fin)
+        np.testing.assert_array_equal(rec[i], states[:, [1, 0]])
+        np.testing.assert_array_equal(kept[1][i], outs[0])
+
+
+@pytest.mark.parametrize("isa", _isas())
+def test_the_peaks_kept_in_the_loop_are_the_largest_magnitudes(isa):
+    s = ca.SX.sym("s", 2)
+    c = ca.SX.sym("c", 1)
+    # s0 follows the per-step input (NaN or infinite at some steps in some lanes), s1 grows; the output is -2 s0
+    fun = ca.Function("peak_lanes_probe", [s, c], [ca.vertcat(c, s[1] * -1.5 + 0.25), -2 * s[0]])
+    lanes = LaneLoop(fun, isa=isa)
+    _compiled_or_skip(lanes)
+    rng = np.random.default_rng(2)
+    n_lanes, n_steps = 11, 7
+    C = rng.uniform(-3, 3, (n_lanes, n_steps, 1))
+    C[1, 2, 0] = np.nan  # NaN, then finite values again: the peak stays NaN
+    C[2, 6, 0] = np.nan  # NaN at the last step
+    C[3, 0, 0] = -np.inf
+    C[4] = -0.0
+    peaks: dict = {}
+    _, rec, kept = lanes(rng.uniform(-1, 1, (n_lanes, 2)), [C], [True], n_steps, record=[1, 0], outputs=[1], peaks=peaks)
+    assert peaks["record"].shape == (n_lanes, 2) and peaks[1].shape == (n_lanes, 1)
+    np.testing.assert_array_equal(peaks["record"], np.max(np.abs(rec), axis=1))
+    np.testing.assert_array_equal(peaks[1], np.max(np.abs(kept[1]), axis=1))
+    assert np.isnan(peaks["record"][1, 1]) and np.isnan(peaks["record"][2, 1]) and peaks[1][3, 0] == np.inf
+    assert peaks["record"][4, 1] == 0.0 and not np.signbit(peaks["record"][4, 1])
+    with pytest.raises(ShapeError, match="peaks"):
+        lanes(np.zeros((2, 2)), [C[:2]], [True], n_steps, record=[0, 1, 0], peaks={})

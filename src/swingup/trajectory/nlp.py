@@ -215,6 +215,24 @@ def ipopt_options(tol: float, constr_viol_tol: float, max_iter: int, extra: dict
     return ipopt
 
 
+def sparsity_triplet(nrow: int, ncol: int, rows: np.ndarray, cols: np.ndarray) -> tuple[ca.Sparsity, np.ndarray]:
+    """The sparsity of the entries ``(rows[t], cols[t])`` and, per entry, the index of its nonzero
+    (repeated entries share one): what ``casadi.Sparsity.triplet(nrow, ncol, rows, cols, mapping, True)``
+    gives, sorted by NumPy (the NLPs' assembly patterns have 10^5 entries; CasADi's own takes them as
+    Python lists)."""
+    r = np.asarray(rows, dtype=np.int64).reshape(-1)
+    c = np.asarray(cols, dtype=np.int64).reshape(-1)
+    uniq, mapping = np.unique(c * int(nrow) + r, return_inverse=True)
+    colind = np.searchsorted(uniq // int(nrow), np.arange(int(ncol) + 1))
+    return ca.Sparsity(int(nrow), int(ncol), colind.tolist(), (uniq % int(nrow)).tolist()), mapping.reshape(-1)
+
+
+def sum_matrix(n_out: int, targets: np.ndarray) -> ca.DM:
+    """The 0/1 matrix that adds entry ``t`` of a vector into position ``targets[t]``."""
+    t = np.asarray(targets, dtype=np.int64).reshape(-1)
+    return ca.DM(ca.Sparsity(int(n_out), t.size, np.arange(t.size + 1).tolist(), t.tolist()), 1.0)
+
+
 def compile_kernels(funs: list[ca.Function], stem: str) -> list[ca.Function]:
     """The functions as compiled C (cached on disk and verified, :func:`swingup.codegen.cache.load_library`).
 
@@ -254,6 +272,9 @@ class NLPSolution:
     iterations : int
     solve_time : float
         IPOPT's wall time (s).
+    lam_x, lam_g : ndarray, optional
+        The multipliers of the variable bounds and of the constraints at the solution (as the
+        solver sees them).
     """
 
     x: np.ndarray
@@ -261,6 +282,8 @@ class NLPSolution:
     status: str
     iterations: int
     solve_time: float
+    lam_x: np.ndarray | None = None
+    lam_g: np.ndarray | None = None
 
 
 def run_ipopt(
@@ -286,8 +309,8 @@ def run_ipopt(
     TransitionInfeasibleError
         IPOPT found no feasible trajectory (the message names the bounds and the horizon).
     SolverError
-        IPOPT stopped for another reason (iteration limit, numerical trouble), or returned
-        non-finite values.
+        IPOPT stopped for another reason (iteration limit, too many successive iterations in its
+        restoration phase, numerical trouble), or returned non-finite values.
     """
     t0 = time.perf_counter()
     sol = solver(**args)
@@ -304,13 +327,22 @@ def run_ipopt(
                 f"no feasible transition found (IPOPT: {status} after {iters} iterations) for {what}. "
                 "The horizon may be too short for the input and track bounds: lengthen T or relax the bounds."
             )
+        if status == "Maximum_Iterations_Exceeded" and 0 <= iters < max_iter:  # IPOPT's max_resto_iter
+            raise SolverError(
+                f"IPOPT stopped in its restoration phase after {iters} iterations (its max_resto_iter successive "
+                f"iterations without a feasible step) for {what}: no feasible point found from this start; "
+                "start from another guess, lengthen T or relax the bounds"
+            )
         if status == "Maximum_Iterations_Exceeded":
             raise SolverError(
                 f"IPOPT reached its iteration limit ({iters} iterations) for {what}; raise max_iter, "
                 "give an initial guess, or refine the mesh"
             )
         raise SolverError(f"IPOPT failed with status {status} after {iters} iterations for {what}")
-    return NLPSolution(x=x, f=float(sol["f"]), status=status, iterations=iters, solve_time=solve_time)
+    return NLPSolution(
+        x=x, f=float(sol["f"]), status=status, iterations=iters, solve_time=solve_time,
+        lam_x=np.asarray(sol["lam_x"]).reshape(-1), lam_g=np.asarray(sol["lam_g"]).reshape(-1),
+    )
 
 
 def solve_stats(sol: NLPSolution, t_start: float, max_knot_defect: float) -> SolveStats:

@@ -31,6 +31,17 @@ defect order it does: the chain presets' 20 ms meshes meet 1e-3 in one or two pa
 of the uniform meshes' intervals (double 125 -> 146, triple 150 -> 194 -> 213, quadruple
 175 -> 220 -> 231, quintuple 200 -> 260 -> 291, against 500, 750, 1050 and 1200 split uniformly
 by the largest defect), in the same optima (objectives within 0.02 %; ``benchmarks/presets.py``).
+Hermite-Simpson also grades the split (``grade``, :data:`GRADE`): the neighbours of a split
+interval are split too, until neighbouring steps are within a factor 2, because an optimum's sharp
+point (an input switch) can move by an interval per pass into the coarse neighbour; the 5-link
+chain at ``T = 2.5 s`` met the tolerance in 5 passes instead of 6, the presets in the same passes
+on at most one more interval (214 for the triple, 232 for the quadruple).
+
+Each pass solves again from the previous solution. Hermite-Simpson starts that solve warm: the
+previous solution's multipliers, carried to the finer mesh, and a small barrier parameter
+(``CollocationOptions.warm_start``). A cold start from the same values is pushed off the active
+bounds, with every bound multiplier at 1, and walks back to them: the 4-link chain at ``T = 4 s``
+took 99, 95, 84 and 213 iterations in four passes, warm 48 and 23 in two.
 
 A transcription decides how it refines (its ``refine``, see
 :class:`~swingup.trajectory.transcription.Transcription`); :func:`subdivide_options` is the rule
@@ -47,6 +58,7 @@ from typing import Any
 import numpy as np
 
 from .._util.grid import uniform_grid
+from ..errors import ConfigError
 from .result import Trajectory
 
 log = logging.getLogger(__name__)
@@ -114,8 +126,18 @@ ORDER_MARGIN = 2.0
 """:func:`refine_mesh` with an order aims at ``tol / ORDER_MARGIN`` (see the module notes)."""
 
 
+GRADE = 2.0
+"""The largest ratio of neighbouring steps that :func:`refine_mesh` with ``grade`` leaves."""
+
+
 def refine_mesh(
-    mesh: np.ndarray, per_interval: np.ndarray, tol: float, *, min_step: float = 2.5e-4, order: int | None = None
+    mesh: np.ndarray,
+    per_interval: np.ndarray,
+    tol: float,
+    *,
+    min_step: float = 2.5e-4,
+    order: int | None = None,
+    grade: float | None = None,
 ) -> np.ndarray:
     """The mesh refined for the dense defects ``per_interval`` (one per interval of ``mesh``).
 
@@ -123,7 +145,9 @@ def refine_mesh(
     With ``order`` (the defect falls as ``h**order``): interval ``i`` into
     ``ceil((ORDER_MARGIN e_i / tol)**(1 / order))`` equal parts, at most :data:`MAX_PARTS`, so an
     interval within ``tol / ORDER_MARGIN`` stays whole (a defect that is not a number counts as
-    the largest). Intervals are not split below ``min_step`` seconds.
+    the largest). With ``grade`` (> 1), the neighbours of a split interval are split too, until no
+    new step is more than ``grade`` times the one beside it. Intervals are not split below
+    ``min_step`` seconds.
     """
     mesh = np.asarray(mesh, dtype=float)
     h = np.diff(mesh)
@@ -133,6 +157,16 @@ def refine_mesh(
     else:
         ratio = np.minimum(ORDER_MARGIN * np.maximum(e, 0.0) / tol, float(MAX_PARTS) ** order)
         k = np.clip(np.ceil(ratio ** (1.0 / order) - 1e-9), 1, MAX_PARTS).astype(int)
+    if grade is not None:
+        if not grade > 1.0:
+            raise ConfigError(f"grade must exceed 1 (the largest ratio of neighbouring steps), got {grade}")
+        for _ in range(h.size):  # each round spreads the split one interval further
+            step = h / k
+            beside = np.minimum(np.concatenate([[np.inf], step[:-1]]), np.concatenate([step[1:], [np.inf]]))
+            graded = np.maximum(k, np.ceil(h / (grade * beside) - 1e-9).astype(int))
+            if np.array_equal(graded, k):
+                break
+            k = graded
     parts = np.minimum(k, np.maximum(1, np.floor(h / min_step)).astype(int))
     pieces = [mesh[:1]]
     for i in range(h.size):
@@ -142,14 +176,16 @@ def refine_mesh(
     return out
 
 
-def subdivide_options(traj: Trajectory, options: Any, defect: DefectReport, tol: float, *, order: int | None = None) -> Any | None:
+def subdivide_options(
+    traj: Trajectory, options: Any, defect: DefectReport, tol: float, *, order: int | None = None, grade: float | None = None
+) -> Any | None:
     """``options`` with ``mesh`` set to :func:`refine_mesh` of ``traj.knots``; ``None`` if that changes nothing.
 
     ``options`` is a dataclass with a ``mesh`` field (every transcription's options have one); the
-    mesh stays as it is when every interval is already at the smallest step. ``order`` is passed to
-    :func:`refine_mesh`.
+    mesh stays as it is when every interval is already at the smallest step. ``order`` and
+    ``grade`` are passed to :func:`refine_mesh`.
     """
-    mesh = refine_mesh(traj.knots, defect.per_interval, tol, order=order)
+    mesh = refine_mesh(traj.knots, defect.per_interval, tol, order=order, grade=grade)
     if mesh.size == traj.knots.size:
         log.info("the mesh cannot be refined further (%d intervals at the smallest step)", mesh.size - 1)
         return None

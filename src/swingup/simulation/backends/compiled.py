@@ -72,7 +72,8 @@ class CompiledBackend(PlantBackend):
         return loop.width if loop.compiled else 0
 
     def execute_lanes(self, apparatus: Apparatus, inputs: Sequence[RunInputs]) -> LaneRecord:
-        """Several runs in one call of the lane loop; an input equal in every run is passed once."""
+        """Several runs in one call of the lane loop; an input equal in every run is passed once. The
+        record holds the loop's arrays as views (no copy) and the peaks the loop kept."""
         from ..apparatus.loop import LaneRecord
 
         loop = self.lane_loop(apparatus)
@@ -106,9 +107,10 @@ class CompiledBackend(PlantBackend):
         sl = apparatus.layout.slices()
         x_index = list(range(sl["x"].start, sl["x"].stop))
         S0 = np.stack([ri.S0 for ri in inputs])
-        final, rec, kept = loop(S0, values, per_lane, n_steps, record=x_index, outputs=[1])
-        x = np.concatenate([S0[:, None, sl["x"]], rec], axis=1)
-        return LaneRecord(x=x, u=kept[1], failed_step=final[:, sl["failed"]][:, 0].astype(int))
+        peaks: dict[int | str, np.ndarray] = {}
+        final, x, kept = loop(S0, values, per_lane, n_steps, record=x_index, outputs=[1], start=True, peaks=peaks)
+        x_peak = np.maximum(peaks["record"], np.abs(S0[:, sl["x"]]))  # and the start: NaN stays NaN
+        return LaneRecord(x=x, u=kept[1], failed_step=final[:, sl["failed"]][:, 0].astype(int), x_peak=x_peak, u_peak=peaks[1])
 
     def execute(self, apparatus: Apparatus, inputs: RunInputs) -> RunRecord:
         """One call of the compiled loop."""
