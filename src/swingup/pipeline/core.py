@@ -69,7 +69,7 @@ class Case:
         ``hermite_simpson``; the field keeps its name for compatibility). Default: the
         transcription's defaults.
     max_step : float, optional
-        Riccati RK4 step bound (default :func:`swingup.lqr.riccati.default_max_step`).
+        Riccati RK4 step bound (default: interval by interval, :func:`swingup.lqr.riccati.step_rule`).
     energy_weight : float
         Weight of the control-energy term of the cost ``J`` (eq. 23).
     track_margin : float
