@@ -380,8 +380,8 @@ def step_rule(system: System, reference: Reference, p: np.ndarray | None = None,
     the constant keep it below 4e-9 on the single, double and triple pendulum
     (tests/test_nlink_pipeline.py, tests/test_riccati.py), with a uniform step of the stiffest
     interval's size taking up to twice the steps (:func:`default_max_step`). The error constant
-    grows with the chain: the 4- and 5-link presets' gains are within 5e-7 and 2e-5 of a sweep at
-    10 us per component (1.6e-8 and 4e-7 with the uniform ``min(0.25 ms, 1e-2 / max rho)`` before,
+    grows with the chain: the 4- and 5-link presets' gains are within 5e-7 and 2e-5 of a sweep at a
+    tenth of the step, per component (1.6e-8 and 4e-7 with the uniform ``min(0.25 ms, 1e-2 / max rho)`` before,
     at 1.7 and 1.6 times the steps); where that matters, a uniform ``max_step`` (such as
     :func:`default_max_step`, or less) sets the step.
     """
