@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+
 import casadi as ca
 import numpy as np
 import pytest
@@ -477,3 +479,29 @@ def test_default_steps_follow_the_stiffness_along_the_triple(triple_design) -> N
     K_uni = tvlqr(system, ref, d.case.Q, d.case.R, S=S, max_step=default_max_step(system, ref, pv)).K
     assert np.max(np.abs(K_rule - K_uni) / np.max(np.abs(K_uni), axis=0)) < 1e-8
     np.testing.assert_array_equal(sweep.solve(S, Q, Rinv), d.gains.P)
+
+
+def test_the_default_step_follows_a_closed_loop_stiffer_than_the_model(triple_design, monkeypatch):
+    """Heavy state weights make the closed loop A - B K far faster than A: the default sweep sees it
+    (a second sweep on the closed loop's steps) and keeps its gains within 1e-8 of a sweep at a tenth
+    of its step, where the rule on A alone is 4e-8 off."""
+    import swingup.lqr.riccati as rr
+
+    d = triple_design
+    Q = d.case.Q * 100.0
+
+    def error(g):
+        fine = tvlqr(d.system, d.reference, Q, d.case.R, dt=d.case.dt, max_step=g.info["max_step"] / 10)
+        scale = np.max(np.abs(fine.K), axis=0, keepdims=True)
+        return float(np.max(np.abs(g.K - fine.K) / np.where(scale > 0, scale, 1.0)))
+
+    g = tvlqr(d.system, d.reference, Q, d.case.R, dt=d.case.dt)
+    monkeypatch.setattr(rr, "CLOSED_LOOP_SLACK", math.inf)
+    g_model = tvlqr(d.system, d.reference, Q, d.case.R, dt=d.case.dt)
+    assert g.info["steps"] > 2 * g_model.info["steps"]
+    assert error(g) < 1e-8 < error(g_model)
+    # at the preset's own weights the closed loop needs no second sweep
+    monkeypatch.setattr(rr, "CLOSED_LOOP_SLACK", 2.5)
+    own = tvlqr(d.system, d.reference, d.case.Q, d.case.R, dt=d.case.dt)
+    monkeypatch.setattr(rr, "CLOSED_LOOP_SLACK", math.inf)
+    assert tvlqr(d.system, d.reference, d.case.Q, d.case.R, dt=d.case.dt).info["steps"] == own.info["steps"]

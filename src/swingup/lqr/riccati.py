@@ -379,11 +379,13 @@ def step_rule(system: System, reference: Reference, p: np.ndarray | None = None,
     ``h^4`` (the reference's own variation) where it is not; the cap (three steps a millisecond) and
     the constant keep it below 4e-9 on the single, double and triple pendulum
     (tests/test_nlink_pipeline.py, tests/test_riccati.py), with a uniform step of the stiffest
-    interval's size taking up to twice the steps (:func:`default_max_step`). The error constant
-    grows with the chain: the 4- and 5-link presets' gains are within 5e-7 and 2e-5 of a sweep at a
-    tenth of the step, per component (1.6e-8 and 4e-7 with the uniform ``min(0.25 ms, 1e-2 / max rho)`` before,
-    at 1.7 and 1.6 times the steps); where that matters, a uniform ``max_step`` (such as
-    :func:`default_max_step`, or less) sets the step.
+    interval's size taking up to twice the steps (:func:`default_max_step`). The Riccati equation's
+    own stiffness is that of the closed loop ``A - B K(t)``, which the model's ``A`` does not show:
+    :func:`tvlqr` (and the tuning's sweep) therefore checks the steps against the closed loop of the
+    ``P`` it found and sweeps again where that is more than :data:`CLOSED_LOOP_SLACK` times stiffer
+    (:func:`solve_sweep`): the 4- and 5-link presets (closed loops 8 and 15 times as stiff as ``A``
+    in places) are then within 1e-9 and 7e-9 of a sweep at a tenth of the step, per component (5e-7
+    and 2e-5 on the rule of ``A`` alone).
     """
     T = float(reference.horizon)
     X, U = reference.evaluate(_step_samples(T))
@@ -397,6 +399,60 @@ def _rule_at(system: System, X: np.ndarray, U: np.ndarray, p: np.ndarray, T: flo
     if rho.size > 1:
         rho = np.maximum(rho, np.maximum(np.r_[rho[1:], rho[-1]], np.r_[rho[0], rho[:-1]]))  # and its neighbours
     return StepRule(0.0, T / max(rho.size - 1, 1), rho, float(cap))
+
+
+def _closed_loop_rule(
+    system: System, rule: StepRule, X: np.ndarray, U: np.ndarray, p: np.ndarray, t_out: np.ndarray, P: np.ndarray, Rinv: np.ndarray
+) -> StepRule | None:
+    """The rule with ``rho`` also bounding the closed loop ``A - B R^-1 B' P`` at the rule's samples
+    ``X, U`` (``P`` from a sweep on ``t_out``, taken at the output time nearest each sample); ``None``
+    when that shortens no interval's step by more than :data:`CLOSED_LOOP_SLACK`.
+
+    The deviation of a Riccati solution evolves by ``d/dt dP = -(A_cl' dP + dP A_cl)``: where the
+    feedback makes the closed loop faster than ``A`` itself, the sweep is stiffer than ``A`` says."""
+    if not np.all(np.isfinite(P)) or np.max(np.abs(P)) > 1e100:
+        return None  # a sweep that blew up: the gains' own checks say so
+    ts = rule.t0 + rule.ds * np.arange(rule.rho.size)
+    k = np.clip(np.searchsorted(t_out, ts), 1, t_out.size - 1)
+    k = np.where(np.abs(t_out[k - 1] - ts) <= np.abs(t_out[k] - ts), k - 1, k)
+    kernel, _ = system.kernel("riccati_sweep", lambda: _sweep_kernel(system))
+    A, B = kernel.jacobians(X, U, p) if kernel is not None else system.linearize_many(X, U, p)
+    Acl = A - B @ (Rinv @ np.swapaxes(B, 1, 2) @ P[k])
+    rho = spectral_radius_bounds(Acl, floor=STEP_TIMES_RHO / rule.cap)
+    if rho.size > 1:
+        rho = np.maximum(rho, np.maximum(np.r_[rho[1:], rho[-1]], np.r_[rho[0], rho[:-1]]))  # and its neighbours
+    merged = np.maximum(rule.rho, rho)
+    finer = StepRule(rule.t0, rule.ds, merged, rule.cap)
+    knots = np.r_[ts, ts[-1] + rule.ds] if ts.size == 1 else ts
+    if np.all(rule.bounds(knots) <= finer.bounds(knots) * CLOSED_LOOP_SLACK):
+        return None
+    return finer
+
+
+def solve_sweep(
+    sweep: RiccatiSweep, S: np.ndarray, Q: np.ndarray, Rinv: np.ndarray, *, _probe: _Probe | None = None
+) -> tuple[RiccatiSweep, np.ndarray]:
+    """``P`` of ``sweep`` (:meth:`RiccatiSweep.solve`); with the default step, solved again on the
+    closed loop's steps where the closed loop is stiffer than the model (:func:`_closed_loop_rule`).
+    Returns the sweep that gave ``P`` (its steps) and ``P``."""
+    P = sweep.solve(S, Q, Rinv)
+    if sweep.rule is None or sweep.rule_samples is None:
+        return sweep, P
+    X, U = sweep.rule_samples
+    with single_thread_blas():
+        finer = _closed_loop_rule(sweep.system, sweep.rule, X, U, sweep._p, sweep.t, P, Rinv)
+    if finer is None:
+        return sweep, P
+    again = RiccatiSweep(sweep.system, sweep.reference, sweep.t, p=sweep._p, _probe=_probe, _rule=finer)
+    return again, again.solve(S, Q, Rinv)
+
+
+CLOSED_LOOP_SLACK = 2.5
+"""The default sweep is redone on :func:`_closed_loop_rule`'s steps when they are shorter than this
+factor somewhere (the error of a step falls as its fourth power). The presets' single, double and
+triple pendulums' closed loops shorten the steps by at most 2.1, 1.6 and 1.8 times, and their gains
+are within 4e-9 without the second sweep; the 4- and 5-link chains' by 8.3 and 15 times, and their
+gains are within 1e-9 and 7e-9 with it (5e-7 and 2e-5 without)."""
 
 
 SQUARINGS = 6
@@ -646,6 +702,7 @@ class RiccatiSweep:
         max_step: float | None = None,
         p: np.ndarray,
         _probe: _Probe | None = None,
+        _rule: StepRule | None = None,
     ) -> None:
         if max_step is not None and not (max_step > 0):
             raise ShapeError(f"max_step must be positive, got {max_step}")
@@ -654,13 +711,21 @@ class RiccatiSweep:
         self._p = p
         T = float(t_out[-1]) if t_out.size else 0.0
         breaks = np.asarray(reference.breakpoints, dtype=float)
+        self.reference = reference
+        self.rule: StepRule | None = None  # the default step's rule (None: a given max_step)
+        self.rule_samples: tuple[np.ndarray, np.ndarray] | None = None  # the reference where the rule looked
         if max_step is None:
-            if _probe is not None and _probe.X.shape[0]:
-                Xs, Us = _probe.X, _probe.U
+            if _rule is not None:
+                self.rule = _rule
             else:
-                Xs, Us = reference.evaluate(_step_samples(float(reference.horizon)))
-            with single_thread_blas():  # stacks of small matrices
-                bound: float | StepRule = _rule_at(system, Xs, Us, p, float(reference.horizon), MAX_STEP_CAP)
+                if _probe is not None and _probe.X.shape[0]:
+                    Xs, Us = _probe.X, _probe.U
+                else:
+                    Xs, Us = reference.evaluate(_step_samples(float(reference.horizon)))
+                with single_thread_blas():  # stacks of small matrices
+                    self.rule = _rule_at(system, Xs, Us, p, float(reference.horizon), MAX_STEP_CAP)
+                self.rule_samples = (Xs, Us)
+            bound: float | StepRule = self.rule
         else:
             bound = float(max_step)
             check_sweep_size(system, T, bound, t_out.size, breaks.size)  # before the steps are counted
@@ -893,8 +958,7 @@ def tvlqr(
             Sa, _ = check_weights(S, Ra, n, m, q_name="S")
     Rinv = np.linalg.inv(Ra)
     if method == "rk4":
-        sweep = RiccatiSweep(system, reference, t_out, max_step=max_step, p=pv, _probe=probe)
-        P = sweep.solve(Sa, Qa, Rinv)
+        sweep, P = solve_sweep(RiccatiSweep(system, reference, t_out, max_step=max_step, p=pv, _probe=probe), Sa, Qa, Rinv, _probe=probe)
         Xr, Ur = sweep.x_ref, sweep.u_ref
         symmetric = bool(np.array_equal(Sa, Sa.T))
     else:

@@ -34,7 +34,7 @@ from ..control.tables import TwoDofController
 from ..errors import ConfigError, NumericalError, SwingupError
 from ..lqr import GainSchedule
 from ..lqr.care import lqr
-from ..lqr.riccati import RiccatiBlowUpError, RiccatiSweep, _schedule
+from ..lqr.riccati import RiccatiBlowUpError, RiccatiSweep, _schedule, solve_sweep
 from ..models.system import System, dumps, loads
 from ..pipeline import Design
 from ..simulation import SimulationResult, SuccessCriteria, simulate
@@ -112,7 +112,7 @@ class GainSweep:
         terminal = lqr(self._AT, self._BT, Qa, Ra)
         Sa = terminal.S
         Rinv = np.linalg.inv(Ra)
-        P = self._sweep.solve(Sa, Qa, Rinv)
+        _, P = solve_sweep(self._sweep, Sa, Qa, Rinv)  # the steps as tvlqr's (its closed-loop check too)
         return _schedule(
             system, self.t, P, self.x_ref, self.u_ref, self._p, Qa, Ra, Sa, Rinv, terminal,
             symmetric=bool(np.array_equal(Sa, Sa.T)), t0=t0,
