@@ -13,6 +13,7 @@ import pytest
 from swingup.codegen import compiler_available
 from swingup.codegen import riccati as kr
 from swingup.errors import ShapeError
+from swingup.lqr import equilibrium_lqr
 from swingup.lqr import riccati as lr
 from swingup.models import Link, cart_pendulum, paper_pendulum
 
@@ -52,7 +53,7 @@ def _double_and_reference():
 
 def _weights(system):
     n = system.n_states
-    S = lr.equilibrium_lqr(system, np.zeros(n), np.zeros(system.n_inputs), np.eye(n), np.eye(1)).S
+    S = equilibrium_lqr(system, np.zeros(n), np.zeros(system.n_inputs), np.eye(n), np.eye(1)).S
     return S, np.diag(np.linspace(1.0, 5.0, n)), np.array([[0.7]])
 
 
@@ -227,3 +228,52 @@ def test_solve_case_starts_the_tv_lqr_and_closed_loop_builds_first(monkeypatch) 
     monkeypatch.setattr(core, "solve_robust", solved)
     assert core.solve_case(case) == "trajectory"
     assert seen == [f"sweep {case.system.name}", closed_loop_step_function(case.system).name(), "solve"]
+
+
+def test_the_sweep_has_the_same_bits_at_o2_and_at_its_o3(monkeypatch) -> None:
+    """From 8 states on the library is built with -O3 (faster), below with -O2; IEEE arithmetic
+    without contraction either way, so a 3-link chain's P is the same to the last bit at -O2, on
+    every instruction-set path."""
+    from swingup.trajectory import SampledReference
+
+    assert (kr.sweep_opt(6), kr.sweep_opt(8), kr.sweep_opt(12)) == ("-O2", "-O3", "-O3")
+    system = cart_pendulum([Link.rod(0.25, m=0.1, d=1e-4)] * 3)
+    t = np.linspace(0.0, 0.5, 21)
+    X = np.zeros((t.size, system.n_states))
+    X[:, 0], X[:, 2] = 0.2 * np.sin(3 * t), -0.1 * np.cos(2 * t)
+    ref = SampledReference(t, X, 0.3 * np.sin(4 * t)[:, None])
+    S, Q, Rinv = _weights(system)
+    o3 = _sweep(system, ref)
+    with monkeypatch.context() as mp:
+        mp.setattr(kr, "OPT", "-O2")
+        o2 = _sweep(system, ref)
+    for isa in range(o3._kernel.best_isa + 1):
+        np.testing.assert_array_equal(o3.solve(S, Q, Rinv, isa=isa), o2.solve(S, Q, Rinv, isa=isa))
+
+
+def test_the_tvlqr_after_prepare_sweep_builds_no_function_and_no_c_again(paper_trajectory, monkeypatch) -> None:
+    """prepare_sweep keeps the symbolic step functions with the model and the step loops' C by
+    function, so the TV-LQR's first call (in ``swingup run``, after the trajectory) only loads the
+    libraries: no CasADi function of the sweep is built again and no C is generated again; a new
+    function of the same name gets its own C."""
+    from swingup.codegen import steploop
+
+    system = paper_pendulum()
+    for f in lr.prepare_sweep(system):
+        f.result(timeout=120)
+    built: list[str] = []
+    generated: list[str] = []
+    for name in ("_rk4_carry_step", "_state_jacobian_function", "_gain_function"):
+        real = getattr(lr, name)
+        monkeypatch.setattr(lr, name, lambda s, real=real, name=name: built.append(name) or real(s))
+    real_cg = steploop.ca.CodeGenerator
+    monkeypatch.setattr(steploop.ca, "CodeGenerator", lambda *a: generated.append(a[0]) or real_cg(*a))
+    g = lr.tvlqr(system, paper_trajectory.reference, PAPER_Q, 1.0)
+    assert built == [] and generated == []
+    np.testing.assert_array_equal(g.K, lr.tvlqr(paper_pendulum(), paper_trajectory.reference, PAPER_Q, 1.0).K)
+    generated.clear()
+    z = ca.SX.sym("z")
+    funs = [ca.Function("same_name", [z], [k * z]) for k in (1.0, 2.0)]
+    sources = [steploop._loop_source(f, "p")[0] for f in funs]  # two functions, one name: two sources
+    assert len(generated) == 2 and sources[0] != sources[1]
+    assert steploop._loop_source(funs[0], "p")[0] == sources[0] and len(generated) == 2  # kept

@@ -382,8 +382,20 @@ def _source(ab: ca.Function, prefix: str, sp_a: ca.Sparsity, sp_b: ca.Sparsity) 
     return "".join(parts), lanes is not None
 
 
-OPT = "-O2"
-"""The optimisation flag the sweep's library is built with."""
+OPT = "-O3"
+"""The optimisation flag the sweep's library is built with from :data:`OPT_MIN_STATES` states on
+(:func:`sweep_opt`): ``-O3`` made the sweep 1.25x (triple, 8 states), 1.27x (4 links) and 1.15x
+(5 links) as fast as ``-O2``, with the same bits (IEEE arithmetic either way, no contraction), for
+up to 0.8 s more compile time (1.9 s and 2.6 s for the triple and 5 links at a load average of 4)."""
+
+OPT_MIN_STATES = 8
+"""Below this many states the library is built with ``-O2``: at ``-O3`` GCC 12 made the double's
+(6 states) sweep 1.8x as slow (6.0 against 3.4 ms)."""
+
+
+def sweep_opt(n_states: int) -> str:
+    """The optimisation flag of the sweep's library for a model of ``n_states`` states."""
+    return OPT if n_states >= OPT_MIN_STATES else "-O2"
 
 
 def sweep_source(ab: ca.Function, sp_a: ca.Sparsity, sp_b: ca.Sparsity) -> tuple[str, str, bool]:
@@ -440,19 +452,17 @@ class RiccatiKernel:
         ``source`` is :func:`sweep_source` of the same arguments, if already made.
         """
         prefix, src, lanes = sweep_source(ab, sp_a, sp_b) if source is None else source
-        dll = load_library(src, prefix, opt=OPT)
+        dll = load_library(src, prefix, opt=sweep_opt(int(sp_a.size1())))
         if dll is None:
             return None
         kernel = cls(ab, sp_a, sp_b, dll, prefix)  # type: ignore[arg-type]
         kernel.lanes = lanes
         return kernel
 
-    def jacobians(self, X: np.ndarray, U: np.ndarray, p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """``A = df/dx`` (N, n, n) and ``B = df/du`` (N, n, m) at the rows of ``X`` (N, n) and ``U`` (N, m).
-
-        The model's compiled Jacobian function, several points a call (in vector lanes where the
-        model allows it), the same arithmetic as :meth:`swingup.models.System.linearize_many`.
-        """
+    def nonzeros(self, X: np.ndarray, U: np.ndarray, p: np.ndarray) -> np.ndarray:
+        """The nonzeros of ``A`` then those of ``B`` (N, nnz) at the rows of ``X`` (N, n) and ``U`` (N, m):
+        the model's compiled Jacobian function, several points a call (in vector lanes where the
+        model allows it), the same arithmetic as :meth:`swingup.models.System.linearize_many`."""
         n, m = self.n, self.m
         X = np.ascontiguousarray(X, dtype=float)
         U = np.ascontiguousarray(U, dtype=float).reshape(X.shape[0], m)
@@ -463,8 +473,16 @@ class RiccatiKernel:
         nz = np.empty((X.shape[0], na + nb))
         if X.shape[0] and self._ab_many(X.shape[0], X.ctypes.data, U.ctypes.data, pv.ctypes.data, na, nb, nz.ctypes.data):
             raise NumericalError("the compiled Jacobians failed")
-        A = np.zeros((X.shape[0], n, n))
-        B = np.zeros((X.shape[0], n, m))
+        return nz
+
+    def jacobians(self, X: np.ndarray, U: np.ndarray, p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """``A = df/dx`` (N, n, n) and ``B = df/du`` (N, n, m) at the rows of ``X`` (N, n) and ``U`` (N, m),
+        from :meth:`nonzeros`."""
+        n, m = self.n, self.m
+        na = self.nnz[0]
+        nz = self.nonzeros(X, U, p)
+        A = np.zeros((nz.shape[0], n, n))
+        B = np.zeros((nz.shape[0], n, m))
         cols_a = np.repeat(np.arange(n), np.diff(self._a_col))
         cols_b = np.repeat(np.arange(m), np.diff(self._b_col))
         A[:, self._a_row, cols_a] = nz[:, :na]

@@ -11,11 +11,15 @@ The default integrator is the classical 4th-order Runge-Kutta method, run backwa
 boundaries include every output time and every breakpoint of the reference (where its derivatives
 jump), so it keeps its full order; the Jacobians are evaluated inside the compiled step at the
 stage times. Its error falls 16-fold per halving of the step and grows with the stiffness of the
-model along the reference, so the default step is ``min(0.25 ms, 1e-2 / rho)`` with ``rho`` the largest
-spectral radius of ``A(t)`` over the reference (:func:`default_max_step`): 0.25 ms for the paper's and
-the double pendulum, 0.13 ms for the triple; the largest relative gain errors are then 5.6e-10,
-3.4e-9 and 6.5e-9 against a 1e-13-tolerance solution (``benchmarks/results.json`` for the paper's). ``method="scipy"`` integrates with
-``scipy.integrate.solve_ivp`` instead (slower; an independent check).
+model along the reference, so the default step is chosen interval by interval (between output
+times and breakpoints): ``min(1/3 ms, 8e-3 / rho)`` with ``rho`` the largest spectral radius of
+``A(t)`` sampled around the interval (:func:`step_rule`). Three steps a millisecond where the model
+is mild, more where it is stiff (the triple's stiffest half second takes steps of 0.11-0.25 ms):
+the largest relative gain errors are then 1.8e-9, 3.6e-10 and 3.1e-9 for the paper's, the double
+and the triple pendulum against a sweep at a tenth of the step (the first two the same against
+DOP853 at ``rtol=1e-12``), with 6000, 7700 and 9900 steps instead of 8000, 10000 and 18000 for
+the previous uniform ``min(0.25 ms, 1e-2 / max rho)`` (5.6e-10, 8.4e-10, 2.2e-9).
+``method="scipy"`` integrates with ``scipy.integrate.solve_ivp`` instead (slower; an independent check).
 """
 
 from __future__ import annotations
@@ -35,14 +39,13 @@ from .._util.checks import check_weights
 from .._util.grid import lookup_row, uniform_grid
 from .._util.limits import check_budget, format_count
 from ..codegen.cache import compile_in_background, compiler_available
-from ..codegen.riccati import OPT as SWEEP_OPT
-from ..codegen.riccati import RiccatiKernel, sweep_source
+from ..codegen.riccati import RiccatiKernel, sweep_opt, sweep_source
 from ..codegen.steploop import StepLoop, prepare_loop
 from ..errors import NumericalError, RiccatiBlowUpError, ShapeError
 from ..models.integrators import rk4_step
 from ..models.system import InputInfo, StateInfo, System
 from ..trajectory.reference import Reference
-from .care import LQRResult, equilibrium_lqr
+from .care import LQRResult, _equilibrium_lqr
 
 log = logging.getLogger(__name__)
 
@@ -169,18 +172,19 @@ def prepare_sweep(system: System) -> list[Future[Path | None]]:
     gains' loop. :func:`swingup.pipeline.solve_case`
     calls it before it solves the trajectory: on a first run the libraries are then built by the
     compiler while IPOPT works, and the TV-LQR finds them in the compile cache (verified as always,
-    :func:`swingup.codegen.load_library`). The symbolic work happens here, in the caller's thread;
-    the threads run only the compiler.
+    :func:`swingup.codegen.load_library`). The symbolic work happens here, in the caller's thread,
+    and its functions are kept with the model for the TV-LQR (not built twice); the threads run
+    only the compiler.
     """
     if not compiler_available():
         return []
     try:
         if system.n_states < C_SWEEP_MIN_STATES:  # CasADi's step, and the default step's Jacobians
-            futs = [prepare_loop(_rk4_carry_step(system)[0]), prepare_loop(_state_jacobian_function(system))]
+            futs = [prepare_loop(_rk4_carry_fn(system)[0]), prepare_loop(_state_jacobian_fn(system))]
         else:
             _, _, _, (prefix, src, _) = system.kernel("riccati_source", lambda: _sweep_source(system))
-            futs = [compile_in_background(src, prefix, opt=SWEEP_OPT)]
-        futs.append(prepare_loop(_gain_function(system)))
+            futs = [compile_in_background(src, prefix, opt=sweep_opt(system.n_states))]
+        futs.append(prepare_loop(_gain_fn(system)))
     except (RuntimeError, ValueError) as exc:  # CasADi refuses the model: the TV-LQR will say why, if it runs
         log.debug("the Riccati sweep of %s is not prepared: %s", system.name, exc)
         return []
@@ -189,8 +193,23 @@ def prepare_sweep(system: System) -> list[Future[Path | None]]:
 
 def _rk4_carry_step_function(system: System) -> tuple[StepLoop, ca.Function]:
     """:func:`_rk4_carry_step` in its step loop, and the Jacobians' nonzeros."""
-    step, AB_nz = _rk4_carry_step(system)
+    step, AB_nz = _rk4_carry_fn(system)
     return StepLoop(step), AB_nz
+
+
+def _rk4_carry_fn(system: System) -> tuple[ca.Function, ca.Function]:
+    """:func:`_rk4_carry_step` of the model, built once (:func:`prepare_sweep` and the sweep share it)."""
+    return system.kernel("riccati_rk4_carry_fn", lambda: _rk4_carry_step(system))
+
+
+def _state_jacobian_fn(system: System) -> ca.Function:
+    """:func:`_state_jacobian_function` of the model, built once."""
+    return system.kernel("riccati_jac_fn", lambda: _state_jacobian_function(system))
+
+
+def _gain_fn(system: System) -> ca.Function:
+    """:func:`_gain_function` of the model, built once."""
+    return system.kernel("riccati_gain_fn", lambda: _gain_function(system))
 
 
 def _rk4_carry_step(system: System) -> tuple[ca.Function, ca.Function]:
@@ -241,7 +260,7 @@ def _rk4_carry_step(system: System) -> tuple[ca.Function, ca.Function]:
 
 def _gain_step_function(system: System) -> StepLoop:
     """Compiled ``K = -R^-1 B(x, u)^T P`` at many points (the loop's carried state is a dummy)."""
-    return StepLoop(_gain_function(system))
+    return StepLoop(_gain_fn(system))
 
 
 def _gain_function(system: System) -> ca.Function:
@@ -288,22 +307,21 @@ def _gains(
     return Kf.reshape(N, n, m).transpose(0, 2, 1)
 
 
-STEP_TIMES_RHO = 1e-2
-"""``max_step * rho`` of the default step (see :func:`default_max_step`)."""
+STEP_TIMES_RHO = 8e-3
+"""``max_step * rho`` of the default step rule (see :func:`step_rule`)."""
 
 
-MAX_STEP_CAP = 2.5e-4
-"""The largest default Runge-Kutta step of the sweep (s), see :func:`default_max_step`."""
+MAX_STEP_CAP = 1e-3 / 3
+"""The largest default Runge-Kutta step of the sweep (s): three steps a millisecond (:func:`step_rule`)."""
 
 
 def default_max_step(system: System, reference: Reference, p: np.ndarray | None = None, *, cap: float = MAX_STEP_CAP) -> float:
-    """The default Runge-Kutta step of the sweep: ``min(cap, STEP_TIMES_RHO / rho)``.
+    """The smallest step of the default rule: ``min(cap, STEP_TIMES_RHO / rho)`` with ``rho`` the
+    largest spectral radius of ``A(t) = df/dx`` along the reference.
 
-    ``rho`` is the largest spectral radius of ``A(t) = df/dx`` along the reference, sampled every
-    5 ms (at least 51, at most 4001 times: a coarser sampling missed the triple's peak, 44 instead of
-    76, on a Legendre-Gauss-Radau reference). The sweep's relative gain error behaves like
-    ``(max_step * rho)^4``; the constant keeps it below 1e-8 on the single, double and triple
-    pendulum (tests/test_nlink_pipeline.py, tests/test_riccati.py).
+    A uniform ``max_step`` of this size is at least as fine as :func:`step_rule` everywhere. ``rho``
+    is sampled every 5 ms (at least 51, at most 4001 times: a coarser sampling missed the triple's
+    peak, 44 instead of 76, on a Legendre-Gauss-Radau reference).
     """
     X, U = reference.evaluate(_step_samples(float(reference.horizon)))
     return _max_step_at(system, X, U, p, cap)
@@ -320,6 +338,163 @@ def _max_step_at(system: System, X: np.ndarray, U: np.ndarray, p: np.ndarray | N
     return cap if rho <= 0 else min(cap, STEP_TIMES_RHO / rho)
 
 
+@dataclass(frozen=True, eq=False)
+class StepRule:
+    """The default Runge-Kutta step of the sweep, interval by interval (see :func:`step_rule`).
+
+    Attributes
+    ----------
+    t0, ds : float
+        The first sample time and the samples' spacing.
+    rho : ndarray
+        Per sample, the largest of the bounds of ``A``'s spectral radius at it and its two neighbours
+        (:func:`spectral_radius_bounds`).
+    cap : float
+        The largest step.
+    """
+
+    t0: float
+    ds: float
+    rho: np.ndarray
+    cap: float
+
+    def bounds(self, pts: np.ndarray) -> np.ndarray:
+        """The largest step on each interval ``pts[k] .. pts[k + 1]`` (increasing times): ``min(cap,
+        STEP_TIMES_RHO / r)`` with ``r`` the largest ``rho`` of the samples within and beside it."""
+        last = self.rho.size - 1
+        lo = np.clip(np.floor((pts[:-1] - self.t0) / self.ds), 0, last).astype(np.int64)
+        hi = np.clip(np.ceil((pts[1:] - self.t0) / self.ds), 0, last).astype(np.int64)
+        r = np.maximum(np.maximum.reduceat(self.rho, lo), self.rho[hi]) if lo.size else np.zeros(0)
+        with np.errstate(divide="ignore"):
+            return np.where(r > 0, np.minimum(self.cap, STEP_TIMES_RHO / np.where(r > 0, r, 1.0)), self.cap)
+
+
+def step_rule(system: System, reference: Reference, p: np.ndarray | None = None, *, cap: float = MAX_STEP_CAP) -> StepRule:
+    """The default step of the sweep: ``min(cap, STEP_TIMES_RHO / rho)`` on each interval between
+    output times and breakpoints, ``rho`` the largest spectral radius of ``A(t) = df/dx`` (an upper
+    bound of it within a few percent, :func:`spectral_radius_bounds`) at the samples of
+    :func:`default_max_step` within and next to the interval.
+
+    The sweep's relative gain error behaves like ``(h rho)^4`` where the model is stiff and like
+    ``h^4`` (the reference's own variation) where it is not; the cap (three steps a millisecond) and
+    the constant keep it below 4e-9 on the single, double and triple pendulum
+    (tests/test_nlink_pipeline.py, tests/test_riccati.py), with a uniform step of the stiffest
+    interval's size taking up to twice the steps (:func:`default_max_step`). The Riccati equation's
+    own stiffness is that of the closed loop ``A - B K(t)``, which the model's ``A`` does not show:
+    :func:`tvlqr` (and the tuning's sweep) therefore checks the steps against the closed loop of the
+    ``P`` it found and sweeps again where that is more than :data:`CLOSED_LOOP_SLACK` times stiffer
+    (:func:`solve_sweep`): the 4- and 5-link presets (closed loops 8 and 15 times as stiff as ``A``
+    in places) are then within 1e-9 and 7e-9 of a sweep at a tenth of the step, per component (5e-7
+    and 2e-5 on the rule of ``A`` alone).
+    """
+    T = float(reference.horizon)
+    X, U = reference.evaluate(_step_samples(T))
+    return _rule_at(system, X, U, system.param_values if p is None else p, T, cap)
+
+
+def _rule_at(system: System, X: np.ndarray, U: np.ndarray, p: np.ndarray, T: float, cap: float) -> StepRule:
+    """:func:`step_rule` from the reference at :func:`_step_samples` ``(T)``."""
+    # where the bound is below STEP_TIMES_RHO / cap the step is the cap: no need to sharpen it there
+    rho = spectral_radius_bounds(_state_jacobians(system, X, U, p), floor=STEP_TIMES_RHO / cap)
+    if rho.size > 1:
+        rho = np.maximum(rho, np.maximum(np.r_[rho[1:], rho[-1]], np.r_[rho[0], rho[:-1]]))  # and its neighbours
+    return StepRule(0.0, T / max(rho.size - 1, 1), rho, float(cap))
+
+
+def _closed_loop_rule(
+    system: System, rule: StepRule, X: np.ndarray, U: np.ndarray, p: np.ndarray, t_out: np.ndarray, P: np.ndarray, Rinv: np.ndarray
+) -> StepRule | None:
+    """The rule with ``rho`` also bounding the closed loop ``A - B R^-1 B' P`` at the rule's samples
+    ``X, U`` (``P`` from a sweep on ``t_out``, taken at the output time nearest each sample); ``None``
+    when that shortens no interval's step by more than :data:`CLOSED_LOOP_SLACK`.
+
+    The deviation of a Riccati solution evolves by ``d/dt dP = -(A_cl' dP + dP A_cl)``: where the
+    feedback makes the closed loop faster than ``A`` itself, the sweep is stiffer than ``A`` says."""
+    if not np.all(np.isfinite(P)) or np.max(np.abs(P)) > 1e100:
+        return None  # a sweep that blew up: the gains' own checks say so
+    ts = rule.t0 + rule.ds * np.arange(rule.rho.size)
+    k = np.clip(np.searchsorted(t_out, ts), 1, t_out.size - 1)
+    k = np.where(np.abs(t_out[k - 1] - ts) <= np.abs(t_out[k] - ts), k - 1, k)
+    kernel, _ = system.kernel("riccati_sweep", lambda: _sweep_kernel(system))
+    A, B = kernel.jacobians(X, U, p) if kernel is not None else system.linearize_many(X, U, p)
+    Acl = A - B @ (Rinv @ np.swapaxes(B, 1, 2) @ P[k])
+    rho = spectral_radius_bounds(Acl, floor=STEP_TIMES_RHO / rule.cap)
+    if rho.size > 1:
+        rho = np.maximum(rho, np.maximum(np.r_[rho[1:], rho[-1]], np.r_[rho[0], rho[:-1]]))  # and its neighbours
+    merged = np.maximum(rule.rho, rho)
+    finer = StepRule(rule.t0, rule.ds, merged, rule.cap)
+    knots = np.r_[ts, ts[-1] + rule.ds] if ts.size == 1 else ts
+    if np.all(rule.bounds(knots) <= finer.bounds(knots) * CLOSED_LOOP_SLACK):
+        return None
+    return finer
+
+
+def solve_sweep(
+    sweep: RiccatiSweep, S: np.ndarray, Q: np.ndarray, Rinv: np.ndarray, *, _probe: _Probe | None = None
+) -> tuple[RiccatiSweep, np.ndarray]:
+    """``P`` of ``sweep`` (:meth:`RiccatiSweep.solve`); with the default step, solved again on the
+    closed loop's steps where the closed loop is stiffer than the model (:func:`_closed_loop_rule`).
+    Returns the sweep that gave ``P`` (its steps) and ``P``."""
+    P = sweep.solve(S, Q, Rinv)
+    if sweep.rule is None or sweep.rule_samples is None:
+        return sweep, P
+    X, U = sweep.rule_samples
+    with single_thread_blas():
+        finer = _closed_loop_rule(sweep.system, sweep.rule, X, U, sweep._p, sweep.t, P, Rinv)
+    if finer is None:
+        return sweep, P
+    again = RiccatiSweep(sweep.system, sweep.reference, sweep.t, p=sweep._p, _probe=_probe, _rule=finer)
+    return again, again.solve(S, Q, Rinv)
+
+
+CLOSED_LOOP_SLACK = 2.5
+"""The default sweep is redone on :func:`_closed_loop_rule`'s steps when they are shorter than this
+factor somewhere (the error of a step falls as its fourth power). The presets' single, double and
+triple pendulums' closed loops shorten the steps by at most 2.1, 1.6 and 1.8 times, and their gains
+are within 4e-9 without the second sweep; the 4- and 5-link chains' by 8.3 and 15 times, and their
+gains are within 1e-9 and 7e-9 with it (5e-7 and 2e-5 without)."""
+
+
+SQUARINGS = 6
+"""The default rule bounds ``rho(A)`` by ``||A^(2^SQUARINGS)||_inf^(2^-SQUARINGS)`` (:func:`spectral_radius_bounds`)."""
+
+
+def spectral_radius_bounds(A: np.ndarray, *, squarings: int = SQUARINGS, floor: float = 0.0) -> np.ndarray:
+    """Upper bounds of ``rho(A[k])`` for a stack of square matrices (N, n, n): ``||A^q||_F^(1/q)``,
+    ``q = 2^squarings``, by repeated squaring, each square scaled to norm 1 (no overflow).
+
+    The Frobenius norm of ``A^q`` bounds ``rho(A)^q``, and the bound falls to ``rho`` as ``q`` grows:
+    with ``q = 64`` it is 2-8 % above the largest spectral radius along the presets' references,
+    in a tenth of the eigenvalues' time or less. A matrix whose bound is at most ``floor`` after
+    fewer squarings keeps that bound.
+
+    Raises
+    ------
+    NumericalError
+        For a matrix with a non-finite entry (or one beyond 1e150).
+    """
+    log_floor = np.log(floor) if floor > 0 else -np.inf
+    log_bound = np.zeros(A.shape[0])
+    live = np.arange(A.shape[0])  # the matrices still squared
+    B = A
+    for k in range(squarings + 1):
+        norm = np.sqrt(np.einsum("nij,nij->n", B, B))
+        if k == 0 and not np.all(np.isfinite(norm)):
+            i = int(np.argmin(np.isfinite(norm)))
+            raise NumericalError(f"the model's Jacobian df/dx is not finite (or beyond 1e150) at sample {i} of the reference")
+        zero = norm == 0.0  # a power that vanishes: rho = 0
+        safe = np.where(zero, 1.0, norm)
+        # the bound so far: the product of the scaled norms' roots, ||A^(2^k)||^(2^-k)
+        log_bound[live] = np.where(zero, -np.inf, log_bound[live] + np.log(safe) / 2.0**k)
+        go = ~zero & (log_bound[live] > log_floor)
+        if k == squarings or not np.any(go):
+            break
+        B = B[go] / safe[go, None, None]
+        B = B @ B
+        live = live[go]
+    return np.exp(log_bound) * (1.0 + 1e-12)
+
+
 def _state_jacobians(system: System, X: np.ndarray, U: np.ndarray, p: np.ndarray) -> np.ndarray:
     """``A = df/dx`` (N, n, n) at the rows of ``X, U``, compiled: from the hand-written sweep's library
     where the model has one, else from a loop of its own (:func:`_state_jacobian_function`); in
@@ -327,7 +502,7 @@ def _state_jacobians(system: System, X: np.ndarray, U: np.ndarray, p: np.ndarray
     kernel, _ = system.kernel("riccati_sweep", lambda: _sweep_kernel(system))
     if kernel is not None:
         return kernel.jacobians(X, U, p)[0]
-    loop = system.kernel("riccati_jac", lambda: StepLoop(_state_jacobian_function(system)))
+    loop = system.kernel("riccati_jac", lambda: StepLoop(_state_jacobian_fn(system)))
     if not loop.compiled:
         return system.linearize_many(X, U, p)[0]
     n = system.n_states
@@ -394,15 +569,25 @@ def _probe(reference: Reference, T: float, *, samples: bool = True) -> _Probe:
     return _Probe(X[0], U[0], X[1:a], U[1:a], inner, (X[a:b], U[a:b], X[b:c], U[b:c]))
 
 
-def _integration_nodes(t_out: np.ndarray, breaks: np.ndarray, max_step: float) -> tuple[np.ndarray, np.ndarray]:
-    """Step boundaries containing every output time and breakpoint; index of each output in them."""
+def _segments(t_out: np.ndarray, breaks: np.ndarray) -> np.ndarray:
+    """The output times and the inner breakpoints, sorted, closer ones than 1e-10 s taken once."""
     T = t_out[-1]
     pts = np.concatenate([t_out, breaks[(breaks > 0) & (breaks < T)]])
     pts = np.unique(np.round(pts, 12))
     keep = np.concatenate([[True], np.diff(pts) > 1e-10])
-    pts = pts[keep]
+    return pts[keep]
+
+
+def _substeps(pts: np.ndarray, max_step: float | StepRule) -> np.ndarray:
+    """Steps on each interval of ``pts``: of at most ``max_step``, or of the rule's bound there."""
+    bound = max_step.bounds(pts) if isinstance(max_step, StepRule) else max_step
+    return np.maximum(1, np.ceil(np.diff(pts) / bound - 1e-9).astype(int))
+
+
+def _integration_nodes(t_out: np.ndarray, pts: np.ndarray, nsub: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Step boundaries, ``nsub[k]`` equal steps on each interval of ``pts`` (:func:`_segments`);
+    index of each output time in them."""
     seg = np.diff(pts)
-    nsub = np.maximum(1, np.ceil(seg / max_step - 1e-9).astype(int))
     owner = np.repeat(np.arange(seg.size), nsub)
     within = np.arange(owner.size) - np.repeat(np.cumsum(nsub) - nsub, nsub) + 1
     nodes_arr = np.concatenate([pts[:1], pts[owner] + seg[owner] * within / nsub[owner]])
@@ -416,7 +601,12 @@ def _integration_nodes(t_out: np.ndarray, breaks: np.ndarray, max_step: float) -
 
 
 def _split_jumps(
-    reference: Reference, nodes: np.ndarray, breaks: np.ndarray, t_out: np.ndarray, probe: _Probe | None = None
+    reference: Reference,
+    nodes: np.ndarray,
+    breaks: np.ndarray,
+    t_out: np.ndarray,
+    probe: _Probe | None = None,
+    idx: np.ndarray | None = None,
 ) -> tuple[np.ndarray, np.ndarray, dict[int, tuple[np.ndarray, np.ndarray]]]:
     """Nodes with every breakpoint where the reference's input jumps taken twice, a step of length 0
     between the copies; the first copy evaluated from the left, the second from the right.
@@ -427,12 +617,15 @@ def _split_jumps(
     first-order error. A step of length 0 leaves ``P`` exactly as it is, so each side's step sees
     its own input and nothing else changes. Returns the nodes, the output indices in them (the same
     rule as :func:`_integration_nodes`) and, per copied node, the values ``(x, u)`` of its side.
-    ``probe`` holds the two sides of the breakpoints already (:func:`_probe`).
+    ``probe`` holds the two sides of the breakpoints already (:func:`_probe`); ``idx``, the output
+    indices in ``nodes`` (returned as they are when nothing jumps).
     """
+    if idx is None:
+        idx = np.clip(np.searchsorted(nodes, t_out - 1e-10), 0, nodes.size - 1)
     T = float(t_out[-1])
     inner = breaks[(breaks > 0) & (breaks < T)]
     if inner.size == 0:
-        return nodes, np.clip(np.searchsorted(nodes, t_out - 1e-10), 0, nodes.size - 1), {}
+        return nodes, idx, {}
     if probe is not None and np.array_equal(probe.inner, inner):
         xl, ul, xr, ur = probe.sides
     else:
@@ -441,7 +634,7 @@ def _split_jumps(
     scale = np.maximum(1.0, np.maximum(np.abs(ul), np.abs(ur)))
     jump = np.any(np.abs(ul - ur) > 1e-12 * scale, axis=1)
     if not np.any(jump):
-        return nodes, np.clip(np.searchsorted(nodes, t_out - 1e-10), 0, nodes.size - 1), {}
+        return nodes, idx, {}
     at = np.clip(np.searchsorted(nodes, inner[jump] - 1e-10), 0, nodes.size - 1)
     at, first = np.unique(at, return_index=True)  # breakpoints closer than the node rule are one node
     which = np.flatnonzero(jump)[first]
@@ -454,17 +647,27 @@ def _split_jumps(
     return nodes, idx, sides
 
 
-def check_sweep_size(system: System, T: float, max_step: float, n_out: int, n_breaks: int = 0, *, max_bytes: float | None = None) -> None:
+def check_sweep_size(
+    system: System,
+    T: float,
+    max_step: float,
+    n_out: int,
+    n_breaks: int = 0,
+    *,
+    n_steps: int | None = None,
+    max_bytes: float | None = None,
+) -> None:
     """Refuse a Riccati sweep larger than the memory limit, from its sizes alone.
 
     The sweep holds the reference at every step boundary, midpoint and output time and ``P`` at every
-    boundary (``T / max_step`` steps plus one per output time and breakpoint), then ``P``, ``K`` and the
-    reference at the ``n_out`` output times.
+    boundary (``T / max_step`` steps plus one per output time, or ``n_steps`` when they are counted,
+    and one per breakpoint), then ``P``, ``K`` and the reference at the ``n_out`` output times.
     """
     n, m = system.n_states, system.n_inputs
-    n_nodes = T / max_step + n_out + n_breaks
+    n_nodes = (T / max_step + n_out if n_steps is None else n_steps + 1.0) + n_breaks  # a copy per breakpoint at most
+    steps = f"in steps of at most {max_step:g} s" if n_steps is None else f"in {format_count(n_steps)} steps"
     check_budget(
-        f"the Riccati sweep (T = {T:g} s in steps of at most {max_step:g} s and {format_count(n_out)} output times, {n} states)",
+        f"the Riccati sweep (T = {T:g} s {steps} and {format_count(n_out)} output times, {n} states)",
         8.0 * (n_nodes * (3 * (n + m) + n * n + 2) + n_out * (2 * n * n + 2 * m * n + 2 * (n + m) + 1)),
         "shorten the horizon T or raise dt (or max_step)",
         limit=max_bytes,
@@ -484,24 +687,54 @@ class RiccatiSweep:
     reference : Reference
     t_out : ndarray
         Output times from 0 to the horizon.
-    max_step : float
-        Largest RK4 step.
+    max_step : float, optional
+        Largest RK4 step; default: the rule of :func:`step_rule`, interval by interval.
     p : ndarray
         Model parameters.
     """
 
     def __init__(
-        self, system: System, reference: Reference, t_out: np.ndarray, *, max_step: float, p: np.ndarray, _probe: _Probe | None = None
+        self,
+        system: System,
+        reference: Reference,
+        t_out: np.ndarray,
+        *,
+        max_step: float | None = None,
+        p: np.ndarray,
+        _probe: _Probe | None = None,
+        _rule: StepRule | None = None,
     ) -> None:
-        if not (max_step > 0):
+        if max_step is not None and not (max_step > 0):
             raise ShapeError(f"max_step must be positive, got {max_step}")
         self.system = system
         self.t = t_out
         self._p = p
+        T = float(t_out[-1]) if t_out.size else 0.0
         breaks = np.asarray(reference.breakpoints, dtype=float)
-        check_sweep_size(system, float(t_out[-1]) if t_out.size else 0.0, max_step, t_out.size, breaks.size)
-        nodes, idx = _integration_nodes(t_out, breaks, max_step)
-        nodes, idx, sides = _split_jumps(reference, nodes, breaks, t_out, _probe)
+        self.reference = reference
+        self.rule: StepRule | None = None  # the default step's rule (None: a given max_step)
+        self.rule_samples: tuple[np.ndarray, np.ndarray] | None = None  # the reference where the rule looked
+        if max_step is None:
+            if _rule is not None:
+                self.rule = _rule
+            else:
+                if _probe is not None and _probe.X.shape[0]:
+                    Xs, Us = _probe.X, _probe.U
+                else:
+                    Xs, Us = reference.evaluate(_step_samples(float(reference.horizon)))
+                with single_thread_blas():  # stacks of small matrices
+                    self.rule = _rule_at(system, Xs, Us, p, float(reference.horizon), MAX_STEP_CAP)
+                self.rule_samples = (Xs, Us)
+            bound: float | StepRule = self.rule
+        else:
+            bound = float(max_step)
+            check_sweep_size(system, T, bound, t_out.size, breaks.size)  # before the steps are counted
+        pts = _segments(t_out, breaks)
+        nsub = _substeps(pts, bound)
+        if max_step is None:
+            check_sweep_size(system, T, MAX_STEP_CAP, t_out.size, breaks.size, n_steps=int(nsub.sum()))
+        nodes, idx = _integration_nodes(t_out, pts, nsub)
+        nodes, idx, sides = _split_jumps(reference, nodes, breaks, t_out, _probe, idx)
         mids = 0.5 * (nodes[:-1] + nodes[1:])
         # one evaluation (it is pointwise): the nodes, the midpoints, and the output times that are not
         # bit for bit a node (the others are read off the nodes)
@@ -516,8 +749,12 @@ class RiccatiSweep:
             Xn[j], Un[j] = xs, us
         self.x_ref, self.u_ref = Xr, Ur
         self._kernel, ab_nz = system.kernel("riccati_sweep", lambda: _sweep_kernel(system))
-        A_T, B_T = ab_nz(Xn[-1], Un[-1], p)  # the Jacobians at the last node start the carry
-        self._AB_T = np.concatenate([np.asarray(A_T).ravel(), np.asarray(B_T).ravel()])
+        # the Jacobians at the last node start the carry (compiled where the sweep is)
+        if self._kernel is not None:
+            self._AB_T = self._kernel.nonzeros(Xn[-1:], Un[-1:], p)[0]
+        else:
+            A_T, B_T = ab_nz(Xn[-1], Un[-1], p)
+            self._AB_T = np.concatenate([np.asarray(A_T).ravel(), np.asarray(B_T).ravel()])
         self._n_steps = N1 - 1
         self._h_fwd = np.diff(nodes)
         self._n_out = t_out.size
@@ -535,6 +772,16 @@ class RiccatiSweep:
         self._h = self._h_fwd[rev][:, None]
         # states[j] of the loop is P at node N1 - 2 - j; the last node holds S
         self._row = N1 - 2 - idx
+
+    @property
+    def max_step(self) -> float:
+        """The largest step taken (s)."""
+        return float(np.max(self._h_fwd)) if self._h_fwd.size else 0.0
+
+    @property
+    def n_steps(self) -> int:
+        """The number of Runge-Kutta steps (steps of length 0 at a jump of the input included)."""
+        return self._n_steps
 
     @property
     def hand_written(self) -> bool:
@@ -650,7 +897,8 @@ def tvlqr(
     t_grid : ndarray, optional
         Output times from 0 to ``T`` (increasing).
     max_step : float, optional
-        Largest Runge-Kutta step (``method="rk4"``); default :func:`default_max_step`.
+        Largest Runge-Kutta step (``method="rk4"``); default: the step of :func:`step_rule`, interval by
+        interval (``info["max_step"]`` is the largest step taken, ``info["steps"]`` their number).
     method : {"rk4", "scipy"}
     rtol : float
         Relative tolerance of ``method="scipy"`` (DOP853).
@@ -704,15 +952,13 @@ def tvlqr(
         xT, uT = probe.xT, probe.uT
         terminal: LQRResult | None = None
         if S is None:
-            terminal = equilibrium_lqr(system, xT, uT, Qa, Ra, pv)
+            terminal = _equilibrium_lqr(system, xT, uT, Qa, Ra, pv)
             Sa = terminal.S
         else:
             Sa, _ = check_weights(S, Ra, n, m, q_name="S")
     Rinv = np.linalg.inv(Ra)
     if method == "rk4":
-        step = _max_step_at(system, probe.X, probe.U, pv, MAX_STEP_CAP) if max_step is None else float(max_step)
-        sweep = RiccatiSweep(system, reference, t_out, max_step=step, p=pv, _probe=probe)
-        P = sweep.solve(Sa, Qa, Rinv)
+        sweep, P = solve_sweep(RiccatiSweep(system, reference, t_out, max_step=max_step, p=pv, _probe=probe), Sa, Qa, Rinv, _probe=probe)
         Xr, Ur = sweep.x_ref, sweep.u_ref
         symmetric = bool(np.array_equal(Sa, Sa.T))
     else:
@@ -745,5 +991,5 @@ def tvlqr(
         Xr, Ur = reference.evaluate(t_out)
     return _schedule(
         system, t_out, P, Xr, Ur, pv, Qa, Ra, Sa, Rinv, terminal, symmetric=symmetric, t0=t0, method=method,
-        info={"max_step": step} if method == "rk4" else {},
+        info={"max_step": sweep.max_step, "steps": sweep.n_steps} if method == "rk4" else {},
     )
