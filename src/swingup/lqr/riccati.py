@@ -392,12 +392,19 @@ def step_rule(system: System, reference: Reference, p: np.ndarray | None = None,
     return _rule_at(system, X, U, system.param_values if p is None else p, T, cap)
 
 
+def _with_neighbours(rho: np.ndarray) -> np.ndarray:
+    """Per sample, the largest of its value and its two neighbours' (the rule's samples bound the
+    intervals beside them)."""
+    if rho.size < 2:
+        return rho
+    return np.maximum(rho, np.maximum(np.r_[rho[1:], rho[-1]], np.r_[rho[0], rho[:-1]]))
+
+
 def _rule_at(system: System, X: np.ndarray, U: np.ndarray, p: np.ndarray, T: float, cap: float) -> StepRule:
     """:func:`step_rule` from the reference at :func:`_step_samples` ``(T)``."""
     # where the bound is below STEP_TIMES_RHO / cap the step is the cap: no need to sharpen it there
     rho = spectral_radius_bounds(_state_jacobians(system, X, U, p), floor=STEP_TIMES_RHO / cap)
-    if rho.size > 1:
-        rho = np.maximum(rho, np.maximum(np.r_[rho[1:], rho[-1]], np.r_[rho[0], rho[:-1]]))  # and its neighbours
+    rho = _with_neighbours(rho)
     return StepRule(0.0, T / max(rho.size - 1, 1), rho, float(cap))
 
 
@@ -419,8 +426,7 @@ def _closed_loop_rule(
     A, B = kernel.jacobians(X, U, p) if kernel is not None else system.linearize_many(X, U, p)
     Acl = A - B @ (Rinv @ np.swapaxes(B, 1, 2) @ P[k])
     rho = spectral_radius_bounds(Acl, floor=STEP_TIMES_RHO / rule.cap)
-    if rho.size > 1:
-        rho = np.maximum(rho, np.maximum(np.r_[rho[1:], rho[-1]], np.r_[rho[0], rho[:-1]]))  # and its neighbours
+    rho = _with_neighbours(rho)
     merged = np.maximum(rule.rho, rho)
     finer = StepRule(rule.t0, rule.ds, merged, rule.cap)
     knots = np.r_[ts, ts[-1] + rule.ds] if ts.size == 1 else ts
